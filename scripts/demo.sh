@@ -1,0 +1,6 @@
+#!/usr/bin/env bash
+# Set up and run the CareWatch demo.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+./scripts/setup.sh
+exec .venv/bin/carewatch demo-analyze --out-dir "${CAREWATCH_DEMO_DIR:-demo-output}"
