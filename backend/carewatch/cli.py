@@ -18,6 +18,7 @@ COMMAND_MODULES = [
     "carewatch.commands.analyze",
     "carewatch.sim.cli",
     "carewatch.bench.cli",
+    "carewatch.store.cli",
 ]
 
 

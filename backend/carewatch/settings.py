@@ -1,0 +1,66 @@
+"""Service settings, read from the environment (``CAREWATCH_*``, ``DATABASE_URL``).
+
+The embedded default is a SQLite file ``carewatch.sqlite`` under
+``CAREWATCH_DATA_DIR`` (default ``./data``); ``DATABASE_URL`` selects another
+database, e.g. ``postgresql://user@host/carewatch``.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from functools import cached_property
+from pathlib import Path
+
+from pydantic import AliasChoices, Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """All knobs of the service; every field can be set as ``CAREWATCH_<NAME>``."""
+
+    model_config = SettingsConfigDict(env_prefix="CAREWATCH_", extra="ignore")
+
+    data_dir: Path = Path("./data")
+    database_url_override: str | None = Field(
+        default=None, validation_alias=AliasChoices("DATABASE_URL", "CAREWATCH_DATABASE_URL")
+    )
+    secret_key: str | None = Field(
+        default=None,
+        description="Server pepper for API-key hashes; generated under data_dir when unset.",
+    )
+    retention_days: int = Field(default=30, ge=1, description="Raw frames older than this are purged once analysed.")
+    ingest_max_body_bytes: int = Field(default=32 * 1024 * 1024, ge=1024)
+    ingest_max_frames: int = Field(default=1_000_000, ge=1)
+    chunk_frames: int = Field(default=1024, ge=16, le=4096, description="Frames per stored chunk row at most.")
+    migrate_on_start: bool = True
+
+    @property
+    def database_url(self) -> str:
+        """The configured URL, or the SQLite file under ``data_dir``."""
+        if self.database_url_override:
+            return self.database_url_override
+        return f"sqlite:///{(self.data_dir / 'carewatch.sqlite').resolve()}"
+
+    @cached_property
+    def pepper(self) -> bytes:
+        """Key for API-key HMACs: ``secret_key`` or a file created once under ``data_dir``."""
+        if self.secret_key:
+            return self.secret_key.encode()
+        path = self.data_dir / "secret_key"
+        if not path.exists():
+            self.data_dir.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f".secret_key.{os.getpid()}")
+            tmp.write_text(secrets.token_urlsafe(32))
+            tmp.chmod(0o600)
+            try:
+                os.link(tmp, path)  # atomic: the first process wins
+            except FileExistsError:
+                pass
+            tmp.unlink()
+        return path.read_text().strip().encode()
+
+
+def get_settings() -> Settings:
+    """Settings from the current environment."""
+    return Settings()

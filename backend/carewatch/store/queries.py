@@ -1,0 +1,442 @@
+"""All SQL of CareWatch storage: registration, assignments, calibrations,
+API keys, idempotent frame ingest, gaps, frame reads and retention.
+
+Functions take an open :class:`~sqlalchemy.orm.Session` and leave committing
+to the caller, so that one request is one transaction.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+from typing import Any
+
+import numpy as np
+from sqlalchemy import delete, func, insert, select, update
+from sqlalchemy.orm import Session
+
+from carewatch.store.codec import ENCODING, MAX_CHUNK_FRAMES, decode_counts, encode_counts
+from carewatch.store.models import (
+    ApiKey,
+    Calibration,
+    Device,
+    DeviceAssignment,
+    FrameChunk,
+    IngestGap,
+    Patient,
+    utcnow,
+)
+
+API_KEY_PREFIX = "cw"
+
+
+# --- patients, devices, assignments ----------------------------------------------------------
+
+
+def create_patient(session: Session, display_name: str, *, timezone: str = "UTC") -> Patient:
+    patient = Patient(display_name=display_name, timezone=timezone)
+    session.add(patient)
+    session.flush()
+    return patient
+
+
+def register_device(
+    session: Session,
+    *,
+    serial_number: str,
+    radio_id: int,
+    n_sensors: int = 2,
+    separation_m: float | None = None,
+    sampling_hz: float = 162.0,
+) -> Device:
+    device = Device(
+        serial_number=serial_number,
+        radio_id=radio_id,
+        n_sensors=n_sensors,
+        separation_m=separation_m,
+        sampling_hz=sampling_hz,
+    )
+    session.add(device)
+    session.flush()
+    return device
+
+
+def devices_by_radio_id(session: Session, radio_ids: Iterable[int]) -> dict[int, Device]:
+    ids = sorted(set(int(r) for r in radio_ids))
+    if not ids:
+        return {}
+    return {d.radio_id: d for d in session.scalars(select(Device).where(Device.radio_id.in_(ids)))}
+
+
+def assign_device(session: Session, device_id: int, patient_id: int, start_at: datetime) -> DeviceAssignment:
+    """Give the board to ``patient_id`` from ``start_at``, closing its open assignment."""
+    session.execute(
+        update(DeviceAssignment)
+        .where(DeviceAssignment.device_id == device_id, DeviceAssignment.end_at.is_(None))
+        .values(end_at=start_at)
+    )
+    assignment = DeviceAssignment(device_id=device_id, patient_id=patient_id, start_at=start_at)
+    session.add(assignment)
+    session.flush()
+    return assignment
+
+
+def patient_for_device_at(session: Session, device_id: int, at: datetime) -> int | None:
+    """The patient who wore the board at ``at``, if any."""
+    return session.scalar(
+        select(DeviceAssignment.patient_id)
+        .where(
+            DeviceAssignment.device_id == device_id,
+            DeviceAssignment.start_at <= at,
+            (DeviceAssignment.end_at.is_(None)) | (DeviceAssignment.end_at > at),
+        )
+        .order_by(DeviceAssignment.start_at.desc())
+        .limit(1)
+    )
+
+
+def assignments_of_patient(
+    session: Session, patient_id: int, start_at: datetime, end_at: datetime
+) -> list[DeviceAssignment]:
+    """Assignments of the patient overlapping ``[start_at, end_at)``, oldest first."""
+    return list(
+        session.scalars(
+            select(DeviceAssignment)
+            .where(
+                DeviceAssignment.patient_id == patient_id,
+                DeviceAssignment.start_at < end_at,
+                (DeviceAssignment.end_at.is_(None)) | (DeviceAssignment.end_at > start_at),
+            )
+            .order_by(DeviceAssignment.start_at)
+        )
+    )
+
+
+# --- calibrations ----------------------------------------------------------------------------
+
+
+def add_calibration(
+    session: Session,
+    device_id: int,
+    document: dict[str, Any],
+    *,
+    effective_from: datetime,
+    quality: dict[str, Any] | None = None,
+    note: str | None = None,
+) -> Calibration:
+    """Store the next calibration version of a board (the Calibration JSON document)."""
+    session.scalars(select(Device.id).where(Device.id == device_id).with_for_update()).one()
+    version = (session.scalar(select(func.max(Calibration.version)).where(Calibration.device_id == device_id)) or 0) + 1
+    cal = Calibration(
+        device_id=device_id, version=version, effective_from=effective_from, document=document, quality=quality, note=note
+    )
+    session.add(cal)
+    session.flush()
+    return cal
+
+
+def calibration_at(session: Session, device_id: int, at: datetime) -> Calibration | None:
+    """The calibration valid for frames recorded at ``at``: latest effective, then latest version."""
+    return session.scalar(
+        select(Calibration)
+        .where(Calibration.device_id == device_id, Calibration.effective_from <= at)
+        .order_by(Calibration.effective_from.desc(), Calibration.version.desc())
+        .limit(1)
+    )
+
+
+def calibration_history(session: Session, device_id: int) -> list[Calibration]:
+    return list(
+        session.scalars(select(Calibration).where(Calibration.device_id == device_id).order_by(Calibration.version))
+    )
+
+
+# --- API keys --------------------------------------------------------------------------------
+
+
+def _hash_secret(pepper: bytes, secret: str) -> str:
+    return hmac.new(pepper, secret.encode(), hashlib.sha256).hexdigest()
+
+
+def create_api_key(session: Session, pepper: bytes, *, device_id: int | None = None, label: str = "") -> tuple[ApiKey, str]:
+    """A new key (for one device, or a gateway key when ``device_id`` is None) and its plaintext."""
+    key_id = secrets.token_hex(6)
+    secret = secrets.token_urlsafe(32)
+    key = ApiKey(key_id=key_id, secret_hash=_hash_secret(pepper, secret), device_id=device_id, label=label)
+    session.add(key)
+    session.flush()
+    return key, f"{API_KEY_PREFIX}_{key_id}_{secret}"
+
+
+def authenticate_api_key(session: Session, pepper: bytes, token: str) -> ApiKey | None:
+    """The live key matching ``token``, or None (constant-time comparison)."""
+    parts = token.split("_", 2)
+    if len(parts) != 3 or parts[0] != API_KEY_PREFIX:
+        return None
+    key = session.scalar(select(ApiKey).where(ApiKey.key_id == parts[1], ApiKey.revoked_at.is_(None)))
+    if key is None or not hmac.compare_digest(key.secret_hash, _hash_secret(pepper, parts[2])):
+        return None
+    return key
+
+
+def revoke_api_key(session: Session, key_id: str) -> bool:
+    result = session.execute(
+        update(ApiKey).where(ApiKey.key_id == key_id, ApiKey.revoked_at.is_(None)).values(revoked_at=utcnow())
+    )
+    return result.rowcount > 0
+
+
+# --- frame ingest ----------------------------------------------------------------------------
+
+
+@dataclass
+class FrameRun:
+    """Consecutive frames ``start_seq, start_seq + 1, ...`` of one board; frame 0 sampled at ``start_at``."""
+
+    start_seq: int
+    start_at: datetime
+    counts: np.ndarray  # (n, channels) counts 0..1023
+
+    @property
+    def end_seq(self) -> int:
+        return self.start_seq + len(self.counts)
+
+
+@dataclass
+class RunOutcome:
+    stored: int
+    duplicate: int
+
+
+@dataclass
+class _Span:
+    start: int
+    end: int
+    start_at: datetime
+    fs: float
+
+    def time_of(self, seq: int) -> datetime:
+        return self.start_at + timedelta(seconds=(seq - self.start) / self.fs)
+
+
+def _uncovered(start: int, n: int, covered: list[tuple[int, int]]) -> np.ndarray:
+    mask = np.ones(n, dtype=bool)
+    for a, b in covered:
+        if a < start + n and b > start:
+            mask[max(a - start, 0) : min(b - start, n)] = False
+    return mask
+
+
+def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], mask, [False]]).astype(np.int8)))
+    return [(int(edges[i]), int(edges[i + 1])) for i in range(0, len(edges), 2)]
+
+
+def _chunk_spans(session: Session, device_id: int, where: Sequence[Any], order: Any = None, limit: int | None = None) -> list[_Span]:
+    q = select(FrameChunk.start_seq, FrameChunk.end_seq, FrameChunk.start_at, FrameChunk.sampling_hz).where(
+        FrameChunk.device_id == device_id, *where
+    )
+    if order is not None:
+        q = q.order_by(order)
+    if limit is not None:
+        q = q.limit(limit)
+    return [_Span(*row) for row in session.execute(q)]
+
+
+def ingest_runs(session: Session, device_id: int, runs: Sequence[FrameRun], *, chunk_frames: int = 1024) -> list[RunOutcome]:
+    """Store the frames of ``runs`` not stored yet; idempotent on ``(device, seq)``.
+
+    Locks the device row (PostgreSQL) or relies on the SQLite write lock, so
+    concurrent ingests of one board serialise.  Frames whose sequence number
+    is already stored (or repeated within ``runs``) count as duplicates.
+    Gaps between stored chunks around the new frames are recomputed.
+    """
+    chunk_frames = min(chunk_frames, MAX_CHUNK_FRAMES)
+    device = session.scalars(select(Device).where(Device.id == device_id).with_for_update()).one()
+    live = [r for r in runs if len(r.counts)]
+    outcomes = [RunOutcome(0, 0) for _ in runs]
+    if not live:
+        return outcomes
+    lo = min(r.start_seq for r in live)
+    hi = max(r.end_seq for r in live)
+    existing = _chunk_spans(
+        session,
+        device_id,
+        [FrameChunk.start_seq < hi, FrameChunk.start_seq >= lo - MAX_CHUNK_FRAMES, FrameChunk.end_seq > lo],
+    )
+    covered = [(s.start, s.end) for s in existing]
+    fs = device.sampling_hz
+    rows: list[dict[str, Any]] = []
+    new_spans: list[_Span] = []
+    now = utcnow()
+    for run, outcome in zip(runs, outcomes):
+        n = len(run.counts)
+        if not n:
+            continue
+        mask = _uncovered(run.start_seq, n, covered)
+        outcome.stored = int(mask.sum())
+        outcome.duplicate = n - outcome.stored
+        for i, j in _segments(mask):
+            for k in range(i, j, chunk_frames):
+                m = min(k + chunk_frames, j)
+                start_at = run.start_at + timedelta(seconds=k / fs)
+                rows.append(
+                    {
+                        "device_id": device_id,
+                        "start_seq": run.start_seq + k,
+                        "end_seq": run.start_seq + m,
+                        "start_at": start_at,
+                        "end_at": start_at + timedelta(seconds=(m - k) / fs),
+                        "sampling_hz": fs,
+                        "n_channels": run.counts.shape[1],
+                        "encoding": ENCODING,
+                        "data": encode_counts(run.counts[k:m]),
+                        "received_at": now,
+                    }
+                )
+                new_spans.append(_Span(run.start_seq + k, run.start_seq + m, start_at, fs))
+        covered.append((run.start_seq, run.end_seq))
+    stored = sum(o.stored for o in outcomes)
+    if rows:
+        session.execute(insert(FrameChunk), rows)
+        _recompute_gaps(session, device_id, lo, hi, existing + new_spans)
+        last = max(new_spans, key=lambda s: s.end)
+        if device.last_seq is None or last.end - 1 > device.last_seq:
+            device.last_seq = last.end - 1
+            device.last_frame_at = last.time_of(last.end - 1)
+    device.frames_stored += stored
+    device.frames_duplicate += sum(o.duplicate for o in outcomes)
+    session.flush()
+    return outcomes
+
+
+def _recompute_gaps(session: Session, device_id: int, lo: int, hi: int, inside: list[_Span]) -> None:
+    prev = _chunk_spans(
+        session, device_id, [FrameChunk.start_seq < lo, FrameChunk.end_seq <= lo], FrameChunk.start_seq.desc(), 1
+    )
+    nxt = _chunk_spans(session, device_id, [FrameChunk.start_seq >= hi], FrameChunk.start_seq, 1)
+    spans = sorted(prev + inside + nxt, key=lambda s: s.start)
+    region_lo, region_hi = spans[0].start, spans[-1].end
+    session.execute(
+        delete(IngestGap).where(
+            IngestGap.device_id == device_id, IngestGap.start_seq >= region_lo, IngestGap.start_seq < region_hi
+        )
+    )
+    gaps = []
+    reach = spans[0]
+    for span in spans[1:]:
+        if span.start > reach.end:
+            gaps.append(
+                {
+                    "device_id": device_id,
+                    "start_seq": reach.end,
+                    "end_seq": span.start,
+                    "start_at": reach.time_of(reach.end),
+                    "end_at": span.start_at,
+                }
+            )
+        if span.end > reach.end:
+            reach = span
+    if gaps:
+        session.execute(insert(IngestGap), gaps)
+
+
+def add_ingest_errors(session: Session, device_id: int, *, crc_errors: int = 0, rejected: int = 0) -> None:
+    """Count corrupted radio frames and rejected frames against a board."""
+    if crc_errors or rejected:
+        session.execute(
+            update(Device)
+            .where(Device.id == device_id)
+            .values(crc_errors=Device.crc_errors + crc_errors, frames_rejected=Device.frames_rejected + rejected)
+        )
+
+
+def list_gaps(
+    session: Session, device_id: int, start_at: datetime | None = None, end_at: datetime | None = None
+) -> list[IngestGap]:
+    q = select(IngestGap).where(IngestGap.device_id == device_id)
+    if start_at is not None:
+        q = q.where(IngestGap.end_at > start_at)
+    if end_at is not None:
+        q = q.where(IngestGap.start_at < end_at)
+    return list(session.scalars(q.order_by(IngestGap.start_seq)))
+
+
+# --- frame reads and retention ---------------------------------------------------------------
+
+
+@dataclass
+class Frames:
+    """Frames of one board in sequence order: ``seq`` (n,), ``t`` epoch seconds (n,), ``counts`` (n, channels)."""
+
+    seq: np.ndarray
+    t: np.ndarray
+    counts: np.ndarray
+
+
+def chunks_between(session: Session, device_id: int, start_at: datetime, end_at: datetime) -> list[FrameChunk]:
+    """Chunks of a board overlapping ``[start_at, end_at)`` in sequence order."""
+    return list(
+        session.scalars(
+            select(FrameChunk)
+            .where(FrameChunk.device_id == device_id, FrameChunk.start_at < end_at, FrameChunk.end_at > start_at)
+            .order_by(FrameChunk.start_seq)
+        )
+    )
+
+
+def load_frames(session: Session, device_id: int, start_at: datetime, end_at: datetime) -> Frames:
+    """Decoded frames of a board sampled in ``[start_at, end_at)``."""
+    seqs, times, counts = [], [], []
+    t0, t1 = start_at.timestamp(), end_at.timestamp()
+    n_channels = 3 * (session.scalar(select(Device.n_sensors).where(Device.id == device_id)) or 2)
+    for chunk in chunks_between(session, device_id, start_at, end_at):
+        n = chunk.n_frames
+        t = chunk.start_at.timestamp() + np.arange(n) / chunk.sampling_hz
+        keep = (t >= t0) & (t < t1)
+        seqs.append(chunk.start_seq + np.arange(n)[keep])
+        times.append(t[keep])
+        counts.append(decode_counts(chunk.data, n, chunk.n_channels)[keep])
+    if not seqs:
+        return Frames(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, n_channels), np.int16))
+    return Frames(np.concatenate(seqs), np.concatenate(times), np.concatenate(counts))
+
+
+def mark_analysed(session: Session, device_id: int, start_at: datetime, end_at: datetime) -> int:
+    """Mark the chunks lying wholly in ``[start_at, end_at)`` as analysed; returns how many."""
+    result = session.execute(
+        update(FrameChunk)
+        .where(FrameChunk.device_id == device_id, FrameChunk.start_at >= start_at, FrameChunk.end_at <= end_at)
+        .values(analysed_at=utcnow())
+    )
+    return result.rowcount
+
+
+def purge_analysed_frames(session: Session, older_than: datetime) -> int:
+    """Delete raw chunks that ended before ``older_than`` and have been analysed."""
+    result = session.execute(
+        delete(FrameChunk).where(FrameChunk.end_at < older_than, FrameChunk.analysed_at.is_not(None))
+    )
+    return result.rowcount
+
+
+def storage_stats(session: Session) -> dict[str, float]:
+    """Frames stored, compressed bytes, and bytes per frame over all chunks."""
+    frames, nbytes, chunks = session.execute(
+        select(
+            func.coalesce(func.sum(FrameChunk.end_seq - FrameChunk.start_seq), 0),
+            func.coalesce(func.sum(func.length(FrameChunk.data)), 0),
+            func.count(FrameChunk.id),
+        )
+    ).one()
+    frames, nbytes = int(frames), int(nbytes)
+    return {
+        "frames": frames,
+        "chunks": int(chunks),
+        "payload_bytes": nbytes,
+        "bytes_per_frame": nbytes / frames if frames else 0.0,
+    }

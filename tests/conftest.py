@@ -1,0 +1,83 @@
+"""Shared fixtures: a migrated database on SQLite (a temporary file) and on PostgreSQL.
+
+The PostgreSQL side uses the server on 127.0.0.1:5432 (user postgres, trust
+auth), started with ``scripts/ensure-postgres.sh`` when it is down, and a
+fresh database created for the test session; tables are emptied between tests.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import uuid
+from pathlib import Path
+
+import psycopg
+import pytest
+
+from carewatch.store import migrate
+from carewatch.store.models import Base
+
+REPO = Path(__file__).resolve().parents[1]
+PG_ADMIN_DSN = os.environ.get("CAREWATCH_TEST_PG", "postgresql://postgres@127.0.0.1:5432/postgres")
+
+
+def _pg_up() -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", 5432), timeout=1):
+            return True
+    except OSError:
+        return False
+
+
+@pytest.fixture(scope="session")
+def postgres_url():
+    """URL of a fresh PostgreSQL database, migrated, dropped after the session."""
+    if not _pg_up():
+        subprocess.run([str(REPO / "scripts" / "ensure-postgres.sh")], check=True)
+    name = f"carewatch_test_{uuid.uuid4().hex[:10]}"
+    with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    url = PG_ADMIN_DSN.rsplit("/", 1)[0] + f"/{name}"
+    migrate.upgrade(url)
+    yield url
+    with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
+        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def _truncate(url: str) -> None:
+    tables = ", ".join(f'"{t.name}"' for t in Base.metadata.sorted_tables)
+    with psycopg.connect(url, autocommit=True) as conn:
+        conn.execute(f"TRUNCATE {tables} RESTART IDENTITY CASCADE")
+
+
+@pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
+def database_url(request, tmp_path):
+    """A migrated, empty database: a SQLite file or the session's PostgreSQL database."""
+    if request.param == "sqlite":
+        url = f"sqlite:///{tmp_path / 'carewatch.sqlite'}"
+        migrate.upgrade(url)
+        return url
+    url = request.getfixturevalue("postgres_url")
+    _truncate(url)
+    return url
+
+
+@pytest.fixture
+def db(database_url):
+    """A :class:`carewatch.store.db.Database` on ``database_url``."""
+    from carewatch.store.db import Database
+
+    database = Database(database_url)
+    yield database
+    database.dispose()
+
+
+@pytest.fixture
+def env_database(database_url, tmp_path, monkeypatch):
+    """Point ``carewatch.settings`` at ``database_url`` with a test pepper."""
+    monkeypatch.setenv("DATABASE_URL", database_url)
+    monkeypatch.setenv("CAREWATCH_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.setenv("CAREWATCH_SECRET_KEY", "test-pepper")
+    return database_url
