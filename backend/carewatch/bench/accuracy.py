@@ -1,0 +1,138 @@
+"""``carewatch bench accuracy``: every baseline method on the simulated corpus and SisFall."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from carewatch.bench.corpus import CorpusItem, corpus
+from carewatch.bench.metrics import recording_metrics
+from carewatch.signal.pipeline import METHODS, Pipeline
+
+CONFIGURATIONS = tuple((method, None) for method in METHODS) + (("anchored", "beta"),)
+"""(method, heading) rows: the paper's methods, CareWatch's default, and the default with the paper's heading."""
+
+SISFALL_WALKS = ("D01", "D02", "D03", "D04")
+
+
+def _label(method: str, heading: str | None) -> str:
+    return method if heading is None else f"{method}+{heading}"
+
+
+def evaluate_configuration(items: list[CorpusItem], simulations: dict, method: str, heading: str | None) -> dict:
+    """Aggregate figures of one configuration over the corpus."""
+    pipeline = Pipeline(method=method, heading=heading)
+    per_item = []
+    for item in items:
+        sim = simulations[item]
+        per_item.append((item, recording_metrics(sim.truth, pipeline.run(sim.recording, sim.calibration))))
+    return aggregate(per_item)
+
+
+def aggregate(per_item: list[tuple[CorpusItem, dict]]) -> dict:
+    speed_rmse = [m["speed_rmse_mps"] for _, m in per_item]
+    bout_speed = [e for _, m in per_item for e in m["bout_speed_rel_errors"]]
+    bout_shape = [d for _, m in per_item for d in m["bout_disparities"]]
+    whole = [m["whole_disparity"] for _, m in per_item if m["whole_disparity"] is not None]
+    patterns = [m["pattern_hit"] for _, m in per_item]
+    bout_patterns = [h for _, m in per_item for h in m["bout_pattern_hits"]]
+    falls_total = sum(m["falls_total"] for _, m in per_item)
+    falls_found = sum(m["falls_found"] for _, m in per_item)
+    negatives = [m for item, m in per_item if item.scenario != "fall"]
+    fall_free = sum(m["false_falls"] == 0 for m in negatives)
+    by_gait: dict = defaultdict(list)
+    for item, m in per_item:
+        by_gait[item.gait].append(m["speed_rmse_mps"])
+    return {
+        "speed_rmse_mps": float(np.sqrt(np.mean(np.square(speed_rmse)))),
+        "speed_rmse_by_gait": {g: float(np.sqrt(np.mean(np.square(v)))) for g, v in by_gait.items()},
+        "bout_speed_median_rel_error": float(np.median(bout_speed)) if bout_speed else float("nan"),
+        "bout_disparity_median": float(np.median(bout_shape)) if bout_shape else float("nan"),
+        "whole_disparity_median": float(np.median(whole)) if whole else float("nan"),
+        "still_agreement": float(np.mean([m["still_agreement"] for _, m in per_item])),
+        "pattern_accuracy": float(np.mean(patterns)),
+        "bout_pattern_accuracy": float(np.mean(bout_patterns)) if bout_patterns else float("nan"),
+        "fall_sensitivity": falls_found / falls_total if falls_total else float("nan"),
+        "fall_specificity": fall_free / len(negatives) if negatives else float("nan"),
+        "recordings": len(per_item),
+        "bouts": len(bout_speed),
+    }
+
+
+def sisfall_walking_speeds(root: Path, configurations=CONFIGURATIONS) -> dict:
+    """Median moving speed per SisFall walking/jogging code and configuration (no truth: plausibility)."""
+    from carewatch.readers import read_recording
+
+    files = sorted(p for p in root.rglob("*.txt*") if p.name[:3] in SISFALL_WALKS)
+    recordings = [(p.name[:3], read_recording(p, format="sisfall")) for p in files]
+    table: dict = {}
+    for method, heading in configurations:
+        pipeline = Pipeline(method=method, heading=heading)
+        speeds: dict = defaultdict(list)
+        for code, recording in recordings:
+            result = pipeline.run(recording)
+            moving = ~result.still
+            speeds[code].append(float(np.median(result.speed[moving])) if moving.any() else 0.0)
+        table[_label(method, heading)] = {code: float(np.median(v)) for code, v in sorted(speeds.items())}
+    return table
+
+
+def format_table(results: dict) -> str:
+    header = (
+        "| method | speed RMSE (m/s) | RMSE steps / smooth | bout speed error (median) | bout shape disparity (median) "
+        "| recording shape disparity (median) | still agreement | pattern accuracy (recording / bout) "
+        "| fall sensitivity | fall specificity |"
+    )
+    lines = [header, "|" + "---|" * 10]
+    for label, r in results.items():
+        g = r["speed_rmse_by_gait"]
+        lines.append(
+            f"| {label} | {r['speed_rmse_mps']:.3f} | {g.get('steps', float('nan')):.3f} / {g.get('smooth', float('nan')):.3f} "
+            f"| {100 * r['bout_speed_median_rel_error']:.1f} % | {r['bout_disparity_median']:.4f} "
+            f"| {r['whole_disparity_median']:.3f} | {100 * r['still_agreement']:.1f} % "
+            f"| {100 * r['pattern_accuracy']:.0f} % / {100 * r['bout_pattern_accuracy']:.0f} % "
+            f"| {100 * r['fall_sensitivity']:.0f} % | {100 * r['fall_specificity']:.0f} % |"
+        )
+    return "\n".join(lines)
+
+
+def format_sisfall_speeds(table: dict) -> str:
+    codes = sorted({c for row in table.values() for c in row})
+    lines = ["| method | " + " | ".join(codes) + " |", "|---|" + "---|" * len(codes)]
+    for label, row in table.items():
+        lines.append(f"| {label} | " + " | ".join(f"{row.get(c, float('nan')):.2f}" for c in codes) + " |")
+    return "\n".join(lines)
+
+
+def run_accuracy_bench(seeds_per_case: int = 3, seed_base: int | None = None, sisfall_root: Path | None = None, progress=None) -> dict:
+    """Run the whole accuracy benchmark and return its figures and markdown."""
+    from carewatch.sim import simulate
+
+    progress = progress or (lambda message: print(message, file=sys.stderr, flush=True))
+    items = corpus(seeds_per_case) if seed_base is None else corpus(seeds_per_case, seed_base)
+    started = time.perf_counter()
+    simulations = {}
+    for k, item in enumerate(items, 1):
+        simulations[item] = simulate(item.scenario, seed=item.seed, gait=item.gait)
+        progress(f"simulated {k}/{len(items)} {item.name}")
+    results = {}
+    for method, heading in CONFIGURATIONS:
+        label = _label(method, heading)
+        results[label] = evaluate_configuration(items, simulations, method, heading)
+        progress(f"evaluated {label} ({time.perf_counter() - started:.0f} s)")
+    report = {"simulated": results, "markdown": [format_table(results)]}
+    if sisfall_root is not None:
+        from carewatch.bench.sisfall import sisfall_report, format_result
+
+        falls = sisfall_report(sisfall_root)
+        report["sisfall_falls"] = falls
+        report["markdown"].append(format_result("SisFall falls", falls) if "overall" in falls else str(falls))
+        speeds = sisfall_walking_speeds(sisfall_root)
+        report["sisfall_speeds"] = speeds
+        report["markdown"].append("Median moving speed (m/s) on SisFall walking/jogging, no ground truth:\n\n" + format_sisfall_speeds(speeds))
+        progress(f"SisFall done ({time.perf_counter() - started:.0f} s)")
+    return report

@@ -1,0 +1,60 @@
+"""``carewatch bench …``: benchmarks that print numbers."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from carewatch.bench.corpus import HELD_OUT_SEED_BASE, default_sisfall_root
+from carewatch.errors import InputError
+
+
+def _sisfall_root(args: argparse.Namespace) -> Path | None:
+    if args.no_sisfall:
+        return None
+    root = Path(args.sisfall) if args.sisfall else default_sisfall_root()
+    if root is None or not root.is_dir():
+        raise InputError(f"SisFall folder not found: {root} (give --sisfall DIR or --no-sisfall)", field="--sisfall")
+    return root
+
+
+def _emit(markdown: str, figures: dict, args: argparse.Namespace) -> None:
+    print(markdown)
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=2, default=float), encoding="utf-8")
+
+
+def bench_accuracy(args: argparse.Namespace) -> int:
+    from carewatch.bench.accuracy import run_accuracy_bench
+
+    report = run_accuracy_bench(args.seeds, args.seed_base, _sisfall_root(args))
+    _emit("\n\n".join(report.pop("markdown")), report, args)
+    return 0
+
+
+def bench_speed(args: argparse.Namespace) -> int:
+    from carewatch.bench.speed import format_speed, run_speed_bench
+
+    rows = run_speed_bench(tuple(args.hours), method=args.method)
+    _emit(format_speed(rows), {"speed": rows}, args)
+    return 0
+
+
+def register(subparsers) -> None:
+    bench = subparsers.add_parser("bench", help="benchmarks that print numbers")
+    parts = bench.add_subparsers(dest="part", metavar="PART", required=True)
+
+    accuracy = parts.add_parser("accuracy", help="accuracy of every baseline method on simulated data and SisFall")
+    accuracy.add_argument("--seeds", type=int, default=3, help="seeds per scenario and gait")
+    accuracy.add_argument("--seed-base", type=int, default=HELD_OUT_SEED_BASE, help="first seed (held-out seeds by default)")
+    accuracy.add_argument("--sisfall", help="SisFall folder (default: ../shared/data/sisfall beside the repository)")
+    accuracy.add_argument("--no-sisfall", action="store_true")
+    accuracy.add_argument("--json", help="also write the figures as JSON")
+    accuracy.set_defaults(func=bench_accuracy)
+
+    speed = parts.add_parser("speed", help="pipeline × real time and peak memory for 1 h and 24 h")
+    speed.add_argument("--hours", type=float, nargs="+", default=[1.0, 24.0])
+    speed.add_argument("--method", default="anchored")
+    speed.add_argument("--json")
+    speed.set_defaults(func=bench_speed)

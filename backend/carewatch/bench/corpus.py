@@ -1,0 +1,42 @@
+"""The seeded simulated corpus used by the accuracy benchmark and tests."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+SCENARIOS = ("direct", "pacing", "lapping", "random", "none", "fall", "sit", "lie")
+GAITS = ("steps", "smooth")
+HELD_OUT_SEED_BASE = 1000
+"""Seeds from here on were never looked at while choosing parameters."""
+
+
+@dataclass(frozen=True)
+class CorpusItem:
+    scenario: str
+    gait: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.scenario}-{self.gait}-{self.seed}"
+
+
+def corpus(seeds_per_case: int = 3, seed_base: int = HELD_OUT_SEED_BASE) -> list[CorpusItem]:
+    """Every scenario with both gaits, ``seeds_per_case`` seeds each."""
+    return [
+        CorpusItem(scenario, gait, seed_base + 100 * i + k)
+        for i, scenario in enumerate(SCENARIOS)
+        for gait in GAITS
+        for k in range(seeds_per_case)
+    ]
+
+
+def default_sisfall_root() -> Path | None:
+    """``shared/data/sisfall`` beside the repository (as laid out for developers and CI)."""
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        candidate = parent.parent / "shared" / "data" / "sisfall"
+        if (parent / "pyproject.toml").exists() and candidate.is_dir():
+            return candidate
+    return None

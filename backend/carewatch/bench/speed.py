@@ -1,0 +1,95 @@
+"""``carewatch bench speed``: pipeline cost for 1 h and 24 h of two-sensor data.
+
+The analysis runs in a child process so its peak memory (``ru_maxrss``) is
+its own; the recording is handed over as an int16 ``.npy`` file mapped into
+memory, as a worker would read chunks from the database.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SIM_HOURS = 1.0
+"""The simulated day is this much ``mixed`` activity, tiled (it starts and ends at rest)."""
+
+
+def _child(path: str, sampling_hz: float, calibration_json: str, method: str) -> None:
+    import resource
+
+    from carewatch.signal.pipeline import Pipeline
+    from carewatch.signal.types import Calibration, Recording
+
+    samples = np.load(path, mmap_mode="r")
+    cal = json.loads(calibration_json)
+    calibration = Calibration(
+        zero_counts=np.array(cal["zero_counts"]),
+        counts_per_mps2=np.array(cal["counts_per_mps2"]),
+        misalignment_rad=cal["misalignment_rad"],
+        separation_m=cal["separation_m"],
+        sampling_hz=cal["sampling_hz"],
+    )
+    n = len(samples)
+    recording = Recording(t=np.arange(min(n, 2)) / sampling_hz, samples=samples, units="counts", sampling_hz=sampling_hz)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    started = time.perf_counter()
+    result = Pipeline(method=method).run(recording, calibration)
+    seconds = time.perf_counter() - started
+    peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(json.dumps({"seconds": seconds, "peak_rss_mib": peak_kib / 1024, "rss_before_mib": before / 1024, "bouts": len(result.bouts), "samples": n}))
+
+
+def _make_day(hours: float, seed: int) -> tuple[np.ndarray, dict, float]:
+    from carewatch.sim import simulate
+
+    sim = simulate("mixed", seed=seed, duration_s=SIM_HOURS * 3600)
+    block = sim.recording.samples.astype(np.int16)
+    fs = sim.recording.sampling_hz
+    n = int(hours * 3600 * fs)
+    reps = int(np.ceil(n / len(block)))
+    return np.tile(block, (reps, 1, 1))[:n], sim.calibration.to_json(), fs
+
+
+def run_speed_bench(hours_list=(1.0, 24.0), method: str = "anchored", seed: int = 5, progress=None) -> list[dict]:
+    """Time the pipeline on each duration; returns one row per duration."""
+    progress = progress or (lambda message: print(message, file=sys.stderr, flush=True))
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        day, calibration, fs = _make_day(max(hours_list), seed)
+        progress(f"simulated {max(hours_list):g} h of data")
+        for hours in hours_list:
+            path = Path(tmp) / f"rec-{hours:g}h.npy"
+            np.save(path, day[: int(hours * 3600 * fs)])
+            code = (
+                "import sys; from carewatch.bench.speed import _child; "
+                "_child(sys.argv[1], float(sys.argv[2]), sys.argv[3], sys.argv[4])"
+            )
+            output = subprocess.run(
+                [sys.executable, "-c", code, str(path), str(fs), json.dumps(calibration), method],
+                check=True,
+                capture_output=True,
+                text=True,
+            ).stdout
+            row = json.loads(output.strip().splitlines()[-1])
+            row.update(hours=hours, x_real_time=hours * 3600 / row["seconds"], method=method)
+            rows.append(row)
+            progress(f"{hours:g} h: {row['seconds']:.2f} s, {row['x_real_time']:.0f}x real time, peak {row['peak_rss_mib']:.0f} MiB")
+    return rows
+
+
+def format_speed(rows: list[dict]) -> str:
+    lines = [
+        "| recording | samples | seconds | × real time | seconds per hour of data | peak memory (MiB) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['hours']:g} h | {r['samples']:,} | {r['seconds']:.2f} | {r['x_real_time']:,.0f} | {r['seconds'] / r['hours']:.3f} | {r['peak_rss_mib']:.0f} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,90 @@
+"""``carewatch analyze`` and ``carewatch demo-analyze``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from carewatch.errors import InputError
+from carewatch.readers import read_calibration, read_recording
+from carewatch.signal.pipeline import HEADINGS, METHODS, Pipeline
+from carewatch.signal.types import UNITS
+
+
+def _write_json(document: dict, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(document, separators=(",", ":")), encoding="utf-8")
+    tmp.replace(path)
+
+
+def analyze(args: argparse.Namespace) -> int:
+    if args.output_hz is not None and args.output_hz <= 0:
+        raise InputError("--output-hz must be positive", field="--output-hz")
+    if args.heading == "fused" and args.method != "anchored":
+        raise InputError("--heading fused needs --method anchored (it uses the walking-direction speed)")
+    recording = read_recording(args.recording, format=args.format, units=args.units)
+    calibration = read_calibration(args.calibration) if args.calibration else None
+    if calibration is not None and calibration.n_sensors != recording.n_sensors:
+        raise InputError(
+            f"calibration is for {calibration.n_sensors} sensor(s), recording has {recording.n_sensors}",
+            path=args.calibration,
+            field="zero_counts",
+        )
+    pipeline = Pipeline(method=args.method, heading=args.heading, keep_signals=bool(args.report))
+    result = pipeline.run(recording, calibration)
+    _write_json(result.to_json(args.output_hz), Path(args.out))
+    if args.report:
+        from carewatch.report import write_report
+
+        write_report(result, args.report, title=f"CareWatch analysis of {Path(args.recording).name}")
+    for warning in result.warnings:
+        print(f"warning: {warning}")
+    print(
+        f"{Path(args.recording).name}: {len(result.speed) / result.sampling_hz:.0f} s, "
+        f"{len(result.bouts)} bouts, {len(result.events)} falls, pattern {result.pattern['label']}"
+        f" -> {args.out}"
+    )
+    return 0
+
+
+def demo_analyze(args: argparse.Namespace) -> int:
+    from carewatch.report import write_report
+    from carewatch.sim import simulate
+
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for scenario in args.scenarios:
+        sim = simulate(scenario, seed=args.seed)
+        result = Pipeline(keep_signals=True).run(sim.recording, sim.calibration)
+        _write_json(result.to_json(output_hz=10.0), out / f"{scenario}-result.json")
+        write_report(result, out / f"{scenario}-report.html", title=f"CareWatch demo: simulated {scenario}")
+        truth = sim.truth
+        print(
+            f"{scenario:>8}: truth pattern {truth.pattern:<8} estimated {result.pattern['label']:<8} "
+            f"bouts {len(truth.bouts)}/{len(result.bouts)}  falls {len(truth.falls)}/{len(result.events)}  "
+            f"report {out / f'{scenario}-report.html'}"
+        )
+    return 0
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("analyze", help="analyse a recording: speed, trajectory, bouts, falls, pattern")
+    parser.add_argument("recording", help="CSV (t,a1x..a2z or t,ax,ay,az) or SisFall .txt[.gz]")
+    parser.add_argument("--calibration", help="calibration JSON (default: nominal values)")
+    parser.add_argument("--format", choices=("csv", "sisfall"), default="csv")
+    parser.add_argument("--units", choices=UNITS, default="counts")
+    parser.add_argument("--method", choices=METHODS, default="anchored", help="velocity baseline removal")
+    parser.add_argument("--heading", choices=HEADINGS, help="yaw estimator (default: fused for anchored, else beta)")
+    parser.add_argument("--output-hz", type=float, help="resample the per-sample output to this rate")
+    parser.add_argument("--out", required=True, help="RESULT.json")
+    parser.add_argument("--report", help="write a self-contained HTML report here")
+    parser.set_defaults(func=analyze)
+
+    demo = subparsers.add_parser("demo-analyze", help="simulate recordings, analyse them, write reports")
+    demo.add_argument("--out-dir", default="demo-output")
+    demo.add_argument("--seed", type=int, default=1)
+    demo.add_argument("--scenarios", nargs="+", default=["pacing", "lapping", "direct", "fall"])
+    demo.set_defaults(func=demo_analyze)
+

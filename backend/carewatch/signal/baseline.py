@@ -1,0 +1,186 @@
+"""Stage 6: integration and baseline (drift) removal of the velocity.
+
+Integration (paper eq. 2) accumulates every residual bias into a drifting
+baseline.  The removers here estimate that baseline; the caller subtracts it.
+
+* ``lowpass`` - narrow-band linear low-pass of the velocity (paper 4.1).
+* ``median`` - median filter of the velocity, window longer than a movement.
+* ``heuristic`` - the paper's filter (4.2): long parts of nearly constant
+  velocity are zero velocity; the baseline is linear in between.
+* ``anchored`` - CareWatch's filter: constant-velocity parts are only
+  *candidates*; a candidate is at rest only if its velocity agrees with the
+  neighbouring rest (a steady walk after an acceleration is a cruise, not
+  stillness).  The baseline is linear between rests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import median_filter
+from scipy.signal import butter, sosfiltfilt
+
+from carewatch.signal.windows import drop_short_runs, mask_from_runs, moving_std, runs, shrink_runs, window_samples
+
+
+def integrate(rate: np.ndarray, sampling_hz: float) -> np.ndarray:
+    """Cumulative sum times the sampling interval (paper eq. 2)."""
+    return np.cumsum(rate, axis=0) / sampling_hz
+
+
+def baseline_from_zero_runs(values: np.ndarray, zero_runs: np.ndarray) -> np.ndarray:
+    """Baseline equal to ``values`` inside the zero runs, linear between them.
+
+    Parameters
+    ----------
+    values : ndarray, shape (n,) or (n, k)
+    zero_runs : ndarray, shape (r, 2)
+        Half-open runs whose true value is zero.
+
+    Returns
+    -------
+    ndarray like ``values``
+        Before the first and after the last run the baseline is held
+        constant.  Without runs it is zero (nothing is known).
+    """
+    flat = values.reshape(len(values), -1)
+    n = len(flat)
+    if len(zero_runs) == 0:
+        return np.zeros_like(values)
+    knots = np.flatnonzero(mask_from_runs(zero_runs, n))
+    index = np.arange(n)
+    baseline = np.column_stack([np.interp(index, knots, flat[knots, j]) for j in range(flat.shape[1])])
+    return baseline.reshape(values.shape)
+
+
+def lowpass_baseline(values: np.ndarray, sampling_hz: float, cutoff_hz: float = 0.05) -> np.ndarray:
+    """Zero-phase 2nd-order Butterworth low-pass of the velocity."""
+    sos = butter(2, cutoff_hz, fs=sampling_hz, output="sos")
+    if len(values) <= 3 * 2 * len(sos):
+        return np.broadcast_to(values.mean(axis=0), values.shape).copy()
+    return sosfiltfilt(sos, values, axis=0)
+
+
+def median_baseline(values: np.ndarray, sampling_hz: float, window_s: float = 10.0, work_hz: float = 10.0) -> np.ndarray:
+    """Median filter of the velocity; computed at ``work_hz`` for speed."""
+    step = max(1, int(round(sampling_hz / work_hz)))
+    coarse = values[::step]
+    size = max(1, int(round(window_s * sampling_hz / step))) | 1
+    filtered = median_filter(coarse, size=(size,) + (1,) * (values.ndim - 1), mode="nearest")
+    coarse_index = np.arange(0, len(values), step)
+    index = np.arange(len(values))
+    flat = filtered.reshape(len(filtered), -1)
+    out = np.column_stack([np.interp(index, coarse_index, flat[:, j]) for j in range(flat.shape[1])])
+    return out.reshape(values.shape)
+
+
+class HeuristicBaseline:
+    """The paper's heuristic nonlinear filter (section 4.2).
+
+    Parameters
+    ----------
+    window_s : float
+        Window of the moving standard deviation of the velocity, s.
+    max_std_mps : float
+        Velocity spread below which a part counts as nearly constant, m/s.
+    min_duration_s : float
+        Shortest nearly-constant part treated as zero speed, s.
+    """
+
+    def __init__(self, window_s: float = 1.0, max_std_mps: float = 0.02, min_duration_s: float = 1.0) -> None:
+        self.window_s = window_s
+        self.max_std_mps = max_std_mps
+        self.min_duration_s = min_duration_s
+
+    def estimate(self, velocity_mps: np.ndarray, sampling_hz: float) -> "HeuristicBaseline":
+        """Set ``zero_runs_`` and ``baseline_`` for velocity (n,) or (n, k)."""
+        flat = velocity_mps.reshape(len(velocity_mps), -1)
+        size = window_samples(self.window_s, sampling_hz)
+        spread = np.sqrt((moving_std(flat, size) ** 2).sum(axis=1))
+        constant = drop_short_runs(spread < self.max_std_mps, int(round(self.min_duration_s * sampling_hz)))
+        self.zero_runs_ = runs(constant)
+        self.baseline_ = baseline_from_zero_runs(velocity_mps, self.zero_runs_)
+        return self
+
+
+class AnchoredBaseline:
+    """Rest anchors that do not mistake a steady walk for stillness.
+
+    Parameters
+    ----------
+    rest_tolerance_mps : float
+        Largest difference between a candidate's velocity and the last rest's
+        velocity for the candidate to be a rest, m/s.  Far below a walking
+        speed (0.4-1.2 m/s), above the drift of a few seconds of movement.
+    drift_mps_per_s : float
+        Growth of the tolerance with the time since the last rest, m/s per s.
+    always_rest_s : float
+        A constant-velocity part this long is a rest whatever its velocity
+        (nobody walks with a perfectly constant velocity this long), s.
+    edge_margin_s : float
+        Candidates are trimmed by this much at both ends before they anchor
+        the baseline: the moving window blurs their edges, s.
+    """
+
+    def __init__(
+        self,
+        rest_tolerance_mps: float = 0.15,
+        drift_mps_per_s: float = 0.01,
+        always_rest_s: float = 30.0,
+        edge_margin_s: float = 0.15,
+    ) -> None:
+        self.rest_tolerance_mps = rest_tolerance_mps
+        self.drift_mps_per_s = drift_mps_per_s
+        self.always_rest_s = always_rest_s
+        self.edge_margin_s = edge_margin_s
+
+    def _pass(self, means: np.ndarray, bounds_s: np.ndarray, order: np.ndarray) -> np.ndarray:
+        """One sweep in ``order``: compare each candidate with the last rest seen."""
+        rest = np.zeros(len(means), dtype=bool)
+        last = None
+        for k in order:
+            start_s, stop_s = bounds_s[k]
+            if last is None or stop_s - start_s >= self.always_rest_s:
+                rest[k] = True
+            else:
+                gap_s = max(start_s - bounds_s[last, 1], bounds_s[last, 0] - stop_s, 0.0)
+                tolerance = self.rest_tolerance_mps + self.drift_mps_per_s * gap_s
+                rest[k] = float(np.linalg.norm(means[k] - means[last])) < tolerance
+            if rest[k]:
+                last = k
+        return rest
+
+    def estimate(
+        self, velocity_mps: np.ndarray, candidate_runs: np.ndarray, sampling_hz: float
+    ) -> "AnchoredBaseline":
+        """Classify candidates, set ``rest_runs_``, ``cruise_runs_``, ``baseline_``.
+
+        Parameters
+        ----------
+        velocity_mps : ndarray, shape (n,) or (n, k)
+            Raw integrated velocity.
+        candidate_runs : ndarray, shape (r, 2)
+            Constant-velocity runs (see :class:`StillnessDetector`).
+        sampling_hz : float
+        """
+        flat = velocity_mps.reshape(len(velocity_mps), -1)
+        if len(candidate_runs) == 0:
+            self.rest_runs_ = candidate_runs
+            self.cruise_runs_ = candidate_runs
+            self.anchor_runs_ = candidate_runs
+            self.baseline_ = np.zeros_like(velocity_mps)
+            return self
+        cumulative = np.vstack([np.zeros((1, flat.shape[1])), np.cumsum(flat, axis=0)])
+        lengths = (candidate_runs[:, 1] - candidate_runs[:, 0])[:, None]
+        means = (cumulative[candidate_runs[:, 1]] - cumulative[candidate_runs[:, 0]]) / lengths
+        bounds_s = candidate_runs / sampling_hz
+        count = len(candidate_runs)
+        forward = self._pass(means, bounds_s, np.arange(count))
+        backward = self._pass(means, bounds_s, np.arange(count)[::-1])
+        rest = forward | backward
+        self.rest_runs_ = candidate_runs[rest]
+        self.cruise_runs_ = candidate_runs[~rest]
+        margin = int(round(self.edge_margin_s * sampling_hz))
+        # The recording's own ends are not blurred edges: keep them.
+        self.anchor_runs_ = shrink_runs(self.rest_runs_, margin, keep_within=(0, len(flat)))
+        self.baseline_ = baseline_from_zero_runs(velocity_mps, self.anchor_runs_)
+        return self

@@ -1,0 +1,66 @@
+"""Stage 1: raw counts to specific force in m/s², misalignment, clipping."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from carewatch.signal.types import ADC_FULL_SCALE_COUNTS, Calibration
+
+
+def counts_to_mps2(counts: np.ndarray, calibration: Calibration) -> np.ndarray:
+    """Convert ADC counts to specific force.
+
+    Parameters
+    ----------
+    counts : ndarray, shape (n, n_sensors, 3)
+        Raw ADC counts (any numeric dtype).
+    calibration : Calibration
+        Per-channel ``zero_counts`` and ``counts_per_mps2`` in the channel
+        order a1x, a1y, a1z, a2x, a2y, a2z.
+
+    Returns
+    -------
+    ndarray, shape (n, n_sensors, 3)
+        Specific force in m/s², ``(counts - zero) / gain``.
+    """
+    n_sensors = counts.shape[1]
+    zero = np.asarray(calibration.zero_counts, dtype=float)[: 3 * n_sensors].reshape(n_sensors, 3)
+    gain = np.asarray(calibration.counts_per_mps2, dtype=float)[: 3 * n_sensors].reshape(n_sensors, 3)
+    return (counts.astype(np.float64) - zero) / gain
+
+
+def clipped_samples(counts: np.ndarray) -> np.ndarray:
+    """Samples where any channel sits on an ADC rail (0 or 1023).
+
+    Parameters
+    ----------
+    counts : ndarray, shape (n, n_sensors, 3)
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
+    flat = counts.reshape(len(counts), -1)
+    return ((flat <= 0) | (flat >= ADC_FULL_SCALE_COUNTS)).any(axis=1)
+
+
+def compensate_misalignment(acc2_mps2: np.ndarray, misalignment_rad: float) -> np.ndarray:
+    """Express sensor 2's reading in sensor 1's axes.
+
+    Sensor 2's x/y axes are rotated by ``+misalignment_rad`` about z, so it
+    reads ``Rz(-phi) f``; the board-frame force is ``Rz(phi)`` of the reading.
+
+    Parameters
+    ----------
+    acc2_mps2 : ndarray, shape (n, 3)
+    misalignment_rad : float
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+    """
+    c, s = np.cos(misalignment_rad), np.sin(misalignment_rad)
+    out = acc2_mps2.copy()
+    out[:, 0] = c * acc2_mps2[:, 0] - s * acc2_mps2[:, 1]
+    out[:, 1] = s * acc2_mps2[:, 0] + c * acc2_mps2[:, 1]
+    return out

@@ -1,0 +1,53 @@
+"""Stage 2 report: noise of each sensor and what averaging the two buys."""
+
+from __future__ import annotations
+
+import numpy as np
+
+AXES = ("x", "y", "z")
+
+
+class NoiseAccumulator:
+    """Accumulates noise statistics over rest runs (possibly from many blocks).
+
+    Within a rest run the true specific force is constant, so the deviation
+    from the run mean is noise.
+    """
+
+    def __init__(self, n_sensors: int) -> None:
+        self.n_sensors = n_sensors
+        self.count = 0
+        self.sum_sq = np.zeros((n_sensors, 3))
+        self.cross = np.zeros(3)
+        self.mean_sq = np.zeros(3)
+
+    def add(self, acc_mps2: np.ndarray, rest_runs: np.ndarray) -> None:
+        """Add the rest runs of ``acc_mps2`` (n, n_sensors, 3)."""
+        for start, stop in rest_runs:
+            if stop - start < 16:
+                continue
+            residual = acc_mps2[start:stop] - acc_mps2[start:stop].mean(axis=0)
+            self.count += stop - start
+            self.sum_sq += (residual**2).sum(axis=0)
+            if self.n_sensors == 2:
+                self.cross += (residual[:, 0] * residual[:, 1]).sum(axis=0)
+                self.mean_sq += (residual.mean(axis=1) ** 2).sum(axis=0)
+
+    def report(self) -> dict:
+        """Per-sensor noise (m/s² rms), correlation and variance reduction per axis."""
+        if self.count == 0:
+            return {"rest_samples": 0}
+        variance = self.sum_sq / self.count
+        report: dict = {
+            "rest_samples": int(self.count),
+            "noise_rms_mps2": {
+                f"sensor{i + 1}": {axis: float(np.sqrt(variance[i, j])) for j, axis in enumerate(AXES)}
+                for i in range(self.n_sensors)
+            },
+        }
+        if self.n_sensors == 2:
+            correlation = self.cross / self.count / np.sqrt(variance[0] * variance[1])
+            reduction = (self.mean_sq / self.count) / variance.mean(axis=0)
+            report["cross_correlation"] = {axis: float(correlation[j]) for j, axis in enumerate(AXES)}
+            report["variance_ratio_average_vs_single"] = {axis: float(reduction[j]) for j, axis in enumerate(AXES)}
+        return report

@@ -1,0 +1,369 @@
+"""The analysis pipeline: raw board samples to speed, trajectory, bouts and events.
+
+Stages (see ``docs/pipeline.md``):
+
+1. counts -> m/s² (calibration), misalignment compensation, clipping flags;
+2. two-sensor fusion: average (translation) and difference (rotation);
+3. stillness: constant-velocity candidates and rotation-free samples;
+4. gravity cancellation and the level frame;
+5. yaw rate and heading;
+6. integration to velocity, baseline removal (``method``), integration to position;
+7. bouts; 8. falls and travel patterns.
+
+Long recordings are processed in blocks of about ``block_s`` cut in the
+middle of long rests, where velocity is zero and heading and position carry
+over exactly, so memory stays bounded and cost is linear in length.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from carewatch.behaviour.falls import FallDetector
+from carewatch.behaviour.patterns import classify_path, classify_recording
+from carewatch.signal.baseline import (
+    AnchoredBaseline,
+    HeuristicBaseline,
+    baseline_from_zero_runs,
+    integrate,
+    lowpass_baseline,
+    median_baseline,
+)
+from carewatch.signal.bouts import bout_summary, moving_runs
+from carewatch.signal.calibration import clipped_samples, compensate_misalignment, counts_to_mps2
+from carewatch.signal.gravity import interpolate_between_runs, level_frame_components
+from carewatch.signal.noise import NoiseAccumulator
+from carewatch.signal.rotation import (
+    FusedYawRate,
+    angular_acceleration,
+    centripetal_rate_squared,
+    walking_axis_rad,
+    yaw_rate_beta,
+)
+from carewatch.signal.stillness import StillnessDetector
+from carewatch.signal.types import STANDARD_GRAVITY_MPS2, Calibration, Recording
+from carewatch.signal.windows import mask_from_runs, moving_mean, runs, window_samples
+
+METHODS = ("none", "mean", "lowpass", "median", "heuristic", "anchored")
+HEADINGS = ("beta", "fused")
+DEFAULT_METHOD = "anchored"
+STILL_SPEED_MPS = 0.05
+
+
+def _rotate(vectors: np.ndarray, angle_rad: np.ndarray | float) -> np.ndarray:
+    """Rotate (n, 2) vectors counter-clockwise by ``angle_rad``."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.column_stack([c * vectors[:, 0] - s * vectors[:, 1], s * vectors[:, 0] + c * vectors[:, 1]])
+
+
+@dataclass
+class BlockResult:
+    speed: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    still: np.ndarray
+    rest_runs: np.ndarray
+    fused: np.ndarray
+
+
+@dataclass
+class AnalysisResult:
+    """Per-sample outputs (SI units) and the recording-level summaries."""
+
+    sampling_hz: float
+    method: str
+    heading_method: str
+    calibration_source: str
+    t0_s: float
+    speed: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    still: np.ndarray
+    clipped: np.ndarray
+    bouts: list[dict]
+    events: list[dict]
+    pattern: dict
+    noise: dict
+    warnings: list[str] = field(default_factory=list)
+    fused_acc_mps2: np.ndarray | None = None
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.t0_s + np.arange(len(self.speed)) / self.sampling_hz
+
+    def to_json(self, output_hz: float | None = None) -> dict:
+        """The RESULT.json document; resampled to ``output_hz`` when given."""
+        if output_hz is None or output_hz >= self.sampling_hz:
+            t, speed, x, y, still = self.t, self.speed, self.x, self.y, self.still
+        else:
+            step = self.sampling_hz / output_hz
+            count = int(len(self.speed) / step)
+            edges = np.round(np.arange(count + 1) * step).astype(int)
+            speed = np.add.reduceat(self.speed.astype(np.float64), edges[:-1]) / np.diff(edges)
+            still = np.add.reduceat(self.still.astype(np.float64), edges[:-1]) / np.diff(edges) >= 0.5
+            mid = (edges[:-1] + edges[1:]) // 2
+            t, x, y = self.t[mid], self.x[mid], self.y[mid]
+        return {
+            "fs": float(self.sampling_hz if output_hz is None else min(output_hz, self.sampling_hz)),
+            "method": self.method,
+            "heading": self.heading_method,
+            "calibration": self.calibration_source,
+            "t": np.round(t, 4).tolist(),
+            "speed": np.round(speed.astype(np.float64), 4).tolist(),
+            "x": np.round(x.astype(np.float64), 4).tolist(),
+            "y": np.round(y.astype(np.float64), 4).tolist(),
+            "still": [bool(v) for v in still],
+            "bouts": self.bouts,
+            "events": self.events,
+            "pattern": self.pattern,
+            "noise": self.noise,
+            "clipped_fraction": float(self.clipped.mean()) if len(self.clipped) else 0.0,
+            "warnings": self.warnings,
+        }
+
+
+class Pipeline:
+    """Configure once, then :meth:`run` on recordings.
+
+    Parameters
+    ----------
+    method : str
+        Velocity baseline removal, one of :data:`METHODS`.  ``anchored``
+        (default) integrates the speed along the walking direction and uses
+        rest anchors that do not mistake a steady walk for stillness; the
+        others follow the paper (world-frame integration).
+    heading : str, optional
+        ``fused`` (default for ``anchored``) or ``beta`` (the paper's, and
+        the only one for the other methods).
+    block_s : float
+        Target length of processing blocks, s.
+    keep_signals : bool
+        Keep the fused acceleration (for the HTML report).
+    """
+
+    def __init__(
+        self,
+        method: str = DEFAULT_METHOD,
+        heading: str | None = None,
+        block_s: float = 600.0,
+        keep_signals: bool = False,
+        stillness: StillnessDetector | None = None,
+        anchored: AnchoredBaseline | None = None,
+        heuristic: HeuristicBaseline | None = None,
+        yaw: FusedYawRate | None = None,
+        fall_detector: FallDetector | None = None,
+    ) -> None:
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+        heading = heading or ("fused" if method == "anchored" else "beta")
+        if heading not in HEADINGS:
+            raise ValueError(f"unknown heading {heading!r}; choose one of {', '.join(HEADINGS)}")
+        if heading == "fused" and method != "anchored":
+            raise ValueError("heading 'fused' needs the walking-direction speed of method 'anchored'")
+        self.method = method
+        self.heading = heading
+        self.block_s = block_s
+        self.keep_signals = keep_signals
+        self.stillness = stillness or StillnessDetector()
+        self.anchored = anchored or AnchoredBaseline()
+        self.heuristic = heuristic or HeuristicBaseline()
+        self.yaw = yaw or FusedYawRate()
+        self.fall_detector = fall_detector or FallDetector()
+
+    # -- stage 1 ---------------------------------------------------------------------------
+    def _physical(self, recording: Recording, calibration: Calibration, lo: int, hi: int) -> np.ndarray:
+        raw = recording.samples[lo:hi]
+        if recording.units == "counts":
+            acc = counts_to_mps2(raw, calibration)
+        else:
+            acc = np.asarray(raw, dtype=np.float64) * (STANDARD_GRAVITY_MPS2 if recording.units == "g" else 1.0)
+        if acc.shape[1] == 2 and calibration.misalignment_rad:
+            acc[:, 1] = compensate_misalignment(acc[:, 1], calibration.misalignment_rad)
+        return acc
+
+    # -- blocks ----------------------------------------------------------------------------
+    def _block_bounds(self, recording: Recording, calibration: Calibration) -> list[tuple[int, int]]:
+        fs = recording.sampling_hz
+        n = len(recording.samples)
+        target = int(self.block_s * fs)
+        search = target // 2
+        bounds, start = [], 0
+        while n - start > target + search:
+            lo, hi = start + target, start + target + search
+            probe = self._physical(recording, calibration, lo, hi).mean(axis=1)
+            rest = runs(StillnessDetector(**vars(self.stillness)).detect(probe, fs).constant_velocity_)
+            lengths = rest[:, 1] - rest[:, 0] if len(rest) else np.array([], dtype=int)
+            long_rests = np.flatnonzero(lengths >= self.anchored.always_rest_s * fs)
+            if len(long_rests):
+                pick = rest[long_rests[0]]
+            elif len(lengths) and lengths.max() >= 2 * fs:
+                pick = rest[int(np.argmax(lengths))]
+            else:
+                pick = np.array([0, 0])
+            cut = lo + int(pick.sum() // 2)
+            bounds.append((start, cut))
+            start = cut
+        bounds.append((start, n))
+        return bounds
+
+    def run(self, recording: Recording, calibration: Calibration | None = None) -> AnalysisResult:
+        """Analyse a whole recording."""
+        fs = recording.sampling_hz
+        warnings: list[str] = []
+        if calibration is None:
+            calibration = Calibration.nominal(recording.n_sensors, fs, recording.separation_m)
+            if recording.units == "counts":
+                warnings.append("no calibration file: nominal offsets and gains (±3 g over 0..1023) used")
+        separation_m = calibration.separation_m or recording.separation_m
+        two_sensors = recording.n_sensors == 2
+        use_rotation = two_sensors and bool(separation_m)
+        if not use_rotation:
+            warnings.append(
+                "rotation from the sensor difference unavailable (one sensor or unknown separation)"
+            )
+        n = len(recording.samples)
+        speed = np.zeros(n, dtype=np.float32)
+        x = np.zeros(n, dtype=np.float32)
+        y = np.zeros(n, dtype=np.float32)
+        heading = np.zeros(n, dtype=np.float32)
+        still = np.zeros(n, dtype=bool)
+        fused_all = np.zeros((n, 3), dtype=np.float32) if self.keep_signals else None
+        clipped = (
+            clipped_samples(recording.samples) if recording.units == "counts" else np.zeros(n, dtype=bool)
+        )
+        noise = NoiseAccumulator(recording.n_sensors)
+        events: list[dict] = []
+        bouts: list[dict] = []
+        origin = np.zeros(2)
+        heading0 = 0.0
+        t0 = float(recording.t[0]) if len(recording.t) else 0.0
+        for lo, hi in self._block_bounds(recording, calibration):
+            acc = self._physical(recording, calibration, lo, hi)
+            block = self._analyse_block(acc, fs, separation_m if use_rotation else None)
+            noise.add(acc, block.rest_runs)
+            xy = _rotate(np.column_stack([block.x, block.y]), heading0) + origin
+            speed[lo:hi], x[lo:hi], y[lo:hi] = block.speed, xy[:, 0], xy[:, 1]
+            heading[lo:hi] = block.heading + heading0
+            still[lo:hi] = block.still
+            if fused_all is not None:
+                fused_all[lo:hi] = block.fused
+            origin = xy[-1].copy()
+            heading0 = float(heading0 + block.heading[-1])
+            for event in self.fall_detector.detect(block.fused, fs).events_:
+                events.append({**event, "t": t0 + lo / fs + event["t"]})
+            bouts.extend(
+                bout_summary(
+                    moving_runs(block.still, fs) + lo, speed, x, y, fs, t0_s=t0
+                )
+            )
+        for bout in bouts:
+            path = bout["path"]
+            label, confidence = classify_path(np.array(path["t"]), np.array(path["x"]), np.array(path["y"]))
+            bout["pattern"], bout["confidence"] = label, float(confidence)
+        label, confidence = classify_recording(bouts)
+        return AnalysisResult(
+            sampling_hz=fs,
+            method=self.method,
+            heading_method=self.heading if use_rotation or self.heading == "fused" else "none",
+            calibration_source=calibration.source,
+            t0_s=t0,
+            speed=speed,
+            x=x,
+            y=y,
+            heading=heading,
+            still=still,
+            clipped=clipped,
+            bouts=bouts,
+            events=events,
+            pattern={"label": label, "confidence": float(confidence)},
+            noise=noise.report(),
+            warnings=warnings,
+            fused_acc_mps2=fused_all,
+        )
+
+    # -- stages 2..6 on one block --------------------------------------------------------------
+    def _analyse_block(self, acc: np.ndarray, fs: float, separation_m: float | None) -> BlockResult:
+        fused = acc.mean(axis=1)
+        diff = acc[:, 0] - acc[:, 1] if separation_m else None
+        detector = StillnessDetector(**vars(self.stillness)).detect(fused, fs, diff)
+        candidates = runs(detector.constant_velocity_)
+        gravity = interpolate_between_runs(fused, candidates, len(fused))
+        horizontal, up = level_frame_components(fused - gravity, gravity)
+        if separation_m:
+            beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
+        else:
+            beta = None
+        if self.method == "anchored":
+            return self._anchored_block(fused, diff, horizontal, beta, detector, candidates, fs, separation_m)
+        return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
+
+    def _anchored_block(self, fused, diff, horizontal, beta, detector, candidates, fs, separation_m) -> BlockResult:
+        axis_rad = walking_axis_rad(horizontal, ~detector.constant_velocity_, fs)
+        along = _rotate(horizontal, -axis_rad)
+        velocity = integrate(along[:, 0], fs)
+        anchors = self.anchored.estimate(velocity, candidates, fs)
+        up = None
+        if len(anchors.cruise_runs_):
+            # Cruises have no linear acceleration but may carry the centripetal
+            # term of a curved walk: re-estimate gravity from rests only.
+            gravity = interpolate_between_runs(fused, anchors.rest_runs_, len(fused))
+            horizontal, up = level_frame_components(fused - gravity, gravity)
+            along = _rotate(horizontal, -axis_rad)
+            velocity = integrate(along[:, 0], fs)
+            if beta is not None:
+                beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
+        forward = velocity - baseline_from_zero_runs(velocity, anchors.anchor_runs_)
+        rest = mask_from_runs(anchors.rest_runs_, len(fused))
+        still = rest & detector.no_rotation_
+        if self.heading == "fused":
+            omega_sq = None
+            if diff is not None:
+                if up is None:
+                    gravity = interpolate_between_runs(fused, candidates, len(fused))
+                    _, up = level_frame_components(fused - gravity, gravity)
+                omega_sq = centripetal_rate_squared(diff - _resting_reference(diff, detector), up, separation_m)
+            omega = self.yaw.estimate(along[:, 1], forward, still, fs, beta, omega_sq).omega_radps_
+        elif beta is not None:
+            omega = yaw_rate_beta(beta, still, fs)
+        else:
+            omega = np.zeros(len(fused))
+        psi = integrate(omega, fs)
+        x = integrate(forward * np.cos(psi), fs)
+        y = integrate(forward * np.sin(psi), fs)
+        return BlockResult(np.abs(forward), x, y, psi, still, anchors.rest_runs_, fused)
+
+    def _paper_block(self, fused, horizontal, beta, detector, candidates, fs) -> BlockResult:
+        not_rotating = detector.constant_velocity_ & detector.no_rotation_
+        omega = yaw_rate_beta(beta, not_rotating, fs) if beta is not None else np.zeros(len(fused))
+        psi = integrate(omega, fs)
+        world = _rotate(horizontal, psi)
+        if self.method == "mean":
+            world = world - world.mean(axis=0)
+        velocity = integrate(world, fs)
+        zero_runs = candidates
+        if self.method == "lowpass":
+            velocity = velocity - lowpass_baseline(velocity, fs)
+        elif self.method == "median":
+            velocity = velocity - median_baseline(velocity, fs)
+        elif self.method == "heuristic":
+            heuristic = self.heuristic.estimate(velocity, fs)
+            velocity = velocity - heuristic.baseline_
+            zero_runs = heuristic.zero_runs_
+        speed = np.hypot(velocity[:, 0], velocity[:, 1])
+        if self.method == "heuristic":
+            still = mask_from_runs(zero_runs, len(fused))
+        else:
+            still = moving_mean(speed, window_samples(0.5, fs)) < STILL_SPEED_MPS
+        position = integrate(velocity, fs)
+        return BlockResult(speed, position[:, 0], position[:, 1], psi, still, candidates, fused)
+
+
+def _resting_reference(diff: np.ndarray, detector: StillnessDetector) -> np.ndarray:
+    """The sensor difference when nothing rotates (offset residuals), per axis."""
+    resting = detector.constant_velocity_ & detector.no_rotation_
+    source = diff[resting] if resting.sum() > 16 else diff
+    return np.median(source, axis=0)

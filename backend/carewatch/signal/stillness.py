@@ -1,0 +1,113 @@
+"""Stage 3: stillness.
+
+Two separate questions are answered here:
+
+* *constant velocity* (translation): the averaged specific force hardly
+  varies.  An accelerometer cannot tell standing still from walking at a
+  perfectly steady speed, so these runs are only *candidates*; the baseline
+  stage later decides which candidates are at rest and which are cruising.
+* *no rotation*: the two sensors agree (no tangential term ``alpha*d`` and no
+  centripetal term ``-omega**2*d``).  A person turning on the spot has constant
+  translation but is not still.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from carewatch.signal.windows import drop_short_runs, moving_mean, moving_std, window_samples
+
+
+def _adaptive_threshold(statistic: np.ndarray, factor: float, floor: float, ceiling: float) -> float:
+    """``factor`` times the recording's own noise floor, bounded to a sane range."""
+    noise_floor = float(np.percentile(statistic, 5)) if len(statistic) else floor
+    return float(np.clip(factor * noise_floor, floor, ceiling))
+
+
+class StillnessDetector:
+    """Find constant-velocity candidates and rotation-free samples.
+
+    Parameters
+    ----------
+    window_s : float
+        Length of the centred moving window, s.  Half a second is long enough
+        to average sensor noise and shorter than a step.
+    min_still_s : float
+        Shortest candidate run kept, s.
+    noise_factor : float
+        Threshold as a multiple of the recording's noise floor (5th percentile
+        of the moving standard deviation).
+    acc_std_min_mps2, acc_std_max_mps2 : float
+        Bounds of the translation threshold, m/s².
+    rot_std_min_mps2, rot_std_max_mps2 : float
+        Bounds of the threshold on the moving standard deviation of the
+        sensor difference, m/s².
+    centripetal_mps2 : float
+        Largest sustained ``|a1x - a2x|`` (beyond its resting value) still
+        counted as no rotation, m/s²; 0.05 m/s² is ω ≈ 0.7 rad/s at d = 0.1 m.
+    """
+
+    def __init__(
+        self,
+        window_s: float = 0.5,
+        min_still_s: float = 0.6,
+        noise_factor: float = 3.0,
+        acc_std_min_mps2: float = 0.04,
+        acc_std_max_mps2: float = 0.15,
+        rot_std_min_mps2: float = 0.06,
+        rot_std_max_mps2: float = 0.25,
+        centripetal_mps2: float = 0.05,
+    ) -> None:
+        self.window_s = window_s
+        self.min_still_s = min_still_s
+        self.noise_factor = noise_factor
+        self.acc_std_min_mps2 = acc_std_min_mps2
+        self.acc_std_max_mps2 = acc_std_max_mps2
+        self.rot_std_min_mps2 = rot_std_min_mps2
+        self.rot_std_max_mps2 = rot_std_max_mps2
+        self.centripetal_mps2 = centripetal_mps2
+
+    def detect(
+        self,
+        acc_mps2: np.ndarray,
+        sampling_hz: float,
+        diff_mps2: np.ndarray | None = None,
+    ) -> "StillnessDetector":
+        """Classify every sample.
+
+        Parameters
+        ----------
+        acc_mps2 : ndarray, shape (n, 3)
+            Averaged specific force of the board, m/s².
+        sampling_hz : float
+        diff_mps2 : ndarray, shape (n, 3), optional
+            Sensor difference a1 - a2 (misalignment compensated), m/s².
+
+        Sets ``constant_velocity_`` (bool, n), ``no_rotation_`` (bool, n; all
+        True without a second sensor), ``acc_threshold_mps2_``,
+        ``rot_threshold_mps2_``.
+        """
+        size = window_samples(self.window_s, sampling_hz)
+        acc_spread = np.sqrt((moving_std(acc_mps2, size) ** 2).sum(axis=1))
+        self.acc_threshold_mps2_ = _adaptive_threshold(
+            acc_spread, self.noise_factor, self.acc_std_min_mps2, self.acc_std_max_mps2
+        )
+        candidate = acc_spread < self.acc_threshold_mps2_
+        min_samples = int(round(self.min_still_s * sampling_hz))
+        self.constant_velocity_ = drop_short_runs(candidate, min_samples)
+
+        if diff_mps2 is None:
+            self.no_rotation_ = np.ones(len(acc_mps2), dtype=bool)
+            self.rot_threshold_mps2_ = float("nan")
+            return self
+        planar = diff_mps2[:, :2]
+        rot_spread = np.sqrt((moving_std(planar, size) ** 2).sum(axis=1))
+        self.rot_threshold_mps2_ = _adaptive_threshold(
+            rot_spread, self.noise_factor, self.rot_std_min_mps2, self.rot_std_max_mps2
+        )
+        resting = self.constant_velocity_ & (rot_spread < self.rot_threshold_mps2_)
+        reference_x = float(np.median(planar[resting, 0])) if resting.any() else float(np.median(planar[:, 0]))
+        centripetal = np.abs(moving_mean(planar[:, 0], size) - reference_x)
+        no_rotation = (rot_spread < self.rot_threshold_mps2_) & (centripetal < self.centripetal_mps2)
+        self.no_rotation_ = drop_short_runs(no_rotation, min_samples)
+        return self
