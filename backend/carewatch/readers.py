@@ -335,12 +335,13 @@ def _check_time(t: np.ndarray, sampling_hz: float | None, first_line: int,
         sampling_hz = _round_sampling_hz(1.0 / median_dt)
     elif abs(median_dt * sampling_hz - 1.0) > SAMPLING_HZ_RELATIVE_TOLERANCE:
         raise InputError(
-            f"time column gives {1.0 / median_dt:g} Hz but sampling_hz={sampling_hz:g}",
+            f"time column gives {_round_sampling_hz(1.0 / median_dt):g} Hz but "
+            f"sampling_hz={sampling_hz:g}",
             path=path, field="t")
     expected = 1.0 / sampling_hz
     row = _first_true(np.abs(dt - expected) > DT_RELATIVE_TOLERANCE * expected)
     if row is not None:
-        kind = "gap" if dt[row] > expected else "jitter"
+        kind = "gap" if dt[row] > 1.5 * expected else "jitter"
         raise InputError(
             f"irregular time ({kind}): dt={dt[row] * 1e3:.3f} ms, expected "
             f"{expected * 1e3:.3f} ms ({sampling_hz:g} Hz, tolerance "

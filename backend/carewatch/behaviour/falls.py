@@ -128,12 +128,13 @@ class FallDetector:
         if not sampling_hz > 0:
             raise ValueError(f"sampling_hz must be > 0, got {sampling_hz!r}")
         fs = float(sampling_hz)
-        peaks, peak_g = self._impacts(acc, fs)
+        mag2 = np.einsum("ij,ij->i", acc, acc)
+        peaks, peak_g = self._impacts(mag2, fs)
         self.n_candidates_ = len(peaks)
         self.events_ = []
         if len(peaks) == 0:
             return self
-        stats = _BlockStats(acc, max(1, int(round(BLOCK_S * fs))))
+        stats = _BlockStats(acc, mag2, max(1, int(round(BLOCK_S * fs))))
         features = self._features(stats, fs, peaks)
         is_fall = ((features["angle"] >= self.orientation_change_deg)
                    & (features["activity_g"] <= self.still_threshold_g))
@@ -153,8 +154,8 @@ class FallDetector:
             })
         return self
 
-    def _impacts(self, acc: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
-        """Group above-threshold samples into impacts.
+    def _impacts(self, mag2: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
+        """Group above-threshold samples of ``mag2`` (|a|², m²/s⁴) into impacts.
 
         Returns
         -------
@@ -163,7 +164,6 @@ class FallDetector:
         peak_g : numpy.ndarray of float
             That peak's |a| in g.
         """
-        mag2 = np.einsum("ij,ij->i", acc, acc)
         limit = (self.impact_threshold_g * STANDARD_GRAVITY_MPS2) ** 2
         above = np.flatnonzero(mag2 > limit)
         if above.size == 0:
@@ -179,40 +179,57 @@ class FallDetector:
         peaks = above[at_max[first]]
         return peaks, np.sqrt(mag2[peaks]) / STANDARD_GRAVITY_MPS2
 
+    def _windows(self, n: int, fs: float, peaks: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Sample ranges of the before- and after-windows of every impact.
+
+        The after-window is ``still_after_s`` long from ``settle_s`` after the
+        impact; near the end of the data it ends at the last sample and, if
+        shorter than ``min_after_s``, is moved back (not before
+        ``min_settle_s`` after the impact).  The before-window ends
+        ``gap_before_s`` before the impact and is cut at the first sample.
+
+        Returns
+        -------
+        after_start, after_stop, before_start, before_stop : numpy.ndarray
+            Sample indices, stops exclusive.
+        enough : numpy.ndarray of bool
+            Both windows hold at least their minimum duration.
+        """
+        def to_samples(seconds: float) -> int:
+            return int(round(seconds * fs))
+
+        need = to_samples(self.min_after_s)
+        a_start = peaks + to_samples(self.settle_s)
+        a_stop = np.minimum(n, a_start + to_samples(self.still_after_s))
+        short = a_stop - a_start < need
+        a_start = np.where(short, np.maximum(peaks + to_samples(self.min_settle_s), n - need),
+                           a_start)
+        a_stop = np.where(short, n, a_stop)
+        b_stop = peaks - to_samples(self.gap_before_s)
+        b_start = np.maximum(0, b_stop - to_samples(self.before_s))
+        enough = (a_stop - a_start >= need) & (b_stop - b_start >= to_samples(self.min_before_s))
+        return a_start, a_stop, b_start, b_stop, enough
+
     def _features(self, stats: "_BlockStats", fs: float, peaks: np.ndarray) -> dict:
         """Posture change and post-impact activity of every impact (vectorised).
 
-        Windows are snapped to blocks of ``BLOCK_S`` seconds.  Impacts without
-        enough data before or after get angle 0 (never a fall).
+        Windows are snapped inwards to blocks of ``BLOCK_S`` seconds.  Impacts
+        without enough data before or after get angle 0 (never a fall).
 
         Returns
         -------
         dict of numpy.ndarray
             ``angle`` (°), ``activity_g`` (g) and ``after_s`` (s observed).
         """
-        n = stats.n_samples
-
-        def to_samples(seconds: float) -> int:
-            return int(round(seconds * fs))
-
-        a_start = peaks + to_samples(self.settle_s)
-        a_stop = np.minimum(n, a_start + to_samples(self.still_after_s))
-        need = to_samples(self.min_after_s)
-        short = a_stop - a_start < need
-        a_start = np.where(short, np.maximum(peaks + to_samples(self.min_settle_s), n - need), a_start)
-        a_stop = np.where(short, n, a_stop)
-        b_stop = peaks - to_samples(self.gap_before_s)
-        b_start = np.maximum(0, b_stop - to_samples(self.before_s))
+        a_start, a_stop, b_start, b_stop, enough = self._windows(stats.n_samples, fs, peaks)
         a_lo, a_hi = stats.block_range(a_start, a_stop)
         b_lo, b_hi = stats.block_range(b_start, b_stop)
-        valid = (a_hi > a_lo) & (b_hi > b_lo)
-        valid &= (a_stop - a_start >= need) & (b_stop - b_start >= to_samples(self.min_before_s))
-        a_lo, a_hi = np.where(valid, a_lo, 0), np.where(valid, a_hi, 1)
-        b_lo, b_hi = np.where(valid, b_lo, 0), np.where(valid, b_hi, 1)
-        after_mean, after_var, after_n = stats.window(a_lo, a_hi)
-        before_mean, _, _ = stats.window(b_lo, b_hi)
+        valid = enough & (a_hi > a_lo) & (b_hi > b_lo)
+        after_mean, after_var, after_n = stats.window(np.where(valid, a_lo, 0),
+                                                      np.where(valid, a_hi, 1))
+        before_mean, _, _ = stats.window(np.where(valid, b_lo, 0), np.where(valid, b_hi, 1))
         angle = np.where(valid, _angles_deg(before_mean, after_mean), 0.0)
-        activity = np.sqrt(np.maximum(after_var, 0.0).sum(axis=1)) / STANDARD_GRAVITY_MPS2
+        activity = np.sqrt(np.maximum(after_var, 0.0)) / STANDARD_GRAVITY_MPS2
         return {"angle": angle, "activity_g": activity, "after_s": after_n / fs}
 
 
@@ -221,50 +238,62 @@ BLOCK_S = 0.05
 
 
 class _BlockStats:
-    """Cumulative per-block sums of a signal for O(1) window mean/variance.
+    """Cumulative per-block sums of a signal for O(1) window statistics.
 
     Parameters
     ----------
     acc : numpy.ndarray
         ``(n, 3)`` signal.
+    mag2 : numpy.ndarray
+        ``(n,)`` squared magnitude of ``acc``.
     block : int
         Block length in samples; the last block may be shorter.
     """
 
-    def __init__(self, acc: np.ndarray, block: int) -> None:
+    def __init__(self, acc: np.ndarray, mag2: np.ndarray, block: int) -> None:
         n = len(acc)
         full = n // block
-        head = acc[: full * block].reshape(full, block, 3)
-        sums = [head.sum(axis=1)]
-        squares = [np.einsum("ijk,ijk->ik", head, head)]
+        # Summing a block through a matrix product is several times faster
+        # than a reduction over the middle axis of a (full, block, 3) view.
+        selector = np.tile(np.eye(3), (block, 1))
+        sums = [np.ascontiguousarray(acc[: full * block]).reshape(full, 3 * block) @ selector]
+        squares = [mag2[: full * block].reshape(full, block).sum(axis=1)]
         counts = [np.full(full, block)]
         if n > full * block:
-            tail = acc[full * block:]
-            sums.append(tail.sum(axis=0, keepdims=True))
-            squares.append((tail * tail).sum(axis=0, keepdims=True))
+            sums.append(acc[full * block:].sum(axis=0, keepdims=True))
+            squares.append(mag2[full * block:].sum(keepdims=True))
             counts.append(np.array([n - full * block]))
-        zero = np.zeros((1, 3))
-        self.sum = np.cumsum(np.concatenate([zero, *sums]), axis=0)
-        self.square = np.cumsum(np.concatenate([zero, *squares]), axis=0)
+        self.sum = np.cumsum(np.concatenate([np.zeros((1, 3)), *sums]), axis=0)
+        self.square = np.cumsum(np.concatenate([[0.0], *squares]))
         self.count = np.cumsum(np.concatenate([[0], *counts]))
         self.block = block
         self.n_samples = n
 
     def block_range(self, start: np.ndarray, stop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Blocks lying inside sample ranges ``[start, stop)`` (snapped inwards,
-        except that a range ending at the last sample keeps the short block)."""
+        """Blocks inside sample ranges ``[start, stop)``, snapped inwards; a
+        range reaching the last sample keeps the short final block."""
         n_blocks = len(self.count) - 1
-        lo = np.clip(-(-np.asarray(start) // self.block), 0, n_blocks)
-        hi = np.where(np.asarray(stop) >= self.n_samples, n_blocks,
-                      np.clip(np.asarray(stop) // self.block, 0, n_blocks))
+        lo = np.clip(-(-start // self.block), 0, n_blocks)
+        hi = np.where(stop >= self.n_samples, n_blocks,
+                      np.clip(stop // self.block, 0, n_blocks))
         return lo, np.maximum(hi, lo)
 
     def window(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Mean ``(k, 3)``, variance ``(k, 3)`` and sample count of blocks ``[lo, hi)``."""
+        """Statistics of blocks ``[lo, hi)`` (each range non-empty).
+
+        Returns
+        -------
+        mean : numpy.ndarray
+            ``(k, 3)`` mean vector.
+        total_var : numpy.ndarray
+            ``(k,)`` summed per-axis variance, ``E|a|² - |E a|²``.
+        count : numpy.ndarray
+            ``(k,)`` samples in the window.
+        """
         count = (self.count[hi] - self.count[lo]).astype(np.float64)
         mean = (self.sum[hi] - self.sum[lo]) / count[:, None]
-        var = (self.square[hi] - self.square[lo]) / count[:, None] - mean**2
-        return mean, var, count
+        total_var = (self.square[hi] - self.square[lo]) / count - np.einsum("ij,ij->i", mean, mean)
+        return mean, total_var, count
 
 
 def _angles_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
