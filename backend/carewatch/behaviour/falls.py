@@ -213,7 +213,7 @@ class FallDetector:
     def _features(self, stats: "_BlockStats", fs: float, peaks: np.ndarray) -> dict:
         """Posture change and post-impact activity of every impact (vectorised).
 
-        Windows are snapped inwards to blocks of ``BLOCK_S`` seconds.  Impacts
+        Windows are snapped outwards to blocks of ``BLOCK_S`` seconds.  Impacts
         without enough data before or after get angle 0 (never a fall).
 
         Returns
@@ -270,12 +270,11 @@ class _BlockStats:
         self.n_samples = n
 
     def block_range(self, start: np.ndarray, stop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Blocks inside sample ranges ``[start, stop)``, snapped inwards; a
-        range reaching the last sample keeps the short final block."""
+        """Blocks covering sample ranges ``[start, stop)``, snapped outwards
+        (so a window is at most one block longer at each end)."""
         n_blocks = len(self.count) - 1
-        lo = np.clip(-(-start // self.block), 0, n_blocks)
-        hi = np.where(stop >= self.n_samples, n_blocks,
-                      np.clip(stop // self.block, 0, n_blocks))
+        lo = np.clip(start // self.block, 0, n_blocks)
+        hi = np.clip(-(-stop // self.block), 0, n_blocks)
         return lo, np.maximum(hi, lo)
 
     def window(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
