@@ -95,6 +95,19 @@ def test_given_sampling_hz_is_used(tmp_path, good_lines):
     assert rec.sampling_hz == 162.0
 
 
+def test_millisecond_time_stamps_at_162_hz(tmp_path):
+    counts = _counts(600)
+    lines = [",".join([f"{i / FS:.3f}"] + [f"{v:g}" for v in row]) for i, row in enumerate(counts)]
+    rec = read_recording(_write(tmp_path / "r.csv", HEADER2, lines))
+    assert rec.sampling_hz == 162.0
+
+
+def test_utf8_bom_before_header(tmp_path, good_lines):
+    path = _write(tmp_path / "r.csv", HEADER2, good_lines)
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    assert read_recording(path).samples.shape[1] == 2
+
+
 def test_short_clipping_during_impact_is_allowed(tmp_path):
     counts = _counts(500)
     counts[100:150, 2] = 1023  # 0.3 s at the rail

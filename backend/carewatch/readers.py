@@ -46,9 +46,9 @@ ITG3200_DEG_S_PER_COUNT = 4000.0 / 65536.0
 MIN_DURATION_S = 2.0
 MAX_CLIPPED_S = 2.0
 DT_RELATIVE_TOLERANCE = 0.1
-SAMPLING_HZ_RELATIVE_TOLERANCE = 0.01
 BLOCK_BYTES = 8 * 1024 * 1024
 GZIP_MAGIC = b"\x1f\x8b"
+UTF8_BOM = b"\xef\xbb\xbf"
 MAX_MISALIGNMENT_RAD = 0.5
 
 
@@ -137,7 +137,7 @@ def _read_header(stream, path: Path) -> bytes:
 
 
 # ------------------------------------------------------------ block parsing
-def _line_values(text: str, n_cols: int, terminator: str) -> list[str]:
+def _line_values(text: str, terminator: str) -> list[str]:
     """Split one data line into its value tokens (no validation of the values)."""
     text = text.rstrip("\r\n")
     if terminator:
@@ -186,7 +186,7 @@ def _locate_block_error(block: bytes, first_line: int, columns: tuple[str, ...],
         if not text.strip():
             return InputError("empty line", path=path, line=line_no)
         try:
-            tokens = _line_values(text, len(columns), terminator)
+            tokens = _line_values(text, terminator)
         except ValueError as exc:
             return InputError(str(exc), path=path, line=line_no)
         if len(tokens) < len(columns):
@@ -303,6 +303,30 @@ def _round_sampling_hz(fs: float) -> float:
     return float(round(fs, digits))
 
 
+def _time_quantum(t: np.ndarray) -> float:
+    """Resolution in s of the written time stamps (0.001 for ``%.3f``), 0 if finer than 1 ns."""
+    for decimals in range(10):
+        scaled = t * 10.0**decimals
+        if np.all(np.abs(scaled - np.rint(scaled)) < 1e-3):
+            return 10.0**-decimals
+    return 0.0
+
+
+def _irregular_rows(dt: np.ndarray, expected: float, t: np.ndarray) -> np.ndarray:
+    """Mask of intervals off ``expected`` by more than the tolerance.
+
+    The tolerance is ``DT_RELATIVE_TOLERANCE`` of ``expected``, widened by the
+    time stamps' own resolution (a 162 Hz file written with millisecond
+    stamps has dt of 6 or 7 ms); the resolution is only computed when the
+    plain check fails.
+    """
+    tolerance = DT_RELATIVE_TOLERANCE * expected
+    bad = np.abs(dt - expected) > tolerance
+    if bad.any():
+        bad = np.abs(dt - expected) > tolerance + _time_quantum(t)
+    return bad
+
+
 def _check_time(t: np.ndarray, sampling_hz: float | None, first_line: int,
                 path: Path) -> float:
     """Validate the time column and return the sampling rate in Hz.
@@ -312,7 +336,7 @@ def _check_time(t: np.ndarray, sampling_hz: float | None, first_line: int,
     t : numpy.ndarray
         Sample times in s, at least 2.
     sampling_hz : float or None
-        Expected rate in Hz; None derives it from the median dt.
+        Expected rate in Hz; None estimates it.
     first_line : int
         Line number of ``t[0]``.
     path : Path
@@ -321,8 +345,9 @@ def _check_time(t: np.ndarray, sampling_hz: float | None, first_line: int,
     Returns
     -------
     float
-        Sampling rate in Hz (the given one, or the estimate rounded to 4
-        significant digits).
+        The given rate, or ``(n - 1) / (t[-1] - t[0])`` rounded to 4
+        significant digits (162.0, 200.0).  Regularity is checked against
+        the median dt, so the span is free of gaps by then.
     """
     dt = np.diff(t)
     row = _first_true(dt <= 0)
@@ -331,22 +356,21 @@ def _check_time(t: np.ndarray, sampling_hz: float | None, first_line: int,
             f"time not increasing: t={t[row + 1]:g} s after t={t[row]:g} s",
             path=path, line=first_line + row + 1, field="t")
     median_dt = float(np.median(dt))
-    if sampling_hz is None:
-        sampling_hz = _round_sampling_hz(1.0 / median_dt)
-    elif abs(median_dt * sampling_hz - 1.0) > SAMPLING_HZ_RELATIVE_TOLERANCE:
+    if sampling_hz is not None and _irregular_rows(np.array([median_dt]), 1.0 / sampling_hz, t)[0]:
         raise InputError(
             f"time column gives {_round_sampling_hz(1.0 / median_dt):g} Hz but "
             f"sampling_hz={sampling_hz:g}",
             path=path, field="t")
-    expected = 1.0 / sampling_hz
-    row = _first_true(np.abs(dt - expected) > DT_RELATIVE_TOLERANCE * expected)
+    expected = median_dt if sampling_hz is None else 1.0 / sampling_hz
+    row = _first_true(_irregular_rows(dt, expected, t))
     if row is not None:
         kind = "gap" if dt[row] > 1.5 * expected else "jitter"
         raise InputError(
             f"irregular time ({kind}): dt={dt[row] * 1e3:.3f} ms, expected "
-            f"{expected * 1e3:.3f} ms ({sampling_hz:g} Hz, tolerance "
-            f"{DT_RELATIVE_TOLERANCE:.0%})",
+            f"{expected * 1e3:.3f} ms (tolerance {DT_RELATIVE_TOLERANCE:.0%})",
             path=path, line=first_line + row + 1, field="t")
+    if sampling_hz is None:
+        sampling_hz = _round_sampling_hz((len(t) - 1) / (t[-1] - t[0]))
     return sampling_hz
 
 
@@ -405,8 +429,10 @@ def read_recording(path, *, format: str = "csv", units: str = "counts",
         their own sensors: only ``"counts"`` is accepted there, and the result
         is always in m/s².
     sampling_hz : float, optional
-        Expected sampling rate in Hz.  CSV: derived from the median dt when
-        omitted, else checked against the time column (1 % tolerance).
+        Expected sampling rate in Hz.  CSV: when omitted, estimated as
+        ``(n - 1) / (t[-1] - t[0])`` rounded to 4 significant digits once
+        the time column has passed the regularity check against its median
+        dt; when given, the median dt must match it within 10 %.
         SisFall: 200 Hz when omitted.
 
     Returns
@@ -441,7 +467,8 @@ def _parse_csv_header(header: bytes, path: Path) -> tuple[str, ...]:
     if not header:
         raise InputError("empty file", path=path)
     try:
-        names = tuple(n.strip() for n in header.decode("ascii").strip().split(","))
+        text = header.removeprefix(UTF8_BOM).decode("ascii")
+        names = tuple(n.strip() for n in text.strip().split(","))
     except UnicodeDecodeError:
         raise InputError("header contains non-ASCII bytes", path=path, line=1) from None
     if names == ("",):
