@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from carewatch.behaviour.falls import FallDetector, detect_falls
-from carewatch.bench.sisfall import evaluate_sisfall_falls, find_trials, load_trials
+from carewatch.bench.sisfall import (evaluate_sisfall_falls, find_trials, format_report,
+                                     load_trials, sisfall_report)
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2 as G
 
 FS = 162.0
@@ -183,3 +184,13 @@ def test_find_trials_prefers_plain_text(tmp_path):
     for name in ["D01_SA01_R01.txt", "D01_SA01_R01.txt.gz", "F02_SA01_R03.txt.gz", "notes.txt"]:
         (tmp_path / "SA01" / name).write_bytes(b"")
     assert [p.name for p in find_trials(tmp_path)] == ["D01_SA01_R01.txt", "F02_SA01_R03.txt.gz"]
+
+
+def test_sisfall_report_has_default_tuned_and_loso(sisfall_subset):
+    report = sisfall_report(sisfall_subset)
+    assert set(report) == {"clip 3 g", "unclipped"}
+    for results in report.values():
+        assert set(results) == {"default", "tuned", "loso"}
+        assert set(results["loso"]["chosen"]) == {"SA01", "SE01"}
+    text = format_report(report)
+    assert "[clip 3 g] default: sensitivity" in text and "F05" in text

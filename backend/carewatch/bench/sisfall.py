@@ -306,15 +306,17 @@ def format_code_table(report: dict) -> str:
     return "\n".join(rows)
 
 
+def format_report(report: dict) -> str:
+    """Text summary of :func:`sisfall_report`: every result, then the code table."""
+    parts = [format_result(f"[{label}] {kind}", result)
+             for label, results in report.items() for kind, result in results.items()]
+    return "\n".join(parts + [format_code_table(report)])
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print the SisFall summary for ``argv[0]`` (default :data:`DEFAULT_ROOT`)."""
     argv = sys.argv[1:] if argv is None else argv
-    root = Path(argv[0]) if argv else DEFAULT_ROOT
-    report = sisfall_report(root)
-    for label, results in report.items():
-        for kind, result in results.items():
-            print(format_result(f"[{label}] {kind}", result))
-    print(format_code_table(report))
+    print(format_report(sisfall_report(Path(argv[0]) if argv else DEFAULT_ROOT)))
     return 0
 
 
