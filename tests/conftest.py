@@ -81,3 +81,71 @@ def env_database(database_url, tmp_path, monkeypatch):
     monkeypatch.setenv("CAREWATCH_DATA_DIR", str(tmp_path / "data"))
     monkeypatch.setenv("CAREWATCH_SECRET_KEY", "test-pepper")
     return database_url
+
+
+class LiveServer:
+    """A real uvicorn serving ``create_app()`` on 127.0.0.1 in a background thread."""
+
+    def __init__(self, port: int = 0) -> None:
+        self.port = port or _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self._server = None
+        self._thread = None
+
+    def start(self) -> "LiveServer":
+        import threading
+        import time
+
+        import uvicorn
+
+        from carewatch.api.app import create_app
+
+        config = uvicorn.Config(create_app(), host="127.0.0.1", port=self.port, log_level="warning", lifespan="on")
+        self._server = uvicorn.Server(config)
+        self._thread = threading.Thread(target=self._server.run, daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + 20
+        while not self._server.started:
+            if time.monotonic() > deadline or not self._thread.is_alive():
+                raise RuntimeError("uvicorn did not start")
+            time.sleep(0.02)
+        return self
+
+    def stop(self) -> None:
+        if self._server is not None:
+            self._server.should_exit = True
+            self._thread.join(10)
+            self._server = None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def live_server(env_database):
+    """A started :class:`LiveServer` on ``database_url`` (settings from the environment)."""
+    server = LiveServer().start()
+    yield server
+    server.stop()
+
+
+@pytest.fixture
+def registered(env_database):
+    """Two boards (radio ids 0xB0A1 two-sensor, 0xB0A2 one-sensor) with device keys and a gateway key."""
+    from carewatch.settings import get_settings
+    from carewatch.store import queries
+    from carewatch.store.db import Database
+
+    db = Database(env_database)
+    pepper = get_settings().pepper
+    with db.write() as s:
+        d1 = queries.register_device(s, serial_number="CW-1", radio_id=0xB0A1, separation_m=0.1)
+        d2 = queries.register_device(s, serial_number="CW-2", radio_id=0xB0A2, n_sensors=1)
+        _, k1 = queries.create_api_key(s, pepper, device_id=d1.id)
+        _, k2 = queries.create_api_key(s, pepper, device_id=d2.id)
+        _, kg = queries.create_api_key(s, pepper, label="gw")
+    db.dispose()
+    return {"device1": d1.id, "device2": d2.id, "key1": k1, "key2": k2, "gateway_key": kg, "url": env_database}

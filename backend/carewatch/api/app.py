@@ -1,0 +1,39 @@
+"""The CareWatch web application: ``create_app()`` mounts one router per domain under ``/api/v1``."""
+
+from __future__ import annotations
+
+from contextlib import asynccontextmanager
+
+from fastapi import APIRouter, FastAPI
+
+from carewatch.api.routers import health, ingest
+from carewatch.settings import Settings, get_settings
+from carewatch.store import migrate
+from carewatch.store.db import Database
+
+API_PREFIX = "/api/v1"
+DOMAIN_ROUTERS: list[APIRouter] = [ingest.router]
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """A FastAPI app; migrations are applied on start unless ``migrate_on_start`` is off."""
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        if settings.migrate_on_start:
+            migrate.upgrade(settings.database_url)
+        app.state.db = Database(settings.database_url)
+        try:
+            yield
+        finally:
+            app.state.db.dispose()
+
+    app = FastAPI(title="CareWatch", version="0.1.0", lifespan=lifespan)
+    app.state.settings = settings
+    app.include_router(health.router)
+    api = APIRouter(prefix=API_PREFIX)
+    for router in DOMAIN_ROUTERS:
+        api.include_router(router)
+    app.include_router(api)
+    return app

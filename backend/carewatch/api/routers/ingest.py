@@ -1,0 +1,55 @@
+"""``POST /api/v1/ingest``: frame batches from remote gateways (binary or JSON)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, HTTPException, Request, status
+
+from carewatch.api.deps import IngestKey, SettingsDep, WriteSessionDep
+from carewatch.ingest import batch
+from carewatch.ingest.service import ingest_blocks
+
+router = APIRouter(tags=["ingest"])
+
+
+async def read_body(request: Request, settings: SettingsDep) -> bytes:
+    """The request body, refused with 413 beyond ``ingest_max_body_bytes``."""
+    limit = settings.ingest_max_body_bytes
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        raise HTTPException(status.HTTP_413_CONTENT_TOO_LARGE, f"body larger than {limit} bytes")
+    parts, size = [], 0
+    async for part in request.stream():
+        size += len(part)
+        if size > limit:
+            raise HTTPException(status.HTTP_413_CONTENT_TOO_LARGE, f"body larger than {limit} bytes")
+        parts.append(part)
+    return b"".join(parts)
+
+
+Body = Annotated[bytes, Depends(read_body)]
+
+
+@router.post(
+    "/ingest",
+    summary="Store a batch of frames",
+    responses={400: {"description": "malformed batch"}, 413: {"description": "body too large"}, 415: {"description": "unsupported media type"}},
+)
+def ingest(request: Request, body: Body, key: IngestKey, session: WriteSessionDep, settings: SettingsDep) -> dict:
+    """Idempotent on (board, sequence number): resent frames count as ``duplicate``."""
+    media = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    try:
+        if media in (batch.MEDIA_TYPE, "application/octet-stream"):
+            blocks = batch.decode_binary(body, max_frames=settings.ingest_max_frames)
+        elif media == "application/json":
+            blocks = batch.decode_json(body, max_frames=settings.ingest_max_frames)
+        else:
+            raise HTTPException(
+                status.HTTP_415_UNSUPPORTED_MEDIA_TYPE, f"use {batch.MEDIA_TYPE} or application/json"
+            )
+    except batch.MalformedBatch as exc:
+        raise HTTPException(status.HTTP_400_BAD_REQUEST, f"malformed batch: {exc}") from None
+    report = ingest_blocks(session, blocks, allowed_device_id=key.device_id, chunk_frames=settings.chunk_frames)
+    session.commit()
+    return report.as_dict()

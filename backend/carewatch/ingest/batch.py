@@ -1,0 +1,136 @@
+"""The HTTP ingest batch (``docs/protocol.md``): binary ``application/vnd.carewatch.frames`` and JSON.
+
+Binary, little-endian::
+
+    header  8 bytes: magic "CWB1", version u8 = 1, flags u8 = 0, n_blocks u16
+    block  32 bytes: radio_id u32, n_channels u8 (3 or 6), 3 reserved bytes (0),
+                     start_seq i64, n_frames u32, link_errors u32, start_time_us i64
+           then n_frames * n_channels int16 counts, frame-major
+
+A block is a run of consecutive sequence numbers of one board; frame ``i``
+was sampled at ``start_time_us / 1e6 + i / sampling_hz`` of that board.
+``link_errors`` counts corrupted radio frames the gateway attributed to the
+board (a block may carry zero frames to report only those).
+
+JSON: ``{"blocks": [{"radio_id", "start_seq", "start_time" (epoch s or
+RFC 3339), "counts": [[c, ...], ...], "link_errors": 0}]}``.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from datetime import datetime, timezone
+
+import numpy as np
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, ValidationError
+
+MAGIC = b"CWB1"
+VERSION = 1
+HEADER = struct.Struct("<4sBBH")
+BLOCK = struct.Struct("<IB3xqIIq")
+MEDIA_TYPE = "application/vnd.carewatch.frames"
+MAX_BLOCKS = 65535
+
+
+class MalformedBatch(ValueError):
+    """The body cannot be parsed; nothing of it is used."""
+
+
+@dataclass
+class Block:
+    radio_id: int
+    start_seq: int
+    start_at: datetime
+    counts: np.ndarray  # (n, channels) int16
+    link_errors: int = 0
+
+
+def encode_binary(blocks: list[Block]) -> bytes:
+    """The binary batch for ``blocks``."""
+    if len(blocks) > MAX_BLOCKS:
+        raise ValueError("too many blocks for one batch")
+    parts = [HEADER.pack(MAGIC, VERSION, 0, len(blocks))]
+    for b in blocks:
+        counts = np.ascontiguousarray(b.counts, dtype="<i2")
+        us = round(b.start_at.timestamp() * 1e6)
+        parts.append(BLOCK.pack(b.radio_id, counts.shape[1], b.start_seq, len(counts), b.link_errors, us))
+        parts.append(counts.tobytes())
+    return b"".join(parts)
+
+
+def decode_binary(body: bytes, *, max_frames: int) -> list[Block]:
+    """Parse a binary batch; raises :class:`MalformedBatch` naming the problem and its byte offset."""
+    if len(body) < HEADER.size:
+        raise MalformedBatch(f"truncated header: {len(body)} of {HEADER.size} bytes")
+    magic, version, flags, n_blocks = HEADER.unpack_from(body)
+    if magic != MAGIC:
+        raise MalformedBatch(f"bad magic {magic!r}, expected {MAGIC!r}")
+    if version != VERSION or flags != 0:
+        raise MalformedBatch(f"unsupported version {version} / flags {flags}")
+    offset = HEADER.size
+    blocks: list[Block] = []
+    total = 0
+    for i in range(n_blocks):
+        if offset + BLOCK.size > len(body):
+            raise MalformedBatch(f"truncated block header {i} at byte {offset}")
+        radio_id, channels, start_seq, n, errors, us = BLOCK.unpack_from(body, offset)
+        offset += BLOCK.size
+        if channels not in (3, 6):
+            raise MalformedBatch(f"block {i}: n_channels {channels}, expected 3 or 6")
+        if start_seq < 0:
+            raise MalformedBatch(f"block {i}: negative start_seq")
+        total += n
+        if total > max_frames:
+            raise MalformedBatch(f"more than {max_frames} frames in one batch")
+        size = n * channels * 2
+        if offset + size > len(body):
+            raise MalformedBatch(f"block {i}: truncated samples, {len(body) - offset} of {size} bytes")
+        counts = np.frombuffer(body, dtype="<i2", count=n * channels, offset=offset).reshape(n, channels)
+        offset += size
+        try:
+            start_at = datetime.fromtimestamp(us / 1e6, timezone.utc)
+        except (OverflowError, OSError, ValueError) as exc:
+            raise MalformedBatch(f"block {i}: start_time_us {us} out of range") from exc
+        blocks.append(Block(radio_id, start_seq, start_at, counts, errors))
+    if offset != len(body):
+        raise MalformedBatch(f"{len(body) - offset} trailing bytes after {n_blocks} blocks")
+    return blocks
+
+
+class JsonBlock(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    radio_id: int = Field(ge=0, lt=1 << 32)
+    start_seq: int = Field(ge=0, lt=1 << 63)
+    start_time: AwareDatetime
+    counts: list[list[int]]
+    link_errors: int = Field(default=0, ge=0, lt=1 << 32)
+
+
+class JsonBatch(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    blocks: list[JsonBlock] = Field(max_length=MAX_BLOCKS)
+
+
+def decode_json(body: bytes, *, max_frames: int) -> list[Block]:
+    """Parse a JSON batch; raises :class:`MalformedBatch` with the first validation error."""
+    try:
+        batch = JsonBatch.model_validate_json(body)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        raise MalformedBatch(f"{where}: {err['msg']}" if where else err["msg"]) from None
+    if sum(len(b.counts) for b in batch.blocks) > max_frames:
+        raise MalformedBatch(f"more than {max_frames} frames in one batch")
+    blocks = []
+    for i, b in enumerate(batch.blocks):
+        widths = {len(row) for row in b.counts}
+        if len(widths) > 1 or (widths and widths.pop() not in (3, 6)):
+            raise MalformedBatch(f"blocks.{i}.counts: every frame needs 3 or 6 counts")
+        counts = np.array(b.counts, dtype=np.int64).reshape(len(b.counts), -1) if b.counts else np.zeros((0, 6))
+        if np.any(np.abs(counts) > 32767):
+            raise MalformedBatch(f"blocks.{i}.counts: value outside int16")
+        blocks.append(Block(b.radio_id, b.start_seq, b.start_time.astimezone(timezone.utc), counts.astype(np.int16), b.link_errors))
+    return blocks

@@ -1,0 +1,108 @@
+"""Unwrapping 16-bit radio sequence numbers and time-stamping frames on the gateway clock.
+
+The stored sequence number ``seq`` of a frame is a 64-bit integer congruent
+to the radio's 16-bit ``seq16``.  The first frame a gateway hears from a
+board gets the value nearest to ``arrival * fs`` (so independent gateways
+agree without talking to each other); later frames add the signed 16-bit
+difference to their predecessor, which handles wrap-around, repeats (0) and
+stragglers (negative).  After a silence longer than :data:`RESYNC_SILENCE_S`
+the value nearest to the time-predicted one is chosen; after a reboot (new
+``boot`` byte) the value is moved past everything stored before.
+
+Sample times follow ``t(seq) = offset + seq / fs``.  ``offset`` tracks the
+lower envelope of ``arrival - seq / fs`` (a frame cannot arrive before it
+was sampled): it drops at once when frames come early and rises at most
+``slew`` seconds per second, so arrival jitter does not bend the timeline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from carewatch.ingest.radio import SEQ_MODULUS
+
+RESYNC_SILENCE_S = 120.0
+DEFAULT_SLEW = 1e-3
+
+
+@dataclass
+class BoardClock:
+    boot: int
+    last16: int
+    last_seq: int
+    max_seq: int
+    offset: float
+    last_arrival: float
+
+
+def _nearest_congruent(target: float, seq16: int) -> int:
+    base = int(np.floor(target)) - (SEQ_MODULUS // 2)
+    return base + ((seq16 - base) % SEQ_MODULUS)
+
+
+class SequenceTracker:
+    """Per-board sequence unwrapping and clock anchoring at sampling rate ``fs``."""
+
+    def __init__(self, fs: float = 162.0, slew: float = DEFAULT_SLEW) -> None:
+        self.fs = fs
+        self.slew = slew
+        self.clocks: dict[int, BoardClock] = {}
+
+    def state(self) -> dict:
+        return {str(k): asdict(v) for k, v in self.clocks.items()}
+
+    def load_state(self, state: dict) -> None:
+        self.clocks = {int(k): BoardClock(**v) for k, v in state.items()}
+
+    def assign(self, radio_id: int, boot: np.ndarray, seq16: np.ndarray, arrival: np.ndarray) -> np.ndarray:
+        """64-bit sequence numbers for one board's frames, in link order."""
+        out = np.empty(len(seq16), dtype=np.int64)
+        change = np.flatnonzero(np.diff(boot.astype(np.int64))) + 1
+        bounds = [0, *change.tolist(), len(seq16)]
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            out[a:b] = self._segment(radio_id, int(boot[a]), seq16[a:b], arrival[a:b])
+        return out
+
+    def _segment(self, radio_id: int, boot: int, seq16: np.ndarray, arrival: np.ndarray) -> np.ndarray:
+        clock = self.clocks.get(radio_id)
+        s = seq16.astype(np.int64)
+        first_t = float(arrival[0])
+        if clock is None:
+            first = _nearest_congruent(first_t * self.fs, int(s[0]))
+        elif clock.boot != boot:
+            first = _nearest_congruent(first_t * self.fs, int(s[0]))
+            if first <= clock.max_seq:
+                first += SEQ_MODULUS * ((clock.max_seq - first) // SEQ_MODULUS + 1)
+        elif first_t - clock.last_arrival > RESYNC_SILENCE_S:
+            first = _nearest_congruent((first_t - clock.offset) * self.fs, int(s[0]))
+        else:
+            first = clock.last_seq + _signed(int(s[0]) - clock.last16)
+        steps = _signed(np.diff(s))
+        seq = first + np.concatenate([[0], np.cumsum(steps)])
+        offsets = float(np.min(arrival - seq / self.fs))
+        if clock is None or clock.boot != boot:
+            offset = offsets
+        elif offsets < clock.offset:
+            offset = offsets
+        else:
+            offset = clock.offset + min(offsets - clock.offset, self.slew * max(first_t - clock.last_arrival, 0.0))
+        self.clocks[radio_id] = BoardClock(
+            boot=boot,
+            last16=int(s[-1]),
+            last_seq=int(seq[-1]),
+            max_seq=max(int(seq.max()), clock.max_seq if clock else int(seq.max())),
+            offset=offset,
+            last_arrival=float(arrival[-1]),
+        )
+        return seq
+
+    def time_of(self, radio_id: int, seq: int) -> float:
+        """Gateway-clock time (epoch s) at which frame ``seq`` was sampled."""
+        return self.clocks[radio_id].offset + seq / self.fs
+
+
+def _signed(delta):
+    """16-bit difference mapped to -32768..32767."""
+    return (np.asarray(delta) + SEQ_MODULUS // 2) % SEQ_MODULUS - SEQ_MODULUS // 2
