@@ -1,0 +1,176 @@
+"""Travel-pattern classification after Martino-Saltzman.
+
+Labels: ``direct`` (one place to another without diversion), ``pacing``
+(back and forth within a limited area, ≥ 3 legs), ``lapping`` (repeated
+circling, ≥ 2 laps), ``random`` (haphazard travel to many places) and
+``none`` (no travel worth the name).
+
+The features are invariant to rotation and translation and insensitive to
+moderate scale errors, jitter and drift, so they work on paths reconstructed
+by double integration: the path is smoothed in time, resampled by arc
+length, and described by
+
+* straightness = net displacement / path length,
+* reversals: places where the direction before and after differ ≥ 150°,
+* corners: places where they differ ≥ 35° (reversals included),
+* laps = |signed turning outside corners| / 2π.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+MIN_PATH_M = 1.0
+BIN_S = 0.1
+SMOOTH_BINS = 5
+STEP_M = 0.2
+CORNER_ARM_M = 0.6
+CORNER_RAD = np.deg2rad(35.0)
+REVERSAL_RAD = np.deg2rad(150.0)
+MIN_LAPS = 1.5
+DIRECT_STRAIGHTNESS = 0.7
+PACING_REVERSAL_SHARE = 0.6
+PATTERNS = ("direct", "pacing", "lapping", "random", "none")
+
+
+def _smooth(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Average into 0.1 s bins, then a 0.5 s moving average; points (m, 2)."""
+    ok = np.isfinite(t) & np.isfinite(x) & np.isfinite(y)
+    t, x, y = t[ok], x[ok], y[ok]
+    if len(t) < 2:
+        return np.stack([x, y], axis=1)
+    index = np.floor((t - t[0]) / BIN_S).astype(np.int64)
+    count = np.bincount(index)
+    filled = count > 0
+    points = np.stack([np.bincount(index, x)[filled], np.bincount(index, y)[filled]], axis=1)
+    points /= count[filled][:, None]
+    if len(points) <= SMOOTH_BINS:
+        return points
+    kernel = np.ones(SMOOTH_BINS) / SMOOTH_BINS
+    inner = [np.convolve(points[:, k], kernel, mode="valid") for k in range(2)]
+    return np.concatenate([points[:1], np.stack(inner, axis=1), points[-1:]])
+
+
+def _resample(points: np.ndarray, step_m: float) -> tuple[np.ndarray, float]:
+    """Points equally spaced by arc length, and the path length in m."""
+    seg = np.hypot(*np.diff(points, axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    length = float(arc[-1])
+    n = max(2, int(length / step_m) + 1)
+    s = np.linspace(0.0, length, n)
+    return np.stack([np.interp(s, arc, points[:, 0]), np.interp(s, arc, points[:, 1])], axis=1), length
+
+
+def _angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return np.arctan2(cross, np.sum(a * b, axis=1))
+
+
+def _events(mask: np.ndarray) -> list[tuple[int, int]]:
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> dict:
+    """Scale-robust shape features of a path (see module docstring).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Times in s (ascending).
+    x, y : numpy.ndarray
+        Horizontal position in m (any frame).
+
+    Returns
+    -------
+    dict
+        ``length_m``, ``straightness``, ``reversals``, ``corners``, ``laps``.
+    """
+    points = _smooth(np.asarray(t, float), np.asarray(x, float), np.asarray(y, float))
+    if len(points) < 2:
+        return {"length_m": 0.0, "straightness": 1.0, "reversals": 0, "corners": 0, "laps": 0.0}
+    path, length = _resample(points, STEP_M)
+    net = float(np.hypot(*(path[-1] - path[0])))
+    features = {"length_m": length, "straightness": net / length if length > 0 else 1.0,
+                "reversals": 0, "corners": 0, "laps": 0.0}
+    arm = int(round(CORNER_ARM_M / STEP_M))
+    if len(path) < 2 * arm + 1:
+        return features
+    before = path[arm:-arm] - path[:-2 * arm]
+    after = path[2 * arm:] - path[arm:-arm]
+    change = np.abs(_angle_between(before, after))
+    corner_events = _events(change >= CORNER_RAD)
+    peaks = [float(change[a:b].max()) for a, b in corner_events]
+    heading = np.arctan2(*np.diff(path, axis=0)[:, ::-1].T)
+    turning = np.angle(np.exp(1j * np.diff(heading)))
+    gentle = np.ones(len(turning), dtype=bool)
+    for a, b in corner_events:
+        gentle[max(0, a - 1):b + 2 * arm] = False
+    features["corners"] = len(corner_events)
+    features["reversals"] = int(sum(p >= REVERSAL_RAD for p in peaks))
+    features["laps"] = float(abs(np.sum(turning[gentle])) / (2.0 * np.pi))
+    return features
+
+
+def classify_path(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[str, float]:
+    """Travel pattern of one bout's path.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Times in s.
+    x, y : numpy.ndarray
+        Horizontal position in m; scale, rotation and translation do not matter.
+
+    Returns
+    -------
+    tuple of (str, float)
+        Label (``direct``, ``pacing``, ``lapping``, ``random`` or ``none``)
+        and a confidence in 0..1.
+    """
+    f = path_features(t, x, y)
+    if f["length_m"] < MIN_PATH_M:
+        return "none", float(np.clip(1.0 - 0.5 * f["length_m"] / MIN_PATH_M, 0.5, 1.0))
+    if f["laps"] >= MIN_LAPS:
+        return "lapping", float(np.clip(0.5 + 0.5 * (f["laps"] - MIN_LAPS) / 0.5, 0.5, 1.0))
+    if f["reversals"] >= 2 and f["reversals"] >= PACING_REVERSAL_SHARE * f["corners"]:
+        share = f["reversals"] / max(f["corners"], 1)
+        return "pacing", float(np.clip(0.5 + 0.5 * min(share, (f["reversals"] - 1) / 3.0), 0.5, 1.0))
+    if f["straightness"] >= DIRECT_STRAIGHTNESS and f["reversals"] == 0:
+        margin = (f["straightness"] - DIRECT_STRAIGHTNESS) / (1.0 - DIRECT_STRAIGHTNESS)
+        return "direct", float(np.clip(0.5 + 0.5 * margin / 0.5, 0.5, 1.0))
+    margin = (DIRECT_STRAIGHTNESS - f["straightness"]) / DIRECT_STRAIGHTNESS
+    return "random", float(np.clip(0.5 + 0.5 * (margin / 0.5 + f["corners"] / 6.0) / 2.0, 0.5, 1.0))
+
+
+def classify_recording(bouts: list[dict]) -> tuple[str, float]:
+    """Label of a whole recording from its classified bouts.
+
+    Parameters
+    ----------
+    bouts : list of dict
+        ``start`` and ``end`` in s, ``pattern`` and optional ``confidence``.
+
+    Returns
+    -------
+    tuple of (str, float)
+        The travel label with the largest total bout duration (``none``
+        bouts count only when no travel bout exists; ``none`` without bouts)
+        and its confidence: duration share times the mean bout confidence.
+    """
+    if not bouts:
+        return "none", 1.0
+    totals: dict[str, list[float]] = {}
+    for bout in bouts:
+        duration = max(float(bout["end"]) - float(bout["start"]), 0.0)
+        entry = totals.setdefault(bout.get("pattern", "none"), [0.0, 0.0])
+        entry[0] += duration
+        entry[1] += duration * float(bout.get("confidence", 1.0))
+    travel = {k: v for k, v in totals.items() if k != "none" and v[0] > 0}
+    pool = travel or {"none": totals.get("none", [0.0, 0.0])}
+    best = max(pool, key=lambda k: pool[k][0])
+    weight, weighted_conf = pool[best]
+    if weight <= 0:
+        return best, 1.0
+    share = weight / sum(v[0] for v in pool.values())
+    return best, float(share * weighted_conf / weight)

@@ -1,0 +1,57 @@
+"""``carewatch simulate``: write a simulated recording, calibration and truth."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from carewatch.sim.scenarios import SCENARIOS
+from carewatch.sim.simulation import Simulation, simulate
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "simulate",
+        help="simulate a person wearing the two-accelerometer board",
+        description="Write DIR/recording.csv (ADC counts), DIR/calibration.json and DIR/truth.json.",
+    )
+    parser.add_argument("--scenario", required=True, help=f"one of: {', '.join(SCENARIOS)}")
+    parser.add_argument("--duration-s", type=float, default=None, help="length in s (default per scenario)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--gait", choices=("smooth", "steps"), default="steps")
+    parser.add_argument("--sensors", type=int, choices=(1, 2), default=2)
+    parser.add_argument("--separation-m", type=float, default=0.10)
+    parser.add_argument("--out-dir", required=True, type=Path)
+    parser.set_defaults(func=run)
+
+
+def write_csv(sim: Simulation, path: Path) -> None:
+    """Counts as integers, ``t`` with 6 decimals; header names the channels."""
+    rec = sim.recording
+    axes = ("x", "y", "z")
+    if rec.n_sensors == 1:
+        names = [f"a{a}" for a in axes]
+    else:
+        names = [f"a{i + 1}{a}" for i in range(rec.n_sensors) for a in axes]
+    counts = rec.samples.reshape(len(rec.t), -1).astype(np.int64)
+    whole, frac = np.divmod(np.round(rec.t * 1e6).astype(np.int64), 1_000_000)
+    with open(path, "w", encoding="ascii") as fh:
+        fh.write(",".join(["t", *names]) + "\n")
+        fmt = "%d.%06d," + ",".join(["%d"] * counts.shape[1])
+        np.savetxt(fh, np.column_stack([whole, frac, counts]), fmt=fmt)
+
+
+def run(args: argparse.Namespace) -> int:
+    sim = simulate(args.scenario, seed=args.seed, duration_s=args.duration_s, gait=args.gait,
+                   n_sensors=args.sensors, separation_m=args.separation_m)
+    out = args.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(sim, out / "recording.csv")
+    (out / "calibration.json").write_text(json.dumps(sim.calibration.to_json(), indent=2) + "\n")
+    (out / "truth.json").write_text(json.dumps(sim.truth.to_json()) + "\n")
+    print(f"wrote {out}/recording.csv, calibration.json, truth.json "
+          f"({len(sim.recording.t)} samples, pattern {sim.truth.pattern})")
+    return 0

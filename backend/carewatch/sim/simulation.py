@@ -1,0 +1,164 @@
+"""``simulate()``: a seeded scenario turned into ADC counts and ground truth."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from carewatch.behaviour.patterns import classify_recording
+from carewatch.errors import InputError
+from carewatch.signal.types import Calibration, Recording
+from carewatch.sim.board import MOUNT_TILT_MAX_RAD, BoardErrors
+from carewatch.sim.motion import Gait, evaluate, integrate_path, mount_matrix, specific_force
+from carewatch.sim.plan import Plan
+from carewatch.sim.scenarios import DEFAULT_DURATION_S, SCENARIOS, build_plan
+from carewatch.sim.truth import Truth, find_bouts
+
+CHUNK_SAMPLES = 1 << 18
+GAITS = ("smooth", "steps")
+
+
+@dataclass
+class Simulation:
+    """A simulated recording, the calibration an admin would measure, the truth."""
+
+    recording: Recording
+    calibration: Calibration
+    truth: Truth
+
+
+def _check(scenario: str, duration_s: float, gait: str, n_sensors: int,
+           sampling_hz: float, separation_m: float) -> None:
+    if scenario not in SCENARIOS:
+        raise InputError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}",
+                         field="scenario")
+    if gait not in GAITS:
+        raise InputError(f"unknown gait {gait!r}; choose smooth or steps", field="gait")
+    if n_sensors not in (1, 2):
+        raise InputError("n_sensors must be 1 or 2", field="n_sensors")
+    for name, value in (("duration_s", duration_s), ("sampling_hz", sampling_hz),
+                        ("separation_m", separation_m)):
+        if not np.isfinite(value) or value <= 0:
+            raise InputError(f"{name} must be a positive number", field=name)
+
+
+@dataclass
+class Setup:
+    """The seeded person and board of a simulation (before any sampling)."""
+
+    plan: Plan
+    gait: Gait
+    mount: np.ndarray
+    rngs: tuple[np.random.Generator, ...]
+
+
+def prepare(scenario: str, seed: int, duration_s: float, gait: str,
+            mount_yaw_rad: float = 0.0) -> Setup:
+    """Movement plan, gait and mounting rotation for a seed.
+
+    ``rngs`` are the independent streams for the board errors, the sensor
+    noise and the calibration error, in that order.
+    """
+    plan_rng, gait_rng, mount_rng, *rngs = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)
+    )
+    plan = build_plan(scenario, duration_s, plan_rng)
+    roll, pitch = mount_rng.uniform(-MOUNT_TILT_MAX_RAD, MOUNT_TILT_MAX_RAD, 2)
+    return Setup(plan, Gait.draw(gait, gait_rng), mount_matrix(roll, pitch, mount_yaw_rad),
+                 tuple(rngs))
+
+
+def simulate(
+    scenario: str,
+    *,
+    seed: int,
+    duration_s: float | None = None,
+    gait: str = "steps",
+    n_sensors: int = 2,
+    sampling_hz: float = 162.0,
+    separation_m: float = 0.10,
+    mount_yaw_rad: float = 0.0,
+    ideal: bool = False,
+) -> Simulation:
+    """Simulate one board worn by a person following ``scenario``.
+
+    Parameters
+    ----------
+    scenario : str
+        One of :data:`SCENARIOS`.
+    seed : int
+        Seed; the same arguments give identical output.
+    duration_s : float, optional
+        Length in s (default per scenario, 60–300 s); episodes are repeated
+        to fill it and the last one is cut or dropped.
+    gait : {"steps", "smooth"}
+        ``smooth`` walks at constant cruise speed; ``steps`` adds ±20–30 %
+        speed modulation at 1.6–2 Hz, ~2 cm vertical bounce and yaw sway.
+    n_sensors : {1, 2}
+        Number of 3-axis accelerometers (sensor 1 at ``+d/2``).
+    sampling_hz : float
+        Sampling rate in Hz.
+    separation_m : float
+        Distance ``d`` between the sensors in m.
+    mount_yaw_rad : float
+        Yaw of the board x axis relative to the walking direction in rad.
+    ideal : bool
+        Datasheet ADC without offset/gain errors, misalignment or noise, and
+        an exact calibration (counts are still rounded and clipped).
+
+    Returns
+    -------
+    Simulation
+        ``recording`` (counts, int16), ``calibration`` and ``truth``.
+
+    Raises
+    ------
+    carewatch.errors.InputError
+        Unknown scenario or gait, or invalid numbers.
+    """
+    duration_s = DEFAULT_DURATION_S.get(scenario, 60.0) if duration_s is None else float(duration_s)
+    _check(scenario, duration_s, gait, n_sensors, sampling_hz, separation_m)
+    setup = prepare(scenario, seed, duration_s, gait, mount_yaw_rad)
+    board_rng, noise_rng, cal_rng = setup.rngs
+    errors = BoardErrors.ideal(n_sensors) if ideal else BoardErrors.draw(n_sensors, board_rng)
+    plan, walk, mount = setup.plan, setup.gait, setup.mount
+
+    n = int(round(duration_s * sampling_hz))
+    t = np.arange(n) / sampling_hz
+    samples = np.empty((n, n_sensors, 3), dtype=np.int16)
+    speed, x, y, heading = (np.empty(n) for _ in range(4))
+    still = np.empty(n, dtype=bool)
+    carry = None
+    for lo in range(0, n, CHUNK_SAMPLES):
+        hi = min(n, lo + CHUNK_SAMPLES)
+        kin = evaluate(plan, walk, t[lo:hi])
+        force = specific_force(kin, mount, separation_m, n_sensors)
+        samples[lo:hi] = errors.to_counts(force, noise_rng)
+        x[lo:hi], y[lo:hi], carry = integrate_path(kin, 1.0 / sampling_hz, carry)
+        speed[lo:hi] = kin.speed
+        heading[lo:hi] = (kin.yaw + np.pi) % (2.0 * np.pi) - np.pi
+        still[lo:hi] = ~kin.moving
+
+    pair_m = separation_m if n_sensors == 2 else None
+    bouts = find_bouts(speed, still, sampling_hz, plan.labels)
+    truth = Truth(
+        t=t, speed=speed, x=x, y=y, heading_rad=heading, still=still, bouts=bouts,
+        pattern=classify_recording(bouts)[0],
+        falls=[float(f) for f in plan.falls if f < duration_s],
+        activities=[
+            {"type": a["type"], "start": float(a["start"]), "end": float(min(a["end"], duration_s))}
+            for a in plan.activities if a["start"] < duration_s
+        ],
+    )
+    recording = Recording(
+        t=t, samples=samples, units="counts", sampling_hz=sampling_hz, source="sim",
+        separation_m=pair_m,
+        meta={"scenario": scenario, "seed": seed, "gait": gait, "ideal": ideal},
+    )
+    if ideal:
+        calibration = Calibration(errors.zero_counts, errors.counts_per_mps2, 0.0, pair_m,
+                                  sampling_hz, source="file")
+    else:
+        calibration = errors.calibration(cal_rng, pair_m, sampling_hz)
+    return Simulation(recording=recording, calibration=calibration, truth=truth)
