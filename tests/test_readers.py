@@ -95,6 +95,14 @@ def test_given_sampling_hz_is_used(tmp_path, good_lines):
     assert rec.sampling_hz == 162.0
 
 
+def test_crlf_and_spaces(tmp_path):
+    counts = _counts(400, 1)
+    lines = [f" {i / FS:.6f}, " + ", ".join(f"{v:g}" for v in row) for i, row in enumerate(counts)]
+    path = tmp_path / "r.csv"
+    path.write_bytes(("t, ax, ay, az\r\n" + "\r\n".join(lines) + "\r\n").encode())
+    np.testing.assert_array_equal(read_recording(path).samples[:, 0], counts)
+
+
 def test_millisecond_time_stamps_at_162_hz(tmp_path):
     counts = _counts(600)
     lines = [",".join([f"{i / FS:.3f}"] + [f"{v:g}" for v in row]) for i, row in enumerate(counts)]
