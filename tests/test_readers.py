@@ -159,9 +159,10 @@ def test_too_many_columns(tmp_path, good_lines):
     assert err.line == 5 and "8 values, expected 7" in err.detail
 
 
-def test_non_numeric_value(tmp_path, good_lines):
+@pytest.mark.parametrize("token", ["abc", "1_000", "0x10", "5 1", ""])
+def test_non_numeric_value(tmp_path, good_lines, token):
     fields = good_lines[20].split(",")
-    fields[4] = "abc"
+    fields[4] = token
     good_lines[20] = ",".join(fields)
     err = _error(_write(tmp_path / "r.csv", HEADER2, good_lines))
     assert (err.line, err.field) == (22, "a2x")

@@ -199,6 +199,8 @@ def _locate_block_error(block: bytes, first_line: int, columns: tuple[str, ...],
                 path=path, line=line_no)
         for name, token in zip(columns, tokens):
             try:
+                if "_" in token:  # Python accepts 1_000, numpy does not
+                    raise ValueError(token)
                 convert(token)
             except ValueError:
                 return InputError(f"value {token.strip()!r} is not {kind}",
