@@ -13,7 +13,8 @@ length, and described by
 * straightness = net displacement / path length,
 * reversals: places where the direction before and after differ ≥ 150°,
 * corners: places where they differ ≥ 35° (reversals included),
-* laps = |signed turning outside corners| / 2π.
+* laps = |signed turning outside reversals| / 2π, and its consistency =
+  |signed turning| / total absolute turning (1 for circling one way).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ CORNER_ARM_M = 0.6
 CORNER_RAD = np.deg2rad(35.0)
 REVERSAL_RAD = np.deg2rad(150.0)
 MIN_LAPS = 1.5
+MIN_CONSISTENCY = 0.7
 DIRECT_STRAIGHTNESS = 0.7
 PACING_REVERSAL_SHARE = 0.6
 PATTERNS = ("direct", "pacing", "lapping", "random", "none")
@@ -66,6 +68,13 @@ def _angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.arctan2(cross, np.sum(a * b, axis=1))
 
 
+def _direction_change(path: np.ndarray, arm: int) -> np.ndarray:
+    """Angle (rad) between the chords ``arm`` points before and after each point."""
+    before = path[arm:-arm] - path[:-2 * arm]
+    after = path[2 * arm:] - path[arm:-arm]
+    return np.abs(_angle_between(before, after))
+
+
 def _events(mask: np.ndarray) -> list[tuple[int, int]]:
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
     return list(zip(edges[::2], edges[1::2]))
@@ -84,31 +93,34 @@ def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> dict:
     Returns
     -------
     dict
-        ``length_m``, ``straightness``, ``reversals``, ``corners``, ``laps``.
+        ``length_m``, ``straightness``, ``reversals``, ``corners``, ``laps``,
+        ``consistency``.
     """
     points = _smooth(np.asarray(t, float), np.asarray(x, float), np.asarray(y, float))
     if len(points) < 2:
-        return {"length_m": 0.0, "straightness": 1.0, "reversals": 0, "corners": 0, "laps": 0.0}
+        return {"length_m": 0.0, "straightness": 1.0, "reversals": 0, "corners": 0, "laps": 0.0, "consistency": 0.0}
     path, length = _resample(points, STEP_M)
     net = float(np.hypot(*(path[-1] - path[0])))
     features = {"length_m": length, "straightness": net / length if length > 0 else 1.0,
-                "reversals": 0, "corners": 0, "laps": 0.0}
+                "reversals": 0, "corners": 0, "laps": 0.0, "consistency": 0.0}
     arm = int(round(CORNER_ARM_M / STEP_M))
     if len(path) < 2 * arm + 1:
         return features
-    before = path[arm:-arm] - path[:-2 * arm]
-    after = path[2 * arm:] - path[arm:-arm]
-    change = np.abs(_angle_between(before, after))
+    change = _direction_change(path, arm)
+    if len(path) >= 4 * arm + 1:  # longer arms see through a drifting hairpin
+        change[arm:-arm] = np.maximum(change[arm:-arm], _direction_change(path, 2 * arm))
     corner_events = _events(change >= CORNER_RAD)
-    peaks = [float(change[a:b].max()) for a, b in corner_events]
+    reversal_events = [(a, b) for a, b in corner_events if change[a:b].max() >= REVERSAL_RAD]
     heading = np.arctan2(*np.diff(path, axis=0)[:, ::-1].T)
     turning = np.angle(np.exp(1j * np.diff(heading)))
-    gentle = np.ones(len(turning), dtype=bool)
-    for a, b in corner_events:
-        gentle[max(0, a - 1):b + 2 * arm] = False
+    kept = np.ones(len(turning), dtype=bool)
+    for a, b in reversal_events:
+        kept[max(0, a - 1):b + 2 * arm] = False
+    total = np.sum(turning[kept])
     features["corners"] = len(corner_events)
-    features["reversals"] = int(sum(p >= REVERSAL_RAD for p in peaks))
-    features["laps"] = float(abs(np.sum(turning[gentle])) / (2.0 * np.pi))
+    features["reversals"] = len(reversal_events)
+    features["laps"] = float(abs(total) / (2.0 * np.pi))
+    features["consistency"] = float(abs(total) / max(np.sum(np.abs(turning[kept])), 1e-9))
     return features
 
 
@@ -131,7 +143,7 @@ def classify_path(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[str, flo
     f = path_features(t, x, y)
     if f["length_m"] < MIN_PATH_M:
         return "none", float(np.clip(1.0 - 0.5 * f["length_m"] / MIN_PATH_M, 0.5, 1.0))
-    if f["laps"] >= MIN_LAPS:
+    if f["laps"] >= MIN_LAPS and f["consistency"] >= MIN_CONSISTENCY:
         return "lapping", float(np.clip(0.5 + 0.5 * (f["laps"] - MIN_LAPS) / 0.5, 0.5, 1.0))
     if f["reversals"] >= 2 and f["reversals"] >= PACING_REVERSAL_SHARE * f["corners"]:
         share = f["reversals"] / max(f["corners"], 1)

@@ -91,7 +91,9 @@ def evaluate(plan: Plan, gait: Gait, t_s: np.ndarray) -> Kinematics:
     yaw, yaw_rate, yaw_accel = plan.yaw.evaluate(t_s)
     _, height_rate, height_accel = plan.height.evaluate(t_s)
     tilt = plan.tilt.evaluate(t_s)
-    moving = (np.abs(base[0]) > 1e-9) | (yaw_rate != 0) | (tilt[1] != 0) | (height_rate != 0)
+    moving = (np.abs(base[0]) > 1e-9) | (base[1] != 0) | (yaw_rate != 0) | (tilt[1] != 0) | (
+        height_rate != 0
+    )
     omega = 2.0 * np.pi * gait.step_hz
     wave = omega * t_s + gait.phase_rad
     ref = gait.reference_speed_mps

@@ -43,17 +43,21 @@ def _wrap(angle_rad: float) -> float:
 
 def _target(plan: Plan, rng: np.random.Generator, centre: tuple[float, float],
             half_m: tuple[float, float], dist_m: tuple[float, float],
-            turn_rad: tuple[float, float]) -> tuple[float, float]:
-    """Turn angle (rad) and distance (m) to a random place in a box."""
+            turn_rad: tuple[float, float], sign: float = 0.0) -> tuple[float, float]:
+    """Turn angle (rad) and distance (m) to a random place in a box.
+
+    ``turn_rad`` bounds the absolute turn; ``sign`` (±1) forces its direction.
+    """
     for _ in range(200):
         x = centre[0] + rng.uniform(-half_m[0], half_m[0])
         y = centre[1] + rng.uniform(-half_m[1], half_m[1])
         dx, dy = x - plan.x_m, y - plan.y_m
         dist = float(np.hypot(dx, dy))
         angle = _wrap(np.arctan2(dy, dx) - plan.heading_rad)
-        if dist_m[0] <= dist <= dist_m[1] and turn_rad[0] <= abs(angle) <= turn_rad[1]:
+        if (dist_m[0] <= dist <= dist_m[1] and turn_rad[0] <= abs(angle) <= turn_rad[1]
+                and sign * angle >= 0):
             return angle, dist
-    sign = 1.0 if rng.random() < 0.5 else -1.0
+    sign = sign or (1.0 if rng.random() < 0.5 else -1.0)
     return sign * float(np.mean(turn_rad)), float(dist_m[0])
 
 
@@ -134,10 +138,12 @@ def lapping(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
 def random_travel(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
     plan.rest(float(rng.uniform(2.0, 4.0)))
     centre = (plan.x_m, plan.y_m)
-    lead = 0.0
+    lead, turned = 0.0, 0.0
     for _ in range(int(rng.integers(6, 11))):
+        sign = -np.sign(turned) if abs(turned) > np.pi / 2 else 0.0  # haphazard, not circling
         angle, dist = _target(plan, rng, centre, (3.0, 2.5), (1.2, 4.0),
-                              (np.deg2rad(40.0), np.deg2rad(140.0)))
+                              (np.deg2rad(40.0), np.deg2rad(140.0)), sign)
+        turned += angle
         plan.turn(angle, _turn_s(angle, rng), "random", lead_s=lead)
         plan.walk(dist, _speed(typical_mps, rng), _ramp_s(rng), "random", lead_s=OVERLAP_S)
         lead = OVERLAP_S

@@ -1,0 +1,151 @@
+"""Simulator API, scenarios, truth and reproducibility."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from carewatch.errors import InputError
+from carewatch.signal.types import Calibration, Recording
+from carewatch.sim import SCENARIOS, Simulation, simulate
+
+
+def test_api_shapes_and_types():
+    sim = simulate("pacing", seed=1)
+    assert isinstance(sim, Simulation)
+    rec, cal, truth = sim.recording, sim.calibration, sim.truth
+    assert isinstance(rec, Recording) and isinstance(cal, Calibration)
+    assert rec.units == "counts" and rec.sampling_hz == 162.0 and rec.separation_m == 0.10
+    n = len(rec.t)
+    assert rec.samples.shape == (n, 2, 3)
+    assert rec.samples.min() >= 0 and rec.samples.max() <= 1023
+    np.testing.assert_array_equal(rec.t, np.arange(n) / 162.0)
+    for name in ("t", "speed", "x", "y", "heading_rad", "still"):
+        assert len(getattr(truth, name)) == n
+    assert truth.x[0] == 0.0 and truth.y[0] == 0.0
+    assert cal.source == "file" and cal.separation_m == 0.10 and cal.n_sensors == 2
+    assert truth.pattern == "pacing"
+
+
+def test_scenarios_listed():
+    assert {"direct", "pacing", "lapping", "random", "none", "fall", "sit", "lie", "mixed"} <= set(SCENARIOS)
+
+
+def test_unknown_scenario_and_bad_arguments():
+    with pytest.raises(InputError):
+        simulate("marathon", seed=0)
+    with pytest.raises(InputError):
+        simulate("direct", seed=0, gait="hop")
+    with pytest.raises(InputError):
+        simulate("direct", seed=0, n_sensors=3)
+    with pytest.raises(InputError):
+        simulate("direct", seed=0, duration_s=-1.0)
+
+
+def test_same_seed_reproduces_and_other_seed_differs():
+    a, b, c = (simulate("mixed", seed=s, duration_s=120.0) for s in (5, 5, 6))
+    np.testing.assert_array_equal(a.recording.samples, b.recording.samples)
+    np.testing.assert_array_equal(a.truth.x, b.truth.x)
+    assert a.truth.to_json() == b.truth.to_json()
+    np.testing.assert_array_equal(a.calibration.zero_counts, b.calibration.zero_counts)
+    assert not np.array_equal(a.recording.samples, c.recording.samples)
+    assert not np.array_equal(a.calibration.zero_counts, c.calibration.zero_counts)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_every_scenario_runs_with_consistent_truth(scenario):
+    sim = simulate(scenario, seed=2)
+    truth = sim.truth
+    assert 60.0 <= len(truth.t) / 162.0 <= 300.0
+    moving = ~truth.still
+    assert (truth.speed[truth.still] == 0).all()
+    for bout in truth.bouts:
+        assert bout["end"] > bout["start"]
+        assert bout["pattern"] in ("direct", "pacing", "lapping", "random", "none")
+        assert bout["distance_m"] >= 0
+    assert sum(b["end"] - b["start"] for b in truth.bouts) == pytest.approx(moving.sum() / 162.0)
+    if scenario == "none":
+        assert truth.bouts == [] and truth.pattern == "none" and truth.still.all()
+    else:
+        assert truth.bouts
+
+
+def test_bout_speeds_and_distances():
+    truth = simulate("direct", seed=3, gait="smooth").truth
+    travel = [b for b in truth.bouts if b["pattern"] == "direct"]
+    assert travel
+    for bout in travel:
+        assert 0.2 < bout["mean_speed"] < 1.2
+        m = (truth.t >= bout["start"]) & (truth.t < bout["end"])
+        net = np.hypot(truth.x[m][-1] - truth.x[m][0], truth.y[m][-1] - truth.y[m][0])
+        assert net <= bout["distance_m"] + 1e-6
+        assert net > 0.8 * bout["distance_m"]
+    assert truth.speed.max() <= 1.2 + 1e-9
+
+
+def test_pacing_turns_on_the_spot_within_one_bout():
+    truth = simulate("pacing", seed=4).truth
+    turns = [a for a in truth.activities if a["type"] == "turn"]
+    pacing = [b for b in truth.bouts if b["pattern"] == "pacing"]
+    assert len(pacing) >= 1 and len(turns) >= 3
+    bout = pacing[0]
+    inside = [a for a in turns if bout["start"] <= a["start"] and a["end"] <= bout["end"]]
+    assert len(inside) >= 2  # ≥ 3 legs in one bout
+    a = inside[0]
+    mid = np.argmin(np.abs(truth.t - (a["start"] + a["end"]) / 2))
+    assert truth.speed[mid] == 0.0 and not truth.still[mid]
+    heading = np.unwrap(truth.heading_rad)
+    i0, i1 = np.searchsorted(truth.t, [a["start"], a["end"]])
+    assert abs(abs(heading[i1] - heading[i0]) - np.pi) < np.deg2rad(20)
+
+
+def test_heading_follows_path_tangent_while_walking():
+    truth = simulate("lapping", seed=5, gait="smooth").truth
+    fast = truth.speed > 0.3
+    tangent = np.arctan2(np.gradient(truth.y), np.gradient(truth.x))
+    error = np.angle(np.exp(1j * (tangent - truth.heading_rad)))
+    assert np.abs(error[fast][5:-5]).max() < 1e-3
+
+
+def test_steps_gait_modulates_speed():
+    truth = simulate("direct", seed=6, gait="steps").truth
+    bout = max(truth.bouts, key=lambda b: b["end"] - b["start"])
+    inside = (truth.t > bout["start"]) & (truth.t < bout["end"])
+    m = inside & (truth.speed > 0.0)
+    m[np.flatnonzero(m)[: m.sum() // 4]] = False  # middle half: cruise
+    m[np.flatnonzero(m)[-(m.sum() // 3):]] = False
+    spectrum = np.abs(np.fft.rfft(truth.speed[m] - truth.speed[m].mean()))
+    freqs = np.fft.rfftfreq(m.sum(), 1 / 162.0)
+    assert 1.5 <= freqs[np.argmax(spectrum)] <= 2.1
+    rel = (truth.speed[m].max() - truth.speed[m].min()) / (2 * truth.speed[m].mean())
+    assert 0.15 < rel < 0.35
+
+
+def test_one_sensor_and_duration():
+    sim = simulate("sit", seed=7, n_sensors=1, duration_s=400.0)
+    assert sim.recording.samples.shape == (int(400 * 162), 1, 3)
+    assert sim.calibration.n_sensors == 1
+    assert sum(a["type"] == "sit" for a in sim.truth.activities) >= 3  # repeated episodes
+    short = simulate("sit", seed=7, duration_s=10.0)
+    assert len(short.recording.t) == 1620
+
+
+def test_calibration_error_is_small():
+    sim = simulate("none", seed=8, ideal=False)
+    still = sim.recording.samples.reshape(-1, 6).astype(float)
+    cal = sim.calibration
+    nominal = Calibration.nominal()
+    assert np.abs(cal.zero_counts - nominal.zero_counts).max() < 40
+    assert np.abs(cal.counts_per_mps2 / nominal.counts_per_mps2 - 1).max() < 0.1
+    a = (still - cal.zero_counts) / cal.counts_per_mps2
+    g1, g2 = np.linalg.norm(a[:, :3].mean(0)), np.linalg.norm(a[:, 3:].mean(0))
+    assert g1 == pytest.approx(9.81, rel=0.03) and g2 == pytest.approx(9.81, rel=0.03)
+    assert a.std(axis=0).max() < 0.06
+
+
+def test_mixed_hour_is_fast_and_varied():
+    sim = simulate("mixed", seed=9, duration_s=3600.0)
+    patterns = {b["pattern"] for b in sim.truth.bouts}
+    assert {"direct", "pacing", "lapping", "random"} & patterns
+    assert len(patterns) >= 3
+    sim.truth.to_json()
