@@ -19,6 +19,7 @@ COMMAND_MODULES = [
     "carewatch.sim.cli",
     "carewatch.bench.cli",
     "carewatch.store.cli",
+    "carewatch.ingest.cli",
 ]
 
 

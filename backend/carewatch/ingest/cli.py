@@ -1,0 +1,115 @@
+"""``carewatch gateway``, ``carewatch sim-device`` and ``carewatch bench-ingest``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+from pathlib import Path
+
+from carewatch.errors import InputError
+from carewatch.ingest.gateway import Gateway, GatewayConfig
+from carewatch.ingest.sinks import DatabaseSink, HttpSink
+from carewatch.settings import get_settings
+
+
+def _gateway(args: argparse.Namespace) -> int:
+    if (args.database is None) == (args.server is None):
+        raise InputError("give either --database URL or --server URL --device-key KEY", field="--database/--server")
+    if args.server and not args.device_key:
+        raise InputError("--server needs --device-key (a device or gateway API key)", field="--device-key")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s gateway %(levelname)s %(message)s", stream=sys.stderr)
+    settings = get_settings()
+    spool = Path(args.spool) if args.spool else settings.data_dir / "spool"
+    sink = DatabaseSink(args.database, chunk_frames=settings.chunk_frames) if args.database else HttpSink(args.server, args.device_key)
+    config = GatewayConfig(
+        port=args.serial, spool_dir=spool, baud=args.baud, batch_frames=args.batch_frames, flush_interval_s=args.flush_interval
+    )
+    gateway = Gateway(config, sink)
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: gateway.stop())
+    stats = gateway.run()
+    print(json.dumps(stats.__dict__), file=sys.stderr)
+    return 0
+
+
+def _sim_device(args: argparse.Namespace) -> int:
+    from carewatch.ingest.simdevice import run_sim_device
+    from carewatch.sim import simulate
+
+    for name in ("loss_rate", "corrupt_rate"):
+        if not 0.0 <= getattr(args, name) < 1.0:
+            raise InputError("must be in [0, 1)", field="--" + name.replace("_", "-"))
+    sim = simulate(args.scenario, seed=args.seed, duration_s=args.duration, n_sensors=args.sensors)
+    samples = sim.recording.samples
+    counts = samples.reshape(len(samples), -1)
+    result = run_sim_device(
+        args.serial,
+        counts,
+        radio_id=args.radio_id,
+        seed=args.seed,
+        fs=sim.recording.sampling_hz,
+        speed=args.speed,
+        start_seq=args.start_seq,
+        boot=args.boot,
+        loss_rate=args.loss_rate,
+        corrupt_rate=args.corrupt_rate,
+        baud=args.baud,
+        report=Path(args.report) if args.report else None,
+        linger_s=args.linger,
+    )
+    print(f"sent {result.frames - result.lost} of {result.frames} frames ({result.corrupted} corrupted)", file=sys.stderr)
+    return 0
+
+
+def _bench_ingest(args: argparse.Namespace) -> int:
+    from carewatch.bench.ingest import format_ingest_bench, run_ingest_bench
+
+    result = run_ingest_bench(
+        paths=args.paths, frames=args.frames, boards=args.boards, postgres_url=args.postgres, workdir=args.workdir
+    )
+    print(format_ingest_bench(result))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("gateway", help="read a serial radio link and store or forward its frames")
+    p.add_argument("--serial", required=True, metavar="PORT", help="device or pyserial URL (socket://, loop://, a pty)")
+    p.add_argument("--baud", type=int, default=115200)
+    p.add_argument("--database", metavar="URL", help="store straight into this database")
+    p.add_argument("--server", metavar="URL", help="forward to this CareWatch server")
+    p.add_argument("--device-key", metavar="KEY", help="API key for --server")
+    p.add_argument("--spool", metavar="DIR", help="spool directory (default: DATA_DIR/spool)")
+    p.add_argument("--batch-frames", type=int, default=65536)
+    p.add_argument("--flush-interval", type=float, default=1.0, metavar="S")
+    p.set_defaults(func=_gateway)
+
+    p = subparsers.add_parser("sim-device", help="a simulated board writing radio frames to a serial link")
+    p.add_argument("--serial", required=True, metavar="PORT", help="pyserial URL, or pty:PATH to create a pty at PATH")
+    p.add_argument("--scenario", "--pattern", dest="scenario", default="mixed")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--duration", type=float, metavar="S")
+    p.add_argument("--sensors", type=int, choices=(1, 2), default=2)
+    p.add_argument("--radio-id", type=int, default=1)
+    p.add_argument("--boot", type=int, default=0)
+    p.add_argument("--start-seq", type=int, default=0)
+    p.add_argument("--speed", type=float, default=1.0, help="1 real time, 10 ten times faster, 0 unthrottled")
+    p.add_argument("--loss-rate", type=float, default=0.0)
+    p.add_argument("--corrupt-rate", type=float, default=0.0)
+    p.add_argument("--baud", type=int, default=115200)
+    p.add_argument("--report", metavar="JSON", help="write which frames were sent intact")
+    p.add_argument("--linger", type=float, default=2.0, metavar="S", help="keep the link open after the last frame")
+    p.set_defaults(func=_sim_device)
+
+    p = subparsers.add_parser("bench-ingest", help="ingest throughput: HTTP into SQLite/PostgreSQL and the gateway")
+    p.add_argument("--paths", nargs="+", default=["http-sqlite", "http-postgres", "gateway-sqlite"])
+    p.add_argument("--frames", type=int, default=3_000_000, help="frames per path")
+    p.add_argument("--boards", type=int, default=64)
+    p.add_argument("--postgres", metavar="URL", default="postgresql://postgres@127.0.0.1:5432/postgres")
+    p.add_argument("--workdir", metavar="DIR")
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=_bench_ingest)

@@ -1,0 +1,227 @@
+"""The gateway: serial port → journal (spool) → parsed, time-stamped blocks → sink.
+
+A reader thread owns the port (any pyserial URL), reconnecting with
+exponential backoff when it vanishes, and appends every read to the
+:class:`~carewatch.ingest.journal.Journal`.  The forwarder (the calling
+thread) parses the journal in order, assigns 64-bit sequence numbers and
+sample times (:mod:`carewatch.ingest.timeline`), and delivers batches to
+the sink; while the sink is unavailable it retries with backoff and the
+journal keeps growing, so frames are forwarded in order once it is back.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import serial
+
+from carewatch.ingest.batch import Block
+from carewatch.ingest.journal import Journal, Position
+from carewatch.ingest.radio import RadioFrames, RadioParser
+from carewatch.ingest.sinks import Sink, SinkUnavailable
+from carewatch.ingest.timeline import SequenceTracker
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class GatewayConfig:
+    port: str
+    spool_dir: Path
+    baud: int = 115200
+    fs: float = 162.0
+    batch_frames: int = 65536
+    flush_interval_s: float = 1.0
+    read_size: int = 65536
+    read_timeout_s: float = 0.05
+    backoff_min_s: float = 0.1
+    backoff_max_s: float = 5.0
+
+
+@dataclass
+class GatewayStats:
+    reads: int = 0
+    bytes_read: int = 0
+    reconnects: int = 0
+    frames: int = 0
+    stored: int = 0
+    duplicate: int = 0
+    rejected: int = 0
+    sink_failures: int = 0
+    batches: int = 0
+    reasons: dict = field(default_factory=dict)
+
+
+def open_port(url: str, baud: int, timeout_s: float) -> serial.SerialBase:
+    """Open a pyserial port without discarding bytes already buffered by the driver.
+
+    pyserial flushes the input queue on open; frames the board sent while
+    the gateway was restarting are waiting there, so keep them.
+    """
+    port = serial.serial_for_url(url, baudrate=baud, timeout=timeout_s, do_not_open=True)
+    port._reset_input_buffer = lambda: None
+    port.open()
+    return port
+
+
+class Gateway:
+    """Run with :meth:`run` (blocking) and stop with :meth:`stop` (from another thread or a signal)."""
+
+    def __init__(self, config: GatewayConfig, sink: Sink) -> None:
+        self.config = config
+        self.sink = sink
+        self.journal = Journal(config.spool_dir)
+        self.stats = GatewayStats()
+        self.connected = threading.Event()
+        self._stop = threading.Event()
+        self._reader: threading.Thread | None = None
+        checkpoint = self.journal.load_checkpoint()
+        self.tracker = SequenceTracker(config.fs)
+        if checkpoint:
+            self.pos = Position(checkpoint["segment"], checkpoint["offset"])
+            self.parser = RadioParser.from_state(checkpoint["parser"])
+            self.tracker.load_state(checkpoint["tracker"])
+        else:
+            self.pos = self.journal.start()
+            self.parser = RadioParser()
+        self._pending: dict[int, list[tuple[np.ndarray, np.ndarray, int]]] = {}
+        self._pending_frames = 0
+
+    # --- reader thread ----------------------------------------------------------------------
+
+    def _read_loop(self) -> None:
+        backoff = self.config.backoff_min_s
+        while not self._stop.is_set():
+            try:
+                port = open_port(self.config.port, self.config.baud, self.config.read_timeout_s)
+            except (serial.SerialException, OSError, ValueError) as exc:
+                log.warning("cannot open %s (%s); retrying in %.1f s", self.config.port, exc, backoff)
+                self._stop.wait(backoff)
+                backoff = min(backoff * 2, self.config.backoff_max_s)
+                continue
+            backoff = self.config.backoff_min_s
+            self.connected.set()
+            log.info("reading %s", self.config.port)
+            try:
+                while not self._stop.is_set():
+                    data = port.read(self.config.read_size)
+                    if data:
+                        self.journal.append(time.time(), data)
+                        self.stats.reads += 1
+                        self.stats.bytes_read += len(data)
+            except (serial.SerialException, OSError) as exc:
+                log.warning("lost %s (%s); reconnecting", self.config.port, exc)
+                self.stats.reconnects += 1
+            finally:
+                self.connected.clear()
+                port.close()
+
+    # --- forwarder --------------------------------------------------------------------------
+
+    def run(self) -> GatewayStats:
+        """Read, spool and forward until :meth:`stop`; then forward what was read and return."""
+        self.journal.open_writer()
+        self._reader = threading.Thread(target=self._read_loop, name="gateway-reader", daemon=True)
+        self._reader.start()
+        last_flush = time.monotonic()
+        try:
+            while True:
+                stopping = self._stop.is_set()
+                if stopping:
+                    self._reader.join()
+                records, pos = self.journal.read(self.pos)
+                for t, data in records:
+                    self._take(self.parser.feed(data, t))
+                self.pos = pos
+                due = time.monotonic() - last_flush >= self.config.flush_interval_s
+                if self._pending_frames >= self.config.batch_frames or (due and (records or self._pending_frames)) or stopping:
+                    if not self._flush(give_up=stopping):
+                        break
+                    last_flush = time.monotonic()
+                if stopping and not records:
+                    break
+                if not records:
+                    with self.journal.appended:
+                        self.journal.appended.wait(self.config.read_timeout_s)
+        finally:
+            self._stop.set()
+            self.journal.close_writer()
+            self.sink.close()
+        return self.stats
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _take(self, frames: RadioFrames) -> None:
+        if not len(frames):
+            return
+        self.stats.frames += len(frames)
+        order = np.argsort(frames.radio_id, kind="stable")
+        rid = frames.radio_id[order]
+        bounds = np.flatnonzero(np.diff(rid)) + 1
+        for sel in np.split(order, bounds):
+            radio_id = int(frames.radio_id[sel[0]])
+            seq = self.tracker.assign(radio_id, frames.boot[sel], frames.seq16[sel], frames.arrival[sel])
+            channels = 3 * int(frames.n_sensors[sel[-1]])
+            self._pending.setdefault(radio_id, []).append((seq, frames.counts[sel, :channels], int(frames.errors[sel].sum())))
+            self._pending_frames += len(sel)
+
+    def _blocks(self) -> list[Block]:
+        blocks = []
+        for radio_id, parts in self._pending.items():
+            width = parts[-1][1].shape[1]
+            parts = [p for p in parts if p[1].shape[1] == width]
+            seq = np.concatenate([p[0] for p in parts])
+            counts = np.concatenate([p[1] for p in parts])
+            errors = sum(p[2] for p in parts)
+            order = np.argsort(seq, kind="stable")
+            seq, counts = seq[order], counts[order]
+            keep = np.concatenate([[True], np.diff(seq) != 0])
+            self.stats.duplicate += int(np.sum(~keep))  # repeats within the batch never leave the gateway
+            seq, counts = seq[keep], counts[keep]
+            starts = np.concatenate([[0], np.flatnonzero(np.diff(seq) != 1) + 1, [len(seq)]])
+            for i, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
+                start = int(seq[a])
+                at = datetime.fromtimestamp(self.tracker.time_of(radio_id, start), timezone.utc)
+                blocks.append(Block(radio_id, start, at, counts[a:b], errors if i == 0 else 0))
+        return blocks
+
+    def _flush(self, *, give_up: bool) -> bool:
+        """Deliver pending frames, then checkpoint; retries with backoff until stored or stopped."""
+        blocks = self._blocks()
+        backoff = self.config.backoff_min_s
+        while blocks:
+            try:
+                report = self.sink.send(blocks)
+                break
+            except SinkUnavailable as exc:
+                self.stats.sink_failures += 1
+                if give_up:
+                    log.warning("sink unavailable at shutdown (%s); frames stay in the spool", exc)
+                    return False
+                log.warning("%s; retrying in %.1f s (spooling)", exc, backoff)
+                if self._stop.wait(backoff):
+                    return False
+                backoff = min(backoff * 2, self.config.backoff_max_s)
+        else:
+            report = None
+        if report is not None:
+            self.stats.batches += 1
+            self.stats.stored += report.stored
+            self.stats.duplicate += report.duplicate
+            self.stats.rejected += report.rejected
+            for k, v in report.reasons.items():
+                self.stats.reasons[k] = self.stats.reasons.get(k, 0) + v
+            if report.rejected:
+                log.warning("rejected %d frames: %s", report.rejected, dict(report.reasons))
+        self._pending.clear()
+        self._pending_frames = 0
+        self.journal.save_checkpoint(self.pos, {"parser": self.parser.state(), "tracker": self.tracker.state()})
+        self.journal.prune(self.pos)
+        return True

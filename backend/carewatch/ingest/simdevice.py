@@ -1,0 +1,140 @@
+"""A simulated board: streams a simulator recording as radio frames over a serial link.
+
+The link is any pyserial URL, or ``pty:PATH``: a new pseudo-terminal pair
+whose slave end is published as the symlink ``PATH`` (removed on exit), so
+a gateway can open ``PATH`` like a USB radio dongle.  Frames are written in
+real time (``speed`` 1), faster (``speed`` > 1) or unthrottled (``speed``
+0).  ``loss_rate`` drops frames and ``corrupt_rate`` flips one random bit
+of a frame, both seeded; the optional report lists the frames that went
+out intact.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import tty
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import serial
+
+from carewatch.ingest.radio import FRAME_BYTES, encode_frames
+
+SEND_PERIOD_S = 0.02
+
+
+@dataclass
+class SimDeviceResult:
+    frames: int
+    intact: np.ndarray  # sample indices of the frames written intact
+    lost: int
+    corrupted: int
+
+    def as_dict(self) -> dict:
+        return {"frames": self.frames, "intact": self.intact.tolist(), "lost": self.lost, "corrupted": self.corrupted}
+
+
+class _PtyLink:
+    def __init__(self, link: Path) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.link = link
+        tmp = link.with_name(link.name + ".tmp")
+        tmp.unlink(missing_ok=True)
+        tmp.symlink_to(os.ttyname(self.slave))
+        os.replace(tmp, link)
+
+    def write(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self.master, view) :]
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        if self.link.is_symlink():
+            self.link.unlink()
+        os.close(self.master)
+        os.close(self.slave)
+
+
+def open_link(port: str, baud: int = 115200):
+    """A writable link: ``pty:PATH`` or any pyserial URL."""
+    if port.startswith("pty:"):
+        return _PtyLink(Path(port[4:]))
+    return serial.serial_for_url(port, baudrate=baud, timeout=1, write_timeout=None)
+
+
+def frame_bytes(
+    counts: np.ndarray,
+    *,
+    radio_id: int,
+    seed: int,
+    start_seq: int = 0,
+    boot: int = 0,
+    loss_rate: float = 0.0,
+    corrupt_rate: float = 0.0,
+) -> tuple[bytes, SimDeviceResult]:
+    """The byte stream for ``counts`` ``(n, channels)`` after seeded loss and corruption."""
+    n, channels = counts.shape
+    size = FRAME_BYTES[channels // 3]
+    raw = np.frombuffer(encode_frames(radio_id, boot, start_seq + np.arange(n), counts), np.uint8).reshape(n, size).copy()
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED]))
+    lost = rng.random(n) < loss_rate
+    bad = (rng.random(n) < corrupt_rate) & ~lost
+    rows = np.flatnonzero(bad)
+    raw[rows, rng.integers(0, size, len(rows))] ^= (1 << rng.integers(0, 8, len(rows))).astype(np.uint8)
+    intact = np.flatnonzero(~lost & ~bad)
+    return raw[~lost].tobytes(), SimDeviceResult(n, intact, int(lost.sum()), int(bad.sum()))
+
+
+def stream(link, data: bytes, frame_size: int, *, fs: float, speed: float) -> None:
+    """Write ``data`` (whole frames) paced at ``fs * speed`` frames per second (``speed`` 0: at once)."""
+    if speed <= 0:
+        link.write(data)
+        link.flush()
+        return
+    per_write = max(1, round(fs * speed * SEND_PERIOD_S)) * frame_size
+    t0 = time.monotonic()
+    for i in range(0, len(data), per_write):
+        due = t0 + (i / frame_size) / (fs * speed)
+        delay = due - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        link.write(data[i : i + per_write])
+    link.flush()
+
+
+def run_sim_device(
+    port: str,
+    counts: np.ndarray,
+    *,
+    radio_id: int,
+    seed: int,
+    fs: float = 162.0,
+    speed: float = 1.0,
+    start_seq: int = 0,
+    boot: int = 0,
+    loss_rate: float = 0.0,
+    corrupt_rate: float = 0.0,
+    baud: int = 115200,
+    report: Path | None = None,
+    linger_s: float = 0.0,
+) -> SimDeviceResult:
+    """Stream ``counts`` to ``port``; keep the link open ``linger_s`` afterwards so a reader drains it."""
+    data, result = frame_bytes(
+        counts, radio_id=radio_id, seed=seed, start_seq=start_seq, boot=boot, loss_rate=loss_rate, corrupt_rate=corrupt_rate
+    )
+    if report is not None:
+        report.write_text(json.dumps({"radio_id": radio_id, "start_seq": start_seq, **result.as_dict()}))
+    link = open_link(port, baud)
+    try:
+        stream(link, data, FRAME_BYTES[counts.shape[1] // 3], fs=fs, speed=speed)
+        time.sleep(linger_s)
+    finally:
+        link.close()
+    return result

@@ -1,0 +1,190 @@
+"""The gateway end to end over real ptys: corruption, loss, duplicates, wrap-around,
+the port vanishing, the server down (spool) and SIGKILL — every intact frame stored exactly once."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from carewatch.ingest.gateway import Gateway, GatewayConfig
+from carewatch.ingest.radio import FRAME_BYTES
+from carewatch.ingest.simdevice import _PtyLink, frame_bytes, run_sim_device
+from carewatch.ingest.sinks import DatabaseSink, HttpSink
+from carewatch.store import queries
+from carewatch.store.db import Database
+from carewatch.store.models import Device
+
+RADIO = 0xB0A1
+FAR = (datetime(2000, 1, 1, tzinfo=timezone.utc), datetime(2100, 1, 1, tzinfo=timezone.utc))
+
+
+def walk(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return np.clip(512 + np.cumsum(rng.integers(-3, 4, (n, 6)), axis=0), 0, 1023).astype(np.int16)
+
+
+def wait_for(pred, timeout=30.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def stored(url):
+    db = Database(url)
+    with db.session() as s:
+        dev = s.scalar(queries.select(Device).where(Device.radio_id == RADIO))
+        frames = queries.load_frames(s, dev.id, *FAR)
+        gaps = queries.list_gaps(s, dev.id)
+    db.dispose()
+    return frames, gaps, dev
+
+
+def sample_index(seq: np.ndarray, start_seq: int) -> np.ndarray:
+    if not len(seq):
+        return seq
+    return seq - seq[0] + (int(seq[0]) - start_seq) % 65536
+
+
+def assert_exactly_once(url, counts, intact, start_seq=0):
+    frames, gaps, dev = stored(url)
+    idx = sample_index(frames.seq, start_seq)
+    assert np.array_equal(idx, np.asarray(intact)), f"stored {len(idx)} frames, {len(intact)} intact"
+    assert np.array_equal(frames.counts, counts[intact])
+    assert np.all(np.diff(frames.seq) > 0)
+    return frames, gaps, dev
+
+
+class ThreadedGateway:
+    def __init__(self, port, spool, sink, **kw):
+        self.gw = Gateway(GatewayConfig(port=str(port), spool_dir=spool, flush_interval_s=0.1, backoff_max_s=0.5, **kw), sink)
+        self.thread = threading.Thread(target=self.gw.run, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        return self.gw
+
+    def __exit__(self, *exc):
+        self.gw.stop()
+        self.thread.join(30)
+
+
+@pytest.fixture
+def board(registered):
+    return registered
+
+
+def test_corruption_loss_duplicates_wraparound(board, tmp_path):
+    x = walk(6000)
+    start = 65536 - 2500  # wraps inside the stream
+    data, result = frame_bytes(x, radio_id=RADIO, seed=4, start_seq=start, loss_rate=0.02, corrupt_rate=0.03)
+    size = FRAME_BYTES[2]
+    frames = [data[i : i + size] for i in range(0, len(data), size)]
+    dup = frames[:100] + frames[50:150] + frames[100:] + frames[-20:]  # repeated frames, as a radio retry would
+    link = _PtyLink(tmp_path / "tty")
+    try:
+        with ThreadedGateway(link.link, tmp_path / "spool", DatabaseSink(board["url"])) as gw:
+            wait_for(gw.connected.is_set, what="gateway connected")
+            garbage = b"\x00\xa5\x5a\xff" * 10
+            link.write(garbage + b"".join(dup[:3000]) + garbage + b"".join(dup[3000:]))
+            wait_for(lambda: gw.stats.stored >= len(result.intact), what="all intact frames stored")
+    finally:
+        link.close()
+    frames_, gaps, dev = assert_exactly_once(board["url"], x, result.intact, start)
+    assert gw.stats.duplicate == gw.stats.frames - len(result.intact) >= 100
+    missing = 6000 - len(result.intact)
+    assert sum(g.n_missing for g in gaps) == missing - (len(result.intact) and result.intact[0]) - (5999 - result.intact[-1])
+    assert result.corrupted <= dev.crc_errors <= result.corrupted + result.lost + 4
+    assert np.allclose(np.diff(frames_.t)[np.diff(frames_.seq) == 1], 1 / 162.0, atol=1e-5)
+
+
+def test_port_vanishes_and_returns(board, tmp_path):
+    x = walk(3000, seed=1)
+    port = tmp_path / "radio"
+    with ThreadedGateway(port, tmp_path / "spool", DatabaseSink(board["url"])) as gw:
+        run_sim_device(f"pty:{port}", x[:1500], radio_id=RADIO, seed=1, speed=0, linger_s=2)
+        wait_for(lambda: gw.stats.stored >= 1500, what="first half")
+        wait_for(lambda: gw.stats.reconnects >= 1, what="port loss noticed")
+        time.sleep(0.5)  # the gateway retries a port that is not there
+        run_sim_device(f"pty:{port}", x[1500:], radio_id=RADIO, seed=2, speed=0, start_seq=1500, linger_s=2)
+        wait_for(lambda: gw.stats.stored >= 3000, what="second half")
+    frames, gaps, _ = assert_exactly_once(board["url"], x, np.arange(3000))
+    assert gaps == []
+
+
+def test_server_down_then_back_forwards_spool_in_order(board, tmp_path, env_database):
+    from conftest import LiveServer
+
+    x = walk(4000, seed=2)
+    server = LiveServer()
+    link = _PtyLink(tmp_path / "tty")
+    try:
+        with ThreadedGateway(link.link, tmp_path / "spool", HttpSink(server.url, board["key1"])) as gw:
+            wait_for(gw.connected.is_set, what="gateway connected")
+            data, _ = frame_bytes(x, radio_id=RADIO, seed=0)
+            link.write(data[: len(data) // 2])
+            wait_for(lambda: gw.stats.sink_failures >= 2, what="server unreachable")
+            link.write(data[len(data) // 2 :])
+            wait_for(lambda: gw.stats.bytes_read >= len(data), what="all bytes spooled")
+            assert gw.journal.backlog_bytes(gw.pos) > 0 and gw.stats.stored == 0
+            server.start()
+            wait_for(lambda: gw.stats.stored >= 4000, what="spool forwarded")
+    finally:
+        link.close()
+        server.stop()
+    frames, gaps, _ = assert_exactly_once(board["url"], x, np.arange(4000))
+    db = Database(board["url"])
+    with db.session() as s:  # forwarded in order: chunk ids increase with sequence numbers
+        ids = [c.id for c in queries.chunks_between(s, board["device1"], *FAR)]
+    db.dispose()
+    assert ids == sorted(ids)
+
+
+GATEWAY_CMD = [sys.executable, "-m", "carewatch", "gateway"]
+
+
+@pytest.mark.slow
+def test_sigkill_mid_batch_loses_nothing(board, tmp_path, env_database):
+    x = walk(162 * 24, seed=3)
+    port, spool = tmp_path / "radio", tmp_path / "spool"
+    cmd = GATEWAY_CMD + ["--serial", str(port), "--database", board["url"], "--spool", str(spool), "--flush-interval", "0.3"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    log = open(tmp_path / "gw.log", "w")
+    device = threading.Thread(
+        target=run_sim_device,
+        args=(f"pty:{port}", x),
+        kwargs={"radio_id": RADIO, "seed": 3, "speed": 6.0, "corrupt_rate": 0.01, "report": tmp_path / "sent.json", "linger_s": 6},
+    )
+    device.start()
+    wait_for(port.exists, what="pty")
+    intact = np.array(__import__("json").loads((tmp_path / "sent.json").read_text())["intact"])
+    kills = 0
+    try:
+        for _ in range(3):  # three lives, each killed with SIGKILL in the middle of streaming
+            gw = subprocess.Popen(cmd, env=env, stdout=log, stderr=log)
+            time.sleep(1.0)
+            os.kill(gw.pid, signal.SIGKILL)
+            gw.wait()
+            kills += 1
+        gw = subprocess.Popen(cmd, env=env, stdout=log, stderr=log)
+        device.join(60)
+        wait_for(lambda: len(stored(board["url"])[0].seq) >= len(intact), timeout=30, what="all frames stored")
+        gw.send_signal(signal.SIGTERM)
+        assert gw.wait(20) == 0
+    finally:
+        if gw.poll() is None:
+            gw.kill()
+        log.close()
+    assert kills == 3
+    assert_exactly_once(board["url"], x, intact)
