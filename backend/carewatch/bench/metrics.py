@@ -5,6 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 
+MIN_WALK_M = 1.0
+"""Bouts shorter than this (in truth) are postural changes, not walks."""
+
+
 def procrustes_disparity(reference: np.ndarray, estimate: np.ndarray) -> float:
     """Shape disparity of two 2-D paths, invariant to translation, scale and rotation.
 
@@ -60,6 +64,8 @@ def recording_metrics(truth, result, fall_window_s: float = 3.0, path_hz: float 
 
     bout_speed_errors, bout_disparities, bout_patterns = [], [], []
     for truth_bout, estimated in zip(truth.bouts, match_bouts(truth.bouts, result.bouts)):
+        if truth_bout["distance_m"] < MIN_WALK_M:
+            continue  # sitting down, lying down: no walk whose speed or shape could be judged
         reference = path_between(t, tx, ty, truth_bout["start"], truth_bout["end"], step)
         if estimated is None:
             bout_speed_errors.append(1.0)
@@ -71,8 +77,7 @@ def recording_metrics(truth, result, fall_window_s: float = 3.0, path_hz: float 
             np.mean(result.speed[:n][(t >= truth_bout["start"]) & (t < truth_bout["end"])])
         )
         bout_speed_errors.append(abs(estimated_mean - true_speed) / max(true_speed, 1e-6))
-        if truth_bout["distance_m"] >= 1.0:
-            bout_disparities.append(procrustes_disparity(reference, path_between(t, ex, ey, truth_bout["start"], truth_bout["end"], step)))
+        bout_disparities.append(procrustes_disparity(reference, path_between(t, ex, ey, truth_bout["start"], truth_bout["end"], step)))
         bout_patterns.append(estimated.get("pattern") == truth_bout["pattern"])
 
     moving = ~np.asarray(truth.still[:n])

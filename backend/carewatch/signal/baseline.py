@@ -17,9 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.ndimage import median_filter
-from scipy.signal import butter, sosfiltfilt
 
-from carewatch.signal.windows import drop_short_runs, mask_from_runs, moving_std, runs, shrink_runs, window_samples
+from carewatch.signal.windows import drop_short_runs, lowpass, mask_from_runs, moving_std, runs, shrink_runs, window_samples
 
 
 def integrate(rate: np.ndarray, sampling_hz: float) -> np.ndarray:
@@ -54,10 +53,7 @@ def baseline_from_zero_runs(values: np.ndarray, zero_runs: np.ndarray) -> np.nda
 
 def lowpass_baseline(values: np.ndarray, sampling_hz: float, cutoff_hz: float = 0.05) -> np.ndarray:
     """Zero-phase 2nd-order Butterworth low-pass of the velocity."""
-    sos = butter(2, cutoff_hz, fs=sampling_hz, output="sos")
-    if len(values) <= 3 * 2 * len(sos):
-        return np.broadcast_to(values.mean(axis=0), values.shape).copy()
-    return sosfiltfilt(sos, values, axis=0)
+    return lowpass(values, sampling_hz, cutoff_hz)
 
 
 def median_baseline(values: np.ndarray, sampling_hz: float, window_s: float = 10.0, work_hz: float = 10.0) -> np.ndarray:
@@ -115,7 +111,7 @@ class AnchoredBaseline:
         Growth of the tolerance with the time since the last rest, m/s per s.
     always_rest_s : float
         A constant-velocity part this long is a rest whatever its velocity
-        (nobody walks with a perfectly constant velocity this long), s.
+        (nobody walks five minutes without a single change of pace), s.
     edge_margin_s : float
         Candidates are trimmed by this much at both ends before they anchor
         the baseline: the moving window blurs their edges, s.
@@ -125,7 +121,7 @@ class AnchoredBaseline:
         self,
         rest_tolerance_mps: float = 0.15,
         drift_mps_per_s: float = 0.01,
-        always_rest_s: float = 30.0,
+        always_rest_s: float = 300.0,
         edge_margin_s: float = 0.15,
     ) -> None:
         self.rest_tolerance_mps = rest_tolerance_mps
@@ -133,14 +129,22 @@ class AnchoredBaseline:
         self.always_rest_s = always_rest_s
         self.edge_margin_s = edge_margin_s
 
-    def _pass(self, means: np.ndarray, bounds_s: np.ndarray, order: np.ndarray) -> np.ndarray:
-        """One sweep in ``order``: compare each candidate with the last rest seen."""
+    def _pass(self, means: np.ndarray, bounds_s: np.ndarray, order: np.ndarray, broken_between) -> np.ndarray:
+        """One sweep in ``order``: compare each candidate with the last rest seen.
+
+        The first candidate is taken as a rest.  Across a break (clipping) the
+        velocities cannot be compared, so a candidate right after one is left
+        to the sweep from the other side.
+        """
         rest = np.zeros(len(means), dtype=bool)
         last = None
-        for k in order:
+        for position, k in enumerate(order):
             start_s, stop_s = bounds_s[k]
-            if last is None or stop_s - start_s >= self.always_rest_s:
+            if position == 0 or stop_s - start_s >= self.always_rest_s:
                 rest[k] = True
+            elif last is None or broken_between(last, k):
+                last = None
+                continue
             else:
                 gap_s = max(start_s - bounds_s[last, 1], bounds_s[last, 0] - stop_s, 0.0)
                 tolerance = self.rest_tolerance_mps + self.drift_mps_per_s * gap_s
@@ -150,7 +154,11 @@ class AnchoredBaseline:
         return rest
 
     def estimate(
-        self, velocity_mps: np.ndarray, candidate_runs: np.ndarray, sampling_hz: float
+        self,
+        velocity_mps: np.ndarray,
+        candidate_runs: np.ndarray,
+        sampling_hz: float,
+        breaks: np.ndarray | None = None,
     ) -> "AnchoredBaseline":
         """Classify candidates, set ``rest_runs_``, ``cruise_runs_``, ``baseline_``.
 
@@ -161,6 +169,12 @@ class AnchoredBaseline:
         candidate_runs : ndarray, shape (r, 2)
             Constant-velocity runs (see :class:`StillnessDetector`).
         sampling_hz : float
+        breaks : ndarray of bool, shape (n,), optional
+            Samples whose acceleration is unreliable (ADC clipping at an
+            impact).  The velocity error they cause is a step, not a drift:
+            between two rests the baseline then holds the earlier rest's
+            value up to the first break and the later rest's value after the
+            last, instead of spreading the step over the whole movement.
         """
         flat = velocity_mps.reshape(len(velocity_mps), -1)
         if len(candidate_runs) == 0:
@@ -174,8 +188,16 @@ class AnchoredBaseline:
         means = (cumulative[candidate_runs[:, 1]] - cumulative[candidate_runs[:, 0]]) / lengths
         bounds_s = candidate_runs / sampling_hz
         count = len(candidate_runs)
-        forward = self._pass(means, bounds_s, np.arange(count))
-        backward = self._pass(means, bounds_s, np.arange(count)[::-1])
+        broken = np.concatenate(([0], np.cumsum(breaks))) if breaks is not None else None
+
+        def broken_between(a: int, b: int) -> bool:
+            if broken is None:
+                return False
+            lo, hi = sorted((a, b))
+            return broken[candidate_runs[hi, 0]] - broken[candidate_runs[lo, 1]] > 0
+
+        forward = self._pass(means, bounds_s, np.arange(count), broken_between)
+        backward = self._pass(means, bounds_s, np.arange(count)[::-1], broken_between)
         rest = forward | backward
         self.rest_runs_ = candidate_runs[rest]
         self.cruise_runs_ = candidate_runs[~rest]
@@ -183,4 +205,20 @@ class AnchoredBaseline:
         # The recording's own ends are not blurred edges: keep them.
         self.anchor_runs_ = shrink_runs(self.rest_runs_, margin, keep_within=(0, len(flat)))
         self.baseline_ = baseline_from_zero_runs(velocity_mps, self.anchor_runs_)
+        if breaks is not None and breaks.any() and len(self.anchor_runs_):
+            _step_at_breaks(self.baseline_.reshape(len(flat), -1), self.anchor_runs_, breaks)
         return self
+
+
+def _step_at_breaks(baseline: np.ndarray, anchor_runs: np.ndarray, breaks: np.ndarray) -> None:
+    """In gaps between anchors that contain breaks, hold each side's value up to the breaks."""
+    for (_, gap_start), (gap_stop, _) in zip(anchor_runs[:-1], anchor_runs[1:]):
+        inside = np.flatnonzero(breaks[gap_start:gap_stop])
+        if len(inside) == 0:
+            continue
+        first, last = gap_start + inside[0], gap_start + inside[-1] + 1
+        before, after = baseline[gap_start - 1].copy(), baseline[gap_stop].copy()
+        baseline[gap_start:first] = before
+        baseline[last:gap_stop] = after
+        weight = (np.arange(last - first) + 0.5)[:, None] / (last - first)
+        baseline[first:last] = (1 - weight) * before + weight * after

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
+from carewatch.signal.windows import lowpass
 
 
 def interpolate_between_runs(values: np.ndarray, run_bounds: np.ndarray, n: int) -> np.ndarray:
@@ -34,10 +35,7 @@ def interpolate_between_runs(values: np.ndarray, run_bounds: np.ndarray, n: int)
     k = values.shape[1]
     if len(run_bounds) == 0:
         return np.broadcast_to(values.mean(axis=0), (n, k)).copy()
-    cumulative = np.vstack([np.zeros((1, k)), np.cumsum(values, axis=0)])
-    means = (cumulative[run_bounds[:, 1]] - cumulative[run_bounds[:, 0]]) / (
-        run_bounds[:, 1] - run_bounds[:, 0]
-    )[:, None]
+    means = run_means(values, run_bounds)
     knots_x = np.column_stack([run_bounds[:, 0], run_bounds[:, 1] - 1]).ravel().astype(float)
     knots_y = np.repeat(means, 2, axis=0)
     index = np.arange(n, dtype=float)
@@ -72,3 +70,73 @@ def level_frame_components(linear_mps2: np.ndarray, gravity_mps2: np.ndarray) ->
     e2 = np.cross(up, e1)
     horizontal = np.column_stack([(linear_mps2 * e1).sum(axis=1), (linear_mps2 * e2).sum(axis=1)])
     return horizontal, up
+
+
+def run_means(values: np.ndarray, run_bounds: np.ndarray) -> np.ndarray:
+    """Mean of ``values`` (n, k) over each half-open run."""
+    cumulative = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values, axis=0)])
+    return (cumulative[run_bounds[:, 1]] - cumulative[run_bounds[:, 0]]) / (run_bounds[:, 1] - run_bounds[:, 0])[:, None]
+
+
+def track_gravity(
+    acc_mps2: np.ndarray,
+    anchor_runs: np.ndarray,
+    sampling_hz: float,
+    posture_change_deg: float = 15.0,
+    hold_deg: float = 10.0,
+    lowpass_hz: float = 1.0,
+) -> np.ndarray:
+    """Gravity reaction in the board frame for every sample.
+
+    Between anchors whose gravity directions agree (walking on a level
+    floor: the board only yaws, so gravity is fixed in the board frame) the
+    anchors are interpolated linearly.  Across a posture change (sitting,
+    lying, a fall: directions differ by more than ``posture_change_deg``)
+    linear interpolation would smear the tilt over the whole gap (a walk
+    that ends in a fall would be given the lying tilt).  There the earlier
+    anchor's gravity is held until the low-passed reading leaves it by more
+    than ``hold_deg``, the later anchor's from when the reading arrives
+    within ``hold_deg`` of it, and only during the transition in between
+    does the direction follow the low-passed reading (with the interpolated
+    magnitude).  Before the first and after the last anchor the same applies
+    with one anchor.
+
+    Parameters
+    ----------
+    acc_mps2 : ndarray, shape (n, 3)
+    anchor_runs : ndarray, shape (r, 2)
+    sampling_hz : float
+    posture_change_deg, hold_deg : float
+    lowpass_hz : float
+        Cut-off of the tilt follower, Hz.
+    """
+    n = len(acc_mps2)
+    gravity = interpolate_between_runs(acc_mps2, anchor_runs, n)
+    if len(anchor_runs) == 0:
+        return gravity
+    means = run_means(acc_mps2, anchor_runs)
+    unit = means / np.maximum(np.linalg.norm(means, axis=1, keepdims=True), 1e-9)
+    changes = np.flatnonzero(np.einsum("ij,ij->i", unit[:-1], unit[1:]) < np.cos(np.deg2rad(posture_change_deg)))
+    gaps = [(anchor_runs[k, 1], anchor_runs[k + 1, 0], k, k + 1) for k in changes]
+    gaps += [(0, anchor_runs[0, 0], None, 0), (anchor_runs[-1, 1], n, len(anchor_runs) - 1, None)]
+    hold_cos = np.cos(np.deg2rad(hold_deg))
+    pad = int(sampling_hz)
+    for lo, hi, before, after in gaps:
+        if hi - lo < 2:
+            continue
+        a, b = max(0, lo - pad), min(n, hi + pad)
+        smooth = lowpass(acc_mps2[a:b], sampling_hz, lowpass_hz)[lo - a : hi - a]
+        direction = smooth / np.maximum(np.linalg.norm(smooth, axis=1, keepdims=True), 1e-9)
+        start, stop = 0, hi - lo
+        if before is not None:
+            left = np.flatnonzero(direction @ unit[before] < hold_cos)
+            start = int(left[0]) if len(left) else hi - lo
+            gravity[lo : lo + start] = means[before]
+        if after is not None:
+            left = np.flatnonzero(direction @ unit[after] < hold_cos)
+            stop = int(left[-1]) + 1 if len(left) else 0
+            gravity[lo + stop : hi] = means[after]
+        if stop > start:
+            magnitude = np.linalg.norm(gravity[lo + start : lo + stop], axis=1, keepdims=True)
+            gravity[lo + start : lo + stop] = direction[start:stop] * magnitude
+    return gravity

@@ -33,7 +33,7 @@ from carewatch.signal.baseline import (
 )
 from carewatch.signal.bouts import bout_summary, moving_runs
 from carewatch.signal.calibration import clipped_samples, compensate_misalignment, counts_to_mps2
-from carewatch.signal.gravity import interpolate_between_runs, level_frame_components
+from carewatch.signal.gravity import level_frame_components, track_gravity
 from carewatch.signal.noise import NoiseAccumulator
 from carewatch.signal.rotation import (
     FusedYawRate,
@@ -65,7 +65,7 @@ class BlockResult:
     y: np.ndarray
     heading: np.ndarray
     still: np.ndarray
-    rest_runs: np.ndarray
+    still_runs: np.ndarray
     fused: np.ndarray
 
 
@@ -196,14 +196,10 @@ class Pipeline:
             lo, hi = start + target, start + target + search
             probe = self._physical(recording, calibration, lo, hi).mean(axis=1)
             rest = runs(StillnessDetector(**vars(self.stillness)).detect(probe, fs).constant_velocity_)
-            lengths = rest[:, 1] - rest[:, 0] if len(rest) else np.array([], dtype=int)
-            long_rests = np.flatnonzero(lengths >= self.anchored.always_rest_s * fs)
-            if len(long_rests):
-                pick = rest[long_rests[0]]
-            elif len(lengths) and lengths.max() >= 2 * fs:
-                pick = rest[int(np.argmax(lengths))]
-            else:
-                pick = np.array([0, 0])
+            lengths = rest[:, 1] - rest[:, 0] if len(rest) else np.array([0])
+            # The longest constant-velocity part of the search window: rests
+            # outlast steady walks by far.
+            pick = rest[int(np.argmax(lengths))] if lengths.max() >= 2 * fs else np.array([0, 0])
             cut = lo + int(pick.sum() // 2)
             bounds.append((start, cut))
             start = cut
@@ -243,8 +239,8 @@ class Pipeline:
         t0 = float(recording.t[0]) if len(recording.t) else 0.0
         for lo, hi in self._block_bounds(recording, calibration):
             acc = self._physical(recording, calibration, lo, hi)
-            block = self._analyse_block(acc, fs, separation_m if use_rotation else None)
-            noise.add(acc, block.rest_runs)
+            block = self._analyse_block(acc, fs, separation_m if use_rotation else None, clipped[lo:hi])
+            noise.add(acc, block.still_runs)
             xy = _rotate(np.column_stack([block.x, block.y]), heading0) + origin
             speed[lo:hi], x[lo:hi], y[lo:hi] = block.speed, xy[:, 0], xy[:, 1]
             heading[lo:hi] = block.heading + heading0
@@ -286,44 +282,45 @@ class Pipeline:
         )
 
     # -- stages 2..6 on one block --------------------------------------------------------------
-    def _analyse_block(self, acc: np.ndarray, fs: float, separation_m: float | None) -> BlockResult:
+    def _analyse_block(self, acc: np.ndarray, fs: float, separation_m: float | None, clipped: np.ndarray) -> BlockResult:
         fused = acc.mean(axis=1)
         diff = acc[:, 0] - acc[:, 1] if separation_m else None
         detector = StillnessDetector(**vars(self.stillness)).detect(fused, fs, diff)
         candidates = runs(detector.constant_velocity_)
-        gravity = interpolate_between_runs(fused, candidates, len(fused))
+        gravity = track_gravity(fused, candidates, fs)
         horizontal, up = level_frame_components(fused - gravity, gravity)
         if separation_m:
             beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
         else:
             beta = None
         if self.method == "anchored":
-            return self._anchored_block(fused, diff, horizontal, beta, detector, candidates, fs, separation_m)
+            return self._anchored_block(fused, diff, horizontal, beta, detector, candidates, fs, separation_m, clipped)
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
-    def _anchored_block(self, fused, diff, horizontal, beta, detector, candidates, fs, separation_m) -> BlockResult:
+    def _anchored_block(self, fused, diff, horizontal, beta, detector, candidates, fs, separation_m, clipped) -> BlockResult:
         axis_rad = walking_axis_rad(horizontal, ~detector.constant_velocity_, fs)
         along = _rotate(horizontal, -axis_rad)
         velocity = integrate(along[:, 0], fs)
-        anchors = self.anchored.estimate(velocity, candidates, fs)
+        anchors = self.anchored.estimate(velocity, candidates, fs, breaks=clipped)
         up = None
         if len(anchors.cruise_runs_):
             # Cruises have no linear acceleration but may carry the centripetal
             # term of a curved walk: re-estimate gravity from rests only.
-            gravity = interpolate_between_runs(fused, anchors.rest_runs_, len(fused))
+            gravity = track_gravity(fused, anchors.rest_runs_, fs)
             horizontal, up = level_frame_components(fused - gravity, gravity)
             along = _rotate(horizontal, -axis_rad)
             velocity = integrate(along[:, 0], fs)
             if beta is not None:
                 beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
-        forward = velocity - baseline_from_zero_runs(velocity, anchors.anchor_runs_)
+            anchors.estimate(velocity, candidates, fs, breaks=clipped)
+        forward = velocity - anchors.baseline_
         rest = mask_from_runs(anchors.rest_runs_, len(fused))
         still = rest & detector.no_rotation_
         if self.heading == "fused":
             omega_sq = None
             if diff is not None:
                 if up is None:
-                    gravity = interpolate_between_runs(fused, candidates, len(fused))
+                    gravity = track_gravity(fused, candidates, fs)
                     _, up = level_frame_components(fused - gravity, gravity)
                 omega_sq = centripetal_rate_squared(diff - _resting_reference(diff, detector), up, separation_m)
             omega = self.yaw.estimate(along[:, 1], forward, still, fs, beta, omega_sq).omega_radps_
@@ -334,7 +331,7 @@ class Pipeline:
         psi = integrate(omega, fs)
         x = integrate(forward * np.cos(psi), fs)
         y = integrate(forward * np.sin(psi), fs)
-        return BlockResult(np.abs(forward), x, y, psi, still, anchors.rest_runs_, fused)
+        return BlockResult(np.abs(forward), x, y, psi, still, runs(still), fused)
 
     def _paper_block(self, fused, horizontal, beta, detector, candidates, fs) -> BlockResult:
         not_rotating = detector.constant_velocity_ & detector.no_rotation_
@@ -359,7 +356,7 @@ class Pipeline:
         else:
             still = moving_mean(speed, window_samples(0.5, fs)) < STILL_SPEED_MPS
         position = integrate(velocity, fs)
-        return BlockResult(speed, position[:, 0], position[:, 1], psi, still, candidates, fused)
+        return BlockResult(speed, position[:, 0], position[:, 1], psi, still, runs(not_rotating), fused)
 
 
 def _resting_reference(diff: np.ndarray, detector: StillnessDetector) -> np.ndarray:

@@ -16,18 +16,8 @@ Two estimators:
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
-
 from carewatch.signal.baseline import baseline_from_zero_runs, integrate
-from carewatch.signal.windows import moving_mean, runs, window_samples
-
-
-def lowpass(x: np.ndarray, sampling_hz: float, cutoff_hz: float) -> np.ndarray:
-    """Zero-phase 2nd-order Butterworth low-pass along axis 0."""
-    sos = butter(2, cutoff_hz, fs=sampling_hz, output="sos")
-    if len(x) <= 15:
-        return x.copy()
-    return sosfiltfilt(sos, x, axis=0)
+from carewatch.signal.windows import lowpass, moving_mean, runs, window_samples
 
 
 def angular_acceleration(diff_mps2: np.ndarray, up: np.ndarray, separation_m: float) -> np.ndarray:
@@ -78,19 +68,24 @@ class FusedYawRate:
         Low-pass of the angular acceleration, Hz.
     min_centripetal_radps : float
         The centripetal term is used where ``|omega|`` exceeds this, rad/s.
+    centripetal_window_s : float
+        Averaging window of the centripetal term, s; short, because a turn
+        on the spot lasts about a second.
     """
 
     def __init__(
         self,
         min_speed_mps: float = 0.3,
-        lateral_lowpass_hz: float = 0.7,
+        lateral_lowpass_hz: float = 3.0,
         beta_lowpass_hz: float = 2.0,
-        min_centripetal_radps: float = 0.8,
+        min_centripetal_radps: float = 1.5,
+        centripetal_window_s: float = 0.1,
     ) -> None:
         self.min_speed_mps = min_speed_mps
         self.lateral_lowpass_hz = lateral_lowpass_hz
         self.beta_lowpass_hz = beta_lowpass_hz
         self.min_centripetal_radps = min_centripetal_radps
+        self.centripetal_window_s = centripetal_window_s
 
     def estimate(
         self,
@@ -126,7 +121,7 @@ class FusedYawRate:
             omega_raw = integrate(lowpass(beta_radps2, sampling_hz, self.beta_lowpass_hz), sampling_hz)
         omega = _bridge(omega_raw, known, known_rate)
         if omega_squared is not None:
-            size = window_samples(0.5, sampling_hz)
+            size = window_samples(self.centripetal_window_s, sampling_hz)
             magnitude_sq = moving_mean(omega_squared, size)
             fast_turn = ~known & (magnitude_sq > self.min_centripetal_radps**2) & (
                 np.abs(omega) > 0.5 * self.min_centripetal_radps

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.ndimage import uniform_filter1d
+from scipy.signal import butter, sosfiltfilt
 
 
 def window_samples(window_s: float, sampling_hz: float) -> int:
@@ -63,3 +64,10 @@ def shrink_runs(run_bounds: np.ndarray, margin: int, keep_within: tuple[int, int
         shrunk[run_bounds[:, 0] == keep_within[0], 0] = keep_within[0]
         shrunk[run_bounds[:, 1] == keep_within[1], 1] = keep_within[1]
     return shrunk[shrunk[:, 1] > shrunk[:, 0]]
+
+
+def lowpass(x: np.ndarray, sampling_hz: float, cutoff_hz: float) -> np.ndarray:
+    """Zero-phase 2nd-order Butterworth low-pass along axis 0."""
+    if len(x) <= 15:
+        return x.copy()
+    return sosfiltfilt(butter(2, cutoff_hz, fs=sampling_hz, output="sos"), x, axis=0)
