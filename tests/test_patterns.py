@@ -97,6 +97,23 @@ def test_truth_paths_of_every_scenario(gait):
         assert np.mean(per_class) >= 0.9, label
 
 
+def _heading_drift(t, x, y, rng):
+    """Rotate the velocity by a slowly growing heading error (~1 °/s) and re-integrate."""
+    vx, vy = np.gradient(x, t), np.gradient(y, t)
+    error = np.deg2rad(rng.normal(0.0, 1.0)) * (t - t[0])
+    dt = np.gradient(t)
+    c, s = np.cos(error), np.sin(error)
+    return np.cumsum((c * vx - s * vy) * dt), np.cumsum((s * vx + c * vy) * dt)
+
+
+def test_heading_drift_distorted_truth_paths():
+    rng = np.random.default_rng(8)
+    results = [classify_path(t, *_heading_drift(t, x, y, rng))[0] == label
+               for label, t, x, y, _ in _truth_bout_paths(("direct", "pacing", "lapping", "random"),
+                                                          range(24, 36))]
+    assert np.mean(results) >= 0.95
+
+
 def test_perturbed_truth_paths():
     rng = np.random.default_rng(7)
     results = []

@@ -163,3 +163,16 @@ def test_smooth_gait_cruise_reads_like_stillness():
     assert np.abs(kin.speed[cruise] - 1.0).max() < 1e-12
     np.testing.assert_allclose(force[cruise, 0], np.broadcast_to([0, 0, G], force[cruise, 0].shape),
                                atol=1e-12)
+
+
+def test_fall_impact_peak_between_3_and_8_g():
+    for seed in range(8):
+        setup = prepare("fall", seed, 60.0, "steps")
+        t = np.arange(int(60.0 * 162.0)) / 162.0
+        force = specific_force(evaluate(setup.plan, setup.gait, t), setup.mount, D_M)
+        magnitude = np.linalg.norm(force, axis=2).max(axis=1) / G
+        impact = setup.plan.falls[0]
+        near = np.abs(t - impact) < 0.3
+        assert 3.0 <= magnitude[near].max() <= 8.0
+        assert magnitude[~near].max() < 2.0
+        assert (magnitude > 2.0).sum() / 162.0 <= 0.15

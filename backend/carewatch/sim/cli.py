@@ -13,6 +13,7 @@ from carewatch.sim.simulation import Simulation, simulate
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``simulate`` sub-command."""
     parser = subparsers.add_parser(
         "simulate",
         help="simulate a person wearing the two-accelerometer board",
@@ -45,6 +46,7 @@ def write_csv(sim: Simulation, path: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Simulate and write the three files into ``--out-dir``; returns exit code 0."""
     sim = simulate(args.scenario, seed=args.seed, duration_s=args.duration_s, gait=args.gait,
                    n_sensors=args.sensors, separation_m=args.separation_m)
     out = args.out_dir

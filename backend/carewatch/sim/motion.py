@@ -57,9 +57,24 @@ class Gait:
 
 @dataclass
 class Kinematics:
-    """Board-centre motion at times ``t_s`` (rates in units per s, s²)."""
+    """Board-centre motion at given times.
 
-    t_s: np.ndarray
+    Attributes
+    ----------
+    speed, speed_rate : numpy.ndarray
+        Horizontal walking speed (m/s) and its derivative (m/s²).
+    yaw, yaw_rate, yaw_accel : numpy.ndarray
+        Body yaw ψ (rad), dψ/dt (rad/s), d²ψ/dt² (rad/s²).
+    vertical_accel : numpy.ndarray
+        d²z/dt² of the board centre (m/s²).
+    tilt, tilt_rate, tilt_accel : numpy.ndarray
+        Posture angle θ (rad) and its derivatives (rad/s, rad/s²).
+    axis : numpy.ndarray
+        Direction of the posture axis in the heading frame (rad).
+    moving : numpy.ndarray
+        True where the board translates or rotates.
+    """
+
     speed: np.ndarray
     speed_rate: np.ndarray
     yaw: np.ndarray
@@ -86,7 +101,22 @@ def _modulated(base: tuple[np.ndarray, ...], amplitude: float, wave_rad: np.ndar
 
 
 def evaluate(plan: Plan, gait: Gait, t_s: np.ndarray) -> Kinematics:
-    """Evaluate a plan with a gait at ascending times ``t_s`` (s)."""
+    """Evaluate a plan with a gait.
+
+    Parameters
+    ----------
+    plan : Plan
+        The movement plan.
+    gait : Gait
+        Step modulation, bounce and sway on top of the plan.
+    t_s : numpy.ndarray
+        Ascending times in s.
+
+    Returns
+    -------
+    Kinematics
+        Analytic motion of the board centre at ``t_s``.
+    """
     base = plan.speed.evaluate(t_s)
     yaw, yaw_rate, yaw_accel = plan.yaw.evaluate(t_s)
     _, height_rate, height_accel = plan.height.evaluate(t_s)
@@ -109,7 +139,7 @@ def evaluate(plan: Plan, gait: Gait, t_s: np.ndarray) -> Kinematics:
     if gait.bounce_m:
         height_accel = height_accel + _modulated(base, gait.bounce_m / ref, wave, omega)[2]
     return Kinematics(
-        t_s=t_s, speed=speed, speed_rate=speed_rate, yaw=yaw, yaw_rate=yaw_rate,
+        speed=speed, speed_rate=speed_rate, yaw=yaw, yaw_rate=yaw_rate,
         yaw_accel=yaw_accel, vertical_accel=height_accel, tilt=tilt[0], tilt_rate=tilt[1],
         tilt_accel=tilt[2], axis=plan.axis_at(t_s), moving=moving,
     )
@@ -126,14 +156,32 @@ def mount_matrix(roll_rad: float, pitch_rad: float, yaw_rad: float = 0.0) -> np.
     return rz @ ry @ rx
 
 
-def _to_board(vec: np.ndarray, axis_rad: np.ndarray, tilt_rad: np.ndarray,
-              mount: np.ndarray) -> np.ndarray:
-    """Apply ``M^T Ru(theta)^T`` to heading-frame vectors ``vec`` (n, 3)."""
-    u = np.stack([np.cos(axis_rad), np.sin(axis_rad), np.zeros_like(axis_rad)], axis=1)
-    c, s = np.cos(tilt_rad)[:, None], -np.sin(tilt_rad)[:, None]
-    dot = np.sum(u * vec, axis=1, keepdims=True)
-    rotated = vec * c + np.cross(u, vec) * s + u * dot * (1.0 - c)
-    return rotated @ mount
+def _to_board(vectors: tuple[np.ndarray, ...], kin: Kinematics, mount: np.ndarray) -> list[np.ndarray]:
+    """Apply ``M^T Ru(theta)^T`` to heading-frame vectors given as (x, y, z) components.
+
+    ``Ru(theta)^T`` rotates by ``-theta`` about ``u`` (Rodrigues' formula,
+    written out per component because ``u_z = 0``).
+
+    Returns
+    -------
+    list of numpy.ndarray
+        One (n, 3) array in board axes per input vector.
+    """
+    u_x, u_y = np.cos(kin.axis), np.sin(kin.axis)
+    c, s = np.cos(kin.tilt), -np.sin(kin.tilt)
+    out = []
+    for v_x, v_y, v_z in vectors:
+        along = (u_x * v_x + u_y * v_y) * (1.0 - c)
+        rotated = (
+            v_x * c + u_y * v_z * s + u_x * along,
+            v_y * c - u_x * v_z * s + u_y * along,
+            v_z * c + (u_x * v_y - u_y * v_x) * s,
+        )
+        board = np.empty((len(v_x), 3))
+        for j in range(3):
+            board[:, j] = rotated[0] * mount[0, j] + rotated[1] * mount[1, j] + rotated[2] * mount[2, j]
+        out.append(board)
+    return out
 
 
 def specific_force(kin: Kinematics, mount: np.ndarray, separation_m: float,
@@ -144,17 +192,22 @@ def specific_force(kin: Kinematics, mount: np.ndarray, separation_m: float,
     (``d = separation_m``); both are given in board axes (no misalignment).
     """
     u_x, u_y = np.cos(kin.axis), np.sin(kin.axis)
-    force_h = np.stack([kin.speed_rate, kin.speed * kin.yaw_rate,
-                        kin.vertical_accel + STANDARD_GRAVITY_MPS2], axis=1)
-    omega_h = np.stack([kin.tilt_rate * u_x, kin.tilt_rate * u_y, kin.yaw_rate], axis=1)
+    force_h = (kin.speed_rate, kin.speed * kin.yaw_rate, kin.vertical_accel + STANDARD_GRAVITY_MPS2)
+    omega_h = (kin.tilt_rate * u_x, kin.tilt_rate * u_y, kin.yaw_rate)
     coupling = kin.tilt_rate * kin.yaw_rate
-    alpha_h = np.stack([kin.tilt_accel * u_x - coupling * u_y,
-                        kin.tilt_accel * u_y + coupling * u_x, kin.yaw_accel], axis=1)
-    force, w, a = (_to_board(v, kin.axis, kin.tilt, mount) for v in (force_h, omega_h, alpha_h))
-    lever = np.stack([-(w[:, 1] ** 2 + w[:, 2] ** 2), a[:, 2] + w[:, 0] * w[:, 1],
-                      -a[:, 1] + w[:, 0] * w[:, 2]], axis=1) * (separation_m / 2.0)
-    sensors = [force + lever, force - lever][:n_sensors]
-    return np.stack(sensors, axis=1)
+    alpha_h = (kin.tilt_accel * u_x - coupling * u_y, kin.tilt_accel * u_y + coupling * u_x,
+               kin.yaw_accel)
+    force, w, a = _to_board((force_h, omega_h, alpha_h), kin, mount)
+    half = separation_m / 2.0
+    lever = np.empty_like(force)
+    lever[:, 0] = -(w[:, 1] ** 2 + w[:, 2] ** 2) * half
+    lever[:, 1] = (a[:, 2] + w[:, 0] * w[:, 1]) * half
+    lever[:, 2] = (w[:, 0] * w[:, 2] - a[:, 1]) * half
+    out = np.empty((len(force), n_sensors, 3))
+    out[:, 0] = force + lever
+    if n_sensors == 2:
+        out[:, 1] = force - lever
+    return out
 
 
 def integrate_path(kin: Kinematics, dt_s: float,
@@ -168,7 +221,7 @@ def integrate_path(kin: Kinematics, dt_s: float,
     dt_s : float
         Sampling interval in s.
     carry : tuple or None
-        ``(x, y, vx, vy, ax, ay)`` of the sample before ``kin.t_s[0]`` as
+        ``(x, y, vx, vy, ax, ay)`` of the sample before the first one, as
         returned by the previous chunk; ``None`` starts at the origin.
 
     Returns

@@ -63,6 +63,7 @@ class Plan:
         )
 
     def checkpoint(self) -> Checkpoint:
+        """Snapshot to :meth:`restore` later."""
         return Checkpoint(
             counts=tuple(len(items) for items in self._lists()),
             state=(self.cursor_s, self.heading_rad, self.speed_mps, self.height_m,
@@ -70,6 +71,7 @@ class Plan:
         )
 
     def restore(self, checkpoint: Checkpoint) -> None:
+        """Undo every operation since ``checkpoint`` was taken."""
         channels = (self.speed, self.yaw, self.height, self.tilt)
         for channel, count in zip(channels, checkpoint.counts[:4]):
             channel.truncate(count)

@@ -22,6 +22,7 @@ OVERLAP_S = 0.15
 HOME_HALF_M = (5.0, 4.0)
 G = STANDARD_GRAVITY_MPS2
 Episode = Callable[[Plan, float, np.random.Generator], None]
+"""An episode appends to a plan, given the person's typical speed (m/s) and a generator."""
 
 
 def _speed(typical_mps: float, rng: np.random.Generator) -> float:
@@ -99,12 +100,14 @@ def _impact_params(rng: np.random.Generator, drop_m: tuple[float, float],
 
 
 def direct(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
+    """Turn towards a place 4–12 m away at home and walk there (≤ 2 gentle bends)."""
     plan.rest(float(rng.uniform(2.0, 5.0)))
     _trip(plan, typical_mps, rng, (4.0, 12.0))
     plan.rest(float(rng.uniform(2.0, 5.0)))
 
 
 def pacing(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
+    """4–8 legs of 1.5–4 m, turning 165–195° on the spot between them."""
     plan.rest(float(rng.uniform(2.0, 4.0)))
     legs, leg_m, speed = int(rng.integers(4, 9)), rng.uniform(1.5, 4.0), _speed(typical_mps, rng)
     lead = 0.0
@@ -123,6 +126,7 @@ def pacing(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
 
 
 def lapping(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
+    """2.3–4 laps of a circle of radius 1–2 m (e.g. around a table)."""
     plan.rest(float(rng.uniform(2.0, 4.0)))
     lead = 0.0
     if rng.random() < 0.5:
@@ -136,6 +140,7 @@ def lapping(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
 
 
 def random_travel(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
+    """6–10 places 1.2–4 m apart, 40–140° turns whose net sum stays small."""
     plan.rest(float(rng.uniform(2.0, 4.0)))
     centre = (plan.x_m, plan.y_m)
     lead, turned = 0.0, 0.0
@@ -151,6 +156,7 @@ def random_travel(plan: Plan, typical_mps: float, rng: np.random.Generator) -> N
 
 
 def resting(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
+    """Rest 20–40 s."""
     plan.rest(float(rng.uniform(20.0, 40.0)))
 
 
