@@ -40,6 +40,8 @@ def test_unknown_scenario_and_bad_arguments():
         simulate("direct", seed=0, n_sensors=3)
     with pytest.raises(InputError):
         simulate("direct", seed=0, duration_s=-1.0)
+    with pytest.raises(InputError):
+        simulate("direct", seed=0, duration_s=0.001)
 
 
 def test_same_seed_reproduces_and_other_seed_differs():
@@ -149,3 +151,19 @@ def test_mixed_hour_is_fast_and_varied():
     assert {"direct", "pacing", "lapping", "random"} & patterns
     assert len(patterns) >= 3
     sim.truth.to_json()
+
+
+def test_mixed_walks_only_upright():
+    from carewatch.sim.motion import evaluate
+    from carewatch.sim.simulation import prepare
+
+    setup = prepare("mixed", 11, 7200.0, "smooth")
+    t = np.arange(0.0, 7200.0, 0.05)
+    kin = evaluate(setup.plan, setup.gait, t)
+    falling = np.zeros(len(t), dtype=bool)
+    for a in setup.plan.activities:
+        if a["type"] == "fall":
+            falling |= (t >= a["start"]) & (t <= a["end"])
+    walking = (kin.speed > 0) & ~falling
+    assert walking.any() and {a["type"] for a in setup.plan.activities} >= {"sit", "stand_up", "turn"}
+    assert np.abs(kin.tilt[walking]).max() < 1e-9

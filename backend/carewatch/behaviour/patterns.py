@@ -38,7 +38,8 @@ PATTERNS = ("direct", "pacing", "lapping", "random", "none")
 def _smooth(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Average into 0.1 s bins, then a 0.5 s moving average; points (m, 2)."""
     ok = np.isfinite(t) & np.isfinite(x) & np.isfinite(y)
-    t, x, y = t[ok], x[ok], y[ok]
+    order = np.argsort(t[ok], kind="stable")
+    t, x, y = t[ok][order], x[ok][order], y[ok][order]
     if len(t) < 2:
         return np.stack([x, y], axis=1)
     index = np.floor((t - t[0]) / BIN_S).astype(np.int64)

@@ -101,6 +101,7 @@ def _impact_params(rng: np.random.Generator, drop_m: tuple[float, float],
 
 def direct(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
     """Turn towards a place 4–12 m away at home and walk there (≤ 2 gentle bends)."""
+    _upright(plan, rng)
     plan.rest(float(rng.uniform(2.0, 5.0)))
     _trip(plan, typical_mps, rng, (4.0, 12.0))
     plan.rest(float(rng.uniform(2.0, 5.0)))
@@ -108,6 +109,7 @@ def direct(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
 
 def pacing(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
     """4–8 legs of 1.5–4 m, turning 165–195° on the spot between them."""
+    _upright(plan, rng)
     plan.rest(float(rng.uniform(2.0, 4.0)))
     legs, leg_m, speed = int(rng.integers(4, 9)), rng.uniform(1.5, 4.0), _speed(typical_mps, rng)
     lead = 0.0
@@ -127,6 +129,7 @@ def pacing(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
 
 def lapping(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
     """2.3–4 laps of a circle of radius 1–2 m (e.g. around a table)."""
+    _upright(plan, rng)
     plan.rest(float(rng.uniform(2.0, 4.0)))
     lead = 0.0
     if rng.random() < 0.5:
@@ -141,6 +144,7 @@ def lapping(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
 
 def random_travel(plan: Plan, typical_mps: float, rng: np.random.Generator) -> None:
     """6–10 places 1.2–4 m apart, 40–140° turns whose net sum stays small."""
+    _upright(plan, rng)
     plan.rest(float(rng.uniform(2.0, 4.0)))
     centre = (plan.x_m, plan.y_m)
     lead, turned = 0.0, 0.0

@@ -41,6 +41,8 @@ def _check(scenario: str, duration_s: float, gait: str, n_sensors: int,
                         ("separation_m", separation_m)):
         if not np.isfinite(value) or value <= 0:
             raise InputError(f"{name} must be a positive number", field=name)
+    if round(duration_s * sampling_hz) < 2:
+        raise InputError("duration_s must cover at least two samples", field="duration_s")
 
 
 @dataclass

@@ -87,7 +87,7 @@ def find_bouts(speed: np.ndarray, still: np.ndarray, sampling_hz: float,
         bouts.append({
             "start": float(start_s),
             "end": float(end_s),
-            "mean_speed": dist / (end_s - start_s),
+            "mean_speed": float(dist / (end_s - start_s)),
             "distance_m": dist,
             "pattern": _label(start_s, end_s, table, names),
         })
