@@ -123,6 +123,11 @@ def test_perturbed_truth_paths():
     assert np.mean(results) >= 0.95
 
 
+def test_direct_with_short_hook_at_the_end():
+    t, x, y = _polyline([(0, 0), (6, 0), (5.4, 0.05)])
+    assert classify_path(t, x, y)[0] == "direct"
+
+
 def test_short_paths_are_none_and_nan_tolerated():
     t = np.linspace(0, 5, 100)
     assert classify_path(t, 0.1 * t, 0 * t)[0] == "none"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from carewatch.behaviour.patterns import PATTERNS
 from carewatch.errors import InputError
 from carewatch.signal.types import Calibration, Recording
 from carewatch.sim import SCENARIOS, Simulation, simulate
@@ -63,7 +64,7 @@ def test_every_scenario_runs_with_consistent_truth(scenario):
     assert (truth.speed[truth.still] == 0).all()
     for bout in truth.bouts:
         assert bout["end"] > bout["start"]
-        assert bout["pattern"] in ("direct", "pacing", "lapping", "random", "none")
+        assert bout["pattern"] in PATTERNS
         assert bout["distance_m"] >= 0
     assert sum(b["end"] - b["start"] for b in truth.bouts) == pytest.approx(moving.sum() / 162.0)
     if scenario == "none":

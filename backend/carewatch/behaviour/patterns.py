@@ -149,7 +149,7 @@ def classify_path(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[str, flo
     if f["reversals"] >= 2 and f["reversals"] >= PACING_REVERSAL_SHARE * f["corners"]:
         share = f["reversals"] / max(f["corners"], 1)
         return "pacing", float(np.clip(0.5 + 0.5 * min(share, (f["reversals"] - 1) / 3.0), 0.5, 1.0))
-    if f["straightness"] >= DIRECT_STRAIGHTNESS and f["reversals"] == 0:
+    if f["straightness"] >= DIRECT_STRAIGHTNESS:  # a short hook at one end is still direct
         margin = (f["straightness"] - DIRECT_STRAIGHTNESS) / (1.0 - DIRECT_STRAIGHTNESS)
         return "direct", float(np.clip(0.5 + 0.5 * margin / 0.5, 0.5, 1.0))
     margin = (DIRECT_STRAIGHTNESS - f["straightness"]) / DIRECT_STRAIGHTNESS
