@@ -43,6 +43,8 @@ def test_unknown_scenario_and_bad_arguments():
         simulate("direct", seed=0, duration_s=-1.0)
     with pytest.raises(InputError):
         simulate("direct", seed=0, duration_s=0.001)
+    with pytest.raises(InputError):
+        simulate("direct", seed=-1)
 
 
 def test_same_seed_reproduces_and_other_seed_differs():

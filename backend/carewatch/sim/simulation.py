@@ -28,11 +28,13 @@ class Simulation:
     truth: Truth
 
 
-def _check(scenario: str, duration_s: float, gait: str, n_sensors: int,
+def _check(scenario: str, seed: int, duration_s: float, gait: str, n_sensors: int,
            sampling_hz: float, separation_m: float) -> None:
     if scenario not in SCENARIOS:
         raise InputError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}",
                          field="scenario")
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError("seed must be a non-negative integer", field="seed")
     if gait not in GAITS:
         raise InputError(f"unknown gait {gait!r}; choose smooth or steps", field="gait")
     if n_sensors not in (1, 2):
@@ -98,7 +100,8 @@ def simulate(
         ``smooth`` walks at constant cruise speed; ``steps`` adds ±20–30 %
         speed modulation at 1.6–2 Hz, ~2 cm vertical bounce and yaw sway.
     n_sensors : {1, 2}
-        Number of 3-axis accelerometers (sensor 1 at ``+d/2``).
+        Number of 3-axis accelerometers (sensor 1 at ``+d/2``); with one
+        sensor the recording and calibration carry ``separation_m=None``.
     sampling_hz : float
         Sampling rate in Hz.
     separation_m : float
@@ -120,7 +123,7 @@ def simulate(
         Unknown scenario or gait, or invalid numbers.
     """
     duration_s = DEFAULT_DURATION_S.get(scenario, 60.0) if duration_s is None else float(duration_s)
-    _check(scenario, duration_s, gait, n_sensors, sampling_hz, separation_m)
+    _check(scenario, seed, duration_s, gait, n_sensors, sampling_hz, separation_m)
     setup = prepare(scenario, seed, duration_s, gait, mount_yaw_rad)
     board_rng, noise_rng, cal_rng = setup.rngs
     errors = BoardErrors.ideal(n_sensors) if ideal else BoardErrors.draw(n_sensors, board_rng)
