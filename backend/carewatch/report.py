@@ -19,17 +19,17 @@ def _decimate(n: int) -> slice:
 
 
 def _time_figure(result: AnalysisResult) -> go.Figure:
-    pick = _decimate(len(result.speed))
-    t = result.t[pick]
-    rows = 2 if result.fused_acc_mps2 is not None else 1
+    pick = _decimate(len(result.work_speed))
+    t = result.work_t[pick]
+    rows = 2 if result.work_fused_acc_mps2 is not None else 1
     titles = ("Speed (m/s)", "Acceleration, board frame (m/s²)")[:rows]
     fig = make_subplots(rows=rows, cols=1, shared_xaxes=True, subplot_titles=titles, vertical_spacing=0.08)
-    fig.add_trace(go.Scattergl(x=t, y=result.speed[pick], name="speed", line={"color": "#1f77b4"}), row=1, col=1)
-    if result.fused_acc_mps2 is not None:
+    fig.add_trace(go.Scattergl(x=t, y=result.work_speed[pick], name="speed", line={"color": "#1f77b4"}), row=1, col=1)
+    if result.work_fused_acc_mps2 is not None:
         for axis, colour in zip("xyz", ("#d62728", "#2ca02c", "#9467bd")):
             column = "xyz".index(axis)
             fig.add_trace(
-                go.Scattergl(x=t, y=result.fused_acc_mps2[pick, column], name=f"a{axis}", line={"color": colour}),
+                go.Scattergl(x=t, y=result.work_fused_acc_mps2[pick, column], name=f"a{axis}", line={"color": colour}),
                 row=2,
                 col=1,
             )
@@ -44,14 +44,14 @@ def _time_figure(result: AnalysisResult) -> go.Figure:
 
 
 def _trajectory_figure(result: AnalysisResult) -> go.Figure:
-    pick = _decimate(len(result.x))
+    pick = _decimate(len(result.work_x))
     fig = go.Figure()
     fig.add_trace(
         go.Scattergl(
-            x=result.x[pick],
-            y=result.y[pick],
+            x=result.work_x[pick],
+            y=result.work_y[pick],
             mode="markers",
-            marker={"size": 3, "color": result.t[pick], "colorscale": "Viridis", "colorbar": {"title": "t (s)"}},
+            marker={"size": 3, "color": result.work_t[pick], "colorscale": "Viridis", "colorbar": {"title": "t (s)"}},
             name="path",
         )
     )
@@ -60,9 +60,9 @@ def _trajectory_figure(result: AnalysisResult) -> go.Figure:
         middle = len(path["x"]) // 2
         fig.add_annotation(x=path["x"][middle], y=path["y"][middle], text=bout["pattern"], showarrow=False)
     for event in result.events:
-        i = int(round((event["t"] - result.t0_s) * result.sampling_hz))
-        i = min(max(i, 0), len(result.x) - 1)
-        fig.add_trace(go.Scatter(x=[result.x[i]], y=[result.y[i]], mode="markers", marker={"size": 14, "color": "red", "symbol": "x"}, name=event["type"]))
+        i = int(round((event["t"] - result.t0_s) * result.work_hz))
+        i = min(max(i, 0), len(result.work_x) - 1)
+        fig.add_trace(go.Scatter(x=[result.work_x[i]], y=[result.work_y[i]], mode="markers", marker={"size": 14, "color": "red", "symbol": "x"}, name=event["type"]))
     fig.update_layout(
         title="Reconstructed trajectory (shape is reliable, absolute position drifts)",
         xaxis_title="x (m)",
@@ -81,10 +81,10 @@ def _summary_table(result: AnalysisResult) -> str:
     )
     events = "".join(f"<li>{html.escape(e['type'])} at {e['t']:.1f} s, peak {e.get('peak_g', 0):.1f} g</li>" for e in result.events)
     warnings = "".join(f"<li>{html.escape(w)}</li>" for w in result.warnings)
-    active_s = float(np.sum(~result.still)) / result.sampling_hz
+    active_s = float(np.sum(~result.work_still)) / result.work_hz
     return f"""
 <p>Method <b>{html.escape(result.method)}</b>, heading <b>{html.escape(result.heading_method)}</b>,
-calibration <b>{html.escape(result.calibration_source)}</b>. Duration {len(result.speed) / result.sampling_hz:.1f} s,
+calibration <b>{html.escape(result.calibration_source)}</b>. Duration {result.n_samples / result.sampling_hz:.1f} s,
 moving {active_s:.1f} s. Travel pattern: <b>{html.escape(result.pattern['label'])}</b>
 (confidence {result.pattern['confidence']:.2f}).</p>
 {f'<ul class="warn">{warnings}</ul>' if warnings else ''}

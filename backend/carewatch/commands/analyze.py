@@ -42,7 +42,7 @@ def analyze(args: argparse.Namespace) -> int:
     for warning in result.warnings:
         print(f"warning: {warning}")
     print(
-        f"{Path(args.recording).name}: {len(result.speed) / result.sampling_hz:.0f} s, "
+        f"{Path(args.recording).name}: {result.n_samples / result.sampling_hz:.0f} s, "
         f"{len(result.bouts)} bouts, {len(result.events)} falls, pattern {result.pattern['label']}"
         f" -> {args.out}"
     )

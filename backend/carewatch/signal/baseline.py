@@ -108,7 +108,10 @@ class AnchoredBaseline:
         velocity for the candidate to be a rest, m/s.  Far below a walking
         speed (0.4-1.2 m/s), above the drift of a few seconds of movement.
     drift_mps_per_s : float
-        Growth of the tolerance with the time since the last rest, m/s per s.
+        Growth of the tolerance with the time since the last rest, m/s per s
+        (after gravity anchoring the residual bias is a few mm/s²).
+    max_tolerance_mps : float
+        Cap of the tolerance: below the slowest walking speeds, m/s.
     always_rest_s : float
         A constant-velocity part this long is a rest whatever its velocity
         (nobody walks five minutes without a single change of pace), s.
@@ -120,12 +123,14 @@ class AnchoredBaseline:
     def __init__(
         self,
         rest_tolerance_mps: float = 0.15,
-        drift_mps_per_s: float = 0.01,
+        drift_mps_per_s: float = 0.002,
+        max_tolerance_mps: float = 0.3,
         always_rest_s: float = 300.0,
         edge_margin_s: float = 0.15,
     ) -> None:
         self.rest_tolerance_mps = rest_tolerance_mps
         self.drift_mps_per_s = drift_mps_per_s
+        self.max_tolerance_mps = max_tolerance_mps
         self.always_rest_s = always_rest_s
         self.edge_margin_s = edge_margin_s
 
@@ -147,7 +152,7 @@ class AnchoredBaseline:
                 continue
             else:
                 gap_s = max(start_s - bounds_s[last, 1], bounds_s[last, 0] - stop_s, 0.0)
-                tolerance = self.rest_tolerance_mps + self.drift_mps_per_s * gap_s
+                tolerance = min(self.rest_tolerance_mps + self.drift_mps_per_s * gap_s, self.max_tolerance_mps)
                 rest[k] = float(np.linalg.norm(means[k] - means[last])) < tolerance
             if rest[k]:
                 last = k

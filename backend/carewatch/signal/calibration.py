@@ -40,7 +40,11 @@ def clipped_samples(counts: np.ndarray) -> np.ndarray:
     -------
     ndarray of bool, shape (n,)
     """
-    flat = counts.reshape(len(counts), -1)
+    flat = np.asarray(counts).reshape(len(counts), -1)
+    if flat.dtype == np.int16:
+        # One subtraction and compare: 0 wraps to 65535, 1023 becomes 1022.
+        shifted = (flat - np.int16(1)).view(np.uint16)
+        return (shifted >= ADC_FULL_SCALE_COUNTS - 1).any(axis=1)
     return ((flat <= 0) | (flat >= ADC_FULL_SCALE_COUNTS)).any(axis=1)
 
 

@@ -18,6 +18,7 @@ over exactly, so memory stays bounded and cost is linear in length.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -66,34 +67,74 @@ class BlockResult:
     heading: np.ndarray
     still: np.ndarray
     still_runs: np.ndarray
-    fused: np.ndarray
+    fused: np.ndarray | None
 
 
 @dataclass
 class AnalysisResult:
-    """Per-sample outputs (SI units) and the recording-level summaries."""
+    """Outputs (SI units) and the recording-level summaries.
+
+    Movement is analysed at the work rate (``sampling_hz / work_factor``);
+    ``speed``, ``x``, ``y``, ``heading`` and ``still`` give it per input
+    sample (interpolated, computed on first use), ``work_*`` as analysed.
+    """
 
     sampling_hz: float
+    n_samples: int
+    work_factor: int
     method: str
     heading_method: str
     calibration_source: str
     t0_s: float
-    speed: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    heading: np.ndarray
-    still: np.ndarray
+    work_speed: np.ndarray
+    work_x: np.ndarray
+    work_y: np.ndarray
+    work_heading: np.ndarray
+    work_still: np.ndarray
     clipped: np.ndarray
     bouts: list[dict]
     events: list[dict]
     pattern: dict
     noise: dict
     warnings: list[str] = field(default_factory=list)
-    fused_acc_mps2: np.ndarray | None = None
+    work_fused_acc_mps2: np.ndarray | None = None
+
+    @property
+    def work_hz(self) -> float:
+        return self.sampling_hz / self.work_factor
 
     @property
     def t(self) -> np.ndarray:
-        return self.t0_s + np.arange(len(self.speed)) / self.sampling_hz
+        return self.t0_s + np.arange(self.n_samples) / self.sampling_hz
+
+    @property
+    def work_t(self) -> np.ndarray:
+        return self.t0_s + np.arange(len(self.work_speed)) * self.work_factor / self.sampling_hz
+
+    def _full_rate(self, values: np.ndarray) -> np.ndarray:
+        # Work sample j holds the integral up to the end of group j.
+        where = np.arange(len(values)) * self.work_factor + self.work_factor - 0.5
+        return np.interp(np.arange(self.n_samples), where, values).astype(np.float32)
+
+    @cached_property
+    def speed(self) -> np.ndarray:
+        return self._full_rate(self.work_speed)
+
+    @cached_property
+    def x(self) -> np.ndarray:
+        return self._full_rate(self.work_x)
+
+    @cached_property
+    def y(self) -> np.ndarray:
+        return self._full_rate(self.work_y)
+
+    @cached_property
+    def heading(self) -> np.ndarray:
+        return self._full_rate(self.work_heading)
+
+    @cached_property
+    def still(self) -> np.ndarray:
+        return np.repeat(self.work_still, self.work_factor)[: self.n_samples]
 
     def to_json(self, output_hz: float | None = None) -> dict:
         """The RESULT.json document; resampled to ``output_hz`` when given."""
@@ -101,7 +142,7 @@ class AnalysisResult:
             t, speed, x, y, still = self.t, self.speed, self.x, self.y, self.still
         else:
             step = self.sampling_hz / output_hz
-            count = int(len(self.speed) / step)
+            count = int(self.n_samples / step)
             edges = np.round(np.arange(count + 1) * step).astype(int)
             speed = np.add.reduceat(self.speed.astype(np.float64), edges[:-1]) / np.diff(edges)
             still = np.add.reduceat(self.still.astype(np.float64), edges[:-1]) / np.diff(edges) >= 0.5
@@ -141,6 +182,18 @@ class Pipeline:
         the only one for the other methods).
     block_s : float
         Target length of processing blocks, s.
+    work_hz : float or None
+        Movement is analysed at about this rate: the counts are averaged
+        over groups of ``round(fs / work_hz)`` samples first (human movement
+        lies below 10 Hz, and the sum of a group is its exact integral).
+        Falls are detected at the full rate.  None analyses at the full rate.
+    noise_sample_s : float
+        Seconds of still data per block used for the noise report.
+    fall_prefilter_g, fall_context_s : float
+        The fall detector runs at the full rate on ``fall_context_s`` either
+        side of moments where the work-rate magnitude exceeds
+        ``fall_prefilter_g`` (well below the detector's own impact
+        threshold, since group averaging lowers a short peak).
     keep_signals : bool
         Keep the fused acceleration (for the HTML report).
     """
@@ -150,6 +203,10 @@ class Pipeline:
         method: str = DEFAULT_METHOD,
         heading: str | None = None,
         block_s: float = 600.0,
+        work_hz: float | None = 20.0,
+        noise_sample_s: float = 30.0,
+        fall_prefilter_g: float = 1.2,
+        fall_context_s: float = 15.0,
         keep_signals: bool = False,
         stillness: StillnessDetector | None = None,
         anchored: AnchoredBaseline | None = None,
@@ -167,6 +224,10 @@ class Pipeline:
         self.method = method
         self.heading = heading
         self.block_s = block_s
+        self.work_hz = work_hz
+        self.noise_sample_s = noise_sample_s
+        self.fall_prefilter_g = fall_prefilter_g
+        self.fall_context_s = fall_context_s
         self.keep_signals = keep_signals
         self.stillness = stillness or StillnessDetector()
         self.anchored = anchored or AnchoredBaseline()
@@ -175,8 +236,25 @@ class Pipeline:
         self.fall_detector = fall_detector or FallDetector()
 
     # -- stage 1 ---------------------------------------------------------------------------
-    def _physical(self, recording: Recording, calibration: Calibration, lo: int, hi: int) -> np.ndarray:
-        raw = recording.samples[lo:hi]
+    def _decimation(self, sampling_hz: float) -> int:
+        return max(1, int(round(sampling_hz / self.work_hz))) if self.work_hz else 1
+
+    def _physical(self, recording: Recording, calibration: Calibration, lo: int, hi: int, factor: int = 1) -> np.ndarray:
+        """Specific force (m, n_sensors, 3) of samples lo..hi, averaged over groups of ``factor``.
+
+        Conversion and misalignment compensation are linear, so averaging the
+        counts first is exact and ``factor`` times cheaper.
+        """
+        raw = np.asarray(recording.samples[lo:hi])
+        if factor > 1:
+            missing = -len(raw) % factor
+            if missing:
+                raw = np.concatenate([raw, np.repeat(raw[-1:], missing, axis=0)])
+            grouped = raw.reshape(len(raw) // factor, factor, *raw.shape[1:])
+            if np.issubdtype(raw.dtype, np.integer):
+                raw = grouped.sum(axis=1, dtype=np.int32) / factor
+            else:
+                raw = grouped.mean(axis=1)
         if recording.units == "counts":
             acc = counts_to_mps2(raw, calibration)
         else:
@@ -185,22 +263,41 @@ class Pipeline:
             acc[:, 1] = compensate_misalignment(acc[:, 1], calibration.misalignment_rad)
         return acc
 
+    def _fused_full_rate(self, recording: Recording, calibration: Calibration, lo: int, hi: int) -> np.ndarray:
+        """Average of the sensors at the full rate, float32, as one matrix product (for falls)."""
+        n_sensors = recording.n_sensors
+        if recording.units == "counts":
+            zero = np.asarray(calibration.zero_counts, dtype=float)[: 3 * n_sensors]
+            scale = 1.0 / np.asarray(calibration.counts_per_mps2, dtype=float)[: 3 * n_sensors]
+        else:
+            zero = np.zeros(3 * n_sensors)
+            scale = np.full(3 * n_sensors, STANDARD_GRAVITY_MPS2 if recording.units == "g" else 1.0)
+        matrix = np.zeros((3 * n_sensors, 3))
+        matrix[:3] = np.diag(scale[:3]) / n_sensors
+        if n_sensors == 2:
+            c, s_ = np.cos(calibration.misalignment_rad), np.sin(calibration.misalignment_rad)
+            rotation = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+            matrix[3:] = (rotation @ np.diag(scale[3:])).T / n_sensors
+        flat = recording.samples[lo:hi].reshape(hi - lo, -1).astype(np.float32)
+        return flat @ matrix.astype(np.float32) - (zero @ matrix).astype(np.float32)
+
     # -- blocks ----------------------------------------------------------------------------
-    def _block_bounds(self, recording: Recording, calibration: Calibration) -> list[tuple[int, int]]:
+    def _block_bounds(self, recording: Recording, calibration: Calibration, factor: int) -> list[tuple[int, int]]:
         fs = recording.sampling_hz
+        work_fs = fs / factor
         n = len(recording.samples)
-        target = int(self.block_s * fs)
-        search = target // 2
+        target = int(self.block_s * fs) // factor * factor
+        search = target // 2 // factor * factor
         bounds, start = [], 0
         while n - start > target + search:
             lo, hi = start + target, start + target + search
-            probe = self._physical(recording, calibration, lo, hi).mean(axis=1)
-            rest = runs(StillnessDetector(**vars(self.stillness)).detect(probe, fs).constant_velocity_)
+            probe = self._physical(recording, calibration, lo, hi, factor).mean(axis=1)
+            rest = runs(StillnessDetector(**vars(self.stillness)).detect(probe, work_fs).constant_velocity_)
             lengths = rest[:, 1] - rest[:, 0] if len(rest) else np.array([0])
             # The longest constant-velocity part of the search window: rests
             # outlast steady walks by far.
-            pick = rest[int(np.argmax(lengths))] if lengths.max() >= 2 * fs else np.array([0, 0])
-            cut = lo + int(pick.sum() // 2)
+            pick = rest[int(np.argmax(lengths))] if lengths.max() >= 2 * work_fs else np.array([0, 0])
+            cut = lo + int(pick.sum() // 2) * factor
             bounds.append((start, cut))
             start = cut
         bounds.append((start, n))
@@ -209,53 +306,45 @@ class Pipeline:
     def run(self, recording: Recording, calibration: Calibration | None = None) -> AnalysisResult:
         """Analyse a whole recording."""
         fs = recording.sampling_hz
+        factor = self._decimation(fs)
+        work_fs = fs / factor
         warnings: list[str] = []
         if calibration is None:
             calibration = Calibration.nominal(recording.n_sensors, fs, recording.separation_m)
             if recording.units == "counts":
                 warnings.append("no calibration file: nominal offsets and gains (±3 g over 0..1023) used")
         separation_m = calibration.separation_m or recording.separation_m
-        two_sensors = recording.n_sensors == 2
-        use_rotation = two_sensors and bool(separation_m)
+        use_rotation = recording.n_sensors == 2 and bool(separation_m)
         if not use_rotation:
-            warnings.append(
-                "rotation from the sensor difference unavailable (one sensor or unknown separation)"
-            )
+            warnings.append("rotation from the sensor difference unavailable (one sensor or unknown separation)")
         n = len(recording.samples)
-        speed = np.zeros(n, dtype=np.float32)
-        x = np.zeros(n, dtype=np.float32)
-        y = np.zeros(n, dtype=np.float32)
-        heading = np.zeros(n, dtype=np.float32)
-        still = np.zeros(n, dtype=bool)
-        fused_all = np.zeros((n, 3), dtype=np.float32) if self.keep_signals else None
-        clipped = (
-            clipped_samples(recording.samples) if recording.units == "counts" else np.zeros(n, dtype=bool)
-        )
+        clipped = clipped_samples(recording.samples) if recording.units == "counts" else np.zeros(n, dtype=bool)
         noise = NoiseAccumulator(recording.n_sensors)
         events: list[dict] = []
-        bouts: list[dict] = []
+        pieces: list[BlockResult] = []
         origin = np.zeros(2)
         heading0 = 0.0
         t0 = float(recording.t[0]) if len(recording.t) else 0.0
-        for lo, hi in self._block_bounds(recording, calibration):
-            acc = self._physical(recording, calibration, lo, hi)
-            block = self._analyse_block(acc, fs, separation_m if use_rotation else None, clipped[lo:hi])
-            noise.add(acc, block.still_runs)
-            xy = _rotate(np.column_stack([block.x, block.y]), heading0) + origin
-            speed[lo:hi], x[lo:hi], y[lo:hi] = block.speed, xy[:, 0], xy[:, 1]
-            heading[lo:hi] = block.heading + heading0
-            still[lo:hi] = block.still
-            if fused_all is not None:
-                fused_all[lo:hi] = block.fused
-            origin = xy[-1].copy()
-            heading0 = float(heading0 + block.heading[-1])
-            for event in self.fall_detector.detect(block.fused, fs).events_:
-                events.append({**event, "t": t0 + lo / fs + event["t"]})
-            bouts.extend(
-                bout_summary(
-                    moving_runs(block.still, fs) + lo, speed, x, y, fs, t0_s=t0
-                )
+        for lo, hi in self._block_bounds(recording, calibration, factor):
+            acc = self._physical(recording, calibration, lo, hi, factor)
+            block = self._analyse_block(
+                acc, work_fs, separation_m if use_rotation else None, _group_any(clipped[lo:hi], factor)
             )
+            xy = _rotate(np.column_stack([block.x, block.y]), heading0) + origin
+            block.x, block.y = xy[:, 0], xy[:, 1]
+            block.heading = block.heading + heading0
+            origin, heading0 = xy[-1].copy(), float(block.heading[-1])
+            pieces.append(block)
+            self._add_noise(noise, recording, calibration, lo, block.still_runs * factor)
+            events.extend(self._falls(recording, calibration, lo, hi, block.fused, factor, t0))
+            if not self.keep_signals:
+                block.fused = None
+
+        def joined(name: str, dtype=np.float32) -> np.ndarray:
+            return np.concatenate([getattr(piece, name) for piece in pieces]).astype(dtype)
+
+        work_speed, work_x, work_y, work_still = joined("speed"), joined("x"), joined("y"), joined("still", bool)
+        bouts = bout_summary(moving_runs(work_still, work_fs), work_speed, work_x, work_y, work_fs, t0_s=t0)
         for bout in bouts:
             path = bout["path"]
             label, confidence = classify_path(np.array(path["t"]), np.array(path["x"]), np.array(path["y"]))
@@ -263,23 +352,64 @@ class Pipeline:
         label, confidence = classify_recording(bouts)
         return AnalysisResult(
             sampling_hz=fs,
+            n_samples=n,
+            work_factor=factor,
             method=self.method,
             heading_method=self.heading if use_rotation or self.heading == "fused" else "none",
             calibration_source=calibration.source,
             t0_s=t0,
-            speed=speed,
-            x=x,
-            y=y,
-            heading=heading,
-            still=still,
+            work_speed=work_speed,
+            work_x=work_x,
+            work_y=work_y,
+            work_heading=joined("heading"),
+            work_still=work_still,
             clipped=clipped,
             bouts=bouts,
             events=events,
             pattern={"label": label, "confidence": float(confidence)},
             noise=noise.report(),
             warnings=warnings,
-            fused_acc_mps2=fused_all,
+            work_fused_acc_mps2=joined("fused") if self.keep_signals else None,
         )
+
+    def _falls(self, recording, calibration, lo: int, hi: int, work_fused: np.ndarray, factor: int, t0: float) -> list[dict]:
+        """Run the fall detector at the full rate, only around possible impacts.
+
+        An impact lifts the work-rate (group-averaged) magnitude above
+        ``fall_prefilter_g`` or clips the ADC; the detector then sees
+        ``fall_context_s`` on either side of each such moment.  Quiet time,
+        most of a day, is never converted at the full rate.
+        """
+        fs = recording.sampling_hz
+        magnitude_g = np.linalg.norm(work_fused, axis=1) / STANDARD_GRAVITY_MPS2
+        hot = np.flatnonzero(magnitude_g > self.fall_prefilter_g) * factor
+        if len(hot) == 0:
+            return []
+        context = int(self.fall_context_s * fs)
+        windows = np.column_stack([np.maximum(hot - context, 0), np.minimum(hot + factor + context, hi - lo)])
+        merged = [list(windows[0])]
+        for start, stop in windows[1:]:
+            if start <= merged[-1][1]:
+                merged[-1][1] = max(merged[-1][1], stop)
+            else:
+                merged.append([start, stop])
+        events = []
+        for start, stop in merged:
+            fused = self._fused_full_rate(recording, calibration, lo + start, lo + stop)
+            for event in self.fall_detector.detect(fused, fs).events_:
+                events.append({**event, "t": t0 + (lo + start) / fs + event["t"]})
+        return events
+
+    def _add_noise(self, noise: NoiseAccumulator, recording, calibration, lo: int, still_runs: np.ndarray) -> None:
+        """Noise statistics from up to ``noise_sample_s`` of this block's still runs, at the full rate."""
+        budget = int(self.noise_sample_s * recording.sampling_hz)
+        for start, stop in still_runs:
+            if budget <= 0:
+                break
+            stop = min(stop, start + budget)
+            budget -= stop - start
+            acc = self._physical(recording, calibration, lo + start, lo + stop)
+            noise.add(acc, np.array([[0, stop - start]]))
 
     # -- stages 2..6 on one block --------------------------------------------------------------
     def _analyse_block(self, acc: np.ndarray, fs: float, separation_m: float | None, clipped: np.ndarray) -> BlockResult:
@@ -357,6 +487,14 @@ class Pipeline:
             still = moving_mean(speed, window_samples(0.5, fs)) < STILL_SPEED_MPS
         position = integrate(velocity, fs)
         return BlockResult(speed, position[:, 0], position[:, 1], psi, still, runs(not_rotating), fused)
+
+
+def _group_any(mask: np.ndarray, factor: int) -> np.ndarray:
+    """True for each group of ``factor`` samples containing a True."""
+    if factor == 1:
+        return mask
+    padded = np.concatenate([mask, np.zeros(-len(mask) % factor, dtype=bool)])
+    return padded.reshape(-1, factor).any(axis=1)
 
 
 def _resting_reference(diff: np.ndarray, detector: StillnessDetector) -> np.ndarray:

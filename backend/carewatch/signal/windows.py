@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.signal import butter, sosfiltfilt
@@ -66,8 +68,16 @@ def shrink_runs(run_bounds: np.ndarray, margin: int, keep_within: tuple[int, int
     return shrunk[shrunk[:, 1] > shrunk[:, 0]]
 
 
+@lru_cache(maxsize=64)
+def _butter_lowpass(cutoff_hz: float, sampling_hz: float) -> np.ndarray:
+    return butter(2, min(cutoff_hz, 0.45 * sampling_hz), fs=sampling_hz, output="sos")
+
+
 def lowpass(x: np.ndarray, sampling_hz: float, cutoff_hz: float) -> np.ndarray:
-    """Zero-phase 2nd-order Butterworth low-pass along axis 0."""
+    """Zero-phase 2nd-order Butterworth low-pass along axis 0.
+
+    The cut-off is capped below Nyquist so the same settings work at any rate.
+    """
     if len(x) <= 15:
         return x.copy()
-    return sosfiltfilt(butter(2, cutoff_hz, fs=sampling_hz, output="sos"), x, axis=0)
+    return sosfiltfilt(_butter_lowpass(float(cutoff_hz), float(sampling_hz)), x, axis=0)
