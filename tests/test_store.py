@@ -26,6 +26,10 @@ def run_at(seq: int, counts: np.ndarray, base_seq: int = 0) -> queries.FrameRun:
     return queries.FrameRun(seq, T0 + timedelta(seconds=(seq - base_seq) / FS), counts)
 
 
+def ingest(session, device_id, runs, **kw):
+    return queries.ingest_runs(session, {device_id: runs}, **kw)[device_id]
+
+
 @pytest.fixture
 def device(db):
     with db.write() as s:
@@ -63,10 +67,10 @@ def test_sqlite_pragmas(tmp_path):
 def test_ingest_is_idempotent_and_chunked(db, device):
     x = walk(3000)
     with db.write() as s:
-        (out,) = queries.ingest_runs(s, device.id, [run_at(100, x)], chunk_frames=1024)
+        (out,) = ingest(s, device.id, [run_at(100, x)], chunk_frames=1024)
     assert (out.stored, out.duplicate) == (3000, 0)
     with db.write() as s:  # resend, partly overlapping and cut differently
-        outs = queries.ingest_runs(s, device.id, [run_at(100, x[:1500]), run_at(1600, x[1500:])])
+        outs = ingest(s, device.id, [run_at(100, x[:1500]), run_at(1600, x[1500:])])
     assert [(o.stored, o.duplicate) for o in outs] == [(0, 1500), (0, 1500)]
     with db.session() as s:
         assert s.scalar(select(func.count(FrameChunk.id))) == 3
@@ -83,27 +87,34 @@ def test_ingest_is_idempotent_and_chunked(db, device):
 def test_duplicates_inside_one_call(db, device):
     x = walk(200)
     with db.write() as s:
-        outs = queries.ingest_runs(s, device.id, [run_at(0, x), run_at(50, x[50:150])])
+        outs = ingest(s, device.id, [run_at(0, x), run_at(50, x[50:150])])
     assert [(o.stored, o.duplicate) for o in outs] == [(200, 0), (0, 100)]
 
 
 def test_gaps_recorded_and_filled(db, device):
     x = walk(1000)
     with db.write() as s:
-        queries.ingest_runs(s, device.id, [run_at(0, x[:300]), run_at(500, x[500:])])
+        ingest(s, device.id, [run_at(0, x[:300]), run_at(500, x[500:])])
     with db.session() as s:
         (gap,) = queries.list_gaps(s, device.id)
         assert (gap.start_seq, gap.end_seq, gap.n_missing) == (300, 500, 200)
         assert gap.start_at == T0 + timedelta(seconds=300 / FS)
     with db.write() as s:  # a late chunk fills part of the gap
-        queries.ingest_runs(s, device.id, [run_at(350, x[350:400])])
+        ingest(s, device.id, [run_at(350, x[350:400])])
     with db.session() as s:
         assert [(g.start_seq, g.end_seq) for g in queries.list_gaps(s, device.id)] == [(300, 350), (400, 500)]
     with db.write() as s:
-        queries.ingest_runs(s, device.id, [run_at(300, x[300:500])])
+        ingest(s, device.id, [run_at(300, x[300:500])])
     with db.session() as s:
         assert s.scalar(select(func.count(IngestGap.id))) == 0
         assert np.array_equal(queries.load_frames(s, device.id, T0, T0 + timedelta(hours=1)).counts, x)
+    with db.write() as s:  # streaming on after a radio dropout
+        ingest(s, device.id, [run_at(1200, walk(100))])
+    with db.session() as s:
+        (gap,) = queries.list_gaps(s, device.id)
+        assert (gap.start_seq, gap.end_seq) == (1000, 1200)
+        assert gap.start_at == T0 + timedelta(seconds=1000 / FS)
+        assert gap.end_at == T0 + timedelta(seconds=1200 / FS)
 
 
 def test_concurrent_ingest_of_one_board_stores_once(db, device):
@@ -113,7 +124,7 @@ def test_concurrent_ingest_of_one_board_stores_once(db, device):
 
     def send(i: int) -> int:
         with db.write() as s:
-            return queries.ingest_runs(s, device.id, [run_at(0, x)])[0].stored
+            return ingest(s, device.id, [run_at(0, x)])[0].stored
 
     with ThreadPoolExecutor(4) as pool:
         stored = list(pool.map(send, range(4)))
@@ -166,7 +177,7 @@ def test_api_keys_hashed_and_revocable(db, device):
 def test_retention_purges_only_analysed_frames(db, device):
     x = walk(2048)
     with db.write() as s:
-        queries.ingest_runs(s, device.id, [run_at(0, x)], chunk_frames=1024)
+        ingest(s, device.id, [run_at(0, x)], chunk_frames=1024)
         first_end = T0 + timedelta(seconds=1024 / FS)
         assert queries.mark_analysed(s, device.id, T0, first_end) == 1
     with db.write() as s:

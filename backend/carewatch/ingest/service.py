@@ -56,8 +56,7 @@ def ingest_blocks(
     """Store ``blocks`` (within the caller's transaction) and report per block.
 
     ``allowed_device_id`` restricts a device key to its own board; gateway
-    keys pass None.  Boards are written in id order so that concurrent
-    batches lock rows in the same order.
+    keys pass None.
     """
     report = IngestReport()
     devices = queries.devices_by_radio_id(session, (b.radio_id for b in blocks))
@@ -78,12 +77,14 @@ def ingest_blocks(
                 rejected[device.id] += n
             continue
         per_device[device.id].append((i, block))
+    runs = {
+        device_id: [queries.FrameRun(b.start_seq, b.start_at, np.asarray(b.counts)) for _, b in items]
+        for device_id, items in per_device.items()
+    }
+    outcomes = queries.ingest_runs(session, runs, chunk_frames=chunk_frames) if runs else {}
     for device_id in sorted(set(per_device) | set(rejected)):
-        items = per_device.get(device_id, [])
-        runs = [queries.FrameRun(b.start_seq, b.start_at, np.asarray(b.counts)) for _, b in items]
-        outcomes = queries.ingest_runs(session, device_id, runs, chunk_frames=chunk_frames) if runs else []
         crc_errors = 0
-        for (i, block), out in zip(items, outcomes):
+        for (i, block), out in zip(per_device.get(device_id, []), outcomes.get(device_id, [])):
             results[i].update(stored=out.stored, duplicate=out.duplicate, rejected=0)
             report.stored += out.stored
             report.duplicate += out.duplicate

@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any
@@ -247,85 +247,91 @@ def _chunk_spans(session: Session, device_id: int, where: Sequence[Any], order: 
     return [_Span(*row) for row in session.execute(q)]
 
 
-def ingest_runs(session: Session, device_id: int, runs: Sequence[FrameRun], *, chunk_frames: int = 1024) -> list[RunOutcome]:
-    """Store the frames of ``runs`` not stored yet; idempotent on ``(device, seq)``.
+def ingest_runs(
+    session: Session, runs_by_device: Mapping[int, Sequence[FrameRun]], *, chunk_frames: int = 1024
+) -> dict[int, list[RunOutcome]]:
+    """Store the frames not stored yet, for several boards at once; idempotent on ``(device, seq)``.
 
-    Locks the device row (PostgreSQL) or relies on the SQLite write lock, so
-    concurrent ingests of one board serialise.  Frames whose sequence number
-    is already stored (or repeated within ``runs``) count as duplicates.
-    Gaps between stored chunks around the new frames are recomputed.
+    The device rows are locked in id order (PostgreSQL; SQLite holds its
+    write lock), so concurrent ingests of one board serialise.  Frames whose
+    sequence number is already stored, or repeated within the call, count as
+    duplicates.  Frames newer than everything stored (the streaming case)
+    need no reads; late frames re-read the chunks around them and recompute
+    the gaps there.  All chunks and gaps are inserted in one statement each.
     """
     chunk_frames = min(chunk_frames, MAX_CHUNK_FRAMES)
-    device = session.scalars(select(Device).where(Device.id == device_id).with_for_update()).one()
-    live = [r for r in runs if len(r.counts)]
-    outcomes = [RunOutcome(0, 0) for _ in runs]
-    if not live:
-        return outcomes
-    lo = min(r.start_seq for r in live)
-    hi = max(r.end_seq for r in live)
-    existing = _chunk_spans(
-        session,
-        device_id,
-        [FrameChunk.start_seq < hi, FrameChunk.start_seq >= lo - MAX_CHUNK_FRAMES, FrameChunk.end_seq > lo],
-    )
-    covered = [(s.start, s.end) for s in existing]
-    fs = device.sampling_hz
-    rows: list[dict[str, Any]] = []
-    new_spans: list[_Span] = []
+    ids = sorted(runs_by_device)
+    devices = {
+        d.id: d for d in session.scalars(select(Device).where(Device.id.in_(ids)).order_by(Device.id).with_for_update())
+    }
     now = utcnow()
-    for run, outcome in zip(runs, outcomes):
-        n = len(run.counts)
-        if not n:
+    rows: list[dict[str, Any]] = []
+    gaps: list[dict[str, Any]] = []
+    result: dict[int, list[RunOutcome]] = {}
+    for device_id in ids:
+        device = devices[device_id]
+        runs = runs_by_device[device_id]
+        result[device_id] = outcomes = [RunOutcome(0, 0) for _ in runs]
+        live = [r for r in runs if len(r.counts)]
+        if not live:
             continue
-        mask = _uncovered(run.start_seq, n, covered)
-        outcome.stored = int(mask.sum())
-        outcome.duplicate = n - outcome.stored
-        for i, j in _segments(mask):
-            for k in range(i, j, chunk_frames):
-                m = min(k + chunk_frames, j)
-                start_at = run.start_at + timedelta(seconds=k / fs)
-                rows.append(
-                    {
-                        "device_id": device_id,
-                        "start_seq": run.start_seq + k,
-                        "end_seq": run.start_seq + m,
-                        "start_at": start_at,
-                        "end_at": start_at + timedelta(seconds=(m - k) / fs),
-                        "sampling_hz": fs,
-                        "n_channels": run.counts.shape[1],
-                        "encoding": ENCODING,
-                        "data": encode_counts(run.counts[k:m]),
-                        "received_at": now,
-                    }
-                )
-                new_spans.append(_Span(run.start_seq + k, run.start_seq + m, start_at, fs))
-        covered.append((run.start_seq, run.end_seq))
-    stored = sum(o.stored for o in outcomes)
+        lo = min(r.start_seq for r in live)
+        hi = max(r.end_seq for r in live)
+        appending = device.last_seq is None or lo > device.last_seq
+        existing = [] if appending else _chunk_spans(
+            session,
+            device_id,
+            [FrameChunk.start_seq < hi, FrameChunk.start_seq >= lo - MAX_CHUNK_FRAMES, FrameChunk.end_seq > lo],
+        )
+        covered = [(sp.start, sp.end) for sp in existing]
+        new_spans: list[_Span] = []
+        for run, outcome in zip(runs, outcomes):
+            if not len(run.counts):
+                continue
+            mask = _uncovered(run.start_seq, len(run.counts), covered)
+            outcome.stored = int(mask.sum())
+            outcome.duplicate = len(run.counts) - outcome.stored
+            for i, j in _segments(mask):
+                for k in range(i, j, chunk_frames):
+                    m = min(k + chunk_frames, j)
+                    span = _Span(run.start_seq + k, run.start_seq + m, run.start_at + timedelta(seconds=k / device.sampling_hz), device.sampling_hz)
+                    rows.append(
+                        {
+                            "device_id": device_id,
+                            "start_seq": span.start,
+                            "end_seq": span.end,
+                            "start_at": span.start_at,
+                            "end_at": span.time_of(span.end),
+                            "sampling_hz": span.fs,
+                            "n_channels": run.counts.shape[1],
+                            "encoding": ENCODING,
+                            "data": encode_counts(run.counts[k:m]),
+                            "received_at": now,
+                        }
+                    )
+                    new_spans.append(span)
+            covered.append((run.start_seq, run.end_seq))
+        if new_spans:
+            if appending:
+                gaps += _append_gaps(device, new_spans)
+            else:
+                gaps += _recompute_gaps(session, device_id, lo, hi, existing + new_spans)
+            last = max(new_spans, key=lambda sp: sp.end)
+            if device.last_seq is None or last.end - 1 > device.last_seq:
+                device.last_seq = last.end - 1
+                device.last_frame_at = last.time_of(last.end - 1)
+        device.frames_stored += sum(o.stored for o in outcomes)
+        device.frames_duplicate += sum(o.duplicate for o in outcomes)
     if rows:
         session.execute(insert(FrameChunk), rows)
-        _recompute_gaps(session, device_id, lo, hi, existing + new_spans)
-        last = max(new_spans, key=lambda s: s.end)
-        if device.last_seq is None or last.end - 1 > device.last_seq:
-            device.last_seq = last.end - 1
-            device.last_frame_at = last.time_of(last.end - 1)
-    device.frames_stored += stored
-    device.frames_duplicate += sum(o.duplicate for o in outcomes)
+    if gaps:
+        session.execute(insert(IngestGap), gaps)
     session.flush()
-    return outcomes
+    return result
 
 
-def _recompute_gaps(session: Session, device_id: int, lo: int, hi: int, inside: list[_Span]) -> None:
-    prev = _chunk_spans(
-        session, device_id, [FrameChunk.start_seq < lo, FrameChunk.end_seq <= lo], FrameChunk.start_seq.desc(), 1
-    )
-    nxt = _chunk_spans(session, device_id, [FrameChunk.start_seq >= hi], FrameChunk.start_seq, 1)
-    spans = sorted(prev + inside + nxt, key=lambda s: s.start)
-    region_lo, region_hi = spans[0].start, spans[-1].end
-    session.execute(
-        delete(IngestGap).where(
-            IngestGap.device_id == device_id, IngestGap.start_seq >= region_lo, IngestGap.start_seq < region_hi
-        )
-    )
+def _gap_rows(device_id: int, spans: list[_Span]) -> list[dict[str, Any]]:
+    """Gaps between sorted spans."""
     gaps = []
     reach = spans[0]
     for span in spans[1:]:
@@ -341,8 +347,30 @@ def _recompute_gaps(session: Session, device_id: int, lo: int, hi: int, inside: 
             )
         if span.end > reach.end:
             reach = span
-    if gaps:
-        session.execute(insert(IngestGap), gaps)
+    return gaps
+
+
+def _append_gaps(device: Device, new_spans: list[_Span]) -> list[dict[str, Any]]:
+    """Gaps for frames all newer than the device's newest stored frame (no stored gap changes)."""
+    spans = sorted(new_spans, key=lambda sp: sp.start)
+    if device.last_seq is not None:
+        spans.insert(0, _Span(device.last_seq, device.last_seq + 1, device.last_frame_at, device.sampling_hz))
+    return _gap_rows(device.id, spans)
+
+
+def _recompute_gaps(session: Session, device_id: int, lo: int, hi: int, inside: list[_Span]) -> list[dict[str, Any]]:
+    """Delete the stored gaps between the chunks around ``[lo, hi)`` and return the new ones."""
+    prev = _chunk_spans(
+        session, device_id, [FrameChunk.start_seq < lo, FrameChunk.end_seq <= lo], FrameChunk.start_seq.desc(), 1
+    )
+    nxt = _chunk_spans(session, device_id, [FrameChunk.start_seq >= hi], FrameChunk.start_seq, 1)
+    spans = sorted(prev + inside + nxt, key=lambda sp: sp.start)
+    session.execute(
+        delete(IngestGap).where(
+            IngestGap.device_id == device_id, IngestGap.start_seq >= spans[0].start, IngestGap.start_seq < spans[-1].end
+        )
+    )
+    return _gap_rows(device_id, spans)
 
 
 def add_ingest_errors(session: Session, device_id: int, *, crc_errors: int = 0, rejected: int = 0) -> None:
