@@ -1,35 +1,95 @@
-"""Threshold fall detector: impact, then a changed posture, then lying still.
+"""Threshold fall detector: upright, impact, then lying (still or not).
 
-A fall is reported when three things happen in order:
+A fall takes a person from an upright posture (standing, walking, sitting:
+trunk or foot in its normal orientation) to lying, with an impact on the
+way.  Posture is measured as the *tilt*: the angle between the gravity
+direction (the mean specific force over a window, which averages out the
+dynamic part of movements) and ``upright_direction``, the board-frame unit
+vector that points up when the wearer stands.  That vector is a property of
+how the device is worn, like a calibration: board z, ``(0, 0, 1)``, for our
+slipper board; ``(0, -1, 0)`` for the SisFall waist device.
 
-1. **Impact** -- the magnitude of the specific force exceeds
-   ``impact_threshold_g``.  Falls hit 3-8 g at the body; our board clips each
-   axis at ±3 g, so the magnitude saturates near 5.2 g and a clipped impact
-   may read only ~2.5 g.  The default 2.0 g leaves a margin below that.
-   Above-threshold samples closer than ``impact_merge_s`` form one impact
-   whose time is that of its largest sample.
-2. **Orientation change** -- the angle between the gravity direction (mean
-   specific force direction) in a window ending ``gap_before_s`` before the
-   impact and in the window after it exceeds ``orientation_change_deg``.
-   Upright to lying is ~90°; sitting down tilts a waist/trunk sensor by
-   well under 45°, hence 45°.
-3. **Stillness** -- starting ``settle_s`` after the impact, the activity
-   (root of the summed per-axis variances of the specific force) over
-   ``still_after_s`` stays below ``still_threshold_g``.  Lying with small
-   limb movements is a few hundredths of a g, walking 0.2 g or more.
+Every impact is judged on four measurements:
 
-Recordings that end early: when fewer than ``still_after_s`` seconds
-follow ``impact + settle_s``, the stillness and the after-posture are judged
-on what is there, provided at least ``min_after_s`` seconds remain (the
-window is moved back towards the impact, never before ``impact +
-min_settle_s``); the event's ``still_after_s`` then reports the shorter
-duration actually observed.  With less data than that after the impact the
-candidate is dropped: there is no evidence of lying.  The before-window is
-likewise shortened at the start of a recording (at least ``min_before_s``).
+1. **Impact** -- the peak of |a| (specific force magnitude).  Above-threshold
+   samples closer than ``impact_merge_s`` form one impact, timed at its
+   largest sample.  A body that hits the floor is decelerated from 2-4 m/s
+   within centimetres: 3-8 g at the body, but our board clips each axis at
+   ±3 g, so the magnitude saturates near 5.2 g and a clipped impact may read
+   only ~2.5 g; ``impact_threshold_g`` = 2.0 g leaves a margin below that.
+2. **Posture before** -- the tilt of the most upright ``posture_s``-long
+   sub-window of the ``before_s`` window that ends ``gap_before_s`` before
+   the impact (the gap skips the descent) must be at most
+   ``upright_max_deg``.  60° means more than half of gravity still lies along
+   the upright axis (cos 60° = 0.5): standing, walking and sitting tilt a
+   trunk or foot sensor by 0-40° (more on a belly that pushes a waist device
+   outwards), lying is near 90°.  Someone who is already lying and rolls
+   over (a 2 g bump and a 70-90° turn) is therefore not falling.  Taking the
+   most upright second rather than the window mean accepts a descent that
+   has already begun in the window (stooping, lowering towards a chair): a
+   person who is lying has been lying for the whole window.
+3. **Posture after** -- over ``lying_after_s`` seconds from ``settle_s``
+   after the impact (a longer window than the stillness test: a fallen person
+   stays down for many seconds, and the first second carries bounces and
+   rebounds): the *orientation change* (angle between the most upright
+   before-sub-window and the after-window mean) and the *lying fraction*,
+   the share of ``posture_s``-long sub-windows whose tilt is at least
+   ``lying_min_deg``.
+   One-second sub-windows average out limb movements at 1-2 Hz; a fraction
+   of ``lying_fraction`` (0.8) tolerates brief propping-up on an arm.
+4. **Stillness** -- the activity (root of the summed per-axis variances of
+   the specific force) over ``still_after_s`` from ``settle_s`` after the
+   impact.  Lying with small limb movements is a few hundredths of a g,
+   walking 0.2 g or more.
+
+A fall is reported when the posture before is upright, the orientation
+change is at least ``orientation_change_deg`` and either
+
+* **impact + lying** -- peak >= ``impact_threshold_g`` and the wearer stays
+  lying (lying fraction >= ``lying_fraction``), moving or not: a person
+  struggling on the floor, trying to get up, is lying-with-activity, and the
+  posture that persists for seconds is the evidence, not stillness;
+* **impact + still** -- peak >= ``impact_threshold_g`` and still: a fall
+  that ends in a posture the lying test does not accept (sitting slumped on
+  the floor, a tilt under ``lying_min_deg``) but with a large posture change
+  and no movement afterwards; or
+* **soft fall** -- peak >= ``soft_impact_threshold_g`` (1.5 g), lying
+  persists and the change is at least ``soft_change_deg`` (60°, most of the
+  way from upright to lying).  Falls on to a soft surface, slides from a
+  chair and collapses are stopped over a longer distance, so the peak is
+  lower: decelerating from v over distance d gives v²/(2d), and 1 m/s
+  stopped within 10 cm is already 0.5 g on top of gravity.  The posture
+  evidence must then be strong to make up for the weaker impact.  A
+  controlled lie-down on a bed lowers the trunk more slowly and mostly stays
+  under 1.5 g; a fast one can reach it, which is this rule's price.
 
 Sitting down quickly and jumping give impacts without a lying posture;
 lying down slowly gives the posture without an impact; jogging and stumbling
-give impacts followed by movement.  None of them is a fall.
+give impacts with the posture staying upright; rolling over in bed starts
+from lying.  None of them is a fall.  Not detected by design: a fall out of
+bed (it starts lying) and a fall that ends upright or sitting while the
+person keeps moving.
+
+Recordings that end early: when fewer than the window length follow
+``impact + settle_s``, stillness and posture are judged on what is there,
+provided at least ``min_after_s`` seconds remain (the window is moved back
+towards the impact, never before ``impact + min_settle_s``); the event's
+``still_after_s`` then reports the shorter duration actually observed.
+With less data than that the candidate is dropped: there is no evidence of
+lying.  The before-window is likewise shortened at the start of a recording
+(at least ``min_before_s``).
+
+How the values were chosen: all defaults come from the physical arguments
+above, not from a search on SisFall.  They were, however, written after
+looking at SisFall tilts and peaks (SA01/SE01: standing tilts 0-35°, lying
+73-99°, soft-fall peaks ~2.0 g, quick lie-downs 1.5-1.7 g), so the data
+was not unseen.  The only value changed *because of* a SisFall result is
+``before_s`` = 3 s (a slow fall forward while sitting down, F10_SA01_R02,
+is already tilted 66° in the 1.5 s window); it lives in
+``carewatch.bench.sisfall.SISFALL_TUNED_PARAMS``, not in the defaults.
+
+Everything is vectorised over impacts with cumulative block sums
+(``BLOCK_S`` resolution), so a day at 162 Hz takes well under a second.
 """
 
 from __future__ import annotations
@@ -38,33 +98,57 @@ import numpy as np
 
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
+RULES = ("impact+lying", "impact+still", "soft fall")
+"""Names of the rules an event can be reported by (``event["rule"]``)."""
+
 
 class FallDetector:
     """Detect falls in a specific-force signal (gaitmap-style estimator).
 
     Parameters
     ----------
+    upright_direction : sequence of 3 float
+        Board-frame vector pointing up when the wearer stands (normalised
+        here); ``(0, 0, 1)`` for our slipper board, ``(0, -1, 0)`` for the
+        SisFall waist device.
     impact_threshold_g : float
         Minimum peak of |a| for an impact, in g.
+    soft_impact_threshold_g : float
+        Minimum peak of |a|, in g, for a soft fall (needs lying after and a
+        change of at least ``soft_change_deg``).
     impact_merge_s : float
         Above-threshold samples closer than this (s) belong to one impact.
     orientation_change_deg : float
         Minimum angle between the gravity direction before and after, in °.
+    soft_change_deg : float
+        Minimum orientation change for a soft fall, in °.
+    upright_max_deg : float
+        Largest tilt from ``upright_direction`` before the impact, in °.
+    lying_min_deg : float
+        Smallest tilt of a ``posture_s`` sub-window that counts as lying, in °.
+    lying_fraction : float
+        Least share of the after-window's sub-windows that must be lying.
+    lying_after_s : float
+        Length of the after-posture window (from ``settle_s``), in s.
+    posture_s : float
+        Length of the sub-windows of the lying test, in s.
     before_s : float
-        Length of the before-window, in s.
+        Length of the before-window, in s; its most upright ``posture_s``
+        sub-window is the posture before.
     gap_before_s : float
         Gap between the end of the before-window and the impact, in s (skips
         the descent).
     settle_s : float
-        Time from the impact to the start of the stillness window, in s.
+        Time from the impact to the start of the stillness and posture
+        windows, in s.
     still_after_s : float
-        Length of the stillness (and after-posture) window, in s.
+        Length of the stillness window, in s.
     still_threshold_g : float
         Maximum activity (root of summed per-axis variances) when still, in g.
     min_after_s : float
         Least post-impact data, in s, to judge a recording that ends early.
     min_settle_s : float
-        Earliest start of a shortened stillness window after the impact, in s.
+        Earliest start of a shortened after-window after the impact, in s.
     min_before_s : float
         Least data before the impact, in s, for the before-posture.
 
@@ -73,18 +157,29 @@ class FallDetector:
     events_ : list of dict
         After :meth:`detect`: one dict per fall with ``type`` ("fall"),
         ``t`` (impact time, s from the first sample), ``peak_g`` (peak |a|,
-        g), ``orientation_change_deg`` (°), ``still_after_s`` (s of stillness
-        window observed) and ``activity_after_g`` (g).
+        g), ``rule`` (one of :data:`RULES`), ``orientation_change_deg`` (°),
+        ``tilt_before_deg`` and ``tilt_after_deg`` (° from upright),
+        ``lying_fraction``, ``still_after_s`` (s of stillness window
+        observed) and ``activity_after_g`` (g).
     n_candidates_ : int
-        Number of impacts examined.
+        Number of impacts examined (peaks above the lower of the two impact
+        thresholds).
     """
 
     def __init__(
         self,
         *,
+        upright_direction=(0.0, 0.0, 1.0),
         impact_threshold_g: float = 2.0,
+        soft_impact_threshold_g: float = 1.5,
         impact_merge_s: float = 0.25,
         orientation_change_deg: float = 45.0,
+        soft_change_deg: float = 60.0,
+        upright_max_deg: float = 60.0,
+        lying_min_deg: float = 60.0,
+        lying_fraction: float = 0.8,
+        lying_after_s: float = 4.0,
+        posture_s: float = 1.0,
         before_s: float = 1.5,
         gap_before_s: float = 1.0,
         settle_s: float = 1.0,
@@ -94,9 +189,20 @@ class FallDetector:
         min_settle_s: float = 0.3,
         min_before_s: float = 0.25,
     ) -> None:
+        up = np.asarray(upright_direction, dtype=np.float64)
+        if up.shape != (3,) or not np.all(np.isfinite(up)) or not np.linalg.norm(up) > 0:
+            raise ValueError(f"upright_direction must be a non-zero 3-vector, got {upright_direction!r}")
+        self.upright_direction = tuple(float(v) for v in up / np.linalg.norm(up))
         self.impact_threshold_g = impact_threshold_g
+        self.soft_impact_threshold_g = soft_impact_threshold_g
         self.impact_merge_s = impact_merge_s
         self.orientation_change_deg = orientation_change_deg
+        self.soft_change_deg = soft_change_deg
+        self.upright_max_deg = upright_max_deg
+        self.lying_min_deg = lying_min_deg
+        self.lying_fraction = lying_fraction
+        self.lying_after_s = lying_after_s
+        self.posture_s = posture_s
         self.before_s = before_s
         self.gap_before_s = gap_before_s
         self.settle_s = settle_s
@@ -135,27 +241,45 @@ class FallDetector:
         if len(peaks) == 0:
             return self
         stats = _BlockStats(acc, mag2, max(1, int(round(BLOCK_S * fs))))
-        features = self._features(stats, fs, peaks)
-        is_fall = ((features["angle"] >= self.orientation_change_deg)
-                   & (features["activity_g"] <= self.still_threshold_g))
-        aftermath = int(round((self.settle_s + self.still_after_s) * fs))
+        f = self._features(stats, fs, peaks)
+        upright = f["valid"] & (f["tilt_before"] <= self.upright_max_deg)
+        lying = f["lying_fraction"] >= self.lying_fraction
+        still = f["activity_g"] <= self.still_threshold_g
+        turned = f["angle"] >= self.orientation_change_deg
+        hard = upright & turned & (peak_g >= self.impact_threshold_g)
+        soft = (upright & lying & (peak_g >= self.soft_impact_threshold_g)
+                & (f["angle"] >= max(self.orientation_change_deg, self.soft_change_deg)))
+        rule = np.where(hard & lying, 0, np.where(hard & still, 1, np.where(soft, 2, -1)))
+        aftermath = int(round((self.settle_s + max(self.still_after_s, self.lying_after_s)) * fs))
+        qualifying = np.flatnonzero(rule >= 0)
         busy_until = -1
-        for k in np.flatnonzero(is_fall):
-            if peaks[k] <= busy_until:
+        for first in qualifying:
+            if peaks[first] <= busy_until:
                 continue  # a later impact of a fall already reported
-            busy_until = peaks[k] + aftermath
+            busy_until = peaks[first] + aftermath
+            # One fall, one event: of the qualifying impacts within its
+            # aftermath (a bump during the descent, the landing, bounces),
+            # report the strongest -- the landing.
+            group = qualifying[(peaks[qualifying] >= peaks[first]) & (peaks[qualifying] <= busy_until)]
+            k = group[np.argmax(peak_g[group])]
             self.events_.append({
                 "type": "fall",
                 "t": peaks[k] / fs,
                 "peak_g": float(peak_g[k]),
-                "orientation_change_deg": float(features["angle"][k]),
-                "still_after_s": float(features["after_s"][k]),
-                "activity_after_g": float(features["activity_g"][k]),
+                "rule": RULES[rule[k]],
+                "orientation_change_deg": float(f["angle"][k]),
+                "tilt_before_deg": float(f["tilt_before"][k]),
+                "tilt_after_deg": float(f["tilt_after"][k]),
+                "lying_fraction": float(f["lying_fraction"][k]),
+                "still_after_s": float(f["after_s"][k]),
+                "activity_after_g": float(f["activity_g"][k]),
             })
         return self
 
     def _impacts(self, mag2: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
         """Group above-threshold samples of ``mag2`` (|a|², m²/s⁴) into impacts.
+
+        The threshold is the lower of the two impact thresholds.
 
         Returns
         -------
@@ -164,7 +288,8 @@ class FallDetector:
         peak_g : numpy.ndarray of float
             That peak's |a| in g.
         """
-        limit = (self.impact_threshold_g * STANDARD_GRAVITY_MPS2) ** 2
+        threshold_g = min(self.impact_threshold_g, self.soft_impact_threshold_g)
+        limit = (threshold_g * STANDARD_GRAVITY_MPS2) ** 2
         above = np.flatnonzero(mag2 > limit)
         if above.size == 0:
             return above, np.empty(0)
@@ -179,62 +304,76 @@ class FallDetector:
         peaks = above[at_max[first]]
         return peaks, np.sqrt(mag2[peaks]) / STANDARD_GRAVITY_MPS2
 
-    def _windows(self, n: int, fs: float, peaks: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Sample ranges of the before- and after-windows of every impact.
+    def _after_window(self, n: int, fs: float, peaks: np.ndarray,
+                      length_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Sample range ``[start, stop)`` of an after-window of ``length_s``.
 
-        The after-window is ``still_after_s`` long from ``settle_s`` after the
-        impact; near the end of the data it ends at the last sample and, if
-        shorter than ``min_after_s``, is moved back (not before
-        ``min_settle_s`` after the impact).  The before-window ends
-        ``gap_before_s`` before the impact and is cut at the first sample.
-
-        Returns
-        -------
-        after_start, after_stop, before_start, before_stop : numpy.ndarray
-            Sample indices, stops exclusive.
-        enough : numpy.ndarray of bool
-            Both windows hold at least their minimum duration.
+        The window starts ``settle_s`` after the impact; near the end of the
+        data it ends at the last sample and, if shorter than ``min_after_s``,
+        is moved back (not before ``min_settle_s`` after the impact).
         """
-        def to_samples(seconds: float) -> int:
-            return int(round(seconds * fs))
-
-        need = to_samples(self.min_after_s)
-        a_start = peaks + to_samples(self.settle_s)
-        a_stop = np.minimum(n, a_start + to_samples(self.still_after_s))
-        short = a_stop - a_start < need
-        a_start = np.where(short, np.maximum(peaks + to_samples(self.min_settle_s), n - need),
-                           a_start)
-        a_stop = np.where(short, n, a_stop)
-        b_stop = peaks - to_samples(self.gap_before_s)
-        b_start = np.maximum(0, b_stop - to_samples(self.before_s))
-        enough = (a_stop - a_start >= need) & (b_stop - b_start >= to_samples(self.min_before_s))
-        return a_start, a_stop, b_start, b_stop, enough
+        need = _samples(self.min_after_s, fs)
+        start = peaks + _samples(self.settle_s, fs)
+        stop = np.minimum(n, start + _samples(length_s, fs))
+        short = stop - start < need
+        start = np.where(short, np.maximum(peaks + _samples(self.min_settle_s, fs), n - need), start)
+        return start, np.where(short, n, stop)
 
     def _features(self, stats: "_BlockStats", fs: float, peaks: np.ndarray) -> dict:
-        """Posture change and post-impact activity of every impact (vectorised).
+        """Posture and post-impact activity of every impact (vectorised).
 
-        Windows are snapped outwards to blocks of ``BLOCK_S`` seconds.  Impacts
-        without enough data before or after get angle 0 (never a fall).
+        Windows are snapped outwards to blocks of ``BLOCK_S`` seconds.  An
+        impact without enough data before or after is not ``valid``.
 
         Returns
         -------
         dict of numpy.ndarray
-            ``angle`` (°), ``activity_g`` (g) and ``after_s`` (s observed).
+            ``valid``, ``angle`` (orientation change, °), ``tilt_before`` and
+            ``tilt_after`` (°), ``lying_fraction``, ``activity_g`` (g) and
+            ``after_s`` (s of stillness window observed).
         """
-        a_start, a_stop, b_start, b_stop, enough = self._windows(stats.n_samples, fs, peaks)
-        a_lo, a_hi = stats.block_range(a_start, a_stop)
-        b_lo, b_hi = stats.block_range(b_start, b_stop)
-        valid = enough & (a_hi > a_lo) & (b_hi > b_lo)
-        after_mean, after_var, after_n = stats.window(np.where(valid, a_lo, 0),
-                                                      np.where(valid, a_hi, 1))
-        before_mean, _, _ = stats.window(np.where(valid, b_lo, 0), np.where(valid, b_hi, 1))
-        angle = np.where(valid, _angles_deg(before_mean, after_mean), 0.0)
-        activity = np.sqrt(np.maximum(after_var, 0.0)) / STANDARD_GRAVITY_MPS2
-        return {"angle": angle, "activity_g": activity, "after_s": after_n / fs}
+        n = stats.n_samples
+        need = _samples(self.min_after_s, fs)
+        s_start, s_stop = self._after_window(n, fs, peaks, self.still_after_s)
+        p_start, p_stop = self._after_window(n, fs, peaks, self.lying_after_s)
+        b_stop = peaks - _samples(self.gap_before_s, fs)
+        b_start = np.maximum(0, b_stop - _samples(self.before_s, fs))
+        valid = ((s_stop - s_start >= need) & (p_stop - p_start >= need)
+                 & (b_stop - b_start >= _samples(self.min_before_s, fs)))
+        ranges = []
+        for start, stop in ((s_start, s_stop), (p_start, p_stop), (b_start, b_stop)):
+            lo, hi = stats.block_range(start, stop)
+            valid &= hi > lo
+            ranges.append((lo, hi))
+        ranges = [(np.where(valid, lo, 0), np.where(valid, hi, 1)) for lo, hi in ranges]
+        (s_lo, s_hi), (p_lo, p_hi), (b_lo, b_hi) = ranges
+        _, still_var, still_n = stats.window(s_lo, s_hi)
+        after_mean, _, _ = stats.window(p_lo, p_hi)
+        up = np.asarray(self.upright_direction)
+        sub = max(1, int(round(self.posture_s * fs / stats.block)))
+        cos = stats.sub_cos(sub, up)
+        before_mean = stats.most_upright(cos, sub, b_lo, b_hi)
+        tilt_before = _angles_deg(before_mean, up[None, :])
+        tilt_after = _angles_deg(after_mean, up[None, :])
+        fraction = stats.lying_fraction(cos, sub, p_lo, p_hi, up, self.lying_min_deg)
+        return {
+            "valid": valid,
+            "angle": np.where(valid, _angles_deg(before_mean, after_mean), 0.0),
+            "tilt_before": np.where(valid, tilt_before, 180.0),
+            "tilt_after": np.where(valid, tilt_after, 0.0),
+            "lying_fraction": np.where(valid, fraction, 0.0),
+            "activity_g": np.sqrt(np.maximum(still_var, 0.0)) / STANDARD_GRAVITY_MPS2,
+            "after_s": still_n / fs,
+        }
 
 
 BLOCK_S = 0.05
 """Resolution (s) of the window statistics."""
+
+
+def _samples(seconds: float, fs: float) -> int:
+    """``seconds`` as a whole number of samples at ``fs``."""
+    return int(round(seconds * fs))
 
 
 class _BlockStats:
@@ -252,20 +391,15 @@ class _BlockStats:
 
     def __init__(self, acc: np.ndarray, mag2: np.ndarray, block: int) -> None:
         n = len(acc)
-        full = n // block
-        # Summing a block through a matrix product is several times faster
-        # than a reduction over the middle axis of a (full, block, 3) view.
-        selector = np.tile(np.eye(3), (block, 1))
-        sums = [np.ascontiguousarray(acc[: full * block]).reshape(full, 3 * block) @ selector]
-        squares = [mag2[: full * block].reshape(full, block).sum(axis=1)]
-        counts = [np.full(full, block)]
-        if n > full * block:
-            sums.append(acc[full * block:].sum(axis=0, keepdims=True))
-            squares.append(mag2[full * block:].sum(keepdims=True))
-            counts.append(np.array([n - full * block]))
-        self.sum = np.cumsum(np.concatenate([np.zeros((1, 3)), *sums]), axis=0)
-        self.square = np.cumsum(np.concatenate([[0.0], *squares]))
-        self.count = np.cumsum(np.concatenate([[0], *counts]))
+        starts = np.arange(0, n, block)
+        if n:
+            sums, squares = np.add.reduceat(acc, starts, axis=0), np.add.reduceat(mag2, starts)
+        else:
+            sums, squares = np.zeros((0, 3)), np.zeros(0)
+        counts = np.minimum(starts + block, n) - starts
+        self.sum = np.concatenate([np.zeros((1, 3)), np.cumsum(sums, axis=0)])
+        self.square = np.concatenate([[0.0], np.cumsum(squares)])
+        self.count = np.concatenate([[0], np.cumsum(counts)])
         self.block = block
         self.n_samples = n
 
@@ -294,9 +428,52 @@ class _BlockStats:
         total_var = (self.square[hi] - self.square[lo]) / count - np.einsum("ij,ij->i", mean, mean)
         return mean, total_var, count
 
+    def sub_cos(self, sub: int, up: np.ndarray) -> np.ndarray:
+        """Cosine of the tilt from unit vector ``up`` of every ``sub``-block
+        sub-window, indexed by its first block (empty when the signal is
+        shorter than ``sub`` blocks; 1 for a zero mean)."""
+        d = self.sum[sub:] - self.sum[:-sub] if len(self.sum) > sub else np.zeros((0, 3))
+        dot = d @ up
+        norm = np.sqrt(np.einsum("ij,ij->i", d, d))
+        return np.where(norm > 0, dot / np.where(norm > 0, norm, 1.0), 1.0)
+
+    def lying_fraction(self, cos: np.ndarray, sub: int, lo: np.ndarray, hi: np.ndarray,
+                       up: np.ndarray, lying_min_deg: float) -> np.ndarray:
+        """Share of the ``sub``-block sub-windows inside blocks ``[lo, hi)``
+        tilted at least ``lying_min_deg`` (``cos`` from :meth:`sub_cos`).
+
+        A window shorter than ``sub`` blocks is judged by its own mean (0 or 1).
+        """
+        fits = hi - lo >= sub
+        cum = np.concatenate([[0], np.cumsum(cos <= np.cos(np.radians(lying_min_deg)))])
+        last = np.where(fits, hi - sub, lo)  # last sub-window start, inclusive
+        fraction = (cum[np.where(fits, last + 1, 0)] - cum[np.where(fits, lo, 0)]) / (last + 1 - lo)
+        mean, _, _ = self.window(lo, hi)
+        return np.where(fits, fraction, (_angles_deg(mean, up[None, :]) >= lying_min_deg) * 1.0)
+
+    def most_upright(self, cos: np.ndarray, sub: int, lo: np.ndarray,
+                     hi: np.ndarray) -> np.ndarray:
+        """Mean vector of the least tilted ``sub``-block sub-window inside blocks
+        ``[lo, hi)`` (``cos`` from :meth:`sub_cos`; the whole window's mean
+        when it is shorter), ``(k, 3)``."""
+        fits = hi - lo >= sub
+        mean, _, _ = self.window(lo, hi)
+        if not fits.any():
+            return mean
+        last = np.where(fits, hi - sub, lo)
+        offsets = np.arange(int((last - lo).max()) + 1)
+        index = lo[:, None] + offsets[None, :]
+        inside = index <= last[:, None]
+        candidates = np.where(inside, cos[np.minimum(index, len(cos) - 1)], -np.inf)
+        best = lo + np.argmax(candidates, axis=1)
+        best_mean, _, _ = self.window(best, best + sub)
+        return np.where(fits[:, None], best_mean, mean)
+
 
 def _angles_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Row-wise angle between ``(k, 3)`` vectors in degrees (0 for zero vectors)."""
+    """Row-wise angle between ``(k, 3)`` vectors (``v`` may be ``(1, 3)``),
+    in degrees (0 for zero vectors)."""
+    v = np.broadcast_to(v, u.shape)
     norm = np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1)
     cos = np.einsum("ij,ij->i", u, v) / np.where(norm > 0, norm, 1.0)
     return np.where(norm > 0, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), 0.0)

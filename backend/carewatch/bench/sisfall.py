@@ -5,11 +5,16 @@ daily living ``D01``-``D19`` negatives; a file counts as detected when the
 detector reports at least one fall in it.  The detector sees the average of
 the two SisFall accelerometers, optionally clipped to ±``clip_g`` per axis
 and sensor first to mimic our ±3 g board.  SisFall's 200 Hz are used as is.
+The device is worn on the waist with its y axis pointing down (it reads
+about -1 g standing), so every detector here gets
+``upright_direction=SISFALL_UPRIGHT`` = (0, -1, 0): a property of how the
+device is worn, like a calibration, not a fitted parameter.
 
-The detector defaults are chosen from physics, not from SisFall.  The only
-parameters ever chosen by looking at SisFall are ``impact_threshold_g`` and
-``settle_s`` in :data:`SISFALL_TUNED_PARAMS`; :func:`leave_one_subject_out`
-reports what such a choice is worth on a subject it was not made on.
+The detector defaults are chosen from physics, not from SisFall; they are
+the headline figures.  The only parameter chosen because of a SisFall
+result is ``before_s`` in :data:`SISFALL_TUNED_PARAMS` (see
+:mod:`carewatch.behaviour.falls`); :func:`leave_one_subject_out` reports
+what such a choice is worth on a subject it was not made on.
 
 Run ``python -m carewatch.bench.sisfall [ROOT]`` for the summary.
 """
@@ -26,16 +31,24 @@ from pathlib import Path
 import numpy as np
 
 from carewatch.behaviour.falls import FallDetector
+from carewatch.bench.corpus import default_sisfall_root
 from carewatch.readers import read_recording
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
-DEFAULT_ROOT = Path("/work/shared/data/sisfall")
+SISFALL_UPRIGHT = (0.0, -1.0, 0.0)
+"""Board-frame up of the SisFall waist device when the wearer stands."""
 FILE_PATTERN = re.compile(r"^(?P<code>[DF]\d\d)_(?P<subject>S[AE]\d\d)_(?P<trial>R\d\d)\.txt(\.gz)?$")
 CLIP_SETTINGS = (3.0, None)
-SISFALL_TUNED_PARAMS = {"impact_threshold_g": 1.8, "settle_s": 2.0}
-"""Chosen after inspecting SisFall misses (see module docstring)."""
-LOSO_GRID = {"impact_threshold_g": (1.6, 1.8, 2.0, 2.2, 2.5), "settle_s": (1.0, 1.5, 2.0)}
+SISFALL_TUNED_PARAMS = {"before_s": 3.0}
+"""Chosen after inspecting a SisFall miss (F10_SA01_R02: a slow fall while
+sitting down is already tilted 66° in the default 1.5 s before-window)."""
+LOSO_GRID = {"before_s": (1.5, 2.0, 3.0, 4.0)}
 """Values :func:`leave_one_subject_out` may choose from, per parameter."""
+
+
+def sisfall_detector(**params) -> FallDetector:
+    """A :class:`FallDetector` with ``params`` and the SisFall upright direction."""
+    return FallDetector(**{"upright_direction": SISFALL_UPRIGHT, **params})
 
 
 @dataclass(frozen=True)
@@ -175,7 +188,8 @@ def _by_code(files: list[dict]) -> dict:
 
 
 def evaluate_sisfall_falls(root: Path, *, clip_g: float | None = 3.0,
-                           detector: FallDetector | None = None) -> dict:
+                           detector: FallDetector | None = None,
+                           upright_direction=SISFALL_UPRIGHT) -> dict:
     """Per-file fall detection on SisFall with sensitivity and specificity.
 
     Parameters
@@ -186,14 +200,21 @@ def evaluate_sisfall_falls(root: Path, *, clip_g: float | None = 3.0,
         Per-axis clipping in g applied to each sensor before averaging
         (3.0 mimics our board); None for the full sensor range.
     detector : FallDetector, optional
-        Detector to evaluate; defaults to ``FallDetector()``.
+        Detector to evaluate (default parameters if omitted).  It is run with
+        ``upright_direction`` in place of its own (a copy; ``detector`` is
+        not changed).
+    upright_direction : sequence of 3 float or None
+        Board-frame up of the device; None keeps the detector's own.
 
     Returns
     -------
     dict
         As :func:`score_trials`, plus ``clip_g``.
     """
-    detector = FallDetector() if detector is None else detector
+    params = {} if detector is None else dict(vars(detector))
+    if upright_direction is not None:
+        params["upright_direction"] = upright_direction
+    detector = FallDetector(**params)
     result = score_trials(load_trials(root, clip_g=clip_g), detector)
     result["clip_g"] = clip_g
     return result
@@ -202,6 +223,7 @@ def evaluate_sisfall_falls(root: Path, *, clip_g: float | None = 3.0,
 def _grid(grid: dict) -> list[dict]:
     """All parameter combinations, the ones closest to the defaults first."""
     defaults = vars(FallDetector())
+    # Only numeric parameters are searched; the distance is in log ratios.
 
     def distance(params: dict) -> float:
         return sum(abs(math.log(v / defaults[k])) for k, v in params.items())
@@ -238,22 +260,22 @@ def leave_one_subject_out(trials: list[SisfallTrial], *, grid: dict | None = Non
     for subject in sorted({t.subject for t in trials}):
         train = [t for t in trials if t.subject != subject]
         test = [t for t in trials if t.subject == subject]
-        scores = [_training_score(score_trials(train, FallDetector(**p))["overall"])
+        scores = [_training_score(score_trials(train, sisfall_detector(**p))["overall"])
                   for p in combos]
         best = combos[int(np.argmax(scores))]
         chosen[subject] = best
-        held_out += score_trials(test, FallDetector(**best))["files"]
+        held_out += score_trials(test, sisfall_detector(**best))["files"]
     return {"chosen": chosen, "files": held_out, "overall": _overall(held_out),
             "by_code": _by_code(held_out)}
 
 
-def sisfall_report(root: Path = DEFAULT_ROOT) -> dict:
+def sisfall_report(root: Path | None = None) -> dict:
     """Default and SisFall-tuned detectors, plus LOSO, at ±3 g and unclipped.
 
     Parameters
     ----------
-    root : Path
-        SisFall folder.
+    root : Path, optional
+        SisFall folder; default :func:`~carewatch.bench.corpus.default_sisfall_root`.
 
     Returns
     -------
@@ -261,62 +283,96 @@ def sisfall_report(root: Path = DEFAULT_ROOT) -> dict:
         ``{clip_label: {"default": ..., "tuned": ..., "loso": ...}}`` with
         ``clip_label`` ``"clip 3 g"`` or ``"unclipped"``.
     """
+    root = _root(root)
     report = {}
     for clip_g in CLIP_SETTINGS:
         trials = load_trials(root, clip_g=clip_g)
         label = "unclipped" if clip_g is None else f"clip {clip_g:g} g"
         report[label] = {
-            "default": score_trials(trials, FallDetector()),
-            "tuned": score_trials(trials, FallDetector(**SISFALL_TUNED_PARAMS)),
+            "default": score_trials(trials, sisfall_detector()),
+            "tuned": score_trials(trials, sisfall_detector(**SISFALL_TUNED_PARAMS)),
             "loso": leave_one_subject_out(trials),
         }
     return report
 
 
+def _root(root: Path | None) -> Path:
+    """``root``, or the SisFall folder beside the repository; error if neither."""
+    root = default_sisfall_root() if root is None else Path(root)
+    if root is None or not Path(root).is_dir():
+        raise FileNotFoundError(f"SisFall folder not found: {root} (expected shared/data/sisfall "
+                                "beside the repository, or pass the folder)")
+    return Path(root)
+
+
+def _percent(rate: float) -> str:
+    return "n/a" if math.isnan(rate) else f"{100 * rate:.1f} %"
+
+
 def format_result(title: str, result: dict) -> str:
-    """Readable summary: overall rates, per-code rates and the wrong files."""
+    """Markdown summary of one result: overall rates, per-code errors, LOSO choices."""
     o = result["overall"]
-    lines = [f"{title}: sensitivity {o['sensitivity']:.1%} ({o['tp']}/{o['tp'] + o['fn']}), "
-             f"specificity {o['specificity']:.1%} ({o['tn']}/{o['tn'] + o['fp']})"]
+    lines = [f"**{title}**: sensitivity {_percent(o['sensitivity'])} ({o['tp']}/{o['tp'] + o['fn']}), "
+             f"specificity {_percent(o['specificity'])} ({o['tn']}/{o['tn'] + o['fp']})", ""]
     wrong = {c: r for c, r in result["by_code"].items() if r["wrong"]}
     for code, row in wrong.items():
         kind = "false negatives" if code.startswith("F") else "false positives"
-        lines.append(f"    {code} {row['correct']}/{row['n']} correct; {kind}: "
+        lines.append(f"- {code} {row['correct']}/{row['n']} correct; {kind}: "
                      f"{', '.join(row['wrong'])}")
     if not wrong:
-        lines.append("    no errors")
-    if "chosen" in result:
-        for subject, params in result["chosen"].items():
-            lines.append(f"    parameters chosen without {subject}: {params}")
+        lines.append("- no errors")
+    for subject, params in result.get("chosen", {}).items():
+        lines.append(f"- parameters chosen without {subject}: {params}")
     return "\n".join(lines)
 
 
 def format_code_table(report: dict) -> str:
-    """Per-code rate table (F: sensitivity, D: specificity) for each setting."""
-    columns = [(label, kind) for label in report for kind in ("default", "tuned", "loso")]
+    """Markdown per-code table (F: sensitivity, D: specificity) for each setting."""
+    columns = [(label, kind) for label in report for kind in report[label]]
     codes = sorted({c for label in report for c in report[label]["default"]["by_code"]})
-    head = "code  " + "  ".join(f"{label}/{kind}".rjust(18) for label, kind in columns)
-    rows = [head]
+    rows = ["| code | " + " | ".join(f"{label} {kind}" for label, kind in columns) + " |",
+            "|---|" + "---:|" * len(columns)]
     for code in codes:
         cells = []
         for label, kind in columns:
             row = report[label][kind]["by_code"].get(code)
-            cells.append((f"{row['correct']}/{row['n']}" if row else "-").rjust(18))
-        rows.append(f"{code}   " + "  ".join(cells))
+            cells.append(f"{row['correct']}/{row['n']}" if row else "-")
+        rows.append(f"| {code} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def format_overall_table(report: dict) -> str:
+    """Markdown table of overall sensitivity and specificity per setting."""
+    rows = ["| clipping | parameters | sensitivity | specificity | missed falls | false alarms |",
+            "|---|---|---:|---:|---|---|"]
+    for label, results in report.items():
+        for kind, result in results.items():
+            o = result["overall"]
+            missed = [f["name"] for f in result["files"] if f["is_fall"] and not f["predicted"]]
+            alarms = [f["name"] for f in result["files"] if not f["is_fall"] and f["predicted"]]
+            rows.append(f"| {label} | {kind} | {_percent(o['sensitivity'])} ({o['tp']}/{o['tp'] + o['fn']}) "
+                        f"| {_percent(o['specificity'])} ({o['tn']}/{o['tn'] + o['fp']}) "
+                        f"| {', '.join(missed) or '-'} | {', '.join(alarms) or '-'} |")
     return "\n".join(rows)
 
 
 def format_report(report: dict) -> str:
-    """Text summary of :func:`sisfall_report`: every result, then the code table."""
-    parts = [format_result(f"[{label}] {kind}", result)
-             for label, results in report.items() for kind, result in results.items()]
-    return "\n".join(parts + [format_code_table(report)])
+    """Markdown summary of :func:`sisfall_report`: overall table, every result, code table."""
+    parts = ["SisFall falls, per file (default = physics parameters, the headline; tuned = "
+             f"{SISFALL_TUNED_PARAMS}, chosen on SisFall; loso = leave one subject out):",
+             "", format_overall_table(report), ""]
+    for label, results in report.items():
+        for kind, result in results.items():
+            parts += [format_result(f"[{label}] {kind}", result), ""]
+    parts += ["Per activity code (F: falls detected, D: activities without alarm):", "",
+              format_code_table(report)]
+    return "\n".join(parts)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print the SisFall summary for ``argv[0]`` (default :data:`DEFAULT_ROOT`)."""
+    """Print the SisFall summary for ``argv[0]`` (default: beside the repository)."""
     argv = sys.argv[1:] if argv is None else argv
-    print(format_report(sisfall_report(Path(argv[0]) if argv else DEFAULT_ROOT)))
+    print(format_report(sisfall_report(Path(argv[0]) if argv else None)))
     return 0
 
 
