@@ -126,11 +126,11 @@ def run_accuracy_bench(seeds_per_case: int = 3, seed_base: int | None = None, si
         progress(f"evaluated {label} ({time.perf_counter() - started:.0f} s)")
     report = {"simulated": results, "markdown": [format_table(results)]}
     if sisfall_root is not None:
-        from carewatch.bench.sisfall import sisfall_report, format_result
+        from carewatch.bench.sisfall import format_report, sisfall_report
 
         falls = sisfall_report(sisfall_root)
         report["sisfall_falls"] = falls
-        report["markdown"].append(format_result("SisFall falls", falls) if "overall" in falls else str(falls))
+        report["markdown"].append(format_report(falls))
         speeds = sisfall_walking_speeds(sisfall_root)
         report["sisfall_speeds"] = speeds
         report["markdown"].append("Median moving speed (m/s) on SisFall walking/jogging, no ground truth:\n\n" + format_sisfall_speeds(speeds))

@@ -118,6 +118,10 @@ class AnchoredBaseline:
     edge_margin_s : float
         Candidates are trimmed by this much at both ends before they anchor
         the baseline: the moving window blurs their edges, s.
+    unknown_rest_s : float
+        A candidate that neither sweep could compare (it lies between two
+        breaks, e.g. lying after a fall until standing up) is a rest when it
+        lasts at least this long, s.
     """
 
     def __init__(
@@ -127,36 +131,39 @@ class AnchoredBaseline:
         max_tolerance_mps: float = 0.3,
         always_rest_s: float = 300.0,
         edge_margin_s: float = 0.15,
+        unknown_rest_s: float = 5.0,
     ) -> None:
         self.rest_tolerance_mps = rest_tolerance_mps
         self.drift_mps_per_s = drift_mps_per_s
         self.max_tolerance_mps = max_tolerance_mps
         self.always_rest_s = always_rest_s
         self.edge_margin_s = edge_margin_s
+        self.unknown_rest_s = unknown_rest_s
 
-    def _pass(self, means: np.ndarray, bounds_s: np.ndarray, order: np.ndarray, broken_between) -> np.ndarray:
+    def _pass(self, means: np.ndarray, bounds_s: np.ndarray, order: np.ndarray, broken_between, forced) -> np.ndarray:
         """One sweep in ``order``: compare each candidate with the last rest seen.
 
-        The first candidate is taken as a rest.  Across a break (clipping) the
-        velocities cannot be compared, so a candidate right after one is left
-        to the sweep from the other side.
+        Returns 1 (rest), 0 (cruise) or -1 (unknown) per candidate.  The first
+        candidate is taken as a rest.  Across a break (clipping, a posture
+        change) velocities cannot be compared, so the sweep loses its
+        reference and leaves the rest to the sweep from the other side.
         """
-        rest = np.zeros(len(means), dtype=bool)
+        verdict = np.full(len(means), -1, dtype=np.int8)
         last = None
         for position, k in enumerate(order):
             start_s, stop_s = bounds_s[k]
-            if position == 0 or stop_s - start_s >= self.always_rest_s:
-                rest[k] = True
+            if position == 0 or forced[k] or stop_s - start_s >= self.always_rest_s:
+                verdict[k] = 1
             elif last is None or broken_between(last, k):
                 last = None
                 continue
             else:
                 gap_s = max(start_s - bounds_s[last, 1], bounds_s[last, 0] - stop_s, 0.0)
                 tolerance = min(self.rest_tolerance_mps + self.drift_mps_per_s * gap_s, self.max_tolerance_mps)
-                rest[k] = float(np.linalg.norm(means[k] - means[last])) < tolerance
-            if rest[k]:
+                verdict[k] = int(float(np.linalg.norm(means[k] - means[last])) < tolerance)
+            if verdict[k] == 1:
                 last = k
-        return rest
+        return verdict
 
     def estimate(
         self,
@@ -164,6 +171,7 @@ class AnchoredBaseline:
         candidate_runs: np.ndarray,
         sampling_hz: float,
         breaks: np.ndarray | None = None,
+        resting_posture: np.ndarray | None = None,
     ) -> "AnchoredBaseline":
         """Classify candidates, set ``rest_runs_``, ``cruise_runs_``, ``baseline_``.
 
@@ -176,10 +184,14 @@ class AnchoredBaseline:
         sampling_hz : float
         breaks : ndarray of bool, shape (n,), optional
             Samples whose acceleration is unreliable (ADC clipping at an
-            impact).  The velocity error they cause is a step, not a drift:
+            impact, a posture change).  The velocity error they cause is a step, not a drift:
             between two rests the baseline then holds the earlier rest's
             value up to the first break and the later rest's value after the
             last, instead of spreading the step over the whole movement.
+        resting_posture : ndarray of bool, shape (r,), optional
+            Candidates in a posture nobody walks in (sitting, lying: tilted
+            away from the walking posture).  They are rests whatever their
+            velocity says, which also re-anchors the sweeps after a fall.
         """
         flat = velocity_mps.reshape(len(velocity_mps), -1)
         if len(candidate_runs) == 0:
@@ -201,9 +213,14 @@ class AnchoredBaseline:
             lo, hi = sorted((a, b))
             return broken[candidate_runs[hi, 0]] - broken[candidate_runs[lo, 1]] > 0
 
-        forward = self._pass(means, bounds_s, np.arange(count), broken_between)
-        backward = self._pass(means, bounds_s, np.arange(count)[::-1], broken_between)
-        rest = forward | backward
+        forced = resting_posture if resting_posture is not None else np.zeros(count, dtype=bool)
+        forward = self._pass(means, bounds_s, np.arange(count), broken_between, forced)
+        backward = self._pass(means, bounds_s, np.arange(count)[::-1], broken_between, forced)
+        unknown = (forward == -1) & (backward == -1)
+        long_enough = (bounds_s[:, 1] - bounds_s[:, 0]) >= self.unknown_rest_s
+        rest = (forward == 1) | (backward == 1) | (unknown & long_enough)
+        if resting_posture is not None:
+            rest |= resting_posture
         self.rest_runs_ = candidate_runs[rest]
         self.cruise_runs_ = candidate_runs[~rest]
         margin = int(round(self.edge_margin_s * sampling_hz))

@@ -85,7 +85,7 @@ def track_gravity(
     posture_change_deg: float = 15.0,
     hold_deg: float = 10.0,
     lowpass_hz: float = 1.0,
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """Gravity reaction in the board frame for every sample.
 
     Between anchors whose gravity directions agree (walking on a level
@@ -109,11 +109,18 @@ def track_gravity(
     posture_change_deg, hold_deg : float
     lowpass_hz : float
         Cut-off of the tilt follower, Hz.
+
+    Returns
+    -------
+    gravity_mps2 : ndarray, shape (n, 3)
+    transition : ndarray of bool, shape (n,)
+        Samples of posture transitions (where the tilt was followed).
     """
     n = len(acc_mps2)
     gravity = interpolate_between_runs(acc_mps2, anchor_runs, n)
+    transition = np.zeros(n, dtype=bool)
     if len(anchor_runs) == 0:
-        return gravity
+        return gravity, transition
     means = run_means(acc_mps2, anchor_runs)
     unit = means / np.maximum(np.linalg.norm(means, axis=1, keepdims=True), 1e-9)
     changes = np.flatnonzero(np.einsum("ij,ij->i", unit[:-1], unit[1:]) < np.cos(np.deg2rad(posture_change_deg)))
@@ -139,4 +146,5 @@ def track_gravity(
         if stop > start:
             magnitude = np.linalg.norm(gravity[lo + start : lo + stop], axis=1, keepdims=True)
             gravity[lo + start : lo + stop] = direction[start:stop] * magnitude
-    return gravity
+            transition[lo + start : lo + stop] = True
+    return gravity, transition

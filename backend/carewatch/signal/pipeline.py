@@ -34,7 +34,7 @@ from carewatch.signal.baseline import (
 )
 from carewatch.signal.bouts import bout_summary, moving_runs
 from carewatch.signal.calibration import clipped_samples, compensate_misalignment, counts_to_mps2
-from carewatch.signal.gravity import level_frame_components, track_gravity
+from carewatch.signal.gravity import level_frame_components, run_means, track_gravity
 from carewatch.signal.noise import NoiseAccumulator
 from carewatch.signal.rotation import (
     FusedYawRate,
@@ -207,6 +207,7 @@ class Pipeline:
         noise_sample_s: float = 30.0,
         fall_prefilter_g: float = 1.2,
         fall_context_s: float = 15.0,
+        posture_change_deg: float = 15.0,
         keep_signals: bool = False,
         stillness: StillnessDetector | None = None,
         anchored: AnchoredBaseline | None = None,
@@ -228,6 +229,7 @@ class Pipeline:
         self.noise_sample_s = noise_sample_s
         self.fall_prefilter_g = fall_prefilter_g
         self.fall_context_s = fall_context_s
+        self.posture_change_deg = posture_change_deg
         self.keep_signals = keep_signals
         self.stillness = stillness or StillnessDetector()
         self.anchored = anchored or AnchoredBaseline()
@@ -417,7 +419,7 @@ class Pipeline:
         diff = acc[:, 0] - acc[:, 1] if separation_m else None
         detector = StillnessDetector(**vars(self.stillness)).detect(fused, fs, diff)
         candidates = runs(detector.constant_velocity_)
-        gravity = track_gravity(fused, candidates, fs)
+        gravity, _ = track_gravity(fused, candidates, fs)
         horizontal, up = level_frame_components(fused - gravity, gravity)
         if separation_m:
             beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
@@ -427,22 +429,23 @@ class Pipeline:
             return self._anchored_block(fused, diff, horizontal, beta, detector, candidates, fs, separation_m, clipped)
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
-    def _anchored_block(self, fused, diff, horizontal, beta, detector, candidates, fs, separation_m, clipped) -> BlockResult:
+    def _anchored_block(self, fused, diff, horizontal, beta, detector, candidates, fs, separation_m, breaks) -> BlockResult:
         axis_rad = walking_axis_rad(horizontal, ~detector.constant_velocity_, fs)
         along = _rotate(horizontal, -axis_rad)
         velocity = integrate(along[:, 0], fs)
-        anchors = self.anchored.estimate(velocity, candidates, fs, breaks=clipped)
+        resting_posture = _not_walking_posture(fused, candidates, ~detector.constant_velocity_, self.posture_change_deg)
+        anchors = self.anchored.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting_posture)
         up = None
         if len(anchors.cruise_runs_):
             # Cruises have no linear acceleration but may carry the centripetal
             # term of a curved walk: re-estimate gravity from rests only.
-            gravity = track_gravity(fused, anchors.rest_runs_, fs)
+            gravity, _ = track_gravity(fused, anchors.rest_runs_, fs)
             horizontal, up = level_frame_components(fused - gravity, gravity)
             along = _rotate(horizontal, -axis_rad)
             velocity = integrate(along[:, 0], fs)
             if beta is not None:
                 beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
-            anchors.estimate(velocity, candidates, fs, breaks=clipped)
+            anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting_posture)
         forward = velocity - anchors.baseline_
         rest = mask_from_runs(anchors.rest_runs_, len(fused))
         still = rest & detector.no_rotation_
@@ -450,7 +453,7 @@ class Pipeline:
             omega_sq = None
             if diff is not None:
                 if up is None:
-                    gravity = track_gravity(fused, candidates, fs)
+                    gravity, _ = track_gravity(fused, candidates, fs)
                     _, up = level_frame_components(fused - gravity, gravity)
                 omega_sq = centripetal_rate_squared(diff - _resting_reference(diff, detector), up, separation_m)
             omega = self.yaw.estimate(along[:, 1], forward, still, fs, beta, omega_sq).omega_radps_
@@ -487,6 +490,21 @@ class Pipeline:
             still = moving_mean(speed, window_samples(0.5, fs)) < STILL_SPEED_MPS
         position = integrate(velocity, fs)
         return BlockResult(speed, position[:, 0], position[:, 1], psi, still, runs(not_rotating), fused)
+
+
+def _not_walking_posture(fused: np.ndarray, candidates: np.ndarray, moving: np.ndarray, max_deg: float) -> np.ndarray:
+    """Candidates tilted more than ``max_deg`` from the walking posture.
+
+    The walking posture is the median gravity direction while moving; a
+    steady walk (a cruise) keeps it, sitting and lying do not.
+    """
+    if len(candidates) == 0 or moving.sum() < 16:
+        return np.zeros(len(candidates), dtype=bool)
+    walking = np.median(fused[moving], axis=0)
+    walking /= max(float(np.linalg.norm(walking)), 1e-9)
+    means = run_means(fused, candidates)
+    cos_angle = means @ walking / np.maximum(np.linalg.norm(means, axis=1), 1e-9)
+    return cos_angle < np.cos(np.deg2rad(max_deg))
 
 
 def _group_any(mask: np.ndarray, factor: int) -> np.ndarray:
