@@ -140,28 +140,38 @@ class AnchoredBaseline:
         self.edge_margin_s = edge_margin_s
         self.unknown_rest_s = unknown_rest_s
 
-    def _pass(self, means: np.ndarray, bounds_s: np.ndarray, order: np.ndarray, broken_between, forced) -> np.ndarray:
+    def _pass(self, means, bounds_s, order, broken_between, forced, reacquire: bool) -> np.ndarray:
         """One sweep in ``order``: compare each candidate with the last rest seen.
 
-        Returns 1 (rest), 0 (cruise) or -1 (unknown) per candidate.  The first
+        Returns per candidate one of :data:`REST`, :data:`CRUISE`,
+        :data:`WEAK_REST`, :data:`WEAK_CRUISE` or :data:`UNKNOWN`.  The first
         candidate is taken as a rest.  Across a break (clipping, a posture
         change) velocities cannot be compared, so the sweep loses its
-        reference and leaves the rest to the sweep from the other side.
+        reference; with ``reacquire`` (the forward sweep: after an impact or
+        a posture change usually comes a rest) the first candidate lasting
+        ``unknown_rest_s`` becomes an assumed reference, and verdicts that
+        rest on an assumption are weak.
         """
-        verdict = np.full(len(means), -1, dtype=np.int8)
-        last = None
+        verdict = np.full(len(means), UNKNOWN, dtype=np.int8)
+        last, assumed = None, False
         for position, k in enumerate(order):
             start_s, stop_s = bounds_s[k]
             if position == 0 or forced[k] or stop_s - start_s >= self.always_rest_s:
-                verdict[k] = 1
-            elif last is None or broken_between(last, k):
-                last = None
+                verdict[k], last, assumed = REST, k, False
                 continue
+            if last is None or broken_between(last, k):
+                last = None
+                if reacquire and stop_s - start_s >= self.unknown_rest_s:
+                    verdict[k], last, assumed = WEAK_REST, k, True
+                continue
+            gap_s = max(start_s - bounds_s[last, 1], bounds_s[last, 0] - stop_s, 0.0)
+            tolerance = min(self.rest_tolerance_mps + self.drift_mps_per_s * gap_s, self.max_tolerance_mps)
+            at_rest = float(np.linalg.norm(means[k] - means[last])) < tolerance
+            if assumed:
+                verdict[k] = WEAK_REST if at_rest else WEAK_CRUISE
             else:
-                gap_s = max(start_s - bounds_s[last, 1], bounds_s[last, 0] - stop_s, 0.0)
-                tolerance = min(self.rest_tolerance_mps + self.drift_mps_per_s * gap_s, self.max_tolerance_mps)
-                verdict[k] = int(float(np.linalg.norm(means[k] - means[last])) < tolerance)
-            if verdict[k] == 1:
+                verdict[k] = REST if at_rest else CRUISE
+            if at_rest:
                 last = k
         return verdict
 
@@ -195,6 +205,7 @@ class AnchoredBaseline:
         """
         flat = velocity_mps.reshape(len(velocity_mps), -1)
         if len(candidate_runs) == 0:
+            self.rest_mask_ = np.zeros(0, dtype=bool)
             self.rest_runs_ = candidate_runs
             self.cruise_runs_ = candidate_runs
             self.anchor_runs_ = candidate_runs
@@ -214,13 +225,10 @@ class AnchoredBaseline:
             return broken[candidate_runs[hi, 0]] - broken[candidate_runs[lo, 1]] > 0
 
         forced = resting_posture if resting_posture is not None else np.zeros(count, dtype=bool)
-        forward = self._pass(means, bounds_s, np.arange(count), broken_between, forced)
-        backward = self._pass(means, bounds_s, np.arange(count)[::-1], broken_between, forced)
-        unknown = (forward == -1) & (backward == -1)
-        long_enough = (bounds_s[:, 1] - bounds_s[:, 0]) >= self.unknown_rest_s
-        rest = (forward == 1) | (backward == 1) | (unknown & long_enough)
-        if resting_posture is not None:
-            rest |= resting_posture
+        forward = self._pass(means, bounds_s, np.arange(count), broken_between, forced, reacquire=True)
+        backward = self._pass(means, bounds_s, np.arange(count)[::-1], broken_between, forced, reacquire=False)
+        rest = _combine(forward, backward, (bounds_s[:, 1] - bounds_s[:, 0]) >= self.unknown_rest_s)
+        self.rest_mask_ = rest
         self.rest_runs_ = candidate_runs[rest]
         self.cruise_runs_ = candidate_runs[~rest]
         margin = int(round(self.edge_margin_s * sampling_hz))
@@ -230,6 +238,24 @@ class AnchoredBaseline:
         if breaks is not None and breaks.any() and len(self.anchor_runs_):
             _step_at_breaks(self.baseline_.reshape(len(flat), -1), self.anchor_runs_, breaks)
         return self
+
+
+REST, CRUISE, WEAK_REST, WEAK_CRUISE, UNKNOWN = 1, 0, 3, 2, -1
+"""Sweep verdicts; weak ones rest on an assumed reference."""
+
+
+def _combine(forward: np.ndarray, backward: np.ndarray, long_enough: np.ndarray) -> np.ndarray:
+    """Rest where a sweep measured a rest; else cruise where one measured a cruise;
+    then the same for weak verdicts; candidates neither sweep could judge are
+    rests when long."""
+    def either(value):
+        return (forward == value) | (backward == value)
+
+    rest = either(UNKNOWN) & (forward == backward) & long_enough
+    rest = np.where(either(WEAK_CRUISE), False, rest)
+    rest = np.where(either(WEAK_REST), True, rest)
+    rest = np.where(either(CRUISE), False, rest)
+    return np.where(either(REST), True, rest)
 
 
 def _step_at_breaks(baseline: np.ndarray, anchor_runs: np.ndarray, breaks: np.ndarray) -> None:

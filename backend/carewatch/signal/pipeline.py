@@ -207,7 +207,8 @@ class Pipeline:
         noise_sample_s: float = 30.0,
         fall_prefilter_g: float = 1.2,
         fall_context_s: float = 15.0,
-        posture_change_deg: float = 15.0,
+        max_centripetal_mps2: float = 2.0,
+        max_cruise_forward_mps2: float = 0.3,
         keep_signals: bool = False,
         stillness: StillnessDetector | None = None,
         anchored: AnchoredBaseline | None = None,
@@ -229,7 +230,8 @@ class Pipeline:
         self.noise_sample_s = noise_sample_s
         self.fall_prefilter_g = fall_prefilter_g
         self.fall_context_s = fall_context_s
-        self.posture_change_deg = posture_change_deg
+        self.max_centripetal_mps2 = max_centripetal_mps2
+        self.max_cruise_forward_mps2 = max_cruise_forward_mps2
         self.keep_signals = keep_signals
         self.stillness = stillness or StillnessDetector()
         self.anchored = anchored or AnchoredBaseline()
@@ -419,33 +421,42 @@ class Pipeline:
         diff = acc[:, 0] - acc[:, 1] if separation_m else None
         detector = StillnessDetector(**vars(self.stillness)).detect(fused, fs, diff)
         candidates = runs(detector.constant_velocity_)
-        gravity, _ = track_gravity(fused, candidates, fs)
+        gravity, transition = track_gravity(fused, candidates, fs)
         horizontal, up = level_frame_components(fused - gravity, gravity)
         if separation_m:
             beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
         else:
             beta = None
         if self.method == "anchored":
-            return self._anchored_block(fused, diff, horizontal, beta, detector, candidates, fs, separation_m, clipped)
+            # Velocity errors of impacts and posture changes are steps.
+            breaks = clipped | transition
+            return self._anchored_block(fused, diff, horizontal, beta, detector, candidates, fs, separation_m, breaks)
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
     def _anchored_block(self, fused, diff, horizontal, beta, detector, candidates, fs, separation_m, breaks) -> BlockResult:
         axis_rad = walking_axis_rad(horizontal, ~detector.constant_velocity_, fs)
         along = _rotate(horizontal, -axis_rad)
         velocity = integrate(along[:, 0], fs)
-        resting_posture = _not_walking_posture(fused, candidates, ~detector.constant_velocity_, self.posture_change_deg)
-        anchors = self.anchored.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting_posture)
+        resting = np.zeros(len(candidates), dtype=bool)
+        anchors = self.anchored.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
         up = None
-        if len(anchors.cruise_runs_):
+        for _ in range(3):
+            if not len(anchors.cruise_runs_):
+                break
             # Cruises have no linear acceleration but may carry the centripetal
             # term of a curved walk: re-estimate gravity from rests only.
             gravity, _ = track_gravity(fused, anchors.rest_runs_, fs)
-            horizontal, up = level_frame_components(fused - gravity, gravity)
-            along = _rotate(horizontal, -axis_rad)
-            velocity = integrate(along[:, 0], fs)
-            if beta is not None:
-                beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
-            anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting_posture)
+            implausible = ~anchors.rest_mask_ & ~self._cruise_plausible(fused, gravity, candidates, axis_rad)
+            if not implausible.any():
+                horizontal, up = level_frame_components(fused - gravity, gravity)
+                along = _rotate(horizontal, -axis_rad)
+                velocity = integrate(along[:, 0], fs)
+                if beta is not None:
+                    beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
+                anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
+                break
+            resting |= implausible
+            anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
         forward = velocity - anchors.baseline_
         rest = mask_from_runs(anchors.rest_runs_, len(fused))
         still = rest & detector.no_rotation_
@@ -465,6 +476,25 @@ class Pipeline:
         x = integrate(forward * np.cos(psi), fs)
         y = integrate(forward * np.sin(psi), fs)
         return BlockResult(np.abs(forward), x, y, psi, still, runs(still), fused)
+
+    def _cruise_plausible(self, fused, gravity, candidates, axis_rad: float) -> np.ndarray:
+        """Whether each candidate's reading could be a steady walk.
+
+        A steady walk reads gravity plus only the centripetal term of a curve,
+        ``v**2 / r``, which is horizontal and lateral to the walking
+        direction.  Anything else (a forward or vertical difference, or more
+        than any walker's centripetal term) is a posture: sitting, lying.
+        """
+        reading, rest_gravity = run_means(fused, candidates), run_means(gravity, candidates)
+        deviation = reading - rest_gravity
+        horizontal, up = level_frame_components(deviation, rest_gravity)
+        forward, lateral = _rotate(horizontal, -axis_rad).T
+        vertical = np.einsum("ij,ij->i", deviation, up)
+        return (
+            (np.abs(forward) < self.max_cruise_forward_mps2)
+            & (np.abs(vertical) < self.max_cruise_forward_mps2)
+            & (np.abs(lateral) < self.max_centripetal_mps2)
+        )
 
     def _paper_block(self, fused, horizontal, beta, detector, candidates, fs) -> BlockResult:
         not_rotating = detector.constant_velocity_ & detector.no_rotation_
@@ -490,21 +520,6 @@ class Pipeline:
             still = moving_mean(speed, window_samples(0.5, fs)) < STILL_SPEED_MPS
         position = integrate(velocity, fs)
         return BlockResult(speed, position[:, 0], position[:, 1], psi, still, runs(not_rotating), fused)
-
-
-def _not_walking_posture(fused: np.ndarray, candidates: np.ndarray, moving: np.ndarray, max_deg: float) -> np.ndarray:
-    """Candidates tilted more than ``max_deg`` from the walking posture.
-
-    The walking posture is the median gravity direction while moving; a
-    steady walk (a cruise) keeps it, sitting and lying do not.
-    """
-    if len(candidates) == 0 or moving.sum() < 16:
-        return np.zeros(len(candidates), dtype=bool)
-    walking = np.median(fused[moving], axis=0)
-    walking /= max(float(np.linalg.norm(walking)), 1e-9)
-    means = run_means(fused, candidates)
-    cos_angle = means @ walking / np.maximum(np.linalg.norm(means, axis=1), 1e-9)
-    return cos_angle < np.cos(np.deg2rad(max_deg))
 
 
 def _group_any(mask: np.ndarray, factor: int) -> np.ndarray:
