@@ -109,6 +109,29 @@ def test_corruption_loss_duplicates_wraparound(board, tmp_path):
     assert np.allclose(np.diff(frames_.t)[np.diff(frames_.seq) == 1], 1 / 162.0, atol=1e-5)
 
 
+def test_two_boards_interleaved(board, tmp_path):
+    from carewatch.ingest.radio import encode_frames
+
+    a, b = walk(2000, seed=5), walk(2000, seed=6)[:, :3]
+    fa = np.frombuffer(encode_frames(RADIO, 0, np.arange(2000), a), np.uint8).reshape(2000, -1)
+    fb = np.frombuffer(encode_frames(0xB0A2, 0, np.arange(2000), b), np.uint8).reshape(2000, -1)
+    stream_ = b"".join(fa[i].tobytes() + fb[i].tobytes() for i in range(2000))
+    link = _PtyLink(tmp_path / "tty")
+    try:
+        with ThreadedGateway(link.link, tmp_path / "spool", DatabaseSink(board["url"])) as gw:
+            wait_for(gw.connected.is_set, what="gateway connected")
+            link.write(stream_)
+            wait_for(lambda: gw.stats.stored >= 4000, timeout=5, what=f"both boards stored {gw.stats}")
+    finally:
+        link.close()
+    assert_exactly_once(board["url"], a, np.arange(2000))
+    db = Database(board["url"])
+    with db.session() as s:
+        one = queries.load_frames(s, board["device2"], *FAR)
+    db.dispose()
+    assert np.array_equal(one.counts, b)
+
+
 def test_port_vanishes_and_returns(board, tmp_path):
     x = walk(3000, seed=1)
     port = tmp_path / "radio"

@@ -141,3 +141,11 @@ def test_json_batch():
     for bad in [b"{", b'{"blocks": [{"radio_id": -1}]}', b'{"blocks": [{"radio_id": 1, "start_seq": 0, "start_time": 0, "counts": [[1, 2]]}]}']:
         with pytest.raises(batch.MalformedBatch):
             batch.decode_json(bad, max_frames=10)
+
+
+def test_complete_frame_is_emitted_without_waiting_for_more_bytes():
+    one = encode_frames(2, 0, np.arange(1), counts(1, 3))
+    parser = RadioParser()
+    assert len(parser.feed(one[:-1], 1.0)) == 0
+    got = parser.feed(one[-1:] + b"\xa5", 2.0)  # the frame, then half a sync
+    assert len(got) == 1 and got.arrival[0] == 2.0 and parser.tail == b"\xa5"

@@ -186,3 +186,28 @@ def test_retention_purges_only_analysed_frames(db, device):
     with db.session() as s:
         frames = queries.load_frames(s, device.id, T0, T0 + timedelta(hours=1))
     assert frames.seq[0] == 1024 and len(frames.seq) == 1024
+
+
+def test_cli_upgrade_register_key_purge(tmp_path, monkeypatch, capsys):
+    from carewatch.cli import main
+
+    monkeypatch.setenv("CAREWATCH_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.delenv("DATABASE_URL", raising=False)
+    assert main(["db", "upgrade"]) == 0  # the default SQLite file under the data directory
+    assert (tmp_path / "data" / "carewatch.sqlite").exists()
+    assert main(["db", "status"]) == 0 and "current" in capsys.readouterr().out
+    assert main(["device", "add", "--serial", "CW-9", "--radio-id", "99", "--with-key"]) == 0
+    token = capsys.readouterr().out.split("api-key ")[1].strip()
+    assert main(["device", "add", "--serial", "CW-9", "--radio-id", "99"]) == 2
+    assert main(["apikey", "create", "--label", "gw-1"]) == 0
+    gateway_token = capsys.readouterr().out.strip()
+    assert main(["apikey", "create", "--device", "nope"]) == 2
+    assert main(["db", "purge", "--days", "1"]) == 0
+    from carewatch.settings import get_settings
+
+    db = Database(get_settings().database_url)
+    with db.session() as s:
+        pepper = get_settings().pepper
+        assert queries.authenticate_api_key(s, pepper, token).device_id is not None
+        assert queries.authenticate_api_key(s, pepper, gateway_token).device_id is None
+    db.dispose()

@@ -142,39 +142,46 @@ class RadioParser:
         times = self.tail_times + ([(len(buf_bytes), t)] if data else [])
         buf = np.frombuffer(buf_bytes, dtype=np.uint8)
         n = len(buf)
-        cut = n if final else n - MAX_FRAME_BYTES + 1
-        if cut <= 0:
-            self.tail, self.tail_times = buf_bytes, times
-            return _empty()
         pos = np.flatnonzero((buf[:-1] == SYNC[0]) & (buf[1:] == SYNC[1]))
-        pos = pos[pos < cut]
         ns = np.zeros(len(pos), dtype=np.int64)
         in_range = pos + 7 < n
         ns[in_range] = buf[pos[in_range] + 7]
         length = np.where(ns == 1, FRAME_BYTES[1], np.where(ns == 2, FRAME_BYTES[2], 0))
-        good = (length > 0) & (pos + length <= n)
+        # a candidate still missing bytes holds everything from it for the next read
+        waiting = ~in_range | ((length > 0) & (pos + length > n))
+        good = (length > 0) & ~waiting
         for n_sensors, flen in FRAME_BYTES.items():
             sel = np.flatnonzero(good & (ns == n_sensors))
             if not len(sel):
                 continue
             rows = buf[pos[sel, None] + np.arange(flen)]
             crc_ok = _crc16_rows(rows[:, 2 : flen - 2]) == (rows[:, -2].astype(np.uint16) | (rows[:, -1].astype(np.uint16) << 8))
-            payload = rows[:, HEADER_BYTES : flen - 2]
-            top = payload[:, -1] >> (4 if n_sensors == 2 else 6)  # unused high bits must be 0
+            top = rows[:, flen - 3] >> (4 if n_sensors == 2 else 6)  # unused high bits must be 0
             good[sel] = crc_ok & (top == 0)
-        accepted = _non_overlapping(pos[good], length[good])
-        starts = pos[good][accepted]
-        ends = starts + length[good][accepted]
-        bad = pos[~good]
+        hold = n
+        if not final:
+            hold = n - 1 if n and buf[-1] == SYNC[0] else n  # a sync split across reads
+        starts = ends = np.zeros(0, dtype=np.int64)
+        while True:  # settles in one or two rounds
+            first_wait = pos[waiting & (pos >= (ends[-1] if len(ends) else 0))]
+            limit = min(hold, int(first_wait[0])) if (len(first_wait) and not final) else hold
+            cand = good & (pos < limit)
+            keep = _non_overlapping(pos[cand], length[cand])
+            new_starts, new_ends = pos[cand][keep], pos[cand][keep] + length[cand][keep]
+            if len(new_starts) == len(starts):
+                break
+            starts, ends = new_starts, new_ends
+        last_end = int(ends[-1]) if len(ends) else 0
+        consumed = max(limit, last_end)
+        bad = pos[~good & (pos < consumed)]
         if len(starts):
             owner = np.searchsorted(starts, bad, side="right") - 1
             inside = (owner >= 0) & (bad < ends[np.maximum(owner, 0)])
             bad = bad[~inside]
-        consumed = max(cut, int(ends[-1]) if len(ends) else 0)
         frames = self._decode(buf, starts, ends, bad, times)
-        garbage_after = consumed - (int(ends[-1]) if len(ends) else 0)
+        garbage_after = consumed - last_end
         if len(starts):
-            self.pending_errors = int(np.sum(bad >= ends[-1]))
+            self.pending_errors = int(np.sum(bad >= last_end))
             self.pending_skip = garbage_after
         else:
             self.pending_errors += len(bad)
