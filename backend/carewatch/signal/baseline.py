@@ -119,9 +119,9 @@ class AnchoredBaseline:
         Candidates are trimmed by this much at both ends before they anchor
         the baseline: the moving window blurs their edges, s.
     unknown_rest_s : float
-        A candidate that neither sweep could compare (it lies between two
-        breaks, e.g. lying after a fall until standing up) is a rest when it
-        lasts at least this long, s.
+        After a break the forward sweep takes the first candidate at least
+        this long as its new reference (lying after a fall, sitting after
+        sitting down), s.
     """
 
     def __init__(
@@ -227,7 +227,7 @@ class AnchoredBaseline:
         forced = resting_posture if resting_posture is not None else np.zeros(count, dtype=bool)
         forward = self._pass(means, bounds_s, np.arange(count), broken_between, forced, reacquire=True)
         backward = self._pass(means, bounds_s, np.arange(count)[::-1], broken_between, forced, reacquire=False)
-        rest = _combine(forward, backward, (bounds_s[:, 1] - bounds_s[:, 0]) >= self.unknown_rest_s)
+        rest = _combine(forward, backward)
         self.rest_mask_ = rest
         self.rest_runs_ = candidate_runs[rest]
         self.cruise_runs_ = candidate_runs[~rest]
@@ -244,14 +244,14 @@ REST, CRUISE, WEAK_REST, WEAK_CRUISE, UNKNOWN = 1, 0, 3, 2, -1
 """Sweep verdicts; weak ones rest on an assumed reference."""
 
 
-def _combine(forward: np.ndarray, backward: np.ndarray, long_enough: np.ndarray) -> np.ndarray:
+def _combine(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
     """Rest where a sweep measured a rest; else cruise where one measured a cruise;
-    then the same for weak verdicts; candidates neither sweep could judge are
-    rests when long."""
+    then the same for weak verdicts.  Candidates neither sweep could judge are
+    rests: far more people stand still than walk at a perfectly steady speed."""
     def either(value):
         return (forward == value) | (backward == value)
 
-    rest = either(UNKNOWN) & (forward == backward) & long_enough
+    rest = np.ones(len(forward), dtype=bool)
     rest = np.where(either(WEAK_CRUISE), False, rest)
     rest = np.where(either(WEAK_REST), True, rest)
     rest = np.where(either(CRUISE), False, rest)

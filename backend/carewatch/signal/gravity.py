@@ -82,9 +82,10 @@ def track_gravity(
     acc_mps2: np.ndarray,
     anchor_runs: np.ndarray,
     sampling_hz: float,
-    posture_change_deg: float = 15.0,
+    posture_change_deg: float = 7.0,
     hold_deg: float = 10.0,
     lowpass_hz: float = 1.0,
+    settle_s: float = 0.5,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Gravity reaction in the board frame for every sample.
 
@@ -95,7 +96,7 @@ def track_gravity(
     linear interpolation would smear the tilt over the whole gap (a walk
     that ends in a fall would be given the lying tilt).  There the earlier
     anchor's gravity is held until the low-passed reading leaves it by more
-    than ``hold_deg``, the later anchor's from when the reading arrives
+    than ``hold_deg`` (at most half the change), the later anchor's from when the reading arrives
     within ``hold_deg`` of it, and only during the transition in between
     does the direction follow the low-passed reading (with the interpolated
     magnitude).  Before the first and after the last anchor the same applies
@@ -126,23 +127,34 @@ def track_gravity(
     changes = np.flatnonzero(np.einsum("ij,ij->i", unit[:-1], unit[1:]) < np.cos(np.deg2rad(posture_change_deg)))
     gaps = [(anchor_runs[k, 1], anchor_runs[k + 1, 0], k, k + 1) for k in changes]
     gaps += [(0, anchor_runs[0, 0], None, 0), (anchor_runs[-1, 1], n, len(anchor_runs) - 1, None)]
-    hold_cos = np.cos(np.deg2rad(hold_deg))
     pad = int(sampling_hz)
+    settle = max(1, int(round(settle_s * sampling_hz)))
     for lo, hi, before, after in gaps:
         if hi - lo < 2:
             continue
+        if before is not None and after is not None:
+            change_deg = np.rad2deg(np.arccos(np.clip(unit[before] @ unit[after], -1.0, 1.0)))
+            hold_cos = np.cos(np.deg2rad(min(hold_deg, change_deg / 2)))
+        else:
+            hold_cos = np.cos(np.deg2rad(hold_deg))
         a, b = max(0, lo - pad), min(n, hi + pad)
         smooth = lowpass(acc_mps2[a:b], sampling_hz, lowpass_hz)[lo - a : hi - a]
         direction = smooth / np.maximum(np.linalg.norm(smooth, axis=1, keepdims=True), 1e-9)
-        start, stop = 0, hi - lo
-        if before is not None:
-            left = np.flatnonzero(direction @ unit[before] < hold_cos)
-            start = int(left[0]) if len(left) else hi - lo
-            gravity[lo : lo + start] = means[before]
+        near_before = direction @ unit[before] >= hold_cos if before is not None else np.zeros(hi - lo, bool)
+        departure = int(np.argmin(near_before)) if not near_before.all() else hi - lo
+        stop = hi - lo
         if after is not None:
-            left = np.flatnonzero(direction @ unit[after] < hold_cos)
-            stop = int(left[-1]) + 1 if len(left) else 0
+            # Arrived: within hold of the later posture for settle_s on end
+            # (a walk's speed ramps tilt the low-passed reading only briefly).
+            away = np.concatenate([(direction @ unit[after] < hold_cos).astype(np.int32), np.zeros(settle, np.int32)])
+            away_ahead = np.convolve(away, np.ones(settle, np.int32), mode="valid")[: hi - lo]
+            settled = np.flatnonzero(away_ahead[departure:] == 0)
+            stop = departure + int(settled[0]) if len(settled) else hi - lo
             gravity[lo + stop : hi] = means[after]
+        still_before = np.flatnonzero(near_before[:stop])
+        start = int(still_before[-1]) + 1 if len(still_before) else 0
+        if before is not None:
+            gravity[lo : lo + start] = means[before]
         if stop > start:
             magnitude = np.linalg.norm(gravity[lo + start : lo + stop], axis=1, keepdims=True)
             gravity[lo + start : lo + stop] = direction[start:stop] * magnitude

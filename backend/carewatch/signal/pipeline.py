@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from scipy.ndimage import binary_dilation
 
 from carewatch.behaviour.falls import FallDetector
 from carewatch.behaviour.patterns import classify_path, classify_recording
@@ -208,7 +209,8 @@ class Pipeline:
         fall_prefilter_g: float = 1.2,
         fall_context_s: float = 15.0,
         max_centripetal_mps2: float = 2.0,
-        max_cruise_forward_mps2: float = 0.3,
+        max_cruise_forward_mps2: float = 0.5,
+        min_walking_s: float = 10.0,
         keep_signals: bool = False,
         stillness: StillnessDetector | None = None,
         anchored: AnchoredBaseline | None = None,
@@ -232,6 +234,7 @@ class Pipeline:
         self.fall_context_s = fall_context_s
         self.max_centripetal_mps2 = max_centripetal_mps2
         self.max_cruise_forward_mps2 = max_cruise_forward_mps2
+        self.min_walking_s = min_walking_s
         self.keep_signals = keep_signals
         self.stillness = stillness or StillnessDetector()
         self.anchored = anchored or AnchoredBaseline()
@@ -429,33 +432,29 @@ class Pipeline:
             beta = None
         if self.method == "anchored":
             # Velocity errors of impacts and posture changes are steps.
-            breaks = clipped | transition
-            return self._anchored_block(fused, diff, horizontal, beta, detector, candidates, fs, separation_m, breaks)
+            return self._anchored_block(
+                fused, diff, horizontal, beta, detector, candidates, fs, separation_m, clipped | transition
+            )
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
     def _anchored_block(self, fused, diff, horizontal, beta, detector, candidates, fs, separation_m, breaks) -> BlockResult:
-        axis_rad = walking_axis_rad(horizontal, ~detector.constant_velocity_, fs)
+        # Posture changes move the board along arbitrary axes: not walking.
+        walking = ~detector.constant_velocity_ & ~binary_dilation(breaks, iterations=int(fs))
+        axis_rad = walking_axis_rad(horizontal, walking, fs)
         along = _rotate(horizontal, -axis_rad)
         velocity = integrate(along[:, 0], fs)
-        resting = np.zeros(len(candidates), dtype=bool)
+        resting = ~self._cruise_plausible(fused, candidates, walking, axis_rad, fs)
         anchors = self.anchored.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
         up = None
-        for _ in range(3):
-            if not len(anchors.cruise_runs_):
-                break
+        if len(anchors.cruise_runs_):
             # Cruises have no linear acceleration but may carry the centripetal
             # term of a curved walk: re-estimate gravity from rests only.
             gravity, _ = track_gravity(fused, anchors.rest_runs_, fs)
-            implausible = ~anchors.rest_mask_ & ~self._cruise_plausible(fused, gravity, candidates, axis_rad)
-            if not implausible.any():
-                horizontal, up = level_frame_components(fused - gravity, gravity)
-                along = _rotate(horizontal, -axis_rad)
-                velocity = integrate(along[:, 0], fs)
-                if beta is not None:
-                    beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
-                anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
-                break
-            resting |= implausible
+            horizontal, up = level_frame_components(fused - gravity, gravity)
+            along = _rotate(horizontal, -axis_rad)
+            velocity = integrate(along[:, 0], fs)
+            if beta is not None:
+                beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
             anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
         forward = velocity - anchors.baseline_
         rest = mask_from_runs(anchors.rest_runs_, len(fused))
@@ -477,17 +476,20 @@ class Pipeline:
         y = integrate(forward * np.sin(psi), fs)
         return BlockResult(np.abs(forward), x, y, psi, still, runs(still), fused)
 
-    def _cruise_plausible(self, fused, gravity, candidates, axis_rad: float) -> np.ndarray:
+    def _cruise_plausible(self, fused, candidates, moving, axis_rad: float, fs: float) -> np.ndarray:
         """Whether each candidate's reading could be a steady walk.
 
-        A steady walk reads gravity plus only the centripetal term of a curve,
-        ``v**2 / r``, which is horizontal and lateral to the walking
-        direction.  Anything else (a forward or vertical difference, or more
-        than any walker's centripetal term) is a posture: sitting, lying.
+        A steady walk reads the walking posture's gravity (the median reading
+        while moving) plus only the centripetal term of a curve, ``v**2 / r``,
+        which is horizontal and lateral to the walking direction.  Anything
+        else (a forward or vertical difference, or more than any walker's
+        centripetal term) is a posture: sitting, lying - hence a rest.
         """
-        reading, rest_gravity = run_means(fused, candidates), run_means(gravity, candidates)
-        deviation = reading - rest_gravity
-        horizontal, up = level_frame_components(deviation, rest_gravity)
+        if len(candidates) == 0 or moving.sum() < self.min_walking_s * fs:
+            return np.ones(len(candidates), dtype=bool)  # too little walking for its posture
+        walking = np.broadcast_to(np.median(fused[moving], axis=0), (len(candidates), 3))
+        deviation = run_means(fused, candidates) - walking
+        horizontal, up = level_frame_components(deviation, walking)
         forward, lateral = _rotate(horizontal, -axis_rad).T
         vertical = np.einsum("ij,ij->i", deviation, up)
         return (
