@@ -175,6 +175,17 @@ class AnchoredBaseline:
                 last = k
         return verdict
 
+    def _resolve_unknown(self, forward, backward, means, bounds_s, broken_between) -> None:
+        """Judge candidates neither sweep reached against the nearest rest without a break between."""
+        rests = np.flatnonzero(np.isin(forward, (REST, WEAK_REST)) | np.isin(backward, (REST, WEAK_REST)))
+        for k in np.flatnonzero((forward == UNKNOWN) & (backward == UNKNOWN)):
+            reachable = [r for r in rests if not broken_between(r, k)]
+            if not reachable:
+                continue
+            nearest = min(reachable, key=lambda r: abs(bounds_s[r, 0] - bounds_s[k, 0]))
+            at_rest = float(np.linalg.norm(means[k] - means[nearest])) < self.rest_tolerance_mps
+            forward[k] = WEAK_REST if at_rest else WEAK_CRUISE
+
     def estimate(
         self,
         velocity_mps: np.ndarray,
@@ -227,6 +238,7 @@ class AnchoredBaseline:
         forced = resting_posture if resting_posture is not None else np.zeros(count, dtype=bool)
         forward = self._pass(means, bounds_s, np.arange(count), broken_between, forced, reacquire=True)
         backward = self._pass(means, bounds_s, np.arange(count)[::-1], broken_between, forced, reacquire=False)
+        self._resolve_unknown(forward, backward, means, bounds_s, broken_between)
         rest = _combine(forward, backward)
         self.rest_mask_ = rest
         self.rest_runs_ = candidate_runs[rest]
