@@ -34,6 +34,7 @@ from carewatch.store.db import Database
 PATHS = ("http-sqlite", "http-postgres", "gateway-sqlite", "gateway-postgres", "gateway-http-sqlite")
 FS = 162.0
 FRAMES_PER_BLOCK = 1620  # 10 s of one board per block
+BOARDS_PER_REQUEST = 64  # what one site gateway forwards at a time
 CLIENT_THREADS = 2
 PEPPER = "bench-pepper"
 
@@ -128,13 +129,15 @@ class _Server:
 
 
 def _http_bodies(counts: np.ndarray, t0: datetime) -> list[bytes]:
+    """Requests of :data:`BOARDS_PER_REQUEST` boards × 10 s, in time order."""
     boards, n, _ = counts.shape
     bodies = []
     for a in range(0, n, FRAMES_PER_BLOCK):
         b = min(a + FRAMES_PER_BLOCK, n)
         at = t0 + timedelta(seconds=a / FS)
-        blocks = [batch.Block(0x10000 + d, a, at, counts[d, a:b]) for d in range(boards)]
-        bodies.append(batch.encode_binary(blocks))
+        for g in range(0, boards, BOARDS_PER_REQUEST):
+            group = range(g, min(g + BOARDS_PER_REQUEST, boards))
+            bodies.append(batch.encode_binary([batch.Block(0x10000 + d, a, at, counts[d, a:b]) for d in group]))
     return bodies
 
 
@@ -181,7 +184,7 @@ def bench_gateway(db: _Database, workdir: Path, counts: np.ndarray, *, via_http:
     server = _Server(db, workdir) if via_http else None
     sink = ["--server", server.url, "--device-key", db.key] if server else ["--database", db.url]
     cmd = [sys.executable, "-m", "carewatch", "gateway", "--serial", str(link.link), "--spool",
-           str(workdir / f"spool-{uuid.uuid4().hex[:6]}"), "--batch-frames", "131072", "--flush-interval", "0.5", *sink]
+           str(workdir / f"spool-{uuid.uuid4().hex[:6]}"), *sink]
     gw = subprocess.Popen(cmd, env=_env(db, workdir), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(1.5)  # let the gateway open the port

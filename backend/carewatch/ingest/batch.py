@@ -37,6 +37,10 @@ class MalformedBatch(ValueError):
     """The body cannot be parsed; nothing of it is used."""
 
 
+class BatchTooLarge(MalformedBatch):
+    """The batch holds more frames than one request may carry."""
+
+
 @dataclass
 class Block:
     radio_id: int
@@ -82,7 +86,7 @@ def decode_binary(body: bytes, *, max_frames: int) -> list[Block]:
             raise MalformedBatch(f"block {i}: negative start_seq")
         total += n
         if total > max_frames:
-            raise MalformedBatch(f"more than {max_frames} frames in one batch")
+            raise BatchTooLarge(f"more than {max_frames} frames in one batch")
         size = n * channels * 2
         if offset + size > len(body):
             raise MalformedBatch(f"block {i}: truncated samples, {len(body) - offset} of {size} bytes")
@@ -123,7 +127,7 @@ def decode_json(body: bytes, *, max_frames: int) -> list[Block]:
         where = ".".join(str(p) for p in err["loc"])
         raise MalformedBatch(f"{where}: {err['msg']}" if where else err["msg"]) from None
     if sum(len(b.counts) for b in batch.blocks) > max_frames:
-        raise MalformedBatch(f"more than {max_frames} frames in one batch")
+        raise BatchTooLarge(f"more than {max_frames} frames in one batch")
     blocks = []
     for i, b in enumerate(batch.blocks):
         widths = {len(row) for row in b.counts}

@@ -84,8 +84,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--server", metavar="URL", help="forward to this CareWatch server")
     p.add_argument("--device-key", metavar="KEY", help="API key for --server")
     p.add_argument("--spool", metavar="DIR", help="spool directory (default: DATA_DIR/spool)")
-    p.add_argument("--batch-frames", type=int, default=65536)
-    p.add_argument("--flush-interval", type=float, default=1.0, metavar="S")
+    p.add_argument("--batch-frames", type=int, default=262144, help="deliver at the latest after this many frames")
+    p.add_argument("--flush-interval", type=float, default=1.0, metavar="S", help="deliver at least this often")
     p.set_defaults(func=_gateway)
 
     p = subparsers.add_parser("sim-device", help="a simulated board writing radio frames to a serial link")

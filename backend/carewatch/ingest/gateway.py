@@ -36,7 +36,7 @@ class GatewayConfig:
     spool_dir: Path
     baud: int = 115200
     fs: float = 162.0
-    batch_frames: int = 65536
+    batch_frames: int = 262144
     flush_interval_s: float = 1.0
     read_size: int = 65536
     read_timeout_s: float = 0.05
@@ -90,7 +90,7 @@ class Gateway:
         else:
             self.pos = self.journal.start()
             self.parser = RadioParser()
-        self._pending: dict[int, list[tuple[np.ndarray, np.ndarray, int]]] = {}
+        self._pending: list[RadioFrames] = []
         self._pending_frames = 0
 
     # --- reader thread ----------------------------------------------------------------------
@@ -159,37 +159,36 @@ class Gateway:
         self._stop.set()
 
     def _take(self, frames: RadioFrames) -> None:
-        if not len(frames):
-            return
-        self.stats.frames += len(frames)
-        order = np.argsort(frames.radio_id, kind="stable")
-        rid = frames.radio_id[order]
-        bounds = np.flatnonzero(np.diff(rid)) + 1
-        for sel in np.split(order, bounds):
-            radio_id = int(frames.radio_id[sel[0]])
-            seq = self.tracker.assign(radio_id, frames.boot[sel], frames.seq16[sel], frames.arrival[sel])
-            channels = 3 * int(frames.n_sensors[sel[-1]])
-            self._pending.setdefault(radio_id, []).append((seq, frames.counts[sel, :channels], int(frames.errors[sel].sum())))
-            self._pending_frames += len(sel)
+        if len(frames):
+            self.stats.frames += len(frames)
+            self._pending.append(frames)
+            self._pending_frames += len(frames)
 
     def _blocks(self) -> list[Block]:
+        """Sequence numbers, times and runs for the pending frames, board by board in link order."""
+        if not self._pending:
+            return []
+        parts = self._pending
+        cat = {name: np.concatenate([getattr(f, name) for f in parts]) for name in ("radio_id", "boot", "seq16", "arrival", "errors", "n_sensors")}
+        counts = np.concatenate([f.counts for f in parts])
+        order = np.argsort(cat["radio_id"], kind="stable")
+        bounds = np.flatnonzero(np.diff(cat["radio_id"][order])) + 1
         blocks = []
-        for radio_id, parts in self._pending.items():
-            width = parts[-1][1].shape[1]
-            parts = [p for p in parts if p[1].shape[1] == width]
-            seq = np.concatenate([p[0] for p in parts])
-            counts = np.concatenate([p[1] for p in parts])
-            errors = sum(p[2] for p in parts)
-            order = np.argsort(seq, kind="stable")
-            seq, counts = seq[order], counts[order]
+        for sel in np.split(order, bounds):
+            radio_id = int(cat["radio_id"][sel[0]])
+            seq = self.tracker.assign(radio_id, cat["boot"][sel], cat["seq16"][sel], cat["arrival"][sel])
+            board_counts = counts[sel, : 3 * int(cat["n_sensors"][sel[-1]])]
+            errors = int(cat["errors"][sel].sum())
+            by_seq = np.argsort(seq, kind="stable")
+            seq, board_counts = seq[by_seq], board_counts[by_seq]
             keep = np.concatenate([[True], np.diff(seq) != 0])
             self.stats.duplicate += int(np.sum(~keep))  # repeats within the batch never leave the gateway
-            seq, counts = seq[keep], counts[keep]
+            seq, board_counts = seq[keep], board_counts[keep]
             starts = np.concatenate([[0], np.flatnonzero(np.diff(seq) != 1) + 1, [len(seq)]])
             for i, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
                 start = int(seq[a])
                 at = datetime.fromtimestamp(self.tracker.time_of(radio_id, start), timezone.utc)
-                blocks.append(Block(radio_id, start, at, counts[a:b], errors if i == 0 else 0))
+                blocks.append(Block(radio_id, start, at, board_counts[a:b], errors if i == 0 else 0))
         return blocks
 
     def _flush(self, *, give_up: bool) -> bool:

@@ -13,7 +13,7 @@ from carewatch.ingest.service import IngestReport, ingest_blocks
 from carewatch.store.db import Database
 
 log = logging.getLogger(__name__)
-MAX_REQUEST_FRAMES = 200_000
+MAX_REQUEST_FRAMES = 262_144
 RETRY_STATUS = {401, 403, 408, 429}
 
 

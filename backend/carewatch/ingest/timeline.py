@@ -17,7 +17,7 @@ was sampled): it drops at once when frames come early and rises at most
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import astuple, dataclass
 
 import numpy as np
 
@@ -51,10 +51,11 @@ class SequenceTracker:
         self.clocks: dict[int, BoardClock] = {}
 
     def state(self) -> dict:
-        return {str(k): asdict(v) for k, v in self.clocks.items()}
+        """JSON-ready state: per board ``[boot, last16, last_seq, max_seq, offset, last_arrival]``."""
+        return {str(k): astuple(v) for k, v in self.clocks.items()}
 
     def load_state(self, state: dict) -> None:
-        self.clocks = {int(k): BoardClock(**v) for k, v in state.items()}
+        self.clocks = {int(k): BoardClock(*v) for k, v in state.items()}
 
     def assign(self, radio_id: int, boot: np.ndarray, seq16: np.ndarray, arrival: np.ndarray) -> np.ndarray:
         """64-bit sequence numbers for one board's frames, in link order."""

@@ -34,7 +34,11 @@ Body = Annotated[bytes, Depends(read_body)]
 @router.post(
     "/ingest",
     summary="Store a batch of frames",
-    responses={400: {"description": "malformed batch"}, 413: {"description": "body too large"}, 415: {"description": "unsupported media type"}},
+    responses={
+        400: {"description": "malformed batch"},
+        413: {"description": "body or frame count too large"},
+        415: {"description": "unsupported media type"},
+    },
 )
 def ingest(request: Request, body: Body, key: IngestKey, session: WriteSessionDep, settings: SettingsDep) -> dict:
     """Idempotent on (board, sequence number): resent frames count as ``duplicate``."""
@@ -48,6 +52,8 @@ def ingest(request: Request, body: Body, key: IngestKey, session: WriteSessionDe
             raise HTTPException(
                 status.HTTP_415_UNSUPPORTED_MEDIA_TYPE, f"use {batch.MEDIA_TYPE} or application/json"
             )
+    except batch.BatchTooLarge as exc:
+        raise HTTPException(status.HTTP_413_CONTENT_TOO_LARGE, str(exc)) from None
     except batch.MalformedBatch as exc:
         raise HTTPException(status.HTTP_400_BAD_REQUEST, f"malformed batch: {exc}") from None
     report = ingest_blocks(session, blocks, allowed_device_id=key.device_id, chunk_frames=settings.chunk_frames)
