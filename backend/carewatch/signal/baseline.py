@@ -101,6 +101,16 @@ class HeuristicBaseline:
 class AnchoredBaseline:
     """Rest anchors that do not mistake a steady walk for stillness.
 
+    Constant-velocity candidates are split into segments at breaks (an
+    impact or a posture change makes the velocity jump, so velocities are
+    comparable only within a segment).  Each segment has references - a
+    posture nobody walks in, the recording's first and last candidates,
+    anything lasting ``always_rest_s`` or, failing those, the candidate
+    whose velocity level most of the segment's time shares - and every other
+    candidate is a rest when its velocity
+    matches the nearest rest found sweeping from the references, a cruise
+    otherwise.
+
     Parameters
     ----------
     rest_tolerance_mps : float
@@ -118,10 +128,6 @@ class AnchoredBaseline:
     edge_margin_s : float
         Candidates are trimmed by this much at both ends before they anchor
         the baseline: the moving window blurs their edges, s.
-    unknown_rest_s : float
-        After a break the forward sweep takes the first candidate at least
-        this long as its new reference (lying after a fall, sitting after
-        sitting down), s.
     """
 
     def __init__(
@@ -131,60 +137,51 @@ class AnchoredBaseline:
         max_tolerance_mps: float = 0.3,
         always_rest_s: float = 300.0,
         edge_margin_s: float = 0.15,
-        unknown_rest_s: float = 5.0,
     ) -> None:
         self.rest_tolerance_mps = rest_tolerance_mps
         self.drift_mps_per_s = drift_mps_per_s
         self.max_tolerance_mps = max_tolerance_mps
         self.always_rest_s = always_rest_s
         self.edge_margin_s = edge_margin_s
-        self.unknown_rest_s = unknown_rest_s
 
-    def _pass(self, means, bounds_s, order, broken_between, forced, reacquire: bool) -> np.ndarray:
-        """One sweep in ``order``: compare each candidate with the last rest seen.
-
-        Returns per candidate one of :data:`REST`, :data:`CRUISE`,
-        :data:`WEAK_REST`, :data:`WEAK_CRUISE` or :data:`UNKNOWN`.  The first
-        candidate is taken as a rest.  Across a break (clipping, a posture
-        change) velocities cannot be compared, so the sweep loses its
-        reference; with ``reacquire`` (the forward sweep: after an impact or
-        a posture change usually comes a rest) the first candidate lasting
-        ``unknown_rest_s`` becomes an assumed reference, and verdicts that
-        rest on an assumption are weak.
-        """
-        verdict = np.full(len(means), UNKNOWN, dtype=np.int8)
-        last, assumed = None, False
-        for position, k in enumerate(order):
-            start_s, stop_s = bounds_s[k]
-            if position == 0 or forced[k] or stop_s - start_s >= self.always_rest_s:
-                verdict[k], last, assumed = REST, k, False
+    def _sweep(self, segment: np.ndarray, reference: np.ndarray, means: np.ndarray, bounds_s: np.ndarray) -> np.ndarray:
+        """Verdicts along ``segment`` in its order: 1 rest, 0 cruise, -1 before any reference."""
+        verdict = np.full(len(segment), -1, dtype=np.int8)
+        last = None
+        for i, k in enumerate(segment):
+            if reference[k]:
+                verdict[i], last = 1, k
                 continue
-            if last is None or broken_between(last, k):
-                last = None
-                if reacquire and stop_s - start_s >= self.unknown_rest_s:
-                    verdict[k], last, assumed = WEAK_REST, k, True
+            if last is None:
                 continue
-            gap_s = max(start_s - bounds_s[last, 1], bounds_s[last, 0] - stop_s, 0.0)
+            gap_s = max(bounds_s[k, 0] - bounds_s[last, 1], bounds_s[last, 0] - bounds_s[k, 1], 0.0)
             tolerance = min(self.rest_tolerance_mps + self.drift_mps_per_s * gap_s, self.max_tolerance_mps)
-            at_rest = float(np.linalg.norm(means[k] - means[last])) < tolerance
-            if assumed:
-                verdict[k] = WEAK_REST if at_rest else WEAK_CRUISE
-            else:
-                verdict[k] = REST if at_rest else CRUISE
-            if at_rest:
+            verdict[i] = int(float(np.linalg.norm(means[k] - means[last])) < tolerance)
+            if verdict[i] == 1:
                 last = k
         return verdict
 
-    def _resolve_unknown(self, forward, backward, means, bounds_s, broken_between) -> None:
-        """Judge candidates neither sweep reached against the nearest rest without a break between."""
-        rests = np.flatnonzero(np.isin(forward, (REST, WEAK_REST)) | np.isin(backward, (REST, WEAK_REST)))
-        for k in np.flatnonzero((forward == UNKNOWN) & (backward == UNKNOWN)):
-            reachable = [r for r in rests if not broken_between(r, k)]
-            if not reachable:
-                continue
-            nearest = min(reachable, key=lambda r: abs(bounds_s[r, 0] - bounds_s[k, 0]))
-            at_rest = float(np.linalg.norm(means[k] - means[nearest])) < self.rest_tolerance_mps
-            forward[k] = WEAK_REST if at_rest else WEAK_CRUISE
+    def _most_common_level(self, means: np.ndarray, durations: np.ndarray) -> int:
+        """Index of the candidate whose velocity level the most time shares.
+
+        Rests of one segment share one (drifting) level; steady walks come at
+        many different speeds.
+        """
+        distance = np.linalg.norm(means[:, None, :] - means[None, :, :], axis=2)
+        return int(np.argmax((distance < self.rest_tolerance_mps) @ durations))
+
+    def _classify(self, means, bounds_s, segments, resting_posture) -> np.ndarray:
+        durations = bounds_s[:, 1] - bounds_s[:, 0]
+        reference = resting_posture | (durations >= self.always_rest_s)
+        reference[[0, -1]] = True  # windows start and end at rest
+        rest = np.zeros(len(means), dtype=bool)
+        for segment in segments:
+            if not reference[segment].any():
+                reference[segment[self._most_common_level(means[segment], durations[segment])]] = True
+            forward = self._sweep(segment, reference, means, bounds_s)
+            backward = self._sweep(segment[::-1], reference, means, bounds_s)[::-1]
+            rest[segment] = (forward == 1) | (backward == 1)
+        return rest
 
     def estimate(
         self,
@@ -194,7 +191,7 @@ class AnchoredBaseline:
         breaks: np.ndarray | None = None,
         resting_posture: np.ndarray | None = None,
     ) -> "AnchoredBaseline":
-        """Classify candidates, set ``rest_runs_``, ``cruise_runs_``, ``baseline_``.
+        """Classify candidates, set ``rest_mask_``, ``rest_runs_``, ``cruise_runs_``, ``anchor_runs_``, ``baseline_``.
 
         Parameters
         ----------
@@ -205,41 +202,34 @@ class AnchoredBaseline:
         sampling_hz : float
         breaks : ndarray of bool, shape (n,), optional
             Samples whose acceleration is unreliable (ADC clipping at an
-            impact, a posture change).  The velocity error they cause is a step, not a drift:
-            between two rests the baseline then holds the earlier rest's
-            value up to the first break and the later rest's value after the
-            last, instead of spreading the step over the whole movement.
+            impact, a posture change).  The velocity error they cause is a
+            step, not a drift: between two rests the baseline then holds the
+            earlier rest's value up to the first break and the later rest's
+            value after the last, instead of spreading the step over the
+            whole movement.
         resting_posture : ndarray of bool, shape (r,), optional
-            Candidates in a posture nobody walks in (sitting, lying: tilted
-            away from the walking posture).  They are rests whatever their
-            velocity says, which also re-anchors the sweeps after a fall.
+            Candidates in a posture nobody walks in (sitting, lying): rests
+            whatever their velocity says, and references for the others.
         """
         flat = velocity_mps.reshape(len(velocity_mps), -1)
-        if len(candidate_runs) == 0:
+        count = len(candidate_runs)
+        if count == 0:
             self.rest_mask_ = np.zeros(0, dtype=bool)
-            self.rest_runs_ = candidate_runs
-            self.cruise_runs_ = candidate_runs
-            self.anchor_runs_ = candidate_runs
+            self.rest_runs_ = self.cruise_runs_ = self.anchor_runs_ = candidate_runs
             self.baseline_ = np.zeros_like(velocity_mps)
             return self
         cumulative = np.vstack([np.zeros((1, flat.shape[1])), np.cumsum(flat, axis=0)])
         lengths = (candidate_runs[:, 1] - candidate_runs[:, 0])[:, None]
         means = (cumulative[candidate_runs[:, 1]] - cumulative[candidate_runs[:, 0]]) / lengths
         bounds_s = candidate_runs / sampling_hz
-        count = len(candidate_runs)
-        broken = np.concatenate(([0], np.cumsum(breaks))) if breaks is not None else None
-
-        def broken_between(a: int, b: int) -> bool:
-            if broken is None:
-                return False
-            lo, hi = sorted((a, b))
-            return broken[candidate_runs[hi, 0]] - broken[candidate_runs[lo, 1]] > 0
-
-        forced = resting_posture if resting_posture is not None else np.zeros(count, dtype=bool)
-        forward = self._pass(means, bounds_s, np.arange(count), broken_between, forced, reacquire=True)
-        backward = self._pass(means, bounds_s, np.arange(count)[::-1], broken_between, forced, reacquire=False)
-        self._resolve_unknown(forward, backward, means, bounds_s, broken_between)
-        rest = _combine(forward, backward)
+        if breaks is not None and breaks.any():
+            broken = np.concatenate(([0], np.cumsum(breaks)))
+            split = broken[candidate_runs[1:, 0]] - broken[candidate_runs[:-1, 1]] > 0
+        else:
+            split = np.zeros(count - 1, dtype=bool)
+        segments = np.split(np.arange(count), np.flatnonzero(split) + 1)
+        posture = resting_posture if resting_posture is not None else np.zeros(count, dtype=bool)
+        rest = self._classify(means, bounds_s, segments, posture.copy())
         self.rest_mask_ = rest
         self.rest_runs_ = candidate_runs[rest]
         self.cruise_runs_ = candidate_runs[~rest]
@@ -250,24 +240,6 @@ class AnchoredBaseline:
         if breaks is not None and breaks.any() and len(self.anchor_runs_):
             _step_at_breaks(self.baseline_.reshape(len(flat), -1), self.anchor_runs_, breaks)
         return self
-
-
-REST, CRUISE, WEAK_REST, WEAK_CRUISE, UNKNOWN = 1, 0, 3, 2, -1
-"""Sweep verdicts; weak ones rest on an assumed reference."""
-
-
-def _combine(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
-    """Rest where a sweep measured a rest; else cruise where one measured a cruise;
-    then the same for weak verdicts.  Candidates neither sweep could judge are
-    rests: far more people stand still than walk at a perfectly steady speed."""
-    def either(value):
-        return (forward == value) | (backward == value)
-
-    rest = np.ones(len(forward), dtype=bool)
-    rest = np.where(either(WEAK_CRUISE), False, rest)
-    rest = np.where(either(WEAK_REST), True, rest)
-    rest = np.where(either(CRUISE), False, rest)
-    return np.where(either(REST), True, rest)
 
 
 def _step_at_breaks(baseline: np.ndarray, anchor_runs: np.ndarray, breaks: np.ndarray) -> None:

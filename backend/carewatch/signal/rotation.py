@@ -65,7 +65,14 @@ class FusedYawRate:
         Low-pass of lateral acceleration and speed before the division; keeps
         turns (< 0.5 Hz) and removes step sway, Hz.
     beta_lowpass_hz : float
-        Low-pass of the angular acceleration, Hz.
+        Low-pass of the angular acceleration, Hz.  Turns on the spot last
+        about a second; the bridge removes the drift, so the filter need only
+        suppress noise above the turn band.
+    use_centripetal : bool
+        Also use ``|omega|`` from the centripetal term during fast turns.
+        Off by default: at the 20 Hz work rate the group-averaged
+        ``omega**2`` is biased during fast turns, and in the benchmark it
+        made shapes worse (see docs/pipeline.md).
     min_centripetal_radps : float
         The centripetal term is used where ``|omega|`` exceeds this, rad/s.
     centripetal_window_s : float
@@ -77,13 +84,15 @@ class FusedYawRate:
         self,
         min_speed_mps: float = 0.3,
         lateral_lowpass_hz: float = 3.0,
-        beta_lowpass_hz: float = 2.0,
+        beta_lowpass_hz: float = 4.0,
+        use_centripetal: bool = False,
         min_centripetal_radps: float = 1.5,
         centripetal_window_s: float = 0.1,
     ) -> None:
         self.min_speed_mps = min_speed_mps
         self.lateral_lowpass_hz = lateral_lowpass_hz
         self.beta_lowpass_hz = beta_lowpass_hz
+        self.use_centripetal = use_centripetal
         self.min_centripetal_radps = min_centripetal_radps
         self.centripetal_window_s = centripetal_window_s
 
@@ -120,7 +129,7 @@ class FusedYawRate:
         else:
             omega_raw = integrate(lowpass(beta_radps2, sampling_hz, self.beta_lowpass_hz), sampling_hz)
         omega = _bridge(omega_raw, known, known_rate)
-        if omega_squared is not None:
+        if self.use_centripetal and omega_squared is not None:
             size = window_samples(self.centripetal_window_s, sampling_hz)
             magnitude_sq = moving_mean(omega_squared, size)
             fast_turn = ~known & (magnitude_sq > self.min_centripetal_radps**2) & (
