@@ -106,8 +106,9 @@ class AnchoredBaseline:
     comparable only within a segment).  Each segment has references - a
     posture nobody walks in, the recording's first and last candidates,
     anything lasting ``always_rest_s`` or, failing those, the candidate
-    whose velocity level most of the segment's time shares - and every other
-    candidate is a rest when its velocity
+    with the lowest velocity along the walking direction (people walk
+    forwards; the direction's sign is learnt from the referenced segments)
+    - and every other candidate is a rest when its velocity
     matches the nearest rest found sweeping from the references, a cruise
     otherwise.
 
@@ -175,13 +176,30 @@ class AnchoredBaseline:
         reference = resting_posture | (durations >= self.always_rest_s)
         reference[[0, -1]] = True  # windows start and end at rest
         rest = np.zeros(len(means), dtype=bool)
-        for segment in segments:
-            if not reference[segment].any():
-                reference[segment[self._most_common_level(means[segment], durations[segment])]] = True
-            forward = self._sweep(segment, reference, means, bounds_s)
-            backward = self._sweep(segment[::-1], reference, means, bounds_s)[::-1]
-            rest[segment] = (forward == 1) | (backward == 1)
+        referenced = [seg for seg in segments if reference[seg].any()]
+        unreferenced = [seg for seg in segments if not reference[seg].any()]
+        walk_steps = []
+        for segment in referenced:
+            rest[segment] = self._judge(segment, reference, means, bounds_s)
+            if rest[segment].any():
+                walk_steps.extend(means[segment][~rest[segment], 0] - np.median(means[segment][rest[segment], 0]))
+        # People walk forwards: a steady walk's velocity lies on one side of
+        # the rests'.  Where a segment has no reference, its rest is the
+        # candidate furthest on the other side.
+        forward_sign = np.sign(np.median(walk_steps)) if walk_steps and means.shape[1] == 1 else 0.0
+        for segment in unreferenced:
+            if forward_sign:
+                pick = int(np.argmin(forward_sign * means[segment, 0]))
+            else:
+                pick = self._most_common_level(means[segment], durations[segment])
+            reference[segment[pick]] = True
+            rest[segment] = self._judge(segment, reference, means, bounds_s)
         return rest
+
+    def _judge(self, segment, reference, means, bounds_s) -> np.ndarray:
+        forward = self._sweep(segment, reference, means, bounds_s)
+        backward = self._sweep(segment[::-1], reference, means, bounds_s)[::-1]
+        return (forward == 1) | (backward == 1)
 
     def estimate(
         self,
