@@ -174,6 +174,33 @@ def test_server_down_then_back_forwards_spool_in_order(board, tmp_path, env_data
     assert ids == sorted(ids)
 
 
+def test_socket_url_link_dropped_and_back(board, tmp_path):
+    """Any pyserial URL: a TCP radio bridge (``socket://``) that drops the connection and comes back."""
+    import socket
+
+    x = walk(3000, seed=8)
+    data, _ = frame_bytes(x, radio_id=RADIO, seed=0)
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+
+    def bridge():
+        for part in (data[: len(data) // 2 + 7], data[len(data) // 2 + 7 :]):  # cut inside a frame
+            conn, _ = listener.accept()
+            conn.sendall(part)
+            time.sleep(0.3)
+            conn.close()
+
+    server = threading.Thread(target=bridge, daemon=True)
+    server.start()
+    with ThreadedGateway(f"socket://127.0.0.1:{port}", tmp_path / "spool", DatabaseSink(board["url"])) as gw:
+        wait_for(lambda: gw.stats.bytes_read >= len(data), what="both connections read")
+        wait_for(lambda: gw.stats.stored >= 3000, what="frames stored")
+    server.join(5)
+    listener.close()
+    assert_exactly_once(board["url"], x, np.arange(3000))  # the frame cut in two is joined again
+    assert gw.stats.reconnects >= 1
+
+
 GATEWAY_CMD = [sys.executable, "-m", "carewatch", "gateway"]
 
 

@@ -65,8 +65,12 @@ def open_port(url: str, baud: int, timeout_s: float) -> serial.SerialBase:
     the gateway was restarting are waiting there, so keep them.
     """
     port = serial.serial_for_url(url, baudrate=baud, timeout=timeout_s, do_not_open=True)
-    port._reset_input_buffer = lambda: None
+    flush_names = ("_reset_input_buffer", "reset_input_buffer")  # posix ports / URL handlers
+    for name in flush_names:
+        setattr(port, name, lambda: None)
     port.open()
+    for name in flush_names:
+        delattr(port, name)
     return port
 
 
