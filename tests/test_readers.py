@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from carewatch import readers
+from carewatch.bench.corpus import default_sisfall_root
 from carewatch.errors import InputError
 from carewatch.readers import read_calibration, read_recording
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2, Calibration
 
-SISFALL = Path("/work/shared/data/sisfall")
+SISFALL = default_sisfall_root() or Path("../shared/data/sisfall")
 HEADER2 = "t,a1x,a1y,a1z,a2x,a2y,a2z"
 HEADER1 = "t,ax,ay,az"
 FS = 162.0

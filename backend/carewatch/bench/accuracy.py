@@ -16,9 +16,6 @@ from carewatch.signal.pipeline import METHODS, Pipeline
 CONFIGURATIONS = tuple((method, None) for method in METHODS) + (("anchored", "beta"),)
 """(method, heading) rows: the paper's methods, CareWatch's default, and the default with the paper's heading."""
 
-SISFALL_WALKS = ("D01", "D02", "D03", "D04")
-
-
 def _label(method: str, heading: str | None) -> str:
     return method if heading is None else f"{method}+{heading}"
 
@@ -63,24 +60,6 @@ def aggregate(per_item: list[tuple[CorpusItem, dict]]) -> dict:
     }
 
 
-def sisfall_walking_speeds(root: Path, configurations=CONFIGURATIONS) -> dict:
-    """Median moving speed per SisFall walking/jogging code and configuration (no truth: plausibility)."""
-    from carewatch.readers import read_recording
-
-    files = sorted(p for p in root.rglob("*.txt*") if p.name[:3] in SISFALL_WALKS)
-    recordings = [(p.name[:3], read_recording(p, format="sisfall")) for p in files]
-    table: dict = {}
-    for method, heading in configurations:
-        pipeline = Pipeline(method=method, heading=heading)
-        speeds: dict = defaultdict(list)
-        for code, recording in recordings:
-            result = pipeline.run(recording)
-            moving = ~result.still
-            speeds[code].append(float(np.median(result.speed[moving])) if moving.any() else 0.0)
-        table[_label(method, heading)] = {code: float(np.median(v)) for code, v in sorted(speeds.items())}
-    return table
-
-
 def format_table(results: dict) -> str:
     header = (
         "| method | speed RMSE (m/s) | RMSE steps / smooth | bout speed error (median) | bout shape disparity (median) "
@@ -97,14 +76,6 @@ def format_table(results: dict) -> str:
             f"| {100 * r['pattern_accuracy']:.0f} % / {100 * r['bout_pattern_accuracy']:.0f} % "
             f"| {100 * r['fall_sensitivity']:.0f} % | {100 * r['fall_specificity']:.0f} % |"
         )
-    return "\n".join(lines)
-
-
-def format_sisfall_speeds(table: dict) -> str:
-    codes = sorted({c for row in table.values() for c in row})
-    lines = ["| method | " + " | ".join(codes) + " |", "|---|" + "---|" * len(codes)]
-    for label, row in table.items():
-        lines.append(f"| {label} | " + " | ".join(f"{row.get(c, float('nan')):.2f}" for c in codes) + " |")
     return "\n".join(lines)
 
 
@@ -131,8 +102,5 @@ def run_accuracy_bench(seeds_per_case: int = 3, seed_base: int | None = None, si
         falls = sisfall_report(sisfall_root)
         report["sisfall_falls"] = falls
         report["markdown"].append(format_report(falls))
-        speeds = sisfall_walking_speeds(sisfall_root)
-        report["sisfall_speeds"] = speeds
-        report["markdown"].append("Median moving speed (m/s) on SisFall walking/jogging, no ground truth:\n\n" + format_sisfall_speeds(speeds))
         progress(f"SisFall done ({time.perf_counter() - started:.0f} s)")
     return report

@@ -5,10 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-SCENARIOS = ("direct", "pacing", "lapping", "random", "none", "fall", "sit", "lie")
+SCENARIOS = ("direct", "pacing", "lapping", "random", "none", "fall", "sit", "lie", "mixed")
 GAITS = ("steps", "smooth")
-HELD_OUT_SEED_BASE = 1000
-"""Seeds from here on were never looked at while choosing parameters."""
+HELD_OUT_SEED_BASE = 5000
+"""The reported corpus: seeds from here on were never looked at while choosing
+parameters (development used seed bases 1, 1000 and 2000)."""
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from carewatch.bench.sisfall import sisfall_detector
 from carewatch.errors import InputError
 from carewatch.readers import read_calibration, read_recording
 from carewatch.signal.pipeline import HEADINGS, METHODS, Pipeline
@@ -32,7 +33,9 @@ def analyze(args: argparse.Namespace) -> int:
             path=args.calibration,
             field="zero_counts",
         )
-    pipeline = Pipeline(method=args.method, heading=args.heading, keep_signals=bool(args.report))
+    # SisFall's waist device is worn with its y axis down; our board lies flat (z up).
+    detector = sisfall_detector() if args.format == "sisfall" else None
+    pipeline = Pipeline(method=args.method, heading=args.heading, keep_signals=bool(args.report), fall_detector=detector)
     result = pipeline.run(recording, calibration)
     _write_json(result.to_json(args.output_hz), Path(args.out))
     if args.report:

@@ -1,0 +1,31 @@
+"""The benchmarks run and print what they promise (numbers are checked by the benches themselves)."""
+
+from carewatch.bench.accuracy import CONFIGURATIONS, run_accuracy_bench
+from carewatch.bench.speed import format_speed, run_speed_bench
+from carewatch.cli import main
+
+
+def test_accuracy_bench_ranks_the_default_first():
+    report = run_accuracy_bench(seeds_per_case=1, seed_base=1, progress=lambda _: None)
+    table = report["markdown"][0]
+    for method, heading in CONFIGURATIONS:
+        assert f"| {method if heading is None else method + '+' + heading} |" in table
+    figures = report["simulated"]
+    ours, paper = figures["anchored"], figures["heuristic"]
+    assert ours["speed_rmse_mps"] < paper["speed_rmse_mps"] / 3
+    assert ours["bout_disparity_median"] < paper["bout_disparity_median"]
+    assert ours["pattern_accuracy"] >= 0.9
+    assert ours["fall_sensitivity"] == 1.0 and ours["fall_specificity"] == 1.0
+
+
+def test_speed_bench_reports_rate_and_memory():
+    rows = run_speed_bench(hours_list=(0.1,), progress=lambda _: None)
+    assert rows[0]["samples"] == int(0.1 * 3600 * 162)
+    assert rows[0]["x_real_time"] > 100 and rows[0]["peak_rss_mib"] > 0
+    assert "× real time" in format_speed(rows)
+
+
+def test_bench_cli(capsys, tmp_path):
+    assert main(["bench", "accuracy", "--seeds", "1", "--seed-base", "7", "--no-sisfall", "--json", str(tmp_path / "a.json")]) == 0
+    assert "| anchored |" in capsys.readouterr().out
+    assert (tmp_path / "a.json").exists()
