@@ -201,6 +201,26 @@ def test_socket_url_link_dropped_and_back(board, tmp_path):
     assert gw.stats.reconnects >= 1
 
 
+def test_sim_device_cli_through_gateway(board, tmp_path, env_database):
+    """``carewatch sim-device`` (a subprocess on a new pty) with loss and corruption, read by the gateway."""
+    import json
+
+    from carewatch.sim import simulate
+
+    port, report = tmp_path / "radio", tmp_path / "sent.json"
+    cmd = [sys.executable, "-m", "carewatch", "sim-device", "--serial", f"pty:{port}", "--scenario", "direct",
+           "--seed", "11", "--duration", "20", "--radio-id", str(RADIO), "--speed", "0", "--loss-rate", "0.05",
+           "--corrupt-rate", "0.05", "--report", str(report), "--linger", "3"]
+    with ThreadedGateway(port, tmp_path / "spool", DatabaseSink(board["url"])) as gw:
+        device = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        assert device.returncode == 0, device.stderr
+        intact = np.array(json.loads(report.read_text())["intact"])
+        wait_for(lambda: gw.stats.stored >= len(intact), what="intact frames stored")
+    samples = simulate("direct", seed=11, duration_s=20).recording.samples
+    _, _, dev = assert_exactly_once(board["url"], samples.reshape(len(samples), -1), intact)
+    assert dev.crc_errors > 0 and 3240 - len(intact) > 250
+
+
 GATEWAY_CMD = [sys.executable, "-m", "carewatch", "gateway"]
 
 
