@@ -9,15 +9,15 @@ import subprocess
 import sys
 import threading
 import time
-from datetime import datetime, timedelta, timezone
-from pathlib import Path
+from datetime import datetime, timezone
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 
 from carewatch.ingest.gateway import Gateway, GatewayConfig
 from carewatch.ingest.radio import FRAME_BYTES
-from carewatch.ingest.simdevice import _PtyLink, frame_bytes, run_sim_device
+from carewatch.ingest.simdevice import PtyLink, frame_bytes, run_sim_device
 from carewatch.ingest.sinks import DatabaseSink, HttpSink
 from carewatch.store import queries
 from carewatch.store.db import Database
@@ -44,7 +44,7 @@ def wait_for(pred, timeout=30.0, what="condition"):
 def stored(url):
     db = Database(url)
     with db.session() as s:
-        dev = s.scalar(queries.select(Device).where(Device.radio_id == RADIO))
+        dev = s.scalar(select(Device).where(Device.radio_id == RADIO))
         frames = queries.load_frames(s, dev.id, *FAR)
         gaps = queries.list_gaps(s, dev.id)
     db.dispose()
@@ -92,7 +92,7 @@ def test_corruption_loss_duplicates_wraparound(board, tmp_path):
     size = FRAME_BYTES[2]
     frames = [data[i : i + size] for i in range(0, len(data), size)]
     dup = frames[:100] + frames[50:150] + frames[100:] + frames[-20:]  # repeated frames, as a radio retry would
-    link = _PtyLink(tmp_path / "tty")
+    link = PtyLink(tmp_path / "tty")
     try:
         with ThreadedGateway(link.link, tmp_path / "spool", DatabaseSink(board["url"])) as gw:
             wait_for(gw.connected.is_set, what="gateway connected")
@@ -116,7 +116,7 @@ def test_two_boards_interleaved(board, tmp_path):
     fa = np.frombuffer(encode_frames(RADIO, 0, np.arange(2000), a), np.uint8).reshape(2000, -1)
     fb = np.frombuffer(encode_frames(0xB0A2, 0, np.arange(2000), b), np.uint8).reshape(2000, -1)
     stream_ = b"".join(fa[i].tobytes() + fb[i].tobytes() for i in range(2000))
-    link = _PtyLink(tmp_path / "tty")
+    link = PtyLink(tmp_path / "tty")
     try:
         with ThreadedGateway(link.link, tmp_path / "spool", DatabaseSink(board["url"])) as gw:
             wait_for(gw.connected.is_set, what="gateway connected")
@@ -151,7 +151,7 @@ def test_server_down_then_back_forwards_spool_in_order(board, tmp_path, env_data
 
     x = walk(4000, seed=2)
     server = LiveServer()
-    link = _PtyLink(tmp_path / "tty")
+    link = PtyLink(tmp_path / "tty")
     try:
         with ThreadedGateway(link.link, tmp_path / "spool", HttpSink(server.url, board["key1"])) as gw:
             wait_for(gw.connected.is_set, what="gateway connected")

@@ -27,7 +27,7 @@ import psycopg
 
 from carewatch.ingest import batch
 from carewatch.ingest.radio import encode_frames
-from carewatch.ingest.simdevice import _PtyLink
+from carewatch.ingest.simdevice import PtyLink
 from carewatch.store import migrate, queries
 from carewatch.store.db import Database
 
@@ -180,7 +180,7 @@ def bench_gateway(db: _Database, workdir: Path, counts: np.ndarray, *, via_http:
     """Frames/s from the first byte on a pty to the last frame committed by ``carewatch gateway``."""
     data = _radio_stream(counts)
     total = int(counts.shape[0] * counts.shape[1])
-    link = _PtyLink(workdir / f"radio-{uuid.uuid4().hex[:6]}")
+    link = PtyLink(workdir / f"radio-{uuid.uuid4().hex[:6]}")
     server = _Server(db, workdir) if via_http else None
     sink = ["--server", server.url, "--device-key", db.key] if server else ["--database", db.url]
     cmd = [sys.executable, "-m", "carewatch", "gateway", "--serial", str(link.link), "--spool",

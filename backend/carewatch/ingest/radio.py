@@ -28,7 +28,6 @@ SYNC = b"\xa5\x5a"
 HEADER_BYTES = 10
 PAYLOAD_BYTES = {1: 4, 2: 8}
 FRAME_BYTES = {n: HEADER_BYTES + p + 2 for n, p in PAYLOAD_BYTES.items()}
-MAX_FRAME_BYTES = max(FRAME_BYTES.values())
 SEQ_MODULUS = 1 << 16
 
 

@@ -37,7 +37,13 @@ class SimDeviceResult:
         return {"frames": self.frames, "intact": self.intact.tolist(), "lost": self.lost, "corrupted": self.corrupted}
 
 
-class _PtyLink:
+class PtyLink:
+    """A new pseudo-terminal pair; the slave end is published as the symlink ``link``.
+
+    The slave stays open here too, so bytes written while no gateway has the
+    port open wait in the kernel instead of being lost.
+    """
+
     def __init__(self, link: Path) -> None:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
@@ -65,7 +71,7 @@ class _PtyLink:
 def open_link(port: str, baud: int = 115200):
     """A writable link: ``pty:PATH`` or any pyserial URL."""
     if port.startswith("pty:"):
-        return _PtyLink(Path(port[4:]))
+        return PtyLink(Path(port[4:]))
     return serial.serial_for_url(port, baudrate=baud, timeout=1, write_timeout=None)
 
 
