@@ -109,3 +109,18 @@ def test_auth_required(live_server, registered):
     assert httpx.post(f"{live_server.url}/api/v1/ingest", content=body, headers=BIN).status_code == 401
     assert post(live_server, "cw_nope_nope", body).status_code == 401
     assert stored_frames(registered["url"]) == 0
+
+
+def test_service_migrates_on_start(tmp_path, monkeypatch):
+    from conftest import LiveServer
+
+    from carewatch.store import migrate
+
+    monkeypatch.delenv("DATABASE_URL", raising=False)
+    monkeypatch.setenv("CAREWATCH_DATA_DIR", str(tmp_path / "fresh"))
+    server = LiveServer().start()
+    try:
+        assert httpx.get(f"{server.url}/healthz").status_code == 200
+    finally:
+        server.stop()
+    assert migrate.is_current(f"sqlite:///{tmp_path / 'fresh' / 'carewatch.sqlite'}")

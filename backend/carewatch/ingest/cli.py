@@ -13,6 +13,7 @@ from carewatch.errors import InputError
 from carewatch.ingest.gateway import Gateway, GatewayConfig
 from carewatch.ingest.sinks import DatabaseSink, HttpSink
 from carewatch.settings import get_settings
+from carewatch.store import migrate
 
 
 def _gateway(args: argparse.Namespace) -> int:
@@ -23,7 +24,11 @@ def _gateway(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s gateway %(levelname)s %(message)s", stream=sys.stderr)
     settings = get_settings()
     spool = Path(args.spool) if args.spool else settings.data_dir / "spool"
-    sink = DatabaseSink(args.database, chunk_frames=settings.chunk_frames) if args.database else HttpSink(args.server, args.device_key)
+    if args.database:
+        migrate.upgrade(args.database)
+        sink = DatabaseSink(args.database, chunk_frames=settings.chunk_frames)
+    else:
+        sink = HttpSink(args.server, args.device_key)
     config = GatewayConfig(
         port=args.serial, spool_dir=spool, baud=args.baud, batch_frames=args.batch_frames, flush_interval_s=args.flush_interval
     )
