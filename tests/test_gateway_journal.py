@@ -1,0 +1,63 @@
+"""The gateway spool (journal): segments, torn records, checkpoints, pruning; unknown boards."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from carewatch.ingest.gateway import Gateway, GatewayConfig
+from carewatch.ingest.journal import Journal, Position
+from carewatch.ingest.radio import encode_frames
+from carewatch.ingest.sinks import DatabaseSink
+
+
+def test_records_across_segments_and_pruning(tmp_path):
+    j = Journal(tmp_path, segment_bytes=1000)
+    j.open_writer()
+    payloads = [bytes([i]) * (50 + i) for i in range(60)]
+    for i, p in enumerate(payloads):
+        j.append(1000.0 + i, p)
+    assert len(j.segments()) > 3
+    got, pos = [], j.start()
+    while True:
+        records, pos = j.read(pos, max_bytes=300)
+        if not records:
+            break
+        got += records
+    assert [d for _, d in got] == payloads and [t for t, _ in got] == [1000.0 + i for i in range(60)]
+    assert j.backlog_bytes(pos) == 0
+    j.save_checkpoint(pos, {"parser": {}, "tracker": {}})
+    j.prune(pos)
+    assert j.segments() == [pos.segment]
+    assert j.load_checkpoint()["offset"] == pos.offset
+    j.close_writer()
+
+
+def test_torn_tail_record_is_cut_on_reopen(tmp_path):
+    j = Journal(tmp_path)
+    j.open_writer()
+    j.append(1.0, b"complete")
+    j.close_writer()
+    path = tmp_path / "journal-00000001.log"
+    with open(path, "ab") as fh:  # a writer killed in the middle of a record
+        fh.write(b"\x00" * 7)
+    j = Journal(tmp_path)
+    j.open_writer()
+    j.append(2.0, b"next")
+    records, _ = j.read(Position(1, 0))
+    assert records == [(1.0, b"complete"), (2.0, b"next")]
+    j.close_writer()
+    assert os.path.getsize(path) == 2 * 12 + len(b"complete") + len(b"next")
+
+
+def test_unknown_board_rejected_known_stored(registered, tmp_path):
+    gw = Gateway(GatewayConfig(port="loop://", spool_dir=tmp_path / "spool"), DatabaseSink(registered["url"]))
+    counts = np.random.default_rng(0).integers(0, 1024, (100, 6))
+    data = encode_frames(0xB0A1, 0, np.arange(100), counts) + encode_frames(0xDEAD, 0, np.arange(100), counts)
+    gw._take(gw.parser.feed(data, time.time()))
+    assert gw._flush(give_up=True)
+    assert (gw.stats.stored, gw.stats.rejected, gw.stats.reasons) == (100, 100, {"unknown_device": 100})
+    assert gw.journal.load_checkpoint() is not None
+    gw.sink.close()
