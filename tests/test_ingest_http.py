@@ -15,7 +15,7 @@ from carewatch.store import queries
 from carewatch.store.db import Database
 from carewatch.store.models import Device, FrameChunk
 
-AT = datetime(2026, 12, 1, 8, 0, tzinfo=timezone.utc)
+AT = datetime.now(timezone.utc).replace(microsecond=0) - timedelta(days=1)
 BIN = {"content-type": batch.MEDIA_TYPE}
 
 
