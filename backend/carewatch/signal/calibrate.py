@@ -1,0 +1,271 @@
+"""Fitting a board's calibration from recordings an admin makes.
+
+* :func:`capture_still` - statistics of a capture and whether the board was
+  really still during it.
+* :func:`fit_offsets_from_still` - offsets from one still capture with a known
+  axis up, gains kept from a prior calibration.
+* :func:`fit_six_position` - the six-position procedure (each axis up and
+  down): offsets and gains of every channel, the misalignment of sensor 2,
+  and residuals.
+* :func:`estimate_separation` - the sensor separation from any recording with
+  turns about the board normal: the tangential term ``a1y - a2y = alpha*d``
+  integrates to ``omega*d`` and the centripetal term is
+  ``a1x - a2x = -omega**2 * d``, so ``d = -(∫(a1y - a2y)dt)² / (a1x - a2x)``.
+
+All work on raw counts of shape (n, n_sensors, 3), channel order a1x..a2z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from carewatch.signal.types import STANDARD_GRAVITY_MPS2, Calibration
+from carewatch.signal.windows import moving_std, runs, window_samples
+
+ORIENTATIONS = ("+x", "-x", "+y", "-y", "+z", "-z")
+"""Which board axis points up in each of the six positions."""
+
+
+@dataclass(frozen=True)
+class StillCapture:
+    """A capture's per-channel mean and spread, and whether it was still."""
+
+    mean_counts: np.ndarray
+    std_counts: np.ndarray
+    n_samples: int
+    duration_s: float
+    max_spread_mps2: float
+    still: bool
+    reason: str = ""
+
+    def to_json(self) -> dict:
+        return {
+            "mean_counts": [float(v) for v in self.mean_counts],
+            "std_counts": [float(v) for v in self.std_counts],
+            "n_samples": self.n_samples,
+            "duration_s": self.duration_s,
+            "max_spread_mps2": self.max_spread_mps2,
+            "still": self.still,
+            "reason": self.reason,
+        }
+
+
+def capture_still(
+    counts: np.ndarray,
+    sampling_hz: float,
+    *,
+    prior: Calibration | None = None,
+    max_spread_mps2: float = 0.1,
+    min_duration_s: float = 2.0,
+    window_s: float = 0.5,
+) -> StillCapture:
+    """Summarise a capture and check it is really still.
+
+    Parameters
+    ----------
+    counts : ndarray, shape (n, n_sensors, 3)
+    sampling_hz : float
+    prior : Calibration, optional
+        Gains used to express the spread in m/s² (nominal when absent).
+    max_spread_mps2 : float
+        Largest moving standard deviation of any channel, m/s²; a hand
+        holding the board, or a bump, exceeds it.
+    min_duration_s : float
+        Shortest capture accepted, s.
+    window_s : float
+        Window of the moving standard deviation, s.
+    """
+    n_sensors = counts.shape[1]
+    prior = prior or Calibration.nominal(n_sensors, sampling_hz)
+    flat = counts.reshape(len(counts), -1).astype(np.float64)
+    gain = np.asarray(prior.counts_per_mps2, dtype=float)[: flat.shape[1]]
+    duration_s = len(flat) / sampling_hz
+    if duration_s < min_duration_s:
+        spread = float("nan")
+        still, reason = False, f"capture of {duration_s:.1f} s is shorter than {min_duration_s:g} s"
+    else:
+        spread = float((moving_std(flat, window_samples(window_s, sampling_hz)) / gain).max())
+        still = spread <= max_spread_mps2
+        reason = "" if still else f"the board moved: spread {spread:.3f} m/s² > {max_spread_mps2:g} m/s²"
+    return StillCapture(
+        mean_counts=flat.mean(axis=0),
+        std_counts=flat.std(axis=0),
+        n_samples=len(flat),
+        duration_s=duration_s,
+        max_spread_mps2=spread,
+        still=still,
+        reason=reason,
+    )
+
+
+def _axis_vector(orientation: str) -> np.ndarray:
+    if orientation not in ORIENTATIONS:
+        raise ValueError(f"unknown orientation {orientation!r}; one of {', '.join(ORIENTATIONS)}")
+    vector = np.zeros(3)
+    vector["xyz".index(orientation[1])] = 1.0 if orientation[0] == "+" else -1.0
+    return vector
+
+
+def fit_offsets_from_still(capture: StillCapture, up: str, prior: Calibration) -> Calibration:
+    """Offsets from one still capture with board axis ``up`` pointing up.
+
+    The up axis reads ``+g``, the others zero; gains and geometry come from
+    ``prior`` (a full six-position calibration or the nominal values).
+    """
+    n = len(capture.mean_counts)
+    gain = np.asarray(prior.counts_per_mps2, dtype=float)[:n]
+    expected = np.tile(_axis_vector(up) * STANDARD_GRAVITY_MPS2, n // 3)
+    return Calibration(
+        zero_counts=capture.mean_counts - gain * expected,
+        counts_per_mps2=gain.copy(),
+        misalignment_rad=prior.misalignment_rad,
+        separation_m=prior.separation_m,
+        sampling_hz=prior.sampling_hz,
+        source="file",
+    )
+
+
+@dataclass
+class SixPositionFit:
+    """Result of :func:`fit_six_position`."""
+
+    calibration: Calibration
+    residuals: dict = field(default_factory=dict)
+    max_residual_mps2: float = 0.0
+
+    def to_json(self) -> dict:
+        return {
+            "calibration": self.calibration.to_json(),
+            "residuals": self.residuals,
+            "max_residual_mps2": self.max_residual_mps2,
+        }
+
+
+def fit_six_position(
+    captures: dict[str, StillCapture],
+    sampling_hz: float,
+    separation_m: float | None = None,
+) -> SixPositionFit:
+    """Offsets, gains and misalignment from the six still positions.
+
+    For each channel the capture with its axis up reads ``zero + gain*g`` and
+    the one with it down ``zero - gain*g``.  Sensor 2's misalignment is the
+    mean angle between the two sensors' horizontal-plane readings in the
+    four x/y positions.  Residuals per position and sensor: ``|a| - g`` and
+    the off-axis reading (how far the board was from axis-up on the table).
+
+    Parameters
+    ----------
+    captures : dict
+        One :class:`StillCapture` per orientation in :data:`ORIENTATIONS`.
+    sampling_hz : float
+    separation_m : float, optional
+        Kept in the calibration as given (see :func:`estimate_separation`).
+    """
+    missing = [o for o in ORIENTATIONS if o not in captures]
+    if missing:
+        raise ValueError(f"missing positions: {', '.join(missing)}")
+    moving = [o for o in ORIENTATIONS if not captures[o].still]
+    if moving:
+        raise ValueError(f"positions not still: {', '.join(moving)}")
+    n = len(captures["+x"].mean_counts)
+    n_sensors = n // 3
+    zero = np.empty(n)
+    gain = np.empty(n)
+    for channel in range(n):
+        axis = "xyz"[channel % 3]
+        up, down = captures[f"+{axis}"].mean_counts[channel], captures[f"-{axis}"].mean_counts[channel]
+        zero[channel] = (up + down) / 2
+        gain[channel] = (up - down) / (2 * STANDARD_GRAVITY_MPS2)
+    if np.any(gain <= 0):
+        raise ValueError("a channel reads less with its axis up than down: axis labels or wiring swapped")
+
+    def acc(orientation: str) -> np.ndarray:
+        return ((captures[orientation].mean_counts - zero) / gain).reshape(n_sensors, 3)
+
+    misalignment = 0.0
+    if n_sensors == 2:
+        angles = []
+        for orientation in ("+x", "-x", "+y", "-y"):
+            a = acc(orientation)
+            angles.append(np.arctan2(a[0, 1], a[0, 0]) - np.arctan2(a[1, 1], a[1, 0]))
+        misalignment = float(np.angle(np.mean(np.exp(1j * np.array(angles)))))
+    residuals = {}
+    worst = 0.0
+    for orientation in ORIENTATIONS:
+        a = acc(orientation)
+        axis = "xyz".index(orientation[1])
+        per_sensor = {}
+        for s in range(n_sensors):
+            magnitude_error = float(np.linalg.norm(a[s]) - STANDARD_GRAVITY_MPS2)
+            off_axis = float(np.linalg.norm(np.delete(a[s], axis)))
+            per_sensor[f"sensor{s + 1}"] = {"magnitude_error_mps2": magnitude_error, "off_axis_mps2": off_axis}
+            worst = max(worst, abs(magnitude_error))
+        residuals[orientation] = per_sensor
+    calibration = Calibration(
+        zero_counts=zero,
+        counts_per_mps2=gain,
+        misalignment_rad=misalignment,
+        separation_m=separation_m,
+        sampling_hz=sampling_hz,
+        source="file",
+    )
+    return SixPositionFit(calibration, residuals, worst)
+
+
+def estimate_separation(
+    counts: np.ndarray,
+    calibration: Calibration,
+    sampling_hz: float,
+    *,
+    min_rate_radps: float = 1.5,
+    nominal_separation_m: float = 0.1,
+) -> dict:
+    """Sensor separation from turns about the board normal, m.
+
+    Between rests (no rotation, so the angular rate is zero) the integral of
+    the tangential difference ``W = ∫(a1y - a2y) dt = omega*d``; the
+    centripetal difference is ``a1x - a2x = -omega**2 * d = -W**2 / d``.
+    ``1/d`` is the least-squares slope of ``-(a1x - a2x)`` on ``W**2`` over
+    the samples turning faster than ``min_rate_radps`` (judged with
+    ``nominal_separation_m``).  Turn the board on a table, or record
+    someone turning on the spot, for a few seconds.
+
+    Returns
+    -------
+    dict
+        ``separation_m`` (None when there were no usable turns),
+        ``samples`` used and ``r2`` of the fit.
+    """
+    from carewatch.signal.calibration import compensate_misalignment, counts_to_mps2
+    from carewatch.signal.stillness import StillnessDetector
+
+    acc = counts_to_mps2(counts, calibration)
+    acc[:, 1] = compensate_misalignment(acc[:, 1], calibration.misalignment_rad)
+    diff = acc[:, 0] - acc[:, 1]
+    detector = StillnessDetector().detect(acc.mean(axis=1), sampling_hz, diff)
+    rest = detector.constant_velocity_ & detector.no_rotation_
+    if not rest.any():
+        return {"separation_m": None, "samples": 0, "r2": None}
+    reference = np.median(diff[rest], axis=0)
+    tangential, centripetal = (diff - reference)[:, 1], -(diff - reference)[:, 0]
+    x, y = [], []
+    for start, stop in _gaps_between(runs(rest), len(diff)):
+        w = np.cumsum(tangential[start:stop]) / sampling_hz
+        w -= np.linspace(0.0, w[-1], len(w))  # the rate is zero at both rests
+        fast = np.abs(w) > min_rate_radps * nominal_separation_m
+        x.append(w[fast] ** 2)
+        y.append(centripetal[start:stop][fast])
+    x, y = np.concatenate(x) if x else np.zeros(0), np.concatenate(y) if y else np.zeros(0)
+    if len(x) < 0.2 * sampling_hz:
+        return {"separation_m": None, "samples": int(len(x)), "r2": None}
+    inverse = float(x @ y / (x @ x))
+    fitted = inverse * x
+    r2 = 1.0 - float(np.sum((y - fitted) ** 2) / np.sum((y - y.mean()) ** 2))
+    return {"separation_m": (1.0 / inverse) if inverse > 0 else None, "samples": int(len(x)), "r2": r2}
+
+
+def _gaps_between(rest_runs: np.ndarray, n: int) -> list[tuple[int, int]]:
+    return [(int(a[1]), int(b[0])) for a, b in zip(rest_runs[:-1], rest_runs[1:]) if b[0] - a[1] > 1]

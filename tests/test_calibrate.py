@@ -1,0 +1,90 @@
+"""Admin calibration fits on simulated boards with known errors."""
+
+import numpy as np
+import pytest
+
+from carewatch.signal.calibrate import (
+    ORIENTATIONS,
+    capture_still,
+    estimate_separation,
+    fit_offsets_from_still,
+    fit_six_position,
+)
+from carewatch.signal.types import STANDARD_GRAVITY_MPS2, Calibration
+from carewatch.sim import simulate
+from carewatch.sim.board import BoardErrors
+
+FS = 162.0
+
+
+def board_at_rest(errors: BoardErrors, up: np.ndarray, rng, seconds=4.0, tilt_rad=0.0):
+    """Counts of a still board with board axis ``up`` (unit vector) pointing up, slightly tilted."""
+    if tilt_rad:
+        other = np.roll(up, 1)
+        up = np.cos(tilt_rad) * up + np.sin(tilt_rad) * other
+    force = np.tile(STANDARD_GRAVITY_MPS2 * up, (int(seconds * FS), 2, 1))
+    return errors.to_counts(force, rng)
+
+
+def axis(orientation):
+    v = np.zeros(3)
+    v["xyz".index(orientation[1])] = 1.0 if orientation[0] == "+" else -1.0
+    return v
+
+
+@pytest.fixture
+def board():
+    return BoardErrors.draw(2, np.random.default_rng(5))
+
+
+def test_six_position_recovers_offsets_gains_and_misalignment(board):
+    rng = np.random.default_rng(1)
+    captures = {o: capture_still(board_at_rest(board, axis(o), rng, tilt_rad=0.01), FS) for o in ORIENTATIONS}
+    fit = fit_six_position(captures, FS, separation_m=0.1)
+    cal = fit.calibration
+    np.testing.assert_allclose(cal.zero_counts, board.zero_counts, atol=0.6)
+    np.testing.assert_allclose(cal.counts_per_mps2, board.counts_per_mps2, rtol=0.004)
+    assert cal.misalignment_rad == pytest.approx(board.misalignment_rad, abs=0.003)
+    assert fit.max_residual_mps2 < 0.05
+    assert fit.residuals["+z"]["sensor1"]["off_axis_mps2"] == pytest.approx(STANDARD_GRAVITY_MPS2 * 0.01, abs=0.05)
+    # Far better than the datasheet values the board would otherwise use.
+    assert np.abs(Calibration.nominal(2).zero_counts - board.zero_counts).max() > 5
+
+
+def test_six_position_refuses_a_moving_or_missing_capture(board):
+    rng = np.random.default_rng(2)
+    captures = {o: capture_still(board_at_rest(board, axis(o), rng), FS) for o in ORIENTATIONS}
+    shaken = board_at_rest(board, axis("+x"), rng).astype(float)
+    shaken[:, :, 1] += 40 * np.sin(np.linspace(0, 30, len(shaken)))[:, None]
+    captures["+x"] = capture_still(shaken, FS)
+    assert not captures["+x"].still and "moved" in captures["+x"].reason
+    with pytest.raises(ValueError, match="not still: \\+x"):
+        fit_six_position(captures, FS)
+    del captures["-z"]
+    with pytest.raises(ValueError, match="missing positions: -z"):
+        fit_six_position(captures, FS)
+    assert not capture_still(board_at_rest(board, axis("+z"), rng, seconds=1.0), FS).still
+
+
+def test_offsets_from_one_still_capture(board):
+    rng = np.random.default_rng(3)
+    prior = Calibration(board.zero_counts + 6, board.counts_per_mps2, 0.0, 0.1)
+    capture = capture_still(board_at_rest(board, axis("+z"), rng), FS)
+    cal = fit_offsets_from_still(capture, "+z", prior)
+    np.testing.assert_allclose(cal.zero_counts, board.zero_counts, atol=0.6)
+    with pytest.raises(ValueError):
+        fit_offsets_from_still(capture, "up", prior)
+
+
+@pytest.mark.parametrize("separation_m", [0.06, 0.10, 0.15])
+def test_separation_from_turns_on_the_spot(separation_m):
+    sim = simulate("pacing", seed=3, separation_m=separation_m)
+    cal = Calibration(sim.calibration.zero_counts, sim.calibration.counts_per_mps2, sim.calibration.misalignment_rad, None)
+    estimate = estimate_separation(sim.recording.samples, cal, FS)
+    assert estimate["separation_m"] == pytest.approx(separation_m, rel=0.1)
+    assert estimate["r2"] > 0.8
+
+
+def test_separation_unknown_without_turns():
+    sim = simulate("none", seed=3)
+    assert estimate_separation(sim.recording.samples, sim.calibration, FS)["separation_m"] is None
