@@ -12,7 +12,7 @@ from carewatch.signal.baseline import (
     median_baseline,
 )
 from carewatch.signal.calibration import clipped_samples, compensate_misalignment, counts_to_mps2
-from carewatch.signal.gravity import interpolate_between_runs, level_frame_components
+from carewatch.signal.gravity import interpolate_between_runs, level_frame_components, track_gravity
 from carewatch.signal.noise import NoiseAccumulator
 from carewatch.signal.rotation import FusedYawRate, angular_acceleration, walking_axis_rad, yaw_rate_beta
 from carewatch.signal.stillness import StillnessDetector
@@ -228,3 +228,36 @@ def test_noise_report_shows_uncorrelated_sensors_halve_the_variance():
     assert report["noise_rms_mps2"]["sensor1"]["x"] == pytest.approx(0.03, rel=0.05)
     assert abs(report["cross_correlation"]["z"]) < 0.05
     assert report["variance_ratio_average_vs_single"]["y"] == pytest.approx(0.5, abs=0.05)
+
+
+def test_gravity_holds_through_a_walk_and_follows_only_the_posture_change():
+    t = np.arange(int(30 * FS)) / FS
+    tilt = np.deg2rad(20) * smooth_step(t, 20.0, 1.0)  # sitting down at 20-21 s
+    gravity = 9.81 * np.column_stack([np.sin(tilt), np.zeros_like(t), np.cos(tilt)])
+    acc = gravity.copy()
+    walking = (t > 8) & (t < 18)
+    acc[walking, 0] += 1.5 * np.sin(2 * np.pi * 1.8 * t[walking])  # steps: no change of gravity
+    acc += RNG.normal(0, 0.02, acc.shape)
+    anchors = np.array([[0, int(7 * FS)], [int(22 * FS), len(t)]])
+    estimate, transition = track_gravity(acc, anchors, FS)
+    walk = (t > 9) & (t < 17)
+    assert np.abs(estimate[walk] - gravity[walk]).max() < 0.05  # held, not interpolated over the walk
+    marked = t[transition]
+    assert len(marked) and marked.min() >= 19.9 and marked.max() <= 21.3 and transition[np.searchsorted(t, 20.5)]
+    linear = interpolate_between_runs(acc, anchors, len(t))
+    assert np.abs(linear[walk] - gravity[walk]).max() > 1.0  # what the plain interpolation would do
+
+
+def test_anchored_baseline_steps_at_a_break_and_compares_only_within_segments():
+    t = np.arange(int(40 * FS)) / FS
+    v_true = trip_speed(t, 5.0, 15.0, 0.8) * np.where(t < 20, 1.0, 0.0)
+    acc = np.gradient(v_true, 1 / FS)
+    impact = (t > 20.0) & (t < 20.2)
+    acc[impact] += 4.0  # a clipped impact leaves a velocity step of 0.8 m/s
+    v_raw = integrate(acc, FS)
+    candidates = np.array([[0, int(4.5 * FS)], [int(7 * FS), int(13 * FS)], [int(16 * FS), int(19.5 * FS)], [int(22 * FS), len(t)]])
+    anchored = AnchoredBaseline().estimate(v_raw, candidates, FS, breaks=impact)
+    assert anchored.rest_mask_.tolist() == [True, False, True, True]
+    v = v_raw - anchored.baseline_
+    assert np.abs(v - v_true)[t < 19.5].max() < 0.02  # the step is not spread over the walk
+    assert np.abs(v[t > 22]).max() < 1e-9

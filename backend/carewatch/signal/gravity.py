@@ -96,7 +96,7 @@ def track_gravity(
     linear interpolation would smear the tilt over the whole gap (a walk
     that ends in a fall would be given the lying tilt).  There the earlier
     anchor's gravity is held until the low-passed reading leaves it by more
-    than ``hold_deg`` (at most half the change), the later anchor's from when the reading arrives
+    than ``hold_deg`` (at most a quarter of the change), the later anchor's from when the reading arrives
     within ``hold_deg`` of it, and only during the transition in between
     does the direction follow the low-passed reading (with the interpolated
     magnitude).  Before the first and after the last anchor the same applies
@@ -134,7 +134,7 @@ def track_gravity(
             continue
         if before is not None and after is not None:
             change_deg = np.rad2deg(np.arccos(np.clip(unit[before] @ unit[after], -1.0, 1.0)))
-            hold_cos = np.cos(np.deg2rad(min(hold_deg, change_deg / 2)))
+            hold_cos = np.cos(np.deg2rad(min(hold_deg, change_deg / 4)))
         else:
             hold_cos = np.cos(np.deg2rad(hold_deg))
         a, b = max(0, lo - pad), min(n, hi + pad)

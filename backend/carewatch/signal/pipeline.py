@@ -28,7 +28,6 @@ from carewatch.behaviour.patterns import classify_path, classify_recording
 from carewatch.signal.baseline import (
     AnchoredBaseline,
     HeuristicBaseline,
-    baseline_from_zero_runs,
     integrate,
     lowpass_baseline,
     median_baseline,
