@@ -20,6 +20,8 @@ COMMAND_MODULES = [
     "carewatch.bench.cli",
     "carewatch.store.cli",
     "carewatch.ingest.cli",
+    "carewatch.worker.cli",
+    "carewatch.alerts.cli",
 ]
 
 

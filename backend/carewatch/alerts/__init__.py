@@ -1,0 +1,1 @@
+"""Alerts for relatives and admins, and their signed webhook delivery."""

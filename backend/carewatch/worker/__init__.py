@@ -1,0 +1,1 @@
+"""The analysis worker: windows, leases, the pipeline, results, rules and alerts."""

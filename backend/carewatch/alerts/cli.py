@@ -1,0 +1,89 @@
+"""``carewatch webhook-listen``, ``webhook-subscribe`` and ``webhook-test``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+
+from carewatch.errors import InputError
+
+
+def _listen(args: argparse.Namespace) -> int:
+    from carewatch.alerts.listen import Receiver
+
+    def show(record: dict) -> None:
+        p = record["payload"]
+        data = p.get("data", {})
+        print(f"[{record['id']}] {p.get('type')} {data.get('kind', '')} {data.get('severity', '')}: "
+              f"{data.get('summary', data.get('message', ''))}", flush=True)
+        if args.json:
+            print(json.dumps(p, indent=2), flush=True)
+
+    if not args.secret.startswith("whsec_"):
+        raise InputError("the secret starts with whsec_", field="--secret")
+    receiver = Receiver(args.secret, host=args.host, port=args.port, on_delivery=show).start()
+    print(f"listening on {receiver.url} (verifying signatures)", flush=True)
+    try:
+        threading.Event().wait()
+    finally:
+        receiver.stop()
+    return 0
+
+
+def _db(args):
+    from carewatch.settings import get_settings
+    from carewatch.store.db import Database
+
+    settings = get_settings()
+    return Database(args.database or settings.database_url), settings
+
+
+def _subscribe(args: argparse.Namespace) -> int:
+    from carewatch.alerts.service import subscribe
+    from carewatch.alerts.settings import WebhookSettings
+
+    db, settings = _db(args)
+    try:
+        with db.write() as s:
+            sub, secret = subscribe(s, settings.pepper, WebhookSettings(), args.patient, args.url,
+                                    kinds=args.kinds, min_severity=args.min_severity, created_by="cli")
+    finally:
+        db.dispose()
+    print(f"subscription {sub.id}: secret {secret} (shown once)")
+    return 0
+
+
+def _test(args: argparse.Namespace) -> int:
+    from carewatch.alerts.service import send_test
+
+    db, _ = _db(args)
+    try:
+        with db.write() as s:
+            delivery_id = send_test(s, args.subscription)
+    finally:
+        db.dispose()
+    print(f"test delivery {delivery_id} queued; a running worker sends it")
+    return 0
+
+
+def register(subparsers) -> None:
+    listen = subparsers.add_parser("webhook-listen", help="receive, verify and print CareWatch webhooks")
+    listen.add_argument("--secret", required=True, help="the subscription's whsec_… secret")
+    listen.add_argument("--host", default="127.0.0.1")
+    listen.add_argument("--port", type=int, default=8765)
+    listen.add_argument("--json", action="store_true", help="also print each body")
+    listen.set_defaults(func=_listen)
+
+    sub = subparsers.add_parser("webhook-subscribe", help="subscribe a URL to a patient's alerts")
+    sub.add_argument("--patient", type=int, required=True)
+    sub.add_argument("--url", required=True)
+    sub.add_argument("--kinds", nargs="*", default=[])
+    sub.add_argument("--min-severity", default="info", choices=["info", "warning", "critical"])
+    sub.add_argument("--database", metavar="URL")
+    sub.set_defaults(func=_subscribe)
+
+    test = subparsers.add_parser("webhook-test", help="queue a test delivery to a subscription")
+    test.add_argument("--subscription", type=int, required=True)
+    test.add_argument("--database", metavar="URL")
+    test.set_defaults(func=_test)

@@ -1,0 +1,382 @@
+"""Behaviour rules: pure functions from analysis results to alert candidates.
+
+Every rule takes plain data (dicts, datetimes, numbers) and a
+:class:`Thresholds`, and returns :class:`Candidate` objects; the worker
+turns candidates into alerts (``carewatch.store.alerts.raise_alert``), which
+merges a candidate into an existing alert of the same episode.  Times are
+timezone-aware UTC datetimes; hours of the day are judged in the patient's
+time zone.
+
+Minutes, as the worker stores them per window, are dicts with ``t``
+(epoch s of the minute start), ``covered_s`` (seconds with frames),
+``moving_s``, ``still_s`` and ``distance_m``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+from datetime import datetime, timedelta, timezone
+from zoneinfo import ZoneInfo
+
+import numpy as np
+
+from carewatch.errors import InputError
+from carewatch.signal.types import STANDARD_GRAVITY_MPS2
+
+WANDERING_PATTERNS = ("pacing", "lapping", "random")
+RELATIVE_KINDS = ("fall", "wandering", "inactivity", "night_activity", "unusual_activity", "sensor_offline")
+ADMIN_KINDS = ("calibration_drift", "webhook_disabled")
+KINDS = RELATIVE_KINDS + ADMIN_KINDS
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Rule thresholds; every field can be overridden per patient.
+
+    Attributes
+    ----------
+    wandering_min_s : float
+        Shortest wandering episode (pacing, lapping, random travel) that alerts, s.
+    wandering_merge_gap_s : float
+        Wandering bouts closer than this form one episode, s.
+    inactivity_max_s : float
+        Longest still (but observed) stretch during the day before an alert, s.
+    day_hours, night_hours : tuple of int
+        ``(first, end)`` local hours, end exclusive, wrapping past midnight.
+    night_min_active_s : float
+        Moving seconds within one night episode that alert.
+    night_merge_gap_s : float
+        Active night minutes closer than this form one episode, s.
+    active_minute_moving_s : float
+        A minute with at least this many moving seconds is active.
+    unusual_z : float
+        Robust z-score (median / MAD of the baseline) that counts as unusual.
+    unusual_min_diff_s : float
+        Least absolute difference from the baseline median, s of activity per hour.
+    unusual_min_baseline : int
+        Least number of baseline hours (same hour, last ``baseline_days`` days).
+    baseline_days : int
+        Days of baseline.
+    offline_after_s : float
+        An assigned board silent this long is offline, s.
+    drift_gravity_pct : float
+        Largest deviation of still |a| from 9.81 m/s², per cent.
+    drift_disagree_pct : float
+        Largest difference between the two sensors' still |a|, per cent of g.
+    drift_min_still_s : float
+        Least still time needed to judge the calibration, s.
+    """
+
+    wandering_min_s: float = 600.0
+    wandering_merge_gap_s: float = 120.0
+    inactivity_max_s: float = 3 * 3600.0
+    day_hours: tuple[int, int] = (8, 21)
+    night_hours: tuple[int, int] = (22, 6)
+    night_min_active_s: float = 120.0
+    night_merge_gap_s: float = 900.0
+    active_minute_moving_s: float = 10.0
+    unusual_z: float = 4.0
+    unusual_min_diff_s: float = 900.0
+    unusual_min_baseline: int = 7
+    baseline_days: int = 14
+    offline_after_s: float = 900.0
+    drift_gravity_pct: float = 4.0
+    drift_disagree_pct: float = 3.0
+    drift_min_still_s: float = 60.0
+
+    @classmethod
+    def with_overrides(cls, overrides: dict | None) -> "Thresholds":
+        """Defaults with ``overrides`` applied; unknown names or bad values raise InputError."""
+        if not overrides:
+            return cls()
+        known = {f.name: f for f in fields(cls)}
+        values = {}
+        for name, value in overrides.items():
+            if name not in known:
+                raise InputError(f"unknown threshold; expected one of {', '.join(known)}", field=name)
+            default = getattr(cls(), name)
+            if isinstance(default, tuple):
+                if len(value) != 2 or not all(isinstance(v, int) and 0 <= v <= 24 for v in value):
+                    raise InputError("must be two hours 0..24", field=name)
+                value = (int(value[0]), int(value[1]))
+            elif not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:
+                raise InputError("must be a non-negative number", field=name)
+            values[name] = type(default)(value)
+        return replace(cls(), **values)
+
+    def as_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+@dataclass
+class Candidate:
+    """An alert a rule wants raised; ``merge_gap_s`` says how close counts as the same episode."""
+
+    kind: str
+    severity: str
+    start_at: datetime
+    end_at: datetime
+    summary: str
+    evidence: dict = field(default_factory=dict)
+    audience: str = "relatives"
+    merge_gap_s: float = 0.0
+
+
+def in_hours(local_hour: int, hours: tuple[int, int]) -> bool:
+    """Whether ``local_hour`` lies in ``[first, end)``, wrapping past midnight."""
+    first, end = hours
+    return first <= local_hour < end if first <= end else local_hour >= first or local_hour < end
+
+
+def _local_hour(epoch_s: float, zone: ZoneInfo) -> int:
+    return datetime.fromtimestamp(epoch_s, zone).hour
+
+
+def _utc(epoch_s: float) -> datetime:
+    return datetime.fromtimestamp(epoch_s, timezone.utc)
+
+
+def falls(events: list[dict]) -> list[Candidate]:
+    """One critical candidate per detected fall (``at`` datetime, ``peak_g``, ``rule``)."""
+    out = []
+    for event in events:
+        at = event["at"]
+        out.append(
+            Candidate(
+                "fall",
+                "critical",
+                at,
+                at,
+                f"Possible fall (impact {event.get('peak_g', 0):.1f} g, {event.get('rule', 'rule')})",
+                {k: v for k, v in event.items() if k != "at"},
+                merge_gap_s=30.0,
+            )
+        )
+    return out
+
+
+def wandering(bouts: list[dict], th: Thresholds) -> list[Candidate]:
+    """Episodes of pacing, lapping or random travel lasting at least ``wandering_min_s``.
+
+    ``bouts`` are dicts with ``start_at``, ``end_at`` (datetimes), ``pattern``
+    and ``distance_m``.  Consecutive wandering bouts less than
+    ``wandering_merge_gap_s`` apart form one episode; any other bout ends it.
+    """
+    episodes: list[list[dict]] = []
+    current: list[dict] = []
+    for bout in sorted(bouts, key=lambda b: b["start_at"]):
+        wander = bout["pattern"] in WANDERING_PATTERNS
+        if current and (
+            not wander or (bout["start_at"] - current[-1]["end_at"]).total_seconds() > th.wandering_merge_gap_s
+        ):
+            episodes.append(current)
+            current = []
+        if wander:
+            current.append(bout)
+    if current:
+        episodes.append(current)
+    out = []
+    for episode in episodes:
+        start, end = episode[0]["start_at"], max(b["end_at"] for b in episode)
+        duration_s = (end - start).total_seconds()
+        if duration_s < th.wandering_min_s:
+            continue
+        by_pattern: dict[str, float] = {}
+        for b in episode:
+            by_pattern[b["pattern"]] = by_pattern.get(b["pattern"], 0.0) + (b["end_at"] - b["start_at"]).total_seconds()
+        dominant = max(by_pattern, key=by_pattern.get)
+        out.append(
+            Candidate(
+                "wandering",
+                "warning",
+                start,
+                end,
+                f"Wandering ({dominant}) for {duration_s / 60:.0f} min",
+                {
+                    "duration_s": round(duration_s, 1),
+                    "bouts": len(episode),
+                    "distance_m": round(sum(b["distance_m"] for b in episode), 1),
+                    "pattern_s": {k: round(v, 1) for k, v in by_pattern.items()},
+                    "pattern": dominant,
+                    "threshold_s": th.wandering_min_s,
+                },
+                merge_gap_s=th.wandering_merge_gap_s,
+            )
+        )
+    return out
+
+
+def _minute_runs(minutes: list[dict], keep) -> list[list[dict]]:
+    """Runs of consecutive minutes (60 s apart) for which ``keep(minute)`` holds."""
+    out: list[list[dict]] = []
+    for m in sorted(minutes, key=lambda m: m["t"]):
+        if not keep(m):
+            if out and out[-1]:
+                out.append([])
+            continue
+        if out and out[-1] and m["t"] - out[-1][-1]["t"] <= 60.5:
+            out[-1].append(m)
+        else:
+            out.append([m])
+    return [r for r in out if r]
+
+
+def inactivity(minutes: list[dict], tz: str, th: Thresholds) -> list[Candidate]:
+    """Stretches of observed, inactive daytime minutes of at least ``inactivity_max_s``.
+
+    Minutes without frames (``covered_s`` < 30) break a stretch: absence of
+    data is a sensor problem, not inactivity.
+    """
+    zone = ZoneInfo(tz)
+
+    def quiet(m: dict) -> bool:
+        return (
+            m["covered_s"] >= 30
+            and m["moving_s"] < th.active_minute_moving_s
+            and in_hours(_local_hour(m["t"], zone), th.day_hours)
+        )
+
+    out = []
+    for run in _minute_runs(minutes, quiet):
+        duration_s = run[-1]["t"] + 60 - run[0]["t"]
+        if duration_s >= th.inactivity_max_s:
+            out.append(
+                Candidate(
+                    "inactivity",
+                    "warning",
+                    _utc(run[0]["t"]),
+                    _utc(run[-1]["t"] + 60),
+                    f"No activity for {duration_s / 3600:.1f} h during the day",
+                    {"duration_s": duration_s, "threshold_s": th.inactivity_max_s, "day_hours": list(th.day_hours)},
+                    merge_gap_s=120.0,
+                )
+            )
+    return out
+
+
+def night_activity(minutes: list[dict], tz: str, th: Thresholds) -> list[Candidate]:
+    """Night episodes (local ``night_hours``) with at least ``night_min_active_s`` of movement."""
+    zone = ZoneInfo(tz)
+    active = sorted(
+        (m for m in minutes if m["moving_s"] >= th.active_minute_moving_s and in_hours(_local_hour(m["t"], zone), th.night_hours)),
+        key=lambda m: m["t"],
+    )
+    groups: list[list[dict]] = []
+    for m in active:
+        if groups and m["t"] - (groups[-1][-1]["t"] + 60) <= th.night_merge_gap_s:
+            groups[-1].append(m)
+        else:
+            groups.append([m])
+    out = []
+    for group in groups:
+        moving_s = float(sum(m["moving_s"] for m in group))
+        if moving_s < th.night_min_active_s:
+            continue
+        out.append(
+            Candidate(
+                "night_activity",
+                "warning",
+                _utc(group[0]["t"]),
+                _utc(group[-1]["t"] + 60),
+                f"Active at night: {moving_s / 60:.0f} min of movement",
+                {
+                    "moving_s": moving_s,
+                    "distance_m": round(float(sum(m.get("distance_m", 0.0) for m in group)), 1),
+                    "night_hours": list(th.night_hours),
+                    "threshold_s": th.night_min_active_s,
+                },
+                merge_gap_s=th.night_merge_gap_s,
+            )
+        )
+    return out
+
+
+def unusual_activity(
+    hour_start: datetime, active_s: float, baseline_s: list[float], th: Thresholds
+) -> Candidate | None:
+    """This hour's active seconds against the same hour of earlier days (robust z-score).
+
+    The spread is the MAD scaled to a standard deviation (×1.4826), with a
+    floor of 60 s so that a perfectly regular baseline does not make every
+    small change "unusual"; both the z-score and the absolute difference
+    must exceed their thresholds.
+    """
+    if len(baseline_s) < th.unusual_min_baseline:
+        return None
+    base = np.asarray(baseline_s, dtype=float)
+    median = float(np.median(base))
+    spread = max(1.4826 * float(np.median(np.abs(base - median))), 60.0)
+    z = (active_s - median) / spread
+    if abs(z) < th.unusual_z or abs(active_s - median) < th.unusual_min_diff_s:
+        return None
+    direction = "more" if z > 0 else "less"
+    return Candidate(
+        "unusual_activity",
+        "info",
+        hour_start,
+        hour_start + timedelta(hours=1),
+        f"Unusual hour: {active_s / 60:.0f} min active, usually {median / 60:.0f} min ({direction})",
+        {
+            "active_s": round(active_s, 1),
+            "baseline_median_s": round(median, 1),
+            "baseline_spread_s": round(spread, 1),
+            "baseline_hours": len(base),
+            "z": round(z, 2),
+            "threshold_z": th.unusual_z,
+        },
+    )
+
+
+def sensor_offline(device_id: int, serial: str, last_frame_at: datetime | None, since: datetime, now: datetime,
+                   th: Thresholds) -> Candidate | None:
+    """An assigned board that sent nothing for ``offline_after_s`` (since ``last_frame_at`` or ``since``)."""
+    silent_from = max(last_frame_at, since) if last_frame_at else since
+    silent_s = (now - silent_from).total_seconds()
+    if silent_s < th.offline_after_s:
+        return None
+    return Candidate(
+        "sensor_offline",
+        "warning",
+        silent_from,
+        now,
+        f"Board {serial} sent nothing for {silent_s / 60:.0f} min",
+        {"device_id": device_id, "serial_number": serial, "silent_s": round(silent_s, 1),
+         "last_frame_at": last_frame_at.isoformat() if last_frame_at else None, "threshold_s": th.offline_after_s},
+        merge_gap_s=float("inf"),
+    )
+
+
+def calibration_drift(still_gravity: dict, start_at: datetime, end_at: datetime, th: Thresholds) -> Candidate | None:
+    """Still |a| of each sensor against 9.81 m/s², and the two sensors against each other.
+
+    ``still_gravity`` maps ``sensor1``/``sensor2`` to ``{"mean_norm_mps2", "still_s"}``.
+    """
+    sensors = {k: v for k, v in still_gravity.items() if v.get("still_s", 0.0) >= th.drift_min_still_s}
+    if not sensors:
+        return None
+    errors = {k: 100.0 * (v["mean_norm_mps2"] / STANDARD_GRAVITY_MPS2 - 1.0) for k, v in sensors.items()}
+    reasons = [f"{k} reads {e:+.1f} % of g" for k, e in errors.items() if abs(e) > th.drift_gravity_pct]
+    disagreement = None
+    if len(sensors) == 2:
+        a, b = (v["mean_norm_mps2"] for v in sensors.values())
+        disagreement = 100.0 * abs(a - b) / STANDARD_GRAVITY_MPS2
+        if disagreement > th.drift_disagree_pct:
+            reasons.append(f"sensors disagree by {disagreement:.1f} % of g")
+    if not reasons:
+        return None
+    return Candidate(
+        "calibration_drift",
+        "info",
+        start_at,
+        end_at,
+        "Recalibrate: " + "; ".join(reasons),
+        {
+            "error_pct": {k: round(v, 2) for k, v in errors.items()},
+            "disagreement_pct": None if disagreement is None else round(disagreement, 2),
+            "still_s": {k: v["still_s"] for k, v in sensors.items()},
+            "threshold_pct": th.drift_gravity_pct,
+            "disagree_threshold_pct": th.drift_disagree_pct,
+        },
+        audience="admins",
+        merge_gap_s=24 * 3600.0,
+    )

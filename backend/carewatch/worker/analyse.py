@@ -1,0 +1,153 @@
+"""One window's frames through the pipeline, cropped to the window: speed at 1 Hz,
+per-minute statistics, bouts, falls, noise and still gravity.
+
+The window's frames come with ``context_s`` on both sides so integration
+starts and ends in context (the pipeline anchors velocity on rests); only
+seconds, minutes, bouts and events *starting* inside the window are kept.
+Frames are cut at sequence gaps: each gap-free segment is analysed alone
+(the pipeline assumes equidistant samples), segments shorter than
+``min_segment_s`` are skipped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from zoneinfo import ZoneInfo
+
+import numpy as np
+
+from carewatch.behaviour.rules import Thresholds, in_hours
+from carewatch.signal.calibration import counts_to_mps2
+from carewatch.signal.pipeline import Pipeline
+from carewatch.signal.types import Calibration, Recording
+from carewatch.store.queries import Frames
+
+STILL_GRAVITY_STRIDE = 4
+
+
+def calibration_from_document(doc: dict | None, n_sensors: int, sampling_hz: float, separation_m: float | None,
+                              version: int | None = None) -> Calibration:
+    """The signal calibration of a stored document, or the nominal one."""
+    if not doc:
+        return Calibration.nominal(n_sensors, sampling_hz, separation_m)
+    return Calibration(
+        zero_counts=np.asarray(doc["zero_counts"], dtype=float),
+        counts_per_mps2=np.asarray(doc["counts_per_mps2"], dtype=float),
+        misalignment_rad=float(doc.get("misalignment_rad", 0.0)),
+        separation_m=doc.get("separation_m", separation_m),
+        sampling_hz=float(doc.get("sampling_hz", sampling_hz)),
+        source=f"db:v{version}" if version else "db",
+    )
+
+
+def segments(frames: Frames, sampling_hz: float, min_s: float) -> list[slice]:
+    """Gap-free stretches of at least ``min_s`` seconds."""
+    if len(frames.seq) == 0:
+        return []
+    cuts = np.flatnonzero(np.diff(frames.seq) != 1) + 1
+    bounds = np.concatenate([[0], cuts, [len(frames.seq)]])
+    return [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= min_s * sampling_hz]
+
+
+@dataclass
+class WindowAnalysis:
+    """Rows for ``store.analysis.replace_results`` and the inputs of the rules."""
+
+    result: dict
+    bouts: list[dict] = field(default_factory=list)
+    events: list[dict] = field(default_factory=list)
+    minutes: list[dict] = field(default_factory=list)
+
+
+def _utc(epoch_s: float) -> datetime:
+    return datetime.fromtimestamp(epoch_s, timezone.utc)
+
+
+def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_sensors: int, sampling_hz: float,
+                   separation_m: float | None, calibration: Calibration, pipeline: Pipeline, tz: str,
+                   thresholds: Thresholds, min_segment_s: float, worker: str) -> WindowAnalysis:
+    """Analyse the frames of ``[start_at - context, end_at + context)`` for the window ``[start_at, end_at)``."""
+    t0, t1 = start_at.timestamp(), end_at.timestamp()
+    n_seconds = int(round(t1 - t0))
+    count = np.zeros(n_seconds)
+    moving = np.zeros(n_seconds)
+    speed_sum = np.zeros(n_seconds)
+    speed_max = np.zeros(n_seconds)
+    bouts, events, noise, still_norms = [], [], {}, {f"sensor{i + 1}": [] for i in range(n_sensors)}
+    best_noise = -1
+    pattern = {"label": "none", "confidence": 0.0}
+    for seg in segments(frames, sampling_hz, min_segment_s):
+        samples = frames.counts[seg].reshape(-1, n_sensors, 3)
+        rec = Recording(t=frames.t[seg], samples=samples, units="counts", sampling_hz=sampling_hz,
+                        source="db", separation_m=separation_m)
+        res = pipeline.run(rec, calibration)
+        work_dt = res.work_factor / sampling_hz
+        # Work sample j integrates group j: its time is the group's middle.
+        wt = res.work_t + 0.5 * work_dt
+        inside = (wt >= t0) & (wt < t1)
+        sec = np.floor(wt[inside] - t0).astype(int)
+        sp = res.work_speed[inside].astype(float)
+        np.add.at(count, sec, 1.0)
+        np.add.at(moving, sec, (~res.work_still[inside]).astype(float))
+        np.add.at(speed_sum, sec, sp)
+        np.maximum.at(speed_max, sec, sp)
+        for b in res.bouts:
+            if t0 <= b["start"] < t1:
+                bouts.append({
+                    "start_at": _utc(b["start"]), "end_at": _utc(b["end"]), "mean_speed_mps": float(b["mean_speed"]),
+                    "distance_m": float(b["distance_m"]), "pattern": b.get("pattern", "none"),
+                    "confidence": float(b.get("confidence", 0.0)), "path": b["path"],
+                })
+        for e in res.events:
+            if t0 <= e["t"] < t1:
+                events.append({"kind": e.get("type", "fall"), "at": _utc(e["t"]),
+                               "details": {k: v for k, v in e.items() if k not in ("t", "type")}})
+        rest = res.noise.get("rest_samples", 0)
+        if rest > best_noise:
+            noise, best_noise, pattern = res.noise, rest, res.pattern
+        still = res.still[:: STILL_GRAVITY_STRIDE]
+        if still.any():
+            acc = counts_to_mps2(samples[:: STILL_GRAVITY_STRIDE][still], calibration)
+            for i in range(n_sensors):
+                still_norms[f"sensor{i + 1}"].append(np.linalg.norm(acc[:, i], axis=1))
+    factor = max(1, int(round(sampling_hz / pipeline.work_hz))) if pipeline.work_hz else 1
+    work_hz = sampling_hz / factor
+    covered_s_per_sec = count / work_hz
+    moving_s_per_sec = moving / work_hz
+    speed_1hz = [round(float(s / c), 3) if c else None for s, c in zip(speed_sum, count)]
+    zone = ZoneInfo(tz)
+    minutes = []
+    for m0 in range(0, n_seconds, 60):
+        part = slice(m0, min(m0 + 60, n_seconds))
+        covered = float(covered_s_per_sec[part].sum())
+        if covered <= 0:
+            continue
+        mov = float(moving_s_per_sec[part].sum())
+        dist = float(speed_sum[part].sum() / work_hz)
+        minutes.append({
+            "t": t0 + m0, "covered_s": round(covered, 2), "moving_s": round(mov, 2),
+            "still_s": round(covered - mov, 2), "distance_m": round(dist, 2),
+            "mean_speed_mps": round(dist / covered, 3), "max_speed_mps": round(float(speed_max[part].max()), 3),
+        })
+    night_s = sum(m["moving_s"] for m in minutes
+                  if in_hours(datetime.fromtimestamp(m["t"], zone).hour, thresholds.night_hours))
+    pattern_s: dict[str, float] = {}
+    for b in bouts:
+        pattern_s[b["pattern"]] = pattern_s.get(b["pattern"], 0.0) + (b["end_at"] - b["start_at"]).total_seconds()
+    still_gravity = {}
+    for name, parts in still_norms.items():
+        if parts:
+            norms = np.concatenate(parts)
+            still_gravity[name] = {"mean_norm_mps2": round(float(norms.mean()), 4),
+                                   "still_s": round(len(norms) * STILL_GRAVITY_STRIDE / sampling_hz, 1)}
+    local = start_at.astimezone(zone)
+    result = {
+        "local_day": local.date().isoformat(), "local_hour": local.hour, "frames": int(len(frames.seq)),
+        "covered_s": float(covered_s_per_sec.sum()), "active_s": float(moving_s_per_sec.sum()),
+        "still_s": float(covered_s_per_sec.sum() - moving_s_per_sec.sum()),
+        "distance_m": float(speed_sum.sum() / work_hz), "n_bouts": len(bouts), "night_active_s": float(night_s),
+        "pattern_s": {k: round(v, 1) for k, v in pattern_s.items()}, "speed_1hz_mps": speed_1hz,
+        "minutes": minutes, "noise": noise, "still_gravity": still_gravity, "pattern": pattern, "worker": worker,
+    }
+    return WindowAnalysis(result=result, bouts=bouts, events=events, minutes=minutes)

@@ -1,0 +1,72 @@
+"""Fast fall path: judge impacts in newly ingested frames without waiting for windows.
+
+Each board has a cursor (``fall_scans.scanned_until``): impacts before it
+have been judged.  A scan reads the frames from ``cursor - before_s`` to the
+newest frame, runs the fall detector on the board-frame average of the
+sensors, keeps falls at or after the cursor whose evidence window is
+complete (``required_after_s`` of frames after the impact), raises their
+alerts and moves the cursor to ``newest - required_after_s``.  The window
+analysis later finds the same falls; they merge into the same alert.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime, timedelta, timezone
+
+import numpy as np
+
+from carewatch.behaviour.falls import FallDetector
+from carewatch.signal.calibration import compensate_misalignment, counts_to_mps2
+from carewatch.signal.types import Calibration
+from carewatch.worker.analyse import segments
+
+
+def required_after_s(detector: FallDetector) -> float:
+    """Seconds of frames after an impact that the detector's full evidence needs."""
+    return detector.settle_s + max(detector.lying_after_s, detector.still_after_s) + 0.25
+
+
+def before_s(detector: FallDetector) -> float:
+    """Seconds of frames before an impact that the detector looks at."""
+    return detector.before_s + detector.gap_before_s + 1.0
+
+
+@dataclass
+class ScanResult:
+    falls: list[dict]
+    scanned_until: datetime
+
+
+def board_average_mps2(counts: np.ndarray, n_sensors: int, calibration: Calibration) -> np.ndarray:
+    """(n, 3) board-frame average of the sensors' specific force, m/s²."""
+    acc = counts_to_mps2(counts.reshape(-1, n_sensors, 3), calibration)
+    if n_sensors == 2 and calibration.misalignment_rad:
+        acc[:, 1] = compensate_misalignment(acc[:, 1], calibration.misalignment_rad)
+    return acc.mean(axis=1)
+
+
+def scan(frames, *, cursor: datetime, n_sensors: int, sampling_hz: float, calibration: Calibration,
+         detector: FallDetector) -> ScanResult:
+    """Falls with impacts in ``[cursor, newest - required_after_s]`` and the new cursor."""
+    if len(frames.t) == 0:
+        return ScanResult([], cursor)
+    after = required_after_s(detector)
+    horizon = float(frames.t[-1]) - after
+    c = cursor.timestamp()
+    if horizon <= c:
+        return ScanResult([], cursor)
+    falls = []
+    for seg in segments(frames, sampling_hz, min_s=2.0):
+        acc = board_average_mps2(frames.counts[seg], n_sensors, calibration)
+        t_first = float(frames.t[seg][0])
+        for event in detector.detect(acc, sampling_hz).events_:
+            at = t_first + event["t"]
+            if c <= at <= horizon:
+                falls.append({**event, "t": at, "at": datetime.fromtimestamp(at, timezone.utc), "path": "fast"})
+    return ScanResult(falls, datetime.fromtimestamp(horizon, timezone.utc))
+
+
+def scan_range(cursor: datetime, newest: datetime, detector: FallDetector) -> tuple[datetime, datetime]:
+    """Frames to read for a scan from ``cursor``."""
+    return cursor - timedelta(seconds=before_s(detector)), newest + timedelta(seconds=1)

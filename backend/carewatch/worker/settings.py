@@ -1,0 +1,29 @@
+"""Worker settings (``CAREWATCH_WORKER_*``), separate from the service settings."""
+
+from __future__ import annotations
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class WorkerSettings(BaseSettings):
+    """Windows, leases and loop timing; every field is ``CAREWATCH_WORKER_<NAME>``."""
+
+    model_config = SettingsConfigDict(env_prefix="CAREWATCH_WORKER_", extra="ignore")
+
+    window_s: float = Field(default=600.0, gt=0, description="Window length on a UTC grid (divides 3600 s ideally).")
+    context_s: float = Field(default=30.0, ge=0, description="Frames analysed on each side of a window.")
+    ready_grace_s: float = Field(default=15.0, ge=0, description="Wait after window end + context for late frames.")
+    reopen_delay_s: float = Field(default=5.0, ge=0, description="Wait after a late chunk before re-analysis.")
+    lease_s: float = Field(default=120.0, gt=0, description="A claimed window is re-offered after this.")
+    poll_s: float = Field(default=0.5, gt=0, description="Idle sleep between loop passes.")
+    plan_s: float = Field(default=1.0, gt=0, description="How often new chunks are turned into windows.")
+    fall_scan_s: float = Field(default=0.5, gt=0, description="How often the fast fall path looks at new frames.")
+    fall_lookback_s: float = Field(default=300.0, ge=0, description="First fast scan of a board starts this far back.")
+    offline_check_s: float = Field(default=60.0, gt=0, description="How often boards are checked for silence.")
+    heartbeat_s: float = Field(default=10.0, gt=0, description="Heartbeat period.")
+    min_segment_s: float = Field(default=10.0, gt=0, description="Gap-free stretches shorter than this are skipped.")
+    deliveries: bool = Field(default=True, description="Also send webhooks from this process.")
+    max_attempts: int = Field(default=5, ge=1, description="A window failing this often is marked failed.")
+    retry_delay_s: float = Field(default=60.0, ge=0, description="Wait before retrying a window that raised.")
+    analysis_delay_s: float = Field(default=0.0, ge=0, description="Fault injection for tests: sleep mid-window.")

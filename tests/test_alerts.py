@@ -1,0 +1,162 @@
+"""Alert lifecycle, one alert per episode, snoozes, audit, subscriptions, secrets and targets."""
+
+from __future__ import annotations
+
+import threading
+from datetime import timedelta
+
+import pytest
+from cryptography.exceptions import InvalidTag
+from sqlalchemy import func, select
+
+from carewatch.alerts import secrets
+from carewatch.alerts.service import raise_and_notify, subscribe
+from carewatch.alerts.targets import check_target
+from carewatch.behaviour.rules import Candidate
+from carewatch.errors import InputError
+from carewatch.store import alerts as store
+from carewatch.store import queries
+from carewatch.store.alert_models import Alert, WebhookDelivery, WebhookSubscription
+from carewatch.store.db import Database
+from test_worker_support import PEPPER, T0, hook_settings
+
+
+@pytest.fixture
+def patient(db):
+    with db.write() as s:
+        return queries.create_patient(s, "Ada").id
+
+
+def fall(at=T0, gap=30.0):
+    return Candidate("fall", "critical", at, at, "Possible fall", {"peak_g": 3.1}, merge_gap_s=gap)
+
+
+def test_lifecycle_and_audit_trail(db, patient):
+    with db.write() as s:
+        alert, created = store.raise_alert(s, patient, fall())
+    assert created and alert.status == "open"
+    with db.write() as s:
+        store.acknowledge(s, alert.id, "nurse:joan", "on my way")
+    with db.write() as s, pytest.raises(InputError, match="only open"):
+        store.acknowledge(s, alert.id, "nurse:joan")
+    with db.write() as s:
+        store.resolve(s, alert.id, "nurse:joan", "was fine")
+    with db.write() as s, pytest.raises(InputError, match="already resolved"):
+        store.resolve(s, alert.id, "nurse:joan")
+    with db.session() as s:
+        a = s.get(Alert, alert.id)
+        assert (a.status, a.acknowledged_by, a.acknowledge_note, a.resolved_by) == (
+            "resolved", "nurse:joan", "on my way", "nurse:joan")
+        assert a.acknowledged_at <= a.resolved_at
+        assert [(e.action, e.actor) for e in store.audit_trail(s, alert.id)] == [
+            ("created", "system"), ("acknowledged", "nurse:joan"), ("resolved", "nurse:joan")]
+
+
+def test_one_alert_per_episode(db, patient):
+    wander = lambda a, b: Candidate("wandering", "warning", T0 + timedelta(seconds=a), T0 + timedelta(seconds=b),
+                                    "Wandering", {"duration_s": b - a}, merge_gap_s=120)
+    with db.write() as s:
+        first, c1 = store.raise_alert(s, patient, wander(0, 600), window_id=None)
+        again, c2 = store.raise_alert(s, patient, wander(0, 600))
+        longer, c3 = store.raise_alert(s, patient, wander(500, 1200))
+        other, c4 = store.raise_alert(s, patient, wander(2000, 2700))
+    assert (c1, c2, c3, c4) == (True, False, False, True)
+    assert first.id == again.id == longer.id != other.id
+    assert (longer.end_at - longer.start_at).total_seconds() == 1200
+    with db.write() as s:  # a resolved fall is not raised again when its window is re-analysed
+        a, _ = store.raise_alert(s, patient, fall())
+        store.resolve(s, a.id, "nurse")
+        b, created = store.raise_alert(s, patient, fall(T0 + timedelta(seconds=2)))
+    assert not created and b.id == a.id
+    with db.session() as s:
+        assert s.scalar(select(func.count(Alert.id))) == 3
+        assert [e.action for e in store.audit_trail(s, first.id)] == ["created", "updated"]
+
+
+def test_offline_alert_is_one_while_unresolved(db, patient):
+    c = lambda m: Candidate("sensor_offline", "warning", T0, T0 + timedelta(minutes=m), "offline", {},
+                            merge_gap_s=float("inf"))
+    with db.write() as s:
+        a, _ = store.raise_alert(s, patient, c(20))
+        b, created = store.raise_alert(s, patient, c(300))
+        assert not created and a.id == b.id
+        store.resolve(s, a.id, "system")
+        _, created = store.raise_alert(s, patient, c(400))
+    assert created
+
+
+def test_snooze_records_but_does_not_notify(db, patient):
+    settings = hook_settings()
+    with db.write() as s:
+        subscribe(s, PEPPER, settings, patient, "http://127.0.0.1:9/hook")
+        store.snooze(s, patient, "fall", T0 + timedelta(days=365 * 50), "relative:bob", "on holiday together")
+        snoozed, _ = raise_and_notify(s, patient, fall(), settings)
+        wander = Candidate("wandering", "warning", T0, T0 + timedelta(minutes=20), "w", {})
+        loud, _ = raise_and_notify(s, patient, wander, settings)
+    with db.session() as s:
+        assert not s.get(Alert, snoozed.id).notify and s.get(Alert, loud.id).notify
+        assert [d.alert_id for d in s.scalars(select(WebhookDelivery))] == [loud.id]
+        assert store.audit_trail(s, snoozed.id)[0].details["snoozed_until"] is not None
+
+
+def test_concurrent_raises_make_one_alert(db, patient):
+    """Two writers racing on one episode (the patient row lock serialises them)."""
+    results = []
+
+    def go():
+        other = Database(db.url)
+        try:
+            with other.write() as s:
+                results.append(store.raise_alert(s, patient, fall())[1])
+        finally:
+            other.dispose()
+
+    threads = [threading.Thread(target=go) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(results) == [False, False, False, True]
+
+
+def test_subscription_secret_is_encrypted_and_shown_once(db, patient):
+    with db.write() as s:
+        sub, secret = subscribe(s, PEPPER, hook_settings(), patient, "http://127.0.0.1:9/hook",
+                                kinds=["fall"], min_severity="warning")
+    assert secret.startswith("whsec_") and len(secret) > 30
+    with db.session() as s:
+        row = s.get(WebhookSubscription, sub.id)
+        assert secret.encode() not in row.secret_ciphertext and secret[6:].encode() not in row.secret_ciphertext
+        assert secrets.decrypt(PEPPER, row.secret_nonce, row.secret_ciphertext) == secret
+        with pytest.raises(InvalidTag):
+            secrets.decrypt(b"another-server", row.secret_nonce, row.secret_ciphertext)
+    with db.write() as s, pytest.raises(InputError, match="unknown alert kinds"):
+        subscribe(s, PEPPER, hook_settings(), patient, "http://127.0.0.1:9/hook", kinds=["gossip"])
+
+
+def test_subscription_filters_kind_and_severity(db, patient):
+    settings = hook_settings()
+    with db.write() as s:
+        subscribe(s, PEPPER, settings, patient, "http://127.0.0.1:9/a", kinds=["fall"])
+        subscribe(s, PEPPER, settings, patient, "http://127.0.0.1:9/b", min_severity="critical")
+        raise_and_notify(s, patient, Candidate("wandering", "warning", T0, T0, "w", {}), settings)
+        raise_and_notify(s, patient, fall(T0 + timedelta(hours=1)), settings)
+        raise_and_notify(s, patient, Candidate("calibration_drift", "info", T0, T0, "c", {}, audience="admins"),
+                         settings)
+    with db.session() as s:
+        assert s.scalar(select(func.count(WebhookDelivery.id))) == 2  # the fall, to both
+
+
+@pytest.mark.parametrize("url", ["http://127.0.0.1/x", "http://10.1.2.3/x", "http://[::1]/x", "http://169.254.1.1/",
+                                 "http://192.168.0.10:8080/", "http://0.0.0.0/", "http://localhost/x",
+                                 "http://[::ffff:127.0.0.1]/"])
+def test_private_targets_refused(url):
+    with pytest.raises(InputError):
+        check_target(url, allow_private=False)
+    check_target(url, allow_private=True)
+
+
+def test_target_scheme_and_public_address():
+    with pytest.raises(InputError, match="http"):
+        check_target("ftp://93.184.216.34/x", allow_private=True)
+    check_target("https://93.184.216.34/hook", allow_private=False)
