@@ -3,7 +3,6 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,3 +97,9 @@ def test_demo_analyze(tmp_path):
     assert (tmp_path / "fall-report.html").exists() and (tmp_path / "lapping-result.json").exists()
     assert "truth pattern lapping  estimated lapping" in run.stdout
     assert "falls 1/1" in run.stdout
+
+
+@pytest.mark.skipif(SISFALL is None, reason="shared/data/sisfall not found")
+def test_a_long_walk_without_rest_is_flagged(tmp_path):
+    assert main(["analyze", str(SISFALL / "SE01" / "D01_SE01_R01.txt.gz"), "--format", "sisfall", "--out", str(tmp_path / "w.json")]) == 0
+    assert any("without a rest" in w for w in json.loads((tmp_path / "w.json").read_text())["warnings"])

@@ -210,6 +210,7 @@ class Pipeline:
         max_centripetal_mps2: float = 2.0,
         max_cruise_forward_mps2: float = 0.5,
         min_walking_s: float = 10.0,
+        max_unanchored_s: float = 120.0,
         keep_signals: bool = False,
         stillness: StillnessDetector | None = None,
         anchored: AnchoredBaseline | None = None,
@@ -234,6 +235,7 @@ class Pipeline:
         self.max_centripetal_mps2 = max_centripetal_mps2
         self.max_cruise_forward_mps2 = max_cruise_forward_mps2
         self.min_walking_s = min_walking_s
+        self.max_unanchored_s = max_unanchored_s
         self.keep_signals = keep_signals
         self.stillness = stillness or StillnessDetector()
         self.anchored = anchored or AnchoredBaseline()
@@ -356,6 +358,11 @@ class Pipeline:
             label, confidence = classify_path(np.array(path["t"]), np.array(path["x"]), np.array(path["y"]))
             bout["pattern"], bout["confidence"] = label, float(confidence)
         label, confidence = classify_recording(bouts)
+        longest = max((b["end"] - b["start"] for b in bouts), default=0.0)
+        if longest > self.max_unanchored_s:
+            warnings.append(
+                f"{longest:.0f} s of movement without a rest: speed is anchored only at rests and may drift there"
+            )
         return AnalysisResult(
             sampling_hz=fs,
             n_samples=n,
