@@ -160,11 +160,14 @@ def wandering(bouts: list[dict], th: Thresholds) -> list[Candidate]:
 
     ``bouts`` are dicts with ``start_at``, ``end_at`` (datetimes), ``pattern``
     and ``distance_m``.  Consecutive wandering bouts less than
-    ``wandering_merge_gap_s`` apart form one episode; any other bout ends it.
+    ``wandering_merge_gap_s`` apart form one episode; a direct bout ends it,
+    unclassified (``none``, too short) bouts are ignored.
     """
     episodes: list[list[dict]] = []
     current: list[dict] = []
     for bout in sorted(bouts, key=lambda b: b["start_at"]):
+        if bout["pattern"] == "none":  # too short to classify: neither wandering nor a break
+            continue
         wander = bout["pattern"] in WANDERING_PATTERNS
         if current and (
             not wander or (bout["start_at"] - current[-1]["end_at"]).total_seconds() > th.wandering_merge_gap_s

@@ -98,7 +98,7 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
         },
         where=AnalysisWindow.latest_received_at < stmt.excluded.latest_received_at,
     )
-    return session.execute(stmt).rowcount
+    return len(session.execute(stmt.returning(AnalysisWindow.id)).all())
 
 
 def claim_window(session: Session, worker_id: str, lease_s: float, now: datetime) -> AnalysisWindow | None:

@@ -1,0 +1,144 @@
+"""Behaviour rules on simulated recordings with known truth, and on plain numbers."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from datetime import timedelta
+
+import numpy as np
+import pytest
+
+from carewatch.behaviour import rules
+from carewatch.errors import InputError
+from carewatch.signal.pipeline import Pipeline
+from carewatch.sim import simulate
+from carewatch.store.queries import Frames
+from carewatch.worker.analyse import analyse_window
+from test_worker_support import T0
+
+PIPELINE = Pipeline()
+AUCKLAND = "Pacific/Auckland"  # UTC+13 in December: T0 (10:00 UTC) is 23:00 there
+
+
+def analyse(sim, tz="UTC", calibration=None, th=rules.Thresholds()):
+    rec = sim.recording
+    n = len(rec.t)
+    frames = Frames(np.arange(n), T0.timestamp() + rec.t, rec.samples.reshape(n, -1))
+    return analyse_window(frames, start_at=T0, end_at=T0 + timedelta(seconds=round(rec.duration_s)),
+                          n_sensors=rec.n_sensors, sampling_hz=rec.sampling_hz, separation_m=rec.separation_m,
+                          calibration=calibration or sim.calibration, pipeline=PIPELINE, tz=tz, thresholds=th,
+                          min_segment_s=10.0, worker="test")
+
+
+@pytest.mark.parametrize("scenario", ["pacing", "lapping", "random"])
+def test_wandering_found_with_its_pattern(scenario):
+    sim = simulate(scenario, seed=1, duration_s=300)
+    th = rules.Thresholds(wandering_min_s=180)
+    (episode,) = rules.wandering(analyse(sim).bouts, th)
+    assert episode.kind == "wandering" and episode.evidence["pattern"] == sim.truth.pattern == scenario
+    truth_start = sim.truth.bouts[0]["start"]
+    assert abs((episode.start_at - T0).total_seconds() - truth_start) < 3
+    assert episode.evidence["duration_s"] >= 180
+    assert rules.wandering(analyse(sim).bouts, replace(th, wandering_min_s=400)) == []  # longer than the recording
+
+
+@pytest.mark.parametrize("scenario", ["direct", "none", "sit"])
+def test_no_wandering_without_it(scenario):
+    sim = simulate(scenario, seed=1, duration_s=300)
+    assert rules.wandering(analyse(sim).bouts, rules.Thresholds(wandering_min_s=60)) == []
+
+
+def test_wandering_episodes_merge_and_break():
+    b = lambda a, z, p="pacing": {"start_at": T0 + timedelta(seconds=a), "end_at": T0 + timedelta(seconds=z),
+                                 "pattern": p, "distance_m": 10.0}
+    th = rules.Thresholds(wandering_min_s=300, wandering_merge_gap_s=60)
+    bouts = [b(0, 100), b(130, 200, "none"), b(150, 250, "lapping"), b(280, 400), b(1000, 1500), b(1510, 1600, "direct")]
+    first, second = rules.wandering(bouts, th)
+    assert (first.start_at, first.end_at) == (T0, T0 + timedelta(seconds=400))
+    assert first.evidence["bouts"] == 3 and first.evidence["pattern"] == "pacing"
+    assert (second.end_at - second.start_at).total_seconds() == 500
+    assert rules.wandering(bouts[:2] + [b(250, 400, "direct"), b(401, 700)], th) == []
+
+
+def test_falls_from_the_simulated_fall():
+    sim = simulate("fall", seed=1)
+    events = analyse(sim).events
+    (candidate,) = rules.falls([{"at": e["at"], **e["details"]} for e in events])
+    assert candidate.severity == "critical"
+    assert abs((candidate.start_at - T0).total_seconds() - sim.truth.falls[0]) < 1.0
+    assert analyse(simulate("sit", seed=1)).events == []
+
+
+def test_inactivity_in_the_day_only():
+    th = rules.Thresholds(inactivity_max_s=240)
+    still = analyse(simulate("none", seed=1, duration_s=300)).minutes
+    (c,) = rules.inactivity(still, "UTC", th)
+    assert c.kind == "inactivity" and c.evidence["duration_s"] == 300
+    assert rules.inactivity(still, AUCKLAND, th) == []  # 23:00 there: sleeping is fine
+    assert rules.inactivity(analyse(simulate("pacing", seed=1, duration_s=300)).minutes, "UTC", th) == []
+    # Minutes without frames break the stretch: no data is not inactivity.
+    holed = [m for m in still if not 120 <= m["t"] - T0.timestamp() < 180]
+    assert rules.inactivity(holed, "UTC", th) == []
+
+
+def test_night_activity_in_the_patients_time_zone():
+    th = rules.Thresholds(night_min_active_s=120)
+    moving = analyse(simulate("pacing", seed=2, duration_s=300), tz=AUCKLAND).minutes
+    (c,) = rules.night_activity(moving, AUCKLAND, th)
+    assert c.kind == "night_activity" and c.evidence["moving_s"] >= 120
+    assert rules.night_activity(moving, "UTC", th) == []  # 10:00 in UTC
+    assert rules.night_activity(analyse(simulate("none", seed=1, duration_s=300)).minutes, AUCKLAND, th) == []
+    assert rules.night_activity(moving, AUCKLAND, replace(th, night_hours=(0, 6))) == []
+
+
+def test_night_hours_wrap_past_midnight():
+    assert [h for h in range(24) if rules.in_hours(h, (22, 6))] == [0, 1, 2, 3, 4, 5, 22, 23]
+    assert [h for h in range(24) if rules.in_hours(h, (8, 11))] == [8, 9, 10]
+
+
+def test_unusual_activity_against_own_baseline():
+    th = rules.Thresholds()
+    baseline = [600.0 + 30 * np.sin(i) for i in range(14)]
+    c = rules.unusual_activity(T0, 2400.0, baseline, th)
+    assert c is not None and c.evidence["z"] > 4 and "more" in c.summary
+    assert "less" in rules.unusual_activity(T0, 0.0, [2400.0 + 60 * np.sin(i) for i in range(14)], th).summary
+    assert rules.unusual_activity(T0, 700.0, baseline, th) is None  # within the usual spread
+    assert rules.unusual_activity(T0, 2400.0, baseline[:5], th) is None  # too little history
+
+
+def test_sensor_offline():
+    th = rules.Thresholds(offline_after_s=600)
+    now = T0 + timedelta(minutes=30)
+    c = rules.sensor_offline(7, "CW-7", T0, T0 - timedelta(days=1), now, th)
+    assert c.kind == "sensor_offline" and c.evidence["silent_s"] == 1800 and c.start_at == T0
+    assert rules.sensor_offline(7, "CW-7", now - timedelta(minutes=5), T0, now, th) is None
+    # A board that never sent anything counts from its assignment.
+    assert rules.sensor_offline(7, "CW-7", None, T0, now, th).evidence["last_frame_at"] is None
+
+
+def test_calibration_drift_from_still_parts():
+    sim = simulate("none", seed=1, duration_s=120)
+    th = rules.Thresholds()
+    ok = analyse(sim).result["still_gravity"]
+    assert rules.calibration_drift(ok, T0, T0, th) is None
+    cal = sim.calibration
+    drifted = replace(cal, counts_per_mps2=cal.counts_per_mps2 * 1.06)  # the board now reads 6 % low
+    c = rules.calibration_drift(analyse(sim, calibration=drifted).result["still_gravity"], T0, T0, th)
+    assert c.audience == "admins" and all(-7 < e < -5 for e in c.evidence["error_pct"].values())
+    one = cal.counts_per_mps2.copy()
+    one[3:] *= 1.035  # sensor 2 only: within 4 % of g, but the sensors disagree by 3.5 %
+    c = rules.calibration_drift(analyse(sim, calibration=replace(cal, counts_per_mps2=one)).result["still_gravity"],
+                                T0, T0, th)
+    assert "disagree" in c.summary and "sensor2 reads" not in c.summary
+    assert rules.calibration_drift(ok, T0, T0, replace(th, drift_min_still_s=1000)) is None
+
+
+def test_threshold_overrides():
+    th = rules.Thresholds.with_overrides({"wandering_min_s": 60, "night_hours": [23, 5]})
+    assert th.wandering_min_s == 60.0 and th.night_hours == (23, 5)
+    with pytest.raises(InputError, match="unknown threshold"):
+        rules.Thresholds.with_overrides({"wander": 1})
+    with pytest.raises(InputError):
+        rules.Thresholds.with_overrides({"offline_after_s": -5})
+    with pytest.raises(InputError):
+        rules.Thresholds.with_overrides({"day_hours": [8]})

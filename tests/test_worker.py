@@ -1,0 +1,162 @@
+"""The worker in process on SQLite and PostgreSQL: windows, results, late chunks,
+lost leases, gaps, the fast fall path, offline boards, daily summaries."""
+
+from __future__ import annotations
+
+import threading
+import time
+from datetime import timedelta
+
+import pytest
+from sqlalchemy import func, select
+
+from carewatch.sim import simulate
+from carewatch.store import alerts as alert_store
+from carewatch.store import analysis as store
+from carewatch.store import queries
+from carewatch.store.analysis_models import AnalysisWindow, Bout, DailySummary, WindowResult, WorkerHeartbeat
+from carewatch.store.models import FrameChunk, utcnow
+from carewatch.worker.loop import Worker
+from test_worker_support import PEPPER, T0, add_board, fast_settings, hook_settings, ingest_sim
+
+
+def run_until_idle(worker):
+    worker.run(threading.Event(), until_idle=True)
+
+
+def windows(db):
+    with db.session() as s:
+        return list(s.scalars(select(AnalysisWindow).order_by(AnalysisWindow.start_at)))
+
+
+def count(db, model, *where):
+    with db.session() as s:
+        return s.scalar(select(func.count()).select_from(model).where(*where))
+
+
+@pytest.fixture(scope="module")
+def pacing():
+    return simulate("pacing", seed=1, duration_s=240)
+
+
+def test_windows_are_analysed_and_stored(db, pacing):
+    patient, device = add_board(db, pacing, serial="A", radio_id=1, thresholds={"wandering_min_s": 120})
+    ingest_sim(db, device, pacing, pieces=4)
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    run_until_idle(worker)
+    ws = windows(db)
+    assert [(w.start_at - T0).total_seconds() for w in ws] == [0, 60, 120, 180]
+    assert all(w.status == "done" and w.completed_runs == 1 and w.patient_id == patient for w in ws)
+    with db.session() as s:
+        results = list(s.scalars(select(WindowResult).order_by(WindowResult.start_at)))
+        assert len(results) == 4 and all(len(r.speed_1hz_mps) == 60 and len(r.minutes) == 1 for r in results)
+        assert all(v is not None for r in results for v in r.speed_1hz_mps)
+        moving = sum(1 for r in results for v in r.speed_1hz_mps if v > 0.2)
+        truth_moving = int((pacing.truth.speed > 0.2).sum() / pacing.recording.sampling_hz)
+        assert abs(moving - truth_moving) < 0.15 * truth_moving
+        assert results[0].noise["rest_samples"] > 0 and "sensor2" in results[0].still_gravity
+        bouts = list(s.scalars(select(Bout)))
+        assert len(bouts) >= 3 and all(b.pattern in ("pacing", "none") for b in bouts)
+        assert all(len(b.path["t"]) == len(b.path["x"]) > 1 for b in bouts)
+        (day,) = s.scalars(select(DailySummary)).all()
+        assert day.day == "2026-12-01" and day.n_bouts == len(bouts)
+        assert day.active_min == pytest.approx(sum(r.active_s for r in results) / 60)
+        assert day.covered_min == pytest.approx(4.0, abs=0.1) and day.pattern_min["pacing"] > 2
+        assert s.scalar(select(func.count(FrameChunk.id)).where(FrameChunk.analysed_at.is_(None))) == 0
+        (wander,) = alert_store.list_alerts(s, patient, kind="wandering")
+        assert wander.evidence["pattern"] == "pacing" and len(wander.evidence["windows"]) >= 2
+    worker.beat()
+    assert count(db, WorkerHeartbeat) == 1
+
+
+def test_late_chunk_reopens_window_and_replaces_results(db, pacing):
+    patient, device = add_board(db, pacing, serial="B", radio_id=2)
+    ingest_sim(db, device, pacing, hi_s=100)
+    ingest_sim(db, device, pacing, lo_s=130, start_seq=0)  # 100..130 s lost on the radio for now
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    run_until_idle(worker)
+    ws = windows(db)
+    second = ws[1]
+    with db.session() as s:
+        holed = s.get(WindowResult, second.id)
+        assert holed.speed_1hz_mps[40:60].count(None) >= 19  # the hole: no speed there, not zero
+        n_bouts = {w.id: s.scalar(select(func.count(Bout.id)).where(Bout.window_id == w.id)) for w in ws}
+    ingest_sim(db, device, pacing, lo_s=100, hi_s=130)  # the late frames arrive
+    assert worker.plan() >= 1
+    assert {w.id: w.status for w in windows(db)}[second.id] == "pending"
+    run_until_idle(worker)
+    with db.session() as s:
+        filled = s.get(WindowResult, second.id)
+        assert filled.speed_1hz_mps.count(None) == 0
+        w = s.get(AnalysisWindow, second.id)
+        assert (w.status, w.completed_runs, w.revision) == ("done", 2, 2)
+        assert s.scalar(select(func.count(WindowResult.window_id))) == len(ws)
+        for wid in n_bouts:  # replaced, never appended: the same bout is never stored twice
+            starts = list(s.scalars(select(Bout.start_at).where(Bout.window_id == wid)))
+            assert len(starts) == len(set(starts))
+        assert s.scalar(select(func.count(DailySummary.id))) == 1
+
+
+def test_lost_lease_drops_the_late_results(db, pacing):
+    _, device = add_board(db, pacing, serial="C", radio_id=3)
+    ingest_sim(db, device, pacing, hi_s=60)
+    slow = Worker(db, PEPPER, fast_settings(lease_s=0.2), hook_settings(), worker_id="slow")
+    fast = Worker(db, PEPPER, fast_settings(), hook_settings(), worker_id="fast")
+    slow.plan()
+    with db.write() as s:
+        w = store.claim_window(s, "slow", 0.2, utcnow())
+        claimed = (w.id, w.lease_token, w.device_id, w.patient_id, w.start_at, w.end_at)
+    time.sleep(0.3)
+    assert fast.run_one()  # takes over the expired lease
+    slow._analyse(*claimed)  # wakes up: its lease is gone, nothing is written
+    with db.session() as s:
+        w = s.get(AnalysisWindow, claimed[0])
+        assert (w.attempts, w.completed_runs, w.status) == (2, 1, "done")
+        assert s.get(WindowResult, w.id).worker == "fast"
+
+
+def test_unassigned_board_is_skipped(db, pacing):
+    with db.write() as s:
+        device = queries.register_device(s, serial_number="LOOSE", radio_id=9, separation_m=0.1).id
+    ingest_sim(db, device, pacing, hi_s=60)
+    run_until_idle(Worker(db, PEPPER, fast_settings(), hook_settings()))
+    assert [w.status for w in windows(db)] == ["skipped"]
+    assert count(db, WindowResult) == 0
+
+
+def test_fast_fall_path_then_window_path_make_one_alert(db):
+    sim = simulate("fall", seed=1)
+    start = utcnow() - timedelta(seconds=150)  # old enough for its windows to be ready
+    patient, device = add_board(db, sim, serial="F", radio_id=4, start_at=start)
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    impact_s = sim.truth.falls[0]
+    ingest_sim(db, device, sim, start_at=start, hi_s=impact_s + 2)  # impact seen, evidence incomplete
+    assert worker.scan_falls() == 0
+    ingest_sim(db, device, sim, start_at=start, lo_s=impact_s + 2)
+    t0 = time.perf_counter()
+    assert worker.scan_falls() == 1
+    assert time.perf_counter() - t0 < 1.0
+    with db.session() as s:
+        (alert,) = alert_store.list_alerts(s, patient, kind="fall")
+        assert alert.evidence["path"] == "fast" and alert.window_id is None
+        assert abs((alert.start_at - start).total_seconds() - impact_s) < 1.0
+    assert worker.scan_falls() == 0  # the cursor moved on
+    run_until_idle(worker)
+    with db.session() as s:
+        (alert,) = alert_store.list_alerts(s, patient, kind="fall")  # the window path merged into it
+        assert alert.evidence["windows"] and alert.evidence["path"] == "window"
+
+
+def test_offline_board_alert_and_recovery(db, pacing):
+    long_ago = utcnow() - timedelta(minutes=30)
+    patient, device = add_board(db, pacing, serial="O", radio_id=5, start_at=long_ago,
+                                thresholds={"offline_after_s": 600})
+    ingest_sim(db, device, pacing, start_at=long_ago, hi_s=30)
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    assert worker.check_offline() == 1
+    assert worker.check_offline() == 0  # one alert while it lasts
+    ingest_sim(db, device, pacing, start_at=utcnow() - timedelta(seconds=40), start_seq=100_000, hi_s=30)
+    worker.check_offline()
+    with db.session() as s:
+        (alert,) = alert_store.list_alerts(s, patient, kind="sensor_offline")
+        assert alert.status == "resolved" and alert.resolve_note == "frames resumed"
