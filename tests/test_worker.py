@@ -160,3 +160,21 @@ def test_offline_board_alert_and_recovery(db, pacing):
     with db.session() as s:
         (alert,) = alert_store.list_alerts(s, patient, kind="sensor_offline")
         assert alert.status == "resolved" and alert.resolve_note == "frames resumed"
+
+
+def test_scattered_losses_are_bridged_long_gaps_cut():
+    import numpy as np
+
+    from carewatch.store.queries import Frames
+    from carewatch.worker.analyse import segments
+
+    fs = 100.0
+    seq = np.arange(3000)
+    keep = np.ones(3000, bool)
+    keep[[10, 11, 500, 1200]] = False  # radio losses of one or two frames
+    keep[2000:2100] = False  # one second lost: a cut
+    frames = Frames(seq[keep], 1000.0 + seq[keep] / fs, np.repeat(seq[keep, None], 6, axis=1).astype(np.int16))
+    (t1, c1), (t2, c2) = segments(frames, fs, min_s=5.0)
+    assert len(t1) == 2000 and np.allclose(np.diff(t1), 1 / fs) and c1[11, 0] == 9  # held, not interpolated
+    assert len(t2) == 900 and t2[0] == 1000.0 + 21.0
+    assert segments(frames, fs, min_s=25.0) == []

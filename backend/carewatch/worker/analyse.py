@@ -4,9 +4,10 @@ per-minute statistics, bouts, falls, noise and still gravity.
 The window's frames come with ``context_s`` on both sides so integration
 starts and ends in context (the pipeline anchors velocity on rests); only
 seconds, minutes, bouts and events *starting* inside the window are kept.
-Frames are cut at sequence gaps: each gap-free segment is analysed alone
-(the pipeline assumes equidistant samples), segments shorter than
-``min_segment_s`` are skipped.
+Frames are cut at sequence gaps longer than ``bridge_s`` (0.5 s): each
+segment is analysed alone (the pipeline assumes equidistant samples), the
+few frames a radio loses here and there are bridged by holding the last
+sample, and segments shorter than ``min_segment_s`` are skipped.
 """
 
 from __future__ import annotations
@@ -41,13 +42,31 @@ def calibration_from_document(doc: dict | None, n_sensors: int, sampling_hz: flo
     )
 
 
-def segments(frames: Frames, sampling_hz: float, min_s: float) -> list[slice]:
-    """Gap-free stretches of at least ``min_s`` seconds."""
+def segments(frames: Frames, sampling_hz: float, min_s: float, bridge_s: float = 0.5
+             ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Equidistant ``(t, counts)`` stretches of at least ``min_s`` seconds.
+
+    Sequence gaps up to ``bridge_s`` (a few frames lost on the radio) are
+    bridged by holding the last sample, so that scattered losses do not cut
+    the recording into pieces too short to analyse; longer gaps cut it.
+    The stored frames themselves are never changed.
+    """
     if len(frames.seq) == 0:
         return []
-    cuts = np.flatnonzero(np.diff(frames.seq) != 1) + 1
+    steps = np.diff(frames.seq)
+    cuts = np.flatnonzero((steps < 1) | (steps > 1 + bridge_s * sampling_hz)) + 1
     bounds = np.concatenate([[0], cuts, [len(frames.seq)]])
-    return [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= min_s * sampling_hz]
+    out = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        seq = frames.seq[a:b]
+        span = int(seq[-1] - seq[0]) + 1
+        if span < min_s * sampling_hz:
+            continue
+        offsets = seq - seq[0]
+        full = np.arange(span)
+        pick = np.searchsorted(offsets, full, side="right") - 1
+        out.append((frames.t[a] + full / sampling_hz, frames.counts[a:b][pick]))
+    return out
 
 
 @dataclass
@@ -77,9 +96,9 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
     bouts, events, noise, still_norms = [], [], {}, {f"sensor{i + 1}": [] for i in range(n_sensors)}
     best_noise = -1
     pattern = {"label": "none", "confidence": 0.0}
-    for seg in segments(frames, sampling_hz, min_segment_s):
-        samples = frames.counts[seg].reshape(-1, n_sensors, 3)
-        rec = Recording(t=frames.t[seg], samples=samples, units="counts", sampling_hz=sampling_hz,
+    for seg_t, seg_counts in segments(frames, sampling_hz, min_segment_s):
+        samples = seg_counts.reshape(-1, n_sensors, 3)
+        rec = Recording(t=seg_t, samples=samples, units="counts", sampling_hz=sampling_hz,
                         source="db", separation_m=separation_m)
         res = pipeline.run(rec, calibration)
         work_dt = res.work_factor / sampling_hz

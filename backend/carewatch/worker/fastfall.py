@@ -57,9 +57,9 @@ def scan(frames, *, cursor: datetime, n_sensors: int, sampling_hz: float, calibr
     if horizon <= c:
         return ScanResult([], cursor)
     falls = []
-    for seg in segments(frames, sampling_hz, min_s=2.0):
-        acc = board_average_mps2(frames.counts[seg], n_sensors, calibration)
-        t_first = float(frames.t[seg][0])
+    for seg_t, seg_counts in segments(frames, sampling_hz, min_s=2.0):
+        acc = board_average_mps2(seg_counts, n_sensors, calibration)
+        t_first = float(seg_t[0])
         for event in detector.detect(acc, sampling_hz).events_:
             at = t_first + event["t"]
             if c <= at <= horizon:
