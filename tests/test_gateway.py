@@ -226,35 +226,46 @@ GATEWAY_CMD = [sys.executable, "-m", "carewatch", "gateway"]
 
 @pytest.mark.slow
 def test_sigkill_mid_batch_loses_nothing(board, tmp_path, env_database):
-    x = walk(162 * 24, seed=3)
+    import json
+
+    x = walk(162 * 60, seed=3)
     port, spool = tmp_path / "radio", tmp_path / "spool"
-    cmd = GATEWAY_CMD + ["--serial", str(port), "--database", board["url"], "--spool", str(spool), "--flush-interval", "0.3"]
+    cmd = GATEWAY_CMD + ["--serial", str(port), "--database", board["url"], "--spool", str(spool), "--flush-interval", "0.2"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     log = open(tmp_path / "gw.log", "w")
     device = threading.Thread(
         target=run_sim_device,
         args=(f"pty:{port}", x),
-        kwargs={"radio_id": RADIO, "seed": 3, "speed": 6.0, "corrupt_rate": 0.01, "report": tmp_path / "sent.json", "linger_s": 6},
+        kwargs={"radio_id": RADIO, "seed": 3, "speed": 6.0, "corrupt_rate": 0.01, "report": tmp_path / "sent.json", "linger_s": 20},
+        daemon=True,
     )
     device.start()
     wait_for(port.exists, what="pty")
-    intact = np.array(__import__("json").loads((tmp_path / "sent.json").read_text())["intact"])
-    kills = 0
+    intact = np.array(json.loads((tmp_path / "sent.json").read_text())["intact"])
+    n_stored = lambda: len(stored(board["url"])[0].seq)  # noqa: E731
+    at_kill = []
+    rng = np.random.default_rng(0)
     try:
-        for _ in range(3):  # three lives, each killed with SIGKILL in the middle of streaming
+        for _ in range(3):  # three lives, each SIGKILLed while frames stream in and batches are written
+            before = n_stored()
             gw = subprocess.Popen(cmd, env=env, stdout=log, stderr=log)
-            time.sleep(1.0)
+            wait_for(lambda: n_stored() > before, what="this life stored something")
+            time.sleep(rng.uniform(0.05, 0.4))
             os.kill(gw.pid, signal.SIGKILL)
             gw.wait()
-            kills += 1
+            at_kill.append(n_stored())
         gw = subprocess.Popen(cmd, env=env, stdout=log, stderr=log)
-        device.join(60)
-        wait_for(lambda: len(stored(board["url"])[0].seq) >= len(intact), timeout=30, what="all frames stored")
+        try:
+            wait_for(lambda: n_stored() >= len(intact), timeout=30, what="all frames stored")
+        except AssertionError:
+            got = sample_index(stored(board["url"])[0].seq, 0)
+            missing = np.setdiff1d(intact, got)
+            raise AssertionError(f"kills at {at_kill}; stored {len(got)} of {len(intact)}; missing {missing[:5]}..{missing[-5:]} ({len(missing)}); extra {np.setdiff1d(got, intact)[:5]}")
         gw.send_signal(signal.SIGTERM)
         assert gw.wait(20) == 0
     finally:
         if gw.poll() is None:
             gw.kill()
         log.close()
-    assert kills == 3
+    assert all(0 < k < len(intact) for k in at_kill)  # killed mid-stream each time
     assert_exactly_once(board["url"], x, intact)

@@ -149,3 +149,10 @@ def test_complete_frame_is_emitted_without_waiting_for_more_bytes():
     assert len(parser.feed(one[:-1], 1.0)) == 0
     got = parser.feed(one[-1:] + b"\xa5", 2.0)  # the frame, then half a sync
     assert len(got) == 1 and got.arrival[0] == 2.0 and parser.tail == b"\xa5"
+
+
+def test_feed_records_times_each_frame_by_its_read():
+    data = encode_frames(3, 0, np.arange(4), counts(4))
+    parser = RadioParser()
+    got = parser.feed_records([(1.0, data[:30]), (2.0, data[30:50]), (3.0, data[50:])])
+    assert got.seq16.tolist() == [0, 1, 2, 3] and got.arrival.tolist() == [1.0, 2.0, 3.0, 3.0]

@@ -12,8 +12,10 @@ journal keeps growing, so frames are forwarded in order once it is back.
 from __future__ import annotations
 
 import logging
+import select
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -58,13 +60,15 @@ class GatewayStats:
     reasons: dict = field(default_factory=dict)
 
 
-def open_port(url: str, baud: int, timeout_s: float) -> serial.SerialBase:
-    """Open a pyserial port without discarding bytes already buffered by the driver.
+def open_port(url: str, baud: int) -> serial.SerialBase:
+    """Open a pyserial port for non-blocking reads without discarding buffered bytes.
 
     pyserial flushes the input queue on open; frames the board sent while
-    the gateway was restarting are waiting there, so keep them.
+    the gateway was restarting are waiting there, so keep them.  Reads are
+    non-blocking (timeout 0) because a blocking pyserial read collects bytes
+    in its own buffer until the timeout, where a SIGKILL would lose them.
     """
-    port = serial.serial_for_url(url, baudrate=baud, timeout=timeout_s, do_not_open=True)
+    port = serial.serial_for_url(url, baudrate=baud, timeout=0, do_not_open=True)
     flush_names = ("_reset_input_buffer", "reset_input_buffer")  # posix ports / URL handlers
     for name in flush_names:
         setattr(port, name, lambda: None)
@@ -72,6 +76,15 @@ def open_port(url: str, baud: int, timeout_s: float) -> serial.SerialBase:
     for name in flush_names:
         delattr(port, name)
     return port
+
+
+def _readable_waiter(port: serial.SerialBase, timeout_s: float) -> Callable[[], None]:
+    """Wait until the port has data (select on its descriptor) or ``timeout_s`` passed."""
+    try:
+        fd = port.fileno()
+    except (AttributeError, NotImplementedError, OSError):  # e.g. loop://: poll
+        return lambda: time.sleep(timeout_s / 5)
+    return lambda: select.select([fd], [], [], timeout_s)
 
 
 class Gateway:
@@ -103,7 +116,7 @@ class Gateway:
         backoff = self.config.backoff_min_s
         while not self._stop.is_set():
             try:
-                port = open_port(self.config.port, self.config.baud, self.config.read_timeout_s)
+                port = open_port(self.config.port, self.config.baud)
             except (serial.SerialException, OSError, ValueError) as exc:
                 log.warning("cannot open %s (%s); retrying in %.1f s", self.config.port, exc, backoff)
                 self._stop.wait(backoff)
@@ -112,13 +125,16 @@ class Gateway:
             backoff = self.config.backoff_min_s
             self.connected.set()
             log.info("reading %s", self.config.port)
+            wait = _readable_waiter(port, self.config.read_timeout_s)
             try:
                 while not self._stop.is_set():
-                    data = port.read(self.config.read_size)
+                    data = port.read(self.config.read_size)  # non-blocking: what the driver holds, at once
                     if data:
                         self.journal.append(time.time(), data)
                         self.stats.reads += 1
                         self.stats.bytes_read += len(data)
+                    else:
+                        wait()
             except (serial.SerialException, OSError) as exc:
                 log.warning("lost %s (%s); reconnecting", self.config.port, exc)
                 self.stats.reconnects += 1
@@ -140,8 +156,8 @@ class Gateway:
                 if stopping:
                     self._reader.join()
                 records, pos = self.journal.read(self.pos)
-                for t, data in records:
-                    self._take(self.parser.feed(data, t))
+                if records:
+                    self._take(self.parser.feed_records(records))
                 self.pos = pos
                 due = time.monotonic() - last_flush >= self.config.flush_interval_s
                 if self._pending_frames >= self.config.batch_frames or (due and (records or self._pending_frames)) or stopping:

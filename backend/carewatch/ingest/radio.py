@@ -136,9 +136,18 @@ class RadioParser:
         return p
 
     def feed(self, data: bytes, t: float, *, final: bool = False) -> RadioFrames:
-        """Parse ``self.tail + data``; ``final`` decides every byte (end of stream)."""
-        buf_bytes = self.tail + data
-        times = self.tail_times + ([(len(buf_bytes), t)] if data else [])
+        """Parse ``self.tail + data`` read at time ``t``; ``final`` decides every byte (end of stream)."""
+        return self.feed_records([(t, data)], final=final)
+
+    def feed_records(self, records: list[tuple[float, bytes]], *, final: bool = False) -> RadioFrames:
+        """Parse several reads ``(time, bytes)`` at once (each frame gets the time of its last byte's read)."""
+        times = list(self.tail_times)
+        end = len(self.tail)
+        for t, data in records:
+            if data:
+                end += len(data)
+                times.append((end, t))
+        buf_bytes = b"".join([self.tail, *(data for _, data in records)])
         buf = np.frombuffer(buf_bytes, dtype=np.uint8)
         n = len(buf)
         pos = np.flatnonzero((buf[:-1] == SYNC[0]) & (buf[1:] == SYNC[1]))
