@@ -22,6 +22,7 @@ COMMAND_MODULES = [
     "carewatch.ingest.cli",
     "carewatch.worker.cli",
     "carewatch.alerts.cli",
+    "carewatch.api.cli",
 ]
 
 

@@ -6,7 +6,8 @@ from contextlib import asynccontextmanager
 
 from fastapi import APIRouter, FastAPI
 
-from carewatch.api.routers import health, ingest
+from carewatch.api import mount
+from carewatch.api.routers import ingest
 from carewatch.settings import Settings, get_settings
 from carewatch.store import migrate
 from carewatch.store.db import Database
@@ -31,9 +32,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app = FastAPI(title="CareWatch", version="0.1.0", lifespan=lifespan)
     app.state.settings = settings
-    app.include_router(health.router)
     api = APIRouter(prefix=API_PREFIX)
     for router in DOMAIN_ROUTERS:
         api.include_router(router)
+    mount.install(app, api)
     app.include_router(api)
     return app

@@ -1,0 +1,1 @@
+"""Alerts: list and filter, acknowledge, resolve, snooze, notes, audit trail."""

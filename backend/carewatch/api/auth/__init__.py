@@ -1,0 +1,1 @@
+"""Accounts and sessions: login (cookie or bearer token), logout, password change, CSRF."""

@@ -1,0 +1,94 @@
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
+
+Orientation = Literal["+x", "-x", "+y", "-y", "+z", "-z"]
+
+
+class CalibrationOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    device_id: int
+    version: int
+    effective_from: datetime
+    created_at: datetime
+    document: dict[str, Any]
+    quality: dict[str, Any] | None
+    note: str | None
+
+
+class NewVersion(BaseModel):
+    calibration: CalibrationOut
+    requeued_windows: int
+
+
+class Apply(BaseModel):
+    effective_from: AwareDatetime | None = Field(default=None, description="Default: now.")
+    requeue: bool = Field(default=False, description="Re-analyse windows recorded from effective_from on.")
+    note: str | None = Field(default=None, max_length=500)
+
+
+class RecentFrames(BaseModel):
+    seconds: float = Field(default=5.0, ge=2.0, le=120.0)
+    end_at: AwareDatetime | None = Field(default=None, description="Default: the board's newest frame.")
+
+
+class StillFromFrames(RecentFrames, Apply):
+    up: Orientation = "+z"
+
+
+class CaptureOut(BaseModel):
+    mean_counts: list[float]
+    std_counts: list[float]
+    n_samples: int
+    duration_s: float
+    max_spread_mps2: float | None
+    still: bool
+    reason: str
+    source: dict[str, Any] = {}
+
+
+class SessionOut(BaseModel):
+    id: int
+    device_id: int
+    status: Literal["open", "fitted", "discarded"]
+    created_by: str
+    created_at: datetime
+    updated_at: datetime
+    captures: dict[str, CaptureOut]
+    remaining: list[str] = Field(description="Positions still to capture (or not still), in procedure order.")
+    next: str | None = Field(description="The position to capture next.")
+    instruction: str | None
+    result: dict[str, Any] | None
+    calibration_id: int | None
+
+
+class FitIn(Apply):
+    separation_m: float | None = Field(default=None, gt=0, le=1.0, description="Default: the board's.")
+
+
+class SeparationIn(BaseModel):
+    start_at: AwareDatetime
+    end_at: AwareDatetime
+    apply: bool = Field(default=False, description="Store a new version with the estimated separation.")
+    requeue: bool = False
+
+
+class SeparationOut(BaseModel):
+    separation_m: float | None
+    samples: int
+    r2: float | None
+    calibration: CalibrationOut | None = None
+    requeued_windows: int = 0
+
+
+class Stillness(BaseModel):
+    still: bool
+    max_spread_mps2: float | None
+    reason: str
+    last_frame_at: datetime | None
+    gravity_mps2: list[float] = Field(description="Mean acceleration per sensor and axis (current calibration).")

@@ -1,0 +1,93 @@
+"""``carewatch user create``, ``carewatch serve`` and ``carewatch bench-api``."""
+
+from __future__ import annotations
+
+import argparse
+import getpass
+import json
+import os
+import secrets
+import sys
+
+from carewatch.errors import InputError
+from carewatch.settings import get_settings
+from carewatch.store import migrate
+
+
+def _url(args: argparse.Namespace) -> str:
+    return args.database or get_settings().database_url
+
+
+def _user_create(args: argparse.Namespace) -> int:
+    from carewatch.api.auth import service
+    from carewatch.api.auth.settings import AuthSettings
+    from carewatch.store.db import Database
+
+    generated = False
+    if args.password_stdin:
+        password = sys.stdin.readline().rstrip("\r\n")
+    elif sys.stdin.isatty():
+        password = getpass.getpass(f"password for {args.username}: ")
+    else:
+        password, generated = secrets.token_urlsafe(15), True
+    url = _url(args)
+    migrate.upgrade(url)
+    db = Database(url)
+    try:
+        with db.write() as s:
+            user = service.new_user(s, args.username, password, args.role, AuthSettings(), args.display_name)
+    finally:
+        db.dispose()
+    print(f"created {args.role} {user.username} (id {user.id})")
+    if generated:
+        print(f"password: {password}")
+    return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    if args.workers < 1:
+        raise InputError("--workers must be at least 1", field="workers")
+    migrate.upgrade(get_settings().database_url)
+    os.environ["CAREWATCH_MIGRATE_ON_START"] = "false"  # done once here, not per worker process
+    uvicorn.run("carewatch.api.app:create_app", factory=True, host=args.host, port=args.port,
+                workers=args.workers, log_level=args.log_level, proxy_headers=True)
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from carewatch.bench.api import run_api_bench
+
+    result = run_api_bench(patients=args.patients, days=args.days, clients=args.clients, seconds=args.seconds,
+                           workers=args.workers, database_url=args.database)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def register(subparsers) -> None:
+    user = subparsers.add_parser("user", help="manage user accounts")
+    parts = user.add_subparsers(dest="user_command", metavar="ACTION", required=True)
+    create = parts.add_parser("create", help="create a user (e.g. the first admin)")
+    create.add_argument("--role", required=True, choices=("admin", "nurse", "relative"))
+    create.add_argument("--username", required=True)
+    create.add_argument("--display-name", default="")
+    create.add_argument("--password-stdin", action="store_true", help="read the password from the first stdin line")
+    create.add_argument("--database", metavar="URL", help="database URL (default: DATABASE_URL or the SQLite file)")
+    create.set_defaults(func=_user_create)
+
+    serve = subparsers.add_parser("serve", help="run the API with uvicorn (applies migrations first)")
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument("--workers", type=int, default=1)
+    serve.add_argument("--log-level", default="info")
+    serve.set_defaults(func=_serve)
+
+    bench = subparsers.add_parser("bench-api", help="API latency and requests/s with concurrent clients")
+    bench.add_argument("--patients", type=int, default=20)
+    bench.add_argument("--days", type=int, default=7)
+    bench.add_argument("--clients", type=int, default=50)
+    bench.add_argument("--seconds", type=float, default=10.0, help="duration of each endpoint's run")
+    bench.add_argument("--workers", type=int, default=2, help="uvicorn worker processes")
+    bench.add_argument("--database", metavar="URL", help="database (default: a fresh SQLite file)")
+    bench.set_defaults(func=_bench)

@@ -1,0 +1,1 @@
+"""Devices (boards): registration, assignments to patients over time, gaps and counters, API keys."""

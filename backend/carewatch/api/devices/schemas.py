@@ -1,0 +1,84 @@
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Literal
+
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
+
+
+class DeviceCreate(BaseModel):
+    serial_number: str = Field(min_length=1, max_length=64)
+    radio_id: int = Field(ge=0, lt=2**32)
+    n_sensors: Literal[1, 2] = 2
+    separation_m: float | None = Field(default=None, gt=0, le=1.0)
+    sampling_hz: float = Field(default=162.0, gt=0, le=2000)
+
+
+class DeviceUpdate(BaseModel):
+    separation_m: float | None = Field(default=None, gt=0, le=1.0)
+
+
+class AssignmentOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    device_id: int
+    patient_id: int
+    start_at: datetime
+    end_at: datetime | None
+
+
+class DeviceOut(BaseModel):
+    id: int
+    serial_number: str
+    radio_id: int
+    n_sensors: int
+    separation_m: float | None
+    sampling_hz: float
+    created_at: datetime
+    last_frame_at: datetime | None
+    frames_stored: int
+    frames_duplicate: int
+    frames_rejected: int
+    crc_errors: int
+    gaps: int
+    frames_missing: int
+    assignment: AssignmentOut | None
+
+
+class AssignmentCreate(BaseModel):
+    patient_id: int = Field(ge=1, le=2**31 - 1)
+    start_at: AwareDatetime | None = Field(default=None, description="Default: now.")
+
+
+class Unassign(BaseModel):
+    at: AwareDatetime | None = Field(default=None, description="Default: now.")
+
+
+class GapOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    start_seq: int
+    end_seq: int
+    start_at: datetime
+    end_at: datetime
+    n_missing: int
+    detected_at: datetime
+
+
+class KeyCreate(BaseModel):
+    label: str = Field(default="", max_length=200)
+
+
+class KeyOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    key_id: str
+    device_id: int | None
+    label: str
+    created_at: datetime
+    revoked_at: datetime | None
+
+
+class KeyCreated(KeyOut):
+    secret: str = Field(description="The key to configure in the gateway; shown only now.")

@@ -1,0 +1,40 @@
+"""Everything the REST API adds to ``create_app()``: problem details, settings on
+``app.state``, the latency middleware and metrics registry, and the domain routers.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, FastAPI
+from alembic.script import ScriptDirectory
+
+from carewatch.alerts.settings import WebhookSettings
+from carewatch.api import problems
+from carewatch.api.alerts.router import router as alerts_router
+from carewatch.api.auth.router import router as auth_router
+from carewatch.api.auth.settings import AuthSettings
+from carewatch.api.calibration.router import router as calibration_router
+from carewatch.api.devices.router import router as devices_router
+from carewatch.api.health import metrics
+from carewatch.api.health.router import router as health_router
+from carewatch.api.patients.router import router as patients_router
+from carewatch.api.results.router import router as results_router
+from carewatch.api.users.router import router as users_router
+from carewatch.api.webhooks.router import router as webhooks_router
+from carewatch.store import migrate
+
+ROUTERS: list[APIRouter] = [auth_router, users_router, patients_router, devices_router, calibration_router,
+                            results_router, alerts_router, webhooks_router]
+
+
+def install(app: FastAPI, api: APIRouter) -> None:
+    """Add the API's routers to ``api`` (the ``/api/v1`` router) and its plumbing to ``app``."""
+    problems.install(app)
+    app.state.auth_settings = AuthSettings()
+    app.state.webhook_settings = WebhookSettings()
+    app.state.migration_head = ScriptDirectory.from_config(migrate.alembic_config("sqlite://")).get_current_head()
+    registry, latency = metrics.make_registry(app)
+    app.state.metrics_registry = registry
+    app.add_middleware(metrics.LatencyMiddleware, histogram_of=lambda: latency)
+    app.include_router(health_router)
+    for router in ROUTERS:
+        api.include_router(router)

@@ -1,0 +1,1 @@
+"""Patients: list with live status, create/update/archive, relatives, per-patient settings."""

@@ -1,0 +1,82 @@
+"""RFC 9457 problem details for every error the API returns.
+
+``HTTPException``, request validation errors, :class:`carewatch.errors.InputError`
+and unexpected exceptions all become ``application/problem+json`` bodies with
+``type``, ``title``, ``status``, ``detail`` and ``instance`` (plus ``errors``
+for validation failures).
+"""
+
+from __future__ import annotations
+
+import logging
+from http import HTTPStatus
+
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from carewatch.errors import InputError
+
+MEDIA_TYPE = "application/problem+json"
+TYPE_BASE = "https://carewatch.example/problems/"
+log = logging.getLogger("carewatch.api")
+
+PROBLEM_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "type": {"type": "string"}, "title": {"type": "string"}, "status": {"type": "integer"},
+        "detail": {"type": "string"}, "instance": {"type": "string"},
+        "errors": {"type": "array", "items": {"type": "object"}},
+    },
+    "required": ["type", "title", "status"],
+}
+
+
+def problem(status: int, detail: str | None = None, *, instance: str | None = None, type_: str | None = None,
+            headers: dict | None = None, **extra) -> JSONResponse:
+    try:
+        title = HTTPStatus(status).phrase
+    except ValueError:
+        title = "Error"
+    body = {"type": type_ or "about:blank", "title": title, "status": status}
+    if detail:
+        body["detail"] = detail
+    if instance:
+        body["instance"] = instance
+    body.update(extra)
+    return JSONResponse(jsonable_encoder(body), status_code=status, media_type=MEDIA_TYPE, headers=headers)
+
+
+def responses(*codes: int) -> dict:
+    """OpenAPI ``responses`` entries for the problem codes an endpoint can return."""
+    return {c: {"description": HTTPStatus(c).phrase, "content": {MEDIA_TYPE: {"schema": PROBLEM_SCHEMA}}}
+            for c in codes}
+
+
+def install(app: FastAPI) -> None:
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException):
+        detail = exc.detail if isinstance(exc.detail, str) else None
+        extra = exc.detail if isinstance(exc.detail, dict) else {}
+        return problem(exc.status_code, detail, instance=request.url.path, headers=getattr(exc, "headers", None),
+                       **extra)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError):
+        errors = [{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
+                  for e in exc.errors()]
+        first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
+        detail = f"{'.'.join(str(p) for p in first['loc'])}: {first['msg']}"
+        return problem(422, detail, instance=request.url.path, type_=TYPE_BASE + "validation", errors=errors)
+
+    @app.exception_handler(InputError)
+    async def _input(request: Request, exc: InputError):
+        errors = [{"loc": [exc.field] if exc.field else [], "msg": exc.detail}]
+        return problem(422, str(exc), instance=request.url.path, type_=TYPE_BASE + "validation", errors=errors)
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception):
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return problem(500, "internal error; the server log has the details", instance=request.url.path)

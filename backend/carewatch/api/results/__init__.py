@@ -1,0 +1,1 @@
+"""Results of a patient: speed history, bouts with trajectories, events, daily summaries, raw acceleration."""

@@ -1,0 +1,108 @@
+"""Turning stored window results into the series the API returns."""
+
+from __future__ import annotations
+
+import math
+from datetime import datetime, timedelta, timezone
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from carewatch.signal.calibration import counts_to_mps2
+from carewatch.store import queries, registry, results
+from carewatch.worker.analyse import calibration_from_document
+
+RESOLUTIONS_S = (1, 2, 5, 10, 15, 30, 60, 120, 300, 600, 900, 1800, 3600)
+EPOCH = datetime(1970, 1, 1, tzinfo=timezone.utc)
+
+
+def _iso(epoch_s: float) -> str:
+    return (EPOCH + timedelta(seconds=epoch_s)).isoformat()
+
+
+def speed_history(session: Session, patient_id: int, start: datetime, end: datetime, resolution_s: int) -> dict:
+    """Columns ``t`` (bin start), ``mean_speed_mps``, ``max_speed_mps``, ``covered_s``, ``moving_s``.
+
+    Bins are on the UTC grid of ``resolution_s``; bins without frames are left
+    out.  From a minute on, bins are built from the per-minute statistics
+    (mean = distance / observed time); below, from the 1 Hz speeds
+    (``moving_s`` is then null).
+    """
+    t0 = math.floor(start.timestamp() / resolution_s) * resolution_s
+    t1 = end.timestamp()
+    n_bins = max(1, math.ceil((t1 - t0) / resolution_s))
+    covered = np.zeros(n_bins)
+    moving = np.zeros(n_bins)
+    total = np.zeros(n_bins)
+    peak = np.zeros(n_bins)
+    if resolution_s >= 60:
+        minutes = results.speed_minutes(session, patient_id, start, end)
+        if minutes:
+            t = np.array([m["t"] for m in minutes], dtype=float)
+            keep = (t >= t0) & (t < t1)
+            idx = ((t[keep] - t0) // resolution_s).astype(int)
+            pick = [m for m, k in zip(minutes, keep) if k]
+            np.add.at(covered, idx, [m["covered_s"] for m in pick])
+            np.add.at(moving, idx, [m["moving_s"] for m in pick])
+            np.add.at(total, idx, [m["distance_m"] for m in pick])
+            np.maximum.at(peak, idx, [m["max_speed_mps"] for m in pick])
+    else:
+        for win_start, speeds in results.speed_seconds(session, patient_id, start, end):
+            v = np.array([np.nan if s is None else s for s in speeds], dtype=float)
+            t = win_start.timestamp() + np.arange(len(v))
+            keep = (t >= t0) & (t < t1) & ~np.isnan(v)
+            idx = ((t[keep] - t0) // resolution_s).astype(int)
+            np.add.at(covered, idx, 1.0)
+            np.add.at(total, idx, v[keep])
+            np.maximum.at(peak, idx, v[keep])
+    have = np.flatnonzero(covered > 0)
+    mean = total[have] / covered[have]
+    return {
+        "patient_id": patient_id, "start": start.isoformat(), "end": end.isoformat(), "resolution_s": resolution_s,
+        "t": [_iso(t0 + int(i) * resolution_s) for i in have],
+        "mean_speed_mps": [round(float(x), 3) for x in mean],
+        "max_speed_mps": [round(float(x), 3) for x in peak[have]],
+        "covered_s": [round(float(x), 2) for x in covered[have]],
+        "moving_s": [round(float(x), 2) for x in moving[have]] if resolution_s >= 60 else None,
+    }
+
+
+def bout_json(b, with_path: bool) -> dict:
+    out = {
+        "id": b.id, "window_id": b.window_id, "start_at": b.start_at.isoformat(), "end_at": b.end_at.isoformat(),
+        "duration_s": round((b.end_at - b.start_at).total_seconds(), 2), "mean_speed_mps": b.mean_speed_mps,
+        "distance_m": b.distance_m, "pattern": b.pattern, "confidence": b.confidence,
+    }
+    if with_path:
+        out["trajectory"] = {"t": b.path.get("t", []), "x_m": b.path.get("x", []), "y_m": b.path.get("y", [])}
+    return out
+
+
+def acceleration(session: Session, patient_id: int, start: datetime, end: datetime, max_points: int) -> list[dict]:
+    """Calibrated acceleration (m/s²) of the boards the patient wore in the range, block-averaged."""
+    out = []
+    for a in queries.assignments_of_patient(session, patient_id, start, end):
+        lo, hi = max(start, a.start_at), min(end, a.end_at or end)
+        board = registry.get_device(session, a.device_id)
+        frames = queries.load_frames(session, board.id, lo, hi)
+        if len(frames.t) == 0:
+            continue
+        cal_row = queries.calibration_at(session, board.id, lo)
+        cal = calibration_from_document(cal_row.document if cal_row else None, board.n_sensors, board.sampling_hz,
+                                        board.separation_m, cal_row.version if cal_row else None)
+        acc = counts_to_mps2(frames.counts.reshape(-1, board.n_sensors, 3).astype(float), cal)
+        acc = acc.reshape(len(acc), -1)
+        factor = max(1, math.ceil(len(acc) / max_points))
+        n = len(acc) // factor * factor
+        if n == 0:
+            n, factor = len(acc), len(acc)
+        t = frames.t[:n].reshape(-1, factor).mean(axis=1)
+        acc = acc[:n].reshape(-1, factor, acc.shape[1]).mean(axis=1)
+        names = [f"a{s + 1}{ax}" for s in range(board.n_sensors) for ax in "xyz"]
+        out.append({
+            "device_id": board.id, "serial_number": board.serial_number, "sampling_hz": board.sampling_hz,
+            "decimation": factor, "calibration_version": cal_row.version if cal_row else None,
+            "t": [_iso(x) for x in t],
+            "channels_mps2": {name: [round(float(v), 4) for v in acc[:, i]] for i, name in enumerate(names)},
+        })
+    return out

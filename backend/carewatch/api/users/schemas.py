@@ -1,0 +1,19 @@
+from __future__ import annotations
+
+from pydantic import BaseModel, Field
+
+from carewatch.api.auth.schemas import Role, Username
+
+
+class UserCreate(BaseModel):
+    username: str = Username
+    password: str = Field(min_length=1, max_length=1024)
+    role: Role
+    display_name: str = Field(default="", max_length=200)
+
+
+class UserUpdate(BaseModel):
+    display_name: str | None = Field(default=None, max_length=200)
+    role: Role | None = None
+    disabled: bool | None = None
+    password: str | None = Field(default=None, min_length=1, max_length=1024)

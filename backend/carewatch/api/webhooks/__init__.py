@@ -1,0 +1,1 @@
+"""Webhook subscriptions: create (secret shown once), list, delete, test-send, delivery log."""

@@ -1,0 +1,239 @@
+"""``carewatch bench-api``: latency and throughput of the API under concurrent clients.
+
+A week of results for 20 patients is seeded straight into the database
+through the store (windows, 1 Hz speed, per-minute statistics, bouts, daily
+summaries: no pipeline run), then a real uvicorn (``carewatch serve``)
+serves it and ``clients`` concurrent keep-alive HTTP/1.1 clients (asyncio, a
+separate process) request, for ``seconds`` each, the patient list and a
+24-hour speed history at one-minute resolution.  Reported: p50/p99 latency
+and requests per second per endpoint.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+from zoneinfo import ZoneInfo
+
+import numpy as np
+
+from carewatch.store import analysis, migrate, queries, results
+from carewatch.store.db import Database
+
+WINDOW_S = 600
+TARGET_P99_MS = 50.0
+
+
+def _window_data(rng: np.random.Generator, start: float, zone: ZoneInfo) -> tuple[list, list, list, float, float]:
+    """Synthetic 1 Hz speeds, minutes and bouts of one 10-minute window."""
+    hour = datetime.fromtimestamp(start, zone).hour
+    busy = 0.25 if 8 <= hour < 21 else 0.03
+    speed = np.zeros(WINDOW_S)
+    bouts = []
+    t = 0
+    while t < WINDOW_S:
+        if rng.random() < busy / 20:
+            n = int(rng.integers(20, 120))
+            v = float(rng.uniform(0.4, 1.1))
+            speed[t:t + n] = np.clip(v + rng.normal(0, 0.08, min(n, WINDOW_S - t)), 0, None)
+            k = np.linspace(0, 1, 16)
+            heading = rng.uniform(0, 2 * np.pi)
+            bouts.append({"start_at": start + t, "end_at": start + min(t + n, WINDOW_S), "mean_speed_mps": v,
+                          "distance_m": v * n, "pattern": str(rng.choice(["direct", "pacing", "lapping", "random"])),
+                          "confidence": float(rng.uniform(0.5, 0.95)),
+                          "path": {"t": [round(start + t + x * n, 3) for x in k],
+                                   "x": [round(float(v * n * x * np.cos(heading)), 3) for x in k],
+                                   "y": [round(float(v * n * x * np.sin(heading)), 3) for x in k]}})
+            t += n
+        t += 1
+    minutes = []
+    for m0 in range(0, WINDOW_S, 60):
+        part = speed[m0:m0 + 60]
+        mov = float((part > 0.15).sum())
+        minutes.append({"t": start + m0, "covered_s": 60.0, "moving_s": mov, "still_s": 60.0 - mov,
+                        "distance_m": round(float(part.sum()), 2), "mean_speed_mps": round(float(part.mean()), 3),
+                        "max_speed_mps": round(float(part.max()), 3)})
+    return [round(float(s), 3) for s in speed], minutes, bouts, float((speed > 0.15).sum()), float(speed.sum())
+
+
+def seed_week(db: Database, *, patients: int = 20, days: int = 7, end: datetime | None = None, seed: int = 1
+              ) -> list[int]:
+    """Patients, boards and ``days`` of analysed windows up to ``end``; returns the patient ids."""
+    rng = np.random.default_rng(seed)
+    end = end or datetime.now(timezone.utc)
+    first = analysis.floor_time(end - timedelta(days=days), WINDOW_S)
+    n_windows = int((end - first).total_seconds() // WINDOW_S)
+    ids = []
+    with db.write() as s:
+        base_radio = 0x5EED0000
+        for i in range(patients):
+            p = queries.create_patient(s, f"Patient {i + 1:02d}", timezone="Europe/Berlin")
+            d = queries.register_device(s, serial_number=f"BENCH-{p.id}", radio_id=base_radio + p.id, separation_m=0.1)
+            queries.assign_device(s, d.id, p.id, first - timedelta(hours=1))
+            d.last_frame_at = end
+            ids.append((p.id, d.id))
+    zone = ZoneInfo("Europe/Berlin")
+    for pid, did in ids:
+        with db.write() as s:
+            wid = results.next_window_id(s)
+            windows, rows, bouts = [], [], []
+            for k in range(n_windows):
+                w0 = first + timedelta(seconds=k * WINDOW_S)
+                speed, minutes, wb, active, dist = _window_data(rng, w0.timestamp(), zone)
+                local = w0.astimezone(zone)
+                windows.append({"id": wid, "device_id": did, "patient_id": pid, "start_at": w0,
+                                "end_at": w0 + timedelta(seconds=WINDOW_S), "status": "done", "ready_at": w0,
+                                "revision": 1, "latest_received_at": w0, "claimed_revision": 1, "attempts": 1,
+                                "completed_runs": 1, "analysed_at": w0 + timedelta(seconds=WINDOW_S)})
+                pattern_s: dict[str, float] = {}
+                for b in wb:
+                    pattern_s[b["pattern"]] = pattern_s.get(b["pattern"], 0.0) + b["end_at"] - b["start_at"]
+                rows.append({"window_id": wid, "patient_id": pid, "start_at": w0, "local_day": local.date().isoformat(),
+                             "local_hour": local.hour, "frames": WINDOW_S * 162, "covered_s": float(WINDOW_S),
+                             "active_s": active, "still_s": WINDOW_S - active, "distance_m": dist,
+                             "n_bouts": len(wb), "night_active_s": active if not 8 <= local.hour < 21 else 0.0,
+                             "pattern_s": pattern_s, "speed_1hz_mps": speed, "minutes": minutes, "noise": {},
+                             "still_gravity": {}, "pattern": {"label": "none", "confidence": 0.0},
+                             "worker": "seed", "analysed_at": w0})
+                for b in wb:
+                    bouts.append({**b, "window_id": wid, "patient_id": pid,
+                                  "start_at": datetime.fromtimestamp(b["start_at"], timezone.utc),
+                                  "end_at": datetime.fromtimestamp(b["end_at"], timezone.utc)})
+                wid += 1
+            results.seed_analysed_windows(s, windows, rows, bouts)
+            for day in sorted({r["local_day"] for r in rows}):
+                analysis.refresh_daily(s, pid, day)
+    return [pid for pid, _ in ids]
+
+
+# --- load generator --------------------------------------------------------------------------
+
+
+async def _client(host: str, port: int, paths: list[str], token: str, stop_at: float, lat: list, errors: list):
+    i = random.randrange(len(paths))
+    reader = writer = None
+    while time.perf_counter() < stop_at:
+        if writer is None:
+            reader, writer = await asyncio.open_connection(host, port)
+        path = paths[i % len(paths)]
+        i += 1
+        req = (f"GET {path} HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {token}\r\n"
+               f"Accept: application/json\r\n\r\n").encode()
+        t0 = time.perf_counter()
+        try:
+            writer.write(req)
+            await writer.drain()
+            head = await reader.readuntil(b"\r\n\r\n")
+            status = int(head.split(b" ", 2)[1])
+            length = 0
+            for line in head.split(b"\r\n"):
+                if line.lower().startswith(b"content-length:"):
+                    length = int(line.split(b":", 1)[1])
+            await reader.readexactly(length)
+        except (OSError, asyncio.IncompleteReadError):
+            errors.append(0)
+            writer.close()
+            writer = None
+            continue
+        lat.append(time.perf_counter() - t0)
+        if status != 200:
+            errors.append(status)
+    if writer is not None:
+        writer.close()
+
+
+def _load(host: str, port: int, paths: list[str], token: str, clients: int, seconds: float) -> dict:
+    lat: list[float] = []
+    errors: list[int] = []
+
+    async def main():
+        stop_at = time.perf_counter() + seconds
+        await asyncio.gather(*(_client(host, port, paths, token, stop_at, lat, errors) for _ in range(clients)))
+
+    t0 = time.perf_counter()
+    asyncio.run(main())
+    wall = time.perf_counter() - t0
+    ms = np.array(lat) * 1000
+    return {"requests": len(lat), "errors": len(errors), "requests_per_s": round(len(lat) / wall, 1),
+            "p50_ms": round(float(np.percentile(ms, 50)), 2) if len(ms) else None,
+            "p99_ms": round(float(np.percentile(ms, 99)), 2) if len(ms) else None,
+            "meets_p99_target": bool(len(ms) and np.percentile(ms, 99) <= TARGET_P99_MS)}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_ready(port: int, timeout_s: float = 60) -> None:
+    import httpx
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise RuntimeError("the API did not start")
+
+
+def run_api_bench(*, patients: int = 20, days: int = 7, clients: int = 50, seconds: float = 10.0, workers: int = 2,
+                  database_url: str | None = None, warmup_s: float = 2.0) -> dict:
+    """Seed, serve with uvicorn, load; returns the figures per endpoint."""
+    import httpx
+
+    from carewatch.api.auth import service
+    from carewatch.api.auth.settings import AuthSettings
+
+    tmp = tempfile.TemporaryDirectory(prefix="carewatch-bench-api-")
+    url = database_url or f"sqlite:///{Path(tmp.name) / 'bench.sqlite'}"
+    migrate.upgrade(url)
+    db = Database(url)
+    t0 = time.perf_counter()
+    ids = seed_week(db, patients=patients, days=days)
+    seed_s = time.perf_counter() - t0
+    password = "bench-password-1"
+    username = f"bench-{os.getpid()}-{random.randrange(10**6)}"
+    with db.write() as s:
+        service.new_user(s, username, password, "nurse", AuthSettings())
+    db.dispose()
+    port = _free_port()
+    env = {**os.environ, "DATABASE_URL": url, "CAREWATCH_DATA_DIR": tmp.name, "CAREWATCH_SECRET_KEY": "bench"}
+    proc = subprocess.Popen([sys.executable, "-m", "carewatch", "serve", "--port", str(port), "--workers",
+                             str(workers), "--log-level", "warning"], env=env)
+    try:
+        _wait_ready(port)
+        token = httpx.post(f"http://127.0.0.1:{port}/api/v1/auth/token",
+                           json={"username": username, "password": password}).json()["access_token"]
+        endpoints = {
+            "patient_list": ["/api/v1/patients"],
+            "speed_24h": [f"/api/v1/patients/{pid}/speed?resolution_s=60" for pid in ids],
+        }
+        out = {"patients": patients, "days": days, "clients": clients, "seconds": seconds, "workers": workers,
+               "database": url.split(":", 1)[0], "seed_s": round(seed_s, 1), "target_p99_ms": TARGET_P99_MS}
+        for name, paths in endpoints.items():
+            _load("127.0.0.1", port, paths, token, min(clients, 8), warmup_s)
+            out[name] = _load("127.0.0.1", port, paths, token, clients, seconds)
+        return out
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        tmp.cleanup()
+
+

@@ -1,0 +1,215 @@
+"""SQL of accounts: users, login sessions, login attempts, relative links,
+patient profiles and calibration sessions.
+
+Functions take an open session and leave committing to the caller.  Hashing
+(passwords, tokens) happens in ``carewatch.api.auth.service``; this module
+only sees the hashes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from datetime import datetime
+
+from sqlalchemy import delete, func, select, update
+from sqlalchemy.orm import Session
+
+from carewatch.store.account_models import (
+    CalibrationSession,
+    LoginAttempt,
+    PatientProfile,
+    PatientRelative,
+    User,
+    UserSession,
+)
+from carewatch.store.models import utcnow
+
+# --- users -----------------------------------------------------------------------------------
+
+
+def create_user(session: Session, username: str, password_hash: str, role: str, display_name: str = "") -> User:
+    user = User(username=username, password_hash=password_hash, role=role, display_name=display_name)
+    session.add(user)
+    session.flush()
+    return user
+
+
+def user_by_username(session: Session, username: str) -> User | None:
+    return session.scalar(select(User).where(User.username == username))
+
+
+def get_user(session: Session, user_id: int) -> User | None:
+    return session.get(User, user_id)
+
+
+def list_users(session: Session, role: str | None = None) -> list[User]:
+    q = select(User).order_by(User.id)
+    if role is not None:
+        q = q.where(User.role == role)
+    return list(session.scalars(q))
+
+
+def set_password_hash(session: Session, user: User, password_hash: str) -> None:
+    user.password_hash, user.password_changed_at = password_hash, utcnow()
+    session.flush()
+
+
+# --- login sessions --------------------------------------------------------------------------
+
+
+def create_session(session: Session, user_id: int, token_hash: str, kind: str, expires_at: datetime, *,
+                   address: str = "", user_agent: str = "") -> UserSession:
+    row = UserSession(user_id=user_id, token_hash=token_hash, kind=kind, expires_at=expires_at,
+                      address=address[:64], user_agent=user_agent[:200])
+    session.add(row)
+    session.flush()
+    return row
+
+
+def live_session(session: Session, token_hash: str, now: datetime) -> tuple[UserSession, User] | None:
+    """The unexpired, unrevoked session with this token hash and its enabled user."""
+    row = session.execute(
+        select(UserSession, User)
+        .join(User, User.id == UserSession.user_id)
+        .where(UserSession.token_hash == token_hash, UserSession.revoked_at.is_(None),
+               UserSession.expires_at > now, User.disabled_at.is_(None))
+    ).one_or_none()
+    return None if row is None else (row[0], row[1])
+
+
+def touch_session(session: Session, session_id: int, now: datetime, expires_at: datetime | None = None) -> None:
+    values: dict = {"last_seen_at": now}
+    if expires_at is not None:
+        values["expires_at"] = expires_at
+    session.execute(update(UserSession).where(UserSession.id == session_id).values(**values))
+
+
+def revoke_session(session: Session, session_id: int, now: datetime) -> None:
+    session.execute(update(UserSession).where(UserSession.id == session_id).values(revoked_at=now))
+
+
+def revoke_user_sessions(session: Session, user_id: int, now: datetime, *, keep_id: int | None = None) -> int:
+    q = update(UserSession).where(UserSession.user_id == user_id, UserSession.revoked_at.is_(None))
+    if keep_id is not None:
+        q = q.where(UserSession.id != keep_id)
+    return session.execute(q.values(revoked_at=now)).rowcount
+
+
+def purge_sessions(session: Session, before: datetime) -> int:
+    """Delete sessions expired or revoked before ``before``, and login attempts older than it."""
+    n = session.execute(delete(UserSession).where(UserSession.expires_at < before)).rowcount
+    n += session.execute(delete(UserSession).where(UserSession.revoked_at < before)).rowcount
+    session.execute(delete(LoginAttempt).where(LoginAttempt.at < before))
+    return n
+
+
+# --- login attempts --------------------------------------------------------------------------
+
+
+def record_login_attempt(session: Session, username: str, address: str, success: bool, at: datetime) -> None:
+    session.add(LoginAttempt(username=username[:64], address=address[:64], success=success, at=at))
+    session.flush()
+
+
+def failures_since(session: Session, since: datetime, *, username: str | None = None,
+                   address: str | None = None) -> int:
+    """Failed attempts after ``since`` for a username (counted from its last success) or an address."""
+    where = [LoginAttempt.at > since]
+    if username is not None:
+        where.append(LoginAttempt.username == username)
+    if address is not None:
+        where.append(LoginAttempt.address == address)
+    q = select(func.count()).select_from(LoginAttempt).where(*where, LoginAttempt.success.is_(False))
+    if username is not None:
+        last_ok = session.scalar(select(func.max(LoginAttempt.at)).where(*where, LoginAttempt.success.is_(True)))
+        if last_ok is not None:
+            q = q.where(LoginAttempt.at > last_ok)
+    return int(session.scalar(q) or 0)
+
+
+# --- relatives and profiles ------------------------------------------------------------------
+
+
+def link_relative(session: Session, patient_id: int, user_id: int, relation: str = "") -> PatientRelative:
+    row = session.get(PatientRelative, (patient_id, user_id))
+    if row is None:
+        row = PatientRelative(patient_id=patient_id, user_id=user_id, relation=relation)
+        session.add(row)
+    else:
+        row.relation = relation
+    session.flush()
+    return row
+
+
+def unlink_relative(session: Session, patient_id: int, user_id: int) -> bool:
+    return session.execute(delete(PatientRelative).where(
+        PatientRelative.patient_id == patient_id, PatientRelative.user_id == user_id)).rowcount > 0
+
+
+def relatives_of(session: Session, patient_id: int) -> list[tuple[PatientRelative, User]]:
+    return [(r, u) for r, u in session.execute(
+        select(PatientRelative, User).join(User, User.id == PatientRelative.user_id)
+        .where(PatientRelative.patient_id == patient_id).order_by(User.id))]
+
+
+def patients_of_relative(session: Session, user_id: int) -> set[int]:
+    return set(session.scalars(select(PatientRelative.patient_id).where(PatientRelative.user_id == user_id)))
+
+
+def is_linked(session: Session, patient_id: int, user_id: int) -> bool:
+    return session.get(PatientRelative, (patient_id, user_id)) is not None
+
+
+def profiles(session: Session, patient_ids: Iterable[int]) -> dict[int, PatientProfile]:
+    ids = list(patient_ids)
+    if not ids:
+        return {}
+    return {p.patient_id: p for p in session.scalars(select(PatientProfile).where(PatientProfile.patient_id.in_(ids)))}
+
+
+def set_profile(session: Session, patient_id: int, *, room: str | None = None, notes: str | None = None
+                ) -> PatientProfile:
+    row = session.get(PatientProfile, patient_id)
+    if row is None:
+        row = PatientProfile(patient_id=patient_id, room="", notes="")
+        session.add(row)
+    if room is not None:
+        row.room = room
+    if notes is not None:
+        row.notes = notes
+    session.flush()
+    return row
+
+
+# --- calibration sessions --------------------------------------------------------------------
+
+
+def create_calibration_session(session: Session, device_id: int, created_by: str) -> CalibrationSession:
+    row = CalibrationSession(device_id=device_id, created_by=created_by, captures={}, status="open")
+    session.add(row)
+    session.flush()
+    return row
+
+
+def get_calibration_session(session: Session, device_id: int, session_id: int, *, lock: bool = False
+                            ) -> CalibrationSession | None:
+    q = select(CalibrationSession).where(CalibrationSession.id == session_id,
+                                         CalibrationSession.device_id == device_id)
+    if lock:
+        q = q.with_for_update()
+    return session.scalar(q)
+
+
+def save_calibration_session(session: Session, row: CalibrationSession, *, captures: dict | None = None,
+                             status: str | None = None, result: dict | None = None,
+                             calibration_id: int | None = None) -> None:
+    if captures is not None:
+        row.captures = dict(captures)  # a new object so the JSON column is written
+    if status is not None:
+        row.status = status
+    if result is not None:
+        row.result = result
+    if calibration_id is not None:
+        row.calibration_id = calibration_id
+    row.updated_at = utcnow()
+    session.flush()
