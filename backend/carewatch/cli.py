@@ -23,6 +23,7 @@ COMMAND_MODULES = [
     "carewatch.worker.cli",
     "carewatch.alerts.cli",
     "carewatch.api.cli",
+    "carewatch.config",
 ]
 
 
