@@ -64,7 +64,8 @@ def test_windows_are_analysed_and_stored(db, pacing):
         assert day.covered_min == pytest.approx(4.0, abs=0.1) and day.pattern_min["pacing"] > 2
         assert s.scalar(select(func.count(FrameChunk.id)).where(FrameChunk.analysed_at.is_(None))) == 0
         (wander,) = alert_store.list_alerts(s, patient, kind="wandering")
-        assert wander.evidence["pattern"] == "pacing" and len(wander.evidence["windows"]) >= 2
+        assert wander.evidence["pattern"] == "pacing" and wander.evidence["windows"]
+        assert (wander.end_at - wander.start_at).total_seconds() >= 120
     worker.beat()
     assert count(db, WorkerHeartbeat) == 1
 
@@ -104,13 +105,12 @@ def test_lost_lease_drops_the_late_results(db, pacing):
     fast = Worker(db, PEPPER, fast_settings(), hook_settings(), worker_id="fast")
     slow.plan()
     with db.write() as s:
-        w = store.claim_window(s, "slow", 0.2, utcnow())
-        claimed = (w.id, w.lease_token, w.device_id, w.patient_id, w.start_at, w.end_at)
+        claim = store.claim_window(s, "slow", 0.2, utcnow())
     time.sleep(0.3)
     assert fast.run_one()  # takes over the expired lease
-    slow._analyse(*claimed)  # wakes up: its lease is gone, nothing is written
+    slow._analyse(claim)  # wakes up: its lease is gone, nothing is written
     with db.session() as s:
-        w = s.get(AnalysisWindow, claimed[0])
+        w = s.get(AnalysisWindow, claim.id)
         assert (w.attempts, w.completed_runs, w.status) == (2, 1, "done")
         assert s.get(WindowResult, w.id).worker == "fast"
 

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Iterable
+from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from typing import Any
 
 import numpy as np
-from sqlalchemy import case, delete, func, insert, select, update
+from sqlalchemy import case, delete, insert, select, text, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -47,6 +48,19 @@ def floor_time(at: datetime, step_s: float) -> datetime:
 
 
 # --- windows ---------------------------------------------------------------------------------
+
+
+def relaxed_commit(session: Session) -> None:
+    """PostgreSQL: commit this transaction without waiting for the WAL flush.
+
+    For the worker's claims and results only: a server crash can lose the
+    last few hundred milliseconds of them, atomically, and a lost claim or
+    result leaves the window pending or with an expiring lease, so it is
+    simply analysed again.  Frames and deliveries keep synchronous commits.
+    """
+    if session.get_bind().dialect.name == "postgresql":
+        session.execute(text("SET LOCAL synchronous_commit TO OFF"))
+
 
 
 def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s: float, reopen_delay_s: float,
@@ -101,10 +115,34 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     return len(session.execute(stmt.returning(AnalysisWindow.id)).all())
 
 
-def claim_window(session: Session, worker_id: str, lease_s: float, now: datetime) -> AnalysisWindow | None:
-    """Lease the next ready window (or one whose lease expired) to ``worker_id``."""
-    window = session.scalar(
-        select(AnalysisWindow)
+@dataclass(frozen=True)
+class Claim:
+    """A window leased to a worker: what it needs to analyse and to finish it."""
+
+    id: int
+    device_id: int
+    patient_id: int | None
+    start_at: datetime
+    end_at: datetime
+    lease_token: str
+    attempts: int
+    completed_runs: int
+
+
+_CLAIM_COLUMNS = (AnalysisWindow.id, AnalysisWindow.device_id, AnalysisWindow.patient_id, AnalysisWindow.start_at,
+                  AnalysisWindow.end_at, AnalysisWindow.lease_token, AnalysisWindow.attempts,
+                  AnalysisWindow.completed_runs)
+
+
+def claim_window(session: Session, worker_id: str, lease_s: float, now: datetime) -> Claim | None:
+    """Lease the next ready window (or one whose lease expired) to ``worker_id``: one statement.
+
+    ``UPDATE … WHERE id = (SELECT … FOR UPDATE SKIP LOCKED LIMIT 1) RETURNING …``:
+    on PostgreSQL concurrent workers skip each other's rows; SQLite has no
+    row locks and runs it under its single writer lock.
+    """
+    pick = (
+        select(AnalysisWindow.id)
         .where(
             ((AnalysisWindow.status == "pending") & (AnalysisWindow.ready_at <= now))
             | ((AnalysisWindow.status == "running") & (AnalysisWindow.lease_expires_at < now))
@@ -112,46 +150,90 @@ def claim_window(session: Session, worker_id: str, lease_s: float, now: datetime
         .order_by(AnalysisWindow.ready_at, AnalysisWindow.id)
         .limit(1)
         .with_for_update(skip_locked=True)
+        .scalar_subquery()
     )
-    if window is None:
-        return None
-    window.status, window.lease_owner, window.lease_token = "running", worker_id, uuid.uuid4().hex
-    window.lease_expires_at = now + timedelta(seconds=lease_s)
-    window.claimed_revision = window.revision
-    window.attempts += 1
-    session.flush()
-    return window
+    row = session.execute(
+        update(AnalysisWindow)
+        .where(AnalysisWindow.id == pick)
+        .values(status="running", lease_owner=worker_id, lease_token=uuid.uuid4().hex,
+                lease_expires_at=now + timedelta(seconds=lease_s), claimed_revision=AnalysisWindow.revision,
+                attempts=AnalysisWindow.attempts + 1)
+        .returning(*_CLAIM_COLUMNS)
+        .execution_options(synchronize_session=False)
+    ).first()
+    return None if row is None else Claim(*row)
 
 
-def holding_lease(session: Session, window_id: int, token: str) -> AnalysisWindow | None:
-    """The window, locked, if ``token`` still holds its lease."""
-    window = session.scalars(select(AnalysisWindow).where(AnalysisWindow.id == window_id).with_for_update()).one()
-    return window if window.status == "running" and window.lease_token == token else None
+def finish_claim(session: Session, claim: Claim, now: datetime, status: str = "done") -> bool:
+    """Close a claimed window if ``claim`` still holds its lease; False (nothing changed) if not.
+
+    The window goes back to ``pending`` instead when a newer chunk arrived
+    since the claim (its ``revision`` moved on).  Takes the window's row lock
+    for the rest of the transaction.
+    """
+    row = session.execute(
+        update(AnalysisWindow)
+        .where(AnalysisWindow.id == claim.id, AnalysisWindow.status == "running",
+               AnalysisWindow.lease_token == claim.lease_token)
+        .values(status=case((AnalysisWindow.revision == AnalysisWindow.claimed_revision, status), else_="pending"),
+                completed_runs=AnalysisWindow.completed_runs + 1, analysed_at=now, lease_owner=None,
+                lease_token=None, lease_expires_at=None, error=None)
+        .returning(AnalysisWindow.id)
+        .execution_options(synchronize_session=False)
+    ).first()
+    return row is not None
+
+
+def release_claim(session: Session, claim: Claim, *, error: str, retry_at: datetime | None) -> bool:
+    """Give a window back after an error: pending again at ``retry_at``, or ``failed`` when None."""
+    values: dict[str, Any] = {"error": error[:500], "lease_owner": None, "lease_token": None, "lease_expires_at": None}
+    values.update({"status": "pending", "ready_at": retry_at} if retry_at else {"status": "failed"})
+    return session.execute(
+        update(AnalysisWindow)
+        .where(AnalysisWindow.id == claim.id, AnalysisWindow.status == "running",
+               AnalysisWindow.lease_token == claim.lease_token)
+        .values(**values)
+        .execution_options(synchronize_session=False)
+    ).rowcount > 0
 
 
 def load_window_frames(session: Session, device_id: int, start_at: datetime, end_at: datetime
                        ) -> tuple[queries.Frames, list[int]]:
-    """Frames sampled in ``[start_at, end_at)`` and the ids of the chunks they came from."""
-    seqs, times, counts, ids = [], [], [], []
-    t0, t1 = start_at.timestamp(), end_at.timestamp()
-    for chunk in queries.chunks_between(session, device_id, start_at, end_at):
-        n = chunk.n_frames
-        t = chunk.start_at.timestamp() + np.arange(n) / chunk.sampling_hz
-        keep = (t >= t0) & (t < t1)
-        ids.append(chunk.id)
-        seqs.append(chunk.start_seq + np.arange(n)[keep])
-        times.append(t[keep])
-        counts.append(decode_counts(chunk.data, n, chunk.n_channels)[keep])
-    if not seqs:
+    """Frames sampled in ``[start_at, end_at)`` and the ids of the chunks they came from.
+
+    Same result as :func:`carewatch.store.queries.load_frames`, read as plain
+    rows (no ORM objects) and cropped only at the two ends.
+    """
+    rows = session.execute(
+        select(FrameChunk.id, FrameChunk.start_seq, FrameChunk.end_seq, FrameChunk.start_at, FrameChunk.sampling_hz,
+               FrameChunk.n_channels, FrameChunk.data)
+        .where(FrameChunk.device_id == device_id, FrameChunk.start_at < end_at, FrameChunk.end_at > start_at)
+        .order_by(FrameChunk.start_seq)
+    ).all()
+    if not rows:
         return queries.Frames(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 6), np.int16)), []
-    return queries.Frames(np.concatenate(seqs), np.concatenate(times), np.concatenate(counts)), ids
+    t0, t1 = start_at.timestamp(), end_at.timestamp()
+    sizes = np.array([r.end_seq - r.start_seq for r in rows])
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    counts = np.empty((int(offsets[-1]), rows[0].n_channels), np.int16)
+    for r, a, b in zip(rows, offsets[:-1], offsets[1:]):
+        counts[a:b] = decode_counts(r.data, int(b - a), r.n_channels)
+    within = np.arange(int(offsets[-1])) - np.repeat(offsets[:-1], sizes)
+    seq = np.repeat([r.start_seq for r in rows], sizes) + within
+    t = np.repeat([r.start_at.timestamp() for r in rows], sizes) + within / np.repeat([r.sampling_hz for r in rows],
+                                                                                      sizes)
+    keep = (t >= t0) & (t < t1)
+    if not keep.all():
+        seq, t, counts = seq[keep], t[keep], counts[keep]
+    return queries.Frames(seq, t, counts), [r.id for r in rows]
 
 
-def replace_results(session: Session, window: AnalysisWindow, result: dict[str, Any], bouts: list[dict],
+def replace_results(session: Session, window: Claim, result: dict[str, Any], bouts: list[dict],
                     events: list[dict]) -> None:
     """Delete the window's earlier results and insert these (never duplicates)."""
-    for table in (Bout, DetectedEvent, WindowResult):
-        session.execute(delete(table).where(table.window_id == window.id))
+    if window.completed_runs or window.attempts > 1:  # a first analysis has nothing to replace
+        for table in (Bout, DetectedEvent, WindowResult):
+            session.execute(delete(table).where(table.window_id == window.id))
     session.execute(insert(WindowResult), [{**result, "window_id": window.id, "patient_id": window.patient_id,
                                             "start_at": window.start_at}])
     if bouts:
@@ -161,9 +243,8 @@ def replace_results(session: Session, window: AnalysisWindow, result: dict[str, 
                         [{**e, "window_id": window.id, "patient_id": window.patient_id} for e in events])
 
 
-def finish_window(session: Session, window: AnalysisWindow, chunk_ids: Iterable[int], now: datetime,
-                  status: str = "done") -> None:
-    """Close the window (or put it back if newer chunks came), mark its own chunks analysed."""
+def mark_chunks_analysed(session: Session, window: Claim, chunk_ids: Iterable[int], now: datetime) -> None:
+    """Mark the loaded chunks that start inside the window as analysed (retention may purge them)."""
     ids = list(chunk_ids)
     if ids:
         session.execute(
@@ -171,44 +252,35 @@ def finish_window(session: Session, window: AnalysisWindow, chunk_ids: Iterable[
             .where(FrameChunk.id.in_(ids), FrameChunk.start_at >= window.start_at,
                    FrameChunk.start_at < window.end_at)
             .values(analysed_at=now)
+            .execution_options(synchronize_session=False)
         )
-    window.status = status if window.revision == window.claimed_revision else "pending"
-    window.completed_runs += 1
-    window.analysed_at = now
-    window.lease_owner = window.lease_token = window.lease_expires_at = None
-    window.error = None
 
 
-def lock_patient(session: Session, patient_id: int) -> Patient:
-    return session.scalars(select(Patient).where(Patient.id == patient_id).with_for_update()).one()
+def lock_patient(session: Session, patient_id: int) -> None:
+    """Serialise the writes of one patient's results, summaries and alerts."""
+    session.execute(select(Patient.id).where(Patient.id == patient_id).with_for_update()).one()
 
 
-def refresh_daily(session: Session, patient_id: int, day: str) -> DailySummary:
+def refresh_daily(session: Session, patient_id: int, day: str) -> None:
     """Recompute the day's summary from all its window results (call with the patient locked)."""
-    row = session.execute(
-        select(
-            func.coalesce(func.sum(WindowResult.active_s), 0.0), func.coalesce(func.sum(WindowResult.still_s), 0.0),
-            func.coalesce(func.sum(WindowResult.covered_s), 0.0), func.coalesce(func.sum(WindowResult.n_bouts), 0),
-            func.coalesce(func.sum(WindowResult.distance_m), 0.0),
-            func.coalesce(func.sum(WindowResult.night_active_s), 0.0),
-        ).where(WindowResult.patient_id == patient_id, WindowResult.local_day == day)
-    ).one()
+    rows = session.execute(
+        select(WindowResult.active_s, WindowResult.still_s, WindowResult.covered_s, WindowResult.n_bouts,
+               WindowResult.distance_m, WindowResult.night_active_s, WindowResult.pattern_s)
+        .where(WindowResult.patient_id == patient_id, WindowResult.local_day == day)
+    ).all()
+    row = [sum(r[i] for r in rows) for i in range(6)]
     patterns: dict[str, float] = {}
-    for (pattern_s,) in session.execute(select(WindowResult.pattern_s).where(
-            WindowResult.patient_id == patient_id, WindowResult.local_day == day)):
-        for k, v in pattern_s.items():
+    for r in rows:
+        for k, v in r.pattern_s.items():
             patterns[k] = patterns.get(k, 0.0) + v / 60.0
-    summary = session.scalar(select(DailySummary).where(DailySummary.patient_id == patient_id,
-                                                        DailySummary.day == day))
-    if summary is None:
-        summary = DailySummary(patient_id=patient_id, day=day)
-        session.add(summary)
-    summary.active_min, summary.still_min, summary.covered_min = row[0] / 60, row[1] / 60, row[2] / 60
-    summary.n_bouts, summary.distance_m, summary.night_active_min = int(row[3]), float(row[4]), row[5] / 60
-    summary.pattern_min = {k: round(v, 2) for k, v in patterns.items()}
-    summary.updated_at = utcnow()
-    session.flush()
-    return summary
+    values = {"patient_id": patient_id, "day": day, "active_min": row[0] / 60, "still_min": row[1] / 60,
+              "covered_min": row[2] / 60, "n_bouts": int(row[3]), "distance_m": float(row[4]),
+              "night_active_min": row[5] / 60, "pattern_min": {k: round(v, 2) for k, v in patterns.items()},
+              "updated_at": utcnow()}
+    stmt = _insert(session, DailySummary).values(values)
+    session.execute(stmt.on_conflict_do_update(
+        index_elements=[DailySummary.patient_id, DailySummary.day],
+        set_={k: stmt.excluded[k] for k in values if k not in ("patient_id", "day")}))
 
 
 def recent_bouts(session: Session, patient_id: int, since: datetime) -> list[dict]:

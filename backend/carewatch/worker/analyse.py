@@ -62,6 +62,9 @@ def segments(frames: Frames, sampling_hz: float, min_s: float, bridge_s: float =
         span = int(seq[-1] - seq[0]) + 1
         if span < min_s * sampling_hz:
             continue
+        if span == b - a:  # nothing lost
+            out.append((frames.t[a] + np.arange(span) / sampling_hz, frames.counts[a:b]))
+            continue
         offsets = seq - seq[0]
         full = np.arange(span)
         pick = np.searchsorted(offsets, full, side="right") - 1
@@ -107,9 +110,9 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
         inside = (wt >= t0) & (wt < t1)
         sec = np.floor(wt[inside] - t0).astype(int)
         sp = res.work_speed[inside].astype(float)
-        np.add.at(count, sec, 1.0)
-        np.add.at(moving, sec, (~res.work_still[inside]).astype(float))
-        np.add.at(speed_sum, sec, sp)
+        count += np.bincount(sec, minlength=n_seconds)[:n_seconds]
+        moving += np.bincount(sec, weights=(~res.work_still[inside]).astype(float), minlength=n_seconds)[:n_seconds]
+        speed_sum += np.bincount(sec, weights=sp, minlength=n_seconds)[:n_seconds]
         np.maximum.at(speed_max, sec, sp)
         for b in res.bouts:
             if t0 <= b["start"] < t1:

@@ -16,6 +16,8 @@ import socket
 import threading
 import time
 import uuid
+from collections import deque
+from dataclasses import dataclass
 from datetime import datetime, timedelta
 from zoneinfo import ZoneInfo
 
@@ -28,7 +30,6 @@ from carewatch.signal.pipeline import Pipeline
 from carewatch.store import alerts as alert_store
 from carewatch.store import analysis as store
 from carewatch.store import queries
-from carewatch.store.analysis_models import AnalysisWindow
 from carewatch.store.db import Database
 from carewatch.store.models import Device, Patient, utcnow
 from carewatch.worker import fastfall
@@ -42,6 +43,26 @@ def _calibration(session, device: Device, at: datetime):
     cal = queries.calibration_at(session, device.id, at)
     return calibration_from_document(cal.document if cal else None, device.n_sensors, device.sampling_hz,
                                      device.separation_m, cal.version if cal else None)
+
+
+@dataclass
+class BoardContext:
+    """What analysing a board's window needs besides its frames (cached for ``metadata_cache_s``)."""
+
+    n_sensors: int
+    sampling_hz: float
+    separation_m: float | None
+    timezone: str
+    thresholds: rules.Thresholds
+    calibrations: list  # (effective_from, version, document), newest first
+    loaded_at: float
+
+    def calibration_at(self, at: datetime):
+        for effective_from, version, document in self.calibrations:
+            if effective_from <= at:
+                return calibration_from_document(document, self.n_sensors, self.sampling_hz, self.separation_m,
+                                                 version)
+        return calibration_from_document(None, self.n_sensors, self.sampling_hz, self.separation_m)
 
 
 class Worker:
@@ -69,6 +90,23 @@ class Worker:
         self.detector = FallDetector()
         self.started_at = utcnow()
         self.counters = {"windows": 0, "falls": 0, "deliveries": 0}
+        self.timings: deque[dict] = deque(maxlen=1000)  # per analysed window: read_s, analyse_s, write_s
+        self._contexts: dict[tuple[int, int], BoardContext] = {}
+
+    def _context(self, session, device_id: int, patient_id: int) -> BoardContext:
+        key = (device_id, patient_id)
+        ctx = self._contexts.get(key)
+        if ctx is None or time.monotonic() - ctx.loaded_at > self.settings.metadata_cache_s:
+            device = session.get(Device, device_id)
+            patient = session.get(Patient, patient_id)
+            cals = sorted(((c.effective_from, c.version, c.document) for c in queries.calibration_history(session,
+                                                                                                          device_id)),
+                          key=lambda c: (c[0], c[1]), reverse=True)
+            ctx = BoardContext(device.n_sensors, device.sampling_hz, device.separation_m, patient.timezone,
+                               rules.Thresholds.with_overrides(store.thresholds_of(session, patient_id)), cals,
+                               time.monotonic())
+            self._contexts[key] = ctx
+        return ctx
 
     # -- windows ---------------------------------------------------------------------------
     def plan(self) -> int:
@@ -80,73 +118,88 @@ class Worker:
     def run_one(self) -> bool:
         """Claim, analyse and store one window; False when none is ready."""
         with self.db.write() as session:
-            w = store.claim_window(session, self.worker_id, self.settings.lease_s, utcnow())
-            if w is None:
-                return False
-            wid, token, device_id, patient_id, start_at, end_at = (
-                w.id, w.lease_token, w.device_id, w.patient_id, w.start_at, w.end_at)
+            store.relaxed_commit(session)
+            claim = store.claim_window(session, self.worker_id, self.settings.lease_s, utcnow())
+        if claim is None:
+            return False
         try:
-            self._analyse(wid, token, device_id, patient_id, start_at, end_at)
+            self._analyse(claim)
         except Exception as exc:  # a bad window must not stop the worker
-            log.exception("window %s failed", wid)
-            self._failed(wid, token, exc)
+            log.exception("window %s failed", claim.id)
+            self._failed(claim, exc)
         return True
 
-    def _analyse(self, wid, token, device_id, patient_id, start_at, end_at) -> None:
+    def _analyse(self, claim: store.Claim) -> None:
         ctx = timedelta(seconds=self.settings.context_s)
-        if patient_id is None:
+        if claim.patient_id is None:  # a board nobody wore: nothing to analyse
             with self.db.write() as session:
-                w = store.holding_lease(session, wid, token)
-                if w is not None:
-                    _, ids = store.load_window_frames(session, device_id, start_at, end_at)
-                    store.finish_window(session, w, ids, utcnow(), status="skipped")
+                if store.finish_claim(session, claim, utcnow(), status="skipped"):
+                    _, ids = store.load_window_frames(session, claim.device_id, claim.start_at, claim.end_at)
+                    store.mark_chunks_analysed(session, claim, ids, utcnow())
             return
+        t_read = time.perf_counter()
         with self.db.session() as session:
-            device = session.get(Device, device_id)
-            patient = session.get(Patient, patient_id)
-            calibration = _calibration(session, device, start_at)
-            th = rules.Thresholds.with_overrides(store.thresholds_of(session, patient_id))
-            frames, chunk_ids = store.load_window_frames(session, device_id, start_at - ctx, end_at + ctx)
-            n_sensors, fs, sep, tz = device.n_sensors, device.sampling_hz, device.separation_m, patient.timezone
-        analysis = analyse_window(frames, start_at=start_at, end_at=end_at, n_sensors=n_sensors, sampling_hz=fs,
-                                  separation_m=sep, calibration=calibration, pipeline=self.pipeline, tz=tz,
-                                  thresholds=th, min_segment_s=self.settings.min_segment_s, worker=self.worker_id)
+            board = self._context(session, claim.device_id, claim.patient_id)
+            frames, chunk_ids = store.load_window_frames(session, claim.device_id, claim.start_at - ctx,
+                                                         claim.end_at + ctx)
+        t_analyse = time.perf_counter()
+        analysis = analyse_window(frames, start_at=claim.start_at, end_at=claim.end_at, n_sensors=board.n_sensors,
+                                  sampling_hz=board.sampling_hz, separation_m=board.separation_m,
+                                  calibration=board.calibration_at(claim.start_at), pipeline=self.pipeline,
+                                  tz=board.timezone, thresholds=board.thresholds,
+                                  min_segment_s=self.settings.min_segment_s, worker=self.worker_id)
         if self.settings.analysis_delay_s:
             time.sleep(self.settings.analysis_delay_s)
+        t_write = time.perf_counter()
         with self.db.write() as session:
-            w = store.holding_lease(session, wid, token)
-            if w is None:
-                log.warning("lease of window %s lost; results dropped", wid)
+            store.relaxed_commit(session)
+            now = utcnow()
+            if not store.finish_claim(session, claim, now):
+                log.warning("lease of window %s lost; results dropped", claim.id)
                 return
-            store.lock_patient(session, patient_id)
-            store.replace_results(session, w, analysis.result, analysis.bouts, analysis.events)
-            store.finish_window(session, w, chunk_ids, utcnow())
-            session.flush()
-            store.refresh_daily(session, patient_id, analysis.result["local_day"])
-            self._apply_rules(session, w, analysis, tz, th)
+            store.lock_patient(session, claim.patient_id)
+            store.replace_results(session, claim, analysis.result, analysis.bouts, analysis.events)
+            store.mark_chunks_analysed(session, claim, chunk_ids, now)
+            store.refresh_daily(session, claim.patient_id, analysis.result["local_day"])
+            self._apply_rules(session, claim, analysis, board.timezone, board.thresholds)
+        t_end = time.perf_counter()
         self.counters["windows"] += 1
+        self.timings.append({"read_s": t_analyse - t_read, "analyse_s": t_write - t_analyse, "write_s": t_end - t_write,
+                             "frames": int(len(frames.seq))})
 
-    def _failed(self, wid: int, token: str, exc: Exception) -> None:
+    def _failed(self, claim: store.Claim, exc: Exception) -> None:
+        retry = None
+        if claim.attempts < self.settings.max_attempts:
+            retry = utcnow() + timedelta(seconds=self.settings.retry_delay_s)
         with self.db.write() as session:
-            w = store.holding_lease(session, wid, token)
-            if w is None:
-                return
-            w.error = f"{type(exc).__name__}: {exc}"[:500]
-            w.lease_owner = w.lease_token = w.lease_expires_at = None
-            if w.attempts >= self.settings.max_attempts:
-                w.status = "failed"
-            else:
-                w.status, w.ready_at = "pending", utcnow() + timedelta(seconds=self.settings.retry_delay_s)
+            store.release_claim(session, claim, error=f"{type(exc).__name__}: {exc}", retry_at=retry)
 
-    def _apply_rules(self, session, w: AnalysisWindow, analysis, tz: str, th: rules.Thresholds) -> None:
+    def _apply_rules(self, session, w: store.Claim, analysis, tz: str, th: rules.Thresholds) -> None:
+        """Evaluate every rule whose episode could end in this window, then raise or merge alerts.
+
+        Rules that look back over earlier windows (wandering, inactivity,
+        night activity) only read them when this window has what such an
+        episode needs: a wandering bout, a quiet daytime minute, an active
+        night minute.
+        """
         pid = w.patient_id
+        zone = ZoneInfo(tz)
         candidates = rules.falls([{"at": e["at"], **e["details"], "path": "window"} for e in analysis.events])
-        bouts = store.recent_bouts(session, pid, w.start_at - timedelta(hours=2))
-        candidates += [c for c in rules.wandering(bouts, th) if c.end_at > w.start_at]
-        since = w.start_at - timedelta(seconds=th.inactivity_max_s + self.settings.window_s)
-        minutes = store.recent_minutes(session, pid, since)
-        candidates += [c for c in rules.inactivity(minutes, tz, th) if c.end_at > w.start_at]
-        candidates += [c for c in rules.night_activity(minutes, tz, th) if c.end_at > w.start_at]
+        if any(b["pattern"] in rules.WANDERING_PATTERNS for b in analysis.bouts):
+            bouts = store.recent_bouts(session, pid, w.start_at - timedelta(hours=2))
+            candidates += [c for c in rules.wandering(bouts, th) if c.end_at > w.start_at]
+        hours = [(m, datetime.fromtimestamp(m["t"], zone).hour) for m in analysis.minutes]
+        quiet_day = any(m["moving_s"] < th.active_minute_moving_s and rules.in_hours(h, th.day_hours)
+                        for m, h in hours)
+        active_night = any(m["moving_s"] >= th.active_minute_moving_s and rules.in_hours(h, th.night_hours)
+                           for m, h in hours)
+        if quiet_day or active_night:
+            lookback_s = max(th.inactivity_max_s if quiet_day else 0.0, th.night_merge_gap_s + 3600.0)
+            minutes = store.recent_minutes(session, pid, w.start_at - timedelta(seconds=lookback_s))
+            if quiet_day:
+                candidates += [c for c in rules.inactivity(minutes, tz, th) if c.end_at > w.start_at]
+            if active_night:
+                candidates += [c for c in rules.night_activity(minutes, tz, th) if c.end_at > w.start_at]
         drift = rules.calibration_drift(analysis.result["still_gravity"], w.start_at, w.end_at, th)
         candidates += [drift] if drift else []
         unusual = self._unusual_hour(session, w, tz, th)
@@ -156,7 +209,7 @@ class Worker:
             if created and c.kind == "fall":
                 self.counters["falls"] += 1
 
-    def _unusual_hour(self, session, w: AnalysisWindow, tz: str, th: rules.Thresholds):
+    def _unusual_hour(self, session, w: store.Claim, tz: str, th: rules.Thresholds):
         """When the window closes a local hour: that hour against the same hour of earlier days."""
         zone = ZoneInfo(tz)
         end_local = w.end_at.astimezone(zone)

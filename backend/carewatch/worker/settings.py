@@ -24,6 +24,7 @@ class WorkerSettings(BaseSettings):
     heartbeat_s: float = Field(default=10.0, gt=0, description="Heartbeat period.")
     min_segment_s: float = Field(default=10.0, gt=0, description="Gap-free stretches shorter than this are skipped.")
     deliveries: bool = Field(default=True, description="Also send webhooks from this process.")
+    metadata_cache_s: float = Field(default=30.0, ge=0, description="Boards, patients, calibrations, thresholds cached.")
     max_attempts: int = Field(default=5, ge=1, description="A window failing this often is marked failed.")
     retry_delay_s: float = Field(default=60.0, ge=0, description="Wait before retrying a window that raised.")
     analysis_delay_s: float = Field(default=0.0, ge=0, description="Fault injection for tests: sleep mid-window.")

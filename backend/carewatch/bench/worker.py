@@ -1,0 +1,270 @@
+"""Worker benchmark on PostgreSQL: seconds per 10-minute window (read + analyse +
+write), windows per second with N worker processes, and fall-to-webhook latency.
+
+A scratch database is created (and dropped) on the server of
+``database_url``.  Each patient wears a two-sensor board recording the
+``mixed`` scenario for ``windows`` × 10 minutes; frames go in through the
+store's idempotent ingest.  Per-window time is measured in process over all
+windows; windows/s with real ``carewatch worker`` processes started first
+and released together (their start-up is not counted); the fall latency
+streams a simulated fall in real time and takes the time from the commit of
+the batch that completes the detector's evidence to the verified webhook
+arriving at a real HTTP receiver.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+
+import numpy as np
+import psycopg
+from sqlalchemy import func, select, update
+
+from carewatch.alerts.listen import Receiver
+from carewatch.alerts.service import subscribe
+from carewatch.alerts.settings import WebhookSettings
+from carewatch.behaviour.falls import FallDetector
+from carewatch.sim import simulate
+from carewatch.store import migrate, queries
+from carewatch.store.analysis import floor_time
+from carewatch.store.analysis_models import AnalysisWindow, WorkerHeartbeat
+from carewatch.store.db import Database
+from carewatch.store.models import utcnow
+from carewatch.worker.fastfall import required_after_s
+from carewatch.worker.loop import Worker
+from carewatch.worker.settings import WorkerSettings
+
+ADMIN_URL = "postgresql://postgres@127.0.0.1:5432/postgres"
+PEPPER = "bench-worker-pepper"
+WINDOW_S = 600.0
+TARGET_WINDOW_S = 0.050
+TARGET_FALL_S = 5.0
+FAR = datetime(2999, 1, 1, tzinfo=timezone.utc)
+
+
+def _worker_settings() -> dict:
+    return {"window_s": WINDOW_S, "context_s": 30.0, "ready_grace_s": 0.0, "reopen_delay_s": 0.0, "poll_s": 0.05,
+            "plan_s": 1.0, "fall_scan_s": 0.2, "heartbeat_s": 0.5}
+
+
+def _env(url: str) -> dict:
+    env = dict(os.environ)
+    env.update({"DATABASE_URL": url, "CAREWATCH_SECRET_KEY": PEPPER, "CAREWATCH_MIGRATE_ON_START": "false",
+                "CAREWATCH_WEBHOOK_ALLOW_PRIVATE_TARGETS": "true", "CAREWATCH_WEBHOOK_POLL_S": "0.05"})
+    env.update({f"CAREWATCH_WORKER_{k.upper()}": str(v) for k, v in _worker_settings().items()})
+    return env
+
+
+def _add_board(db: Database, sim, i: int, start_at: datetime) -> tuple[int, int]:
+    rec = sim.recording
+    with db.write() as s:
+        patient = queries.create_patient(s, f"Bench patient {i}")
+        device = queries.register_device(s, serial_number=f"BENCH-{i}", radio_id=0xBE0000 + i, n_sensors=2,
+                                         separation_m=rec.separation_m, sampling_hz=rec.sampling_hz)
+        queries.assign_device(s, device.id, patient.id, start_at - timedelta(days=1))
+        queries.add_calibration(s, device.id, sim.calibration.to_json(), effective_from=start_at - timedelta(days=1))
+        return patient.id, device.id
+
+
+def _ingest(db: Database, device_id: int, counts: np.ndarray, start_at: datetime, lo: int, hi: int,
+            fs: float) -> None:
+    run = queries.FrameRun(lo, start_at + timedelta(seconds=lo / fs), counts[lo:hi])
+    with db.write() as s:
+        queries.ingest_runs(s, {device_id: [run]})
+
+
+def _load(db: Database, patients: int, windows: int) -> int:
+    """Patients with ``windows`` × 10 minutes of frames, ending well in the past; returns the window count."""
+    start = floor_time(utcnow(), WINDOW_S) - timedelta(seconds=WINDOW_S * (windows + 2))
+    for i in range(patients):
+        sim = simulate("mixed", seed=100 + i, duration_s=windows * WINDOW_S)
+        _, device = _add_board(db, sim, i, start)
+        counts = sim.recording.samples.reshape(len(sim.recording.samples), -1)
+        step = int(60 * sim.recording.sampling_hz)
+        for lo in range(0, len(counts), step):
+            _ingest(db, device, counts, start, lo, min(lo + step, len(counts)), sim.recording.sampling_hz)
+    return patients * windows
+
+
+def _per_window(db: Database) -> dict:
+    settings = WebhookSettings(allow_private_targets=True)
+    worker = Worker(db, PEPPER.encode(), WorkerSettings(**_worker_settings()), settings, worker_id="bench-inproc")
+    worker.plan()
+    while worker.run_one():
+        pass
+    rows = list(worker.timings)
+    total = sorted(r["read_s"] + r["analyse_s"] + r["write_s"] for r in rows)
+    return {
+        "windows": len(rows),
+        "frames_per_window": int(statistics.median(r["frames"] for r in rows)),
+        "median_s": statistics.median(total),
+        "p95_s": total[int(0.95 * (len(total) - 1))],
+        "read_s": statistics.median(r["read_s"] for r in rows),
+        "analyse_s": statistics.median(r["analyse_s"] for r in rows),
+        "write_s": statistics.median(r["write_s"] for r in rows),
+    }
+
+
+def _start_workers(url: str, n: int, workdir: Path, tag: str) -> list[subprocess.Popen]:
+    return [subprocess.Popen([sys.executable, "-m", "carewatch", "worker", "--worker-id", f"{tag}-{i}"],
+                             env=_env(url), stdout=open(workdir / f"{tag}-{i}.log", "ab"), stderr=subprocess.STDOUT)
+            for i in range(n)]
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _wait(predicate, timeout_s: float, interval_s: float = 0.02):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval_s)
+    raise RuntimeError(f"benchmark condition not met within {timeout_s} s")
+
+
+def _throughput(db: Database, url: str, n: int, workdir: Path) -> dict:
+    """Windows/s of ``n`` worker processes over every window (all re-opened at once)."""
+    with db.write() as s:
+        s.execute(update(AnalysisWindow).values(status="pending", ready_at=FAR, revision=AnalysisWindow.revision + 1))
+        total = s.scalar(select(func.count(AnalysisWindow.id)))
+    tag = f"w{n}x{uuid.uuid4().hex[:4]}"
+    procs = _start_workers(url, n, workdir, tag)
+    try:
+        def ready():
+            with db.session() as s:
+                return s.scalar(select(func.count()).select_from(WorkerHeartbeat).where(
+                    WorkerHeartbeat.worker_id.like(f"{tag}-%"))) == n
+        _wait(ready, 120, 0.1)
+        with db.write() as s:
+            s.execute(update(AnalysisWindow).values(ready_at=utcnow()))
+        t0 = time.perf_counter()
+
+        def done():
+            with db.session() as s:
+                return s.scalar(select(func.count(AnalysisWindow.id)).where(AnalysisWindow.status != "done")) == 0
+        _wait(done, 600, 0.01)
+        seconds = time.perf_counter() - t0
+    finally:
+        _stop(procs)
+    return {"workers": n, "windows": total, "seconds": seconds, "windows_per_s": total / seconds}
+
+
+def _fall_latency(db: Database, url: str, falls: int, workdir: Path) -> dict:
+    """Median and worst time from the evidence-completing commit to the verified webhook."""
+    receiver = Receiver(None).start()
+    settings = WebhookSettings(allow_private_targets=True)
+    procs = _start_workers(url, 1, workdir, "fall")
+    detector = FallDetector()
+    latencies = []
+    try:
+        _wait(lambda: _heartbeats(db, "fall-0"), 120, 0.1)
+        for k in range(falls):
+            sim = simulate("fall", seed=k + 1, duration_s=20.0)
+            fs = sim.recording.sampling_hz
+            counts = sim.recording.samples.reshape(len(sim.recording.samples), -1)
+            impact = sim.truth.falls[0]
+            prefix = impact - 3.0
+            board_t0 = utcnow() - timedelta(seconds=prefix)
+            patient, device = _add_board(db, sim, 1000 + k, board_t0)
+            with db.write() as s:
+                _, receiver.secret = subscribe(s, PEPPER.encode(), settings, patient, receiver.url, kinds=["fall"])
+            n_before = len(receiver.verified())
+            commits = []
+            done = int(prefix * fs)
+            _ingest(db, device, counts, board_t0, 0, done, fs)
+            wall0 = time.perf_counter() - prefix
+            while len(receiver.verified()) == n_before and done < len(counts):
+                time.sleep(0.2)
+                upto = min(len(counts), int((time.perf_counter() - wall0) * fs))
+                if upto > done:
+                    _ingest(db, device, counts, board_t0, done, upto, fs)
+                    commits.append((upto / fs, time.time()))
+                    done = upto
+            got = _wait(lambda: receiver.verified()[n_before:], 30)[0]
+            detected = datetime.fromisoformat(got["payload"]["data"]["start_at"])
+            need = (detected - board_t0).total_seconds() + required_after_s(detector)
+            committed = next(at for board_s, at in commits if board_s >= need)
+            latencies.append(got["at"] - committed)
+    finally:
+        _stop(procs)
+        receiver.stop()
+    return {"falls": falls, "median_s": statistics.median(latencies), "max_s": max(latencies),
+            "all_s": latencies}
+
+
+def _heartbeats(db: Database, worker_id: str) -> bool:
+    with db.session() as s:
+        return s.get(WorkerHeartbeat, worker_id) is not None
+
+
+def run_worker_bench(*, database_url: str | None = None, patients: int = 8, windows: int = 6,
+                     workers: tuple[int, ...] = (1, 4), falls: int = 3, workdir: str | None = None) -> dict:
+    """Run the three measurements on a scratch PostgreSQL database; returns the figures."""
+    admin = database_url or ADMIN_URL
+    name = f"carewatch_bench_worker_{uuid.uuid4().hex[:8]}"
+    with psycopg.connect(admin, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    url = admin.rsplit("/", 1)[0] + f"/{name}"
+    db = None
+    try:
+        migrate.upgrade(url)
+        db = Database(url)
+        with tempfile.TemporaryDirectory(dir=workdir) as tmp:
+            t0 = time.perf_counter()
+            n_windows = _load(db, patients, windows)
+            load_s = time.perf_counter() - t0
+            per_window = _per_window(db)
+            throughput = [_throughput(db, url, n, Path(tmp)) for n in workers]
+            fall = _fall_latency(db, url, falls, Path(tmp)) if falls else None
+        return {"patients": patients, "windows": n_windows, "cpus": os.cpu_count(), "load_s": load_s,
+                "per_window": per_window, "throughput": throughput, "fall_to_webhook": fall,
+                "targets": {"per_window_s": TARGET_WINDOW_S, "fall_to_webhook_s": TARGET_FALL_S}}
+    finally:
+        if db is not None:
+            db.dispose()
+        with psycopg.connect(admin, autocommit=True) as conn:
+            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def format_worker_bench(r: dict) -> str:
+    """A markdown table of the figures."""
+    w = r["per_window"]
+    lines = [
+        f"worker benchmark (PostgreSQL): {r['patients']} patients x {r['windows'] // max(r['patients'], 1)} "
+        f"10-minute windows, {r['cpus']} CPUs",
+        "",
+        "| figure | value | target |",
+        "|---|---|---|",
+        f"| seconds per 10-minute window (read + analyse + write), median | {w['median_s'] * 1000:.1f} ms "
+        f"| ≤ {TARGET_WINDOW_S * 1000:.0f} ms |",
+        f"| … p95 | {w['p95_s'] * 1000:.1f} ms | |",
+        f"| … read / analyse / write (medians) | {w['read_s'] * 1000:.1f} / {w['analyse_s'] * 1000:.1f} / "
+        f"{w['write_s'] * 1000:.1f} ms | |",
+    ]
+    for t in r["throughput"]:
+        lines.append(f"| windows/s with {t['workers']} worker process{'es' if t['workers'] > 1 else ''} "
+                     f"| {t['windows_per_s']:.1f} ({t['windows']} windows in {t['seconds']:.2f} s) | |")
+    if r.get("fall_to_webhook"):
+        f = r["fall_to_webhook"]
+        lines.append(f"| fall-to-webhook latency, median / worst of {f['falls']} | {f['median_s']:.2f} / "
+                     f"{f['max_s']:.2f} s | ≤ {TARGET_FALL_S:.0f} s |")
+    return "\n".join(lines)
