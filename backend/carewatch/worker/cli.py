@@ -38,7 +38,7 @@ def _bench(args: argparse.Namespace) -> int:
     from carewatch.bench.worker import format_worker_bench, run_worker_bench
 
     figures = run_worker_bench(database_url=args.database, patients=args.patients, windows=args.windows,
-                               workers=tuple(args.workers))
+                               workers=tuple(args.workers), falls=args.falls)
     print(format_worker_bench(figures))
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2, default=float), encoding="utf-8")
@@ -57,5 +57,6 @@ def register(subparsers) -> None:
     bench.add_argument("--patients", type=int, default=8)
     bench.add_argument("--windows", type=int, default=6, help="10-minute windows per patient")
     bench.add_argument("--workers", type=int, nargs="+", default=[1, 4])
+    bench.add_argument("--falls", type=int, default=3, help="simulated falls streamed for the latency figure")
     bench.add_argument("--json")
     bench.set_defaults(func=_bench)
