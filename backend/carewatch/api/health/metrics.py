@@ -66,6 +66,16 @@ def make_registry(app) -> tuple[CollectorRegistry, Histogram]:
     return registry, latency
 
 
+def _template(scope) -> str:
+    """The matched route as a template (``/api/v1/patients/{patient_id}``), or ``unmatched``."""
+    if scope.get("route") is None:
+        return "unmatched"
+    path = scope["path"]
+    for name, value in scope.get("path_params", {}).items():
+        path = path.replace(f"/{value}", f"/{{{name}}}", 1)
+    return path
+
+
 class LatencyMiddleware:
     """Pure ASGI middleware timing every HTTP request by route template."""
 
@@ -87,7 +97,6 @@ class LatencyMiddleware:
         try:
             await self.app(scope, receive, _send)
         finally:
-            route = scope.get("route")
-            path = getattr(route, "path", None) or "unmatched"
+            path = _template(scope)
             self._histogram_of().labels(scope["method"], path, str(status["code"])).observe(
                 time.perf_counter() - start)

@@ -14,6 +14,7 @@ from carewatch.alerts import service as alerts_service
 from carewatch.api.auth.dependencies import CurrentUser, Principal, VisiblePatient
 from carewatch.api.deps import SessionDep, SettingsDep, WriteSessionDep
 from carewatch.api.problems import responses
+from carewatch.errors import InputError
 from carewatch.api.webhooks.schemas import (
     AttemptOut,
     DeliveryOut,
@@ -64,9 +65,15 @@ def list_of_patient(patient: VisiblePatient, user: CurrentUser, session: Session
 def create(request: Request, patient: VisiblePatient, body: SubscriptionCreate, user: CurrentUser,
            session: WriteSessionDep, settings: SettingsDep) -> SubscriptionCreated:
     _may_manage(user)
-    sub, secret = alerts_service.subscribe(
-        session, settings.pepper, request.app.state.webhook_settings, patient.id, body.url, kinds=list(body.kinds),
-        min_severity=body.min_severity, description=body.description, created_by=user.username)
+    try:
+        sub, secret = alerts_service.subscribe(
+            session, settings.pepper, request.app.state.webhook_settings, patient.id, body.url,
+            kinds=list(body.kinds), min_severity=body.min_severity, description=body.description,
+            created_by=user.username)
+    except ValueError as exc:  # urlsplit: bad port, bad IPv6 literal
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"not a valid URL: {exc}", field="url") from None
     session.commit()
     return SubscriptionCreated(**SubscriptionOut.model_validate(sub).model_dump(), secret=secret)
 

@@ -1,0 +1,180 @@
+"""Admin calibration over HTTP: the guided six-position procedure from uploads and from the board's frames,
+still offsets, stillness indicator, history, activate/roll back with re-queue; nurses are refused."""
+
+from __future__ import annotations
+
+import io
+from datetime import datetime, timedelta, timezone
+
+import numpy as np
+import pytest
+from sqlalchemy import select
+
+from carewatch.signal.calibrate import ORIENTATIONS
+from carewatch.signal.types import STANDARD_GRAVITY_MPS2
+from carewatch.sim.board import BoardErrors
+from carewatch.store.analysis_models import AnalysisWindow
+from carewatch.store.models import Device
+from test_api_support import (  # noqa: F401
+    api_env,
+    assert_problem,
+    client,
+    db,
+    ingest_counts,
+    make_user,
+    token_for,
+    world,
+)
+
+V = "/api/v1"
+FS = 162.0
+
+
+def _axis(o):
+    v = np.zeros(3)
+    v["xyz".index(o[1])] = 1.0 if o[0] == "+" else -1.0
+    return v
+
+
+def _at_rest(board, o, rng, seconds=4.0, shake=False):
+    up = _axis(o)
+    other = np.roll(up, 1)
+    up = np.cos(0.01) * up + np.sin(0.01) * other
+    force = np.tile(STANDARD_GRAVITY_MPS2 * up, (int(seconds * FS), 2, 1))
+    if shake:
+        force[:, :, 1] += 3 * np.sin(np.linspace(0, 30, len(force)))[:, None]
+    return board.to_counts(force, rng)
+
+
+def _csv(counts):
+    buf = io.StringIO()
+    buf.write("t,a1x,a1y,a1z,a2x,a2y,a2z\n")
+    flat = counts.reshape(len(counts), -1)
+    for i, row in enumerate(flat):
+        buf.write(f"{i / FS:.6f}," + ",".join(str(int(v)) for v in row) + "\n")
+    return buf.getvalue().encode()
+
+
+@pytest.fixture
+def board():
+    return BoardErrors.draw(2, np.random.default_rng(5))
+
+
+@pytest.fixture
+def device_id(world, db):
+    with db.session() as s:
+        return s.scalar(select(Device.id).where(Device.serial_number == f"BENCH-{world['p1']}"))
+
+
+def test_six_position_procedure_from_uploads(client, world, board, device_id):
+    a = world["h"]["admin"]
+    rng = np.random.default_rng(1)
+    r = client.post(f"{V}/devices/{device_id}/calibration-sessions", headers=a)
+    assert r.status_code == 201
+    sess = r.json()
+    assert sess["next"] == "+x" and "x axis pointing up" in sess["instruction"]
+    base = f"{V}/devices/{device_id}/calibration-sessions/{sess['id']}"
+    for o in ORIENTATIONS:
+        counts = _at_rest(board, o, rng, shake=(o == "-y"))
+        r = client.post(f"{base}/captures/{o}/upload", headers=a, files={"file": (f"{o}.csv", _csv(counts))})
+        assert r.status_code == 200, r.text
+    sess = r.json()
+    assert sess["captures"]["-y"]["still"] is False and "moved" in sess["captures"]["-y"]["reason"]
+    assert sess["remaining"] == ["-y"] and sess["next"] == "-y"
+    assert "-y" in assert_problem(client.post(f"{base}/fit", headers=a, json={}), 409)["detail"]
+    r = client.post(f"{base}/captures/-y/upload", headers=a, files={"file": ("y.csv", _csv(_at_rest(board, "-y", rng)))})
+    assert r.json()["remaining"] == [] and r.json()["next"] is None
+    r = client.post(f"{base}/fit", headers=a, json={"note": "ward round", "requeue": False})
+    assert r.status_code == 201, r.text
+    cal = r.json()["calibration"]
+    assert cal["version"] == 1 and cal["quality"]["method"] == "six_position"
+    np.testing.assert_allclose(cal["document"]["zero_counts"], board.zero_counts, atol=0.6)
+    np.testing.assert_allclose(cal["document"]["counts_per_mps2"], board.counts_per_mps2, rtol=0.004)
+    assert cal["quality"]["max_residual_mps2"] < 0.05
+    assert set(cal["quality"]["residuals"]) == set(ORIENTATIONS)
+    done = client.get(base, headers=a).json()
+    assert done["status"] == "fitted" and done["calibration_id"] == cal["id"]
+    assert_problem(client.post(f"{base}/fit", headers=a, json={}), 409)
+    assert_problem(client.post(f"{base}/captures/+x/upload", headers=a, files={"file": ("a.csv", b"t,ax\n")}), 409)
+
+
+def test_upload_validation(client, world, device_id):
+    a = world["h"]["admin"]
+    sess = client.post(f"{V}/devices/{device_id}/calibration-sessions", headers=a).json()
+    base = f"{V}/devices/{device_id}/calibration-sessions/{sess['id']}"
+    body = assert_problem(client.post(f"{base}/captures/+x/upload", headers=a,
+                                      files={"file": ("junk.csv", b"hello,world\n1,2\n")}), 422)
+    assert "junk.csv" in body["detail"] or body["errors"][0]["loc"] == ["file"]
+    one = "t,ax,ay,az\n" + "".join(f"{i / FS},512,512,600\n" for i in range(700))
+    body = assert_problem(client.post(f"{base}/captures/+x/upload", headers=a, files={"file": ("one.csv", one)}), 422)
+    assert "sensors" in body["detail"]
+    assert_problem(client.post(f"{base}/captures/+w/upload", headers=a, files={"file": ("x.csv", one)}), 422)
+    assert client.post(f"{base}/discard", headers=a).json()["status"] == "discarded"
+    assert_problem(client.get(f"{V}/devices/{device_id}/calibration-sessions/999", headers=a), 404)
+
+
+def test_still_offsets_and_capture_from_recent_frames(client, world, db, board, device_id):
+    a = world["h"]["admin"]
+    t0 = datetime.now(timezone.utc) - timedelta(seconds=30)
+    ingest_counts(db, device_id, _at_rest(board, "+z", np.random.default_rng(2), seconds=10), t0)
+    st = client.get(f"{V}/devices/{device_id}/stillness", headers=a).json()
+    assert st["still"] is True and abs(st["gravity_mps2"][2] - 9.8) < 2.0
+    sess = client.post(f"{V}/devices/{device_id}/calibration-sessions", headers=a).json()
+    r = client.post(f"{V}/devices/{device_id}/calibration-sessions/{sess['id']}/captures/+z", headers=a,
+                    json={"seconds": 5})
+    cap = r.json()["captures"]["+z"]
+    assert cap["still"] and cap["source"]["source"] == "frames" and cap["source"]["frames"] == 810
+    r = client.post(f"{V}/devices/{device_id}/calibrations/still", headers=a, json={"up": "+z", "seconds": 5})
+    assert r.status_code == 201, r.text
+    cal = r.json()["calibration"]
+    assert cal["quality"]["method"] == "still" and cal["quality"]["capture"]["still"]
+    zero = np.array(cal["document"]["zero_counts"])
+    np.testing.assert_allclose(zero[[0, 1, 3, 4]], board.zero_counts[[0, 1, 3, 4]], atol=3.5)  # x, y: tilt 0.01
+    old = (t0 - timedelta(days=5)).isoformat()
+    assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/still", headers=a,
+                               json={"up": "+z", "end_at": old}), 422)
+
+
+def test_history_activate_rollback_and_requeue(client, world, db, board, device_id):
+    a = world["h"]["admin"]
+    rng = np.random.default_rng(3)
+    t0 = datetime.now(timezone.utc) - timedelta(seconds=20)
+    ingest_counts(db, device_id, _at_rest(board, "+z", rng, seconds=8), t0)
+    v1 = client.post(f"{V}/devices/{device_id}/calibrations/still", headers=a, json={"up": "+z"}).json()
+    v2 = client.post(f"{V}/devices/{device_id}/calibrations/still", headers=a, json={"up": "+z"}).json()
+    assert (v1["calibration"]["version"], v2["calibration"]["version"]) == (1, 2)
+    since = datetime.now(timezone.utc) - timedelta(hours=2)
+    r = client.post(f"{V}/devices/{device_id}/calibrations/1/activate", headers=a,
+                    json={"effective_from": since.isoformat(), "requeue": True})
+    assert r.status_code == 201
+    v3 = r.json()
+    assert v3["calibration"]["version"] == 3 and v3["calibration"]["document"] == v1["calibration"]["document"]
+    assert v3["calibration"]["quality"]["activated_from_version"] == 1
+    with db.session() as s:
+        pending = s.scalars(select(AnalysisWindow).where(AnalysisWindow.device_id == device_id,
+                                                         AnalysisWindow.status == "pending")).all()
+    assert v3["requeued_windows"] == len(pending) >= 11
+    assert all(w.end_at > since for w in pending)
+    hist = client.get(f"{V}/devices/{device_id}/calibrations", headers=a).json()
+    assert [h["version"] for h in hist] == [1, 2, 3]
+    assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/9/activate", headers=a, json={}), 404)
+
+
+def test_separation_endpoint_checks(client, world, db, device_id):
+    a = world["h"]["admin"]
+    now = datetime.now(timezone.utc)
+    body = {"start_at": (now - timedelta(minutes=5)).isoformat(), "end_at": now.isoformat()}
+    assert "frames" in assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/separation", headers=a,
+                                                  json=body), 422)["detail"]
+    assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/separation", headers=a,
+                               json={**body, "end_at": body["start_at"]}), 422)
+
+
+@pytest.mark.parametrize("who", ["nurse", "rel1"])
+def test_only_admins_calibrate(client, world, device_id, who):
+    h = world["h"][who]
+    assert_problem(client.post(f"{V}/devices/{device_id}/calibration-sessions", headers=h), 403)
+    assert_problem(client.get(f"{V}/devices/{device_id}/calibrations", headers=h), 403)
+    assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/still", headers=h, json={}), 403)
+    assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/1/activate", headers=h, json={}), 403)
+    assert_problem(client.get(f"{V}/devices/{device_id}/stillness", headers=h), 403)

@@ -1,0 +1,71 @@
+"""Property-based run of the OpenAPI schema against a real uvicorn: no request may get a 5xx.
+
+Bounded: at most ``MAX_EXAMPLES`` generated requests per operation, as an
+admin (the role that reaches every operation), on SQLite.  The operations
+that end the admin's own session (logout, password change, user updates
+that could reset the admin's password) are covered by their own tests.
+"""
+
+from __future__ import annotations
+
+import pytest
+import schemathesis
+from hypothesis import HealthCheck, Phase, given, settings
+from schemathesis.checks import not_a_server_error
+
+from carewatch.store import accounts, queries
+from carewatch.store.db import Database
+from carewatch.api.auth import service
+from carewatch.api.auth.settings import AuthSettings
+
+MAX_EXAMPLES = 15
+SKIP = {("GET", "/readyz"),  # 503 without a worker is its purpose (test_api_health)
+        ("POST", "/api/v1/auth/logout"), ("POST", "/api/v1/auth/password"), ("PATCH", "/api/v1/users/{user_id}")}
+
+
+@pytest.fixture
+def seeded_server(env_database, monkeypatch, request):
+    if not env_database.startswith("sqlite"):
+        pytest.skip("one backend is enough for the fuzz run (the suite's time budget)")
+    monkeypatch.setenv("CAREWATCH_WEBHOOK_ALLOW_PRIVATE_TARGETS", "true")
+    db = Database(env_database)
+    with db.write() as s:
+        service.new_user(s, "admin", "fuzz-admin-password", "admin", AuthSettings())
+        rel = service.new_user(s, "rel", "fuzz-relative-pass", "relative", AuthSettings())
+        p = queries.create_patient(s, "Fuzz Patient")
+        accounts.link_relative(s, p.id, rel.id)
+        d = queries.register_device(s, serial_number="F-1", radio_id=1, separation_m=0.1)
+        queries.assign_device(s, d.id, p.id, queries.utcnow())
+    db.dispose()
+    return request.getfixturevalue("live_server")
+
+
+def test_no_server_errors(seeded_server):
+    import httpx
+
+    base = seeded_server.url
+    token = httpx.post(f"{base}/api/v1/auth/token",
+                       json={"username": "admin", "password": "fuzz-admin-password"}).json()["access_token"]
+    headers = {"Authorization": f"Bearer {token}"}
+    schema = schemathesis.openapi.from_url(f"{base}/openapi.json")
+    failures, ran = [], 0
+    for result in schema.get_all_operations():
+        op = result.ok()
+        if (op.method.upper(), op.path) in SKIP:
+            continue
+        ran += 1
+
+        @settings(max_examples=MAX_EXAMPLES, deadline=None, derandomize=True, database=None,
+                  phases=[Phase.explicit, Phase.generate], suppress_health_check=list(HealthCheck))
+        @given(case=op.as_strategy())
+        def run(case):
+            case.call_and_validate(base_url=base, headers=headers, checks=[not_a_server_error])
+
+        try:
+            run()
+        except Exception as exc:  # collect every operation's failure, then report them together
+            failures.append(f"{op.method.upper()} {op.path}: {str(exc)[:800]}")
+    assert ran > 60
+    assert not failures, "\n\n".join(failures)
+    # the admin's session survived the run (nothing revoked it behind our back)
+    assert httpx.get(f"{base}/api/v1/auth/me", headers=headers).status_code == 200
