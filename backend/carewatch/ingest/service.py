@@ -41,7 +41,7 @@ def _block_problem(block: Block, device, allowed_device_id: int | None, now: dat
         return "unknown_device"
     if allowed_device_id is not None and device.id != allowed_device_id:
         return "device_not_allowed"
-    if len(block.counts) and block.counts.shape[1] != device.n_channels:
+    if len(block.counts) and block.counts.shape[1] != 3 * device.n_sensors:
         return "channel_count_mismatch"
     if len(block.counts) and (block.counts.min() < 0 or block.counts.max() > 1023):
         return "counts_out_of_range"

@@ -65,11 +65,13 @@ def register_device(
     return device
 
 
-def devices_by_radio_id(session: Session, radio_ids: Iterable[int]) -> dict[int, Device]:
+def devices_by_radio_id(session: Session, radio_ids: Iterable[int]) -> dict[int, Any]:
+    """``radio_id -> row(id, radio_id, n_sensors)`` of the registered boards among ``radio_ids``."""
     ids = sorted(set(int(r) for r in radio_ids))
     if not ids:
         return {}
-    return {d.radio_id: d for d in session.scalars(select(Device).where(Device.radio_id.in_(ids)))}
+    rows = session.execute(select(Device.id, Device.radio_id, Device.n_sensors).where(Device.radio_id.in_(ids)))
+    return {row.radio_id: row for row in rows}
 
 
 def assign_device(session: Session, device_id: int, patient_id: int, start_at: datetime) -> DeviceAssignment:
@@ -261,9 +263,10 @@ def ingest_runs(
     """
     chunk_frames = min(chunk_frames, MAX_CHUNK_FRAMES)
     ids = sorted(runs_by_device)
-    devices = {
-        d.id: d for d in session.scalars(select(Device).where(Device.id.in_(ids)).order_by(Device.id).with_for_update())
-    }
+    locked = session.execute(
+        select(*_BOARD_COLUMNS).where(Device.id.in_(ids)).order_by(Device.id).with_for_update()
+    )
+    devices = {row.id: _Board(*row) for row in locked}
     now = utcnow()
     rows: list[dict[str, Any]] = []
     gaps: list[dict[str, Any]] = []
@@ -326,8 +329,24 @@ def ingest_runs(
         session.execute(insert(FrameChunk), rows)
     if gaps:
         session.execute(insert(IngestGap), gaps)
-    session.flush()
+    if devices:  # the rows are locked: new totals computed here are exact
+        session.execute(update(Device), [vars(d) for d in devices.values()])
     return result
+
+
+@dataclass
+class _Board:
+    """The ingest state of a locked device row."""
+
+    id: int
+    sampling_hz: float
+    last_seq: int | None
+    last_frame_at: datetime | None
+    frames_stored: int
+    frames_duplicate: int
+
+
+_BOARD_COLUMNS = (Device.id, Device.sampling_hz, Device.last_seq, Device.last_frame_at, Device.frames_stored, Device.frames_duplicate)
 
 
 def _gap_rows(device_id: int, spans: list[_Span]) -> list[dict[str, Any]]:
@@ -350,7 +369,7 @@ def _gap_rows(device_id: int, spans: list[_Span]) -> list[dict[str, Any]]:
     return gaps
 
 
-def _append_gaps(device: Device, new_spans: list[_Span]) -> list[dict[str, Any]]:
+def _append_gaps(device: "_Board", new_spans: list[_Span]) -> list[dict[str, Any]]:
     """Gaps for frames all newer than the device's newest stored frame (no stored gap changes)."""
     spans = sorted(new_spans, key=lambda sp: sp.start)
     if device.last_seq is not None:
