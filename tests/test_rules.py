@@ -104,6 +104,11 @@ def test_unusual_activity_against_own_baseline():
     assert "less" in rules.unusual_activity(T0, 0.0, [2400.0 + 60 * np.sin(i) for i in range(14)], th).summary
     assert rules.unusual_activity(T0, 700.0, baseline, th) is None  # within the usual spread
     assert rules.unusual_activity(T0, 2400.0, baseline[:5], th) is None  # too little history
+    days = [5 * 3600.0 + 600 * np.cos(i) for i in range(14)]
+    end = T0 + timedelta(hours=23)  # a day with a daylight-saving change
+    c = rules.unusual_activity(T0, 1 * 3600.0, days, th, day_end=end)
+    assert c.evidence["period"] == "day" and c.end_at == end and "less" in c.summary
+    assert rules.unusual_activity(T0, 5.5 * 3600.0, days, th, day_end=end) is None
 
 
 def test_sensor_offline():

@@ -178,3 +178,64 @@ def test_scattered_losses_are_bridged_long_gaps_cut():
     assert len(t1) == 2000 and np.allclose(np.diff(t1), 1 / fs) and c1[11, 0] == 9  # held, not interpolated
     assert len(t2) == 900 and t2[0] == 1000.0 + 21.0
     assert segments(frames, fs, min_s=25.0) == []
+
+
+def _fabricated_hour(db, patient, device, hour_start, active_per_window_s, n_windows=6):
+    """Windows with results (no frames) covering ``n_windows`` × 10 minutes from ``hour_start``."""
+    from carewatch.store.analysis_models import AnalysisWindow, WindowResult
+
+    with db.write() as s:
+        for k in range(n_windows):
+            start = hour_start + timedelta(minutes=10 * k)
+            w = AnalysisWindow(device_id=device, patient_id=patient, start_at=start, end_at=start + timedelta(minutes=10),
+                               status="done", ready_at=start, latest_received_at=start, completed_runs=1)
+            s.add(w)
+            s.flush()
+            s.add(WindowResult(window_id=w.id, patient_id=patient, start_at=start, local_day=start.date().isoformat(),
+                               local_hour=start.hour, frames=97200, covered_s=600.0, active_s=active_per_window_s,
+                               still_s=600.0 - active_per_window_s, distance_m=0.0, n_bouts=0, night_active_s=0.0,
+                               pattern_s={}, speed_1hz_mps=[], minutes=[], noise={}, still_gravity={}, pattern={},
+                               worker="fabricated"))
+
+
+@pytest.mark.parametrize("today_active_s, expected", [(500.0, 1), (60.0, 0)])
+def test_unusual_hour_against_the_last_14_days(db, today_active_s, expected):
+    """Ten quiet minutes a day at 10:00–11:00 for two weeks; today the hour is busy (or as usual)."""
+    sim = simulate("pacing", seed=4, duration_s=600)
+    hour = T0  # 10:00 UTC
+    patient, device = add_board(db, sim, serial="U", radio_id=11, start_at=hour - timedelta(days=15))
+    for day in range(1, 15):
+        _fabricated_hour(db, patient, device, hour - timedelta(days=day), 60.0 + 5 * (day % 3))
+    _fabricated_hour(db, patient, device, hour, today_active_s, n_windows=5)
+    last = hour + timedelta(minutes=50)
+    ingest_sim(db, device, sim if expected else simulate("none", seed=4, duration_s=600), start_at=last)
+    worker = Worker(db, PEPPER, fast_settings(window_s=600.0, context_s=0.0), hook_settings())
+    run_until_idle(worker)
+    with db.session() as s:
+        alerts = alert_store.list_alerts(s, patient, kind="unusual_activity")
+        assert len(alerts) == expected
+        if expected:
+            (a,) = alerts
+            assert a.start_at == hour and a.evidence["baseline_hours"] == 14 and "more" in a.summary
+            assert a.evidence["active_s"] > 2500 and 60 <= a.evidence["baseline_median_s"] * 1 / 6 <= 70
+
+
+def test_unusual_day_against_the_last_14_days(db):
+    """Five active hours a day for two weeks; today over eleven."""
+    from carewatch.store.analysis_models import DailySummary
+
+    midnight = T0.replace(hour=0) + timedelta(days=1)
+    patient, device = add_board(db, simulate("none", seed=5, duration_s=600), serial="D", radio_id=12,
+                                start_at=midnight - timedelta(days=15))
+    with db.write() as s:
+        for day in range(1, 15):
+            s.add(DailySummary(patient_id=patient, day=(T0 - timedelta(days=day)).date().isoformat(),
+                               active_min=300.0 + day, still_min=1100.0, covered_min=1440.0, n_bouts=50,
+                               distance_m=2000.0, night_active_min=0.0, pattern_min={}))
+    _fabricated_hour(db, patient, device, T0.replace(hour=0), 300.0, n_windows=143)
+    ingest_sim(db, device, simulate("none", seed=5, duration_s=600), start_at=midnight - timedelta(minutes=10))
+    run_until_idle(Worker(db, PEPPER, fast_settings(window_s=600.0, context_s=0.0), hook_settings()))
+    with db.session() as s:
+        (a,) = alert_store.list_alerts(s, patient, kind="unusual_activity")
+        assert a.evidence["period"] == "day" and a.evidence["baseline_days"] == 14
+        assert (a.start_at, a.end_at) == (T0.replace(hour=0), midnight) and "more" in a.summary

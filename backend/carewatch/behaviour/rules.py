@@ -51,10 +51,10 @@ class Thresholds:
         A minute with at least this many moving seconds is active.
     unusual_z : float
         Robust z-score (median / MAD of the baseline) that counts as unusual.
-    unusual_min_diff_s : float
-        Least absolute difference from the baseline median, s of activity per hour.
+    unusual_min_diff_s, unusual_day_min_diff_s : float
+        Least absolute difference from the baseline median, s of activity per hour / per day.
     unusual_min_baseline : int
-        Least number of baseline hours (same hour, last ``baseline_days`` days).
+        Least number of baseline hours or days (same hour / any day of the last ``baseline_days`` days).
     baseline_days : int
         Days of baseline.
     offline_after_s : float
@@ -77,6 +77,7 @@ class Thresholds:
     active_minute_moving_s: float = 10.0
     unusual_z: float = 4.0
     unusual_min_diff_s: float = 900.0
+    unusual_day_min_diff_s: float = 3600.0
     unusual_min_baseline: int = 7
     baseline_days: int = 14
     offline_after_s: float = 900.0
@@ -294,36 +295,41 @@ def night_activity(minutes: list[dict], tz: str, th: Thresholds) -> list[Candida
     return out
 
 
-def unusual_activity(
-    hour_start: datetime, active_s: float, baseline_s: list[float], th: Thresholds
-) -> Candidate | None:
-    """This hour's active seconds against the same hour of earlier days (robust z-score).
+def unusual_activity(hour_start: datetime, active_s: float, baseline_s: list[float], th: Thresholds,
+                     *, day_end: datetime | None = None) -> Candidate | None:
+    """This hour's (or day's) active seconds against the same period of earlier days (robust z-score).
 
     The spread is the MAD scaled to a standard deviation (×1.4826), with a
-    floor of 60 s so that a perfectly regular baseline does not make every
-    small change "unusual"; both the z-score and the absolute difference
-    must exceed their thresholds.
+    floor of 60 s per hour so that a perfectly regular baseline does not make
+    every small change "unusual"; both the z-score and the absolute
+    difference (``unusual_min_diff_s`` per hour, ``unusual_day_min_diff_s``
+    per day) must exceed their thresholds.  With ``day_end`` the period is
+    the local day ``[hour_start, day_end)`` (23 to 25 hours), else one hour.
     """
     if len(baseline_s) < th.unusual_min_baseline:
         return None
+    day = day_end is not None
     base = np.asarray(baseline_s, dtype=float)
     median = float(np.median(base))
-    spread = max(1.4826 * float(np.median(np.abs(base - median))), 60.0)
+    spread = max(1.4826 * float(np.median(np.abs(base - median))), 600.0 if day else 60.0)
     z = (active_s - median) / spread
-    if abs(z) < th.unusual_z or abs(active_s - median) < th.unusual_min_diff_s:
+    min_diff = th.unusual_day_min_diff_s if day else th.unusual_min_diff_s
+    if abs(z) < th.unusual_z or abs(active_s - median) < min_diff:
         return None
     direction = "more" if z > 0 else "less"
+    unit = "day" if day else "hour"
     return Candidate(
         "unusual_activity",
         "info",
         hour_start,
-        hour_start + timedelta(hours=1),
-        f"Unusual hour: {active_s / 60:.0f} min active, usually {median / 60:.0f} min ({direction})",
+        day_end if day else hour_start + timedelta(hours=1),
+        f"Unusual {unit}: {active_s / 60:.0f} min active, usually {median / 60:.0f} min ({direction})",
         {
+            "period": unit,
             "active_s": round(active_s, 1),
             "baseline_median_s": round(median, 1),
             "baseline_spread_s": round(spread, 1),
-            "baseline_hours": len(base),
+            "baseline_" + unit + "s": len(base),
             "z": round(z, 2),
             "threshold_z": th.unusual_z,
         },

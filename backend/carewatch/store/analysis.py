@@ -305,6 +305,14 @@ def window_activity(session: Session, patient_id: int, since: datetime, until: d
             WindowResult.patient_id == patient_id, WindowResult.start_at >= since, WindowResult.start_at < until))]
 
 
+def daily_activity(session: Session, patient_id: int, first_day: str, last_day: str
+                   ) -> list[tuple[str, float, float]]:
+    """``(day, active_min, covered_min)`` of the patient's summaries from ``first_day`` to ``last_day``."""
+    return [tuple(r) for r in session.execute(
+        select(DailySummary.day, DailySummary.active_min, DailySummary.covered_min).where(
+            DailySummary.patient_id == patient_id, DailySummary.day >= first_day, DailySummary.day <= last_day))]
+
+
 def thresholds_of(session: Session, patient_id: int) -> dict:
     return session.scalar(select(PatientRules.thresholds).where(PatientRules.patient_id == patient_id)) or {}
 

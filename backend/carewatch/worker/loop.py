@@ -202,8 +202,8 @@ class Worker:
                 candidates += [c for c in rules.night_activity(minutes, tz, th) if c.end_at > w.start_at]
         drift = rules.calibration_drift(analysis.result["still_gravity"], w.start_at, w.end_at, th)
         candidates += [drift] if drift else []
-        unusual = self._unusual_hour(session, w, tz, th)
-        candidates += [unusual] if unusual else []
+        for unusual in (self._unusual_hour(session, w, tz, th), self._unusual_day(session, w, tz, th)):
+            candidates += [unusual] if unusual else []
         for c in candidates:
             _, created = raise_and_notify(session, pid, c, self.webhooks, window_id=w.id, actor=self.worker_id)
             if created and c.kind == "fall":
@@ -230,6 +230,24 @@ class Worker:
         baseline = [hours[k][0] for d in range(1, th.baseline_days + 1)
                     if (k := key - timedelta(days=d)) in hours and hours[k][1] >= 1800]
         return rules.unusual_activity(hour_start, hours[key][0], baseline, th)
+
+    def _unusual_day(self, session, w: store.Claim, tz: str, th: rules.Thresholds):
+        """When the window closes a local day: its active time against the last ``baseline_days`` days."""
+        zone = ZoneInfo(tz)
+        end_local = w.end_at.astimezone(zone)
+        if end_local.hour or end_local.minute or end_local.second:
+            return None
+        day = (end_local - timedelta(days=1)).date()
+        first = (day - timedelta(days=th.baseline_days)).isoformat()
+        rows = {d: (active, covered) for d, active, covered in store.daily_activity(session, w.patient_id, first,
+                                                                                      day.isoformat())}
+        today = rows.pop(day.isoformat(), None)
+        if today is None or today[1] < 12 * 60:
+            return None
+        baseline = [a * 60.0 for a, covered in rows.values() if covered >= 12 * 60]
+        start = datetime.combine(day, datetime.min.time(), zone)
+        return rules.unusual_activity(start.astimezone(w.start_at.tzinfo), today[0] * 60.0, baseline, th,
+                                      day_end=w.end_at)
 
     # -- fast falls ------------------------------------------------------------------------
     def scan_falls(self) -> int:
