@@ -24,6 +24,8 @@ from carewatch.store.db import Database
 from carewatch.store.models import Device
 
 RADIO = 0xB0A1
+# link handling does not depend on the database: these run on SQLite only (the rest on both)
+SQLITE_ONLY = pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
 FAR = (datetime(2000, 1, 1, tzinfo=timezone.utc), datetime(2100, 1, 1, tzinfo=timezone.utc))
 
 
@@ -109,6 +111,7 @@ def test_corruption_loss_duplicates_wraparound(board, tmp_path):
     assert np.allclose(np.diff(frames_.t)[np.diff(frames_.seq) == 1], 1 / 162.0, atol=1e-5)
 
 
+@SQLITE_ONLY
 def test_two_boards_interleaved(board, tmp_path):
     from carewatch.ingest.radio import encode_frames
 
@@ -132,6 +135,7 @@ def test_two_boards_interleaved(board, tmp_path):
     assert np.array_equal(one.counts, b)
 
 
+@SQLITE_ONLY
 def test_port_vanishes_and_returns(board, tmp_path):
     x = walk(3000, seed=1)
     port = tmp_path / "radio"
@@ -146,6 +150,7 @@ def test_port_vanishes_and_returns(board, tmp_path):
     assert gaps == []
 
 
+@SQLITE_ONLY
 def test_server_down_then_back_forwards_spool_in_order(board, tmp_path, env_database):
     from conftest import LiveServer
 
@@ -174,6 +179,7 @@ def test_server_down_then_back_forwards_spool_in_order(board, tmp_path, env_data
     assert ids == sorted(ids)
 
 
+@SQLITE_ONLY
 def test_socket_url_link_dropped_and_back(board, tmp_path):
     """Any pyserial URL: a TCP radio bridge (``socket://``) that drops the connection and comes back."""
     import socket
@@ -201,6 +207,7 @@ def test_socket_url_link_dropped_and_back(board, tmp_path):
     assert gw.stats.reconnects >= 1
 
 
+@SQLITE_ONLY
 def test_sim_device_cli_through_gateway(board, tmp_path, env_database):
     """``carewatch sim-device`` (a subprocess on a new pty) with loss and corruption, read by the gateway."""
     import json
