@@ -111,6 +111,8 @@ def _per_window(db: Database) -> dict:
         "read_s": statistics.median(r["read_s"] for r in rows),
         "analyse_s": statistics.median(r["analyse_s"] for r in rows),
         "write_s": statistics.median(r["write_s"] for r in rows),
+        "pipeline_s": statistics.median(r["pipeline_s"] for r in rows),
+        "load_average": os.getloadavg()[0],
     }
 
 
@@ -259,6 +261,8 @@ def format_worker_bench(r: dict) -> str:
         f"| … p95 | {w['p95_s'] * 1000:.1f} ms | |",
         f"| … read / analyse / write (medians) | {w['read_s'] * 1000:.1f} / {w['analyse_s'] * 1000:.1f} / "
         f"{w['write_s'] * 1000:.1f} ms | |",
+        f"| … of which the signal pipeline (`Pipeline.run`) | {w['pipeline_s'] * 1000:.1f} ms | |",
+        f"| machine load average during the run (1 min) | {w['load_average']:.1f} | |",
     ]
     for t in r["throughput"]:
         lines.append(f"| windows/s with {t['workers']} worker process{'es' if t['workers'] > 1 else ''} "

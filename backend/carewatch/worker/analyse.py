@@ -12,6 +12,7 @@ sample, and segments shorter than ``min_segment_s`` are skipped.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from zoneinfo import ZoneInfo
@@ -80,6 +81,7 @@ class WindowAnalysis:
     bouts: list[dict] = field(default_factory=list)
     events: list[dict] = field(default_factory=list)
     minutes: list[dict] = field(default_factory=list)
+    pipeline_s: float = 0.0  # of which in ``Pipeline.run``
 
 
 def _utc(epoch_s: float) -> datetime:
@@ -98,12 +100,15 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
     speed_max = np.zeros(n_seconds)
     bouts, events, noise, still_norms = [], [], {}, {f"sensor{i + 1}": [] for i in range(n_sensors)}
     best_noise = -1
+    pipeline_s = 0.0
     pattern = {"label": "none", "confidence": 0.0}
     for seg_t, seg_counts in segments(frames, sampling_hz, min_segment_s):
         samples = seg_counts.reshape(-1, n_sensors, 3)
         rec = Recording(t=seg_t, samples=samples, units="counts", sampling_hz=sampling_hz,
                         source="db", separation_m=separation_m)
+        t_pipeline = time.perf_counter()
         res = pipeline.run(rec, calibration)
+        pipeline_s += time.perf_counter() - t_pipeline
         work_dt = res.work_factor / sampling_hz
         # Work sample j integrates group j: its time is the group's middle.
         wt = res.work_t + 0.5 * work_dt
@@ -172,4 +177,4 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
         "pattern_s": {k: round(v, 1) for k, v in pattern_s.items()}, "speed_1hz_mps": speed_1hz,
         "minutes": minutes, "noise": noise, "still_gravity": still_gravity, "pattern": pattern, "worker": worker,
     }
-    return WindowAnalysis(result=result, bouts=bouts, events=events, minutes=minutes)
+    return WindowAnalysis(result=result, bouts=bouts, events=events, minutes=minutes, pipeline_s=pipeline_s)

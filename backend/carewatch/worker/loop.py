@@ -165,7 +165,7 @@ class Worker:
         t_end = time.perf_counter()
         self.counters["windows"] += 1
         self.timings.append({"read_s": t_analyse - t_read, "analyse_s": t_write - t_analyse, "write_s": t_end - t_write,
-                             "frames": int(len(frames.seq))})
+                             "pipeline_s": analysis.pipeline_s, "frames": int(len(frames.seq))})
 
     def _failed(self, claim: store.Claim, exc: Exception) -> None:
         retry = None
