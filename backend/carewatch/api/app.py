@@ -6,7 +6,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import APIRouter, FastAPI
 
-from carewatch.api import mount
+from carewatch.api import frontend, mount
 from carewatch.api.routers import ingest
 from carewatch.settings import Settings, get_settings
 from carewatch.store import migrate
@@ -37,4 +37,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         api.include_router(router)
     mount.install(app, api)
     app.include_router(api)
+    frontend.mount(app)  # the dashboard at / and plotly.js, after the API routes
     return app

@@ -1,0 +1,206 @@
+// Small DOM and formatting helpers shared by the views.
+
+/** Create an element: h("button", {class: "x", onclick: f}, "text", child, ...). */
+export function h(tag, attrs = {}, ...children) {
+  const el = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (v === null || v === undefined || v === false) continue;
+    if (k.startsWith("on") && typeof v === "function") el.addEventListener(k.slice(2), v);
+    else if (k === "class") el.className = v;
+    else if (k === "dataset") Object.assign(el.dataset, v);
+    else if (k === "html") el.innerHTML = v;
+    else if (v === true) el.setAttribute(k, "");
+    else el.setAttribute(k, v);
+  }
+  append(el, children);
+  return el;
+}
+
+function append(el, children) {
+  for (const c of children) {
+    if (c === null || c === undefined || c === false) continue;
+    if (Array.isArray(c)) append(el, c);
+    else el.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  }
+}
+
+/** Replace the children of el (arrays flattened, null skipped). */
+export function put(el, ...children) {
+  clear(el);
+  append(el, children);
+  return el;
+}
+
+/** Append children (arrays flattened, null skipped). */
+export function add(el, ...children) {
+  append(el, children);
+  return el;
+}
+
+export function clear(el) {
+  while (el.firstChild) el.removeChild(el.firstChild);
+  return el;
+}
+
+export const SEVERITY_ORDER = { critical: 3, warning: 2, info: 1 };
+export const PATTERNS = ["direct", "pacing", "lapping", "random"];
+export const PATTERN_COLOURS = { direct: "#2b6cb0", pacing: "#c05621", lapping: "#6b46c1", random: "#2f855a", unknown: "#718096" };
+
+export function parseTime(t) {
+  if (t === null || t === undefined || t === "") return null;
+  if (t instanceof Date) return t;
+  if (typeof t === "number") return new Date(t * 1000);
+  return new Date(t);
+}
+
+export function fmtTime(t, opts = {}) {
+  const d = parseTime(t);
+  if (!d || isNaN(d)) return "—";
+  return d.toLocaleString(undefined, { dateStyle: opts.date === false ? undefined : "short", timeStyle: "short", ...opts.intl });
+}
+
+export function fmtClock(t) {
+  const d = parseTime(t);
+  if (!d || isNaN(d)) return "—";
+  return d.toLocaleTimeString(undefined, { hour: "2-digit", minute: "2-digit" });
+}
+
+/** "3 min ago", "2 h ago", "yesterday 14:02". */
+export function fmtAgo(t, now = Date.now()) {
+  const d = parseTime(t);
+  if (!d || isNaN(d)) return "never";
+  const s = Math.max(0, (now - d.getTime()) / 1000);
+  if (s < 60) return "just now";
+  if (s < 3600) return `${Math.round(s / 60)} min ago`;
+  if (s < 86400) return `${Math.round(s / 3600)} h ago`;
+  return fmtTime(d);
+}
+
+export function fmtNum(x, digits = 0) {
+  if (x === null || x === undefined || Number.isNaN(x)) return "—";
+  return Number(x).toLocaleString(undefined, { maximumFractionDigits: digits, minimumFractionDigits: digits });
+}
+
+export function iso(d) {
+  return parseTime(d).toISOString();
+}
+
+/** A short-lived message in the toast area (role=status, read by screen readers). */
+export function toast(message, kind = "info", ms = 5000) {
+  const area = document.getElementById("toasts");
+  if (!area) return;
+  const el = h("div", { class: `toast toast-${kind}`, role: kind === "error" ? "alert" : "status" }, message);
+  add(area, el);
+  setTimeout(() => el.remove(), ms);
+}
+
+/** Empty / error / loading states, consistent across the views. */
+export function state(kind, title, detail, action) {
+  return h("div", { class: `state state-${kind}`, role: kind === "error" ? "alert" : "status" },
+    h("p", { class: "state-title" }, title),
+    detail ? h("p", { class: "state-detail" }, detail) : null,
+    action || null);
+}
+
+export function loading(what = "Loading…") {
+  return h("div", { class: "state state-loading", role: "status", "aria-live": "polite" }, h("span", { class: "spinner", "aria-hidden": "true" }), what);
+}
+
+/** A severity badge: coloured and with the word, never colour alone. */
+export function severityBadge(sev, count) {
+  const label = count === undefined ? sev : `${count} ${sev}`;
+  return h("span", { class: `badge sev-${sev}`, title: `${sev} alerts` }, label);
+}
+
+export function statusBadge(status) {
+  return h("span", { class: `badge status-${status}` }, status);
+}
+
+let audioCtx = null;
+/** A short two-tone chime (WebAudio; no sound file needed). */
+export function chime() {
+  try {
+    audioCtx = audioCtx || new (window.AudioContext || window.webkitAudioContext)();
+    const t0 = audioCtx.currentTime;
+    for (const [i, f] of [[0, 880], [1, 660]]) {
+      const o = audioCtx.createOscillator();
+      const g = audioCtx.createGain();
+      o.frequency.value = f;
+      g.gain.setValueAtTime(0.0001, t0 + i * 0.25);
+      g.gain.exponentialRampToValueAtTime(0.3, t0 + i * 0.25 + 0.02);
+      g.gain.exponentialRampToValueAtTime(0.0001, t0 + i * 0.25 + 0.22);
+      o.connect(g).connect(audioCtx.destination);
+      o.start(t0 + i * 0.25);
+      o.stop(t0 + i * 0.25 + 0.25);
+    }
+  } catch (_) { /* no audio device: the visible cue remains */ }
+}
+
+/** Inline SVG sparkline of [t, v] points (fast: no plotly on the overview). */
+export function sparkline(points, { width = 220, height = 40, max = null, label = "speed, last 24 h" } = {}) {
+  const ns = "http://www.w3.org/2000/svg";
+  const svg = document.createElementNS(ns, "svg");
+  svg.setAttribute("viewBox", `0 0 ${width} ${height}`);
+  svg.setAttribute("class", "sparkline");
+  svg.setAttribute("preserveAspectRatio", "none");
+  svg.setAttribute("role", "img");
+  svg.setAttribute("aria-label", label);
+  const valid = points.filter(p => p[1] !== null && p[1] !== undefined);
+  if (!valid.length) {
+    const t = document.createElementNS(ns, "text");
+    t.setAttribute("x", width / 2); t.setAttribute("y", height / 2 + 4);
+    t.setAttribute("text-anchor", "middle"); t.setAttribute("class", "sparkline-empty");
+    t.textContent = "no data in the last 24 h";
+    add(svg, t);
+    return svg;
+  }
+  const t0 = points[0][0], t1 = points[points.length - 1][0];
+  const span = Math.max(1, t1 - t0);
+  const vmax = max || Math.max(0.2, ...valid.map(p => p[1]));
+  let d = "", pen = false;
+  for (const [t, v] of points) {
+    if (v === null || v === undefined) { pen = false; continue; }
+    const x = ((t - t0) / span) * width;
+    const y = height - 2 - (v / vmax) * (height - 4);
+    d += `${pen ? "L" : "M"}${x.toFixed(1)},${y.toFixed(1)}`;
+    pen = true;
+  }
+  const path = document.createElementNS(ns, "path");
+  path.setAttribute("d", d);
+  path.setAttribute("vector-effect", "non-scaling-stroke");
+  add(svg, path);
+  return svg;
+}
+
+/** A modal dialog with a form; resolves with the form's values or null. */
+export function promptDialog(title, fields, submitLabel = "Save") {
+  return new Promise(resolve => {
+    const form = h("form", { method: "dialog", class: "dialog-form" },
+      h("h2", {}, title),
+      fields.map(f => h("label", {}, f.label,
+        f.type === "select"
+          ? h("select", { name: f.name }, f.options.map(o => h("option", { value: o.value, selected: o.value === f.value }, o.label)))
+          : f.type === "textarea"
+            ? h("textarea", { name: f.name, rows: 3 }, f.value || "")
+            : h("input", { name: f.name, type: f.type || "text", value: f.value ?? "", required: f.required }))),
+      h("div", { class: "dialog-actions" },
+        h("button", { type: "button", class: "secondary", value: "cancel", onclick: () => { dlg.close(); } }, "Cancel"),
+        h("button", { type: "submit", value: "ok" }, submitLabel)));
+    const dlg = h("dialog", { class: "dialog", "aria-label": title }, form);
+    let result = null;
+    form.addEventListener("submit", ev => {
+      ev.preventDefault();
+      result = Object.fromEntries(new FormData(form).entries());
+      dlg.close();
+    });
+    dlg.addEventListener("close", () => { dlg.remove(); resolve(result); });
+    document.body.append(dlg);
+    dlg.showModal();
+    const first = form.querySelector("input,select,textarea");
+    if (first) first.focus();
+  });
+}
+
+export function downloadLink(href, label) {
+  return h("a", { href, class: "button secondary small", download: "" }, label);
+}

@@ -1,0 +1,86 @@
+// Admin: boards, their counters and assignments; patients; links to the calibration wizard.
+import { api, items } from "../api.js";
+import { h, clear, fmtTime, fmtAgo, fmtNum, state, loading, toast, promptDialog, put, add } from "../ui.js";
+import { patientName } from "../live.js";
+import { errorState } from "../app.js";
+
+export async function render(main) {
+  add(main, h("h1", {}, "Devices and patients"), loading());
+  const body = h("div");
+  async function load() {
+    let devices, patients;
+    try {
+      [devices, patients] = await Promise.all([api.devices().then(items), api.patients().then(items)]);
+    } catch (e) {
+      put(body, errorState(e, "The device list"));
+      return;
+    }
+    const names = new Map(patients.map(p => [p.id, patientName(p)]));
+    const table = h("table", { id: "devices-table" },
+      h("thead", {}, h("tr", {}, ["Board", "Radio id", "Sensors", "Last frame", "Frames", "Missing / CRC errors", "Worn by", "Actions"].map(c => h("th", { scope: "col" }, c)))),
+      h("tbody", {}, devices.map(d => h("tr", { dataset: { deviceId: d.id } },
+        h("td", {}, h("strong", {}, d.serial_number)),
+        h("td", {}, d.radio_id),
+        h("td", {}, `${d.n_sensors}${d.separation_m ? ` · ${fmtNum(d.separation_m * 100, 1)} cm apart` : ""}`),
+        h("td", {}, d.last_frame_at ? `${fmtTime(d.last_frame_at)} (${fmtAgo(d.last_frame_at)})` : "never"),
+        h("td", {}, fmtNum(d.frames_stored)),
+        h("td", {}, `${fmtNum(d.frames_missing)} in ${d.gaps} gaps / ${fmtNum(d.crc_errors)}`),
+        h("td", {}, d.assignment ? h("a", { href: `#/patients/${d.assignment.patient_id}` }, names.get(d.assignment.patient_id) || `patient ${d.assignment.patient_id}`) : h("span", { class: "muted" }, "unassigned"),
+          d.assignment ? h("div", { class: "muted" }, `since ${fmtTime(d.assignment.start_at)}`) : null),
+        h("td", {}, h("div", { class: "actions", style: "display:flex;gap:.3rem;flex-wrap:wrap" },
+          h("a", { class: "button small", href: `#/admin/devices/${d.id}/calibration` }, "Calibrate"),
+          h("button", { type: "button", class: "small secondary", onclick: () => assign(d, patients) }, d.assignment ? "Reassign" : "Assign"),
+          d.assignment ? h("button", { type: "button", class: "small secondary", onclick: () => unassign(d) }, "Unassign") : null,
+          h("button", { type: "button", class: "small secondary", onclick: () => newKey(d) }, "New API key")))))));
+    const ptable = h("table", { id: "patients-table" },
+      h("thead", {}, h("tr", {}, ["Patient", "Room", "Time zone", "Devices", ""].map(c => h("th", { scope: "col" }, c)))),
+      h("tbody", {}, patients.map(p => h("tr", {},
+        h("td", {}, h("a", { href: `#/patients/${p.id}` }, patientName(p))), h("td", {}, p.room || "—"), h("td", {}, p.timezone),
+        h("td", {}, (p.status && p.status.devices || []).join(", ") || h("span", { class: "muted" }, "none")),
+        h("td", {}, h("button", { type: "button", class: "small secondary", onclick: () => editPatient(p) }, "Edit"))))));
+    put(body, 
+      h("div", { class: "toolbar" }, h("button", { type: "button", onclick: addDevice }, "Register a board"), h("button", { type: "button", class: "secondary", onclick: addPatient }, "Add a patient")),
+      h("h2", {}, "Boards"), devices.length ? h("div", { class: "table-wrap" }, table) : state("empty", "No boards registered yet", "Register a board with its serial number and radio id."),
+      h("h2", {}, "Patients"), patients.length ? h("div", { class: "table-wrap" }, ptable) : state("empty", "No patients yet"));
+  }
+  const act = async (fn, ok) => { try { const r = await fn(); if (ok) toast(ok, "ok"); await load(); return r; } catch (e) { toast(e.message, "error", 8000); return null; } };
+  async function assign(d, patients) {
+    const v = await promptDialog(`Assign ${d.serial_number}`, [{ name: "patient_id", label: "Patient", type: "select", options: patients.map(p => ({ value: String(p.id), label: patientName(p) })) }], "Assign");
+    if (v) await act(() => api.assign(d.id, { patient_id: Number(v.patient_id) }), "Board assigned");
+  }
+  async function unassign(d) { await act(() => api.unassign(d.id), "Assignment ended"); }
+  async function newKey(d) {
+    const v = await promptDialog(`New API key for ${d.serial_number}`, [{ name: "label", label: "Label" }], "Create");
+    if (!v) return;
+    const r = await act(() => api.createDeviceKey(d.id, v.label), null);
+    if (r) showSecret("API key created", "Configure it in the gateway; it is shown only now.", r.secret);
+  }
+  async function addDevice() {
+    const v = await promptDialog("Register a board", [
+      { name: "serial_number", label: "Serial number", required: true }, { name: "radio_id", label: "Radio id", type: "number", required: true },
+      { name: "n_sensors", label: "Sensors", type: "select", options: [{ value: "2", label: "2" }, { value: "1", label: "1" }], value: "2" },
+      { name: "separation_m", label: "Sensor separation (m, optional)", type: "number" }], "Register");
+    if (v) await act(() => api.createDevice({ serial_number: v.serial_number, radio_id: Number(v.radio_id), n_sensors: Number(v.n_sensors), separation_m: v.separation_m ? Number(v.separation_m) : null }), "Board registered");
+  }
+  async function addPatient() {
+    const v = await promptDialog("Add a patient", [{ name: "display_name", label: "Name", required: true }, { name: "room", label: "Room" }, { name: "timezone", label: "Time zone", value: Intl.DateTimeFormat().resolvedOptions().timeZone || "UTC" }], "Add");
+    if (v) await act(() => api.createPatient(v), "Patient added");
+  }
+  async function editPatient(p) {
+    const v = await promptDialog(`Edit ${patientName(p)}`, [{ name: "display_name", label: "Name", value: p.display_name }, { name: "room", label: "Room", value: p.room }, { name: "timezone", label: "Time zone", value: p.timezone }], "Save");
+    if (v) await act(() => api.updatePatient(p.id, v), "Patient saved");
+  }
+  await load();
+  put(main, h("h1", {}, "Devices and patients"), body);
+}
+
+export function showSecret(title, note, secret) {
+  const dlg = h("dialog", { class: "dialog", "aria-label": title },
+    h("h2", {}, title), h("p", {}, note), h("p", { class: "secret", id: "secret" }, secret),
+    h("div", { class: "dialog-actions" },
+      h("button", { type: "button", class: "secondary", onclick: () => navigator.clipboard?.writeText(secret).then(() => toast("Copied", "ok")) }, "Copy"),
+      h("button", { type: "button", onclick: () => dlg.close() }, "Done")));
+  dlg.addEventListener("close", () => dlg.remove());
+  document.body.append(dlg);
+  dlg.showModal();
+}

@@ -1,0 +1,131 @@
+// The overview: one tile per patient with live state, open alerts, today's
+// active minutes and a 24 h speed sparkline (inline SVG, no plotly: fast).
+import { api, items } from "../api.js";
+import { h, clear, fmtAgo, fmtNum, severityBadge, sparkline, state, loading, iso, put, add } from "../ui.js";
+import { liveOf, openCounts, patientName, patientRoom, todayActive, speedPoints } from "../live.js";
+import { errorState } from "../app.js";
+import { plotly } from "../charts.js";
+
+const REFRESH_MS = 10000;
+
+export async function render(main, { session }) {
+  const t0 = performance.now();
+  const heading = h("h1", {}, session.user.role === "relative" ? "My patients" : "Patients");
+  const filter = h("input", { type: "search", placeholder: "Filter by name or room", "aria-label": "Filter patients" });
+  const sortSel = h("select", { "aria-label": "Sort patients" },
+    h("option", { value: "alerts" }, "Most urgent first"),
+    h("option", { value: "name" }, "Name"),
+    h("option", { value: "room" }, "Room"));
+  const grid = h("section", { class: "tiles", id: "tiles", "aria-label": "Patients", "aria-busy": "true" });
+  const body = h("div", {}, loading("Loading patients…"));
+  add(main, heading, h("div", { class: "toolbar" }, filter, sortSel), body);
+
+  let patients = [];
+  const sparks = new Map();
+
+  const counts = p => openCounts(p);
+
+  function tile(p) {
+    const live = liveOf(p);
+    const c = counts(p);
+    const liveText = live.label + (live.stale && live.lastFrame ? ` (${fmtAgo(live.lastFrame)})` : "");
+    const alertBadges = ["critical", "warning", "info"].filter(s => c[s]).map(s => severityBadge(s, c[s]));
+    const active = todayActive(p);
+    const spark = h("div", { class: "spark", dataset: { patient: p.id } }, sparks.get(p.id) || h("span", { class: "muted" }, "…"));
+    return h("a", {
+      href: `#/patients/${p.id}`,
+      class: `tile${c.critical ? " has-critical" : c.warning ? " has-warning" : ""}${live.stale ? " is-stale" : ""}`,
+      dataset: { patientId: p.id, state: live.state },
+      "aria-label": `${patientName(p)}${patientRoom(p) ? ", room " + patientRoom(p) : ""}: ${liveText}; ${alertBadges.length ? alertBadges.map(b => b.textContent).join(", ") + " open alerts" : "no open alerts"}`,
+    },
+      h("div", { class: "tile-head" }, h("span", { class: "tile-name" }, patientName(p)), h("span", { class: "tile-room" }, patientRoom(p) ? `Room ${patientRoom(p)}` : "")),
+      h("div", { class: "tile-row" }, h("span", { class: `live live-${live.state}` }, liveText)),
+      h("div", { class: "tile-row" }, alertBadges.length ? alertBadges : h("span", { class: "muted" }, "No open alerts")),
+      h("div", { class: "tile-row" }, h("span", {}, "Active today: ", h("strong", {}, active === null ? "—" : `${fmtNum(active)} min`))),
+      spark);
+  }
+
+  function sorted() {
+    const q = filter.value.trim().toLowerCase();
+    let list = patients.filter(p => !q || patientName(p).toLowerCase().includes(q) || patientRoom(p).toLowerCase().includes(q));
+    const key = sortSel.value;
+    if (key === "name") list.sort((a, b) => patientName(a).localeCompare(patientName(b)));
+    else if (key === "room") list.sort((a, b) => patientRoom(a).localeCompare(patientRoom(b), undefined, { numeric: true }));
+    else list.sort((a, b) => {
+      const ca = counts(a), cb = counts(b);
+      return (cb.critical - ca.critical) || (cb.warning - ca.warning) || (Number(liveOf(b).stale) - Number(liveOf(a).stale)) || patientName(a).localeCompare(patientName(b));
+    });
+    return list;
+  }
+
+  function draw() {
+    if (!patients.length) {
+      put(body, state("empty", session.user.role === "relative" ? "No patients are linked to your account yet" : "No patients yet",
+        session.user.role === "admin" ? "Add patients and assign devices under Devices." : "Ask an administrator to add them."));
+      return;
+    }
+    put(grid, sorted().map(tile));
+    if (grid.parentNode !== body) put(body, grid);
+  }
+
+  async function loadSparks() {
+    const end = new Date();
+    const start = new Date(end.getTime() - 24 * 3600 * 1000);
+    await Promise.all(patients.map(async p => {
+      try {
+        const r = await api.speed(p.id, { start: iso(start), end: iso(end), resolution_s: 900 });
+        sparks.set(p.id, sparkline(fill(speedPoints(r, "max_speed_mps"), start, end, 900), { label: `${patientName(p)}: speed over the last 24 hours` }));
+      } catch (_) {
+        sparks.set(p.id, h("span", { class: "muted" }, "speed history unavailable"));
+      }
+      const slot = grid.querySelector(`.spark[data-patient="${p.id}"]`);
+      if (slot) put(slot, sparks.get(p.id));
+    }));
+  }
+
+  async function load(first) {
+    try {
+      patients = items(await api.patients());
+      draw();
+      if (first) {
+        await loadSparks();
+        grid.setAttribute("aria-busy", "false");
+        main.dataset.ready = "1";
+        main.dataset.renderMs = String(Math.round(performance.now() - t0));
+        main.dataset.readyAt = String(performance.now());
+        // Warm plotly.js for the patient page once the overview is on screen.
+        (window.requestIdleCallback || setTimeout)(() => plotly().catch(() => {}));
+      }
+    } catch (e) {
+      if (first) { put(body, errorState(e, "The patient list")); main.dataset.ready = "error"; }
+    }
+  }
+
+  // The alert watcher polls every few seconds; a change reloads the tiles.
+  let seen = null;
+  const onAlerts = ev => {
+    const sig = ev.detail.map(a => `${a.id}:${a.status}`).join(",");
+    if (seen !== null && sig !== seen) load(false);
+    seen = sig;
+  };
+  window.addEventListener("carewatch:alerts", onAlerts);
+  filter.addEventListener("input", draw);
+  sortSel.addEventListener("change", draw);
+  await load(true);
+  const timer = setInterval(() => load(false), REFRESH_MS);
+  // Relative times ("3 min ago") and staleness age without a reload.
+  const tick = setInterval(() => { if (patients.length) draw(); }, 60000);
+  return () => { clearInterval(timer); clearInterval(tick); window.removeEventListener("carewatch:alerts", onAlerts); };
+}
+
+/** Points on a regular grid with nulls where nothing was measured (gaps are gaps, not zero). */
+function fill(points, start, end, step) {
+  const t0 = Math.floor(start.getTime() / 1000 / step) * step;
+  const n = Math.ceil((end.getTime() / 1000 - t0) / step);
+  const out = Array.from({ length: n }, (_, i) => [t0 + i * step, null]);
+  for (const [t, v] of points) {
+    const i = Math.floor((t - t0) / step);
+    if (i >= 0 && i < n && v !== null) out[i][1] = out[i][1] === null ? v : Math.max(out[i][1], v);
+  }
+  return out;
+}

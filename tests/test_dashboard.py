@@ -1,0 +1,390 @@
+"""The caregiver dashboard in a real browser (Debian's chromium through Playwright).
+
+One seeded SQLite database and one real uvicorn for the module: 20 patients
+(two with a week of analysis results), users of each role, open alerts, a
+spare board.  Screenshots go to ``artifacts/screenshots/``; the render times
+against the budget (overview ≤ 1 s after login, patient week ≤ 2 s) are
+printed and asserted.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from carewatch.signal.types import STANDARD_GRAVITY_MPS2
+from carewatch.sim.board import BoardErrors
+from carewatch.store import queries
+from carewatch.store.alert_models import Alert, AlertAudit
+from carewatch.store.db import Database
+
+from test_dashboard_seed import PASSWORD, Server, migrated_sqlite, seed
+
+pytestmark = pytest.mark.slow
+playwright = pytest.importorskip("playwright.sync_api")
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--no-first-run"]
+SHOTS = Path(__file__).resolve().parents[1] / "artifacts" / "screenshots"
+PEPPER = b"dashboard-test-secret"
+OVERVIEW_BUDGET_MS = 1000
+PATIENT_WEEK_BUDGET_MS = 2000
+TIMINGS: dict[str, float] = {}
+
+if not Path(CHROMIUM).exists():
+    pytest.skip("Debian's chromium is not installed (.ci/run installs it)", allow_module_level=True)
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("dashboard")
+    url = migrated_sqlite(tmp)
+    seeded = seed(url)
+    db = Database(url)
+    with db.write_session() as s:
+        _, secret = queries.create_api_key(s, PEPPER, device_id=seeded.spare_device_id, label="sim board")
+        s.commit()
+    server = Server(tmp, url)
+    yield {"base": server.base, "seeded": seeded, "db": db, "ingest_key": secret}
+    server.stop()
+    db.dispose()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with playwright.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser):
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    yield pg
+    context.close()
+    assert not errors, f"JavaScript errors: {errors}"
+
+
+def shot(page, name: str, full_page: bool = True) -> None:
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=full_page)
+
+
+def login(page, base: str, username: str, password: str = PASSWORD) -> None:
+    page.goto(base + "/")
+    page.fill("#username", username)
+    page.fill("#password", password)
+    page.click("form button[type=submit]")
+    page.wait_for_selector("main[data-ready]", timeout=20000)
+
+
+def test_login_then_overview_of_twenty_patients_within_budget(site, page):
+    base = site["base"]
+    page.goto(base + "/")
+    page.wait_for_selector("#username")
+    shot(page, "login")
+    page.fill("#username", "nurse")
+    page.fill("#password", "wrong password!")
+    page.click("form button[type=submit]")
+    page.wait_for_selector("#login-error:has-text('wrong')")
+    page.fill("#password", PASSWORD)
+    page.click("form button[type=submit]")
+    page.wait_for_selector("main[data-ready='1']", timeout=20000)
+    timing = page.evaluate("({login: window.carewatchTiming, ready: Number(document.querySelector('main').dataset.readyAt),"
+                           " render: Number(document.querySelector('main').dataset.renderMs)})")
+    after_login = timing["ready"] - timing["login"]["loginResponse"]
+    TIMINGS["overview_after_login_ms"] = after_login
+    TIMINGS["login_request_ms"] = timing["login"]["loginResponse"] - timing["login"]["loginSubmit"]
+    print(f"\noverview of 20 patients: {after_login:.0f} ms after the login answer "
+          f"(view render {timing['render']:.0f} ms; login request {TIMINGS['login_request_ms']:.0f} ms)")
+    tiles = page.locator(".tile")
+    assert tiles.count() == 20
+    assert page.locator(".tile .sparkline path").count() == 20
+    # the most urgent first: the patient with the critical alert
+    first = tiles.nth(0)
+    assert "Agnes Miller" in first.inner_text() and "1 critical" in first.inner_text()
+    # the board that went quiet three hours ago: stale, never "still"
+    quiet = page.locator(".tile", has_text="Teresa Silva")
+    assert "no data since" in quiet.inner_text() and "still" not in quiet.inner_text()
+    assert quiet.get_attribute("data-state") == "nodata"
+    assert page.locator(".tile[data-state='still']").count() == 19
+    shot(page, "overview")
+    page.set_viewport_size({"width": 820, "height": 1180})  # a tablet at the nurse station
+    shot(page, "overview-tablet", full_page=False)
+    # keyboard: the tiles are links reachable with Tab, Enter opens the patient
+    page.locator(".tile").nth(0).focus()
+    page.keyboard.press("Enter")
+    page.wait_for_selector("main[data-ready='1'] #speed-chart", timeout=20000)
+    assert after_login <= OVERVIEW_BUDGET_MS, f"overview took {after_login:.0f} ms after login"
+
+
+def test_patient_page_week_speed_chart_and_trajectories(site, page):
+    base, pid = site["base"], site["seeded"].patient_ids[0]
+    login(page, base, "nurse")
+    page.goto(f"{base}/#/patients/{pid}?range=week")
+    t0 = time.perf_counter()
+    page.wait_for_selector("main[data-ready='1']", timeout=20000)
+    wall = (time.perf_counter() - t0) * 1000
+    render = float(page.get_attribute("main", "data-render-ms"))
+    TIMINGS["patient_week_ms"] = render
+    print(f"\npatient page with a week of data: {render:.0f} ms (view render), {wall:.0f} ms wall clock")
+    chart = page.locator("#speed-chart")
+    assert chart.get_attribute("data-ready") == "1"
+    assert chart.locator(".main-svg").count() >= 1
+    assert chart.locator(".scatterlayer .trace").count() >= 2  # speed and bout markers
+    # night hours shaded: one rectangle per night of the week at least
+    assert chart.locator(".shapelayer path").count() >= 7
+    traj = page.locator("#trajectories svg.trajectory")
+    assert 1 <= traj.count() <= 24
+    captions = page.locator("#trajectories .multiple-caption strong").all_inner_texts()
+    assert set(captions) <= {"direct", "pacing", "lapping", "random", "none"} and len(set(captions)) >= 2
+    assert "approximate" in page.inner_text("#trajectory-note")
+    # the daily summaries of the last weeks
+    assert page.locator("#daily-chart .main-svg").count() >= 1
+    assert page.locator("#pattern-chart .main-svg").count() >= 1
+    shot(page, "patient-week")
+    # day range, then the raw acceleration of a bout (none stored for seeded results: a clear empty state)
+    page.click("button[data-range='day']")
+    page.wait_for_selector("#speed-chart[data-ready='1']")
+    page.locator("#trajectories button.multiple").first.click()
+    page.wait_for_selector("#raw .state-empty, #raw .state-error, #raw-chart")
+    assert "No raw data" in page.inner_text("#raw") or page.locator("#raw-chart").count() == 1
+    assert render <= PATIENT_WEEK_BUDGET_MS, f"patient page took {render:.0f} ms"
+
+
+def _row(page, alert_id):
+    return page.locator(f"tr[data-alert-id='{alert_id}']")
+
+
+def test_acknowledge_an_alert_and_see_it_change(site, page):
+    base, ids = site["base"], site["seeded"].open_alert_ids
+    login(page, base, "nurse")
+    page.goto(f"{base}/#/alerts")
+    page.wait_for_selector("#alerts-table tbody tr[data-alert-id]")
+    assert page.locator("#alerts-table tbody tr[data-alert-id]").count() == len(ids)
+    shot(page, "alerts")
+    fall = ids[0]
+    _row(page, fall).locator("button[data-action='acknowledge']").click()
+    page.fill("dialog textarea[name='note']", "Checked on her, she is fine")
+    page.click("dialog button[type='submit']")
+    # the open filter drops it; show all unresolved and find it acknowledged
+    page.wait_for_selector(f"tr[data-alert-id='{fall}']", state="detached")
+    page.select_option("#f-status", "unresolved")
+    page.wait_for_selector(f"tr[data-alert-id='{fall}'][data-status='acknowledged']")
+    row = _row(page, fall)
+    assert "nurse" in row.inner_text() and "Checked on her" in row.inner_text()
+    row.locator("details summary").click()
+    page.wait_for_selector(f"tr[data-alert-id='{fall}'] details li:has-text('acknowledge')")
+    shot(page, "alert-acknowledged")
+    # bulk: two open alerts at once
+    page.select_option("#f-status", "open")
+    page.wait_for_selector(f"tr[data-alert-id='{ids[1]}']")
+    _row(page, ids[1]).locator("input[type='checkbox']").check()
+    _row(page, ids[2]).locator("input[type='checkbox']").check()
+    page.click("#bulk-ack")
+    page.click("dialog button[type='submit']")
+    page.wait_for_selector(f"tr[data-alert-id='{ids[2]}']", state="detached")
+    assert _row(page, ids[1]).count() == 0
+    # resolve on the patient page's timeline
+    pid = site["seeded"].patient_ids[0]
+    page.goto(f"{base}/#/patients/{pid}")
+    page.wait_for_selector(f"#alert-timeline li[data-alert-id='{fall}'][data-status='acknowledged']")
+    page.locator(f"#alert-timeline li[data-alert-id='{fall}'] button[data-action='resolve']").click()
+    page.click("dialog button[type='submit']")
+    page.wait_for_selector(f"#alert-timeline li[data-alert-id='{fall}'][data-status='resolved']")
+
+
+def test_new_alert_appears_without_reload(site, page):
+    base, seeded = site["base"], site["seeded"]
+    login(page, base, "nurse")
+    page.evaluate("localStorage.setItem('carewatch.sound', '1')")
+    pid = seeded.patient_ids[5]
+    before = page.locator(f".tile[data-patient-id='{pid}']").inner_text()
+    assert "critical" not in before
+    now = datetime.now(timezone.utc)
+    with site["db"].write_session() as s:
+        a = Alert(patient_id=pid, kind="fall", severity="critical", audience="relatives", status="open",
+                  start_at=now, end_at=now, summary="Possible fall just now", evidence={}, notify=True)
+        s.add(a)
+        s.flush()
+        s.add(AlertAudit(alert_id=a.id, actor="system", action="created", details={}))
+        s.commit()
+    t0 = time.perf_counter()
+    page.wait_for_selector("#alert-banner:not([hidden])", timeout=15000)
+    seen = time.perf_counter() - t0
+    print(f"\nnew alert shown {seen:.1f} s after it was raised")
+    assert "Possible fall just now" in page.inner_text("#alert-banner")
+    page.wait_for_selector(f".tile[data-patient-id='{pid}'] .sev-critical", timeout=15000)
+    shot(page, "new-alert", full_page=False)
+    assert seen < 10
+
+
+def test_relative_sees_only_their_patient(site, page):
+    base, seeded = site["base"], site["seeded"]
+    login(page, base, "relative")
+    tiles = page.locator(".tile")
+    assert tiles.count() == 1
+    assert tiles.nth(0).get_attribute("data-patient-id") == str(seeded.relative_patient_id)
+    assert page.locator("#nav a", has_text="Devices").count() == 0
+    other = seeded.patient_ids[0]
+    page.goto(f"{base}/#/patients/{other}")
+    page.wait_for_selector("main[data-ready='error']")
+    text = page.inner_text("main")
+    assert "Not found" in text and "Agnes" not in text
+    status = page.evaluate(f"fetch('/api/v1/patients/{other}/speed').then(r => r.status)")
+    assert status == 404
+    shot(page, "relative-other-patient")
+    page.goto(f"{base}/#/admin/devices")
+    page.wait_for_selector("main .state-error")
+    # their own patient works, without staff actions on alerts
+    page.goto(f"{base}/#/patients/{seeded.relative_patient_id}")
+    page.wait_for_selector("main[data-ready='1']")
+    assert page.locator("#alert-timeline li[data-alert-id]").count() >= 1
+    assert page.locator("#alert-timeline button[data-action='acknowledge']").count() == 0
+    shot(page, "relative-own-patient")
+    # their webhook subscriptions: create one, the secret is shown once
+    page.goto(f"{base}/#/webhooks")
+    page.click("text=Add a subscription")
+    page.fill("dialog input[name='url']", "http://127.0.0.1:9/hook")
+    page.click("dialog button[type='submit']")
+    page.wait_for_selector("#secret")
+    assert page.inner_text("#secret").startswith("whsec_")
+    page.click("dialog button:has-text('Done')")
+    page.wait_for_selector("#webhook-list [data-subscription-id]")
+    shot(page, "relative-webhooks")
+
+
+class SimBoard:
+    """A simulated two-sensor board posting live frames (162 Hz) to the ingest API, in a chosen position."""
+
+    def __init__(self, base: str, key: str, radio_id: int) -> None:
+        self.base, self.key, self.radio_id = base, key, radio_id
+        self.rng = np.random.default_rng(11)
+        self.errors = BoardErrors.draw(2, self.rng)
+        self.up = np.array([0.0, 0.0, 1.0])
+        self.moving = True
+        self.seq = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def position(self, orientation: str) -> None:
+        v = np.zeros(3)
+        v["xyz".index(orientation[1])] = 1.0 if orientation[0] == "+" else -1.0
+        self.up, self.moving = v, False
+
+    def _run(self) -> None:
+        fs, n = 162.0, 81
+        with httpx.Client(base_url=self.base, headers={"Authorization": f"Bearer {self.key}"}, timeout=10) as c:
+            while not self.stop.is_set():
+                t0 = time.time()
+                force = np.tile(STANDARD_GRAVITY_MPS2 * self.up, (n, 2, 1))
+                if self.moving:
+                    force = force + self.rng.normal(0, 3.0, force.shape)
+                counts = self.errors.to_counts(force, self.rng).reshape(n, 6)
+                body = {"blocks": [{"radio_id": self.radio_id, "start_seq": self.seq, "start_time": t0 - n / fs,
+                                    "counts": counts.tolist()}]}
+                c.post("/api/v1/ingest", content=json.dumps(body), headers={"Content-Type": "application/json"})
+                self.seq += n
+                self.stop.wait(max(0.0, n / fs - (time.time() - t0)))
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5)
+
+
+def test_calibration_wizard_against_a_simulated_board(site, page):
+    base, seeded = site["base"], site["seeded"]
+    board = SimBoard(base, site["ingest_key"], seeded.spare_radio_id)
+    try:
+        login(page, base, "admin")
+        page.goto(f"{base}/#/admin/devices")
+        page.wait_for_selector("#devices-table")
+        assert page.locator("#devices-table tbody tr").count() == 21
+        shot(page, "admin-devices")
+        page.locator(f"tr[data-device-id='{seeded.spare_device_id}'] a:has-text('Calibrate')").click()
+        page.wait_for_selector("#start-calibration")
+        page.wait_for_selector("#history .state")  # not calibrated yet
+        page.click("#start-calibration")
+        page.wait_for_selector("#still-indicator[data-still='0']", timeout=15000)  # the board is being handled
+        shot(page, "calibration-moving", full_page=False)
+        for i, orientation in enumerate(["+x", "-x", "+y", "-y", "+z", "-z"]):
+            assert orientation in page.inner_text("#instruction")
+            board.position(orientation)
+            time.sleep(3.6)  # three seconds of still frames in the new position
+            page.wait_for_selector("#still-indicator[data-still='1']", timeout=15000)
+            if i == 0:
+                shot(page, "calibration-still", full_page=False)
+            page.click("#capture")
+            page.wait_for_selector(f"li.step.done[data-orientation='{orientation}']", timeout=15000)
+            board.moving = True  # turning the board to the next position
+        page.wait_for_selector("#fit-preview")
+        assert page.locator("#residuals tbody tr").count() == 6
+        worst = float(page.inner_text("#max-residual").split()[0])
+        assert worst < 0.2
+        assert "°" in page.inner_text("#misalignment")
+        shot(page, "calibration-fit")
+        page.click("#accept")
+        page.wait_for_selector("#accepted:has-text('Stored as version 1')")
+        page.wait_for_selector("#history-table tr[data-version='1'] .badge:has-text('current')")
+        # a second version by the API (offsets from a still capture), then roll back to v1 in the page
+        board.position("+z")
+        time.sleep(3.5)
+        with httpx.Client(base_url=base) as c:
+            token = c.post("/api/v1/auth/token", json={"username": "admin", "password": PASSWORD}).json()["access_token"]
+            r = c.post(f"/api/v1/devices/{seeded.spare_device_id}/calibrations/still",
+                       json={"up": "+z", "seconds": 3}, headers={"Authorization": f"Bearer {token}"})
+        assert r.status_code == 201, r.text
+    finally:
+        board.close()
+    page.reload()
+    page.wait_for_selector("#history-table tr[data-version='2'] .badge:has-text('current')")
+    page.on("dialog", lambda d: d.accept())
+    page.click("#history-table tr[data-version='1'] button:has-text('Roll back')")
+    page.wait_for_selector("#history-table tr[data-version='3'] .badge:has-text('current')")
+    assert "rollback" in page.inner_text("#history-table tr[data-version='3']")
+    shot(page, "calibration-history")
+
+
+def test_admin_users_and_webhooks_pages(site, page):
+    base = site["base"]
+    login(page, base, "admin")
+    page.goto(f"{base}/#/admin/users")
+    page.wait_for_selector("#users-table")
+    assert page.locator("#users-table tbody tr").count() >= 3
+    assert "Bernard Cole" in page.inner_text("#users-table")  # the relative's linked patient
+    shot(page, "admin-users")
+    page.goto(f"{base}/#/webhooks")
+    page.wait_for_selector("main h1:has-text('Webhook')")
+    page.wait_for_selector("main .state, #webhook-list")
+    shot(page, "admin-webhooks")
+
+
+def test_server_unreachable_and_session_expired(site, page):
+    base = site["base"]
+    login(page, base, "nurse")
+    page.route("**/api/v1/**", lambda route: route.abort())
+    page.wait_for_selector("#conn.down:has-text('unreachable')", timeout=15000)
+    shot(page, "server-unreachable", full_page=False)
+    page.unroute("**/api/v1/**")
+    page.wait_for_selector("#conn:not(.down)", state="attached", timeout=15000)
+    page.context.clear_cookies()  # the session is gone (expired or revoked)
+    page.wait_for_selector("#login-error:has-text('expired')", timeout=15000)
+    shot(page, "session-expired", full_page=False)
+
+
+def test_zz_report_timings():
+    """Print the measured figures together (the budget asserts are in the tests above)."""
+    print("\ndashboard timings:", json.dumps({k: round(v) for k, v in TIMINGS.items()}))
