@@ -299,3 +299,37 @@ def test_webhook_listen_cli_verifies_and_prints(setup, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "carewatch", "webhook-listen", "--secret", "nope"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "whsec_" in bad.stderr
+
+
+def test_a_hanging_endpoint_does_not_hold_back_others(setup):
+    db, patient = setup
+    release = threading.Event()
+
+    class Hanging(BaseHTTPRequestHandler):
+        def do_POST(self):  # noqa: N802
+            release.wait(5)
+            self.send_response(204)
+            self.end_headers()
+
+        def log_message(self, *a):
+            pass
+
+    slow = ThreadingHTTPServer(("127.0.0.1", 0), Hanging)
+    threading.Thread(target=slow.serve_forever, daemon=True).start()
+    fine = Receiver(None).start()
+    subscribe_to(db, patient, f"http://127.0.0.1:{slow.server_address[1]}/")
+    _, fine.secret = subscribe_to(db, patient, fine.url)
+    raise_fall(db, patient, hook_settings())
+    dispatcher = Dispatcher(db, PEPPER, hook_settings())
+    worker = threading.Thread(target=dispatcher.run_once)
+    try:
+        t0 = time.monotonic()
+        worker.start()
+        wait_for(fine.verified, 3)
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        release.set()
+        worker.join(10)
+        dispatcher.close()
+        slow.shutdown()
+        fine.stop()

@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import random
 import time
+from concurrent.futures import ThreadPoolExecutor
 from datetime import datetime, timedelta
 
 import httpx
@@ -65,9 +66,12 @@ class Dispatcher:
         self.settings = settings or WebhookSettings()
         self.worker_id = worker_id
         self.rng = rng or random.Random()
-        self.client = httpx.Client(timeout=self.settings.timeout_s, follow_redirects=False)
+        self.client = httpx.Client(timeout=self.settings.timeout_s, follow_redirects=False,
+                                   limits=httpx.Limits(max_connections=self.settings.concurrency))
+        self.pool = ThreadPoolExecutor(self.settings.concurrency, thread_name_prefix="webhook")
 
     def close(self) -> None:
+        self.pool.shutdown(wait=True)
         self.client.close()
 
     def run_once(self) -> int:
@@ -78,9 +82,11 @@ class Dispatcher:
             subs = {sid: s.get(WebhookSubscription, sid) for sid in {c[1] for c in claimed}}
             targets = {sid: (sub.url, secrets.decrypt(self.pepper, sub.secret_nonce, sub.secret_ciphertext))
                        for sid, sub in subs.items()}
-        for delivery_id, sub_id, message_id, body in claimed:
-            url, secret = targets[sub_id]
-            self._attempt(delivery_id, url, secret, message_id, body)
+        # In parallel: one slow or hanging endpoint must not hold back the others' alerts.
+        futures = [self.pool.submit(self._attempt, delivery_id, *targets[sub_id], message_id, body)
+                   for delivery_id, sub_id, message_id, body in claimed]
+        for future in futures:
+            future.result()
         return len(claimed)
 
     def _attempt(self, delivery_id: int, url: str, secret: str, message_id: str, body: str) -> None:

@@ -22,4 +22,5 @@ class WebhookSettings(BaseSettings):
     dashboard_url: str = Field(default="http://127.0.0.1:8000", description="Base of links in webhook bodies.")
     poll_s: float = Field(default=0.2, gt=0, description="How often due deliveries are looked for.")
     batch: int = Field(default=16, ge=1, description="Deliveries claimed at once.")
+    concurrency: int = Field(default=8, ge=1, description="Deliveries sent at the same time.")
     response_head_bytes: int = Field(default=512, ge=0, description="Bytes of each response kept in the attempt log.")
