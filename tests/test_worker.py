@@ -239,3 +239,18 @@ def test_unusual_day_against_the_last_14_days(db):
         (a,) = alert_store.list_alerts(s, patient, kind="unusual_activity")
         assert a.evidence["period"] == "day" and a.evidence["baseline_days"] == 14
         assert (a.start_at, a.end_at) == (T0.replace(hour=0), midnight) and "more" in a.summary
+
+
+def test_one_sensor_board(db):
+    sim = simulate("fall", seed=2, n_sensors=1)
+    start = utcnow() - timedelta(seconds=150)
+    patient, device = add_board(db, sim, serial="ONE", radio_id=13, start_at=start)
+    ingest_sim(db, device, sim, start_at=start)
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    assert worker.scan_falls() == 1
+    run_until_idle(worker)
+    with db.session() as s:
+        results = list(s.scalars(select(WindowResult)))
+        assert results and all(set(r.still_gravity) <= {"sensor1"} for r in results)
+        (fall,) = alert_store.list_alerts(s, patient, kind="fall")
+        assert fall.evidence["windows"]
