@@ -146,3 +146,29 @@ def test_board_to_gateway_to_worker_to_signed_webhook(pg, tmp_path):
     print(f"fall-to-webhook latency {latency_s:.2f} s (frames stored to receipt {got['at'] - ready_at:.2f} s)")
     assert data["kind"] == "fall" and data["patient_id"] == patient
     assert 0 < latency_s < 5.0
+
+
+@pytest.mark.postgres
+def test_worker_survives_lost_database_connections(pg, tmp_path):
+    import psycopg
+
+    sim = simulate("pacing", seed=6, duration_s=120)
+    _, device = add_board(pg, sim, serial="CUT", radio_id=77)
+    ingest_sim(pg, device, sim, hi_s=60)
+    worker = start_worker(pg.url, tmp_path / "cut.log", "cut")
+    try:
+        wait_for(lambda: windows(pg) and all(w.status == "done" for w in windows(pg)), 60, 0.1)
+        name = pg.url.rsplit("/", 1)[1]
+        admin = pg.url.replace("+psycopg", "").rsplit("/", 1)[0] + "/postgres"
+        for _ in range(3):  # the server drops every connection of the worker, several times
+            with psycopg.connect(admin, autocommit=True) as conn:
+                conn.execute("SELECT pg_terminate_backend(pid) FROM pg_stat_activity "
+                             "WHERE datname = %s AND application_name <> 'psql' AND pid <> pg_backend_pid()"
+                             " AND backend_type = 'client backend'", (name,))
+            time.sleep(0.3)
+        pg.engine.dispose()
+        ingest_sim(pg, device, sim, lo_s=60)
+        wait_for(lambda: len(windows(pg)) == 2 and all(w.status == "done" for w in windows(pg)), 60, 0.1)
+        assert worker.poll() is None
+    finally:
+        stop_process(worker)

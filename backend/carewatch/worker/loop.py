@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from zoneinfo import ZoneInfo
 
+from sqlalchemy.exc import OperationalError
+
 from carewatch.alerts.delivery import Dispatcher
 from carewatch.alerts.service import raise_and_notify
 from carewatch.alerts.settings import WebhookSettings
@@ -37,6 +39,7 @@ from carewatch.worker.analyse import analyse_window, calibration_from_document
 from carewatch.worker.settings import WorkerSettings
 
 log = logging.getLogger(__name__)
+DB_RETRY_S = 1.0
 
 
 def _calibration(session, device: Device, at: datetime):
@@ -344,7 +347,13 @@ class Worker:
                         except Exception:
                             log.exception("%s failed", name)
                         due[name] = now + periods[name]
-                if not self.run_one():
+                try:
+                    busy = self.run_one()
+                except OperationalError:  # database away (restart, network): wait and carry on
+                    log.exception("database unavailable; retrying in %.0f s", DB_RETRY_S)
+                    stop.wait(DB_RETRY_S)
+                    continue
+                if not busy:
                     if until_idle:
                         self.plan()
                         if not self.run_one():
