@@ -3,4 +3,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
-exec .venv/bin/carewatch demo-analyze --out-dir "${CAREWATCH_DEMO_DIR:-demo-output}"
+exec .venv/bin/carewatch demo --data-dir "${CAREWATCH_DEMO_DIR:-demo-data}" "$@"

@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "carewatch.alerts.cli",
     "carewatch.api.cli",
     "carewatch.config",
+    "carewatch.demo",
 ]
 
 

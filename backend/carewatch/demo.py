@@ -1,0 +1,253 @@
+"""``carewatch demo``: simulated patients → serial links → gateways → worker → API + dashboard.
+
+Everything runs as real processes on this machine: each simulated board writes
+radio frames (with loss and corruption) into its own pseudo-terminal, a
+gateway per board reads it and stores frames in the SQLite database, the
+worker analyses windows and raises alerts, the API serves the dashboard, and a
+webhook listener prints the signed alerts a relative would receive.  Data is
+kept in ``--data-dir`` between runs; the demo accounts get new passwords at
+every start (printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from datetime import timedelta
+from pathlib import Path
+
+from sqlalchemy import select
+
+from carewatch.errors import InputError
+
+
+@dataclass(frozen=True)
+class DemoPatient:
+    name: str
+    room: str
+    scenario: str
+    seed: int
+    duration_s: float
+    radio_id: int
+    thresholds: dict
+
+
+PATIENTS = (
+    DemoPatient("Ada Lovelace", "Room 1", "pacing", 11, 3600.0, 101, {"wandering_min_s": 60.0}),
+    DemoPatient("Bert Bloggs", "Room 2", "fall", 12, 60.0, 102, {}),
+    DemoPatient("Clara Oswald", "Room 3", "lapping", 13, 3600.0, 103, {"wandering_min_s": 60.0}),
+    DemoPatient("Dora Marquez", "Room 4", "mixed", 14, 3600.0, 104, {}),
+)
+RELATIVE_OF = 2
+"""The demo relative is linked to (and subscribed for) the first two patients."""
+ACCOUNTS = (("admin", "admin", "Demo admin"), ("nurse", "nurse", "Demo nurse"), ("relative", "relative", "Demo relative"))
+DEMO_ENVIRONMENT = {
+    # Short windows so results appear within minutes; falls are raised on the fast path anyway.
+    "CAREWATCH_WORKER_WINDOW_S": "60",
+    "CAREWATCH_WORKER_CONTEXT_S": "10",
+    "CAREWATCH_WORKER_READY_GRACE_S": "5",
+    "CAREWATCH_WEBHOOK_ALLOW_PRIVATE_TARGETS": "true",
+}
+
+
+def _carewatch(*args: str) -> list[str]:
+    return [sys.executable, "-m", "carewatch", *args]
+
+
+def _set_up(database_url: str, pepper: bytes, listener_url) -> tuple[list, list, list]:
+    """Accounts (new passwords), patients, boards, calibrations, the relative's webhooks.
+
+    Returns the (username, password) pairs, the (url, secret) of each
+    webhook subscription and the (DemoPatient, patient id) pairs.
+    """
+    from carewatch.alerts.service import subscribe
+    from carewatch.alerts.settings import WebhookSettings
+    from carewatch.api.auth.service import hash_password
+    from carewatch.sim import simulate
+    from carewatch.store import accounts, analysis, migrate, queries
+    from carewatch.store.alert_models import WebhookSubscription
+    from carewatch.store.db import Database
+    from carewatch.store.models import Device, Patient, utcnow
+
+    migrate.upgrade(database_url)
+    db = Database(database_url)
+    credentials = []
+    boards = []
+    try:
+        with db.write() as s:
+            users = {}
+            for username, role, display in ACCOUNTS:
+                password = secrets.token_urlsafe(12)
+                user = accounts.user_by_username(s, username)
+                if user is None:
+                    user = accounts.create_user(s, username, hash_password(password), role, display)
+                else:
+                    accounts.set_password_hash(s, user, hash_password(password))
+                users[username] = user
+                credentials.append((username, password))
+            for patient in PATIENTS:
+                row = s.scalar(select(Patient).where(Patient.display_name == patient.name))
+                device = s.scalar(select(Device).where(Device.radio_id == patient.radio_id))
+                if row is None:
+                    row = queries.create_patient(s, patient.name, timezone="Europe/Berlin")
+                    accounts.set_profile(s, row.id, room=patient.room)
+                if device is None:
+                    sim = simulate(patient.scenario, seed=patient.seed, duration_s=patient.duration_s)
+                    device = queries.register_device(
+                        s, serial_number=f"DEMO-{patient.radio_id}", radio_id=patient.radio_id, separation_m=0.1
+                    )
+                    now = utcnow()
+                    queries.add_calibration(s, device.id, sim.calibration.to_json(), effective_from=now - timedelta(days=1),
+                                            quality={"source": "simulator"}, note="demo board")
+                    queries.assign_device(s, device.id, row.id, now)
+                if patient.thresholds:
+                    analysis.set_thresholds(s, row.id, patient.thresholds)
+                boards.append((patient, row.id))
+            hooks = []
+            for k, (_, patient_id) in enumerate(boards[:RELATIVE_OF]):
+                if not accounts.is_linked(s, patient_id, users["relative"].id):
+                    accounts.link_relative(s, patient_id, users["relative"].id, relation="daughter")
+                url = listener_url(k)
+                for old in s.scalars(select(WebhookSubscription).where(WebhookSubscription.url == url)):
+                    s.delete(old)
+                _, secret = subscribe(s, pepper, WebhookSettings(allow_private_targets=True), patient_id, url,
+                                      kinds=[], min_severity="info", created_by="demo")
+                hooks.append((url, secret))
+    finally:
+        db.dispose()
+    return credentials, hooks, boards
+
+
+class Processes:
+    """Children started by the demo, stopped together."""
+
+    def __init__(self, log_dir: Path, environment: dict) -> None:
+        self.log_dir = log_dir
+        self.environment = environment
+        self.children: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, name: str, command: list[str], *, show_output: bool = False) -> subprocess.Popen:
+        out = None if show_output else open(self.log_dir / f"{name}.log", "ab")
+        child = subprocess.Popen(command, env=self.environment, stdout=out, stderr=subprocess.STDOUT if out else None)
+        self.children.append((name, child))
+        return child
+
+    def failed(self) -> list[str]:
+        return [name for name, child in self.children if child.poll() not in (None, 0)]
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        for _, child in self.children:
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout_s
+        for _, child in self.children:
+            try:
+                child.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+
+
+def _wait_for(path: Path, timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not path.exists():
+        if time.monotonic() > deadline:
+            raise InputError(f"{path} did not appear", path=path)
+        time.sleep(0.05)
+
+
+def _wait_for_http(url: str, processes: Processes, timeout_s: float = 120.0) -> None:
+    import httpx
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if processes.failed():
+            raise InputError(f"{', '.join(processes.failed())} stopped; see the logs", path=processes.log_dir)
+        try:
+            if httpx.get(url, timeout=2).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.2)
+    raise InputError(f"{url} did not answer within {timeout_s:.0f} s")
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    data_dir = Path(args.data_dir).resolve()
+    data_dir.mkdir(parents=True, exist_ok=True)
+    (data_dir / "logs").mkdir(exist_ok=True)
+    environment = {**os.environ, **DEMO_ENVIRONMENT, "CAREWATCH_DATA_DIR": str(data_dir),
+                   "CAREWATCH_WEBHOOK_DASHBOARD_URL": f"http://{args.host}:{args.port}"}
+    os.environ.update({k: v for k, v in environment.items() if k.startswith("CAREWATCH_")})
+    from carewatch.settings import Settings
+
+    settings = Settings()
+    database_url = settings.database_url
+    def listener_url(k: int) -> str:
+        return f"http://127.0.0.1:{args.webhook_port + k}/hook"
+
+    credentials, hooks, boards = _set_up(database_url, settings.pepper, listener_url)
+    runs_file = data_dir / "demo-runs"
+    run_number = int(runs_file.read_text()) + 1 if runs_file.exists() else 1
+    runs_file.write_text(str(run_number))
+
+    processes = Processes(data_dir / "logs", environment)
+    try:
+        for k, (_, secret) in enumerate(hooks):
+            processes.start(f"webhook-listen-{k}", _carewatch("webhook-listen", "--secret", secret,
+                                                              "--port", str(args.webhook_port + k)), show_output=True)
+        processes.start("api", _carewatch("serve", "--host", args.host, "--port", str(args.port)))
+        processes.start("worker", _carewatch("worker"))
+        links = data_dir / "links"
+        links.mkdir(exist_ok=True)
+        for patient, _ in boards:
+            link = links / f"board-{patient.radio_id}"
+            link.unlink(missing_ok=True)
+            processes.start(f"board-{patient.radio_id}", _carewatch(
+                "sim-device", "--serial", f"pty:{link}", "--scenario", patient.scenario, "--seed", str(patient.seed),
+                "--duration", str(patient.duration_s), "--radio-id", str(patient.radio_id), "--boot", str(run_number),
+                "--loss-rate", str(args.loss_rate), "--corrupt-rate", str(args.corrupt_rate), "--linger", "100000"))
+        for patient, _ in boards:
+            link = links / f"board-{patient.radio_id}"
+            _wait_for(link)
+            processes.start(f"gateway-{patient.radio_id}", _carewatch(
+                "gateway", "--serial", str(link), "--database", database_url,
+                "--spool", str(data_dir / "spool" / str(patient.radio_id))))
+        _wait_for_http(f"http://{args.host}:{args.port}/healthz", processes)
+        print(f"\nCareWatch demo running: dashboard http://{args.host}:{args.port}/")
+        for username, password in credentials:
+            print(f"  {username:<9} password {password}")
+        print(f"  {len(boards)} simulated boards on serial links ({args.loss_rate:.0%} loss, {args.corrupt_rate:.1%} corruption);"
+              f" data in {data_dir}; logs in {data_dir / 'logs'}")
+        print("  signed alerts for the relative appear below. Ctrl-C stops everything.\n", flush=True)
+        deadline = time.monotonic() + args.seconds if args.seconds else None
+        while deadline is None or time.monotonic() < deadline:
+            failed = processes.failed()
+            if failed:
+                print(f"demo: {', '.join(failed)} stopped; see {data_dir / 'logs'}", file=sys.stderr)
+                return 1
+            time.sleep(0.5)
+        return 0
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        processes.stop()
+        print("demo stopped; data kept in", data_dir)
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("demo", help="simulated patients, gateways, worker, API and dashboard on SQLite")
+    parser.add_argument("--data-dir", default="demo-data")
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, default=8000)
+    parser.add_argument("--webhook-port", type=int, default=8765, help="first of the relative's webhook listener ports")
+    parser.add_argument("--loss-rate", type=float, default=0.02)
+    parser.add_argument("--corrupt-rate", type=float, default=0.005)
+    parser.add_argument("--seconds", type=float, help="stop after this long (default: until Ctrl-C)")
+    parser.set_defaults(func=run_demo)
