@@ -29,3 +29,11 @@ def test_bench_cli(capsys, tmp_path):
     assert main(["bench", "accuracy", "--seeds", "1", "--seed-base", "7", "--no-sisfall", "--json", str(tmp_path / "a.json")]) == 0
     assert "| anchored |" in capsys.readouterr().out
     assert (tmp_path / "a.json").exists()
+
+
+def test_bench_all_summary_of_a_pipeline_run():
+    from carewatch.bench.all import summary_markdown
+
+    rows = run_speed_bench(hours_list=(0.05,), progress=lambda _: None)
+    table = summary_markdown({"machine": "test", "date": "today", "pipeline": rows})
+    assert "| pipeline, 0.05 h of 162 Hz two-sensor data |" in table and "× real time" in table

@@ -41,6 +41,17 @@ def bench_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_all(args: argparse.Namespace) -> int:
+    from carewatch.bench.all import run_all, summary_markdown
+
+    figures = run_all(tuple(args.parts), postgres_url=args.postgres)
+    markdown = summary_markdown(figures)
+    if args.write_docs:
+        Path(args.write_docs).write_text(f"# Benchmarks\n\n`carewatch bench all` (see each part's own command for details).\n\n{markdown}\n", encoding="utf-8")
+    _emit(markdown, figures, args)
+    return 0
+
+
 def register(subparsers) -> None:
     bench = subparsers.add_parser("bench", help="benchmarks that print numbers")
     parts = bench.add_subparsers(dest="part", metavar="PART", required=True)
@@ -58,3 +69,11 @@ def register(subparsers) -> None:
     speed.add_argument("--method", default="anchored")
     speed.add_argument("--json")
     speed.set_defaults(func=bench_speed)
+
+    every = parts.add_parser("all", help="every benchmark (pipeline, ingest, worker, API) in one markdown table")
+    every.add_argument("--parts", nargs="+", default=["pipeline", "ingest", "worker", "api"],
+                       choices=["pipeline", "ingest", "worker", "api"])
+    every.add_argument("--postgres", default="postgresql://postgres@127.0.0.1:5432/postgres", metavar="URL")
+    every.add_argument("--write-docs", metavar="PATH", help="also write the table to this markdown file (docs/benchmarks.md)")
+    every.add_argument("--json")
+    every.set_defaults(func=bench_all)
