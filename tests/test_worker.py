@@ -254,3 +254,22 @@ def test_one_sensor_board(db):
         assert results and all(set(r.still_gravity) <= {"sensor1"} for r in results)
         (fall,) = alert_store.list_alerts(s, patient, kind="fall")
         assert fall.evidence["windows"]
+
+
+def test_incremental_planner_and_full_passes(db, pacing):
+    """Incremental plans read recent arrivals only; a chunk committed late with an old stamp waits for a full pass."""
+    from sqlalchemy import update
+
+    _, device = add_board(db, pacing, serial="P", radio_id=14)
+    worker = Worker(db, PEPPER, fast_settings(full_plan_s=3600.0, plan_overlap_s=60.0), hook_settings())
+    ingest_sim(db, device, pacing, hi_s=60)
+    assert worker.plan() == 1  # the first pass is full
+    ingest_sim(db, device, pacing, lo_s=60, hi_s=120)
+    assert worker.plan() == 1  # incremental: the new minute
+    ingest_sim(db, device, pacing, lo_s=120, hi_s=180)
+    with db.write() as s:  # as if its ingest had committed long after stamping it
+        s.execute(update(FrameChunk).where(FrameChunk.start_seq >= int(120 * 162)).values(
+            received_at=utcnow() - timedelta(hours=1)))
+    assert worker.plan() == 0
+    assert worker.plan(full=True) == 1
+    assert [(w.start_at - T0).total_seconds() for w in windows(db)] == [0, 60, 120]

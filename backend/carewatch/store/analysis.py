@@ -63,20 +63,30 @@ def relaxed_commit(session: Session) -> None:
 
 
 
+@dataclass
+class PlanResult:
+    """Windows inserted or re-opened, and the newest ``received_at`` among the chunks read."""
+
+    windows: int
+    newest_received_at: datetime | None
+
+
 def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s: float, reopen_delay_s: float,
-                 now: datetime) -> int:
-    """Create or re-open the windows of every chunk no finished window has covered.
+                 now: datetime, received_after: datetime | None = None) -> PlanResult:
+    """Create or re-open the windows of the chunks no finished window has covered.
 
     A window is (re)opened only when a chunk arrived after the newest one it
     has seen (``latest_received_at``); its ``revision`` goes up so that an
-    analysis already running on older frames does not close it.  Returns
-    the number of windows inserted or re-opened.
+    analysis already running on older frames does not close it.  With
+    ``received_after`` only chunks received later are read (the incremental
+    pass, on the partial index of unanalysed chunks by ``received_at``); the
+    result is the same for them, so passes may overlap freely.
     """
-    rows = session.execute(
-        select(FrameChunk.device_id, FrameChunk.start_at, FrameChunk.end_at, FrameChunk.received_at).where(
-            FrameChunk.analysed_at.is_(None)
-        )
-    ).all()
+    q = select(FrameChunk.device_id, FrameChunk.start_at, FrameChunk.end_at, FrameChunk.received_at).where(
+        FrameChunk.analysed_at.is_(None))
+    if received_after is not None:
+        q = q.where(FrameChunk.received_at > received_after)
+    rows = session.execute(q).all()
     latest: dict[tuple[int, datetime], datetime] = {}
     step = timedelta(seconds=window_s)
     for device_id, start_at, end_at, received_at in rows:
@@ -87,8 +97,9 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
             if key not in latest or latest[key] < received_at:
                 latest[key] = received_at
             w += step
+    newest = max((r.received_at for r in rows), default=None)
     if not latest:
-        return 0
+        return PlanResult(0, newest)
     values = []
     patient_cache: dict[tuple[int, datetime], int | None] = {}
     for (device_id, w), received_at in latest.items():
@@ -112,7 +123,7 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
         },
         where=AnalysisWindow.latest_received_at < stmt.excluded.latest_received_at,
     )
-    return len(session.execute(stmt.returning(AnalysisWindow.id)).all())
+    return PlanResult(len(session.execute(stmt.returning(AnalysisWindow.id)).all()), newest)
 
 
 @dataclass(frozen=True)

@@ -95,6 +95,8 @@ class Worker:
         self.counters = {"windows": 0, "falls": 0, "deliveries": 0}
         self.timings: deque[dict] = deque(maxlen=1000)  # per analysed window: read_s, analyse_s, write_s
         self._contexts: dict[tuple[int, int], BoardContext] = {}
+        self._received_watermark: datetime | None = None
+        self._full_plan_at: float | None = None
 
     def _context(self, session, device_id: int, patient_id: int) -> BoardContext:
         key = (device_id, patient_id)
@@ -112,11 +114,28 @@ class Worker:
         return ctx
 
     # -- windows ---------------------------------------------------------------------------
-    def plan(self) -> int:
+    def plan(self, *, full: bool | None = None) -> int:
+        """Turn new chunks into windows; every ``full_plan_s`` (or when ``full``) read all unanalysed chunks.
+
+        In between only chunks received after the newest one seen, less
+        ``plan_overlap_s`` (a slow ingest commits chunks stamped earlier).
+        """
         s = self.settings
+        if full is None:
+            full = self._full_plan_at is None or time.monotonic() - self._full_plan_at >= s.full_plan_s
+        after = None
+        if not full and self._received_watermark is not None:
+            after = self._received_watermark - timedelta(seconds=s.plan_overlap_s)
+        started = time.monotonic()
         with self.db.write() as session:
-            return store.plan_windows(session, window_s=s.window_s, context_s=s.context_s, grace_s=s.ready_grace_s,
-                                      reopen_delay_s=s.reopen_delay_s, now=utcnow())
+            result = store.plan_windows(session, window_s=s.window_s, context_s=s.context_s, grace_s=s.ready_grace_s,
+                                        reopen_delay_s=s.reopen_delay_s, now=utcnow(), received_after=after)
+        if result.newest_received_at is not None:
+            self._received_watermark = max(self._received_watermark or result.newest_received_at,
+                                           result.newest_received_at)
+        if full or after is None:
+            self._full_plan_at = started
+        return result.windows
 
     def run_one(self) -> bool:
         """Claim, analyse and store one window; False when none is ready."""

@@ -18,6 +18,8 @@ class WorkerSettings(BaseSettings):
     lease_s: float = Field(default=120.0, gt=0, description="A claimed window is re-offered after this.")
     poll_s: float = Field(default=0.5, gt=0, description="Idle sleep between loop passes.")
     plan_s: float = Field(default=1.0, gt=0, description="How often new chunks are turned into windows.")
+    plan_overlap_s: float = Field(default=60.0, ge=0, description="Incremental plans re-read this much (late commits).")
+    full_plan_s: float = Field(default=60.0, gt=0, description="How often the planner reads every unanalysed chunk.")
     fall_scan_s: float = Field(default=0.5, gt=0, description="How often the fast fall path looks at new frames.")
     fall_lookback_s: float = Field(default=300.0, ge=0, description="First fast scan of a board starts this far back.")
     offline_check_s: float = Field(default=60.0, gt=0, description="How often boards are checked for silence.")
