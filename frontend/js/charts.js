@@ -20,10 +20,10 @@ export function plotly() {
 
 export const PLOT_CONFIG = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"] };
 export const LAYOUT = {
-  margin: { l: 50, r: 20, t: 10, b: 40 },
+  margin: { l: 50, r: 20, t: 10, b: 80 },
   font: { family: "system-ui, sans-serif", size: 12, color: "#1a202c" },
   paper_bgcolor: "#fff", plot_bgcolor: "#fff",
-  legend: { orientation: "h", y: -0.2 },
+  legend: { orientation: "h", x: 0, y: -0.2, yanchor: "top" },
 };
 
 /** Local hour of a time in a time zone (Intl, no library). */

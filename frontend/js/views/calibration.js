@@ -112,7 +112,7 @@ export async function render(main, { params }) {
           indicator.className = `still-indicator ${s.still ? "still" : "moving"}`;
           indicator.textContent = s.still ? "Board is still — ready to capture" : `Board is moving (${s.reason || "not still"}) — wait`;
           indicator.dataset.still = s.still ? "1" : "0";
-          gravity.textContent = `Measured: ${(s.gravity_mps2 || []).map(v => fmtNum(v, 2)).join(", ")} m/s²` + (s.max_spread_mps2 !== null ? ` · spread ${fmtNum(s.max_spread_mps2, 3)} m/s²` : "") + (s.last_frame_at ? ` · last frame ${fmtTime(s.last_frame_at, { intl: { timeStyle: "medium" } })}` : "");
+          gravity.textContent = `Measured: ${perSensor(s.gravity_mps2 || [])} m/s²` + (s.max_spread_mps2 !== null ? ` · spread ${fmtNum(s.max_spread_mps2, 3)} m/s²` : "") + (s.last_frame_at ? ` · last frame ${fmtTime(s.last_frame_at, { intl: { timeStyle: "medium" } })}` : "");
           capture.disabled = busy;
           capture.classList.toggle("secondary", !s.still);
         } catch (e) {
@@ -173,6 +173,12 @@ export async function render(main, { params }) {
   draw();
   await loadHistory();
   return stopStill;
+}
+
+function perSensor(g) {
+  const parts = [];
+  for (let i = 0; i < g.length; i += 3) parts.push(`sensor ${i / 3 + 1} (${g.slice(i, i + 3).map(v => fmtNum(v, 2)).join(", ")})`);
+  return parts.join(" · ");
 }
 
 /** The closed-form six-position fit (same as the server's) for the preview before Accept. */

@@ -91,6 +91,7 @@ export async function render(main, { params, session, query }) {
       return;
     }
     bouts = items(boutList).map(normBout);
+    window.carewatchBouts = bouts;  // for the curious (and the browser tests): the bouts in range
     // Trajectories only of the bouts shown as small multiples (the newest ones), in parallel with the chart.
     const newest = bouts.slice(-MAX_MULTIPLES);
     const paths = newest.length
@@ -114,6 +115,7 @@ export async function render(main, { params, session, query }) {
       speedNote.textContent = "";
       return;
     }
+    P.purge(speedChart);
     clear(speedChart);
     const x = pts.map(p => new Date(p[0] * 1000));
     const y = pts.map(p => p[1]);
@@ -136,8 +138,7 @@ export async function render(main, { params, session, query }) {
       for (const b of bouts) shapes.push({ type: "rect", xref: "x", yref: "paper", x0: b.start, x1: b.end, y0: 0, y1: 1, fillcolor: "rgba(47,133,90,0.12)", line: { width: 0 }, layer: "below" });
     }
     const layout = { ...LAYOUT, height: 340, shapes, xaxis: { type: "date", range: [start, end] }, yaxis: { title: { text: "m/s" }, range: [0, ymax], fixedrange: true }, hovermode: "closest" };
-    await P.react(speedChart, traces, layout, PLOT_CONFIG);
-    speedChart.removeAllListeners?.("plotly_click");
+    await P.newPlot(speedChart, traces, layout, PLOT_CONFIG);
     speedChart.on("plotly_click", ev => {
       const pt = ev.points && ev.points.find(q => q.customdata !== undefined);
       if (pt) selectBout(bouts[pt.customdata]);
