@@ -13,11 +13,11 @@ import subprocess
 import uuid
 from pathlib import Path
 
-import psycopg
 import pytest
+from sqlalchemy import inspect
 
 from carewatch.store import migrate
-from carewatch.store.models import Base
+from carewatch.store.db import create_postgres_database, drop_postgres_database, make_engine
 
 REPO = Path(__file__).resolve().parents[1]
 PG_ADMIN_DSN = os.environ.get("CAREWATCH_TEST_PG", "postgresql://postgres@127.0.0.1:5432/postgres")
@@ -37,19 +37,18 @@ def postgres_url():
     if not _pg_up():
         subprocess.run([str(REPO / "scripts" / "ensure-postgres.sh")], check=True)
     name = f"carewatch_test_{uuid.uuid4().hex[:10]}"
-    with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
-    url = PG_ADMIN_DSN.rsplit("/", 1)[0] + f"/{name}"
+    url = create_postgres_database(PG_ADMIN_DSN, name)
     migrate.upgrade(url)
     yield url
-    with psycopg.connect(PG_ADMIN_DSN, autocommit=True) as conn:
-        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+    drop_postgres_database(PG_ADMIN_DSN, name)
 
 
 def _truncate(url: str) -> None:
-    tables = ", ".join(f'"{t.name}"' for t in Base.metadata.sorted_tables)
-    with psycopg.connect(url, autocommit=True) as conn:
-        conn.execute(f"TRUNCATE {tables} RESTART IDENTITY CASCADE")
+    engine = make_engine(url)
+    with engine.begin() as conn:
+        tables = [name for name in inspect(conn).get_table_names() if name != "alembic_version"]
+        conn.exec_driver_sql("TRUNCATE " + ", ".join(f'"{t}"' for t in tables) + " RESTART IDENTITY CASCADE")
+    engine.dispose()
 
 
 @pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])

@@ -23,13 +23,12 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-import psycopg
 
 from carewatch.ingest import batch
 from carewatch.ingest.radio import encode_frames
 from carewatch.ingest.simdevice import PtyLink
 from carewatch.store import migrate, queries
-from carewatch.store.db import Database
+from carewatch.store.db import Database, create_postgres_database, drop_postgres_database
 
 PATHS = ("http-sqlite", "http-postgres", "gateway-sqlite", "gateway-postgres", "gateway-http-sqlite")
 FS = 162.0
@@ -67,11 +66,8 @@ class _Database:
         if kind == "sqlite":
             self.url = f"sqlite:///{workdir / f'bench-{uuid.uuid4().hex[:6]}.sqlite'}"
         else:
-            name = f"carewatch_bench_{uuid.uuid4().hex[:8]}"
-            with psycopg.connect(postgres_url, autocommit=True) as conn:
-                conn.execute(f'CREATE DATABASE "{name}"')
-            self.name = name
-            self.url = postgres_url.rsplit("/", 1)[0] + "/" + name
+            self.name = f"carewatch_bench_{uuid.uuid4().hex[:8]}"
+            self.url = create_postgres_database(postgres_url, self.name)
         migrate.upgrade(self.url)
         db = Database(self.url)
         with db.write() as s:
@@ -89,8 +85,7 @@ class _Database:
 
     def drop(self) -> None:
         if self.kind == "postgres":
-            with psycopg.connect(self._pg_admin, autocommit=True) as conn:
-                conn.execute(f'DROP DATABASE IF EXISTS "{self.name}" WITH (FORCE)')
+            drop_postgres_database(self._pg_admin, self.name)
 
 
 def _env(db: _Database, workdir: Path) -> dict:

@@ -15,6 +15,7 @@ from pathlib import Path
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.pool import NullPool
 
 SQLITE_BUSY_TIMEOUT_MS = 30_000
 _IMMEDIATE = "carewatch_immediate"
@@ -93,3 +94,29 @@ class Database:
 
     def dispose(self) -> None:
         self.engine.dispose()
+
+
+def create_postgres_database(admin_url: str, name: str) -> str:
+    """Create database ``name`` on the server of ``admin_url``; returns its URL."""
+    _admin_execute(admin_url, f'CREATE DATABASE "{_identifier(name)}"')
+    return make_url(normalise_url(admin_url)).set(database=name).render_as_string(hide_password=False)
+
+
+def drop_postgres_database(admin_url: str, name: str) -> None:
+    """Drop database ``name`` (closing its connections) if it exists."""
+    _admin_execute(admin_url, f'DROP DATABASE IF EXISTS "{_identifier(name)}" WITH (FORCE)')
+
+
+def _identifier(name: str) -> str:
+    if not name.replace("_", "").isalnum():
+        raise ValueError(f"unsafe database name {name!r}")
+    return name
+
+
+def _admin_execute(admin_url: str, statement: str) -> None:
+    engine = create_engine(normalise_url(admin_url), isolation_level="AUTOCOMMIT", poolclass=NullPool)
+    try:
+        with engine.connect() as conn:
+            conn.exec_driver_sql(statement)
+    finally:
+        engine.dispose()
