@@ -42,11 +42,24 @@ class Procs:
     def start(self, name: str, args: list[str], env: dict | None = None, **kw) -> subprocess.Popen:
         log = open(self.logdir / f"{name}.log", "ab")
         self.logs.append(log)
+        # each child leads its own process group, so the API's uvicorn workers die with it
         proc = subprocess.Popen(args, env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}, stdout=log,
-                                stderr=subprocess.STDOUT, **kw)
+                                stderr=subprocess.STDOUT, start_new_session=True, **kw)
         proc.name = name
         self.procs.append(proc)
         return proc
+
+    @staticmethod
+    def kill_group(proc: subprocess.Popen) -> None:
+        """SIGKILL the child and everything in its process group."""
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            pass
 
     @staticmethod
     def stop(proc: subprocess.Popen, timeout_s: float = 15.0) -> int | None:
@@ -61,8 +74,10 @@ class Procs:
 
     def cleanup(self) -> None:
         for proc in self.procs:
-            if proc.poll() is None:
-                proc.kill()
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)  # our own child's group (stragglers included)
+            except (ProcessLookupError, PermissionError):
+                pass
         for proc in self.procs:
             try:
                 proc.wait(10)

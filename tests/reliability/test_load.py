@@ -1,0 +1,68 @@
+"""Load: 500 simulated boards streaming through gateways into the API on PostgreSQL while 20 dashboards poll.
+
+Criteria (issue 7): every frame the boards sent intact is stored exactly
+once, no dashboard request takes over 1 s, no error.  Duration:
+``CAREWATCH_RELIABILITY_LOAD_S`` (default 60 s; the issue's figure is 300 s).
+See ``harness.py`` for what stands in for what.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+from harness import Site, wait_for
+
+pytestmark = [pytest.mark.reliability, pytest.mark.postgres, pytest.mark.slow]
+LOAD_S = float(os.environ.get("CAREWATCH_RELIABILITY_LOAD_S", "60"))
+BOARDS = int(os.environ.get("CAREWATCH_RELIABILITY_BOARDS", "500"))
+
+
+@pytest.fixture
+def pg(postgres_url):
+    from conftest import _truncate
+
+    _truncate(postgres_url)
+    return postgres_url
+
+
+@pytest.mark.timeout(LOAD_S + 420)
+def test_500_boards_through_gateways_with_20_dashboards(pg, tmp_path, procs):
+    site = Site(pg, tmp_path, procs, boards=BOARDS, duration_s=LOAD_S, subscribed=0,
+                worker_env={"CAREWATCH_WORKER_WINDOW_S": "60", "CAREWATCH_WORKER_CONTEXT_S": "10",
+                            "CAREWATCH_WORKER_READY_GRACE_S": "5", "CAREWATCH_WORKER_POLL_S": "0.2",
+                            "CAREWATCH_WORKER_OFFLINE_CHECK_S": "3600"})
+    site.setup()
+    site.start(worker=True)
+    site.wait_reports(LOAD_S + 180)
+    t_sent = time.time()
+    intact, summaries = site.sent()
+    expected = sum(len(v) for v in intact.values())
+    wait_for(lambda: site.stored_total() >= expected, 180, f"{expected} intact frames stored", 1.0)
+    t_stored = time.time()
+    records = site.stop_dashboard()
+    for g in site.gw.values():
+        assert procs.stop(g, 30) == 0, procs.tail(g.name)
+    result = site.verify_frames(intact)
+    dash = site.dashboard_figures(records)
+    elapsed = max(s["elapsed_s"] for s in summaries)
+    generated = sum(s["frames_generated"] for s in summaries)
+    print(f"\n[load] {BOARDS} boards, {site.gateways} gateways (pty links, HTTP to `carewatch serve --workers 2` on "
+          f"PostgreSQL), {site.loadgens} load generators, worker on, {LOAD_S:.0f} s; setup {site.setup_s:.1f} s")
+    print(f"[load] frames generated {generated} ({generated / elapsed:,.0f} frames/s offered), lost on the radio "
+          f"{sum(s['frames_lost'] for s in summaries)}, corrupted {sum(s['frames_corrupted'] for s in summaries)}, "
+          f"intact {expected}; stored {result['frames']} in {result['chunks']} chunks; "
+          f"stored {expected / (t_stored - site.t_start):,.0f} frames/s end to end; "
+          f"last frame stored {t_stored - t_sent:.1f} s after the boards stopped")
+    print(f"[load] generator tick lag max {max(s['tick_lag_max_s'] for s in summaries):.3f} s, "
+          f"link backlog max {max(s['max_backlog_bytes'] for s in summaries)} B; load average {os.getloadavg()}")
+    print(f"[load] dashboard patient list {dash['patients']}")
+    print(f"[load] dashboard speed 24 h   {dash['speed']}")
+    assert all(s["drained"] for s in summaries)
+    assert not result["problems"], result["problems"][:10]
+    assert result["frames"] == expected and result["duplicate_chunks"] == 0
+    for kind in ("patients", "speed"):
+        assert dash[kind]["n"] > 0 and dash[kind]["errors"] == 0, dash
+        assert dash[kind]["over_1s"] == 0, dash
