@@ -73,9 +73,13 @@ def page(browser):
     pg = context.new_page()
     errors: list[str] = []
     pg.on("pageerror", lambda e: errors.append(str(e)))
+    # offline: every request the dashboard makes goes to the CareWatch server itself (no CDN, no fonts)
+    foreign: list[str] = []
+    context.on("request", lambda r: None if r.url.startswith(("http://127.0.0.1:", "data:", "blob:")) else foreign.append(r.url))
     yield pg
     context.close()
     assert not errors, f"JavaScript errors: {errors}"
+    assert not foreign, f"requests outside the server: {foreign}"
 
 
 def shot(page, name: str, full_page: bool = True) -> None:
@@ -107,7 +111,7 @@ def test_login_then_overview_of_twenty_patients_within_budget(site, page):
             page.wait_for_selector("#username")
             page.fill("#username", "nurse")
         page.fill("#password", PASSWORD)
-        page.click("form button[type=submit]")
+        page.press("#password", "Enter")  # the keyboard is enough to log in
         page.wait_for_selector("main[data-ready='1']", timeout=20000)
         timing = page.evaluate("({login: window.carewatchTiming, ready: Number(document.querySelector('main').dataset.readyAt),"
                                " render: Number(document.querySelector('main').dataset.renderMs)})")
@@ -262,6 +266,19 @@ def test_acknowledge_an_alert_and_see_it_change(site, page):
     page.locator(f"#alert-timeline li[data-alert-id='{fall}'] button[data-action='resolve']").click()
     page.click("dialog button[type='submit']")
     page.wait_for_selector(f"#alert-timeline li[data-alert-id='{fall}'][data-status='resolved']")
+    # a note and a snooze on the wandering alert; both land in its audit trail
+    wandering = f"#alert-timeline li[data-alert-id='{ids[1]}']"
+    page.locator(f"{wandering} button[data-action='note']").click()
+    page.fill("dialog textarea[name='note']", "Daughter informed")
+    page.click("dialog button[type='submit']")
+    page.wait_for_selector(".toast:has-text('Note added')")
+    page.locator(f"{wandering} button[data-action='snooze']").click()
+    page.select_option("dialog select[name='minutes']", "240")
+    page.click("dialog button[type='submit']")
+    page.wait_for_selector(".toast:has-text('snoozed')")
+    page.locator(f"{wandering} details summary").click()
+    page.wait_for_selector(f"{wandering} details li:has-text('Daughter informed')")
+    shot(page, "patient-alert-timeline")
 
 
 def test_new_alert_appears_without_reload(site, page):
@@ -321,6 +338,10 @@ def test_relative_sees_only_their_patient(site, page):
     assert page.inner_text("#secret").startswith("whsec_")
     page.click("dialog button:has-text('Done')")
     page.wait_for_selector("#webhook-list [data-subscription-id]")
+    page.click("#webhook-list button:has-text('Send test')")
+    page.wait_for_selector(".toast:has-text('Test message queued')")
+    page.click("#webhook-list details summary")
+    page.wait_for_selector("#webhook-list details table td:has-text('test')")
     shot(page, "relative-webhooks")
 
 
@@ -452,6 +473,7 @@ def test_server_unreachable_and_session_expired(site, page):
     login(page, base, "nurse")
     page.route("**/api/v1/**", lambda route: route.abort())
     page.wait_for_selector("#conn.down:has-text('unreachable')", timeout=15000)
+    assert page.evaluate("document.body.classList.contains('offline')")
     shot(page, "server-unreachable", full_page=False)
     page.unroute("**/api/v1/**")
     page.wait_for_selector("#conn:not(.down)", state="attached", timeout=15000)

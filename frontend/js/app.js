@@ -1,7 +1,7 @@
 // The dashboard shell: session, role-aware navigation, hash routing, the
 // connection indicator and the global new-alert watcher (polling).
 import { api, on, items } from "./api.js";
-import { h, clear, chime, state, toast, put, add } from "./ui.js";
+import { h, clear, chime, state, toast, put, add, fmtClock } from "./ui.js";
 
 const POLL_MS = Number(localStorage.getItem("carewatch.pollMs")) || 3000;
 
@@ -107,15 +107,19 @@ export function errorState(e, what = "This page") {
 // --- connection state ----------------------------------------------------------------------
 
 let unreachable = false;
+let lastContact = null;
 on("unreachable", () => {
   unreachable = true;
   const el = document.getElementById("conn");
-  el.textContent = "Server unreachable — retrying";
+  el.textContent = `Server unreachable — retrying${lastContact ? `; shown data is from ${fmtClock(lastContact)} or older` : ""}`;
   el.className = "conn down";
+  document.body.classList.add("offline");
 });
 on("reachable", () => {
+  lastContact = new Date();
   if (!unreachable) return;
   unreachable = false;
+  document.body.classList.remove("offline");
   const el = document.getElementById("conn");
   el.textContent = "";
   el.className = "conn";
@@ -185,7 +189,11 @@ export async function loggedIn(user) {
 
 // --- start -----------------------------------------------------------------------------------
 
-async function start() {
+let wired = false;
+
+function wire() {
+  if (wired) return;
+  wired = true;
   const sound = document.getElementById("sound");
   sound.checked = soundEnabled();
   sound.addEventListener("change", () => {
@@ -201,6 +209,10 @@ async function start() {
     location.hash = "#/login";
   });
   window.addEventListener("hashchange", route);
+}
+
+async function start() {
+  wire();
   try {
     const me = await api.me();
     session.user = me.user || me;

@@ -18,7 +18,7 @@ export async function render(main, { session }) {
     } catch (e) { put(body, errorState(e, "The subscriptions")); return; }
     const names = new Map(patients.map(p => [p.id, patientName(p)]));
     put(body, 
-      h("p", { class: "muted" }, "An endpoint receives the alerts of one patient, signed per the Standard Webhooks specification (headers webhook-id, webhook-timestamp, webhook-signature). The signing secret is shown once when you create the subscription. Try it with `carewatch webhook-listen --secret …`."),
+      h("p", { class: "muted" }, "An endpoint receives the alerts of one patient, signed per the Standard Webhooks specification (headers webhook-id, webhook-timestamp, webhook-signature). The signing secret is shown once when you create the subscription. Try it with ", h("code", {}, "carewatch webhook-listen --secret …"), "."),
       h("div", { class: "toolbar" }, h("button", { type: "button", onclick: addSubscription, disabled: !patients.length }, "Add a subscription")),
       subs.length ? h("div", { class: "grid", id: "webhook-list" }, subs.map(s => card(s, names)))
         : state("empty", "No subscriptions yet", patients.length ? "Add an endpoint to be told about alerts." : "No patients are linked to your account."));
