@@ -26,8 +26,6 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import numpy as np
-import psycopg
-from sqlalchemy import func, select, update
 
 from carewatch.alerts.listen import Receiver
 from carewatch.alerts.service import subscribe
@@ -35,9 +33,8 @@ from carewatch.alerts.settings import WebhookSettings
 from carewatch.behaviour.falls import FallDetector
 from carewatch.sim import simulate
 from carewatch.store import migrate, queries
-from carewatch.store.analysis import floor_time
-from carewatch.store.analysis_models import AnalysisWindow, WorkerHeartbeat
-from carewatch.store.db import Database
+from carewatch.store import analysis as store
+from carewatch.store.db import Database, create_postgres_database, drop_postgres_database
 from carewatch.store.models import utcnow
 from carewatch.worker.fastfall import required_after_s
 from carewatch.worker.loop import Worker
@@ -84,7 +81,7 @@ def _ingest(db: Database, device_id: int, counts: np.ndarray, start_at: datetime
 
 def _load(db: Database, patients: int, windows: int) -> int:
     """Patients with ``windows`` × 10 minutes of frames, ending well in the past; returns the window count."""
-    start = floor_time(utcnow(), WINDOW_S) - timedelta(seconds=WINDOW_S * (windows + 2))
+    start = store.floor_time(utcnow(), WINDOW_S) - timedelta(seconds=WINDOW_S * (windows + 2))
     for i in range(patients):
         sim = simulate("mixed", seed=100 + i, duration_s=windows * WINDOW_S)
         _, device = _add_board(db, sim, i, start)
@@ -146,23 +143,21 @@ def _wait(predicate, timeout_s: float, interval_s: float = 0.02):
 def _throughput(db: Database, url: str, n: int, workdir: Path) -> dict:
     """Windows/s of ``n`` worker processes over every window (all re-opened at once)."""
     with db.write() as s:
-        s.execute(update(AnalysisWindow).values(status="pending", ready_at=FAR, revision=AnalysisWindow.revision + 1))
-        total = s.scalar(select(func.count(AnalysisWindow.id)))
+        total = store.hold_all_windows(s, FAR)
     tag = f"w{n}x{uuid.uuid4().hex[:4]}"
     procs = _start_workers(url, n, workdir, tag)
     try:
         def ready():
             with db.session() as s:
-                return s.scalar(select(func.count()).select_from(WorkerHeartbeat).where(
-                    WorkerHeartbeat.worker_id.like(f"{tag}-%"))) == n
+                return store.heartbeats_like(s, f"{tag}-") == n
         _wait(ready, 120, 0.1)
         with db.write() as s:
-            s.execute(update(AnalysisWindow).values(ready_at=utcnow()))
+            store.release_all_windows(s, utcnow())
         t0 = time.perf_counter()
 
         def done():
             with db.session() as s:
-                return s.scalar(select(func.count(AnalysisWindow.id)).where(AnalysisWindow.status != "done")) == 0
+                return store.windows_not_done(s) == 0
         _wait(done, 600, 0.01)
         seconds = time.perf_counter() - t0
     finally:
@@ -215,7 +210,7 @@ def _fall_latency(db: Database, url: str, falls: int, workdir: Path) -> dict:
 
 def _heartbeats(db: Database, worker_id: str) -> bool:
     with db.session() as s:
-        return s.get(WorkerHeartbeat, worker_id) is not None
+        return store.heartbeats_like(s, worker_id) > 0
 
 
 def run_worker_bench(*, database_url: str | None = None, patients: int = 8, windows: int = 6,
@@ -223,9 +218,7 @@ def run_worker_bench(*, database_url: str | None = None, patients: int = 8, wind
     """Run the three measurements on a scratch PostgreSQL database; returns the figures."""
     admin = database_url or ADMIN_URL
     name = f"carewatch_bench_worker_{uuid.uuid4().hex[:8]}"
-    with psycopg.connect(admin, autocommit=True) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
-    url = admin.rsplit("/", 1)[0] + f"/{name}"
+    url = create_postgres_database(admin, name)
     db = None
     try:
         migrate.upgrade(url)
@@ -243,8 +236,7 @@ def run_worker_bench(*, database_url: str | None = None, patients: int = 8, wind
     finally:
         if db is not None:
             db.dispose()
-        with psycopg.connect(admin, autocommit=True) as conn:
-            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+        drop_postgres_database(admin, name)
 
 
 def format_worker_bench(r: dict) -> str:

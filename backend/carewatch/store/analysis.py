@@ -17,7 +17,7 @@ from datetime import datetime, timedelta, timezone
 from typing import Any
 
 import numpy as np
-from sqlalchemy import case, delete, insert, select, text, update
+from sqlalchemy import case, delete, func, insert, select, text, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -376,6 +376,28 @@ def open_assignments(session: Session) -> list[tuple[int, int, str, datetime | N
         .join(Device, Device.id == DeviceAssignment.device_id)
         .join(Patient, Patient.id == DeviceAssignment.patient_id)
         .where(DeviceAssignment.end_at.is_(None), Patient.archived_at.is_(None)))]
+
+
+def hold_all_windows(session: Session, until: datetime) -> int:
+    """Put every window back in the queue, ready at ``until`` (benchmarks: re-analyse everything)."""
+    session.execute(update(AnalysisWindow).values(status="pending", ready_at=until,
+                                                  revision=AnalysisWindow.revision + 1))
+    return session.scalar(select(func.count(AnalysisWindow.id)))
+
+
+def release_all_windows(session: Session, at: datetime) -> None:
+    """Make every pending window ready at ``at``."""
+    session.execute(update(AnalysisWindow).where(AnalysisWindow.status == "pending").values(ready_at=at))
+
+
+def windows_not_done(session: Session) -> int:
+    return session.scalar(select(func.count(AnalysisWindow.id)).where(AnalysisWindow.status != "done"))
+
+
+def heartbeats_like(session: Session, prefix: str) -> int:
+    """How many workers whose id starts with ``prefix`` have reported."""
+    return session.scalar(select(func.count()).select_from(WorkerHeartbeat).where(
+        WorkerHeartbeat.worker_id.like(f"{prefix}%")))
 
 
 def heartbeat(session: Session, worker_id: str, *, hostname: str, pid: int, started_at: datetime,
