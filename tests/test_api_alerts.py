@@ -1,5 +1,6 @@
 """Alerts (list/filter, acknowledge, resolve, snooze, notes, audit) and webhook subscriptions
 (secret shown once, list, delete, test-send delivered to a real HTTP server, delivery log)."""
+# ruff: noqa: F811  (fixtures imported from test_api_support)
 
 from __future__ import annotations
 

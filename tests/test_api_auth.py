@@ -1,10 +1,10 @@
 """Login by cookie (CSRF) and bearer token, logout, expiry, throttling, password change, 401 everywhere."""
+# ruff: noqa: F811  (fixtures imported from test_api_support)
 
 from __future__ import annotations
 
 import time
 
-import pytest
 from fastapi.testclient import TestClient
 
 from carewatch.api.app import create_app

@@ -1,5 +1,6 @@
 """Admin calibration over HTTP: the guided six-position procedure from uploads and from the board's frames,
 still offsets, stillness indicator, history, activate/roll back with re-queue; nurses are refused."""
+# ruff: noqa: F811  (fixtures imported from test_api_support)
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
 """Devices: registration, assignments over time, gaps and counters, API keys used by the real ingest endpoint."""
+# ruff: noqa: F811  (fixtures imported from test_api_support)
 
 from __future__ import annotations
 

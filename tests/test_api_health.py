@@ -1,4 +1,5 @@
 """/healthz, /readyz (database, migrations, worker heartbeat) and /metrics (Prometheus text)."""
+# ruff: noqa: F811  (fixtures imported from test_api_support)
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import socket
 from datetime import datetime, timedelta, timezone
 
 import numpy as np
+from alembic.script import ScriptDirectory
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
@@ -40,8 +42,9 @@ def test_readyz_sees_missing_migrations(api_env, db):
     with TestClient(create_app()) as c:
         migrate.downgrade(api_env, "0002")
         r = c.get("/readyz")
+        head = ScriptDirectory.from_config(migrate.alembic_config(api_env)).get_current_head()
         assert r.status_code == 503 and r.json()["checks"]["migrations"] == {"ok": False, "current": "0002",
-                                                                             "head": "0003"}
+                                                                             "head": head}
         migrate.upgrade(api_env)
 
 

@@ -1,4 +1,5 @@
 """Patients, relatives, settings, users; role boundaries (a relative sees only their patients)."""
+# ruff: noqa: F811  (fixtures imported from test_api_support)
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """Results: speed history at every resolution, bouts with trajectories, events, daily summaries,
 raw acceleration; JSON and CSV; validation."""
+# ruff: noqa: F811  (fixtures imported from test_api_support)
 
 from __future__ import annotations
 

@@ -27,6 +27,7 @@ PROBLEM = "application/problem+json"
 @pytest.fixture
 def api_env(env_database, monkeypatch):
     monkeypatch.setenv("CAREWATCH_WEBHOOK_ALLOW_PRIVATE_TARGETS", "true")
+    monkeypatch.setenv("CAREWATCH_API_CACHE_TTL_S", "0")  # tests write behind the API's back; test_api_cache
     return env_database
 
 

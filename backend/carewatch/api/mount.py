@@ -9,6 +9,7 @@ from alembic.script import ScriptDirectory
 
 from carewatch.alerts.settings import WebhookSettings
 from carewatch.api import problems
+from carewatch.api.cache import ResponseCache
 from carewatch.api.alerts.router import router as alerts_router
 from carewatch.api.auth.router import router as auth_router
 from carewatch.api.auth.settings import AuthSettings
@@ -34,6 +35,7 @@ def install(app: FastAPI, api: APIRouter) -> None:
     app.state.migration_head = ScriptDirectory.from_config(migrate.alembic_config("sqlite://")).get_current_head()
     registry, latency = metrics.make_registry(app)
     app.state.metrics_registry = registry
+    app.add_middleware(ResponseCache)
     app.add_middleware(metrics.LatencyMiddleware, histogram_of=lambda: latency)
     app.include_router(health_router)
     for router in ROUTERS:

@@ -190,7 +190,8 @@ def _wait_ready(port: int, timeout_s: float = 60) -> None:
 
 
 def run_api_bench(*, patients: int = 20, days: int = 7, clients: int = 50, seconds: float = 10.0, workers: int = 2,
-                  database_url: str | None = None, warmup_s: float = 2.0) -> dict:
+                  database_url: str | None = None, warmup_s: float = 2.0,
+                  cache_ttl_s: tuple[float, ...] = (0.0, 1.0)) -> dict:
     """Seed, serve with uvicorn, load; returns the figures per endpoint."""
     import httpx
 
@@ -209,31 +210,39 @@ def run_api_bench(*, patients: int = 20, days: int = 7, clients: int = 50, secon
     with db.write() as s:
         service.new_user(s, username, password, "nurse", AuthSettings())
     db.dispose()
-    port = _free_port()
-    env = {**os.environ, "DATABASE_URL": url, "CAREWATCH_DATA_DIR": tmp.name, "CAREWATCH_SECRET_KEY": "bench"}
-    proc = subprocess.Popen([sys.executable, "-m", "carewatch", "serve", "--port", str(port), "--workers",
-                             str(workers), "--log-level", "warning"], env=env)
+    out = {"patients": patients, "days": days, "clients": clients, "seconds": seconds, "workers": workers,
+           "database": url.split(":", 1)[0], "seed_s": round(seed_s, 1), "target_p99_ms": TARGET_P99_MS,
+           "load_average": [round(x, 2) for x in os.getloadavg()]}
+    endpoints = {
+        "patient_list": ["/api/v1/patients"],
+        "speed_24h": [f"/api/v1/patients/{pid}/speed?resolution_s=60" for pid in ids],
+    }
     try:
-        _wait_ready(port)
-        token = httpx.post(f"http://127.0.0.1:{port}/api/v1/auth/token",
-                           json={"username": username, "password": password}).json()["access_token"]
-        endpoints = {
-            "patient_list": ["/api/v1/patients"],
-            "speed_24h": [f"/api/v1/patients/{pid}/speed?resolution_s=60" for pid in ids],
-        }
-        out = {"patients": patients, "days": days, "clients": clients, "seconds": seconds, "workers": workers,
-               "database": url.split(":", 1)[0], "seed_s": round(seed_s, 1), "target_p99_ms": TARGET_P99_MS}
-        for name, paths in endpoints.items():
-            _load("127.0.0.1", port, paths, token, min(clients, 8), warmup_s)
-            out[name] = _load("127.0.0.1", port, paths, token, clients, seconds)
+        for ttl in cache_ttl_s:
+            port = _free_port()
+            env = {**os.environ, "DATABASE_URL": url, "CAREWATCH_DATA_DIR": tmp.name, "CAREWATCH_SECRET_KEY": "bench",
+                   "CAREWATCH_API_CACHE_TTL_S": str(ttl)}
+            proc = subprocess.Popen([sys.executable, "-m", "carewatch", "serve", "--port", str(port), "--workers",
+                                     str(workers), "--log-level", "warning"], env=env)
+            try:
+                _wait_ready(port)
+                token = httpx.post(f"http://127.0.0.1:{port}/api/v1/auth/token",
+                                   json={"username": username, "password": password}).json()["access_token"]
+                run = {}
+                for name, paths in endpoints.items():
+                    _load("127.0.0.1", port, paths, token, min(clients, 8), warmup_s)
+                    run[name] = _load("127.0.0.1", port, paths, token, clients, seconds)
+                out["uncached" if ttl == 0 else f"cache_ttl_{ttl:g}s"] = run
+            finally:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(15)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        out["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
         return out
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
         tmp.cleanup()
 
 

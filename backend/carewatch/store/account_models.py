@@ -14,9 +14,13 @@ from typing import Any
 from sqlalchemy import BigInteger, ForeignKey, Index, Integer, String
 from sqlalchemy.orm import Mapped, mapped_column
 
+from carewatch.store.analysis_models import WindowResult
 from carewatch.store.models import Base, utcnow
 
 ROLES = ("admin", "nurse", "relative")
+
+# The API reads a patient's results by time range (speed history, live status).
+Index("ix_window_results_patient_start", WindowResult.patient_id, WindowResult.start_at)
 
 
 class User(Base):

@@ -8,7 +8,10 @@ one patient or a hundred).
 
 from __future__ import annotations
 
-from datetime import datetime
+import threading
+from collections import OrderedDict
+from datetime import datetime, timedelta
+from typing import Any
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
@@ -51,37 +54,88 @@ def summaries_of_days(session: Session, days: dict[int, str]) -> dict[int, Daily
     return {r.patient_id: r for r in rows if days.get(r.patient_id) == r.day}
 
 
+class _Decoded:
+    """Decoded JSON columns of window results, keyed by ``(window_id, analysed_at)``.
+
+    A re-analysis replaces the row with a new ``analysed_at``, so a cached
+    value is never stale; the cache only saves JSON decoding (most of the
+    cost of a day of speed history).
+    """
+
+    def __init__(self, size: int = 50_000) -> None:
+        self.size = size
+        self.items: OrderedDict = OrderedDict()
+        self.lock = threading.Lock()
+
+    def get_many(self, session: Session, column, keys: list[tuple[int, datetime]]) -> dict[int, Any]:
+        out, missing = {}, []
+        with self.lock:
+            for wid, at in keys:
+                v = self.items.get((column.key, wid, at))
+                if v is None:
+                    missing.append(wid)
+                else:
+                    out[wid] = v
+        if missing:
+            rows = session.execute(select(WindowResult.window_id, WindowResult.analysed_at, column)
+                                   .where(WindowResult.window_id.in_(missing))).all()
+            with self.lock:
+                for wid, at, value in rows:
+                    out[wid] = value
+                    self.items[(column.key, wid, at)] = value
+                while len(self.items) > self.size:
+                    self.items.popitem(last=False)
+        return out
+
+
+_decoded = _Decoded()
+
+
 def latest_results(session: Session, patient_ids: list[int]) -> dict[int, tuple[datetime, list]]:
-    """Per patient: start and 1 Hz speed of the newest analysed window."""
-    newest = (select(WindowResult.patient_id, func.max(WindowResult.start_at).label("start_at"))
-              .where(WindowResult.patient_id.in_(patient_ids)).group_by(WindowResult.patient_id).subquery())
-    rows = session.execute(
-        select(WindowResult.patient_id, WindowResult.start_at, WindowResult.speed_1hz_mps)
-        .join(newest, (newest.c.patient_id == WindowResult.patient_id) & (newest.c.start_at == WindowResult.start_at)))
-    return {pid: (start, speed) for pid, start, speed in rows}
+    """Per patient: start and 1 Hz speed of the newest analysed window (one index probe per patient)."""
+    if not patient_ids:
+        return {}
+    newest = [
+        select(AnalysisWindow.id).where(AnalysisWindow.patient_id == pid, AnalysisWindow.analysed_at.is_not(None))
+        .order_by(AnalysisWindow.start_at.desc()).limit(1).scalar_subquery()
+        for pid in patient_ids
+    ]
+    ids = [i for i in session.execute(select(*newest)).one() if i is not None]
+    if not ids:
+        return {}
+    rows = session.execute(select(WindowResult.window_id, WindowResult.patient_id, WindowResult.start_at,
+                                  WindowResult.analysed_at).where(WindowResult.window_id.in_(ids))).all()
+    speeds = _decoded.get_many(session, WindowResult.speed_1hz_mps, [(r[0], r[3]) for r in rows])
+    return {pid: (start, speeds.get(wid)) for wid, pid, start, _ in rows}
+
+
+MAX_WINDOW = timedelta(hours=1)
+"""Windows are shorter than this: a window starting earlier cannot overlap a range."""
+
+
+def _windows_in(session: Session, patient_id: int, start_at: datetime, end_at: datetime):
+    return session.execute(
+        select(WindowResult.window_id, WindowResult.start_at, WindowResult.analysed_at)
+        .where(WindowResult.patient_id == patient_id, WindowResult.start_at < end_at,
+               WindowResult.start_at > start_at - MAX_WINDOW)
+        .order_by(WindowResult.start_at)).all()
 
 
 def speed_seconds(session: Session, patient_id: int, start_at: datetime, end_at: datetime
                   ) -> list[tuple[datetime, list]]:
     """``(window start, 1 Hz speeds)`` of the patient's windows overlapping the range, in time order."""
-    return [tuple(r) for r in session.execute(
-        select(WindowResult.start_at, WindowResult.speed_1hz_mps)
-        .join(AnalysisWindow, AnalysisWindow.id == WindowResult.window_id)
-        .where(WindowResult.patient_id == patient_id, WindowResult.start_at < end_at,
-               AnalysisWindow.end_at > start_at)
-        .order_by(WindowResult.start_at))]
+    rows = _windows_in(session, patient_id, start_at, end_at)
+    speeds = _decoded.get_many(session, WindowResult.speed_1hz_mps, [(r[0], r[2]) for r in rows])
+    return [(start, speeds[wid]) for wid, start, _ in rows if wid in speeds]
 
 
 def speed_minutes(session: Session, patient_id: int, start_at: datetime, end_at: datetime) -> list[dict]:
     """Per-minute statistics (dicts with ``t`` epoch s) of the windows overlapping the range."""
+    rows = _windows_in(session, patient_id, start_at, end_at)
+    minutes = _decoded.get_many(session, WindowResult.minutes, [(r[0], r[2]) for r in rows])
     out: list[dict] = []
-    for (minutes,) in session.execute(
-        select(WindowResult.minutes)
-        .join(AnalysisWindow, AnalysisWindow.id == WindowResult.window_id)
-        .where(WindowResult.patient_id == patient_id, WindowResult.start_at < end_at,
-               AnalysisWindow.end_at > start_at)
-        .order_by(WindowResult.start_at)):
-        out.extend(minutes)
+    for wid, _, _ in rows:
+        out.extend(minutes.get(wid, ()))
     return out
 
 

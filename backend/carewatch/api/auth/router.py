@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, Request, Response, status
 
 from carewatch.api.auth import service
-from carewatch.api.auth.dependencies import COOKIE, CSRF_COOKIE, AuthSettingsDep, CurrentUser
+from carewatch.api.auth.dependencies import COOKIE, CSRF_COOKIE, CurrentUser
 from carewatch.api.auth.schemas import CookieLogin, Credentials, PasswordChange, TokenLogin, UserOut
 from carewatch.api.deps import SessionDep, SettingsDep, WriteSessionDep
 from carewatch.api.problems import responses

@@ -20,6 +20,11 @@ def _iso(epoch_s: float) -> str:
     return (EPOCH + timedelta(seconds=epoch_s)).isoformat()
 
 
+def _iso_many(epoch_s: np.ndarray) -> list[str]:
+    """ISO 8601 UTC times (``…Z``) of whole epoch seconds, vectorised."""
+    return np.datetime_as_string(np.asarray(epoch_s, dtype="datetime64[s]"), unit="s", timezone="UTC").tolist()
+
+
 def speed_history(session: Session, patient_id: int, start: datetime, end: datetime, resolution_s: int) -> dict:
     """Columns ``t`` (bin start), ``mean_speed_mps``, ``max_speed_mps``, ``covered_s``, ``moving_s``.
 
@@ -59,7 +64,7 @@ def speed_history(session: Session, patient_id: int, start: datetime, end: datet
     mean = total[have] / covered[have]
     return {
         "patient_id": patient_id, "start": start.isoformat(), "end": end.isoformat(), "resolution_s": resolution_s,
-        "t": [_iso(t0 + int(i) * resolution_s) for i in have],
+        "t": _iso_many(t0 + have.astype(np.int64) * resolution_s),
         "mean_speed_mps": [round(float(x), 3) for x in mean],
         "max_speed_mps": [round(float(x), 3) for x in peak[have]],
         "covered_s": [round(float(x), 2) for x in covered[have]],

@@ -1,0 +1,81 @@
+"""``carewatch user create``, ``carewatch serve`` (a real uvicorn process) and the API benchmark."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+
+from carewatch.bench.api import run_api_bench
+
+PASSWORD = "a long enough passphrase"
+
+
+def _run(args, env, stdin=None):
+    return subprocess.run([sys.executable, "-m", "carewatch", *args], input=stdin, capture_output=True, text=True,
+                          env={**os.environ, **env}, timeout=120)
+
+
+def _port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def env(env_database, tmp_path):
+    return {"DATABASE_URL": env_database, "CAREWATCH_DATA_DIR": str(tmp_path / "data"),
+            "CAREWATCH_SECRET_KEY": "test-pepper"}
+
+
+def test_user_create_and_serve(env, env_database):
+    r = _run(["user", "create", "--role", "admin", "--username", "root", "--password-stdin"], env, PASSWORD + "\n")
+    assert r.returncode == 0, r.stderr
+    assert "created admin root" in r.stdout
+    r = _run(["user", "create", "--role", "admin", "--username", "root", "--password-stdin"], env, PASSWORD + "\n")
+    assert r.returncode == 2 and "username taken" in r.stderr and "Traceback" not in r.stderr
+    r = _run(["user", "create", "--role", "nurse", "--username", "n2", "--password-stdin"], env, "short\n")
+    assert r.returncode == 2 and "characters" in r.stderr
+    r = _run(["user", "create", "--role", "relative", "--username", "gen"], env, "")  # no tty: generated
+    assert r.returncode == 0 and "password: " in r.stdout
+    generated = r.stdout.split("password: ")[1].strip()
+
+    port = _port()
+    proc = subprocess.Popen([sys.executable, "-m", "carewatch", "serve", "--port", str(port), "--workers", "2",
+                             "--log-level", "warning"], env={**os.environ, **env})
+    try:
+        base = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.2)
+        tok = httpx.post(f"{base}/api/v1/auth/token", json={"username": "root", "password": PASSWORD}).json()
+        assert httpx.get(f"{base}/api/v1/auth/me",
+                         headers={"Authorization": f"Bearer {tok['access_token']}"}).json()["role"] == "admin"
+        assert httpx.post(f"{base}/api/v1/auth/token", json={"username": "gen", "password": generated}).status_code == 200
+        assert httpx.get(f"{base}/docs").status_code == 200
+        assert httpx.get(f"{base}/api/v1/patients").headers["content-type"] == "application/problem+json"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(20)
+
+
+def test_bench_api_small(env_database):
+    if not env_database.startswith("sqlite"):
+        pytest.skip("the benchmark makes its own SQLite database")
+    out = run_api_bench(patients=3, days=1, clients=5, seconds=1.0, workers=1, warmup_s=0.3)
+    for run in ("uncached", "cache_ttl_1s"):
+        for name in ("patient_list", "speed_24h"):
+            r = out[run][name]
+            assert r["requests"] > 0 and r["errors"] == 0 and r["p99_ms"] >= r["p50_ms"] > 0
