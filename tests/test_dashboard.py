@@ -204,6 +204,14 @@ def test_patient_page_week_speed_chart_and_trajectories(site, page):
     page.wait_for_selector("#raw-chart[data-ready='1']")
     assert page.locator("#raw-chart .scatterlayer .trace").count() == 6
     shot(page, "patient-raw-acceleration")
+    # a custom range: one afternoon
+    page.click("button[data-range='custom']")
+    day = (datetime.now() - timedelta(days=2)).strftime("%Y-%m-%d")
+    page.fill("input[aria-label='From']", f"{day}T13:00")
+    page.fill("input[aria-label='To']", f"{day}T17:00")
+    page.click("button:has-text('Show')")
+    page.wait_for_selector("#speed-chart[data-ready='1'] .main-svg")
+    assert "bouts in range" in page.inner_text("#speed-note")
     assert render <= PATIENT_WEEK_BUDGET_MS, f"patient page took {render:.0f} ms"
 
 
@@ -237,6 +245,11 @@ def test_acknowledge_an_alert_and_see_it_change(site, page):
     page.wait_for_selector("#alerts-table tbody tr[data-alert-id]")
     assert page.locator("#alerts-table tbody tr[data-alert-id]").count() == len(ids)
     shot(page, "alerts")
+    page.click("#alerts-table th[data-key='start_at'] button")  # sort by time, newest first
+    times = page.locator("#alerts-table tbody tr[data-alert-id]").evaluate_all("rows => rows.map(r => r.dataset.alertId)")
+    assert page.get_attribute("#alerts-table th[data-key='start_at']", "aria-sort") == "descending"
+    assert times[0] == str(ids[0])  # the fall is the newest
+    page.click("#alerts-table th[data-key='severity'] button")
     fall = ids[0]
     _row(page, fall).locator("button[data-action='acknowledge']").click()
     page.fill("dialog textarea[name='note']", "Checked on her, she is fine")
@@ -444,6 +457,13 @@ def test_admin_users_and_webhooks_pages(site, page):
     page.wait_for_selector("#users-table")
     assert page.locator("#users-table tbody tr").count() >= 3
     assert "Bernard Cole" in page.inner_text("#users-table")  # the relative's linked patient
+    page.click("text=Add a user")
+    page.fill("dialog input[name='username']", "nina2")
+    page.fill("dialog input[name='display_name']", "Nina Night Shift")
+    page.select_option("dialog select[name='role']", "nurse")
+    page.fill("dialog input[name='password']", "another long password")
+    page.click("dialog button[type='submit']")
+    page.wait_for_selector("#users-table td:has-text('nina2')")
     shot(page, "admin-users")
     # a new patient without a board: the overview and the patient page say so plainly
     page.goto(f"{base}/#/admin/devices")
@@ -462,6 +482,17 @@ def test_admin_users_and_webhooks_pages(site, page):
     assert "No bouts in this range" in page.inner_text("#trajectories")
     assert "No alerts" in page.inner_text("#alert-timeline")
     shot(page, "patient-no-data")
+    # give her the spare board: the devices table shows the assignment, the tile no longer says "no device"
+    page.goto(f"{base}/#/admin/devices")
+    spare = page.locator(f"tr[data-device-id='{site['seeded'].spare_device_id}']")
+    spare.locator("button:has-text('Assign')").click()
+    page.select_option("dialog select[name='patient_id']", label="Una Newcomer")
+    page.click("dialog button[type='submit']")
+    page.wait_for_selector(f"tr[data-device-id='{site['seeded'].spare_device_id}'] a:has-text('Una Newcomer')")
+    page.goto(f"{base}/#/")
+    page.wait_for_selector("main[data-ready='1']")
+    text = page.locator(".tile", has_text="Una Newcomer").inner_text()
+    assert "no device assigned" not in text and ("no data" in text)
     page.goto(f"{base}/#/webhooks")
     page.wait_for_selector("main h1:has-text('Webhook')")
     page.wait_for_selector("main .state, #webhook-list")
@@ -480,6 +511,32 @@ def test_server_unreachable_and_session_expired(site, page):
     page.context.clear_cookies()  # the session is gone (expired or revoked)
     page.wait_for_selector("#login-error:has-text('expired')", timeout=15000)
     shot(page, "session-expired", full_page=False)
+
+
+def test_password_change_ends_the_other_sessions(site, browser):
+    base = site["base"]
+    with httpx.Client(base_url=base) as c:
+        token = c.post("/api/v1/auth/token", json={"username": "admin", "password": PASSWORD}).json()["access_token"]
+        r = c.post("/api/v1/users", json={"username": "night", "password": PASSWORD, "role": "nurse"},
+                   headers={"Authorization": f"Bearer {token}"})
+        assert r.status_code == 201, r.text
+    desk, tablet = (browser.new_context(viewport={"width": 1280, "height": 900}) for _ in range(2))
+    try:
+        a, b = desk.new_page(), tablet.new_page()
+        login(a, base, "night")
+        login(b, base, "night")
+        b.click("#password-change")
+        b.fill("dialog input[name='current']", PASSWORD)
+        b.fill("dialog input[name='next']", "a brand new passphrase")
+        b.click("dialog button[type='submit']")
+        b.wait_for_selector(".toast:has-text('Password changed')")
+        # the other device finds out on its next poll: back to the login, told why
+        a.wait_for_selector("#login-error:has-text('expired')", timeout=15000)
+        shot(a, "session-ended-by-password-change", full_page=False)
+        login(a, base, "night", "a brand new passphrase")
+    finally:
+        desk.close()
+        tablet.close()
 
 
 def test_zz_report_timings():

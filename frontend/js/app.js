@@ -1,7 +1,7 @@
 // The dashboard shell: session, role-aware navigation, hash routing, the
 // connection indicator and the global new-alert watcher (polling).
 import { api, on, items } from "./api.js";
-import { h, clear, chime, state, toast, put, add, fmtClock } from "./ui.js";
+import { h, clear, chime, state, toast, put, add, fmtClock, promptDialog } from "./ui.js";
 
 const POLL_MS = Number(localStorage.getItem("carewatch.pollMs")) || 3000;
 
@@ -207,6 +207,18 @@ function wire() {
     document.getElementById("alert-banner").hidden = true;
     renderNav();
     location.hash = "#/login";
+  });
+  document.getElementById("password-change").addEventListener("click", async () => {
+    const v = await promptDialog("Change your password", [
+      { name: "current", label: "Current password", type: "password", required: true },
+      { name: "next", label: "New password (10+ characters)", type: "password", required: true }], "Change");
+    if (!v) return;
+    try {
+      await api.changePassword(v.current, v.next);
+      toast("Password changed; your other sessions were logged out", "ok");
+    } catch (e) {
+      toast(e.status === 403 ? "The current password is wrong" : `Could not change the password: ${e.message}`, "error", 8000);
+    }
   });
   window.addEventListener("hashchange", route);
 }
