@@ -273,3 +273,18 @@ def test_incremental_planner_and_full_passes(db, pacing):
     assert worker.plan() == 0
     assert worker.plan(full=True) == 1
     assert [(w.start_at - T0).total_seconds() for w in windows(db)] == [0, 60, 120]
+
+
+def test_late_chunk_in_a_neighbours_context_reopens_it(db, pacing):
+    _, device = add_board(db, pacing, serial="N", radio_id=15)
+    ingest_sim(db, device, pacing, hi_s=62)
+    ingest_sim(db, device, pacing, lo_s=70, hi_s=180)  # 62..70 s late: inside window 1, in window 0's context
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    run_until_idle(worker)
+    before = {w.start_at: w.completed_runs for w in windows(db)}
+    ingest_sim(db, device, pacing, lo_s=62, hi_s=70)
+    run_until_idle(worker)
+    after = {w.start_at: w.completed_runs for w in windows(db)}
+    assert [after[k] - before[k] for k in sorted(before)] == [1, 1, 0]
+    run_until_idle(worker)  # and no endless re-opening
+    assert {w.start_at: w.completed_runs for w in windows(db)} == after

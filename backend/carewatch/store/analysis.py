@@ -17,7 +17,7 @@ from datetime import datetime, timedelta, timezone
 from typing import Any
 
 import numpy as np
-from sqlalchemy import case, delete, func, insert, select, text, update
+from sqlalchemy import case, delete, func, insert, select, text, tuple_, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -80,37 +80,63 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     analysis already running on older frames does not close it.  With
     ``received_after`` only chunks received later are read (the incremental
     pass, on the partial index of unanalysed chunks by ``received_at``); the
-    result is the same for them, so passes may overlap freely.
+    result is the same for them, so passes may overlap freely.  A finished
+    window whose context range (``context_s`` either side) gained a chunk
+    received after its analysis is re-opened as well.
     """
     q = select(FrameChunk.device_id, FrameChunk.start_at, FrameChunk.end_at, FrameChunk.received_at).where(
         FrameChunk.analysed_at.is_(None))
     if received_after is not None:
         q = q.where(FrameChunk.received_at > received_after)
     rows = session.execute(q).all()
-    latest: dict[tuple[int, datetime], datetime] = {}
+    latest: dict[tuple[int, datetime], datetime] = {}  # own windows of the chunks
+    near: dict[tuple[int, datetime], datetime] = {}  # windows whose context the chunks lie in
     step = timedelta(seconds=window_s)
+    context = timedelta(seconds=context_s)
+    eps = timedelta(microseconds=1)
     for device_id, start_at, end_at, received_at in rows:
-        w = floor_time(start_at, window_s)
-        last = end_at - timedelta(microseconds=1)
+        w, last = floor_time(start_at, window_s), end_at - eps
         while w <= last:
-            key = (device_id, w)
-            if key not in latest or latest[key] < received_at:
-                latest[key] = received_at
+            _keep_newest(latest, (device_id, w), received_at)
             w += step
+        for w in {floor_time(start_at - context, window_s), floor_time(last + context, window_s)}:
+            if start_at < w + step + context and end_at > w - context:  # in its context range
+                _keep_newest(near, (device_id, w), received_at)
     newest = max((r.received_at for r in rows), default=None)
     if not latest:
         return PlanResult(0, newest)
+    keys = list(set(latest) | set(near))
+    existing = {}
+    for i in range(0, len(keys), 500):
+        existing.update({(r.device_id, r.start_at): r for r in session.execute(
+            select(AnalysisWindow.id, AnalysisWindow.device_id, AnalysisWindow.start_at, AnalysisWindow.status,
+                   AnalysisWindow.analysed_at, AnalysisWindow.latest_received_at, AnalysisWindow.patient_id)
+            .where(tuple_(AnalysisWindow.device_id, AnalysisWindow.start_at).in_(keys[i:i + 500])))})
     values = []
-    patient_cache: dict[tuple[int, datetime], int | None] = {}
     for (device_id, w), received_at in latest.items():
-        if (device_id, w) not in patient_cache:
-            patient_cache[(device_id, w)] = queries.patient_for_device_at(session, device_id, w)
-        patient = patient_cache[(device_id, w)]
+        old = existing.get((device_id, w))
+        if old is not None and old.latest_received_at >= received_at:
+            continue  # nothing new for this window
         values.append({
-            "device_id": device_id, "patient_id": patient, "start_at": w, "end_at": w + step, "status": "pending",
-            "ready_at": max(w + step + timedelta(seconds=context_s + grace_s), now + timedelta(seconds=reopen_delay_s)),
+            "device_id": device_id, "start_at": w, "end_at": w + step, "status": "pending",
+            "patient_id": old.patient_id if old is not None else queries.patient_for_device_at(session, device_id, w),
+            "ready_at": max(w + step + context + timedelta(seconds=grace_s), now + timedelta(seconds=reopen_delay_s)),
             "revision": 1, "latest_received_at": received_at, "attempts": 0, "completed_runs": 0,
         })
+    # A finished window whose context gained frames after its analysis is analysed again.
+    stale = [old.id for key, received_at in near.items() if key not in latest
+             and (old := existing.get(key)) is not None and old.status == "done"
+             and old.analysed_at is not None and old.analysed_at < received_at]
+    changed = 0
+    if stale:
+        changed += session.execute(
+            update(AnalysisWindow).where(AnalysisWindow.id.in_(stale), AnalysisWindow.status == "done")
+            .values(status="pending", revision=AnalysisWindow.revision + 1,
+                    ready_at=now + timedelta(seconds=reopen_delay_s))
+            .execution_options(synchronize_session=False)
+        ).rowcount
+    if not values:
+        return PlanResult(changed, newest)
     stmt = _insert(session, AnalysisWindow).values(values)
     done = AnalysisWindow.status.in_(("done", "skipped"))
     stmt = stmt.on_conflict_do_update(
@@ -123,7 +149,12 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
         },
         where=AnalysisWindow.latest_received_at < stmt.excluded.latest_received_at,
     )
-    return PlanResult(len(session.execute(stmt.returning(AnalysisWindow.id)).all()), newest)
+    return PlanResult(changed + len(session.execute(stmt.returning(AnalysisWindow.id)).all()), newest)
+
+
+def _keep_newest(table: dict, key, received_at: datetime) -> None:
+    if key not in table or table[key] < received_at:
+        table[key] = received_at
 
 
 @dataclass(frozen=True)
