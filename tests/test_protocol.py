@@ -156,3 +156,29 @@ def test_feed_records_times_each_frame_by_its_read():
     parser = RadioParser()
     got = parser.feed_records([(1.0, data[:30]), (2.0, data[30:50]), (3.0, data[50:])])
     assert got.seq16.tolist() == [0, 1, 2, 3] and got.arrival.tolist() == [1.0, 2.0, 3.0, 3.0]
+
+
+def test_assign_many_matches_per_board_assignment():
+    rng = np.random.default_rng(5)
+    a, b = SequenceTracker(), SequenceTracker()
+    t = T0
+    seq16 = {r: int(rng.integers(65536)) for r in range(6)}
+    boot = {r: 0 for r in range(6)}
+    for step in range(40):  # batches of interleaved boards with loss, repeats, reboots and silences
+        rid, bt, s16, arr = [], [], [], []
+        for _ in range(300):
+            r = int(rng.integers(6))
+            if rng.random() < 0.003:
+                boot[r] += 1
+                seq16[r] = 0
+            seq16[r] = (seq16[r] + int(rng.choice([0, 1, 1, 1, 3, 40]))) % 65536
+            t += 1 / 300
+            rid.append(r), bt.append(boot[r]), s16.append(seq16[r]), arr.append(t)
+        if step == 20:
+            t += 500.0  # everyone silent for longer than a wrap
+        rid, bt, s16, arr = (np.array(v) for v in (rid, bt, s16, arr))
+        many = a.assign_many(rid.astype(np.uint32), bt.astype(np.uint8), s16, arr)
+        for r in np.unique(rid):
+            m = rid == r
+            assert np.array_equal(many[m], b.assign(int(r), bt[m].astype(np.uint8), s16[m], arr[m]))
+    assert a.state() == b.state()

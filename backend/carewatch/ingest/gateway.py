@@ -87,6 +87,13 @@ def _readable_waiter(port: serial.SerialBase, timeout_s: float) -> Callable[[], 
     return lambda: select.select([fd], [], [], timeout_s)
 
 
+def _sum_by(keys: np.ndarray, values: np.ndarray) -> dict[int, int]:
+    """Sum of ``values`` per distinct key (non-zero sums only)."""
+    uniq, inverse = np.unique(keys, return_inverse=True)
+    sums = np.bincount(inverse, weights=values, minlength=len(uniq))
+    return {int(k): int(v) for k, v in zip(uniq, sums) if v}
+
+
 class Gateway:
     """Run with :meth:`run` (blocking) and stop with :meth:`stop` (from another thread or a signal)."""
 
@@ -185,30 +192,29 @@ class Gateway:
             self._pending_frames += len(frames)
 
     def _blocks(self) -> list[Block]:
-        """Sequence numbers, times and runs for the pending frames, board by board in link order."""
+        """Sequence numbers, times and runs of consecutive frames for the pending frames of all boards."""
         if not self._pending:
             return []
         parts = self._pending
-        cat = {name: np.concatenate([getattr(f, name) for f in parts]) for name in ("radio_id", "boot", "seq16", "arrival", "errors", "n_sensors")}
+        rid, boot, seq16, arrival, errors, n_sensors = (
+            np.concatenate([getattr(f, name) for f in parts])
+            for name in ("radio_id", "boot", "seq16", "arrival", "errors", "n_sensors")
+        )
         counts = np.concatenate([f.counts for f in parts])
-        order = np.argsort(cat["radio_id"], kind="stable")
-        bounds = np.flatnonzero(np.diff(cat["radio_id"][order])) + 1
+        seq = self.tracker.assign_many(rid, boot, seq16, arrival)
+        order = np.lexsort((seq, rid))  # by board, then sequence number; stable
+        rid, seq, counts, n_sensors = rid[order], seq[order], counts[order], n_sensors[order]
+        repeat = np.concatenate([[False], (rid[1:] == rid[:-1]) & (seq[1:] == seq[:-1])])
+        self.stats.duplicate += int(repeat.sum())  # repeats within the batch never leave the gateway
+        keep = ~repeat
+        board_errors = _sum_by(rid, errors[order])
+        rid, seq, counts, n_sensors = rid[keep], seq[keep], counts[keep], n_sensors[keep]
+        cuts = np.flatnonzero(np.concatenate([[True], (rid[1:] != rid[:-1]) | (seq[1:] != seq[:-1] + 1), [True]]))
         blocks = []
-        for sel in np.split(order, bounds):
-            radio_id = int(cat["radio_id"][sel[0]])
-            seq = self.tracker.assign(radio_id, cat["boot"][sel], cat["seq16"][sel], cat["arrival"][sel])
-            board_counts = counts[sel, : 3 * int(cat["n_sensors"][sel[-1]])]
-            errors = int(cat["errors"][sel].sum())
-            by_seq = np.argsort(seq, kind="stable")
-            seq, board_counts = seq[by_seq], board_counts[by_seq]
-            keep = np.concatenate([[True], np.diff(seq) != 0])
-            self.stats.duplicate += int(np.sum(~keep))  # repeats within the batch never leave the gateway
-            seq, board_counts = seq[keep], board_counts[keep]
-            starts = np.concatenate([[0], np.flatnonzero(np.diff(seq) != 1) + 1, [len(seq)]])
-            for i, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
-                start = int(seq[a])
-                at = datetime.fromtimestamp(self.tracker.time_of(radio_id, start), timezone.utc)
-                blocks.append(Block(radio_id, start, at, board_counts[a:b], errors if i == 0 else 0))
+        for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist()):
+            radio_id, start = int(rid[a]), int(seq[a])
+            at = datetime.fromtimestamp(self.tracker.time_of(radio_id, start), timezone.utc)
+            blocks.append(Block(radio_id, start, at, counts[a:b, : 3 * int(n_sensors[b - 1])], board_errors.pop(radio_id, 0)))
         return blocks
 
     def _flush(self, *, give_up: bool) -> bool:

@@ -17,7 +17,7 @@ was sampled): it drops at once when frames come early and rises at most
 
 from __future__ import annotations
 
-from dataclasses import astuple, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -52,10 +52,56 @@ class SequenceTracker:
 
     def state(self) -> dict:
         """JSON-ready state: per board ``[boot, last16, last_seq, max_seq, offset, last_arrival]``."""
-        return {str(k): astuple(v) for k, v in self.clocks.items()}
+        return {str(k): [c.boot, c.last16, c.last_seq, c.max_seq, c.offset, c.last_arrival] for k, c in self.clocks.items()}
 
     def load_state(self, state: dict) -> None:
         self.clocks = {int(k): BoardClock(*v) for k, v in state.items()}
+
+    def assign_many(self, radio_id: np.ndarray, boot: np.ndarray, seq16: np.ndarray, arrival: np.ndarray) -> np.ndarray:
+        """64-bit sequence numbers for frames of many boards in link order (same result as per-board :meth:`assign`).
+
+        Boards that simply continue (known clock, same boot, no long
+        silence) are computed together with grouped cumulative sums; the
+        others go through :meth:`assign` one by one.
+        """
+        order = np.argsort(radio_id, kind="stable")
+        rid, b, s, t = radio_id[order], boot[order], seq16[order].astype(np.int64), arrival[order]
+        starts = np.flatnonzero(np.concatenate([[True], rid[1:] != rid[:-1]]))
+        ends = np.append(starts[1:], len(rid))
+        ids = rid[starts].tolist()
+        clocks = [self.clocks.get(int(r)) for r in ids]
+        known = np.array([c is not None for c in clocks])
+        state = np.array([[c.boot, c.last16, c.last_seq, c.max_seq] if c else [0, 0, 0, 0] for c in clocks], dtype=np.int64).reshape(-1, 4)
+        times = np.array([[c.offset, c.last_arrival] if c else [0.0, 0.0] for c in clocks]).reshape(-1, 2)
+        lengths = ends - starts
+        same_boot = np.logical_and.reduceat(b.astype(np.int64) == np.repeat(state[:, 0], lengths), starts)
+        fast = known & same_boot & (t[starts] - times[:, 1] <= RESYNC_SILENCE_S)
+        out = np.empty(len(rid), dtype=np.int64)
+        for g in np.flatnonzero(~fast):
+            a, e = starts[g], ends[g]
+            out[a:e] = self.assign(int(ids[g]), b[a:e], s[a:e], t[a:e])
+        if fast.any():
+            sel = np.repeat(fast, lengths)
+            prev = np.concatenate([[0], s[:-1]])
+            prev[starts] = state[:, 1]
+            steps = _signed(s - prev)
+            csum = np.cumsum(steps)
+            base = np.repeat(state[:, 2] - (csum[starts] - steps[starts]), lengths)
+            seq = base + csum
+            out[sel] = seq[sel]
+            low = np.minimum.reduceat(t - seq / self.fs, starts)
+            first_t = t[starts]
+            rise = np.minimum(low - times[:, 0], self.slew * np.maximum(first_t - times[:, 1], 0.0))
+            offset = np.where(low < times[:, 0], low, times[:, 0] + rise)
+            top = np.maximum(np.maximum.reduceat(seq, starts), state[:, 3])
+            for g in np.flatnonzero(fast).tolist():
+                e = ends[g] - 1
+                self.clocks[int(ids[g])] = BoardClock(
+                    int(state[g, 0]), int(s[e]), int(seq[e]), int(top[g]), float(offset[g]), float(t[e])
+                )
+        result = np.empty_like(out)
+        result[order] = out
+        return result
 
     def assign(self, radio_id: int, boot: np.ndarray, seq16: np.ndarray, arrival: np.ndarray) -> np.ndarray:
         """64-bit sequence numbers for one board's frames, in link order."""
