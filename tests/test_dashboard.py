@@ -431,18 +431,14 @@ def test_calibration_wizard_against_a_simulated_board(site, page):
         page.click("#accept")
         page.wait_for_selector("#accepted:has-text('Stored as version 1')")
         page.wait_for_selector("#history-table tr[data-version='1'] .badge:has-text('current')")
-        # a second version by the API (offsets from a still capture), then roll back to v1 in the page
+        # a second version: offsets only, from one still position; then roll back to v1
+        page.click("text=Calibrate again")
         board.position("+z")
         time.sleep(3.5)
-        with httpx.Client(base_url=base) as c:
-            token = c.post("/api/v1/auth/token", json={"username": "admin", "password": PASSWORD}).json()["access_token"]
-            r = c.post(f"/api/v1/devices/{seeded.spare_device_id}/calibrations/still",
-                       json={"up": "+z", "seconds": 3}, headers={"Authorization": f"Bearer {token}"})
-        assert r.status_code == 201, r.text
+        page.click("#still-offsets")
+        page.wait_for_selector("#history-table tr[data-version='2'] .badge:has-text('current')")
     finally:
         board.close()
-    page.reload()
-    page.wait_for_selector("#history-table tr[data-version='2'] .badge:has-text('current')")
     page.on("dialog", lambda d: d.accept())
     page.click("#history-table tr[data-version='1'] button:has-text('Roll back')")
     page.wait_for_selector("#history-table tr[data-version='3'] .badge:has-text('current')")

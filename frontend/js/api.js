@@ -157,6 +157,7 @@ export const api = {
   // calibration (admin)
   calibrations: id => get(`/devices/${id}/calibrations`),
   activateCalibration: (id, version, body) => post(`/devices/${id}/calibrations/${version}/activate`, body || {}),
+  stillOffsets: (id, body) => post(`/devices/${id}/calibrations/still`, body),
   startSixPosition: id => post(`/devices/${id}/calibration-sessions`, {}),
   calibrationSession: (id, sid) => get(`/devices/${id}/calibration-sessions/${sid}`),
   stillness: (id, params) => get(`/devices/${id}/stillness`, params),

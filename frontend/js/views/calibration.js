@@ -27,7 +27,7 @@ export async function render(main, { params }) {
     h("p", {}, h("a", { href: "#/admin/devices" }, "← Devices")),
     h("h1", {}, `Calibration of board ${device.serial_number}`),
     h("p", { class: "muted" }, `${device.n_sensors} sensor${device.n_sensors > 1 ? "s" : ""} · ${fmtNum(device.sampling_hz)} Hz · last frame ${device.last_frame_at ? fmtTime(device.last_frame_at) : "never"}`),
-    h("h2", { id: "h-wizard" }, "Six-position procedure"), wizard,
+    h("h2", { id: "h-wizard" }, "Calibrate"), wizard,
     h("h2", { id: "h-history" }, "History"), history);
 
   let sess = null;
@@ -45,7 +45,7 @@ export async function render(main, { params }) {
         h("tbody", {}, list.map(c => h("tr", { dataset: { version: c.version } },
           h("td", {}, `v${c.version}`, c === current ? h("span", { class: "badge status-resolved", style: "margin-left:.4rem" }, "current") : null),
           h("td", {}, fmtTime(c.effective_from)),
-          h("td", {}, (c.quality && c.quality.method) || (c.quality && c.quality.activated_from_version ? `rollback to v${c.quality.activated_from_version}` : "—")),
+          h("td", {}, c.quality && c.quality.activated_from_version ? `rollback to v${c.quality.activated_from_version} (${c.quality.method || "?"})` : (c.quality && c.quality.method) || "—"),
           h("td", {}, c.quality && c.quality.max_residual_mps2 !== undefined ? `${fmtNum(c.quality.max_residual_mps2, 3)} m/s²` : "—"),
           h("td", {}, c.document && c.document.misalignment_rad !== undefined ? `${fmtNum(c.document.misalignment_rad * 180 / Math.PI, 2)}°` : "—"),
           h("td", {}, c.note || ""),
@@ -65,7 +65,22 @@ export async function render(main, { params }) {
     stopStill();
     put(wizard, 
       h("p", {}, "You need the board on a flat, steady table. The procedure takes each axis up and down in turn (six positions); each is captured from the last seconds of frames the board sent, and must be still."),
-      h("button", { type: "button", id: "start-calibration", onclick: start }, "Start calibration"));
+      h("button", { type: "button", id: "start-calibration", onclick: start }, "Start calibration"),
+      h("h3", {}, "Quick: offsets only, from one still position"),
+      h("p", { class: "muted" }, "Lay the board still with a known axis up; the offsets are fitted from its last 3 s of frames and the gains of the current calibration are kept."),
+      h("div", { class: "toolbar" },
+        h("label", {}, "Axis up", upSel),
+        h("button", { type: "button", class: "secondary", id: "still-offsets", onclick: stillOffsets }, "Fit offsets from a still recording")));
+  }
+
+  const upSel = h("select", { id: "still-up" }, ORIENTATIONS.map(o => h("option", { value: o, selected: o === "+z" }, o)));
+
+  async function stillOffsets() {
+    try {
+      const r = await api.stillOffsets(id, { up: upSel.value, seconds: 3, note: `offsets, ${upSel.value} up` });
+      toast(`Stored as version ${r.calibration.version}`, "ok");
+      await loadHistory();
+    } catch (e) { toast(`Could not fit offsets: ${e.message}`, "error", 8000); }
   }
 
   async function start() {
