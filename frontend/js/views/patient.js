@@ -97,7 +97,11 @@ export async function render(main, { params, session, query }) {
     const paths = newest.length
       ? api.bouts(id, { start: iso(newest[0].start), end: p.end, limit: MAX_MULTIPLES * 2, trajectories: true }).catch(() => null)
       : Promise.resolve(null);
-    await drawSpeed(await Plotly, speedPoints(speed), start, end);
+    try {
+      await drawSpeed(await Plotly, speedPoints(speed), start, end);
+    } catch (e) {
+      put(speedChart, state("error", "The chart cannot be drawn", e.message));
+    }
     const withPaths = await paths;
     if (withPaths) {
       if (withPaths.note) trajNote.textContent = `${SCALE_NOTE} ${withPaths.note}`;
