@@ -17,7 +17,7 @@ What stands in for what (a 2-core machine cannot run 500 ``sim-device`` and
 * **API** — real ``carewatch serve --workers 2`` (uvicorn) on a fresh
   PostgreSQL database; **worker** — real ``carewatch worker`` with short
   windows; **dashboards** — ``dashboard.py``, 20 keep-alive clients polling
-  the patient list and 24-hour speed histories; **relatives** —
+  the patient list and 24-hour speed histories every 3 s like the dashboard; **relatives** —
   :class:`carewatch.alerts.listen.Receiver` HTTP servers verifying
   signatures.
 """
@@ -52,6 +52,7 @@ FAR = (datetime(2000, 1, 1, tzinfo=timezone.utc), datetime(2100, 1, 1, tzinfo=ti
 BANK_SCENARIOS = ["mixed", "pacing", "lapping", "random", "direct", "sit", "fall", "mixed"]
 FALL_BANK = BANK_SCENARIOS.index("fall")
 RADIO_BASE = 0x00C0_0000
+DASHBOARD_POLL_S = 3.0  # the dashboard's refresh (frontend/js/app.js POLL_MS)
 
 
 def free_port() -> int:
@@ -201,12 +202,30 @@ class Site:
         wait_for(lambda: all(Path(c["ready"]).exists() for c in self.loadgen_cfg), 60, "load generators ready")
         self.t_start = time.time()
         dash = {"port": self.api_port, "token": self.token, "patients": [b["patient"] for b in self.board_specs[:20]],
-                "clients": 20, "interval_s": 1.0, "timeout_s": 10.0, "duration_s": self.duration_s + 600,
+                "clients": 20, "interval_s": DASHBOARD_POLL_S, "timeout_s": 10.0, "duration_s": self.duration_s + 600,
                 "out": str(self.tmp / "dashboard.json")}
         (self.tmp / "dashboard_cfg.json").write_text(json.dumps(dash))
         self.dash = self.procs.start("dashboard", [PY, str(HERE / "dashboard.py"), str(self.tmp / "dashboard_cfg.json")])
 
     # --- measurements -----------------------------------------------------------------------
+
+    def cpu_seconds(self) -> dict:
+        """CPU seconds (user + system) so far of each started process group, by name (live processes only)."""
+        tick = os.sysconf("SC_CLK_TCK")
+        groups = {p.pid: p.name for p in self.procs.procs}
+        out: dict[str, float] = {}
+        for entry in os.listdir("/proc"):
+            if not entry.isdigit():
+                continue
+            try:
+                fields = open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            pgid = int(fields[2])
+            if pgid in groups:
+                name = groups[pgid].rstrip("0123456789")
+                out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / tick
+        return {k: round(v, 1) for k, v in sorted(out.items())}
 
     def stored_total(self) -> int:
         db = Database(self.url)
