@@ -301,6 +301,8 @@ def test_new_alert_appears_without_reload(site, page):
     pid = seeded.patient_ids[5]
     before = page.locator(f".tile[data-patient-id='{pid}']").inner_text()
     assert "critical" not in before
+    keep = seeded.patient_ids[10]
+    page.locator(f".tile[data-patient-id='{keep}']").focus()  # a keyboard user is on another tile
     now = datetime.now(timezone.utc)
     with site["db"].write_session() as s:
         a = Alert(patient_id=pid, kind="fall", severity="critical", audience="relatives", status="open",
@@ -314,8 +316,10 @@ def test_new_alert_appears_without_reload(site, page):
     seen = time.perf_counter() - t0
     print(f"\nnew alert shown {seen:.1f} s after it was raised")
     assert "Possible fall just now" in page.inner_text("#alert-banner")
+    assert "Frank Osei" in page.inner_text("#alert-banner")  # named, not "patient 6"
     page.wait_for_selector(f".tile[data-patient-id='{pid}'] .sev-critical", timeout=15000)
     shot(page, "new-alert", full_page=False)
+    assert page.evaluate("document.activeElement.dataset.patientId") == str(keep)  # the redraw kept the focus
     assert seen < 10
 
 

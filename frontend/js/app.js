@@ -155,10 +155,20 @@ async function pollAlerts() {
   } catch (_) { /* the connection indicator shows it */ }
 }
 
-function announce(fresh) {
+const patientNames = new Map();
+
+/** Views that load the patient list share the names (the alert banner names the patient). */
+export function rememberPatients(list) {
+  for (const p of list) patientNames.set(p.id, p.display_name);
+}
+
+async function announce(fresh) {
   const banner = document.getElementById("alert-banner");
   const worst = fresh.slice().sort((a, b) => rank(b.severity) - rank(a.severity))[0];
-  const who = worst.patient_name || worst.patient?.display_name || `patient ${worst.patient_id}`;
+  if (!patientNames.has(worst.patient_id)) {
+    try { rememberPatients(items(await api.patients())); } catch (_) { /* the id will do */ }
+  }
+  const who = patientNames.get(worst.patient_id) || `patient ${worst.patient_id}`;
   put(banner, 
     h("span", {}, `New ${worst.severity} alert: ${worst.summary || worst.kind} — ${who}`, fresh.length > 1 ? ` (+${fresh.length - 1} more)` : ""),
     h("a", { href: `#/patients/${worst.patient_id}`, class: "button small secondary" }, "Open patient"),

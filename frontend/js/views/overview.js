@@ -3,7 +3,7 @@
 import { api, items } from "../api.js";
 import { h, clear, fmtAgo, fmtNum, severityBadge, sparkline, state, loading, iso, put, add } from "../ui.js";
 import { liveOf, openCounts, patientName, patientRoom, todayActive, speedPoints } from "../live.js";
-import { errorState } from "../app.js";
+import { errorState, rememberPatients } from "../app.js";
 import { plotly } from "../charts.js";
 
 const REFRESH_MS = 10000;
@@ -64,7 +64,11 @@ export async function render(main, { session }) {
         session.user.role === "admin" ? "Add patients and assign devices under Devices." : "Ask an administrator to add them."));
       return;
     }
+    // Re-drawn every few seconds: keep the keyboard focus on the same patient's tile.
+    const focused = document.activeElement && document.activeElement.closest && document.activeElement.closest(".tile");
+    const focusId = focused ? focused.dataset.patientId : null;
     put(grid, sorted().map(tile));
+    if (focusId) { const again = grid.querySelector(`.tile[data-patient-id="${focusId}"]`); if (again) again.focus({ preventScroll: true }); }
     if (grid.parentNode !== body) put(body, grid);
   }
 
@@ -86,6 +90,7 @@ export async function render(main, { session }) {
   async function load(first) {
     try {
       patients = items(await api.patients());
+      rememberPatients(patients);
       draw();
       if (first) {
         await loadSparks();
