@@ -77,12 +77,12 @@ def test_login_is_throttled_per_account_then_per_address(api_env, db, monkeypatc
 
 
 def test_sessions_expire(api_env, db, monkeypatch):
-    monkeypatch.setenv("CAREWATCH_AUTH_TOKEN_TTL_S", "1")
+    monkeypatch.setenv("CAREWATCH_AUTH_TOKEN_TTL_S", "3")
     make_user(db, "gus", "nurse")
     with TestClient(create_app()) as c:
         headers = token_for(c, "gus")
         assert c.get("/api/v1/auth/me", headers=headers).status_code == 200
-        time.sleep(1.2)
+        time.sleep(3.2)
         body = assert_problem(c.get("/api/v1/auth/me", headers=headers), 401)
         assert "expired" in body["detail"]
 

@@ -171,11 +171,11 @@ def test_separation_endpoint_checks(client, world, db, device_id):
                                json={**body, "end_at": body["start_at"]}), 422)
 
 
-@pytest.mark.parametrize("who", ["nurse", "rel1"])
-def test_only_admins_calibrate(client, world, device_id, who):
-    h = world["h"][who]
-    assert_problem(client.post(f"{V}/devices/{device_id}/calibration-sessions", headers=h), 403)
-    assert_problem(client.get(f"{V}/devices/{device_id}/calibrations", headers=h), 403)
-    assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/still", headers=h, json={}), 403)
-    assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/1/activate", headers=h, json={}), 403)
-    assert_problem(client.get(f"{V}/devices/{device_id}/stillness", headers=h), 403)
+def test_only_admins_calibrate(client, world, device_id):
+    for who in ("nurse", "rel1"):
+        h = world["h"][who]
+        assert_problem(client.post(f"{V}/devices/{device_id}/calibration-sessions", headers=h), 403)
+        assert_problem(client.get(f"{V}/devices/{device_id}/calibrations", headers=h), 403)
+        assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/still", headers=h, json={}), 403)
+        assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/1/activate", headers=h, json={}), 403)
+        assert_problem(client.get(f"{V}/devices/{device_id}/stillness", headers=h), 403)

@@ -77,18 +77,21 @@ def test_speed_history_csv(client, world, db):
     assert r.text.startswith("t,mean_speed_mps")
 
 
-@pytest.mark.parametrize("params, where", [
+VALIDATION = [
     ({"resolution_s": 7}, "resolution_s"),
     ({"resolution_s": 1, "start": "2026-01-01T00:00:00+00:00", "end": "2026-01-03T00:00:00+00:00"}, "range"),
     ({"start": "2026-01-02T00:00:00+00:00", "end": "2026-01-01T00:00:00+00:00"}, "before"),
     ({"start": "2026-01-01T00:00:00"}, "start"),
     ({"start": "yesterday"}, "start"),
     ({"format": "xml"}, "format"),
-])
-def test_speed_history_validation(client, world, params, where):
-    body = assert_problem(client.get(f"{V}/patients/{world['p1']}/speed", headers=world["h"]["nurse"],
-                                     params=params), 422)
-    assert where in body["detail"]
+]
+
+
+def test_speed_history_validation(client, world):
+    for params, where in VALIDATION:
+        body = assert_problem(client.get(f"{V}/patients/{world['p1']}/speed", headers=world["h"]["nurse"],
+                                         params=params), 422)
+        assert where in body["detail"], (params, body)
 
 
 def test_bouts_with_trajectories_and_patterns(client, world, db):

@@ -7,6 +7,7 @@ engine), real Argon2 hashing.
 
 from __future__ import annotations
 
+import secrets
 from datetime import datetime, timedelta, timezone
 
 import numpy as np
@@ -15,10 +16,10 @@ from fastapi.testclient import TestClient
 
 from carewatch.api.app import create_app
 from carewatch.api.auth import service
-from carewatch.api.auth.settings import AuthSettings
 from carewatch.bench.api import seed_week
 from carewatch.store import accounts, queries
 from carewatch.store.db import Database
+from carewatch.store.models import utcnow
 
 PASSWORD = "correct horse battery"
 PROBLEM = "application/problem+json"
@@ -44,15 +45,30 @@ def client(api_env):
         yield c
 
 
+_HASHES: dict[str, str] = {}
+
+
 def make_user(db: Database, username: str, role: str, password: str = PASSWORD) -> int:
+    """A user with a real Argon2 hash (computed once per password: hashing dominates the suite's time)."""
+    if password not in _HASHES:
+        _HASHES[password] = service.hash_password(password)
     with db.write() as s:
-        return service.new_user(s, username, password, role, AuthSettings()).id
+        return accounts.create_user(s, username, _HASHES[password], role).id
 
 
 def token_for(client: TestClient, username: str, password: str = PASSWORD) -> dict:
+    """A bearer token through the real ``/auth/token``."""
     r = client.post("/api/v1/auth/token", json={"username": username, "password": password})
     assert r.status_code == 200, r.text
     return {"Authorization": f"Bearer {r.json()['access_token']}"}
+
+
+def session_for(db: Database, user_id: int) -> dict:
+    """A bearer session created in the store directly (what a login stores), without the Argon2 check."""
+    token = f"{service.TOKEN_PREFIX}_{secrets.token_urlsafe(32)}"
+    with db.write() as s:
+        accounts.create_session(s, user_id, service.token_hash(token), "bearer", utcnow() + timedelta(hours=1))
+    return {"Authorization": f"Bearer {token}"}
 
 
 @pytest.fixture
@@ -65,7 +81,7 @@ def world(client, db):
     with db.write() as s:
         accounts.link_relative(s, p1, ids["rel1"], "daughter")
         accounts.link_relative(s, p2, ids["rel2"], "son")
-    headers = {name: token_for(client, name) for name in ids}
+    headers = {name: session_for(db, uid) for name, uid in ids.items()}
     return {"p1": p1, "p2": p2, "users": ids, "h": headers, "end": end}
 
 
