@@ -41,6 +41,28 @@ def bench_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_part(args: argparse.Namespace) -> int:
+    """``bench ingest|worker|api`` with their defaults (each also has its own sub-command with options)."""
+    import json as json_module
+
+    from carewatch.bench.all import run_all
+
+    figures = run_all((args.part,), postgres_url=args.postgres)
+    part = figures[args.part]
+    if args.part == "ingest":
+        from carewatch.bench.ingest import format_ingest_bench
+
+        text = format_ingest_bench(part)
+    elif args.part == "worker":
+        from carewatch.bench.worker import format_worker_bench
+
+        text = format_worker_bench(part)
+    else:
+        text = json_module.dumps(part, indent=2)
+    _emit(text, figures, args)
+    return 0
+
+
 def bench_all(args: argparse.Namespace) -> int:
     from carewatch.bench.all import run_all, summary_markdown
 
@@ -69,6 +91,14 @@ def register(subparsers) -> None:
     speed.add_argument("--method", default="anchored")
     speed.add_argument("--json")
     speed.set_defaults(func=bench_speed)
+
+    for name, text in (("ingest", "ingest frames/s: HTTP into SQLite/PostgreSQL and the gateway (see bench-ingest)"),
+                       ("worker", "worker seconds per window, windows/s, fall-to-webhook (see bench-worker)"),
+                       ("api", "API p50/p99 with 50 clients (see bench-api)")):
+        part = parts.add_parser(name, help=text)
+        part.add_argument("--postgres", default="postgresql://postgres@127.0.0.1:5432/postgres", metavar="URL")
+        part.add_argument("--json")
+        part.set_defaults(func=bench_part)
 
     every = parts.add_parser("all", help="every benchmark (pipeline, ingest, worker, API) in one markdown table")
     every.add_argument("--parts", nargs="+", default=["pipeline", "ingest", "worker", "api"],
