@@ -4,6 +4,8 @@
 
 from __future__ import annotations
 
+import os
+
 from fastapi import APIRouter, FastAPI
 from alembic.script import ScriptDirectory
 
@@ -32,6 +34,7 @@ def install(app: FastAPI, api: APIRouter) -> None:
     problems.install(app)
     app.state.auth_settings = AuthSettings()
     app.state.webhook_settings = WebhookSettings()
+    app.state.heartbeat_max_age_s = float(os.environ.get("CAREWATCH_READY_HEARTBEAT_MAX_AGE_S", "60"))
     app.state.migration_head = ScriptDirectory.from_config(migrate.alembic_config("sqlite://")).get_current_head()
     registry, latency = metrics.make_registry(app)
     app.state.metrics_registry = registry

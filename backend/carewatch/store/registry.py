@@ -98,17 +98,23 @@ def calibration_version(session: Session, device_id: int, version: int) -> Calib
 
 
 def requeue_windows(session: Session, device_id: int, since: datetime, now: datetime) -> int:
-    """Put the board's analysed windows ending after ``since`` back in the queue.
+    """Put the board's windows ending after ``since`` back in the queue; returns how many.
 
     ``revision`` goes up, so an analysis running now on the old calibration
-    does not close its window (see ``store.analysis.finish_window``).
+    does not close its window (``store.analysis.finish_window`` puts it back
+    to pending); finished windows become pending and ready now.
     """
-    return session.execute(
+    affected = (AnalysisWindow.device_id == device_id) & (AnalysisWindow.end_at > since)
+    n = session.execute(
         update(AnalysisWindow)
-        .where(AnalysisWindow.device_id == device_id, AnalysisWindow.end_at > since,
-               AnalysisWindow.status.in_(("done", "skipped", "failed")))
+        .where(affected, AnalysisWindow.status.in_(("done", "skipped", "failed")))
         .values(status="pending", ready_at=now, revision=AnalysisWindow.revision + 1)
     ).rowcount
+    n += session.execute(
+        update(AnalysisWindow).where(affected, AnalysisWindow.status == "running")
+        .values(revision=AnalysisWindow.revision + 1)
+    ).rowcount
+    return n
 
 
 def subscriptions(session: Session, patient_ids: list[int] | None, created_by: str | None = None):

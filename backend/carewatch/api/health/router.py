@@ -12,7 +12,7 @@ from carewatch.store import migrate, results
 from carewatch.store.models import utcnow
 
 router = APIRouter(tags=["health"])
-HEARTBEAT_MAX_AGE_S = 60.0
+HEARTBEAT_MAX_AGE_S = 60.0  # default of CAREWATCH_READY_HEARTBEAT_MAX_AGE_S
 
 
 @router.get("/healthz", summary="The process is alive")
