@@ -17,7 +17,7 @@ from datetime import datetime, timedelta, timezone
 from typing import Any
 
 import numpy as np
-from sqlalchemy import case, delete, func, insert, select, text, tuple_, update
+from sqlalchemy import String, case, cast, delete, func, insert, literal, select, text, tuple_, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -176,12 +176,13 @@ _CLAIM_COLUMNS = (AnalysisWindow.id, AnalysisWindow.device_id, AnalysisWindow.pa
                   AnalysisWindow.completed_runs)
 
 
-def claim_window(session: Session, worker_id: str, lease_s: float, now: datetime) -> Claim | None:
-    """Lease the next ready window (or one whose lease expired) to ``worker_id``: one statement.
+def claim_windows(session: Session, worker_id: str, lease_s: float, now: datetime, limit: int = 1) -> list[Claim]:
+    """Lease up to ``limit`` ready windows (or ones whose lease expired) to ``worker_id``: one statement.
 
-    ``UPDATE … WHERE id = (SELECT … FOR UPDATE SKIP LOCKED LIMIT 1) RETURNING …``:
+    ``UPDATE … WHERE id IN (SELECT … FOR UPDATE SKIP LOCKED LIMIT n) RETURNING …``:
     on PostgreSQL concurrent workers skip each other's rows; SQLite has no
-    row locks and runs it under its single writer lock.
+    row locks and runs it under its single writer lock.  Each window gets
+    its own lease token.
     """
     pick = (
         select(AnalysisWindow.id)
@@ -190,20 +191,27 @@ def claim_window(session: Session, worker_id: str, lease_s: float, now: datetime
             | ((AnalysisWindow.status == "running") & (AnalysisWindow.lease_expires_at < now))
         )
         .order_by(AnalysisWindow.ready_at, AnalysisWindow.id)
-        .limit(1)
+        .limit(limit)
         .with_for_update(skip_locked=True)
-        .scalar_subquery()
     )
-    row = session.execute(
+    token = uuid.uuid4().hex[:20]  # + the window id: a distinct token per window, within String(32)
+    rows = session.execute(
         update(AnalysisWindow)
-        .where(AnalysisWindow.id == pick)
-        .values(status="running", lease_owner=worker_id, lease_token=uuid.uuid4().hex,
+        .where(AnalysisWindow.id.in_(pick))
+        .values(status="running", lease_owner=worker_id,
+                lease_token=literal(token, String) + cast(AnalysisWindow.id, String),
                 lease_expires_at=now + timedelta(seconds=lease_s), claimed_revision=AnalysisWindow.revision,
                 attempts=AnalysisWindow.attempts + 1)
         .returning(*_CLAIM_COLUMNS)
         .execution_options(synchronize_session=False)
-    ).first()
-    return None if row is None else Claim(*row)
+    ).all()
+    return sorted((Claim(*row) for row in rows), key=lambda c: (c.device_id, c.start_at))
+
+
+def claim_window(session: Session, worker_id: str, lease_s: float, now: datetime) -> Claim | None:
+    """Lease the next ready window (see :func:`claim_windows`)."""
+    claims = claim_windows(session, worker_id, lease_s, now, 1)
+    return claims[0] if claims else None
 
 
 def finish_claim(session: Session, claim: Claim, now: datetime, status: str = "done") -> bool:

@@ -138,27 +138,46 @@ class Worker:
         return result.windows
 
     def run_one(self) -> bool:
-        """Claim, analyse and store one window; False when none is ready."""
+        """Claim up to ``batch_windows`` windows, analyse them, store their results together.
+
+        Returns False when none is ready.  One claim statement and one write
+        transaction serve the whole batch (the patients are locked in id
+        order); a window that raises is given back alone.
+        """
         with self.db.write() as session:
             store.relaxed_commit(session)
-            claim = store.claim_window(session, self.worker_id, self.settings.lease_s, utcnow())
-        if claim is None:
+            claims = store.claim_windows(session, self.worker_id, self.settings.lease_s, utcnow(),
+                                         self.settings.batch_windows)
+        if not claims:
             return False
+        done = []
+        for claim in claims:
+            try:
+                done.append((claim, self._prepare(claim)))
+            except Exception as exc:  # a bad window must not stop the worker
+                log.exception("window %s failed", claim.id)
+                self._failed(claim, exc)
+        if self.settings.analysis_delay_s:
+            time.sleep(self.settings.analysis_delay_s)
         try:
-            self._analyse(claim)
-        except Exception as exc:  # a bad window must not stop the worker
-            log.exception("window %s failed", claim.id)
-            self._failed(claim, exc)
+            self._store(done)
+        except Exception:
+            if len(done) == 1:
+                raise
+            log.exception("batch write failed; writing the windows one by one")
+            for item in done:
+                self._store([item])
         return True
 
     def _analyse(self, claim: store.Claim) -> None:
+        """Analyse and store one claimed window."""
+        self._store([(claim, self._prepare(claim))])
+
+    def _prepare(self, claim: store.Claim):
+        """Read and analyse a window outside any transaction; None for a board nobody wore."""
+        if claim.patient_id is None:
+            return None
         ctx = timedelta(seconds=self.settings.context_s)
-        if claim.patient_id is None:  # a board nobody wore: nothing to analyse
-            with self.db.write() as session:
-                if store.finish_claim(session, claim, utcnow(), status="skipped"):
-                    _, ids = store.load_window_frames(session, claim.device_id, claim.start_at, claim.end_at)
-                    store.mark_chunks_analysed(session, claim, ids, utcnow())
-            return
         t_read = time.perf_counter()
         with self.db.session() as session:
             board = self._context(session, claim.device_id, claim.patient_id)
@@ -170,24 +189,46 @@ class Worker:
                                   calibration=board.calibration_at(claim.start_at), pipeline=self.pipeline,
                                   tz=board.timezone, thresholds=board.thresholds,
                                   min_segment_s=self.settings.min_segment_s, worker=self.worker_id)
-        if self.settings.analysis_delay_s:
-            time.sleep(self.settings.analysis_delay_s)
+        timing = {"read_s": t_analyse - t_read, "analyse_s": time.perf_counter() - t_analyse,
+                  "pipeline_s": analysis.pipeline_s, "frames": int(len(frames.seq))}
+        return board, analysis, chunk_ids, timing
+
+    def _store(self, batch: list) -> None:
+        """Write the results of claimed windows in one transaction (only those whose lease holds)."""
+        if not batch:
+            return
         t_write = time.perf_counter()
+        written = []
         with self.db.write() as session:
             store.relaxed_commit(session)
             now = utcnow()
-            if not store.finish_claim(session, claim, now):
-                log.warning("lease of window %s lost; results dropped", claim.id)
-                return
-            store.lock_patient(session, claim.patient_id)
-            store.replace_results(session, claim, analysis.result, analysis.bouts, analysis.events)
-            store.mark_chunks_analysed(session, claim, chunk_ids, now)
-            store.refresh_daily(session, claim.patient_id, analysis.result["local_day"])
-            self._apply_rules(session, claim, analysis, board.timezone, board.thresholds)
-        t_end = time.perf_counter()
-        self.counters["windows"] += 1
-        self.timings.append({"read_s": t_analyse - t_read, "analyse_s": t_write - t_analyse, "write_s": t_end - t_write,
-                             "pipeline_s": analysis.pipeline_s, "frames": int(len(frames.seq))})
+            held = []
+            for claim, prepared in batch:
+                if store.finish_claim(session, claim, now, status="skipped" if prepared is None else "done"):
+                    held.append((claim, prepared))
+                else:
+                    log.warning("lease of window %s lost; results dropped", claim.id)
+            for pid in sorted({c.patient_id for c, p in held if p is not None}):
+                store.lock_patient(session, pid)
+            days = set()
+            for claim, prepared in held:
+                if prepared is None:  # a board nobody wore: mark its chunks, nothing to analyse
+                    _, ids = store.load_window_frames(session, claim.device_id, claim.start_at, claim.end_at)
+                    store.mark_chunks_analysed(session, claim, ids, now)
+                    continue
+                _, analysis, chunk_ids, _ = prepared
+                store.replace_results(session, claim, analysis.result, analysis.bouts, analysis.events)
+                store.mark_chunks_analysed(session, claim, chunk_ids, now)
+                days.add((claim.patient_id, analysis.result["local_day"]))
+                written.append((claim, prepared))
+            for pid, day in sorted(days):
+                store.refresh_daily(session, pid, day)
+            for claim, (board, analysis, _, _) in written:
+                self._apply_rules(session, claim, analysis, board.timezone, board.thresholds)
+        write_s = (time.perf_counter() - t_write) / max(len(written), 1)
+        for _, (_, _, _, timing) in written:
+            self.counters["windows"] += 1
+            self.timings.append({**timing, "write_s": write_s})
 
     def _failed(self, claim: store.Claim, exc: Exception) -> None:
         retry = None
@@ -313,8 +354,10 @@ class Worker:
         """Raise ``sensor_offline`` for silent boards, resolve it when frames resume."""
         now = utcnow()
         raised = 0
-        with self.db.write() as session:
-            for pid, device_id, serial, last, since in store.open_assignments(session):
+        with self.db.session() as session:
+            boards = store.open_assignments(session)
+        for pid, device_id, serial, last, since in boards:  # one transaction per patient: one lock at a time
+            with self.db.write() as session:
                 th = rules.Thresholds.with_overrides(store.thresholds_of(session, pid))
                 c = rules.sensor_offline(device_id, serial, last, since, now, th)
                 if c is not None:

@@ -15,6 +15,7 @@ class WorkerSettings(BaseSettings):
     context_s: float = Field(default=30.0, ge=0, description="Frames analysed on each side of a window.")
     ready_grace_s: float = Field(default=15.0, ge=0, description="Wait after window end + context for late frames.")
     reopen_delay_s: float = Field(default=5.0, ge=0, description="Wait after a late chunk before re-analysis.")
+    batch_windows: int = Field(default=4, ge=1, description="Windows claimed, and their results written, together.")
     lease_s: float = Field(default=120.0, gt=0, description="A claimed window is re-offered after this.")
     poll_s: float = Field(default=0.5, gt=0, description="Idle sleep between loop passes.")
     plan_s: float = Field(default=1.0, gt=0, description="How often new chunks are turned into windows.")
