@@ -75,3 +75,15 @@ def test_readme_documents_every_setting():
     assert "./scripts/demo.sh" in readme and "./scripts/test.sh" in readme
     ci = (ROOT / ".ci" / "run").read_text()
     assert "./scripts/test.sh" in shlex.split(ci, comments=True)
+
+
+def test_settings_read_a_dot_env_file(tmp_path, monkeypatch):
+    from carewatch.settings import Settings
+    from carewatch.worker.settings import WorkerSettings
+
+    (tmp_path / ".env").write_text("CAREWATCH_DATA_DIR=/srv/carewatch\nCAREWATCH_WORKER_WINDOW_S=300\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("CAREWATCH_DATA_DIR", raising=False)
+    monkeypatch.delenv("CAREWATCH_WORKER_WINDOW_S", raising=False)
+    assert str(Settings().data_dir) == "/srv/carewatch"
+    assert WorkerSettings().window_s == 300.0

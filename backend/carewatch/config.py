@@ -12,10 +12,11 @@ from pydantic_settings import BaseSettings
 
 from carewatch.alerts.settings import WebhookSettings
 from carewatch.api.auth.settings import AuthSettings
+from carewatch.api.settings import ApiSettings
 from carewatch.settings import Settings
 from carewatch.worker.settings import WorkerSettings
 
-SETTINGS_CLASSES: tuple[type[BaseSettings], ...] = (Settings, WorkerSettings, AuthSettings, WebhookSettings)
+SETTINGS_CLASSES: tuple[type[BaseSettings], ...] = (Settings, WorkerSettings, AuthSettings, WebhookSettings, ApiSettings)
 
 
 def environment_names(cls: type[BaseSettings], name: str, field) -> list[str]:

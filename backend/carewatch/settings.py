@@ -19,21 +19,22 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 class Settings(BaseSettings):
     """All knobs of the service; every field can be set as ``CAREWATCH_<NAME>``."""
 
-    model_config = SettingsConfigDict(env_prefix="CAREWATCH_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix="CAREWATCH_", env_file=".env", extra="ignore")
 
-    data_dir: Path = Path("./data")
+    data_dir: Path = Field(default=Path("./data"), description="Where the SQLite file, the secret key and spools live.")
     database_url_override: str | None = Field(
-        default=None, validation_alias=AliasChoices("DATABASE_URL", "CAREWATCH_DATABASE_URL")
+        default=None, validation_alias=AliasChoices("DATABASE_URL", "CAREWATCH_DATABASE_URL"),
+        description="SQLAlchemy URL, e.g. postgresql://user@host/carewatch (default: SQLite under the data dir).",
     )
     secret_key: str | None = Field(
         default=None,
         description="Server pepper for API-key hashes; generated under data_dir when unset.",
     )
     retention_days: int = Field(default=30, ge=1, description="Raw frames older than this are purged once analysed.")
-    ingest_max_body_bytes: int = Field(default=32 * 1024 * 1024, ge=1024)
-    ingest_max_frames: int = Field(default=1_000_000, ge=1)
+    ingest_max_body_bytes: int = Field(default=32 * 1024 * 1024, ge=1024, description="Larger ingest bodies get 413.")
+    ingest_max_frames: int = Field(default=1_000_000, ge=1, description="Most frames one ingest batch may carry.")
     chunk_frames: int = Field(default=1024, ge=16, le=4096, description="Frames per stored chunk row at most.")
-    migrate_on_start: bool = True
+    migrate_on_start: bool = Field(default=True, description="The API applies migrations when it starts.")
 
     @property
     def database_url(self) -> str:

@@ -12,7 +12,7 @@ RETRY_SCHEDULE_S = (0.0, 5.0, 300.0, 1800.0, 7200.0, 18000.0, 36000.0, 36000.0)
 class WebhookSettings(BaseSettings):
     """How webhooks are delivered; every field is ``CAREWATCH_WEBHOOK_<NAME>``."""
 
-    model_config = SettingsConfigDict(env_prefix="CAREWATCH_WEBHOOK_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix="CAREWATCH_WEBHOOK_", env_file=".env", extra="ignore")
 
     timeout_s: float = Field(default=15.0, gt=0, description="Per-request timeout.")
     retry_schedule_s: tuple[float, ...] = Field(default=RETRY_SCHEDULE_S, description="Delay before each attempt.")

@@ -20,7 +20,6 @@ computation.  So another worker process may serve an answer up to
 from __future__ import annotations
 
 import asyncio
-import os
 import threading
 import time
 from collections import OrderedDict
@@ -32,10 +31,9 @@ STALE_FACTOR = 3.0
 
 
 def ttl_from_env() -> float:
-    try:
-        return max(0.0, float(os.environ.get("CAREWATCH_API_CACHE_TTL_S", "1.0")))
-    except ValueError:
-        return 1.0
+    from carewatch.api.settings import ApiSettings
+
+    return ApiSettings().cache_ttl_s
 
 
 class ResponseCache:

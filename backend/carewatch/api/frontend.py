@@ -11,7 +11,6 @@ never loads anything from a CDN.
 
 from __future__ import annotations
 
-import os
 from importlib.resources import files
 from pathlib import Path
 
@@ -19,12 +18,14 @@ from fastapi import APIRouter, FastAPI, HTTPException
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
+from carewatch.api.settings import ApiSettings
+
 REPO_FRONTEND = Path(__file__).resolve().parents[3] / "frontend"
 
 
 def frontend_dir() -> Path:
     """The directory served at ``/``."""
-    override = os.environ.get("CAREWATCH_FRONTEND_DIR")
+    override = ApiSettings().frontend_dir
     return Path(override) if override else REPO_FRONTEND
 
 

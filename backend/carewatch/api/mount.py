@@ -4,23 +4,22 @@
 
 from __future__ import annotations
 
-import os
-
-from fastapi import APIRouter, FastAPI
 from alembic.script import ScriptDirectory
+from fastapi import APIRouter, FastAPI
 
 from carewatch.alerts.settings import WebhookSettings
 from carewatch.api import problems
-from carewatch.api.cache import ResponseCache
 from carewatch.api.alerts.router import router as alerts_router
 from carewatch.api.auth.router import router as auth_router
 from carewatch.api.auth.settings import AuthSettings
+from carewatch.api.cache import ResponseCache
 from carewatch.api.calibration.router import router as calibration_router
 from carewatch.api.devices.router import router as devices_router
 from carewatch.api.health import metrics
 from carewatch.api.health.router import router as health_router
 from carewatch.api.patients.router import router as patients_router
 from carewatch.api.results.router import router as results_router
+from carewatch.api.settings import ApiSettings
 from carewatch.api.users.router import router as users_router
 from carewatch.api.webhooks.router import router as webhooks_router
 from carewatch.store import migrate
@@ -34,7 +33,7 @@ def install(app: FastAPI, api: APIRouter) -> None:
     problems.install(app)
     app.state.auth_settings = AuthSettings()
     app.state.webhook_settings = WebhookSettings()
-    app.state.heartbeat_max_age_s = float(os.environ.get("CAREWATCH_READY_HEARTBEAT_MAX_AGE_S", "60"))
+    app.state.heartbeat_max_age_s = ApiSettings().ready_heartbeat_max_age_s
     app.state.migration_head = ScriptDirectory.from_config(migrate.alembic_config("sqlite://")).get_current_head()
     registry, latency = metrics.make_registry(app)
     app.state.metrics_registry = registry

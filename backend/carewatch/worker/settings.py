@@ -9,7 +9,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 class WorkerSettings(BaseSettings):
     """Windows, leases and loop timing; every field is ``CAREWATCH_WORKER_<NAME>``."""
 
-    model_config = SettingsConfigDict(env_prefix="CAREWATCH_WORKER_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix="CAREWATCH_WORKER_", env_file=".env", extra="ignore")
 
     window_s: float = Field(default=600.0, gt=0, description="Window length on a UTC grid (divides 3600 s ideally).")
     context_s: float = Field(default=30.0, ge=0, description="Frames analysed on each side of a window.")
