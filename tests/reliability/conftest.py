@@ -38,6 +38,7 @@ class Procs:
         self.logdir = logdir
         self.procs: list[subprocess.Popen] = []
         self.logs = []
+        self.finalizers = []  # callables run at cleanup (receivers and other in-process servers)
 
     def start(self, name: str, args: list[str], env: dict | None = None, **kw) -> subprocess.Popen:
         log = open(self.logdir / f"{name}.log", "ab")
@@ -73,6 +74,11 @@ class Procs:
         return proc.returncode
 
     def cleanup(self) -> None:
+        for fn in self.finalizers:
+            try:
+                fn()
+            except Exception:  # noqa: BLE001 - cleanup must go on
+                pass
         for proc in self.procs:
             try:
                 os.killpg(proc.pid, signal.SIGKILL)  # our own child's group (stragglers included)

@@ -26,9 +26,7 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -138,6 +136,7 @@ class Site:
             fall_boards = [spec for spec in self.board_specs if spec["bank"] == FALL_BANK][: self.subscribed]
             for spec in fall_boards:
                 receiver = Receiver(None).start()
+                self.procs.finalizers.append(receiver.stop)
                 _, receiver.secret = subscribe(s, PEPPER.encode(), hooks, spec["patient"], receiver.url)
                 receiver.patient = spec["patient"]
                 self.receivers.append(receiver)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from carewatch.ingest.radio import CRC_TABLE, FRAME_BYTES, SYNC, encode_frames
+from carewatch.ingest.radio import CRC_TABLE, SYNC, encode_frames
 from carewatch.ingest.simdevice import PtyLink
 
 FS = 162.0
@@ -149,17 +149,19 @@ def main(config_path: str) -> int:
             break
         time.sleep(max(0.0, TICK_S - (time.monotonic() - now)))
     elapsed = time.monotonic() - t0
+    t_end = time.monotonic()
     deadline = time.monotonic() + float(cfg.get("drain_s", 120))
     while any(link.backlog for link in links) and time.monotonic() < deadline and not stopping:
         for link in links:
             link.pump()
         time.sleep(0.01)
     drained = not any(link.backlog for link in links)
+    drain_s = time.monotonic() - t_end  # how far behind real time the gateways were reading at the end
     arrays = {}
     for link in links:
         for b, intact in zip(link.boards, link.intact()):
             arrays[f"r{b['radio_id']}"] = intact
-    summary = {"elapsed_s": elapsed, "frames_per_board": links[0].sent, "drained": drained, "tick_lag_max_s": lag_max,
+    summary = {"elapsed_s": elapsed, "frames_per_board": links[0].sent, "drained": drained, "tick_lag_max_s": lag_max, "drain_s": drain_s,
                "max_backlog_bytes": max(link.max_backlog for link in links),
                "bytes_written": sum(link.bytes_written for link in links),
                "frames_generated": sum(link.sent * len(link.boards) for link in links),

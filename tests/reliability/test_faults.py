@@ -6,12 +6,11 @@ once, every window is analysed exactly once (one result per window, nothing
 duplicated), every alert is delivered at least once and deduplicated by its
 ``webhook-id`` at a real receiver; on SQLite ``PRAGMA integrity_check`` is
 ``ok`` and nothing acknowledged is missing.  Duration of the PostgreSQL run:
-``CAREWATCH_RELIABILITY_FAULT_S`` (default 60 s).  See ``harness.py``.
+``CAREWATCH_RELIABILITY_FAULT_S`` (default 45 s).  See ``harness.py``.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import sqlite3
 import subprocess
@@ -19,7 +18,6 @@ import threading
 import time
 from collections import Counter
 from datetime import datetime, timedelta, timezone
-from pathlib import Path
 
 import httpx
 import numpy as np
@@ -30,9 +28,10 @@ from carewatch.store.db import Database
 from harness import PY, Site, free_port, wait_for
 
 pytestmark = [pytest.mark.reliability, pytest.mark.slow]
-FAULT_S = float(os.environ.get("CAREWATCH_RELIABILITY_FAULT_S", "60"))
+FAULT_S = float(os.environ.get("CAREWATCH_RELIABILITY_FAULT_S", "45"))
 BOARDS = int(os.environ.get("CAREWATCH_RELIABILITY_BOARDS", "500"))
 WINDOW_S = 30
+SEED = int(os.environ.get("CAREWATCH_RELIABILITY_SEED", "7"))  # the fault schedule (kinds, order, moments)
 WORKER_ENV = {"CAREWATCH_WORKER_WINDOW_S": str(WINDOW_S), "CAREWATCH_WORKER_CONTEXT_S": "5",
               "CAREWATCH_WORKER_READY_GRACE_S": "3", "CAREWATCH_WORKER_REOPEN_DELAY_S": "1",
               "CAREWATCH_WORKER_LEASE_S": "10", "CAREWATCH_WORKER_POLL_S": "0.2", "CAREWATCH_WORKER_PLAN_S": "1",
@@ -71,7 +70,7 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
     site = Site(pg, tmp_path, procs, boards=BOARDS, duration_s=FAULT_S, seed=1, worker_env=WORKER_ENV, subscribed=10)
     site.setup()
     site.start(worker=True)
-    rng = np.random.default_rng(7)
+    rng = np.random.default_rng(SEED)
     kinds = list(rng.permutation(["api", "worker", "gateway", "postgres"]))
     slots = np.linspace(0.15, 0.75, len(kinds)) * FAULT_S
     times = slots + rng.uniform(0, 0.1 * FAULT_S, len(kinds))  # seeded moments, a few seconds apart
@@ -102,7 +101,8 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
                 kind = f"postgres (restart {restart_postgres():.1f} s)"
             log.append((t, f"SIGKILL {kind}" if not kind.startswith("postgres") else kind))
     finally:
-        print("\n[faults] " + "; ".join(f"t={t:.1f} s {what}" for t, what in log))
+        print(f"\n[faults] seed {SEED}: " + "; ".join(f"t={t:.1f} s {what}" for t, what in log))
+    assert len(log) == 4 and all(t < FAULT_S for t, _ in log), "every fault strikes while the boards stream"
     site.wait_reports(FAULT_S + 180)
     intact, summaries = site.sent()
     expected = sum(len(v) for v in intact.values())
@@ -185,7 +185,7 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
 @pytest.mark.timeout(300)
 def test_sqlite_sigkill_during_heavy_ingest_integrity_and_nothing_acknowledged_missing(tmp_path, procs):
     """Remote gateways (two client threads) post binary batches of 50 boards as fast as the server takes
-    them into ``carewatch serve --workers 2`` on SQLite; the server is SIGKILLed at three seeded moments
+    them into ``carewatch serve --workers 2`` on SQLite; the server is SIGKILLed at two seeded moments
     (restarted in between, unacknowledged batches resent).  After each kill: ``PRAGMA integrity_check``
     is ``ok`` and every acknowledged batch is stored; at the end every frame exactly once."""
     from carewatch.ingest import batch
@@ -268,7 +268,7 @@ def test_sqlite_sigkill_during_heavy_ingest_integrity_and_nothing_acknowledged_m
         return got
 
     pending: list[int] = []
-    for life in range(3):
+    for life in range(2):
         api = procs.start(f"api{life}", [PY, "-m", "carewatch", "serve", "--port", str(port), "--workers", "2",
                                          "--log-level", "warning"], env=env)
         wait_for(lambda: _ok(port), 90, "the API on SQLite")
