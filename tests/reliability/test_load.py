@@ -60,7 +60,7 @@ def test_500_boards_through_gateways_with_20_dashboards(pg, tmp_path, procs):
           f"{t_stored - t_sent:.1f} s after that")
     backlog = max(s["max_backlog_bytes"] for s in summaries)
     print(f"[load] generator tick lag max {max(s['tick_lag_max_s'] for s in summaries):.3f} s; largest backlog waiting "
-          f"to enter a link (gateway reading behind) {backlog / 1e6:.1f} MB = {backlog / (20 * 162 * BOARDS / 4):.0f} s "
+          f"to enter a link (gateway reading behind) {backlog / 1e6:.1f} MB = {backlog / (20 * 162 * BOARDS / site.gateways):.0f} s "
           f"of that link's boards; load average {tuple(round(x, 1) for x in os.getloadavg())}")
     print(f"[load] CPU seconds by process kind over the run: {cpu}")
     print(f"[load] dashboard patient list {dash['patients']}")
