@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import logging
 import time
 from collections import OrderedDict
 
+logger = logging.getLogger(__name__)
 PREFIX = "/api/v1/patients"
 MAX_ENTRIES = 4096
 MAX_BODY = 4 * 1024 * 1024
@@ -129,6 +131,8 @@ class ResponseCache:
     async def _refresh(self, scope, key, running) -> None:
         try:
             await self._compute(scope, key, None, None)
+        except Exception:  # a background refresh has no caller: the stale answer stays, the next request retries
+            logger.warning("background refresh of %s failed", scope.get("path"), exc_info=True)
         finally:
             if not running.done():
                 running.set_result(None)
