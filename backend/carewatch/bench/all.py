@@ -67,12 +67,14 @@ def summary_markdown(figures: dict) -> str:
             rows.append(("fall frames ingested → webhook received, median / worst", f"{f['median_s']:.2f} / {f['max_s']:.2f} s", "≤ 5 s"))
     api = figures.get("api")
     if api:
-        run = api.get("uncached") or next((v for k, v in api.items() if k.startswith("cache_ttl")), {})
-        for name, label in (("patient_list", "patient list"), ("speed_24h", "24-hour speed history")):
-            if name in run:
-                r = run[name]
-                rows.append((f"API {label}, {api['clients']} clients, {api['patients']} patients × {api['days']} days",
-                             f"p50 {r['p50_ms']} ms, p99 {r['p99_ms']} ms, {r['requests_per_s']:,.0f} req/s, {r['errors']} errors", "p99 ≤ 50 ms"))
+        configurations = [(k, "no cache" if k == "uncached" else f"{k[len('cache_ttl_'):]} response cache (default), all clients one credential")
+                          for k in api if k == "uncached" or k.startswith("cache_ttl")]
+        for key, how in configurations:
+            for name, label in (("patient_list", "patient list"), ("speed_24h", "24-hour speed history")):
+                if name in api[key]:
+                    r = api[key][name]
+                    rows.append((f"API {label}, {api['clients']} clients, {api['patients']} patients × {api['days']} days, {how}",
+                                 f"p50 {r['p50_ms']} ms, p99 {r['p99_ms']} ms, {r['requests_per_s']:,.0f} req/s, {r['errors']} errors", "p99 ≤ 50 ms"))
     lines = [f"Measured {figures['date']} on {figures['machine']}.", "", "| figure | value | target |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     return "\n".join(lines)
