@@ -21,12 +21,24 @@ from carewatch.alerts.service import raise_and_notify, send_test, subscribe
 from carewatch.behaviour.rules import Candidate
 from carewatch.store import alerts as store
 from carewatch.store import queries
-from carewatch.store.alert_models import Alert, WebhookDelivery, WebhookSubscription
+from carewatch.store.alert_models import WebhookDelivery, WebhookSubscription
 from carewatch.store.models import utcnow
 from test_worker_support import PEPPER, T0, hook_settings, start_worker, stop_process, wait_for
 
 SPEC_SECRET = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw"
 
+
+
+class QuietHandler(BaseHTTPRequestHandler):
+    def log_message(self, *args):
+        pass
+
+
+def serve(handler: type[BaseHTTPRequestHandler]) -> ThreadingHTTPServer:
+    """A receiver with ``handler`` on a free 127.0.0.1 port, served from a thread."""
+    server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server
 
 def test_signature_matches_the_published_vector():
     at = datetime.fromtimestamp(1614265330, timezone.utc)
@@ -190,17 +202,13 @@ def test_endpoint_failing_for_days_is_disabled(setup):
 def test_timeout_is_an_attempt_error(setup):
     db, patient = setup
 
-    class Slow(BaseHTTPRequestHandler):
+    class Slow(QuietHandler):
         def do_POST(self):  # noqa: N802
             time.sleep(1.5)
             self.send_response(200)
             self.end_headers()
 
-        def log_message(self, *a):
-            pass
-
-    server = ThreadingHTTPServer(("127.0.0.1", 0), Slow)
-    threading.Thread(target=server.serve_forever, daemon=True).start()
+    server = serve(Slow)
     settings = hook_settings(timeout_s=0.3, retry_schedule_s=(0,))
     subscribe_to(db, patient, f"http://127.0.0.1:{server.server_address[1]}/")
     raise_fall(db, patient, settings)
@@ -305,17 +313,13 @@ def test_a_hanging_endpoint_does_not_hold_back_others(setup):
     db, patient = setup
     release = threading.Event()
 
-    class Hanging(BaseHTTPRequestHandler):
+    class Hanging(QuietHandler):
         def do_POST(self):  # noqa: N802
             release.wait(5)
             self.send_response(204)
             self.end_headers()
 
-        def log_message(self, *a):
-            pass
-
-    slow = ThreadingHTTPServer(("127.0.0.1", 0), Hanging)
-    threading.Thread(target=slow.serve_forever, daemon=True).start()
+    slow = serve(Hanging)
     fine = Receiver(None).start()
     subscribe_to(db, patient, f"http://127.0.0.1:{slow.server_address[1]}/")
     _, fine.secret = subscribe_to(db, patient, fine.url)
