@@ -32,7 +32,7 @@ def test_demo_streams_analyses_alerts_and_keeps_data(tmp_path):
     port, hook_port = free_port(), free_port()
     demo = run_demo(tmp_path, port, hook_port, seconds=600)
     lines, deadline = [], time.monotonic() + 240
-    password, fall_seen, wandering_seen, token = None, False, False, None
+    password, fall_seen, token = None, False, None
     try:
         while time.monotonic() < deadline and not (fall_seen and token):
             line = demo.stdout.readline()
