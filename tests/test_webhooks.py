@@ -92,6 +92,16 @@ def pump(dispatcher, until, timeout_s=10.0):
     return wait_for(lambda: dispatcher.run_once() >= 0 and until(), timeout_s, 0.02)
 
 
+def dispatch_until(db, settings, until, *, stop) -> None:
+    """Run a Dispatcher until ``until()``; then close it and ``stop()`` the receiver, whatever happened."""
+    dispatcher = Dispatcher(db, PEPPER, settings)
+    try:
+        pump(dispatcher, until)
+    finally:
+        dispatcher.close()
+        stop()
+
+
 def test_delivery_is_signed_and_logged(setup):
     db, patient = setup
     settings = hook_settings()
@@ -99,12 +109,7 @@ def test_delivery_is_signed_and_logged(setup):
     sub_id, secret = subscribe_to(db, patient, receiver.url)
     receiver.secret = secret
     alert_id = raise_fall(db, patient, settings)
-    dispatcher = Dispatcher(db, PEPPER, settings)
-    try:
-        pump(dispatcher, receiver.verified)
-    finally:
-        dispatcher.close()
-        receiver.stop()
+    dispatch_until(db, settings, receiver.verified, stop=receiver.stop)
     (got,) = receiver.verified()
     assert got["payload"]["type"] == "alert.created"
     data = got["payload"]["data"]
@@ -126,12 +131,7 @@ def test_retries_after_failures_with_the_same_id(setup):
     receiver = Receiver(None, fail_first=2).start()
     _, receiver.secret = subscribe_to(db, patient, receiver.url)
     raise_fall(db, patient, settings)
-    dispatcher = Dispatcher(db, PEPPER, settings)
-    try:
-        pump(dispatcher, receiver.verified)
-    finally:
-        dispatcher.close()
-        receiver.stop()
+    dispatch_until(db, settings, receiver.verified, stop=receiver.stop)
     (d,) = deliveries(db)
     log = attempts(db, d.id)
     assert [a.status_code for a in log] == [503, 503, 204]
@@ -148,12 +148,7 @@ def test_schedule_exhausted_marks_failed(setup):
     receiver = Receiver(None, fail_first=100).start()
     subscribe_to(db, patient, receiver.url)
     raise_fall(db, patient, settings)
-    dispatcher = Dispatcher(db, PEPPER, settings)
-    try:
-        pump(dispatcher, lambda: deliveries(db)[0].status == "failed")
-    finally:
-        dispatcher.close()
-        receiver.stop()
+    dispatch_until(db, settings, lambda: deliveries(db)[0].status == "failed", stop=receiver.stop)
     assert [a.status_code for a in attempts(db, deliveries(db)[0].id)] == [503, 503]
     with db.session() as s:
         assert s.scalars(select(WebhookSubscription)).one().disabled_at is None  # not failing for days yet
@@ -188,12 +183,7 @@ def test_endpoint_failing_for_days_is_disabled(setup):
     with db.write() as s:
         s.get(WebhookSubscription, sub_id).failing_since = utcnow() - timedelta(days=4)
     raise_fall(db, patient, settings)
-    dispatcher = Dispatcher(db, PEPPER, settings)
-    try:
-        pump(dispatcher, lambda: deliveries(db)[0].status == "failed")
-    finally:
-        dispatcher.close()
-        receiver.stop()
+    dispatch_until(db, settings, lambda: deliveries(db)[0].status == "failed", stop=receiver.stop)
     with db.session() as s:
         assert "failing since" in s.get(WebhookSubscription, sub_id).disabled_reason
         assert len(store.list_alerts(s, kind="webhook_disabled")) == 1
@@ -212,12 +202,7 @@ def test_timeout_is_an_attempt_error(setup):
     settings = hook_settings(timeout_s=0.3, retry_schedule_s=(0,))
     subscribe_to(db, patient, f"http://127.0.0.1:{server.server_address[1]}/")
     raise_fall(db, patient, settings)
-    dispatcher = Dispatcher(db, PEPPER, settings)
-    try:
-        pump(dispatcher, lambda: deliveries(db)[0].status == "failed")
-    finally:
-        dispatcher.close()
-        server.shutdown()
+    dispatch_until(db, settings, lambda: deliveries(db)[0].status == "failed", stop=server.shutdown)
     (a,) = attempts(db, deliveries(db)[0].id)
     assert a.status_code is None and "Timeout" in a.error and 250 <= a.latency_ms < 1400
 
