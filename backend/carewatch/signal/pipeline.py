@@ -429,21 +429,21 @@ class Pipeline:
         fused = acc.mean(axis=1)
         diff = acc[:, 0] - acc[:, 1] if separation_m else None
         detector = StillnessDetector(**vars(self.stillness)).detect(fused, fs, diff)
+        if diff is not None:
+            diff = diff - _resting_reference(diff, detector)  # offsets of the difference removed once
         candidates = runs(detector.constant_velocity_)
         gravity, transition = track_gravity(fused, candidates, fs)
         horizontal, up = level_frame_components(fused - gravity, gravity)
-        if separation_m:
-            beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
-        else:
-            beta = None
+        beta = angular_acceleration(diff, up, separation_m) if diff is not None else None
         if self.method == "anchored":
             # Velocity errors of impacts and posture changes are steps.
             return self._anchored_block(
-                fused, diff, horizontal, beta, detector, candidates, fs, separation_m, clipped | transition
+                fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped | transition
             )
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
-    def _anchored_block(self, fused, diff, horizontal, beta, detector, candidates, fs, separation_m, breaks) -> BlockResult:
+    def _anchored_block(self, fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, breaks
+                        ) -> BlockResult:
         # Posture changes move the board along arbitrary axes: not walking.
         walking = ~detector.constant_velocity_ & ~binary_dilation(breaks, iterations=int(fs))
         axis_rad = walking_axis_rad(horizontal, walking, fs)
@@ -451,7 +451,6 @@ class Pipeline:
         velocity = integrate(along[:, 0], fs)
         resting = ~self._cruise_plausible(fused, candidates, walking, axis_rad, fs)
         anchors = self.anchored.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
-        up = None
         if len(anchors.cruise_runs_):
             # Cruises have no linear acceleration but may carry the centripetal
             # term of a curved walk: re-estimate gravity from rests only.
@@ -460,18 +459,15 @@ class Pipeline:
             along = _rotate(horizontal, -axis_rad)
             velocity = integrate(along[:, 0], fs)
             if beta is not None:
-                beta = angular_acceleration(diff - _resting_reference(diff, detector), up, separation_m)
+                beta = angular_acceleration(diff, up, separation_m)
             anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
         forward = velocity - anchors.baseline_
         rest = mask_from_runs(anchors.rest_runs_, len(fused))
         still = rest & detector.no_rotation_
         if self.heading == "fused":
             omega_sq = None
-            if diff is not None:
-                if up is None:
-                    gravity, _ = track_gravity(fused, candidates, fs)
-                    _, up = level_frame_components(fused - gravity, gravity)
-                omega_sq = centripetal_rate_squared(diff - _resting_reference(diff, detector), up, separation_m)
+            if diff is not None and self.yaw.use_centripetal:
+                omega_sq = centripetal_rate_squared(diff, up, separation_m)
             omega = self.yaw.estimate(along[:, 1], forward, still, fs, beta, omega_sq).omega_radps_
         elif beta is not None:
             omega = yaw_rate_beta(beta, still, fs)
