@@ -91,6 +91,7 @@ class Site:
     seed: int = 0
     worker_env: dict = field(default_factory=dict)
     subscribed: int = 10
+    receiver_factory: object = None  # callable(secret) -> a Receiver (subclass); default Receiver
     api_port: int = 0
     t_start: float = 0.0
 
@@ -135,7 +136,7 @@ class Site:
             service.new_user(s, "reliability-nurse", self.password, "nurse", AuthSettings())
             fall_boards = [spec for spec in self.board_specs if spec["bank"] == FALL_BANK][: self.subscribed]
             for spec in fall_boards:
-                receiver = Receiver(None).start()
+                receiver = (self.receiver_factory or Receiver)(None).start()
                 self.procs.finalizers.append(receiver.stop)
                 _, receiver.secret = subscribe(s, PEPPER.encode(), hooks, spec["patient"], receiver.url)
                 receiver.patient = spec["patient"]

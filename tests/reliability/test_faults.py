@@ -1,5 +1,6 @@
 """Faults: SIGKILL of the API, the worker and a gateway at seeded random moments during the load, and a
-PostgreSQL restart; SIGKILL of the API on SQLite during heavy ingest.
+PostgreSQL restart; on SQLite, SIGKILL of the API during heavy HTTP ingest and of gateways writing straight
+into the database during heavy ingest from simulated boards over ptys.
 
 Criteria (issue 7): after recovery every acknowledged frame is stored exactly
 once, every window is analysed exactly once (one result per window, nothing
@@ -7,11 +8,21 @@ duplicated), every alert is delivered at least once and deduplicated by its
 ``webhook-id`` at a real receiver; on SQLite ``PRAGMA integrity_check`` is
 ``ok`` and nothing acknowledged is missing.  Duration of the PostgreSQL run:
 ``CAREWATCH_RELIABILITY_FAULT_S`` (default 45 s).  See ``harness.py``.
+
+Redeliveries are made to happen, not hoped for: the relatives' receivers
+(:class:`FlakyReceiver`, real HTTP servers) record and verify the first
+attempt of some deliveries and then fail it — the worker sending it is
+SIGKILLed while the POST waits for its answer (the attempt is never recorded,
+the lease runs out, the next worker life sends it again), or the receiver
+answers 500, drops the connection without an answer, or stalls past the
+client's timeout — so the same ``webhook-id`` arrives more than once.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import socket
 import sqlite3
 import subprocess
 import threading
@@ -24,8 +35,9 @@ import numpy as np
 import pytest
 from sqlalchemy import text
 
+from carewatch.alerts.listen import Receiver
 from carewatch.store.db import Database
-from harness import PY, Site, free_port, wait_for
+from harness import FAR, PY, Site, free_port, wait_for
 
 pytestmark = [pytest.mark.reliability, pytest.mark.slow]
 FAULT_S = float(os.environ.get("CAREWATCH_RELIABILITY_FAULT_S", "45"))
@@ -37,6 +49,102 @@ WORKER_ENV = {"CAREWATCH_WORKER_WINDOW_S": str(WINDOW_S), "CAREWATCH_WORKER_CONT
               "CAREWATCH_WORKER_LEASE_S": "10", "CAREWATCH_WORKER_POLL_S": "0.2", "CAREWATCH_WORKER_PLAN_S": "1",
               "CAREWATCH_WORKER_OFFLINE_CHECK_S": "3600", "CAREWATCH_WORKER_HEARTBEAT_S": "1",
               "CAREWATCH_WEBHOOK_POLL_S": "0.2"}
+# Webhooks: a short client timeout (the stalling receiver outlasts it; the lease of a claimed delivery is
+# timeout + 30 s) and the production schedule's first two steps (at once, 5 s) with short later ones.
+WEBHOOK_TIMEOUT_S = 2.0
+WORKER_ENV |= {"CAREWATCH_WEBHOOK_TIMEOUT_S": str(WEBHOOK_TIMEOUT_S),
+               "CAREWATCH_WEBHOOK_RETRY_SCHEDULE_S": "[0, 5, 10, 20, 30, 60]"}
+FLAKY_MODES = ("kill-worker", "500", "drop", "stall")
+
+
+class FlakyHooks:
+    """Decides, over all receivers in order of first arrival, which deliveries fail their first attempt.
+
+    The first webhook-id: its sender (the worker) is SIGKILLed while the POST waits for the answer.
+    The next three: answered 500, connection dropped without an answer, stalled past the client's
+    timeout.  After that every other id fails its first attempt (500 / drop / stall in turn).
+    """
+
+    def __init__(self, kill_worker) -> None:
+        self.kill_worker = kill_worker
+        self.lock = threading.Lock()
+        self.arrivals: Counter = Counter()
+        self.first: list[str] = []
+        self.mode: dict[str, str] = {}
+
+    def first_attempt_mode(self, message_id: str) -> str | None:
+        with self.lock:
+            self.arrivals[message_id] += 1
+            if self.arrivals[message_id] > 1:
+                return None
+            k = len(self.first)
+            self.first.append(message_id)
+            if k < len(FLAKY_MODES):
+                mode = FLAKY_MODES[k]
+            elif k % 2 == 0:
+                mode = FLAKY_MODES[1 + (k // 2) % 3]
+            else:
+                return None
+            self.mode[message_id] = mode
+            return mode
+
+
+class FlakyReceiver(Receiver):
+    """A relative's endpoint that records (and verifies) a request before failing it as ``hooks`` says."""
+
+    def __init__(self, secret, hooks: FlakyHooks) -> None:
+        super().__init__(secret)
+        self.hooks = hooks
+
+    def _handle(self, handler, body: bytes) -> None:
+        from standardwebhooks import Webhook, WebhookVerificationError
+
+        headers = {k.lower(): v for k, v in handler.headers.items()}
+        mode = self.hooks.first_attempt_mode(headers.get("webhook-id"))
+        if mode is None:
+            return super()._handle(handler, body)
+        record = {"id": headers.get("webhook-id"), "timestamp": headers.get("webhook-timestamp"), "body": body,
+                  "at": time.time(), "verified": False, "payload": None, "failed": mode}
+        try:
+            record["payload"] = Webhook(self.secret).verify(body, headers)
+            record["verified"] = True
+        except (WebhookVerificationError, ValueError):
+            pass
+        with self.lock:
+            self.received.append(record)
+        handler.close_connection = True
+        try:
+            if mode == "500":
+                self._answer(handler, 500, b"relative's server error")
+            elif mode == "stall":
+                time.sleep(WEBHOOK_TIMEOUT_S + 1.5)  # the client has given up by now
+                self._answer(handler, 204, b"")
+            elif mode == "kill-worker":
+                self.hooks.kill_worker()  # the sender dies before it sees an answer
+                self._answer(handler, 204, b"")
+            else:  # "drop": close the connection without answering
+                handler.connection.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+
+
+class WorkerLives:
+    """The worker process, killed and restarted from the fault schedule and from a receiver's thread."""
+
+    def __init__(self, site, procs) -> None:
+        self.site, self.procs = site, procs
+        self.lock = threading.Lock()
+        self.n = 0
+        self.hook_kills: list[float] = []
+
+    def restart(self, pause_s: float = 0.0, *, from_hook: bool = False) -> None:
+        with self.lock:
+            self.procs.kill_group(self.site.worker)
+            if from_hook:
+                self.hook_kills.append(round(time.time() - self.site.t_start, 1))
+            time.sleep(pause_s)
+            self.n += 1
+            self.site.worker = self.site.start_worker(self.n)
 
 
 def restart_postgres() -> float:
@@ -68,6 +176,9 @@ def pg(postgres_url):
 @pytest.mark.timeout(FAULT_S + 480)
 def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_path, procs):
     site = Site(pg, tmp_path, procs, boards=BOARDS, duration_s=FAULT_S, seed=1, worker_env=WORKER_ENV, subscribed=10)
+    lives = WorkerLives(site, procs)
+    hooks = FlakyHooks(lambda: lives.restart(from_hook=True))
+    site.receiver_factory = lambda secret: FlakyReceiver(secret, hooks)
     site.setup()
     site.start(worker=True)
     rng = np.random.default_rng(SEED)
@@ -75,7 +186,6 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
     slots = np.linspace(0.15, 0.75, len(kinds)) * FAULT_S
     times = slots + rng.uniform(0, 0.1 * FAULT_S, len(kinds))  # seeded moments, a few seconds apart
     log = []
-    n_worker = 0
     try:
         for kind, at in zip(kinds, times):
             time.sleep(max(0.0, site.t_start + at - time.time()))
@@ -87,10 +197,7 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
                 site.start_api()
                 kind = f"api (up again after {time.perf_counter() - t0:.1f} s)"
             elif kind == "worker":
-                procs.kill_group(site.worker)
-                time.sleep(rng.uniform(0.5, 2.0))
-                n_worker += 1
-                site.worker = site.start_worker(n_worker)
+                lives.restart(rng.uniform(0.5, 2.0))
             elif kind == "gateway":
                 g = int(rng.integers(0, site.gateways))
                 procs.kill_group(site.gw[g])
@@ -155,23 +262,45 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
              "every delivery done", 0.5)
     alerts = q(pg, f"SELECT a.id, a.kind, a.patient_id, d.message_id FROM alerts a LEFT JOIN webhook_deliveries d "
                    f"ON d.alert_id = a.id WHERE a.patient_id IN ({patients}) AND a.notify")
+    attempts = {m: (n, codes, errors) for m, n, codes, errors in q(pg, f"""
+        SELECT d.message_id, count(t.id), array_agg(t.status_code ORDER BY t.attempt), array_agg(t.error ORDER BY t.attempt)
+        FROM webhook_deliveries d JOIN webhook_subscriptions s ON s.id = d.subscription_id
+        LEFT JOIN webhook_attempts t ON t.delivery_id = d.id WHERE s.patient_id IN ({patients}) GROUP BY 1""")}
+    for rec in site.receivers:
+        rec.stop()
     received = [r for rec in site.receivers for r in rec.received]
     by_id: dict[str, list] = {}
     for r in received:
         by_id.setdefault(r["id"], []).append(r)
-    for rec in site.receivers:
-        rec.stop()
     undelivered = [a for a in alerts if a.message_id is None or a.message_id not in by_id]
     verified = all(r["verified"] for rs in by_id.values() for r in rs)
     same_body = all(len({r["body"] for r in rs}) == 1 for rs in by_id.values())
+    redelivered = {m: len(rs) for m, rs in by_id.items() if len(rs) > 1}
+    # what the relative keeps after deduplicating by webhook-id: one message per id; each alert exactly once
+    kept = Counter(json.loads(rs[0]["body"])["data"]["id"] for rs in by_id.values())
+    want = Counter(f"alert_{a.id}" for a in alerts)
+    unrecorded = {m: len(by_id.get(m, [])) - attempts[m][0] for m in attempts}  # requests the database never logged
+    by_mode = {mode: [m for m, md in hooks.mode.items() if md == mode] for mode in FLAKY_MODES}
     print(f"[faults] alerts to subscribed relatives {len(alerts)} ({dict(Counter(a.kind for a in alerts))}); "
-          f"webhook requests received {len(received)}, distinct webhook-ids {len(by_id)}, "
-          f"redelivered ids {sum(1 for rs in by_id.values() if len(rs) > 1)}; undelivered {len(undelivered)}")
+          f"webhook requests received {len(received)}, distinct webhook-ids {len(by_id)}, redelivered ids "
+          f"{len(redelivered)} (received {sorted(redelivered.values(), reverse=True)} times); undelivered {len(undelivered)}; "
+          f"after dedup by webhook-id {sum(kept.values())} messages for {len(want)} alerts")
+    print(f"[faults] first attempts failed on purpose: " + "; ".join(
+        f"{mode} {len(ids)}" for mode, ids in by_mode.items()) + f"; worker SIGKILLed mid-POST at t={lives.hook_kills} s; "
+        f"attempts logged (status, error) of those: " + "; ".join(
+        f"{hooks.mode[m]}: {list(zip(attempts[m][1], [e and e.split(':')[0] for e in attempts[m][2]]))}"
+        for m in hooks.mode if m in attempts) + f"; requests never logged as an attempt (sender killed) "
+        f"{sum(v for v in unrecorded.values() if v > 0)}")
     dash = site.dashboard_figures(records)
     print(f"[faults] dashboards (errors while the API was killed or PostgreSQL restarting): {dash}")
     assert alerts, "no alert raised: the fall boards should have fallen"
     assert not undelivered, undelivered[:5]
     assert verified and same_body
+    assert redelivered, "no webhook-id arrived twice: dedup untested"
+    assert all(len(by_id[m]) >= 2 for m in hooks.mode), {m: len(by_id[m]) for m in hooks.mode}
+    assert kept == want and set(kept.values()) == {1}, (kept, want)
+    assert len(by_id) == len({a.message_id for a in alerts}) == len(alerts)
+    assert by_mode["kill-worker"] and lives.hook_kills and all(unrecorded[m] >= 1 for m in by_mode["kill-worker"])
     with httpx.Client(base_url=f"http://127.0.0.1:{site.api_port}", timeout=10,
                       headers={"authorization": f"Bearer {site.token}"}) as client:  # recovered: the API answers again
         for spec in site.board_specs[:5]:
@@ -320,3 +449,189 @@ def _ok(port) -> bool:
         return httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=2).status_code == 200
     except httpx.HTTPError:
         return False
+
+
+# --- SQLite, gateways writing straight into the database ------------------------------------------
+
+GW_BOARDS = 4
+GW_SPEED = 100.0  # each board streams 100x real time: 16,200 frames/s, 4 boards = 400 boards' worth
+GW_RECORDING_S = 2400.0  # 388,800 frames per board (the 16-bit sequence wraps five times), ~24 s of streaming
+GW_KILLS = 6
+
+
+def _journal_prefix(spool, checkpoint: dict) -> list[tuple[float, bytes]]:
+    """The journal records before the checkpoint position (what the gateway has acknowledged)."""
+    from carewatch.ingest.journal import RECORD
+
+    segments = sorted(int(p.stem.split("-")[1]) for p in spool.glob("journal-*.log"))
+    # 64 MB segments, ~8 MB per board here: nothing pruned, the whole history is in segment 1
+    assert segments and segments[0] == 1, segments
+    records = []
+    for seg in range(1, checkpoint["segment"] + 1):
+        blob = (spool / f"journal-{seg:08d}.log").read_bytes()
+        end = checkpoint["offset"] if seg == checkpoint["segment"] else len(blob)
+        off = 0
+        while off < end:
+            t, n = RECORD.unpack_from(blob, off)
+            records.append((t, blob[off + RECORD.size: off + RECORD.size + n]))
+            off += RECORD.size + n
+        assert off == end, "the checkpoint is a record boundary"
+    return records
+
+
+@pytest.mark.timeout(240)
+def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missing(tmp_path, procs):
+    """Real ``carewatch gateway --database sqlite:///…`` processes, one per board as in the demo, each fed by a
+    real ``carewatch sim-device`` over its own pty (100x real time, seeded loss and corruption), all writing
+    into one SQLite file.  Gateways are SIGKILLed at seeded random moments while they ingest, then restarted
+    on the same spool.
+
+    *Acknowledged* (from ``ingest/gateway.py`` and ``journal.py``): the gateway saves its checkpoint — a
+    journal position plus parser and sequence state, written to ``spool/checkpoint.json`` with fsync and an
+    atomic rename — only after the sink's database transaction has committed; it is the gateway's statement
+    that every frame in the journal before that position is stored.  (Frames the board wrote are not
+    acknowledged by the gateway until then: bytes read but not checkpointed are replayed from the journal,
+    bytes not read yet wait in the pty.)  After each kill, before the restart: ``PRAGMA integrity_check``
+    is ``ok``; the journal up to the checkpoint, decoded with a fresh parser, is exactly the board's first
+    intact frames, and all of them are in the database, each once, with their counts.  At the end (the
+    gateways restarted, the frames committed after the last checkpoint resent and dropped as duplicates):
+    every intact frame of every board stored exactly once, ``frames_stored`` counted once, no duplicate chunk.
+    """
+    from carewatch.ingest.radio import RadioParser
+    from carewatch.sim import simulate
+    from carewatch.store import migrate, queries
+
+    t_test = time.perf_counter()
+    dbfile = tmp_path / "carewatch.sqlite"
+    url = f"sqlite:///{dbfile}"
+    migrate.upgrade(url)
+    scenarios = ["mixed", "pacing", "fall", "random"]
+    boards = [{"radio": 0x6100 + b, "scenario": scenarios[b % len(scenarios)], "seed": 40 + b} for b in range(GW_BOARDS)]
+    db = Database(url)
+    with db.write() as s:
+        for b in boards:
+            sim = simulate(b["scenario"], seed=b["seed"], duration_s=GW_RECORDING_S)
+            b["samples"] = sim.recording.samples.reshape(len(sim.recording.samples), -1)
+            b["device"] = queries.register_device(s, serial_number=f"GW-{b['radio']:x}", radio_id=b["radio"], n_sensors=2,
+                                                  separation_m=sim.recording.separation_m,
+                                                  sampling_hz=sim.recording.sampling_hz).id
+    db.dispose()
+    env = {"CAREWATCH_SECRET_KEY": "reliability-pepper", "CAREWATCH_DATA_DIR": str(tmp_path / "data")}
+
+    def start_gateway(g):
+        b = boards[g]
+        b["gw"] = procs.start(f"gateway{g}", [PY, "-m", "carewatch", "gateway", "--serial", str(tmp_path / f"radio{g}"),
+                                              "--database", url, "--spool", str(tmp_path / f"spool{g}"),
+                                              "--flush-interval", "0.1"], env=env)
+        b["life_base"] = stored_count(g)
+
+    def stored_count(g):
+        con = sqlite3.connect(dbfile, timeout=30)
+        try:
+            return con.execute("SELECT frames_stored FROM devices WHERE id = ?", (boards[g]["device"],)).fetchone()[0]
+        finally:
+            con.close()
+
+    def integrity():
+        con = sqlite3.connect(dbfile, timeout=30)
+        try:
+            return con.execute("PRAGMA integrity_check").fetchall()
+        finally:
+            con.close()
+
+    def stored_frames(g):
+        db = Database(url)
+        try:
+            with db.session() as s:
+                return queries.load_frames(s, boards[g]["device"], *FAR)
+        finally:
+            db.dispose()
+
+    def sample_index(seq):
+        return seq - seq[0] + int(seq[0]) % 65536 if len(seq) else seq
+
+    def check_stored(g, n_min: int) -> int:
+        """The board's frames in the database: a prefix of its intact frames (at least ``n_min``), each once."""
+        b = boards[g]
+        f = stored_frames(g)
+        assert np.all(np.diff(f.seq) > 0), f"board {b['radio']:#x}: a frame stored twice"
+        n = len(f.seq)
+        assert n >= n_min, f"board {b['radio']:#x}: {n_min - n} acknowledged frames missing (stored {n}, acknowledged {n_min})"
+        assert np.array_equal(sample_index(f.seq), b["intact"][:n]), f"board {b['radio']:#x}: stored frames are not the intact ones"
+        assert np.array_equal(f.counts, b["samples"][b["intact"][:n]]), f"board {b['radio']:#x}: counts differ"
+        return n
+
+    def acknowledged(g) -> int:
+        """Frames of the journal before the checkpoint, checked to be the board's first intact frames."""
+        b, spool = boards[g], tmp_path / f"spool{g}"
+        path = spool / "checkpoint.json"
+        if not path.exists():
+            return 0
+        records = _journal_prefix(spool, json.loads(path.read_text()))
+        frames = RadioParser().feed_records(records)
+        n = len(frames)
+        assert np.all(frames.radio_id == b["radio"])
+        assert np.array_equal(frames.seq16, b["intact"][:n] % 65536), f"board {b['radio']:#x}: journal != intact frames"
+        assert np.array_equal(frames.counts, b["samples"][b["intact"][:n]])
+        return n
+
+    for g, b in enumerate(boards):
+        b["dev"] = procs.start(f"board{g}", [PY, "-m", "carewatch", "sim-device", "--serial", f"pty:{tmp_path / f'radio{g}'}",
+                                             "--scenario", b["scenario"], "--seed", str(b["seed"]), "--duration",
+                                             str(GW_RECORDING_S), "--radio-id", str(b["radio"]), "--speed", str(GW_SPEED),
+                                             "--loss-rate", "0.005", "--corrupt-rate", "0.005",
+                                             "--report", str(tmp_path / f"sent{g}.json"), "--linger", "600"], env=env)
+    for g, b in enumerate(boards):  # the report (frames sent intact) is written before the first frame
+        wait_for(lambda: (tmp_path / f"sent{g}.json").exists() and (tmp_path / f"radio{g}").exists(), 60, f"board {g}")
+        b["intact"] = np.array(json.loads((tmp_path / f"sent{g}.json").read_text())["intact"])
+        start_gateway(g)
+    t0 = time.time()
+    wait_for(lambda: all(stored_count(g) > 0 for g in range(GW_BOARDS)), 60, "every gateway storing")
+    stream_s = GW_RECORDING_S / GW_SPEED
+    rng = np.random.default_rng(SEED)
+    moments = np.sort(rng.uniform(0.08, 0.7, GW_KILLS)) * stream_s
+    figures, resent = [], 0
+    for at in moments:
+        g = int(rng.integers(0, GW_BOARDS))
+        b = boards[g]
+        time.sleep(max(0.0, t0 + at - time.time()))
+        # this life is ingesting: it has committed frames since its start
+        wait_for(lambda: stored_count(g) > b["life_base"], 60, f"gateway {g} storing again")
+        time.sleep(rng.uniform(0.0, 0.25))  # anywhere in the 0.1 s commit cycle
+        t_kill = time.time() - t0
+        procs.kill_group(b["gw"])
+        result = integrity()
+        acked = acknowledged(g)
+        stored = check_stored(g, acked)
+        assert stored < len(b["intact"]), f"gateway {g} killed after its board finished"
+        resent += stored - acked
+        figures.append(f"t={t_kill:.1f} s gateway{g}: {stored:,} of {len(b['intact']):,} frames stored, "
+                       f"{acked:,} acknowledged (checkpoint), {stored - acked:,} committed after it (resent), "
+                       f"integrity_check {result[0][0]}")
+        assert result == [("ok",)], result
+        time.sleep(rng.uniform(0.2, 1.0))
+        start_gateway(g)
+    t_kills = time.time() - t0
+    total = sum(len(b["intact"]) for b in boards)
+    wait_for(lambda: all(stored_count(g) >= len(b["intact"]) for g, b in enumerate(boards)), 150, "every intact frame stored", 0.5)
+    t_done = time.time() - t0
+    dup_final = 0
+    for g, b in enumerate(boards):
+        assert procs.stop(b["gw"], 30) == 0, procs.tail(f"gateway{g}")
+        stats = [json.loads(line) for line in procs.tail(f"gateway{g}", 4000).splitlines() if line.startswith("{")]
+        dup_final += stats[-1]["duplicate"]
+    for g, b in enumerate(boards):
+        assert check_stored(g, len(b["intact"])) == len(b["intact"])
+        assert stored_count(g) == len(b["intact"]), "frames_stored counted a frame twice"
+    dup_chunks = sqlite3.connect(dbfile).execute(
+        "SELECT count(*) FROM (SELECT device_id, start_seq FROM frame_chunks GROUP BY 1, 2 HAVING count(*) > 1)").fetchone()[0]
+    final = integrity()
+    generated = sum(len(b["samples"]) for b in boards)
+    print("\n[sqlite-gateway] " + "\n[sqlite-gateway] ".join(figures))
+    print(f"[sqlite-gateway] {GW_BOARDS} boards x {GW_SPEED:.0f} real time, {GW_KILLS} kills in {t_kills:.1f} s; frames "
+          f"generated {generated:,}, intact {total:,}, stored {total:,} each once ({total / t_done:,.0f} frames/s over "
+          f"{t_done:.1f} s incl. kills); committed but not acknowledged at a kill, resent and dropped as duplicates "
+          f"{resent:,} (duplicates dropped in the final lives {dup_final:,}); duplicate chunks {dup_chunks}; "
+          f"integrity_check {final[0][0]}; test {time.perf_counter() - t_test:.1f} s")
+    assert dup_chunks == 0 and final == [("ok",)]
+    assert len(figures) == GW_KILLS
