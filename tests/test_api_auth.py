@@ -10,7 +10,7 @@ from fastapi.testclient import TestClient
 from carewatch.api.app import create_app
 from test_api_support import PASSWORD, api_env, assert_problem, client, db, make_user, token_for  # noqa: F401
 
-PUBLIC = {"/healthz", "/readyz", "/metrics", "/api/v1/auth/login", "/api/v1/auth/token", "/api/v1/ingest"}
+PUBLIC = {"/healthz", "/readyz", "/api/v1/auth/login", "/api/v1/auth/token", "/api/v1/ingest"}
 
 
 def test_cookie_login_needs_csrf_for_changes_and_logout_ends_it(client, db):

@@ -1,5 +1,5 @@
-"""The micro-cache of polling GETs: per credential, short-lived, stale-while-revalidate, emptied by writes,
-and a revoked session stops being served after one stale answer."""
+"""The micro-cache of polling GETs: shared per audience (staff role / relative), short-lived,
+stale-while-revalidate, emptied by writes, never serving an unknown or revoked credential."""
 # ruff: noqa: F811  (fixtures imported from test_api_support)
 
 from __future__ import annotations
@@ -27,10 +27,33 @@ def cached(api_env, db, monkeypatch):
         p = queries.create_patient(s, "Alice")
     rel = make_user(db, "rel", "relative")
     make_user(db, "nurse", "nurse")
+    make_user(db, "nurse2", "nurse")
     with db.write() as s:
         accounts.link_relative(s, p.id, rel)
     with TestClient(create_app()) as c:
         yield c, token_for(c, "nurse"), token_for(c, "rel")
+
+
+def test_nurses_share_answers_relatives_and_strangers_do_not(cached, db):
+    c, nurse, rel = cached
+    other_nurse = token_for(c, "nurse2")
+    assert names(c, nurse) == (200, ["Alice"])
+    with db.write() as s:
+        queries.create_patient(s, "Bob")
+    assert names(c, other_nurse) == (200, ["Alice"])   # another nurse's session: the same audience, served cached
+    assert names(c, rel) == (200, ["Alice"])           # the relative's own computation (Bob is not theirs)
+    assert names(c, {"Authorization": "Bearer cws_not-a-session"})[0] == 401
+    assert names(c, {"Cookie": "carewatch_session=forged"})[0] == 401
+    assert names(c, {})[0] == 401
+
+
+def test_ingest_does_not_empty_the_cache(cached, db):
+    c, nurse, _ = cached
+    names(c, nurse)
+    with db.write() as s:
+        queries.create_patient(s, "Bob")
+    c.post("/api/v1/ingest", content=b"x")  # refused (no key), and it is only frames anyway
+    assert names(c, nurse) == (200, ["Alice"])
 
 
 def names(c, h):
@@ -38,7 +61,7 @@ def names(c, h):
     return r.status_code, [p["display_name"] for p in r.json()] if r.status_code == 200 else None
 
 
-def test_cache_is_per_credential_short_lived_and_revalidates(cached, db):
+def test_cache_is_short_lived_and_revalidates(cached, db):
     c, nurse, rel = cached
     assert names(c, nurse) == (200, ["Alice"])
     with db.write() as s:

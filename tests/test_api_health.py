@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import socket
 from datetime import datetime, timedelta, timezone
 
@@ -49,7 +50,7 @@ def test_readyz_sees_missing_migrations(api_env, db):
 
 
 def test_metrics(client, db):
-    make_user(db, "mo", "nurse")
+    make_user(db, "mo", "admin")
     h = token_for(client, "mo")
     client.get("/api/v1/patients", headers=h)
     with db.write() as s:
@@ -57,7 +58,7 @@ def test_metrics(client, db):
     ingest_counts(db, dev.id, np.full((1620, 6), 512, np.int16), datetime.now(timezone.utc) - timedelta(seconds=20))
     with db.write() as s:
         analysis.plan_windows(s, window_s=600, context_s=5, grace_s=5, reopen_delay_s=0, now=utcnow())
-    r = client.get("/metrics")
+    r = client.get("/metrics", headers=h)
     assert r.headers["content-type"].startswith("text/plain")
     fam = {f.name: f for f in text_string_to_metric_families(r.text)}
     assert fam["carewatch_ingest_frames_per_second"].samples[0].value == 1620 / 60
@@ -66,3 +67,80 @@ def test_metrics(client, db):
     lat = [s for s in fam["carewatch_http_request_duration_seconds"].samples
            if s.name.endswith("_count") and s.labels["route"] == "/api/v1/patients"]
     assert lat and lat[0].value >= 1 and lat[0].labels["status"] == "200"
+
+
+def test_metrics_needs_an_admin_or_the_scrape_token(api_env, db, monkeypatch):
+    token = "cwm_scrape-token-for-the-test"
+    monkeypatch.setenv("CAREWATCH_API_METRICS_TOKEN_SHA256", hashlib.sha256(token.encode()).hexdigest())
+    make_user(db, "nina", "nurse")
+    with TestClient(create_app()) as c:
+        assert c.get("/metrics").status_code == 401
+        assert c.get("/metrics", headers={"Authorization": "Bearer cwm_wrong"}).status_code == 401
+        assert c.get("/metrics", headers=token_for(c, "nina")).status_code == 403
+        r = c.get("/metrics", headers={"Authorization": f"Bearer {token}"})
+        assert r.status_code == 200 and "carewatch_window_backlog" in r.text
+
+
+def test_metrics_token_command_prints_a_matching_hash(capsys):
+    from carewatch.cli import main
+
+    assert main(["metrics-token"]) == 0
+    out = capsys.readouterr().out
+    token = out.split("shown once): ", 1)[1].split()[0]
+    assert f"CAREWATCH_API_METRICS_TOKEN_SHA256={hashlib.sha256(token.encode()).hexdigest()}" in out
+
+
+def test_latency_histogram_covers_every_worker_process(tmp_path):
+    """``serve --workers 2``: each scrape reports the requests of both processes, not of the one that answered."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    import httpx
+
+    from carewatch.api.auth import service
+    from carewatch.api.auth.settings import AuthSettings
+    from carewatch.store.db import Database
+
+    url = f"sqlite:///{tmp_path / 'm.sqlite'}"
+    migrate.upgrade(url)
+    db = Database(url)
+    with db.write() as s:
+        service.new_user(s, "root", "a-long-password-1", "admin", AuthSettings())
+    db.dispose()
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    env = {**os.environ, "DATABASE_URL": url, "CAREWATCH_DATA_DIR": str(tmp_path), "CAREWATCH_SECRET_KEY": "m",
+           "CAREWATCH_API_CACHE_TTL_S": "0"}
+    prom = tmp_path / "prometheus"
+    prom.mkdir()
+    env["PROMETHEUS_MULTIPROC_DIR"] = str(prom)  # as a deployment would set it; serve sets one by itself otherwise
+    proc = subprocess.Popen([sys.executable, "-m", "carewatch", "serve", "--port", str(port), "--workers", "2",
+                             "--log-level", "warning"], env=env)
+    try:
+        base = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                httpx.get(f"{base}/healthz", timeout=1)
+                break
+            except httpx.HTTPError:
+                assert time.monotonic() < deadline, "the API did not start"
+                time.sleep(0.2)
+        token = httpx.post(f"{base}/api/v1/auth/token", json={"username": "root", "password": "a-long-password-1"}
+                           ).json()["access_token"]
+        h = {"Authorization": f"Bearer {token}"}
+        n = 60
+        for _ in range(n):  # fresh connections: spread over both processes
+            assert httpx.get(f"{base}/api/v1/auth/me", headers=h).status_code == 200
+        assert len(list(prom.glob("histogram_*.db"))) == 2  # both processes answered some
+        for _ in range(4):  # whichever process answers, it counts all n
+            fam = {f.name: f for f in text_string_to_metric_families(httpx.get(f"{base}/metrics", headers=h).text)}
+            count = sum(s.value for s in fam["carewatch_http_request_duration_seconds"].samples
+                        if s.name.endswith("_count") and s.labels["route"] == "/api/v1/auth/me")
+            assert count == n
+    finally:
+        proc.terminate()
+        proc.wait(20)

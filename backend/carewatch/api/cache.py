@@ -1,35 +1,52 @@
-"""A short-lived response cache for the dashboard's polling GETs (micro-caching).
+"""A short-lived cache of the dashboard's polling GETs (micro-caching), shared by
+everyone who may see the same answer.
 
-Many screens poll the same patient list and speed histories every few
-seconds; answers younger than ``ttl_s`` (``CAREWATCH_API_CACHE_TTL_S``,
-default 1 s, 0 turns it off) are served again without touching the
-database.  Entries are keyed by the caller's credential (bearer token or
-session cookie) plus method, path, query and ``Accept``, so nobody is ever
-served another user's answer; only 200 answers of ``GET /api/v1/patients…``
-are kept.  Any state-changing request handled by this process empties the
-cache (logout, password change, acknowledgements are visible at once here).
+Every screen polls the patient list and a few result series every few
+seconds.  Answers younger than ``ttl_s`` (``CAREWATCH_API_CACHE_TTL_S``,
+default 1 s, 0 turns it off) are served again without running the endpoint.
 
-An answer older than ``ttl_s`` but younger than ``STALE_FACTOR × ttl_s``
-is served while one background request refreshes it (RFC 5861
-stale-while-revalidate); a refresh that does not answer 200 (the session
-ended) drops the entry.  Concurrent misses of one key wait for one
-computation.  So another worker process may serve an answer up to
-``STALE_FACTOR × ttl_s`` old.
+* **Who shares an answer.**  The credential (bearer token or session cookie)
+  is resolved to its account first — from a principal cache no older than
+  ``ttl_s`` and never past the session's expiry, otherwise with one indexed
+  query — and answers are keyed by the *audience*: the role for staff (every
+  nurse sees the same patient list; admins have their own entries) and the
+  user for a relative (who sees only their linked patients).  An unknown,
+  expired or revoked credential is never served from the cache: the request
+  goes to the endpoint, which answers 401.  So 50 nurses polling with 50
+  sessions cost one computation per ``ttl_s`` per worker process.
+* **What is cached.**  Only ``GET`` answers with status 200 of the polling
+  endpoints in ``CACHED`` (the list, one patient, speed, bouts, events, daily
+  summaries), whose bodies depend on nothing but the audience and the URL.
+* **Freshness.**  A state-changing request handled by this process (except
+  frame ingest, which only moves the data on) empties both caches, so an
+  acknowledgement, a logout or a new link is visible at once here; another
+  worker process serves answers at most ``STALE_FACTOR × ttl_s`` old and
+  honours a logout within ``ttl_s``.  An answer older than ``ttl_s`` is
+  served while one background request refreshes it (RFC 5861
+  stale-while-revalidate); concurrent misses of one key wait for one
+  computation.
 """
 
 from __future__ import annotations
 
 import asyncio
-import threading
 import logging
+import re
+import threading
 import time
 from collections import OrderedDict
+from http.cookies import SimpleCookie
+
+import anyio
 
 logger = logging.getLogger(__name__)
-PREFIX = "/api/v1/patients"
+CACHED = re.compile(r"^/api/v1/patients(/\d+(/(speed|bouts|events|daily))?)?/?$")
+NO_INVALIDATION = ("/api/v1/ingest",)
 MAX_ENTRIES = 4096
+MAX_PRINCIPALS = 16384
 MAX_BODY = 4 * 1024 * 1024
 STALE_FACTOR = 3.0
+COOKIE = b"carewatch_session"
 
 
 def ttl_from_env() -> float:
@@ -38,26 +55,93 @@ def ttl_from_env() -> float:
     return ApiSettings().cache_ttl_s
 
 
-class ResponseCache:
-    def __init__(self, app, ttl_s: float | None = None) -> None:
-        self.app = app
-        self.ttl_s = ttl_from_env() if ttl_s is None else ttl_s
-        self.items: OrderedDict = OrderedDict()
-        self.inflight: dict = {}
-        self.tasks: set = set()
+def credential_of(headers: dict[bytes, bytes]) -> str | None:
+    """The bearer token or the session cookie of a request, as sent."""
+    auth = headers.get(b"authorization", b"")
+    if auth[:7].lower() == b"bearer ":
+        return auth[7:].strip().decode("latin-1") or None
+    raw = headers.get(b"cookie")
+    if raw and COOKIE in raw:
+        jar = SimpleCookie()
+        try:
+            jar.load(raw.decode("latin-1"))
+        except Exception:  # a malformed Cookie header: not cacheable, the endpoint answers
+            return None
+        morsel = jar.get(COOKIE.decode())
+        return morsel.value if morsel is not None else None
+    return None
+
+
+class Principals:
+    """Credential → audience (``role:nurse``, ``user:17``), each entry at most ``ttl_s`` old."""
+
+    def __init__(self, ttl_s: float) -> None:
+        self.ttl_s = ttl_s
+        self.items: OrderedDict[str, tuple[float, str]] = OrderedDict()
         self.lock = threading.Lock()
 
     def clear(self) -> None:
         with self.lock:
             self.items.clear()
 
-    @staticmethod
-    def _key(scope) -> tuple | None:
-        headers = dict(scope["headers"])
-        credential = headers.get(b"authorization") or headers.get(b"cookie")
-        if not credential:
+    def cached(self, credential: str) -> str | None:
+        now = time.monotonic()
+        with self.lock:
+            hit = self.items.get(credential)
+            if hit is None:
+                return None
+            if hit[0] < now:
+                del self.items[credential]
+                return None
+            return hit[1]
+
+    def resolve(self, db, credential: str) -> str | None:
+        """Look the credential up in the database (blocking); None if it is not a live session."""
+        from carewatch.api.auth.service import token_hash
+        from carewatch.store import accounts
+        from carewatch.store.models import utcnow
+
+        now = utcnow()
+        with db.session() as s:
+            found = accounts.live_session(s, token_hash(credential), now)
+        if found is None:
             return None
-        return (credential, scope["path"], scope.get("query_string", b""), headers.get(b"accept", b""))
+        audience = f"role:{found.role}" if found.role in ("admin", "nurse") else f"user:{found.user_id}"
+        until = time.monotonic() + min(self.ttl_s, (found.expires_at - now).total_seconds())
+        with self.lock:
+            self.items[credential] = (until, audience)
+            self.items.move_to_end(credential)
+            while len(self.items) > MAX_PRINCIPALS:
+                self.items.popitem(last=False)
+        return audience
+
+
+class ResponseCache:
+    def __init__(self, app, ttl_s: float | None = None) -> None:
+        self.app = app
+        self.ttl_s = ttl_from_env() if ttl_s is None else ttl_s
+        self.principals = Principals(self.ttl_s)
+        self.items: OrderedDict = OrderedDict()
+        self.inflight: dict = {}
+        self.tasks: set = set()
+        self.lock = threading.Lock()
+
+    def clear(self) -> None:
+        self.principals.clear()
+        with self.lock:
+            self.items.clear()
+
+    async def _audience(self, scope) -> str | None:
+        credential = credential_of(dict(scope["headers"]))
+        if credential is None:
+            return None
+        audience = self.principals.cached(credential)
+        if audience is None:
+            db = getattr(scope["app"].state, "db", None)
+            if db is None:
+                return None
+            audience = await anyio.to_thread.run_sync(self.principals.resolve, db, credential)
+        return audience
 
     async def _compute(self, scope, key, receive, send) -> None:
         """Run the app; keep a 200 answer; pass the answer on to ``send`` (None: background refresh)."""
@@ -92,13 +176,16 @@ class ResponseCache:
         if scope["type"] != "http" or self.ttl_s <= 0:
             return await self.app(scope, receive, send)
         if scope["method"] != "GET":
-            self.clear()
+            if not scope["path"].startswith(NO_INVALIDATION):
+                self.clear()
             return await self.app(scope, receive, send)
-        if not scope["path"].startswith(PREFIX):
+        if not CACHED.match(scope["path"]):
             return await self.app(scope, receive, send)
-        key = self._key(scope)
-        if key is None:
+        audience = await self._audience(scope)
+        if audience is None:
             return await self.app(scope, receive, send)
+        headers = dict(scope["headers"])
+        key = (audience, scope["path"], scope.get("query_string", b""), headers.get(b"accept", b""))
         now = time.monotonic()
         with self.lock:
             hit = self.items.get(key)

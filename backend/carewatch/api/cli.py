@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 import getpass
+import hashlib
 import json
 import os
 import secrets
+import shutil
 import sys
+import tempfile
 
 from carewatch.errors import InputError
 from carewatch.settings import get_settings
@@ -51,8 +54,24 @@ def _serve(args: argparse.Namespace) -> int:
         raise InputError("--workers must be at least 1", field="workers")
     migrate.upgrade(get_settings().database_url)
     os.environ["CAREWATCH_MIGRATE_ON_START"] = "false"  # done once here, not per worker process
-    uvicorn.run("carewatch.api.app:create_app", factory=True, host=args.host, port=args.port,
-                workers=args.workers, log_level=args.log_level, proxy_headers=True)
+    metrics_dir = None
+    if args.workers > 1 and not os.environ.get("PROMETHEUS_MULTIPROC_DIR"):
+        # one latency histogram over all worker processes (they inherit the variable)
+        metrics_dir = tempfile.mkdtemp(prefix="carewatch-metrics-")
+        os.environ["PROMETHEUS_MULTIPROC_DIR"] = metrics_dir
+    try:
+        uvicorn.run("carewatch.api.app:create_app", factory=True, host=args.host, port=args.port,
+                    workers=args.workers, log_level=args.log_level, proxy_headers=True)
+    finally:
+        if metrics_dir is not None:
+            shutil.rmtree(metrics_dir, ignore_errors=True)
+    return 0
+
+
+def _metrics_token(args: argparse.Namespace) -> int:
+    token = "cwm_" + secrets.token_urlsafe(32)
+    print(f"scrape token (give it to Prometheus as a bearer token; shown once): {token}")
+    print(f"CAREWATCH_API_METRICS_TOKEN_SHA256={hashlib.sha256(token.encode()).hexdigest()}")
     return 0
 
 
@@ -82,6 +101,9 @@ def register(subparsers) -> None:
     serve.add_argument("--workers", type=int, default=1)
     serve.add_argument("--log-level", default="info")
     serve.set_defaults(func=_serve)
+
+    token = subparsers.add_parser("metrics-token", help="make a bearer token for Prometheus to scrape /metrics")
+    token.set_defaults(func=_metrics_token)
 
     bench = subparsers.add_parser("bench-api", help="API latency and requests/s with concurrent clients")
     bench.add_argument("--patients", type=int, default=20)

@@ -33,7 +33,9 @@ def install(app: FastAPI, api: APIRouter) -> None:
     problems.install(app)
     app.state.auth_settings = AuthSettings()
     app.state.webhook_settings = WebhookSettings()
-    app.state.heartbeat_max_age_s = ApiSettings().ready_heartbeat_max_age_s
+    api_settings = ApiSettings()
+    app.state.heartbeat_max_age_s = api_settings.ready_heartbeat_max_age_s
+    app.state.metrics_token_sha256 = api_settings.metrics_token_sha256
     app.state.migration_head = ScriptDirectory.from_config(migrate.alembic_config("sqlite://")).get_current_head()
     registry, latency = metrics.make_registry(app)
     app.state.metrics_registry = registry

@@ -67,7 +67,7 @@ def summary_markdown(figures: dict) -> str:
             rows.append(("fall frames ingested → webhook received, median / worst", f"{f['median_s']:.2f} / {f['max_s']:.2f} s", "≤ 5 s"))
     api = figures.get("api")
     if api:
-        configurations = [(k, "no cache" if k == "uncached" else f"{k[len('cache_ttl_'):]} response cache (default), all clients one credential")
+        configurations = [(k, "no cache" if k == "uncached" else f"{k[len('cache_ttl_'):]} response cache (default), each client its own nurse session")
                           for k in api if k == "uncached" or k.startswith("cache_ttl")]
         for key, how in configurations:
             for name, label in (("patient_list", "patient list"), ("speed_24h", "24-hour speed history")):

@@ -5,8 +5,9 @@ through the store (windows, 1 Hz speed, per-minute statistics, bouts, daily
 summaries: no pipeline run), then a real uvicorn (``carewatch serve``)
 serves it and ``clients`` concurrent keep-alive HTTP/1.1 clients (asyncio, a
 separate process) request, for ``seconds`` each, the patient list and a
-24-hour speed history at one-minute resolution.  Reported: p50/p99 latency
-and requests per second per endpoint.
+24-hour speed history at one-minute resolution.  Every client is a different
+nurse account with its own session, as 50 nurses' dashboards would be.
+Reported: p50/p99 latency and requests per second per endpoint.
 """
 
 from __future__ import annotations
@@ -119,6 +120,7 @@ def seed_week(db: Database, *, patients: int = 20, days: int = 7, end: datetime 
 
 
 async def _client(host: str, port: int, paths: list[str], token: str, stop_at: float, lat: list, errors: list):
+    """One keep-alive connection sending ``paths`` round-robin (from a random start) until ``stop_at``."""
     i = random.randrange(len(paths))
     reader = writer = None
     while time.perf_counter() < stop_at:
@@ -151,13 +153,15 @@ async def _client(host: str, port: int, paths: list[str], token: str, stop_at: f
         writer.close()
 
 
-def _load(host: str, port: int, paths: list[str], token: str, clients: int, seconds: float) -> dict:
+def _load(host: str, port: int, paths: list[str], tokens: list[str], clients: int, seconds: float) -> dict:
+    """``clients`` concurrent clients, client ``i`` authenticated with ``tokens[i % len(tokens)]``."""
     lat: list[float] = []
     errors: list[int] = []
 
     async def main():
         stop_at = time.perf_counter() + seconds
-        await asyncio.gather(*(_client(host, port, paths, token, stop_at, lat, errors) for _ in range(clients)))
+        await asyncio.gather(*(_client(host, port, paths, tokens[i % len(tokens)], stop_at, lat, errors)
+                               for i in range(clients)))
 
     t0 = time.perf_counter()
     asyncio.run(main())
@@ -206,9 +210,11 @@ def run_api_bench(*, patients: int = 20, days: int = 7, clients: int = 50, secon
     ids = seed_week(db, patients=patients, days=days)
     seed_s = time.perf_counter() - t0
     password = "bench-password-1"
-    username = f"bench-{os.getpid()}-{random.randrange(10**6)}"
+    prefix = f"bench-{os.getpid()}-{random.randrange(10**6)}"
+    usernames = [f"{prefix}-nurse-{i}" for i in range(clients)]
     with db.write() as s:
-        service.new_user(s, username, password, "nurse", AuthSettings())
+        for username in usernames:
+            service.new_user(s, username, password, "nurse", AuthSettings())
     db.dispose()
     out = {"patients": patients, "days": days, "clients": clients, "seconds": seconds, "workers": workers,
            "database": url.split(":", 1)[0], "seed_s": round(seed_s, 1), "target_p99_ms": TARGET_P99_MS,
@@ -226,12 +232,13 @@ def run_api_bench(*, patients: int = 20, days: int = 7, clients: int = 50, secon
                                      str(workers), "--log-level", "warning"], env=env)
             try:
                 _wait_ready(port)
-                token = httpx.post(f"http://127.0.0.1:{port}/api/v1/auth/token",
-                                   json={"username": username, "password": password}).json()["access_token"]
+                tokens = [httpx.post(f"http://127.0.0.1:{port}/api/v1/auth/token",
+                                     json={"username": u, "password": password}).json()["access_token"]
+                          for u in usernames]
                 run = {}
                 for name, paths in endpoints.items():
-                    _load("127.0.0.1", port, paths, token, min(clients, 8), warmup_s)
-                    run[name] = _load("127.0.0.1", port, paths, token, clients, seconds)
+                    _load("127.0.0.1", port, paths, tokens, min(clients, 8), warmup_s)
+                    run[name] = _load("127.0.0.1", port, paths, tokens, clients, seconds)
                 out["uncached" if ttl == 0 else f"cache_ttl_{ttl:g}s"] = run
             finally:
                 proc.send_signal(signal.SIGINT)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from datetime import datetime
+from typing import NamedTuple
 
 from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
@@ -66,15 +67,23 @@ def create_session(session: Session, user_id: int, token_hash: str, kind: str, e
     return row
 
 
-def live_session(session: Session, token_hash: str, now: datetime) -> tuple[UserSession, User] | None:
-    """The unexpired, unrevoked session with this token hash and its enabled user."""
+class LiveSession(NamedTuple):
+    session_id: int
+    user_id: int
+    username: str
+    role: str
+    expires_at: datetime
+
+
+def live_session(session: Session, token_hash: str, now: datetime) -> LiveSession | None:
+    """The unexpired, unrevoked session with this token hash, of an enabled user (columns only: hot path)."""
     row = session.execute(
-        select(UserSession, User)
+        select(UserSession.id, User.id, User.username, User.role, UserSession.expires_at)
         .join(User, User.id == UserSession.user_id)
         .where(UserSession.token_hash == token_hash, UserSession.revoked_at.is_(None),
                UserSession.expires_at > now, User.disabled_at.is_(None))
     ).one_or_none()
-    return None if row is None else (row[0], row[1])
+    return None if row is None else LiveSession(*row)
 
 
 def touch_session(session: Session, session_id: int, now: datetime, expires_at: datetime | None = None) -> None:

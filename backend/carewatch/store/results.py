@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session
 
 from carewatch.store.alert_models import Alert, WebhookDelivery, WebhookSubscription
 from carewatch.store.analysis_models import AnalysisWindow, Bout, DailySummary, DetectedEvent, WindowResult, WorkerHeartbeat
-from carewatch.store.models import Device, DeviceAssignment, FrameChunk
+from carewatch.store.models import Device, DeviceAssignment, FrameChunk, Patient
 
 
 def current_devices(session: Session, patient_ids: list[int]) -> dict[int, list[tuple[int, str, datetime | None]]]:
@@ -92,19 +92,19 @@ _decoded = _Decoded()
 
 
 def latest_results(session: Session, patient_ids: list[int]) -> dict[int, tuple[datetime, list]]:
-    """Per patient: start and 1 Hz speed of the newest analysed window (one index probe per patient)."""
+    """Per patient: start and 1 Hz speed of the newest analysed window.
+
+    One statement of the same shape for any number of patients (so it is
+    compiled once), one index probe of ``(patient_id, start_at)`` each.
+    """
     if not patient_ids:
         return {}
-    newest = [
-        select(AnalysisWindow.id).where(AnalysisWindow.patient_id == pid, AnalysisWindow.analysed_at.is_not(None))
-        .order_by(AnalysisWindow.start_at.desc()).limit(1).scalar_subquery()
-        for pid in patient_ids
-    ]
-    ids = [i for i in session.execute(select(*newest)).one() if i is not None]
-    if not ids:
-        return {}
-    rows = session.execute(select(WindowResult.window_id, WindowResult.patient_id, WindowResult.start_at,
-                                  WindowResult.analysed_at).where(WindowResult.window_id.in_(ids))).all()
+    newest = (select(AnalysisWindow.id)
+              .where(AnalysisWindow.patient_id == Patient.id, AnalysisWindow.analysed_at.is_not(None))
+              .order_by(AnalysisWindow.start_at.desc()).limit(1).correlate(Patient).scalar_subquery())
+    rows = session.execute(
+        select(WindowResult.window_id, WindowResult.patient_id, WindowResult.start_at, WindowResult.analysed_at)
+        .where(WindowResult.window_id.in_(select(newest).where(Patient.id.in_(patient_ids))))).all()
     speeds = _decoded.get_many(session, WindowResult.speed_1hz_mps, [(r[0], r[3]) for r in rows])
     return {pid: (start, speeds.get(wid)) for wid, pid, start, _ in rows}
 

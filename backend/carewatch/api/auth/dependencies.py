@@ -56,12 +56,11 @@ def current_user(request: Request, session: SessionDep, settings: SettingsDep) -
     found = accounts.live_session(session, service.token_hash(token), utcnow())
     if found is None:
         raise _unauthorized("session expired or invalid; log in again")
-    row, user = found
     if via == "cookie" and request.method not in SAFE_METHODS:
         sent = request.headers.get(CSRF_HEADER, "")
         if not hmac.compare_digest(sent, service.csrf_token(settings.pepper, token)):
             raise HTTPException(status.HTTP_403_FORBIDDEN, "missing or wrong X-CSRF-Token header")
-    return Principal(user.id, user.username, user.role, row.id, via, token)
+    return Principal(found.user_id, found.username, found.role, found.session_id, via, token)
 
 
 CurrentUser = Annotated[Principal, Depends(current_user)]

@@ -1,11 +1,18 @@
-"""Prometheus metrics: request latency (middleware) and database gauges read at scrape time."""
+"""Prometheus metrics: request latency (middleware) and database gauges read at scrape time.
+
+With several uvicorn worker processes (``carewatch serve --workers N`` sets
+``PROMETHEUS_MULTIPROC_DIR``), every process writes its latency histogram to
+that directory and a scrape, whichever process answers it, reports the sum
+over all of them (prometheus_client's multiprocess mode).
+"""
 
 from __future__ import annotations
 
+import os
 import time
 from datetime import timedelta
 
-from prometheus_client import CollectorRegistry, Histogram
+from prometheus_client import CollectorRegistry, Histogram, multiprocess
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 
 from carewatch.store import results
@@ -60,8 +67,11 @@ class DatabaseCollector:
 
 def make_registry(app) -> tuple[CollectorRegistry, Histogram]:
     registry = CollectorRegistry()
+    shared = bool(os.environ.get("PROMETHEUS_MULTIPROC_DIR"))
     latency = Histogram("carewatch_http_request_duration_seconds", "HTTP request latency",
-                        ["method", "route", "status"], registry=registry, buckets=BUCKETS)
+                        ["method", "route", "status"], registry=None if shared else registry, buckets=BUCKETS)
+    if shared:
+        multiprocess.MultiProcessCollector(registry)
     registry.register(DatabaseCollector(lambda: getattr(app.state, "db", None)))
     return registry, latency
 

@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 
-from fastapi import APIRouter, Request
+import hashlib
+import hmac
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from sqlalchemy import text
 
+from carewatch.api.auth.dependencies import current_user
+from carewatch.api.deps import SessionDep, SettingsDep
+from carewatch.api.problems import responses
 from carewatch.store import migrate, results
 from carewatch.store.models import utcnow
 
@@ -16,7 +23,7 @@ HEARTBEAT_MAX_AGE_S = 60.0  # default of CAREWATCH_READY_HEARTBEAT_MAX_AGE_S
 
 
 @router.get("/healthz", summary="The process is alive")
-def healthz() -> dict[str, str]:
+async def healthz() -> dict[str, str]:
     return {"status": "ok"}
 
 
@@ -45,9 +52,21 @@ def readyz(request: Request) -> JSONResponse:
                         status_code=200 if ok else 503)
 
 
-@router.get("/metrics", summary="Prometheus metrics", response_class=Response,
-            responses={200: {"content": {"text/plain": {}}}})
-def metrics(request: Request) -> Response:
+def metrics_reader(request: Request, session: SessionDep, settings: SettingsDep) -> None:
+    """The scrape token (``CAREWATCH_API_METRICS_TOKEN_SHA256``) as a bearer token, or an admin."""
+    expected = request.app.state.metrics_token_sha256
+    auth = request.headers.get("authorization", "")
+    if expected and auth[:7].lower() == "bearer ":
+        sent = hashlib.sha256(auth[7:].strip().encode()).hexdigest()
+        if hmac.compare_digest(sent, expected):
+            return
+    if current_user(request, session, settings).role != "admin":
+        raise HTTPException(403, "only admins and the metrics scrape token may read /metrics")
+
+
+@router.get("/metrics", summary="Prometheus metrics (scrape token or admin)", response_class=Response,
+            responses={200: {"content": {"text/plain": {}}}, **responses(401, 403)})
+def metrics(request: Request, _: Annotated[None, Depends(metrics_reader)]) -> Response:
     return Response(generate_latest(request.app.state.metrics_registry), media_type=CONTENT_TYPE_LATEST)
 
 

@@ -65,10 +65,10 @@ def speed_history(session: Session, patient_id: int, start: datetime, end: datet
     return {
         "patient_id": patient_id, "start": start.isoformat(), "end": end.isoformat(), "resolution_s": resolution_s,
         "t": _iso_many(t0 + have.astype(np.int64) * resolution_s),
-        "mean_speed_mps": [round(float(x), 3) for x in mean],
-        "max_speed_mps": [round(float(x), 3) for x in peak[have]],
-        "covered_s": [round(float(x), 2) for x in covered[have]],
-        "moving_s": [round(float(x), 2) for x in moving[have]] if resolution_s >= 60 else None,
+        "mean_speed_mps": np.round(mean, 3).tolist(),
+        "max_speed_mps": np.round(peak[have], 3).tolist(),
+        "covered_s": np.round(covered[have], 2).tolist(),
+        "moving_s": np.round(moving[have], 2).tolist() if resolution_s >= 60 else None,
     }
 
 
