@@ -45,12 +45,16 @@ def open_alert_counts(session: Session, patient_ids: list[int]) -> dict[int, dic
     return out
 
 
-def summaries_of_days(session: Session, days: dict[int, str]) -> dict[int, DailySummary]:
-    """The summary of ``days[patient_id]`` for each patient that has one."""
+TODAY_COLUMNS = ("day", "active_min", "still_min", "covered_min", "n_bouts", "distance_m", "night_active_min",
+                 "pattern_min")
+
+
+def summaries_of_days(session: Session, days: dict[int, str]) -> dict[int, Any]:
+    """The summary of ``days[patient_id]`` for each patient that has one (rows with ``TODAY_COLUMNS``)."""
     if not days:
         return {}
-    rows = session.scalars(select(DailySummary).where(DailySummary.patient_id.in_(list(days)),
-                                                      DailySummary.day.in_(set(days.values()))))
+    rows = session.execute(select(DailySummary.patient_id, *(getattr(DailySummary, c) for c in TODAY_COLUMNS))
+                           .where(DailySummary.patient_id.in_(list(days)), DailySummary.day.in_(set(days.values()))))
     return {r.patient_id: r for r in rows if days.get(r.patient_id) == r.day}
 
 
