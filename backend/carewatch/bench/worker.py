@@ -108,6 +108,11 @@ def _per_window(db: Database) -> dict:
         "analyse_s": statistics.median(r["analyse_s"] for r in rows),
         "write_s": statistics.median(r["write_s"] for r in rows),
         "pipeline_s": statistics.median(r["pipeline_s"] for r in rows),
+        # CPU time of the worker process (not the database server's): steadier than wall-clock on a busy machine.
+        "cpu_median_s": statistics.median(r["read_cpu_s"] + r["analyse_cpu_s"] + r["write_cpu_s"] for r in rows),
+        "read_cpu_s": statistics.median(r["read_cpu_s"] for r in rows),
+        "analyse_cpu_s": statistics.median(r["analyse_cpu_s"] for r in rows),
+        "write_cpu_s": statistics.median(r["write_cpu_s"] for r in rows),
         "load_average": os.getloadavg()[0],
     }
 
@@ -253,6 +258,8 @@ def format_worker_bench(r: dict) -> str:
         f"| … read / analyse / write (medians) | {w['read_s'] * 1000:.1f} / {w['analyse_s'] * 1000:.1f} / "
         f"{w['write_s'] * 1000:.1f} ms | |",
         f"| … of which the signal pipeline (`Pipeline.run`) | {w['pipeline_s'] * 1000:.1f} ms | |",
+        f"| worker CPU time per window, median (read / analyse / write) | {w['cpu_median_s'] * 1000:.1f} ms "
+        f"({w['read_cpu_s'] * 1000:.1f} / {w['analyse_cpu_s'] * 1000:.1f} / {w['write_cpu_s'] * 1000:.1f}) | |",
         f"| machine load average during the run (1 min) | {w['load_average']:.1f} | |",
     ]
     for t in r["throughput"]:

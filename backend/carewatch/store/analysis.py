@@ -17,7 +17,8 @@ from datetime import datetime, timedelta, timezone
 from typing import Any
 
 import numpy as np
-from sqlalchemy import String, case, cast, delete, func, insert, literal, select, text, tuple_, update
+from sqlalchemy import (BigInteger, String, any_, bindparam, case, cast, delete, func, insert, literal, select,
+                        text, tuple_, update)
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -221,17 +222,30 @@ def finish_claim(session: Session, claim: Claim, now: datetime, status: str = "d
     since the claim (its ``revision`` moved on).  Takes the window's row lock
     for the rest of the transaction.
     """
-    row = session.execute(
-        update(AnalysisWindow)
-        .where(AnalysisWindow.id == claim.id, AnalysisWindow.status == "running",
-               AnalysisWindow.lease_token == claim.lease_token)
-        .values(status=case((AnalysisWindow.revision == AnalysisWindow.claimed_revision, status), else_="pending"),
-                completed_runs=AnalysisWindow.completed_runs + 1, analysed_at=now, lease_owner=None,
-                lease_token=None, lease_expires_at=None, error=None)
-        .returning(AnalysisWindow.id)
-        .execution_options(synchronize_session=False)
-    ).first()
-    return row is not None
+    return claim.id in finish_claims(session, [(claim, status)], now)
+
+
+def finish_claims(session: Session, claims: list[tuple[Claim, str]], now: datetime) -> set[int]:
+    """:func:`finish_claim` for several claims (``(claim, status)``), one statement per status.
+
+    Returns the ids of the windows whose lease held.  A lease token holds
+    the window id, so matching the tokens matches each claim to its own row.
+    """
+    held: set[int] = set()
+    for status in sorted({st for _, st in claims}):
+        group = [c for c, st in claims if st == status]
+        held.update(session.execute(
+            update(AnalysisWindow)
+            .where(AnalysisWindow.id.in_([c.id for c in group]), AnalysisWindow.status == "running",
+                   AnalysisWindow.lease_token.in_([c.lease_token for c in group]))
+            .values(status=case((AnalysisWindow.revision == AnalysisWindow.claimed_revision, status),
+                                else_="pending"),
+                    completed_runs=AnalysisWindow.completed_runs + 1, analysed_at=now, lease_owner=None,
+                    lease_token=None, lease_expires_at=None, error=None)
+            .returning(AnalysisWindow.id)
+            .execution_options(synchronize_session=False)
+        ).scalars())
+    return held
 
 
 def release_claim(session: Session, claim: Claim, *, error: str, retry_at: datetime | None) -> bool:
@@ -247,50 +261,182 @@ def release_claim(session: Session, claim: Claim, *, error: str, retry_at: datet
     ).rowcount > 0
 
 
-def load_window_frames(session: Session, device_id: int, start_at: datetime, end_at: datetime
-                       ) -> tuple[queries.Frames, list[int]]:
-    """Frames sampled in ``[start_at, end_at)`` and the ids of the chunks they came from.
+@dataclass(frozen=True)
+class _ChunkRow:
+    id: int
+    start_seq: int
+    end_seq: int
+    start_at: datetime
+    sampling_hz: float
+    n_channels: int
+    data: bytes
 
-    Same result as :func:`carewatch.store.queries.load_frames`, read as plain
-    rows (no ORM objects) and cropped only at the two ends.
+
+_CHUNK_SQL = ("SELECT id, start_seq, end_seq, start_at, sampling_hz, n_channels, data FROM frame_chunks "
+              "WHERE device_id = %s AND start_at < %s AND end_at > %s ORDER BY start_seq")
+
+
+def _chunk_rows(session: Session, device_id: int, start_at: datetime, end_at: datetime) -> list:
+    """The chunks of a board overlapping ``[start_at, end_at)`` in sequence order.
+
+    On PostgreSQL through a binary-format cursor of the session's own
+    connection: ``bytea`` arrives as raw bytes instead of hex text (half the
+    transfer and no hex decoding; the read of a window's chunks takes about
+    half the time).
     """
-    rows = session.execute(
+    if session.get_bind().dialect.name == "postgresql":
+        raw = session.connection().connection.driver_connection
+        with raw.cursor(binary=True) as cur:
+            return [_ChunkRow(*r) for r in cur.execute(_CHUNK_SQL, (device_id, end_at, start_at)).fetchall()]
+    return session.execute(
         select(FrameChunk.id, FrameChunk.start_seq, FrameChunk.end_seq, FrameChunk.start_at, FrameChunk.sampling_hz,
                FrameChunk.n_channels, FrameChunk.data)
         .where(FrameChunk.device_id == device_id, FrameChunk.start_at < end_at, FrameChunk.end_at > start_at)
         .order_by(FrameChunk.start_seq)
     ).all()
+
+
+def load_window_frames(session: Session, device_id: int, start_at: datetime, end_at: datetime, *,
+                       own: tuple[datetime, datetime] | None = None) -> tuple[queries.Frames, list[int]]:
+    """Frames sampled in ``[start_at, end_at)`` and the ids of the chunks they came from.
+
+    Same result as :func:`carewatch.store.queries.load_frames`, read as plain
+    rows (no ORM objects), decoded straight into one array and cropped only
+    at the two ends.  With ``own = (a, b)`` only the ids of the chunks that
+    start in ``[a, b)`` are returned (those a window marks as analysed).
+    """
+    rows = _chunk_rows(session, device_id, start_at, end_at)
     if not rows:
         return queries.Frames(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 6), np.int16)), []
+    if own is None:
+        ids = [r.id for r in rows]
+    else:
+        ids = [r.id for r in rows if own[0] <= r.start_at < own[1]]
     t0, t1 = start_at.timestamp(), end_at.timestamp()
     sizes = np.array([r.end_seq - r.start_seq for r in rows])
     offsets = np.concatenate([[0], np.cumsum(sizes)])
-    counts = np.empty((int(offsets[-1]), rows[0].n_channels), np.int16)
-    for r, a, b in zip(rows, offsets[:-1], offsets[1:]):
-        counts[a:b] = decode_counts(r.data, int(b - a), r.n_channels)
-    within = np.arange(int(offsets[-1])) - np.repeat(offsets[:-1], sizes)
-    seq = np.repeat([r.start_seq for r in rows], sizes) + within
-    t = np.repeat([r.start_at.timestamp() for r in rows], sizes) + within / np.repeat([r.sampling_hz for r in rows],
-                                                                                      sizes)
+    n = int(offsets[-1])
+    counts = np.empty((n, rows[0].n_channels), np.int16)
+    for r, a, b in zip(rows, offsets[:-1].tolist(), offsets[1:].tolist()):
+        decode_counts(r.data, b - a, r.n_channels, out=counts[a:b])
+    within = np.arange(n) - np.repeat(offsets[:-1], sizes)
+    fs = {r.sampling_hz for r in rows}
+    t = np.repeat([r.start_at.timestamp() for r in rows], sizes)
+    t += within / (fs.pop() if len(fs) == 1 else np.repeat([r.sampling_hz for r in rows], sizes))
+    if all(a.end_seq == b.start_seq for a, b in zip(rows[:-1], rows[1:])):  # contiguous: no repeat needed
+        seq = np.arange(rows[0].start_seq, rows[0].start_seq + n, dtype=within.dtype)
+    else:
+        seq = np.repeat([r.start_seq for r in rows], sizes) + within
     keep = (t >= t0) & (t < t1)
-    if not keep.all():
-        seq, t, counts = seq[keep], t[keep], counts[keep]
-    return queries.Frames(seq, t, counts), [r.id for r in rows]
+    kept = int(np.count_nonzero(keep))
+    if kept < n:
+        first = int(keep.argmax()) if kept else 0
+        if kept and keep[first:first + kept].all():  # one stretch (only the ends cut): views, no copies
+            part = slice(first, first + kept)
+            seq, t, counts = seq[part], t[part], counts[part]
+        else:
+            seq, t, counts = seq[keep], t[keep], counts[keep]
+    return queries.Frames(seq, t, counts), ids
 
 
 def replace_results(session: Session, window: Claim, result: dict[str, Any], bouts: list[dict],
                     events: list[dict]) -> None:
-    """Delete the window's earlier results and insert these (never duplicates)."""
-    if window.completed_runs or window.attempts > 1:  # a first analysis has nothing to replace
-        for table in (Bout, DetectedEvent, WindowResult):
-            session.execute(delete(table).where(table.window_id == window.id))
-    session.execute(insert(WindowResult), [{**result, "window_id": window.id, "patient_id": window.patient_id,
-                                            "start_at": window.start_at}])
-    if bouts:
-        session.execute(insert(Bout), [{**b, "window_id": window.id, "patient_id": window.patient_id} for b in bouts])
-    if events:
-        session.execute(insert(DetectedEvent),
-                        [{**e, "window_id": window.id, "patient_id": window.patient_id} for e in events])
+    """Delete the window's earlier results and insert these (never duplicates); updates the daily summary.
+
+    Call with the window's patient locked (:func:`lock_patients`).
+    """
+    write_results(session, [(window, result, bouts, events)])
+
+
+_DAILY_SUMS = ("active_s", "still_s", "covered_s", "n_bouts", "distance_m", "night_active_s")
+
+
+def write_results(session: Session, windows: list[tuple[Claim, dict[str, Any], list[dict], list[dict]]]) -> None:
+    """Replace the results of several windows: three deletes (only for re-analysed windows), three
+    multi-row inserts, and one incremental update of the daily summaries they touch.
+
+    ``windows`` holds ``(claim, result, bouts, events)``; call with their
+    patients locked.  The deleted result rows are returned by the delete
+    itself and subtracted from their days, the new ones added.
+    """
+    if not windows:
+        return
+    again = [w.id for w, *_ in windows if w.completed_runs or w.attempts > 1]  # a first analysis replaces nothing
+    removed = []
+    if again:
+        for table in (Bout, DetectedEvent):
+            session.execute(delete(table).where(table.window_id.in_(again)))
+        removed = session.execute(
+            delete(WindowResult).where(WindowResult.window_id.in_(again))
+            .returning(WindowResult.patient_id, WindowResult.local_day, WindowResult.pattern_s,
+                       *(getattr(WindowResult, c) for c in _DAILY_SUMS))
+        ).all()
+    rows = [{**result, "window_id": w.id, "patient_id": w.patient_id, "start_at": w.start_at}
+            for w, result, _, _ in windows]
+    session.execute(insert(WindowResult), rows)
+    bout_rows = [{**b, "window_id": w.id, "patient_id": w.patient_id} for w, _, bouts, _ in windows for b in bouts]
+    if bout_rows:
+        session.execute(insert(Bout), bout_rows)
+    event_rows = [{**e, "window_id": w.id, "patient_id": w.patient_id} for w, _, _, events in windows for e in events]
+    if event_rows:
+        session.execute(insert(DetectedEvent), event_rows)
+    update_daily(session, rows, [r._mapping for r in removed])
+
+
+def update_daily(session: Session, added: list, removed: list) -> None:
+    """Add the ``added`` window results to their days' summaries and subtract the ``removed`` ones.
+
+    Both are mappings with ``patient_id``, ``local_day``, ``pattern_s`` and
+    the summed columns.  One read of the touched summaries and one upsert;
+    a day without a summary (its first window) or without the running
+    pattern seconds (written before migration 0005) is recomputed from its
+    window results instead (:func:`refresh_daily`), so nothing is counted
+    twice or lost.  Call with the patients locked, after the results were
+    written.
+    """
+    deltas: dict[tuple[int, str], tuple[list[float], dict[str, float]]] = {}
+    for rows, sign in ((added, 1.0), (removed, -1.0)):
+        for r in rows:
+            sums, patterns = deltas.setdefault((r["patient_id"], r["local_day"]), ([0.0] * len(_DAILY_SUMS), {}))
+            for i, c in enumerate(_DAILY_SUMS):
+                sums[i] += sign * r[c]
+            for k, v in (r["pattern_s"] or {}).items():
+                patterns[k] = patterns.get(k, 0.0) + sign * v
+    if not deltas:
+        return
+    keys = sorted(deltas)
+    existing = {(r.patient_id, r.day): r for r in session.execute(
+        select(DailySummary.patient_id, DailySummary.day, DailySummary.active_min, DailySummary.still_min,
+               DailySummary.covered_min, DailySummary.n_bouts, DailySummary.distance_m,
+               DailySummary.night_active_min, DailySummary.pattern_s)
+        .where(tuple_(DailySummary.patient_id, DailySummary.day).in_(keys)))}
+    now = utcnow()
+    values = []
+    for key in keys:
+        old = existing.get(key)
+        if old is None or old.pattern_s is None:
+            refresh_daily(session, *key)
+            continue
+        (active, still, covered, n_bouts, distance, night), dp = deltas[key]
+        patterns = dict(old.pattern_s)
+        for k, v in dp.items():
+            patterns[k] = patterns.get(k, 0.0) + v
+        patterns = {k: v for k, v in patterns.items() if abs(v) > 1e-6}  # a pattern no window has any more
+        values.append({"patient_id": key[0], "day": key[1], "active_min": old.active_min + active / 60,
+                       "still_min": old.still_min + still / 60, "covered_min": old.covered_min + covered / 60,
+                       "n_bouts": int(old.n_bouts + n_bouts), "distance_m": float(old.distance_m + distance),
+                       "night_active_min": old.night_active_min + night / 60,
+                       "pattern_min": {k: round(v / 60.0, 2) for k, v in patterns.items()}, "pattern_s": patterns,
+                       "updated_at": now})
+    if values:
+        _upsert_daily(session, values)
+
+
+def _upsert_daily(session: Session, values: list[dict]) -> None:
+    stmt = _insert(session, DailySummary).values(values)
+    session.execute(stmt.on_conflict_do_update(
+        index_elements=[DailySummary.patient_id, DailySummary.day],
+        set_={k: stmt.excluded[k] for k in values[0] if k not in ("patient_id", "day")}))
 
 
 def mark_chunks_analysed(session: Session, window: Claim, chunk_ids: Iterable[int], now: datetime) -> None:
@@ -306,9 +452,44 @@ def mark_chunks_analysed(session: Session, window: Claim, chunk_ids: Iterable[in
         )
 
 
+def mark_chunk_ids_analysed(session: Session, chunk_ids: Iterable[int], now: datetime) -> None:
+    """Mark these chunks analysed unless they already are (a re-analysis keeps the first mark): one statement.
+
+    The caller passes only the chunks that start inside windows it analysed
+    (``load_window_frames(..., own=…)``).
+    """
+    ids = sorted(set(chunk_ids))
+    if not ids:
+        return
+    if session.get_bind().dialect.name == "postgresql":  # one array parameter: the same statement every time
+        which = FrameChunk.id == any_(bindparam("ids", ids, type_=postgresql.ARRAY(BigInteger)))
+    else:
+        which = FrameChunk.id.in_(ids)
+    session.execute(update(FrameChunk).where(which, FrameChunk.analysed_at.is_(None))
+                    .values(analysed_at=now).execution_options(synchronize_session=False))
+
+
+def mark_range_analysed(session: Session, device_id: int, start_at: datetime, end_at: datetime,
+                        now: datetime) -> None:
+    """Mark the board's chunks starting in ``[start_at, end_at)`` analysed (a window nobody wore)."""
+    session.execute(
+        update(FrameChunk).where(FrameChunk.device_id == device_id, FrameChunk.start_at >= start_at,
+                                 FrameChunk.start_at < end_at, FrameChunk.analysed_at.is_(None))
+        .values(analysed_at=now).execution_options(synchronize_session=False))
+
+
 def lock_patient(session: Session, patient_id: int) -> None:
     """Serialise the writes of one patient's results, summaries and alerts."""
     session.execute(select(Patient.id).where(Patient.id == patient_id).with_for_update()).one()
+
+
+def lock_patients(session: Session, patient_ids: Iterable[int]) -> None:
+    """:func:`lock_patient` for several patients in one statement, locked in id order (no deadlocks)."""
+    ids = sorted(set(patient_ids))
+    if len(ids) == 1:
+        lock_patient(session, ids[0])
+    elif ids:
+        session.execute(select(Patient.id).where(Patient.id.in_(ids)).order_by(Patient.id).with_for_update()).all()
 
 
 def refresh_daily(session: Session, patient_id: int, day: str) -> None:
@@ -320,17 +501,16 @@ def refresh_daily(session: Session, patient_id: int, day: str) -> None:
     ).all()
     row = [sum(r[i] for r in rows) for i in range(6)]
     patterns: dict[str, float] = {}
+    seconds: dict[str, float] = {}
     for r in rows:
         for k, v in r.pattern_s.items():
             patterns[k] = patterns.get(k, 0.0) + v / 60.0
+            seconds[k] = seconds.get(k, 0.0) + v
     values = {"patient_id": patient_id, "day": day, "active_min": row[0] / 60, "still_min": row[1] / 60,
               "covered_min": row[2] / 60, "n_bouts": int(row[3]), "distance_m": float(row[4]),
               "night_active_min": row[5] / 60, "pattern_min": {k: round(v, 2) for k, v in patterns.items()},
-              "updated_at": utcnow()}
-    stmt = _insert(session, DailySummary).values(values)
-    session.execute(stmt.on_conflict_do_update(
-        index_elements=[DailySummary.patient_id, DailySummary.day],
-        set_={k: stmt.excluded[k] for k in values if k not in ("patient_id", "day")}))
+              "pattern_s": seconds, "updated_at": utcnow()}
+    _upsert_daily(session, [values])
 
 
 def recent_bouts(session: Session, patient_id: int, since: datetime) -> list[dict]:
@@ -345,6 +525,12 @@ def recent_minutes(session: Session, patient_id: int, since: datetime) -> list[d
             WindowResult.patient_id == patient_id, WindowResult.start_at >= since)):
         minutes.extend(m)
     return minutes
+
+
+def minutes_since(session: Session, patient_id: int, since: datetime) -> list[tuple[datetime, list]]:
+    """``(start_at, minutes)`` of the patient's window results from ``since`` (filter for later cut-offs)."""
+    return [tuple(r) for r in session.execute(select(WindowResult.start_at, WindowResult.minutes).where(
+        WindowResult.patient_id == patient_id, WindowResult.start_at >= since))]
 
 
 def window_activity(session: Session, patient_id: int, since: datetime, until: datetime

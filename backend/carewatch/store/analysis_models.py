@@ -134,7 +134,11 @@ class DetectedEvent(Base):
 
 
 class DailySummary(Base):
-    """Per patient and calendar day (patient time zone), summed over the day's windows."""
+    """Per patient and calendar day (patient time zone), summed over the day's windows.
+
+    Kept up to date incrementally: each write adds the new window results and
+    subtracts the ones they replace (``store.analysis.update_daily``).
+    """
 
     __tablename__ = "daily_summaries"
     __table_args__ = (UniqueConstraint("patient_id", "day", name="uq_daily_summaries_patient_day"),)
@@ -149,6 +153,9 @@ class DailySummary(Base):
     distance_m: Mapped[float] = mapped_column(Float)
     night_active_min: Mapped[float] = mapped_column(Float)
     pattern_min: Mapped[dict[str, Any]]
+    # Unrounded seconds per travel pattern (``pattern_min`` rounds them): the running sum that lets the worker
+    # add a window's results and subtract the replaced ones; null (older rows) = recompute the day once.
+    pattern_s: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

@@ -26,12 +26,19 @@ def encode_counts(counts: np.ndarray) -> bytes:
     return zlib.compress(planes.tobytes(), ZLIB_LEVEL)
 
 
-def decode_counts(data: bytes, n_frames: int, n_channels: int) -> np.ndarray:
-    """Inverse of :func:`encode_counts`: an ``(n_frames, n_channels)`` int16 array."""
+def decode_counts(data: bytes, n_frames: int, n_channels: int, out: np.ndarray | None = None) -> np.ndarray:
+    """Inverse of :func:`encode_counts`: an ``(n_frames, n_channels)`` int16 array.
+
+    With ``out`` (an int16 array of that shape, e.g. rows of a larger
+    array) the running sum is written there directly, without a copy.
+    """
     planes = np.frombuffer(zlib.decompress(data), dtype=np.uint8)
     size = n_frames * n_channels
     if planes.size != 2 * size:
         raise ValueError(f"chunk holds {planes.size // 2} values, expected {size}")
-    z = (planes[:size].astype(np.uint16) | (planes[size:].astype(np.uint16) << 8)).reshape(n_channels, n_frames).T
-    d = ((z >> 1).astype(np.int16) ^ -(z & 1).astype(np.int16)).astype(np.int16)
-    return np.cumsum(d, axis=0, dtype=np.int16)
+    z = planes[size:].astype(np.uint16)
+    z <<= 8
+    z |= planes[:size]
+    d = z >> 1
+    d ^= 0 - (z & 1)  # zig-zag back: 0 or 0xFFFF
+    return np.cumsum(d.view(np.int16).reshape(n_channels, n_frames).T, axis=0, dtype=np.int16, out=out)

@@ -136,13 +136,15 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
         still = res.still[:: STILL_GRAVITY_STRIDE]
         if still.any():
             acc = counts_to_mps2(samples[:: STILL_GRAVITY_STRIDE][still], calibration)
+            acc *= acc
+            norms = np.sqrt(np.add.reduce(acc, axis=2))  # = np.linalg.norm(acc[:, i], axis=1) for every sensor
             for i in range(n_sensors):
-                still_norms[f"sensor{i + 1}"].append(np.linalg.norm(acc[:, i], axis=1))
+                still_norms[f"sensor{i + 1}"].append(norms[:, i])
     factor = max(1, int(round(sampling_hz / pipeline.work_hz))) if pipeline.work_hz else 1
     work_hz = sampling_hz / factor
     covered_s_per_sec = count / work_hz
     moving_s_per_sec = moving / work_hz
-    speed_1hz = [round(float(s / c), 3) if c else None for s, c in zip(speed_sum, count)]
+    speed_1hz = [round(s / c, 3) if c else None for s, c in zip(speed_sum.tolist(), count.tolist())]
     zone = ZoneInfo(tz)
     minutes = []
     for m0 in range(0, n_seconds, 60):

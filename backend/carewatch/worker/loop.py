@@ -68,6 +68,90 @@ class BoardContext:
         return calibration_from_document(None, self.n_sensors, self.sampling_hz, self.separation_m)
 
 
+@dataclass
+class _Needs:
+    """What the look-back rules of one window have to read (None: nothing)."""
+
+    bouts_since: datetime | None
+    minutes_since: datetime | None
+    quiet_day: bool
+    active_night: bool
+
+
+def _needs(w: store.Claim, analysis, tz: str, th: rules.Thresholds) -> _Needs:
+    """Wandering needs the bouts of the last 2 h when the window has a wandering bout; inactivity and
+    night activity the minutes of their look-back when it has a quiet daytime or an active night minute."""
+    bouts_since = None
+    if any(b["pattern"] in rules.WANDERING_PATTERNS for b in analysis.bouts):
+        bouts_since = w.start_at - timedelta(hours=2)
+    zone = ZoneInfo(tz)
+    hours = [(m, datetime.fromtimestamp(m["t"], zone).hour) for m in analysis.minutes]
+    quiet_day = any(m["moving_s"] < th.active_minute_moving_s and rules.in_hours(h, th.day_hours)
+                    for m, h in hours)
+    active_night = any(m["moving_s"] >= th.active_minute_moving_s and rules.in_hours(h, th.night_hours)
+                       for m, h in hours)
+    minutes_since = None
+    if quiet_day or active_night:
+        lookback_s = max(th.inactivity_max_s if quiet_day else 0.0, th.night_merge_gap_s + 3600.0)
+        minutes_since = w.start_at - timedelta(seconds=lookback_s)
+    return _Needs(bouts_since, minutes_since, quiet_day, active_night)
+
+
+def _hour_span(w: store.Claim, tz: str, th: rules.Thresholds) -> tuple[datetime, datetime] | None:
+    """The window results the unusual-hour rule reads when ``w`` closes a local hour, else None."""
+    end_local = w.end_at.astimezone(ZoneInfo(tz))
+    if end_local.minute or end_local.second:
+        return None
+    return w.end_at - timedelta(hours=1) - timedelta(days=th.baseline_days, hours=1), w.end_at
+
+
+class _RuleReads:
+    """The look-back reads of a batch's rules: one query per patient and kind, covering the earliest
+    cut-off any window of the batch needs, then filtered per window exactly as its own query would be
+    (``start_at >= since``, and ``< until`` for the activity rows).  Read after the batch's results were
+    written, as the per-window queries were."""
+
+    def __init__(self, session, windows: list) -> None:
+        self.session = session
+        self._since: dict[tuple[str, int], datetime] = {}
+        self._until: dict[int, datetime] = {}
+        self._rows: dict[tuple[str, int], list] = {}
+        for w, analysis, tz, th in windows:
+            need = _needs(w, analysis, tz, th)
+            span = _hour_span(w, tz, th)
+            for kind, since in (("bouts", need.bouts_since), ("minutes", need.minutes_since),
+                                ("activity", span[0] if span else None)):
+                if since is not None:
+                    key = (kind, w.patient_id)
+                    self._since[key] = min(self._since.get(key, since), since)
+            if span:
+                self._until[w.patient_id] = max(self._until.get(w.patient_id, span[1]), span[1])
+
+    def _fetch(self, kind: str, pid: int, since: datetime) -> list:
+        key = (kind, pid)
+        if key not in self._rows or since < self._since[key]:
+            self._since[key] = min(self._since.get(key, since), since)
+            if kind == "bouts":
+                self._rows[key] = store.recent_bouts(self.session, pid, self._since[key])
+            elif kind == "minutes":
+                self._rows[key] = store.minutes_since(self.session, pid, self._since[key])
+            else:
+                self._rows[key] = store.window_activity(self.session, pid, self._since[key], self._until[pid])
+        return self._rows[key]
+
+    def bouts(self, pid: int, since: datetime) -> list[dict]:
+        return [b for b in self._fetch("bouts", pid, since) if b["start_at"] >= since]
+
+    def minutes(self, pid: int, since: datetime) -> list[dict]:
+        return [m for start_at, ms in self._fetch("minutes", pid, since) if start_at >= since for m in ms]
+
+    def activity(self, pid: int, since: datetime, until: datetime) -> list:
+        if until > self._until.get(pid, until) or pid not in self._until:
+            self._until[pid] = max(self._until.get(pid, until), until)
+            self._rows.pop(("activity", pid), None)
+        return [r for r in self._fetch("activity", pid, since) if since <= r[0] < until]
+
+
 class Worker:
     """The analysis worker of one process.
 
@@ -93,7 +177,7 @@ class Worker:
         self.detector = FallDetector()
         self.started_at = utcnow()
         self.counters = {"windows": 0, "falls": 0, "deliveries": 0}
-        self.timings: deque[dict] = deque(maxlen=1000)  # per analysed window: read_s, analyse_s, write_s
+        self.timings: deque[dict] = deque(maxlen=1000)  # per window: read_s, analyse_s, write_s (+ _cpu_s)
         self._contexts: dict[tuple[int, int], BoardContext] = {}
         self._received_watermark: datetime | None = None
         self._full_plan_at: float | None = None
@@ -178,57 +262,63 @@ class Worker:
         if claim.patient_id is None:
             return None
         ctx = timedelta(seconds=self.settings.context_s)
-        t_read = time.perf_counter()
+        t_read, c_read = time.perf_counter(), time.process_time()
         with self.db.session() as session:
             board = self._context(session, claim.device_id, claim.patient_id)
             frames, chunk_ids = store.load_window_frames(session, claim.device_id, claim.start_at - ctx,
-                                                         claim.end_at + ctx)
-        t_analyse = time.perf_counter()
+                                                         claim.end_at + ctx, own=(claim.start_at, claim.end_at))
+        t_analyse, c_analyse = time.perf_counter(), time.process_time()
         analysis = analyse_window(frames, start_at=claim.start_at, end_at=claim.end_at, n_sensors=board.n_sensors,
                                   sampling_hz=board.sampling_hz, separation_m=board.separation_m,
                                   calibration=board.calibration_at(claim.start_at), pipeline=self.pipeline,
                                   tz=board.timezone, thresholds=board.thresholds,
                                   min_segment_s=self.settings.min_segment_s, worker=self.worker_id)
         timing = {"read_s": t_analyse - t_read, "analyse_s": time.perf_counter() - t_analyse,
-                  "pipeline_s": analysis.pipeline_s, "frames": int(len(frames.seq))}
+                  "pipeline_s": analysis.pipeline_s, "frames": int(len(frames.seq)),
+                  "read_cpu_s": c_analyse - c_read, "analyse_cpu_s": time.process_time() - c_analyse}
         return board, analysis, chunk_ids, timing
 
     def _store(self, batch: list) -> None:
-        """Write the results of claimed windows in one transaction (only those whose lease holds)."""
+        """Write the results of claimed windows in one transaction (only those whose lease holds).
+
+        About eight statements for the whole batch: finish the claims, lock
+        the patients, (delete the replaced results,) insert results, bouts and
+        events, mark the chunks, read and upsert the daily summaries; then
+        the rules, whose look-backs are read once per patient.
+        """
         if not batch:
             return
-        t_write = time.perf_counter()
+        t_write, c_write = time.perf_counter(), time.process_time()
         written = []
         with self.db.write() as session:
             store.relaxed_commit(session)
             now = utcnow()
+            held_ids = store.finish_claims(
+                session, [(c, "skipped" if p is None else "done") for c, p in batch], now)
             held = []
             for claim, prepared in batch:
-                if store.finish_claim(session, claim, now, status="skipped" if prepared is None else "done"):
+                if claim.id in held_ids:
                     held.append((claim, prepared))
                 else:
                     log.warning("lease of window %s lost; results dropped", claim.id)
-            for pid in sorted({c.patient_id for c, p in held if p is not None}):
-                store.lock_patient(session, pid)
-            days = set()
+            store.lock_patients(session, (c.patient_id for c, p in held if p is not None))
+            chunk_ids = []
             for claim, prepared in held:
                 if prepared is None:  # a board nobody wore: mark its chunks, nothing to analyse
-                    _, ids = store.load_window_frames(session, claim.device_id, claim.start_at, claim.end_at)
-                    store.mark_chunks_analysed(session, claim, ids, now)
+                    store.mark_range_analysed(session, claim.device_id, claim.start_at, claim.end_at, now)
                     continue
-                _, analysis, chunk_ids, _ = prepared
-                store.replace_results(session, claim, analysis.result, analysis.bouts, analysis.events)
-                store.mark_chunks_analysed(session, claim, chunk_ids, now)
-                days.add((claim.patient_id, analysis.result["local_day"]))
                 written.append((claim, prepared))
-            for pid, day in sorted(days):
-                store.refresh_daily(session, pid, day)
+                chunk_ids += prepared[2]
+            store.write_results(session, [(c, a.result, a.bouts, a.events) for c, (_, a, _, _) in written])
+            store.mark_chunk_ids_analysed(session, chunk_ids, now)
+            reads = _RuleReads(session, [(c, a, b.timezone, b.thresholds) for c, (b, a, _, _) in written])
             for claim, (board, analysis, _, _) in written:
-                self._apply_rules(session, claim, analysis, board.timezone, board.thresholds)
+                self._apply_rules(session, claim, analysis, board.timezone, board.thresholds, reads)
         write_s = (time.perf_counter() - t_write) / max(len(written), 1)
+        write_cpu_s = (time.process_time() - c_write) / max(len(written), 1)
         for _, (_, _, _, timing) in written:
             self.counters["windows"] += 1
-            self.timings.append({**timing, "write_s": write_s})
+            self.timings.append({**timing, "write_s": write_s, "write_cpu_s": write_cpu_s})
 
     def _failed(self, claim: store.Claim, exc: Exception) -> None:
         retry = None
@@ -237,50 +327,48 @@ class Worker:
         with self.db.write() as session:
             store.release_claim(session, claim, error=f"{type(exc).__name__}: {exc}", retry_at=retry)
 
-    def _apply_rules(self, session, w: store.Claim, analysis, tz: str, th: rules.Thresholds) -> None:
+    def _apply_rules(self, session, w: store.Claim, analysis, tz: str, th: rules.Thresholds,
+                     reads: "_RuleReads | None" = None) -> None:
         """Evaluate every rule whose episode could end in this window, then raise or merge alerts.
 
         Rules that look back over earlier windows (wandering, inactivity,
         night activity) only read them when this window has what such an
         episode needs: a wandering bout, a quiet daytime minute, an active
-        night minute.
+        night minute.  ``reads`` serves those look-backs from one read per
+        patient and batch.
         """
         pid = w.patient_id
-        zone = ZoneInfo(tz)
+        reads = reads or _RuleReads(session, [(w, analysis, tz, th)])
+        need = _needs(w, analysis, tz, th)
         candidates = rules.falls([{"at": e["at"], **e["details"], "path": "window"} for e in analysis.events])
-        if any(b["pattern"] in rules.WANDERING_PATTERNS for b in analysis.bouts):
-            bouts = store.recent_bouts(session, pid, w.start_at - timedelta(hours=2))
+        if need.bouts_since is not None:
+            bouts = reads.bouts(pid, need.bouts_since)
             candidates += [c for c in rules.wandering(bouts, th) if c.end_at > w.start_at]
-        hours = [(m, datetime.fromtimestamp(m["t"], zone).hour) for m in analysis.minutes]
-        quiet_day = any(m["moving_s"] < th.active_minute_moving_s and rules.in_hours(h, th.day_hours)
-                        for m, h in hours)
-        active_night = any(m["moving_s"] >= th.active_minute_moving_s and rules.in_hours(h, th.night_hours)
-                           for m, h in hours)
-        if quiet_day or active_night:
-            lookback_s = max(th.inactivity_max_s if quiet_day else 0.0, th.night_merge_gap_s + 3600.0)
-            minutes = store.recent_minutes(session, pid, w.start_at - timedelta(seconds=lookback_s))
-            if quiet_day:
+        if need.minutes_since is not None:
+            minutes = reads.minutes(pid, need.minutes_since)
+            if need.quiet_day:
                 candidates += [c for c in rules.inactivity(minutes, tz, th) if c.end_at > w.start_at]
-            if active_night:
+            if need.active_night:
                 candidates += [c for c in rules.night_activity(minutes, tz, th) if c.end_at > w.start_at]
         drift = rules.calibration_drift(analysis.result["still_gravity"], w.start_at, w.end_at, th)
         candidates += [drift] if drift else []
-        for unusual in (self._unusual_hour(session, w, tz, th), self._unusual_day(session, w, tz, th)):
+        for unusual in (self._unusual_hour(session, w, tz, th, reads), self._unusual_day(session, w, tz, th)):
             candidates += [unusual] if unusual else []
         for c in candidates:
             _, created = raise_and_notify(session, pid, c, self.webhooks, window_id=w.id, actor=self.worker_id)
             if created and c.kind == "fall":
                 self.counters["falls"] += 1
 
-    def _unusual_hour(self, session, w: store.Claim, tz: str, th: rules.Thresholds):
+    def _unusual_hour(self, session, w: store.Claim, tz: str, th: rules.Thresholds,
+                      reads: "_RuleReads | None" = None):
         """When the window closes a local hour: that hour against the same hour of earlier days."""
-        zone = ZoneInfo(tz)
-        end_local = w.end_at.astimezone(zone)
-        if end_local.minute or end_local.second:
+        span = _hour_span(w, tz, th)
+        if span is None:
             return None
+        zone = ZoneInfo(tz)
         hour_start = w.end_at - timedelta(hours=1)
-        rows = store.window_activity(session, w.patient_id, hour_start - timedelta(days=th.baseline_days, hours=1),
-                                     w.end_at)
+        rows = (reads.activity(w.patient_id, *span) if reads is not None
+                else store.window_activity(session, w.patient_id, *span))
         hours: dict[datetime, list[float]] = {}
         for start_at, active_s, covered_s in rows:
             key = start_at.astimezone(zone).replace(minute=0, second=0, microsecond=0, tzinfo=None)
