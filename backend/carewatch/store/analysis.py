@@ -32,6 +32,7 @@ from carewatch.store.analysis_models import (
     PatientRules,
     WindowResult,
     WorkerHeartbeat,
+    WorkerTask,
 )
 from carewatch.store.codec import decode_counts
 from carewatch.store.models import Device, DeviceAssignment, FrameChunk, Patient, utcnow
@@ -636,3 +637,45 @@ def heartbeat(session: Session, worker_id: str, *, hostname: str, pid: int, star
     row.falls_found = counters.get("falls", 0)
     row.deliveries_done = counters.get("deliveries", 0)
     session.flush()
+
+
+# --- periodic tasks (retention purge) --------------------------------------------------------
+
+
+def take_task(session: Session, name: str, owner: str, *, every_s: float, lease_s: float, now: datetime) -> bool:
+    """Lease the task ``name`` to ``owner`` if it is due (never run, or last completed ``every_s`` ago)
+    and nobody holds a live lease on it; one conditional update, so only one of many workers wins."""
+    session.execute(_insert(session, WorkerTask).values(name=name).on_conflict_do_nothing(
+        index_elements=[WorkerTask.name]))
+    return session.execute(
+        update(WorkerTask)
+        .where(WorkerTask.name == name,
+               (WorkerTask.last_run_at.is_(None)) | (WorkerTask.last_run_at <= now - timedelta(seconds=every_s)),
+               (WorkerTask.lease_expires_at.is_(None)) | (WorkerTask.lease_expires_at < now))
+        .values(lease_owner=owner, lease_expires_at=now + timedelta(seconds=lease_s))
+        .returning(WorkerTask.name)
+        .execution_options(synchronize_session=False)
+    ).first() is not None
+
+
+def renew_task(session: Session, name: str, owner: str, *, lease_s: float, now: datetime) -> bool:
+    """Extend ``owner``'s lease of the task; False if it lost it."""
+    return session.execute(
+        update(WorkerTask).where(WorkerTask.name == name, WorkerTask.lease_owner == owner)
+        .values(lease_expires_at=now + timedelta(seconds=lease_s)).execution_options(synchronize_session=False)
+    ).rowcount > 0
+
+
+def finish_task(session: Session, name: str, owner: str, *, now: datetime, result: dict | None = None) -> bool:
+    """Record a completed run of the task and release ``owner``'s lease."""
+    return session.execute(
+        update(WorkerTask).where(WorkerTask.name == name, WorkerTask.lease_owner == owner)
+        .values(last_run_at=now, lease_owner=None, lease_expires_at=None, last_result=result)
+        .execution_options(synchronize_session=False)
+    ).rowcount > 0
+
+
+def release_task(session: Session, name: str, owner: str) -> None:
+    """Give the task back without recording a run (it failed): the next worker may try at once."""
+    session.execute(update(WorkerTask).where(WorkerTask.name == name, WorkerTask.lease_owner == owner)
+                    .values(lease_owner=None, lease_expires_at=None).execution_options(synchronize_session=False))

@@ -192,3 +192,20 @@ class WorkerHeartbeat(Base):
     windows_done: Mapped[int] = mapped_column(BigInteger, default=0)
     falls_found: Mapped[int] = mapped_column(BigInteger, default=0)
     deliveries_done: Mapped[int] = mapped_column(BigInteger, default=0)
+
+
+class WorkerTask(Base):
+    """A periodic task of the workers (``purge``): when it last completed, and who runs it now.
+
+    A worker takes the task with a conditional update (due, and no live
+    lease), so among any number of workers one runs it per period; a worker
+    that dies mid-task leaves a lease that expires.
+    """
+
+    __tablename__ = "worker_tasks"
+
+    name: Mapped[str] = mapped_column(String(32), primary_key=True)
+    last_run_at: Mapped[datetime | None]
+    lease_owner: Mapped[str | None] = mapped_column(String(64))
+    lease_expires_at: Mapped[datetime | None]
+    last_result: Mapped[dict[str, Any] | None] = mapped_column(JSON)

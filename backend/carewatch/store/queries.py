@@ -463,12 +463,17 @@ def mark_analysed(session: Session, device_id: int, start_at: datetime, end_at: 
     return result.rowcount
 
 
-def purge_analysed_frames(session: Session, older_than: datetime) -> int:
-    """Delete raw chunks that ended before ``older_than`` and have been analysed."""
-    result = session.execute(
-        delete(FrameChunk).where(FrameChunk.end_at < older_than, FrameChunk.analysed_at.is_not(None))
-    )
-    return result.rowcount
+def purge_analysed_frames(session: Session, older_than: datetime, *, limit: int | None = None) -> int:
+    """Delete raw chunks that ended before ``older_than`` and have been analysed.
+
+    With ``limit`` at most that many (the oldest first), so that a large
+    purge can run as a series of short transactions.
+    """
+    which = (FrameChunk.end_at < older_than, FrameChunk.analysed_at.is_not(None))
+    if limit is None:
+        return session.execute(delete(FrameChunk).where(*which)).rowcount
+    ids = select(FrameChunk.id).where(*which).order_by(FrameChunk.end_at).limit(limit)
+    return session.execute(delete(FrameChunk).where(FrameChunk.id.in_(ids))).rowcount
 
 
 def storage_stats(session: Session) -> dict[str, float]:

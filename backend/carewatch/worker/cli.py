@@ -25,7 +25,7 @@ def _worker(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    worker = Worker(db, settings.pepper, worker_id=args.worker_id)
+    worker = Worker(db, settings.pepper, worker_id=args.worker_id, retention_days=settings.retention_days)
     logging.getLogger(__name__).info("worker %s on %s", worker.worker_id, db.engine.url.render_as_string())
     try:
         worker.run(stop, until_idle=args.until_idle)

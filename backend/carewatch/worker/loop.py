@@ -40,6 +40,7 @@ from carewatch.worker.settings import WorkerSettings
 
 log = logging.getLogger(__name__)
 DB_RETRY_S = 1.0
+PURGE_CHECK_S = 60.0  # how often a worker asks whether the retention purge is due
 
 
 def _calibration(session, device: Device, at: datetime):
@@ -167,7 +168,8 @@ class Worker:
     """
 
     def __init__(self, db: Database, pepper: bytes, settings: WorkerSettings | None = None,
-                 webhook_settings: WebhookSettings | None = None, worker_id: str | None = None) -> None:
+                 webhook_settings: WebhookSettings | None = None, worker_id: str | None = None,
+                 retention_days: int | None = None) -> None:
         self.db = db
         self.pepper = pepper
         self.settings = settings or WorkerSettings()
@@ -179,6 +181,7 @@ class Worker:
         self.counters = {"windows": 0, "falls": 0, "deliveries": 0}
         self.timings: deque[dict] = deque(maxlen=1000)  # per window: read_s, analyse_s, write_s (+ _cpu_s)
         self._contexts: dict[tuple[int, int], BoardContext] = {}
+        self.retention_days = retention_days  # None: CAREWATCH_RETENTION_DAYS when the purge first runs
         self._received_watermark: datetime | None = None
         self._full_plan_at: float | None = None
 
@@ -456,6 +459,53 @@ class Worker:
                         alert_store.resolve(session, alert.id, self.worker_id, "frames resumed")
         return raised
 
+    # -- retention ---------------------------------------------------------------------------
+    PURGE_TASK = "purge"
+    PURGE_LEASE_S = 300.0
+
+    def purge(self, now: datetime | None = None) -> int | None:
+        """Delete analysed raw frames older than the retention period, if the purge is due.
+
+        Due once every ``purge_every_s`` across all workers: the ``purge``
+        row of ``worker_tasks`` is leased with one conditional update, so one
+        worker runs it and the others skip it (on SQLite the one writer just
+        does).  Runs in transactions of ``purge_batch`` chunks, renewing the
+        lease between them.  Returns the chunks deleted, or None when not due
+        (or another worker holds it).
+        """
+        s = self.settings
+        if not s.purge_every_s:
+            return None
+        now = now or utcnow()
+        with self.db.write() as session:
+            if not store.take_task(session, self.PURGE_TASK, self.worker_id, every_s=s.purge_every_s,
+                                   lease_s=self.PURGE_LEASE_S, now=now):
+                return None
+        if self.retention_days is None:
+            from carewatch.settings import get_settings
+            self.retention_days = get_settings().retention_days
+        older_than = now - timedelta(days=self.retention_days)
+        deleted = 0
+        try:
+            while True:
+                with self.db.write() as session:
+                    n = queries.purge_analysed_frames(session, older_than, limit=s.purge_batch)
+                    deleted += n
+                    if n < s.purge_batch:
+                        store.finish_task(session, self.PURGE_TASK, self.worker_id, now=utcnow(),
+                                          result={"deleted": deleted, "older_than": older_than.isoformat()})
+                        break
+                    if not store.renew_task(session, self.PURGE_TASK, self.worker_id, lease_s=self.PURGE_LEASE_S,
+                                            now=utcnow()):
+                        log.warning("purge lease lost after %d chunks", deleted)
+                        break
+        except Exception:
+            with self.db.write() as session:
+                store.release_task(session, self.PURGE_TASK, self.worker_id)
+            raise
+        log.info("purged %d analysed chunks older than %s", deleted, older_than.isoformat())
+        return deleted
+
     def beat(self) -> None:
         with self.db.write() as session:
             store.heartbeat(session, self.worker_id, hostname=socket.gethostname(), pid=os.getpid(),
@@ -484,14 +534,17 @@ class Worker:
         if s.deliveries and not until_idle:
             delivery = threading.Thread(target=self._deliver_loop, args=(stop,), name="webhooks", daemon=True)
             delivery.start()
-        due = {"plan": 0.0, "falls": 0.0, "offline": 0.0, "beat": 0.0}
-        periods = {"plan": s.plan_s, "falls": s.fall_scan_s, "offline": s.offline_check_s, "beat": s.heartbeat_s}
-        actions = {"plan": self.plan, "falls": self.scan_falls, "offline": self.check_offline, "beat": self.beat}
+        due = {"plan": 0.0, "falls": 0.0, "offline": 0.0, "beat": 0.0, "purge": 0.0}
+        periods = {"plan": s.plan_s, "falls": s.fall_scan_s, "offline": s.offline_check_s, "beat": s.heartbeat_s,
+                   # whether the purge is due is decided in the database; asking costs one statement
+                   "purge": min(s.purge_every_s, PURGE_CHECK_S) or PURGE_CHECK_S}
+        actions = {"plan": self.plan, "falls": self.scan_falls, "offline": self.check_offline, "beat": self.beat,
+                   "purge": self.purge}
         try:
             while not stop.is_set():
                 now = time.monotonic()
                 for name, action in actions.items():
-                    if now >= due[name] and not (until_idle and name == "offline"):
+                    if now >= due[name] and not (until_idle and name in ("offline", "purge")):
                         try:
                             action()
                         except Exception:

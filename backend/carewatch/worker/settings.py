@@ -30,4 +30,7 @@ class WorkerSettings(BaseSettings):
     metadata_cache_s: float = Field(default=30.0, ge=0, description="Boards, patients, calibrations, thresholds cached.")
     max_attempts: int = Field(default=5, ge=1, description="A window failing this often is marked failed.")
     retry_delay_s: float = Field(default=60.0, ge=0, description="Wait before retrying a window that raised.")
+    purge_every_s: float = Field(default=86400.0, ge=0,
+                                 description="Retention purge period (one worker per period; 0 = never).")
+    purge_batch: int = Field(default=5000, ge=1, description="Chunks deleted per purge transaction.")
     analysis_delay_s: float = Field(default=0.0, ge=0, description="Fault injection for tests: sleep mid-window.")

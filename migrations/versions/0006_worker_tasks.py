@@ -1,0 +1,31 @@
+"""Periodic worker tasks (the retention purge): one row per task with its last run and a lease,
+so that among many workers one runs it per period.
+
+Revision ID: 0006
+Revises: 0005
+"""
+from typing import Sequence, Union
+
+from alembic import op
+import sqlalchemy as sa
+
+
+revision: str = '0006'
+down_revision: Union[str, Sequence[str], None] = '0005'
+branch_labels: Union[str, Sequence[str], None] = None
+depends_on: Union[str, Sequence[str], None] = None
+
+
+def upgrade() -> None:
+    op.create_table('worker_tasks',
+    sa.Column('name', sa.String(length=32), nullable=False),
+    sa.Column('last_run_at', sa.DateTime(timezone=True), nullable=True),
+    sa.Column('lease_owner', sa.String(length=64), nullable=True),
+    sa.Column('lease_expires_at', sa.DateTime(timezone=True), nullable=True),
+    sa.Column('last_result', sa.JSON(), nullable=True),
+    sa.PrimaryKeyConstraint('name', name=op.f('pk_worker_tasks'))
+    )
+
+
+def downgrade() -> None:
+    op.drop_table('worker_tasks')
