@@ -85,6 +85,15 @@ export function iso(d) {
   return parseTime(d).toISOString();
 }
 
+/**
+ * Now, rounded up to the next full minute: ranges "up to now" built from it
+ * are the same URL for every screen during that minute, so the server's
+ * polling cache answers them all (bins after now are simply empty).
+ */
+export function nowOnMinuteGrid(now = Date.now()) {
+  return new Date(Math.ceil(now / 60000) * 60000);
+}
+
 /** A short-lived message in the toast area (role=status, read by screen readers). */
 export function toast(message, kind = "info", ms = 5000) {
   const area = document.getElementById("toasts");

@@ -1,7 +1,7 @@
 // The overview: one tile per patient with live state, open alerts, today's
 // active minutes and a 24 h speed sparkline (inline SVG, no plotly: fast).
 import { api, items } from "../api.js";
-import { h, clear, fmtAgo, fmtNum, severityBadge, sparkline, state, loading, iso, put, add } from "../ui.js";
+import { h, clear, fmtAgo, fmtNum, severityBadge, sparkline, state, loading, iso, nowOnMinuteGrid, put, add } from "../ui.js";
 import { liveOf, openCounts, patientName, patientRoom, todayActive, speedPoints } from "../live.js";
 import { errorState, rememberPatients } from "../app.js";
 import { plotly } from "../charts.js";
@@ -73,7 +73,7 @@ export async function render(main, { session }) {
   }
 
   async function loadSparks() {
-    const end = new Date();
+    const end = nowOnMinuteGrid();
     const start = new Date(end.getTime() - 24 * 3600 * 1000);
     await Promise.all(patients.map(async p => {
       try {

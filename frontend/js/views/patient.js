@@ -1,7 +1,7 @@
 // The patient page: speed history, trajectory small multiples, alerts
 // timeline, daily summaries and the raw acceleration of a selected bout.
 import { api, items } from "../api.js";
-import { h, clear, fmtTime, fmtClock, fmtNum, fmtAgo, state, loading, iso, toast, PATTERNS, put, add } from "../ui.js";
+import { h, clear, fmtTime, fmtClock, fmtNum, fmtAgo, state, loading, iso, nowOnMinuteGrid, toast, PATTERNS, put, add } from "../ui.js";
 import { liveOf, patientName, patientRoom, speedPoints, toS } from "../live.js";
 import { plotly, PLOT_CONFIG, LAYOUT, nightSpans, trajectorySvg, patternColour } from "../charts.js";
 import { alertButtons, auditTrail, alertHeader, alertWho } from "../alert-actions.js";
@@ -65,7 +65,7 @@ export async function render(main, { params, session, query }) {
   let bouts = [];
 
   function currentRange() {
-    const end = new Date();
+    const end = nowOnMinuteGrid();
     if (range.kind === "week") return [new Date(end - 7 * DAY), end];
     if (range.kind === "custom" && fromIn.value && toIn.value) return [new Date(fromIn.value), new Date(toIn.value)];
     return [new Date(end - DAY), end];
