@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timedelta, timezone
 from typing import Any
 
@@ -85,26 +85,48 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     result is the same for them, so passes may overlap freely.  A finished
     window whose context range (``context_s`` either side) gained a chunk
     received after its analysis is re-opened as well.
+
+    A grid cell in which the board changed hands is cut at the assignment
+    boundaries (:func:`assignment_pieces`): each piece is a window of its own
+    patient.
     """
     q = select(FrameChunk.device_id, FrameChunk.start_at, FrameChunk.end_at, FrameChunk.received_at).where(
         FrameChunk.analysed_at.is_(None))
     if received_after is not None:
         q = q.where(FrameChunk.received_at > received_after)
     rows = session.execute(q).all()
-    latest: dict[tuple[int, datetime], datetime] = {}  # own windows of the chunks
-    near: dict[tuple[int, datetime], datetime] = {}  # windows whose context the chunks lie in
+    newest = max((r.received_at for r in rows), default=None)
+    if not rows:
+        return PlanResult(0, newest)
     step = timedelta(seconds=window_s)
     context = timedelta(seconds=context_s)
     eps = timedelta(microseconds=1)
+    assignments = device_assignments(session, {r.device_id for r in rows},
+                                     min(r.start_at for r in rows) - context - step,
+                                     max(r.end_at for r in rows) + context + step)
+    cells: dict[tuple[int, datetime], list[tuple[datetime, datetime, int | None]]] = {}
+
+    def pieces(device_id: int, w: datetime):
+        key = (device_id, w)
+        if key not in cells:
+            cells[key] = assignment_pieces(assignments.get(device_id, []), w, w + step)
+        return cells[key]
+
+    latest: dict[tuple[int, datetime], datetime] = {}  # own windows of the chunks
+    near: dict[tuple[int, datetime], datetime] = {}  # windows whose context the chunks lie in
+    spans: dict[tuple[int, datetime], tuple[datetime, int | None]] = {}  # window start -> (end, patient)
     for device_id, start_at, end_at, received_at in rows:
-        w, last = floor_time(start_at, window_s), end_at - eps
+        w, last = floor_time(start_at - context, window_s), floor_time(end_at - eps + context, window_s)
         while w <= last:
-            _keep_newest(latest, (device_id, w), received_at)
+            for a, b, pid in pieces(device_id, w):
+                if a < end_at and b > start_at:
+                    _keep_newest(latest, (device_id, a), received_at)
+                elif start_at < b + context and end_at > a - context:  # in its context range
+                    _keep_newest(near, (device_id, a), received_at)
+                else:
+                    continue
+                spans[(device_id, a)] = (b, pid)
             w += step
-        for w in {floor_time(start_at - context, window_s), floor_time(last + context, window_s)}:
-            if start_at < w + step + context and end_at > w - context:  # in its context range
-                _keep_newest(near, (device_id, w), received_at)
-    newest = max((r.received_at for r in rows), default=None)
     if not latest:
         return PlanResult(0, newest)
     keys = list(set(latest) | set(near))
@@ -119,10 +141,11 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
         old = existing.get((device_id, w))
         if old is not None and old.latest_received_at >= received_at:
             continue  # nothing new for this window
+        end, pid = spans[(device_id, w)]
         values.append({
-            "device_id": device_id, "start_at": w, "end_at": w + step, "status": "pending",
-            "patient_id": old.patient_id if old is not None else queries.patient_for_device_at(session, device_id, w),
-            "ready_at": max(w + step + context + timedelta(seconds=grace_s), now + timedelta(seconds=reopen_delay_s)),
+            "device_id": device_id, "start_at": w, "end_at": end, "status": "pending",
+            "patient_id": old.patient_id if old is not None else pid,
+            "ready_at": max(end + context + timedelta(seconds=grace_s), now + timedelta(seconds=reopen_delay_s)),
             "revision": 1, "latest_received_at": received_at, "attempts": 0, "completed_runs": 0,
         })
     # A finished window whose context gained frames after its analysis is analysed again.
@@ -152,6 +175,51 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
         where=AnalysisWindow.latest_received_at < stmt.excluded.latest_received_at,
     )
     return PlanResult(changed + len(session.execute(stmt.returning(AnalysisWindow.id)).all()), newest)
+
+
+Assignment = tuple  # (start_at, end_at | None, patient_id)
+
+
+def device_assignments(session: Session, device_ids: Iterable[int], start_at: datetime, end_at: datetime
+                       ) -> dict[int, list[Assignment]]:
+    """``device_id -> [(start_at, end_at, patient_id)]`` of the assignments overlapping ``[start_at, end_at)``."""
+    ids = sorted(set(device_ids))
+    out: dict[int, list[Assignment]] = {}
+    if not ids:
+        return out
+    for d, a, b, pid in session.execute(
+            select(DeviceAssignment.device_id, DeviceAssignment.start_at, DeviceAssignment.end_at,
+                   DeviceAssignment.patient_id)
+            .where(DeviceAssignment.device_id.in_(ids), DeviceAssignment.start_at < end_at,
+                   DeviceAssignment.end_at.is_(None) | (DeviceAssignment.end_at > start_at))):
+        out.setdefault(d, []).append((a, b, pid))
+    return out
+
+
+def _patient_at(assignments: list[Assignment], at: datetime) -> int | None:
+    """As :func:`carewatch.store.queries.patient_for_device_at`: the latest assignment holding ``at``."""
+    holding = [(a, pid) for a, b, pid in assignments if a <= at and (b is None or b > at)]
+    return max(holding, key=lambda x: x[0])[1] if holding else None
+
+
+def assignment_pieces(assignments: list[Assignment], start_at: datetime, end_at: datetime
+                      ) -> list[tuple[datetime, datetime, int | None]]:
+    """``[start_at, end_at)`` cut where the board changed hands: ``(start, end, patient)`` pieces in order.
+
+    Each piece belongs to the patient wearing the board at its start (None:
+    nobody); neighbouring pieces of the same patient are merged, so a cell
+    without a change of hands is one piece.
+    """
+    bounds = sorted({start_at, end_at} | {t for a, b, _ in assignments for t in (a, b)
+                                          if t is not None and start_at < t < end_at})
+    out: list[tuple[datetime, datetime, int | None]] = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        pid = _patient_at(assignments, a)
+        if out and out[-1][2] == pid:
+            out[-1] = (out[-1][0], b, pid)
+        else:
+            out.append((a, b, pid))
+    return out
 
 
 def _keep_newest(table: dict, key, received_at: datetime) -> None:
@@ -208,6 +276,41 @@ def claim_windows(session: Session, worker_id: str, lease_s: float, now: datetim
         .execution_options(synchronize_session=False)
     ).all()
     return sorted((Claim(*row) for row in rows), key=lambda c: (c.device_id, c.start_at))
+
+
+def cut_at_assignments(session: Session, claims: list[Claim], now: datetime) -> list[Claim]:
+    """Make each claimed window one patient's: cut it where its board changed hands (one read per batch).
+
+    A window planned before its board was reassigned (the usual case: the
+    planner creates a window with its first chunk, the board changes hands
+    later) still spans the boundary.  It is shrunk to its first piece, of
+    the patient wearing the board at its start, and the other pieces become
+    windows of their own (pending, ready now, having seen the same chunks);
+    a window whose patient changed altogether gets the new one.  The
+    returned claims describe the windows as they are now.
+    """
+    if not claims:
+        return claims
+    assignments = device_assignments(session, {c.device_id for c in claims}, min(c.start_at for c in claims),
+                                     max(c.end_at for c in claims))
+    out = []
+    for c in claims:
+        pieces = assignment_pieces(assignments.get(c.device_id, []), c.start_at, c.end_at)
+        (_, end, pid), rest = pieces[0], pieces[1:]
+        if not rest and pid == c.patient_id:
+            out.append(c)
+            continue
+        latest = session.execute(
+            update(AnalysisWindow).where(AnalysisWindow.id == c.id).values(end_at=end, patient_id=pid)
+            .returning(AnalysisWindow.latest_received_at).execution_options(synchronize_session=False)).scalar_one()
+        if rest:
+            session.execute(_insert(session, AnalysisWindow).values([
+                {"device_id": c.device_id, "start_at": a, "end_at": b, "patient_id": p, "status": "pending",
+                 "ready_at": now, "revision": 1, "latest_received_at": latest, "attempts": 0, "completed_runs": 0}
+                for a, b, p in rest]).on_conflict_do_nothing(
+                index_elements=[AnalysisWindow.device_id, AnalysisWindow.start_at]))
+        out.append(replace(c, end_at=end, patient_id=pid))
+    return out
 
 
 def claim_window(session: Session, worker_id: str, lease_s: float, now: datetime) -> Claim | None:

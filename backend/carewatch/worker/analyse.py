@@ -93,7 +93,7 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
                    thresholds: Thresholds, min_segment_s: float, worker: str) -> WindowAnalysis:
     """Analyse the frames of ``[start_at - context, end_at + context)`` for the window ``[start_at, end_at)``."""
     t0, t1 = start_at.timestamp(), end_at.timestamp()
-    n_seconds = int(round(t1 - t0))
+    n_seconds = int(np.ceil(t1 - t0 - 1e-6))  # a window cut at a change of hands need not last whole seconds
     count = np.zeros(n_seconds)
     moving = np.zeros(n_seconds)
     speed_sum = np.zeros(n_seconds)

@@ -233,8 +233,10 @@ class Worker:
         """
         with self.db.write() as session:
             store.relaxed_commit(session)
-            claims = store.claim_windows(session, self.worker_id, self.settings.lease_s, utcnow(),
+            now = utcnow()
+            claims = store.claim_windows(session, self.worker_id, self.settings.lease_s, now,
                                          self.settings.batch_windows)
+            claims = store.cut_at_assignments(session, claims, now)  # one patient per window
         if not claims:
             return False
         done = []

@@ -1,0 +1,65 @@
+"""Windows and changes of hands: a board reassigned in the middle of a window, and late chunks seen
+by a neighbour's context."""
+
+from __future__ import annotations
+
+import threading
+from datetime import timedelta
+
+import pytest
+from sqlalchemy import func, select
+
+from carewatch.sim import simulate
+from carewatch.store import queries
+from carewatch.store.analysis_models import AnalysisWindow, Bout, DailySummary, WindowResult
+from carewatch.store.models import FrameChunk
+from carewatch.worker.loop import Worker
+from test_worker_support import PEPPER, T0, add_board, fast_settings, hook_settings, ingest_sim
+
+
+@pytest.fixture(scope="module")
+def pacing():
+    return simulate("pacing", seed=1, duration_s=240)
+
+
+def _run(worker):
+    worker.run(threading.Event(), until_idle=True)
+
+
+def _windows(db):
+    with db.session() as s:
+        return [((w.start_at - T0).total_seconds(), (w.end_at - T0).total_seconds(), w.patient_id, w.status)
+                for w in s.scalars(select(AnalysisWindow).order_by(AnalysisWindow.start_at))]
+
+
+@pytest.mark.parametrize("planned_before", [True, False], ids=["window-planned-before", "assignment-known-first"])
+def test_reassignment_mid_window_cuts_the_window(db, pacing, planned_before):
+    a, device = add_board(db, pacing, serial="R", radio_id=11)
+    with db.write() as s:
+        b = queries.create_patient(s, "Patient R2").id
+    cut = T0 + timedelta(seconds=85.5)
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    if planned_before:  # the live case: the window exists (its first chunks came) when the board changes hands
+        ingest_sim(db, device, pacing, hi_s=70)
+        worker.plan()
+        assert [(w[0], w[1], w[2]) for w in _windows(db)] == [(0, 60, a), (60, 120, a)]
+    with db.write() as s:
+        queries.assign_device(s, device, b, cut)
+    ingest_sim(db, device, pacing, lo_s=70 if planned_before else 0)
+    _run(worker)
+    assert _windows(db) == [(0, 60, a, "done"), (60, 85.5, a, "done"), (85.5, 120, b, "done"),
+                            (120, 180, b, "done"), (180, 240, b, "done")]
+    with db.session() as s:
+        results = {(r.start_at - T0).total_seconds(): r for r in s.scalars(select(WindowResult))}
+        assert (len(results[60].speed_1hz_mps), len(results[85.5].speed_1hz_mps)) == (26, 35)
+        assert results[60].patient_id == a and results[85.5].patient_id == b
+        assert results[60].covered_s == pytest.approx(25.5, abs=0.3)
+        assert results[85.5].covered_s == pytest.approx(34.5, abs=0.3)
+        for bout in s.scalars(select(Bout)):  # every bout belongs to who wore the board when it started
+            assert bout.patient_id == (a if bout.start_at < cut else b)
+        days = {d.patient_id: d for d in s.scalars(select(DailySummary))}
+        assert days[a].covered_min == pytest.approx(85.5 / 60, abs=0.02)
+        assert days[b].covered_min == pytest.approx(154.5 / 60, abs=0.02)
+        assert s.scalar(select(func.count(FrameChunk.id)).where(FrameChunk.analysed_at.is_(None))) == 0
+    _run(worker)  # nothing left to do, nothing duplicated
+    assert len(_windows(db)) == 5
