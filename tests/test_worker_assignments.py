@@ -63,3 +63,29 @@ def test_reassignment_mid_window_cuts_the_window(db, pacing, planned_before):
         assert s.scalar(select(func.count(FrameChunk.id)).where(FrameChunk.analysed_at.is_(None))) == 0
     _run(worker)  # nothing left to do, nothing duplicated
     assert len(_windows(db)) == 5
+
+
+def test_chunk_stamped_before_but_committed_after_a_neighbours_analysis_reopens_it(db, pacing):
+    _, device = add_board(db, pacing, serial="L", radio_id=12)
+    ingest_sim(db, device, pacing, hi_s=62)
+    ingest_sim(db, device, pacing, lo_s=70, hi_s=120, start_seq=0)  # 62..70 s still on its way
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    _run(worker)
+    with db.session() as s:
+        first, second = s.scalars(select(AnalysisWindow).order_by(AnalysisWindow.start_at)).all()
+        first_analysed = first.analysed_at
+    # The ingest of 62..70 s began before the first window's analysis and committed after it: its
+    # received_at (the start of the ingest) is older than the analysis, though the analysis never saw it.
+    ingest_sim(db, device, pacing, lo_s=62, hi_s=70)
+    with db.write() as s:
+        s.execute(FrameChunk.__table__.update().where(FrameChunk.received_at > first_analysed)
+                  .values(received_at=first_analysed - timedelta(seconds=1)))
+    assert worker.plan(full=True) == 2  # its own window and the neighbour whose context holds it
+    assert {w[3] for w in _windows(db)} == {"pending"}
+    _run(worker)
+    with db.session() as s:
+        ws = s.scalars(select(AnalysisWindow).order_by(AnalysisWindow.start_at)).all()
+        assert [(w.status, w.completed_runs) for w in ws] == [("done", 2), ("done", 2)]
+        assert s.get(WindowResult, ws[1].id).speed_1hz_mps[2:10].count(None) == 0  # the frames were analysed
+        assert s.scalar(select(func.count(FrameChunk.id)).where(FrameChunk.analysed_at.is_(None))) == 0
+    assert worker.plan(full=True) == 0  # and nothing is re-opened again

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import (BigInteger, String, any_, bindparam, case, cast, delete, func, insert, literal, select,
-                        text, tuple_, update)
+                        text, tuple_, union_all, update)
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -115,12 +115,15 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     latest: dict[tuple[int, datetime], datetime] = {}  # own windows of the chunks
     near: dict[tuple[int, datetime], datetime] = {}  # windows whose context the chunks lie in
     spans: dict[tuple[int, datetime], tuple[datetime, int | None]] = {}  # window start -> (end, patient)
+    own_starts: set[tuple[int, datetime]] = set()  # windows an unanalysed chunk starts in
     for device_id, start_at, end_at, received_at in rows:
         w, last = floor_time(start_at - context, window_s), floor_time(end_at - eps + context, window_s)
         while w <= last:
             for a, b, pid in pieces(device_id, w):
                 if a < end_at and b > start_at:
                     _keep_newest(latest, (device_id, a), received_at)
+                    if a <= start_at < b:
+                        own_starts.add((device_id, a))
                 elif start_at < b + context and end_at > a - context:  # in its context range
                     _keep_newest(near, (device_id, a), received_at)
                 else:
@@ -133,8 +136,9 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     existing = {}
     for i in range(0, len(keys), 500):
         existing.update({(r.device_id, r.start_at): r for r in session.execute(
-            select(AnalysisWindow.id, AnalysisWindow.device_id, AnalysisWindow.start_at, AnalysisWindow.status,
-                   AnalysisWindow.analysed_at, AnalysisWindow.latest_received_at, AnalysisWindow.patient_id)
+            select(AnalysisWindow.id, AnalysisWindow.device_id, AnalysisWindow.start_at, AnalysisWindow.end_at,
+                   AnalysisWindow.status, AnalysisWindow.analysed_at, AnalysisWindow.latest_received_at,
+                   AnalysisWindow.patient_id, AnalysisWindow.chunks_seen)
             .where(tuple_(AnalysisWindow.device_id, AnalysisWindow.start_at).in_(keys[i:i + 500])))})
     values = []
     for (device_id, w), received_at in latest.items():
@@ -152,6 +156,17 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     stale = [old.id for key, received_at in near.items() if key not in latest
              and (old := existing.get(key)) is not None and old.status == "done"
              and old.analysed_at is not None and old.analysed_at < received_at]
+    # ``received_at`` is stamped when an ingest starts, not when it commits: a chunk received before a
+    # window's analysis but committed after it is newer than what that analysis read, yet not by its stamp.
+    # Such a chunk is still unanalysed while a finished window it starts in would have marked it, and
+    # any other finished window whose range (with context) holds it now holds more chunks than it read.
+    unseen = {key for key in own_starts if (old := existing.get(key)) is not None
+              and old.status in ("done", "skipped") and key not in reopen_keys(values)}
+    stale += [existing[key].id for key in unseen]
+    doubtful = [old for key in set(latest) | set(near) if key not in unseen and key not in reopen_keys(values)
+                and (old := existing.get(key)) is not None and old.status == "done" and old.id not in stale
+                and old.chunks_seen is not None]
+    stale += _grown(session, doubtful, context)
     changed = 0
     if stale:
         changed += session.execute(
@@ -220,6 +235,28 @@ def assignment_pieces(assignments: list[Assignment], start_at: datetime, end_at:
         else:
             out.append((a, b, pid))
     return out
+
+
+def reopen_keys(values: list[dict]) -> set[tuple[int, datetime]]:
+    return {(v["device_id"], v["start_at"]) for v in values}
+
+
+def _grown(session: Session, windows: list, context: timedelta) -> list[int]:
+    """Ids of the finished ``windows`` whose range with context now holds more chunks than they read
+    (chunks are immutable, so more chunks means one committed after the analysis read its frames)."""
+    grown: list[int] = []
+    for i in range(0, len(windows), 200):
+        part = windows[i:i + 200]
+        counts = union_all(*(
+            select(literal(w.id).label("id"), func.count(FrameChunk.id).label("n"))
+            .where(FrameChunk.device_id == w.device_id, FrameChunk.start_at < w.end_at + context,
+                   FrameChunk.end_at > w.start_at - context) for w in part))
+        n = dict(session.execute(select(counts.c.id, counts.c.n)).all()) if len(part) > 1 else {
+            part[0].id: session.scalar(select(func.count(FrameChunk.id)).where(
+                FrameChunk.device_id == part[0].device_id, FrameChunk.start_at < part[0].end_at + context,
+                FrameChunk.end_at > part[0].start_at - context))}
+        grown += [w.id for w in part if n.get(w.id, 0) > w.chunks_seen]
+    return grown
 
 
 def _keep_newest(table: dict, key, received_at: datetime) -> None:
@@ -329,15 +366,21 @@ def finish_claim(session: Session, claim: Claim, now: datetime, status: str = "d
     return claim.id in finish_claims(session, [(claim, status)], now)
 
 
-def finish_claims(session: Session, claims: list[tuple[Claim, str]], now: datetime) -> set[int]:
+def finish_claims(session: Session, claims: list[tuple[Claim, str]], now: datetime,
+                  seen: dict[int, int] | None = None) -> set[int]:
     """:func:`finish_claim` for several claims (``(claim, status)``), one statement per status.
 
     Returns the ids of the windows whose lease held.  A lease token holds
     the window id, so matching the tokens matches each claim to its own row.
+    ``seen`` records, per window id, how many chunks its analysis read
+    (``chunks_seen``: the planner re-opens the window when its range holds
+    more, see :func:`plan_windows`).
     """
     held: set[int] = set()
+    seen = seen or {}
     for status in sorted({st for _, st in claims}):
         group = [c for c, st in claims if st == status]
+        counts = {c.id: seen[c.id] for c in group if c.id in seen}
         held.update(session.execute(
             update(AnalysisWindow)
             .where(AnalysisWindow.id.in_([c.id for c in group]), AnalysisWindow.status == "running",
@@ -345,7 +388,8 @@ def finish_claims(session: Session, claims: list[tuple[Claim, str]], now: dateti
             .values(status=case((AnalysisWindow.revision == AnalysisWindow.claimed_revision, status),
                                 else_="pending"),
                     completed_runs=AnalysisWindow.completed_runs + 1, analysed_at=now, lease_owner=None,
-                    lease_token=None, lease_expires_at=None, error=None)
+                    lease_token=None, lease_expires_at=None, error=None,
+                    chunks_seen=case(counts, value=AnalysisWindow.id, else_=None) if counts else None)
             .returning(AnalysisWindow.id)
             .execution_options(synchronize_session=False)
         ).scalars())
@@ -440,7 +484,7 @@ def load_window_frames(session: Session, device_id: int, start_at: datetime, end
             seq, t, counts = seq[part], t[part], counts[part]
         else:
             seq, t, counts = seq[keep], t[keep], counts[keep]
-    return queries.Frames(seq, t, counts), ids
+    return queries.Frames(seq, t, counts, len(rows)), ids
 
 
 def replace_results(session: Session, window: Claim, result: dict[str, Any], bouts: list[dict],

@@ -65,6 +65,8 @@ class AnalysisWindow(Base):
     completed_runs: Mapped[int] = mapped_column(Integer, default=0)
     analysed_at: Mapped[datetime | None]
     error: Mapped[str | None] = mapped_column(String(500))
+    # Chunks the last analysis read (its range with context): more there now = one committed after it.
+    chunks_seen: Mapped[int | None] = mapped_column(Integer)
 
 
 class WindowResult(Base):

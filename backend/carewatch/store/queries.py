@@ -423,6 +423,7 @@ class Frames:
     seq: np.ndarray
     t: np.ndarray
     counts: np.ndarray
+    chunks: int = 0  # chunk rows read (``store.analysis.load_window_frames``: a window's ``chunks_seen``)
 
 
 def chunks_between(session: Session, device_id: int, start_at: datetime, end_at: datetime) -> list[FrameChunk]:

@@ -279,7 +279,7 @@ class Worker:
                                   tz=board.timezone, thresholds=board.thresholds,
                                   min_segment_s=self.settings.min_segment_s, worker=self.worker_id)
         timing = {"read_s": t_analyse - t_read, "analyse_s": time.perf_counter() - t_analyse,
-                  "pipeline_s": analysis.pipeline_s, "frames": int(len(frames.seq)),
+                  "pipeline_s": analysis.pipeline_s, "frames": int(len(frames.seq)), "chunks": frames.chunks,
                   "read_cpu_s": c_analyse - c_read, "analyse_cpu_s": time.process_time() - c_analyse}
         return board, analysis, chunk_ids, timing
 
@@ -299,7 +299,8 @@ class Worker:
             store.relaxed_commit(session)
             now = utcnow()
             held_ids = store.finish_claims(
-                session, [(c, "skipped" if p is None else "done") for c, p in batch], now)
+                session, [(c, "skipped" if p is None else "done") for c, p in batch], now,
+                seen={c.id: p[3]["chunks"] for c, p in batch if p is not None})
             held = []
             for claim, prepared in batch:
                 if claim.id in held_ids:
