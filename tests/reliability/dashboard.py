@@ -37,7 +37,7 @@ async def request(host, port, conn, path, token, timeout_s):
 
 
 async def client(k, cfg, stop, records):
-    host, port, token = "127.0.0.1", cfg["port"], cfg["token"]
+    host, port, token = "127.0.0.1", cfg["port"], cfg["tokens"][k % len(cfg["tokens"])]
     patients = cfg["patients"]
     conn = [None, None]
     i = k

@@ -24,6 +24,8 @@ What stands in for what (a 2-core machine cannot run 500 ``sim-device`` and
 
 from __future__ import annotations
 
+import collections
+
 import json
 import os
 import socket
@@ -51,6 +53,7 @@ BANK_SCENARIOS = ["mixed", "pacing", "lapping", "random", "direct", "sit", "fall
 FALL_BANK = BANK_SCENARIOS.index("fall")
 RADIO_BASE = 0x00C0_0000
 DASHBOARD_POLL_S = 3.0  # the dashboard's refresh (frontend/js/app.js POLL_MS)
+DASHBOARDS = 20  # polling screens, each with its own nurse session
 
 
 def free_port() -> int:
@@ -182,8 +185,10 @@ class Site:
 
     def start(self, *, worker: bool) -> None:
         self.start_api()
-        self.token = httpx.post(f"http://127.0.0.1:{self.api_port}/api/v1/auth/token", timeout=30,
-                                json={"username": "reliability-nurse", "password": self.password}).json()["access_token"]
+        self.tokens = [httpx.post(f"http://127.0.0.1:{self.api_port}/api/v1/auth/token", timeout=30,
+                                  json={"username": "reliability-nurse", "password": self.password}
+                                  ).json()["access_token"] for _ in range(DASHBOARDS)]  # one session per screen
+        self.token = self.tokens[0]
         self.warm_up()
         links = [{"path": str(self.tmp / f"link{g}"), "boards": self.board_specs[g::self.gateways]} for g in range(self.gateways)]
         self.loadgen_cfg = []
@@ -201,8 +206,8 @@ class Site:
                    for j in range(self.loadgens)]
         wait_for(lambda: all(Path(c["ready"]).exists() for c in self.loadgen_cfg), 60, "load generators ready")
         self.t_start = time.time()
-        dash = {"port": self.api_port, "token": self.token, "patients": [b["patient"] for b in self.board_specs[:20]],
-                "clients": 20, "interval_s": DASHBOARD_POLL_S, "timeout_s": 10.0, "duration_s": self.duration_s + 600,
+        dash = {"port": self.api_port, "tokens": self.tokens, "patients": [b["patient"] for b in self.board_specs[:20]],
+                "clients": DASHBOARDS, "interval_s": DASHBOARD_POLL_S, "timeout_s": 10.0, "duration_s": self.duration_s + 600,
                 "out": str(self.tmp / "dashboard.json")}
         (self.tmp / "dashboard_cfg.json").write_text(json.dumps(dash))
         self.dash = self.procs.start("dashboard", [PY, str(HERE / "dashboard.py"), str(self.tmp / "dashboard_cfg.json")])
@@ -287,6 +292,7 @@ class Site:
         for kind in ("patients", "speed"):
             rows = [r for r in records if r[1] == kind and r[0] >= since]
             ok = [r[3] for r in rows if r[2] == 200]
+            failed = collections.Counter(str(r[2]) for r in rows if r[2] != 200)
             out[kind] = {**percentiles([r[3] for r in rows]), "errors": len(rows) - len(ok),
-                         "over_1s": sum(1 for r in rows if r[3] > 1.0)}
+                         "error_statuses": dict(failed), "over_1s": sum(1 for r in rows if r[3] > 1.0)}
         return out

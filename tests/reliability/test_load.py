@@ -1,4 +1,5 @@
-"""Load: 500 simulated boards streaming through gateways into the API on PostgreSQL while 20 dashboards poll.
+"""Load: 500 simulated boards streaming through gateways into the API on PostgreSQL while 20 dashboards
+(each its own nurse session) poll.
 
 Criteria (issue 7): every frame the boards sent intact is stored exactly
 once, no dashboard request takes over 1 s, no error.  Duration:
@@ -71,9 +72,4 @@ def test_500_boards_through_gateways_with_20_dashboards(pg, tmp_path, procs):
     for kind in ("patients", "speed"):
         assert dash[kind]["n"] > 0 and dash[kind]["errors"] == 0, dash
     slow = {kind: dash[kind]["over_1s"] for kind in ("patients", "speed") if dash[kind]["over_1s"]}
-    if slow and os.environ.get("CAREWATCH_RELIABILITY_STRICT_LATENCY", "") != "1":
-        # Known (closing note of issue 7): the patient list of 500 patients costs 0.25-0.7 s per computation
-        # on this shared 2-core machine; frames and errors are asserted above, the latency criterion is
-        # reported here as an expected failure until the list is cheaper (strict: set the variable to 1).
-        pytest.xfail(f"requests over 1 s: {slow}; {dash}")
     assert not slow, dash
