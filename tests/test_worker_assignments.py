@@ -89,3 +89,42 @@ def test_chunk_stamped_before_but_committed_after_a_neighbours_analysis_reopens_
         assert s.get(WindowResult, ws[1].id).speed_1hz_mps[2:10].count(None) == 0  # the frames were analysed
         assert s.scalar(select(func.count(FrameChunk.id)).where(FrameChunk.analysed_at.is_(None))) == 0
     assert worker.plan(full=True) == 0  # and nothing is re-opened again
+
+
+def test_grown_counts_several_windows_in_one_statement(db, pacing):
+    from carewatch.store import analysis as store
+
+    _, device = add_board(db, pacing, serial="G", radio_id=13)
+    ingest_sim(db, device, pacing, hi_s=62)
+    ingest_sim(db, device, pacing, lo_s=70, hi_s=180, start_seq=0)
+    _run(Worker(db, PEPPER, fast_settings(), hook_settings()))
+    with db.session() as s:
+        ws = s.scalars(select(AnalysisWindow).order_by(AnalysisWindow.start_at)).all()
+        assert len(ws) == 3 and all(w.chunks_seen for w in ws)
+        assert store._grown(s, ws, timedelta(seconds=15)) == []
+    ingest_sim(db, device, pacing, lo_s=62, hi_s=70)
+    with db.session() as s:  # in the first window's context and the second window: not the third's
+        assert sorted(store._grown(s, ws, timedelta(seconds=15))) == [ws[0].id, ws[1].id]
+
+
+def test_corrected_assignment_moves_the_results_on_reanalysis(db, pacing):
+    from carewatch.store import analysis as store
+    from carewatch.store.models import DeviceAssignment
+
+    a, device = add_board(db, pacing, serial="C2", radio_id=14)
+    ingest_sim(db, device, pacing, hi_s=120)
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    _run(worker)
+    with db.session() as s:
+        assert s.get(DailySummary, 1).covered_min == pytest.approx(2.0, abs=0.05)
+    with db.write() as s:  # the board was in fact given to the patient only at T0 + 60 s: re-analyse
+        s.execute(DeviceAssignment.__table__.update().where(DeviceAssignment.device_id == device)
+                  .values(start_at=T0 + timedelta(seconds=60)))
+        store.hold_all_windows(s, T0)
+    _run(worker)
+    assert [(w[0], w[1], w[2], w[3]) for w in _windows(db)] == [(0, 60, None, "skipped"), (60, 120, a, "done")]
+    with db.session() as s:
+        assert [(r.start_at - T0).total_seconds() for r in s.scalars(select(WindowResult))] == [60]
+        assert all(b.start_at >= T0 + timedelta(seconds=60) for b in s.scalars(select(Bout)))
+        (day,) = s.scalars(select(DailySummary)).all()
+        assert day.patient_id == a and day.covered_min == pytest.approx(1.0, abs=0.05)

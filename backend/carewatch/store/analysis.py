@@ -90,8 +90,8 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     boundaries (:func:`assignment_pieces`): each piece is a window of its own
     patient.
     """
-    q = select(FrameChunk.device_id, FrameChunk.start_at, FrameChunk.end_at, FrameChunk.received_at).where(
-        FrameChunk.analysed_at.is_(None))
+    q = select(FrameChunk.device_id, FrameChunk.start_at, FrameChunk.end_at, FrameChunk.received_at,
+               FrameChunk.id).where(FrameChunk.analysed_at.is_(None))
     if received_after is not None:
         q = q.where(FrameChunk.received_at > received_after)
     rows = session.execute(q).all()
@@ -115,15 +115,15 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     latest: dict[tuple[int, datetime], datetime] = {}  # own windows of the chunks
     near: dict[tuple[int, datetime], datetime] = {}  # windows whose context the chunks lie in
     spans: dict[tuple[int, datetime], tuple[datetime, int | None]] = {}  # window start -> (end, patient)
-    own_starts: set[tuple[int, datetime]] = set()  # windows an unanalysed chunk starts in
-    for device_id, start_at, end_at, received_at in rows:
+    own_starts: dict[tuple[int, datetime], list[int]] = {}  # windows unanalysed chunks start in: their ids
+    for device_id, start_at, end_at, received_at, chunk_id in rows:
         w, last = floor_time(start_at - context, window_s), floor_time(end_at - eps + context, window_s)
         while w <= last:
             for a, b, pid in pieces(device_id, w):
                 if a < end_at and b > start_at:
                     _keep_newest(latest, (device_id, a), received_at)
                     if a <= start_at < b:
-                        own_starts.add((device_id, a))
+                        own_starts.setdefault((device_id, a), []).append(chunk_id)
                 elif start_at < b + context and end_at > a - context:  # in its context range
                     _keep_newest(near, (device_id, a), received_at)
                 else:
@@ -160,17 +160,22 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     # window's analysis but committed after it is newer than what that analysis read, yet not by its stamp.
     # Such a chunk is still unanalysed while a finished window it starts in would have marked it, and
     # any other finished window whose range (with context) holds it now holds more chunks than it read.
-    unseen = {key for key in own_starts if (old := existing.get(key)) is not None
-              and old.status in ("done", "skipped") and key not in reopen_keys(values)}
+    reopening = {(v["device_id"], v["start_at"]) for v in values}
+    unseen = {key for key in own_starts if key not in reopening and (old := existing.get(key)) is not None
+              and old.status in ("done", "skipped")}
+    if unseen:  # the chunks were read before the windows: are they still unanalysed now that the windows are done?
+        still = set(session.scalars(select(FrameChunk.id).where(
+            FrameChunk.id.in_([c for key in unseen for c in own_starts[key]]), FrameChunk.analysed_at.is_(None))))
+        unseen = {key for key in unseen if still.intersection(own_starts[key])}
     stale += [existing[key].id for key in unseen]
-    doubtful = [old for key in set(latest) | set(near) if key not in unseen and key not in reopen_keys(values)
+    doubtful = [old for key in set(latest) | set(near) if key not in unseen and key not in reopening
                 and (old := existing.get(key)) is not None and old.status == "done" and old.id not in stale
                 and old.chunks_seen is not None]
     stale += _grown(session, doubtful, context)
     changed = 0
     if stale:
         changed += session.execute(
-            update(AnalysisWindow).where(AnalysisWindow.id.in_(stale), AnalysisWindow.status == "done")
+            update(AnalysisWindow).where(AnalysisWindow.id.in_(stale), AnalysisWindow.status.in_(("done", "skipped")))
             .values(status="pending", revision=AnalysisWindow.revision + 1,
                     ready_at=now + timedelta(seconds=reopen_delay_s))
             .execution_options(synchronize_session=False)
@@ -237,24 +242,16 @@ def assignment_pieces(assignments: list[Assignment], start_at: datetime, end_at:
     return out
 
 
-def reopen_keys(values: list[dict]) -> set[tuple[int, datetime]]:
-    return {(v["device_id"], v["start_at"]) for v in values}
-
-
 def _grown(session: Session, windows: list, context: timedelta) -> list[int]:
     """Ids of the finished ``windows`` whose range with context now holds more chunks than they read
     (chunks are immutable, so more chunks means one committed after the analysis read its frames)."""
     grown: list[int] = []
     for i in range(0, len(windows), 200):
         part = windows[i:i + 200]
-        counts = union_all(*(
-            select(literal(w.id).label("id"), func.count(FrameChunk.id).label("n"))
-            .where(FrameChunk.device_id == w.device_id, FrameChunk.start_at < w.end_at + context,
-                   FrameChunk.end_at > w.start_at - context) for w in part))
-        n = dict(session.execute(select(counts.c.id, counts.c.n)).all()) if len(part) > 1 else {
-            part[0].id: session.scalar(select(func.count(FrameChunk.id)).where(
-                FrameChunk.device_id == part[0].device_id, FrameChunk.start_at < part[0].end_at + context,
-                FrameChunk.end_at > part[0].start_at - context))}
+        counts = [select(literal(w.id).label("id"), func.count(FrameChunk.id).label("n"))
+                  .where(FrameChunk.device_id == w.device_id, FrameChunk.start_at < w.end_at + context,
+                         FrameChunk.end_at > w.start_at - context) for w in part]
+        n = dict(session.execute(union_all(*counts) if len(counts) > 1 else counts[0]).all())
         grown += [w.id for w in part if n.get(w.id, 0) > w.chunks_seen]
     return grown
 
@@ -276,6 +273,7 @@ class Claim:
     lease_token: str
     attempts: int
     completed_runs: int
+    previous_patient_id: int | None = None  # set by cut_at_assignments when the window changed patient
 
 
 _CLAIM_COLUMNS = (AnalysisWindow.id, AnalysisWindow.device_id, AnalysisWindow.patient_id, AnalysisWindow.start_at,
@@ -346,7 +344,8 @@ def cut_at_assignments(session: Session, claims: list[Claim], now: datetime) -> 
                  "ready_at": now, "revision": 1, "latest_received_at": latest, "attempts": 0, "completed_runs": 0}
                 for a, b, p in rest]).on_conflict_do_nothing(
                 index_elements=[AnalysisWindow.device_id, AnalysisWindow.start_at]))
-        out.append(replace(c, end_at=end, patient_id=pid))
+        out.append(replace(c, end_at=end, patient_id=pid,
+                           previous_patient_id=c.patient_id if pid != c.patient_id else None))
     return out
 
 
@@ -529,6 +528,22 @@ def write_results(session: Session, windows: list[tuple[Claim, dict[str, Any], l
     if event_rows:
         session.execute(insert(DetectedEvent), event_rows)
     update_daily(session, rows, [r._mapping for r in removed])
+
+
+def drop_results(session: Session, window_ids: list[int]) -> None:
+    """Delete the results of windows that have none any more (nobody wore the board), off their days' summaries.
+
+    Call with the patients the results belonged to locked.
+    """
+    if not window_ids:
+        return
+    for table in (Bout, DetectedEvent):
+        session.execute(delete(table).where(table.window_id.in_(window_ids)))
+    removed = session.execute(
+        delete(WindowResult).where(WindowResult.window_id.in_(window_ids))
+        .returning(WindowResult.patient_id, WindowResult.local_day, WindowResult.pattern_s,
+                   *(getattr(WindowResult, c) for c in _DAILY_SUMS))).all()
+    update_daily(session, [], [r._mapping for r in removed])
 
 
 def update_daily(session: Session, added: list, removed: list) -> None:

@@ -307,7 +307,10 @@ class Worker:
                     held.append((claim, prepared))
                 else:
                     log.warning("lease of window %s lost; results dropped", claim.id)
-            store.lock_patients(session, (c.patient_id for c, p in held if p is not None))
+            # (a window that changed hands also locks its previous patient, whose results it replaces)
+            store.lock_patients(session, [c.patient_id for c, p in held if p is not None]
+                                + [c.previous_patient_id for c, _ in held if c.previous_patient_id is not None])
+            store.drop_results(session, [c.id for c, p in held if p is None and c.previous_patient_id is not None])
             chunk_ids = []
             for claim, prepared in held:
                 if prepared is None:  # a board nobody wore: mark its chunks, nothing to analyse
