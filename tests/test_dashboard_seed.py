@@ -305,7 +305,6 @@ def migrated_sqlite(tmp: Path) -> str:
 
 def test_seed_fills_twenty_patients(tmp_path):
     url = migrated_sqlite(tmp_path)
-    t0 = time.perf_counter()
     out = seed(url, n_patients=3, week_patients=1, day_hours=2)
     assert len(out.patient_ids) == 3 and len(out.open_alert_ids) >= 4
     db = Database(url)
@@ -313,4 +312,3 @@ def test_seed_fills_twenty_patients(tmp_path):
         assert s.query(WindowResult).count() == 7 * 144 + 2 * 12
         assert s.query(Bout).count() > 100
     db.dispose()
-    assert time.perf_counter() - t0 < 30

@@ -133,9 +133,7 @@ def test_fast_fall_path_then_window_path_make_one_alert(db):
     ingest_sim(db, device, sim, start_at=start, hi_s=impact_s + 2)  # impact seen, evidence incomplete
     assert worker.scan_falls() == 0
     ingest_sim(db, device, sim, start_at=start, lo_s=impact_s + 2)
-    t0 = time.perf_counter()
-    assert worker.scan_falls() == 1
-    assert time.perf_counter() - t0 < 1.0
+    assert worker.scan_falls() == 1  # how fast: `carewatch bench worker` (fall-to-webhook)
     with db.session() as s:
         (alert,) = alert_store.list_alerts(s, patient, kind="fall")
         assert alert.evidence["path"] == "fast" and alert.window_id is None
