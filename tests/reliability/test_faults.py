@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import sqlite3
 import subprocess
@@ -235,7 +236,18 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
             return False
         return time.time() - state["since"] > 8 and time.time() - t_stored > WINDOW_S + 10
 
-    wait_for(settled, 300, "every window analysed", 1.0)
+    try:
+        wait_for(settled, 300, "every window analysed", 1.0)
+    except AssertionError as exc:  # say where it is stuck: the worker's threads and what PostgreSQL waits on
+        os.kill(site.worker.pid, signal.SIGUSR1)
+        time.sleep(1.0)
+        busy = q(pg, "SELECT pid, state, wait_event_type, wait_event, now() - xact_start, left(query, 200) "
+                     "FROM pg_stat_activity WHERE datname = current_database() AND state <> 'idle' "
+                     "AND pid <> pg_backend_pid()")
+        stuck = q(pg, "SELECT id, status, revision, claimed_revision, attempts, completed_runs, lease_until "
+                      "FROM analysis_windows WHERE status <> 'done' ORDER BY id LIMIT 10")
+        raise AssertionError(f"{exc}; windows not done {stuck}; busy connections {busy}; worker log:\n"
+                             f"{procs.tail(f'worker{lives.n}', 12000)}") from None
     (n_win, n_dup_win, n_res, n_orphan, n_runs, n_multi, n_failed), = q(pg, """
         SELECT (SELECT count(*) FROM analysis_windows),
                (SELECT count(*) FROM (SELECT device_id, start_at FROM analysis_windows GROUP BY 1, 2 HAVING count(*) > 1) d),

@@ -3,7 +3,10 @@
 SQLite connections run in WAL mode with a busy timeout and foreign keys on;
 write transactions (:meth:`Database.write`) start with ``BEGIN IMMEDIATE`` so
 that a read-then-write never fails on a stale snapshot.  On PostgreSQL write
-transactions serialise per device through row locks (see ``queries``).
+transactions serialise per device through row locks (see ``queries``); every
+connection bounds how long it may wait (``POSTGRES_CONNECT_ARGS``), so a lost
+peer or a stuck transaction elsewhere becomes an error the caller retries,
+never a process that hangs for good.
 """
 
 from __future__ import annotations
@@ -18,6 +21,13 @@ from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.pool import NullPool
 
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+POSTGRES_CONNECT_ARGS = {
+    "connect_timeout": 10,
+    # a peer that vanished without closing the connection (another machine, a network cut) is noticed
+    "keepalives": 1, "keepalives_idle": 30, "keepalives_interval": 10, "keepalives_count": 3,
+    # row locks are held for milliseconds; a minute of waiting means something is wrong: fail and retry
+    "options": "-c lock_timeout=60s -c idle_in_transaction_session_timeout=600s",
+}
 _IMMEDIATE = "carewatch_immediate"
 
 
@@ -33,7 +43,7 @@ def make_engine(url: str) -> Engine:
     """An engine for ``url`` with the SQLite pragmas set on every connection."""
     url = normalise_url(url)
     if not url.startswith("sqlite"):
-        return create_engine(url, pool_pre_ping=True, pool_size=8, max_overflow=8)
+        return create_engine(url, pool_pre_ping=True, pool_size=8, max_overflow=8, connect_args=POSTGRES_CONNECT_ARGS)
     path = make_url(url).database
     if path and path != ":memory:":
         Path(path).parent.mkdir(parents=True, exist_ok=True)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import logging
 import signal
+import sys
 import threading
 from pathlib import Path
 
@@ -25,6 +27,7 @@ def _worker(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
+    faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)  # `kill -USR1`: where is it stuck?
     worker = Worker(db, settings.pepper, worker_id=args.worker_id, retention_days=settings.retention_days)
     logging.getLogger(__name__).info("worker %s on %s", worker.worker_id, db.engine.url.render_as_string())
     try:
