@@ -355,21 +355,14 @@ def claim_window(session: Session, worker_id: str, lease_s: float, now: datetime
     return claims[0] if claims else None
 
 
-def finish_claim(session: Session, claim: Claim, now: datetime, status: str = "done") -> bool:
-    """Close a claimed window if ``claim`` still holds its lease; False (nothing changed) if not.
-
-    The window goes back to ``pending`` instead when a newer chunk arrived
-    since the claim (its ``revision`` moved on).  Takes the window's row lock
-    for the rest of the transaction.
-    """
-    return claim.id in finish_claims(session, [(claim, status)], now)
-
-
 def finish_claims(session: Session, claims: list[tuple[Claim, str]], now: datetime,
                   seen: dict[int, int] | None = None) -> set[int]:
-    """:func:`finish_claim` for several claims (``(claim, status)``), one statement per status.
+    """Close claimed windows (``(claim, status)``) whose claim still holds its lease, one statement per status.
 
-    Returns the ids of the windows whose lease held.  A lease token holds
+    Returns the ids of the windows whose lease held (the others are left
+    unchanged).  A window goes back to ``pending`` instead when a newer chunk
+    arrived since its claim (its ``revision`` moved on).  Takes the windows'
+    row locks for the rest of the transaction.  A lease token holds
     the window id, so matching the tokens matches each claim to its own row.
     ``seen`` records, per window id, how many chunks its analysis read
     (``chunks_seen``: the planner re-opens the window when its range holds
@@ -486,15 +479,6 @@ def load_window_frames(session: Session, device_id: int, start_at: datetime, end
     return queries.Frames(seq, t, counts, len(rows)), ids
 
 
-def replace_results(session: Session, window: Claim, result: dict[str, Any], bouts: list[dict],
-                    events: list[dict]) -> None:
-    """Delete the window's earlier results and insert these (never duplicates); updates the daily summary.
-
-    Call with the window's patient locked (:func:`lock_patients`).
-    """
-    write_results(session, [(window, result, bouts, events)])
-
-
 _DAILY_SUMS = ("active_s", "still_s", "covered_s", "n_bouts", "distance_m", "night_active_s")
 
 
@@ -509,15 +493,7 @@ def write_results(session: Session, windows: list[tuple[Claim, dict[str, Any], l
     if not windows:
         return
     again = [w.id for w, *_ in windows if w.completed_runs or w.attempts > 1]  # a first analysis replaces nothing
-    removed = []
-    if again:
-        for table in (Bout, DetectedEvent):
-            session.execute(delete(table).where(table.window_id.in_(again)))
-        removed = session.execute(
-            delete(WindowResult).where(WindowResult.window_id.in_(again))
-            .returning(WindowResult.patient_id, WindowResult.local_day, WindowResult.pattern_s,
-                       *(getattr(WindowResult, c) for c in _DAILY_SUMS))
-        ).all()
+    removed = _delete_results(session, again)
     rows = [{**result, "window_id": w.id, "patient_id": w.patient_id, "start_at": w.start_at}
             for w, result, _, _ in windows]
     session.execute(insert(WindowResult), rows)
@@ -527,7 +503,7 @@ def write_results(session: Session, windows: list[tuple[Claim, dict[str, Any], l
     event_rows = [{**e, "window_id": w.id, "patient_id": w.patient_id} for w, _, _, events in windows for e in events]
     if event_rows:
         session.execute(insert(DetectedEvent), event_rows)
-    update_daily(session, rows, [r._mapping for r in removed])
+    update_daily(session, rows, removed)
 
 
 def drop_results(session: Session, window_ids: list[int]) -> None:
@@ -535,15 +511,20 @@ def drop_results(session: Session, window_ids: list[int]) -> None:
 
     Call with the patients the results belonged to locked.
     """
+    if window_ids:
+        update_daily(session, [], _delete_results(session, window_ids))
+
+
+def _delete_results(session: Session, window_ids: list[int]) -> list:
+    """Delete the windows' bouts, events and results; the deleted results' day sums (for :func:`update_daily`)."""
     if not window_ids:
-        return
+        return []
     for table in (Bout, DetectedEvent):
         session.execute(delete(table).where(table.window_id.in_(window_ids)))
-    removed = session.execute(
+    return [r._mapping for r in session.execute(
         delete(WindowResult).where(WindowResult.window_id.in_(window_ids))
         .returning(WindowResult.patient_id, WindowResult.local_day, WindowResult.pattern_s,
-                   *(getattr(WindowResult, c) for c in _DAILY_SUMS))).all()
-    update_daily(session, [], [r._mapping for r in removed])
+                   *(getattr(WindowResult, c) for c in _DAILY_SUMS)))]
 
 
 def update_daily(session: Session, added: list, removed: list) -> None:
@@ -600,19 +581,6 @@ def _upsert_daily(session: Session, values: list[dict]) -> None:
     session.execute(stmt.on_conflict_do_update(
         index_elements=[DailySummary.patient_id, DailySummary.day],
         set_={k: stmt.excluded[k] for k in values[0] if k not in ("patient_id", "day")}))
-
-
-def mark_chunks_analysed(session: Session, window: Claim, chunk_ids: Iterable[int], now: datetime) -> None:
-    """Mark the loaded chunks that start inside the window as analysed (retention may purge them)."""
-    ids = list(chunk_ids)
-    if ids:
-        session.execute(
-            update(FrameChunk)
-            .where(FrameChunk.id.in_(ids), FrameChunk.start_at >= window.start_at,
-                   FrameChunk.start_at < window.end_at)
-            .values(analysed_at=now)
-            .execution_options(synchronize_session=False)
-        )
 
 
 def mark_chunk_ids_analysed(session: Session, chunk_ids: Iterable[int], now: datetime) -> None:
@@ -680,14 +648,6 @@ def recent_bouts(session: Session, patient_id: int, since: datetime) -> list[dic
     rows = session.execute(select(Bout.start_at, Bout.end_at, Bout.pattern, Bout.distance_m).where(
         Bout.patient_id == patient_id, Bout.start_at >= since).order_by(Bout.start_at))
     return [{"start_at": a, "end_at": b, "pattern": p, "distance_m": d} for a, b, p, d in rows]
-
-
-def recent_minutes(session: Session, patient_id: int, since: datetime) -> list[dict]:
-    minutes: list[dict] = []
-    for (m,) in session.execute(select(WindowResult.minutes).where(
-            WindowResult.patient_id == patient_id, WindowResult.start_at >= since)):
-        minutes.extend(m)
-    return minutes
 
 
 def minutes_since(session: Session, patient_id: int, since: datetime) -> list[tuple[datetime, list]]:

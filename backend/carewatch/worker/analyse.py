@@ -75,7 +75,7 @@ def segments(frames: Frames, sampling_hz: float, min_s: float, bridge_s: float =
 
 @dataclass
 class WindowAnalysis:
-    """Rows for ``store.analysis.replace_results`` and the inputs of the rules."""
+    """Rows for ``store.analysis.write_results`` and the inputs of the rules."""
 
     result: dict
     bouts: list[dict] = field(default_factory=list)

@@ -337,7 +337,7 @@ class Worker:
             store.release_claim(session, claim, error=f"{type(exc).__name__}: {exc}", retry_at=retry)
 
     def _apply_rules(self, session, w: store.Claim, analysis, tz: str, th: rules.Thresholds,
-                     reads: "_RuleReads | None" = None) -> None:
+                     reads: _RuleReads) -> None:
         """Evaluate every rule whose episode could end in this window, then raise or merge alerts.
 
         Rules that look back over earlier windows (wandering, inactivity,
@@ -347,7 +347,6 @@ class Worker:
         patient and batch.
         """
         pid = w.patient_id
-        reads = reads or _RuleReads(session, [(w, analysis, tz, th)])
         need = _needs(w, analysis, tz, th)
         candidates = rules.falls([{"at": e["at"], **e["details"], "path": "window"} for e in analysis.events])
         if need.bouts_since is not None:
@@ -361,23 +360,21 @@ class Worker:
                 candidates += [c for c in rules.night_activity(minutes, tz, th) if c.end_at > w.start_at]
         drift = rules.calibration_drift(analysis.result["still_gravity"], w.start_at, w.end_at, th)
         candidates += [drift] if drift else []
-        for unusual in (self._unusual_hour(session, w, tz, th, reads), self._unusual_day(session, w, tz, th)):
+        for unusual in (self._unusual_hour(w, tz, th, reads), self._unusual_day(session, w, tz, th)):
             candidates += [unusual] if unusual else []
         for c in candidates:
             _, created = raise_and_notify(session, pid, c, self.webhooks, window_id=w.id, actor=self.worker_id)
             if created and c.kind == "fall":
                 self.counters["falls"] += 1
 
-    def _unusual_hour(self, session, w: store.Claim, tz: str, th: rules.Thresholds,
-                      reads: "_RuleReads | None" = None):
+    def _unusual_hour(self, w: store.Claim, tz: str, th: rules.Thresholds, reads: _RuleReads):
         """When the window closes a local hour: that hour against the same hour of earlier days."""
         span = _hour_span(w, tz, th)
         if span is None:
             return None
         zone = ZoneInfo(tz)
         hour_start = w.end_at - timedelta(hours=1)
-        rows = (reads.activity(w.patient_id, *span) if reads is not None
-                else store.window_activity(session, w.patient_id, *span))
+        rows = reads.activity(w.patient_id, *span)
         hours: dict[datetime, list[float]] = {}
         for start_at, active_s, covered_s in rows:
             key = start_at.astimezone(zone).replace(minute=0, second=0, microsecond=0, tzinfo=None)
