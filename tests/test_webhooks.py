@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -233,6 +234,21 @@ def test_test_send(setup):
         dispatcher.close()
         receiver.stop()
     assert receiver.verified()[0]["payload"]["type"] == "webhook.test"
+
+
+def test_listener_ignores_a_request_cut_off_mid_body():
+    """A sender that dies mid-request leaves a short body: not a delivery, not answered, counted."""
+    receiver = Receiver(SPEC_SECRET).start()
+    port = int(receiver.url.split(":")[2].split("/")[0])
+    try:
+        with socket.create_connection(("127.0.0.1", port)) as sock:
+            sock.sendall(b"POST /hook HTTP/1.1\r\nhost: x\r\nwebhook-id: msg_1\r\ncontent-length: 100\r\n\r\n{\"type\"")
+            sock.shutdown(socket.SHUT_WR)
+            assert sock.recv(100) == b""  # closed without an answer
+        wait_for(lambda: receiver.incomplete == 1, 5)
+    finally:
+        receiver.stop()
+    assert receiver.received == []
 
 
 @pytest.mark.slow

@@ -302,7 +302,8 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
         f"attempts logged (status, error) of those: " + "; ".join(
         f"{hooks.mode[m]}: {list(zip(attempts[m][1], [e and e.split(':')[0] for e in attempts[m][2]]))}"
         for m in hooks.mode if m in attempts) + f"; requests never logged as an attempt (sender killed) "
-        f"{sum(v for v in unrecorded.values() if v > 0)}")
+        f"{sum(v for v in unrecorded.values() if v > 0)}; requests cut off mid-body (not deliveries) "
+        f"{sum(rec.incomplete for rec in site.receivers)}")
     dash = site.dashboard_figures(records)
     print(f"[faults] dashboards (errors while the API was killed or PostgreSQL restarting): {dash}")
     assert alerts, "no alert raised: the fall boards should have fallen"

@@ -2,7 +2,9 @@
 
 Used by ``carewatch webhook-listen``, the demo and the tests.  Answers 204
 to a verified delivery, 400 to a bad signature; ``fail_first`` answers 503
-to the first N requests (to watch the retries).
+to the first N requests (to watch the retries).  A request whose body ends
+before its ``content-length`` (the sender died mid-request) is not a
+delivery: it is counted in ``incomplete`` and not answered.
 """
 
 from __future__ import annotations
@@ -30,12 +32,19 @@ class Receiver:
         self.status = status
         self.on_delivery = on_delivery
         self.received: list[dict] = []
+        self.incomplete = 0
         self.lock = threading.Lock()
         receiver = self
 
         class Handler(BaseHTTPRequestHandler):
             def do_POST(self) -> None:  # noqa: N802
-                body = self.rfile.read(int(self.headers.get("content-length", 0)))
+                expected = int(self.headers.get("content-length", 0))
+                body = self.rfile.read(expected)
+                if len(body) < expected:
+                    with receiver.lock:
+                        receiver.incomplete += 1
+                    self.close_connection = True
+                    return
                 receiver._handle(self, body)
 
             def log_message(self, *args) -> None:
