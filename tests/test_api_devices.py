@@ -54,6 +54,36 @@ def test_register_assign_and_list_devices(client, world, db):
     assert_problem(client.get(f"{V}/devices/9999", headers=n), 404)
 
 
+def test_backdated_assignment_requeues_the_windows_from_its_start(client, world, db):
+    from sqlalchemy import select
+
+    from carewatch.store.analysis_models import AnalysisWindow
+
+    a = world["h"]["admin"]
+    dev = client.post(f"{V}/devices", headers=a, json={"serial_number": "B-1", "radio_id": 901}).json()["id"]
+    t0 = datetime.now(timezone.utc) - timedelta(hours=3)
+    url = f"{V}/devices/{dev}/assignments"
+    assert client.post(url, headers=a, json={"patient_id": world["p1"], "start_at": t0.isoformat()}).status_code == 201
+    with db.write() as s:  # three analysed windows, 10:00 apart, the last ending an hour ago
+        s.add_all(AnalysisWindow(device_id=dev, patient_id=world["p1"], start_at=t0 + timedelta(minutes=k * 50),
+                                 end_at=t0 + timedelta(minutes=k * 50 + 10), status="done", ready_at=t0,
+                                 latest_received_at=t0, attempts=1, completed_runs=1) for k in range(3))
+
+    def statuses():
+        with db.session() as s:
+            return [w.status for w in s.scalars(select(AnalysisWindow).where(AnalysisWindow.device_id == dev)
+                                                 .order_by(AnalysisWindow.start_at))]
+
+    assert client.post(url, headers=a, json={"patient_id": world["p2"],
+                                             "start_at": (t0 + timedelta(minutes=55)).isoformat()}).status_code == 201
+    assert statuses() == ["done", "pending", "pending"]  # the worker re-analyses them for the patient who wore it
+    with db.write() as s:
+        s.execute(AnalysisWindow.__table__.update().values(status="done"))
+    unassign = {"at": (t0 + timedelta(minutes=105)).isoformat()}
+    assert client.post(f"{V}/devices/{dev}/unassign", headers=a, json=unassign).status_code == 204
+    assert statuses() == ["done", "done", "pending"]
+
+
 def test_gaps_and_counters(client, world, db):
     a = world["h"]["admin"]
     dev = client.post(f"{V}/devices", headers=a, json={"serial_number": "G-1", "radio_id": 77}).json()

@@ -128,3 +128,38 @@ def test_corrected_assignment_moves_the_results_on_reanalysis(db, pacing):
         assert all(b.start_at >= T0 + timedelta(seconds=60) for b in s.scalars(select(Bout)))
         (day,) = s.scalars(select(DailySummary)).all()
         assert day.patient_id == a and day.covered_min == pytest.approx(1.0, abs=0.05)
+
+
+def test_reattributed_window_withdraws_the_alerts_only_it_raised(db, pacing):
+    from carewatch.alerts.service import ALERT_WITHDRAWN, subscribe
+    from carewatch.store import alerts as alert_store
+    from carewatch.store import analysis as store
+    from carewatch.store import registry
+    from carewatch.store.alert_models import WebhookDelivery
+    from carewatch.store.models import utcnow
+
+    a, device = add_board(db, pacing, serial="W", radio_id=15, thresholds={"wandering_min_s": 120})
+    with db.write() as s:
+        subscribe(s, PEPPER, hook_settings(), a, "http://127.0.0.1:9/hook")
+        b = queries.create_patient(s, "Patient W2").id
+        store.set_thresholds(s, b, {"wandering_min_s": 120})
+    ingest_sim(db, device, pacing)
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    _run(worker)
+    with db.session() as s:
+        (wander,) = alert_store.list_alerts(s, a, kind="wandering")
+        assert wander.status == "open"
+    with db.write() as s:  # the board was in fact worn by b all along: the admin corrects the assignment
+        queries.assign_device(s, device, b, T0 - timedelta(minutes=30))
+        assert registry.requeue_windows(s, device, T0 - timedelta(minutes=30), utcnow()) == 4
+    _run(worker)
+    with db.session() as s:
+        (withdrawn,) = alert_store.list_alerts(s, a, kind="wandering")
+        assert withdrawn.status == "resolved" and withdrawn.resolve_note.startswith("withdrawn")
+        assert [e.action for e in alert_store.audit_trail(s, withdrawn.id)][-1] == "withdrawn"
+        assert [d.event_type for d in s.scalars(select(WebhookDelivery).order_by(WebhookDelivery.id))] == [
+            "alert.created", ALERT_WITHDRAWN]  # a's relative is told; b has no subscription
+        (moved,) = alert_store.list_alerts(s, b, kind="wandering")
+        assert moved.status == "open"
+        assert {r.patient_id for r in s.scalars(select(WindowResult))} == {b}
+        assert {d.patient_id for d in s.scalars(select(DailySummary)) if d.covered_min > 0} == {b}

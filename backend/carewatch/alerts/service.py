@@ -17,17 +17,19 @@ from carewatch.store.alert_models import Alert, WebhookSubscription
 from carewatch.store.models import utcnow
 
 ALERT_CREATED = "alert.created"
+ALERT_WITHDRAWN = "alert.withdrawn"
 TEST_EVENT = "webhook.test"
 
 
-def notify(session: Session, alert: Alert, settings: WebhookSettings, now: datetime) -> int:
-    """Queue one delivery per matching subscription; returns how many."""
+def notify(session: Session, alert: Alert, settings: WebhookSettings, now: datetime,
+           event_type: str = ALERT_CREATED) -> int:
+    """Queue one ``event_type`` delivery per matching subscription; returns how many."""
     if not alert.notify or alert.audience != "relatives":
         return 0
     data = payload.alert_data(alert, settings.dashboard_url)
     n = 0
     for sub in store.matching_subscriptions(session, alert):
-        store.add_delivery(session, sub.id, alert.id, ALERT_CREATED, payload.body(ALERT_CREATED, data, now), now)
+        store.add_delivery(session, sub.id, alert.id, event_type, payload.body(event_type, data, now), now)
         n += 1
     return n
 
@@ -40,6 +42,16 @@ def raise_and_notify(session: Session, patient_id: int, candidate: Candidate, se
     if created:
         notify(session, alert, settings, now)
     return alert, created
+
+
+def withdraw_reattributed(session: Session, moved: dict[int, int], settings: WebhookSettings) -> int:
+    """Withdraw the alerts of windows that changed patient (:func:`carewatch.store.alerts.withdraw_for_windows`)
+    and tell the relatives who were sent them (``alert.withdrawn``); returns how many were withdrawn."""
+    now = utcnow()
+    withdrawn = store.withdraw_for_windows(session, moved, now)
+    for alert in withdrawn:
+        notify(session, alert, settings, now, ALERT_WITHDRAWN)
+    return len(withdrawn)
 
 
 def subscribe(session: Session, pepper: bytes, settings: WebhookSettings, patient_id: int, url: str, *,

@@ -124,6 +124,30 @@ def resolve(session: Session, alert_id: int, actor: str, note: str | None = None
     return alert
 
 
+def withdraw_for_windows(session: Session, moved: dict[int, int], now: datetime) -> list[Alert]:
+    """Resolve the alerts that only re-attributed windows raised, for the patient who no longer wore the board.
+
+    ``moved`` maps a window id to the patient whose results it held before
+    the board's assignment was corrected.  An alert whose evidence also names
+    windows outside ``moved`` stays open (other recordings still support it).
+    Returns the withdrawn alerts; each gets a ``withdrawn`` audit entry.
+    """
+    if not moved:
+        return []
+    withdrawn = []
+    for alert in session.scalars(select(Alert).where(Alert.window_id.in_(list(moved)), Alert.status != "resolved")
+                                 .order_by(Alert.id).with_for_update()):
+        windows = set(alert.evidence.get("windows") or [alert.window_id])
+        if moved.get(alert.window_id) != alert.patient_id or not windows <= moved.keys():
+            continue
+        note = f"withdrawn: the board was not worn by this patient in window {', '.join(map(str, sorted(windows)))}"
+        alert.status, alert.resolved_by, alert.resolved_at, alert.resolve_note, alert.updated_at = (
+            "resolved", SYSTEM, now, note, now)
+        audit(session, alert.id, SYSTEM, "withdrawn", windows=sorted(windows))
+        withdrawn.append(alert)
+    return withdrawn
+
+
 def snooze(session: Session, patient_id: int, kind: str, until: datetime, actor: str,
            note: str | None = None) -> AlertSnooze:
     """No notifications of ``kind`` for the patient until ``until`` (alerts are still recorded)."""

@@ -13,7 +13,7 @@ from collections import OrderedDict
 from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import func, select, text
 from sqlalchemy.orm import Session
 
 from carewatch.store.alert_models import Alert, WebhookDelivery, WebhookSubscription
@@ -228,6 +228,9 @@ def seed_analysed_windows(session: Session, windows: list[dict], results_rows: l
     from sqlalchemy import insert
 
     session.execute(insert(AnalysisWindow), windows)
+    if session.get_bind().dialect.name == "postgresql":  # explicit ids: move the sequence past them
+        session.execute(text("SELECT setval(pg_get_serial_sequence('analysis_windows', 'id'), "
+                             "(SELECT max(id) FROM analysis_windows))"))
     session.execute(insert(WindowResult), results_rows)
     if bouts_rows:
         session.execute(insert(Bout), bouts_rows)

@@ -105,6 +105,7 @@ def assign(device_id: DeviceId, body: AssignmentCreate, admin: AdminUser, sessio
     if latest is not None and start <= latest:
         raise HTTPException(409, f"the board's latest assignment starts {latest.isoformat()}; start after it")
     assignment = queries.assign_device(session, device_id, patient.id, start)
+    registry.requeue_windows(session, device_id, start, utcnow())  # windows after a back-dated start change hands
     session.commit()
     return AssignmentOut.model_validate(assignment)
 
@@ -113,8 +114,10 @@ def assign(device_id: DeviceId, body: AssignmentCreate, admin: AdminUser, sessio
              summary="End the board's current assignment (admin)")
 def unassign(device_id: DeviceId, body: Unassign, admin: AdminUser, session: WriteSessionDep) -> Response:
     _device(session, device_id)
-    if registry.end_assignment(session, device_id, body.at or utcnow()) == 0:
+    end = body.at or utcnow()
+    if registry.end_assignment(session, device_id, end) == 0:
         raise HTTPException(409, "the board has no open assignment starting before that time")
+    registry.requeue_windows(session, device_id, end, utcnow())
     session.commit()
     return Response(status_code=204)
 

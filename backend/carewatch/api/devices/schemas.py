@@ -48,11 +48,14 @@ class DeviceOut(BaseModel):
 
 class AssignmentCreate(BaseModel):
     patient_id: int = Field(ge=1, le=2**31 - 1)
-    start_at: AwareDatetime | None = Field(default=None, description="Default: now.")
+    start_at: AwareDatetime | None = Field(default=None, description=(
+        "Default: now.  A start in the past re-queues the board's windows from then on: their results, and "
+        "alerts only they raised, move to the patient who wore the board."))
 
 
 class Unassign(BaseModel):
-    at: AwareDatetime | None = Field(default=None, description="Default: now.")
+    at: AwareDatetime | None = Field(default=None, description=(
+        "Default: now.  A time in the past re-queues the board's windows from then on."))
 
 
 class GapOut(BaseModel):
