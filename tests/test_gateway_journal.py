@@ -35,6 +35,27 @@ def test_records_across_segments_and_pruning(tmp_path):
     j.close_writer()
 
 
+def test_capped_journal_drops_the_oldest_segments_and_the_reader_skips_them(tmp_path, caplog):
+    j = Journal(tmp_path, segment_bytes=1000, max_bytes=3000)
+    j.open_writer()
+    payloads = [i.to_bytes(2, "big") * 40 for i in range(100)]  # 80 bytes + 12 of header each
+    for i, p in enumerate(payloads):
+        j.append(float(i), p)
+    sizes = [os.path.getsize(tmp_path / f"journal-{n:08d}.log") for n in j.segments()]
+    assert sum(sizes) <= 3000 + 1000 and j.segments()[0] > 1
+    assert j.dropped_bytes == 100 * 92 - sum(sizes)
+    assert "dropped the oldest segment" in caplog.text
+    got, pos = [], Position(1, 276)  # a checkpoint inside a segment that is gone
+    while True:
+        records, pos = j.read(pos)
+        if not records:
+            break
+        got += records
+    n_kept = sum(sizes) // 92
+    assert [d for _, d in got] == payloads[-n_kept:]  # the newest, contiguous up to the last read
+    j.close_writer()
+
+
 def test_torn_tail_record_is_cut_on_reopen(tmp_path):
     j = Journal(tmp_path)
     j.open_writer()

@@ -34,6 +34,9 @@ class Settings(BaseSettings):
     ingest_max_body_bytes: int = Field(default=32 * 1024 * 1024, ge=1024, description="Larger ingest bodies get 413.")
     ingest_max_frames: int = Field(default=1_000_000, ge=1, description="Most frames one ingest batch may carry.")
     chunk_frames: int = Field(default=1024, ge=16, le=4096, description="Frames per stored chunk row at most.")
+    gateway_spool_max_mb: int = Field(
+        default=4096, ge=1,
+        description="A gateway's spool holds at most this much unforwarded link data; beyond it the oldest is dropped.")
     migrate_on_start: bool = Field(default=True, description="The API applies migrations when it starts.")
 
     @property

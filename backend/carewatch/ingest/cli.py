@@ -22,6 +22,8 @@ def _gateway(args: argparse.Namespace) -> int:
     if args.server and not args.device_key:
         raise InputError("--server needs --device-key (a device or gateway API key)", field="--device-key")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s gateway %(levelname)s %(message)s", stream=sys.stderr)
+    if args.spool_max_mb is not None and args.spool_max_mb < 1:
+        raise InputError("must be at least 1", field="--spool-max-mb")
     settings = get_settings()
     spool = Path(args.spool) if args.spool else settings.data_dir / "spool"
     if args.database:
@@ -30,7 +32,8 @@ def _gateway(args: argparse.Namespace) -> int:
     else:
         sink = HttpSink(args.server, args.device_key)
     config = GatewayConfig(
-        port=args.serial, spool_dir=spool, baud=args.baud, batch_frames=args.batch_frames, flush_interval_s=args.flush_interval
+        port=args.serial, spool_dir=spool, baud=args.baud, batch_frames=args.batch_frames, flush_interval_s=args.flush_interval,
+        spool_max_bytes=(args.spool_max_mb or settings.gateway_spool_max_mb) * 1024 * 1024,
     )
     gateway = Gateway(config, sink)
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -89,6 +92,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--server", metavar="URL", help="forward to this CareWatch server")
     p.add_argument("--device-key", metavar="KEY", help="API key for --server")
     p.add_argument("--spool", metavar="DIR", help="spool directory (default: DATA_DIR/spool)")
+    p.add_argument("--spool-max-mb", type=int, metavar="MB",
+                   help="spool size cap; the oldest unforwarded data is dropped beyond it "
+                        "(default: CAREWATCH_GATEWAY_SPOOL_MAX_MB)")
     p.add_argument("--batch-frames", type=int, default=262144, help="deliver at the latest after this many frames")
     p.add_argument("--flush-interval", type=float, default=1.0, metavar="S", help="deliver at least this often")
     p.set_defaults(func=_gateway)

@@ -44,6 +44,7 @@ class GatewayConfig:
     read_timeout_s: float = 0.05
     backoff_min_s: float = 0.1
     backoff_max_s: float = 5.0
+    spool_max_bytes: int | None = None
 
 
 @dataclass
@@ -56,6 +57,7 @@ class GatewayStats:
     duplicate: int = 0
     rejected: int = 0
     sink_failures: int = 0
+    spool_dropped_bytes: int = 0
     batches: int = 0
     reasons: dict = field(default_factory=dict)
 
@@ -100,7 +102,7 @@ class Gateway:
     def __init__(self, config: GatewayConfig, sink: Sink) -> None:
         self.config = config
         self.sink = sink
-        self.journal = Journal(config.spool_dir)
+        self.journal = Journal(config.spool_dir, max_bytes=config.spool_max_bytes)
         self.stats = GatewayStats()
         self.connected = threading.Event()
         self._stop = threading.Event()
@@ -180,6 +182,7 @@ class Gateway:
             self._stop.set()
             self.journal.close_writer()
             self.sink.close()
+            self.stats.spool_dropped_bytes = self.journal.dropped_bytes
         return self.stats
 
     def stop(self) -> None:

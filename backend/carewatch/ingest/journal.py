@@ -11,11 +11,17 @@ server), saves a checkpoint — that position plus the parser and sequence
 state — atomically.  After a crash the forwarder resumes from the
 checkpoint; frames sent again are dropped as duplicates by the idempotent
 store.  Segments wholly before the checkpoint are deleted.
+
+With ``max_bytes`` the journal never holds much more than that: when a
+long outage of the sink fills it, the oldest segments are dropped (and
+logged) so the gateway keeps the newest frames and never fills the disk it
+may share with the database.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import struct
 import threading
@@ -26,6 +32,9 @@ from pathlib import Path
 RECORD = struct.Struct("<dI")
 SEGMENT_BYTES = 64 * 1024 * 1024
 CHECKPOINT = "checkpoint.json"
+MIN_SEGMENT_BYTES = 1024 * 1024
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, order=True)
@@ -41,10 +50,15 @@ def _segment_name(n: int) -> str:
 class Journal:
     """Segmented record log in ``directory`` (created if missing)."""
 
-    def __init__(self, directory: Path, *, segment_bytes: int = SEGMENT_BYTES, sync_interval_s: float = 1.0) -> None:
+    def __init__(self, directory: Path, *, segment_bytes: int = SEGMENT_BYTES, sync_interval_s: float = 1.0,
+                 max_bytes: int | None = None) -> None:
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
+        if max_bytes is not None:  # segments small enough that the cap drops an eighth at a time
+            segment_bytes = min(segment_bytes, max(max_bytes // 8, MIN_SEGMENT_BYTES))
         self.segment_bytes = segment_bytes
+        self.max_bytes = max_bytes
+        self.dropped_bytes = 0
         self.sync_interval_s = sync_interval_s
         self._fd: int | None = None
         self._segment = 0
@@ -77,6 +91,7 @@ class Journal:
                 self._segment += 1
                 self._fd = os.open(self.dir / _segment_name(self._segment), os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
                 self._size = 0
+                self._enforce_cap()
             os.write(self._fd, RECORD.pack(t, len(data)) + data)
             self._size += RECORD.size + len(data)
             now = time.monotonic()
@@ -84,6 +99,21 @@ class Journal:
                 os.fdatasync(self._fd)
                 self._last_sync = now
             self.appended.notify_all()
+
+    def _enforce_cap(self) -> None:
+        """Drop the oldest segments while the journal holds more than ``max_bytes`` (never the one written)."""
+        if self.max_bytes is None:
+            return
+        sizes = {n: (self.dir / _segment_name(n)).stat().st_size for n in self.segments()}
+        total = sum(sizes.values())
+        for n in sorted(sizes):
+            if total <= self.max_bytes or n >= self._segment:
+                break
+            (self.dir / _segment_name(n)).unlink(missing_ok=True)
+            total -= sizes[n]
+            self.dropped_bytes += sizes[n]
+            log.error("spool over %d bytes (sink unreachable?): dropped the oldest segment %s, %d bytes of link "
+                      "data never forwarded (%d in all)", self.max_bytes, _segment_name(n), sizes[n], self.dropped_bytes)
 
     def close_writer(self) -> None:
         with self._lock:
