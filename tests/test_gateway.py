@@ -150,6 +150,51 @@ def test_port_vanishes_and_returns(board, tmp_path):
     assert gaps == []
 
 
+class Crash(BaseException):
+    """The gateway process dying (SIGKILL, power) at one exact point."""
+
+
+class CrashAfterCommit(DatabaseSink):
+    """Commits the batch, then the gateway dies before it can write its checkpoint."""
+
+    def send(self, blocks):
+        self.report = super().send(blocks)
+        raise Crash
+
+
+@SQLITE_ONLY
+def test_crash_after_commit_before_checkpoint_resends_only_duplicates(board, tmp_path):
+    x = walk(3000, seed=5)
+    data, _ = frame_bytes(x, radio_id=RADIO, seed=0)
+    link, spool = PtyLink(tmp_path / "tty"), tmp_path / "spool"
+    crashed = threading.Event()
+    sink = CrashAfterCommit(board["url"])
+    first = Gateway(GatewayConfig(port=str(link.link), spool_dir=spool, flush_interval_s=0.1), sink)
+
+    def run_until_crash():
+        try:
+            first.run()
+        except Crash:
+            crashed.set()
+
+    try:
+        thread = threading.Thread(target=run_until_crash, daemon=True)
+        thread.start()
+        wait_for(first.connected.is_set, what="gateway connected")
+        link.write(data[: len(data) // 2])
+        wait_for(crashed.is_set, what="the crash after the first commit")
+        thread.join(10)
+        committed = sink.report.stored
+        assert committed > 0 and not (spool / "checkpoint.json").exists()  # stored, never acknowledged
+        with ThreadedGateway(link.link, spool, DatabaseSink(board["url"])) as gw:
+            link.write(data[len(data) // 2 :])
+            wait_for(lambda: gw.stats.stored + committed >= 3000, what="the rest stored")
+    finally:
+        link.close()
+    assert gw.stats.duplicate >= committed  # what the crashed gateway had stored came again, and was dropped
+    assert_exactly_once(board["url"], x, np.arange(3000))
+
+
 @SQLITE_ONLY
 def test_server_down_then_back_forwards_spool_in_order(board, tmp_path, env_database):
     from conftest import LiveServer
