@@ -163,3 +163,29 @@ def test_reattributed_window_withdraws_the_alerts_only_it_raised(db, pacing):
         assert moved.status == "open"
         assert {r.patient_id for r in s.scalars(select(WindowResult))} == {b}
         assert {d.patient_id for d in s.scalars(select(DailySummary)) if d.covered_min > 0} == {b}
+
+
+def test_corrected_assignment_withdraws_a_fast_path_fall_from_the_wrong_patient(db):
+    from carewatch.store import alerts as alert_store
+    from carewatch.store import registry
+    from carewatch.store.models import utcnow
+
+    sim = simulate("fall", seed=1)
+    start = utcnow() - timedelta(seconds=150)
+    a, device = add_board(db, sim, serial="FW", radio_id=16, start_at=start)
+    with db.write() as s:
+        b = queries.create_patient(s, "Patient FW2").id
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    ingest_sim(db, device, sim, start_at=start)
+    assert worker.scan_falls() == 1  # raised at once for a, before any window
+    _run(worker)
+    with db.write() as s:
+        queries.assign_device(s, device, b, start - timedelta(minutes=5))
+        registry.requeue_windows(s, device, start - timedelta(minutes=5), utcnow())
+    _run(worker)
+    with db.session() as s:
+        (wrong,) = alert_store.list_alerts(s, a, kind="fall")
+        assert wrong.window_id is None and wrong.evidence["device_id"] == device
+        assert wrong.status == "resolved" and wrong.resolve_note.startswith("withdrawn")
+        (right,) = alert_store.list_alerts(s, b, kind="fall")
+        assert right.status == "open" and right.evidence["windows"]

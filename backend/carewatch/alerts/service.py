@@ -44,7 +44,7 @@ def raise_and_notify(session: Session, patient_id: int, candidate: Candidate, se
     return alert, created
 
 
-def withdraw_reattributed(session: Session, moved: dict[int, int], settings: WebhookSettings) -> int:
+def withdraw_reattributed(session: Session, moved: list[store.MovedWindow], settings: WebhookSettings) -> int:
     """Withdraw the alerts of windows that changed patient (:func:`carewatch.store.alerts.withdraw_for_windows`)
     and tell the relatives who were sent them (``alert.withdrawn``); returns how many were withdrawn."""
     now = utcnow()

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import uuid
 from datetime import datetime, timedelta
-from typing import Any
+from typing import Any, NamedTuple
 
 from sqlalchemy import or_, select, update
 from sqlalchemy.orm import Session
@@ -124,23 +124,48 @@ def resolve(session: Session, alert_id: int, actor: str, note: str | None = None
     return alert
 
 
-def withdraw_for_windows(session: Session, moved: dict[int, int], now: datetime) -> list[Alert]:
-    """Resolve the alerts that only re-attributed windows raised, for the patient who no longer wore the board.
+class MovedWindow(NamedTuple):
+    """A window whose results left ``previous_patient_id`` (the board's assignment was corrected)."""
 
-    ``moved`` maps a window id to the patient whose results it held before
-    the board's assignment was corrected.  An alert whose evidence also names
-    windows outside ``moved`` stays open (other recordings still support it).
-    Returns the withdrawn alerts; each gets a ``withdrawn`` audit entry.
+    id: int
+    previous_patient_id: int
+    device_id: int
+    start_at: datetime
+    end_at: datetime
+
+
+def withdraw_for_windows(session: Session, moved: list[MovedWindow], now: datetime) -> list[Alert]:
+    """Resolve the alerts that only moved windows raised, for the patient who no longer wore the board.
+
+    Those are the alerts of the previous patient whose evidence names only
+    moved windows, and the fast-path falls of that patient on that board
+    inside a moved window's span (raised before any window).  An alert whose
+    evidence also names other windows stays open: other recordings still
+    support it.  Returns the withdrawn alerts; each gets a ``withdrawn`` audit entry.
     """
     if not moved:
         return []
+    by_id = {w.id: w for w in moved}
+    previous = {w.previous_patient_id for w in moved}
+    candidates = session.scalars(
+        select(Alert).where(Alert.status != "resolved", Alert.patient_id.in_(previous),
+                            Alert.window_id.in_(list(by_id))
+                            | (Alert.window_id.is_(None) & (Alert.kind == "fall")
+                               & (Alert.start_at >= min(w.start_at for w in moved))
+                               & (Alert.start_at < max(w.end_at for w in moved))))
+        .order_by(Alert.id).with_for_update())
     withdrawn = []
-    for alert in session.scalars(select(Alert).where(Alert.window_id.in_(list(moved)), Alert.status != "resolved")
-                                 .order_by(Alert.id).with_for_update()):
-        windows = set(alert.evidence.get("windows") or [alert.window_id])
-        if moved.get(alert.window_id) != alert.patient_id or not windows <= moved.keys():
+    for alert in candidates:
+        windows = set(alert.evidence.get("windows") or [])
+        if alert.window_id is not None:
+            ok = by_id[alert.window_id].previous_patient_id == alert.patient_id
+        else:  # a fast-path fall: on the board and in the span of a moved window of this patient
+            ok = any(w.previous_patient_id == alert.patient_id and w.device_id == alert.evidence.get("device_id")
+                     and w.start_at <= alert.start_at < w.end_at for w in moved)
+        if not ok or not windows <= by_id.keys():
             continue
-        note = f"withdrawn: the board was not worn by this patient in window {', '.join(map(str, sorted(windows)))}"
+        note = "withdrawn: the board was not worn by this patient " + (
+            f"in window {', '.join(map(str, sorted(windows)))}" if windows else "at the time of the fall")
         alert.status, alert.resolved_by, alert.resolved_at, alert.resolve_note, alert.updated_at = (
             "resolved", SYSTEM, now, note, now)
         audit(session, alert.id, SYSTEM, "withdrawn", windows=sorted(windows))

@@ -311,8 +311,9 @@ class Worker:
             store.lock_patients(session, [c.patient_id for c, p in held if p is not None]
                                 + [c.previous_patient_id for c, _ in held if c.previous_patient_id is not None])
             store.drop_results(session, [c.id for c, p in held if p is None and c.previous_patient_id is not None])
-            withdraw_reattributed(session, {c.id: c.previous_patient_id for c, _ in held
-                                            if c.previous_patient_id is not None}, self.webhooks)
+            moved = [alert_store.MovedWindow(c.id, c.previous_patient_id, c.device_id, c.start_at, c.end_at)
+                     for c, _ in held if c.previous_patient_id is not None]
+            withdraw_reattributed(session, moved, self.webhooks)  # their alerts leave the previous patient too
             chunk_ids = []
             for claim, prepared in held:
                 if prepared is None:  # a board nobody wore: mark its chunks, nothing to analyse
@@ -436,7 +437,7 @@ class Worker:
                     pid = queries.patient_for_device_at(session, device_id, fall["at"])
                     if pid is None:
                         continue
-                    event = {k: v for k, v in fall.items() if k not in ("t", "type")}
+                    event = {k: v for k, v in fall.items() if k not in ("t", "type")} | {"device_id": device_id}
                     _, created = raise_and_notify(session, pid, rules.falls([event])[0], self.webhooks,
                                                   actor=self.worker_id)
                     found += created
