@@ -144,3 +144,25 @@ def test_latency_histogram_covers_every_worker_process(tmp_path):
     finally:
         proc.terminate()
         proc.wait(20)
+
+
+def test_database_unreachable_gives_503_with_retry_after(monkeypatch):
+    """A database that refuses connections (down, restarting): 503 problem + Retry-After, never 500 or 401."""
+    from carewatch.store.queries import API_KEY_PREFIX
+
+    with socket.socket() as sock:  # a port nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    monkeypatch.setenv("DATABASE_URL", f"postgresql+psycopg://postgres@127.0.0.1:{port}/carewatch")
+    monkeypatch.setenv("CAREWATCH_MIGRATE_ON_START", "false")
+    monkeypatch.setenv("CAREWATCH_SECRET_KEY", "test")
+    with TestClient(create_app(), raise_server_exceptions=False) as c:
+        assert c.get("/healthz").status_code == 200
+        assert c.get("/readyz").status_code == 503
+        for r in (c.get("/api/v1/patients", headers={"authorization": "Bearer some-session-token"}),
+                  c.post("/api/v1/ingest", content=b"\x00" * 16, headers={
+                      "authorization": f"Bearer {API_KEY_PREFIX}_abcdef_secret",
+                      "content-type": "application/vnd.carewatch.frames"})):
+            assert r.status_code == 503 and r.headers["retry-after"] == "2", r.text
+            assert r.headers["content-type"].startswith("application/problem+json")
+            assert "database is unavailable" in r.json()["detail"]

@@ -38,6 +38,7 @@ from collections import OrderedDict
 from http.cookies import SimpleCookie
 
 import anyio
+from sqlalchemy.exc import OperationalError
 
 logger = logging.getLogger(__name__)
 CACHED = re.compile(r"^/api/v1/patients(/\d+(/(speed|bouts|events|daily))?)?/?$")
@@ -140,7 +141,10 @@ class ResponseCache:
             db = getattr(scope["app"].state, "db", None)
             if db is None:
                 return None
-            audience = await anyio.to_thread.run_sync(self.principals.resolve, db, credential)
+            try:
+                audience = await anyio.to_thread.run_sync(self.principals.resolve, db, credential)
+            except OperationalError:  # the database is away: not cached; the endpoint answers 503
+                return None
         return audience
 
     async def _compute(self, scope, key, receive, send) -> None:

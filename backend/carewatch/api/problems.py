@@ -1,7 +1,8 @@
 """RFC 9457 problem details for every error the API returns.
 
-``HTTPException``, request validation errors, :class:`carewatch.errors.InputError`
-and unexpected exceptions all become ``application/problem+json`` bodies with
+``HTTPException``, request validation errors, :class:`carewatch.errors.InputError`,
+the database being unreachable or busy (503 with ``Retry-After``: clients such
+as the gateway retry) and unexpected exceptions all become ``application/problem+json`` bodies with
 ``type``, ``title``, ``status``, ``detail`` and ``instance`` (plus ``errors``
 for validation failures).
 """
@@ -15,6 +16,7 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from carewatch.errors import InputError
@@ -22,6 +24,7 @@ from carewatch.errors import InputError
 MEDIA_TYPE = "application/problem+json"
 TYPE_BASE = "https://carewatch.example/problems/"
 log = logging.getLogger("carewatch.api")
+RETRY_AFTER_S = 2
 
 PROBLEM_SCHEMA = {
     "type": "object",
@@ -75,6 +78,12 @@ def install(app: FastAPI) -> None:
     async def _input(request: Request, exc: InputError):
         errors = [{"loc": [exc.field] if exc.field else [], "msg": exc.detail}]
         return problem(422, str(exc), instance=request.url.path, type_=TYPE_BASE + "validation", errors=errors)
+
+    @app.exception_handler(OperationalError)
+    async def _database_unavailable(request: Request, exc: OperationalError):
+        log.warning("database unavailable on %s %s: %s", request.method, request.url.path, exc.orig)
+        return problem(503, "the database is unavailable or busy; retry shortly", instance=request.url.path,
+                       headers={"Retry-After": str(RETRY_AFTER_S)})
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception):
