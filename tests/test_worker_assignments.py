@@ -189,3 +189,30 @@ def test_corrected_assignment_withdraws_a_fast_path_fall_from_the_wrong_patient(
         assert wrong.status == "resolved" and wrong.resolve_note.startswith("withdrawn")
         (right,) = alert_store.list_alerts(s, b, kind="fall")
         assert right.status == "open" and right.evidence["windows"]
+
+
+def test_assignment_backdated_into_a_window_withdraws_only_what_happened_after_it(db):
+    from carewatch.store import alerts as alert_store
+    from carewatch.store import registry
+    from carewatch.store.models import utcnow
+
+    sim = simulate("fall", seed=1)  # impact at 9.9 s
+    a, device = add_board(db, sim, serial="FC", radio_id=17)
+    with db.write() as s:
+        b = queries.create_patient(s, "Patient FC2").id
+    ingest_sim(db, device, sim)
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    _run(worker)  # the fast path raises the fall for a, the window path confirms it
+    with db.session() as s:
+        (fall,) = alert_store.list_alerts(s, a, kind="fall")
+        assert fall.evidence["windows"] and fall.status == "open"
+    with db.write() as s:  # b was given the board 5 s into that window, before the fall
+        queries.assign_device(s, device, b, T0 + timedelta(seconds=5))
+        assert registry.requeue_windows(s, device, T0 + timedelta(seconds=5), utcnow()) == 1
+    _run(worker)
+    assert [(w[0], w[1], w[2], w[3]) for w in _windows(db)] == [(0, 5, a, "done"), (5, 60, b, "done")]
+    with db.session() as s:
+        (withdrawn,) = alert_store.list_alerts(s, a, kind="fall")
+        assert withdrawn.status == "resolved" and withdrawn.resolve_note.startswith("withdrawn")
+        (moved,) = alert_store.list_alerts(s, b, kind="fall")
+        assert moved.status == "open" and abs((moved.start_at - T0).total_seconds() - 9.9) < 1.0

@@ -44,11 +44,12 @@ def raise_and_notify(session: Session, patient_id: int, candidate: Candidate, se
     return alert, created
 
 
-def withdraw_reattributed(session: Session, moved: list[store.MovedWindow], settings: WebhookSettings) -> int:
-    """Withdraw the alerts of windows that changed patient (:func:`carewatch.store.alerts.withdraw_for_windows`)
-    and tell the relatives who were sent them (``alert.withdrawn``); returns how many were withdrawn."""
+def withdraw_handed_over(session: Session, spans: list[store.HandedOver], settings: WebhookSettings) -> int:
+    """Withdraw the alerts of spans whose board was worn by someone else
+    (:func:`carewatch.store.alerts.withdraw_handed_over`) and tell the relatives who
+    were sent them (``alert.withdrawn``); returns how many were withdrawn."""
     now = utcnow()
-    withdrawn = store.withdraw_for_windows(session, moved, now)
+    withdrawn = store.withdraw_handed_over(session, spans, now)
     for alert in withdrawn:
         notify(session, alert, settings, now, ALERT_WITHDRAWN)
     return len(withdrawn)

@@ -124,45 +124,43 @@ def resolve(session: Session, alert_id: int, actor: str, note: str | None = None
     return alert
 
 
-class MovedWindow(NamedTuple):
-    """A window whose results left ``previous_patient_id`` (the board's assignment was corrected)."""
+class HandedOver(NamedTuple):
+    """A span of window ``window_id`` whose analysis was ``previous_patient_id``'s and is now someone else's
+    (the board's assignment was corrected)."""
 
-    id: int
+    window_id: int
     previous_patient_id: int
     device_id: int
     start_at: datetime
     end_at: datetime
 
 
-def withdraw_for_windows(session: Session, moved: list[MovedWindow], now: datetime) -> list[Alert]:
-    """Resolve the alerts that only moved windows raised, for the patient who no longer wore the board.
+def withdraw_handed_over(session: Session, spans: list[HandedOver], now: datetime) -> list[Alert]:
+    """Resolve the alerts that only handed-over spans raised, for the patient who did not wear the board then.
 
-    Those are the alerts of the previous patient whose evidence names only
-    moved windows, and the fast-path falls of that patient on that board
-    inside a moved window's span (raised before any window).  An alert whose
-    evidence also names other windows stays open: other recordings still
+    An alert of the previous patient is withdrawn when it starts inside a
+    handed-over span — for a fast-path fall (raised before any window) on
+    that board — and every window in its evidence was handed over.  An alert
+    that also rests on other windows stays open: other recordings still
     support it.  Returns the withdrawn alerts; each gets a ``withdrawn`` audit entry.
     """
-    if not moved:
+    if not spans:
         return []
-    by_id = {w.id: w for w in moved}
-    previous = {w.previous_patient_id for w in moved}
+    windows_moved = {w.window_id for w in spans}
     candidates = session.scalars(
-        select(Alert).where(Alert.status != "resolved", Alert.patient_id.in_(previous),
-                            Alert.window_id.in_(list(by_id))
+        select(Alert).where(Alert.status != "resolved", Alert.patient_id.in_({w.previous_patient_id for w in spans}),
+                            Alert.window_id.in_(windows_moved)
                             | (Alert.window_id.is_(None) & (Alert.kind == "fall")
-                               & (Alert.start_at >= min(w.start_at for w in moved))
-                               & (Alert.start_at < max(w.end_at for w in moved))))
+                               & (Alert.start_at >= min(w.start_at for w in spans))
+                               & (Alert.start_at < max(w.end_at for w in spans))))
         .order_by(Alert.id).with_for_update())
     withdrawn = []
     for alert in candidates:
         windows = set(alert.evidence.get("windows") or [])
-        if alert.window_id is not None:
-            ok = by_id[alert.window_id].previous_patient_id == alert.patient_id
-        else:  # a fast-path fall: on the board and in the span of a moved window of this patient
-            ok = any(w.previous_patient_id == alert.patient_id and w.device_id == alert.evidence.get("device_id")
-                     and w.start_at <= alert.start_at < w.end_at for w in moved)
-        if not ok or not windows <= by_id.keys():
+        inside = any(w.previous_patient_id == alert.patient_id and w.start_at <= alert.start_at < w.end_at
+                     and (alert.window_id is not None or w.device_id == alert.evidence.get("device_id"))
+                     for w in spans)
+        if not inside or not windows <= windows_moved:
             continue
         note = "withdrawn: the board was not worn by this patient " + (
             f"in window {', '.join(map(str, sorted(windows)))}" if windows else "at the time of the fall")

@@ -274,6 +274,8 @@ class Claim:
     attempts: int
     completed_runs: int
     previous_patient_id: int | None = None  # set by cut_at_assignments when the window changed patient
+    # (patient, start, end): spans of the window as claimed that now belong to someone else (cut_at_assignments)
+    handed_over: tuple[tuple[int, datetime, datetime], ...] = ()
 
 
 _CLAIM_COLUMNS = (AnalysisWindow.id, AnalysisWindow.device_id, AnalysisWindow.patient_id, AnalysisWindow.start_at,
@@ -344,7 +346,9 @@ def cut_at_assignments(session: Session, claims: list[Claim], now: datetime) -> 
                  "ready_at": now, "revision": 1, "latest_received_at": latest, "attempts": 0, "completed_runs": 0}
                 for a, b, p in rest]).on_conflict_do_nothing(
                 index_elements=[AnalysisWindow.device_id, AnalysisWindow.start_at]))
-        out.append(replace(c, end_at=end, patient_id=pid,
+        handed_over = tuple((c.patient_id, a, b) for a, b, p in pieces if p != c.patient_id) \
+            if c.patient_id is not None else ()
+        out.append(replace(c, end_at=end, patient_id=pid, handed_over=handed_over,
                            previous_patient_id=c.patient_id if pid != c.patient_id else None))
     return out
 
