@@ -54,9 +54,12 @@ def test_register_assign_and_list_devices(client, world, db):
     assert_problem(client.get(f"{V}/devices/9999", headers=n), 404)
 
 
-def test_backdated_assignment_requeues_the_windows_from_its_start(client, world, db):
+def test_backdated_assignment_requeues_windows_and_withdraws_alerts_from_its_start(client, world, db):
     from sqlalchemy import select
 
+    from carewatch.behaviour.rules import Candidate
+    from carewatch.store.alert_models import Alert
+    from carewatch.store.alerts import raise_alert
     from carewatch.store.analysis_models import AnalysisWindow
 
     a = world["h"]["admin"]
@@ -65,9 +68,13 @@ def test_backdated_assignment_requeues_the_windows_from_its_start(client, world,
     url = f"{V}/devices/{dev}/assignments"
     assert client.post(url, headers=a, json={"patient_id": world["p1"], "start_at": t0.isoformat()}).status_code == 201
     with db.write() as s:  # three analysed windows, 10:00 apart, the last ending an hour ago
-        s.add_all(AnalysisWindow(device_id=dev, patient_id=world["p1"], start_at=t0 + timedelta(minutes=k * 50),
-                                 end_at=t0 + timedelta(minutes=k * 50 + 10), status="done", ready_at=t0,
-                                 latest_received_at=t0, attempts=1, completed_runs=1) for k in range(3))
+        windows = [AnalysisWindow(device_id=dev, patient_id=world["p1"], start_at=t0 + timedelta(minutes=k * 50),
+                                  end_at=t0 + timedelta(minutes=k * 50 + 10), status="done", ready_at=t0,
+                                  latest_received_at=t0, attempts=1, completed_runs=1) for k in range(3)]
+        s.add_all(windows)
+        s.flush()
+        alerts = [raise_alert(s, world["p1"], Candidate("inactivity", "warning", w.start_at, w.end_at, "still", {}),
+                              window_id=w.id)[0].id for w in windows]
 
     def statuses():
         with db.session() as s:
@@ -77,6 +84,8 @@ def test_backdated_assignment_requeues_the_windows_from_its_start(client, world,
     assert client.post(url, headers=a, json={"patient_id": world["p2"],
                                              "start_at": (t0 + timedelta(minutes=55)).isoformat()}).status_code == 201
     assert statuses() == ["done", "pending", "pending"]  # the worker re-analyses them for the patient who wore it
+    with db.session() as s:  # p1's alerts that began in p2's time are withdrawn (the second began before)
+        assert [s.get(Alert, i).status for i in alerts] == ["open", "open", "resolved"]
     with db.write() as s:
         s.execute(AnalysisWindow.__table__.update().values(status="done"))
     unassign = {"at": (t0 + timedelta(minutes=105)).isoformat()}

@@ -166,3 +166,25 @@ def test_database_unreachable_gives_503_with_retry_after(monkeypatch):
             assert r.status_code == 503 and r.headers["retry-after"] == "2", r.text
             assert r.headers["content-type"].startswith("application/problem+json")
             assert "database is unavailable" in r.json()["detail"]
+
+
+def test_only_an_unreachable_or_busy_database_counts_as_unavailable():
+    import sqlite3
+
+    import psycopg
+    from sqlalchemy.exc import OperationalError, ProgrammingError
+    from sqlalchemy.exc import TimeoutError as PoolTimeout
+
+    from carewatch.api.problems import database_unavailable
+
+    def wrap(cls, orig):
+        return cls("SELECT 1", {}, orig)
+
+    assert database_unavailable(wrap(OperationalError, sqlite3.OperationalError("database is locked")))
+    assert not database_unavailable(wrap(OperationalError, sqlite3.OperationalError("no such table: patients")))
+    assert database_unavailable(wrap(OperationalError, psycopg.OperationalError("connection refused")))
+    assert database_unavailable(wrap(OperationalError, psycopg.errors.LockNotAvailable("lock timeout")))
+    assert database_unavailable(wrap(OperationalError, psycopg.errors.AdminShutdown("terminating connection")))
+    assert not database_unavailable(wrap(ProgrammingError, psycopg.errors.UndefinedTable("no table")))
+    assert database_unavailable(PoolTimeout("QueuePool limit reached"))
+    assert not database_unavailable(ValueError("not a database error"))

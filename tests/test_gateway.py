@@ -184,6 +184,7 @@ def test_crash_after_commit_before_checkpoint_resends_only_duplicates(board, tmp
         link.write(data[: len(data) // 2])
         wait_for(crashed.is_set, what="the crash after the first commit")
         thread.join(10)
+        first._reader.join(10)  # the dead gateway's reader is gone too before the next one opens the link
         committed = sink.report.stored
         assert committed > 0 and not (spool / "checkpoint.json").exists()  # stored, never acknowledged
         with ThreadedGateway(link.link, spool, DatabaseSink(board["url"])) as gw:

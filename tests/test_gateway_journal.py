@@ -56,6 +56,23 @@ def test_capped_journal_drops_the_oldest_segments_and_the_reader_skips_them(tmp_
     j.close_writer()
 
 
+def test_capped_journal_with_a_forwarder_keeping_up_drops_nothing(tmp_path, caplog):
+    j = Journal(tmp_path, segment_bytes=1000, max_bytes=3000)
+    j.open_writer()
+    got, pos = [], j.start()
+    for i in range(200):
+        j.append(float(i), i.to_bytes(2, "big") * 40)
+        if i % 5 == 4:  # a forwarder a few reads behind, checkpointing what it delivered
+            records, pos = j.read(pos)
+            while records:
+                got += records
+                records, pos = j.read(pos)
+            j.save_checkpoint(pos, {})
+            j.prune(pos)
+    assert len(got) == 200 and j.dropped_bytes == 0 and "dropped" not in caplog.text
+    j.close_writer()
+
+
 def test_torn_tail_record_is_cut_on_reopen(tmp_path):
     j = Journal(tmp_path)
     j.open_writer()

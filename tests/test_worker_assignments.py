@@ -130,71 +130,89 @@ def test_corrected_assignment_moves_the_results_on_reanalysis(db, pacing):
         assert day.patient_id == a and day.covered_min == pytest.approx(1.0, abs=0.05)
 
 
-def test_reattributed_window_withdraws_the_alerts_only_it_raised(db, pacing):
+def _correct(db, device, patient, since) -> int:
+    """What the API does for a back-dated assignment: assign, re-queue, withdraw; returns windows re-queued."""
+    from carewatch.alerts.service import withdraw_misattributed
+    from carewatch.store import registry
+    from carewatch.store.models import utcnow
+
+    with db.write() as s:
+        if patient is None:
+            registry.end_assignment(s, device, since)
+        else:
+            queries.assign_device(s, device, patient, since)
+        n = registry.requeue_windows(s, device, since, utcnow())
+        withdraw_misattributed(s, device, since, hook_settings())
+        return n
+
+
+def test_corrected_assignment_withdraws_the_wrong_patients_alerts(db, pacing):
     from carewatch.alerts.service import ALERT_WITHDRAWN, subscribe
     from carewatch.store import alerts as alert_store
     from carewatch.store import analysis as store
-    from carewatch.store import registry
     from carewatch.store.alert_models import WebhookDelivery
-    from carewatch.store.models import utcnow
 
     a, device = add_board(db, pacing, serial="W", radio_id=15, thresholds={"wandering_min_s": 120})
     with db.write() as s:
-        subscribe(s, PEPPER, hook_settings(), a, "http://127.0.0.1:9/hook")
+        sent, _ = subscribe(s, PEPPER, hook_settings(), a, "http://127.0.0.1:9/hook")
         b = queries.create_patient(s, "Patient W2").id
         store.set_thresholds(s, b, {"wandering_min_s": 120})
     ingest_sim(db, device, pacing)
-    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    worker = Worker(db, PEPPER, fast_settings(batch_windows=1), hook_settings())
     _run(worker)
-    with db.session() as s:
+    with db.write() as s:
         (wander,) = alert_store.list_alerts(s, a, kind="wandering")
         assert wander.status == "open"
-    with db.write() as s:  # the board was in fact worn by b all along: the admin corrects the assignment
-        queries.assign_device(s, device, b, T0 - timedelta(minutes=30))
-        assert registry.requeue_windows(s, device, T0 - timedelta(minutes=30), utcnow()) == 4
-    _run(worker)
-    with db.session() as s:
+        later, _ = subscribe(s, PEPPER, hook_settings(), a, "http://127.0.0.1:9/later")  # never sent the alert
+    assert _correct(db, device, b, T0 - timedelta(minutes=30)) == 4  # the board was b's all along
+    with db.session() as s:  # withdrawn at once, in the correction's transaction
         (withdrawn,) = alert_store.list_alerts(s, a, kind="wandering")
         assert withdrawn.status == "resolved" and withdrawn.resolve_note.startswith("withdrawn")
         assert [e.action for e in alert_store.audit_trail(s, withdrawn.id)][-1] == "withdrawn"
-        assert [d.event_type for d in s.scalars(select(WebhookDelivery).order_by(WebhookDelivery.id))] == [
-            "alert.created", ALERT_WITHDRAWN]  # a's relative is told; b has no subscription
+        deliveries = s.scalars(select(WebhookDelivery).order_by(WebhookDelivery.id))
+        assert [(d.subscription_id, d.event_type) for d in deliveries] == [
+            (sent.id, "alert.created"), (sent.id, ALERT_WITHDRAWN)]  # to who was sent the alert, not to `later`
+    _run(worker)  # the re-analysis gives b the results and b's own alert
+    with db.session() as s:
         (moved,) = alert_store.list_alerts(s, b, kind="wandering")
         assert moved.status == "open"
         assert {r.patient_id for r in s.scalars(select(WindowResult))} == {b}
         assert {d.patient_id for d in s.scalars(select(DailySummary)) if d.covered_min > 0} == {b}
 
 
+def test_correction_keeps_an_episode_that_began_before_it(db, pacing):
+    from carewatch.store import alerts as alert_store
+
+    a, device = add_board(db, pacing, serial="E", radio_id=18, thresholds={"wandering_min_s": 120})
+    with db.write() as s:
+        b = queries.create_patient(s, "Patient E2").id
+    ingest_sim(db, device, pacing)
+    _run(Worker(db, PEPPER, fast_settings(), hook_settings()))
+    _correct(db, device, b, T0 + timedelta(seconds=150))  # a paced from the start; b took the board later
+    with db.session() as s:
+        (wander,) = alert_store.list_alerts(s, a, kind="wandering")
+        assert wander.status == "open"
+
+
 def test_corrected_assignment_withdraws_a_fast_path_fall_from_the_wrong_patient(db):
     from carewatch.store import alerts as alert_store
-    from carewatch.store import registry
     from carewatch.store.models import utcnow
 
     sim = simulate("fall", seed=1)
     start = utcnow() - timedelta(seconds=150)
     a, device = add_board(db, sim, serial="FW", radio_id=16, start_at=start)
-    with db.write() as s:
-        b = queries.create_patient(s, "Patient FW2").id
     worker = Worker(db, PEPPER, fast_settings(), hook_settings())
     ingest_sim(db, device, sim, start_at=start)
     assert worker.scan_falls() == 1  # raised at once for a, before any window
-    _run(worker)
-    with db.write() as s:
-        queries.assign_device(s, device, b, start - timedelta(minutes=5))
-        registry.requeue_windows(s, device, start - timedelta(minutes=5), utcnow())
-    _run(worker)
+    _correct(db, device, None, start - timedelta(minutes=5))  # in fact nobody wore the board
     with db.session() as s:
         (wrong,) = alert_store.list_alerts(s, a, kind="fall")
         assert wrong.window_id is None and wrong.evidence["device_id"] == device
         assert wrong.status == "resolved" and wrong.resolve_note.startswith("withdrawn")
-        (right,) = alert_store.list_alerts(s, b, kind="fall")
-        assert right.status == "open" and right.evidence["windows"]
 
 
 def test_assignment_backdated_into_a_window_withdraws_only_what_happened_after_it(db):
     from carewatch.store import alerts as alert_store
-    from carewatch.store import registry
-    from carewatch.store.models import utcnow
 
     sim = simulate("fall", seed=1)  # impact at 9.9 s
     a, device = add_board(db, sim, serial="FC", radio_id=17)
@@ -206,9 +224,7 @@ def test_assignment_backdated_into_a_window_withdraws_only_what_happened_after_i
     with db.session() as s:
         (fall,) = alert_store.list_alerts(s, a, kind="fall")
         assert fall.evidence["windows"] and fall.status == "open"
-    with db.write() as s:  # b was given the board 5 s into that window, before the fall
-        queries.assign_device(s, device, b, T0 + timedelta(seconds=5))
-        assert registry.requeue_windows(s, device, T0 + timedelta(seconds=5), utcnow()) == 1
+    assert _correct(db, device, b, T0 + timedelta(seconds=5)) == 1  # b had the board 5 s in, before the fall
     _run(worker)
     assert [(w[0], w[1], w[2], w[3]) for w in _windows(db)] == [(0, 5, a, "done"), (5, 60, b, "done")]
     with db.session() as s:

@@ -35,7 +35,7 @@ class Settings(BaseSettings):
     ingest_max_frames: int = Field(default=1_000_000, ge=1, description="Most frames one ingest batch may carry.")
     chunk_frames: int = Field(default=1024, ge=16, le=4096, description="Frames per stored chunk row at most.")
     gateway_spool_max_mb: int = Field(
-        default=4096, ge=1,
+        default=4096, ge=8,
         description="A gateway's spool holds at most this much unforwarded link data; beyond it the oldest is dropped.")
     migrate_on_start: bool = Field(default=True, description="The API applies migrations when it starts.")
 

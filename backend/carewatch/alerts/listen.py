@@ -38,8 +38,17 @@ class Receiver:
 
         class Handler(BaseHTTPRequestHandler):
             def do_POST(self) -> None:  # noqa: N802
-                expected = int(self.headers.get("content-length", 0))
-                body = self.rfile.read(expected)
+                try:
+                    expected = int(self.headers.get("content-length", 0))
+                except ValueError:
+                    expected = -1
+                if expected < 0:
+                    self.send_error(400, "bad content-length")
+                    return
+                try:
+                    body = self.rfile.read(expected)
+                except OSError:  # reset mid-body
+                    body = b""
                 if len(body) < expected:
                     with receiver.lock:
                         receiver.incomplete += 1

@@ -21,15 +21,14 @@ ALERT_WITHDRAWN = "alert.withdrawn"
 TEST_EVENT = "webhook.test"
 
 
-def notify(session: Session, alert: Alert, settings: WebhookSettings, now: datetime,
-           event_type: str = ALERT_CREATED) -> int:
-    """Queue one ``event_type`` delivery per matching subscription; returns how many."""
+def notify(session: Session, alert: Alert, settings: WebhookSettings, now: datetime) -> int:
+    """Queue one delivery per matching subscription; returns how many."""
     if not alert.notify or alert.audience != "relatives":
         return 0
     data = payload.alert_data(alert, settings.dashboard_url)
     n = 0
     for sub in store.matching_subscriptions(session, alert):
-        store.add_delivery(session, sub.id, alert.id, event_type, payload.body(event_type, data, now), now)
+        store.add_delivery(session, sub.id, alert.id, ALERT_CREATED, payload.body(ALERT_CREATED, data, now), now)
         n += 1
     return n
 
@@ -44,14 +43,16 @@ def raise_and_notify(session: Session, patient_id: int, candidate: Candidate, se
     return alert, created
 
 
-def withdraw_handed_over(session: Session, spans: list[store.HandedOver], settings: WebhookSettings) -> int:
-    """Withdraw the alerts of spans whose board was worn by someone else
-    (:func:`carewatch.store.alerts.withdraw_handed_over`) and tell the relatives who
-    were sent them (``alert.withdrawn``); returns how many were withdrawn."""
+def withdraw_misattributed(session: Session, device_id: int, since: datetime, settings: WebhookSettings) -> int:
+    """After a correction of the board's assignments from ``since`` on: withdraw the alerts raised for a
+    patient who did not wear it (:func:`carewatch.store.alerts.withdraw_misattributed`) and send
+    ``alert.withdrawn`` to the subscriptions that were sent them; returns how many were withdrawn."""
     now = utcnow()
-    withdrawn = store.withdraw_handed_over(session, spans, now)
+    withdrawn = store.withdraw_misattributed(session, device_id, since, now)
     for alert in withdrawn:
-        notify(session, alert, settings, now, ALERT_WITHDRAWN)
+        body = payload.body(ALERT_WITHDRAWN, payload.alert_data(alert, settings.dashboard_url), now)
+        for sub in store.notified_subscriptions(session, alert.id):
+            store.add_delivery(session, sub.id, alert.id, ALERT_WITHDRAWN, body, now)
     return len(withdrawn)
 
 

@@ -38,7 +38,8 @@ from collections import OrderedDict
 from http.cookies import SimpleCookie
 
 import anyio
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import DBAPIError
+from sqlalchemy.exc import TimeoutError as PoolTimeout
 
 logger = logging.getLogger(__name__)
 CACHED = re.compile(r"^/api/v1/patients(/\d+(/(speed|bouts|events|daily))?)?/?$")
@@ -143,7 +144,7 @@ class ResponseCache:
                 return None
             try:
                 audience = await anyio.to_thread.run_sync(self.principals.resolve, db, credential)
-            except OperationalError:  # the database is away: not cached; the endpoint answers 503
+            except (DBAPIError, PoolTimeout):  # the database is away: not cached; the endpoint answers (503)
                 return None
         return audience
 

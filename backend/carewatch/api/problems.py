@@ -16,7 +16,8 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import DBAPIError, OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from carewatch.errors import InputError
@@ -79,13 +80,39 @@ def install(app: FastAPI) -> None:
         errors = [{"loc": [exc.field] if exc.field else [], "msg": exc.detail}]
         return problem(422, str(exc), instance=request.url.path, type_=TYPE_BASE + "validation", errors=errors)
 
-    @app.exception_handler(OperationalError)
-    async def _database_unavailable(request: Request, exc: OperationalError):
-        log.warning("database unavailable on %s %s: %s", request.method, request.url.path, exc.orig)
+    @app.exception_handler(DBAPIError)
+    @app.exception_handler(PoolTimeout)
+    async def _database(request: Request, exc: Exception):
+        if not database_unavailable(exc):
+            return await _unexpected(request, exc)
+        log.warning("database unavailable on %s %s: %s", request.method, request.url.path, getattr(exc, "orig", exc))
         return problem(503, "the database is unavailable or busy; retry shortly", instance=request.url.path,
                        headers={"Retry-After": str(RETRY_AFTER_S)})
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception):
-        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
         return problem(500, "internal error; the server log has the details", instance=request.url.path)
+
+
+# SQLSTATEs of a database that is away or busy, not of a bad statement: connection exceptions (08…),
+# shutdown / cannot connect now (57P…), query cancelled (lock or statement timeout), lock not
+# available, serialization failure, deadlock.
+_TRANSIENT_SQLSTATE_PREFIXES = ("08", "57P", "57014", "55P03", "40001", "40P01")
+_TRANSIENT_SQLITE = ("database is locked", "database table is locked")
+
+
+def database_unavailable(exc: BaseException) -> bool:
+    """Whether ``exc`` says the database is unreachable or busy (worth a retry), not that a statement is wrong."""
+    if isinstance(exc, PoolTimeout):
+        return True
+    if not isinstance(exc, DBAPIError):
+        return False
+    if exc.connection_invalidated:
+        return True
+    orig = exc.orig
+    sqlstate = getattr(orig, "sqlstate", None)
+    if type(orig).__module__.startswith("psycopg"):
+        return isinstance(exc, OperationalError) and (sqlstate is None
+                                                      or sqlstate.startswith(_TRANSIENT_SQLSTATE_PREFIXES))
+    return isinstance(exc, OperationalError) and str(orig).lower().startswith(_TRANSIENT_SQLITE)

@@ -22,8 +22,8 @@ def _gateway(args: argparse.Namespace) -> int:
     if args.server and not args.device_key:
         raise InputError("--server needs --device-key (a device or gateway API key)", field="--device-key")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s gateway %(levelname)s %(message)s", stream=sys.stderr)
-    if args.spool_max_mb is not None and args.spool_max_mb < 1:
-        raise InputError("must be at least 1", field="--spool-max-mb")
+    if args.spool_max_mb is not None and args.spool_max_mb < 8:
+        raise InputError("must be at least 8 (MB)", field="--spool-max-mb")
     settings = get_settings()
     spool = Path(args.spool) if args.spool else settings.data_dir / "spool"
     if args.database:

@@ -59,6 +59,7 @@ class Journal:
         self.segment_bytes = segment_bytes
         self.max_bytes = max_bytes
         self.dropped_bytes = 0
+        self._acknowledged = Position(0, 0)  # the checkpoint: what lies before it was forwarded
         self.sync_interval_s = sync_interval_s
         self._fd: int | None = None
         self._segment = 0
@@ -104,16 +105,20 @@ class Journal:
         """Drop the oldest segments while the journal holds more than ``max_bytes`` (never the one written)."""
         if self.max_bytes is None:
             return
-        sizes = {n: (self.dir / _segment_name(n)).stat().st_size for n in self.segments()}
+        sizes = {n: _size(self.dir / _segment_name(n)) for n in self.segments()}
         total = sum(sizes.values())
         for n in sorted(sizes):
             if total <= self.max_bytes or n >= self._segment:
                 break
             (self.dir / _segment_name(n)).unlink(missing_ok=True)
             total -= sizes[n]
-            self.dropped_bytes += sizes[n]
-            log.error("spool over %d bytes (sink unreachable?): dropped the oldest segment %s, %d bytes of link "
-                      "data never forwarded (%d in all)", self.max_bytes, _segment_name(n), sizes[n], self.dropped_bytes)
+            ack = self._acknowledged
+            unforwarded = 0 if n < ack.segment else sizes[n] - (ack.offset if n == ack.segment else 0)
+            if unforwarded > 0:
+                self.dropped_bytes += unforwarded
+                log.error("spool over %d bytes (sink unreachable?): dropped the oldest segment %s with %d bytes of "
+                          "link data never forwarded (%d in all)", self.max_bytes, _segment_name(n), unforwarded,
+                          self.dropped_bytes)
 
     def close_writer(self) -> None:
         with self._lock:
@@ -146,17 +151,17 @@ class Journal:
 
     def prune(self, pos: Position) -> None:
         """Delete segments wholly before ``pos``."""
-        for s in self.segments():
-            if s < pos.segment:
-                (self.dir / _segment_name(s)).unlink(missing_ok=True)
+        with self._lock:  # not while the writer enforces the cap
+            for s in self.segments():
+                if s < pos.segment:
+                    (self.dir / _segment_name(s)).unlink(missing_ok=True)
 
     def backlog_bytes(self, pos: Position) -> int:
         """Bytes in the journal after ``pos``."""
         total = 0
         for s in self.segments():
             if s >= pos.segment:
-                size = (self.dir / _segment_name(s)).stat().st_size
-                total += size - (pos.offset if s == pos.segment else 0)
+                total += _size(self.dir / _segment_name(s)) - (pos.offset if s == pos.segment else 0)
         return max(total, 0)
 
     # --- checkpoint -------------------------------------------------------------------------
@@ -165,7 +170,9 @@ class Journal:
         path = self.dir / CHECKPOINT
         if not path.exists():
             return None
-        return json.loads(path.read_text())
+        checkpoint = json.loads(path.read_text())
+        self._acknowledged = Position(checkpoint["segment"], checkpoint["offset"])
+        return checkpoint
 
     def save_checkpoint(self, pos: Position, state: dict) -> None:
         """Atomically record that everything before ``pos`` is stored."""
@@ -175,14 +182,23 @@ class Journal:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, self.dir / CHECKPOINT)
+        self._acknowledged = pos
+
+
+def _size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except FileNotFoundError:
+        return 0
 
 
 def _read_records(path: Path, pos: Position, max_bytes: int) -> tuple[list[tuple[float, bytes]], Position]:
-    if not path.exists():
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(pos.offset)
+            blob = fh.read(max(max_bytes, 1 << 20) + RECORD.size)
+    except FileNotFoundError:  # not written yet, or dropped by the cap
         return [], pos
-    with open(path, "rb") as fh:
-        fh.seek(pos.offset)
-        blob = fh.read(max(max_bytes, 1 << 20) + RECORD.size)
     records, off = [], 0
     while off + RECORD.size <= len(blob):
         t, n = RECORD.unpack_from(blob, off)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import uuid
 from datetime import datetime, timedelta
-from typing import Any, NamedTuple
+from typing import Any
 
 from sqlalchemy import or_, select, update
 from sqlalchemy.orm import Session
@@ -27,6 +27,8 @@ from carewatch.store.alert_models import (
     WebhookDelivery,
     WebhookSubscription,
 )
+from carewatch.store.analysis import device_assignments, patient_at
+from carewatch.store.analysis_models import AnalysisWindow
 from carewatch.store.models import Patient, utcnow
 
 SYSTEM = "system"
@@ -124,51 +126,46 @@ def resolve(session: Session, alert_id: int, actor: str, note: str | None = None
     return alert
 
 
-class HandedOver(NamedTuple):
-    """A span of window ``window_id`` whose analysis was ``previous_patient_id``'s and is now someone else's
-    (the board's assignment was corrected)."""
+def withdraw_misattributed(session: Session, device_id: int, since: datetime, now: datetime) -> list[Alert]:
+    """Resolve the alerts raised from the board's frames since ``since`` for a patient who did not wear it.
 
-    window_id: int
-    previous_patient_id: int
-    device_id: int
-    start_at: datetime
-    end_at: datetime
-
-
-def withdraw_handed_over(session: Session, spans: list[HandedOver], now: datetime) -> list[Alert]:
-    """Resolve the alerts that only handed-over spans raised, for the patient who did not wear the board then.
-
-    An alert of the previous patient is withdrawn when it starts inside a
-    handed-over span — for a fast-path fall (raised before any window) on
-    that board — and every window in its evidence was handed over.  An alert
-    that also rests on other windows stays open: other recordings still
-    support it.  Returns the withdrawn alerts; each gets a ``withdrawn`` audit entry.
+    Call after the board's assignments from ``since`` on were corrected (in
+    the same transaction).  An alert is the board's when the window that
+    raised it is the board's, or, for a fast-path fall, when its evidence
+    names the board; it is misattributed when, under the assignments as they
+    are now, its patient did not wear the board when it started.  An episode
+    that began before ``since`` stays with who wore the board then.  Returns
+    the withdrawn alerts; each gets a ``withdrawn`` audit entry.
     """
-    if not spans:
-        return []
-    windows_moved = {w.window_id for w in spans}
-    candidates = session.scalars(
-        select(Alert).where(Alert.status != "resolved", Alert.patient_id.in_({w.previous_patient_id for w in spans}),
-                            Alert.window_id.in_(windows_moved)
-                            | (Alert.window_id.is_(None) & (Alert.kind == "fall")
-                               & (Alert.start_at >= min(w.start_at for w in spans))
-                               & (Alert.start_at < max(w.end_at for w in spans))))
+    boards_windows = select(AnalysisWindow.id).where(AnalysisWindow.device_id == device_id,
+                                                     AnalysisWindow.end_at > since)
+    candidates = [a for a in session.scalars(
+        select(Alert).where(Alert.status != "resolved", Alert.start_at >= since,
+                            Alert.window_id.in_(boards_windows)
+                            | (Alert.window_id.is_(None) & (Alert.kind == "fall")))
         .order_by(Alert.id).with_for_update())
+        if a.window_id is not None or a.evidence.get("device_id") == device_id]
+    if not candidates:
+        return []
+    latest = max(a.start_at for a in candidates) + timedelta(seconds=1)
+    assignments = device_assignments(session, {device_id}, since, latest).get(device_id, [])
     withdrawn = []
     for alert in candidates:
-        windows = set(alert.evidence.get("windows") or [])
-        inside = any(w.previous_patient_id == alert.patient_id and w.start_at <= alert.start_at < w.end_at
-                     and (alert.window_id is not None or w.device_id == alert.evidence.get("device_id"))
-                     for w in spans)
-        if not inside or not windows <= windows_moved:
+        if patient_at(assignments, alert.start_at) == alert.patient_id:
             continue
-        note = "withdrawn: the board was not worn by this patient " + (
-            f"in window {', '.join(map(str, sorted(windows)))}" if windows else "at the time of the fall")
-        alert.status, alert.resolved_by, alert.resolved_at, alert.resolve_note, alert.updated_at = (
-            "resolved", SYSTEM, now, note, now)
-        audit(session, alert.id, SYSTEM, "withdrawn", windows=sorted(windows))
+        alert.status, alert.resolved_by, alert.resolved_at, alert.updated_at = "resolved", SYSTEM, now, now
+        alert.resolve_note = "withdrawn: the board's assignment was corrected; this patient did not wear it then"
+        audit(session, alert.id, SYSTEM, "withdrawn", device_id=device_id, since=since.isoformat())
         withdrawn.append(alert)
     return withdrawn
+
+
+def notified_subscriptions(session: Session, alert_id: int) -> list[WebhookSubscription]:
+    """The live subscriptions that were sent the alert (an ``alert.created`` delivery), oldest first."""
+    sent = select(WebhookDelivery.subscription_id).where(WebhookDelivery.alert_id == alert_id,
+                                                        WebhookDelivery.event_type == "alert.created")
+    return list(session.scalars(select(WebhookSubscription).where(
+        WebhookSubscription.id.in_(sent), WebhookSubscription.disabled_at.is_(None)).order_by(WebhookSubscription.id)))
 
 
 def snooze(session: Session, patient_id: int, kind: str, until: datetime, actor: str,

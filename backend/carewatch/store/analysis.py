@@ -216,7 +216,7 @@ def device_assignments(session: Session, device_ids: Iterable[int], start_at: da
     return out
 
 
-def _patient_at(assignments: list[Assignment], at: datetime) -> int | None:
+def patient_at(assignments: list[Assignment], at: datetime) -> int | None:
     """As :func:`carewatch.store.queries.patient_for_device_at`: the latest assignment holding ``at``."""
     holding = [(a, pid) for a, b, pid in assignments if a <= at and (b is None or b > at)]
     return max(holding, key=lambda x: x[0])[1] if holding else None
@@ -234,7 +234,7 @@ def assignment_pieces(assignments: list[Assignment], start_at: datetime, end_at:
                                           if t is not None and start_at < t < end_at})
     out: list[tuple[datetime, datetime, int | None]] = []
     for a, b in zip(bounds[:-1], bounds[1:]):
-        pid = _patient_at(assignments, a)
+        pid = patient_at(assignments, a)
         if out and out[-1][2] == pid:
             out[-1] = (out[-1][0], b, pid)
         else:
@@ -274,8 +274,6 @@ class Claim:
     attempts: int
     completed_runs: int
     previous_patient_id: int | None = None  # set by cut_at_assignments when the window changed patient
-    # (patient, start, end): spans of the window as claimed that now belong to someone else (cut_at_assignments)
-    handed_over: tuple[tuple[int, datetime, datetime], ...] = ()
 
 
 _CLAIM_COLUMNS = (AnalysisWindow.id, AnalysisWindow.device_id, AnalysisWindow.patient_id, AnalysisWindow.start_at,
@@ -346,9 +344,7 @@ def cut_at_assignments(session: Session, claims: list[Claim], now: datetime) -> 
                  "ready_at": now, "revision": 1, "latest_received_at": latest, "attempts": 0, "completed_runs": 0}
                 for a, b, p in rest]).on_conflict_do_nothing(
                 index_elements=[AnalysisWindow.device_id, AnalysisWindow.start_at]))
-        handed_over = tuple((c.patient_id, a, b) for a, b, p in pieces if p != c.patient_id) \
-            if c.patient_id is not None else ()
-        out.append(replace(c, end_at=end, patient_id=pid, handed_over=handed_over,
+        out.append(replace(c, end_at=end, patient_id=pid,
                            previous_patient_id=c.patient_id if pid != c.patient_id else None))
     return out
 

@@ -24,7 +24,7 @@ from zoneinfo import ZoneInfo
 from sqlalchemy.exc import OperationalError
 
 from carewatch.alerts.delivery import Dispatcher
-from carewatch.alerts.service import raise_and_notify, withdraw_handed_over
+from carewatch.alerts.service import raise_and_notify
 from carewatch.alerts.settings import WebhookSettings
 from carewatch.behaviour import rules
 from carewatch.behaviour.falls import FallDetector
@@ -311,9 +311,6 @@ class Worker:
             store.lock_patients(session, [c.patient_id for c, p in held if p is not None]
                                 + [c.previous_patient_id for c, _ in held if c.previous_patient_id is not None])
             store.drop_results(session, [c.id for c, p in held if p is None and c.previous_patient_id is not None])
-            spans = [alert_store.HandedOver(c.id, prev, c.device_id, a, b)
-                     for c, _ in held for prev, a, b in c.handed_over]
-            withdraw_handed_over(session, spans, self.webhooks)  # their alerts leave the previous patient too
             chunk_ids = []
             for claim, prepared in held:
                 if prepared is None:  # a board nobody wore: mark its chunks, nothing to analyse

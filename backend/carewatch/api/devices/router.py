@@ -5,8 +5,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Path, Query, Response
+from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
 
+from carewatch.alerts.service import withdraw_misattributed
 from carewatch.api.auth.dependencies import AdminUser, StaffUser
 from carewatch.api.deps import SessionDep, SettingsDep, WriteSessionDep
 from carewatch.api.devices.schemas import (
@@ -38,6 +39,13 @@ def _out(session, device: Device, assignment=None) -> DeviceOut:
         frames_duplicate=device.frames_duplicate, frames_rejected=device.frames_rejected,
         crc_errors=device.crc_errors, gaps=gaps, frames_missing=missing,
         assignment=None if assignment is None else AssignmentOut.model_validate(assignment))
+
+
+def _changed_hands(request: Request, session, device_id: int, since) -> None:
+    """A back-dated change of hands: re-analyse the board's windows from ``since`` for who wore it, and
+    withdraw the alerts raised meanwhile for someone who did not (in the same transaction)."""
+    registry.requeue_windows(session, device_id, since, utcnow())
+    withdraw_misattributed(session, device_id, since, request.app.state.webhook_settings)
 
 
 def _device(session, device_id: int) -> Device:
@@ -94,8 +102,8 @@ def list_assignments(device_id: DeviceId, staff: StaffUser, session: SessionDep)
 
 @router.post("/devices/{device_id}/assignments", response_model=AssignmentOut, status_code=201,
              responses=responses(404, 409, 422), summary="Give the board to a patient from a time on (admin)")
-def assign(device_id: DeviceId, body: AssignmentCreate, admin: AdminUser, session: WriteSessionDep
-           ) -> AssignmentOut:
+def assign(device_id: DeviceId, body: AssignmentCreate, admin: AdminUser, session: WriteSessionDep,
+           request: Request) -> AssignmentOut:
     _device(session, device_id)
     patient = registry.get_patient(session, body.patient_id)
     if patient is None or patient.archived_at is not None:
@@ -105,19 +113,20 @@ def assign(device_id: DeviceId, body: AssignmentCreate, admin: AdminUser, sessio
     if latest is not None and start <= latest:
         raise HTTPException(409, f"the board's latest assignment starts {latest.isoformat()}; start after it")
     assignment = queries.assign_device(session, device_id, patient.id, start)
-    registry.requeue_windows(session, device_id, start, utcnow())  # windows after a back-dated start change hands
+    _changed_hands(request, session, device_id, start)
     session.commit()
     return AssignmentOut.model_validate(assignment)
 
 
 @router.post("/devices/{device_id}/unassign", status_code=204, responses=responses(404, 409),
              summary="End the board's current assignment (admin)")
-def unassign(device_id: DeviceId, body: Unassign, admin: AdminUser, session: WriteSessionDep) -> Response:
+def unassign(device_id: DeviceId, body: Unassign, admin: AdminUser, session: WriteSessionDep,
+             request: Request) -> Response:
     _device(session, device_id)
     end = body.at or utcnow()
     if registry.end_assignment(session, device_id, end) == 0:
         raise HTTPException(409, "the board has no open assignment starting before that time")
-    registry.requeue_windows(session, device_id, end, utcnow())
+    _changed_hands(request, session, device_id, end)
     session.commit()
     return Response(status_code=204)
 

@@ -49,13 +49,14 @@ class DeviceOut(BaseModel):
 class AssignmentCreate(BaseModel):
     patient_id: int = Field(ge=1, le=2**31 - 1)
     start_at: AwareDatetime | None = Field(default=None, description=(
-        "Default: now.  A start in the past re-queues the board's windows from then on: their results, and "
-        "alerts only they raised, move to the patient who wore the board."))
+        "Default: now.  A start in the past re-queues the board's windows from then on (their results go to "
+        "the patient who wore the board) and withdraws the alerts raised since for someone else."))
 
 
 class Unassign(BaseModel):
     at: AwareDatetime | None = Field(default=None, description=(
-        "Default: now.  A time in the past re-queues the board's windows from then on."))
+        "Default: now.  A time in the past re-queues the board's windows from then on and withdraws the "
+        "alerts raised since."))
 
 
 class GapOut(BaseModel):
