@@ -3,7 +3,8 @@
 
 Criteria (issue 7): every frame the boards sent intact is stored exactly
 once, no dashboard request takes over 1 s, no error.  Duration:
-``CAREWATCH_RELIABILITY_LOAD_S`` (default 60 s; the issue's figure is 300 s).
+``CAREWATCH_RELIABILITY_LOAD_S`` (default 300 s, the issue's five minutes; shorter for a quick
+local run).
 See ``harness.py`` for what stands in for what.
 """
 
@@ -17,7 +18,7 @@ import pytest
 from harness import Site, wait_for
 
 pytestmark = [pytest.mark.reliability, pytest.mark.postgres, pytest.mark.slow]
-LOAD_S = float(os.environ.get("CAREWATCH_RELIABILITY_LOAD_S", "60"))
+LOAD_S = float(os.environ.get("CAREWATCH_RELIABILITY_LOAD_S", "300"))
 BOARDS = int(os.environ.get("CAREWATCH_RELIABILITY_BOARDS", "500"))
 
 
