@@ -51,7 +51,7 @@ def withdraw_misattributed(session: Session, device_id: int, since: datetime, se
     withdrawn = store.withdraw_misattributed(session, device_id, since, now)
     for alert in withdrawn:
         body = payload.body(ALERT_WITHDRAWN, payload.alert_data(alert, settings.dashboard_url), now)
-        for sub in store.notified_subscriptions(session, alert.id):
+        for sub in store.notified_subscriptions(session, alert.id, ALERT_CREATED):
             store.add_delivery(session, sub.id, alert.id, ALERT_WITHDRAWN, body, now)
     return len(withdrawn)
 

@@ -160,10 +160,10 @@ def withdraw_misattributed(session: Session, device_id: int, since: datetime, no
     return withdrawn
 
 
-def notified_subscriptions(session: Session, alert_id: int) -> list[WebhookSubscription]:
-    """The live subscriptions that were sent the alert (an ``alert.created`` delivery), oldest first."""
+def notified_subscriptions(session: Session, alert_id: int, event_type: str) -> list[WebhookSubscription]:
+    """The live subscriptions that were sent the alert as ``event_type``, oldest first."""
     sent = select(WebhookDelivery.subscription_id).where(WebhookDelivery.alert_id == alert_id,
-                                                        WebhookDelivery.event_type == "alert.created")
+                                                        WebhookDelivery.event_type == event_type)
     return list(session.scalars(select(WebhookSubscription).where(
         WebhookSubscription.id.in_(sent), WebhookSubscription.disabled_at.is_(None)).order_by(WebhookSubscription.id)))
 
