@@ -178,7 +178,15 @@ def _wait_for_http(url: str, processes: Processes, timeout_s: float = 120.0) -> 
     raise InputError(f"{url} did not answer within {timeout_s:.0f} s")
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def run_demo(args: argparse.Namespace) -> int:
+    # Ctrl-C and SIGTERM stop everything, also when the demo was started with SIGINT ignored (a background
+    # job of a non-interactive shell); a handled signal is reset to the default in the children.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _interrupt)
     data_dir = Path(args.data_dir).resolve()
     data_dir.mkdir(parents=True, exist_ok=True)
     (data_dir / "logs").mkdir(exist_ok=True)
@@ -237,6 +245,8 @@ def run_demo(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         return 0
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not cut the shutdown short
+            signal.signal(sig, signal.SIG_IGN)
         processes.stop()
         print("demo stopped; data kept in", data_dir)
 
