@@ -105,10 +105,10 @@ def test_lost_lease_drops_the_late_results(db, pacing):
     fast = Worker(db, PEPPER, fast_settings(), hook_settings(), worker_id="fast")
     slow.plan()
     with db.write() as s:
-        claim = store.claim_window(s, "slow", 0.2, utcnow())
+        (claim,) = store.claim_windows(s, "slow", 0.2, utcnow(), 1)
     time.sleep(0.3)
     assert fast.run_one()  # takes over the expired lease
-    slow._analyse(claim)  # wakes up: its lease is gone, nothing is written
+    slow._store([(claim, slow._prepare(claim))])  # wakes up: its lease is gone, nothing is written
     with db.session() as s:
         w = s.get(AnalysisWindow, claim.id)
         assert (w.attempts, w.completed_runs, w.status) == (2, 1, "done")

@@ -131,19 +131,16 @@ def test_corrected_assignment_moves_the_results_on_reanalysis(db, pacing):
 
 
 def _correct(db, device, patient, since) -> int:
-    """What the API does for a back-dated assignment: assign, re-queue, withdraw; returns windows re-queued."""
-    from carewatch.alerts.service import withdraw_misattributed
+    """What the API does for a back-dated assignment (``patient`` None: unassign); returns windows re-queued."""
+    from carewatch.api.devices.service import changed_hands
     from carewatch.store import registry
-    from carewatch.store.models import utcnow
 
     with db.write() as s:
         if patient is None:
             registry.end_assignment(s, device, since)
         else:
             queries.assign_device(s, device, patient, since)
-        n = registry.requeue_windows(s, device, since, utcnow())
-        withdraw_misattributed(s, device, since, hook_settings())
-        return n
+        return changed_hands(s, device, since, hook_settings())[0]
 
 
 def test_corrected_assignment_withdraws_the_wrong_patients_alerts(db, pacing):

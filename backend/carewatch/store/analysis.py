@@ -349,12 +349,6 @@ def cut_at_assignments(session: Session, claims: list[Claim], now: datetime) -> 
     return out
 
 
-def claim_window(session: Session, worker_id: str, lease_s: float, now: datetime) -> Claim | None:
-    """Lease the next ready window (see :func:`claim_windows`)."""
-    claims = claim_windows(session, worker_id, lease_s, now, 1)
-    return claims[0] if claims else None
-
-
 def finish_claims(session: Session, claims: list[tuple[Claim, str]], now: datetime,
                   seen: dict[int, int] | None = None) -> set[int]:
     """Close claimed windows (``(claim, status)``) whose claim still holds its lease, one statement per status.

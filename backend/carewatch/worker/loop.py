@@ -258,10 +258,6 @@ class Worker:
                 self._store([item])
         return True
 
-    def _analyse(self, claim: store.Claim) -> None:
-        """Analyse and store one claimed window."""
-        self._store([(claim, self._prepare(claim))])
-
     def _prepare(self, claim: store.Claim):
         """Read and analyse a window outside any transaction; None for a board nobody wore."""
         if claim.patient_id is None:

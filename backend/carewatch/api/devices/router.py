@@ -7,7 +7,6 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
 
-from carewatch.alerts.service import withdraw_misattributed
 from carewatch.api.auth.dependencies import AdminUser, StaffUser
 from carewatch.api.deps import SessionDep, SettingsDep, WriteSessionDep
 from carewatch.api.devices.schemas import (
@@ -22,6 +21,7 @@ from carewatch.api.devices.schemas import (
     KeyOut,
     Unassign,
 )
+from carewatch.api.devices.service import changed_hands
 from carewatch.api.problems import responses
 from carewatch.store import queries, registry
 from carewatch.store.models import Device, utcnow
@@ -39,13 +39,6 @@ def _out(session, device: Device, assignment=None) -> DeviceOut:
         frames_duplicate=device.frames_duplicate, frames_rejected=device.frames_rejected,
         crc_errors=device.crc_errors, gaps=gaps, frames_missing=missing,
         assignment=None if assignment is None else AssignmentOut.model_validate(assignment))
-
-
-def _changed_hands(request: Request, session, device_id: int, since) -> None:
-    """A back-dated change of hands: re-analyse the board's windows from ``since`` for who wore it, and
-    withdraw the alerts raised meanwhile for someone who did not (in the same transaction)."""
-    registry.requeue_windows(session, device_id, since, utcnow())
-    withdraw_misattributed(session, device_id, since, request.app.state.webhook_settings)
 
 
 def _device(session, device_id: int) -> Device:
@@ -113,7 +106,7 @@ def assign(device_id: DeviceId, body: AssignmentCreate, admin: AdminUser, sessio
     if latest is not None and start <= latest:
         raise HTTPException(409, f"the board's latest assignment starts {latest.isoformat()}; start after it")
     assignment = queries.assign_device(session, device_id, patient.id, start)
-    _changed_hands(request, session, device_id, start)
+    changed_hands(session, device_id, start, request.app.state.webhook_settings)
     session.commit()
     return AssignmentOut.model_validate(assignment)
 
@@ -126,7 +119,7 @@ def unassign(device_id: DeviceId, body: Unassign, admin: AdminUser, session: Wri
     end = body.at or utcnow()
     if registry.end_assignment(session, device_id, end) == 0:
         raise HTTPException(409, "the board has no open assignment starting before that time")
-    _changed_hands(request, session, device_id, end)
+    changed_hands(session, device_id, end, request.app.state.webhook_settings)
     session.commit()
     return Response(status_code=204)
 
