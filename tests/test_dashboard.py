@@ -477,7 +477,8 @@ def test_admin_users_and_webhooks_pages(site, page):
     tile = page.locator(".tile", has_text="Una Newcomer")
     assert "no device assigned" in tile.inner_text() and "no data in the last 24 h" in tile.inner_text()
     tile.click()
-    page.wait_for_selector("main[data-ready='1']")
+    # the patient page's own readiness: the overview's main[data-ready] may still be there right after the click
+    page.wait_for_selector("main[data-ready='1'] #speed-chart[data-ready='empty']")
     assert "No data in this range" in page.inner_text("#speed-chart")
     assert "No bouts in this range" in page.inner_text("#trajectories")
     assert "No alerts" in page.inner_text("#alert-timeline")
