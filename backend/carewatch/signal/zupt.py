@@ -1,0 +1,140 @@
+"""Zero-velocity-update (ZUPT) error-state Kalman filter for a foot-mounted board.
+
+Strapdown navigation: the attitude follows the angular rate, the specific
+force is turned into the level (world) frame, gravity is removed and the
+result is integrated twice.  A 9-state error-state Kalman filter (position,
+velocity, attitude errors) corrects the navigation state at every stance
+sample, where the foot's velocity is known to be zero; through the
+velocity error it also re-levels the attitude (roll and pitch) at every
+stance.  Heading is not observable and is carried from stride to stride.
+
+World frame: z up, x/y horizontal; heading 0 is the board's x axis at the
+first stance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from carewatch.signal.types import STANDARD_GRAVITY_MPS2
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrix ``[v×]`` of a 3-vector."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def rotation_vector_matrix(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrix of the rotation vector ``phi`` (rad), Rodrigues' formula."""
+    angle = float(np.sqrt(phi @ phi))
+    k = skew(phi)
+    if angle < 1e-9:
+        return np.eye(3) + k
+    return np.eye(3) + (np.sin(angle) / angle) * k + ((1.0 - np.cos(angle)) / angle**2) * (k @ k)
+
+
+def level_rotation(gravity_body: np.ndarray) -> np.ndarray:
+    """Body-to-world rotation with zero heading that turns ``gravity_body`` to +z."""
+    g = np.asarray(gravity_body, dtype=float) / np.linalg.norm(gravity_body)
+    roll = np.arctan2(g[1], g[2])
+    pitch = np.arctan2(-g[0], np.hypot(g[1], g[2]))
+    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return ry @ rx
+
+
+class ZuptKalman:
+    """Strapdown integration with zero-velocity updates at every stance sample.
+
+    Parameters
+    ----------
+    acc_noise_mps2 : float
+        Specific-force noise (incl. vibration) per sample, m/s² (process noise).
+    rate_noise_radps : float
+        Angular-rate noise, rad/s (process noise); larger for rates rebuilt
+        from two accelerometers than for a gyroscope.
+    zupt_noise_mps : float
+        Residual foot velocity during stance, m/s (measurement noise).
+    initial_tilt_rad : float
+        Standard deviation of the initial roll and pitch, rad.
+    """
+
+    def __init__(
+        self,
+        *,
+        acc_noise_mps2: float = 0.5,
+        rate_noise_radps: float = 0.02,
+        zupt_noise_mps: float = 0.01,
+        initial_tilt_rad: float = 0.02,
+    ) -> None:
+        self.acc_noise_mps2 = acc_noise_mps2
+        self.rate_noise_radps = rate_noise_radps
+        self.zupt_noise_mps = zupt_noise_mps
+        self.initial_tilt_rad = initial_tilt_rad
+
+    def clone(self) -> "ZuptKalman":
+        return ZuptKalman(**vars(self))
+
+    def estimate(self, acc_mps2: np.ndarray, rate_radps: np.ndarray, stance: np.ndarray, fs: float) -> "ZuptKalman":
+        """Run the filter.
+
+        Parameters
+        ----------
+        acc_mps2 : ndarray, shape (n, 3)
+            Specific force in the board frame, m/s².
+        rate_radps : ndarray, shape (n, 3)
+            Angular rate in the board frame, rad/s.
+        stance : ndarray of bool, shape (n,)
+            Zero-velocity samples.
+        fs : float
+            Sampling rate, Hz.
+
+        Results
+        -------
+        position_m_, velocity_mps_ : ndarray, shape (n, 3)
+            World frame, z up.
+        heading_rad_ : ndarray, shape (n,)
+            Yaw of the board's x axis.
+        """
+        acc = np.asarray(acc_mps2, dtype=float)
+        rate = np.asarray(rate_radps, dtype=float)
+        n = len(acc)
+        dt = 1.0 / fs
+        first = np.flatnonzero(stance)
+        settle = acc[first[: max(1, int(0.1 * fs))]] if len(first) else acc[: max(1, int(0.1 * fs))]
+        rotation = level_rotation(settle.mean(axis=0))
+        gravity = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
+        p, v = np.zeros(3), np.zeros(3)
+        cov = np.diag([0.0] * 6 + [self.initial_tilt_rad**2] * 2 + [1e-6])
+        q = np.diag([0.0] * 3 + [self.acc_noise_mps2**2 * dt] * 3 + [self.rate_noise_radps**2 * dt] * 3)
+        meas = np.eye(3) * self.zupt_noise_mps**2
+        phi = np.eye(9)
+        phi[0:3, 3:6] = np.eye(3) * dt
+        positions = np.empty((n, 3))
+        velocities = np.empty((n, 3))
+        headings = np.empty(n)
+        for i in range(n):
+            rotation = rotation @ rotation_vector_matrix(rate[i] * dt)
+            world = rotation @ acc[i]
+            v_new = v + (world - gravity) * dt
+            p = p + (v + v_new) * (0.5 * dt)
+            v = v_new
+            phi[3:6, 6:9] = -skew(world) * dt
+            cov = phi @ cov @ phi.T + q
+            if stance[i]:
+                # H = [0 I 0]: the gain is the velocity columns of the covariance.
+                gain = cov[:, 3:6] @ np.linalg.inv(cov[3:6, 3:6] + meas)
+                error = gain @ -v
+                p = p + error[0:3]
+                v = v + error[3:6]
+                rotation = rotation_vector_matrix(error[6:9]) @ rotation
+                cov = cov - gain @ cov[3:6, :]
+                cov = 0.5 * (cov + cov.T)
+            positions[i] = p
+            velocities[i] = v
+            headings[i] = np.arctan2(rotation[1, 0], rotation[0, 0])
+        self.position_m_ = positions
+        self.velocity_mps_ = velocities
+        self.heading_rad_ = np.unwrap(headings)
+        return self
