@@ -98,6 +98,9 @@ class AnalysisResult:
     noise: dict
     warnings: list[str] = field(default_factory=list)
     work_fused_acc_mps2: np.ndarray | None = None
+    mount: str = "body"
+    stance: np.ndarray | None = None
+    """Foot mount: the zero-velocity (stance) samples, per input sample."""
 
     @property
     def work_hz(self) -> float:
@@ -150,6 +153,7 @@ class AnalysisResult:
             t, x, y = self.t[mid], self.x[mid], self.y[mid]
         return {
             "fs": float(self.sampling_hz if output_hz is None else min(output_hz, self.sampling_hz)),
+            "mount": self.mount,
             "method": self.method,
             "heading": self.heading_method,
             "calibration": self.calibration_source,
@@ -163,6 +167,7 @@ class AnalysisResult:
             "pattern": self.pattern,
             "noise": self.noise,
             "clipped_fraction": float(self.clipped.mean()) if len(self.clipped) else 0.0,
+            "stance_fraction": None if self.stance is None else float(self.stance.mean()) if len(self.stance) else 0.0,
             "warnings": self.warnings,
         }
 
@@ -247,30 +252,6 @@ class Pipeline:
     def _decimation(self, sampling_hz: float) -> int:
         return max(1, int(round(sampling_hz / self.work_hz))) if self.work_hz else 1
 
-    def _physical(self, recording: Recording, calibration: Calibration, lo: int, hi: int, factor: int = 1) -> np.ndarray:
-        """Specific force (m, n_sensors, 3) of samples lo..hi, averaged over groups of ``factor``.
-
-        Conversion and misalignment compensation are linear, so averaging the
-        counts first is exact and ``factor`` times cheaper.
-        """
-        raw = np.asarray(recording.samples[lo:hi])
-        if factor > 1:
-            missing = -len(raw) % factor
-            if missing:
-                raw = np.concatenate([raw, np.repeat(raw[-1:], missing, axis=0)])
-            grouped = raw.reshape(len(raw) // factor, factor, *raw.shape[1:])
-            if np.issubdtype(raw.dtype, np.integer):
-                raw = grouped.sum(axis=1, dtype=np.int32) / factor
-            else:
-                raw = grouped.mean(axis=1)
-        if recording.units == "counts":
-            acc = counts_to_mps2(raw, calibration)
-        else:
-            acc = np.asarray(raw, dtype=np.float64) * (STANDARD_GRAVITY_MPS2 if recording.units == "g" else 1.0)
-        if acc.shape[1] == 2 and calibration.misalignment_rad:
-            acc[:, 1] = compensate_misalignment(acc[:, 1], calibration.misalignment_rad)
-        return acc
-
     def _fused_full_rate(self, recording: Recording, calibration: Calibration, lo: int, hi: int) -> np.ndarray:
         """Average of the sensors at the full rate, float32, as one matrix product (for falls)."""
         n_sensors = recording.n_sensors
@@ -299,7 +280,7 @@ class Pipeline:
         bounds, start = [], 0
         while n - start > target + search:
             lo, hi = start + target, start + target + search
-            probe = self._physical(recording, calibration, lo, hi, factor).mean(axis=1)
+            probe = physical_samples(recording, calibration, lo, hi, factor).mean(axis=1)
             rest = runs(StillnessDetector(**vars(self.stillness)).detect(probe, work_fs).constant_velocity_)
             lengths = rest[:, 1] - rest[:, 0] if len(rest) else np.array([0])
             # The longest constant-velocity part of the search window: rests
@@ -334,7 +315,7 @@ class Pipeline:
         heading0 = 0.0
         t0 = float(recording.t[0]) if len(recording.t) else 0.0
         for lo, hi in self._block_bounds(recording, calibration, factor):
-            acc = self._physical(recording, calibration, lo, hi, factor)
+            acc = physical_samples(recording, calibration, lo, hi, factor)
             block = self._analyse_block(
                 acc, work_fs, separation_m if use_rotation else None, _group_any(clipped[lo:hi], factor)
             )
@@ -344,7 +325,7 @@ class Pipeline:
             origin, heading0 = xy[-1].copy(), float(block.heading[-1])
             pieces.append(block)
             self._add_noise(noise, recording, calibration, lo, block.still_runs * factor)
-            events.extend(self._falls(recording, calibration, lo, hi, block.fused, factor, t0))
+            events.extend(self.fall_events(recording, calibration, lo, hi, block.fused, factor, t0))
             if not self.keep_signals:
                 block.fused = None
 
@@ -352,12 +333,7 @@ class Pipeline:
             return np.concatenate([getattr(piece, name) for piece in pieces]).astype(dtype)
 
         work_speed, work_x, work_y, work_still = joined("speed"), joined("x"), joined("y"), joined("still", bool)
-        bouts = bout_summary(moving_runs(work_still, work_fs), work_speed, work_x, work_y, work_fs, t0_s=t0)
-        for bout in bouts:
-            path = bout["path"]
-            label, confidence = classify_path(np.array(path["t"]), np.array(path["x"]), np.array(path["y"]))
-            bout["pattern"], bout["confidence"] = label, float(confidence)
-        label, confidence = classify_recording(bouts)
+        bouts, pattern = summarise_movement(work_still, work_speed, work_x, work_y, work_fs, t0)
         longest = max((b["end"] - b["start"] for b in bouts), default=0.0)
         if longest > self.max_unanchored_s:
             warnings.append(
@@ -379,13 +355,13 @@ class Pipeline:
             clipped=clipped,
             bouts=bouts,
             events=events,
-            pattern={"label": label, "confidence": float(confidence)},
+            pattern=pattern,
             noise=noise.report(),
             warnings=warnings,
             work_fused_acc_mps2=joined("fused") if self.keep_signals else None,
         )
 
-    def _falls(self, recording, calibration, lo: int, hi: int, work_fused: np.ndarray, factor: int, t0: float) -> list[dict]:
+    def fall_events(self, recording, calibration, lo: int, hi: int, work_fused: np.ndarray, factor: int, t0: float) -> list[dict]:
         """Run the fall detector at the full rate, only around possible impacts.
 
         An impact lifts the work-rate (group-averaged) magnitude above
@@ -421,7 +397,7 @@ class Pipeline:
                 break
             stop = min(stop, start + budget)
             budget -= stop - start
-            acc = self._physical(recording, calibration, lo + start, lo + stop)
+            acc = physical_samples(recording, calibration, lo + start, lo + stop)
             noise.add(acc, np.array([[0, stop - start]]))
 
     # -- stages 2..6 on one block --------------------------------------------------------------
@@ -524,6 +500,43 @@ class Pipeline:
             still = moving_mean(speed, window_samples(0.5, fs)) < STILL_SPEED_MPS
         position = integrate(velocity, fs)
         return BlockResult(speed, position[:, 0], position[:, 1], psi, still, runs(not_rotating), fused)
+
+
+def physical_samples(recording: Recording, calibration: Calibration, lo: int, hi: int, factor: int = 1) -> np.ndarray:
+    """Specific force (m, n_sensors, 3) of samples lo..hi in m/s², averaged over groups of ``factor``.
+
+    Conversion and misalignment compensation are linear, so averaging the
+    counts first is exact and ``factor`` times cheaper.
+    """
+    raw = np.asarray(recording.samples[lo:hi])
+    if factor > 1:
+        missing = -len(raw) % factor
+        if missing:
+            raw = np.concatenate([raw, np.repeat(raw[-1:], missing, axis=0)])
+        grouped = raw.reshape(len(raw) // factor, factor, *raw.shape[1:])
+        if np.issubdtype(raw.dtype, np.integer):
+            raw = grouped.sum(axis=1, dtype=np.int32) / factor
+        else:
+            raw = grouped.mean(axis=1)
+    if recording.units == "counts":
+        acc = counts_to_mps2(raw, calibration)
+    else:
+        acc = np.asarray(raw, dtype=np.float64) * (STANDARD_GRAVITY_MPS2 if recording.units == "g" else 1.0)
+    if acc.shape[1] == 2 and calibration.misalignment_rad:
+        acc[:, 1] = compensate_misalignment(acc[:, 1], calibration.misalignment_rad)
+    return acc
+
+
+def summarise_movement(work_still: np.ndarray, work_speed: np.ndarray, work_x: np.ndarray, work_y: np.ndarray,
+                       work_fs: float, t0: float) -> tuple[list[dict], dict]:
+    """Bouts with their travel patterns, and the recording's pattern."""
+    bouts = bout_summary(moving_runs(work_still, work_fs), work_speed, work_x, work_y, work_fs, t0_s=t0)
+    for bout in bouts:
+        path = bout["path"]
+        label, confidence = classify_path(np.array(path["t"]), np.array(path["x"]), np.array(path["y"]))
+        bout["pattern"], bout["confidence"] = label, float(confidence)
+    label, confidence = classify_recording(bouts)
+    return bouts, {"label": label, "confidence": float(confidence)}
 
 
 def _group_any(mask: np.ndarray, factor: int) -> np.ndarray:

@@ -22,6 +22,9 @@ ADC_FULL_SCALE_COUNTS = 1023
 NOMINAL_RANGE_G = 3.0
 NOMINAL_SAMPLING_HZ = 162.0
 UNITS = ("counts", "mps2", "g")
+MOUNTS = ("foot", "body")
+"""Where the board is worn: ``foot`` (in a slipper: stride-level pipeline) or ``body`` (clothing: rigid-board pipeline)."""
+DEFAULT_MOUNT = "foot"
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,7 @@ class Calibration:
     separation_m: float | None = None
     sampling_hz: float = NOMINAL_SAMPLING_HZ
     source: str = "file"
+    mount: str = DEFAULT_MOUNT
 
     @property
     def n_sensors(self) -> int:
@@ -45,6 +49,7 @@ class Calibration:
         n_sensors: int = 2,
         sampling_hz: float = NOMINAL_SAMPLING_HZ,
         separation_m: float | None = None,
+        mount: str = DEFAULT_MOUNT,
     ) -> "Calibration":
         """Datasheet values: ±3 g spread over the 10-bit range 0..1023."""
         gain = ADC_FULL_SCALE_COUNTS / (2 * NOMINAL_RANGE_G * STANDARD_GRAVITY_MPS2)
@@ -56,6 +61,7 @@ class Calibration:
             separation_m=separation_m,
             sampling_hz=sampling_hz,
             source="nominal",
+            mount=mount,
         )
 
     def to_json(self) -> dict:
@@ -65,6 +71,7 @@ class Calibration:
             "misalignment_rad": float(self.misalignment_rad),
             "separation_m": None if self.separation_m is None else float(self.separation_m),
             "sampling_hz": float(self.sampling_hz),
+            "mount": self.mount,
         }
 
 
@@ -74,6 +81,8 @@ class Recording:
 
     ``samples`` has shape ``(n, n_sensors, 3)`` in ``units``; ``t`` is in
     seconds.  ``separation_m`` is known only for some sources (SisFall: none).
+    ``gyro_radps`` (shape ``(n, 3)``, rad/s, board frame) is present for IMU
+    boards (accelerometer + gyroscope) and SisFall.
     """
 
     t: np.ndarray
@@ -83,6 +92,7 @@ class Recording:
     source: str = ""
     separation_m: float | None = None
     meta: dict = field(default_factory=dict)
+    gyro_radps: np.ndarray | None = None
 
     @property
     def n_sensors(self) -> int:

@@ -78,4 +78,5 @@ class BoardErrors:
             separation_m=separation_m,
             sampling_hz=sampling_hz,
             source="file",
+            mount="body",
         )

@@ -163,7 +163,7 @@ def simulate(
     )
     if ideal:
         calibration = Calibration(errors.zero_counts, errors.counts_per_mps2, 0.0, pair_m,
-                                  sampling_hz, source="file")
+                                  sampling_hz, source="file", mount="body")
     else:
         calibration = errors.calibration(cal_rng, pair_m, sampling_hz)
     return Simulation(recording=recording, calibration=calibration, truth=truth)
