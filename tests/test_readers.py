@@ -290,7 +290,7 @@ def test_sisfall_gz_still_reads_one_g():
     np.testing.assert_allclose(rec.t[:3], [0.0, 0.005, 0.01])
     first_second = np.linalg.norm(rec.samples[:200], axis=2).mean(axis=0) / STANDARD_GRAVITY_MPS2
     np.testing.assert_allclose(first_second, 1.0, atol=0.05)
-    gyro = rec.meta["gyro_radps"]
+    gyro = rec.gyro_radps
     assert gyro.shape == (len(rec.t), 3)
     assert np.abs(gyro[:200]).mean() < 0.2  # rad/s, nearly still
 
@@ -302,7 +302,7 @@ def test_sisfall_plain_txt_matches_gz(tmp_path):
     a = read_recording(source, format="sisfall")
     b = read_recording(plain, format="sisfall")
     np.testing.assert_array_equal(a.samples, b.samples)
-    np.testing.assert_array_equal(a.meta["gyro_radps"], b.meta["gyro_radps"])
+    np.testing.assert_array_equal(a.gyro_radps, b.gyro_radps)
 
 
 def test_sisfall_first_line_conversion(tmp_path):
@@ -312,7 +312,7 @@ def test_sisfall_first_line_conversion(tmp_path):
     rec = read_recording(path, format="sisfall")
     np.testing.assert_allclose(rec.samples[0, 0], np.array([17, -179, -99]) * 32 / 8192 * 9.80665)
     np.testing.assert_allclose(rec.samples[0, 1], np.array([76, -697, -279]) * 16 / 16384 * 9.80665)
-    np.testing.assert_allclose(rec.meta["gyro_radps"][0],
+    np.testing.assert_allclose(rec.gyro_radps[0],
                                np.deg2rad(np.array([-18, -504, -352]) * 4000 / 65536))
 
 

@@ -25,6 +25,8 @@ import numpy as np
 from carewatch.errors import InputError
 from carewatch.signal.types import (
     ADC_FULL_SCALE_COUNTS,
+    DEFAULT_MOUNT,
+    MOUNTS,
     STANDARD_GRAVITY_MPS2,
     UNITS,
     Calibration,
@@ -36,6 +38,8 @@ CSV_HEADERS = {
     1: ("t", "ax", "ay", "az"),
     2: ("t", "a1x", "a1y", "a1z", "a2x", "a2y", "a2z"),
 }
+IMU_HEADER = ("t", "ax", "ay", "az", "gx", "gy", "gz")
+"""IMU board: one accelerometer and a gyroscope (rad/s)."""
 SISFALL_COLUMNS = ("adxl_x", "adxl_y", "adxl_z", "gyro_x", "gyro_y", "gyro_z",
                    "mma_x", "mma_y", "mma_z")
 SISFALL_SAMPLING_HZ = 200.0
@@ -413,7 +417,7 @@ def _longest_run(mask: np.ndarray) -> tuple[int, int]:
 
 
 # ----------------------------------------------------------------- recording
-def read_recording(path, *, format: str = "csv", units: str = "counts",
+def read_recording(path, *, format: str = "csv", units: str | None = "counts",
                    sampling_hz: float | None = None) -> Recording:
     """Read a board recording.
 
@@ -421,15 +425,17 @@ def read_recording(path, *, format: str = "csv", units: str = "counts",
     ----------
     path : str or Path
         CSV (``format="csv"``, plain or gzip) with header
-        ``t,a1x,a1y,a1z,a2x,a2y,a2z`` or ``t,ax,ay,az``, ``t`` in s; or a
+        ``t,a1x,a1y,a1z,a2x,a2y,a2z`` or ``t,ax,ay,az``, or the IMU board's
+        ``t,ax,ay,az,gx,gy,gz`` (gyroscope in rad/s), ``t`` in s; or a
         SisFall ``.txt``/``.txt.gz`` file (``format="sisfall"``).
     format : {"csv", "sisfall"}
         File layout.
-    units : {"counts", "mps2", "g"}
-        Units of the CSV values: raw 10-bit ADC counts, m/s², or g (converted
+    units : {"counts", "mps2", "g"} or None
+        None: counts, or m/s² for an IMU file.  Units of the CSV values: raw 10-bit ADC counts, m/s², or g (converted
         to m/s² with 9.80665 m/s² per g).  SisFall files hold raw counts of
         their own sensors: only ``"counts"`` is accepted there, and the result
-        is always in m/s².
+        is always in m/s².  IMU files hold physical units (``"mps2"`` or
+        ``"g"`` for the accelerometer).
     sampling_hz : float, optional
         Expected sampling rate in Hz.  CSV: when omitted, estimated as
         ``(n - 1) / (t[-1] - t[0])`` rounded to 4 significant digits once
@@ -441,8 +447,8 @@ def read_recording(path, *, format: str = "csv", units: str = "counts",
     -------
     Recording
         ``samples`` of shape ``(n, n_sensors, 3)`` float64, ``units``
-        ``"counts"`` or ``"mps2"``.  SisFall recordings carry the gyroscope in
-        rad/s as ``meta["gyro_radps"]`` with shape ``(n, 3)``.
+        ``"counts"`` or ``"mps2"``.  IMU and SisFall recordings carry the
+        gyroscope in rad/s as ``gyro_radps`` with shape ``(n, 3)``.
 
     Raises
     ------
@@ -453,14 +459,14 @@ def read_recording(path, *, format: str = "csv", units: str = "counts",
     if format not in FORMATS:
         raise InputError(f"unknown format {format!r}; expected one of {FORMATS}",
                          path=path, field="format")
-    if units not in UNITS:
+    if units is not None and units not in UNITS:
         raise InputError(f"unknown units {units!r}; expected one of {UNITS}",
                          path=path, field="units")
     if sampling_hz is not None and not (math.isfinite(sampling_hz) and sampling_hz > 0):
         raise InputError(f"sampling_hz must be a positive number, got {sampling_hz!r}",
                          path=path, field="sampling_hz")
     if format == "sisfall":
-        return _read_sisfall(path, units, sampling_hz)
+        return _read_sisfall(path, units or "counts", sampling_hz)
     return _read_csv(path, units, sampling_hz)
 
 
@@ -475,13 +481,13 @@ def _parse_csv_header(header: bytes, path: Path) -> tuple[str, ...]:
         raise InputError("header contains non-ASCII bytes", path=path, line=1) from None
     if names == ("",):
         raise InputError("missing header (empty first line)", path=path, line=1)
-    for expected in CSV_HEADERS.values():
+    for expected in (*CSV_HEADERS.values(), IMU_HEADER):
         if names == expected:
             return names
-    allowed = " or ".join(",".join(h) for h in CSV_HEADERS.values())
+    allowed = " or ".join(",".join(h) for h in (*CSV_HEADERS.values(), IMU_HEADER))
     if _looks_numeric(names[0]):
         raise InputError(f"missing header; expected {allowed}", path=path, line=1)
-    candidates = CSV_HEADERS[2] if len(names) > 4 else CSV_HEADERS[1]
+    candidates = (IMU_HEADER if names[:2] == IMU_HEADER[:2] else CSV_HEADERS[2]) if len(names) > 4 else CSV_HEADERS[1]
     wrong = next((n for n, e in zip(names, candidates) if n != e), None)
     raise InputError(f"unknown header {','.join(names)!r}; expected {allowed}",
                      path=path, line=1, field=wrong)
@@ -496,7 +502,7 @@ def _looks_numeric(token: str) -> bool:
     return True
 
 
-def _read_csv(path: Path, units: str, sampling_hz: float | None) -> Recording:
+def _read_csv(path: Path, units: str | None, sampling_hz: float | None) -> Recording:
     """Read a CSV recording; see :func:`read_recording`."""
     with _open_binary(path) as stream:
         columns = _parse_csv_header(_read_header(stream, path), path)
@@ -510,6 +516,15 @@ def _read_csv(path: Path, units: str, sampling_hz: float | None) -> Recording:
     fs = _check_time(t, sampling_hz, 2, path)
     _check_duration(len(t), fs, path)
     data = values[:, 1:]
+    gyro = None
+    if units is None:
+        units = "mps2" if columns == IMU_HEADER else "counts"
+    if columns == IMU_HEADER:
+        if units == "counts":
+            raise InputError("an IMU file (t,ax,ay,az,gx,gy,gz) holds physical units: give --units mps2 or g",
+                             path=path, field="units")
+        gyro = np.ascontiguousarray(data[:, 3:6], dtype=np.float64)
+        data = data[:, :3]
     if units == "counts":
         _check_counts(data, columns[1:], fs, 2, path)
     elif units == "g":
@@ -518,7 +533,7 @@ def _read_csv(path: Path, units: str, sampling_hz: float | None) -> Recording:
     n_sensors = data.shape[1] // 3
     samples = np.ascontiguousarray(data, dtype=np.float64).reshape(len(t), n_sensors, 3)
     return Recording(t=t, samples=samples, units=units, sampling_hz=fs,
-                     source="csv", meta={"path": str(path)})
+                     source="csv", meta={"path": str(path)}, gyro_radps=gyro)
 
 
 def _read_sisfall(path: Path, units: str, sampling_hz: float | None) -> Recording:
@@ -540,12 +555,13 @@ def _read_sisfall(path: Path, units: str, sampling_hz: float | None) -> Recordin
     gyro = np.deg2rad(counts[:, 3:6] * ITG3200_DEG_S_PER_COUNT)
     return Recording(t=np.arange(len(counts)) / fs, samples=samples, units="mps2",
                      sampling_hz=fs, source="sisfall", separation_m=None,
-                     meta={"path": str(path), "gyro_radps": gyro})
+                     meta={"path": str(path)}, gyro_radps=gyro)
 
 
 # --------------------------------------------------------------- calibration
 CALIBRATION_FIELDS = ("zero_counts", "counts_per_mps2", "misalignment_rad",
                       "separation_m", "sampling_hz")
+OPTIONAL_CALIBRATION_FIELDS = ("mount",)
 
 
 def read_calibration(path) -> Calibration:
@@ -557,8 +573,9 @@ def read_calibration(path) -> Calibration:
         JSON object with ``zero_counts`` (3 or 6 counts), ``counts_per_mps2``
         (same length, > 0, counts per m/s²), ``misalignment_rad``
         (|φ| < 0.5 rad), ``separation_m`` (> 0 m or null) and
-        ``sampling_hz`` (> 0 Hz) — the document :meth:`Calibration.to_json`
-        writes.
+        ``sampling_hz`` (> 0 Hz), and optionally ``mount`` (``"foot"``, the
+        default for a slipper board, or ``"body"``) — the document
+        :meth:`Calibration.to_json` writes.
 
     Returns
     -------
@@ -578,9 +595,12 @@ def read_calibration(path) -> Calibration:
         if name not in doc:
             raise InputError("missing field", path=path, field=name)
     for name in doc:
-        if name not in CALIBRATION_FIELDS:
-            raise InputError(f"unknown field; expected {', '.join(CALIBRATION_FIELDS)}",
+        if name not in CALIBRATION_FIELDS + OPTIONAL_CALIBRATION_FIELDS:
+            raise InputError(f"unknown field; expected {', '.join(CALIBRATION_FIELDS + OPTIONAL_CALIBRATION_FIELDS)}",
                              path=path, field=name)
+    mount = doc.get("mount", DEFAULT_MOUNT)
+    if mount not in MOUNTS:
+        raise InputError(f"must be one of {', '.join(MOUNTS)}, got {mount!r}", path=path, field="mount")
     zero = _number_list(doc, "zero_counts", path)
     gain = _number_list(doc, "counts_per_mps2", path)
     if len(gain) != len(zero):
@@ -601,7 +621,7 @@ def read_calibration(path) -> Calibration:
     if fs <= 0:
         raise InputError("must be > 0", path=path, field="sampling_hz")
     return Calibration(zero_counts=zero, counts_per_mps2=gain, misalignment_rad=phi,
-                       separation_m=separation, sampling_hz=fs, source="file")
+                       separation_m=separation, sampling_hz=fs, source="file", mount=mount)
 
 
 def _load_json(path: Path):

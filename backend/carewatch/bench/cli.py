@@ -33,6 +33,18 @@ def bench_accuracy(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_foot(args: argparse.Namespace) -> int:
+    from carewatch.bench.foot import run_foot_bench
+    from carewatch.bench.footdata import default_foot_root
+
+    root = Path(args.data) if args.data else default_foot_root()
+    if root is None or not (root / "index.json").is_file():
+        raise InputError(f"foot recordings not found: {root} (give --data DIR)", field="--data")
+    report = run_foot_bench(root, seed=args.seed, gaitmap_python=args.gaitmap_python)
+    _emit(report.pop("markdown"), report, args)
+    return 0
+
+
 def bench_speed(args: argparse.Namespace) -> int:
     from carewatch.bench.speed import format_speed, run_speed_bench
 
@@ -85,6 +97,14 @@ def register(subparsers) -> None:
     accuracy.add_argument("--no-sisfall", action="store_true")
     accuracy.add_argument("--json", help="also write the figures as JSON")
     accuracy.set_defaults(func=bench_accuracy)
+
+    foot = parts.add_parser("foot", help="foot mount on real foot recordings with motion-capture references")
+    foot.add_argument("--data", help="foot recordings (default: ../shared/data/foot beside the repository)")
+    foot.add_argument("--seed", type=int, default=1, help="seeds the emulated boards' offsets, gains and noise")
+    foot.add_argument("--gaitmap-python", metavar="PYTHON",
+                      help="a Python with gaitmap installed: also run the peer (benchmarks/gaitmap_peer.py)")
+    foot.add_argument("--json", help="also write the figures as JSON")
+    foot.set_defaults(func=bench_foot)
 
     speed = parts.add_parser("speed", help="pipeline × real time and peak memory for 1 h and 24 h")
     speed.add_argument("--hours", type=float, nargs="+", default=[1.0, 24.0])

@@ -33,11 +33,15 @@ def corpus(seeds_per_case: int = 3, seed_base: int = HELD_OUT_SEED_BASE) -> list
     ]
 
 
-def default_sisfall_root() -> Path | None:
-    """``shared/data/sisfall`` beside the repository (as laid out for developers and CI)."""
+def shared_data_root(name: str) -> Path | None:
+    """``shared/data/NAME`` beside the repository (as laid out for developers and CI)."""
     here = Path(__file__).resolve()
     for parent in here.parents:
-        candidate = parent.parent / "shared" / "data" / "sisfall"
+        candidate = parent.parent / "shared" / "data" / name
         if (parent / "pyproject.toml").exists() and candidate.is_dir():
             return candidate
     return None
+
+
+def default_sisfall_root() -> Path | None:
+    return shared_data_root("sisfall")

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import butter, resample_poly, sosfiltfilt
 
+from carewatch.bench.corpus import shared_data_root
 from carewatch.signal.types import (
     ADC_FULL_SCALE_COUNTS,
     NOMINAL_RANGE_G,
@@ -91,8 +92,7 @@ class EmulatedBoard:
 
 
 def default_foot_root() -> Path | None:
-    root = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "foot"
-    return root if root.is_dir() else None
+    return shared_data_root("foot")
 
 
 def _read_csv_gz(path: Path) -> np.ndarray:

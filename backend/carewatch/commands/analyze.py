@@ -9,8 +9,9 @@ from pathlib import Path
 from carewatch.bench.sisfall import sisfall_detector
 from carewatch.errors import InputError
 from carewatch.readers import read_calibration, read_recording
-from carewatch.signal.pipeline import HEADINGS, METHODS, Pipeline
-from carewatch.signal.types import UNITS
+from carewatch.signal.foot import FootPipeline
+from carewatch.signal.pipeline import DEFAULT_METHOD, HEADINGS, METHODS, Pipeline
+from carewatch.signal.types import DEFAULT_MOUNT, MOUNTS, UNITS
 
 
 def _write_json(document: dict, path: Path) -> None:
@@ -23,10 +24,16 @@ def _write_json(document: dict, path: Path) -> None:
 def analyze(args: argparse.Namespace) -> int:
     if args.output_hz is not None and args.output_hz <= 0:
         raise InputError("--output-hz must be positive", field="--output-hz")
-    if args.heading == "fused" and args.method != "anchored":
-        raise InputError("--heading fused needs --method anchored (it uses the walking-direction speed)")
     recording = read_recording(args.recording, format=args.format, units=args.units)
     calibration = read_calibration(args.calibration) if args.calibration else None
+    # A slipper board is a foot; SisFall's device is worn at the waist.
+    mount = args.mount or (calibration.mount if calibration else "body" if args.format == "sisfall" else DEFAULT_MOUNT)
+    if mount == "foot" and (args.method or args.heading):
+        raise InputError("--method and --heading choose the body pipeline; the foot mount has its own "
+                         "(give --mount body to use them)", field="--method" if args.method else "--heading")
+    method = args.method or DEFAULT_METHOD
+    if args.heading == "fused" and method != "anchored":
+        raise InputError("--heading fused needs --method anchored (it uses the walking-direction speed)")
     if calibration is not None and calibration.n_sensors != recording.n_sensors:
         raise InputError(
             f"calibration is for {calibration.n_sensors} sensor(s), recording has {recording.n_sensors}",
@@ -35,7 +42,10 @@ def analyze(args: argparse.Namespace) -> int:
         )
     # SisFall's waist device is worn with its y axis down; our board lies flat (z up).
     detector = sisfall_detector() if args.format == "sisfall" else None
-    pipeline = Pipeline(method=args.method, heading=args.heading, keep_signals=bool(args.report), fall_detector=detector)
+    if mount == "foot":
+        pipeline = FootPipeline(keep_signals=bool(args.report), **({"fall_detector": detector} if detector else {}))
+    else:
+        pipeline = Pipeline(method=method, heading=args.heading, keep_signals=bool(args.report), fall_detector=detector)
     result = pipeline.run(recording, calibration)
     _write_json(result.to_json(args.output_hz), Path(args.out))
     if args.report:
@@ -45,7 +55,7 @@ def analyze(args: argparse.Namespace) -> int:
     for warning in result.warnings:
         print(f"warning: {warning}")
     print(
-        f"{Path(args.recording).name}: {result.n_samples / result.sampling_hz:.0f} s, "
+        f"{Path(args.recording).name} ({mount} mount): {result.n_samples / result.sampling_hz:.0f} s, "
         f"{len(result.bouts)} bouts, {len(result.events)} falls, pattern {result.pattern['label']}"
         f" -> {args.out}"
     )
@@ -74,12 +84,17 @@ def demo_analyze(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("analyze", help="analyse a recording: speed, trajectory, bouts, falls, pattern")
-    parser.add_argument("recording", help="CSV (t,a1x..a2z or t,ax,ay,az) or SisFall .txt[.gz]")
+    parser.add_argument("recording", help="CSV[.gz] (t,a1x..a2z, t,ax,ay,az, or the IMU board's t,ax,ay,az,gx,gy,gz) "
+                                          "or SisFall .txt[.gz]")
     parser.add_argument("--calibration", help="calibration JSON (default: nominal values)")
     parser.add_argument("--format", choices=("csv", "sisfall"), default="csv")
-    parser.add_argument("--units", choices=UNITS, default="counts")
-    parser.add_argument("--method", choices=METHODS, default="anchored", help="velocity baseline removal")
-    parser.add_argument("--heading", choices=HEADINGS, help="yaw estimator (default: fused for anchored, else beta)")
+    parser.add_argument("--units", choices=UNITS,
+                        help="accelerometer units (default: counts; mps2 for an IMU file)")
+    parser.add_argument("--mount", choices=MOUNTS,
+                        help="where the board is worn (default: the calibration's mount, else foot; body for SisFall)")
+    parser.add_argument("--method", choices=METHODS, help="body mount: velocity baseline removal (default anchored)")
+    parser.add_argument("--heading", choices=HEADINGS,
+                        help="body mount: yaw estimator (default: fused for anchored, else beta)")
     parser.add_argument("--output-hz", type=float, help="resample the per-sample output to this rate")
     parser.add_argument("--out", required=True, help="RESULT.json")
     parser.add_argument("--report", help="write a self-contained HTML report here")

@@ -21,8 +21,9 @@ import numpy as np
 
 from carewatch.behaviour.rules import Thresholds, in_hours
 from carewatch.signal.calibration import counts_to_mps2
+from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import Pipeline
-from carewatch.signal.types import Calibration, Recording
+from carewatch.signal.types import DEFAULT_MOUNT, Calibration, Recording
 from carewatch.store.queries import Frames
 
 STILL_GRAVITY_STRIDE = 4
@@ -40,6 +41,7 @@ def calibration_from_document(doc: dict | None, n_sensors: int, sampling_hz: flo
         separation_m=doc.get("separation_m", separation_m),
         sampling_hz=float(doc.get("sampling_hz", sampling_hz)),
         source=f"db:v{version}" if version else "db",
+        mount=str(doc.get("mount", DEFAULT_MOUNT)),
     )
 
 
@@ -89,7 +91,7 @@ def _utc(epoch_s: float) -> datetime:
 
 
 def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_sensors: int, sampling_hz: float,
-                   separation_m: float | None, calibration: Calibration, pipeline: Pipeline, tz: str,
+                   separation_m: float | None, calibration: Calibration, pipeline: Pipeline | FootPipeline, tz: str,
                    thresholds: Thresholds, min_segment_s: float, worker: str) -> WindowAnalysis:
     """Analyse the frames of ``[start_at - context, end_at + context)`` for the window ``[start_at, end_at)``."""
     t0, t1 = start_at.timestamp(), end_at.timestamp()

@@ -28,6 +28,7 @@ from carewatch.alerts.service import raise_and_notify
 from carewatch.alerts.settings import WebhookSettings
 from carewatch.behaviour import rules
 from carewatch.behaviour.falls import FallDetector
+from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import Pipeline
 from carewatch.store import alerts as alert_store
 from carewatch.store import analysis as store
@@ -175,7 +176,7 @@ class Worker:
         self.settings = settings or WorkerSettings()
         self.webhooks = webhook_settings or WebhookSettings()
         self.worker_id = worker_id or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
-        self.pipeline = Pipeline()
+        self.pipelines = {"body": Pipeline(), "foot": FootPipeline()}
         self.detector = FallDetector()
         self.started_at = utcnow()
         self.counters = {"windows": 0, "falls": 0, "deliveries": 0}
@@ -269,9 +270,10 @@ class Worker:
             frames, chunk_ids = store.load_window_frames(session, claim.device_id, claim.start_at - ctx,
                                                          claim.end_at + ctx, own=(claim.start_at, claim.end_at))
         t_analyse, c_analyse = time.perf_counter(), time.process_time()
+        calibration = board.calibration_at(claim.start_at)
         analysis = analyse_window(frames, start_at=claim.start_at, end_at=claim.end_at, n_sensors=board.n_sensors,
                                   sampling_hz=board.sampling_hz, separation_m=board.separation_m,
-                                  calibration=board.calibration_at(claim.start_at), pipeline=self.pipeline,
+                                  calibration=calibration, pipeline=self.pipelines[calibration.mount],
                                   tz=board.timezone, thresholds=board.thresholds,
                                   min_segment_s=self.settings.min_segment_s, worker=self.worker_id)
         timing = {"read_s": t_analyse - t_read, "analyse_s": time.perf_counter() - t_analyse,
