@@ -15,6 +15,7 @@ from carewatch.signal.calibrate import ORIENTATIONS
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 from carewatch.sim.board import BoardErrors
 from carewatch.store.analysis_models import AnalysisWindow
+from carewatch.store import queries
 from carewatch.store.models import Device
 from test_api_support import (  # noqa: F401
     api_env,
@@ -116,7 +117,7 @@ def test_upload_validation(client, world, device_id):
 
 def test_still_offsets_and_capture_from_recent_frames(client, world, db, board, device_id):
     a = world["h"]["admin"]
-    t0 = datetime.now(timezone.utc) - timedelta(seconds=30)
+    t0 = datetime.now(timezone.utc) - timedelta(seconds=10 - 1 / FS)  # the newest frame now: a live board
     ingest_counts(db, device_id, _at_rest(board, "+z", np.random.default_rng(2), seconds=10), t0)
     st = client.get(f"{V}/devices/{device_id}/stillness", headers=a).json()
     assert st["still"] is True and abs(st["gravity_mps2"][2] - 9.8) < 2.0
@@ -139,7 +140,7 @@ def test_still_offsets_and_capture_from_recent_frames(client, world, db, board, 
 def test_history_activate_rollback_and_requeue(client, world, db, board, device_id):
     a = world["h"]["admin"]
     rng = np.random.default_rng(3)
-    t0 = datetime.now(timezone.utc) - timedelta(seconds=20)
+    t0 = datetime.now(timezone.utc) - timedelta(seconds=8 - 1 / FS)
     ingest_counts(db, device_id, _at_rest(board, "+z", rng, seconds=8), t0)
     v1 = client.post(f"{V}/devices/{device_id}/calibrations/still", headers=a, json={"up": "+z"}).json()
     v2 = client.post(f"{V}/devices/{device_id}/calibrations/still", headers=a, json={"up": "+z"}).json()
@@ -179,3 +180,112 @@ def test_only_admins_calibrate(client, world, device_id):
         assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/still", headers=h, json={}), 403)
         assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/1/activate", headers=h, json={}), 403)
         assert_problem(client.get(f"{V}/devices/{device_id}/stillness", headers=h), 403)
+
+
+
+# --- a live board behind a lossy radio link (the demo loses 2 % of frames and corrupts 0.5 %) ----------------
+
+
+def _stream(db, device_id, segments, *, ago_s=0.0, start_seq=0, seed=0):
+    """Store what arrives of consecutive stretches of a board's frames, the newest ``ago_s`` before now.
+
+    ``segments``: ``(counts, loss, holes)`` each — a fraction of frames lost at random and spans
+    ``(from_s, to_s)`` (from the stretch's start) lost entirely.  Stored as runs of consecutive
+    frames, like the gateway does.  Returns the start time of every stretch.
+    """
+    counts = np.concatenate([c.reshape(len(c), -1) for c, _, _ in segments])
+    keep, starts, k = np.ones(len(counts), bool), [], 0
+    rng = np.random.default_rng(seed)
+    t0 = datetime.now(timezone.utc) - timedelta(seconds=ago_s + (len(counts) - 1) / FS)
+    for c, loss, holes in segments:
+        keep[k:k + len(c)] = rng.random(len(c)) >= loss
+        for a, b in holes:
+            keep[k + int(a * FS):k + int(b * FS)] = False
+        starts.append(t0 + timedelta(seconds=k / FS))
+        k += len(c)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(np.int8), [0]])))
+    runs = [queries.FrameRun(start_seq + int(i), t0 + timedelta(seconds=int(i) / FS), counts[i:j])
+            for i, j in zip(edges[::2], edges[1::2])]
+    with db.write() as s:
+        queries.ingest_runs(s, {device_id: runs})
+    return starts
+
+
+DEMO_LOSS = 0.025  # 2 % lost + 0.5 % corrupted (dropped by the CRC check)
+
+
+def test_stillness_and_captures_use_the_frames_that_arrived(client, world, db, board, device_id):
+    a = world["h"]["admin"]
+    dev = f"{V}/devices/{device_id}"
+    rng = np.random.default_rng(7)
+    # the six positions one after the other, 4 s each, the last one ending now
+    starts = _stream(db, device_id, [(_at_rest(board, o, rng), DEMO_LOSS, ()) for o in ORIENTATIONS])
+    r = client.get(f"{dev}/stillness", headers=a)
+    assert r.status_code == 200, r.text
+    st = r.json()
+    assert st["still"] is True and st["reason"] == "", st
+    assert 0.9 < st["coverage"] < 1.0 and st["longest_gap_s"] < 0.1
+    sess = client.post(f"{dev}/calibration-sessions", headers=a).json()
+    for o, start in zip(ORIENTATIONS, starts):
+        end = start + timedelta(seconds=3.9)
+        r = client.post(f"{dev}/calibration-sessions/{sess['id']}/captures/{o}", headers=a,
+                        json={"seconds": 3, "end_at": end.isoformat()})
+        assert r.status_code == 200, r.text
+        cap = r.json()["captures"][o]
+        assert cap["still"], cap
+        assert cap["duration_s"] == pytest.approx(3.0, abs=0.01) and 0.9 < cap["coverage"] < 1.0
+        assert 0.9 * 3 * FS < cap["source"]["frames"] < 3 * FS
+    r = client.post(f"{dev}/calibration-sessions/{sess['id']}/fit", headers=a, json={})
+    assert r.status_code == 201, r.text
+    doc = r.json()["calibration"]["document"]
+    np.testing.assert_allclose(doc["zero_counts"], board.zero_counts, atol=0.8)
+    np.testing.assert_allclose(doc["counts_per_mps2"], board.counts_per_mps2, rtol=0.005)
+    r = client.post(f"{dev}/calibrations/still", headers=a, json={"up": "-z", "seconds": 3})
+    assert r.status_code == 201, r.text
+
+
+def _refusal(r, code):
+    body = assert_problem(r, 422)
+    assert body["type"].endswith("/capture-refused") and body["refusal"] == code, body
+    return body
+
+
+def test_refusals_name_the_real_reason(client, world, db, board, device_id):
+    a = world["h"]["admin"]
+    dev = f"{V}/devices/{device_id}"
+    sess = client.post(f"{dev}/calibration-sessions", headers=a).json()
+    capture = f"{dev}/calibration-sessions/{sess['id']}/captures/+z"
+    # a board that never sent anything: the only case that is really "no frames from the board"
+    with db.write() as s:
+        s.get(Device, device_id).last_frame_at = None
+    assert "no frames yet" in _refusal(client.get(f"{dev}/stillness", headers=a), "no_frames")["detail"]
+    _refusal(client.post(capture, headers=a, json={"seconds": 3}), "no_frames")
+    rng = np.random.default_rng(8)
+    still = lambda: _at_rest(board, "+z", rng, seconds=6)  # noqa: E731
+    # good reception, then a 1.2 s radio gap, then poor reception; silent for the last 12 s
+    good, gappy, poor = _stream(db, device_id, [(still(), DEMO_LOSS, ()), (still(), DEMO_LOSS, [(2.0, 3.2)]),
+                                                (still(), 0.6, ())], ago_s=12)
+    body = _refusal(client.get(f"{dev}/stillness", headers=a), "stale")
+    assert "no frames for 12 s" in body["detail"] and body["silent_s"] == pytest.approx(12, abs=1.5)
+    _refusal(client.post(capture, headers=a, json={"seconds": 3}), "stale")
+    # … earlier spans can still be captured by naming their end, under the same coverage rule
+    def at(start, s):
+        return {"seconds": 3, "end_at": (start + timedelta(seconds=s)).isoformat()}
+    body = _refusal(client.post(capture, headers=a, json=at(poor, 5.9)), "low_coverage")
+    assert "of the samples of the last 3 s arrived" in body["detail"] and "80 %" in body["detail"]
+    assert 0.3 < body["coverage"] < 0.5
+    body = _refusal(client.post(capture, headers=a, json=at(gappy, 4.0)), "long_gap")
+    assert "no samples for 1.2 s" in body["detail"] and body["longest_gap_s"] == pytest.approx(1.2, abs=0.02)
+    assert client.get(f"{dev}/calibration-sessions/{sess['id']}", headers=a).json()["captures"] == {}
+    r = client.post(capture, headers=a, json=at(good, 5.9))
+    assert r.status_code == 200 and r.json()["captures"]["+z"]["still"], r.text
+    # a board that moves: the indicator says so, the quick offsets are refused with the spread
+    _stream(db, device_id, [(_at_rest(board, "+z", rng, seconds=6, shake=True), DEMO_LOSS, ())], start_seq=10_000)
+    st = client.get(f"{dev}/stillness", headers=a).json()
+    assert st["still"] is False and "moved: spread" in st["reason"], st
+    body = _refusal(client.post(f"{dev}/calibrations/still", headers=a, json={"up": "+z", "seconds": 3}), "moved")
+    assert "moved: spread" in body["detail"] and body["max_spread_mps2"] > 0.1
+    # a board switched on 0.8 s ago (after 6 s off): too little of the span yet
+    _stream(db, device_id, [(still()[:130], 0.0, ())], start_seq=20_000)
+    body = _refusal(client.get(f"{dev}/stillness", headers=a), "long_gap")
+    assert "no samples for 1.2 s of the last 2 s" in body["detail"]

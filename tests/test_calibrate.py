@@ -88,3 +88,48 @@ def test_separation_from_turns_on_the_spot(separation_m):
 def test_separation_unknown_without_turns():
     sim = simulate("none", seed=3)
     assert estimate_separation(sim.recording.samples, sim.calibration, FS)["separation_m"] is None
+
+
+def _lose(counts, rng, loss, holes=()):
+    """The samples that arrive when ``loss`` of them are lost at random and ``holes`` (from_s, to_s) entirely."""
+    keep = rng.random(len(counts)) >= loss
+    for a, b in holes:
+        keep[int(a * FS):int(b * FS)] = False
+    index = np.flatnonzero(keep)
+    return counts[index], index
+
+
+def test_a_gap_is_missing_samples_not_movement(board):
+    rng = np.random.default_rng(4)
+    full = board_at_rest(board, axis("-y"), rng, seconds=3.0)
+    counts, index = _lose(full, rng, 0.025)  # the demo's radio: 2 % lost, 0.5 % corrupted
+    cap = capture_still(counts, FS, index=index, span_samples=len(full))
+    assert cap.still and cap.verdict == "still" and cap.reason == ""
+    assert cap.duration_s == pytest.approx(3.0) and 0.95 < cap.coverage < 1.0 and cap.longest_gap_s < 0.05
+    np.testing.assert_allclose(cap.mean_counts, capture_still(full, FS).mean_counts, atol=0.3)
+    # turned during a gap: the samples either side differ, so the spread shows it
+    turned = np.concatenate([full, board_at_rest(board, axis("+x"), rng, seconds=2.0)])
+    counts, index = _lose(turned, rng, 0.025, holes=[(2.7, 3.3)])
+    cap = capture_still(counts, FS, index=index, span_samples=len(turned))
+    assert not cap.still and cap.verdict == "moved" and "moved" in cap.reason
+
+
+def test_too_few_samples_are_not_judged(board):
+    rng = np.random.default_rng(5)
+    full = board_at_rest(board, axis("+z"), rng, seconds=3.0)
+    counts, index = _lose(full, rng, 0.59)
+    cap = capture_still(counts, FS, index=index, span_samples=len(full))
+    assert cap.verdict == "low_coverage" and not cap.still and 0.3 < cap.coverage < 0.5
+    assert cap.reason == f"only {100 * cap.coverage:.0f} % of the samples of the last 3 s arrived (at least 80 % needed)"
+    counts, index = _lose(full, rng, 0.0, holes=[(0.0, 1.3)])  # the board came on 1.7 s ago
+    cap = capture_still(counts, FS, index=index, span_samples=len(full))
+    assert cap.verdict == "long_gap" and cap.longest_gap_s == pytest.approx(1.3, abs=0.01)
+    assert "no samples for 1.3 s of the last 3 s" in cap.reason
+    # 80 % of the samples and no gap over a second are enough: every tenth lost, and 0.9 s in one go
+    ten = board_at_rest(board, axis("+z"), rng, seconds=10.0)
+    keep = np.arange(len(ten)) % 10 != 9
+    keep[162:308] = False
+    cap = capture_still(ten[keep], FS, index=np.flatnonzero(keep), span_samples=len(ten))
+    assert cap.still and 0.8 < cap.coverage < 0.85 and cap.longest_gap_s == pytest.approx(0.9, abs=0.01)
+    with pytest.raises(ValueError):
+        capture_still(full, FS, index=np.arange(len(full))[::-1])

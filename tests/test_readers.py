@@ -380,7 +380,7 @@ def _write_json(tmp_path: Path, doc) -> Path:
 def test_calibration_round_trip(tmp_path):
     cal = read_calibration(_write_json(tmp_path, _calibration_doc()))
     assert cal.source == "file" and cal.n_sensors == 2
-    assert cal.to_json() == _calibration_doc()
+    assert cal.to_json() == {**_calibration_doc(), "mount": "foot"}  # a slipper board unless it says otherwise
     again = read_calibration(_write_json(tmp_path, cal.to_json()))
     np.testing.assert_array_equal(again.counts_per_mps2, cal.counts_per_mps2)
 

@@ -62,10 +62,12 @@ def responses(*codes: int) -> dict:
 def install(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException):
-        detail = exc.detail if isinstance(exc.detail, str) else None
-        extra = exc.detail if isinstance(exc.detail, dict) else {}
-        return problem(exc.status_code, detail, instance=request.url.path, headers=getattr(exc, "headers", None),
-                       **extra)
+        extra = dict(exc.detail) if isinstance(exc.detail, dict) else {}  # a dict: detail, type and extension members
+        detail = exc.detail if isinstance(exc.detail, str) else extra.pop("detail", None)
+        type_ = extra.pop("type", None)
+        extra.pop("instance", None)
+        return problem(exc.status_code, detail, instance=request.url.path, type_=type_,
+                       headers=getattr(exc, "headers", None), **extra)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):

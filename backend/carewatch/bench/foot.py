@@ -198,9 +198,13 @@ def run_foot_bench(root: Path, *, seed: int = 1, inputs: tuple[str, ...] = INPUT
     started = time.perf_counter()
     recordings = load_foot_recordings(root)
     rows: dict[str, list[RecordingFigures]] = defaultdict(list)
+    busy_s: dict[str, float] = defaultdict(float)
     for k, foot in enumerate(recordings, 1):
         for kind in inputs:
-            rows[kind].append(score(foot, estimate_input(foot, kind, seed=seed + k)))
+            tic = time.perf_counter()
+            estimate = estimate_input(foot, kind, seed=seed + k)
+            busy_s[kind] += time.perf_counter() - tic
+            rows[kind].append(score(foot, estimate))
         progress(f"foot {k}/{len(recordings)} {foot.name} ({time.perf_counter() - started:.0f} s)")
     if gaitmap_python:
         peer = gaitmap_estimates(gaitmap_python, root, recordings)
@@ -210,7 +214,12 @@ def run_foot_bench(root: Path, *, seed: int = 1, inputs: tuple[str, ...] = INPUT
                       for group in dict.fromkeys(r.group for r in kind_rows)}
                for kind, kind_rows in rows.items()}
     per_recording = {kind: [vars(r) for r in kind_rows] for kind, kind_rows in rows.items()}
-    return {"foot": figures, "foot_recordings": per_recording, "markdown": format_foot_table(figures)}
+    recorded_s = float(sum(foot.t[-1] - foot.t[0] for foot in recordings))
+    real_time = {kind: recorded_s / seconds for kind, seconds in busy_s.items()}
+    speed = "\n".join(f"- {INPUT_TITLES[kind]}: {factor:,.0f} × real time ({recorded_s:.0f} s of recordings)"
+                      for kind, factor in real_time.items())
+    return {"foot": figures, "foot_recordings": per_recording, "real_time_factor": real_time,
+            "markdown": format_foot_table(figures) + "\n\nPipeline speed (emulation included for the boards):\n" + speed}
 
 
 def _pct(value: float | None, digits: int = 0) -> str:

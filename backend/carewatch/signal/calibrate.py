@@ -1,7 +1,8 @@
 """Fitting a board's calibration from recordings an admin makes.
 
 * :func:`capture_still` - statistics of a capture and whether the board was
-  really still during it.
+  really still during it (from the samples that arrived, when enough of
+  them cover the span: :data:`MIN_COVERAGE`, :data:`MAX_GAP_S`).
 * :func:`fit_offsets_from_still` - offsets from one still capture with a known
   axis up, gains kept from a prior calibration.
 * :func:`fit_six_position` - the six-position procedure (each axis up and
@@ -28,9 +29,24 @@ ORIENTATIONS = ("+x", "-x", "+y", "-y", "+z", "-z")
 """Which board axis points up in each of the six positions."""
 
 
+MIN_COVERAGE = 0.8
+"""Least fraction of a capture's sample instants whose frames must have arrived."""
+MAX_GAP_S = 1.0
+"""Longest run of missing samples a capture may contain, s."""
+DATA_VERDICTS = ("too_short", "long_gap", "low_coverage")
+"""Verdicts of a capture whose samples cannot say whether the board was still (as opposed to ``moved``)."""
+
+
 @dataclass(frozen=True)
 class StillCapture:
-    """A capture's per-channel mean and spread, and whether it was still."""
+    """A capture's per-channel mean and spread, and whether it was still.
+
+    ``verdict`` is ``still``, ``moved`` (the spread was too large) or one of
+    :data:`DATA_VERDICTS` (too few samples arrived to judge); ``reason``
+    says why in words when it is not ``still``.  ``duration_s`` is the span
+    the capture covers, ``coverage`` the fraction of its sample instants that
+    arrived and ``longest_gap_s`` its longest run of missing samples.
+    """
 
     mean_counts: np.ndarray
     std_counts: np.ndarray
@@ -39,6 +55,9 @@ class StillCapture:
     max_spread_mps2: float
     still: bool
     reason: str = ""
+    coverage: float = 1.0
+    longest_gap_s: float = 0.0
+    verdict: str = "still"
 
     def to_json(self) -> dict:
         return {
@@ -49,6 +68,9 @@ class StillCapture:
             "max_spread_mps2": self.max_spread_mps2,
             "still": self.still,
             "reason": self.reason,
+            "coverage": self.coverage,
+            "longest_gap_s": self.longest_gap_s,
+            "verdict": self.verdict,
         }
 
 
@@ -56,47 +78,90 @@ def capture_still(
     counts: np.ndarray,
     sampling_hz: float,
     *,
+    index: np.ndarray | None = None,
+    span_samples: int | None = None,
     prior: Calibration | None = None,
     max_spread_mps2: float = 0.1,
     min_duration_s: float = 2.0,
     window_s: float = 0.5,
+    min_coverage: float = MIN_COVERAGE,
+    max_gap_s: float = MAX_GAP_S,
 ) -> StillCapture:
     """Summarise a capture and check it is really still.
+
+    A capture may miss samples (radio frames that never arrived): a gap is
+    missing samples, not movement, so the means and the spread are those of
+    the samples that arrived.  It is judged only when enough of them cover
+    the span: at least ``min_coverage`` of its sample instants, and no run of
+    missing samples longer than ``max_gap_s`` (the spread of the samples
+    either side of a gap still shows a board turned during it).
 
     Parameters
     ----------
     counts : ndarray, shape (n, n_sensors, 3)
+        The samples that arrived, in time order.
     sampling_hz : float
+    index : ndarray of int, shape (n,), optional
+        Sample instant of each row counted from the first instant of the
+        span (increasing); default ``0 .. n-1`` (nothing missing).
+    span_samples : int, optional
+        Sample instants in the span; default ``index[-1] + 1``.
     prior : Calibration, optional
         Gains used to express the spread in m/s² (nominal when absent).
     max_spread_mps2 : float
         Largest moving standard deviation of any channel, m/s²; a hand
         holding the board, or a bump, exceeds it.
     min_duration_s : float
-        Shortest capture accepted, s.
+        Shortest span accepted, s.
     window_s : float
-        Window of the moving standard deviation, s.
+        Window of the moving standard deviation, s (over the samples that arrived).
+    min_coverage : float
+        Least fraction of the span's sample instants that must have arrived.
+    max_gap_s : float
+        Longest run of missing samples accepted, s.
     """
     n_sensors = counts.shape[1]
     prior = prior or Calibration.nominal(n_sensors, sampling_hz)
     flat = counts.reshape(len(counts), -1).astype(np.float64)
+    n = len(flat)
+    index = np.arange(n) if index is None else np.asarray(index, dtype=np.int64)
+    if len(index) != n or np.any(np.diff(index) <= 0) or (n and index[0] < 0):
+        raise ValueError("index must be increasing, non-negative and one per sample")
+    span = int(span_samples) if span_samples is not None else (int(index[-1]) + 1 if n else 0)
+    if n and index[-1] >= span:
+        raise ValueError("index beyond the span")
     gain = np.asarray(prior.counts_per_mps2, dtype=float)[: flat.shape[1]]
-    duration_s = len(flat) / sampling_hz
-    if duration_s < min_duration_s:
-        spread = float("nan")
-        still, reason = False, f"capture of {duration_s:.1f} s is shorter than {min_duration_s:g} s"
+    duration_s = span / sampling_hz
+    coverage = n / span if span else 0.0
+    longest_gap_s = float(np.diff(np.concatenate([[-1], index, [span]])).max() - 1) / sampling_hz
+    spread = float((moving_std(flat, window_samples(window_s, sampling_hz)) / gain).max()) if n >= 2 else float("nan")
+    last = f"the last {duration_s:.3g} s"
+    if n < 2:
+        verdict, reason = "too_short", f"fewer than two samples in {last}"
+    elif duration_s < min_duration_s:
+        verdict, reason = "too_short", f"capture of {duration_s:.1f} s is shorter than {min_duration_s:g} s"
+    elif longest_gap_s > max_gap_s:
+        verdict = "long_gap"
+        reason = f"no samples for {longest_gap_s:.1f} s of {last} (a radio gap; at most {max_gap_s:g} s allowed)"
+    elif coverage < min_coverage:
+        verdict = "low_coverage"
+        reason = (f"only {100 * coverage:.0f} % of the samples of {last} arrived "
+                  f"(at least {100 * min_coverage:.0f} % needed)")
+    elif spread > max_spread_mps2:
+        verdict, reason = "moved", f"the board moved: spread {spread:.3f} m/s² > {max_spread_mps2:g} m/s²"
     else:
-        spread = float((moving_std(flat, window_samples(window_s, sampling_hz)) / gain).max())
-        still = spread <= max_spread_mps2
-        reason = "" if still else f"the board moved: spread {spread:.3f} m/s² > {max_spread_mps2:g} m/s²"
+        verdict, reason = "still", ""
     return StillCapture(
-        mean_counts=flat.mean(axis=0),
-        std_counts=flat.std(axis=0),
-        n_samples=len(flat),
+        mean_counts=flat.mean(axis=0) if n else np.full(flat.shape[1], np.nan),
+        std_counts=flat.std(axis=0) if n else np.full(flat.shape[1], np.nan),
+        n_samples=n,
         duration_s=duration_s,
         max_spread_mps2=spread,
-        still=still,
+        still=verdict == "still",
         reason=reason,
+        coverage=coverage,
+        longest_gap_s=longest_gap_s,
+        verdict=verdict,
     )
 
 

@@ -28,7 +28,7 @@ from carewatch.signal.pipeline import AnalysisResult, Pipeline, physical_samples
 from carewatch.signal.stance import StanceDetector
 from carewatch.signal.types import Calibration, Recording
 from carewatch.signal.windows import drop_short_runs, lowpass, runs
-from carewatch.signal.zupt import ZuptKalman
+from carewatch.signal.zupt import ZuptKalman, level_rotation, rotation_vector_matrix
 
 FOOT_METHOD = "zupt"
 
@@ -45,25 +45,126 @@ def fill_missing(values: np.ndarray, missing: np.ndarray) -> np.ndarray:
     return filled
 
 
-def pair_angular_acceleration(difference_mps2: np.ndarray, missing: np.ndarray, fs: float, separation_m: float,
-                              lowpass_hz: float = 15.0) -> np.ndarray:
-    """What an accelerometer pair along the foot's long axis says of its rotation, rad/s².
+class PairRate:
+    """The foot's angular rate from two accelerometers along its long axis, swing by swing.
 
-    With sensor 1 at ``+d/2`` and sensor 2 at ``−d/2`` on the board's x axis,
-    ``a1 − a2 = α × d + ω × (ω × d)``, so ``−Δz/d = α_y − ω_x ω_z`` (the
-    **pitch** angular acceleration) and ``Δy/d = α_z + ω_x ω_y`` (the **yaw**
-    angular acceleration); :class:`~carewatch.signal.zupt.ZuptKalman`
-    integrates them through each swing.  Missing samples (clipped heel
-    strikes) are interpolated inside the stride; foot rotation lies below
-    ``lowpass_hz``.
+    With sensor 1 at ``+d/2`` and sensor 2 at ``−d/2`` on the board's x axis
+    (the foot's long axis), ``a1 − a2 = α × d + ω × (ω × d)``:
 
-    Returns
-    -------
-    ndarray, shape (n, 3)
-        Columns 0 (roll: not observable, zero), ``−Δz/d`` and ``Δy/d``.
+    * ``Δz = d (−α_y + ω_x ω_z)``: the **pitch** angular acceleration;
+    * ``Δy = d ( α_z + ω_x ω_y)``: the **yaw** angular acceleration.
+
+    Each swing is integrated on its own, from the rest of one stance to the
+    rest of the next, where the rate is zero and the tilt is measured from
+    gravity.  The roll rate about the pair's own axis, which the pair cannot
+    see, is modelled as the share of a turn about the vertical that the
+    pitched foot's x axis carries (``ω_x = ω_z u_x / u_z``, ``u`` the world's up
+    in board axes).  Two constraints then correct the swing:
+
+    1. the rate must be zero again at the next stance: the residual is
+       spread over the swing's missing samples (a clipped heel strike is
+       where the integral lost it), or evenly when none is missing;
+    2. the tilt must match the gravity measured at the next stance: the
+       residual rotation is added as a rate bump ``∝ sin(π t / T)`` that
+       leaves both ends at rest.
+
+    Parameters
+    ----------
+    lowpass_hz : float
+        Foot rotation lies below this, Hz; the difference is low-passed first.
+    max_swing_s : float
+        Longer stretches without stance (not a stride: sitting down, kicking)
+        keep no rate, s.
+    max_tilt_ratio : float
+        Bound of ``u_x / u_z`` in the roll model (a foot pitched by at most ~63°).
+    max_rate_radps : float
+        No foot turns faster, rad/s (bounds the model's quadratic terms).
+    settle_s : float
+        Length of the stance used for the tilt on each side of a swing, s.
     """
-    difference = lowpass(fill_missing(difference_mps2, missing), fs, lowpass_hz)
-    return np.column_stack([np.zeros(len(difference)), -difference[:, 2], difference[:, 1]]) / separation_m
+
+    def __init__(self, *, lowpass_hz: float = 15.0, max_swing_s: float = 2.5, max_tilt_ratio: float = 2.0,
+                 max_rate_radps: float = 20.0, settle_s: float = 0.1) -> None:
+        self.lowpass_hz = lowpass_hz
+        self.max_rate_radps = max_rate_radps
+        self.max_swing_s = max_swing_s
+        self.max_tilt_ratio = max_tilt_ratio
+        self.settle_s = settle_s
+
+    def clone(self) -> "PairRate":
+        return PairRate(**vars(self))
+
+    def estimate(self, fused_mps2: np.ndarray, difference_mps2: np.ndarray, stance: np.ndarray,
+                 missing: np.ndarray, fs: float, separation_m: float) -> "PairRate":
+        """Rebuild the angular rate; the result is in ``rate_radps_`` (n, 3), board frame.
+
+        Parameters
+        ----------
+        fused_mps2 : ndarray, shape (n, 3)
+            Mean of the two sensors, m/s².
+        difference_mps2 : ndarray, shape (n, 3)
+            Sensor 1 minus sensor 2, offsets removed, m/s².
+        stance, missing : ndarray of bool, shape (n,)
+        fs : float
+            Sampling rate, Hz.
+        separation_m : float
+            Distance between the sensors, m.
+        """
+        difference = lowpass(fill_missing(difference_mps2, missing), fs, self.lowpass_hz)
+        angular_acc = np.column_stack([np.zeros(len(difference)), -difference[:, 2], difference[:, 1]]) / separation_m
+        settle = max(1, int(round(self.settle_s * fs)))
+        rate = np.zeros_like(angular_acc)
+        for start, stop in _swings(stance):
+            if stop - start > self.max_swing_s * fs:
+                continue
+            before = level_rotation(fused_mps2[max(0, start - settle):start].mean(axis=0))
+            up_after = fused_mps2[stop:stop + settle].mean(axis=0)
+            rate[start:stop] = self._swing(angular_acc[start:stop], missing[start:stop], before,
+                                           up_after / np.linalg.norm(up_after), fs)
+        self.rate_radps_ = rate
+        return self
+
+    def _integrate(self, angular_acc: np.ndarray, extra: np.ndarray, rotation: np.ndarray, fs: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        dt = 1.0 / fs
+        limit = self.max_tilt_ratio
+        omega = np.zeros(3)
+        rates = np.empty_like(angular_acc)
+        for i in range(len(angular_acc)):
+            up = rotation[2]
+            omega[0] = omega[2] * min(limit, max(-limit, up[0] / max(up[2], 1e-3)))
+            pitch = omega[1] + (angular_acc[i, 1] + omega[0] * omega[2]) * dt
+            omega[2] += (angular_acc[i, 2] - omega[0] * omega[1]) * dt
+            omega[1] = pitch
+            np.clip(omega, -self.max_rate_radps, self.max_rate_radps, out=omega)
+            rates[i] = omega + extra[i]
+            rotation = rotation @ rotation_vector_matrix(rates[i] * dt)
+        return rates, rotation
+
+    def _swing(self, angular_acc: np.ndarray, missing: np.ndarray, before: np.ndarray, up_after: np.ndarray,
+               fs: float) -> np.ndarray:
+        n = len(angular_acc)
+        no_extra = np.zeros((n, 3))
+        rates, _ = self._integrate(angular_acc, no_extra, before, fs)
+        where = missing if missing.any() else np.ones(n, dtype=bool)
+        angular_acc = angular_acc.copy()
+        angular_acc[where, 1:] -= rates[-1, 1:] * fs / where.sum()
+        rates, after = self._integrate(angular_acc, no_extra, before, fs)
+        # Body-frame rotation that turns the predicted up (after[2]) onto the measured one.
+        tilt = np.cross(after[2], up_after)
+        bump = np.sin(np.pi * (np.arange(n) + 0.5) / n)
+        extra = np.outer(bump / (bump.sum() / fs), -tilt)
+        rates, _ = self._integrate(angular_acc, extra, before, fs)
+        return rates
+
+
+def _swings(stance: np.ndarray) -> np.ndarray:
+    """Runs between two stances (movement with a known zero velocity at both ends)."""
+    moving = runs(~stance)
+    if len(moving) == 0:
+        return moving
+    inner = (moving[:, 0] > 0) & (moving[:, 1] < len(stance))
+    return moving[inner]
 
 
 class FootPipeline:
@@ -79,8 +180,7 @@ class FootPipeline:
         The filter for gyroscope boards.
     pair_kalman : ZuptKalman, optional
         The filter for two-accelerometer boards (noisier rate).
-    pair_lowpass_hz : float
-        Foot rotation lies below this, Hz (the sensor difference is low-passed).
+    pair_rate : PairRate, optional
     fall_detector : FallDetector, optional
     noise_sample_s : float
         Seconds of rest used for the noise report.
@@ -98,7 +198,7 @@ class FootPipeline:
         stance: StanceDetector | None = None,
         kalman: ZuptKalman | None = None,
         pair_kalman: ZuptKalman | None = None,
-        pair_lowpass_hz: float = 15.0,
+        pair_rate: PairRate | None = None,
         fall_detector: FallDetector | None = None,
         noise_sample_s: float = 30.0,
         keep_signals: bool = False,
@@ -107,7 +207,7 @@ class FootPipeline:
         self.stance = stance or StanceDetector()
         self.kalman = kalman or ZuptKalman(smooth=False)
         self.pair_kalman = pair_kalman or ZuptKalman(rate_noise_radps=0.2)
-        self.pair_lowpass_hz = pair_lowpass_hz
+        self.pair_rate = pair_rate or PairRate()
         self.fall_detector = fall_detector or FallDetector()
         self.noise_sample_s = noise_sample_s
         self.keep_signals = keep_signals
@@ -136,9 +236,9 @@ class FootPipeline:
             if first.any():
                 difference = difference - np.median(difference[first], axis=0)
             stance = detector.detect(fused, fs, difference_mps2=difference, missing=missing).stance_
-            angular_acc = pair_angular_acceleration(difference, missing, fs, separation_m, self.pair_lowpass_hz)
-            navigation = self.pair_kalman.clone().estimate(fill_missing(fused, missing), None, stance, fs,
-                                                            angular_acc_radps2=angular_acc)
+            rate = self.pair_rate.clone().estimate(fill_missing(fused, missing), difference, stance, missing, fs,
+                                                   separation_m).rate_radps_
+            navigation = self.pair_kalman.clone().estimate(fill_missing(fused, missing), rate, stance, fs)
         else:
             warnings.append("no angular rate (one accelerometer, or unknown separation): the foot's tilt in the "
                             "swing is not tracked and distances are rough")

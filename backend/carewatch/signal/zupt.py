@@ -58,11 +58,6 @@ class ZuptKalman:
         Residual foot velocity during stance, m/s (measurement noise).
     initial_tilt_rad : float
         Standard deviation of the initial roll and pitch, rad.
-    max_tilt_ratio : float
-        Bound of ``u_x / u_z`` in the roll-rate model (the foot pitched by at most ~63°).
-    max_swing_s, max_rate_radps : float
-        Rates integrated from angular accelerations: longer than this without
-        a stance (no stride) they are dropped, s; a foot turns no faster, rad/s.
     smooth : bool
         Smooth the velocity between stances (fixed-interval, see :func:`_dedrift_swings`).
     """
@@ -74,42 +69,27 @@ class ZuptKalman:
         rate_noise_radps: float = 0.02,
         zupt_noise_mps: float = 0.01,
         initial_tilt_rad: float = 0.02,
-        max_tilt_ratio: float = 2.0,
-        max_swing_s: float = 2.5,
-        max_rate_radps: float = 20.0,
         smooth: bool = True,
     ) -> None:
         self.acc_noise_mps2 = acc_noise_mps2
         self.rate_noise_radps = rate_noise_radps
         self.zupt_noise_mps = zupt_noise_mps
         self.initial_tilt_rad = initial_tilt_rad
-        self.max_tilt_ratio = max_tilt_ratio
-        self.max_swing_s = max_swing_s
-        self.max_rate_radps = max_rate_radps
         self.smooth = smooth
 
     def clone(self) -> "ZuptKalman":
         return ZuptKalman(**vars(self))
 
-    def estimate(self, acc_mps2: np.ndarray, rate_radps: np.ndarray | None, stance: np.ndarray, fs: float, *,
-                 angular_acc_radps2: np.ndarray | None = None) -> "ZuptKalman":
+    def estimate(self, acc_mps2: np.ndarray, rate_radps: np.ndarray, stance: np.ndarray, fs: float) -> "ZuptKalman":
         """Run the filter.
 
         Parameters
         ----------
         acc_mps2 : ndarray, shape (n, 3)
             Specific force in the board frame, m/s².
-        rate_radps : ndarray, shape (n, 3), or None
-            Angular rate in the board frame, rad/s (a gyroscope).
-        angular_acc_radps2 : ndarray, shape (n, 3), optional
-            Instead of ``rate_radps``: the pitch (y) and yaw (z) angular
-            accelerations seen by an accelerometer pair along the board's x
-            axis, ``−Δz/d`` and ``Δy/d``, which still hold the terms
-            ``ω_x ω_z`` and ``−ω_x ω_y``.  The rate is integrated from them
-            through each swing, from zero at the stance; the roll rate, which
-            the pair cannot see, is taken to be only the share of a turn about
-            the vertical that the pitched foot's x axis carries
-            (``ω_x = ω_z u_x / u_z``, u the world's up in board axes).
+        rate_radps : ndarray, shape (n, 3)
+            Angular rate in the board frame, rad/s: a gyroscope's, or one
+            rebuilt from two accelerometers (:class:`carewatch.signal.foot.PairRate`).
         stance : ndarray of bool, shape (n,)
             Zero-velocity samples.
         fs : float
@@ -123,8 +103,7 @@ class ZuptKalman:
             Yaw of the board's x axis.
         """
         acc = np.asarray(acc_mps2, dtype=float)
-        pair = angular_acc_radps2 is not None
-        rate = np.asarray(angular_acc_radps2 if pair else rate_radps, dtype=float)
+        rate = np.asarray(rate_radps, dtype=float)
         n = len(acc)
         dt = 1.0 / fs
         first = np.flatnonzero(stance)
@@ -140,27 +119,8 @@ class ZuptKalman:
         positions = np.empty((n, 3))
         velocities = np.empty((n, 3))
         headings = np.empty(n)
-        omega = np.zeros(3)
-        limit = self.max_tilt_ratio
-        longest = int(self.max_swing_s * fs)
-        since_stance = 0
-        rates = np.empty((n, 3))
         for i in range(n):
-            if pair:
-                since_stance = 0 if stance[i] else since_stance + 1
-                if stance[i] or since_stance > longest:
-                    omega[:] = 0.0  # no stride: a rate integrated this long is drift
-                else:
-                    up = rotation[2]
-                    omega[0] = omega[2] * min(limit, max(-limit, up[0] / max(up[2], 1e-3)))
-                    wy = omega[1] + (rate[i, 1] + omega[0] * omega[2]) * dt
-                    omega[2] += (rate[i, 2] - omega[0] * omega[1]) * dt
-                    omega[1] = wy
-                    np.clip(omega, -self.max_rate_radps, self.max_rate_radps, out=omega)
-            else:
-                omega = rate[i]
-            rates[i] = omega
-            rotation = rotation @ rotation_vector_matrix(omega * dt)
+            rotation = rotation @ rotation_vector_matrix(rate[i] * dt)
             world = rotation @ acc[i]
             v_new = v + (world - gravity) * dt
             p = p + (v + v_new) * (0.5 * dt)
@@ -182,7 +142,6 @@ class ZuptKalman:
         if self.smooth:
             velocities = _dedrift_swings(velocities, stance)
             positions = np.cumsum(velocities, axis=0) * dt
-        self.rate_radps_ = rates
         self.position_m_ = positions
         self.velocity_mps_ = velocities
         self.heading_rad_ = np.unwrap(headings)

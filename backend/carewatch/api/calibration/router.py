@@ -80,24 +80,20 @@ def activate(device_id: DeviceId, version: Version, body: Apply, admin: AdminUse
     return _new_version(row, n)
 
 
-def _still_version(session, device, counts, source, up, body: Apply, admin) -> NewVersion:
+def _still_version(session, device, samples: service.Samples, up, body: Apply, admin) -> NewVersion:
     prior, prior_version = service.current_calibration(session, device)
-    cap = capture_from(counts, device, prior)
+    cap = service.capture(samples, device, prior)
+    service.refuse_unless_judged(cap, samples)
     if not cap.still:
-        raise HTTPException(422, f"capture not still: {cap.reason}")
+        raise service.CaptureRefused(cap.verdict, cap.reason, max_spread_mps2=round(cap.max_spread_mps2, 4),
+                                     coverage=round(cap.coverage, 3))
     cal = fit_offsets_from_still(cap, up, prior)
-    quality = {"method": "still", "up": up, "prior_version": prior_version, "capture": {**cap.to_json(), **source},
-               "by": admin.username}
+    quality = {"method": "still", "up": up, "prior_version": prior_version,
+               "capture": {**cap.to_json(), **samples.source}, "by": admin.username}
     row, n = service.store_version(session, device, cal, quality=quality, effective_from=body.effective_from,
                                    note=body.note, requeue=body.requeue)
     session.commit()
     return _new_version(row, n)
-
-
-def capture_from(counts: np.ndarray, device: Device, prior: Calibration) -> StillCapture:
-    from carewatch.signal.calibrate import capture_still
-
-    return capture_still(counts, device.sampling_hz, prior=prior)
 
 
 @router.post("/calibrations/still", response_model=NewVersion, status_code=201,
@@ -105,8 +101,8 @@ def capture_from(counts: np.ndarray, device: Device, prior: Calibration) -> Stil
 def still_from_frames(device_id: DeviceId, body: StillFromFrames, admin: AdminUser, session: WriteSessionDep
                       ) -> NewVersion:
     device = _device(session, device_id)
-    counts, source = service.recent_counts(session, device, body.seconds, body.end_at)
-    return _still_version(session, device, counts, source, body.up, body, admin)
+    samples = service.recent_counts(session, device, body.seconds, body.end_at)
+    return _still_version(session, device, samples, body.up, body, admin)
 
 
 @router.post("/calibrations/still/upload", response_model=NewVersion, status_code=201,
@@ -115,22 +111,28 @@ def still_from_upload(device_id: DeviceId, admin: AdminUser, session: WriteSessi
                       file: Annotated[UploadFile, File()], up: Annotated[Orientation, Form()] = "+z",
                       requeue: Annotated[bool, Form()] = False) -> NewVersion:
     device = _device(session, device_id)
-    counts, source = service.uploaded_counts(file.file.read(service.MAX_UPLOAD_BYTES + 1), file.filename or "", device)
-    return _still_version(session, device, counts, source, up, Apply(requeue=requeue), admin)
+    samples = service.uploaded_counts(file.file.read(service.MAX_UPLOAD_BYTES + 1), file.filename or "", device)
+    return _still_version(session, device, samples, up, Apply(requeue=requeue), admin)
 
 
-@router.get("/stillness", response_model=Stillness, summary="Is the board still now? (for the wizard)")
+@router.get("/stillness", response_model=Stillness, responses=responses(422),
+            summary="Is the board still now? (for the wizard)")
 def stillness(device_id: DeviceId, admin: AdminUser, session: SessionDep, seconds: float = 2.0) -> Stillness:
+    """Judged from the frames that arrived in the last ``seconds``; a 422 ``capture-refused`` problem names why
+    it cannot be judged (no recent frames, too few samples arrived)."""
     device = _device(session, device_id)
     if not 1.0 <= seconds <= 30.0:
         raise HTTPException(422, "seconds must be within 1..30")
-    counts, _ = service.recent_counts(session, device, seconds, None)
+    samples = service.recent_counts(session, device, seconds, None)
     prior, _ = service.current_calibration(session, device)
-    cap = capture_from(counts, device, prior)
+    cap = service.capture(samples, device, prior, min_duration_s=min(seconds, 2.0))
+    service.refuse_unless_judged(cap, samples)
     g = counts_to_mps2(cap.mean_counts.reshape(1, device.n_sensors, 3), prior).ravel()
     spread = cap.max_spread_mps2
     return Stillness(still=cap.still, max_spread_mps2=None if np.isnan(spread) else spread, reason=cap.reason,
-                     last_frame_at=device.last_frame_at, gravity_mps2=[round(float(v), 3) for v in g])
+                     last_frame_at=device.last_frame_at, gravity_mps2=[round(float(v), 3) for v in g],
+                     coverage=round(cap.coverage, 3), longest_gap_s=round(cap.longest_gap_s, 3),
+                     frames=cap.n_samples)
 
 
 # --- six-position sessions -------------------------------------------------------------------
@@ -172,15 +174,18 @@ def get_session(device_id: DeviceId, session_id: SessionId, admin: AdminUser, se
     return _session_out(row)
 
 
-def _record(session, device_id, session_id, orientation, counts_source) -> SessionOut:
+def _record(session, device_id, session_id, orientation, samples_of) -> SessionOut:
     row = _open_session(session, device_id, session_id)
     device = _device(session, device_id)
-    counts, source = counts_source(device)
+    samples = samples_of(device)
     prior, _ = service.current_calibration(session, device)
-    cap = capture_from(counts, device, prior).to_json()
-    if cap["max_spread_mps2"] != cap["max_spread_mps2"]:  # NaN (too short) is not JSON
+    capture = service.capture(samples, device, prior)
+    service.refuse_unless_judged(capture, samples)  # too few samples: refused, an earlier capture is kept
+    cap = capture.to_json()
+    if cap["max_spread_mps2"] != cap["max_spread_mps2"]:  # NaN is not JSON
         cap["max_spread_mps2"] = None
-    accounts.save_calibration_session(session, row, captures={**row.captures, orientation: {**cap, "source": source}})
+    accounts.save_calibration_session(session, row,
+                                      captures={**row.captures, orientation: {**cap, "source": samples.source}})
     session.commit()
     return _session_out(row)
 
@@ -206,7 +211,9 @@ def _capture_obj(d: dict) -> StillCapture:
     return StillCapture(mean_counts=np.asarray(d["mean_counts"]), std_counts=np.asarray(d["std_counts"]),
                         n_samples=d["n_samples"], duration_s=d["duration_s"],
                         max_spread_mps2=d["max_spread_mps2"] if d["max_spread_mps2"] is not None else float("nan"),
-                        still=d["still"], reason=d["reason"])
+                        still=d["still"], reason=d["reason"], coverage=d.get("coverage", 1.0),
+                        longest_gap_s=d.get("longest_gap_s", 0.0),
+                        verdict=d.get("verdict", "still" if d["still"] else "moved"))
 
 
 @router.post("/calibration-sessions/{session_id}/fit", response_model=NewVersion, status_code=201,

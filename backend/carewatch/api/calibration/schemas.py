@@ -49,6 +49,9 @@ class CaptureOut(BaseModel):
     max_spread_mps2: float | None
     still: bool
     reason: str
+    coverage: float = Field(default=1.0, description="Fraction of the span's sample instants whose frames arrived.")
+    longest_gap_s: float = Field(default=0.0, description="Longest run of missing samples in the span, s.")
+    verdict: Literal["still", "moved"] = Field(default="still", description="still, or moved (spread too large).")
     source: dict[str, Any] = {}
 
 
@@ -92,3 +95,6 @@ class Stillness(BaseModel):
     reason: str
     last_frame_at: datetime | None
     gravity_mps2: list[float] = Field(description="Mean acceleration per sensor and axis (current calibration).")
+    coverage: float = Field(description="Fraction of the span's sample instants whose frames arrived (≥ 0.8).")
+    longest_gap_s: float = Field(description="Longest run of missing samples in the span, s (≤ 1).")
+    frames: int = Field(description="Frames that arrived in the span.")
