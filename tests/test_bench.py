@@ -16,6 +16,10 @@ def test_accuracy_bench_ranks_the_default_first():
     assert ours["bout_disparity_median"] < paper["bout_disparity_median"]
     assert ours["pattern_accuracy"] >= 0.9
     assert ours["fall_sensitivity"] == 1.0 and ours["fall_specificity"] == 1.0
+    imu_foot = figures["foot: IMU board"]
+    assert imu_foot["bout_disparity_median"] < 0.01 and imu_foot["pattern_accuracy"] >= 0.9
+    assert imu_foot["bout_speed_median_rel_error"] < 0.1
+    assert "| foot: two-accelerometer board |" in table and "not modelled" in table
 
 
 def test_speed_bench_reports_rate_and_memory():

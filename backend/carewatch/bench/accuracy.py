@@ -11,6 +11,7 @@ import numpy as np
 
 from carewatch.bench.corpus import CorpusItem, corpus
 from carewatch.bench.metrics import recording_metrics
+from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import METHODS, Pipeline
 
 CONFIGURATIONS = tuple((method, None) for method in METHODS) + (("anchored", "beta"),)
@@ -20,9 +21,17 @@ def _label(method: str, heading: str | None) -> str:
     return method if heading is None else f"{method}+{heading}"
 
 
+FOOT_CONFIGURATIONS = {"foot: IMU board": True, "foot: two-accelerometer board": False}
+"""Foot-mount rows (simulated slipper, :mod:`carewatch.sim.foot`): label -> with a gyroscope."""
+
+
 def evaluate_configuration(items: list[CorpusItem], simulations: dict, method: str, heading: str | None) -> dict:
     """Aggregate figures of one configuration over the corpus."""
-    pipeline = Pipeline(method=method, heading=heading)
+    return evaluate_pipeline(items, simulations, Pipeline(method=method, heading=heading))
+
+
+def evaluate_pipeline(items: list[CorpusItem], simulations: dict, pipeline) -> dict:
+    """Aggregate figures of one pipeline over the corpus."""
     per_item = []
     for item in items:
         sim = simulations[item]
@@ -69,12 +78,15 @@ def format_table(results: dict) -> str:
     lines = [header, "|" + "---|" * 10]
     for label, r in results.items():
         g = r["speed_rmse_by_gait"]
+        # The foot model keeps both feet flat through a fall: these rows cannot say anything about falls.
+        falls = ("not modelled", "not modelled") if label in FOOT_CONFIGURATIONS else (
+            f"{100 * r['fall_sensitivity']:.0f} %", f"{100 * r['fall_specificity']:.0f} %")
         lines.append(
             f"| {label} | {r['speed_rmse_mps']:.3f} | {g.get('steps', float('nan')):.3f} / {g.get('smooth', float('nan')):.3f} "
             f"| {100 * r['bout_speed_median_rel_error']:.1f} % | {r['bout_disparity_median']:.4f} "
             f"| {r['whole_disparity_median']:.3f} | {100 * r['still_agreement']:.1f} % "
             f"| {100 * r['pattern_accuracy']:.0f} % / {100 * r['bout_pattern_accuracy']:.0f} % "
-            f"| {100 * r['fall_sensitivity']:.0f} % | {100 * r['fall_specificity']:.0f} % |"
+            f"| {falls[0]} | {falls[1]} |"
         )
     return "\n".join(lines)
 
@@ -94,6 +106,10 @@ def run_accuracy_bench(seeds_per_case: int = 3, seed_base: int | None = None, si
     for method, heading in CONFIGURATIONS:
         label = _label(method, heading)
         results[label] = evaluate_configuration(items, simulations, method, heading)
+        progress(f"evaluated {label} ({time.perf_counter() - started:.0f} s)")
+    for label, gyro in FOOT_CONFIGURATIONS.items():
+        feet = {item: simulate(item.scenario, seed=item.seed, gait=item.gait, mount="foot", gyro=gyro) for item in items}
+        results[label] = evaluate_pipeline(items, feet, FootPipeline())
         progress(f"evaluated {label} ({time.perf_counter() - started:.0f} s)")
     report = {"simulated": results, "markdown": [format_table(results)]}
     if sisfall_root is not None:

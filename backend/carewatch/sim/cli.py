@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from carewatch.readers import IMU_HEADER
+from carewatch.signal.calibration import counts_to_mps2
+from carewatch.signal.types import MOUNTS
 from carewatch.sim.scenarios import SCENARIOS
 from carewatch.sim.simulation import Simulation, simulate
 
@@ -25,6 +28,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--gait", choices=("smooth", "steps"), default="steps")
     parser.add_argument("--sensors", type=int, choices=(1, 2), default=2)
     parser.add_argument("--separation-m", type=float, default=0.10)
+    parser.add_argument("--mount", choices=MOUNTS, default="body",
+                        help="body: rigid board on the walker (clothing); foot: in a slipper (stance, heel strike, swing)")
+    parser.add_argument("--gyro", action="store_true",
+                        help="foot mount: an IMU board; recording.csv is then t,ax,ay,az,gx,gy,gz in m/s² and rad/s")
     parser.add_argument("--out-dir", required=True, type=Path)
     parser.set_defaults(func=run)
 
@@ -45,13 +52,22 @@ def write_csv(sim: Simulation, path: Path) -> None:
         np.savetxt(fh, np.column_stack([whole, frac, counts]), fmt=fmt)
 
 
+def write_imu_csv(sim: Simulation, path: Path) -> None:
+    """An IMU board's file: sensor 1 in m/s² (calibrated) and the gyroscope in rad/s."""
+    rec = sim.recording
+    acc = counts_to_mps2(rec.samples[:, :1], sim.calibration)[:, 0]
+    with open(path, "w", encoding="ascii") as fh:
+        fh.write(",".join(IMU_HEADER) + "\n")
+        np.savetxt(fh, np.column_stack([rec.t, acc, rec.gyro_radps]), fmt="%.6f", delimiter=",")
+
+
 def run(args: argparse.Namespace) -> int:
     """Simulate and write the three files into ``--out-dir``; returns exit code 0."""
     sim = simulate(args.scenario, seed=args.seed, duration_s=args.duration_s, gait=args.gait,
-                   n_sensors=args.sensors, separation_m=args.separation_m)
+                   n_sensors=args.sensors, separation_m=args.separation_m, mount=args.mount, gyro=args.gyro)
     out = args.out_dir
     out.mkdir(parents=True, exist_ok=True)
-    write_csv(sim, out / "recording.csv")
+    (write_imu_csv if args.gyro else write_csv)(sim, out / "recording.csv")
     (out / "calibration.json").write_text(json.dumps(sim.calibration.to_json(), indent=2) + "\n")
     (out / "truth.json").write_text(json.dumps(sim.truth.to_json()) + "\n")
     print(f"wrote {out}/recording.csv, calibration.json, truth.json "

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from carewatch.behaviour.patterns import classify_recording
 from carewatch.errors import InputError
-from carewatch.signal.types import Calibration, Recording
+from carewatch.signal.types import MOUNTS, Calibration, Recording
 from carewatch.sim.board import MOUNT_TILT_MAX_RAD, BoardErrors
+from carewatch.sim.foot import FootGait, foot_motion
 from carewatch.sim.motion import Gait, evaluate, integrate_path, mount_matrix, specific_force
 from carewatch.sim.plan import Plan
 from carewatch.sim.scenarios import DEFAULT_DURATION_S, SCENARIOS, build_plan
@@ -29,7 +30,11 @@ class Simulation:
 
 
 def _check(scenario: str, seed: int, duration_s: float, gait: str, n_sensors: int,
-           sampling_hz: float, separation_m: float) -> None:
+           sampling_hz: float, separation_m: float, mount: str = "body", gyro: bool = False) -> None:
+    if mount not in MOUNTS:
+        raise InputError(f"unknown mount {mount!r}; choose one of {', '.join(MOUNTS)}", field="mount")
+    if gyro and mount != "foot":
+        raise InputError("a gyroscope is simulated on the foot mount only", field="gyro")
     if scenario not in SCENARIOS:
         raise InputError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}",
                          field="scenario")
@@ -47,6 +52,11 @@ def _check(scenario: str, seed: int, duration_s: float, gait: str, n_sensors: in
         raise InputError("duration_s must cover at least two samples", field="duration_s")
 
 
+FOOT_TURN_RADPS = 0.3
+"""A walker turning faster than this on the spot steps (pivots) too."""
+FOOT_GYRO_NOISE_RADPS = 0.01
+
+
 @dataclass
 class Setup:
     """The seeded person and board of a simulation (before any sampling)."""
@@ -55,6 +65,7 @@ class Setup:
     gait: Gait
     mount: np.ndarray
     rngs: tuple[np.random.Generator, ...]
+    foot_rng: np.random.Generator
 
 
 def prepare(scenario: str, seed: int, duration_s: float, gait: str,
@@ -62,15 +73,16 @@ def prepare(scenario: str, seed: int, duration_s: float, gait: str,
     """Movement plan, gait and mounting rotation for a seed.
 
     ``rngs`` are the independent streams for the board errors, the sensor
-    noise and the calibration error, in that order.
+    noise and the calibration error, in that order; ``foot_rng`` draws the
+    foot model (a seventh stream, so body-mount simulations stay as they were).
     """
-    plan_rng, gait_rng, mount_rng, *rngs = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)
+    plan_rng, gait_rng, mount_rng, *rngs, foot_rng = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(7)
     )
     plan = build_plan(scenario, duration_s, plan_rng)
     roll, pitch = mount_rng.uniform(-MOUNT_TILT_MAX_RAD, MOUNT_TILT_MAX_RAD, 2)
     return Setup(plan, Gait.draw(gait, gait_rng), mount_matrix(roll, pitch, mount_yaw_rad),
-                 tuple(rngs))
+                 tuple(rngs), foot_rng)
 
 
 def simulate(
@@ -84,6 +96,8 @@ def simulate(
     separation_m: float = 0.10,
     mount_yaw_rad: float = 0.0,
     ideal: bool = False,
+    mount: str = "body",
+    gyro: bool = False,
 ) -> Simulation:
     """Simulate one board worn by a person following ``scenario``.
 
@@ -111,6 +125,14 @@ def simulate(
     ideal : bool
         Datasheet ADC without offset/gain errors, misalignment or noise, and
         an exact calibration (counts are still rounded and clipped).
+    mount : {"body", "foot"}
+        ``body``: the board rides rigidly on the walker's centre (clothing);
+        ``foot``: on a foot in a slipper (:mod:`carewatch.sim.foot`: stance,
+        heel strike, pitch and roll of the swing, toe-out), and the truth is
+        the foot's path and speed.
+    gyro : bool
+        Foot mount: also record the board's gyroscope (an IMU board), with
+        0.01 rad/s of noise.
 
     Returns
     -------
@@ -123,11 +145,11 @@ def simulate(
         Unknown scenario or gait, or invalid numbers.
     """
     duration_s = DEFAULT_DURATION_S.get(scenario, 60.0) if duration_s is None else float(duration_s)
-    _check(scenario, seed, duration_s, gait, n_sensors, sampling_hz, separation_m)
+    _check(scenario, seed, duration_s, gait, n_sensors, sampling_hz, separation_m, mount, gyro)
     setup = prepare(scenario, seed, duration_s, gait, mount_yaw_rad)
     board_rng, noise_rng, cal_rng = setup.rngs
     errors = BoardErrors.ideal(n_sensors) if ideal else BoardErrors.draw(n_sensors, board_rng)
-    plan, walk, mount = setup.plan, setup.gait, setup.mount
+    plan, walk, board_mount = setup.plan, setup.gait, setup.mount
 
     n = int(round(duration_s * sampling_hz))
     t = np.arange(n) / sampling_hz
@@ -138,13 +160,23 @@ def simulate(
     for lo in range(0, n, CHUNK_SAMPLES):
         hi = min(n, lo + CHUNK_SAMPLES)
         kin = evaluate(plan, walk, t[lo:hi])
-        force = specific_force(kin, mount, separation_m, n_sensors)
-        samples[lo:hi] = errors.to_counts(force, noise_rng)
+        if mount == "body":
+            force = specific_force(kin, board_mount, separation_m, n_sensors)
+            samples[lo:hi] = errors.to_counts(force, noise_rng)
         x[lo:hi], y[lo:hi], carry = integrate_path(kin, 1.0 / sampling_hz, carry)
         speed[lo:hi] = kin.speed
         heading[lo:hi] = (kin.yaw + np.pi) % (2.0 * np.pi) - np.pi
         still[lo:hi] = ~kin.moving
 
+    rate = None
+    if mount == "foot":
+        turning = np.abs(np.gradient(np.unwrap(heading), 1.0 / sampling_hz)) > FOOT_TURN_RADPS
+        foot = foot_motion(t, x, y, heading, ~still | turning, FootGait.draw(setup.foot_rng),
+                           separation_m=separation_m, sampling_hz=sampling_hz, rng=setup.foot_rng)
+        samples[:] = errors.to_counts(foot.specific_force_mps2[:, :n_sensors], noise_rng)
+        x, y, speed = foot.x, foot.y, foot.speed_mps
+        if gyro:
+            rate = foot.rate_radps + noise_rng.normal(0.0, FOOT_GYRO_NOISE_RADPS, foot.rate_radps.shape)
     pair_m = separation_m if n_sensors == 2 else None
     bouts = find_bouts(speed, still, sampling_hz, plan.labels)
     truth = Truth(
@@ -159,11 +191,12 @@ def simulate(
     recording = Recording(
         t=t, samples=samples, units="counts", sampling_hz=sampling_hz, source="sim",
         separation_m=pair_m,
-        meta={"scenario": scenario, "seed": seed, "gait": gait, "ideal": ideal},
+        meta={"scenario": scenario, "seed": seed, "gait": gait, "ideal": ideal, "mount": mount},
+        gyro_radps=rate,
     )
     if ideal:
         calibration = Calibration(errors.zero_counts, errors.counts_per_mps2, 0.0, pair_m,
-                                  sampling_hz, source="file", mount="body")
+                                  sampling_hz, source="file", mount=mount)
     else:
-        calibration = errors.calibration(cal_rng, pair_m, sampling_hz)
+        calibration = replace(errors.calibration(cal_rng, pair_m, sampling_hz), mount=mount)
     return Simulation(recording=recording, calibration=calibration, truth=truth)
