@@ -32,7 +32,10 @@ def up_vector(orientation: str) -> np.ndarray:
 
 
 class PosedBoard:
-    """Streams frames to ``link`` (a new pty) until :meth:`close`; starts out being handled."""
+    """Streams frames to ``link`` (a new pty) from :meth:`start` until :meth:`close`; starts out being handled.
+
+    ``loss_rate`` and ``corrupt_rate`` may be changed while it streams (poor reception).
+    """
 
     def __init__(self, link: Path, *, radio_id: int, seed: int = 0, fs: float = 162.0, boot: int = 0,
                  loss_rate: float = 0.02, corrupt_rate: float = 0.005, n_sensors: int = 2) -> None:
@@ -45,7 +48,11 @@ class PosedBoard:
         self.link = PtyLink(link)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="posed-board", daemon=True)
+
+    def start(self) -> "PosedBoard":
+        """Switch the board on: frames from now on, in real time."""
         self._thread.start()
+        return self
 
     def pose(self, orientation: str) -> None:
         """Lay the board still with ``orientation``'s axis up."""
@@ -78,5 +85,6 @@ class PosedBoard:
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(5)
+        if self._thread.is_alive():
+            self._thread.join(5)
         self.link.close()

@@ -6,11 +6,13 @@ process reads them and stores what arrives in the SQLite database that a real
 uvicorn (``carewatch.api``) serves — the path of ``carewatch demo``.  An
 admin walks the whole wizard: every position's indicator turns still, every
 capture is accepted, the fit is stored, and it matches the board's true
-offsets and gains.
+offsets and gains.  Before that: "No frames from the board" only while it
+is off, and the reason when reception is too poor to judge.
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -42,13 +44,13 @@ def live_site(tmp_path):
         accounts.create_user(s, "admin", hash_password(PASSWORD), "admin", "Admin")
         device_id = queries.register_device(s, serial_number="CAL-LIVE-1", radio_id=RADIO_ID, separation_m=0.1).id
     server = Server(tmp_path, url)
-    board = PosedBoard(tmp_path / "board", radio_id=RADIO_ID, seed=21)
+    board = PosedBoard(tmp_path / "board", radio_id=RADIO_ID, seed=21)  # switched on by the test
     log = open(tmp_path / "gateway.log", "wb")
     gateway = subprocess.Popen(
         [sys.executable, "-m", "carewatch", "gateway", "--serial", str(tmp_path / "board"), "--database", url,
          "--spool", str(tmp_path / "spool")],
         cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
-        env={**__import__("os").environ, "CAREWATCH_DATA_DIR": str(tmp_path)})
+        env={**os.environ, "CAREWATCH_DATA_DIR": str(tmp_path)})
     try:
         yield {"base": server.base, "db": db, "device_id": device_id, "board": board, "tmp": tmp_path}
     finally:
@@ -87,14 +89,30 @@ def test_six_position_wizard_on_a_lossy_live_board(live_site, page):
     login(page, base, "admin")
     page.goto(f"{base}/#/admin/devices/{device_id}/calibration")
     page.click("#start-calibration")
-    # the board is in the admin's hands: frames arrive (with losses), so it is "moving", never "no frames"
-    assert "moving" in _indicator(page, "0", 30000)
+    # the board is still off: the only time the page may say so
+    page.wait_for_selector("#still-indicator[data-refusal='no_frames']", timeout=15000)
+    assert "No frames from the board — switch it on" in page.inner_text("#still-indicator")
+    assert page.is_disabled("#capture")
+    # switched on, in poor reception: the page says why it cannot judge, and a capture is refused for that reason
+    board.loss_rate = 0.6
+    board.start()
+    page.wait_for_selector("#still-indicator[data-refusal='low_coverage']", timeout=20000)
+    text = page.inner_text("#still-indicator")
+    assert "of the samples of the last 3 s arrived" in text and "No frames" not in text, text
+    page.click("#capture")
+    page.wait_for_selector(".toast:has-text('Capture refused: only')", timeout=10000)
+    shot(page, "calibration-poor-reception", full_page=False)
+    # the demo's radio (2 % lost): the board is in the admin's hands, so it is "moving"
+    board.loss_rate = 0.02
+    assert "moving" in _indicator(page, "0", 20000)
     for orientation in ORIENTATIONS:
         assert orientation in page.inner_text("#instruction")
         board.pose(orientation)
         text = _indicator(page, "1")
         assert "still" in text and "No frames" not in text
         assert page.is_enabled("#capture")
+        if orientation == ORIENTATIONS[0]:
+            shot(page, "calibration-lossy-still", full_page=False)
         gravity = page.inner_text("#gravity")
         coverage = float(gravity.split(" % of the samples arrived")[0].split("·")[-1])
         assert 85 <= coverage < 100, gravity  # frames were lost, and that is fine
@@ -114,10 +132,9 @@ def test_six_position_wizard_on_a_lossy_live_board(live_site, page):
         token = c.post("/api/v1/auth/token", json={"username": "admin", "password": PASSWORD}).json()["access_token"]
         h = {"Authorization": f"Bearer {token}"}
         history = c.get(f"/api/v1/devices/{device_id}/calibrations", headers=h).json()
-        sessions_quality = history[-1]["quality"]
-        session = c.get(f"/api/v1/devices/{device_id}/calibration-sessions/{sessions_quality['session_id']}",
-                        headers=h).json()
-    assert [v["version"] for v in history] == [1] and sessions_quality["method"] == "six_position"
+        quality = history[-1]["quality"]
+        session = c.get(f"/api/v1/devices/{device_id}/calibration-sessions/{quality['session_id']}", headers=h).json()
+    assert [v["version"] for v in history] == [1] and quality["method"] == "six_position"
     doc = history[-1]["document"]
     truth = board.errors
     np.testing.assert_allclose(doc["zero_counts"], truth.zero_counts, atol=0.5)

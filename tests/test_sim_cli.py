@@ -22,7 +22,8 @@ def test_cli_writes_three_files(tmp_path):
     np.testing.assert_array_equal(data[:, 1:], sim.recording.samples.reshape(-1, 6))
     np.testing.assert_allclose(data[:, 0], sim.recording.t, atol=5e-7)
     cal = json.loads((out / "calibration.json").read_text())
-    assert set(cal) == {"zero_counts", "counts_per_mps2", "misalignment_rad", "separation_m", "sampling_hz"}
+    assert set(cal) == {"zero_counts", "counts_per_mps2", "misalignment_rad", "separation_m", "sampling_hz", "mount"}
+    assert cal["mount"] == "body"
     assert cal == sim.calibration.to_json()
     truth = json.loads((out / "truth.json").read_text())
     assert truth["falls"] == sim.truth.falls and len(truth["speed"]) == len(data)

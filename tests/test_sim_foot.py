@@ -95,3 +95,13 @@ def test_foot_pipeline_on_simulated_two_accelerometer_board_keeps_distance():
     estimated_m = sum(b["distance_m"] for b in result.bouts)
     assert estimated_m == pytest.approx(truth_m, rel=0.15)
     assert len(result.bouts) == len(sim.truth.bouts) and result.events == []
+
+
+def test_blocks_cut_in_rests_give_the_same_analysis():
+    sim = simulate("pacing", seed=5, mount="foot", gyro=True, duration_s=300)
+    whole = FootPipeline(block_s=10_000).run(sim.recording, sim.calibration)
+    pieces = FootPipeline(block_s=60).run(sim.recording, sim.calibration)
+    assert len(FootPipeline(block_s=60)._block_bounds(sim.recording, sim.calibration)) >= 3
+    assert len(pieces.bouts) == len(whole.bouts)
+    np.testing.assert_allclose([b["distance_m"] for b in pieces.bouts], [b["distance_m"] for b in whole.bouts], rtol=0.02)
+    assert pieces.stance.mean() == pytest.approx(whole.stance.mean(), abs=0.01)

@@ -108,7 +108,8 @@ def register(subparsers) -> None:
 
     speed = parts.add_parser("speed", help="pipeline × real time and peak memory for 1 h and 24 h")
     speed.add_argument("--hours", type=float, nargs="+", default=[1.0, 24.0])
-    speed.add_argument("--method", default="anchored")
+    speed.add_argument("--method", default="anchored",
+                       help="body pipeline baseline method, or zupt for the foot mount (a simulated slipper board)")
     speed.add_argument("--json")
     speed.set_defaults(func=bench_speed)
 

@@ -23,6 +23,7 @@ SIM_HOURS = 1.0
 def _child(path: str, sampling_hz: float, calibration_json: str, method: str) -> None:
     import resource
 
+    from carewatch.signal.foot import FOOT_METHOD, FootPipeline
     from carewatch.signal.pipeline import Pipeline
     from carewatch.signal.types import Calibration, Recording
 
@@ -34,21 +35,23 @@ def _child(path: str, sampling_hz: float, calibration_json: str, method: str) ->
         misalignment_rad=cal["misalignment_rad"],
         separation_m=cal["separation_m"],
         sampling_hz=cal["sampling_hz"],
+        mount=cal["mount"],
     )
     n = len(samples)
     recording = Recording(t=np.arange(min(n, 2)) / sampling_hz, samples=samples, units="counts", sampling_hz=sampling_hz)
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     started = time.perf_counter()
-    result = Pipeline(method=method).run(recording, calibration)
+    pipeline = FootPipeline() if method == FOOT_METHOD else Pipeline(method=method)
+    result = pipeline.run(recording, calibration)
     seconds = time.perf_counter() - started
     peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     print(json.dumps({"seconds": seconds, "peak_rss_mib": peak_kib / 1024, "rss_before_mib": before / 1024, "bouts": len(result.bouts), "samples": n}))
 
 
-def _make_day(hours: float, seed: int) -> tuple[np.ndarray, dict, float]:
+def _make_day(hours: float, seed: int, mount: str) -> tuple[np.ndarray, dict, float]:
     from carewatch.sim import simulate
 
-    sim = simulate("mixed", seed=seed, duration_s=SIM_HOURS * 3600)
+    sim = simulate("mixed", seed=seed, duration_s=SIM_HOURS * 3600, mount=mount)
     block = sim.recording.samples.astype(np.int16)
     fs = sim.recording.sampling_hz
     n = int(hours * 3600 * fs)
@@ -57,11 +60,17 @@ def _make_day(hours: float, seed: int) -> tuple[np.ndarray, dict, float]:
 
 
 def run_speed_bench(hours_list=(1.0, 24.0), method: str = "anchored", seed: int = 5, progress=None) -> list[dict]:
-    """Time the pipeline on each duration; returns one row per duration."""
+    """Time the pipeline on each duration; returns one row per duration.
+
+    ``method`` ``zupt`` times the foot mount (a simulated slipper board), any
+    other the body pipeline with that baseline method.
+    """
+    from carewatch.signal.foot import FOOT_METHOD
+
     progress = progress or (lambda message: print(message, file=sys.stderr, flush=True))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        day, calibration, fs = _make_day(max(hours_list), seed)
+        day, calibration, fs = _make_day(max(hours_list), seed, "foot" if method == FOOT_METHOD else "body")
         progress(f"simulated {max(hours_list):g} h of data")
         for hours in hours_list:
             path = Path(tmp) / f"rec-{hours:g}h.npy"
@@ -85,11 +94,11 @@ def run_speed_bench(hours_list=(1.0, 24.0), method: str = "anchored", seed: int 
 
 def format_speed(rows: list[dict]) -> str:
     lines = [
-        "| recording | samples | seconds | × real time | seconds per hour of data | peak memory (MiB) |",
-        "|---|---|---|---|---|---|",
+        "| recording | method | samples | seconds | × real time | seconds per hour of data | peak memory (MiB) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['hours']:g} h | {r['samples']:,} | {r['seconds']:.2f} | {r['x_real_time']:,.0f} | {r['seconds'] / r['hours']:.3f} | {r['peak_rss_mib']:.0f} |"
+            f"| {r['hours']:g} h | {r['method']} | {r['samples']:,} | {r['seconds']:.2f} | {r['x_real_time']:,.0f} | {r['seconds'] / r['hours']:.3f} | {r['peak_rss_mib']:.0f} |"
         )
     return "\n".join(lines)

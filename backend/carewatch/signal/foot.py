@@ -19,6 +19,8 @@ velocity at every stance.  Stages (see ``docs/pipeline.md``):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from carewatch.behaviour.falls import FallDetector
@@ -183,7 +185,9 @@ class FootPipeline:
     pair_rate : PairRate, optional
     fall_detector : FallDetector, optional
     noise_sample_s : float
-        Seconds of rest used for the noise report.
+        Seconds of rest per block used for the noise report.
+    block_s : float
+        Target length of processing blocks, s (memory stays bounded, cost linear in length).
     keep_signals : bool
         Keep the fused acceleration (for the HTML report).
     """
@@ -201,9 +205,11 @@ class FootPipeline:
         pair_rate: PairRate | None = None,
         fall_detector: FallDetector | None = None,
         noise_sample_s: float = 30.0,
+        block_s: float = 600.0,
         keep_signals: bool = False,
     ) -> None:
         self.rest_min_s = rest_min_s
+        self.block_s = block_s
         self.stance = stance or StanceDetector()
         self.kalman = kalman or ZuptKalman(smooth=False)
         self.pair_kalman = pair_kalman or ZuptKalman(rate_noise_radps=0.2)
@@ -213,53 +219,39 @@ class FootPipeline:
         self.keep_signals = keep_signals
 
     def run(self, recording: Recording, calibration: Calibration | None = None) -> AnalysisResult:
-        """Analyse a whole recording."""
+        """Analyse a whole recording, block by block (blocks are cut in the middle of long rests)."""
         fs = recording.sampling_hz
         warnings: list[str] = []
         if calibration is None:
             calibration = Calibration.nominal(recording.n_sensors, fs, recording.separation_m)
             if recording.units == "counts":
                 warnings.append("no calibration file: nominal offsets and gains (±3 g over 0..1023) used")
-        n = len(recording.samples)
-        acc = physical_samples(recording, calibration, 0, n)
-        missing = clipped_samples(recording.samples) if recording.units == "counts" else np.zeros(n, dtype=bool)
-        fused = acc.mean(axis=1)
         separation_m = calibration.separation_m or recording.separation_m
-        detector = self.stance.clone()
-        if recording.gyro_radps is not None:
-            rate = np.asarray(recording.gyro_radps, dtype=float)
-            stance = detector.detect(fused, fs, gyro_radps=rate, missing=missing).stance_
-            navigation = self.kalman.clone().estimate(fill_missing(fused, missing), rate, stance, fs)
-        elif recording.n_sensors == 2 and separation_m:
-            difference = acc[:, 0] - acc[:, 1]
-            first = detector.detect(fused, fs, missing=missing).stance_
-            if first.any():
-                difference = difference - np.median(difference[first], axis=0)
-            stance = detector.detect(fused, fs, difference_mps2=difference, missing=missing).stance_
-            rate = self.pair_rate.clone().estimate(fill_missing(fused, missing), difference, stance, missing, fs,
-                                                   separation_m).rate_radps_
-            navigation = self.pair_kalman.clone().estimate(fill_missing(fused, missing), rate, stance, fs)
-        else:
+        if recording.gyro_radps is None and not (recording.n_sensors == 2 and separation_m):
             warnings.append("no angular rate (one accelerometer, or unknown separation): the foot's tilt in the "
                             "swing is not tracked and distances are rough")
-            stance = detector.detect(fused, fs, missing=missing).stance_
-            navigation = self.pair_kalman.clone().estimate(fill_missing(fused, missing), np.zeros((n, 3)), stance, fs)
-        velocity = navigation.velocity_mps_
-        speed = np.hypot(velocity[:, 0], velocity[:, 1])
-        still = drop_short_runs(stance, int(round(self.rest_min_s * fs)))
+        n = len(recording.samples)
         t0 = float(recording.t[0]) if len(recording.t) else 0.0
-        x, y = navigation.position_m_[:, 0], navigation.position_m_[:, 1]
-        bouts, pattern = summarise_movement(still, speed, x, y, fs, t0)
         noise = NoiseAccumulator(recording.n_sensors)
-        budget = int(self.noise_sample_s * fs)
-        for start, stop in runs(still):
-            if budget <= 0:
-                break
-            stop = min(stop, start + budget)
-            budget -= stop - start
-            noise.add(acc[start:stop], np.array([[0, stop - start]]))
         falls = Pipeline(fall_detector=self.fall_detector, work_hz=None)
-        events = falls.fall_events(recording, calibration, 0, n, fused, 1, t0)
+        blocks: list[FootBlock] = []
+        events: list[dict] = []
+        origin, heading = np.zeros(3), 0.0
+        for lo, hi in self._block_bounds(recording, calibration):
+            block = self._analyse_block(recording, calibration, lo, hi, separation_m, origin, heading)
+            origin, heading = block.last_position_m, block.last_heading_rad
+            self._add_noise(noise, block, fs)
+            events.extend(falls.fall_events(recording, calibration, lo, hi, block.fused_mps2, 1, t0))
+            if not self.keep_signals:
+                block.fused_mps2 = None
+                block.acc_mps2 = None
+            blocks.append(block)
+
+        def joined(name: str, dtype=np.float32) -> np.ndarray:
+            return np.concatenate([getattr(block, name) for block in blocks]).astype(dtype)
+
+        speed, x, y, still = joined("speed_mps"), joined("x_m"), joined("y_m"), joined("still", bool)
+        bouts, pattern = summarise_movement(still, speed, x, y, fs, t0)
         return AnalysisResult(
             sampling_hz=fs,
             n_samples=n,
@@ -268,18 +260,105 @@ class FootPipeline:
             heading_method=self.heading,
             calibration_source=calibration.source,
             t0_s=t0,
-            work_speed=speed.astype(np.float32),
-            work_x=x.astype(np.float32),
-            work_y=y.astype(np.float32),
-            work_heading=navigation.heading_rad_.astype(np.float32),
+            work_speed=speed,
+            work_x=x,
+            work_y=y,
+            work_heading=joined("heading_rad"),
             work_still=still,
-            clipped=missing,
+            clipped=joined("missing", bool),
             bouts=bouts,
             events=events,
             pattern=pattern,
             noise=noise.report(),
             warnings=warnings,
-            work_fused_acc_mps2=fused.astype(np.float32) if self.keep_signals else None,
+            work_fused_acc_mps2=joined("fused_mps2") if self.keep_signals else None,
             mount="foot",
-            stance=stance,
+            stance=joined("stance", bool),
         )
+
+    def _block_bounds(self, recording: Recording, calibration: Calibration) -> list[tuple[int, int]]:
+        """Blocks of about ``block_s``, each cut in the middle of the longest rest near its end."""
+        fs = recording.sampling_hz
+        n = len(recording.samples)
+        target, search = int(self.block_s * fs), int(self.block_s * fs) // 2
+        bounds, start = [], 0
+        while n - start > target + search:
+            lo, hi = start + target, start + target + search
+            fused = physical_samples(recording, calibration, lo, hi).mean(axis=1)
+            rests = runs(drop_short_runs(self.stance.clone().detect(fused, fs).stance_, int(self.rest_min_s * fs)))
+            if len(rests):
+                longest = rests[int(np.argmax(rests[:, 1] - rests[:, 0]))]
+                cut = lo + int(longest.sum() // 2)
+            else:
+                cut = hi  # an hour-long walk without a rest: cut anyway, the next block starts from rest
+            bounds.append((start, cut))
+            start = cut
+        bounds.append((start, n))
+        return bounds
+
+    def _analyse_block(self, recording: Recording, calibration: Calibration, lo: int, hi: int,
+                       separation_m: float | None, origin: np.ndarray, heading_rad: float) -> "FootBlock":
+        fs = recording.sampling_hz
+        acc = physical_samples(recording, calibration, lo, hi)
+        counts = recording.samples[lo:hi]
+        missing = clipped_samples(counts) if recording.units == "counts" else np.zeros(hi - lo, dtype=bool)
+        fused = acc.mean(axis=1)
+        filled = fill_missing(fused, missing)
+        detector = self.stance.clone()
+        start = {"initial_position_m": origin, "initial_heading_rad": heading_rad}
+        if recording.gyro_radps is not None:
+            rate = np.asarray(recording.gyro_radps[lo:hi], dtype=float)
+            stance = detector.detect(fused, fs, gyro_radps=rate, missing=missing).stance_
+            navigation = self.kalman.clone().estimate(filled, rate, stance, fs, **start)
+        elif recording.n_sensors == 2 and separation_m:
+            difference = acc[:, 0] - acc[:, 1]
+            first = detector.detect(fused, fs, missing=missing).stance_
+            if first.any():
+                difference = difference - np.median(difference[first], axis=0)
+            stance = detector.detect(fused, fs, difference_mps2=difference, missing=missing).stance_
+            rate = self.pair_rate.clone().estimate(filled, difference, stance, missing, fs, separation_m).rate_radps_
+            navigation = self.pair_kalman.clone().estimate(filled, rate, stance, fs, **start)
+        else:
+            stance = detector.detect(fused, fs, missing=missing).stance_
+            navigation = self.pair_kalman.clone().estimate(filled, np.zeros((hi - lo, 3)), stance, fs, **start)
+        velocity = navigation.velocity_mps_
+        return FootBlock(
+            speed_mps=np.hypot(velocity[:, 0], velocity[:, 1]).astype(np.float32),
+            x_m=navigation.position_m_[:, 0].astype(np.float32),
+            y_m=navigation.position_m_[:, 1].astype(np.float32),
+            heading_rad=navigation.heading_rad_.astype(np.float32),
+            stance=stance,
+            still=drop_short_runs(stance, int(round(self.rest_min_s * fs))),
+            missing=missing,
+            fused_mps2=fused.astype(np.float32),
+            acc_mps2=acc,
+            last_position_m=navigation.position_m_[-1].copy() if hi > lo else origin,
+            last_heading_rad=float(navigation.heading_rad_[-1]) if hi > lo else heading_rad,
+        )
+
+    def _add_noise(self, noise: NoiseAccumulator, block: "FootBlock", fs: float) -> None:
+        """Noise statistics from up to ``noise_sample_s`` of the block's rests."""
+        budget = int(self.noise_sample_s * fs)
+        for start, stop in runs(block.still):
+            if budget <= 0:
+                break
+            stop = min(stop, start + budget)
+            budget -= stop - start
+            noise.add(block.acc_mps2[start:stop], np.array([[0, stop - start]]))
+
+
+@dataclass
+class FootBlock:
+    """One block's results (float32 for the per-sample series)."""
+
+    speed_mps: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray
+    stance: np.ndarray
+    still: np.ndarray
+    missing: np.ndarray
+    fused_mps2: np.ndarray | None
+    acc_mps2: np.ndarray | None
+    last_position_m: np.ndarray
+    last_heading_rad: float

@@ -58,6 +58,10 @@ class ZuptKalman:
         Residual foot velocity during stance, m/s (measurement noise).
     initial_tilt_rad : float
         Standard deviation of the initial roll and pitch, rad.
+    rest_hold_s : float
+        Inside stances longer than this the state is held (zero velocity, the
+        heading kept) instead of filtered, s; the tilt is measured again from
+        gravity when the movement resumes.
     smooth : bool
         Smooth the velocity between stances (fixed-interval, see :func:`_dedrift_swings`).
     """
@@ -69,18 +73,21 @@ class ZuptKalman:
         rate_noise_radps: float = 0.02,
         zupt_noise_mps: float = 0.01,
         initial_tilt_rad: float = 0.02,
+        rest_hold_s: float = 1.0,
         smooth: bool = True,
     ) -> None:
         self.acc_noise_mps2 = acc_noise_mps2
         self.rate_noise_radps = rate_noise_radps
         self.zupt_noise_mps = zupt_noise_mps
         self.initial_tilt_rad = initial_tilt_rad
+        self.rest_hold_s = rest_hold_s
         self.smooth = smooth
 
     def clone(self) -> "ZuptKalman":
         return ZuptKalman(**vars(self))
 
-    def estimate(self, acc_mps2: np.ndarray, rate_radps: np.ndarray, stance: np.ndarray, fs: float) -> "ZuptKalman":
+    def estimate(self, acc_mps2: np.ndarray, rate_radps: np.ndarray, stance: np.ndarray, fs: float, *,
+                 initial_position_m: np.ndarray | None = None, initial_heading_rad: float = 0.0) -> "ZuptKalman":
         """Run the filter.
 
         Parameters
@@ -94,6 +101,10 @@ class ZuptKalman:
             Zero-velocity samples.
         fs : float
             Sampling rate, Hz.
+        initial_position_m : ndarray, shape (3,), optional
+            Position at the first sample (default: the origin), m.
+        initial_heading_rad : float
+            Heading at the first sample, rad.
 
         Results
         -------
@@ -104,23 +115,48 @@ class ZuptKalman:
         """
         acc = np.asarray(acc_mps2, dtype=float)
         rate = np.asarray(rate_radps, dtype=float)
+        stance = np.asarray(stance, dtype=bool)
         n = len(acc)
         dt = 1.0 / fs
-        first = np.flatnonzero(stance)
-        settle = acc[first[: max(1, int(0.1 * fs))]] if len(first) else acc[: max(1, int(0.1 * fs))]
-        rotation = level_rotation(settle.mean(axis=0))
+        settle = max(1, int(round(0.1 * fs)))
+        positions = np.zeros((n, 3))
+        velocities = np.zeros((n, 3))
+        headings = np.zeros(n)
+        p = np.zeros(3) if initial_position_m is None else np.array(initial_position_m, dtype=float)
+        heading = float(initial_heading_rad)
+        start_position = p.copy()
+        held = 0
+        # A long rest holds the state still: the filter runs only from shortly before each
+        # movement to shortly after it, so its cost follows the time spent moving.
+        for start, stop in _movements(stance, int(round(self.rest_hold_s * fs)), settle):
+            positions[held:start], headings[held:start] = p, heading
+            before = acc[max(0, start - settle):start] if start > 0 else acc[:settle]
+            rotation = _yaw_matrix(heading) @ level_rotation(before.mean(axis=0))
+            p, heading = self._run(acc[start:stop], rate[start:stop], stance[start:stop], dt, rotation, p,
+                                   positions[start:stop], velocities[start:stop], headings[start:stop])
+            held = stop
+        positions[held:], headings[held:] = p, heading
+        if self.smooth:
+            velocities = _dedrift_swings(velocities, stance)
+            positions = np.cumsum(velocities, axis=0) * dt + start_position
+        self.position_m_ = positions
+        self.velocity_mps_ = velocities
+        self.heading_rad_ = np.unwrap(headings)
+        return self
+
+
+    def _run(self, acc, rate, stance, dt, rotation, p, positions, velocities, headings) -> tuple[np.ndarray, float]:
+        """The filter over one movement (written into the given output views); its last position and heading."""
         gravity = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
-        p, v = np.zeros(3), np.zeros(3)
+        v = np.zeros(3)
         cov = np.diag([0.0] * 6 + [self.initial_tilt_rad**2] * 2 + [1e-6])
         q = np.diag([0.0] * 3 + [self.acc_noise_mps2**2 * dt] * 3 + [self.rate_noise_radps**2 * dt] * 3)
         meas = np.eye(3) * self.zupt_noise_mps**2
         phi = np.eye(9)
         phi[0:3, 3:6] = np.eye(3) * dt
-        positions = np.empty((n, 3))
-        velocities = np.empty((n, 3))
-        headings = np.empty(n)
-        for i in range(n):
-            rotation = rotation @ rotation_vector_matrix(rate[i] * dt)
+        steps = rotation_vector_matrices(rate * dt)
+        for i in range(len(acc)):
+            rotation = rotation @ steps[i]
             world = rotation @ acc[i]
             v_new = v + (world - gravity) * dt
             p = p + (v + v_new) * (0.5 * dt)
@@ -139,13 +175,41 @@ class ZuptKalman:
             positions[i] = p
             velocities[i] = v
             headings[i] = np.arctan2(rotation[1, 0], rotation[0, 0])
-        if self.smooth:
-            velocities = _dedrift_swings(velocities, stance)
-            positions = np.cumsum(velocities, axis=0) * dt
-        self.position_m_ = positions
-        self.velocity_mps_ = velocities
-        self.heading_rad_ = np.unwrap(headings)
-        return self
+        if len(headings):
+            headings[:] = np.unwrap(headings)
+        return p, float(headings[-1]) if len(headings) else 0.0
+
+
+def _movements(stance: np.ndarray, hold: int, settle: int) -> list[tuple[int, int]]:
+    """Spans the filter runs on: everything but the inside of stances longer than ``hold`` samples."""
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], stance.astype(np.int8), [0]))))
+    rests = [(a + settle, b - settle) for a, b in edges.reshape(-1, 2) if b - a >= max(hold, 3 * settle)]
+    spans, start = [], 0
+    for a, b in rests:
+        if a > start:
+            spans.append((start, a))
+        start = b
+    if start < len(stance):
+        spans.append((start, len(stance)))
+    return spans
+
+
+def _yaw_matrix(heading_rad: float) -> np.ndarray:
+    c, s = np.cos(heading_rad), np.sin(heading_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rotation_vector_matrices(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of rotation vectors (n, 3), rad: Rodrigues' formula, vectorised."""
+    angle = np.linalg.norm(phi, axis=1)
+    small = angle < 1e-9
+    safe = np.where(small, 1.0, angle)
+    k = np.zeros((len(phi), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -phi[:, 2], phi[:, 1], -phi[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = phi[:, 2], -phi[:, 1], phi[:, 0]
+    a = np.where(small, 1.0, np.sin(safe) / safe)[:, None, None]
+    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)[:, None, None]
+    return np.eye(3) + a * k + b * (k @ k)
 
 
 def _dedrift_swings(velocity_mps: np.ndarray, stance: np.ndarray) -> np.ndarray:

@@ -3,6 +3,12 @@
 Still-recording offsets, the guided six-position procedure (start → capture
 each position from recent frames or an upload → fit), separation from
 turns, the live stillness indicator, history, activate / roll back.
+
+Captures and the indicator use the frames that arrived: a frame lost on the
+radio is a missing sample, and a span is judged when enough samples cover it
+(``signal.calibrate.MIN_COVERAGE``, ``MAX_GAP_S``).  Otherwise, and when the
+board has no recent frames, the answer is a 422 ``capture-refused`` problem
+naming the reason (:class:`service.CaptureRefused`).
 """
 
 from __future__ import annotations
@@ -143,7 +149,8 @@ def _session_out(row) -> SessionOut:
     nxt = remaining[0] if remaining and row.status == "open" else None
     return SessionOut(id=row.id, device_id=row.device_id, status=row.status, created_by=row.created_by,
                       created_at=row.created_at, updated_at=row.updated_at,
-                      captures={k: CaptureOut(**v) for k, v in row.captures.items()}, remaining=remaining,
+                      captures={k: CaptureOut(**{"verdict": "still" if v.get("still") else "moved", **v})
+                                for k, v in row.captures.items()}, remaining=remaining,
                       next=nxt, instruction=INSTRUCTIONS.get(nxt) if nxt else None, result=row.result,
                       calibration_id=row.calibration_id)
 

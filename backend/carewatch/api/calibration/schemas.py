@@ -51,7 +51,8 @@ class CaptureOut(BaseModel):
     reason: str
     coverage: float = Field(default=1.0, description="Fraction of the span's sample instants whose frames arrived.")
     longest_gap_s: float = Field(default=0.0, description="Longest run of missing samples in the span, s.")
-    verdict: Literal["still", "moved"] = Field(default="still", description="still, or moved (spread too large).")
+    verdict: Literal["still", "moved", "too_short", "long_gap", "low_coverage"] = Field(
+        default="still", description="still, or moved (spread too large); captures with too few samples are refused.")
     source: dict[str, Any] = {}
 
 
