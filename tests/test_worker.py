@@ -286,3 +286,21 @@ def test_late_chunk_in_a_neighbours_context_reopens_it(db, pacing):
     assert [after[k] - before[k] for k in sorted(before)] == [1, 1, 0]
     run_until_idle(worker)  # and no endless re-opening
     assert {w.start_at: w.completed_runs for w in windows(db)} == after
+
+
+def test_slipper_board_is_analysed_as_a_foot(db):
+    """A board whose calibration says ``mount: foot`` goes through the stride-level pipeline."""
+    sim = simulate("pacing", seed=3, duration_s=240, mount="foot")
+    patient, device = add_board(db, sim, serial="F", radio_id=31, thresholds={"wandering_min_s": 120})
+    ingest_sim(db, device, sim, pieces=2)
+    run_until_idle(Worker(db, PEPPER, fast_settings(), hook_settings()))
+    with db.session() as s:
+        results = list(s.scalars(select(WindowResult).where(WindowResult.patient_id == patient)))
+        assert len(results) == 4
+        moving_s = sum(r.active_s for r in results)
+        truth_moving_s = float((~sim.truth.still).sum() / sim.recording.sampling_hz)
+        assert abs(moving_s - truth_moving_s) < 0.2 * truth_moving_s
+        distance_m = sum(m["distance_m"] for r in results for m in r.minutes)
+        truth_m = sum(b["distance_m"] for b in sim.truth.bouts)
+        assert distance_m == pytest.approx(truth_m, rel=0.15)
+        assert s.scalar(select(func.count(Bout.id)).where(Bout.patient_id == patient)) >= 4

@@ -20,9 +20,24 @@ SIM_HOURS = 1.0
 """The simulated day is this much ``mixed`` activity, tiled (it starts and ends at rest)."""
 
 
-def _child(path: str, sampling_hz: float, calibration_json: str, method: str) -> None:
+def _peak_rss_mib() -> float:
+    """This process's peak resident memory, MiB.
+
+    ``VmHWM`` belongs to the process's own address space, which ``exec``
+    starts anew; ``ru_maxrss`` would carry the parent's peak over a fork.
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
     import resource
 
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _child(path: str, sampling_hz: float, calibration_json: str, method: str) -> None:
     from carewatch.signal.foot import FOOT_METHOD, FootPipeline
     from carewatch.signal.pipeline import Pipeline
     from carewatch.signal.types import Calibration, Recording
@@ -39,13 +54,12 @@ def _child(path: str, sampling_hz: float, calibration_json: str, method: str) ->
     )
     n = len(samples)
     recording = Recording(t=np.arange(min(n, 2)) / sampling_hz, samples=samples, units="counts", sampling_hz=sampling_hz)
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    before = _peak_rss_mib()
     started = time.perf_counter()
     pipeline = FootPipeline() if method == FOOT_METHOD else Pipeline(method=method)
     result = pipeline.run(recording, calibration)
     seconds = time.perf_counter() - started
-    peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(json.dumps({"seconds": seconds, "peak_rss_mib": peak_kib / 1024, "rss_before_mib": before / 1024, "bouts": len(result.bouts), "samples": n}))
+    print(json.dumps({"seconds": seconds, "peak_rss_mib": _peak_rss_mib(), "rss_before_mib": before, "bouts": len(result.bouts), "samples": n}))
 
 
 def _make_day(hours: float, seed: int, mount: str) -> tuple[np.ndarray, dict, float]:

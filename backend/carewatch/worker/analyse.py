@@ -104,6 +104,7 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
     best_noise = -1
     pipeline_s = 0.0
     pattern = {"label": "none", "confidence": 0.0}
+    work_hz = sampling_hz  # of the analysis (set by the pipeline's result; nothing is counted without one)
     for seg_t, seg_counts in segments(frames, sampling_hz, min_segment_s):
         samples = seg_counts.reshape(-1, n_sensors, 3)
         rec = Recording(t=seg_t, samples=samples, units="counts", sampling_hz=sampling_hz,
@@ -111,6 +112,7 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
         t_pipeline = time.perf_counter()
         res = pipeline.run(rec, calibration)
         pipeline_s += time.perf_counter() - t_pipeline
+        work_hz = res.work_hz
         work_dt = res.work_factor / sampling_hz
         # Work sample j integrates group j: its time is the group's middle.
         wt = res.work_t + 0.5 * work_dt
@@ -142,8 +144,6 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
             norms = np.sqrt(np.add.reduce(acc, axis=2))  # = np.linalg.norm(acc[:, i], axis=1) for every sensor
             for i in range(n_sensors):
                 still_norms[f"sensor{i + 1}"].append(norms[:, i])
-    factor = max(1, int(round(sampling_hz / pipeline.work_hz))) if pipeline.work_hz else 1
-    work_hz = sampling_hz / factor
     covered_s_per_sec = count / work_hz
     moving_s_per_sec = moving / work_hz
     speed_1hz = [round(s / c, 3) if c else None for s, c in zip(speed_sum.tolist(), count.tolist())]
