@@ -2,7 +2,9 @@
 //
 // Step by step: start a session; for each position (+x … -z) lay the board
 // as told, wait for the live indicator to say "still", capture (the server
-// takes the board's recent frames and checks they are still).  When all six
+// takes the board's recent frames and checks they are still; radio frames
+// that never arrived are missing samples, and when too few arrived the server
+// says why — shown instead of "No frames", which means the board is silent).  When all six
 // are in, the page shows a preview of the fit (the same closed-form fit as
 // carewatch.signal.calibrate.fit_six_position, from the captured means);
 // Accept stores it as a new calibration version (the server fits again and
@@ -14,6 +16,8 @@ import { errorState, navigate, hashParams } from "../app.js";
 const ORIENTATIONS = ["+x", "-x", "+y", "-y", "+z", "-z"];
 const G = 9.80665;
 const STILL_POLL_MS = 1000;
+// The indicator judges the same span a capture takes, so "still" means a capture now will be accepted.
+const CAPTURE_S = 3;
 
 export async function render(main, { params }) {
   const id = Number(params[0]);
@@ -77,7 +81,7 @@ export async function render(main, { params }) {
 
   async function stillOffsets() {
     try {
-      const r = await api.stillOffsets(id, { up: upSel.value, seconds: 3, note: `offsets, ${upSel.value} up` });
+      const r = await api.stillOffsets(id, { up: upSel.value, seconds: CAPTURE_S, note: `offsets, ${upSel.value} up` });
       toast(`Stored as version ${r.calibration.version}`, "ok");
       await loadHistory();
     } catch (e) { toast(`Could not fit offsets: ${e.message}`, "error", 8000); }
@@ -123,18 +127,31 @@ export async function render(main, { params }) {
       capture.addEventListener("click", () => doCapture(sess.next, capture));
       const poll = async () => {
         try {
-          const s = await api.stillness(id, { seconds: 2 });
+          const s = await api.stillness(id, { seconds: CAPTURE_S });
           indicator.className = `still-indicator ${s.still ? "still" : "moving"}`;
           indicator.textContent = s.still ? "Board is still — ready to capture" : `Board is moving (${s.reason || "not still"}) — wait`;
           indicator.dataset.still = s.still ? "1" : "0";
-          gravity.textContent = `Measured: ${perSensor(s.gravity_mps2 || [])} m/s²` + (s.max_spread_mps2 !== null ? ` · spread ${fmtNum(s.max_spread_mps2, 3)} m/s²` : "") + (s.last_frame_at ? ` · last frame ${fmtTime(s.last_frame_at, { intl: { timeStyle: "medium" } })}` : "");
+          indicator.dataset.refusal = "";
+          gravity.textContent = `Measured: ${perSensor(s.gravity_mps2 || [])} m/s²` + (s.max_spread_mps2 !== null ? ` · spread ${fmtNum(s.max_spread_mps2, 3)} m/s²` : "")
+            + (s.coverage !== undefined ? ` · ${fmtNum(s.coverage * 100, 0)} % of the samples arrived` : "")
+            + (s.last_frame_at ? ` · last frame ${fmtTime(s.last_frame_at, { intl: { timeStyle: "medium" } })}` : "");
           capture.disabled = busy;
           capture.classList.toggle("secondary", !s.still);
         } catch (e) {
+          // The server names why it cannot judge the board (RFC 9457 problem, type …/capture-refused):
+          // only "no_frames" and "stale" mean the board is not sending; the others are poor reception.
+          const refusal = (e.problem && e.problem.refusal) || "";
+          const silent = refusal === "no_frames" || refusal === "stale";
           indicator.className = "still-indicator unknown";
           indicator.dataset.still = "0";
-          indicator.textContent = e.status === 422 ? "No frames from the board — switch it on and check the gateway" : `Cannot check the board: ${e.message}`;
-          capture.disabled = true;
+          indicator.dataset.refusal = refusal || "error";
+          indicator.textContent = refusal === "stale" ? `No frames from the board for ${fmtNum(e.problem.silent_s)} s — switch it on and check the gateway`
+            : refusal === "no_frames" ? "No frames from the board — switch it on and check the gateway"
+            : refusal ? `Cannot tell whether the board is still: ${e.message}`
+            : `Cannot check the board: ${e.message}`;
+          gravity.textContent = "";
+          capture.disabled = busy || silent;  // the capture itself says why if it is refused too
+          capture.classList.add("secondary");
         }
       };
       poll();
@@ -151,11 +168,11 @@ export async function render(main, { params }) {
   async function doCapture(orientation, btn) {
     busy = true; btn.disabled = true; btn.textContent = "Capturing…";
     try {
-      sess = await api.capture(id, sess.id, orientation, { seconds: 3 });
+      sess = await api.capture(id, sess.id, orientation, { seconds: CAPTURE_S });
       const cap = sess.captures[orientation];
       if (cap && !cap.still) toast(`${orientation} was not still (${cap.reason}); capture it again`, "error", 8000);
       else toast(`${orientation} captured`, "ok");
-    } catch (e) { toast(`Capture failed: ${e.message}`, "error", 8000); }
+    } catch (e) { toast(e.problem && e.problem.refusal ? `Capture refused: ${e.message}` : `Capture failed: ${e.message}`, "error", 8000); }
     busy = false;
     draw();
   }
