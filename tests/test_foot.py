@@ -205,6 +205,6 @@ def test_bench_foot_cli(tmp_path, capsys):
     assert main(["bench", "foot", "--data", str(data), "--json", str(tmp_path / "foot.json")]) == 0
     table = capsys.readouterr().out
     assert "| IMU board (accelerometer + gyroscope), foot mount | walk | 1 |" in table
-    assert "closure" in table
+    assert "start to end" in table
     figures = json.loads((tmp_path / "foot.json").read_text())
     assert 0.9 < figures["foot"]["imu"]["walk"]["distance_ratio_median"] < 1.1

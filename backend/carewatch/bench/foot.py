@@ -238,9 +238,9 @@ def format_foot_table(figures: dict) -> str:
     for kind, groups in figures.items():
         for group, g in groups.items():
             if g["distance_ratio_median"] is None:
-                closure = ", ".join(f"closure {_pct(v, 1)} of the path" for v in g["closure"].values())
+                ends = ", ".join(f"start to end {_pct(v, 1)} of the path length" for v in g["closure"].values())
                 labels = ", ".join(g["labels"].values())
-                extras.append(f"- {INPUT_TITLES[kind]}, {group}: {closure or 'no closure'}; pattern {labels}")
+                extras.append(f"- {INPUT_TITLES[kind]}, {group}: {ends or 'no path'}; pattern {labels}")
                 continue
             lines.append(
                 f"| {INPUT_TITLES[kind]} | {group} | {g['recordings']} | {_num(g['distance_ratio_median'], '.3f')} "
@@ -248,4 +248,6 @@ def format_foot_table(figures: dict) -> str:
                 f"| {_num(g['bout_disparity_median'], '.4f')} | {_pct(g['pattern_agreement'])} "
                 f"| {_pct(g['stance_recall_median'])} | {g['false_falls']} |"
             )
-    return "\n".join(lines + ([""] + extras if extras else []))
+    note = ("No reference path: start to end is ~0 % of the path for the closed loop (xio), "
+            "~100 % for the straight line (ximu).")
+    return "\n".join(lines + ([""] + extras + ["", note] if extras else []))
