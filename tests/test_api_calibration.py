@@ -162,6 +162,23 @@ def test_history_activate_rollback_and_requeue(client, world, db, board, device_
     assert_problem(client.post(f"{V}/devices/{device_id}/calibrations/9/activate", headers=a, json={}), 404)
 
 
+def test_every_version_keeps_the_boards_mount(client, world, db, board, device_id):
+    a = world["h"]["admin"]
+    rng = np.random.default_rng(4)
+    ingest_counts(db, device_id, _at_rest(board, "+z", rng, seconds=8),
+                  datetime.now(timezone.utc) - timedelta(seconds=8 - 1 / FS))
+    url = f"{V}/devices/{device_id}/calibrations"
+    first = client.post(f"{url}/still", headers=a, json={"up": "+z"}).json()["calibration"]
+    assert first["document"]["mount"] == "foot"  # a slipper board unless the admin says otherwise
+    body = client.post(f"{url}/still", headers=a, json={"up": "+z", "mount": "body"}).json()["calibration"]
+    again = client.post(f"{url}/still", headers=a, json={"up": "+z"}).json()["calibration"]
+    assert (body["document"]["mount"], again["document"]["mount"]) == ("body", "body")
+    back = client.post(f"{url}/{first['version']}/activate", headers=a, json={}).json()["calibration"]
+    assert back["document"]["mount"] == "foot"
+    problem = assert_problem(client.post(f"{url}/still", headers=a, json={"up": "+z", "mount": "hat"}), 422)
+    assert "mount" in str(problem)
+
+
 def test_separation_endpoint_checks(client, world, db, device_id):
     a = world["h"]["admin"]
     now = datetime.now(timezone.utc)

@@ -78,10 +78,12 @@ def activate(device_id: DeviceId, version: Version, body: Apply, admin: AdminUse
     if old is None:
         raise HTTPException(404, "no such calibration version")
     cal = Calibration(**{k: v for k, v in old.document.items()
-                         if k in ("zero_counts", "counts_per_mps2", "misalignment_rad", "separation_m", "sampling_hz")})
+                         if k in ("zero_counts", "counts_per_mps2", "misalignment_rad", "separation_m", "sampling_hz",
+                                  "mount")})
     quality = {**(old.quality or {}), "activated_from_version": version, "by": admin.username}
     row, n = service.store_version(session, device, cal, quality=quality, effective_from=body.effective_from,
-                                   note=body.note or f"activate v{version}", requeue=body.requeue)
+                                   note=body.note or f"activate v{version}", requeue=body.requeue,
+                                   mount=body.mount or cal.mount)
     session.commit()
     return _new_version(row, n)
 
@@ -97,7 +99,7 @@ def _still_version(session, device, samples: service.Samples, up, body: Apply, a
     quality = {"method": "still", "up": up, "prior_version": prior_version,
                "capture": {**cap.to_json(), **samples.source}, "by": admin.username}
     row, n = service.store_version(session, device, cal, quality=quality, effective_from=body.effective_from,
-                                   note=body.note, requeue=body.requeue)
+                                   note=body.note, requeue=body.requeue, mount=body.mount)
     session.commit()
     return _new_version(row, n)
 
@@ -241,7 +243,8 @@ def fit(device_id: DeviceId, session_id: SessionId, body: FitIn, admin: AdminUse
                "max_residual_mps2": result.max_residual_mps2,
                "max_spread_mps2": max(c.max_spread_mps2 for c in captures.values()), "by": admin.username}
     cal_row, n = service.store_version(session, device, result.calibration, quality=quality,
-                                       effective_from=body.effective_from, note=body.note, requeue=body.requeue)
+                                       effective_from=body.effective_from, note=body.note, requeue=body.requeue,
+                                       mount=body.mount)
     accounts.save_calibration_session(session, row, status="fitted", calibration_id=cal_row.id,
                                       result={"version": cal_row.version, **quality})
     session.commit()

@@ -6,6 +6,7 @@ from typing import Any, Literal
 from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
 
 Orientation = Literal["+x", "-x", "+y", "-y", "+z", "-z"]
+Mount = Literal["foot", "body"]
 
 
 class CalibrationOut(BaseModel):
@@ -28,6 +29,9 @@ class NewVersion(BaseModel):
 
 class Apply(BaseModel):
     effective_from: AwareDatetime | None = Field(default=None, description="Default: now.")
+    mount: Mount | None = Field(default=None, description=(
+        "Where the board is worn: foot (a slipper, stride-level pipeline) or body (clothing). "
+        "Default: the current version's (foot for a board never calibrated)."))
     requeue: bool = Field(default=False, description="Re-analyse windows recorded from effective_from on.")
     note: str | None = Field(default=None, max_length=500)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timedelta
 
 import numpy as np
@@ -136,8 +136,13 @@ def capture(samples: Samples, device: Device, prior: Calibration, *, min_duratio
 
 
 def store_version(session: Session, device: Device, cal: Calibration, *, quality: dict, note: str | None,
-                  effective_from: datetime | None, requeue: bool):
-    """Write the next calibration version; optionally re-queue the windows it affects."""
+                  effective_from: datetime | None, requeue: bool, mount: str | None = None):
+    """Write the next calibration version; optionally re-queue the windows it affects.
+
+    The version's ``mount`` is ``mount`` when given, else the current version's: a recalibration
+    never moves a board from the foot to the body pipeline by itself.
+    """
+    cal = replace(cal, mount=mount or current_calibration(session, device)[0].mount)
     effective = effective_from or utcnow()
     row = queries.add_calibration(session, device.id, cal.to_json(), effective_from=effective, quality=quality,
                                   note=note)
