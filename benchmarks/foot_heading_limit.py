@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from carewatch.bench.foot import _resample
-from carewatch.bench.footdata import _board_axes, default_foot_root, emulate_board, load_foot_recordings
+from carewatch.bench.foot import resample_columns
+from carewatch.bench.footdata import board_axes, default_foot_root, emulate_board, load_foot_recordings
 from carewatch.signal.calibration import clipped_samples
-from carewatch.signal.foot import _swings, fill_missing
+from carewatch.signal.foot import swing_runs, fill_missing
 from carewatch.signal.pipeline import physical_samples
 from carewatch.signal.stance import StanceDetector
 from carewatch.signal.windows import lowpass
@@ -67,7 +67,7 @@ def main() -> None:
         board = emulate_board(foot, seed=k + 1)
         rec, cal = board.recording, board.calibration
         fs = rec.sampling_hz
-        gyro = _resample(foot.t, foot.gyro_radps @ _board_axes(board.long_axis_sensor).T, rec.t)
+        gyro = resample_columns(foot.t, foot.gyro_radps @ board_axes(board.long_axis_sensor).T, rec.t)
         acc = physical_samples(rec, cal, 0, len(rec.t))
         fused, missing = acc.mean(axis=1), clipped_samples(rec.samples)
         difference = acc[:, 0] - acc[:, 1]
@@ -76,7 +76,7 @@ def main() -> None:
         stance = StanceDetector().detect(fused, fs, difference_mps2=difference, missing=missing).stance_
         smooth = lowpass(fill_missing(difference, missing), fs, 15.0)
         angular_acc = np.column_stack([np.zeros(len(smooth)), -smooth[:, 2], smooth[:, 1]]) / cal.separation_m
-        for start, stop in _swings(stance):
+        for start, stop in swing_runs(stance):
             if stop - start > 2.5 * fs:
                 continue
             reference = _swing_yaw("gyro", start, stop, gyro, angular_acc, fused, fs)

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import savgol_filter
 
-from carewatch.bench.footdata import FootRecording, emulate_board, load_foot_recordings
+from carewatch.bench.footdata import FootRecording, board_axes, emulate_board, load_foot_recordings
 from carewatch.bench.metrics import procrustes_disparity
 from carewatch.behaviour.patterns import classify_path
 from carewatch.signal.foot import FootPipeline
@@ -71,7 +71,7 @@ class RecordingFigures:
     falls: int = 0
 
 
-def _resample(t: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
+def resample_columns(t: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(grid, t, values[:, k]) for k in range(values.shape[1])])
 
 
@@ -101,15 +101,15 @@ def score(foot: FootRecording, estimate: Estimate) -> RecordingFigures:
     est_xy = np.column_stack([estimate.x, estimate.y])
     if foot.ref_t is None:
         grid = np.arange(estimate.t[0], estimate.t[-1], 1.0 / PATH_HZ)
-        path = _resample(estimate.t, est_xy, grid)
-        length = _path_length(_resample(estimate.t, est_xy, np.arange(estimate.t[0], estimate.t[-1], 1 / DISTANCE_HZ)))
+        path = resample_columns(estimate.t, est_xy, grid)
+        length = _path_length(resample_columns(estimate.t, est_xy, np.arange(estimate.t[0], estimate.t[-1], 1 / DISTANCE_HZ)))
         figures.closure_fraction = float(np.linalg.norm(path[-1] - path[0]) / max(length, 1e-9))
         figures.label, _ = classify_path(grid, path[:, 0], path[:, 1])
         return figures
     lo, hi = max(foot.ref_t[0], estimate.t[0]), min(foot.ref_t[-1], estimate.t[-1])
     grid = np.arange(lo, hi, 1.0 / DISTANCE_HZ)
-    figures.distance_ratio = _path_length(_resample(estimate.t, est_xy, grid)) / _path_length(
-        _resample(foot.ref_t, foot.ref_xy_m, grid))
+    figures.distance_ratio = _path_length(resample_columns(estimate.t, est_xy, grid)) / _path_length(
+        resample_columns(foot.ref_t, foot.ref_xy_m, grid))
     if estimate.stance is not None:
         truth = np.interp(estimate.t, foot.ref_t, reference_speed(foot)) < STANCE_SPEED_MPS
         figures.stance_recall = float((estimate.stance & truth).sum() / max(1, truth.sum()))
@@ -117,8 +117,8 @@ def score(foot: FootRecording, estimate: Estimate) -> RecordingFigures:
         grid = np.arange(max(start, lo), min(end, hi), 1.0 / PATH_HZ)
         if len(grid) < 8:
             continue
-        ref_path = _resample(foot.ref_t, foot.ref_xy_m, grid)
-        est_path = _resample(estimate.t, est_xy, grid)
+        ref_path = resample_columns(foot.ref_t, foot.ref_xy_m, grid)
+        est_path = resample_columns(estimate.t, est_xy, grid)
         true_speed = _path_length(ref_path) / (grid[-1] - grid[0])
         est_speed = _path_length(est_path) / (grid[-1] - grid[0])
         figures.bout_speed_errors.append(abs(est_speed - true_speed) / true_speed)
@@ -131,11 +131,9 @@ def score(foot: FootRecording, estimate: Estimate) -> RecordingFigures:
 
 def _board_with_gyro(foot: FootRecording, board) -> Recording:
     """The emulated board's counts with the gyroscope resampled into the board's axes."""
-    from carewatch.bench.footdata import _board_axes
-
-    gyro = foot.gyro_radps @ _board_axes(board.long_axis_sensor).T
+    gyro = foot.gyro_radps @ board_axes(board.long_axis_sensor).T
     t = board.recording.t
-    rate = _resample(foot.t, gyro, t)
+    rate = resample_columns(foot.t, gyro, t)
     rec = board.recording
     return Recording(t=t, samples=rec.samples, units=rec.units, sampling_hz=rec.sampling_hz, source=rec.source,
                      separation_m=rec.separation_m, gyro_radps=rate)

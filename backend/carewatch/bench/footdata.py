@@ -143,7 +143,7 @@ def foot_long_axis(gyro_radps: np.ndarray, moving_radps: float = 1.0) -> np.ndar
     return np.array([lateral[1], -lateral[0], 0.0])
 
 
-def _board_axes(long_axis: np.ndarray) -> np.ndarray:
+def board_axes(long_axis: np.ndarray) -> np.ndarray:
     """Rows: board x (the pair), y, z (= sensor z) in sensor coordinates."""
     x = long_axis / np.linalg.norm(long_axis)
     z = np.array([0.0, 0.0, 1.0])
@@ -173,7 +173,7 @@ def emulate_board(foot: FootRecording, *, seed: int, spec: BoardSpec = BoardSpec
     rng = np.random.default_rng(seed)
     fs = foot.sampling_hz
     long_axis = foot_long_axis(foot.gyro_radps)
-    axes = _board_axes(long_axis)
+    axes = board_axes(long_axis)
     force = _lowpass(foot.acc_mps2 @ axes.T, fs, spec.bandwidth_hz)
     rate = _lowpass(foot.gyro_radps @ axes.T, fs, spec.bandwidth_hz)
     angular_acc = np.gradient(rate, 1.0 / fs, axis=0)

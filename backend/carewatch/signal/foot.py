@@ -116,7 +116,7 @@ class PairRate:
         angular_acc = np.column_stack([np.zeros(len(difference)), -difference[:, 2], difference[:, 1]]) / separation_m
         settle = max(1, int(round(self.settle_s * fs)))
         rate = np.zeros_like(angular_acc)
-        for start, stop in _swings(stance):
+        for start, stop in swing_runs(stance):
             if stop - start > self.max_swing_s * fs:
                 continue
             before = level_rotation(fused_mps2[max(0, start - settle):start].mean(axis=0))
@@ -160,7 +160,7 @@ class PairRate:
         return rates
 
 
-def _swings(stance: np.ndarray) -> np.ndarray:
+def swing_runs(stance: np.ndarray) -> np.ndarray:
     """Runs between two stances (movement with a known zero velocity at both ends)."""
     moving = runs(~stance)
     if len(moving) == 0:
