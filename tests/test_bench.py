@@ -30,7 +30,7 @@ def test_speed_bench_reports_rate_and_memory():
 
 
 def test_bench_cli(capsys, tmp_path):
-    assert main(["bench", "accuracy", "--seeds", "1", "--seed-base", "7", "--no-sisfall", "--json", str(tmp_path / "a.json")]) == 0
+    assert main(["bench", "accuracy", "--seeds", "1", "--seed-base", "7", "--no-sisfall", "--no-foot", "--json", str(tmp_path / "a.json")]) == 0
     assert "| anchored |" in capsys.readouterr().out
     assert (tmp_path / "a.json").exists()
 

@@ -25,11 +25,31 @@ def _emit(markdown: str, figures: dict, args: argparse.Namespace) -> None:
         Path(args.json).write_text(json.dumps(figures, indent=2, default=float), encoding="utf-8")
 
 
+def _foot_root(args: argparse.Namespace) -> Path | None:
+    from carewatch.bench.footdata import default_foot_root
+
+    if getattr(args, "no_foot", False):
+        return None
+    root = Path(args.foot) if getattr(args, "foot", None) else default_foot_root()
+    if root is None or not (root / "index.json").is_file():
+        raise InputError(f"foot recordings not found: {root} (give --foot DIR or --no-foot)", field="--foot")
+    return root
+
+
 def bench_accuracy(args: argparse.Namespace) -> int:
     from carewatch.bench.accuracy import run_accuracy_bench
 
+    foot_root = _foot_root(args)
     report = run_accuracy_bench(args.seeds, args.seed_base, _sisfall_root(args))
-    _emit("\n\n".join(report.pop("markdown")), report, args)
+    markdown = report.pop("markdown")
+    if foot_root is not None:
+        from carewatch.bench.foot import run_foot_bench
+
+        # Real data first: the foot recordings lead, the simulated corpus follows.
+        foot = run_foot_bench(foot_root, gaitmap_python=args.gaitmap_python)
+        markdown.insert(0, "Real foot recordings (carewatch bench foot):\n\n" + foot.pop("markdown"))
+        report.update(foot)
+    _emit("\n\n".join(markdown), report, args)
     return 0
 
 
@@ -95,6 +115,10 @@ def register(subparsers) -> None:
     accuracy.add_argument("--seed-base", type=int, default=HELD_OUT_SEED_BASE, help="first seed (held-out seeds by default)")
     accuracy.add_argument("--sisfall", help="SisFall folder (default: ../shared/data/sisfall beside the repository)")
     accuracy.add_argument("--no-sisfall", action="store_true")
+    accuracy.add_argument("--foot", help="real foot recordings (default: ../shared/data/foot beside the repository)")
+    accuracy.add_argument("--no-foot", action="store_true")
+    accuracy.add_argument("--gaitmap-python", metavar="PYTHON",
+                          help="a Python with gaitmap installed: also run the foot peer (benchmarks/gaitmap_peer.py)")
     accuracy.add_argument("--json", help="also write the figures as JSON")
     accuracy.set_defaults(func=bench_accuracy)
 
