@@ -136,6 +136,7 @@ def test_six_position_wizard_on_a_lossy_live_board(live_site, page):
         session = c.get(f"/api/v1/devices/{device_id}/calibration-sessions/{quality['session_id']}", headers=h).json()
     assert [v["version"] for v in history] == [1] and quality["method"] == "six_position"
     doc = history[-1]["document"]
+    assert doc["mount"] == "foot"  # a slipper board unless the admin says otherwise
     truth = board.errors
     np.testing.assert_allclose(doc["zero_counts"], truth.zero_counts, atol=0.5)
     np.testing.assert_allclose(doc["counts_per_mps2"], truth.counts_per_mps2, rtol=0.004)
@@ -146,5 +147,13 @@ def test_six_position_wizard_on_a_lossy_live_board(live_site, page):
         dev = s.get(Device, device_id)
         crc_errors, frames = dev.crc_errors, dev.frames_stored
     assert board.lost > 0 and crc_errors > 0 and frames < board.sent
+    # Worn in clothing instead: a new version with the same fit and the body mount.
+    page.click("text=Calibrate again")
+    page.select_option("#mount", "body")
+    page.click("#save-mount")
+    page.wait_for_selector("#history-table tr[data-version='2'] td.worn:has-text('clothing')")
+    with httpx.Client(base_url=base) as c:
+        latest = c.get(f"/api/v1/devices/{device_id}/calibrations", headers=h).json()[-1]
+    assert latest["document"]["mount"] == "body" and latest["document"]["zero_counts"] == doc["zero_counts"]
     print(f"\nsix-position wizard on a lossy live board: {time.perf_counter() - t_start:.1f} s; "
           f"{board.sent} frames sent, {board.lost} lost, {board.corrupted} corrupted ({crc_errors} CRC errors)")

@@ -37,18 +37,27 @@ export async function render(main, { params }) {
   let sess = null;
   let stillTimer = null;
   let busy = false;
+  let current = null;
+
+  // Where the board is worn chooses the pipeline: a slipper is a foot (stride by stride), clothing a body.
+  const wornSel = h("select", { id: "mount" },
+    h("option", { value: "foot" }, "in a slipper (foot)"),
+    h("option", { value: "body" }, "in clothing (body)"));
+  const mountLabel = m => (m === "body" ? "clothing" : "slipper");
 
   async function loadHistory() {
     put(history, loading());
     try {
       const list = items(await api.calibrations(id)).sort((a, b) => b.version - a.version);
       if (!list.length) { put(history, state("empty", "Not calibrated yet", "The board uses nominal offsets and gains until a calibration is stored.")); return; }
-      const current = list[0];
+      current = list[0];
+      wornSel.value = (current.document && current.document.mount) || "foot";
       put(history, h("div", { class: "table-wrap" }, h("table", { id: "history-table" },
-        h("thead", {}, h("tr", {}, ["Version", "Effective from", "Method", "Max residual", "Misalignment", "Note", ""].map(c => h("th", { scope: "col" }, c)))),
+        h("thead", {}, h("tr", {}, ["Version", "Effective from", "Worn", "Method", "Max residual", "Misalignment", "Note", ""].map(c => h("th", { scope: "col" }, c)))),
         h("tbody", {}, list.map(c => h("tr", { dataset: { version: c.version } },
           h("td", {}, `v${c.version}`, c === current ? h("span", { class: "badge status-resolved", style: "margin-left:.4rem" }, "current") : null),
           h("td", {}, fmtTime(c.effective_from)),
+          h("td", { class: "worn" }, mountLabel(c.document && c.document.mount)),
           h("td", {}, c.quality && c.quality.activated_from_version ? `rollback to v${c.quality.activated_from_version} (${c.quality.method || "?"})` : (c.quality && c.quality.method) || "—"),
           h("td", {}, c.quality && c.quality.max_residual_mps2 !== undefined ? `${fmtNum(c.quality.max_residual_mps2, 3)} m/s²` : "—"),
           h("td", {}, c.document && c.document.misalignment_rad !== undefined ? `${fmtNum(c.document.misalignment_rad * 180 / Math.PI, 2)}°` : "—"),
@@ -63,11 +72,25 @@ export async function render(main, { params }) {
     catch (e) { toast(e.message, "error", 8000); }
   }
 
+  async function saveMount() {
+    if (!current) { toast("Calibrate the board first; the calibration stores where it is worn", "error", 8000); return; }
+    try {
+      const r = await api.activateCalibration(id, current.version,
+        { mount: wornSel.value, requeue: true, note: `worn ${mountLabel(wornSel.value) === "slipper" ? "in a slipper" : "in clothing"}` });
+      toast(`Stored as version ${r.calibration.version}; ${r.requeued_windows} windows queued for re-analysis`, "ok");
+      await loadHistory();
+    } catch (e) { toast(e.message, "error", 8000); }
+  }
+
   function stopStill() { if (stillTimer) clearInterval(stillTimer); stillTimer = null; }
 
   function startPanel() {
     stopStill();
-    put(wizard, 
+    put(wizard,
+      h("div", { class: "toolbar" },
+        h("label", {}, "Worn ", wornSel),
+        h("button", { type: "button", class: "secondary", id: "save-mount", onclick: saveMount }, "Save where it is worn")),
+      h("p", { class: "muted" }, "A slipper board is analysed stride by stride (foot); a board in clothing as a rigid body. Every calibration stored here keeps this choice."),
       h("p", {}, "You need the board on a flat, steady table. The procedure takes each axis up and down in turn (six positions); each is captured from the last seconds of frames the board sent, and must be still."),
       h("button", { type: "button", id: "start-calibration", onclick: start }, "Start calibration"),
       h("h3", {}, "Quick: offsets only, from one still position"),
@@ -81,7 +104,7 @@ export async function render(main, { params }) {
 
   async function stillOffsets() {
     try {
-      const r = await api.stillOffsets(id, { up: upSel.value, seconds: CAPTURE_S, note: `offsets, ${upSel.value} up` });
+      const r = await api.stillOffsets(id, { up: upSel.value, seconds: CAPTURE_S, note: `offsets, ${upSel.value} up`, mount: wornSel.value });
       toast(`Stored as version ${r.calibration.version}`, "ok");
       await loadHistory();
     } catch (e) { toast(`Could not fit offsets: ${e.message}`, "error", 8000); }
@@ -181,7 +204,7 @@ export async function render(main, { params }) {
     const btn = document.getElementById("accept");
     btn.disabled = true;
     try {
-      const r = await api.fit(id, sess.id, { note: document.getElementById("cal-note").value || null, requeue: document.getElementById("requeue").checked });
+      const r = await api.fit(id, sess.id, { note: document.getElementById("cal-note").value || null, requeue: document.getElementById("requeue").checked, mount: wornSel.value });
       const q = r.calibration.quality || {};
       sess = null;
       setSessionInUrl(null);
