@@ -150,3 +150,34 @@ def test_classify_recording_is_duration_weighted():
     assert classify_recording([]) == ("none", 1.0)
     assert classify_recording([{"start": 0, "end": 2, "pattern": "none", "confidence": 0.7}]) == (
         "none", pytest.approx(0.7))
+
+
+def _ellipse(radius_m, laps, ratio, speed_mps=0.7):
+    t = np.arange(0.0, 2 * np.pi * radius_m * laps / speed_mps, 1 / FS_HZ)
+    phase = speed_mps * t / radius_m
+    return t, radius_m * np.sqrt(ratio) * np.cos(phase), radius_m / np.sqrt(ratio) * np.sin(phase)
+
+
+@pytest.mark.parametrize("laps", [1.0, 1.2, 2.0, 3.0])
+@pytest.mark.parametrize("ratio", [1.0, 1.3])
+def test_single_and_elliptic_laps_are_lapping(laps, ratio):
+    """One circle round a table is lapping too (the old threshold of 1.5 laps called it random)."""
+    t, x, y = _ellipse(1.2, laps, ratio)
+    assert classify_path(t, x, y)[0] == "lapping"
+
+
+def test_a_half_circle_is_not_lapping():
+    t, x, y = _ellipse(1.5, 0.5, 1.0)
+    assert classify_path(t, x, y)[0] != "lapping"
+
+
+def test_truth_paths_of_the_hard_variant():
+    results = []
+    for scenario in ("direct", "pacing", "lapping", "random"):
+        for seed in range(8):
+            truth = simulate(scenario, seed=seed, variant="hard").truth
+            for bout in truth.bouts:
+                m = (truth.t >= bout["start"]) & (truth.t < bout["end"])
+                results.append((bout["pattern"], classify_path(truth.t[m], truth.x[m], truth.y[m])[0]))
+    for label in ("direct", "pacing", "lapping", "random"):
+        assert np.mean([a == b for a, b in results if a == label]) >= 0.95, label

@@ -129,3 +129,21 @@ def test_procrustes_ignores_pose_and_scale_but_not_reflection():
     mirrored = shape * [1, -1]
     assert procrustes_disparity(shape * [1, 1], mirrored + 0.0) > 0.01
     assert procrustes_disparity(shape, np.zeros_like(shape)) == 1.0
+
+
+HARD = [("sit", 602), ("sit", 1601), ("mixed", 803), ("lapping", 203), ("lie", 703), ("random", 302)]
+
+
+@pytest.mark.parametrize("scenario,seed", HARD)
+def test_default_method_on_the_hard_variant(scenario, seed):
+    """Turns before every leg, elliptic and single laps, posture changes straight
+    after walking, a board at any yaw and tilt (development seeds)."""
+    sim = simulate(scenario, seed=seed, variant="hard")
+    result = Pipeline().run(sim.recording, sim.calibration)
+    m = recording_metrics(sim.truth, result)
+    assert m["speed_rmse_mps"] <= 0.06
+    assert np.median(m["bout_speed_rel_errors"]) <= 0.08
+    assert m["whole_disparity"] <= 0.10  # the heading is held through sitting, lying and getting up
+    assert m["pattern_hit"], (sim.truth.pattern, result.pattern)
+    assert all(m["bout_pattern_hits"])  # single laps included
+    assert m["falls_found"] == m["falls_total"] and m["false_falls"] == 0

@@ -9,6 +9,7 @@ from carewatch.behaviour.patterns import PATTERNS
 from carewatch.errors import InputError
 from carewatch.signal.types import Calibration, Recording
 from carewatch.sim import SCENARIOS, Simulation, simulate
+from carewatch.sim.motion import Gait
 
 
 def test_api_shapes_and_types():
@@ -170,3 +171,92 @@ def test_mixed_walks_only_upright():
     walking = (kin.speed > 0) & ~falling
     assert walking.any() and {a["type"] for a in setup.plan.activities} >= {"sit", "stand_up", "turn"}
     assert np.abs(kin.tilt[walking]).max() < 1e-9
+
+
+def test_unknown_variant_is_refused():
+    with pytest.raises(InputError, match="variant"):
+        simulate("direct", seed=0, variant="extreme")
+
+
+def _turns_and_legs(truth):
+    turns = [a for a in truth.activities if a["type"] == "turn"]
+    moving = truth.speed > 0
+    starts = np.flatnonzero(np.diff(moving.astype(np.int8)) == 1) + 1
+    return turns, truth.t[starts]
+
+
+@pytest.mark.parametrize("scenario", ["direct", "pacing", "lapping", "random"])
+def test_hard_variant_turns_on_the_spot_before_every_leg(scenario):
+    for seed in range(3):
+        truth = simulate(scenario, seed=seed, variant="hard").truth
+        turns, leg_starts = _turns_and_legs(truth)
+        assert len(leg_starts) >= 1
+        for start in leg_starts:  # a turn ends within the overlap after the leg starts
+            assert any(a["start"] < start <= a["end"] + 1e-6 for a in turns), (seed, start)
+
+
+def test_classic_variant_keeps_legs_without_a_first_turn():
+    starts_without_turn = 0
+    for seed in range(6):
+        turns, leg_starts = _turns_and_legs(simulate("lapping", seed=seed).truth)
+        starts_without_turn += sum(not any(a["start"] < s <= a["end"] + 1e-6 for a in turns) for s in leg_starts)
+    assert starts_without_turn > 0
+
+
+def test_hard_variant_laps_are_elliptic_and_include_single_circles(monkeypatch):
+    from carewatch.sim.motion import evaluate
+    from carewatch.sim.plan import Plan
+    from carewatch.sim.simulation import prepare
+
+    calls = []
+    original = Plan.lap
+    monkeypatch.setattr(Plan, "lap", lambda self, *a, **k: (calls.append((a, k)), original(self, *a, **k))[1])
+    for seed in range(12):
+        prepare("lapping", seed, 150.0, "smooth", variant="hard")
+    laps = [abs(a[1]) for a, _ in calls]
+    ratios = [k["axis_ratio"] for _, k in calls]
+    assert 1.0 <= min(laps) < 1.5 and max(laps) <= 3.0  # single circles occur
+    assert 1.0 <= min(ratios) and 1.2 < max(ratios) <= 1.3
+
+    plan = Plan()  # an ellipse of axis ratio 1.3: the curvature varies by 1.3**3
+    plan.lap(1.5, 2.0, 0.8, 1.0, "lapping", step_s=1.0, axis_ratio=1.3)
+    t = np.arange(0.0, plan.cursor_s, 0.05)
+    kin = evaluate(plan, Gait(), t)
+    cruise = (np.abs(kin.yaw_rate) > 0.05) & (kin.speed > 0.799)
+    inner = np.flatnonzero(cruise)[40:-40]  # without the 2 s ramps of the turn rate
+    curvature = kin.yaw_rate[inner] / kin.speed[inner]
+    assert 1.6 < curvature.max() / curvature.min() < 2.4
+    assert np.sum(kin.yaw_rate) * 0.05 == pytest.approx(4 * np.pi, rel=1e-3)
+    assert prepare("lapping", 0, 150.0, "smooth").plan.yaw.primitives[-1].delta == pytest.approx(
+        prepare("lapping", 0, 150.0, "smooth").plan.yaw.primitives[-2].delta)  # classic: circles
+
+
+@pytest.mark.parametrize("scenario", ["sit", "lie"])
+def test_hard_variant_posture_changes_follow_the_walk_without_rest(scenario):
+    straight_on = 0
+    for seed in range(6):
+        truth = simulate(scenario, seed=seed, variant="hard").truth
+        change = next(a for a in truth.activities if a["type"] == scenario)
+        before = truth.t < change["start"]
+        last_move = truth.t[before & ~truth.still][-1]
+        assert change["start"] - last_move < 0.05  # no rest between walking (or turning) and the posture change
+        turn_end = max((a["end"] for a in truth.activities if a["type"] == "turn" and a["end"] <= change["start"] + 1e-6),
+                       default=-1.0)
+        straight_on += change["start"] - turn_end > 0.5
+    assert straight_on > 0  # some walks end facing the seat: the posture change follows the last step
+
+
+def test_hard_variant_wears_the_board_at_any_yaw_and_tilt():
+    from carewatch.sim.simulation import prepare
+
+    yaws, tilts = [], []
+    for seed in range(20):
+        mount = prepare("direct", seed, 60.0, "steps", variant="hard").mount
+        yaws.append(np.degrees(np.arctan2(mount[1, 0], mount[0, 0])))  # body-frame azimuth of the board's x
+        tilts.append(np.degrees(np.arccos(mount[2, 2])))
+    assert max(np.abs(yaws)) > 90.0 and np.ptp(yaws) > 180.0
+    assert 10.0 < max(tilts) <= 20.0 * np.sqrt(2) + 1e-9
+    assert prepare("direct", 0, 60.0, "steps", variant="hard", mount_yaw_rad=0.0).mount[1, 0] == pytest.approx(
+        0.0, abs=np.sin(np.deg2rad(20.0)))
+    classic = prepare("direct", 0, 60.0, "steps").mount
+    assert np.degrees(np.arccos(classic[2, 2])) <= 10.0 * np.sqrt(2)

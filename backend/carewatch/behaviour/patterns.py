@@ -1,8 +1,10 @@
 """Travel-pattern classification after Martino-Saltzman.
 
 Labels: ``direct`` (one place to another without diversion), ``pacing``
-(back and forth within a limited area, ≥ 3 legs), ``lapping`` (repeated
-circling, ≥ 2 laps), ``random`` (haphazard travel to many places) and
+(back and forth within a limited area, ≥ 3 legs), ``lapping`` (circling:
+one way round at least ``MIN_LAPS`` = 0.8 times, so a single circle around a
+table counts; haphazard travel turns both ways and its net turning stays
+below one lap), ``random`` (haphazard travel to many places) and
 ``none`` (no travel worth the name).
 
 The features are invariant to rotation and translation and insensitive to
@@ -28,7 +30,7 @@ STEP_M = 0.2
 CORNER_ARM_M = 0.6
 CORNER_RAD = np.deg2rad(35.0)
 REVERSAL_RAD = np.deg2rad(150.0)
-MIN_LAPS = 1.5
+MIN_LAPS = 0.8
 MIN_CONSISTENCY = 0.7
 DIRECT_STRAIGHTNESS = 0.7
 PACING_REVERSAL_SHARE = 0.6

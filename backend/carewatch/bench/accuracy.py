@@ -100,7 +100,7 @@ def run_accuracy_bench(seeds_per_case: int = 3, seed_base: int | None = None, si
     started = time.perf_counter()
     simulations = {}
     for k, item in enumerate(items, 1):
-        simulations[item] = simulate(item.scenario, seed=item.seed, gait=item.gait)
+        simulations[item] = simulate(item.scenario, seed=item.seed, gait=item.gait, variant=item.variant)
         progress(f"simulated {k}/{len(items)} {item.name}")
     results = {}
     for method, heading in CONFIGURATIONS:
@@ -108,7 +108,8 @@ def run_accuracy_bench(seeds_per_case: int = 3, seed_base: int | None = None, si
         results[label] = evaluate_configuration(items, simulations, method, heading)
         progress(f"evaluated {label} ({time.perf_counter() - started:.0f} s)")
     for label, gyro in FOOT_CONFIGURATIONS.items():
-        feet = {item: simulate(item.scenario, seed=item.seed, gait=item.gait, mount="foot", gyro=gyro) for item in items}
+        feet = {item: simulate(item.scenario, seed=item.seed, gait=item.gait, variant=item.variant, mount="foot",
+                               gyro=gyro) for item in items}
         results[label] = evaluate_pipeline(items, feet, FootPipeline())
         progress(f"evaluated {label} ({time.perf_counter() - started:.0f} s)")
     report = {"simulated": results, "markdown": [format_table(results)]}

@@ -7,6 +7,8 @@ from pathlib import Path
 
 SCENARIOS = ("direct", "pacing", "lapping", "random", "none", "fall", "sit", "lie", "mixed")
 GAITS = ("steps", "smooth")
+VARIANT = "hard"
+"""The simulator's demanding variant (:data:`carewatch.sim.scenarios.VARIANTS`)."""
 HELD_OUT_SEED_BASE = 5000
 """The reported corpus: seeds from here on were never looked at while choosing
 parameters (development used seed bases 1, 1000 and 2000)."""
@@ -17,16 +19,17 @@ class CorpusItem:
     scenario: str
     gait: str
     seed: int
+    variant: str = VARIANT
 
     @property
     def name(self) -> str:
         return f"{self.scenario}-{self.gait}-{self.seed}"
 
 
-def corpus(seeds_per_case: int = 3, seed_base: int = HELD_OUT_SEED_BASE) -> list[CorpusItem]:
-    """Every scenario with both gaits, ``seeds_per_case`` seeds each."""
+def corpus(seeds_per_case: int = 3, seed_base: int = HELD_OUT_SEED_BASE, variant: str = VARIANT) -> list[CorpusItem]:
+    """Every scenario with both gaits, ``seeds_per_case`` seeds each, in the simulator's ``variant``."""
     return [
-        CorpusItem(scenario, gait, seed_base + 100 * i + k)
+        CorpusItem(scenario, gait, seed_base + 100 * i + k, variant)
         for i, scenario in enumerate(SCENARIOS)
         for gait in GAITS
         for k in range(seeds_per_case)

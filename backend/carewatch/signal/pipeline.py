@@ -414,12 +414,13 @@ class Pipeline:
         if self.method == "anchored":
             # Velocity errors of impacts and posture changes are steps.
             return self._anchored_block(
-                fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped | transition
+                fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped, transition
             )
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
-    def _anchored_block(self, fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, breaks
-                        ) -> BlockResult:
+    def _anchored_block(self, fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped,
+                        transition) -> BlockResult:
+        breaks = clipped | transition
         # Posture changes move the board along arbitrary axes: not walking.
         walking = ~detector.constant_velocity_ & ~binary_dilation(breaks, iterations=int(fs))
         axis_rad = walking_axis_rad(horizontal, walking, fs)
@@ -444,7 +445,16 @@ class Pipeline:
             omega_sq = None
             if diff is not None and self.yaw.use_centripetal:
                 omega_sq = centripetal_rate_squared(diff, up, separation_m)
-            omega = self.yaw.estimate(along[:, 1], forward, still, fs, beta, omega_sq).omega_radps_
+            # Sitting down, lying down and getting up tilt the board: its
+            # level frame (the projected x axis) swings in azimuth although
+            # the body does not turn, and beta is blurred by the tilt (and
+            # by the misalignment's share of gravity while lying).  The
+            # heading is held through posture transitions and rests in a
+            # posture nobody walks in, so it returns with the upright posture.
+            seated = mask_from_runs(candidates[resting & anchors.rest_mask_], len(fused))
+            omega = self.yaw.estimate(
+                along[:, 1], forward, still | transition | seated, fs, beta, omega_sq
+            ).omega_radps_
         elif beta is not None:
             omega = yaw_rate_beta(beta, still, fs)
         else:

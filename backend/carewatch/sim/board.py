@@ -1,4 +1,4 @@
-"""The board's hardware: mounting, sensor errors, ADC and the admin's calibration.
+"""The board's hardware: sensor errors, ADC and the admin's calibration.
 
 ``counts = zero_counts + counts_per_mps2 * (f + noise)``, rounded and clipped
 to the 10-bit range 0..1023 (±3 g nominal).  Sensor 2's x/y axes are rotated
@@ -18,7 +18,6 @@ ZERO_SPREAD_COUNTS = 8.0
 GAIN_SPREAD = 0.02
 MISALIGNMENT_SPREAD_RAD = 0.02
 NOISE_MPS2 = 0.025
-MOUNT_TILT_MAX_RAD = np.deg2rad(10.0)
 CAL_ZERO_ERROR_COUNTS = 0.3
 CAL_GAIN_ERROR = 0.002
 CAL_MISALIGNMENT_ERROR_RAD = 0.003

@@ -178,19 +178,33 @@ class Plan:
         *,
         lead_s: float = 0.0,
         step_s: float = 2.0,
+        axis_ratio: float = 1.0,
+        phase_rad: float = 0.0,
     ) -> None:
         """Walk ``laps`` circles of ``radius_m`` (sign of ``laps`` = direction).
 
-        The constant turn rate ``speed / radius`` is a chain of yaw steps of
-        duration ``step_s`` spaced ``step_s / 2`` apart, whose rates sum to a
-        constant with smooth ramp-in and ramp-out.
+        The turn rate ``speed / radius`` is a chain of yaw steps of duration
+        ``step_s`` spaced ``step_s / 2`` apart, whose rates sum to a constant
+        with smooth ramp-in and ramp-out.  With ``axis_ratio`` > 1 the laps
+        are ellipses of semi-axes ``radius * sqrt(ratio)`` and
+        ``radius / sqrt(ratio)``: each step turns in proportion to the
+        curvature ``1 / rho`` at its heading ``phi`` (relative to the major
+        axis, starting at ``phase_rad``), ``rho(phi) = a² b² / (a² sin² phi
+        + b² cos² phi)^1.5``.
         """
         start = self.cursor_s - lead_s
         total_rad = 2.0 * np.pi * laps
         rate = speed_mps / radius_m
         count = max(2, int(np.ceil(abs(total_rad) / (rate * step_s / 2.0))))
         turn_start = start + ramp_s + 1.0
-        yaw = [Primitive(turn_start + k * step_s / 2.0, step_s, total_rad / count) for k in range(count)]
+        deltas = np.full(count, total_rad / count)
+        if axis_ratio != 1.0:
+            major, minor = np.sqrt(axis_ratio), 1.0 / np.sqrt(axis_ratio)
+            for _ in range(4):  # headings from the steps, steps from the headings' curvature
+                phi = phase_rad + np.cumsum(deltas) - deltas / 2.0
+                curvature = (major**2 * np.sin(phi) ** 2 + minor**2 * np.cos(phi) ** 2) ** 1.5
+                deltas = total_rad * curvature / curvature.sum()
+        yaw = [Primitive(turn_start + k * step_s / 2.0, step_s, float(d)) for k, d in enumerate(deltas)]
         down = turn_start + (count + 1) * step_s / 2.0 + 1.0
         speed = [Primitive(start, ramp_s, speed_mps), Primitive(down, ramp_s, -speed_mps)]
         self._commit(start, down + ramp_s, speed, yaw, label)

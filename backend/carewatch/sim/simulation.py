@@ -9,11 +9,11 @@ import numpy as np
 from carewatch.behaviour.patterns import classify_recording
 from carewatch.errors import InputError
 from carewatch.signal.types import MOUNTS, Calibration, Recording
-from carewatch.sim.board import MOUNT_TILT_MAX_RAD, BoardErrors
+from carewatch.sim.board import BoardErrors
 from carewatch.sim.foot import FootGait, foot_motion
 from carewatch.sim.motion import Gait, evaluate, integrate_path, mount_matrix, specific_force
 from carewatch.sim.plan import Plan
-from carewatch.sim.scenarios import DEFAULT_DURATION_S, SCENARIOS, build_plan
+from carewatch.sim.scenarios import DEFAULT_DURATION_S, SCENARIOS, VARIANTS, build_plan
 from carewatch.sim.truth import Truth, find_bouts
 
 CHUNK_SAMPLES = 1 << 18
@@ -30,11 +30,14 @@ class Simulation:
 
 
 def _check(scenario: str, seed: int, duration_s: float, gait: str, n_sensors: int,
-           sampling_hz: float, separation_m: float, mount: str = "body", gyro: bool = False) -> None:
+           sampling_hz: float, separation_m: float, mount: str = "body", gyro: bool = False,
+           variant: str = "classic") -> None:
     if mount not in MOUNTS:
         raise InputError(f"unknown mount {mount!r}; choose one of {', '.join(MOUNTS)}", field="mount")
     if gyro and mount != "foot":
         raise InputError("a gyroscope is simulated on the foot mount only", field="gyro")
+    if variant not in VARIANTS:
+        raise InputError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}", field="variant")
     if scenario not in SCENARIOS:
         raise InputError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}",
                          field="scenario")
@@ -69,18 +72,23 @@ class Setup:
 
 
 def prepare(scenario: str, seed: int, duration_s: float, gait: str,
-            mount_yaw_rad: float = 0.0) -> Setup:
+            mount_yaw_rad: float | None = None, variant: str = "classic") -> Setup:
     """Movement plan, gait and mounting rotation for a seed.
 
     ``rngs`` are the independent streams for the board errors, the sensor
     noise and the calibration error, in that order; ``foot_rng`` draws the
     foot model (a seventh stream, so body-mount simulations stay as they were).
+    ``mount_yaw_rad`` None: drawn uniformly when the variant wears the board
+    at any yaw, else 0.
     """
     plan_rng, gait_rng, mount_rng, *rngs, foot_rng = (
         np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(7)
     )
-    plan = build_plan(scenario, duration_s, plan_rng)
-    roll, pitch = mount_rng.uniform(-MOUNT_TILT_MAX_RAD, MOUNT_TILT_MAX_RAD, 2)
+    style = VARIANTS[variant]
+    plan = build_plan(scenario, duration_s, plan_rng, style)
+    roll, pitch = mount_rng.uniform(-style.mount_tilt_max_rad, style.mount_tilt_max_rad, 2)
+    if mount_yaw_rad is None:
+        mount_yaw_rad = float(mount_rng.uniform(-np.pi, np.pi)) if style.random_mount_yaw else 0.0
     return Setup(plan, Gait.draw(gait, gait_rng), mount_matrix(roll, pitch, mount_yaw_rad),
                  tuple(rngs), foot_rng)
 
@@ -94,10 +102,11 @@ def simulate(
     n_sensors: int = 2,
     sampling_hz: float = 162.0,
     separation_m: float = 0.10,
-    mount_yaw_rad: float = 0.0,
+    mount_yaw_rad: float | None = None,
     ideal: bool = False,
     mount: str = "body",
     gyro: bool = False,
+    variant: str = "classic",
 ) -> Simulation:
     """Simulate one board worn by a person following ``scenario``.
 
@@ -120,8 +129,9 @@ def simulate(
         Sampling rate in Hz.
     separation_m : float
         Distance ``d`` between the sensors in m.
-    mount_yaw_rad : float
-        Yaw of the board x axis relative to the walking direction in rad.
+    mount_yaw_rad : float, optional
+        Yaw of the board x axis relative to the walking direction in rad;
+        default 0, or drawn uniformly in the ``hard`` variant.
     ideal : bool
         Datasheet ADC without offset/gain errors, misalignment or noise, and
         an exact calibration (counts are still rounded and clipped).
@@ -133,6 +143,11 @@ def simulate(
     gyro : bool
         Foot mount: also record the board's gyroscope (an IMU board), with
         0.01 rad/s of noise.
+    variant : {"classic", "hard"}
+        Scenario variant (:data:`carewatch.sim.scenarios.VARIANTS`):
+        ``hard`` turns on the spot before every leg, laps ellipses 1–3
+        times, sits or lies down straight after walking and wears the board
+        at any yaw, tilted up to 20°.
 
     Returns
     -------
@@ -142,11 +157,11 @@ def simulate(
     Raises
     ------
     carewatch.errors.InputError
-        Unknown scenario or gait, or invalid numbers.
+        Unknown scenario, gait or variant, or invalid numbers.
     """
     duration_s = DEFAULT_DURATION_S.get(scenario, 60.0) if duration_s is None else float(duration_s)
-    _check(scenario, seed, duration_s, gait, n_sensors, sampling_hz, separation_m, mount, gyro)
-    setup = prepare(scenario, seed, duration_s, gait, mount_yaw_rad)
+    _check(scenario, seed, duration_s, gait, n_sensors, sampling_hz, separation_m, mount, gyro, variant)
+    setup = prepare(scenario, seed, duration_s, gait, mount_yaw_rad, variant)
     board_rng, noise_rng, cal_rng = setup.rngs
     errors = BoardErrors.ideal(n_sensors) if ideal else BoardErrors.draw(n_sensors, board_rng)
     plan, walk, board_mount = setup.plan, setup.gait, setup.mount
@@ -191,7 +206,8 @@ def simulate(
     recording = Recording(
         t=t, samples=samples, units="counts", sampling_hz=sampling_hz, source="sim",
         separation_m=pair_m,
-        meta={"scenario": scenario, "seed": seed, "gait": gait, "ideal": ideal, "mount": mount},
+        meta={"scenario": scenario, "seed": seed, "gait": gait, "ideal": ideal, "mount": mount,
+              "variant": variant},
         gyro_radps=rate,
     )
     if ideal:
