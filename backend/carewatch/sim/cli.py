@@ -11,7 +11,7 @@ import numpy as np
 from carewatch.readers import IMU_HEADER
 from carewatch.signal.calibration import counts_to_mps2
 from carewatch.signal.types import MOUNTS
-from carewatch.sim.scenarios import SCENARIOS
+from carewatch.sim.scenarios import SCENARIOS, VARIANTS
 from carewatch.sim.simulation import Simulation, simulate
 
 
@@ -28,6 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--gait", choices=("smooth", "steps"), default="steps")
     parser.add_argument("--sensors", type=int, choices=(1, 2), default=2)
     parser.add_argument("--separation-m", type=float, default=0.10)
+    parser.add_argument("--variant", choices=tuple(VARIANTS), default="classic",
+                        help="hard: turns on the spot before each leg, elliptic laps, posture changes straight "
+                             "after walking, any mounting yaw and tilt (the benchmark corpus)")
     parser.add_argument("--mount", choices=MOUNTS, default="body",
                         help="body: rigid board on the walker (clothing); foot: in a slipper (stance, heel strike, swing)")
     parser.add_argument("--gyro", action="store_true",
@@ -64,7 +67,8 @@ def write_imu_csv(sim: Simulation, path: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     """Simulate and write the three files into ``--out-dir``; returns exit code 0."""
     sim = simulate(args.scenario, seed=args.seed, duration_s=args.duration_s, gait=args.gait,
-                   n_sensors=args.sensors, separation_m=args.separation_m, mount=args.mount, gyro=args.gyro)
+                   n_sensors=args.sensors, separation_m=args.separation_m, mount=args.mount, gyro=args.gyro,
+                   variant=args.variant)
     out = args.out_dir
     out.mkdir(parents=True, exist_ok=True)
     (write_imu_csv if args.gyro else write_csv)(sim, out / "recording.csv")
