@@ -174,7 +174,7 @@ def test_every_version_keeps_the_boards_mount(client, world, db, board, device_i
     again = client.post(f"{url}/still", headers=a, json={"up": "+z"}).json()["calibration"]
     assert (body["document"]["mount"], again["document"]["mount"]) == ("body", "body")
     back = client.post(f"{url}/{first['version']}/activate", headers=a, json={}).json()["calibration"]
-    assert back["document"]["mount"] == "foot"
+    assert back["document"]["mount"] == "foot" and back["quality"]["mount_changed_from"] == "body"
     problem = assert_problem(client.post(f"{url}/still", headers=a, json={"up": "+z", "mount": "hat"}), 422)
     assert "mount" in str(problem)
 

@@ -152,8 +152,10 @@ def test_six_position_wizard_on_a_lossy_live_board(live_site, page):
     page.select_option("#mount", "body")
     page.click("#save-mount")
     page.wait_for_selector("#history-table tr[data-version='2'] td.worn:has-text('clothing')")
+    assert "now worn in clothing" in page.inner_text("#history-table tr[data-version='2']")
     with httpx.Client(base_url=base) as c:
         latest = c.get(f"/api/v1/devices/{device_id}/calibrations", headers=h).json()[-1]
     assert latest["document"]["mount"] == "body" and latest["document"]["zero_counts"] == doc["zero_counts"]
+    assert latest["effective_from"] == history[-1]["effective_from"] and latest["quality"]["mount_changed_from"] == "foot"
     print(f"\nsix-position wizard on a lossy live board: {time.perf_counter() - t_start:.1f} s; "
           f"{board.sent} frames sent, {board.lost} lost, {board.corrupted} corrupted ({crc_errors} CRC errors)")

@@ -174,6 +174,7 @@ def test_calibration_mount_field(tmp_path):
     assert calibration_from_document({**document, "mount": "body"}, 2, 162.0, 0.1).mount == "body"
     assert calibration_from_document(document, 2, 162.0, 0.1).mount == "foot"
     assert calibration_from_document(None, 2, 162.0, 0.1).mount == "foot"
+    assert calibration_from_document({**document, "mount": None}, 2, 162.0, 0.1).mount == "foot"  # logged
 
 
 @needs_foot

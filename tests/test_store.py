@@ -53,6 +53,28 @@ def test_migrations_up_down_up(database_url):
     assert migrate.is_current(database_url)
 
 
+def test_upgrade_marks_earlier_calibrations_as_body_mounted(tmp_path):
+    """Documents stored before ``mount`` existed were analysed as clothing boards, and stay so."""
+    url = f"sqlite:///{tmp_path / 'm.sqlite'}"
+    migrate.upgrade(url, "0007")
+    db = Database(url)
+    old = {"zero_counts": [512] * 6, "counts_per_mps2": [17.4] * 6, "misalignment_rad": 0.0,
+           "separation_m": 0.1, "sampling_hz": 162.0}
+    with db.write() as s:
+        device = queries.register_device(s, serial_number="CW-OLD", radio_id=7, separation_m=0.1)
+        queries.add_calibration(s, device.id, old, effective_from=T0)
+        queries.add_calibration(s, device.id, {**old, "mount": "foot"}, effective_from=T0 + timedelta(days=1))
+        device_id = device.id
+    db.dispose()
+    migrate.upgrade(url)
+    db = Database(url)
+    with db.session() as s:
+        documents = [c.document for c in queries.calibration_history(s, device_id)]
+    assert [d["mount"] for d in documents] == ["body", "foot"]
+    assert {k: v for k, v in documents[0].items() if k != "mount"} == old
+    db.dispose()
+
+
 def test_sqlite_pragmas(tmp_path):
     url = f"sqlite:///{tmp_path / 'p.sqlite'}"
     migrate.upgrade(url)

@@ -33,6 +33,8 @@ from carewatch.signal.windows import drop_short_runs, lowpass, runs
 from carewatch.signal.zupt import ZuptKalman, level_rotation, rotation_vector_matrix
 
 FOOT_METHOD = "zupt"
+MAX_MISSING_FRACTION = 0.1
+"""Walking clips 0–7 % of a ±3 g foot board's samples (heel strikes); more is worth a warning."""
 
 
 def fill_missing(values: np.ndarray, missing: np.ndarray) -> np.ndarray:
@@ -188,6 +190,9 @@ class FootPipeline:
         Seconds of rest per block used for the noise report.
     block_s : float
         Target length of processing blocks, s (memory stays bounded, cost linear in length).
+    bias_rest_s, bias_spread_radps : float
+        The gyroscope's offset is measured in rests this long (s) whose rate
+        varies less than this (rad/s).
     keep_signals : bool
         Keep the fused acceleration (for the HTML report).
     """
@@ -206,10 +211,14 @@ class FootPipeline:
         fall_detector: FallDetector | None = None,
         noise_sample_s: float = 30.0,
         block_s: float = 600.0,
+        bias_rest_s: float = 2.0,
+        bias_spread_radps: float = 0.02,
         keep_signals: bool = False,
     ) -> None:
         self.rest_min_s = rest_min_s
         self.block_s = block_s
+        self.bias_rest_s = bias_rest_s
+        self.bias_spread_radps = bias_spread_radps
         self.stance = stance or StanceDetector()
         self.kalman = kalman or ZuptKalman(smooth=False)
         self.pair_kalman = pair_kalman or ZuptKalman(rate_noise_radps=0.2)
@@ -252,6 +261,14 @@ class FootPipeline:
 
         speed, x, y, still = joined("speed_mps"), joined("x_m"), joined("y_m"), joined("still", bool)
         bouts, pattern = summarise_movement(still, speed, x, y, fs, t0)
+        missing, unanchored = joined("missing", bool), joined("unanchored", bool)
+        if unanchored.any():
+            warnings.append(f"{unanchored.sum() / fs:.0f} s without any stance for over "
+                            f"{self.kalman.max_free_s:g} s were not integrated (not a walking foot: a carried "
+                            "board, or a channel stuck or clipped)")
+        if missing.mean() > MAX_MISSING_FRACTION:
+            warnings.append(f"{100 * missing.mean():.0f} % of the samples are clipped on an ADC rail: "
+                            "faster movement than the ±3 g board measures (running?) or a stuck channel")
         return AnalysisResult(
             sampling_hz=fs,
             n_samples=n,
@@ -265,7 +282,7 @@ class FootPipeline:
             work_y=y,
             work_heading=joined("heading_rad"),
             work_still=still,
-            clipped=joined("missing", bool),
+            clipped=missing,
             bouts=bouts,
             events=events,
             pattern=pattern,
@@ -286,11 +303,14 @@ class FootPipeline:
             lo, hi = start + target, start + target + search
             fused = physical_samples(recording, calibration, lo, hi).mean(axis=1)
             rests = runs(drop_short_runs(self.stance.clone().detect(fused, fs).stance_, int(self.rest_min_s * fs)))
+            if not len(rests):
+                # A walk without a rest: cut in the longest stance of a stride, where the foot is still too.
+                rests = runs(self.stance.clone().detect(fused, fs).stance_)
             if len(rests):
                 longest = rests[int(np.argmax(rests[:, 1] - rests[:, 0]))]
                 cut = lo + int(longest.sum() // 2)
             else:
-                cut = hi  # an hour-long walk without a rest: cut anyway, the next block starts from rest
+                cut = hi  # no stance at all for minutes: nothing a cut could spoil
             bounds.append((start, cut))
             start = cut
         bounds.append((start, n))
@@ -309,6 +329,7 @@ class FootPipeline:
         if recording.gyro_radps is not None:
             rate = np.asarray(recording.gyro_radps[lo:hi], dtype=float)
             stance = detector.detect(fused, fs, gyro_radps=rate, missing=missing).stance_
+            rate = rate - self._gyro_bias(rate, stance, fs)
             navigation = self.kalman.clone().estimate(filled, rate, stance, fs, **start)
         elif recording.n_sensors == 2 and separation_m:
             difference = acc[:, 0] - acc[:, 1]
@@ -330,11 +351,25 @@ class FootPipeline:
             stance=stance,
             still=drop_short_runs(stance, int(round(self.rest_min_s * fs))),
             missing=missing,
+            unanchored=navigation.unanchored_,
             fused_mps2=fused.astype(np.float32),
             acc_mps2=acc,
             last_position_m=navigation.position_m_[-1].copy() if hi > lo else origin,
             last_heading_rad=float(navigation.heading_rad_[-1]) if hi > lo else heading_rad,
         )
+
+    def _gyro_bias(self, rate: np.ndarray, stance: np.ndarray, fs: float) -> np.ndarray:
+        """The gyroscope's offset, rad/s: its median over the block's still rests.
+
+        Only rests of at least ``bias_rest_s`` in which the rate does not vary
+        (standard deviation below ``bias_spread_radps`` on every axis: nothing
+        turns, not even slowly while standing) read the offset alone.
+        """
+        keep = []
+        for start, stop in runs(stance):
+            if stop - start >= self.bias_rest_s * fs and rate[start:stop].std(axis=0).max() < self.bias_spread_radps:
+                keep.append(rate[start:stop])
+        return np.median(np.concatenate(keep), axis=0) if keep else np.zeros(3)
 
     def _add_noise(self, noise: NoiseAccumulator, block: "FootBlock", fs: float) -> None:
         """Noise statistics from up to ``noise_sample_s`` of the block's rests."""
@@ -358,6 +393,7 @@ class FootBlock:
     stance: np.ndarray
     still: np.ndarray
     missing: np.ndarray
+    unanchored: np.ndarray
     fused_mps2: np.ndarray | None
     acc_mps2: np.ndarray | None
     last_position_m: np.ndarray

@@ -22,13 +22,15 @@ class StanceDetector:
 
     A sample is stance when, over the centred window of ``window_s``:
 
-    * the mean magnitude of the specific force is within ``gravity_tolerance_mps2`` of g;
+    * the mean magnitude of the specific force is within ``gravity_tolerance_mps2`` of g
+      (as this board reads g at rest: the median magnitude of its quiet windows);
     * the spread (standard deviation, largest axis) of the specific force is
       below ``spread_mps2`` — a foot at rest reads gravity plus noise, a
       swinging or striking one reads far more;
     * with a gyroscope, the largest angular rate is below ``rate_radps``;
-      with two accelerometers, the largest difference between them (which a
-      rotation produces: ``α × r + ω × (ω × r)``) is below ``difference_mps2``;
+      with two accelerometers, the window mean of the largest axis of their
+      difference (which a rotation produces: ``α × r + ω × (ω × r)``) is below
+      ``difference_mps2``;
     * no sample is missing (clipped on an ADC rail or lost): a clipped heel
       strike is never mistaken for rest.
 
@@ -58,6 +60,9 @@ class StanceDetector:
         Samples this close to a missing one are not stance either, s.
     fill_window_s, fill_factor, fill_cycle_s, fill_gap_s, fill_half_width_s : float
         Zero-velocity instants of contacts too short for a stance window (see above).
+    max_gravity_error : float
+        The board's resting |a| (its own g: an uncalibrated board reads gravity
+        off by its offsets and gains) is used when within this fraction of g.
 
     Results
     -------
@@ -65,6 +70,8 @@ class StanceDetector:
         Zero-velocity samples.
     rest_statistic_ : ndarray
         Largest ratio of the window statistics to their thresholds (< 1: stance).
+    gravity_mps2_ : float
+        The resting |a| the level test used.
     """
 
     def __init__(
@@ -82,6 +89,7 @@ class StanceDetector:
         fill_cycle_s: float = 0.4,
         fill_gap_s: float = 0.6,
         fill_half_width_s: float = 0.01,
+        max_gravity_error: float = 0.15,
     ) -> None:
         self.window_s = window_s
         self.gravity_tolerance_mps2 = gravity_tolerance_mps2
@@ -95,6 +103,7 @@ class StanceDetector:
         self.fill_cycle_s = fill_cycle_s
         self.fill_gap_s = fill_gap_s
         self.fill_half_width_s = fill_half_width_s
+        self.max_gravity_error = max_gravity_error
 
     def clone(self) -> "StanceDetector":
         return StanceDetector(**vars(self))
@@ -128,17 +137,34 @@ class StanceDetector:
         if invalid.any():
             margin = max(1, int(round(self.missing_margin_s * fs)))
             invalid = binary_dilation(invalid, iterations=margin + window_samples(self.window_s, fs) // 2)
-        statistic = self._statistic(acc, fs, self.window_s, gyro_radps, difference_mps2)
+        magnitude = np.linalg.norm(acc, axis=1)
+        gravity = self._resting_gravity(acc, magnitude, fs, invalid)
+        statistic = self._statistic(acc, magnitude, gravity, fs, self.window_s, gyro_radps, difference_mps2)
         stance = drop_short_runs((statistic < 1.0) & ~invalid, max(1, int(round(self.min_stance_s * fs))))
-        quick = self._statistic(acc, fs, self.fill_window_s, gyro_radps, difference_mps2)
+        quick = self._statistic(acc, magnitude, gravity, fs, self.fill_window_s, gyro_radps, difference_mps2)
         stance |= self._contact_instants(quick, stance | invalid, fs)
+        self.gravity_mps2_ = gravity
         self.rest_statistic_ = statistic
         self.stance_ = stance
         return self
 
-    def _statistic(self, acc, fs, window_s, gyro_radps, difference_mps2) -> np.ndarray:
+    def _resting_gravity(self, acc: np.ndarray, magnitude: np.ndarray, fs: float, invalid: np.ndarray) -> float:
+        """|a| of this board at rest: g, as a calibrated board reads it, or what an uncalibrated one does.
+
+        A board on nominal offsets and gains reads gravity 0.5–1 m/s² off; the median magnitude over
+        quiet windows (no spread: nothing accelerates for 0.1 s but gravity stays) is its own g.
+        """
+        size = window_samples(self.window_s, fs)
+        quiet = (moving_std(acc, size).max(axis=1) < self.spread_mps2) & ~invalid
+        if quiet.sum() < size:
+            return STANDARD_GRAVITY_MPS2
+        level = float(np.median(magnitude[quiet]))
+        bound = self.max_gravity_error * STANDARD_GRAVITY_MPS2
+        return level if abs(level - STANDARD_GRAVITY_MPS2) < bound else STANDARD_GRAVITY_MPS2
+
+    def _statistic(self, acc, magnitude, gravity, fs, window_s, gyro_radps, difference_mps2) -> np.ndarray:
         size = window_samples(window_s, fs)
-        level = np.abs(moving_mean(np.linalg.norm(acc, axis=1), size) - STANDARD_GRAVITY_MPS2)
+        level = np.abs(moving_mean(magnitude, size) - gravity)
         statistic = np.maximum(level / self.gravity_tolerance_mps2, moving_std(acc, size).max(axis=1) / self.spread_mps2)
         if gyro_radps is not None:
             rate = np.linalg.norm(np.asarray(gyro_radps, dtype=float), axis=1)

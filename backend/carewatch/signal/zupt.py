@@ -62,6 +62,11 @@ class ZuptKalman:
         Inside stances longer than this the state is held (zero velocity, the
         heading kept) instead of filtered, s; the tilt is measured again from
         gravity when the movement resumes.
+    max_free_s : float
+        Longest stretch without a stance that is integrated, s: a stride
+        takes at most ~2.5 s even in slow gait, so beyond this the board is
+        not on a walking foot (carried, or a channel stuck or clipped) and the
+        state is held.
     smooth : bool
         Smooth the velocity between stances (fixed-interval, see :func:`_dedrift_swings`).
     """
@@ -74,6 +79,7 @@ class ZuptKalman:
         zupt_noise_mps: float = 0.01,
         initial_tilt_rad: float = 0.02,
         rest_hold_s: float = 1.0,
+        max_free_s: float = 5.0,
         smooth: bool = True,
     ) -> None:
         self.acc_noise_mps2 = acc_noise_mps2
@@ -81,6 +87,7 @@ class ZuptKalman:
         self.zupt_noise_mps = zupt_noise_mps
         self.initial_tilt_rad = initial_tilt_rad
         self.rest_hold_s = rest_hold_s
+        self.max_free_s = max_free_s
         self.smooth = smooth
 
     def clone(self) -> "ZuptKalman":
@@ -112,6 +119,9 @@ class ZuptKalman:
             World frame, z up.
         heading_rad_ : ndarray, shape (n,)
             Yaw of the board's x axis.
+        unanchored_ : ndarray of bool, shape (n,)
+            Samples more than ``max_free_s`` after the last stance, where the
+            state was held (zero velocity) instead of integrated.
         """
         acc = np.asarray(acc_mps2, dtype=float)
         rate = np.asarray(rate_radps, dtype=float)
@@ -122,6 +132,7 @@ class ZuptKalman:
         positions = np.zeros((n, 3))
         velocities = np.zeros((n, 3))
         headings = np.zeros(n)
+        unanchored = np.zeros(n, dtype=bool)
         p = np.zeros(3) if initial_position_m is None else np.array(initial_position_m, dtype=float)
         heading = float(initial_heading_rad)
         start_position = p.copy()
@@ -132,20 +143,23 @@ class ZuptKalman:
             positions[held:start], headings[held:start] = p, heading
             before = acc[max(0, start - settle):start] if start > 0 else acc[:settle]
             rotation = _yaw_matrix(heading) @ level_rotation(before.mean(axis=0))
-            p, heading = self._run(acc[start:stop], rate[start:stop], stance[start:stop], dt, rotation, p,
-                                   positions[start:stop], velocities[start:stop], headings[start:stop])
+            p, heading = self._run(acc[start:stop], rate[start:stop], stance[start:stop], dt, rotation, p, heading,
+                                   positions[start:stop], velocities[start:stop], headings[start:stop],
+                                   unanchored[start:stop])
             held = stop
         positions[held:], headings[held:] = p, heading
         if self.smooth:
             velocities = _dedrift_swings(velocities, stance)
             positions = np.cumsum(velocities, axis=0) * dt + start_position
+        self.unanchored_ = unanchored
         self.position_m_ = positions
         self.velocity_mps_ = velocities
         self.heading_rad_ = np.unwrap(headings)
         return self
 
 
-    def _run(self, acc, rate, stance, dt, rotation, p, positions, velocities, headings) -> tuple[np.ndarray, float]:
+    def _run(self, acc, rate, stance, dt, rotation, p, heading_in, positions, velocities, headings, unanchored
+             ) -> tuple[np.ndarray, float]:
         """The filter over one movement (written into the given output views); its last position and heading."""
         gravity = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
         v = np.zeros(3)
@@ -155,7 +169,20 @@ class ZuptKalman:
         phi = np.eye(9)
         phi[0:3, 3:6] = np.eye(3) * dt
         steps = rotation_vector_matrices(rate * dt)
+        longest = int(round(self.max_free_s / dt))
+        since_stance = 0
         for i in range(len(acc)):
+            since_stance = 0 if stance[i] else since_stance + 1
+            if since_stance > longest:
+                # No stance for longer than any stride: not a walk the filter can follow (a carried
+                # board, a stuck or clipped channel).  Hold the state instead of integrating drift.
+                v = np.zeros(3)
+                cov = np.diag([0.0] * 6 + [self.initial_tilt_rad**2] * 2 + [1e-6])
+                unanchored[i] = True
+                positions[i] = p
+                velocities[i] = v
+                headings[i] = np.arctan2(rotation[1, 0], rotation[0, 0])
+                continue
             rotation = rotation @ steps[i]
             world = rotation @ acc[i]
             v_new = v + (world - gravity) * dt
@@ -176,8 +203,9 @@ class ZuptKalman:
             velocities[i] = v
             headings[i] = np.arctan2(rotation[1, 0], rotation[0, 0])
         if len(headings):
-            headings[:] = np.unwrap(headings)
-        return p, float(headings[-1]) if len(headings) else 0.0
+            # Unwrapped from the heading carried in, so it stays continuous across movements and blocks.
+            headings[:] = np.unwrap(np.concatenate([[heading_in], headings]))[1:]
+        return p, float(headings[-1]) if len(headings) else heading_in
 
 
 def _movements(stance: np.ndarray, hold: int, settle: int) -> list[tuple[int, int]]:

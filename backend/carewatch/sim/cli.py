@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -72,7 +73,11 @@ def run(args: argparse.Namespace) -> int:
     out = args.out_dir
     out.mkdir(parents=True, exist_ok=True)
     (write_imu_csv if args.gyro else write_csv)(sim, out / "recording.csv")
-    (out / "calibration.json").write_text(json.dumps(sim.calibration.to_json(), indent=2) + "\n")
+    calibration = sim.calibration
+    if args.gyro:  # the IMU file holds sensor 1 in m/s²: a one-sensor board
+        calibration = replace(calibration, zero_counts=calibration.zero_counts[:3],
+                              counts_per_mps2=calibration.counts_per_mps2[:3], separation_m=None)
+    (out / "calibration.json").write_text(json.dumps(calibration.to_json(), indent=2) + "\n")
     (out / "truth.json").write_text(json.dumps(sim.truth.to_json()) + "\n")
     print(f"wrote {out}/recording.csv, calibration.json, truth.json "
           f"({len(sim.recording.t)} samples, pattern {sim.truth.pattern})")

@@ -12,8 +12,8 @@ stride, with the phases of real gait (fractions of the stride time ``T``):
 * **heel rocker**: the heel strikes and the foot rolls flat over it.
 
 The heel strike rings through the sole as a damped ~40 Hz vibration of
-5–12 g (zero mean: it does not change the foot's velocity), which clips a
-±3 g board.  Footprints carry the walker's heading plus a toe-out angle.
+5–12 g (made zero-mean: it does not change the foot's velocity), which clips
+a ±3 g board.  Footprints carry the walker's heading plus a toe-out angle.
 When the walker stops, the stride in progress completes and the foot rests
 flat; a turn on the spot is a series of pivoting strides.
 
@@ -99,6 +99,33 @@ def _rotation(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarra
     r[:, 1, 0], r[:, 1, 1], r[:, 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
     r[:, 2, 0], r[:, 2, 1], r[:, 2, 2] = -sp, cp * sr, cp * cr
     return r
+
+
+def _board_readings(centre: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray, separation_m: float,
+                    fine_hz: float, chunk: int = 1 << 16) -> tuple[np.ndarray, np.ndarray]:
+    """Specific force at both sensors (n, 2, 3) and angular rate (n, 3), board axes, chunk by chunk.
+
+    Accelerations and rates are central differences of the pose; each chunk
+    carries two samples of overlap so the differences are those of the whole.
+    """
+    n = len(centre)
+    half = np.array([separation_m / 2, 0.0, 0.0])
+    gravity = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
+    dt = 1.0 / fine_hz
+    force = np.empty((n, 2, 3))
+    rate = np.empty((n, 3))
+    for lo in range(0, n, chunk):
+        a, b = max(0, lo - 2), min(n, lo + chunk + 2)
+        rotation = _rotation(yaw[a:b], pitch[a:b], roll[a:b])
+        keep = slice(lo - a, lo - a + min(chunk, n - lo))
+        for k, sign in enumerate((1.0, -1.0)):
+            point = centre[a:b] + sign * np.einsum("nij,j->ni", rotation, half)
+            accel = np.gradient(np.gradient(point, dt, axis=0), dt, axis=0)
+            force[lo:lo + chunk, k] = np.einsum("nji,nj->ni", rotation, accel + gravity)[keep]
+        # Angular rate in the foot frame: ω× = Rᵀ Ṙ.
+        spin = np.einsum("nji,njk->nik", rotation, np.gradient(rotation, dt, axis=0))
+        rate[lo:lo + chunk] = np.column_stack([spin[:, 2, 1], spin[:, 0, 2], spin[:, 1, 0]])[keep]
+    return force, rate
 
 
 def _min_jerk(tau: np.ndarray) -> np.ndarray:
@@ -200,28 +227,19 @@ def foot_motion(t: np.ndarray, walker_x: np.ndarray, walker_y: np.ndarray, walke
         done = stop
     px[done:], py[done:], yaw[done:] = fx, fy, fyaw
 
-    rotation = _rotation(yaw, pitch, roll)
-    half = np.array([separation_m / 2, 0.0, 0.0])
     centre = np.column_stack([px, py, pz])
-    force = np.empty((n_fine, 2, 3))
-    gravity = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
-    for k, sign in enumerate((1.0, -1.0)):
-        point = centre + sign * np.einsum("nij,j->ni", rotation, half)
-        accel = np.gradient(np.gradient(point, 1 / fine_hz, axis=0), 1 / fine_hz, axis=0)
-        force[:, k] = np.einsum("nji,nj->ni", rotation, accel + gravity)
+    force, rate = _board_readings(centre, yaw, pitch, roll, separation_m, fine_hz)
     ring = np.zeros(n_fine)
     decay = np.arange(int(0.06 * fine_hz)) / fine_hz
+    envelope = np.exp(-decay / 0.012)
+    wave = envelope * np.sin(2 * np.pi * 40.0 * decay)
+    wave -= envelope * (wave.sum() / envelope.sum())  # zero mean: the ringing leaves the velocity as it was
     for i in impacts:
-        pulse = gait.impact_g * STANDARD_GRAVITY_MPS2 * rng.uniform(0.8, 1.2) * np.exp(-decay / 0.012) \
-            * np.sin(2 * np.pi * 40.0 * decay)
+        pulse = gait.impact_g * STANDARD_GRAVITY_MPS2 * rng.uniform(0.8, 1.2) * wave
         stop = min(n_fine, i + len(pulse))
         ring[i:stop] += pulse[: stop - i]
     force[:, :, 2] += ring[:, None]
     force[:, :, 0] -= 0.5 * ring[:, None]
-    # Angular rate in the foot frame: ω× = Rᵀ Ṙ.
-    rdot = np.gradient(rotation, 1 / fine_hz, axis=0)
-    wmat = np.einsum("nji,njk->nik", rotation, rdot)
-    rate = np.column_stack([wmat[:, 2, 1], wmat[:, 0, 2], wmat[:, 1, 0]])
 
     def down(values: np.ndarray) -> np.ndarray:
         return values.reshape(len(t), OVERSAMPLE, *values.shape[1:]).mean(axis=1)

@@ -36,6 +36,9 @@ def _check(scenario: str, seed: int, duration_s: float, gait: str, n_sensors: in
         raise InputError(f"unknown mount {mount!r}; choose one of {', '.join(MOUNTS)}", field="mount")
     if gyro and mount != "foot":
         raise InputError("a gyroscope is simulated on the foot mount only", field="gyro")
+    if mount == "foot" and duration_s > FOOT_MAX_DURATION_S:
+        raise InputError(f"the foot model simulates at most {FOOT_MAX_DURATION_S / 3600:g} h at once "
+                         "(it works on a 4x finer grid); simulate several pieces", field="duration_s")
     if variant not in VARIANTS:
         raise InputError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}", field="variant")
     if scenario not in SCENARIOS:
@@ -58,6 +61,9 @@ def _check(scenario: str, seed: int, duration_s: float, gait: str, n_sensors: in
 FOOT_TURN_RADPS = 0.3
 """A walker turning faster than this on the spot steps (pivots) too."""
 FOOT_GYRO_NOISE_RADPS = 0.01
+FOOT_GYRO_BIAS_RADPS = 0.03
+"""Largest offset of each gyroscope axis (an uncalibrated MEMS part: up to ~2 °/s)."""
+FOOT_MAX_DURATION_S = 6 * 3600.0
 
 
 @dataclass
@@ -142,7 +148,7 @@ def simulate(
         the foot's path and speed.
     gyro : bool
         Foot mount: also record the board's gyroscope (an IMU board), with
-        0.01 rad/s of noise.
+        0.01 rad/s of noise and an offset of up to 0.03 rad/s per axis.
     variant : {"classic", "hard"}
         Scenario variant (:data:`carewatch.sim.scenarios.VARIANTS`):
         ``hard`` turns on the spot before every leg, laps ellipses 1–3
@@ -191,7 +197,8 @@ def simulate(
         samples[:] = errors.to_counts(foot.specific_force_mps2[:, :n_sensors], noise_rng)
         x, y, speed = foot.x, foot.y, foot.speed_mps
         if gyro:
-            rate = foot.rate_radps + noise_rng.normal(0.0, FOOT_GYRO_NOISE_RADPS, foot.rate_radps.shape)
+            bias = setup.foot_rng.uniform(-FOOT_GYRO_BIAS_RADPS, FOOT_GYRO_BIAS_RADPS, 3)
+            rate = foot.rate_radps + bias + noise_rng.normal(0.0, FOOT_GYRO_NOISE_RADPS, foot.rate_radps.shape)
     pair_m = separation_m if n_sensors == 2 else None
     bouts = find_bouts(speed, still, sampling_hz, plan.labels)
     truth = Truth(

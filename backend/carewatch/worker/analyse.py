@@ -12,6 +12,7 @@ sample, and segments shorter than ``min_segment_s`` are skipped.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -23,10 +24,20 @@ from carewatch.behaviour.rules import Thresholds, in_hours
 from carewatch.signal.calibration import counts_to_mps2
 from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import Pipeline
-from carewatch.signal.types import DEFAULT_MOUNT, Calibration, Recording
+from carewatch.signal.types import DEFAULT_MOUNT, MOUNTS, Calibration, Recording
 from carewatch.store.queries import Frames
 
 STILL_GRAVITY_STRIDE = 4
+
+log = logging.getLogger(__name__)
+
+
+def _mount(doc: dict, version: int | None) -> str:
+    mount = doc.get("mount", DEFAULT_MOUNT)
+    if mount not in MOUNTS:
+        log.warning("calibration v%s has mount %r; analysing as %s", version, mount, DEFAULT_MOUNT)
+        return DEFAULT_MOUNT
+    return mount
 
 
 def calibration_from_document(doc: dict | None, n_sensors: int, sampling_hz: float, separation_m: float | None,
@@ -41,7 +52,7 @@ def calibration_from_document(doc: dict | None, n_sensors: int, sampling_hz: flo
         separation_m=doc.get("separation_m", separation_m),
         sampling_hz=float(doc.get("sampling_hz", sampling_hz)),
         source=f"db:v{version}" if version else "db",
-        mount=str(doc.get("mount", DEFAULT_MOUNT)),
+        mount=_mount(doc, version),
     )
 
 

@@ -58,7 +58,8 @@ export async function render(main, { params }) {
           h("td", {}, `v${c.version}`, c === current ? h("span", { class: "badge status-resolved", style: "margin-left:.4rem" }, "current") : null),
           h("td", {}, fmtTime(c.effective_from)),
           h("td", { class: "worn" }, mountLabel(c.document && c.document.mount)),
-          h("td", {}, c.quality && c.quality.activated_from_version ? `rollback to v${c.quality.activated_from_version} (${c.quality.method || "?"})` : (c.quality && c.quality.method) || "—"),
+          h("td", {}, c.quality && c.quality.mount_changed_from ? `now worn in ${mountLabel(c.document.mount) === "slipper" ? "a slipper" : "clothing"} (v${c.quality.activated_from_version}'s fit)`
+            : c.quality && c.quality.activated_from_version ? `rollback to v${c.quality.activated_from_version} (${c.quality.method || "?"})` : (c.quality && c.quality.method) || "—"),
           h("td", {}, c.quality && c.quality.max_residual_mps2 !== undefined ? `${fmtNum(c.quality.max_residual_mps2, 3)} m/s²` : "—"),
           h("td", {}, c.document && c.document.misalignment_rad !== undefined ? `${fmtNum(c.document.misalignment_rad * 180 / Math.PI, 2)}°` : "—"),
           h("td", {}, c.note || ""),
@@ -75,8 +76,10 @@ export async function render(main, { params }) {
   async function saveMount() {
     if (!current) { toast("Calibrate the board first; the calibration stores where it is worn", "error", 8000); return; }
     try {
+      // From when the current fit applies: the windows analysed with the other pipeline are done again.
       const r = await api.activateCalibration(id, current.version,
-        { mount: wornSel.value, requeue: true, note: `worn ${mountLabel(wornSel.value) === "slipper" ? "in a slipper" : "in clothing"}` });
+        { mount: wornSel.value, requeue: true, effective_from: current.effective_from,
+          note: `worn ${mountLabel(wornSel.value) === "slipper" ? "in a slipper" : "in clothing"}` });
       toast(`Stored as version ${r.calibration.version}; ${r.requeued_windows} windows queued for re-analysis`, "ok");
       await loadHistory();
     } catch (e) { toast(e.message, "error", 8000); }

@@ -80,10 +80,13 @@ def activate(device_id: DeviceId, version: Version, body: Apply, admin: AdminUse
     cal = Calibration(**{k: v for k, v in old.document.items()
                          if k in ("zero_counts", "counts_per_mps2", "misalignment_rad", "separation_m", "sampling_hz",
                                   "mount")})
+    mount = body.mount or old.document.get("mount")
     quality = {**(old.quality or {}), "activated_from_version": version, "by": admin.username}
+    current, _ = service.current_calibration(session, device)
+    if mount and mount != current.mount:
+        quality["mount_changed_from"] = current.mount
     row, n = service.store_version(session, device, cal, quality=quality, effective_from=body.effective_from,
-                                   note=body.note or f"activate v{version}", requeue=body.requeue,
-                                   mount=body.mount or cal.mount)
+                                   note=body.note or f"activate v{version}", requeue=body.requeue, mount=mount)
     session.commit()
     return _new_version(row, n)
 
