@@ -149,11 +149,51 @@ def test_subscription_filters_kind_and_severity(db, patient):
 
 @pytest.mark.parametrize("url", ["http://127.0.0.1/x", "http://10.1.2.3/x", "http://[::1]/x", "http://169.254.1.1/",
                                  "http://192.168.0.10:8080/", "http://0.0.0.0/", "http://localhost/x",
-                                 "http://[::ffff:127.0.0.1]/"])
+                                 "http://[::ffff:127.0.0.1]/",
+                                 # found by the probe (issue 12): not private, still not the internet
+                                 "http://100.100.100.200/latest/meta-data", "http://[2002:7f00:1::]/",
+                                 "http://[64:ff9b::a00:1]/", "http://[2001:0:4136:e378:8000:63bf:3fff:fdd2]/",
+                                 "http://198.18.0.1/", "http://[fc00::1]/", "http://224.0.0.1/",
+                                 "http://１２７.０.０.１/", "http://127.1/"])
 def test_private_targets_refused(url):
-    with pytest.raises(InputError):
+    with pytest.raises(InputError) as refused:
         check_target(url, allow_private=False)
+    if "localhost" in url:  # what a name resolved to is not revealed
+        assert "127.0.0.1" not in str(refused.value) and "::1" not in str(refused.value)
     check_target(url, allow_private=True)
+
+
+def test_target_urls_are_normalised():
+    assert check_target("http://９３.１８４.２１６.３４/hook", allow_private=False) == "http://93.184.216.34/hook"
+    assert check_target("HTTPS://bücher.example:8443/a?b=1", allow_private=True) == \
+        "https://xn--bcher-kva.example:8443/a?b=1"
+    for bad in ("http://exa mple.com/", "http://example.com/\x00", "http://[::1/", "http://example.com:99999/"):
+        with pytest.raises(InputError) as refused:
+            check_target(bad, allow_private=True)
+        assert refused.value.field == "url"
+
+
+def test_an_unexpected_error_is_a_failed_attempt(db, patient, monkeypatch):
+    """Whatever an attempt raises, it is recorded as failed: a delivery never stays 'sending' forever."""
+    from carewatch.alerts import delivery as delivery_module
+
+    settings = hook_settings(retry_schedule_s=(0.0, 3600.0))
+    with db.write() as s:
+        subscribe(s, PEPPER, settings, patient, "http://127.0.0.1:9/a")
+        raise_and_notify(s, patient, fall(T0), settings)
+
+    def broken(url, *, allow_private):
+        raise RuntimeError("a library bug")
+
+    monkeypatch.setattr(delivery_module, "check_target", broken)
+    dispatcher = delivery_module.Dispatcher(db, PEPPER, settings)
+    try:
+        assert dispatcher.run_once() == 1
+    finally:
+        dispatcher.close()
+    with db.session() as s:
+        (d,) = s.scalars(select(WebhookDelivery)).all()
+        assert d.status == "pending" and d.attempts == 1 and d.lease_until is None
 
 
 def test_target_scheme_and_public_address():

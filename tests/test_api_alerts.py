@@ -175,4 +175,4 @@ def test_private_webhook_targets_are_refused_by_default(client, world, monkeypat
     with TestClient(create_app()) as c:
         body = assert_problem(c.post(f"{V}/patients/{world['p1']}/webhooks", headers=world["h"]["rel1"],
                                      json={"url": "http://127.0.0.1:9/x"}), 422)
-        assert "private or loopback" in body["detail"]
+        assert "not a public internet address" in body["detail"]

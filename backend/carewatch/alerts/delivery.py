@@ -94,7 +94,7 @@ class Dispatcher:
         t0 = time.perf_counter()
         status, error, head = None, None, None
         try:
-            check_target(url, allow_private=self.settings.allow_private_targets)
+            url = check_target(url, allow_private=self.settings.allow_private_targets)
             response = self.client.post(url, content=body.encode(), headers=signed_headers(secret, message_id,
                                                                                            started, body))
             status = response.status_code
@@ -102,6 +102,9 @@ class Dispatcher:
         except InputError as exc:
             error = f"refused target: {exc}"
         except httpx.HTTPError as exc:
+            error = f"{type(exc).__name__}: {exc}"
+        except Exception as exc:  # noqa: BLE001 - whatever goes wrong, the attempt failed and is recorded
+            log.exception("delivery %s: unexpected error", delivery_id)
             error = f"{type(exc).__name__}: {exc}"
         latency_ms = (time.perf_counter() - t0) * 1000.0
         self._record(delivery_id, started, latency_ms, status, error, head)

@@ -59,8 +59,8 @@ def withdraw_misattributed(session: Session, device_id: int, since: datetime, se
 def subscribe(session: Session, pepper: bytes, settings: WebhookSettings, patient_id: int, url: str, *,
               kinds: list[str] | None = None, min_severity: str = "info", description: str = "",
               created_by: str = "") -> tuple[WebhookSubscription, str]:
-    """A new subscription and its ``whsec_…`` secret (returned here only)."""
-    check_target(url, allow_private=settings.allow_private_targets)
+    """A new subscription and its ``whsec_…`` secret (returned here only); the URL is stored normalised."""
+    url = check_target(url, allow_private=settings.allow_private_targets)
     unknown = [k for k in kinds or [] if k not in KINDS]
     if unknown:
         raise InputError(f"unknown alert kinds {unknown}; choose from {', '.join(KINDS)}", field="kinds")

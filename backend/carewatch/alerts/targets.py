@@ -1,41 +1,85 @@
-"""Which webhook URLs may be called: http(s) to public addresses only, unless allowed.
+"""Which webhook URLs may be called: http(s) to globally routable addresses only, unless allowed.
 
-Private, loopback, link-local, multicast, reserved and unspecified
-addresses are refused (a webhook must not become a way to reach the care
-home's internal network); every address a host name resolves to is checked,
-at subscription time and again before each attempt.
+A webhook must not become a way to reach the care home's internal network
+or a cloud's metadata service.  So a URL is first normalised (Unicode NFKC,
+then IDNA for the host: ``http://９３.１８４.２１６.３４/`` is
+``http://93.184.216.34/``), and every address its host resolves to must be
+globally routable (:attr:`ipaddress.IPv4Address.is_global`), also after
+unwrapping the IPv6 forms that carry an IPv4 address (IPv4-mapped, 6to4,
+NAT64, Teredo).  The check runs at subscription time and again before each
+attempt; its messages never reveal what a name resolved to.
 """
 
 from __future__ import annotations
 
 import ipaddress
 import socket
-from urllib.parse import urlsplit
+import unicodedata
+from urllib.parse import urlsplit, urlunsplit
 
 from carewatch.errors import InputError
 
+SIX_TO_FOUR = ipaddress.ip_network("2002::/16")
+NAT64 = ipaddress.ip_network("64:ff9b::/96")
 
-def _is_public(address: str) -> bool:
+
+def _embedded_ipv4(ip: ipaddress.IPv6Address) -> list[ipaddress.IPv4Address]:
+    """The IPv4 addresses an IPv6 address stands for (mapped, 6to4, NAT64, Teredo server and client)."""
+    found = []
+    if ip.ipv4_mapped:
+        found.append(ip.ipv4_mapped)
+    if ip in SIX_TO_FOUR:
+        found.append(ipaddress.IPv4Address(int(ip) >> 80 & 0xFFFFFFFF))
+    if ip in NAT64:
+        found.append(ipaddress.IPv4Address(int(ip) & 0xFFFFFFFF))
+    if ip.teredo:
+        found.extend(ip.teredo)
+    return found
+
+
+def is_global_address(address: str) -> bool:
+    """Whether ``address`` (and every IPv4 address it embeds) is globally routable."""
     ip = ipaddress.ip_address(address.split("%", 1)[0])
-    if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped:
-        ip = ip.ipv4_mapped
-    return not (ip.is_private or ip.is_loopback or ip.is_link_local or ip.is_multicast or ip.is_reserved
-                or ip.is_unspecified)
+    candidates = [ip] + (_embedded_ipv4(ip) if isinstance(ip, ipaddress.IPv6Address) else [])
+    return all(candidate.is_global and not candidate.is_multicast for candidate in candidates)
 
 
-def check_target(url: str, *, allow_private: bool) -> None:
-    """Raise InputError unless ``url`` is an acceptable webhook target."""
-    parts = urlsplit(url)
-    if parts.scheme not in ("http", "https") or not parts.hostname:
+def normalise_url(url: str) -> str:
+    """``url`` in NFKC with an IDNA (ASCII) host name; raises InputError when it cannot be."""
+    text = unicodedata.normalize("NFKC", url.strip())
+    try:
+        parts = urlsplit(text)
+        host = parts.hostname
+        port = parts.port
+    except ValueError as exc:
+        raise InputError(f"webhook URL is malformed: {exc}", field="url") from None
+    if parts.scheme.lower() not in ("http", "https") or not host:
         raise InputError("webhook URL must be http:// or https:// with a host", field="url")
+    if any(ord(c) < 0x21 for c in text):
+        raise InputError("webhook URL must not contain spaces or control characters", field="url")
+    try:
+        ascii_host = host if host.isascii() else host.encode("idna").decode("ascii")
+    except UnicodeError:
+        raise InputError("webhook URL has a host name that is not a valid internationalised name",
+                         field="url") from None
+    if ":" in ascii_host:
+        ascii_host = f"[{ascii_host}]"
+    userinfo = parts.netloc.rpartition("@")[0]
+    netloc = (f"{userinfo}@" if userinfo else "") + ascii_host + (f":{port}" if port is not None else "")
+    return urlunsplit((parts.scheme.lower(), netloc, parts.path, parts.query, parts.fragment))
+
+
+def check_target(url: str, *, allow_private: bool) -> str:
+    """The normalised ``url``; raises InputError unless it is an acceptable webhook target."""
+    url = normalise_url(url)
     if allow_private:
-        return
+        return url
+    parts = urlsplit(url)
     try:
         infos = socket.getaddrinfo(parts.hostname, parts.port or (443 if parts.scheme == "https" else 80),
                                    type=socket.SOCK_STREAM)
-    except socket.gaierror as exc:
-        raise InputError(f"cannot resolve {parts.hostname}: {exc}", field="url") from None
-    for info in infos:
-        if not _is_public(info[4][0]):
-            raise InputError(f"{parts.hostname} resolves to a private or loopback address ({info[4][0]})",
-                             field="url")
+    except (socket.gaierror, UnicodeError):
+        raise InputError(f"cannot resolve {parts.hostname}", field="url") from None
+    if not infos or not all(is_global_address(info[4][0]) for info in infos):
+        raise InputError(f"{parts.hostname} is not a public internet address", field="url")
+    return url
