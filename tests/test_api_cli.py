@@ -60,6 +60,15 @@ def test_user_create_and_serve(env, env_database):
                 pass
             assert time.monotonic() < deadline and proc.poll() is None
             time.sleep(0.2)
+        page = httpx.get(f"{base}/")
+        assert "server" not in page.headers  # no banner
+        assert "script-src 'self'" in page.headers["content-security-policy"]
+        assert "frame-ancestors 'none'" in page.headers["content-security-policy"]
+        assert page.headers["x-content-type-options"] == "nosniff"
+        assert page.headers["referrer-policy"] == "no-referrer"
+        assert "strict-transport-security" not in page.headers  # plain HTTP here
+        https = httpx.get(f"{base}/healthz", headers={"X-Forwarded-Proto": "https"})  # through a local proxy
+        assert https.headers["strict-transport-security"].startswith("max-age=")
         tok = httpx.post(f"{base}/api/v1/auth/token", json={"username": "root", "password": PASSWORD}).json()
         assert httpx.get(f"{base}/api/v1/auth/me",
                          headers={"Authorization": f"Bearer {tok['access_token']}"}).json()["role"] == "admin"

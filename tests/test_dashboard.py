@@ -73,6 +73,8 @@ def page(browser):
     pg = context.new_page()
     errors: list[str] = []
     pg.on("pageerror", lambda e: errors.append(str(e)))
+    # the server's Content-Security-Policy must not block anything the dashboard does
+    pg.on("console", lambda m: errors.append(m.text) if "Content Security Policy" in m.text else None)
     # offline: every request the dashboard makes goes to the CareWatch server itself (no CDN, no fonts)
     foreign: list[str] = []
     context.on("request", lambda r: None if r.url.startswith(("http://127.0.0.1:", "data:", "blob:")) else foreign.append(r.url))

@@ -19,6 +19,7 @@ from carewatch.api.health import metrics
 from carewatch.api.health.router import router as health_router
 from carewatch.api.patients.router import router as patients_router
 from carewatch.api.results.router import router as results_router
+from carewatch.api.security import SecurityHeaders
 from carewatch.api.settings import ApiSettings
 from carewatch.api.users.router import router as users_router
 from carewatch.api.webhooks.router import router as webhooks_router
@@ -41,6 +42,7 @@ def install(app: FastAPI, api: APIRouter) -> None:
     app.state.metrics_registry = registry
     app.add_middleware(ResponseCache)
     app.add_middleware(metrics.LatencyMiddleware, histogram_of=lambda: latency)
+    app.add_middleware(SecurityHeaders)
     app.include_router(health_router)
     for router in ROUTERS:
         api.include_router(router)
