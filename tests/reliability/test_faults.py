@@ -244,7 +244,7 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
         busy = q(pg, "SELECT pid, state, wait_event_type, wait_event, now() - xact_start, left(query, 200) "
                      "FROM pg_stat_activity WHERE datname = current_database() AND state <> 'idle' "
                      "AND pid <> pg_backend_pid()")
-        stuck = q(pg, "SELECT id, status, revision, claimed_revision, attempts, completed_runs, lease_until "
+        stuck = q(pg, "SELECT id, status, revision, claimed_revision, attempts, completed_runs, lease_expires_at, error "
                       "FROM analysis_windows WHERE status <> 'done' ORDER BY id LIMIT 10")
         raise AssertionError(f"{exc}; windows not done {stuck}; busy connections {busy}; worker log:\n"
                              f"{procs.tail(f'worker{lives.n}', 12000)}") from None
