@@ -22,11 +22,11 @@ import numpy as np
 from carewatch.bench.foot import resample_columns
 from carewatch.bench.footdata import board_axes, default_foot_root, emulate_board, load_foot_recordings
 from carewatch.signal.calibration import clipped_samples
-from carewatch.signal.foot import swing_runs, fill_missing
+from carewatch.signal.foot import fill_missing
 from carewatch.signal.pipeline import physical_samples
 from carewatch.signal.stance import StanceDetector
 from carewatch.signal.windows import lowpass
-from carewatch.signal.zupt import level_rotation, rotation_vector_matrix
+from carewatch.signal.zupt import level_rotation, rotation_vector_matrix, swing_runs
 
 MODES = {
     "gyroscope, roll rate dropped": "gyro-no-roll",

@@ -30,7 +30,7 @@ from carewatch.signal.pipeline import AnalysisResult, Pipeline, physical_samples
 from carewatch.signal.stance import StanceDetector
 from carewatch.signal.types import Calibration, Recording
 from carewatch.signal.windows import drop_short_runs, lowpass, runs
-from carewatch.signal.zupt import ZuptKalman, level_rotation, rotation_vector_matrix
+from carewatch.signal.zupt import ZuptKalman, level_rotation, rotation_vector_matrix, swing_runs
 
 FOOT_METHOD = "zupt"
 MAX_MISSING_FRACTION = 0.1
@@ -160,15 +160,6 @@ class PairRate:
         extra = np.outer(bump / (bump.sum() / fs), -tilt)
         rates, _ = self._integrate(angular_acc, extra, before, fs)
         return rates
-
-
-def swing_runs(stance: np.ndarray) -> np.ndarray:
-    """Runs between two stances (movement with a known zero velocity at both ends)."""
-    moving = runs(~stance)
-    if len(moving) == 0:
-        return moving
-    inner = (moving[:, 0] > 0) & (moving[:, 1] < len(stance))
-    return moving[inner]
 
 
 class FootPipeline:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
+from carewatch.signal.windows import runs
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -210,8 +211,7 @@ class ZuptKalman:
 
 def _movements(stance: np.ndarray, hold: int, settle: int) -> list[tuple[int, int]]:
     """Spans the filter runs on: everything but the inside of stances longer than ``hold`` samples."""
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], stance.astype(np.int8), [0]))))
-    rests = [(a + settle, b - settle) for a, b in edges.reshape(-1, 2) if b - a >= max(hold, 3 * settle)]
+    rests = [(a + settle, b - settle) for a, b in runs(stance) if b - a >= max(hold, 3 * settle)]
     spans, start = [], 0
     for a, b in rests:
         if a > start:
@@ -240,6 +240,15 @@ def rotation_vector_matrices(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * k + b * (k @ k)
 
 
+def swing_runs(stance: np.ndarray) -> np.ndarray:
+    """Runs between two stances (movement with a known zero velocity and rate at both ends)."""
+    moving = runs(~stance)
+    if len(moving) == 0:
+        return moving
+    inner = (moving[:, 0] > 0) & (moving[:, 1] < len(stance))
+    return moving[inner]
+
+
 def _dedrift_swings(velocity_mps: np.ndarray, stance: np.ndarray) -> np.ndarray:
     """Fixed-interval smoothing of the velocity between two stances.
 
@@ -250,10 +259,7 @@ def _dedrift_swings(velocity_mps: np.ndarray, stance: np.ndarray) -> np.ndarray:
     """
     velocity = velocity_mps.copy()
     velocity[stance] = 0.0
-    moving = np.flatnonzero(np.diff(np.concatenate(([True], stance, [True])).astype(np.int8)))
-    for start, stop in moving.reshape(-1, 2):
-        if start == 0 or stop >= len(stance):
-            continue  # no stance on one side: nothing known to correct to
+    for start, stop in swing_runs(stance):
         ramp = np.linspace(1.0 / (stop - start), 1.0, stop - start)[:, None]
         velocity[start:stop] -= ramp * velocity_mps[stop - 1]
     return velocity
