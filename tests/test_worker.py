@@ -124,6 +124,28 @@ def test_unassigned_board_is_skipped(db, pacing):
     assert count(db, WindowResult) == 0
 
 
+def test_a_scanned_board_is_not_due_again_for_float_rounding(db, pacing):
+    """Frame times are floats, the cursor a datetime: a microsecond apart is up to date, not due forever."""
+    from carewatch.store.analysis_models import FallScan
+    from carewatch.worker import fastfall
+
+    _, device = add_board(db, pacing, serial="U", radio_id=18)
+    ingest_sim(db, device, pacing, hi_s=30)
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings())
+    need = timedelta(seconds=fastfall.required_after_s(worker.detector))
+    with db.write() as s:
+        store.ensure_fall_scans(s, 300)
+        last = s.get(queries.Device, device).last_frame_at
+        cursor = s.get(FallScan, device)
+        cursor.scanned_until = last - need - timedelta(microseconds=1)
+    with db.session() as s:
+        assert store.fall_scan_due(s, need.total_seconds()) == []
+    with db.write() as s:
+        s.get(FallScan, device).scanned_until = last - need - timedelta(seconds=0.1)
+    with db.session() as s:
+        assert store.fall_scan_due(s, need.total_seconds()) == [device]
+
+
 def test_fast_fall_path_then_window_path_make_one_alert(db):
     sim = simulate("fall", seed=1)
     start = utcnow() - timedelta(seconds=150)  # old enough for its windows to be ready
@@ -271,6 +293,47 @@ def test_incremental_planner_and_full_passes(db, pacing):
     assert worker.plan() == 0
     assert worker.plan(full=True) == 1
     assert [(w.start_at - T0).total_seconds() for w in windows(db)] == [0, 60, 120]
+
+
+def _plan(db, **kw):
+    with db.write() as s:
+        return store.plan_windows(s, window_s=60, context_s=5, grace_s=0, reopen_delay_s=0, now=utcnow(), **kw)
+
+
+def test_incremental_pass_skips_the_chunks_it_planned(db, pacing):
+    """Passes over a busy overlap read the ids of what they planned, not the chunks again."""
+    _, device = add_board(db, pacing, serial="K", radio_id=16)
+    ingest_sim(db, device, pacing, hi_s=60)
+    after = utcnow() - timedelta(minutes=1)
+    first = _plan(db, received_after=after, known={})
+    assert first.windows == 1 and len(first.chunks) == count(db, FrameChunk, FrameChunk.device_id == device)
+    again = _plan(db, received_after=after, known=first.chunks)
+    assert again.chunks == {} and again.windows == 0
+    ingest_sim(db, device, pacing, lo_s=60, hi_s=90)
+    third = _plan(db, received_after=after, known=first.chunks)
+    assert third.windows == 1 and set(third.chunks).isdisjoint(first.chunks) and third.chunks
+    assert _plan(db, received_after=after, known=first.chunks | third.chunks).chunks == {}
+
+
+def test_chunk_of_a_running_window_stays_unplanned(db, pacing):
+    """A window that may have read its frames before the chunk committed: the chunk is planned again later."""
+    _, device = add_board(db, pacing, serial="R", radio_id=17)
+    ingest_sim(db, device, pacing, hi_s=30)
+    after = utcnow() - timedelta(minutes=1)
+    first = _plan(db, received_after=after, known={})
+    with db.write() as s:
+        (claim,) = store.claim_windows(s, "w", 60, utcnow() + timedelta(minutes=5))
+    ingest_sim(db, device, pacing, lo_s=30, hi_s=60)  # lands while the window is leased, stamped before its claim
+    from sqlalchemy import update
+    with db.write() as s:
+        s.execute(update(FrameChunk).where(FrameChunk.device_id == device, FrameChunk.id.not_in(first.chunks))
+                  .values(received_at=min(first.chunks.values()) - timedelta(seconds=1)))
+    second = _plan(db, received_after=after, known=first.chunks)
+    assert second.chunks == {}  # read, but not reported as planned
+    with db.write() as s:
+        assert store.finish_claims(s, [(claim, "done")], utcnow(), seen={claim.id: 1}) == {claim.id}
+    third = _plan(db, received_after=after, known=first.chunks)
+    assert third.windows == 1 and third.chunks  # the finished window is re-opened for the new chunks
 
 
 def test_late_chunk_in_a_neighbours_context_reopens_it(db, pacing):

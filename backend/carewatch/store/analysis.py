@@ -11,7 +11,7 @@ session and leave committing to the caller.
 from __future__ import annotations
 
 import uuid
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 from datetime import datetime, timedelta, timezone
 from typing import Any
@@ -67,14 +67,21 @@ def relaxed_commit(session: Session) -> None:
 
 @dataclass
 class PlanResult:
-    """Windows inserted or re-opened, and the newest ``received_at`` among the chunks read."""
+    """Windows inserted or re-opened, the newest ``received_at`` among the chunks read, and those chunks.
+
+    ``chunks`` maps the id of every chunk planned in this pass to its
+    ``received_at``: a caller that passes them back as ``known`` spares the
+    next incremental pass from planning them again.
+    """
 
     windows: int
     newest_received_at: datetime | None
+    chunks: dict[int, datetime]
 
 
 def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s: float, reopen_delay_s: float,
-                 now: datetime, received_after: datetime | None = None) -> PlanResult:
+                 now: datetime, received_after: datetime | None = None,
+                 known: Mapping[int, datetime] | None = None) -> PlanResult:
     """Create or re-open the windows of the chunks no finished window has covered.
 
     A window is (re)opened only when a chunk arrived after the newest one it
@@ -89,15 +96,16 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     A grid cell in which the board changed hands is cut at the assignment
     boundaries (:func:`assignment_pieces`): each piece is a window of its own
     patient.
+
+    ``known`` (with ``received_after``) names chunks an earlier committed
+    pass planned: only their ids are read, so a pass over a busy overlap
+    costs one index scan of ids instead of planning every chunk again.
     """
-    q = select(FrameChunk.device_id, FrameChunk.start_at, FrameChunk.end_at, FrameChunk.received_at,
-               FrameChunk.id).where(FrameChunk.analysed_at.is_(None))
-    if received_after is not None:
-        q = q.where(FrameChunk.received_at > received_after)
-    rows = session.execute(q).all()
+    rows = _unplanned_chunks(session, received_after, known or {})
     newest = max((r.received_at for r in rows), default=None)
+    read = {r.id: r.received_at for r in rows}
     if not rows:
-        return PlanResult(0, newest)
+        return PlanResult(0, newest, read)
     step = timedelta(seconds=window_s)
     context = timedelta(seconds=context_s)
     eps = timedelta(microseconds=1)
@@ -116,6 +124,7 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
     near: dict[tuple[int, datetime], datetime] = {}  # windows whose context the chunks lie in
     spans: dict[tuple[int, datetime], tuple[datetime, int | None]] = {}  # window start -> (end, patient)
     own_starts: dict[tuple[int, datetime], list[int]] = {}  # windows unanalysed chunks start in: their ids
+    windows_of: dict[int, list[tuple[int, datetime]]] = {}  # chunk id -> windows it lies in (range or context)
     for device_id, start_at, end_at, received_at, chunk_id in rows:
         w, last = floor_time(start_at - context, window_s), floor_time(end_at - eps + context, window_s)
         while w <= last:
@@ -129,9 +138,10 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
                 else:
                     continue
                 spans[(device_id, a)] = (b, pid)
+                windows_of.setdefault(chunk_id, []).append((device_id, a))
             w += step
     if not latest:
-        return PlanResult(0, newest)
+        return PlanResult(0, newest, read)
     keys = list(set(latest) | set(near))
     existing = {}
     for i in range(0, len(keys), 500):
@@ -140,6 +150,12 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
                    AnalysisWindow.status, AnalysisWindow.analysed_at, AnalysisWindow.latest_received_at,
                    AnalysisWindow.patient_id, AnalysisWindow.chunks_seen)
             .where(tuple_(AnalysisWindow.device_id, AnalysisWindow.start_at).in_(keys[i:i + 500])))})
+    # A window running now may have read its frames before such a chunk committed; only once it has
+    # finished can a pass tell (below), so that chunk is not passed back as planned.
+    running = {key for key, old in existing.items() if old.status == "running"}
+    for chunk_id, touched in windows_of.items():
+        if running.intersection(touched):
+            del read[chunk_id]
     values = []
     for (device_id, w), received_at in latest.items():
         old = existing.get((device_id, w))
@@ -181,7 +197,7 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
             .execution_options(synchronize_session=False)
         ).rowcount
     if not values:
-        return PlanResult(changed, newest)
+        return PlanResult(changed, newest, read)
     stmt = _insert(session, AnalysisWindow).values(values)
     done = AnalysisWindow.status.in_(("done", "skipped"))
     stmt = stmt.on_conflict_do_update(
@@ -194,7 +210,25 @@ def plan_windows(session: Session, *, window_s: float, context_s: float, grace_s
         },
         where=AnalysisWindow.latest_received_at < stmt.excluded.latest_received_at,
     )
-    return PlanResult(changed + len(session.execute(stmt.returning(AnalysisWindow.id)).all()), newest)
+    return PlanResult(changed + len(session.execute(stmt.returning(AnalysisWindow.id)).all()), newest, read)
+
+
+_PLAN_COLUMNS = (FrameChunk.device_id, FrameChunk.start_at, FrameChunk.end_at, FrameChunk.received_at, FrameChunk.id)
+
+
+def _unplanned_chunks(session: Session, received_after: datetime | None, known: Mapping[int, datetime]) -> list:
+    """Unanalysed chunks (received after ``received_after``) whose id is not in ``known``."""
+    unanalysed = FrameChunk.analysed_at.is_(None)
+    if received_after is None:
+        return session.execute(select(*_PLAN_COLUMNS).where(unanalysed)).all()
+    recent = unanalysed & (FrameChunk.received_at > received_after)
+    if not known:
+        return session.execute(select(*_PLAN_COLUMNS).where(recent)).all()
+    new = [i for i in session.scalars(select(FrameChunk.id).where(recent)) if i not in known]
+    rows = []
+    for i in range(0, len(new), 1000):
+        rows += session.execute(select(*_PLAN_COLUMNS).where(unanalysed, FrameChunk.id.in_(new[i:i + 1000]))).all()
+    return rows
 
 
 Assignment = tuple  # (start_at, end_at | None, patient_id)
@@ -695,11 +729,16 @@ def ensure_fall_scans(session: Session, lookback_s: float) -> None:
         session.execute(stmt.on_conflict_do_nothing(index_elements=[FallScan.device_id]))
 
 
+# A scan's cursor comes from float frame times and may stop a microsecond short of the board's
+# last_frame_at; without slack that board would be due again, with nothing new, at every scan.
+SCAN_SLACK = timedelta(milliseconds=1)
+
+
 def fall_scan_due(session: Session, required_after_s: float) -> list[int]:
     """Boards whose newest frame is far enough past their cursor to judge new impacts."""
     rows = session.execute(select(FallScan.device_id, FallScan.scanned_until, Device.last_frame_at).join(
         Device, Device.id == FallScan.device_id)).all()
-    need = timedelta(seconds=required_after_s)
+    need = timedelta(seconds=required_after_s) + SCAN_SLACK
     return [d for d, until, last in rows if last is not None and last - need > until]
 
 

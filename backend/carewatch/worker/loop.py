@@ -185,6 +185,7 @@ class Worker:
         self.retention_days = retention_days  # None: CAREWATCH_RETENTION_DAYS when the purge first runs
         self._received_watermark: datetime | None = None
         self._full_plan_at: float | None = None
+        self._planned: dict[int, datetime] = {}  # chunks planned within the overlap: id -> received_at
 
     def _context(self, session, device_id: int, patient_id: int) -> BoardContext:
         key = (device_id, patient_id)
@@ -206,7 +207,9 @@ class Worker:
         """Turn new chunks into windows; every ``full_plan_s`` (or when ``full``) read all unanalysed chunks.
 
         In between only chunks received after the newest one seen, less
-        ``plan_overlap_s`` (a slow ingest commits chunks stamped earlier).
+        ``plan_overlap_s`` (a slow ingest commits chunks stamped earlier);
+        of those, the ones an earlier pass planned are skipped by id, so an
+        idle or busy overlap is not planned again every pass.
         """
         s = self.settings
         if full is None:
@@ -217,12 +220,16 @@ class Worker:
         started = time.monotonic()
         with self.db.write() as session:
             result = store.plan_windows(session, window_s=s.window_s, context_s=s.context_s, grace_s=s.ready_grace_s,
-                                        reopen_delay_s=s.reopen_delay_s, now=utcnow(), received_after=after)
+                                        reopen_delay_s=s.reopen_delay_s, now=utcnow(), received_after=after,
+                                        known=None if after is None else self._planned)
         if result.newest_received_at is not None:
             self._received_watermark = max(self._received_watermark or result.newest_received_at,
                                            result.newest_received_at)
         if full or after is None:
             self._full_plan_at = started
+        horizon = self._received_watermark - timedelta(seconds=s.plan_overlap_s) if self._received_watermark else None
+        self._planned.update(result.chunks)
+        self._planned = {i: r for i, r in self._planned.items() if horizon is None or r > horizon}
         return result.windows
 
     def run_one(self) -> bool:
