@@ -96,6 +96,10 @@ class WebhookSubscription(Base):
     min_severity: Mapped[str] = mapped_column(String(16), default="info")
     secret_nonce: Mapped[bytes] = mapped_column(LargeBinary)
     secret_ciphertext: Mapped[bytes] = mapped_column(LargeBinary)
+    previous_secret_nonce: Mapped[bytes | None] = mapped_column(LargeBinary)  # kept through a rotation's overlap
+    previous_secret_ciphertext: Mapped[bytes | None] = mapped_column(LargeBinary)
+    previous_secret_expires_at: Mapped[datetime | None]
+    secret_rotated_at: Mapped[datetime | None]
     description: Mapped[str] = mapped_column(String(200), default="")
     created_by: Mapped[str] = mapped_column(String(200), default="")
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
