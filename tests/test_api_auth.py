@@ -111,7 +111,7 @@ def test_disabled_user_cannot_log_in(client, db):
 
 
 def test_every_endpoint_but_login_and_health_needs_authentication(client):
-    schema = client.get("/openapi.json").json()
+    schema = client.app.openapi()
     checked = 0
     for path, ops in schema["paths"].items():
         if path in PUBLIC:

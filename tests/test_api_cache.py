@@ -12,7 +12,9 @@ from fastapi.testclient import TestClient
 from carewatch.api.app import create_app
 from carewatch.store import accounts, queries
 from carewatch.store.account_models import UserSession
-from carewatch.store.models import utcnow
+from sqlalchemy import select
+
+from carewatch.store.models import Patient, utcnow
 from test_api_support import api_env, db, make_user, token_for  # noqa: F401
 
 TTL = 0.4
@@ -78,12 +80,20 @@ def test_cache_is_short_lived_and_revalidates(cached, db):
     assert names(c, nurse) == (200, ["Alice", "Bob", "Cyd"])  # too old to serve stale: computed
 
 
-def test_writes_empty_the_cache(cached, db):
+def test_only_successful_authenticated_writes_empty_the_cache(cached, db):
+    """Nobody can empty the cache at will: anonymous, refused and failed requests leave it alone."""
     c, nurse, _ = cached
     names(c, nurse)
     with db.write() as s:
         queries.create_patient(s, "Bob")
-    c.post("/api/v1/auth/password", headers=nurse, json={"current_password": "x", "new_password": "y"})  # any write
+        alice = s.scalar(select(Patient.id).where(Patient.display_name == "Alice"))
+    assert c.options("/api/v1/patients").status_code == 204  # anonymous OPTIONS
+    assert c.post("/api/v1/auth/token", json={"username": "nurse", "password": "wrong"}).status_code == 401
+    assert c.post("/api/v1/auth/password", headers=nurse,
+                  json={"current_password": "x", "new_password": "y"}).status_code >= 400  # a failed write
+    assert names(c, nurse) == (200, ["Alice"])
+    r = c.post(f"/api/v1/patients/{alice}/snoozes", headers=nurse, json={"kind": "inactivity", "minutes": 5})
+    assert r.status_code == 201
     assert names(c, nurse) == (200, ["Alice", "Bob"])
 
 

@@ -73,7 +73,10 @@ def test_user_create_and_serve(env, env_database):
         assert httpx.get(f"{base}/api/v1/auth/me",
                          headers={"Authorization": f"Bearer {tok['access_token']}"}).json()["role"] == "admin"
         assert httpx.post(f"{base}/api/v1/auth/token", json={"username": "gen", "password": generated}).status_code == 200
-        assert httpx.get(f"{base}/docs").status_code == 200
+        assert httpx.get(f"{base}/docs").status_code == 401  # the schema is for admins (CAREWATCH_API_DOCS)
+        docs = httpx.get(f"{base}/docs", headers={"Authorization": f"Bearer {tok['access_token']}"})
+        assert docs.status_code == 200 and "/docs/static/swagger-ui-bundle.js" in docs.text and "<script>" not in docs.text
+        assert httpx.get(f"{base}/docs/static/swagger-ui-bundle.js").status_code == 200  # served here, not by a CDN
         assert httpx.get(f"{base}/api/v1/patients").headers["content-type"] == "application/problem+json"
     finally:
         proc.send_signal(signal.SIGINT)

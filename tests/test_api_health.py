@@ -25,26 +25,32 @@ def _beat(db, at):
 
 def test_healthz_and_readyz(client, db):
     assert client.get("/healthz").json() == {"status": "ok"}
-    r = client.get("/readyz")
+    make_user(db, "ops", "admin")
+    admin = token_for(client, "ops")
+    r = client.get("/readyz", headers=admin)
     assert r.status_code == 503
     checks = r.json()["checks"]
     assert checks["database"]["ok"] and checks["migrations"]["ok"] and not checks["worker"]["ok"]
+    assert client.get("/readyz").json() == {"status": "unavailable"}  # anonymous: up or down, nothing more
     _beat(db, utcnow() - timedelta(minutes=5))
     assert client.get("/readyz").status_code == 503
     _beat(db, utcnow())
     r = client.get("/readyz")
-    assert r.status_code == 200 and r.json()["status"] == "ready"
+    assert r.status_code == 200 and r.json() == {"status": "ready"}
+    assert client.get("/readyz", headers=admin).json()["checks"]["worker"]["ok"]
 
 
 def test_readyz_sees_missing_migrations(api_env, db):
     if not api_env.startswith("sqlite"):
         return  # one backend is enough to check the comparison; PostgreSQL is shared by the session
     _beat(db, utcnow())
+    make_user(db, "ops", "admin")
     with TestClient(create_app()) as c:
-        migrate.downgrade(api_env, "0002")
-        r = c.get("/readyz")
+        admin = token_for(c, "ops")
+        migrate.downgrade(api_env, "0003")  # the accounts (and so the admin's session) stay
+        r = c.get("/readyz", headers=admin)
         head = ScriptDirectory.from_config(migrate.alembic_config(api_env)).get_current_head()
-        assert r.status_code == 503 and r.json()["checks"]["migrations"] == {"ok": False, "current": "0002",
+        assert r.status_code == 503 and r.json()["checks"]["migrations"] == {"ok": False, "current": "0003",
                                                                              "head": head}
         migrate.upgrade(api_env)
 

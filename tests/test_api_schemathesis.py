@@ -47,7 +47,7 @@ def test_no_server_errors(seeded_server):
     token = httpx.post(f"{base}/api/v1/auth/token",
                        json={"username": "admin", "password": "fuzz-admin-password"}).json()["access_token"]
     headers = {"Authorization": f"Bearer {token}"}
-    schema = schemathesis.openapi.from_url(f"{base}/openapi.json")
+    schema = schemathesis.openapi.from_url(f"{base}/openapi.json", headers=headers)
     failures, ran = [], 0
     for result in schema.get_all_operations():
         op = result.ok()

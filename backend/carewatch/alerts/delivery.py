@@ -80,6 +80,12 @@ class Dispatcher:
             claimed = [(d.id, d.subscription_id, d.message_id, d.body)
                        for d in store.claim_deliveries(s, utcnow(), self.settings.timeout_s + 30, self.settings.batch)]
             subs = {sid: s.get(WebhookSubscription, sid) for sid in {c[1] for c in claimed}}
+            for sid, sub in list(subs.items()):  # whatever path revoked the owner's access: nothing more is sent
+                if not store.owner_may_receive(s, sub):
+                    store.disable_subscription(s, sub, "access revoked: its owner may no longer see the patient",
+                                               utcnow())
+                    del subs[sid]
+            claimed = [c for c in claimed if c[1] in subs]
             targets = {sid: (sub.url, secrets.decrypt(self.pepper, sub.secret_nonce, sub.secret_ciphertext))
                        for sid, sub in subs.items()}
         # In parallel: one slow or hanging endpoint must not hold back the others' alerts.

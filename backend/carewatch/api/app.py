@@ -30,7 +30,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             app.state.db.dispose()
 
-    app = FastAPI(title="CareWatch", version="0.1.0", lifespan=lifespan)
+    # /openapi.json, /docs and /redoc are served by carewatch.api.docs (access by setting, no CDN)
+    app = FastAPI(title="CareWatch", version="0.1.0", lifespan=lifespan, openapi_url=None, docs_url=None,
+                  redoc_url=None)
     app.state.settings = settings
     api = APIRouter(prefix=API_PREFIX)
     for router in DOMAIN_ROUTERS:

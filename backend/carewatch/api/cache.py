@@ -17,9 +17,11 @@ default 1 s, 0 turns it off) are served again without running the endpoint.
 * **What is cached.**  Only ``GET`` answers with status 200 of the polling
   endpoints in ``CACHED`` (the list, one patient, speed, bouts, events, daily
   summaries), whose bodies depend on nothing but the audience and the URL.
-* **Freshness.**  A state-changing request handled by this process (except
-  frame ingest, which only moves the data on) empties both caches, so an
-  acknowledgement, a logout or a new link is visible at once here; another
+* **Freshness.**  A successful (2xx/3xx) state-changing request with a
+  credential handled by this process (except frame ingest, which only moves
+  the data on) empties both caches, so an acknowledgement, a logout or a new
+  link is visible at once here — an anonymous, refused or failed request
+  (or an ``OPTIONS``) leaves them alone, so nobody can empty them at will; another
   worker process serves answers at most ``STALE_FACTOR × ttl_s`` old and
   honours a logout within ``ttl_s``.  An answer older than ``ttl_s`` is
   served while one background request refreshes it (RFC 5861
@@ -44,6 +46,7 @@ from sqlalchemy.exc import TimeoutError as PoolTimeout
 logger = logging.getLogger(__name__)
 CACHED = re.compile(r"^/api/v1/patients(/\d+(/(speed|bouts|events|daily))?)?/?$")
 NO_INVALIDATION = ("/api/v1/ingest",)
+STATE_CHANGING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 MAX_ENTRIES = 4096
 MAX_PRINCIPALS = 16384
 MAX_BODY = 4 * 1024 * 1024
@@ -181,8 +184,9 @@ class ResponseCache:
         if scope["type"] != "http" or self.ttl_s <= 0:
             return await self.app(scope, receive, send)
         if scope["method"] != "GET":
-            if not scope["path"].startswith(NO_INVALIDATION):
-                self.clear()
+            if scope["method"] in STATE_CHANGING and not scope["path"].startswith(NO_INVALIDATION) \
+                    and credential_of(dict(scope["headers"])) is not None:
+                return await self.app(scope, receive, self._clearing_on_success(send))
             return await self.app(scope, receive, send)
         if not CACHED.match(scope["path"]):
             return await self.app(scope, receive, send)
@@ -219,6 +223,13 @@ class ResponseCache:
         finally:
             if not running.done():
                 running.set_result(None)
+
+    def _clearing_on_success(self, send):
+        async def clearing_send(message) -> None:
+            if message["type"] == "http.response.start" and message["status"] < 400:
+                self.clear()  # the change is committed before its answer starts
+            await send(message)
+        return clearing_send
 
     async def _refresh(self, scope, key, running) -> None:
         try:

@@ -8,7 +8,7 @@ from alembic.script import ScriptDirectory
 from fastapi import APIRouter, FastAPI
 
 from carewatch.alerts.settings import WebhookSettings
-from carewatch.api import problems
+from carewatch.api import docs, problems
 from carewatch.api.alerts.router import router as alerts_router
 from carewatch.api.auth.router import router as auth_router
 from carewatch.api.auth.settings import AuthSettings
@@ -19,7 +19,7 @@ from carewatch.api.health import metrics
 from carewatch.api.health.router import router as health_router
 from carewatch.api.patients.router import router as patients_router
 from carewatch.api.results.router import router as results_router
-from carewatch.api.security import SecurityHeaders
+from carewatch.api.security import AllowedMethods, BodyLimit, SecurityHeaders
 from carewatch.api.settings import ApiSettings
 from carewatch.api.users.router import router as users_router
 from carewatch.api.webhooks.router import router as webhooks_router
@@ -40,9 +40,20 @@ def install(app: FastAPI, api: APIRouter) -> None:
     app.state.migration_head = ScriptDirectory.from_config(migrate.alembic_config("sqlite://")).get_current_head()
     registry, latency = metrics.make_registry(app)
     app.state.metrics_registry = registry
+    app.state.docs_access = api_settings.docs
     app.add_middleware(ResponseCache)
     app.add_middleware(metrics.LatencyMiddleware, histogram_of=lambda: latency)
+    app.add_middleware(AllowedMethods, routes=lambda: _routes(app))
+    app.add_middleware(BodyLimit, limit_bytes=api_settings.max_body_bytes,
+                       limits_by_path={f"{api.prefix}/ingest": app.state.settings.ingest_max_body_bytes})
     app.add_middleware(SecurityHeaders)
     app.include_router(health_router)
+    app.include_router(docs.router)
     for router in ROUTERS:
         api.include_router(router)
+
+
+def _routes(app: FastAPI) -> list[tuple[str, set[str]]]:
+    """``(path template, methods)`` of every API operation (the schema lists them all) and of the docs."""
+    paths = [(path, {m.upper() for m in ops}) for path, ops in app.openapi()["paths"].items()]
+    return paths + [(path, {"GET"}) for path in ("/openapi.json", "/docs", "/redoc", "/docs/static/{name}")]

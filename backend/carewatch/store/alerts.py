@@ -28,10 +28,12 @@ from carewatch.store.alert_models import (
     WebhookSubscription,
 )
 from carewatch.store.analysis import device_assignments, patient_at
+from carewatch.store.account_models import PatientRelative, User
 from carewatch.store.analysis_models import AnalysisWindow
 from carewatch.store.models import Patient, utcnow
 
 SYSTEM = "system"
+OPERATOR_CREATORS = ("", "cli")  # subscriptions made by the site's operator (CLI, demo), owned by no account
 
 
 def audit(session: Session, alert_id: int, actor: str, action: str, **details: Any) -> None:
@@ -215,14 +217,50 @@ def add_subscription(session: Session, patient_id: int, url: str, *, kinds: list
 
 
 def matching_subscriptions(session: Session, alert: Alert) -> list[WebhookSubscription]:
-    """Live subscriptions of the alert's patient that want its kind and severity."""
+    """Live subscriptions of the alert's patient that want its kind and severity, of owners who still may."""
     rank = SEVERITIES[alert.severity]
     subs = session.scalars(
         select(WebhookSubscription).where(
             WebhookSubscription.patient_id == alert.patient_id, WebhookSubscription.disabled_at.is_(None)
         )
     )
-    return [s for s in subs if (not s.kinds or alert.kind in s.kinds) and SEVERITIES[s.min_severity] <= rank]
+    return [s for s in subs if (not s.kinds or alert.kind in s.kinds) and SEVERITIES[s.min_severity] <= rank
+            and owner_may_receive(session, s)]
+
+
+def owner_may_receive(session: Session, sub: WebhookSubscription) -> bool:
+    """Whether the account that made ``sub`` may still receive its patient's alerts.
+
+    An enabled admin, or an enabled relative linked to the patient; the
+    operator's own subscriptions (:data:`OPERATOR_CREATORS`) always.  Nurses
+    cannot subscribe, so a creator demoted to nurse, disabled, unlinked or
+    gone may not: checked when an alert fans out and again before each send,
+    whatever path revoked the access.
+    """
+    if sub.created_by in OPERATOR_CREATORS:
+        return True
+    user = session.scalar(select(User).where(User.username == sub.created_by))
+    if user is None or user.disabled_at is not None:
+        return False
+    if user.role == "admin":
+        return True
+    return user.role == "relative" and session.scalar(select(PatientRelative.user_id).where(
+        PatientRelative.patient_id == sub.patient_id, PatientRelative.user_id == user.id)) is not None
+
+
+def revoke_subscriptions(session: Session, username: str, reason: str, *, patient_id: int | None = None,
+                         now: datetime | None = None) -> int:
+    """Disable the live subscriptions ``username`` made (of one patient, or all) whose owner lost access,
+    cancelling their pending deliveries; returns how many were disabled."""
+    q = select(WebhookSubscription).where(WebhookSubscription.created_by == username,
+                                          WebhookSubscription.disabled_at.is_(None))
+    if patient_id is not None:
+        q = q.where(WebhookSubscription.patient_id == patient_id)
+    now = now or utcnow()
+    revoked = [sub for sub in session.scalars(q) if not owner_may_receive(session, sub)]
+    for sub in revoked:
+        disable_subscription(session, sub, f"access revoked: {reason}", now)
+    return len(revoked)
 
 
 def add_delivery(session: Session, subscription_id: int, alert_id: int | None, event_type: str, body: str,

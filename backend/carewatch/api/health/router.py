@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import json
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from sqlalchemy import text
+from sqlalchemy.exc import SQLAlchemyError
 
 from carewatch.api.auth.dependencies import current_user
 from carewatch.api.deps import SessionDep, SettingsDep
@@ -29,7 +31,23 @@ async def healthz() -> dict[str, str]:
 
 @router.get("/readyz", summary="Database reachable, migrations current, a worker beat recently",
             responses={503: {"description": "not ready; the body says which check failed"}})
-def readyz(request: Request) -> JSONResponse:
+def readyz(request: Request, session: SessionDep, settings: SettingsDep) -> JSONResponse:
+    """Anonymous callers (load balancers) learn up or down; admins and the metrics token also which check failed."""
+    response = _readiness(request)
+    if not _may_read_details(request, session, settings):
+        response = JSONResponse({"status": json.loads(response.body)["status"]}, status_code=response.status_code)
+    return response
+
+
+def _may_read_details(request: Request, session, settings) -> bool:
+    try:
+        metrics_reader(request, session, settings)
+    except (HTTPException, SQLAlchemyError):  # anonymous, not an admin, or no database to ask
+        return False
+    return True
+
+
+def _readiness(request: Request) -> JSONResponse:
     checks: dict[str, dict] = {}
     db = request.app.state.db
     try:

@@ -21,6 +21,7 @@ from carewatch.api.patients.schemas import (
 from carewatch.api.problems import responses
 from carewatch.behaviour.rules import Thresholds
 from carewatch.store import accounts, analysis, queries, registry
+from carewatch.store import alerts as alert_store
 from carewatch.store.models import utcnow
 
 router = APIRouter(prefix="/patients", tags=["patients"], responses=responses(401))
@@ -143,7 +144,9 @@ def link_relative(patient_id: UserId, user_id: UserId, body: RelativeLink, admin
 @router.delete("/{patient_id}/relatives/{user_id}", status_code=204, responses=responses(403, 404),
                summary="Unlink a relative (admin)")
 def unlink_relative(patient_id: UserId, user_id: UserId, admin: AdminUser, session: WriteSessionDep) -> Response:
-    if not accounts.unlink_relative(session, patient_id, user_id):
+    user = accounts.get_user(session, user_id)
+    if user is None or not accounts.unlink_relative(session, patient_id, user_id):
         raise HTTPException(404, "no such link")
+    alert_store.revoke_subscriptions(session, user.username, "unlinked from the patient", patient_id=patient_id)
     session.commit()
     return Response(status_code=204)
