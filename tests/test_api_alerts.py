@@ -78,10 +78,14 @@ def test_alert_lifecycle_notes_and_audit(client, world, alerts):
     assert_problem(client.post(f"{V}/alerts/{a1}/notes", headers=h["nurse"], json={"text": ""}), 422)
     assert client.post(f"{V}/alerts/{a1}/resolve", headers=h["admin"], json={}).json()["status"] == "resolved"
     assert_problem(client.post(f"{V}/alerts/{a1}/resolve", headers=h["admin"], json={}), 409)
-    trail = client.get(f"{V}/alerts/{a1}/audit", headers=h["rel1"]).json()
+    trail = client.get(f"{V}/alerts/{a1}/audit", headers=h["nurse"]).json()
     assert [(t["actor"], t["action"]) for t in trail] == [
         ("system", "created"), ("nurse", "acknowledged"), ("nurse", "note"), ("admin", "resolved")]
     assert trail[1]["details"]["note"] == "on my way"
+    seen = client.get(f"{V}/alerts/{a1}/audit", headers=h["rel1"]).json()  # the relative: no staff names or notes
+    assert [(t["actor"], t["action"]) for t in seen] == [
+        ("system", "created"), ("care staff", "acknowledged"), ("care staff", "resolved")]
+    assert "note" not in seen[1]["details"]
     assert_problem(client.post(f"{V}/alerts/99999/acknowledge", headers=h["nurse"], json={}), 404)
     assert_problem(client.get(f"{V}/alerts/{alerts['a2']}/audit", headers=h["rel1"]), 404)
 

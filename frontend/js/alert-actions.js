@@ -37,8 +37,11 @@ export function alertButtons(alert, session, done) {
     } }, "Snooze"));
   }
   add(box, h("button", { type: "button", class: "small secondary", dataset: { action: "note" }, onclick: async () => {
-    const v = await promptDialog("Add a note", [{ name: "note", label: "Note", type: "textarea", required: true }], "Add note");
-    if (v && v.note) await run(() => api.addNote(alert.id, v.note), "Note added");
+    const v = await promptDialog("Add a note", [
+      { name: "note", label: "Note", type: "textarea", required: true },
+      { name: "visibility", label: "Who may read it", type: "select", value: "staff",
+        options: [{ value: "staff", label: "Staff only" }, { value: "relatives", label: "Staff and the patient's relatives" }] }], "Add note");
+    if (v && v.note) await run(() => api.addNote(alert.id, v.note, v.visibility), "Note added");
   } }, "Add note"));
   return box;
 }

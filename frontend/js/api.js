@@ -136,7 +136,7 @@ export const api = {
   alert: id => get(`/alerts/${id}`),
   acknowledge: (id, note) => post(`/alerts/${id}/acknowledge`, { note: note || null }),
   resolve: (id, note) => post(`/alerts/${id}/resolve`, { note: note || null }),
-  addNote: (id, text) => post(`/alerts/${id}/notes`, { text }),
+  addNote: (id, text, visibility = "staff") => post(`/alerts/${id}/notes`, { text, visibility }),
   snoozeAlert: (id, minutes, note) => post(`/alerts/${id}/snooze`, { minutes, note: note || null }),
   audit: id => get(`/alerts/${id}/audit`),
 

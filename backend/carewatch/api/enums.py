@@ -11,3 +11,10 @@ class DocsAccess(StrEnum):
     ADMINS = "admins"
     PUBLIC = "public"
     OFF = "off"
+
+
+class NoteVisibility(StrEnum):
+    """Who may read a note on an alert's trail."""
+
+    STAFF = "staff"
+    RELATIVES = "relatives"

@@ -33,13 +33,15 @@ def current_devices(session: Session, patient_ids: list[int]) -> dict[int, list[
     return out
 
 
-def open_alert_counts(session: Session, patient_ids: list[int]) -> dict[int, dict[str, int]]:
-    """Per patient and severity: alerts not resolved yet."""
+def open_alert_counts(session: Session, patient_ids: list[int], audience: str | None = None
+                      ) -> dict[int, dict[str, int]]:
+    """Per patient and severity: alerts not resolved yet (of one ``audience`` only, if given)."""
     out: dict[int, dict[str, int]] = {}
-    rows = session.execute(
-        select(Alert.patient_id, Alert.severity, func.count())
-        .where(Alert.patient_id.in_(patient_ids), Alert.status != "resolved")
-        .group_by(Alert.patient_id, Alert.severity))
+    q = select(Alert.patient_id, Alert.severity, func.count()).where(
+        Alert.patient_id.in_(patient_ids), Alert.status != "resolved")
+    if audience is not None:
+        q = q.where(Alert.audience == audience)
+    rows = session.execute(q.group_by(Alert.patient_id, Alert.severity))
     for pid, sev, n in rows:
         out.setdefault(pid, {})[sev] = int(n)
     return out

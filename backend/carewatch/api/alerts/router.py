@@ -7,6 +7,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query
 
+from carewatch.api.alerts import visibility
 from carewatch.api.alerts.schemas import (
     AlertOut,
     AuditOut,
@@ -67,19 +68,24 @@ def list_alerts(user: CurrentUser, session: SessionDep,
     rows = results.alerts_page(session, ids, status=status, kind=kind, severity=severity,
                                audience=None if user.is_staff else "relatives", since=since_at, until=None,
                                limit=limit, before_id=before_id)
-    return [AlertOut.model_validate(a) for a in rows]
+    return [_seen_by(user, AlertOut.model_validate(a)) for a in rows]
+
+
+def _seen_by(user: Principal, alert: AlertOut) -> AlertOut:
+    return alert if user.is_staff else visibility.alert_for_relative(alert)
 
 
 @router.get("/alerts/{alert_id}", response_model=AlertOut, responses=responses(404), summary="One alert")
 def get_alert(alert_id: AlertId, user: CurrentUser, session: SessionDep) -> AlertOut:
-    return AlertOut.model_validate(_visible_alert(session, user, alert_id))
+    return _seen_by(user, AlertOut.model_validate(_visible_alert(session, user, alert_id)))
 
 
 @router.get("/alerts/{alert_id}/audit", response_model=list[AuditOut], responses=responses(404),
-            summary="Every change of the alert")
+            summary="Every change of the alert (a relative: what happened, without staff names and notes)")
 def audit(alert_id: AlertId, user: CurrentUser, session: SessionDep) -> list[AuditOut]:
     _visible_alert(session, user, alert_id)
-    return [AuditOut.model_validate(a) for a in store.audit_trail(session, alert_id)]
+    trail = [AuditOut.model_validate(a) for a in store.audit_trail(session, alert_id)]
+    return trail if user.is_staff else visibility.trail_for_relative(trail)
 
 
 def _transition(fn, session, user: Principal, alert_id: int, note: str | None) -> AlertOut:
@@ -108,7 +114,7 @@ def resolve(alert_id: AlertId, body: Note, staff: StaffUser, session: WriteSessi
              summary="Add a note to the alert's trail (staff)")
 def add_note(alert_id: AlertId, body: NoteText, staff: StaffUser, session: WriteSessionDep) -> AuditOut:
     _visible_alert(session, staff, alert_id)
-    store.audit(session, alert_id, staff.username, "note", text=body.text)
+    store.audit(session, alert_id, staff.username, "note", text=body.text, visibility=body.visibility)
     session.commit()
     return AuditOut.model_validate(store.audit_trail(session, alert_id)[-1])
 

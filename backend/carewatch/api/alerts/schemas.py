@@ -5,6 +5,7 @@ from typing import Any, Literal
 
 from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, model_validator
 
+from carewatch.api.enums import NoteVisibility
 from carewatch.behaviour.rules import KINDS
 
 Kind = Literal[KINDS]  # type: ignore[valid-type]
@@ -43,6 +44,8 @@ class Note(BaseModel):
 
 class NoteText(BaseModel):
     text: str = Field(min_length=1, max_length=2000)
+    visibility: NoteVisibility = Field(default=NoteVisibility.STAFF,
+                                       description="staff (default) or relatives: who may read the note.")
 
 
 class AuditOut(BaseModel):

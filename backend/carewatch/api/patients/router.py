@@ -35,7 +35,7 @@ def list_patients(user: CurrentUser, session: SessionDep,
         patients = registry.list_patients(session, include_archived=include_archived)
     else:
         patients = registry.list_patients_of_relative(session, user.id, include_archived)
-    return service.with_status(session, patients)
+    return service.with_status(session, patients, staff=user.is_staff)
 
 
 @router.post("", response_model=PatientOut, status_code=201, responses=responses(403, 422),
@@ -44,12 +44,12 @@ def create_patient(body: PatientCreate, admin: AdminUser, session: WriteSessionD
     patient = queries.create_patient(session, body.display_name, timezone=body.timezone)
     accounts.set_profile(session, patient.id, room=body.room, notes=body.notes)
     session.commit()
-    return service.with_status(session, [patient])[0]
+    return service.with_status(session, [patient], staff=True)[0]
 
 
 @router.get("/{patient_id}", response_model=PatientOut, responses=responses(404), summary="One patient")
-def get_patient(patient: VisiblePatient, session: SessionDep) -> PatientOut:
-    return service.with_status(session, [patient])[0]
+def get_patient(patient: VisiblePatient, user: CurrentUser, session: SessionDep) -> PatientOut:
+    return service.with_status(session, [patient], staff=user.is_staff)[0]
 
 
 def _editable(session, patient_id: int):
@@ -70,7 +70,7 @@ def update_patient(patient_id: UserId, body: PatientUpdate, admin: AdminUser, se
         patient.timezone = body.timezone
     accounts.set_profile(session, patient.id, room=body.room, notes=body.notes)
     session.commit()
-    return service.with_status(session, [patient])[0]
+    return service.with_status(session, [patient], staff=True)[0]
 
 
 @router.post("/{patient_id}/archive", response_model=PatientOut, responses=responses(403, 404),
@@ -79,7 +79,7 @@ def archive_patient(patient_id: UserId, admin: AdminUser, session: WriteSessionD
     patient = _editable(session, patient_id)
     patient.archived_at = patient.archived_at or utcnow()
     session.commit()
-    return service.with_status(session, [patient])[0]
+    return service.with_status(session, [patient], staff=True)[0]
 
 
 @router.post("/{patient_id}/unarchive", response_model=PatientOut, responses=responses(403, 404),
@@ -88,7 +88,7 @@ def unarchive_patient(patient_id: UserId, admin: AdminUser, session: WriteSessio
     patient = _editable(session, patient_id)
     patient.archived_at = None
     session.commit()
-    return service.with_status(session, [patient])[0]
+    return service.with_status(session, [patient], staff=True)[0]
 
 
 def _settings(session, patient) -> PatientSettings:

@@ -27,12 +27,19 @@ def _state(speeds: list | None) -> str:
     return "moving" if recent[-1] > MOVING_MPS else "still"
 
 
-def with_status(session: Session, patients: list[Patient], now: datetime | None = None) -> list[PatientOut]:
+def with_status(session: Session, patients: list[Patient], *, staff: bool, now: datetime | None = None
+                ) -> list[PatientOut]:
+    """The patients with their live status, as staff or as a relative sees them.
+
+    A relative's view counts only the alerts relatives receive (not the
+    admins' calibration drift or webhook failures) and leaves out the
+    staff's notes on the patient.
+    """
     now = now or utcnow()
     ids = [p.id for p in patients]
     profiles = accounts.profiles(session, ids)
     devices = results.current_devices(session, ids)
-    alerts = results.open_alert_counts(session, ids)
+    alerts = results.open_alert_counts(session, ids, None if staff else "relatives")
     days = {p.id: now.astimezone(ZoneInfo(p.timezone)).date().isoformat() for p in patients}
     summaries = results.summaries_of_days(session, days)
     latest = results.latest_results(session, ids)
@@ -57,6 +64,6 @@ def with_status(session: Session, patients: list[Patient], now: datetime | None 
             state=state, state_at=None if start is None else start + timedelta(seconds=len(speeds or [])),
             last_frame_at=last, devices=[b[1] for b in boards], open_alerts=alerts.get(p.id, {}), today=today)
         out.append(PatientOut(id=p.id, display_name=p.display_name, timezone=p.timezone,
-                              room=prof.room if prof else "", notes=prof.notes if prof else "",
+                              room=prof.room if prof else "", notes=prof.notes if prof and staff else "",
                               created_at=p.created_at, archived_at=p.archived_at, status=status))
     return out
