@@ -163,6 +163,8 @@ def test_webhook_subscriptions_end_to_end(client, world, db, receiver):
     assert payload["type"] == "webhook.test"
     log = client.get(f"{V}/webhooks/{sub['id']}/deliveries", headers=h["rel1"]).json()
     assert log[0]["id"] == r.json()["delivery_id"] and log[0]["status"] == "succeeded"
+    assert [(a["status_code"], a["response_head"]) for a in log[0]["log"]] == [(200, None)]  # heads: admins only
+    log = client.get(f"{V}/webhooks/{sub['id']}/deliveries", headers=h["admin"]).json()
     assert [(a["status_code"], a["response_head"]) for a in log[0]["log"]] == [(200, "thanks")]
 
     assert_problem(client.delete(f"{V}/webhooks/{sub['id']}", headers=h["nurse"]), 403)

@@ -354,9 +354,16 @@ def test_relative_sees_only_their_patient(site, page):
     page.fill("dialog input[name='url']", "http://127.0.0.1:9/hook")
     page.click("dialog button[type='submit']")
     page.wait_for_selector("#secret")
-    assert page.inner_text("#secret").startswith("whsec_")
+    first_secret = page.inner_text("#secret")
+    assert first_secret.startswith("whsec_")
     page.click("dialog button:has-text('Done')")
     page.wait_for_selector("#webhook-list [data-subscription-id]")
+    page.click("#webhook-list button:has-text('Rotate secret')")  # a new secret, the old one signs for 24 h
+    page.click("dialog button[type='submit']")
+    page.wait_for_selector("#secret")
+    assert page.inner_text("#secret").startswith("whsec_") and page.inner_text("#secret") != first_secret
+    page.click("dialog button:has-text('Done')")
+    page.wait_for_selector("#webhook-list dd:has-text('the old one also signs until')")
     page.click("#webhook-list button:has-text('Send test')")
     page.wait_for_selector(".toast:has-text('Test message queued')")
     page.click("#webhook-list details summary")

@@ -175,6 +175,7 @@ export const api = {
   createWebhook: (patientId, body) => post(`/patients/${patientId}/webhooks`, body),
   deleteWebhook: id => del(`/webhooks/${id}`),
   testWebhook: id => post(`/webhooks/${id}/test`),
+  rotateWebhookSecret: (id, overlapHours) => post(`/webhooks/${id}/secret`, { overlap_hours: overlapHours }),
   deliveries: id => get(`/webhooks/${id}/deliveries`),
 };
 

@@ -36,12 +36,14 @@ log = logging.getLogger(__name__)
 USER_AGENT = "CareWatch-Webhooks/0.1"
 
 
-def signed_headers(secret: str, message_id: str, at: datetime, body: str) -> dict[str, str]:
-    """The three Standard Webhooks headers for one attempt."""
+def signed_headers(secrets_: str | list[str], message_id: str, at: datetime, body: str) -> dict[str, str]:
+    """The three Standard Webhooks headers for one attempt: one signature per secret, space-separated
+    (during a rotation's overlap the old and the new one, so receivers can switch at their own pace)."""
+    keys = [secrets_] if isinstance(secrets_, str) else secrets_
     return {
         "webhook-id": message_id,
         "webhook-timestamp": str(int(at.timestamp())),
-        "webhook-signature": Webhook(secret).sign(message_id, at, body),
+        "webhook-signature": " ".join(Webhook(key).sign(message_id, at, body) for key in keys),
         "content-type": "application/json",
         "user-agent": USER_AGENT,
     }
@@ -54,6 +56,15 @@ def next_delay_s(attempts_done: int, settings: WebhookSettings, rng: random.Rand
         return None
     base = schedule[attempts_done]
     return base * (1.0 + rng.uniform(-settings.jitter_fraction, settings.jitter_fraction)) if base else 0.0
+
+
+def signing_secrets(pepper: bytes, sub: WebhookSubscription, now: datetime) -> list[str]:
+    """The subscription's secret, and the previous one while its rotation's overlap lasts."""
+    keys = [secrets.decrypt(pepper, sub.secret_nonce, sub.secret_ciphertext)]
+    if sub.previous_secret_ciphertext is not None and sub.previous_secret_expires_at is not None \
+            and sub.previous_secret_expires_at > now:
+        keys.append(secrets.decrypt(pepper, sub.previous_secret_nonce, sub.previous_secret_ciphertext))
+    return keys
 
 
 class Dispatcher:
@@ -86,8 +97,7 @@ class Dispatcher:
                                                utcnow())
                     del subs[sid]
             claimed = [c for c in claimed if c[1] in subs]
-            targets = {sid: (sub.url, secrets.decrypt(self.pepper, sub.secret_nonce, sub.secret_ciphertext))
-                       for sid, sub in subs.items()}
+            targets = {sid: (sub.url, signing_secrets(self.pepper, sub, utcnow())) for sid, sub in subs.items()}
         # In parallel: one slow or hanging endpoint must not hold back the others' alerts.
         futures = [self.pool.submit(self._attempt, delivery_id, *targets[sub_id], message_id, body)
                    for delivery_id, sub_id, message_id, body in claimed]
@@ -95,13 +105,13 @@ class Dispatcher:
             future.result()
         return len(claimed)
 
-    def _attempt(self, delivery_id: int, url: str, secret: str, message_id: str, body: str) -> None:
+    def _attempt(self, delivery_id: int, url: str, keys: list[str], message_id: str, body: str) -> None:
         started = utcnow()
         t0 = time.perf_counter()
         status, error, head = None, None, None
         try:
             url = check_target(url, allow_private=self.settings.allow_private_targets)
-            response = self.client.post(url, content=body.encode(), headers=signed_headers(secret, message_id,
+            response = self.client.post(url, content=body.encode(), headers=signed_headers(keys, message_id,
                                                                                            started, body))
             status = response.status_code
             head = response.content[: self.settings.response_head_bytes].decode("utf-8", "replace")

@@ -21,7 +21,7 @@ from standardwebhooks import Webhook, WebhookVerificationError
 class Receiver:
     """A real HTTP server on ``host:port`` (0 picks a free port) in a background thread.
 
-    ``received`` holds ``{"id", "timestamp", "body", "verified", "at"}`` per
+    ``received`` holds ``{"id", "timestamp", "signature", "headers", "body", "verified", "payload", "at"}`` per
     request, ``at`` being ``time.time()`` on arrival.
     """
 
@@ -66,6 +66,7 @@ class Receiver:
     def _handle(self, handler: BaseHTTPRequestHandler, body: bytes) -> None:
         headers = {k.lower(): v for k, v in handler.headers.items()}
         record = {"id": headers.get("webhook-id"), "timestamp": headers.get("webhook-timestamp"),
+                  "signature": headers.get("webhook-signature"), "headers": headers,
                   "body": body, "at": time.time(), "verified": False, "payload": None}
         with self.lock:
             self.received.append(record)

@@ -3,7 +3,7 @@ subscribe (secret shown once), test-send."""
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import datetime, timedelta
 
 from sqlalchemy.orm import Session
 
@@ -70,6 +70,21 @@ def subscribe(session: Session, pepper: bytes, settings: WebhookSettings, patien
                                  secret_nonce=nonce, secret_ciphertext=ciphertext, description=description,
                                  created_by=created_by)
     return sub, secret
+
+
+def rotate_secret(session: Session, pepper: bytes, sub: WebhookSubscription, *, overlap_s: float,
+                  now: datetime | None = None) -> str:
+    """A new ``whsec_…`` secret for ``sub`` (returned here only); the current one keeps signing beside it
+    for ``overlap_s`` (0: at once replaced).  A rotation during an overlap ends the older overlap."""
+    now = now or utcnow()
+    secret = secrets.new_secret()
+    sub.previous_secret_nonce, sub.previous_secret_ciphertext = sub.secret_nonce, sub.secret_ciphertext
+    sub.previous_secret_expires_at = now + timedelta(seconds=overlap_s)
+    sub.secret_nonce, sub.secret_ciphertext = secrets.encrypt(pepper, secret)
+    sub.secret_rotated_at = now
+    if overlap_s <= 0:
+        sub.previous_secret_nonce = sub.previous_secret_ciphertext = sub.previous_secret_expires_at = None
+    return secret
 
 
 def send_test(session: Session, subscription_id: int) -> int:

@@ -45,11 +45,25 @@ export async function render(main, { session }) {
         h("dt", {}, "Kinds"), h("dd", {}, s.kinds.length ? s.kinds.join(", ") : "all"),
         h("dt", {}, "Minimum severity"), h("dd", {}, s.min_severity),
         h("dt", {}, "Description"), h("dd", {}, s.description || "—"),
-        h("dt", {}, "State"), h("dd", {}, s.disabled_at ? `disabled ${fmtTime(s.disabled_at)}: ${s.disabled_reason || ""}` : s.failing_since ? `failing since ${fmtTime(s.failing_since)}` : "active")),
+        h("dt", {}, "State"), h("dd", {}, s.disabled_at ? `disabled ${fmtTime(s.disabled_at)}: ${s.disabled_reason || ""}` : s.failing_since ? `failing since ${fmtTime(s.failing_since)}` : "active"),
+        h("dt", {}, "Secret"), h("dd", {}, !s.secret_rotated_at ? "as created"
+          : `rotated ${fmtTime(s.secret_rotated_at)}${s.previous_secret_expires_at && new Date(s.previous_secret_expires_at) > new Date() ? `; the old one also signs until ${fmtTime(s.previous_secret_expires_at)}` : ""}`)),
       h("div", { class: "toolbar" },
         h("button", { type: "button", class: "small", onclick: async () => { try { await api.testWebhook(s.id); toast("Test message queued", "ok"); } catch (e) { toast(e.message, "error"); } } }, "Send test"),
+        h("button", { type: "button", class: "small secondary", onclick: () => rotate(s) }, "Rotate secret"),
         h("button", { type: "button", class: "small danger", onclick: async () => { if (!confirm(`Delete the subscription to ${s.url}?`)) return; try { await api.deleteWebhook(s.id); toast("Deleted", "ok"); load(); } catch (e) { toast(e.message, "error"); } } }, "Delete")),
       details);
+  }
+  async function rotate(s) {
+    const v = await promptDialog(`New signing secret for ${s.url}`, [
+      { name: "overlap_hours", label: "Keep signing with the old secret too for", type: "select", value: "24",
+        options: [["0", "no time: replace it now"], ["1", "1 hour"], ["24", "24 hours"], ["168", "7 days"]].map(([value, label]) => ({ value, label })) }], "Rotate");
+    if (!v) return;
+    try {
+      const r = await api.rotateWebhookSecret(s.id, Number(v.overlap_hours));
+      showSecret("Secret rotated", "The new signing secret is shown only now. Give it to the receiver; until then the old one keeps working for the time you chose.", r.secret);
+      await load();
+    } catch (e) { toast(e.message, "error", 8000); }
   }
   async function addSubscription() {
     const v = await promptDialog("Add a webhook subscription", [

@@ -18,6 +18,7 @@ from carewatch.errors import InputError
 from carewatch.api.webhooks.schemas import (
     AttemptOut,
     DeliveryOut,
+    SecretRotation,
     SubscriptionCreate,
     SubscriptionCreated,
     SubscriptionOut,
@@ -94,6 +95,17 @@ def delete(subscription_id: SubId, user: CurrentUser, session: WriteSessionDep) 
     return Response(status_code=204)
 
 
+@router.post("/webhooks/{subscription_id}/secret", response_model=SubscriptionCreated, responses=responses(403, 404, 422),
+             summary="Rotate the signing secret (the new one is shown once; the old one signs beside it for a while)")
+def rotate_secret(subscription_id: SubId, body: SecretRotation, user: CurrentUser, session: WriteSessionDep,
+                  settings: SettingsDep) -> SubscriptionCreated:
+    sub = _visible(session, user, subscription_id)
+    _may_manage(user)
+    secret = alerts_service.rotate_secret(session, settings.pepper, sub, overlap_s=body.overlap_hours * 3600.0)
+    session.commit()
+    return SubscriptionCreated(**SubscriptionOut.model_validate(sub).model_dump(), secret=secret)
+
+
 @router.post("/webhooks/{subscription_id}/test", response_model=TestSent, status_code=202,
              responses=responses(403, 404, 409), summary="Queue a webhook.test message now")
 def test_send(subscription_id: SubId, user: CurrentUser, session: WriteSessionDep) -> TestSent:
@@ -115,5 +127,12 @@ def deliveries(subscription_id: SubId, user: CurrentUser, session: SessionDep, l
     return [DeliveryOut(id=d.id, alert_id=d.alert_id, event_type=d.event_type, message_id=d.message_id,
                         status=d.status, attempts=d.attempts, next_attempt_at=d.next_attempt_at,
                         last_status_code=d.last_status_code, created_at=d.created_at, completed_at=d.completed_at,
-                        log=[AttemptOut.model_validate(a) for a in attempts])
+                        log=[_attempt_seen_by(user, a) for a in attempts])
             for d, attempts in registry.recent_deliveries(session, subscription_id, limit)]
+
+
+def _attempt_seen_by(user: Principal, attempt) -> AttemptOut:
+    """Admins read the first bytes of the endpoint's answer; for anyone else a webhook must not be a way
+    to read what some server answers (status, latency and error say whether delivery works)."""
+    out = AttemptOut.model_validate(attempt)
+    return out if user.role == "admin" else out.model_copy(update={"response_head": None})

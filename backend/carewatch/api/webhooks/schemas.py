@@ -28,10 +28,18 @@ class SubscriptionOut(BaseModel):
     failing_since: datetime | None
     disabled_at: datetime | None
     disabled_reason: str | None
+    secret_rotated_at: datetime | None
+    previous_secret_expires_at: datetime | None = Field(
+        description="Until then deliveries carry a second signature, made with the secret before the rotation.")
 
 
 class SubscriptionCreated(SubscriptionOut):
     secret: str = Field(description="whsec_… signing secret; shown only now.")
+
+
+class SecretRotation(BaseModel):
+    overlap_hours: float = Field(default=24.0, ge=0, le=24 * 7, allow_inf_nan=False,
+                                 description="How long the old secret keeps signing beside the new one (0: not at all).")
 
 
 class AttemptOut(BaseModel):
@@ -42,7 +50,7 @@ class AttemptOut(BaseModel):
     latency_ms: float
     status_code: int | None
     error: str | None
-    response_head: str | None
+    response_head: str | None = Field(description="First bytes of the endpoint's answer (admins only: null for others).")
 
 
 class DeliveryOut(BaseModel):
