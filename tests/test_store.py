@@ -139,6 +139,28 @@ def test_gaps_recorded_and_filled(db, device):
         assert gap.end_at == T0 + timedelta(seconds=1200 / FS)
 
 
+def test_numbering_resets_are_not_gaps_and_last_frame_at_never_moves_back(db, device):
+    """Issue 12, item 2: a sequence jump the clock cannot account for is a reset (no gap), forwards or back."""
+    x = walk(400)
+    with db.write() as s:
+        ingest(s, device.id, [run_at(10**9, x[:100], base_seq=10**9)])
+    with db.write() as s:  # 10^12 frames within a second; then a lost second that really passed
+        ingest(s, device.id, [queries.FrameRun(10**12, T0 + timedelta(seconds=2), x[100:200])])
+        ingest(s, device.id, [queries.FrameRun(10**12 + 100 + 162, T0 + timedelta(seconds=2 + 262 / FS), x[200:300])])
+    with db.write() as s:  # far below everything stored, later in time (the non-append path)
+        ingest(s, device.id, [queries.FrameRun(7, T0 + timedelta(seconds=9), x[300:350])])
+    with db.write() as s:  # the next sequence number after that, stamped an hour earlier
+        ingest(s, device.id, [queries.FrameRun(57, T0 - timedelta(hours=1), x[350:])])
+    with db.session() as s:
+        assert [(g.start_seq, g.end_seq) for g in queries.list_gaps(s, device.id)] == [(10**12 + 100, 10**12 + 262)]
+        dev = s.get(Device, device.id)
+        assert dev.last_seq == 10**12 + 361
+        assert dev.last_frame_at == T0 + timedelta(seconds=9 + 49 / FS)
+    assert not queries.is_reset(161, FS, 1.0) and queries.is_reset(10**12, FS, 1.0)
+    assert not queries.is_reset(3 * 86400 * 162, FS, 3 * 86400.0)  # a board off for a weekend: a real gap
+    assert queries.is_reset(10**9, FS, -5.0)
+
+
 def test_concurrent_ingest_of_one_board_stores_once(db, device):
     from concurrent.futures import ThreadPoolExecutor
 

@@ -33,6 +33,9 @@ class Settings(BaseSettings):
     retention_days: int = Field(default=30, ge=1, description="Raw frames older than this are purged once analysed.")
     ingest_max_body_bytes: int = Field(default=32 * 1024 * 1024, ge=1024, description="Larger ingest bodies get 413.")
     ingest_max_frames: int = Field(default=1_000_000, ge=1, description="Most frames one ingest batch may carry.")
+    ingest_max_future_s: float = Field(
+        default=300.0, ge=0, le=86400,
+        description="Frames sampled more than this far ahead of the server clock are rejected (time_in_future).")
     chunk_frames: int = Field(default=1024, ge=16, le=4096, description="Frames per stored chunk row at most.")
     gateway_spool_max_mb: int = Field(
         default=4096, ge=8,

@@ -28,7 +28,8 @@ def _gateway(args: argparse.Namespace) -> int:
     spool = Path(args.spool) if args.spool else settings.data_dir / "spool"
     if args.database:
         migrate.upgrade(args.database)
-        sink = DatabaseSink(args.database, chunk_frames=settings.chunk_frames)
+        sink = DatabaseSink(args.database, chunk_frames=settings.chunk_frames,
+                            max_future_s=settings.ingest_max_future_s, max_age_s=settings.retention_days * 86400.0)
     else:
         sink = HttpSink(args.server, args.device_key)
     config = GatewayConfig(

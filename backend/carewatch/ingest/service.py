@@ -12,8 +12,10 @@ from sqlalchemy.orm import Session
 from carewatch.ingest.batch import Block
 from carewatch.store import queries
 
-MAX_FUTURE = timedelta(days=1)
-EARLIEST = datetime(2000, 1, 1, tzinfo=timezone.utc)
+MAX_FUTURE_S = 300.0
+"""Default ``CAREWATCH_INGEST_MAX_FUTURE_S``: how far ahead of the receiving clock a frame may be stamped."""
+MAX_AGE_S = 30 * 86400.0
+"""Default oldest accepted frame (``CAREWATCH_RETENTION_DAYS``): older frames would be purged at once."""
 
 
 @dataclass
@@ -36,41 +38,56 @@ class IngestReport:
         }
 
 
-def _block_problem(block: Block, device, allowed_device_id: int | None, now: datetime) -> str | None:
+def _block_problem(block: Block, device, allowed_device_id: int | None, now: datetime, max_future_s: float,
+                   max_age_s: float) -> tuple[str, str] | None:
+    """``(reason, detail)`` when the block cannot be stored, else None."""
     if device is None:
-        return "unknown_device"
+        return "unknown_device", f"radio_id {block.radio_id} is not a registered board"
     if allowed_device_id is not None and device.id != allowed_device_id:
-        return "device_not_allowed"
+        return "device_not_allowed", f"this key may not send frames of radio_id {block.radio_id}"
     if len(block.counts) and block.counts.shape[1] != 3 * device.n_sensors:
-        return "channel_count_mismatch"
+        return "channel_count_mismatch", f"{block.counts.shape[1]} channels, the board has {3 * device.n_sensors}"
     if len(block.counts) and (block.counts.min() < 0 or block.counts.max() > 1023):
-        return "counts_out_of_range"
-    if not EARLIEST <= block.start_at <= now + MAX_FUTURE:
-        return "time_out_of_range"
+        return "counts_out_of_range", "counts outside 0..1023"
+    last = block.start_at + timedelta(seconds=max(len(block.counts) - 1, 0) / device.sampling_hz)
+    ahead = (last - now).total_seconds()
+    if ahead > max_future_s:
+        return "time_in_future", (f"start_time {block.start_at.isoformat()}: the block's last frame is {ahead:.0f} s "
+                                  f"ahead of the server clock ({max_future_s:g} s allowed); check the gateway's clock")
+    age = (now - block.start_at).total_seconds()
+    if age > max_age_s:
+        return "time_too_old", (f"start_time {block.start_at.isoformat()}: {age / 86400:.1f} days old, older than the "
+                                f"retention period ({max_age_s / 86400:g} days)")
     return None
 
 
 def ingest_blocks(
-    session: Session, blocks: list[Block], *, allowed_device_id: int | None = None, chunk_frames: int = 1024
+    session: Session, blocks: list[Block], *, allowed_device_id: int | None = None, chunk_frames: int = 1024,
+    max_future_s: float = MAX_FUTURE_S, max_age_s: float = MAX_AGE_S, now: datetime | None = None,
 ) -> IngestReport:
     """Store ``blocks`` (within the caller's transaction) and report per block.
 
     ``allowed_device_id`` restricts a device key to its own board; gateway
-    keys pass None.
+    keys pass None.  A block whose last frame lies more than ``max_future_s``
+    ahead of ``now`` (the receiving clock) or whose first is more than
+    ``max_age_s`` old is rejected whole (``time_in_future``, ``time_too_old``)
+    and its frames count as rejected on the board: the other blocks of the
+    batch are stored, and a gateway does not retry a block no retry can fix.
     """
     report = IngestReport()
     devices = queries.devices_by_radio_id(session, (b.radio_id for b in blocks))
-    now = datetime.now(timezone.utc)
+    now = now or datetime.now(timezone.utc)
     per_device: dict[int, list[tuple[int, Block]]] = defaultdict(list)
     results: list[dict] = [{} for _ in blocks]
     rejected: Counter = Counter()
     for i, block in enumerate(blocks):
         device = devices.get(block.radio_id)
-        problem = _block_problem(block, device, allowed_device_id, now)
+        problem = _block_problem(block, device, allowed_device_id, now, max_future_s, max_age_s)
         n = len(block.counts)
         results[i] = {"radio_id": block.radio_id, "start_seq": block.start_seq, "frames": n}
         if problem is not None:
-            results[i].update(stored=0, duplicate=0, rejected=n, reason=problem)
+            problem, detail = problem
+            results[i].update(stored=0, duplicate=0, rejected=n, reason=problem, detail=detail)
             report.rejected += n
             report.reasons[problem] += n
             if device is not None and problem != "device_not_allowed":

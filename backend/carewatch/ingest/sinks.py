@@ -9,7 +9,7 @@ import httpx
 
 from carewatch.ingest import batch
 from carewatch.ingest.batch import Block
-from carewatch.ingest.service import IngestReport, ingest_blocks
+from carewatch.ingest.service import MAX_AGE_S, MAX_FUTURE_S, IngestReport, ingest_blocks
 from carewatch.store.db import Database
 
 log = logging.getLogger(__name__)
@@ -30,14 +30,17 @@ class Sink(Protocol):
 class DatabaseSink:
     """Writes blocks into the database at ``url`` (one transaction per batch)."""
 
-    def __init__(self, url: str, *, chunk_frames: int = 1024) -> None:
+    def __init__(self, url: str, *, chunk_frames: int = 1024, max_future_s: float = MAX_FUTURE_S,
+                 max_age_s: float = MAX_AGE_S) -> None:
         self.db = Database(url)
         self.chunk_frames = chunk_frames
+        self.max_future_s, self.max_age_s = max_future_s, max_age_s
 
     def send(self, blocks: list[Block]) -> IngestReport:
         try:
             with self.db.write() as session:
-                return ingest_blocks(session, blocks, chunk_frames=self.chunk_frames)
+                return ingest_blocks(session, blocks, chunk_frames=self.chunk_frames, max_future_s=self.max_future_s,
+                                     max_age_s=self.max_age_s)
         except Exception as exc:  # the database is down or busy: keep the frames
             raise SinkUnavailable(f"database: {exc}") from exc
 

@@ -12,7 +12,7 @@ import hmac
 import secrets
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timedelta
+from datetime import datetime, timedelta, timezone
 from typing import Any
 
 import numpy as np
@@ -66,11 +66,12 @@ def register_device(
 
 
 def devices_by_radio_id(session: Session, radio_ids: Iterable[int]) -> dict[int, Any]:
-    """``radio_id -> row(id, radio_id, n_sensors)`` of the registered boards among ``radio_ids``."""
+    """``radio_id -> row(id, radio_id, n_sensors, sampling_hz)`` of the registered boards among ``radio_ids``."""
     ids = sorted(set(int(r) for r in radio_ids))
     if not ids:
         return {}
-    rows = session.execute(select(Device.id, Device.radio_id, Device.n_sensors).where(Device.radio_id.in_(ids)))
+    rows = session.execute(
+        select(Device.id, Device.radio_id, Device.n_sensors, Device.sampling_hz).where(Device.radio_id.in_(ids)))
     return {row.radio_id: row for row in rows}
 
 
@@ -322,7 +323,11 @@ def ingest_runs(
             last = max(new_spans, key=lambda sp: sp.end)
             if device.last_seq is None or last.end - 1 > device.last_seq:
                 device.last_seq = last.end - 1
-                device.last_frame_at = last.time_of(last.end - 1)
+            # the newest sample instant, whatever its sequence number: an old block (or a board whose
+            # numbering restarted lower) never moves it back; the future is bounded by the ingest check
+            newest = max(sp.time_of(sp.end - 1) for sp in new_spans)
+            if device.last_frame_at is None or newest > _aware(device.last_frame_at):
+                device.last_frame_at = newest
         device.frames_stored += sum(o.stored for o in outcomes)
         device.frames_duplicate += sum(o.duplicate for o in outcomes)
     if rows:
@@ -349,12 +354,38 @@ class _Board:
 _BOARD_COLUMNS = (Device.id, Device.sampling_hz, Device.last_seq, Device.last_frame_at, Device.frames_stored, Device.frames_duplicate)
 
 
+RESET_SLACK_S = 300.0
+"""Clock disagreement tolerated between a sequence jump and the time it claims (see :func:`is_reset`)."""
+RESET_DRIFT = 0.01
+"""…plus this fraction of the elapsed time (gateway clocks slew at most 0.1 %)."""
+
+
+def _aware(t: datetime) -> datetime:
+    return t if t.tzinfo is not None else t.replace(tzinfo=timezone.utc)
+
+
+def is_reset(missing: int, fs: float, elapsed_s: float) -> bool:
+    """Whether ``missing`` sequence numbers between two frames ``elapsed_s`` apart are a numbering reset, not lost frames.
+
+    Sequence numbers and sample times come from one clock (``t = offset + seq / fs``,
+    ``docs/protocol.md`` section 2): frames really lost leave a sequence jump that
+    matches the time that passed, within the gateways' clock disagreement.  A jump
+    claiming more frames than could have been sampled in the time between the two
+    frames (10¹² frames within a second, or a numbering that went back below older
+    frames) is a board or gateway that restarted its numbering: it is not recorded
+    as a gap.
+    """
+    return missing / fs > max(elapsed_s, 0.0) * (1 + RESET_DRIFT) + RESET_SLACK_S
+
+
 def _gap_rows(device_id: int, spans: list[_Span]) -> list[dict[str, Any]]:
-    """Gaps between sorted spans."""
+    """Gaps between sorted spans (numbering resets, :func:`is_reset`, are not gaps)."""
     gaps = []
     reach = spans[0]
     for span in spans[1:]:
-        if span.start > reach.end:
+        if span.start > reach.end and not is_reset(
+                span.start - reach.end, reach.fs,
+                (_aware(span.start_at) - _aware(reach.time_of(reach.end))).total_seconds()):
             gaps.append(
                 {
                     "device_id": device_id,

@@ -56,6 +56,7 @@ def ingest(request: Request, body: Body, key: IngestKey, session: WriteSessionDe
         raise HTTPException(status.HTTP_413_CONTENT_TOO_LARGE, str(exc)) from None
     except batch.MalformedBatch as exc:
         raise HTTPException(status.HTTP_400_BAD_REQUEST, f"malformed batch: {exc}") from None
-    report = ingest_blocks(session, blocks, allowed_device_id=key.device_id, chunk_frames=settings.chunk_frames)
+    report = ingest_blocks(session, blocks, allowed_device_id=key.device_id, chunk_frames=settings.chunk_frames,
+                           max_future_s=settings.ingest_max_future_s, max_age_s=settings.retention_days * 86400.0)
     session.commit()
     return report.as_dict()

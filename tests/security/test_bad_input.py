@@ -1,0 +1,180 @@
+"""Issue 12, items 2, 8 and 9 of the security probe: bad input never gets a 500 or a dropped connection,
+always a 4xx problem naming the field (or a per-block rejection the answer names), and changes nothing stored.
+
+* item 2 — ingest does not trust the sender's clock or counters: frames beyond the allowed clock skew
+  are rejected per block and counted on the board, an old block never moves ``last_frame_at`` back,
+  and absurd sequence jumps are numbering resets, not missing frames;
+* item 8 — times and dates at the ends of the calendar (one bounded type on every route) and ingest
+  fields beyond their domain;
+* item 9 — non-finite and nonsensical numbers (thresholds, device figures, fitted calibrations).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import types
+from datetime import datetime, timedelta, timezone
+
+import numpy as np
+import pytest
+from sqlalchemy import func, select
+
+from carewatch.behaviour import rules
+from carewatch.ingest import batch
+from carewatch.store.models import Device, FrameChunk, IngestGap
+
+FS = 162.0
+BIN = {"content-type": batch.MEDIA_TYPE}
+
+
+def walk(n, channels=6, seed=0):
+    rng = np.random.default_rng(seed)
+    return np.clip(512 + np.cumsum(rng.integers(-3, 4, (n, channels)), axis=0), 0, 1023).astype(np.int16)
+
+
+def now() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+def ingest(site, key, blocks=None, *, body=None, headers=BIN):
+    body = batch.encode_binary(blocks) if body is None else body
+    return site.http.post(site.api("/ingest"), content=body, headers={**headers, "authorization": f"Bearer {key}"})
+
+
+def device(site, device_id):
+    r = site.http.get(site.api(f"/devices/{device_id}"), headers=site.h["admin"])
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def snapshot(site) -> dict:
+    """Everything ingest and the routes below could change: device rows, chunks, gaps."""
+    with site.db.session() as s:
+        devices = [(d.id, d.last_seq, d.last_frame_at, d.frames_stored, d.frames_duplicate, d.frames_rejected,
+                    d.crc_errors, d.sampling_hz, d.separation_m) for d in s.scalars(select(Device).order_by(Device.id))]
+        chunks = s.scalar(select(func.count(FrameChunk.id)))
+        gaps = [(g.start_seq, g.end_seq) for g in s.scalars(select(IngestGap).order_by(IngestGap.start_seq))]
+    return {"devices": devices, "chunks": chunks, "gaps": gaps}
+
+
+def problem(r, status: int, field: str) -> dict:
+    """A problem JSON of ``status`` whose detail (or first error) names ``field``."""
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"].startswith("application/problem+json"), r.headers
+    body = r.json()
+    assert body["status"] == status and body["title"] and body["type"]
+    named = body.get("detail", "") + json.dumps(body.get("errors", []))
+    assert field in named, body
+    return body
+
+
+# --- item 2: the sender's clock and counters ---------------------------------------------------------
+
+
+def test_future_block_rejected_and_counted_rest_of_batch_stored(site, registered):
+    good = batch.Block(0xB0A1, 1000, now() - timedelta(seconds=30), walk(162))
+    ahead = batch.Block(0xB0A1, 1162, now() + timedelta(hours=24), walk(162, seed=1))
+    r = ingest(site, registered["gateway_key"], [good, ahead])
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert (body["stored"], body["rejected"], body["reasons"]) == (162, 162, {"time_in_future": 162})
+    assert body["blocks"][1]["reason"] == "time_in_future" and "start_time" in body["blocks"][1]["detail"]
+    dev = device(site, registered["device1"])
+    assert (dev["frames_stored"], dev["frames_rejected"]) == (162, 162)  # visible on the board
+    last = datetime.fromisoformat(dev["last_frame_at"])
+    assert last <= now()  # not a day ahead: the board still goes offline when it falls silent
+    th = rules.Thresholds()
+    assert rules.sensor_offline(1, "CW-1", last, last - timedelta(hours=1), last + timedelta(seconds=th.offline_after_s + 1),
+                                th) is not None
+
+
+@pytest.mark.parametrize("lead_s, accepted", [(60.0, True), (299.0 - 809 / FS, True), (298.0, False), (3600.0, False)])
+def test_skew_is_judged_on_the_blocks_last_frame(site, registered, lead_s, accepted):
+    """Default CAREWATCH_INGEST_MAX_FUTURE_S = 300: five seconds of frames starting 298 s ahead end beyond it.
+
+    (The server's clock is read after the test's, which only makes a block less far ahead: the refused
+    case keeps 3 s of margin.)"""
+    r = ingest(site, registered["key1"], [batch.Block(0xB0A1, 0, now() + timedelta(seconds=lead_s), walk(810))])
+    assert r.status_code == 200, r.text
+    assert r.json()["stored"] == (810 if accepted else 0)
+    assert device(site, registered["device1"])["frames_rejected"] == (0 if accepted else 810)
+
+
+def test_skew_is_configurable(monkeypatch, env_database, registered, request):
+    monkeypatch.setenv("CAREWATCH_INGEST_MAX_FUTURE_S", "3600")
+    site = request.getfixturevalue("site")
+    r = ingest(site, registered["key1"], [batch.Block(0xB0A1, 0, now() + timedelta(minutes=30), walk(10))])
+    assert r.json()["stored"] == 10, r.text
+
+
+def test_block_older_than_retention_rejected(site, registered):
+    old = batch.Block(0xB0A1, 0, now() - timedelta(days=31), walk(10))
+    body = ingest(site, registered["key1"], [old]).json()
+    assert body["reasons"] == {"time_too_old": 10} and "retention" in body["blocks"][0]["detail"]
+    assert snapshot(site)["chunks"] == 0
+
+
+def test_old_block_never_moves_last_frame_at_back(site, registered):
+    t0 = now() - timedelta(seconds=60)
+    assert ingest(site, registered["key1"], [batch.Block(0xB0A1, 0, t0, walk(162))]).json()["stored"] == 162
+    before = datetime.fromisoformat(device(site, registered["device1"])["last_frame_at"])
+    # the next sequence number, stamped two hours earlier
+    r = ingest(site, registered["key1"], [batch.Block(0xB0A1, 162, t0 - timedelta(hours=2), walk(162, seed=2))])
+    assert r.json()["stored"] == 162
+    assert datetime.fromisoformat(device(site, registered["device1"])["last_frame_at"]) == before
+
+
+def test_absurd_sequence_jumps_are_resets_not_gaps(site, registered):
+    t0 = now() - timedelta(seconds=120)
+    key = registered["key1"]
+    first = 10**9
+    assert ingest(site, key, [batch.Block(0xB0A1, first, t0, walk(162))]).json()["stored"] == 162
+    # 10^12 frames "missing" within one second: a numbering reset
+    jump = first + 162 + 10**12
+    assert ingest(site, key, [batch.Block(0xB0A1, jump, t0 + timedelta(seconds=1), walk(162))]).json()["stored"] == 162
+    # a numbering far below everything stored (a board or gateway without state), later in time
+    assert ingest(site, key, [batch.Block(0xB0A1, 5, t0 + timedelta(seconds=3), walk(162))]).json()["stored"] == 162
+    dev = device(site, registered["device1"])
+    assert (dev["gaps"], dev["frames_missing"]) == (0, 0)
+    assert datetime.fromisoformat(dev["last_frame_at"]) == t0 + timedelta(seconds=3 + 161 / FS)
+    # frames really lost (their time passed too) are still a gap
+    lost = jump + 162 + 100
+    assert ingest(site, key, [batch.Block(0xB0A1, lost, t0 + timedelta(seconds=2 + 100 / FS), walk(16))]
+                  ).json()["stored"] == 16
+    dev = device(site, registered["device1"])
+    assert (dev["gaps"], dev["frames_missing"]) == (1, 100)
+
+
+def test_gateway_with_a_clock_a_day_ahead_does_not_block_its_spool(registered, tmp_path, monkeypatch, request):
+    """Through the real gateway: its frames are refused per block (200), counted on the board, and the
+    spool moves on (no retry); once its clock is right, its frames are stored."""
+    from carewatch.ingest import gateway as gateway_module
+    from carewatch.ingest.simdevice import PtyLink, frame_bytes
+    from carewatch.ingest.sinks import HttpSink
+    from test_gateway import ThreadedGateway, wait_for
+
+    site = request.getfixturevalue("site")
+    skew = {"s": 86400.0}
+    clock = types.SimpleNamespace(**{k: getattr(time, k) for k in dir(time) if not k.startswith("__")})
+    clock.time = lambda: time.time() + skew["s"]
+    monkeypatch.setattr(gateway_module, "time", clock)
+    x = walk(600, seed=3)
+    data, _ = frame_bytes(x, radio_id=0xB0A1, seed=0)
+    link = PtyLink(tmp_path / "tty")
+    try:
+        with ThreadedGateway(link.link, tmp_path / "spool", HttpSink(site.url, registered["key1"])) as gw:
+            wait_for(gw.connected.is_set, what="gateway connected")
+            link.write(data[: len(data) // 2])
+            wait_for(lambda: gw.stats.rejected >= 300, what="future frames refused")
+            assert gw.stats.sink_failures == 0 and gw.stats.stored == 0
+            assert gw.stats.reasons == {"time_in_future": gw.stats.rejected}
+            wait_for(lambda: gw.journal.backlog_bytes(gw.pos) == 0, what="spool drained")
+            skew["s"] = 0.0  # the clock set right: the timeline drops to the earlier arrivals at once
+            link.write(data[len(data) // 2:])
+            wait_for(lambda: gw.stats.stored + gw.stats.rejected >= 600, what="later frames forwarded")
+    finally:
+        link.close()
+    dev = device(site, registered["device1"])
+    assert dev["frames_rejected"] == gw.stats.rejected >= 300
+    assert dev["frames_stored"] == gw.stats.stored >= 250
