@@ -10,8 +10,19 @@ from __future__ import annotations
 
 import pytest
 import schemathesis
+from schemathesis import GenerationMode
 from hypothesis import HealthCheck, Phase, given, settings
-from schemathesis.checks import not_a_server_error
+from hypothesis.errors import Unsatisfiable
+from schemathesis.checks import (
+    allow_header_conformance,
+    content_type_conformance,
+    negative_data_rejection,
+    not_a_server_error,
+    response_headers_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+    unsupported_method,
+)
 
 from carewatch.store import accounts, queries
 from carewatch.store.db import Database
@@ -19,6 +30,8 @@ from carewatch.api.auth import service
 from carewatch.api.auth.settings import AuthSettings
 
 MAX_EXAMPLES = 15
+CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_headers_conformance,
+          response_schema_conformance, negative_data_rejection, allow_header_conformance, unsupported_method]
 SKIP = {("GET", "/readyz"),  # 503 without a worker is its purpose (test_api_health)
         ("POST", "/api/v1/auth/logout"), ("POST", "/api/v1/auth/password"), ("PATCH", "/api/v1/users/{user_id}")}
 
@@ -54,18 +67,29 @@ def test_no_server_errors(seeded_server):
         if (op.method.upper(), op.path) in SKIP:
             continue
         ran += 1
+        for mode in GenerationMode:  # valid requests, and requests the schema forbids (must be refused, 4xx)
 
-        @settings(max_examples=MAX_EXAMPLES, deadline=None, derandomize=True, database=None,
-                  phases=[Phase.explicit, Phase.generate], suppress_health_check=list(HealthCheck))
-        @given(case=op.as_strategy())
-        def run(case):
-            case.call_and_validate(base_url=base, headers=headers, checks=[not_a_server_error])
+            @settings(max_examples=MAX_EXAMPLES, deadline=None, derandomize=True, database=None,
+                      phases=[Phase.explicit, Phase.generate], suppress_health_check=list(HealthCheck))
+            @given(case=op.as_strategy(generation_mode=mode))
+            def run(case):
+                case.call_and_validate(base_url=base, headers=headers, checks=CHECKS)
 
-        try:
-            run()
-        except Exception as exc:  # collect every operation's failure, then report them together
-            failures.append(f"{op.method.upper()} {op.path}: {str(exc)[:800]}")
+            try:
+                run()
+            except Unsatisfiable:  # nothing the schema forbids can be sent (no parameters, no body)
+                assert mode is GenerationMode.NEGATIVE, op.path
+            except (Exception, BaseExceptionGroup) as exc:  # every operation's failures, reported together
+                failures.append(f"{op.method.upper()} {op.path} ({mode.value}): {_summary(exc)}")
     assert ran > 60
     assert not failures, "\n\n".join(failures)
     # the admin's session survived the run (nothing revoked it behind our back)
     assert httpx.get(f"{base}/api/v1/auth/me", headers=headers).status_code == 200
+
+
+def _summary(exc: BaseException) -> str:
+    """The distinct failures of one operation, one line each (schemathesis groups them)."""
+    found = exc.exceptions if isinstance(exc, BaseExceptionGroup) else [exc]
+    return "; ".join(f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
+                     + (f" ({' '.join(str(e).split())[:300]})" if len(str(e).splitlines()) > 1 else "")
+                     for e in found)

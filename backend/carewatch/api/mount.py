@@ -25,6 +25,7 @@ from carewatch.api.users.router import router as users_router
 from carewatch.api.webhooks.router import router as webhooks_router
 from carewatch.store import migrate
 
+PUBLIC_PATHS = frozenset({"/healthz", "/readyz", "/api/v1/auth/login", "/api/v1/auth/token"})  # no credential
 ROUTERS: list[APIRouter] = [auth_router, users_router, patients_router, devices_router, calibration_router,
                             results_router, alerts_router, webhooks_router]
 
@@ -49,6 +50,14 @@ def install(app: FastAPI, api: APIRouter) -> None:
     app.add_middleware(SecurityHeaders)
     app.include_router(health_router)
     app.include_router(docs.router)
+    generate = app.openapi
+
+    def openapi() -> dict:  # FastAPI caches the result in app.openapi_schema
+        if app.openapi_schema is None:
+            app.openapi_schema = problems.document_problems(generate(), public_paths=PUBLIC_PATHS)
+        return app.openapi_schema
+
+    app.openapi = openapi
     for router in ROUTERS:
         api.include_router(router)
 

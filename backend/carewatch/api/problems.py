@@ -59,6 +59,34 @@ def responses(*codes: int) -> dict:
             for c in codes}
 
 
+def document_problems(schema: dict, *, public_paths: frozenset[str]) -> dict:
+    """Make the OpenAPI document say what every operation can answer besides its own codes.
+
+    Every error is ``application/problem+json``: FastAPI's default 422
+    (``application/json``, ``HTTPValidationError``) is replaced; 400 and
+    413 are added where a body is read (malformed, too large), 401 on every
+    operation that needs a credential, 503 everywhere (database away: retry).
+    """
+    content = {MEDIA_TYPE: {"schema": PROBLEM_SCHEMA}}
+    for path, operations in schema.get("paths", {}).items():
+        for operation in operations.values():
+            answers = operation.setdefault("responses", {})
+            codes = [503]
+            if "requestBody" in operation:
+                codes += [400, 413, 422]
+            if operation.get("parameters"):
+                codes.append(422)
+            if path not in public_paths:
+                codes.append(401)
+            for code in codes:
+                entry = answers.setdefault(str(code), {"description": HTTPStatus(code).phrase})
+                if code in (401, 422, 503) or "content" not in entry:
+                    entry["content"] = content
+    schema.get("components", {}).get("schemas", {}).pop("HTTPValidationError", None)
+    schema.get("components", {}).get("schemas", {}).pop("ValidationError", None)
+    return schema
+
+
 def install(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException):

@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Request, status
 
+from carewatch.api.problems import responses as problem_responses
 from carewatch.api.deps import IngestKey, SettingsDep, WriteSessionDep
 from carewatch.ingest import batch
 from carewatch.ingest.service import ingest_blocks
@@ -13,8 +14,8 @@ from carewatch.ingest.service import ingest_blocks
 router = APIRouter(tags=["ingest"])
 
 
-async def read_body(request: Request, settings: SettingsDep) -> bytes:
-    """The request body, refused with 413 beyond ``ingest_max_body_bytes``."""
+async def read_body(request: Request, settings: SettingsDep, key: IngestKey) -> bytes:
+    """The request body of a valid key (nothing is read before it is checked), 413 beyond ``ingest_max_body_bytes``."""
     limit = settings.ingest_max_body_bytes
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > limit:
@@ -38,6 +39,7 @@ Body = Annotated[bytes, Depends(read_body)]
         400: {"description": "malformed batch"},
         413: {"description": "body or frame count too large"},
         415: {"description": "unsupported media type"},
+        **problem_responses(401, 503),
     },
 )
 def ingest(request: Request, body: Body, key: IngestKey, session: WriteSessionDep, settings: SettingsDep) -> dict:
