@@ -178,3 +178,149 @@ def test_gateway_with_a_clock_a_day_ahead_does_not_block_its_spool(registered, t
     dev = device(site, registered["device1"])
     assert dev["frames_rejected"] == gw.stats.rejected >= 300
     assert dev["frames_stored"] == gw.stats.stored >= 250
+
+
+# --- item 8: dates at the ends of the calendar, fields beyond their domain -------------------------
+
+FIRST = "0001-01-01T00:00:00Z"
+FIRST_PLUS_1 = "0001-01-01T00:00:00+01:00"  # year 0 in UTC
+LAST_MINUS_12 = "9999-12-31T23:59:59-12:00"  # year 10000 in UTC
+
+
+@pytest.fixture
+def world(site, registered):
+    """A board worn by patient 1, an open alert of patient 1."""
+    from carewatch.behaviour.rules import Candidate
+    from carewatch.store import alerts as alert_store
+    from carewatch.store import queries
+
+    at = now() - timedelta(minutes=30)
+    with site.db.write() as s:
+        queries.assign_device(s, registered["device1"], site.p1, now() - timedelta(days=1))
+        alert, _ = alert_store.raise_alert(s, site.p1, Candidate("wandering", "warning", at, at + timedelta(minutes=10),
+                                                                 "wandering for 10 min", {}, audience="relatives"))
+    return types.SimpleNamespace(site=site, device=registered["device1"], alert=alert.id, **registered)
+
+
+def _calendar_probes():
+    probes = []
+    for what in ("speed", "bouts", "events", "acceleration"):
+        probes.append(("GET", f"/patients/{{p1}}/{what}?end={FIRST}", None, "end"))
+    probes += [
+        ("GET", f"/patients/{{p1}}/speed?end={FIRST_PLUS_1}", None, "end"),
+        ("GET", "/patients/{p1}/bouts?end=2100-01-01T00:00:01Z", None, "end"),
+        ("GET", f"/patients/{{p1}}/events?start={LAST_MINUS_12}", None, "start"),
+        ("GET", "/patients/{p1}/daily?to=0001-01-01", None, "to"),
+        ("GET", "/patients/{p1}/daily?from=9999-12-31", None, "from"),
+        ("GET", f"/alerts?since={FIRST_PLUS_1}", None, "since"),
+        ("GET", f"/alerts?since={LAST_MINUS_12}", None, "since"),
+        ("GET", f"/devices/{{device}}/gaps?end={LAST_MINUS_12}", None, "end"),
+        ("GET", f"/devices/{{device}}/gaps?start={FIRST}", None, "start"),
+        ("POST", "/alerts/{alert}/snooze", {"until": LAST_MINUS_12}, "until"),
+        ("POST", "/patients/{p1}/snoozes", {"kind": "fall", "until": FIRST_PLUS_1}, "until"),
+        ("POST", "/devices/{device}/calibrations/still", {"end_at": FIRST}, "end_at"),
+        ("POST", "/devices/{device}/calibrations/still", {"effective_from": LAST_MINUS_12}, "effective_from"),
+        ("POST", "/devices/{device}/calibrations/separation", {"start_at": FIRST, "end_at": FIRST}, "start_at"),
+        ("POST", "/devices/{device}/calibrations/1/activate", {"effective_from": FIRST_PLUS_1}, "effective_from"),
+        ("POST", "/devices/{device}/assignments", {"patient_id": "{p2}", "start_at": LAST_MINUS_12}, "start_at"),
+        ("POST", "/devices/{device}/unassign", {"at": FIRST_PLUS_1}, "at"),
+        ("PUT", "/patients/{p1}/settings", {"overrides": {"night_hours": 5}}, "night_hours"),
+        ("PUT", "/patients/{p1}/settings", {"overrides": {"night_hours": [22]}}, "night_hours"),
+        # an end before its start, a range too long
+        ("GET", "/patients/{p1}/speed?start=2026-01-02T00:00:00Z&end=2026-01-01T00:00:00Z", None, "start"),
+        ("GET", "/patients/{p1}/acceleration?start=2026-01-01T00:00:00Z&end=2026-01-01T02:00:00Z", None, "range"),
+        ("GET", "/patients/{p1}/daily?from=2026-01-02&to=2026-01-01", None, "from"),
+        ("GET", "/devices/{device}/gaps?start=2026-01-02T00:00:00Z&end=2026-01-01T00:00:00Z", None, "start"),
+    ]
+    return probes
+
+
+def _fill(value, world):
+    names = {"p1": world.site.p1, "p2": world.site.p2, "device": world.device, "alert": world.alert}
+    if isinstance(value, str):
+        if value in ("{p1}", "{p2}"):
+            return names[value[1:-1]]
+        return value.format(**names).replace("+", "%2B")  # a literal "+" in a query is a space
+    if isinstance(value, dict):
+        return {k: _fill(v, world) for k, v in value.items()}
+    return value
+
+
+@pytest.mark.parametrize("method, path, body, field", _calendar_probes(),
+                         ids=[f"{m} {p} {json.dumps(b) if b else ''}" for m, p, b, _ in _calendar_probes()])
+def test_times_at_the_ends_of_the_calendar_are_a_422_naming_the_field(world, method, path, body, field):
+    site = world.site
+    before = snapshot(site)
+    with site.db.session() as s:
+        from carewatch.store.analysis import thresholds_of
+        thresholds = thresholds_of(s, site.p1)
+    r = site.http.request(method, site.api(_fill(path, world)), headers=site.h["admin"],
+                          json=None if body is None else json.loads(json.dumps(body).replace('"{p1}"', str(site.p1))
+                                                                    .replace('"{p2}"', str(site.p2))))
+    problem(r, 422, field)
+    assert snapshot(site) == before
+    with site.db.session() as s:
+        assert thresholds_of(s, site.p1) == thresholds
+
+
+I63 = 2**63
+JSON_PROBES = [
+    ({"counts": [[1e30, 512, 512, 512, 512, 512]]}, "blocks.0.counts.0.0"),
+    ({"counts": [[I63, 512, 512, 512, 512, 512]]}, "blocks.0.counts.0.0"),
+    ({"counts": [[True, 512, 512, 512, 512, 512]]}, "blocks.0.counts.0.0"),
+    ({"start_time": "0001-01-01T00:30:00+01:00"}, "blocks.0.start_time"),
+    ({"start_time": "9999-12-31T23:59:59-12:00"}, "blocks.0.start_time"),
+    ({"start_time": 1e30}, "blocks.0.start_time"),
+    ({"start_seq": I63 - 2}, "blocks.0.start_seq"),
+    ({"start_seq": 2**53 - 1}, "blocks.0.start_seq"),  # + 2 frames: beyond the sequence domain
+    ({"radio_id": True}, "blocks.0.radio_id"),
+    ({"link_errors": 1e30}, "blocks.0.link_errors"),
+]
+
+
+@pytest.mark.parametrize("change, field", JSON_PROBES, ids=[f for _, f in JSON_PROBES])
+def test_json_ingest_fields_beyond_their_domain_are_a_400_naming_them(site, registered, change, field):
+    before = snapshot(site)
+    block = {"radio_id": 0xB0A1, "start_seq": 0, "start_time": now().isoformat(), "counts": walk(2).tolist(),
+             **change}
+    r = ingest(site, registered["gateway_key"], body=json.dumps({"blocks": [block]}),
+               headers={"content-type": "application/json"})
+    problem(r, 400, field)
+    assert snapshot(site) == before
+
+
+def _binary(start_seq=0, us=None, n=2):
+    us = round(now().timestamp() * 1e6) if us is None else us
+    return (batch.HEADER.pack(batch.MAGIC, batch.VERSION, 0, 1)
+            + batch.BLOCK.pack(0xB0A1, 6, start_seq, n, 0, us) + walk(n).astype("<i2").tobytes())
+
+
+BINARY_PROBES = [
+    (_binary(start_seq=I63 - 2), "start_seq"),
+    (_binary(start_seq=2**53 - 1), "start_seq"),
+    (_binary(us=-(2**63)), "start_time_us"),
+    (_binary(us=2**63 - 1), "start_time_us"),
+    (_binary(us=0), "start_time_us"),  # 1970: a gateway whose clock was never set
+    (_binary(us=round(datetime(2100, 1, 1, 0, 0, 1, tzinfo=timezone.utc).timestamp() * 1e6)), "start_time_us"),
+]
+
+
+@pytest.mark.parametrize("body, field", BINARY_PROBES, ids=[f"{f}-{i}" for i, (_, f) in enumerate(BINARY_PROBES)])
+def test_binary_ingest_fields_beyond_their_domain_are_a_400_naming_them(site, registered, body, field):
+    before = snapshot(site)
+    problem(ingest(site, registered["gateway_key"], body=body), 400, field)
+    assert snapshot(site) == before
+    # and the HTTP sink (the gateway) drops such a batch instead of retrying it forever
+    from carewatch.ingest.sinks import HttpSink
+
+    sink = HttpSink(site.url, registered["gateway_key"])
+    try:
+        block = batch.decode_binary(_binary(), max_frames=10)[0]
+        block.start_seq = I63 - 2 if field == "start_seq" else 0
+        if field == "start_time_us":
+            block.start_at = datetime(1970, 1, 1, tzinfo=timezone.utc)
+        report = sink.send([block])  # no SinkUnavailable: not retried
+    finally:
+        sink.close()
+    assert report.rejected == 2 and report.reasons == {"http_400": 2}
+    assert snapshot(site) == before

@@ -97,7 +97,8 @@ class Thresholds:
                 raise InputError(f"unknown threshold; expected one of {', '.join(known)}", field=name)
             default = getattr(cls(), name)
             if isinstance(default, tuple):
-                if len(value) != 2 or not all(isinstance(v, int) and 0 <= v <= 24 for v in value):
+                if (not isinstance(value, (list, tuple)) or len(value) != 2
+                        or not all(isinstance(v, int) and 0 <= v <= 24 for v in value)):
                     raise InputError("must be two hours 0..24", field=name)
                 value = (int(value[0]), int(value[1]))
             elif not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:

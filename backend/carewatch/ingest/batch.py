@@ -21,9 +21,12 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 from datetime import datetime, timezone
+from typing import Annotated
 
 import numpy as np
-from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from carewatch.timebounds import EARLIEST, LATEST, RANGE_TEXT, BoundedDatetime
 
 MAGIC = b"CWB1"
 VERSION = 1
@@ -31,6 +34,11 @@ HEADER = struct.Struct("<4sBBH")
 BLOCK = struct.Struct("<IB3xqIIq")
 MEDIA_TYPE = "application/vnd.carewatch.frames"
 MAX_BLOCKS = 65535
+MAX_SEQ = 1 << 53
+"""Sequence numbers stay below 2⁵³ (exact in float64, far from int64 overflow): a gateway numbers a
+board's first frame ``arrival × fs`` — 6.6·10¹¹ at 162 Hz in 2100, 8.2·10¹² at 2 kHz."""
+EARLIEST_US = int(EARLIEST.timestamp()) * 1_000_000
+LATEST_US = int(LATEST.timestamp()) * 1_000_000
 
 
 class MalformedBatch(ValueError):
@@ -84,6 +92,10 @@ def decode_binary(body: bytes, *, max_frames: int) -> list[Block]:
             raise MalformedBatch(f"block {i}: n_channels {channels}, expected 3 or 6")
         if start_seq < 0:
             raise MalformedBatch(f"block {i}: negative start_seq")
+        if start_seq + n > MAX_SEQ:
+            raise MalformedBatch(f"block {i}: start_seq {start_seq} + n_frames {n} beyond 2^53")
+        if not EARLIEST_US <= us <= LATEST_US:
+            raise MalformedBatch(f"block {i}: start_time_us {us} outside {RANGE_TEXT}")
         total += n
         if total > max_frames:
             raise BatchTooLarge(f"more than {max_frames} frames in one batch")
@@ -92,24 +104,26 @@ def decode_binary(body: bytes, *, max_frames: int) -> list[Block]:
             raise MalformedBatch(f"block {i}: truncated samples, {len(body) - offset} of {size} bytes")
         counts = np.frombuffer(body, dtype="<i2", count=n * channels, offset=offset).reshape(n, channels)
         offset += size
-        try:
-            start_at = datetime.fromtimestamp(us / 1e6, timezone.utc)
-        except (OverflowError, OSError, ValueError) as exc:
-            raise MalformedBatch(f"block {i}: start_time_us {us} out of range") from exc
+        start_at = datetime.fromtimestamp(us / 1e6, timezone.utc)
         blocks.append(Block(radio_id, start_seq, start_at, counts, errors))
     if offset != len(body):
         raise MalformedBatch(f"{len(body) - offset} trailing bytes after {n_blocks} blocks")
     return blocks
 
 
+Count = Annotated[int, Field(strict=True, ge=-32768, le=32767)]
+
+
 class JsonBlock(BaseModel):
+    """Integers are JSON integers (``true``, ``1e30`` or ``512.0`` are not counts) within their binary field's range."""
+
     model_config = ConfigDict(extra="forbid")
 
-    radio_id: int = Field(ge=0, lt=1 << 32)
-    start_seq: int = Field(ge=0, lt=1 << 63)
-    start_time: AwareDatetime
-    counts: list[list[int]]
-    link_errors: int = Field(default=0, ge=0, lt=1 << 32)
+    radio_id: int = Field(strict=True, ge=0, lt=1 << 32)
+    start_seq: int = Field(strict=True, ge=0, le=MAX_SEQ)
+    start_time: BoundedDatetime
+    counts: list[list[Count]]
+    link_errors: int = Field(default=0, strict=True, ge=0, lt=1 << 32)
 
 
 class JsonBatch(BaseModel):
@@ -130,11 +144,11 @@ def decode_json(body: bytes, *, max_frames: int) -> list[Block]:
         raise BatchTooLarge(f"more than {max_frames} frames in one batch")
     blocks = []
     for i, b in enumerate(batch.blocks):
+        if b.start_seq + len(b.counts) > MAX_SEQ:
+            raise MalformedBatch(f"blocks.{i}.start_seq: {b.start_seq} + {len(b.counts)} frames beyond 2^53")
         widths = {len(row) for row in b.counts}
         if len(widths) > 1 or (widths and widths.pop() not in (3, 6)):
             raise MalformedBatch(f"blocks.{i}.counts: every frame needs 3 or 6 counts")
         counts = np.array(b.counts, dtype=np.int64).reshape(len(b.counts), -1) if b.counts else np.zeros((0, 6))
-        if np.any(np.abs(counts) > 32767):
-            raise MalformedBatch(f"blocks.{i}.counts: value outside int16")
         blocks.append(Block(b.radio_id, b.start_seq, b.start_time.astimezone(timezone.utc), counts.astype(np.int16), b.link_errors))
     return blocks

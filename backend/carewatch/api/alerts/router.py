@@ -27,6 +27,7 @@ from carewatch.errors import InputError
 from carewatch.store import accounts, results
 from carewatch.store import alerts as store
 from carewatch.store.models import utcnow
+from carewatch.timebounds import BoundedDatetimeText
 
 router = APIRouter(tags=["alerts"], responses=responses(401))
 AlertId = Annotated[int, Path(ge=1, le=2**62)]
@@ -47,7 +48,7 @@ def _visible_alert(session, user: Principal, alert_id: int):
 def list_alerts(user: CurrentUser, session: SessionDep,
                 patient_id: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None,
                 status: Status | None = None, kind: Kind | None = None, severity: Severity | None = None,
-                since: Annotated[str | None, Query(description="ISO time; alerts ending after it")] = None,
+                since: Annotated[BoundedDatetimeText | None, Query(description="ISO time; alerts ending after it")] = None,
                 limit: Annotated[int, Query(ge=1, le=1000)] = 200,
                 before_id: Annotated[int | None, Query(ge=1, le=2**62, description="Page: ids below this")] = None
                 ) -> list[AlertOut]:

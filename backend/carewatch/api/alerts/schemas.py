@@ -3,10 +3,11 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Literal
 
-from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from carewatch.api.enums import NoteVisibility
 from carewatch.behaviour.rules import KINDS
+from carewatch.timebounds import BoundedDatetime
 
 Kind = Literal[KINDS]  # type: ignore[valid-type]
 Severity = Literal["info", "warning", "critical"]
@@ -59,7 +60,7 @@ class AuditOut(BaseModel):
 
 
 class SnoozeIn(BaseModel):
-    until: AwareDatetime | None = None
+    until: BoundedDatetime | None = None
     minutes: float | None = Field(default=None, gt=0, le=60 * 24 * 30)
     note: str | None = Field(default=None, max_length=2000)
 

@@ -3,7 +3,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Literal
 
-from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field
+
+from carewatch.timebounds import BoundedDatetime
 
 Orientation = Literal["+x", "-x", "+y", "-y", "+z", "-z"]
 Mount = Literal["foot", "body"]
@@ -28,7 +30,7 @@ class NewVersion(BaseModel):
 
 
 class Apply(BaseModel):
-    effective_from: AwareDatetime | None = Field(default=None, description="Default: now.")
+    effective_from: BoundedDatetime | None = Field(default=None, description="Default: now.")
     mount: Mount | None = Field(default=None, description=(
         "Where the board is worn: foot (a slipper, stride-level pipeline) or body (clothing). "
         "Default: the current version's (foot for a board never calibrated)."))
@@ -38,7 +40,7 @@ class Apply(BaseModel):
 
 class RecentFrames(BaseModel):
     seconds: float = Field(default=5.0, ge=2.0, le=120.0)
-    end_at: AwareDatetime | None = Field(default=None, description="Default: the board's newest frame.")
+    end_at: BoundedDatetime | None = Field(default=None, description="Default: the board's newest frame.")
 
 
 class StillFromFrames(RecentFrames, Apply):
@@ -80,8 +82,8 @@ class FitIn(Apply):
 
 
 class SeparationIn(BaseModel):
-    start_at: AwareDatetime
-    end_at: AwareDatetime
+    start_at: BoundedDatetime
+    end_at: BoundedDatetime
     apply: bool = Field(default=False, description="Store a new version with the estimated separation.")
     requeue: bool = False
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
@@ -25,6 +24,7 @@ from carewatch.api.devices.service import changed_hands
 from carewatch.api.problems import responses
 from carewatch.store import queries, registry
 from carewatch.store.models import Device, utcnow
+from carewatch.timebounds import BoundedDatetime
 
 router = APIRouter(tags=["devices"], responses=responses(401, 403))
 DeviceId = Annotated[int, Path(ge=1, le=2**31 - 1)]
@@ -127,12 +127,11 @@ def unassign(device_id: DeviceId, body: Unassign, admin: AdminUser, session: Wri
 @router.get("/devices/{device_id}/gaps", response_model=list[GapOut], responses=responses(404, 422),
             summary="Frames that never arrived")
 def gaps(device_id: DeviceId, staff: StaffUser, session: SessionDep,
-         start: datetime | None = Query(default=None), end: datetime | None = Query(default=None),
+         start: Annotated[BoundedDatetime | None, Query()] = None, end: Annotated[BoundedDatetime | None, Query()] = None,
          limit: int = Query(default=1000, ge=1, le=10000)) -> list[GapOut]:
     _device(session, device_id)
-    for t in (start, end):
-        if t is not None and t.tzinfo is None:
-            raise HTTPException(422, "times need a UTC offset, e.g. 2026-01-01T00:00:00Z")
+    if start is not None and end is not None and start >= end:
+        raise HTTPException(422, "start must be before end")
     return [GapOut.model_validate(g) for g in queries.list_gaps(session, device_id, start, end)[:limit]]
 
 

@@ -3,7 +3,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Literal
 
-from pydantic import AwareDatetime, BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field
+
+from carewatch.timebounds import BoundedDatetime
 
 
 class DeviceCreate(BaseModel):
@@ -48,13 +50,13 @@ class DeviceOut(BaseModel):
 
 class AssignmentCreate(BaseModel):
     patient_id: int = Field(ge=1, le=2**31 - 1)
-    start_at: AwareDatetime | None = Field(default=None, description=(
+    start_at: BoundedDatetime | None = Field(default=None, description=(
         "Default: now.  A start in the past re-queues the board's windows from then on (their results go to "
         "the patient who wore the board) and withdraws the alerts raised since for someone else."))
 
 
 class Unassign(BaseModel):
-    at: AwareDatetime | None = Field(default=None, description=(
+    at: BoundedDatetime | None = Field(default=None, description=(
         "Default: now.  A time in the past re-queues the board's windows from then on and withdraws the "
         "alerts raised since."))
 

@@ -7,7 +7,7 @@ from datetime import date, datetime, timedelta
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
-from pydantic import AwareDatetime, BaseModel
+from pydantic import BaseModel
 
 from carewatch.api.auth.dependencies import VisiblePatient
 from carewatch.api.deps import SessionDep
@@ -16,6 +16,7 @@ from carewatch.api.results import service
 from carewatch.api.results.export import Format, csv_response, json_response, wants_csv
 from carewatch.store import results
 from carewatch.store.models import utcnow
+from carewatch.timebounds import BoundedDate, BoundedDatetime
 
 router = APIRouter(prefix="/patients/{patient_id}", tags=["results"], responses=responses(401, 404, 422))
 MAX_RANGE = timedelta(days=31)
@@ -23,8 +24,8 @@ MAX_RAW_RANGE = timedelta(hours=1)
 PATTERNS = ("direct", "pacing", "lapping", "random", "none")
 CSV_DOC = {"content": {"text/csv": {}}}
 
-Start = Annotated[AwareDatetime | None, Query(description="Default: 24 h before end.")]
-End = Annotated[AwareDatetime | None, Query(description="Default: now.")]
+Start = Annotated[BoundedDatetime | None, Query(description="Default: a span before end (2000 … 2100).")]
+End = Annotated[BoundedDatetime | None, Query(description="Default: now (2000 … 2100).")]
 FormatQ = Annotated[Format | None, Query(description="json (default) or csv; or send Accept: text/csv.")]
 
 
@@ -150,8 +151,8 @@ class DailyOut(BaseModel):
 @router.get("/daily", response_model=list[DailyOut], responses={200: CSV_DOC},
             summary="Daily summaries (patient's calendar days)")
 def daily(request: Request, patient: VisiblePatient, session: SessionDep,
-          first_day: Annotated[date | None, Query(alias="from", description="Default: 27 days before to.")] = None,
-          last_day: Annotated[date | None, Query(alias="to", description="Default: today (UTC).")] = None,
+          first_day: Annotated[BoundedDate | None, Query(alias="from", description="Default: 27 days before to.")] = None,
+          last_day: Annotated[BoundedDate | None, Query(alias="to", description="Default: today (UTC).")] = None,
           format: FormatQ = None):
     last_day = last_day or utcnow().date()
     first_day = first_day or last_day - timedelta(days=27)
