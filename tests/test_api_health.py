@@ -8,6 +8,7 @@ import socket
 from datetime import datetime, timedelta, timezone
 
 import numpy as np
+import pytest
 from alembic.script import ScriptDirectory
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
@@ -96,6 +97,7 @@ def test_metrics_token_command_prints_a_matching_hash(capsys):
     assert f"CAREWATCH_API_METRICS_TOKEN_SHA256={hashlib.sha256(token.encode()).hexdigest()}" in out
 
 
+@pytest.mark.slow
 def test_latency_histogram_covers_every_worker_process(tmp_path):
     """``serve --workers 2``: each scrape reports the requests of both processes, not of the one that answered."""
     import os

@@ -53,6 +53,7 @@ def seeded_server(env_database, monkeypatch, request):
     return request.getfixturevalue("live_server")
 
 
+@pytest.mark.slow
 def test_no_server_errors(seeded_server):
     import httpx
 

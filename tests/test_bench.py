@@ -1,10 +1,13 @@
 """The benchmarks run and print what they promise (numbers are checked by the benches themselves)."""
 
+import pytest
+
 from carewatch.bench.accuracy import CONFIGURATIONS, run_accuracy_bench
 from carewatch.bench.speed import format_speed, run_speed_bench
 from carewatch.cli import main
 
 
+@pytest.mark.slow
 def test_accuracy_bench_ranks_the_default_first():
     report = run_accuracy_bench(seeds_per_case=1, seed_base=1, progress=lambda _: None)
     table = report["markdown"][0]
@@ -29,6 +32,7 @@ def test_speed_bench_reports_rate_and_memory():
     assert "× real time" in format_speed(rows)
 
 
+@pytest.mark.slow
 def test_bench_cli(capsys, tmp_path):
     assert main(["bench", "accuracy", "--seeds", "1", "--seed-base", "7", "--no-sisfall", "--no-foot", "--json", str(tmp_path / "a.json")]) == 0
     assert "| anchored |" in capsys.readouterr().out

@@ -24,6 +24,7 @@ def pacing(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_analyze_writes_result_and_offline_report(pacing, tmp_path):
     result_path, report_path = tmp_path / "result.json", tmp_path / "report.html"
     run = carewatch(
@@ -46,6 +47,7 @@ def test_analyze_writes_result_and_offline_report(pacing, tmp_path):
     assert "pacing" in html
 
 
+@pytest.mark.slow
 def test_analyze_nominal_calibration_warns(pacing, tmp_path):
     run = carewatch("analyze", str(pacing / "recording.csv"), "--out", str(tmp_path / "r.json"), "--output-hz", "5")
     assert run.returncode == 0, run.stderr
@@ -91,6 +93,7 @@ def test_analyze_sisfall_fall(tmp_path):
     assert "rotation" in " ".join(doc["warnings"])  # SisFall's sensor separation is unknown
 
 
+@pytest.mark.slow
 def test_demo_analyze(tmp_path):
     run = carewatch("demo-analyze", "--out-dir", str(tmp_path), "--scenarios", "fall", "lapping")
     assert run.returncode == 0, run.stderr

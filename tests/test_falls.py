@@ -238,6 +238,7 @@ def test_fall_ending_sitting_still_uses_the_stillness_rule(rng):
     assert detect_falls(acc, FS) == []
 
 
+@pytest.mark.slow
 def test_a_day_at_162_hz_takes_under_a_second(rng):
     import time
 

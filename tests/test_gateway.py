@@ -253,6 +253,7 @@ def test_socket_url_link_dropped_and_back(board, tmp_path):
     assert gw.stats.reconnects >= 1
 
 
+@pytest.mark.slow
 @SQLITE_ONLY
 def test_sim_device_cli_through_gateway(board, tmp_path, env_database):
     """``carewatch sim-device`` (a subprocess on a new pty) with loss and corruption, read by the gateway."""

@@ -124,6 +124,7 @@ def test_short_clipping_during_impact_is_allowed(tmp_path):
     assert rec.samples[120, 0, 2] == 1023
 
 
+@pytest.mark.slow
 def test_million_rows(tmp_path):
     n = 1_000_000
     t = np.arange(n) / FS

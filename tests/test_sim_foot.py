@@ -98,6 +98,7 @@ def test_foot_pipeline_on_simulated_two_accelerometer_board_keeps_distance():
     assert len(result.bouts) == len(sim.truth.bouts) and result.events == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario, block_s", [("pacing", 60.0), ("lapping", 40.0)])
 def test_blocks_give_the_same_analysis(scenario, block_s):
     """Blocks are cut in rests or, in a long walk, in a stance: position and heading carry over."""

@@ -282,6 +282,7 @@ def test_restart_in_the_middle_of_the_retry_schedule(setup, tmp_path):
     assert len({r["id"] for r in receiver.received}) == 1
 
 
+@pytest.mark.slow
 def test_webhook_listen_cli_verifies_and_prints(setup, tmp_path):
     db, patient = setup
     import socket

@@ -351,6 +351,7 @@ def test_late_chunk_in_a_neighbours_context_reopens_it(db, pacing):
     assert {w.start_at: w.completed_runs for w in windows(db)} == after
 
 
+@pytest.mark.slow
 def test_slipper_board_is_analysed_as_a_foot(db):
     """A board whose calibration says ``mount: foot`` goes through the stride-level pipeline."""
     sim = simulate("pacing", seed=3, duration_s=240, mount="foot")

@@ -30,7 +30,7 @@ def _raw(site, request: bytes, *, chunks: list[bytes] = (), timeout_s: float = 1
 
 def test_oversized_login_is_refused_from_its_declared_length(site):
     t0 = time.perf_counter()
-    answer = _raw(site, b"POST /api/v1/auth/login HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+    answer = _raw(site, b"POST /api/v1/auth/login HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Type: application/json\r\n"
                         b"Content-Length: 209715200\r\n\r\n")  # 200 MB announced, none sent
     assert answer.startswith(b"HTTP/1.1 413"), answer[:200]
     assert b"application/problem+json" in answer
@@ -40,7 +40,7 @@ def test_oversized_login_is_refused_from_its_declared_length(site):
 def test_streamed_body_is_cut_off_at_the_limit(site):
     """A chunked body has no length to check first: it is refused as soon as it passes the limit."""
     head = (b"POST /api/v1/auth/token HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
-            b"Transfer-Encoding: chunked\r\n\r\n")
+            b"Transfer-Encoding: chunked\r\nConnection: close\r\n\r\n")
     piece = b"a" * 16384
     chunks = [b"%x\r\n%s\r\n" % (len(piece), piece)] * 64 + [b"0\r\n\r\n"]  # 1 MiB in all
     answer = _raw(site, head, chunks=chunks)
@@ -48,7 +48,7 @@ def test_streamed_body_is_cut_off_at_the_limit(site):
 
 
 def test_ingest_reads_no_body_without_a_valid_key(site):
-    answer = _raw(site, b"POST /api/v1/ingest HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+    answer = _raw(site, b"POST /api/v1/ingest HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Type: application/json\r\n"
                         b"Content-Length: 30000000\r\nAuthorization: Bearer cwk_not-a-key\r\n\r\n")
     assert answer.startswith(b"HTTP/1.1 401"), answer[:300]  # the key is checked before 30 MB are read
 
