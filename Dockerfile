@@ -11,7 +11,6 @@ WORKDIR /app
 COPY pyproject.toml README.md alembic.ini ./
 COPY backend ./backend
 COPY migrations ./migrations
-COPY frontend ./frontend
 RUN pip install . \
  && useradd --system --uid 10001 --home-dir /data carewatch \
  && mkdir -p /data && chown carewatch /data

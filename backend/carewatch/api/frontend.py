@@ -1,12 +1,13 @@
-"""The caregiver dashboard: static files of ``frontend/`` at ``/`` and plotly.js at ``/vendor/plotly.min.js``.
+"""The caregiver dashboard: static files of ``carewatch/frontend/`` at ``/`` and plotly.js at ``/vendor/plotly.min.js``.
 
-The frontend is plain HTML/CSS/JS modules (no build step).  Its directory is
-resolved in this order: ``CAREWATCH_FRONTEND_DIR`` if set, otherwise the
-repository's ``frontend/`` next to ``backend/`` (the service runs from a
-checkout or an editable install; the files are not package data).  plotly.js
-comes from the installed ``plotly`` Python package
+The frontend is plain HTML/CSS/JS modules (no build step), shipped inside the
+package (``carewatch/frontend``, package data) and found through
+``importlib.resources``, so an installed wheel or image serves it exactly as
+a checkout does; ``CAREWATCH_FRONTEND_DIR`` overrides it (a customised
+dashboard).  plotly.js comes from the installed ``plotly`` Python package
 (``plotly/package_data/plotly.min.js``), so the dashboard works offline and
-never loads anything from a CDN.
+never loads anything from a CDN.  A missing dashboard is an error at start,
+not a silent API-only server.
 """
 
 from __future__ import annotations
@@ -20,13 +21,11 @@ from fastapi.staticfiles import StaticFiles
 
 from carewatch.api.settings import ApiSettings
 
-REPO_FRONTEND = Path(__file__).resolve().parents[3] / "frontend"
-
 
 def frontend_dir() -> Path:
     """The directory served at ``/``."""
     override = ApiSettings().frontend_dir
-    return Path(override) if override else REPO_FRONTEND
+    return Path(override) if override else Path(str(files("carewatch") / "frontend"))
 
 
 def plotly_js() -> Path:
@@ -58,5 +57,6 @@ def mount(app: FastAPI) -> None:
     """Add the plotly route and mount the dashboard at ``/`` (call after the API routers)."""
     app.include_router(router)
     directory = frontend_dir()
-    if directory.is_dir():
-        app.mount("/", _Static(directory=directory, html=True), name="frontend")
+    if not (directory / "index.html").is_file():
+        raise RuntimeError(f"no dashboard at {directory} (index.html missing); check CAREWATCH_FRONTEND_DIR")
+    app.mount("/", _Static(directory=directory, html=True), name="frontend")

@@ -32,7 +32,7 @@ class ApiSettings(BaseSettings):
     )
     frontend_dir: Path | None = Field(
         default=None, validation_alias=AliasChoices("CAREWATCH_FRONTEND_DIR"),
-        description="Dashboard files (default: frontend/ of the repository).",
+        description="Dashboard files (default: the frontend shipped in the package, carewatch/frontend).",
     )
     migrations_dir: Path | None = Field(
         default=None, validation_alias=AliasChoices("CAREWATCH_MIGRATIONS_DIR"),
