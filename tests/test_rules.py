@@ -13,11 +13,22 @@ from carewatch.errors import InputError
 from carewatch.signal.pipeline import Pipeline
 from carewatch.sim import simulate
 from carewatch.store.queries import Frames
+from carewatch.store.window_rows import row_of
 from carewatch.worker.analyse import analyse_window
 from test_worker_support import T0
 
 PIPELINE = Pipeline()
 AUCKLAND = "Pacific/Auckland"  # UTC+13 in December: T0 (10:00 UTC) is 23:00 there
+
+
+def stored_bouts(analysis) -> list[dict]:
+    """The bouts as the rules read them back from the store."""
+    return [row_of(b) for b in analysis.bouts]
+
+
+def stored_minutes(analysis) -> list[dict]:
+    """The minutes as the rules read them back from the store (``window_results.minutes``)."""
+    return analysis.summary.row()["minutes"]
 
 
 def analyse(sim, tz="UTC", calibration=None, th=rules.Thresholds()):
@@ -34,18 +45,18 @@ def analyse(sim, tz="UTC", calibration=None, th=rules.Thresholds()):
 def test_wandering_found_with_its_pattern(scenario):
     sim = simulate(scenario, seed=1, duration_s=300)
     th = rules.Thresholds(wandering_min_s=180)
-    (episode,) = rules.wandering(analyse(sim).bouts, th)
+    (episode,) = rules.wandering(stored_bouts(analyse(sim)), th)
     assert episode.kind == "wandering" and episode.evidence["pattern"] == sim.truth.pattern == scenario
     truth_start = sim.truth.bouts[0]["start"]
     assert abs((episode.start_at - T0).total_seconds() - truth_start) < 3
     assert episode.evidence["duration_s"] >= 180
-    assert rules.wandering(analyse(sim).bouts, replace(th, wandering_min_s=400)) == []  # longer than the recording
+    assert rules.wandering(stored_bouts(analyse(sim)), replace(th, wandering_min_s=400)) == []  # longer than the recording
 
 
 @pytest.mark.parametrize("scenario", ["direct", "none", "sit"])
 def test_no_wandering_without_it(scenario):
     sim = simulate(scenario, seed=1, duration_s=300)
-    assert rules.wandering(analyse(sim).bouts, rules.Thresholds(wandering_min_s=60)) == []
+    assert rules.wandering(stored_bouts(analyse(sim)), rules.Thresholds(wandering_min_s=60)) == []
 
 
 def test_wandering_episodes_merge_and_break():
@@ -63,19 +74,19 @@ def test_wandering_episodes_merge_and_break():
 def test_falls_from_the_simulated_fall():
     sim = simulate("fall", seed=1)
     events = analyse(sim).events
-    (candidate,) = rules.falls([{"at": e["at"], **e["details"]} for e in events])
+    (candidate,) = rules.falls([{"at": e.at, **e.details} for e in events])
     assert candidate.severity == "critical"
     assert abs((candidate.start_at - T0).total_seconds() - sim.truth.falls[0]) < 1.0
-    assert analyse(simulate("sit", seed=1)).events == []
+    assert analyse(simulate("sit", seed=1)).events == ()
 
 
 def test_inactivity_in_the_day_only():
     th = rules.Thresholds(inactivity_max_s=240)
-    still = analyse(simulate("none", seed=1, duration_s=300)).minutes
+    still = stored_minutes(analyse(simulate("none", seed=1, duration_s=300)))
     (c,) = rules.inactivity(still, "UTC", th)
     assert c.kind == "inactivity" and c.evidence["duration_s"] == 300
     assert rules.inactivity(still, AUCKLAND, th) == []  # 23:00 there: sleeping is fine
-    assert rules.inactivity(analyse(simulate("pacing", seed=1, duration_s=300)).minutes, "UTC", th) == []
+    assert rules.inactivity(stored_minutes(analyse(simulate("pacing", seed=1, duration_s=300))), "UTC", th) == []
     # Minutes without frames break the stretch: no data is not inactivity.
     holed = [m for m in still if not 120 <= m["t"] - T0.timestamp() < 180]
     assert rules.inactivity(holed, "UTC", th) == []
@@ -83,11 +94,11 @@ def test_inactivity_in_the_day_only():
 
 def test_night_activity_in_the_patients_time_zone():
     th = rules.Thresholds(night_min_active_s=120)
-    moving = analyse(simulate("pacing", seed=2, duration_s=300), tz=AUCKLAND).minutes
+    moving = stored_minutes(analyse(simulate("pacing", seed=2, duration_s=300), tz=AUCKLAND))
     (c,) = rules.night_activity(moving, AUCKLAND, th)
     assert c.kind == "night_activity" and c.evidence["moving_s"] >= 120
     assert rules.night_activity(moving, "UTC", th) == []  # 10:00 in UTC
-    assert rules.night_activity(analyse(simulate("none", seed=1, duration_s=300)).minutes, AUCKLAND, th) == []
+    assert rules.night_activity(stored_minutes(analyse(simulate("none", seed=1, duration_s=300))), AUCKLAND, th) == []
     assert rules.night_activity(moving, AUCKLAND, replace(th, night_hours=(0, 6))) == []
 
 
@@ -124,15 +135,15 @@ def test_sensor_offline():
 def test_calibration_drift_from_still_parts():
     sim = simulate("none", seed=1, duration_s=120)
     th = rules.Thresholds()
-    ok = analyse(sim).result["still_gravity"]
+    ok = analyse(sim).summary.still_gravity
     assert rules.calibration_drift(ok, T0, T0, th) is None
     cal = sim.calibration
     drifted = replace(cal, counts_per_mps2=cal.counts_per_mps2 * 1.06)  # the board now reads 6 % low
-    c = rules.calibration_drift(analyse(sim, calibration=drifted).result["still_gravity"], T0, T0, th)
+    c = rules.calibration_drift(analyse(sim, calibration=drifted).summary.still_gravity, T0, T0, th)
     assert c.audience == "admins" and all(-7 < e < -5 for e in c.evidence["error_pct"].values())
     one = cal.counts_per_mps2.copy()
     one[3:] *= 1.035  # sensor 2 only: within 4 % of g, but the sensors disagree by 3.5 %
-    c = rules.calibration_drift(analyse(sim, calibration=replace(cal, counts_per_mps2=one)).result["still_gravity"],
+    c = rules.calibration_drift(analyse(sim, calibration=replace(cal, counts_per_mps2=one)).summary.still_gravity,
                                 T0, T0, th)
     assert "disagree" in c.summary and "sensor2 reads" not in c.summary
     assert rules.calibration_drift(ok, T0, T0, replace(th, drift_min_still_s=1000)) is None

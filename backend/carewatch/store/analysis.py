@@ -36,6 +36,7 @@ from carewatch.store.analysis_models import (
 )
 from carewatch.store.codec import decode_counts
 from carewatch.store.models import Device, DeviceAssignment, FrameChunk, Patient, utcnow
+from carewatch.store.window_rows import BoutRow, EventRow, WindowSummary, row_of
 
 EPOCH = datetime(1970, 1, 1, tzinfo=timezone.utc)
 
@@ -510,25 +511,37 @@ def load_window_frames(session: Session, device_id: int, start_at: datetime, end
 _DAILY_SUMS = ("active_s", "still_s", "covered_s", "n_bouts", "distance_m", "night_active_s")
 
 
-def write_results(session: Session, windows: list[tuple[Claim, dict[str, Any], list[dict], list[dict]]]) -> None:
+@dataclass(frozen=True)
+class WindowWrite:
+    """What :func:`write_results` stores for one claimed window."""
+
+    claim: Claim
+    summary: WindowSummary
+    bouts: tuple[BoutRow, ...]
+    events: tuple[EventRow, ...]
+
+
+def write_results(session: Session, windows: list[WindowWrite]) -> None:
     """Replace the results of several windows: three deletes (only for re-analysed windows), three
     multi-row inserts, and one incremental update of the daily summaries they touch.
 
-    ``windows`` holds ``(claim, result, bouts, events)``; call with their
-    patients locked.  The deleted result rows are returned by the delete
-    itself and subtracted from their days, the new ones added.
+    Call with the windows' patients locked.  The deleted result rows are
+    returned by the delete itself and subtracted from their days, the new
+    ones added.
     """
     if not windows:
         return
-    again = [w.id for w, *_ in windows if w.completed_runs or w.attempts > 1]  # a first analysis replaces nothing
+    again = [w.claim.id for w in windows if w.claim.completed_runs or w.claim.attempts > 1]  # first runs replace nothing
     removed = _delete_results(session, again)
-    rows = [{**result, "window_id": w.id, "patient_id": w.patient_id, "start_at": w.start_at}
-            for w, result, _, _ in windows]
+    rows = [{**w.summary.row(), "window_id": w.claim.id, "patient_id": w.claim.patient_id,
+             "start_at": w.claim.start_at} for w in windows]
     session.execute(insert(WindowResult), rows)
-    bout_rows = [{**b, "window_id": w.id, "patient_id": w.patient_id} for w, _, bouts, _ in windows for b in bouts]
+    bout_rows = [{**row_of(b), "window_id": w.claim.id, "patient_id": w.claim.patient_id}
+                 for w in windows for b in w.bouts]
     if bout_rows:
         session.execute(insert(Bout), bout_rows)
-    event_rows = [{**e, "window_id": w.id, "patient_id": w.patient_id} for w, _, _, events in windows for e in events]
+    event_rows = [{**row_of(e), "window_id": w.claim.id, "patient_id": w.claim.patient_id}
+                  for w in windows for e in w.events]
     if event_rows:
         session.execute(insert(DetectedEvent), event_rows)
     update_daily(session, rows, removed)

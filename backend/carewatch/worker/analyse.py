@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from zoneinfo import ZoneInfo
 
@@ -26,6 +26,7 @@ from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import Pipeline
 from carewatch.signal.types import DEFAULT_MOUNT, MOUNTS, Calibration, Recording
 from carewatch.store.queries import Frames
+from carewatch.store.window_rows import BoutRow, EventRow, MinuteStats, WindowSummary
 
 STILL_GRAVITY_STRIDE = 4
 
@@ -86,14 +87,13 @@ def segments(frames: Frames, sampling_hz: float, min_s: float, bridge_s: float =
     return out
 
 
-@dataclass
+@dataclass(frozen=True)
 class WindowAnalysis:
     """Rows for ``store.analysis.write_results`` and the inputs of the rules."""
 
-    result: dict
-    bouts: list[dict] = field(default_factory=list)
-    events: list[dict] = field(default_factory=list)
-    minutes: list[dict] = field(default_factory=list)
+    summary: WindowSummary
+    bouts: tuple[BoutRow, ...] = ()
+    events: tuple[EventRow, ...] = ()
     pipeline_s: float = 0.0  # of which in ``Pipeline.run``
 
 
@@ -111,7 +111,10 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
     moving = np.zeros(n_seconds)
     speed_sum = np.zeros(n_seconds)
     speed_max = np.zeros(n_seconds)
-    bouts, events, noise, still_norms = [], [], {}, {f"sensor{i + 1}": [] for i in range(n_sensors)}
+    bouts: list[BoutRow] = []
+    events: list[EventRow] = []
+    noise: dict = {}
+    still_norms: dict[str, list[np.ndarray]] = {f"sensor{i + 1}": [] for i in range(n_sensors)}
     best_noise = -1
     pipeline_s = 0.0
     pattern = {"label": "none", "confidence": 0.0}
@@ -136,15 +139,14 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
         np.maximum.at(speed_max, sec, sp)
         for b in res.bouts:
             if t0 <= b["start"] < t1:
-                bouts.append({
-                    "start_at": _utc(b["start"]), "end_at": _utc(b["end"]), "mean_speed_mps": float(b["mean_speed"]),
-                    "distance_m": float(b["distance_m"]), "pattern": b.get("pattern", "none"),
-                    "confidence": float(b.get("confidence", 0.0)), "path": b["path"],
-                })
+                bouts.append(BoutRow(start_at=_utc(b["start"]), end_at=_utc(b["end"]),
+                                     mean_speed_mps=float(b["mean_speed"]), distance_m=float(b["distance_m"]),
+                                     pattern=b.get("pattern", "none"), confidence=float(b.get("confidence", 0.0)),
+                                     path=b["path"]))
         for e in res.events:
             if t0 <= e["t"] < t1:
-                events.append({"kind": e.get("type", "fall"), "at": _utc(e["t"]),
-                               "details": {k: v for k, v in e.items() if k not in ("t", "type")}})
+                events.append(EventRow(kind=e.get("type", "fall"), at=_utc(e["t"]),
+                                       details={k: v for k, v in e.items() if k not in ("t", "type")}))
         rest = res.noise.get("rest_samples", 0)
         if rest > best_noise:
             noise, best_noise, pattern = res.noise, rest, res.pattern
@@ -159,7 +161,7 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
     moving_s_per_sec = moving / work_hz
     speed_1hz = [round(s / c, 3) if c else None for s, c in zip(speed_sum.tolist(), count.tolist())]
     zone = ZoneInfo(tz)
-    minutes = []
+    minutes: list[MinuteStats] = []
     for m0 in range(0, n_seconds, 60):
         part = slice(m0, min(m0 + 60, n_seconds))
         covered = float(covered_s_per_sec[part].sum())
@@ -167,16 +169,15 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
             continue
         mov = float(moving_s_per_sec[part].sum())
         dist = float(speed_sum[part].sum() / work_hz)
-        minutes.append({
-            "t": t0 + m0, "covered_s": round(covered, 2), "moving_s": round(mov, 2),
-            "still_s": round(covered - mov, 2), "distance_m": round(dist, 2),
-            "mean_speed_mps": round(dist / covered, 3), "max_speed_mps": round(float(speed_max[part].max()), 3),
-        })
-    night_s = sum(m["moving_s"] for m in minutes
-                  if in_hours(datetime.fromtimestamp(m["t"], zone).hour, thresholds.night_hours))
+        minutes.append(MinuteStats(
+            t=t0 + m0, covered_s=round(covered, 2), moving_s=round(mov, 2), still_s=round(covered - mov, 2),
+            distance_m=round(dist, 2), mean_speed_mps=round(dist / covered, 3),
+            max_speed_mps=round(float(speed_max[part].max()), 3)))
+    night_s = sum(m.moving_s for m in minutes
+                  if in_hours(datetime.fromtimestamp(m.t, zone).hour, thresholds.night_hours))
     pattern_s: dict[str, float] = {}
     for b in bouts:
-        pattern_s[b["pattern"]] = pattern_s.get(b["pattern"], 0.0) + (b["end_at"] - b["start_at"]).total_seconds()
+        pattern_s[b.pattern] = pattern_s.get(b.pattern, 0.0) + b.duration_s
     still_gravity = {}
     for name, parts in still_norms.items():
         if parts:
@@ -184,12 +185,11 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
             still_gravity[name] = {"mean_norm_mps2": round(float(norms.mean()), 4),
                                    "still_s": round(len(norms) * STILL_GRAVITY_STRIDE / sampling_hz, 1)}
     local = start_at.astimezone(zone)
-    result = {
-        "local_day": local.date().isoformat(), "local_hour": local.hour, "frames": int(len(frames.seq)),
-        "covered_s": float(covered_s_per_sec.sum()), "active_s": float(moving_s_per_sec.sum()),
-        "still_s": float(covered_s_per_sec.sum() - moving_s_per_sec.sum()),
-        "distance_m": float(speed_sum.sum() / work_hz), "n_bouts": len(bouts), "night_active_s": float(night_s),
-        "pattern_s": {k: round(v, 1) for k, v in pattern_s.items()}, "speed_1hz_mps": speed_1hz,
-        "minutes": minutes, "noise": noise, "still_gravity": still_gravity, "pattern": pattern, "worker": worker,
-    }
-    return WindowAnalysis(result=result, bouts=bouts, events=events, minutes=minutes, pipeline_s=pipeline_s)
+    summary = WindowSummary(
+        local_day=local.date().isoformat(), local_hour=local.hour, frames=int(len(frames.seq)),
+        covered_s=float(covered_s_per_sec.sum()), active_s=float(moving_s_per_sec.sum()),
+        still_s=float(covered_s_per_sec.sum() - moving_s_per_sec.sum()),
+        distance_m=float(speed_sum.sum() / work_hz), n_bouts=len(bouts), night_active_s=float(night_s),
+        pattern_s={k: round(v, 1) for k, v in pattern_s.items()}, speed_1hz_mps=speed_1hz,
+        minutes=tuple(minutes), noise=noise, still_gravity=still_gravity, pattern=pattern, worker=worker)
+    return WindowAnalysis(summary=summary, bouts=tuple(bouts), events=tuple(events), pipeline_s=pipeline_s)

@@ -36,7 +36,7 @@ from carewatch.store import queries
 from carewatch.store.db import Database
 from carewatch.store.models import Device, Patient, utcnow
 from carewatch.worker import fastfall
-from carewatch.worker.analyse import analyse_window, calibration_from_document
+from carewatch.worker.analyse import WindowAnalysis, analyse_window, calibration_from_document
 from carewatch.worker.settings import WorkerSettings
 
 log = logging.getLogger(__name__)
@@ -70,6 +70,16 @@ class BoardContext:
         return calibration_from_document(None, self.n_sensors, self.sampling_hz, self.separation_m)
 
 
+@dataclass(frozen=True)
+class Prepared:
+    """A claimed window read and analysed, not written yet."""
+
+    board: BoardContext
+    analysis: WindowAnalysis
+    chunk_ids: list[int]  # the chunks it marks as analysed
+    timing: dict[str, float]  # read_s, analyse_s, pipeline_s, frames, chunks (+ _cpu_s)
+
+
 @dataclass
 class _Needs:
     """What the look-back rules of one window have to read (None: nothing)."""
@@ -80,17 +90,17 @@ class _Needs:
     active_night: bool
 
 
-def _needs(w: store.Claim, analysis, tz: str, th: rules.Thresholds) -> _Needs:
+def _needs(w: store.Claim, analysis: WindowAnalysis, tz: str, th: rules.Thresholds) -> _Needs:
     """Wandering needs the bouts of the last 2 h when the window has a wandering bout; inactivity and
     night activity the minutes of their look-back when it has a quiet daytime or an active night minute."""
     bouts_since = None
-    if any(b["pattern"] in rules.WANDERING_PATTERNS for b in analysis.bouts):
+    if any(b.pattern in rules.WANDERING_PATTERNS for b in analysis.bouts):
         bouts_since = w.start_at - timedelta(hours=2)
     zone = ZoneInfo(tz)
-    hours = [(m, datetime.fromtimestamp(m["t"], zone).hour) for m in analysis.minutes]
-    quiet_day = any(m["moving_s"] < th.active_minute_moving_s and rules.in_hours(h, th.day_hours)
+    hours = [(m, datetime.fromtimestamp(m.t, zone).hour) for m in analysis.summary.minutes]
+    quiet_day = any(m.moving_s < th.active_minute_moving_s and rules.in_hours(h, th.day_hours)
                     for m, h in hours)
-    active_night = any(m["moving_s"] >= th.active_minute_moving_s and rules.in_hours(h, th.night_hours)
+    active_night = any(m.moving_s >= th.active_minute_moving_s and rules.in_hours(h, th.night_hours)
                        for m, h in hours)
     minutes_since = None
     if quiet_day or active_night:
@@ -113,13 +123,14 @@ class _RuleReads:
     (``start_at >= since``, and ``< until`` for the activity rows).  Read after the batch's results were
     written, as the per-window queries were."""
 
-    def __init__(self, session, windows: list) -> None:
+    def __init__(self, session, windows: list[tuple[store.Claim, Prepared]]) -> None:
         self.session = session
         self._since: dict[tuple[str, int], datetime] = {}
         self._until: dict[int, datetime] = {}
         self._rows: dict[tuple[str, int], list] = {}
-        for w, analysis, tz, th in windows:
-            need = _needs(w, analysis, tz, th)
+        for w, p in windows:
+            tz, th = p.board.timezone, p.board.thresholds
+            need = _needs(w, p.analysis, tz, th)
             span = _hour_span(w, tz, th)
             for kind, since in (("bouts", need.bouts_since), ("minutes", need.minutes_since),
                                 ("activity", span[0] if span else None)):
@@ -266,7 +277,7 @@ class Worker:
                 self._store([item])
         return True
 
-    def _prepare(self, claim: store.Claim):
+    def _prepare(self, claim: store.Claim) -> Prepared | None:
         """Read and analyse a window outside any transaction; None for a board nobody wore."""
         if claim.patient_id is None:
             return None
@@ -286,7 +297,7 @@ class Worker:
         timing = {"read_s": t_analyse - t_read, "analyse_s": time.perf_counter() - t_analyse,
                   "pipeline_s": analysis.pipeline_s, "frames": int(len(frames.seq)), "chunks": frames.chunks,
                   "read_cpu_s": c_analyse - c_read, "analyse_cpu_s": time.process_time() - c_analyse}
-        return board, analysis, chunk_ids, timing
+        return Prepared(board, analysis, chunk_ids, timing)
 
     def _store(self, batch: list) -> None:
         """Write the results of claimed windows in one transaction (only those whose lease holds).
@@ -305,7 +316,7 @@ class Worker:
             now = utcnow()
             held_ids = store.finish_claims(
                 session, [(c, "skipped" if p is None else "done") for c, p in batch], now,
-                seen={c.id: p[3]["chunks"] for c, p in batch if p is not None})
+                seen={c.id: p.timing["chunks"] for c, p in batch if p is not None})
             held = []
             for claim, prepared in batch:
                 if claim.id in held_ids:
@@ -322,17 +333,18 @@ class Worker:
                     store.mark_range_analysed(session, claim.device_id, claim.start_at, claim.end_at, now)
                     continue
                 written.append((claim, prepared))
-                chunk_ids += prepared[2]
-            store.write_results(session, [(c, a.result, a.bouts, a.events) for c, (_, a, _, _) in written])
+                chunk_ids += prepared.chunk_ids
+            store.write_results(session, [store.WindowWrite(c, p.analysis.summary, p.analysis.bouts, p.analysis.events)
+                                          for c, p in written])
             store.mark_chunk_ids_analysed(session, chunk_ids, now)
-            reads = _RuleReads(session, [(c, a, b.timezone, b.thresholds) for c, (b, a, _, _) in written])
-            for claim, (board, analysis, _, _) in written:
-                self._apply_rules(session, claim, analysis, board.timezone, board.thresholds, reads)
+            reads = _RuleReads(session, written)
+            for claim, p in written:
+                self._apply_rules(session, claim, p.analysis, p.board.timezone, p.board.thresholds, reads)
         write_s = (time.perf_counter() - t_write) / max(len(written), 1)
         write_cpu_s = (time.process_time() - c_write) / max(len(written), 1)
-        for _, (_, _, _, timing) in written:
+        for _, p in written:
             self.counters["windows"] += 1
-            self.timings.append({**timing, "write_s": write_s, "write_cpu_s": write_cpu_s})
+            self.timings.append({**p.timing, "write_s": write_s, "write_cpu_s": write_cpu_s})
 
     def _failed(self, claim: store.Claim, exc: Exception) -> None:
         retry = None
@@ -353,7 +365,7 @@ class Worker:
         """
         pid = w.patient_id
         need = _needs(w, analysis, tz, th)
-        candidates = rules.falls([{"at": e["at"], **e["details"], "path": "window"} for e in analysis.events])
+        candidates = rules.falls([{"at": e.at, **e.details, "path": "window"} for e in analysis.events])
         if need.bouts_since is not None:
             bouts = reads.bouts(pid, need.bouts_since)
             candidates += [c for c in rules.wandering(bouts, th) if c.end_at > w.start_at]
@@ -363,7 +375,7 @@ class Worker:
                 candidates += [c for c in rules.inactivity(minutes, tz, th) if c.end_at > w.start_at]
             if need.active_night:
                 candidates += [c for c in rules.night_activity(minutes, tz, th) if c.end_at > w.start_at]
-        drift = rules.calibration_drift(analysis.result["still_gravity"], w.start_at, w.end_at, th)
+        drift = rules.calibration_drift(analysis.summary.still_gravity, w.start_at, w.end_at, th)
         candidates += [drift] if drift else []
         for unusual in (self._unusual_hour(w, tz, th, reads), self._unusual_day(session, w, tz, th)):
             candidates += [unusual] if unusual else []
