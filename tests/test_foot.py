@@ -21,7 +21,7 @@ from carewatch.readers import read_calibration, read_recording
 from carewatch.signal.foot import FootPipeline, fill_missing
 from carewatch.signal.stance import StanceDetector
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
-from carewatch.worker.analyse import calibration_from_document
+from carewatch.signal.calibration import calibration_from_document
 
 FOOT = default_foot_root()
 needs_foot = pytest.mark.skipif(FOOT is None, reason="shared/data/foot not found")

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
-from carewatch.signal.types import ADC_FULL_SCALE_COUNTS, Calibration
+from carewatch.signal.types import ADC_FULL_SCALE_COUNTS, DEFAULT_MOUNT, MOUNTS, Calibration
+
+log = logging.getLogger(__name__)
 
 
 def counts_to_mps2(counts: np.ndarray, calibration: Calibration) -> np.ndarray:
@@ -68,3 +72,27 @@ def compensate_misalignment(acc2_mps2: np.ndarray, misalignment_rad: float) -> n
     out[:, 0] = c * acc2_mps2[:, 0] - s * acc2_mps2[:, 1]
     out[:, 1] = s * acc2_mps2[:, 0] + c * acc2_mps2[:, 1]
     return out
+
+
+def _mount(doc: dict, version: int | None) -> str:
+    mount = doc.get("mount", DEFAULT_MOUNT)
+    if mount not in MOUNTS:
+        log.warning("calibration v%s has mount %r; analysing as %s", version, mount, DEFAULT_MOUNT)
+        return DEFAULT_MOUNT
+    return mount
+
+
+def calibration_from_document(doc: dict | None, n_sensors: int, sampling_hz: float, separation_m: float | None,
+                              version: int | None = None) -> Calibration:
+    """The signal calibration of a stored document, or the nominal one."""
+    if not doc:
+        return Calibration.nominal(n_sensors, sampling_hz, separation_m)
+    return Calibration(
+        zero_counts=np.asarray(doc["zero_counts"], dtype=float),
+        counts_per_mps2=np.asarray(doc["counts_per_mps2"], dtype=float),
+        misalignment_rad=float(doc.get("misalignment_rad", 0.0)),
+        separation_m=doc.get("separation_m", separation_m),
+        sampling_hz=float(doc.get("sampling_hz", sampling_hz)),
+        source=f"db:v{version}" if version else "db",
+        mount=_mount(doc, version),
+    )

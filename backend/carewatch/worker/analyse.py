@@ -12,7 +12,6 @@ sample, and segments shorter than ``min_segment_s`` are skipped.
 
 from __future__ import annotations
 
-import logging
 import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -24,37 +23,11 @@ from carewatch.behaviour.rules import Thresholds, in_hours
 from carewatch.signal.calibration import counts_to_mps2
 from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import Pipeline
-from carewatch.signal.types import DEFAULT_MOUNT, MOUNTS, Calibration, Recording
+from carewatch.signal.types import Calibration, Recording
 from carewatch.store.queries import Frames
 from carewatch.store.window_rows import BoutRow, EventRow, MinuteStats, WindowSummary
 
 STILL_GRAVITY_STRIDE = 4
-
-log = logging.getLogger(__name__)
-
-
-def _mount(doc: dict, version: int | None) -> str:
-    mount = doc.get("mount", DEFAULT_MOUNT)
-    if mount not in MOUNTS:
-        log.warning("calibration v%s has mount %r; analysing as %s", version, mount, DEFAULT_MOUNT)
-        return DEFAULT_MOUNT
-    return mount
-
-
-def calibration_from_document(doc: dict | None, n_sensors: int, sampling_hz: float, separation_m: float | None,
-                              version: int | None = None) -> Calibration:
-    """The signal calibration of a stored document, or the nominal one."""
-    if not doc:
-        return Calibration.nominal(n_sensors, sampling_hz, separation_m)
-    return Calibration(
-        zero_counts=np.asarray(doc["zero_counts"], dtype=float),
-        counts_per_mps2=np.asarray(doc["counts_per_mps2"], dtype=float),
-        misalignment_rad=float(doc.get("misalignment_rad", 0.0)),
-        separation_m=doc.get("separation_m", separation_m),
-        sampling_hz=float(doc.get("sampling_hz", sampling_hz)),
-        source=f"db:v{version}" if version else "db",
-        mount=_mount(doc, version),
-    )
 
 
 def segments(frames: Frames, sampling_hz: float, min_s: float, bridge_s: float = 0.5

@@ -36,7 +36,8 @@ from carewatch.store import queries
 from carewatch.store.db import Database
 from carewatch.store.models import Device, Patient, utcnow
 from carewatch.worker import fastfall
-from carewatch.worker.analyse import WindowAnalysis, analyse_window, calibration_from_document
+from carewatch.signal.calibration import calibration_from_document
+from carewatch.worker.analyse import WindowAnalysis, analyse_window
 from carewatch.worker.settings import WorkerSettings
 
 log = logging.getLogger(__name__)

@@ -18,7 +18,7 @@ from carewatch.signal.calibrate import DATA_VERDICTS, StillCapture, capture_stil
 from carewatch.signal.types import Calibration
 from carewatch.store import queries, registry
 from carewatch.store.models import Device, utcnow
-from carewatch.worker.analyse import calibration_from_document
+from carewatch.signal.calibration import calibration_from_document
 
 MAX_UPLOAD_BYTES = 16 * 1024 * 1024
 

@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session
 
 from carewatch.signal.calibration import counts_to_mps2
 from carewatch.store import queries, registry, results
-from carewatch.worker.analyse import calibration_from_document
+from carewatch.signal.calibration import calibration_from_document
 
 RESOLUTIONS_S = (1, 2, 5, 10, 15, 30, 60, 120, 300, 600, 900, 1800, 3600)
 EPOCH = datetime(1970, 1, 1, tzinfo=timezone.utc)
