@@ -88,10 +88,6 @@ def api_keys(session: Session, device_id: int | None = None, *, gateway: bool = 
     return list(session.scalars(q))
 
 
-def api_key(session: Session, key_id: str) -> ApiKey | None:
-    return session.scalar(select(ApiKey).where(ApiKey.key_id == key_id))
-
-
 def calibration_version(session: Session, device_id: int, version: int) -> Calibration | None:
     return session.scalar(select(Calibration).where(Calibration.device_id == device_id,
                                                     Calibration.version == version))
