@@ -96,13 +96,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
 RULES = ("impact+lying", "impact+still", "soft fall")
 """Names of the rules an event can be reported by (``event["rule"]``)."""
 
 
-class FallDetector:
+class FallDetector(Algorithm):
     """Detect falls in a specific-force signal (gaitmap-style estimator).
 
     Parameters

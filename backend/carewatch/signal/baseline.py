@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import median_filter
 
+from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.windows import drop_short_runs, lowpass, mask_from_runs, moving_std, runs, shrink_runs, window_samples
 
 
@@ -69,7 +70,7 @@ def median_baseline(values: np.ndarray, sampling_hz: float, window_s: float = 10
     return out.reshape(values.shape)
 
 
-class HeuristicBaseline:
+class HeuristicBaseline(Algorithm):
     """The paper's heuristic nonlinear filter (section 4.2).
 
     Parameters
@@ -80,9 +81,16 @@ class HeuristicBaseline:
         Velocity spread below which a part counts as nearly constant, m/s.
     min_duration_s : float
         Shortest nearly-constant part treated as zero speed, s.
+
+    Attributes
+    ----------
+    zero_runs_ : ndarray, shape (k, 2)
+        Nearly-constant parts treated as zero speed, sample indices.
+    baseline_ : ndarray, like the velocity
+        Velocity error interpolated between them, subtracted from the raw velocity, m/s.
     """
 
-    def __init__(self, window_s: float = 1.0, max_std_mps: float = 0.02, min_duration_s: float = 1.0) -> None:
+    def __init__(self, *, window_s: float = 1.0, max_std_mps: float = 0.02, min_duration_s: float = 1.0) -> None:
         self.window_s = window_s
         self.max_std_mps = max_std_mps
         self.min_duration_s = min_duration_s
@@ -98,7 +106,7 @@ class HeuristicBaseline:
         return self
 
 
-class AnchoredBaseline:
+class AnchoredBaseline(Algorithm):
     """Rest anchors that do not mistake a steady walk for stillness.
 
     Constant-velocity candidates are split into segments at breaks (an
@@ -129,10 +137,22 @@ class AnchoredBaseline:
     edge_margin_s : float
         Candidates are trimmed by this much at both ends before they anchor
         the baseline: the moving window blurs their edges, s.
+
+    Attributes
+    ----------
+    rest_mask_ : ndarray of bool, shape (r,)
+        Per candidate run: whether it is a rest (True) or constant-velocity cruising.
+    rest_runs_, cruise_runs_ : ndarray, shape (k, 2)
+        The candidate runs taken as rests, and the others (cruising), sample indices.
+    anchor_runs_ : ndarray, shape (k, 2)
+        The rests trimmed by ``edge_margin_s``: where the baseline is anchored.
+    baseline_ : ndarray, like the velocity
+        Velocity error interpolated between the anchors, subtracted from the raw velocity, m/s.
     """
 
     def __init__(
         self,
+        *,
         rest_tolerance_mps: float = 0.15,
         drift_mps_per_s: float = 0.002,
         max_tolerance_mps: float = 0.3,

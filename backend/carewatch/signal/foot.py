@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from carewatch.signal.algorithm import Algorithm
 from carewatch.behaviour.falls import FallDetector
 from carewatch.signal.calibration import clipped_samples
 from carewatch.signal.noise import NoiseAccumulator
@@ -49,7 +50,7 @@ def fill_missing(values: np.ndarray, missing: np.ndarray) -> np.ndarray:
     return filled
 
 
-class PairRate:
+class PairRate(Algorithm):
     """The foot's angular rate from two accelerometers along its long axis, swing by swing.
 
     With sensor 1 at ``+d/2`` and sensor 2 at ``−d/2`` on the board's x axis
@@ -85,6 +86,12 @@ class PairRate:
         No foot turns faster, rad/s (bounds the model's quadratic terms).
     settle_s : float
         Length of the stance used for the tilt on each side of a swing, s.
+
+    Attributes
+    ----------
+    rate_radps_ : ndarray, shape (n, 3)
+        Angular rate rebuilt from the sensor pair, board frame, rad/s (zero in stance
+        and in stretches longer than ``max_swing_s``).
     """
 
     def __init__(self, *, lowpass_hz: float = 15.0, max_swing_s: float = 2.5, max_tilt_ratio: float = 2.0,
@@ -95,8 +102,6 @@ class PairRate:
         self.max_tilt_ratio = max_tilt_ratio
         self.settle_s = settle_s
 
-    def clone(self) -> "PairRate":
-        return PairRate(**vars(self))
 
     def estimate(self, fused_mps2: np.ndarray, difference_mps2: np.ndarray, stance: np.ndarray,
                  missing: np.ndarray, fs: float, separation_m: float) -> "PairRate":
@@ -162,7 +167,7 @@ class PairRate:
         return rates
 
 
-class FootPipeline:
+class FootPipeline(Algorithm):
     """Configure once, then :meth:`run` on recordings of a foot-mounted board.
 
     Parameters

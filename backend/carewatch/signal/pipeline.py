@@ -23,6 +23,7 @@ from functools import cached_property
 import numpy as np
 from scipy.ndimage import binary_dilation
 
+from carewatch.signal.algorithm import Algorithm
 from carewatch.behaviour.falls import FallDetector
 from carewatch.behaviour.patterns import classify_path, classify_recording
 from carewatch.signal.baseline import (
@@ -172,7 +173,7 @@ class AnalysisResult:
         }
 
 
-class Pipeline:
+class Pipeline(Algorithm):
     """Configure once, then :meth:`run` on recordings.
 
     Parameters
@@ -199,12 +200,28 @@ class Pipeline:
         side of moments where the work-rate magnitude exceeds
         ``fall_prefilter_g`` (well below the detector's own impact
         threshold, since group averaging lowers a short peak).
+    max_centripetal_mps2, max_cruise_forward_mps2 : float
+        A constant-velocity run whose posture differs from the walking
+        posture (the median reading while moving) by no more than a walker's
+        centripetal term laterally (``v**2 / r``) and this forward and
+        vertically could be a steady walk, not a rest, m/s².
+    min_walking_s : float
+        With less walking than this in a block its walking posture is not
+        known, and every constant-velocity run counts as a rest, s.
+    max_unanchored_s : float
+        Longer movement without a rest raises a warning (speed is anchored
+        only at rests and may drift between them), s.
     keep_signals : bool
         Keep the fused acceleration (for the HTML report).
+    stillness, anchored, heuristic, yaw, fall_detector : algorithm, optional
+        The stages (:class:`StillnessDetector`, :class:`AnchoredBaseline`,
+        :class:`HeuristicBaseline`, :class:`FusedYawRate`,
+        :class:`~carewatch.behaviour.falls.FallDetector`); defaults when None.
     """
 
     def __init__(
         self,
+        *,
         method: str = DEFAULT_METHOD,
         heading: str | None = None,
         block_s: float = 600.0,
@@ -281,7 +298,7 @@ class Pipeline:
         while n - start > target + search:
             lo, hi = start + target, start + target + search
             probe = physical_samples(recording, calibration, lo, hi, factor).mean(axis=1)
-            rest = runs(StillnessDetector(**vars(self.stillness)).detect(probe, work_fs).constant_velocity_)
+            rest = runs(self.stillness.clone().detect(probe, work_fs).constant_velocity_)
             lengths = rest[:, 1] - rest[:, 0] if len(rest) else np.array([0])
             # The longest constant-velocity part of the search window: rests
             # outlast steady walks by far.
@@ -404,7 +421,7 @@ class Pipeline:
     def _analyse_block(self, acc: np.ndarray, fs: float, separation_m: float | None, clipped: np.ndarray) -> BlockResult:
         fused = acc.mean(axis=1)
         diff = acc[:, 0] - acc[:, 1] if separation_m else None
-        detector = StillnessDetector(**vars(self.stillness)).detect(fused, fs, diff)
+        detector = self.stillness.clone().detect(fused, fs, diff)
         if diff is not None:
             diff = diff - _resting_reference(diff, detector)  # offsets of the difference removed once
         candidates = runs(detector.constant_velocity_)

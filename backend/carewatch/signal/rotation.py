@@ -16,6 +16,7 @@ Two estimators:
 from __future__ import annotations
 
 import numpy as np
+from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.baseline import baseline_from_zero_runs, integrate
 from carewatch.signal.windows import lowpass, moving_mean, runs, window_samples
 
@@ -54,7 +55,7 @@ def _bridge(omega_raw: np.ndarray, known: np.ndarray, known_rate: np.ndarray) ->
     return np.where(known, known_rate, omega_raw - drift)
 
 
-class FusedYawRate:
+class FusedYawRate(Algorithm):
     """Yaw rate from walking direction, rotation-free parts, beta and centripetal.
 
     Parameters
@@ -78,10 +79,18 @@ class FusedYawRate:
     centripetal_window_s : float
         Averaging window of the centripetal term, s; short, because a turn
         on the spot lasts about a second.
+
+    Attributes
+    ----------
+    omega_radps_ : ndarray, shape (n,)
+        Yaw rate, rad/s.
+    walking_ : ndarray of bool, shape (n,)
+        Samples where the walking constraint (lateral acceleration over speed) was used.
     """
 
     def __init__(
         self,
+        *,
         min_speed_mps: float = 0.3,
         lateral_lowpass_hz: float = 3.0,
         beta_lowpass_hz: float = 4.0,

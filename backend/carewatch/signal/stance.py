@@ -13,11 +13,12 @@ import numpy as np
 from scipy.ndimage import binary_dilation, maximum_filter1d
 from scipy.signal import find_peaks
 
+from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 from carewatch.signal.windows import drop_short_runs, moving_mean, moving_std, window_samples
 
 
-class StanceDetector:
+class StanceDetector(Algorithm):
     """Find the samples where the foot rests on the floor.
 
     A sample is stance when, over the centred window of ``window_s``:
@@ -64,8 +65,8 @@ class StanceDetector:
         The board's resting |a| (its own g: an uncalibrated board reads gravity
         off by its offsets and gains) is used when within this fraction of g.
 
-    Results
-    -------
+    Attributes
+    ----------
     stance_ : ndarray of bool
         Zero-velocity samples.
     rest_statistic_ : ndarray
@@ -105,8 +106,6 @@ class StanceDetector:
         self.fill_half_width_s = fill_half_width_s
         self.max_gravity_error = max_gravity_error
 
-    def clone(self) -> "StanceDetector":
-        return StanceDetector(**vars(self))
 
     def detect(
         self,

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.windows import drop_short_runs, moving_mean, moving_std, window_samples
 
 
@@ -24,7 +25,7 @@ def _adaptive_threshold(statistic: np.ndarray, factor: float, floor: float, ceil
     return float(np.clip(factor * noise_floor, floor, ceiling))
 
 
-class StillnessDetector:
+class StillnessDetector(Algorithm):
     """Find constant-velocity candidates and rotation-free samples.
 
     Parameters
@@ -45,10 +46,20 @@ class StillnessDetector:
     centripetal_mps2 : float
         Largest sustained ``|a1x - a2x|`` (beyond its resting value) still
         counted as no rotation, m/s²; 0.05 m/s² is ω ≈ 0.7 rad/s at d = 0.1 m.
+
+    Attributes
+    ----------
+    constant_velocity_ : ndarray of bool, shape (n,)
+        Samples in runs of nearly constant velocity (candidates for rests).
+    no_rotation_ : ndarray of bool, shape (n,)
+        Samples where the sensor difference shows no rotation (all True for one sensor).
+    acc_threshold_mps2_, rot_threshold_mps2_ : float
+        The adaptive thresholds used, m/s² (the rotation one NaN without a sensor difference).
     """
 
     def __init__(
         self,
+        *,
         window_s: float = 0.5,
         min_still_s: float = 0.6,
         noise_factor: float = 3.0,

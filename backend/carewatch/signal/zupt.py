@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 from carewatch.signal.windows import runs
 
@@ -45,7 +46,7 @@ def level_rotation(gravity_body: np.ndarray) -> np.ndarray:
     return ry @ rx
 
 
-class ZuptKalman:
+class ZuptKalman(Algorithm):
     """Strapdown integration with zero-velocity updates at every stance sample.
 
     Parameters
@@ -70,6 +71,15 @@ class ZuptKalman:
         state is held.
     smooth : bool
         Smooth the velocity between stances (fixed-interval, see :func:`_dedrift_swings`).
+
+    Attributes
+    ----------
+    position_m_, velocity_mps_ : ndarray, shape (n, 3)
+        World frame, z up, m and m/s.
+    heading_rad_ : ndarray, shape (n,)
+        Yaw of the board's x axis, rad (unwrapped).
+    unanchored_ : ndarray of bool, shape (n,)
+        Samples more than ``max_free_s`` after the last stance, where the state was held.
     """
 
     def __init__(
@@ -91,8 +101,6 @@ class ZuptKalman:
         self.max_free_s = max_free_s
         self.smooth = smooth
 
-    def clone(self) -> "ZuptKalman":
-        return ZuptKalman(**vars(self))
 
     def estimate(self, acc_mps2: np.ndarray, rate_radps: np.ndarray, stance: np.ndarray, fs: float, *,
                  initial_position_m: np.ndarray | None = None, initial_heading_rad: float = 0.0) -> "ZuptKalman":
