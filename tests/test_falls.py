@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from carewatch.behaviour.falls import RULES, FallDetector, detect_falls
+from carewatch.signal.falls import RULES, FallDetector, detect_falls
 from carewatch.bench.corpus import default_sisfall_root
 from carewatch.bench.sisfall import (SISFALL_TUNED_PARAMS, SISFALL_UPRIGHT, evaluate_sisfall_falls,
                                      find_trials, format_report, load_trials, sisfall_detector,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from carewatch.behaviour.patterns import classify_path, classify_recording
+from carewatch.signal.patterns import classify_path, classify_recording
 from carewatch.sim import simulate
 
 FS_HZ = 20.0

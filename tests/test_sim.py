@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from carewatch.behaviour.patterns import PATTERNS
+from carewatch.signal.patterns import PATTERNS
 from carewatch.errors import InputError
 from carewatch.signal.types import Calibration, Recording
 from carewatch.sim import SCENARIOS, Simulation, simulate

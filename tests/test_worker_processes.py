@@ -14,7 +14,7 @@ from sqlalchemy import func, select
 
 from carewatch.alerts.listen import Receiver
 from carewatch.alerts.service import subscribe
-from carewatch.behaviour.falls import FallDetector
+from carewatch.signal.falls import FallDetector
 from carewatch.sim import simulate
 from carewatch.store.analysis_models import AnalysisWindow, Bout, WindowResult
 from carewatch.store.db import Database

@@ -25,7 +25,7 @@ from scipy.signal import savgol_filter
 
 from carewatch.bench.footdata import FootRecording, board_axes, emulate_board, load_foot_recordings
 from carewatch.bench.metrics import procrustes_disparity
-from carewatch.behaviour.patterns import classify_path
+from carewatch.signal.patterns import classify_path
 from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import Pipeline
 from carewatch.signal.types import Recording

@@ -13,7 +13,7 @@ device is worn, like a calibration, not a fitted parameter.
 The detector defaults are chosen from physics, not from SisFall; they are
 the headline figures.  The only parameter chosen because of a SisFall
 result is ``before_s`` in :data:`SISFALL_TUNED_PARAMS` (see
-:mod:`carewatch.behaviour.falls`); :func:`leave_one_subject_out` reports
+:mod:`carewatch.signal.falls`); :func:`leave_one_subject_out` reports
 what such a choice is worth on a subject it was not made on.
 
 Run ``python -m carewatch.bench.sisfall [ROOT]`` for the summary.
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from carewatch.behaviour.falls import FallDetector
+from carewatch.signal.falls import FallDetector
 from carewatch.bench.corpus import default_sisfall_root
 from carewatch.readers import read_recording
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2

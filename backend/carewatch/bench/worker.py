@@ -29,7 +29,7 @@ import numpy as np
 from carewatch.alerts.listen import Receiver
 from carewatch.alerts.service import subscribe
 from carewatch.alerts.settings import WebhookSettings
-from carewatch.behaviour.falls import FallDetector
+from carewatch.signal.falls import FallDetector
 from carewatch.sim import simulate
 from carewatch.store import migrate, queries
 from carewatch.store import analysis as store

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from carewatch.signal.algorithm import Algorithm
-from carewatch.behaviour.falls import FallDetector
+from carewatch.signal.falls import FallDetector
 from carewatch.signal.calibration import clipped_samples
 from carewatch.signal.noise import NoiseAccumulator
 from carewatch.signal.pipeline import AnalysisResult, Pipeline, physical_samples, summarise_movement

@@ -24,8 +24,8 @@ import numpy as np
 from scipy.ndimage import binary_dilation
 
 from carewatch.signal.algorithm import Algorithm
-from carewatch.behaviour.falls import FallDetector
-from carewatch.behaviour.patterns import classify_path, classify_recording
+from carewatch.signal.falls import FallDetector
+from carewatch.signal.patterns import classify_path, classify_recording
 from carewatch.signal.baseline import (
     AnchoredBaseline,
     HeuristicBaseline,
@@ -216,7 +216,7 @@ class Pipeline(Algorithm):
     stillness, anchored, heuristic, yaw, fall_detector : algorithm, optional
         The stages (:class:`StillnessDetector`, :class:`AnchoredBaseline`,
         :class:`HeuristicBaseline`, :class:`FusedYawRate`,
-        :class:`~carewatch.behaviour.falls.FallDetector`); defaults when None.
+        :class:`~carewatch.signal.falls.FallDetector`); defaults when None.
     """
 
     def __init__(

@@ -6,7 +6,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from carewatch.behaviour.patterns import classify_recording
+from carewatch.signal.patterns import classify_recording
 from carewatch.errors import InputError
 from carewatch.signal.types import MOUNTS, Calibration, Recording
 from carewatch.sim.board import BoardErrors

@@ -16,7 +16,7 @@ from datetime import datetime, timedelta, timezone
 
 import numpy as np
 
-from carewatch.behaviour.falls import FallDetector
+from carewatch.signal.falls import FallDetector
 from carewatch.signal.calibration import compensate_misalignment, counts_to_mps2
 from carewatch.signal.types import Calibration
 from carewatch.worker.analyse import segments

@@ -27,7 +27,7 @@ from carewatch.alerts.delivery import Dispatcher
 from carewatch.alerts.service import raise_and_notify
 from carewatch.alerts.settings import WebhookSettings
 from carewatch.behaviour import rules
-from carewatch.behaviour.falls import FallDetector
+from carewatch.signal.falls import FallDetector
 from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import Pipeline
 from carewatch.store import alerts as alert_store
