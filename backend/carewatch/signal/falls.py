@@ -96,10 +96,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from collections.abc import Callable
+
 from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
 RULES = ("impact+lying", "impact+still", "soft fall")
+FALL_PREFILTER_G = 1.2
+"""An impact lifts the (group-averaged) magnitude above this: well below the detector's impact thresholds."""
+FALL_CONTEXT_S = 15.0
+"""Seconds around each possible impact that the detector sees (its look-back and look-ahead, with margin)."""
 """Names of the rules an event can be reported by (``event["rule"]``)."""
 
 
@@ -498,3 +504,35 @@ def detect_falls(acc_mps2: np.ndarray, sampling_hz: float, **params) -> list[dic
         The detector's ``events_``.
     """
     return FallDetector(**params).detect(acc_mps2, sampling_hz).events_
+
+
+def gated_fall_events(detector: FallDetector, work_fused_mps2: np.ndarray, factor: int, fs: float, *,
+                      n_samples: int, full_rate: Callable[[int, int], np.ndarray], t0_s: float,
+                      prefilter_g: float = FALL_PREFILTER_G, context_s: float = FALL_CONTEXT_S) -> list[dict]:
+    """Falls of one stretch, the detector run at the full rate only around possible impacts.
+
+    An impact lifts the work-rate magnitude (``work_fused_mps2``, groups of
+    ``factor`` samples averaged) above ``prefilter_g``; the detector then
+    sees ``context_s`` on either side of each such moment, read with
+    ``full_rate(start, stop)`` (the fused acceleration of samples
+    ``[start, stop)`` of the stretch, m/s²).  Quiet time, most of a day, is
+    never converted at the full rate.  Event times are ``t0_s`` plus the
+    offset in the stretch, s.
+    """
+    magnitude_g = np.linalg.norm(work_fused_mps2, axis=1) / STANDARD_GRAVITY_MPS2
+    hot = np.flatnonzero(magnitude_g > prefilter_g) * factor
+    if len(hot) == 0:
+        return []
+    context = int(context_s * fs)
+    windows = np.column_stack([np.maximum(hot - context, 0), np.minimum(hot + factor + context, n_samples)])
+    merged = [list(windows[0])]
+    for start, stop in windows[1:]:
+        if start <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], stop)
+        else:
+            merged.append([start, stop])
+    events = []
+    for start, stop in merged:
+        for event in detector.clone().detect(full_rate(start, stop), fs).events_:
+            events.append({**event, "t": t0_s + start / fs + event["t"]})
+    return events

@@ -24,10 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from carewatch.signal.algorithm import Algorithm
-from carewatch.signal.falls import FallDetector
+from carewatch.signal.falls import FallDetector, gated_fall_events
 from carewatch.signal.calibration import clipped_samples
 from carewatch.signal.noise import NoiseAccumulator
-from carewatch.signal.pipeline import AnalysisResult, Pipeline, physical_samples, summarise_movement
+from carewatch.signal.pipeline import AnalysisResult, physical_samples, summarise_movement
 from carewatch.signal.stance import StanceDetector
 from carewatch.signal.types import Calibration, Recording
 from carewatch.signal.windows import drop_short_runs, lowpass, runs
@@ -238,15 +238,15 @@ class FootPipeline(Algorithm):
         n = len(recording.samples)
         t0 = float(recording.t[0]) if len(recording.t) else 0.0
         noise = NoiseAccumulator(recording.n_sensors)
-        falls = Pipeline(fall_detector=self.fall_detector, work_hz=None)
         blocks: list[FootBlock] = []
         events: list[dict] = []
         origin, heading = np.zeros(3), 0.0
         for lo, hi in self._block_bounds(recording, calibration):
             block = self._analyse_block(recording, calibration, lo, hi, separation_m, origin, heading)
             origin, heading = block.last_position_m, block.last_heading_rad
-            self._add_noise(noise, block, fs)
-            events.extend(falls.fall_events(recording, calibration, lo, hi, block.fused_mps2, 1, t0))
+            noise.add_runs(runs(block.still), int(self.noise_sample_s * fs), lambda a, b: block.acc_mps2[a:b])
+            events.extend(gated_fall_events(self.fall_detector, block.fused_mps2, 1, fs, n_samples=hi - lo,
+                                            full_rate=lambda a, b: block.fused_mps2[a:b], t0_s=t0 + lo / fs))
             if not self.keep_signals:
                 block.fused_mps2 = None
                 block.acc_mps2 = None
@@ -366,16 +366,6 @@ class FootPipeline(Algorithm):
             if stop - start >= self.bias_rest_s * fs and rate[start:stop].std(axis=0).max() < self.bias_spread_radps:
                 keep.append(rate[start:stop])
         return np.median(np.concatenate(keep), axis=0) if keep else np.zeros(3)
-
-    def _add_noise(self, noise: NoiseAccumulator, block: "FootBlock", fs: float) -> None:
-        """Noise statistics from up to ``noise_sample_s`` of the block's rests."""
-        budget = int(self.noise_sample_s * fs)
-        for start, stop in runs(block.still):
-            if budget <= 0:
-                break
-            stop = min(stop, start + budget)
-            budget -= stop - start
-            noise.add(block.acc_mps2[start:stop], np.array([[0, stop - start]]))
 
 
 @dataclass

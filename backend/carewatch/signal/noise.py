@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 AXES = ("x", "y", "z")
@@ -32,6 +34,15 @@ class NoiseAccumulator:
             if self.n_sensors == 2:
                 self.cross += (residual[:, 0] * residual[:, 1]).sum(axis=0)
                 self.mean_sq += (residual.mean(axis=1) ** 2).sum(axis=0)
+
+    def add_runs(self, rest_runs: np.ndarray, budget: int, samples: Callable[[int, int], np.ndarray]) -> None:
+        """Add up to ``budget`` samples of the rest runs, read with ``samples(start, stop)`` (n, n_sensors, 3)."""
+        for start, stop in rest_runs:
+            if budget <= 0:
+                break
+            stop = min(stop, start + budget)
+            budget -= stop - start
+            self.add(samples(start, stop), np.array([[0, stop - start]]))
 
     def report(self) -> dict:
         """Per-sensor noise (m/s² rms), correlation and variance reduction per axis."""

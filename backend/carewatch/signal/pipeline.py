@@ -24,7 +24,7 @@ import numpy as np
 from scipy.ndimage import binary_dilation
 
 from carewatch.signal.algorithm import Algorithm
-from carewatch.signal.falls import FallDetector
+from carewatch.signal.falls import FALL_CONTEXT_S, FALL_PREFILTER_G, FallDetector, gated_fall_events
 from carewatch.signal.patterns import classify_path, classify_recording
 from carewatch.signal.baseline import (
     AnchoredBaseline,
@@ -227,8 +227,8 @@ class Pipeline(Algorithm):
         block_s: float = 600.0,
         work_hz: float | None = 20.0,
         noise_sample_s: float = 30.0,
-        fall_prefilter_g: float = 1.2,
-        fall_context_s: float = 15.0,
+        fall_prefilter_g: float = FALL_PREFILTER_G,
+        fall_context_s: float = FALL_CONTEXT_S,
         max_centripetal_mps2: float = 2.0,
         max_cruise_forward_mps2: float = 0.5,
         min_walking_s: float = 10.0,
@@ -379,43 +379,16 @@ class Pipeline(Algorithm):
         )
 
     def fall_events(self, recording, calibration, lo: int, hi: int, work_fused: np.ndarray, factor: int, t0: float) -> list[dict]:
-        """Run the fall detector at the full rate, only around possible impacts.
-
-        An impact lifts the work-rate (group-averaged) magnitude above
-        ``fall_prefilter_g`` or clips the ADC; the detector then sees
-        ``fall_context_s`` on either side of each such moment.  Quiet time,
-        most of a day, is never converted at the full rate.
-        """
-        fs = recording.sampling_hz
-        magnitude_g = np.linalg.norm(work_fused, axis=1) / STANDARD_GRAVITY_MPS2
-        hot = np.flatnonzero(magnitude_g > self.fall_prefilter_g) * factor
-        if len(hot) == 0:
-            return []
-        context = int(self.fall_context_s * fs)
-        windows = np.column_stack([np.maximum(hot - context, 0), np.minimum(hot + factor + context, hi - lo)])
-        merged = [list(windows[0])]
-        for start, stop in windows[1:]:
-            if start <= merged[-1][1]:
-                merged[-1][1] = max(merged[-1][1], stop)
-            else:
-                merged.append([start, stop])
-        events = []
-        for start, stop in merged:
-            fused = self._fused_full_rate(recording, calibration, lo + start, lo + stop)
-            for event in self.fall_detector.detect(fused, fs).events_:
-                events.append({**event, "t": t0 + (lo + start) / fs + event["t"]})
-        return events
+        """Falls of samples ``[lo, hi)``: the detector at the full rate, only around possible impacts."""
+        return gated_fall_events(
+            self.fall_detector, work_fused, factor, recording.sampling_hz, n_samples=hi - lo,
+            full_rate=lambda a, b: self._fused_full_rate(recording, calibration, lo + a, lo + b),
+            t0_s=t0 + lo / recording.sampling_hz, prefilter_g=self.fall_prefilter_g, context_s=self.fall_context_s)
 
     def _add_noise(self, noise: NoiseAccumulator, recording, calibration, lo: int, still_runs: np.ndarray) -> None:
         """Noise statistics from up to ``noise_sample_s`` of this block's still runs, at the full rate."""
-        budget = int(self.noise_sample_s * recording.sampling_hz)
-        for start, stop in still_runs:
-            if budget <= 0:
-                break
-            stop = min(stop, start + budget)
-            budget -= stop - start
-            acc = physical_samples(recording, calibration, lo + start, lo + stop)
-            noise.add(acc, np.array([[0, stop - start]]))
+        noise.add_runs(still_runs, int(self.noise_sample_s * recording.sampling_hz),
+                       lambda a, b: physical_samples(recording, calibration, lo + a, lo + b))
 
     # -- stages 2..6 on one block --------------------------------------------------------------
     def _analyse_block(self, acc: np.ndarray, fs: float, separation_m: float | None, clipped: np.ndarray) -> BlockResult:
