@@ -58,22 +58,26 @@ def test_bearer_token_login_and_wrong_credentials(client, db):
     assert_problem(client.get("/api/v1/auth/me", headers={"Authorization": "Bearer cws_forged"}), 401)
 
 
-def test_login_is_throttled_per_account_then_per_address(api_env, db, monkeypatch):
-    monkeypatch.setenv("CAREWATCH_AUTH_MAX_FAILURES_PER_ACCOUNT", "3")
+def test_login_is_throttled_per_account_and_address_then_per_address(api_env, db, monkeypatch):
+    # the delays themselves, the per-account cap and proxies: tests/security/test_auth_hardening.py
+    monkeypatch.setenv("CAREWATCH_AUTH_THROTTLE_FREE_FAILURES", "3")
     monkeypatch.setenv("CAREWATCH_AUTH_MAX_FAILURES_PER_ADDRESS", "5")
     make_user(db, "eve", "nurse")
     make_user(db, "fay", "nurse")
+    make_user(db, "gil", "nurse")
     with TestClient(create_app()) as c:
         for _ in range(3):
             assert c.post("/api/v1/auth/token", json={"username": "eve", "password": "wrong"}).status_code == 401
         r = c.post("/api/v1/auth/token", json={"username": "eve", "password": PASSWORD})
-        assert_problem(r, 429)
+        assert_problem(r, 429)  # a delay for (eve, this address), not a lockout of eve
         assert int(r.headers["retry-after"]) > 0
-        # Another account still logs in, until the address has too many failures.
+        # Another account still logs in from the address, until the address has too many failures.
         assert c.post("/api/v1/auth/token", json={"username": "fay", "password": PASSWORD}).status_code == 200
         for _ in range(2):
             assert c.post("/api/v1/auth/token", json={"username": "x", "password": "y"}).status_code == 401
-        assert_problem(c.post("/api/v1/auth/token", json={"username": "fay", "password": PASSWORD}), 429)
+        assert_problem(c.post("/api/v1/auth/token", json={"username": "gil", "password": PASSWORD}), 429)
+        # an account that logged in from this address before is not delayed by the address's failures
+        assert c.post("/api/v1/auth/token", json={"username": "fay", "password": PASSWORD}).status_code == 200
 
 
 def test_sessions_expire(api_env, db, monkeypatch):

@@ -36,6 +36,7 @@ def env(env_database, tmp_path):
             "CAREWATCH_SECRET_KEY": "test-pepper"}
 
 
+@pytest.mark.slow
 def test_user_create_and_serve(env, env_database):
     r = _run(["user", "create", "--role", "admin", "--username", "root", "--password-stdin"], env, PASSWORD + "\n")
     assert r.returncode == 0, r.stderr
@@ -48,7 +49,8 @@ def test_user_create_and_serve(env, env_database):
 
     port = _port()
     proc = subprocess.Popen([sys.executable, "-m", "carewatch", "serve", "--port", str(port), "--workers", "2",
-                             "--log-level", "warning"], env={**os.environ, **env})
+                             "--log-level", "warning"],
+                            env={**os.environ, **env, "CAREWATCH_TRUSTED_PROXIES": "127.0.0.1"})  # a local proxy
     try:
         base = f"http://127.0.0.1:{port}"
         deadline = time.monotonic() + 60
@@ -83,6 +85,7 @@ def test_user_create_and_serve(env, env_database):
         proc.wait(20)
 
 
+@pytest.mark.slow
 def test_bench_api_small(env_database):
     if not env_database.startswith("sqlite"):
         pytest.skip("the benchmark makes its own SQLite database")

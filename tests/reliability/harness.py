@@ -135,7 +135,7 @@ class Site:
                                          "seq0": int(rng.integers(0, 65536)), "seed": self.seed * 100003 + b,
                                          "patient": p.id, "device": d.id})
             _, self.gateway_key = queries.create_api_key(s, PEPPER.encode(), label="reliability gateways")
-            self.password = "reliability-nurse-1"
+            self.password = "reliability harness passphrase"  # zxcvbn: not built from the username
             service.new_user(s, "reliability-nurse", self.password, "nurse", AuthSettings())
             fall_boards = [spec for spec in self.board_specs if spec["bank"] == FALL_BANK][: self.subscribed]
             for spec in fall_boards:

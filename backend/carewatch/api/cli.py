@@ -47,11 +47,27 @@ def _user_create(args: argparse.Namespace) -> int:
     return 0
 
 
+def proxy_options(trusted_proxies: list[str]) -> dict:
+    """uvicorn's proxy options: ``X-Forwarded-For``/``-Proto`` are read only from these peers (none: never).
+
+    uvicorn's own default trusts every local client (127.0.0.1, ::1): any
+    process on the host could pick the address it is throttled under.
+    """
+    return {"proxy_headers": bool(trusted_proxies), "forwarded_allow_ips": ",".join(trusted_proxies)}
+
+
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
+    from pydantic import ValidationError
+
+    from carewatch.api.auth.settings import AuthSettings
 
     if args.workers < 1:
         raise InputError("--workers must be at least 1", field="workers")
+    try:
+        proxies = AuthSettings().trusted_proxies
+    except ValidationError as exc:
+        raise InputError("; ".join(e["msg"] for e in exc.errors()), field="CAREWATCH_TRUSTED_PROXIES") from None
     migrate.upgrade(get_settings().database_url)
     os.environ["CAREWATCH_MIGRATE_ON_START"] = "false"  # done once here, not per worker process
     metrics_dir = None
@@ -61,7 +77,7 @@ def _serve(args: argparse.Namespace) -> int:
         os.environ["PROMETHEUS_MULTIPROC_DIR"] = metrics_dir
     try:
         uvicorn.run("carewatch.api.app:create_app", factory=True, host=args.host, port=args.port,
-                    workers=args.workers, log_level=args.log_level, proxy_headers=True, server_header=False)
+                    workers=args.workers, log_level=args.log_level, server_header=False, **proxy_options(proxies))
     finally:
         if metrics_dir is not None:
             shutil.rmtree(metrics_dir, ignore_errors=True)

@@ -8,32 +8,49 @@ store).  Passwords are Argon2id hashes (pwdlib).
 
 from __future__ import annotations
 
+import unicodedata
 from datetime import datetime
 from typing import Any
 
 from sqlalchemy import BigInteger, ForeignKey, Index, Integer, String
-from sqlalchemy.orm import Mapped, mapped_column
+from sqlalchemy.orm import Mapped, mapped_column, validates
 
 from carewatch.store.analysis_models import WindowResult
 from carewatch.store.models import Base, utcnow
 
 ROLES = ("admin", "nurse", "relative")
 
+
+def fold_username(username: str) -> str:
+    """The key an account is known by: NFKC-normalised, case-folded (``ADMIN``, ``ａｄｍｉｎ`` → ``admin``)."""
+    return unicodedata.normalize("NFKC", username).casefold()
+
+
 # The API reads a patient's results by time range (speed history, live status).
 Index("ix_window_results_patient_start", WindowResult.patient_id, WindowResult.start_at)
 
 
 class User(Base):
+    """An account; ``username`` as written (NFKC), ``username_folded`` its unique case-insensitive key."""
+
     __tablename__ = "users"
+    __table_args__ = (Index("uq_users_username_folded", "username_folded", unique=True),)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
+    username_folded: Mapped[str] = mapped_column(String(256), server_default="")
     display_name: Mapped[str] = mapped_column(String(200), default="")
     role: Mapped[str] = mapped_column(String(16))
     password_hash: Mapped[str] = mapped_column(String(200))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     password_changed_at: Mapped[datetime] = mapped_column(default=utcnow)
     disabled_at: Mapped[datetime | None]
+
+    @validates("username")
+    def _fold(self, _key: str, username: str) -> str:
+        username = unicodedata.normalize("NFKC", username)
+        self.username_folded = fold_username(username)
+        return username
 
 
 class UserSession(Base):
@@ -54,7 +71,8 @@ class UserSession(Base):
 
 
 class LoginAttempt(Base):
-    """One login attempt; failures in a recent window throttle an account and an address."""
+    """One password check (a login, or ``POST /auth/password``'s current password) of the folded
+    ``username`` from ``address``; failures in a recent window throttle the pair, the account and the address."""
 
     __tablename__ = "login_attempts"
     __table_args__ = (

@@ -8,11 +8,12 @@ only sees the hashes.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Iterable
 from datetime import datetime
 from typing import NamedTuple
 
-from sqlalchemy import delete, func, select, update
+from sqlalchemy import delete, func, select, text, update
 from sqlalchemy.orm import Session
 
 from carewatch.store.account_models import (
@@ -22,6 +23,7 @@ from carewatch.store.account_models import (
     PatientRelative,
     User,
     UserSession,
+    fold_username,
 )
 from carewatch.store.models import utcnow
 
@@ -29,6 +31,7 @@ from carewatch.store.models import utcnow
 
 
 def create_user(session: Session, username: str, password_hash: str, role: str, display_name: str = "") -> User:
+    """A new account; ``username_folded`` (its unique key) is set from ``username`` by the model."""
     user = User(username=username, password_hash=password_hash, role=role, display_name=display_name)
     session.add(user)
     session.flush()
@@ -36,7 +39,8 @@ def create_user(session: Session, username: str, password_hash: str, role: str, 
 
 
 def user_by_username(session: Session, username: str) -> User | None:
-    return session.scalar(select(User).where(User.username == username))
+    """The account whose folded name is that of ``username`` (``ADMIN`` finds ``admin``)."""
+    return session.scalar(select(User).where(User.username_folded == fold_username(username)))
 
 
 def get_user(session: Session, user_id: int) -> User | None:
@@ -113,6 +117,7 @@ def purge_sessions(session: Session, before: datetime) -> int:
 
 
 # --- login attempts --------------------------------------------------------------------------
+# ``username`` is the folded name (``fold_username``) of the account tried, existing or not.
 
 
 def record_login_attempt(session: Session, username: str, address: str, success: bool, at: datetime) -> None:
@@ -120,20 +125,49 @@ def record_login_attempt(session: Session, username: str, address: str, success:
     session.flush()
 
 
-def failures_since(session: Session, since: datetime, *, username: str | None = None,
-                   address: str | None = None) -> int:
-    """Failed attempts after ``since`` for a username (counted from its last success) or an address."""
+class Failures(NamedTuple):
+    count: int
+    last_at: datetime | None
+
+
+def failures(session: Session, since: datetime, *, username: str | None = None, address: str | None = None,
+             after_success: bool = False) -> Failures:
+    """Failed attempts after ``since`` of a username, an address or the pair: how many, and the latest.
+
+    ``after_success``: only those after the latest success of the same selection.
+    """
     where = [LoginAttempt.at > since]
     if username is not None:
         where.append(LoginAttempt.username == username)
     if address is not None:
         where.append(LoginAttempt.address == address)
-    q = select(func.count()).select_from(LoginAttempt).where(*where, LoginAttempt.success.is_(False))
-    if username is not None:
+    if after_success:
         last_ok = session.scalar(select(func.max(LoginAttempt.at)).where(*where, LoginAttempt.success.is_(True)))
         if last_ok is not None:
-            q = q.where(LoginAttempt.at > last_ok)
-    return int(session.scalar(q) or 0)
+            where.append(LoginAttempt.at > last_ok)
+    count, last = session.execute(select(func.count(), func.max(LoginAttempt.at))
+                                  .where(*where, LoginAttempt.success.is_(False))).one()
+    return Failures(int(count or 0), last)
+
+
+def logged_in_from(session: Session, username: str, address: str, since: datetime) -> bool:
+    """Whether the account logged in (or proved its password) from ``address`` after ``since``."""
+    return session.scalar(select(LoginAttempt.id).where(
+        LoginAttempt.username == username, LoginAttempt.address == address, LoginAttempt.at > since,
+        LoginAttempt.success.is_(True)).limit(1)) is not None
+
+
+def lock_login_attempts(session: Session, username: str) -> None:
+    """Serialise the password checks of one account until the transaction ends.
+
+    So concurrent guesses cannot all pass the throttle before any is recorded.
+    PostgreSQL: a transaction-level advisory lock on the folded name; SQLite:
+    nothing to do (write transactions start with ``BEGIN IMMEDIATE``).
+    """
+    if session.get_bind().dialect.name != "postgresql":
+        return
+    key = int.from_bytes(hashlib.sha256(b"login:" + username.encode()).digest()[:8], "big", signed=True)
+    session.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": key})
 
 
 # --- relatives and profiles ------------------------------------------------------------------

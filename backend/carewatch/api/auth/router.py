@@ -16,7 +16,18 @@ router = APIRouter(prefix="/auth", tags=["auth"])
 
 
 def _address(request: Request) -> str:
+    """The client's address: the TCP peer, or what a trusted proxy says it is.
+
+    uvicorn rewrites the peer from ``X-Forwarded-For`` only when the peer is
+    one of ``CAREWATCH_TRUSTED_PROXIES`` (``carewatch serve`` passes them as
+    ``forwarded_allow_ips``; with none, proxy headers are not read at all), so
+    a client cannot pick the address it is throttled under.
+    """
     return request.client.host if request.client else ""
+
+
+def _throttled(exc: service.Throttled) -> HTTPException:
+    return HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, str(exc), headers={"Retry-After": str(exc.retry_after_s)})
 
 
 def _login(request: Request, body: Credentials, session, kind: str) -> service.Login:
@@ -25,8 +36,7 @@ def _login(request: Request, body: Credentials, session, kind: str) -> service.L
         result = service.login(session, body.username, body.password, kind=kind, address=_address(request),
                                user_agent=request.headers.get("user-agent", ""), settings=settings)
     except service.Throttled as exc:
-        raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, str(exc),
-                            headers={"Retry-After": str(exc.retry_after_s)}) from None
+        raise _throttled(exc) from None
     session.commit()
     if result is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "wrong username or password")
@@ -73,14 +83,17 @@ def me(user: CurrentUser, session: SessionDep) -> UserOut:
     return UserOut.model_validate(accounts.get_user(session, user.id))
 
 
-@router.post("/password", status_code=204, responses=responses(401, 403, 422),
-             summary="Change the password (other sessions end)")
+@router.post("/password", status_code=204, responses=responses(401, 403, 422, 429),
+             summary="Change the password (other sessions end; throttled like logins)")
 def change_password(request: Request, body: PasswordChange, user: CurrentUser, session: WriteSessionDep) -> Response:
     row = accounts.get_user(session, user.id)
     try:
         service.change_password(session, row, body.current_password, body.new_password, user.session_id,
-                                request.app.state.auth_settings)
+                                request.app.state.auth_settings, address=_address(request))
+    except service.Throttled as exc:
+        raise _throttled(exc) from None
     except PermissionError as exc:
+        session.commit()  # the failed check counts towards the throttle
         raise HTTPException(status.HTTP_403_FORBIDDEN, str(exc)) from None
     session.commit()
     return Response(status_code=204)

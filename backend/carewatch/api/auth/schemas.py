@@ -1,16 +1,19 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+from carewatch.api.auth.rules import check_username
 
 Role = Literal["admin", "nurse", "relative"]
-Username = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
+# NFKC-normalised, then 1-64 of A-Z a-z 0-9 . _ @ - (rules.check_username, with a reason a person reads)
+Username = Annotated[str, Field(min_length=1, max_length=64, examples=["alice"]), AfterValidator(check_username)]
 
 
 class Credentials(BaseModel):
-    username: str = Username
+    username: Username
     password: str = Field(min_length=1, max_length=1024)
 
 

@@ -48,6 +48,9 @@ def update_user(user_id: UserId, body: UserUpdate, admin: AdminUser, session: Wr
         raise HTTPException(404, "no such user")
     if user.id == admin.id and (body.disabled or (body.role and body.role != "admin")):
         raise HTTPException(422, "admins cannot disable or demote themselves")
+    if body.password is not None:
+        service.check_password_rules(body.password, auth, user_inputs=(
+            user.username, body.display_name if body.display_name is not None else user.display_name))
     if body.display_name is not None:
         user.display_name = body.display_name
     if body.role is not None:
@@ -55,7 +58,6 @@ def update_user(user_id: UserId, body: UserUpdate, admin: AdminUser, session: Wr
     if body.disabled is not None:
         user.disabled_at = utcnow() if body.disabled else None
     if body.password is not None:
-        service.check_password_rules(body.password, auth)
         accounts.set_password_hash(session, user, service.hash_password(body.password))
     if body.disabled or body.password is not None or body.role is not None:
         accounts.revoke_user_sessions(session, user.id, utcnow())

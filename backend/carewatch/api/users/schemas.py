@@ -6,7 +6,7 @@ from carewatch.api.auth.schemas import Role, Username
 
 
 class UserCreate(BaseModel):
-    username: str = Username
+    username: Username
     password: str = Field(min_length=1, max_length=1024)
     role: Role
     display_name: str = Field(default="", max_length=200)

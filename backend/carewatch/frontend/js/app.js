@@ -221,7 +221,7 @@ function wire() {
   document.getElementById("password-change").addEventListener("click", async () => {
     const v = await promptDialog("Change your password", [
       { name: "current", label: "Current password", type: "password", required: true },
-      { name: "next", label: "New password (10+ characters)", type: "password", required: true }], "Change");
+      { name: "next", label: "New password (12+ characters, hard to guess)", type: "password", required: true }], "Change");
     if (!v) return;
     try {
       await api.changePassword(v.current, v.next);

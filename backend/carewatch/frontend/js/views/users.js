@@ -37,7 +37,7 @@ export async function render(main, { session }) {
     const v = await promptDialog("Add a user", [
       { name: "username", label: "User name", required: true }, { name: "display_name", label: "Name" },
       { name: "role", label: "Role", type: "select", options: ROLES, value: "nurse" },
-      { name: "password", label: "Initial password (10+ characters)", type: "password", required: true }], "Add");
+      { name: "password", label: "Initial password (12+ characters, hard to guess)", type: "password", required: true }], "Add");
     if (v) await act(() => api.createUser(v), "User added");
   }
   async function edit(u) {
