@@ -25,7 +25,9 @@ from carewatch.store import alerts as alert_store
 from carewatch.store.models import utcnow
 
 router = APIRouter(prefix="/patients", tags=["patients"], responses=responses(401))
-UserId = Annotated[int, Path(ge=1, le=2**31 - 1)]
+RowId = Annotated[int, Path(ge=1, le=2**31 - 1)]
+PatientId = RowId
+UserId = RowId
 
 
 @router.get("", response_model=list[PatientOut], summary="Patients with live status")
@@ -61,7 +63,7 @@ def _editable(session, patient_id: int):
 
 @router.patch("/{patient_id}", response_model=PatientOut, responses=responses(403, 404, 422),
               summary="Change name, time zone, room, notes (admin)")
-def update_patient(patient_id: UserId, body: PatientUpdate, admin: AdminUser, session: WriteSessionDep
+def update_patient(patient_id: PatientId, body: PatientUpdate, admin: AdminUser, session: WriteSessionDep
                    ) -> PatientOut:
     patient = _editable(session, patient_id)
     if body.display_name is not None:
@@ -75,7 +77,7 @@ def update_patient(patient_id: UserId, body: PatientUpdate, admin: AdminUser, se
 
 @router.post("/{patient_id}/archive", response_model=PatientOut, responses=responses(403, 404),
              summary="Archive a patient (admin); results are kept")
-def archive_patient(patient_id: UserId, admin: AdminUser, session: WriteSessionDep) -> PatientOut:
+def archive_patient(patient_id: PatientId, admin: AdminUser, session: WriteSessionDep) -> PatientOut:
     patient = _editable(session, patient_id)
     patient.archived_at = patient.archived_at or utcnow()
     session.commit()
@@ -84,7 +86,7 @@ def archive_patient(patient_id: UserId, admin: AdminUser, session: WriteSessionD
 
 @router.post("/{patient_id}/unarchive", response_model=PatientOut, responses=responses(403, 404),
              summary="Bring an archived patient back (admin)")
-def unarchive_patient(patient_id: UserId, admin: AdminUser, session: WriteSessionDep) -> PatientOut:
+def unarchive_patient(patient_id: PatientId, admin: AdminUser, session: WriteSessionDep) -> PatientOut:
     patient = _editable(session, patient_id)
     patient.archived_at = None
     session.commit()
@@ -105,7 +107,7 @@ def get_settings(patient: VisiblePatient, session: SessionDep) -> PatientSetting
 
 @router.put("/{patient_id}/settings", response_model=PatientSettings, responses=responses(403, 404, 422),
             summary="Set time zone and threshold overrides (admin)")
-def put_settings(patient_id: UserId, body: PatientSettingsUpdate, admin: AdminUser, session: WriteSessionDep
+def put_settings(patient_id: PatientId, body: PatientSettingsUpdate, admin: AdminUser, session: WriteSessionDep
                  ) -> PatientSettings:
     patient = _editable(session, patient_id)
     if body.timezone is not None:
@@ -119,7 +121,7 @@ def put_settings(patient_id: UserId, body: PatientSettingsUpdate, admin: AdminUs
 
 @router.get("/{patient_id}/relatives", response_model=list[RelativeOut], responses=responses(403, 404),
             summary="Relatives linked to the patient (staff)")
-def list_relatives(patient_id: UserId, staff: StaffUser, session: SessionDep) -> list[RelativeOut]:
+def list_relatives(patient_id: PatientId, staff: StaffUser, session: SessionDep) -> list[RelativeOut]:
     _editable(session, patient_id)
     return [RelativeOut(user_id=u.id, username=u.username, display_name=u.display_name, relation=r.relation)
             for r, u in accounts.relatives_of(session, patient_id)]
@@ -127,7 +129,7 @@ def list_relatives(patient_id: UserId, staff: StaffUser, session: SessionDep) ->
 
 @router.put("/{patient_id}/relatives/{user_id}", response_model=RelativeOut, responses=responses(403, 404, 422),
             summary="Link a relative to the patient (admin)")
-def link_relative(patient_id: UserId, user_id: UserId, body: RelativeLink, admin: AdminUser,
+def link_relative(patient_id: PatientId, user_id: UserId, body: RelativeLink, admin: AdminUser,
                   session: WriteSessionDep) -> RelativeOut:
     _editable(session, patient_id)
     user = accounts.get_user(session, user_id)
@@ -143,7 +145,7 @@ def link_relative(patient_id: UserId, user_id: UserId, body: RelativeLink, admin
 
 @router.delete("/{patient_id}/relatives/{user_id}", status_code=204, responses=responses(403, 404),
                summary="Unlink a relative (admin)")
-def unlink_relative(patient_id: UserId, user_id: UserId, admin: AdminUser, session: WriteSessionDep) -> Response:
+def unlink_relative(patient_id: PatientId, user_id: UserId, admin: AdminUser, session: WriteSessionDep) -> Response:
     user = accounts.get_user(session, user_id)
     if user is None or not accounts.unlink_relative(session, patient_id, user_id):
         raise HTTPException(404, "no such link")
