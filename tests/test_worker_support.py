@@ -97,7 +97,9 @@ def wait_for(predicate, timeout_s: float, interval_s: float = 0.05):
     raise AssertionError(f"condition not met within {timeout_s} s")
 
 
-def stop_process(proc, timeout_s: float = 10.0) -> None:
+def stop_process(proc, timeout_s: float = 60.0) -> None:
+    """SIGTERM, then SIGKILL after ``timeout_s``: generous, because a worker finishes its window first and on a
+    loaded machine (the whole suite on two cores) that can take many seconds; the clean exit is what is tested."""
     import signal
 
     if proc.poll() is None:
