@@ -133,3 +133,33 @@ def test_too_few_samples_are_not_judged(board):
     assert cap.still and 0.8 < cap.coverage < 0.85 and cap.longest_gap_s == pytest.approx(0.9, abs=0.01)
     with pytest.raises(ValueError):
         capture_still(full, FS, index=np.arange(len(full))[::-1])
+
+
+def test_implausible_calibrations_are_refused_naming_the_channel():
+    """Issue 12, item 9: offsets within 0.5 g of mid-scale, gains within 20 % of nominal (±3 g, 10 bits)."""
+    from dataclasses import replace
+
+    from carewatch.errors import InputError
+    from carewatch.signal.calibrate import MAX_OFFSET_COUNTS, NOMINAL_GAIN, check_plausible
+
+    nominal = Calibration.nominal(2)
+    check_plausible(nominal)
+    assert MAX_OFFSET_COUNTS == pytest.approx(85.25) and NOMINAL_GAIN == pytest.approx(17.386, abs=1e-3)
+    zero = nominal.zero_counts.copy()
+    zero[4] += 84.0
+    check_plausible(replace(nominal, zero_counts=zero))  # a part far off, still plausible
+    zero[2] = 341.5  # -1 g: a capture with z horizontal claimed as z up
+    with pytest.raises(InputError, match="a1z 341.5 counts") as exc:
+        check_plausible(replace(nominal, zero_counts=zero))
+    assert exc.value.field == "zero_counts.a1z"
+    gain = nominal.counts_per_mps2.copy()
+    gain[3] = NOMINAL_GAIN * 9.80665  # counts per g stored as counts per m/s²
+    with pytest.raises(InputError) as exc:
+        check_plausible(replace(nominal, counts_per_mps2=gain))
+    assert exc.value.field == "counts_per_mps2.a2x"
+    for bad in (float("nan"), -NOMINAL_GAIN, NOMINAL_GAIN * 0.79):
+        gain[3] = bad
+        with pytest.raises(InputError):
+            check_plausible(replace(nominal, counts_per_mps2=gain))
+    gain[3] = NOMINAL_GAIN * 1.19
+    check_plausible(replace(nominal, counts_per_mps2=gain))

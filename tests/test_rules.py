@@ -158,3 +158,22 @@ def test_threshold_overrides():
         rules.Thresholds.with_overrides({"offline_after_s": -5})
     with pytest.raises(InputError):
         rules.Thresholds.with_overrides({"day_hours": [8]})
+
+
+def test_every_threshold_has_a_plausible_range_containing_its_default():
+    """Issue 12, item 9: finite, typed, within a range; the defaults themselves are inside it."""
+    defaults = rules.Thresholds()
+    assert set(rules.THRESHOLD_RANGES) == set(defaults.as_dict())
+    assert rules.Thresholds.with_overrides(defaults.as_dict()) == defaults
+    for name, (lo, hi) in rules.THRESHOLD_RANGES.items():
+        value = getattr(defaults, name)
+        for v in (value if isinstance(value, tuple) else (value,)):
+            assert lo <= v <= hi, name
+    for bad in (float("nan"), float("inf"), True, "1", None, [1], 1e308):
+        with pytest.raises(InputError) as exc:
+            rules.Thresholds.with_overrides({"unusual_z": bad})
+        assert exc.value.field == "unusual_z"
+    with pytest.raises(InputError):
+        rules.Thresholds.with_overrides({"night_hours": [True, False]})
+    assert rules.Thresholds.validate_overrides({"baseline_days": 7.0}) == {"baseline_days": 7}
+    assert rules.Thresholds.effective({"unusual_z": float("nan"), "baseline_days": 7}).baseline_days == 7

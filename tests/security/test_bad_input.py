@@ -324,3 +324,117 @@ def test_binary_ingest_fields_beyond_their_domain_are_a_400_naming_them(site, re
         sink.close()
     assert report.rejected == 2 and report.reasons == {"http_400": 2}
     assert snapshot(site) == before
+
+
+# --- item 9: non-finite and nonsensical values ----------------------------------------------------------
+
+SETTINGS_PROBES = [
+    ('{"overrides": {"offline_after_s": NaN}}', "offline_after_s"),
+    ('{"overrides": {"offline_after_s": Infinity}}', "offline_after_s"),
+    ('{"overrides": {"offline_after_s": -Infinity}}', "offline_after_s"),
+    ('{"overrides": {"offline_after_s": 1e400}}', "offline_after_s"),
+    ('{"overrides": {"offline_after_s": true}}', "offline_after_s"),
+    ('{"overrides": {"offline_after_s": "900"}}', "offline_after_s"),
+    ('{"overrides": {"offline_after_s": 1}}', "offline_after_s"),  # a healthy board would flap offline
+    ('{"overrides": {"night_hours": [true, false]}}', "night_hours"),
+    ('{"overrides": {"night_hours": [22.5, 6]}}', "night_hours"),
+    ('{"overrides": {"night_hours": [5, 5]}}', "night_hours"),
+    ('{"overrides": {"active_minute_moving_s": 61}}', "active_minute_moving_s"),  # a minute has 60 s
+    ('{"overrides": {"baseline_days": 1.5}}', "baseline_days"),
+    ('{"overrides": {"unusual_z": NaN}}', "unusual_z"),
+    ('{"overrides": {"drift_gravity_pct": 0}}', "drift_gravity_pct"),
+]
+
+
+@pytest.mark.parametrize("body, field", SETTINGS_PROBES, ids=[b for b, _ in SETTINGS_PROBES])
+def test_nonsense_thresholds_are_a_422_and_change_nothing(site, body, field):
+    url = site.api(f"/patients/{site.p1}/settings")
+    ok = site.http.put(url, headers=site.h["admin"], json={"overrides": {"offline_after_s": 600, "night_hours": [21, 7]}})
+    assert ok.status_code == 200, ok.text
+    before = site.http.get(url, headers=site.h["admin"]).json()
+    r = site.http.put(url, headers={**site.h["admin"], "content-type": "application/json"}, content=body)
+    problem(r, 422, field)
+    assert site.http.get(url, headers=site.h["admin"]).json() == before
+
+
+def test_stored_thresholds_are_the_validated_values_and_bad_stored_ones_fall_back(site):
+    url = site.api(f"/patients/{site.p1}/settings")
+    r = site.http.put(url, headers=site.h["admin"], json={"overrides": {"baseline_days": 10.0, "night_hours": [23, 5]}})
+    assert r.json()["overrides"] == {"baseline_days": 10, "night_hours": [23, 5]}
+    from carewatch.store.analysis import set_thresholds
+
+    with site.db.write() as s:  # stored before the ranges existed
+        set_thresholds(s, site.p1, {"offline_after_s": 1, "night_hours": [True, False], "unusual_z": 5.0})
+    th = site.http.get(url, headers=site.h["admin"]).json()["thresholds"]
+    assert th["offline_after_s"] == rules.Thresholds().offline_after_s and th["night_hours"] == [22, 6]
+    assert th["unusual_z"] == 5.0
+
+
+DEVICE_PROBES = [
+    ({"sampling_hz": 1e-300}, "sampling_hz"),
+    ({"sampling_hz": True}, "sampling_hz"),
+    ({"sampling_hz": 0}, "sampling_hz"),
+    ({"sampling_hz": 5000}, "sampling_hz"),
+    ('{"serial_number": "CW-X", "radio_id": 77, "sampling_hz": NaN}', "sampling_hz"),
+    ('{"serial_number": "CW-X", "radio_id": 77, "sampling_hz": 1e400}', "sampling_hz"),
+    ({"separation_m": 1e-300}, "separation_m"),
+    ({"separation_m": True}, "separation_m"),
+    ({"separation_m": 2}, "separation_m"),
+    ({"radio_id": True}, "radio_id"),
+    ({"n_sensors": True}, "n_sensors"),
+    ({"n_sensors": 3}, "n_sensors"),
+]
+
+
+@pytest.mark.parametrize("body, field", DEVICE_PROBES, ids=[str(b) for b, _ in DEVICE_PROBES])
+def test_nonsense_device_figures_are_a_422_and_store_nothing(site, registered, body, field):
+    before = snapshot(site)
+    if isinstance(body, dict):
+        r = site.http.post(site.api("/devices"), headers=site.h["admin"],
+                           json={"serial_number": "CW-X", "radio_id": 77, **body})
+    else:
+        r = site.http.post(site.api("/devices"), headers={**site.h["admin"], "content-type": "application/json"},
+                           content=body)
+    problem(r, 422, field)
+    if field == "separation_m":
+        r = site.http.patch(site.api(f"/devices/{registered['device1']}"), headers=site.h["admin"], json=body)
+        problem(r, 422, field)
+    assert snapshot(site) == before
+
+
+def _lying_still(site, device_id, gravity_axis: int):
+    """Six seconds of a still two-sensor board with gravity (+1 g) on ``gravity_axis`` of both sensors."""
+    from carewatch.store import queries
+
+    counts = np.full((6 * 162, 6), 512, dtype=np.int16)
+    counts[:, gravity_axis] = counts[:, 3 + gravity_axis] = 682  # 511.5 + 170.5
+    counts[::2, :] += 1  # a count of noise either way
+    counts[1::2, :] -= 1
+    end = now() - timedelta(seconds=1)
+    start = end - timedelta(seconds=(len(counts) - 1) / FS)
+    with site.db.write() as s:
+        queries.ingest_runs(s, {device_id: [queries.FrameRun(10_000, start, counts)]})
+    return end
+
+
+def test_still_capture_with_another_axis_up_is_refused_naming_the_axis(site, registered):
+    """The board lies on its side (gravity on x) while the capture says +z up: z would get an offset of
+    341.5 counts (−1 g); refused, nothing stored.  The same frames with the right axis are accepted."""
+    end = _lying_still(site, registered["device1"], gravity_axis=0)
+    url = site.api(f"/devices/{registered['device1']}/calibrations")
+    r = site.http.post(f"{url}/still", headers=site.h["admin"], json={"up": "+z", "end_at": end.isoformat()})
+    body = problem(r, 422, "zero_counts.a1x")  # x reads +1 g where the capture expects 0
+    assert "a1z 341.5 counts (-1.00 g)" in body["detail"] and "a2z 341.5 counts" in body["detail"]
+    assert site.http.get(url, headers=site.h["admin"]).json() == []
+    r = site.http.post(f"{url}/still", headers=site.h["admin"], json={"up": "+x", "end_at": end.isoformat()})
+    assert r.status_code == 201, r.text
+    zero = r.json()["calibration"]["document"]["zero_counts"]
+    assert all(abs(z - 511.5) < 1 for z in zero)
+
+
+@pytest.mark.parametrize("body, field", [('{"seconds": NaN}', "seconds"), ('{"seconds": true}', "seconds"),
+                                         ('{"seconds": 1e400}', "seconds")])
+def test_nonsense_capture_figures_are_a_422(site, registered, body, field):
+    r = site.http.post(site.api(f"/devices/{registered['device1']}/calibrations/still"),
+                       headers={**site.h["admin"], "content-type": "application/json"}, content=body)
+    problem(r, 422, field)

@@ -14,6 +14,8 @@ Minutes, as the worker stores them per window, are dicts with ``t``
 
 from __future__ import annotations
 
+import logging
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from datetime import datetime, timedelta, timezone
 from zoneinfo import ZoneInfo
@@ -23,6 +25,7 @@ import numpy as np
 from carewatch.errors import InputError
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
+log = logging.getLogger(__name__)
 WANDERING_PATTERNS = ("pacing", "lapping", "random")
 RELATIVE_KINDS = ("fall", "wandering", "inactivity", "night_activity", "unusual_activity", "sensor_offline")
 ADMIN_KINDS = ("calibration_drift", "webhook_disabled")
@@ -86,28 +89,91 @@ class Thresholds:
     drift_min_still_s: float = 60.0
 
     @classmethod
-    def with_overrides(cls, overrides: dict | None) -> "Thresholds":
-        """Defaults with ``overrides`` applied; unknown names or bad values raise InputError."""
-        if not overrides:
-            return cls()
+    def validate_overrides(cls, overrides: dict | None) -> dict:
+        """``overrides`` checked and normalised (JSON-ready); unknown names or bad values raise InputError.
+
+        Numbers must be finite JSON numbers (not ``true``, ``NaN``, ``Infinity``, ``1e400``) within
+        :data:`THRESHOLD_RANGES`; integer thresholds take integers; hours are two distinct integers 0…24.
+        """
         known = {f.name: f for f in fields(cls)}
-        values = {}
+        if overrides is None:
+            return {}
+        if not isinstance(overrides, dict):
+            raise InputError("must be an object of threshold names and values", field="overrides")
+        defaults = cls()
+        clean: dict = {}
         for name, value in overrides.items():
             if name not in known:
                 raise InputError(f"unknown threshold; expected one of {', '.join(known)}", field=name)
-            default = getattr(cls(), name)
+            lo, hi = THRESHOLD_RANGES[name]
+            default = getattr(defaults, name)
             if isinstance(default, tuple):
                 if (not isinstance(value, (list, tuple)) or len(value) != 2
-                        or not all(isinstance(v, int) and 0 <= v <= 24 for v in value)):
-                    raise InputError("must be two hours 0..24", field=name)
-                value = (int(value[0]), int(value[1]))
-            elif not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:
-                raise InputError("must be a non-negative number", field=name)
-            values[name] = type(default)(value)
-        return replace(cls(), **values)
+                        or not all(type(v) is int and lo <= v <= hi for v in value)):
+                    raise InputError(f"must be two whole hours {lo}..{hi} (first, end), e.g. [22, 6]", field=name)
+                if value[0] == value[1]:
+                    raise InputError("first and end hour must differ", field=name)
+                clean[name] = [int(value[0]), int(value[1])]
+                continue
+            if isinstance(default, int):
+                ok = type(value) is int or (type(value) is float and value.is_integer())
+                kind = "a whole number"
+            else:
+                ok = type(value) in (int, float)
+                kind = "a number"
+            if not ok or not math.isfinite(value):
+                raise InputError(f"must be {kind} {lo:g}..{hi:g}, not {value!r}", field=name)
+            if not lo <= value <= hi:
+                raise InputError(f"must be {kind} {lo:g}..{hi:g}, not {value:g}", field=name)
+            clean[name] = type(default)(value)
+        return clean
+
+    @classmethod
+    def with_overrides(cls, overrides: dict | None) -> "Thresholds":
+        """Defaults with ``overrides`` applied; unknown names or bad values raise InputError."""
+        values = cls.validate_overrides(overrides)
+        return replace(cls(), **{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+    @classmethod
+    def effective(cls, stored: dict | None) -> "Thresholds":
+        """Defaults with the *valid* stored overrides applied: a value stored before the ranges existed
+        (``NaN``, ``true``, out of range) falls back to its default instead of stopping the worker."""
+        good = {}
+        for name, value in (stored or {}).items():
+            try:
+                good.update(cls.validate_overrides({name: value}))
+            except InputError:
+                log.warning("ignoring the stored threshold override %s=%r (invalid)", name, value)
+        return cls.with_overrides(good)
 
     def as_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+THRESHOLD_RANGES: dict[str, tuple[float, float]] = {
+    # episode lengths and merge gaps, s: from a minute (shorter is noise at the worker's one-minute
+    # resolution) up to a day (the longest span the rules look back over)
+    "wandering_min_s": (60.0, 86400.0),
+    "wandering_merge_gap_s": (0.0, 3600.0),
+    "inactivity_max_s": (600.0, 86400.0),
+    "day_hours": (0, 24),
+    "night_hours": (0, 24),
+    "night_min_active_s": (10.0, 43200.0),  # within one night (12 h)
+    "night_merge_gap_s": (0.0, 43200.0),
+    "active_minute_moving_s": (1.0, 60.0),  # seconds of a minute
+    "unusual_z": (1.0, 20.0),  # robust z-scores: 1 flags a third of all hours, 20 nothing
+    "unusual_min_diff_s": (0.0, 3600.0),  # seconds of activity per hour
+    "unusual_day_min_diff_s": (0.0, 86400.0),  # seconds of activity per day
+    "unusual_min_baseline": (1, 90),  # hours or days of the baseline, at most its days
+    "baseline_days": (1, 90),
+    # the gateway forwards about every second and the worker checks every few: below a minute a
+    # healthy board flaps offline; above a week nobody is told
+    "offline_after_s": (60.0, 7 * 86400.0),
+    "drift_gravity_pct": (0.5, 50.0),  # per cent of g; below the noise of a 10-bit ±3 g part it always fires
+    "drift_disagree_pct": (0.5, 50.0),
+    "drift_min_still_s": (1.0, 86400.0),
+}
+"""Plausible values of every :class:`Thresholds` field, ``(lowest, highest)``, inclusive."""
 
 
 @dataclass

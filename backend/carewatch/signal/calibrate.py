@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from carewatch.signal.types import STANDARD_GRAVITY_MPS2, Calibration
+from carewatch.errors import InputError
+from carewatch.signal.types import ADC_FULL_SCALE_COUNTS, NOMINAL_RANGE_G, STANDARD_GRAVITY_MPS2, Calibration
 from carewatch.signal.windows import moving_std, runs, window_samples
 
 ORIENTATIONS = ("+x", "-x", "+y", "-y", "+z", "-z")
@@ -190,6 +191,64 @@ def fit_offsets_from_still(capture: StillCapture, up: str, prior: Calibration) -
         sampling_hz=prior.sampling_hz,
         source="file",
     )
+
+
+# --- plausibility of a fitted calibration (issue 12, item 9) ----------------------------------------
+#
+# The board: ±3 g parts with a ratiometric analog output read by a 10-bit ADC whose reference is the
+# parts' supply, so 0 … 1023 spans −3 g … +3 g: mid-scale (zero g) is 511.5 counts, 1 g is
+# 1023 / 6 = 170.5 counts, the nominal gain 1023 / (6 · 9.80665) = 17.39 counts per m/s².
+#
+# * Offsets.  A part's zero-g output deviates from mid-supply by its initial offset (a few hundred mg at
+#   most for ±3 g MEMS parts) plus temperature drift (~1 mg/K: ±0.03 g over a 15 … 45 °C board) and the
+#   ADC's offset error (a few LSB, ~0.02 g); ratiometric reading cancels supply variation.  Everything a
+#   working board shows stays well inside 0.5 g (85 counts) of mid-scale.  The typical mistake is a
+#   capture with another axis up than claimed: it puts the offset a whole 1 g (170.5 counts) off, or
+#   0.3 g for a board tilted 45° — so the bound, 0.5 g, lies halfway between the worst real part and
+#   a wrong axis, and refuses "z offset 341.5 counts" (−1 g).
+# * Gains.  Ratiometric parts specify sensitivity within about ±10 % (part to part and over
+#   temperature); ±20 % of nominal leaves room for that twice and refuses fits from a mislabelled or
+#   moving position, a sign flip or a unit mix-up (counts per g instead of per m/s²: ×9.8).
+MID_SCALE_COUNTS = ADC_FULL_SCALE_COUNTS / 2
+COUNTS_PER_G = ADC_FULL_SCALE_COUNTS / (2 * NOMINAL_RANGE_G)
+NOMINAL_GAIN = COUNTS_PER_G / STANDARD_GRAVITY_MPS2
+MAX_OFFSET_G = 0.5
+MAX_OFFSET_COUNTS = MAX_OFFSET_G * COUNTS_PER_G
+MAX_GAIN_ERROR = 0.20
+CHANNELS = ("a1x", "a1y", "a1z", "a2x", "a2y", "a2z")
+
+
+def check_plausible(cal: Calibration) -> None:
+    """Refuse a calibration a working ±3 g 10-bit board cannot have.
+
+    InputError names the first implausible channel as its field (``zero_counts.a1z``,
+    ``counts_per_mps2.a2x``) and every implausible channel with its value in the message.
+    """
+    zero = np.asarray(cal.zero_counts, dtype=float)
+    gain = np.asarray(cal.counts_per_mps2, dtype=float)
+    if zero.shape != gain.shape or len(zero) not in (3, 6):
+        raise InputError("needs 3 or 6 offsets and gains", field="calibration")
+    offsets = [(CHANNELS[i], z) for i, z in enumerate(zero)
+               if not np.isfinite(z) or abs(z - MID_SCALE_COUNTS) > MAX_OFFSET_COUNTS]
+    if offsets:
+        listed = ", ".join(f"{name} {z:.1f} counts ({(z - MID_SCALE_COUNTS) / COUNTS_PER_G:+.2f} g)" for name, z in offsets)
+        raise InputError(
+            f"implausible offsets: {listed} from mid-scale {MID_SCALE_COUNTS} counts; a ±3 g 10-bit board stays "
+            f"within ±{MAX_OFFSET_G} g ({MAX_OFFSET_COUNTS:.1f} counts): was another axis up than the capture says?",
+            field=f"zero_counts.{offsets[0][0]}")
+    gains = [(CHANNELS[i], g) for i, g in enumerate(gain)
+             if not np.isfinite(g) or abs(g / NOMINAL_GAIN - 1) > MAX_GAIN_ERROR]
+    if gains:
+        listed = ", ".join(f"{name} {g:.3f} ({100 * (g / NOMINAL_GAIN - 1):+.0f} %)" for name, g in gains)
+        raise InputError(
+            f"implausible gains (counts per m/s²): {listed} from nominal {NOMINAL_GAIN:.3f}; a ±3 g 10-bit board "
+            f"stays within ±{100 * MAX_GAIN_ERROR:.0f} %", field=f"counts_per_mps2.{gains[0][0]}")
+    if not np.isfinite(cal.misalignment_rad) or abs(cal.misalignment_rad) > np.pi:
+        raise InputError(f"misalignment {cal.misalignment_rad} rad outside ±π", field="misalignment_rad")
+    if cal.separation_m is not None and not (np.isfinite(cal.separation_m) and 0.01 <= cal.separation_m <= 1.0):
+        raise InputError(f"separation {cal.separation_m} m outside 0.01 … 1 m", field="separation_m")
+    if not (np.isfinite(cal.sampling_hz) and 1.0 <= cal.sampling_hz <= 2000.0):
+        raise InputError(f"sampling rate {cal.sampling_hz} Hz outside 1 … 2000 Hz", field="sampling_hz")
 
 
 @dataclass

@@ -209,7 +209,7 @@ class Worker:
                                                                                                           device_id)),
                           key=lambda c: (c[0], c[1]), reverse=True)
             ctx = BoardContext(device.n_sensors, device.sampling_hz, device.separation_m, patient.timezone,
-                               rules.Thresholds.with_overrides(store.thresholds_of(session, patient_id)), cals,
+                               rules.Thresholds.effective(store.thresholds_of(session, patient_id)), cals,
                                time.monotonic())
             self._contexts[key] = ctx
         return ctx
@@ -470,7 +470,7 @@ class Worker:
             boards = store.open_assignments(session)
         for pid, device_id, serial, last, since in boards:  # one transaction per patient: one lock at a time
             with self.db.write() as session:
-                th = rules.Thresholds.with_overrides(store.thresholds_of(session, pid))
+                th = rules.Thresholds.effective(store.thresholds_of(session, pid))
                 c = rules.sensor_offline(device_id, serial, last, since, now, th)
                 if c is not None:
                     raised += raise_and_notify(session, pid, c, self.webhooks, actor=self.worker_id)[1]

@@ -39,7 +39,7 @@ class Apply(BaseModel):
 
 
 class RecentFrames(BaseModel):
-    seconds: float = Field(default=5.0, ge=2.0, le=120.0)
+    seconds: float = Field(default=5.0, strict=True, allow_inf_nan=False, ge=2.0, le=120.0)
     end_at: BoundedDatetime | None = Field(default=None, description="Default: the board's newest frame.")
 
 
@@ -78,7 +78,8 @@ class SessionOut(BaseModel):
 
 
 class FitIn(Apply):
-    separation_m: float | None = Field(default=None, gt=0, le=1.0, description="Default: the board's.")
+    separation_m: float | None = Field(default=None, strict=True, allow_inf_nan=False, ge=0.01, le=1.0,
+                                       description="Default: the board's (0.01 … 1 m).")
 
 
 class SeparationIn(BaseModel):

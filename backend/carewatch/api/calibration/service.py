@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session
 from carewatch.api.problems import TYPE_BASE
 from carewatch.errors import InputError
 from carewatch.readers import read_recording
-from carewatch.signal.calibrate import DATA_VERDICTS, StillCapture, capture_still
+from carewatch.signal.calibrate import DATA_VERDICTS, StillCapture, capture_still, check_plausible
 from carewatch.signal.types import Calibration
 from carewatch.store import queries, registry
 from carewatch.store.models import Device, utcnow
@@ -143,6 +143,7 @@ def store_version(session: Session, device: Device, cal: Calibration, *, quality
     never moves a board from the foot to the body pipeline by itself.
     """
     cal = replace(cal, mount=mount or current_calibration(session, device)[0].mount)
+    check_plausible(cal)  # InputError (422 naming the channel and value): nothing stored
     effective = effective_from or utcnow()
     row = queries.add_calibration(session, device.id, cal.to_json(), effective_from=effective, quality=quality,
                                   note=note)

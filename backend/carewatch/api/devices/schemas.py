@@ -1,23 +1,31 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Literal
+from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from carewatch.timebounds import BoundedDatetime
 
 
+# Physically plausible board figures (issue 12, item 9): JSON numbers only (``true`` is not 1), finite.
+SeparationM = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.01, le=1.0, description=(
+    "Distance between the two sensors, m: 1 cm (two parts side by side) … 1 m (the longest board a slipper "
+    "or a garment carries)."))]
+
+
 class DeviceCreate(BaseModel):
     serial_number: str = Field(min_length=1, max_length=64)
-    radio_id: int = Field(ge=0, lt=2**32)
-    n_sensors: Literal[1, 2] = 2
-    separation_m: float | None = Field(default=None, gt=0, le=1.0)
-    sampling_hz: float = Field(default=162.0, gt=0, le=2000)
+    radio_id: int = Field(strict=True, ge=0, lt=2**32)
+    n_sensors: int = Field(default=2, strict=True, ge=1, le=2, description="1 or 2 accelerometers.")
+    separation_m: SeparationM | None = None
+    sampling_hz: float = Field(default=162.0, strict=True, allow_inf_nan=False, ge=1.0, le=2000.0, description=(
+        "Sample rate, Hz: 1 … 2000 (human movement needs ≥ 1 Hz to be seen at all; the 10-bit ADC of the "
+        "board and its radio carry at most a few hundred)."))
 
 
 class DeviceUpdate(BaseModel):
-    separation_m: float | None = Field(default=None, gt=0, le=1.0)
+    separation_m: SeparationM | None = None
 
 
 class AssignmentOut(BaseModel):

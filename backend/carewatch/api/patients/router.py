@@ -96,7 +96,7 @@ def unarchive_patient(patient_id: PatientId, admin: AdminUser, session: WriteSes
 def _settings(session, patient) -> PatientSettings:
     overrides = analysis.thresholds_of(session, patient.id)
     return PatientSettings(timezone=patient.timezone, overrides=overrides,
-                           thresholds=Thresholds.with_overrides(overrides).as_dict())
+                           thresholds=Thresholds.effective(overrides).as_dict())
 
 
 @router.get("/{patient_id}/settings", response_model=PatientSettings, responses=responses(404),
@@ -113,8 +113,7 @@ def put_settings(patient_id: PatientId, body: PatientSettingsUpdate, admin: Admi
     if body.timezone is not None:
         patient.timezone = body.timezone
     if body.overrides is not None:
-        Thresholds.with_overrides(body.overrides)  # InputError → 422
-        analysis.set_thresholds(session, patient.id, body.overrides)
+        analysis.set_thresholds(session, patient.id, Thresholds.validate_overrides(body.overrides))  # InputError → 422
     session.commit()
     return _settings(session, patient)
 
