@@ -239,9 +239,8 @@ def test_fall_ending_sitting_still_uses_the_stillness_rule(rng):
 
 
 @pytest.mark.slow
-def test_a_day_at_162_hz_takes_under_a_second(rng):
-    import time
-
+def test_a_day_of_walking_at_162_hz_gives_no_fall(rng):
+    """A whole day in one call (how fast: `carewatch bench speed`, which includes the fall detector)."""
     n = int(24 * 3600 * FS)
     t = np.arange(n) / FS
     acc = np.empty((n, 3))
@@ -249,9 +248,7 @@ def test_a_day_at_162_hz_takes_under_a_second(rng):
     acc[:, 2] += G * 2.0 * np.maximum(np.sin(2 * np.pi * 1.9 * t), 0) ** 6 * ((t % 3600) < 1800)
     acc += rng.normal(0.0, 0.05 * G, (n, 3))
     detector = FallDetector()
-    started = time.process_time()
     detector.detect(_clip(acc), FS)
-    assert time.process_time() - started < 2.0  # ~0.6 s on a development machine; slack for CI
     assert detector.n_candidates_ > 10_000 and detector.events_ == []
 
 

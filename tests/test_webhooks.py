@@ -317,7 +317,7 @@ def test_a_hanging_endpoint_does_not_hold_back_others(setup):
 
     class Hanging(QuietHandler):
         def do_POST(self):  # noqa: N802
-            release.wait(5)
+            release.wait(60)  # hangs until the test has seen the other endpoint served
             self.send_response(204)
             self.end_headers()
 
@@ -329,10 +329,9 @@ def test_a_hanging_endpoint_does_not_hold_back_others(setup):
     dispatcher = Dispatcher(db, PEPPER, hook_settings())
     worker = threading.Thread(target=dispatcher.run_once)
     try:
-        t0 = time.monotonic()
         worker.start()
-        wait_for(fine.verified, 3)
-        assert time.monotonic() - t0 < 2.0
+        wait_for(fine.verified, 30)
+        assert worker.is_alive()  # served while the hanging endpoint still holds its delivery: not after it
     finally:
         release.set()
         worker.join(10)
