@@ -200,12 +200,13 @@ def test_carewatch_serve_ignores_forwarded_for_by_default(env_database, tmp_path
         proc.wait(20)
 
 
-def test_bad_trusted_proxies_setting_is_refused(env_database, monkeypatch, capsys):
-    from carewatch.cli import main
-
-    monkeypatch.setenv("CAREWATCH_TRUSTED_PROXIES", "*")
-    assert main(["serve", "--port", str(_free_port())]) == 2
-    assert "not an IP address or CIDR" in capsys.readouterr().err
+def test_bad_trusted_proxies_setting_is_refused(env_database):
+    if not env_database.startswith("sqlite"):
+        pytest.skip("a setting check before the database is used")
+    r = subprocess.run([sys.executable, "-m", "carewatch", "serve", "--port", str(_free_port())],
+                       env={**os.environ, "CAREWATCH_TRUSTED_PROXIES": "10.0.0.1, *"}, capture_output=True,
+                       text=True, timeout=60)  # a wildcard would trust every client's headers
+    assert r.returncode == 2 and "not an IP address or CIDR" in r.stderr and "Traceback" not in r.stderr
 
 
 # --- item 6: the password change is throttled like logins ---------------------------------------
