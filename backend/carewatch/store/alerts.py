@@ -33,7 +33,7 @@ from carewatch.store.analysis_models import AnalysisWindow
 from carewatch.store.models import Patient, utcnow
 
 SYSTEM = "system"
-OPERATOR_CREATORS = ("", "cli")  # subscriptions made by the site's operator (CLI, demo), owned by no account
+OPERATOR_CREATORS = ("", "cli", "demo")  # made by the site's operator (CLI, demo), owned by no account
 
 
 def audit(session: Session, alert_id: int, actor: str, action: str, **details: Any) -> None:

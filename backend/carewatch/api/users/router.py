@@ -13,6 +13,7 @@ from carewatch.api.deps import SessionDep, WriteSessionDep
 from carewatch.api.problems import responses
 from carewatch.api.users.schemas import UserCreate, UserUpdate
 from carewatch.store import accounts
+from carewatch.store import alerts as alert_store
 from carewatch.store.models import utcnow
 
 router = APIRouter(prefix="/users", tags=["users"], responses=responses(401, 403))
@@ -61,5 +62,8 @@ def update_user(user_id: UserId, body: UserUpdate, admin: AdminUser, session: Wr
         accounts.set_password_hash(session, user, service.hash_password(body.password))
     if body.disabled or body.password is not None or body.role is not None:
         accounts.revoke_user_sessions(session, user.id, utcnow())
+    if body.disabled or body.role is not None:  # the alerts they subscribed to stop with their access
+        alert_store.revoke_subscriptions(session, user.username, "account disabled" if body.disabled
+                                         else f"role changed to {user.role}")
     session.commit()
     return UserOut.model_validate(user)
