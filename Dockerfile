@@ -4,13 +4,11 @@ FROM python:3.11-slim-bookworm
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
-    CAREWATCH_DATA_DIR=/data \
-    CAREWATCH_MIGRATIONS_DIR=/app/migrations
+    CAREWATCH_DATA_DIR=/data
 
 WORKDIR /app
 COPY pyproject.toml README.md alembic.ini ./
 COPY backend ./backend
-COPY migrations ./migrations
 RUN pip install . \
  && useradd --system --uid 10001 --home-dir /data carewatch \
  && mkdir -p /data && chown carewatch /data

@@ -36,5 +36,5 @@ class ApiSettings(BaseSettings):
     )
     migrations_dir: Path | None = Field(
         default=None, validation_alias=AliasChoices("CAREWATCH_MIGRATIONS_DIR"),
-        description="Alembic scripts (default: migrations/ of the repository).",
+        description="Alembic scripts (default: the ones shipped in the package, carewatch/migrations).",
     )

@@ -1,13 +1,14 @@
 """Apply the Alembic migrations through Alembic's command API.
 
-The scripts live in ``migrations/`` at the repository root (next to
-``alembic.ini``); ``CAREWATCH_MIGRATIONS_DIR`` points elsewhere, e.g. for a
-deployment that ships them beside an installed package.
+The scripts are package data (``carewatch/migrations``, found through
+``importlib.resources``), so an installed wheel or image migrates exactly as
+a checkout does; ``CAREWATCH_MIGRATIONS_DIR`` points elsewhere.
 """
 
 from __future__ import annotations
 
 import os
+from importlib.resources import files
 from pathlib import Path
 
 from alembic import command
@@ -19,12 +20,9 @@ from sqlalchemy import Engine
 from carewatch.errors import InputError
 from carewatch.store.db import make_engine, normalise_url
 
-REPO_MIGRATIONS = Path(__file__).resolve().parents[3] / "migrations"
-
-
 def migrations_dir() -> Path:
     """Where the migration scripts are."""
-    path = Path(os.environ.get("CAREWATCH_MIGRATIONS_DIR") or REPO_MIGRATIONS)
+    path = Path(os.environ.get("CAREWATCH_MIGRATIONS_DIR") or str(files("carewatch") / "migrations"))
     if not (path / "env.py").is_file():
         raise InputError("migration scripts not found; set CAREWATCH_MIGRATIONS_DIR", path=path)
     return path
