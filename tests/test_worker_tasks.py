@@ -101,3 +101,22 @@ def test_concurrent_workers_purge_once(db):
         t.join(30)
     assert [r for r in results if r is not None][0] == 25 and results.count(None) == len(workers) - 1
     assert _chunks(db) == 15
+
+
+def test_purge_prunes_sessions_and_login_attempts_past_retention(db):
+    from carewatch.store import accounts
+    from carewatch.store.account_models import LoginAttempt, UserSession
+
+    now = utcnow()
+    with db.write() as s:
+        uid = accounts.create_user(s, "old.timer", "x", "nurse").id
+        for token, expires in (("expired-long-ago", now - timedelta(days=40)), ("live", now + timedelta(hours=1))):
+            accounts.create_session(s, uid, token, "bearer", expires)
+        accounts.record_login_attempt(s, "old.timer", "10.0.0.1", False, now - timedelta(days=31))
+        accounts.record_login_attempt(s, "old.timer", "10.0.0.1", True, now - timedelta(days=2))
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings(), worker_id="p", retention_days=30)
+    worker.purge(now)
+    with db.session() as s:
+        assert [r.token_hash for r in s.scalars(select(UserSession))] == ["live"]
+        assert [a.success for a in s.scalars(select(LoginAttempt))] == [True]  # the recent one stays
+        assert s.get(WorkerTask, "purge").last_result["sessions_deleted"] == 1

@@ -90,13 +90,6 @@ def live_session(session: Session, token_hash: str, now: datetime) -> LiveSessio
     return None if row is None else LiveSession(*row)
 
 
-def touch_session(session: Session, session_id: int, now: datetime, expires_at: datetime | None = None) -> None:
-    values: dict = {"last_seen_at": now}
-    if expires_at is not None:
-        values["expires_at"] = expires_at
-    session.execute(update(UserSession).where(UserSession.id == session_id).values(**values))
-
-
 def revoke_session(session: Session, session_id: int, now: datetime) -> None:
     session.execute(update(UserSession).where(UserSession.id == session_id).values(revoked_at=now))
 

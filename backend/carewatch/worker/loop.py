@@ -30,6 +30,7 @@ from carewatch.behaviour import rules
 from carewatch.signal.falls import FallDetector
 from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import Pipeline
+from carewatch.store import accounts
 from carewatch.store import alerts as alert_store
 from carewatch.store import analysis as store
 from carewatch.store import queries
@@ -485,7 +486,7 @@ class Worker:
     PURGE_LEASE_S = 300.0
 
     def purge(self, now: datetime | None = None) -> int | None:
-        """Delete analysed raw frames older than the retention period, if the purge is due.
+        """Delete analysed raw frames, and sessions and login attempts, older than the retention period, if due.
 
         Due once every ``purge_every_s`` across all workers: the ``purge``
         row of ``worker_tasks`` is leased with one conditional update, so one
@@ -513,8 +514,10 @@ class Worker:
                     n = queries.purge_analysed_frames(session, older_than, limit=s.purge_batch)
                     deleted += n
                     if n < s.purge_batch:
+                        sessions = accounts.purge_sessions(session, older_than)  # and login attempts
                         store.finish_task(session, self.PURGE_TASK, self.worker_id, now=utcnow(),
-                                          result={"deleted": deleted, "older_than": older_than.isoformat()})
+                                          result={"deleted": deleted, "sessions_deleted": sessions,
+                                                  "older_than": older_than.isoformat()})
                         break
                     if not store.renew_task(session, self.PURGE_TASK, self.worker_id, lease_s=self.PURGE_LEASE_S,
                                             now=utcnow()):
