@@ -7,13 +7,11 @@ from contextlib import asynccontextmanager
 from fastapi import APIRouter, FastAPI
 
 from carewatch.api import frontend, mount
-from carewatch.api.routers import ingest
 from carewatch.settings import Settings, get_settings
 from carewatch.store import migrate
 from carewatch.store.db import Database
 
 API_PREFIX = "/api/v1"
-DOMAIN_ROUTERS: list[APIRouter] = [ingest.router]
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -35,8 +33,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   redoc_url=None)
     app.state.settings = settings
     api = APIRouter(prefix=API_PREFIX)
-    for router in DOMAIN_ROUTERS:
-        api.include_router(router)
     mount.install(app, api)
     app.include_router(api)
     frontend.mount(app)  # the dashboard at / and plotly.js, after the API routes

@@ -17,6 +17,7 @@ from carewatch.api.calibration.router import router as calibration_router
 from carewatch.api.devices.router import router as devices_router
 from carewatch.api.health import metrics
 from carewatch.api.health.router import router as health_router
+from carewatch.api.ingest.router import router as ingest_router
 from carewatch.api.patients.router import router as patients_router
 from carewatch.api.results.router import router as results_router
 from carewatch.api.security import AllowedMethods, BodyLimit, SecurityHeaders
@@ -26,8 +27,8 @@ from carewatch.api.webhooks.router import router as webhooks_router
 from carewatch.store import migrate
 
 PUBLIC_PATHS = frozenset({"/healthz", "/readyz", "/api/v1/auth/login", "/api/v1/auth/token"})  # no credential
-ROUTERS: list[APIRouter] = [auth_router, users_router, patients_router, devices_router, calibration_router,
-                            results_router, alerts_router, webhooks_router]
+ROUTERS: list[APIRouter] = [ingest_router, auth_router, users_router, patients_router, devices_router,
+                            calibration_router, results_router, alerts_router, webhooks_router]
 
 
 def install(app: FastAPI, api: APIRouter) -> None:

@@ -1,0 +1,1 @@
+"""Ingest over HTTP: frame batches from remote gateways."""

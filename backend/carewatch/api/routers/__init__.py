@@ -1,1 +1,0 @@
-"""One router per domain; ``carewatch.api.app`` mounts them under ``/api/v1``."""
