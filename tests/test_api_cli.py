@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
-import time
 
 import httpx
 import pytest
 
 from carewatch.bench.api import run_api_bench
+from test_api_support import free_port, wait_until_serving
 
 PASSWORD = "a long enough passphrase"
 
@@ -20,12 +19,6 @@ PASSWORD = "a long enough passphrase"
 def _run(args, env, stdin=None):
     return subprocess.run([sys.executable, "-m", "carewatch", *args], input=stdin, capture_output=True, text=True,
                           env={**os.environ, **env}, timeout=120)
-
-
-def _port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture
@@ -47,21 +40,13 @@ def test_user_create_and_serve(env, env_database):
     assert r.returncode == 0 and "password: " in r.stdout
     generated = r.stdout.split("password: ")[1].strip()
 
-    port = _port()
+    port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "carewatch", "serve", "--port", str(port), "--workers", "2",
                              "--log-level", "warning"],
                             env={**os.environ, **env, "CAREWATCH_TRUSTED_PROXIES": "127.0.0.1"})  # a local proxy
     try:
         base = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert time.monotonic() < deadline and proc.poll() is None
-            time.sleep(0.2)
+        wait_until_serving(base, proc)
         page = httpx.get(f"{base}/")
         assert "server" not in page.headers  # no banner
         assert "script-src 'self'" in page.headers["content-security-policy"]

@@ -8,7 +8,11 @@ engine), real Argon2 hashing.
 from __future__ import annotations
 
 import secrets
+import socket
+import time
 from datetime import datetime, timedelta, timezone
+
+import httpx
 
 import numpy as np
 import pytest
@@ -101,3 +105,22 @@ def ingest_counts(db: Database, device_id: int, counts: np.ndarray, start_at: da
 
 def recent(minutes: float) -> datetime:
     return datetime.now(timezone.utc) - timedelta(minutes=minutes)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until_serving(base: str, proc=None, timeout_s: float = 60.0) -> None:
+    """Until ``base``/healthz answers 200; fails if ``proc`` (the server process) exits first."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            if httpx.get(f"{base}/healthz", timeout=2).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        assert time.monotonic() < deadline and (proc is None or proc.poll() is None), f"{base} did not start"
+        time.sleep(0.1)

@@ -5,23 +5,17 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import sysconfig
-import time
 from pathlib import Path
 
 import httpx
 import pytest
 
+from test_api_support import free_port, wait_until_serving
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -56,20 +50,12 @@ def test_installed_wheel_migrates_and_serves_the_dashboard(installed, tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith(("CAREWATCH_", "DATABASE_URL"))}
     env |= {"CAREWATCH_DATA_DIR": str(tmp_path / "data"), "DATABASE_URL": f"sqlite:///{tmp_path / 'cw.db'}"}
     subprocess.run([installed / "bin" / "carewatch", "db", "upgrade"], cwd=tmp_path, env=env, check=True, timeout=120)
-    port = _free_port()
+    port = free_port()
     proc = subprocess.Popen([installed / "bin" / "carewatch", "serve", "--host", "127.0.0.1", "--port", str(port),
                              "--log-level", "warning"], cwd=tmp_path, env=env)
     try:
         base = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"{base}/healthz", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert time.monotonic() < deadline and proc.poll() is None, "the installed server did not start"
-            time.sleep(0.2)
+        wait_until_serving(base, proc)
         page = httpx.get(f"{base}/")
         assert page.status_code == 200 and "<script type=\"module\"" in page.text
         assert httpx.get(f"{base}/js/app.js").status_code == 200

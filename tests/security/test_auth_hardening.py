@@ -13,7 +13,6 @@ from __future__ import annotations
 import logging
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -28,7 +27,7 @@ from sqlalchemy.exc import IntegrityError
 
 from carewatch.store import accounts, migrate
 from carewatch.store.db import Database, create_postgres_database, drop_postgres_database
-from test_api_support import PASSWORD, make_user
+from test_api_support import PASSWORD, free_port, make_user, wait_until_serving
 
 PG_ADMIN_DSN = os.environ.get("CAREWATCH_TEST_PG", "postgresql://postgres@127.0.0.1:5432/postgres")  # as tests/conftest.py
 PROBLEM = "application/problem+json"
@@ -179,7 +178,7 @@ def test_carewatch_serve_ignores_forwarded_for_by_default(env_database, tmp_path
     db = Database(env_database)
     make_user(db, "root", "admin")
     db.dispose()
-    port = _free_port()
+    port = free_port()
     env = {**os.environ, "DATABASE_URL": env_database, "CAREWATCH_DATA_DIR": str(tmp_path / "data"),
            "CAREWATCH_SECRET_KEY": "test-pepper", "CAREWATCH_AUTH_THROTTLE_FREE_FAILURES": "1",
            "CAREWATCH_AUTH_THROTTLE_BASE_DELAY_S": "60"}
@@ -189,7 +188,7 @@ def test_carewatch_serve_ignores_forwarded_for_by_default(env_database, tmp_path
                              "warning"], env=env)
     try:
         base = f"http://127.0.0.1:{port}"
-        _wait_up(base, proc)
+        wait_until_serving(base, proc)
         with httpx.Client(base_url=base, timeout=30) as c:
             assert login(c, "root", "wrong").status_code == 401
             assert retry_after(login(c, "root", PASSWORD, {"X-Forwarded-For": "1.2.3.4"})) > 1
@@ -203,7 +202,7 @@ def test_carewatch_serve_ignores_forwarded_for_by_default(env_database, tmp_path
 def test_bad_trusted_proxies_setting_is_refused(env_database):
     if not env_database.startswith("sqlite"):
         pytest.skip("a setting check before the database is used")
-    r = subprocess.run([sys.executable, "-m", "carewatch", "serve", "--port", str(_free_port())],
+    r = subprocess.run([sys.executable, "-m", "carewatch", "serve", "--port", str(free_port())],
                        env={**os.environ, "CAREWATCH_TRUSTED_PROXIES": "10.0.0.1, *"}, capture_output=True,
                        text=True, timeout=60)  # a wildcard would trust every client's headers
     assert r.returncode == 2 and "not an IP address or CIDR" in r.stderr and "Traceback" not in r.stderr
@@ -429,24 +428,6 @@ def test_migration_folds_existing_usernames_and_renames_collisions(url_at_0009, 
 # --- helpers ---------------------------------------------------------------------------------------
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_up(base: str, proc=None) -> None:
-    deadline = time.monotonic() + 60
-    while True:
-        try:
-            if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        assert time.monotonic() < deadline and (proc is None or proc.poll() is None), "the API did not start"
-        time.sleep(0.1)
-
-
 class _Server:
     """``create_app()`` under uvicorn with the options of ``carewatch serve`` (proxy handling included)."""
 
@@ -457,14 +438,14 @@ class _Server:
         from carewatch.api.auth.settings import AuthSettings
         from carewatch.api.cli import proxy_options
 
-        self.port = _free_port()
+        self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         config = uvicorn.Config(create_app(), host="127.0.0.1", port=self.port, log_level="warning",
                                 server_header=False, **proxy_options(AuthSettings().trusted_proxies))
         self._server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self._server.run, daemon=True)
         self._thread.start()
-        _wait_up(self.url)
+        wait_until_serving(self.url)
 
     def stop(self) -> None:
         self._server.should_exit = True
