@@ -80,13 +80,18 @@ def world(client, db):
     """Two patients with a day and a half of results; admin, nurse and one relative per patient."""
     end = datetime.now(timezone.utc)
     p1, p2 = seed_week(db, patients=2, days=1, end=end)
+    ids, headers = staff_and_relatives(db, p1, p2)
+    return {"p1": p1, "p2": p2, "users": ids, "h": headers, "end": end}
+
+
+def staff_and_relatives(db: Database, p1: int, p2: int) -> tuple[dict[str, int], dict[str, dict[str, str]]]:
+    """Users admin, nurse, rel1 (linked to ``p1``) and rel2 (``p2``): their ids and bearer headers."""
     ids = {name: make_user(db, name, role) for name, role in
            (("admin", "admin"), ("nurse", "nurse"), ("rel1", "relative"), ("rel2", "relative"))}
     with db.write() as s:
         accounts.link_relative(s, p1, ids["rel1"], "daughter")
         accounts.link_relative(s, p2, ids["rel2"], "son")
-    headers = {name: session_for(db, uid) for name, uid in ids.items()}
-    return {"p1": p1, "p2": p2, "users": ids, "h": headers, "end": end}
+    return ids, {name: session_for(db, uid) for name, uid in ids.items()}
 
 
 def assert_problem(r, status: int) -> dict:

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import httpx
 import pytest
 
-from carewatch.store import accounts, queries
+from carewatch.store import queries
 from carewatch.store.db import Database
-from test_api_support import PASSWORD, make_user, session_for
+from test_api_support import PASSWORD, staff_and_relatives
 
 
 @dataclass
@@ -40,12 +40,7 @@ def site(env_database, request):
     with db.write() as s:
         p1 = queries.create_patient(s, "Ada Lovelace").id
         p2 = queries.create_patient(s, "Alan Turing").id
-    users = {name: make_user(db, name, role) for name, role in
-             (("admin", "admin"), ("nurse", "nurse"), ("rel1", "relative"), ("rel2", "relative"))}
-    with db.write() as s:
-        accounts.link_relative(s, p1, users["rel1"], "daughter")
-        accounts.link_relative(s, p2, users["rel2"], "son")
-    headers = {name: session_for(db, uid) for name, uid in users.items()}
+    users, headers = staff_and_relatives(db, p1, p2)
     server = request.getfixturevalue("live_server")
     with httpx.Client(base_url=server.url, timeout=30) as http:
         yield Site(server.url, db, http, p1, p2, users, headers)
