@@ -25,12 +25,13 @@ Beside them, two guards that answer before any route runs:
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Callable
 
 from starlette.exceptions import HTTPException
 from starlette.routing import compile_path
+
+from carewatch.api.problems import problem
 
 CONTENT_SECURITY_POLICY = (
     "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
@@ -70,19 +71,6 @@ class SecurityHeaders:
         await self.app(scope, receive, with_headers)
 
 
-PROBLEM = b"application/problem+json"
-
-
-async def send_problem(send, status: int, title: str, detail: str, path: str,
-                       headers: tuple[tuple[bytes, bytes], ...] = ()) -> None:
-    """An RFC 9457 body sent straight from ASGI middleware (the app's handlers are not reached)."""
-    body = json.dumps({"type": "about:blank", "title": title, "status": status, "detail": detail,
-                       "instance": path}).encode()
-    await send({"type": "http.response.start", "status": status,
-                "headers": [(b"content-type", PROBLEM), (b"content-length", str(len(body)).encode()), *headers]})
-    await send({"type": "http.response.body", "body": body})
-
-
 class BodyTooLarge(HTTPException):
     """Raised from ``receive`` when a streamed body passes the limit (FastAPI re-raises HTTP exceptions)."""
 
@@ -107,8 +95,7 @@ class BodyLimit:
         if declared is not None and (not declared.isdigit() or int(declared) > limit):
             status, detail = (413, f"request body larger than {limit} bytes") if declared.isdigit() else (
                 400, "Content-Length is not a number")
-            await send_problem(send, status, "Content Too Large" if status == 413 else "Bad Request", detail,
-                               scope["path"], ((b"connection", b"close"),))
+            await problem(status, detail, instance=scope["path"], headers={"connection": "close"})(scope, receive, send)
             return
         received = 0
 
@@ -164,8 +151,8 @@ class AllowedMethods:
         elif method == "HEAD":
             await self.app({**scope, "method": "GET"}, receive, _without_body(send))
         else:
-            await send_problem(send, 405, "Method Not Allowed", f"{method} is not allowed here", scope["path"],
-                               (allow,))
+            await problem(405, f"{method} is not allowed here", instance=scope["path"],
+                          headers={"allow": allow[1].decode()})(scope, receive, send)
 
 
 def _without_body(send):

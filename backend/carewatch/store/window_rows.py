@@ -74,11 +74,9 @@ class WindowSummary:
 
     def row(self) -> dict[str, Any]:
         """Column values (the minutes as the JSON list the column holds)."""
-        values = {name: getattr(self, name) for name in self.__dataclass_fields__}
-        values["minutes"] = [asdict(m) for m in self.minutes]
-        return values
+        return {**row_of(self), "minutes": [asdict(m) for m in self.minutes]}
 
 
-def row_of(item: BoutRow | EventRow) -> dict[str, Any]:
+def row_of(item: BoutRow | EventRow | WindowSummary) -> dict[str, Any]:
     """Column values, shallow (a bout's path is not copied)."""
     return {name: getattr(item, name) for name in item.__dataclass_fields__}
