@@ -1,0 +1,184 @@
+/*
+ * CareWatch board firmware for the ATmega128(L): two 3-axis analog accelerometers sampled
+ * at 162 Hz and sent as the radio frames of docs/protocol.md. See firmware/README.md.
+ */
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <avr/sleep.h>
+#include <avr/wdt.h>
+
+#include "board.h"
+#include "frame.h"
+#include "identity.h"
+#include "link.h"
+#include "sampler.h"
+
+/*
+ * Low 0x9F: 3..8 MHz crystal (CKSEL 1111), start-up for BOD enabled (SUT 01), brown-out
+ * reset at 2.7 V. High 0xD7: JTAG off (ADC4/ADC5 share its pins), SPI programming on,
+ * EESAVE (keep the board id and boot counter across updates), no boot loader.
+ * Extended 0xFF: no ATmega103 compatibility (a factory part has it on), watchdog under
+ * firmware control. See firmware/README.md.
+ */
+FUSES = {
+    .low = FUSE_SUT1 & FUSE_BODEN,
+    .high = FUSE_SPIEN & FUSE_EESAVE,
+    .extended = 0xFF,
+};
+
+/* Read by the harness (and a debugger) under this name. */
+volatile board_stats_t board_stats;
+
+static char *append(char *out, const char *text)
+{
+    while (*text != '\0') {
+        *out++ = *text++;
+    }
+    return out;
+}
+
+static char *append_decimal(char *out, uint32_t value)
+{
+    char digits[10];
+    uint8_t n = 0;
+    do {
+        digits[n++] = (char)('0' + value % 10U);
+        value /= 10U;
+    } while (value != 0U);
+    while (n > 0U) {
+        *out++ = digits[--n];
+    }
+    return out;
+}
+
+static char *append_hex32(char *out, uint32_t value)
+{
+    for (int8_t shift = 28; shift >= 0; shift -= 4) {
+        *out++ = "0123456789ABCDEF"[(value >> shift) & 0xFU];
+    }
+    return out;
+}
+
+static const char *reset_cause(uint8_t mcucsr)
+{
+    if (mcucsr & _BV(PORF)) {
+        return "power-on";
+    }
+    if (mcucsr & _BV(BORF)) {
+        return "brown-out";
+    }
+    if (mcucsr & _BV(WDRF)) {
+        return "watchdog";
+    }
+    if (mcucsr & _BV(JTRF)) {
+        return "jtag";
+    }
+    return "external";
+}
+
+/*
+ * One text line before the first frame. The gateway skips it like any bytes outside frames
+ * (it counts one corrupted frame for the board per start-up); a terminal shows it.
+ */
+static void send_banner(const identity_t *id, uint8_t mcucsr)
+{
+    char line[128];
+    char *p = line;
+    p = append(p, "\r\nCareWatch board firmware " FIRMWARE_VERSION " radio_id 0x");
+    p = append_hex32(p, id->radio_id);
+    p = append(p, " boot ");
+    p = append_decimal(p, id->boot);
+    p = append(p, " reset ");
+    p = append(p, reset_cause(mcucsr));
+    p = append(p, " sensors ");
+    p = append_decimal(p, N_SENSORS);
+    p = append(p, " rate ");
+    p = append_decimal(p, SAMPLE_HZ);
+    p = append(p, " Hz baud ");
+    p = append_decimal(p, LINK_BAUD);
+    p = append(p, "\r\n");
+    *p = '\0';
+    link_write_text(line);
+}
+
+/*
+ * Unused pins as inputs with pull-ups: a floating CMOS input wanders through mid-supply and
+ * draws current in its input buffer. Not on PF0..PF5 (the accelerometer channels: a pull-up
+ * would load the analog signal), PD3 (TXD1, driven by the UART) and PD4 (CTS, pulled down
+ * on the board).
+ */
+static void configure_unused_pins(void)
+{
+    DDRA = 0;
+    PORTA = 0xFF;
+    DDRB = 0;
+    PORTB = 0xFF;
+    DDRC = 0;
+    PORTC = 0xFF;
+    DDRD = 0;
+    PORTD = (uint8_t)~(_BV(PD3) | _BV(LINK_CTS_BIT));
+    DDRE = 0;
+    PORTE = 0xFF;
+    DDRF = 0;
+    PORTF = _BV(PF6) | _BV(PF7);
+    DDRG = 0;
+    PORTG = 0x1F;
+}
+
+static void disable_jtag(void)
+{
+    /* JTD needs two writes within four cycles; the fuse may still be at its factory value. */
+    uint8_t value = MCUCSR | _BV(JTD);
+    MCUCSR = value;
+    MCUCSR = value;
+}
+
+int main(void)
+{
+    uint8_t mcucsr = MCUCSR;
+    MCUCSR = 0;
+    disable_jtag();
+    configure_unused_pins();
+
+    identity_t id = identity_power_up();
+    link_init();
+    send_banner(&id, mcucsr);
+
+    wdt_enable(WDTO_120MS);
+    set_sleep_mode(SLEEP_MODE_IDLE);
+    sampler_start();
+    sei();
+
+    uint16_t expected_seq = 0;
+    for (;;) {
+        sample_t sample;
+        if (sampler_ready() && sampler_take(&sample)) {
+            uint16_t overwritten = (uint16_t)(sample.seq - expected_seq);
+            expected_seq = (uint16_t)(sample.seq + 1U);
+            board_stats.samples += 1U + overwritten;
+            board_stats.overruns += overwritten;
+            board_stats.late_starts = sample.late_starts;
+
+            uint8_t frame[FRAME_BYTES];
+            frame_encode(frame, id.radio_id, id.boot, sample.seq, sample.counts);
+            if (link_queue_frame(frame)) {
+                board_stats.frames_queued++;
+            } else {
+                board_stats.frames_dropped++;
+            }
+            link_poll();
+            board_stats.frames_sent = link_frames_sent();
+            wdt_reset();
+        }
+
+        /* Idle between samples: Timer1, the ADC and the UART keep running, the CPU stops. */
+        cli();
+        if (!sampler_ready()) {
+            sleep_enable();
+            sei();
+            sleep_cpu();
+            sleep_disable();
+        }
+        sei();
+    }
+}
