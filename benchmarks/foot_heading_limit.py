@@ -42,7 +42,7 @@ def _yaw(rotation: np.ndarray) -> float:
 
 
 def _swing_yaw(mode: str, start: int, stop: int, gyro, angular_acc, fused, fs: float) -> float:
-    rotation = level_rotation(fused[max(0, start - 16):start].mean(axis=0))
+    rotation = level_rotation(fused[max(0, start - 16) : start].mean(axis=0))
     omega = np.zeros(3)
     for i in range(start, stop):
         up = rotation[2]

@@ -12,6 +12,7 @@ name to ``{"t": [...], "x": [...], "y": [...]}`` (s, m) at the recording's own r
 Conventions: gaitmap wants the gyroscope in deg/s and gravity on +z (as the files are); the wrapper
 RegionLevelTrajectory gravity-aligns the start.
 """
+
 import json
 import sys
 import warnings

@@ -11,17 +11,21 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from carewatch.bench.metrics import procrustes_disparity  # noqa: E402
-from carewatch.signal.pipeline import Pipeline  # noqa: E402
-from carewatch.sim import simulate  # noqa: E402
+from carewatch.bench.metrics import procrustes_disparity
+from carewatch.signal.pipeline import Pipeline
+from carewatch.sim import simulate
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "img"
-ROWS = [("heuristic", None, "paper: heuristic + beta"), ("median", None, "paper: median"),
-        ("lowpass", None, "paper: low-pass"), ("anchored", "beta", "anchored + beta"),
-        ("anchored", None, "CareWatch: anchored + fused")]
+ROWS = [
+    ("heuristic", None, "paper: heuristic + beta"),
+    ("median", None, "paper: median"),
+    ("lowpass", None, "paper: low-pass"),
+    ("anchored", "beta", "anchored + beta"),
+    ("anchored", None, "CareWatch: anchored + fused"),
+]
 
 
 def speed_figure() -> None:

@@ -10,13 +10,21 @@ import json
 
 from pydantic_settings import BaseSettings
 
-from carewatch.alerts.settings import WebhookSettings
-from carewatch.api.auth.settings import AuthSettings
+from carewatch.accounts.settings import AuthSettings
+from carewatch.alerts.settings import AlertSettings
 from carewatch.api.settings import ApiSettings
 from carewatch.settings import Settings
+from carewatch.webhooks.settings import WebhookSettings
 from carewatch.worker.settings import WorkerSettings
 
-SETTINGS_CLASSES: tuple[type[BaseSettings], ...] = (Settings, WorkerSettings, AuthSettings, WebhookSettings, ApiSettings)
+SETTINGS_CLASSES: tuple[type[BaseSettings], ...] = (
+    Settings,
+    WorkerSettings,
+    AuthSettings,
+    WebhookSettings,
+    ApiSettings,
+    AlertSettings,
+)
 
 
 def environment_names(cls: type[BaseSettings], name: str, field) -> list[str]:
@@ -32,6 +40,8 @@ def settings_rows() -> list[tuple[str, str, str]]:
     rows = []
     for cls in SETTINGS_CLASSES:
         for name, field in cls.model_fields.items():
+            if isinstance(field.annotation, type) and issubclass(field.annotation, BaseSettings):
+                continue  # a part (Settings.auth …): its own class lists its variables
             default = field.get_default(call_default_factory=True)
             shown = json.dumps(default) if isinstance(default, (list, tuple, bool, type(None))) else str(default)
             rows.append((" or ".join(environment_names(cls, name, field)), shown, field.description or ""))

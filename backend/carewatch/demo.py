@@ -24,7 +24,16 @@ from pathlib import Path
 
 from sqlalchemy import select
 
+from carewatch.accounts import repository as accounts_repo
+from carewatch.accounts.enums import Role
+from carewatch.accounts.settings import AuthSettings
+from carewatch.alerts import repository as alerts_repo
+from carewatch.alerts.enums import Severity
+from carewatch.calibration import repository as calibration_repo
+from carewatch.devices import repository as devices_repo
 from carewatch.errors import InputError
+from carewatch.patients import repository as patients_repo
+from carewatch.webhooks.mailsink import MailSink
 
 
 @dataclass(frozen=True)
@@ -39,14 +48,19 @@ class DemoPatient:
 
 
 PATIENTS = (
-    DemoPatient("Ada Lovelace", "Room 1", "pacing", 11, 3600.0, 101, {"wandering_min_s": 60.0}),
-    DemoPatient("Bert Bloggs", "Room 2", "fall", 12, 60.0, 102, {}),
-    DemoPatient("Clara Oswald", "Room 3", "lapping", 13, 3600.0, 103, {"wandering_min_s": 60.0}),
-    DemoPatient("Dora Marquez", "Room 4", "mixed", 14, 3600.0, 104, {}),
+    DemoPatient("Ada Lovelace", "1", "pacing", 11, 3600.0, 101, {"wandering_min_s": 60.0}),
+    DemoPatient("Bert Bloggs", "2", "fall", 12, 60.0, 102, {}),
+    DemoPatient("Clara Oswald", "3", "lapping", 13, 3600.0, 103, {"wandering_min_s": 60.0}),
+    DemoPatient("Dora Marquez", "4", "mixed", 14, 3600.0, 104, {}),
 )
 RELATIVE_OF = 2
 """The demo relative is linked to (and subscribed for) the first two patients."""
-ACCOUNTS = (("admin", "admin", "Demo admin"), ("nurse", "nurse", "Demo nurse"), ("relative", "relative", "Demo relative"))
+RELATIVE_EMAIL = "daughter@example.org"
+ACCOUNTS = (
+    ("admin", Role.ADMIN, "Demo admin"),
+    ("nurse", Role.NURSE, "Demo nurse"),
+    ("relative", Role.RELATIVE, "Demo relative"),
+)
 DEMO_ENVIRONMENT = {
     # Short windows so results appear within minutes; falls are raised on the fast path anyway.
     "CAREWATCH_WORKER_WINDOW_S": "60",
@@ -60,20 +74,26 @@ def _carewatch(*args: str) -> list[str]:
     return [sys.executable, "-m", "carewatch", *args]
 
 
-def _set_up(database_url: str, pepper: bytes, listener_url) -> tuple[list, list, list]:
-    """Accounts (new passwords), patients, boards, calibrations, the relative's webhooks.
+def _set_up(
+    database_url: str, pepper: bytes, auth: AuthSettings, listener_url, mail_url: str
+) -> tuple[list, list, list]:
+    """Accounts (new passwords), patients, boards, calibrations, the relative's webhooks and e-mail channel.
 
     Returns the (username, password) pairs, the (url, secret) of each
-    webhook subscription and the (DemoPatient, patient id) pairs.
+    webhook subscription and the (DemoPatient, patient id) pairs.  The
+    relative's e-mail channel (``mail_url``, an Apprise URL) is for the
+    patient who falls.
     """
-    from carewatch.alerts.service import subscribe
-    from carewatch.alerts.settings import WebhookSettings
-    from carewatch.api.auth.service import hash_password
+    from carewatch.accounts.service import hash_password
+    from carewatch.devices.models import Device
+    from carewatch.patients.models import Patient
     from carewatch.sim import simulate
-    from carewatch.store import accounts, analysis, migrate, queries
-    from carewatch.store.alert_models import WebhookSubscription
+    from carewatch.store import migrate
     from carewatch.store.db import Database
-    from carewatch.store.models import Device, Patient, utcnow
+    from carewatch.store.models import utcnow
+    from carewatch.webhooks.models import WebhookSubscription
+    from carewatch.webhooks.service import Preferences, subscribe, subscribe_channel
+    from carewatch.webhooks.settings import WebhookSettings
 
     migrate.upgrade(database_url)
     db = Database(database_url)
@@ -84,41 +104,65 @@ def _set_up(database_url: str, pepper: bytes, listener_url) -> tuple[list, list,
             users = {}
             for username, role, display in ACCOUNTS:
                 password = secrets.token_urlsafe(12)
-                user = accounts.user_by_username(s, username)
+                user = accounts_repo.user_by_username(s, username)
                 if user is None:
-                    user = accounts.create_user(s, username, hash_password(password), role, display)
+                    user = accounts_repo.create_user(s, username, hash_password(password, auth), role, display)
                 else:
-                    accounts.set_password_hash(s, user, hash_password(password))
+                    accounts_repo.set_password_hash(s, user, hash_password(password, auth))
                 users[username] = user
                 credentials.append((username, password))
             for patient in PATIENTS:
                 row = s.scalar(select(Patient).where(Patient.display_name == patient.name))
                 device = s.scalar(select(Device).where(Device.radio_id == patient.radio_id))
                 if row is None:
-                    row = queries.create_patient(s, patient.name, timezone="Europe/Berlin")
-                    accounts.set_profile(s, row.id, room=patient.room)
+                    row = patients_repo.create_patient(s, patient.name, timezone="Europe/Berlin")
+                    patients_repo.set_profile(s, row.id, room=patient.room)
                 if device is None:
                     sim = simulate(patient.scenario, seed=patient.seed, duration_s=patient.duration_s)
-                    device = queries.register_device(
+                    device = devices_repo.register_device(
                         s, serial_number=f"DEMO-{patient.radio_id}", radio_id=patient.radio_id, separation_m=0.1
                     )
                     now = utcnow()
-                    queries.add_calibration(s, device.id, sim.calibration.to_json(), effective_from=now - timedelta(days=1),
-                                            quality={"source": "simulator"}, note="demo board")
-                    queries.assign_device(s, device.id, row.id, now)
+                    calibration_repo.add_calibration(
+                        s,
+                        device.id,
+                        sim.calibration.to_json(),
+                        effective_from=now - timedelta(days=1),
+                        quality={"source": "simulator"},
+                        note="demo board",
+                    )
+                    devices_repo.assign_device(s, device.id, row.id, now)
                 if patient.thresholds:
-                    analysis.set_thresholds(s, row.id, patient.thresholds)
+                    alerts_repo.set_thresholds(s, row.id, patient.thresholds)
                 boards.append((patient, row.id))
             hooks = []
+            for old in s.scalars(select(WebhookSubscription).where(WebhookSubscription.created_by == "demo")):
+                s.delete(old)  # the listener ports and the mail sink's may differ from the last run's
             for k, (_, patient_id) in enumerate(boards[:RELATIVE_OF]):
-                if not accounts.is_linked(s, patient_id, users["relative"].id):
-                    accounts.link_relative(s, patient_id, users["relative"].id, relation="daughter")
+                if not patients_repo.is_linked(s, patient_id, users["relative"].id):
+                    patients_repo.link_relative(s, patient_id, users["relative"].id, relation="daughter")
                 url = listener_url(k)
-                for old in s.scalars(select(WebhookSubscription).where(WebhookSubscription.url == url)):
-                    s.delete(old)
-                _, secret = subscribe(s, pepper, WebhookSettings(allow_private_targets=True), patient_id, url,
-                                      kinds=[], min_severity="info", created_by="demo")
+                _, secret = subscribe(
+                    s,
+                    pepper,
+                    WebhookSettings(allow_private_targets=True),
+                    patient_id,
+                    url,
+                    kinds=[],
+                    min_severity=Severity.INFO,
+                    created_by="demo",
+                )
                 hooks.append((url, secret))
+            faller = next(pid for patient, pid in boards if patient.scenario == "fall")
+            subscribe_channel(
+                s,
+                pepper,
+                WebhookSettings(allow_private_targets=True),
+                faller,
+                mail_url,
+                preferences=Preferences(owner_id=users["relative"].id, description="the relative's e-mail"),
+                created_by="demo",
+            )
     finally:
         db.dispose()
     return credentials, hooks, boards
@@ -133,7 +177,7 @@ class Processes:
         self.children: list[tuple[str, subprocess.Popen]] = []
 
     def start(self, name: str, command: list[str], *, show_output: bool = False) -> subprocess.Popen:
-        out = None if show_output else open(self.log_dir / f"{name}.log", "ab")
+        out = None if show_output else open(self.log_dir / f"{name}.log", "ab")  # noqa: SIM115 — the child writes to it until it is stopped
         child = subprocess.Popen(command, env=self.environment, stdout=out, stderr=subprocess.STDOUT if out else None)
         self.children.append((name, child))
         return child
@@ -190,17 +234,25 @@ def run_demo(args: argparse.Namespace) -> int:
     data_dir = Path(args.data_dir).resolve()
     data_dir.mkdir(parents=True, exist_ok=True)
     (data_dir / "logs").mkdir(exist_ok=True)
-    environment = {**os.environ, **DEMO_ENVIRONMENT, "CAREWATCH_DATA_DIR": str(data_dir),
-                   "CAREWATCH_WEBHOOK_DASHBOARD_URL": f"http://{args.host}:{args.port}"}
+    environment = {
+        **os.environ,
+        **DEMO_ENVIRONMENT,
+        "CAREWATCH_DATA_DIR": str(data_dir),
+        "CAREWATCH_WEBHOOK_DASHBOARD_URL": f"http://{args.host}:{args.port}",
+    }
     os.environ.update({k: v for k, v in environment.items() if k.startswith("CAREWATCH_")})
     from carewatch.settings import Settings
 
     settings = Settings()
     database_url = settings.database_url
+
     def listener_url(k: int) -> str:
         return f"http://127.0.0.1:{args.webhook_port + k}/hook"
 
-    credentials, hooks, boards = _set_up(database_url, settings.pepper, listener_url)
+    mail = MailSink(port=args.mail_port).start()
+    credentials, hooks, boards = _set_up(
+        database_url, settings.pepper, settings.auth, listener_url, mail.channel_url(RELATIVE_EMAIL)
+    )
     runs_file = data_dir / "demo-runs"
     run_number = int(runs_file.read_text()) + 1 if runs_file.exists() else 1
     runs_file.write_text(str(run_number))
@@ -208,8 +260,11 @@ def run_demo(args: argparse.Namespace) -> int:
     processes = Processes(data_dir / "logs", environment)
     try:
         for k, (_, secret) in enumerate(hooks):
-            processes.start(f"webhook-listen-{k}", _carewatch("webhook-listen", "--secret", secret,
-                                                              "--port", str(args.webhook_port + k)), show_output=True)
+            processes.start(
+                f"webhook-listen-{k}",
+                _carewatch("webhook-listen", "--secret", secret, "--port", str(args.webhook_port + k)),
+                show_output=True,
+            )
         processes.start("api", _carewatch("serve", "--host", args.host, "--port", str(args.port)))
         processes.start("worker", _carewatch("worker"))
         links = data_dir / "links"
@@ -217,23 +272,58 @@ def run_demo(args: argparse.Namespace) -> int:
         for patient, _ in boards:
             link = links / f"board-{patient.radio_id}"
             link.unlink(missing_ok=True)
-            processes.start(f"board-{patient.radio_id}", _carewatch(
-                "sim-device", "--serial", f"pty:{link}", "--scenario", patient.scenario, "--seed", str(patient.seed),
-                "--duration", str(patient.duration_s), "--radio-id", str(patient.radio_id), "--boot", str(run_number),
-                "--loss-rate", str(args.loss_rate), "--corrupt-rate", str(args.corrupt_rate), "--linger", "100000"))
+            processes.start(
+                f"board-{patient.radio_id}",
+                _carewatch(
+                    "sim-device",
+                    "--serial",
+                    f"pty:{link}",
+                    "--scenario",
+                    patient.scenario,
+                    "--seed",
+                    str(patient.seed),
+                    "--duration",
+                    str(patient.duration_s),
+                    "--radio-id",
+                    str(patient.radio_id),
+                    "--boot",
+                    str(run_number),
+                    "--loss-rate",
+                    str(args.loss_rate),
+                    "--corrupt-rate",
+                    str(args.corrupt_rate),
+                    "--linger",
+                    "100000",
+                ),
+            )
         for patient, _ in boards:
             link = links / f"board-{patient.radio_id}"
             _wait_for(link)
-            processes.start(f"gateway-{patient.radio_id}", _carewatch(
-                "gateway", "--serial", str(link), "--database", database_url,
-                "--spool", str(data_dir / "spool" / str(patient.radio_id))))
+            processes.start(
+                f"gateway-{patient.radio_id}",
+                _carewatch(
+                    "gateway",
+                    "--serial",
+                    str(link),
+                    "--database",
+                    database_url,
+                    "--spool",
+                    str(data_dir / "spool" / str(patient.radio_id)),
+                ),
+            )
         _wait_for_http(f"http://{args.host}:{args.port}/healthz", processes)
         print(f"\nCareWatch demo running: dashboard http://{args.host}:{args.port}/")
         for username, password in credentials:
             print(f"  {username:<9} password {password}")
-        print(f"  {len(boards)} simulated boards on serial links ({args.loss_rate:.0%} loss, {args.corrupt_rate:.1%} corruption);"
-              f" data in {data_dir}; logs in {data_dir / 'logs'}")
-        print("  signed alerts for the relative appear below. Ctrl-C stops everything.\n", flush=True)
+        print(
+            f"  {len(boards)} simulated boards on serial links ({args.loss_rate:.0%} loss, {args.corrupt_rate:.1%} corruption);"
+            f" data in {data_dir}; logs in {data_dir / 'logs'}"
+        )
+        print(
+            f"  signed webhooks for the relative and the e-mails to {RELATIVE_EMAIL} (a local SMTP sink on port "
+            f"{args.mail_port}) appear below. Ctrl-C stops everything.\n",
+            flush=True,
+        )
         deadline = time.monotonic() + args.seconds if args.seconds else None
         while deadline is None or time.monotonic() < deadline:
             failed = processes.failed()
@@ -248,6 +338,7 @@ def run_demo(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not cut the shutdown short
             signal.signal(sig, signal.SIG_IGN)
         processes.stop()
+        mail.stop()
         print("demo stopped; data kept in", data_dir)
 
 
@@ -257,6 +348,9 @@ def register(subparsers) -> None:
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8000)
     parser.add_argument("--webhook-port", type=int, default=8765, help="first of the relative's webhook listener ports")
+    parser.add_argument(
+        "--mail-port", type=int, default=8025, help="the local SMTP sink printing the relative's e-mails"
+    )
     parser.add_argument("--loss-rate", type=float, default=0.02)
     parser.add_argument("--corrupt-rate", type=float, default=0.005)
     parser.add_argument("--seconds", type=float, help="stop after this long (default: until Ctrl-C)")

@@ -40,8 +40,7 @@ CSV_HEADERS = {
 }
 IMU_HEADER = ("t", "ax", "ay", "az", "gx", "gy", "gz")
 """IMU board: one accelerometer and a gyroscope (rad/s)."""
-SISFALL_COLUMNS = ("adxl_x", "adxl_y", "adxl_z", "gyro_x", "gyro_y", "gyro_z",
-                   "mma_x", "mma_y", "mma_z")
+SISFALL_COLUMNS = ("adxl_x", "adxl_y", "adxl_z", "gyro_x", "gyro_y", "gyro_z", "mma_x", "mma_y", "mma_z")
 SISFALL_SAMPLING_HZ = 200.0
 ADXL345_G_PER_COUNT = 32.0 / 8192.0
 MMA8451Q_G_PER_COUNT = 16.0 / 16384.0
@@ -152,8 +151,9 @@ def _line_values(text: str, terminator: str) -> list[str]:
     return text.split(",")
 
 
-def _locate_block_error(block: bytes, first_line: int, columns: tuple[str, ...],
-                        terminator: str, dtype, path: Path) -> InputError:
+def _locate_block_error(
+    block: bytes, first_line: int, columns: tuple[str, ...], terminator: str, dtype, path: Path
+) -> InputError:
     """Re-scan a block that failed fast parsing and describe its first bad line.
 
     Parameters
@@ -196,24 +196,27 @@ def _locate_block_error(block: bytes, first_line: int, columns: tuple[str, ...],
         if len(tokens) < len(columns):
             return InputError(
                 f"{len(tokens)} values, expected {len(columns)} ({','.join(columns)})",
-                path=path, line=line_no, field=columns[len(tokens)])
+                path=path,
+                line=line_no,
+                field=columns[len(tokens)],
+            )
         if len(tokens) > len(columns):
             return InputError(
-                f"{len(tokens)} values, expected {len(columns)} ({','.join(columns)})",
-                path=path, line=line_no)
+                f"{len(tokens)} values, expected {len(columns)} ({','.join(columns)})", path=path, line=line_no
+            )
         for name, token in zip(columns, tokens):
             try:
                 if "_" in token:  # Python accepts 1_000, numpy does not
                     raise ValueError(token)
                 convert(token)
             except ValueError:
-                return InputError(f"value {token.strip()!r} is not {kind}",
-                                  path=path, line=line_no, field=name)
+                return InputError(f"value {token.strip()!r} is not {kind}", path=path, line=line_no, field=name)
     return InputError("cannot parse block of lines", path=path, line=first_line)
 
 
-def _parse_block(block: bytes, first_line: int, columns: tuple[str, ...],
-                 terminator: str, dtype, path: Path) -> np.ndarray:
+def _parse_block(
+    block: bytes, first_line: int, columns: tuple[str, ...], terminator: str, dtype, path: Path
+) -> np.ndarray:
     """Parse a block of whole lines into an ``(n_lines, n_cols)`` array.
 
     Parameters
@@ -247,8 +250,7 @@ def _parse_block(block: bytes, first_line: int, columns: tuple[str, ...],
             raise _locate_block_error(block, first_line, columns, terminator, dtype, path)
         body = body.replace(marker, b"")
     try:
-        values = np.loadtxt(io.BytesIO(body), delimiter=",", dtype=dtype,
-                            comments=None, ndmin=2)
+        values = np.loadtxt(io.BytesIO(body), delimiter=",", dtype=dtype, comments=None, ndmin=2)
     except ValueError:
         raise _locate_block_error(block, first_line, columns, terminator, dtype, path) from None
     if values.shape != (n_lines, len(columns)):
@@ -257,8 +259,9 @@ def _parse_block(block: bytes, first_line: int, columns: tuple[str, ...],
     return values
 
 
-def _parse_lines(stream, path: Path, first_line: int, columns: tuple[str, ...],
-                 terminator: str = "", dtype=float) -> np.ndarray:
+def _parse_lines(
+    stream, path: Path, first_line: int, columns: tuple[str, ...], terminator: str = "", dtype=float
+) -> np.ndarray:
     """Parse all remaining lines of ``stream`` block by block.
 
     Returns
@@ -278,8 +281,9 @@ def _parse_lines(stream, path: Path, first_line: int, columns: tuple[str, ...],
 
 
 # ------------------------------------------------------------- value checks
-def _first_true(mask: np.ndarray) -> int | None:
+def _first_true(mask: np.ndarray | np.bool_) -> int | None:
     """Index of the first True in a 1-D mask, or None."""
+    mask = np.asarray(mask)  # ``.any(axis=1)`` of a 2-D array is typed as possibly a scalar
     idx = int(np.argmax(mask)) if mask.size else 0
     return idx if mask.size and mask[idx] else None
 
@@ -290,8 +294,9 @@ def _check_finite(values: np.ndarray, columns, first_line: int, path: Path) -> N
     row = _first_true(bad.any(axis=1))
     if row is not None:
         col = int(np.argmax(bad[row]))
-        raise InputError(f"value {values[row, col]} is not finite",
-                         path=path, line=first_line + row, field=columns[col])
+        raise InputError(
+            f"value {values[row, col]} is not finite", path=path, line=first_line + row, field=columns[col]
+        )
 
 
 def _check_duration(n: int, sampling_hz: float, path: Path) -> None:
@@ -300,7 +305,8 @@ def _check_duration(n: int, sampling_hz: float, path: Path) -> None:
         raise InputError(
             f"too few samples: {n} (need at least {MIN_DURATION_S:g} s, "
             f"{math.ceil(MIN_DURATION_S * sampling_hz)} samples at {sampling_hz:g} Hz)",
-            path=path)
+            path=path,
+        )
 
 
 def _round_sampling_hz(fs: float) -> float:
@@ -333,8 +339,7 @@ def _irregular_rows(dt: np.ndarray, expected: float, t: np.ndarray) -> np.ndarra
     return bad
 
 
-def _check_time(t: np.ndarray, sampling_hz: float | None, first_line: int,
-                path: Path) -> float:
+def _check_time(t: np.ndarray, sampling_hz: float | None, first_line: int, path: Path) -> float:
     """Validate the time column and return the sampling rate in Hz.
 
     Parameters
@@ -360,13 +365,17 @@ def _check_time(t: np.ndarray, sampling_hz: float | None, first_line: int,
     if row is not None:
         raise InputError(
             f"time not increasing: t={t[row + 1]:g} s after t={t[row]:g} s",
-            path=path, line=first_line + row + 1, field="t")
+            path=path,
+            line=first_line + row + 1,
+            field="t",
+        )
     median_dt = float(np.median(dt))
     if sampling_hz is not None and _irregular_rows(np.array([median_dt]), 1.0 / sampling_hz, t)[0]:
         raise InputError(
-            f"time column gives {_round_sampling_hz(1.0 / median_dt):g} Hz but "
-            f"sampling_hz={sampling_hz:g}",
-            path=path, field="t")
+            f"time column gives {_round_sampling_hz(1.0 / median_dt):g} Hz but sampling_hz={sampling_hz:g}",
+            path=path,
+            field="t",
+        )
     expected = median_dt if sampling_hz is None else 1.0 / sampling_hz
     row = _first_true(_irregular_rows(dt, expected, t))
     if row is not None:
@@ -374,14 +383,16 @@ def _check_time(t: np.ndarray, sampling_hz: float | None, first_line: int,
         raise InputError(
             f"irregular time ({kind}): dt={dt[row] * 1e3:.3f} ms, expected "
             f"{expected * 1e3:.3f} ms (tolerance {DT_RELATIVE_TOLERANCE:.0%})",
-            path=path, line=first_line + row + 1, field="t")
+            path=path,
+            line=first_line + row + 1,
+            field="t",
+        )
     if sampling_hz is None:
         sampling_hz = _round_sampling_hz((len(t) - 1) / (t[-1] - t[0]))
     return sampling_hz
 
 
-def _check_counts(counts: np.ndarray, columns, sampling_hz: float,
-                  first_line: int, path: Path) -> None:
+def _check_counts(counts: np.ndarray, columns, sampling_hz: float, first_line: int, path: Path) -> None:
     """Check ADC range 0..1023 and rail clipping of each channel.
 
     A channel sitting at 0 or 1023 for more than ``MAX_CLIPPED_S`` seconds
@@ -392,8 +403,12 @@ def _check_counts(counts: np.ndarray, columns, sampling_hz: float,
     row = _first_true(bad.any(axis=1))
     if row is not None:
         col = int(np.argmax(bad[row]))
-        raise InputError(f"count {counts[row, col]:g} outside 0..{ADC_FULL_SCALE_COUNTS}",
-                         path=path, line=first_line + row, field=columns[col])
+        raise InputError(
+            f"count {counts[row, col]:g} outside 0..{ADC_FULL_SCALE_COUNTS}",
+            path=path,
+            line=first_line + row,
+            field=columns[col],
+        )
     max_run = int(MAX_CLIPPED_S * sampling_hz)
     for col, name in enumerate(columns):
         for rail in (0, ADC_FULL_SCALE_COUNTS):
@@ -402,7 +417,10 @@ def _check_counts(counts: np.ndarray, columns, sampling_hz: float,
                 raise InputError(
                     f"channel clipped at {rail} for {length / sampling_hz:.2f} s "
                     f"(more than {MAX_CLIPPED_S:g} s) starting here",
-                    path=path, line=first_line + start, field=name)
+                    path=path,
+                    line=first_line + start,
+                    field=name,
+                )
 
 
 def _longest_run(mask: np.ndarray) -> tuple[int, int]:
@@ -417,8 +435,9 @@ def _longest_run(mask: np.ndarray) -> tuple[int, int]:
 
 
 # ----------------------------------------------------------------- recording
-def read_recording(path, *, format: str = "csv", units: str | None = "counts",
-                   sampling_hz: float | None = None) -> Recording:
+def read_recording(
+    path, *, format: str = "csv", units: str | None = "counts", sampling_hz: float | None = None
+) -> Recording:
     """Read a board recording.
 
     Parameters
@@ -457,14 +476,11 @@ def read_recording(path, *, format: str = "csv", units: str | None = "counts",
     """
     path = Path(path)
     if format not in FORMATS:
-        raise InputError(f"unknown format {format!r}; expected one of {FORMATS}",
-                         path=path, field="format")
+        raise InputError(f"unknown format {format!r}; expected one of {FORMATS}", path=path, field="format")
     if units is not None and units not in UNITS:
-        raise InputError(f"unknown units {units!r}; expected one of {UNITS}",
-                         path=path, field="units")
+        raise InputError(f"unknown units {units!r}; expected one of {UNITS}", path=path, field="units")
     if sampling_hz is not None and not (math.isfinite(sampling_hz) and sampling_hz > 0):
-        raise InputError(f"sampling_hz must be a positive number, got {sampling_hz!r}",
-                         path=path, field="sampling_hz")
+        raise InputError(f"sampling_hz must be a positive number, got {sampling_hz!r}", path=path, field="sampling_hz")
     if format == "sisfall":
         return _read_sisfall(path, units or "counts", sampling_hz)
     return _read_csv(path, units, sampling_hz)
@@ -489,8 +505,7 @@ def _parse_csv_header(header: bytes, path: Path) -> tuple[str, ...]:
         raise InputError(f"missing header; expected {allowed}", path=path, line=1)
     candidates = (IMU_HEADER if names[:2] == IMU_HEADER[:2] else CSV_HEADERS[2]) if len(names) > 4 else CSV_HEADERS[1]
     wrong = next((n for n, e in zip(names, candidates) if n != e), None)
-    raise InputError(f"unknown header {','.join(names)!r}; expected {allowed}",
-                     path=path, line=1, field=wrong)
+    raise InputError(f"unknown header {','.join(names)!r}; expected {allowed}", path=path, line=1, field=wrong)
 
 
 def _looks_numeric(token: str) -> bool:
@@ -521,8 +536,11 @@ def _read_csv(path: Path, units: str | None, sampling_hz: float | None) -> Recor
         units = "mps2" if columns == IMU_HEADER else "counts"
     if columns == IMU_HEADER:
         if units == "counts":
-            raise InputError("an IMU file (t,ax,ay,az,gx,gy,gz) holds physical units: give --units mps2 or g",
-                             path=path, field="units")
+            raise InputError(
+                "an IMU file (t,ax,ay,az,gx,gy,gz) holds physical units: give --units mps2 or g",
+                path=path,
+                field="units",
+            )
         gyro = np.ascontiguousarray(data[:, 3:6], dtype=np.float64)
         data = data[:, :3]
     if units == "counts":
@@ -532,19 +550,20 @@ def _read_csv(path: Path, units: str | None, sampling_hz: float | None) -> Recor
         units = "mps2"
     n_sensors = data.shape[1] // 3
     samples = np.ascontiguousarray(data, dtype=np.float64).reshape(len(t), n_sensors, 3)
-    return Recording(t=t, samples=samples, units=units, sampling_hz=fs,
-                     source="csv", meta={"path": str(path)}, gyro_radps=gyro)
+    return Recording(
+        t=t, samples=samples, units=units, sampling_hz=fs, source="csv", meta={"path": str(path)}, gyro_radps=gyro
+    )
 
 
 def _read_sisfall(path: Path, units: str, sampling_hz: float | None) -> Recording:
     """Read a SisFall text file; see :func:`read_recording`."""
     if units != "counts":
-        raise InputError(f"SisFall files hold raw sensor counts; units must be "
-                         f"'counts', got {units!r}", path=path, field="units")
+        raise InputError(
+            f"SisFall files hold raw sensor counts; units must be 'counts', got {units!r}", path=path, field="units"
+        )
     fs = SISFALL_SAMPLING_HZ if sampling_hz is None else float(sampling_hz)
     with _open_binary(path) as stream:
-        counts = _parse_lines(stream, path, first_line=1, columns=SISFALL_COLUMNS,
-                              terminator=";", dtype=np.int64)
+        counts = _parse_lines(stream, path, first_line=1, columns=SISFALL_COLUMNS, terminator=";", dtype=np.int64)
     if len(counts) == 0:
         raise InputError("empty file", path=path)
     _check_duration(len(counts), fs, path)
@@ -553,14 +572,20 @@ def _read_sisfall(path: Path, units: str, sampling_hz: float | None) -> Recordin
     samples[:, 0] = counts[:, 0:3] * (ADXL345_G_PER_COUNT * g)
     samples[:, 1] = counts[:, 6:9] * (MMA8451Q_G_PER_COUNT * g)
     gyro = np.deg2rad(counts[:, 3:6] * ITG3200_DEG_S_PER_COUNT)
-    return Recording(t=np.arange(len(counts)) / fs, samples=samples, units="mps2",
-                     sampling_hz=fs, source="sisfall", separation_m=None,
-                     meta={"path": str(path)}, gyro_radps=gyro)
+    return Recording(
+        t=np.arange(len(counts)) / fs,
+        samples=samples,
+        units="mps2",
+        sampling_hz=fs,
+        source="sisfall",
+        separation_m=None,
+        meta={"path": str(path)},
+        gyro_radps=gyro,
+    )
 
 
 # --------------------------------------------------------------- calibration
-CALIBRATION_FIELDS = ("zero_counts", "counts_per_mps2", "misalignment_rad",
-                      "separation_m", "sampling_hz")
+CALIBRATION_FIELDS = ("zero_counts", "counts_per_mps2", "misalignment_rad", "separation_m", "sampling_hz")
 OPTIONAL_CALIBRATION_FIELDS = ("mount",)
 
 
@@ -596,22 +621,23 @@ def read_calibration(path) -> Calibration:
             raise InputError("missing field", path=path, field=name)
     for name in doc:
         if name not in CALIBRATION_FIELDS + OPTIONAL_CALIBRATION_FIELDS:
-            raise InputError(f"unknown field; expected {', '.join(CALIBRATION_FIELDS + OPTIONAL_CALIBRATION_FIELDS)}",
-                             path=path, field=name)
+            raise InputError(
+                f"unknown field; expected {', '.join(CALIBRATION_FIELDS + OPTIONAL_CALIBRATION_FIELDS)}",
+                path=path,
+                field=name,
+            )
     mount = doc.get("mount", DEFAULT_MOUNT)
     if mount not in MOUNTS:
         raise InputError(f"must be one of {', '.join(MOUNTS)}, got {mount!r}", path=path, field="mount")
     zero = _number_list(doc, "zero_counts", path)
     gain = _number_list(doc, "counts_per_mps2", path)
     if len(gain) != len(zero):
-        raise InputError(f"has {len(gain)} values but zero_counts has {len(zero)}",
-                         path=path, field="counts_per_mps2")
+        raise InputError(f"has {len(gain)} values but zero_counts has {len(zero)}", path=path, field="counts_per_mps2")
     if np.any(gain <= 0):
         raise InputError("gains must be > 0", path=path, field="counts_per_mps2")
     phi = _number(doc, "misalignment_rad", path)
     if abs(phi) >= MAX_MISALIGNMENT_RAD:
-        raise InputError(f"|{phi:g}| rad is not below {MAX_MISALIGNMENT_RAD} rad",
-                         path=path, field="misalignment_rad")
+        raise InputError(f"|{phi:g}| rad is not below {MAX_MISALIGNMENT_RAD} rad", path=path, field="misalignment_rad")
     separation = None
     if doc["separation_m"] is not None:
         separation = _number(doc, "separation_m", path)
@@ -620,8 +646,15 @@ def read_calibration(path) -> Calibration:
     fs = _number(doc, "sampling_hz", path)
     if fs <= 0:
         raise InputError("must be > 0", path=path, field="sampling_hz")
-    return Calibration(zero_counts=zero, counts_per_mps2=gain, misalignment_rad=phi,
-                       separation_m=separation, sampling_hz=fs, source="file", mount=mount)
+    return Calibration(
+        zero_counts=zero,
+        counts_per_mps2=gain,
+        misalignment_rad=phi,
+        separation_m=separation,
+        sampling_hz=fs,
+        source="file",
+        mount=mount,
+    )
 
 
 def _load_json(path: Path):
@@ -654,9 +687,7 @@ def _number_list(doc: dict, name: str, path: Path) -> np.ndarray:
     """A list of 3 or 6 finite numbers from ``doc[name]`` as float array."""
     value = doc[name]
     if not isinstance(value, list):
-        raise InputError(f"must be a list of 3 or 6 numbers, got {value!r}",
-                         path=path, field=name)
+        raise InputError(f"must be a list of 3 or 6 numbers, got {value!r}", path=path, field=name)
     if len(value) not in (3, 6):
-        raise InputError(f"must have 3 or 6 values (one or two sensors), got {len(value)}",
-                         path=path, field=name)
+        raise InputError(f"must have 3 or 6 values (one or two sensors), got {len(value)}", path=path, field=name)
     return np.array([_number({name: v}, name, path) for v in value], dtype=np.float64)

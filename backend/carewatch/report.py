@@ -34,10 +34,17 @@ def _time_figure(result: AnalysisResult) -> go.Figure:
                 col=1,
             )
     for bout in result.bouts:
-        fig.add_vrect(x0=bout["start"], x1=bout["end"], fillcolor="#ffdd57", opacity=0.25, line_width=0, row=1, col=1)
+        fig.add_vrect(x0=bout.start_s, x1=bout.end_s, fillcolor="#ffdd57", opacity=0.25, line_width=0, row=1, col=1)
     for event in result.events:
-        fig.add_vline(x=event["t"], line={"color": "red", "width": 2, "dash": "dash"})
-        fig.add_annotation(x=event["t"], y=1, yref="paper", text=f"{event['type']} {event.get('peak_g', 0):.1f} g", showarrow=False, font={"color": "red"})
+        fig.add_vline(x=event.t_s, line={"color": "red", "width": 2, "dash": "dash"})
+        fig.add_annotation(
+            x=event.t_s,
+            y=1,
+            yref="paper",
+            text=f"{event.kind} {event.peak_g:.1f} g",
+            showarrow=False,
+            font={"color": "red"},
+        )
     fig.update_xaxes(title_text="time (s)", row=rows, col=1)
     fig.update_layout(height=300 * rows + 100, margin={"l": 60, "r": 20, "t": 40, "b": 40})
     return fig
@@ -56,13 +63,21 @@ def _trajectory_figure(result: AnalysisResult) -> go.Figure:
         )
     )
     for bout in result.bouts:
-        path = bout["path"]
-        middle = len(path["x"]) // 2
-        fig.add_annotation(x=path["x"][middle], y=path["y"][middle], text=bout["pattern"], showarrow=False)
+        path = bout.path
+        middle = len(path.x_m) // 2
+        fig.add_annotation(x=path.x_m[middle], y=path.y_m[middle], text=bout.pattern, showarrow=False)
     for event in result.events:
-        i = int(round((event["t"] - result.t0_s) * result.work_hz))
+        i = int(round((event.t_s - result.t0_s) * result.work_hz))
         i = min(max(i, 0), len(result.work_x) - 1)
-        fig.add_trace(go.Scatter(x=[result.work_x[i]], y=[result.work_y[i]], mode="markers", marker={"size": 14, "color": "red", "symbol": "x"}, name=event["type"]))
+        fig.add_trace(
+            go.Scatter(
+                x=[result.work_x[i]],
+                y=[result.work_y[i]],
+                mode="markers",
+                marker={"size": 14, "color": "red", "symbol": "x"},
+                name=event.kind,
+            )
+        )
     fig.update_layout(
         title="Reconstructed trajectory (shape is reliable, absolute position drifts)",
         xaxis_title="x (m)",
@@ -75,20 +90,20 @@ def _trajectory_figure(result: AnalysisResult) -> go.Figure:
 
 def _summary_table(result: AnalysisResult) -> str:
     rows = "".join(
-        f"<tr><td>{b['start']:.1f}</td><td>{b['end']:.1f}</td><td>{b['mean_speed']:.2f}</td>"
-        f"<td>{b['distance_m']:.1f}</td><td>{html.escape(b['pattern'])}</td></tr>"
+        f"<tr><td>{b.start_s:.1f}</td><td>{b.end_s:.1f}</td><td>{b.mean_speed_mps:.2f}</td>"
+        f"<td>{b.distance_m:.1f}</td><td>{html.escape(b.pattern)}</td></tr>"
         for b in result.bouts
     )
-    events = "".join(f"<li>{html.escape(e['type'])} at {e['t']:.1f} s, peak {e.get('peak_g', 0):.1f} g</li>" for e in result.events)
+    events = "".join(f"<li>{html.escape(e.kind)} at {e.t_s:.1f} s, peak {e.peak_g:.1f} g</li>" for e in result.events)
     warnings = "".join(f"<li>{html.escape(w)}</li>" for w in result.warnings)
     active_s = float(np.sum(~result.work_still)) / result.work_hz
     return f"""
 <p>Method <b>{html.escape(result.method)}</b>, heading <b>{html.escape(result.heading_method)}</b>,
 calibration <b>{html.escape(result.calibration_source)}</b>. Duration {result.n_samples / result.sampling_hz:.1f} s,
-moving {active_s:.1f} s. Travel pattern: <b>{html.escape(result.pattern['label'])}</b>
-(confidence {result.pattern['confidence']:.2f}).</p>
-{f'<ul class="warn">{warnings}</ul>' if warnings else ''}
-<h2>Events</h2>{f'<ul>{events}</ul>' if events else '<p>No falls detected.</p>'}
+moving {active_s:.1f} s. Travel pattern: <b>{html.escape(result.pattern.label)}</b>
+(confidence {result.pattern.confidence:.2f}).</p>
+{f'<ul class="warn">{warnings}</ul>' if warnings else ""}
+<h2>Events</h2>{f"<ul>{events}</ul>" if events else "<p>No falls detected.</p>"}
 <h2>Bouts</h2>
 <table><tr><th>start (s)</th><th>end (s)</th><th>mean speed (m/s)</th><th>distance (m)</th><th>pattern</th></tr>{rows}</table>
 """

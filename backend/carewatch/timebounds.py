@@ -11,13 +11,13 @@ value is a 4xx naming the field, never an ``OverflowError`` turned 500.
 
 from __future__ import annotations
 
-from datetime import date, datetime, timezone
+from datetime import UTC, date, datetime
 from typing import Annotated
 
 from pydantic import AfterValidator, AwareDatetime, TypeAdapter, ValidationError, WithJsonSchema
 
-EARLIEST = datetime(2000, 1, 1, tzinfo=timezone.utc)
-LATEST = datetime(2100, 1, 1, tzinfo=timezone.utc)
+EARLIEST = datetime(2000, 1, 1, tzinfo=UTC)
+LATEST = datetime(2100, 1, 1, tzinfo=UTC)
 EARLIEST_DAY = EARLIEST.date()
 LATEST_DAY = LATEST.date()
 RANGE_TEXT = "2000-01-01T00:00:00Z … 2100-01-01T00:00:00Z"
@@ -32,7 +32,7 @@ def check_datetime(value: datetime) -> datetime:
     if value.tzinfo is None or value.utcoffset() is None:
         raise TimeOutOfRange("needs a UTC offset, e.g. 2026-01-01T00:00:00Z")
     try:
-        utc = value.astimezone(timezone.utc)
+        utc = value.astimezone(UTC)
     except (OverflowError, ValueError):  # 0001-01-01T00:00:00+01:00 is in year 0 in UTC
         raise TimeOutOfRange(f"must lie within {RANGE_TEXT}") from None
     if not EARLIEST <= utc <= LATEST:
@@ -62,7 +62,8 @@ def _check_text(value: str) -> str:
         raise ValueError(exc.errors()[0]["msg"].removeprefix("Value error, ")) from None
 
 
-BoundedDatetimeText = Annotated[str, AfterValidator(_check_text),
-                                WithJsonSchema({"type": "string", "format": "date-time"})]
+BoundedDatetimeText = Annotated[
+    str, AfterValidator(_check_text), WithJsonSchema({"type": "string", "format": "date-time"})
+]
 """:data:`BoundedDatetime` for a route that parses the text itself: validated the same way, passed on as
 ``isoformat()`` text (``Z`` spelt ``+00:00``)."""

@@ -8,10 +8,10 @@ running when the test ends, pass or fail.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -19,16 +19,6 @@ import pytest
 HERE = Path(__file__).resolve().parent
 TESTS = HERE.parent
 REPO = TESTS.parent
-
-
-def pytest_collection_modifyitems(config, items):
-    # Both ``conftest.py`` files are imported as module ``conftest``; tests elsewhere do
-    # ``from conftest import …`` at run time, so leave the top-level one in sys.modules.
-    top = str(TESTS / "conftest.py")
-    for plugin in config.pluginmanager.get_plugins():
-        if getattr(plugin, "__file__", None) == top:
-            sys.modules["conftest"] = plugin
-            break
 
 
 class Procs:
@@ -44,8 +34,14 @@ class Procs:
         log = open(self.logdir / f"{name}.log", "ab")
         self.logs.append(log)
         # each child leads its own process group, so the API's uvicorn workers die with it
-        proc = subprocess.Popen(args, env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True, **kw)
+        proc = subprocess.Popen(
+            args,
+            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            **kw,
+        )
         proc.name = name
         self.procs.append(proc)
         return proc
@@ -53,14 +49,10 @@ class Procs:
     @staticmethod
     def kill_group(proc: subprocess.Popen) -> None:
         """SIGKILL the child and everything in its process group."""
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        try:
+        with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(10)
-        except subprocess.TimeoutExpired:
-            pass
 
     @staticmethod
     def stop(proc: subprocess.Popen, timeout_s: float = 15.0) -> int | None:
@@ -75,20 +67,14 @@ class Procs:
 
     def cleanup(self) -> None:
         for fn in self.finalizers:
-            try:
+            with contextlib.suppress(Exception):
                 fn()
-            except Exception:  # noqa: BLE001 - cleanup must go on
-                pass
         for proc in self.procs:
-            try:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(proc.pid, signal.SIGKILL)  # our own child's group (stragglers included)
-            except (ProcessLookupError, PermissionError):
-                pass
         for proc in self.procs:
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 proc.wait(10)
-            except subprocess.TimeoutExpired:
-                pass
         for log in self.logs:
             log.close()
 

@@ -23,8 +23,11 @@ async def request(host, port, conn, path, token, timeout_s):
     if conn[0] is None:
         conn[0], conn[1] = await asyncio.wait_for(asyncio.open_connection(host, port), timeout_s)
     reader, writer = conn
-    writer.write((f"GET {path} HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {token}\r\n"
-                  f"Accept: application/json\r\n\r\n").encode())
+    writer.write(
+        (
+            f"GET {path} HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {token}\r\nAccept: application/json\r\n\r\n"
+        ).encode()
+    )
     await writer.drain()
     head = await reader.readuntil(b"\r\n\r\n")
     status = int(head.split(b" ", 2)[1])
@@ -44,12 +47,16 @@ async def client(k, cfg, stop, records):
     await asyncio.sleep(k * cfg["interval_s"] / cfg["clients"])  # spread the clients over the interval
     while not stop.is_set():
         start = time.perf_counter()
-        for kind, path in (("patients", "/api/v1/patients"),
-                           ("speed", f"/api/v1/patients/{patients[i % len(patients)]}/speed?resolution_s=60")):
+        for kind, path in (
+            ("patients", "/api/v1/patients"),
+            ("speed", f"/api/v1/patients/{patients[i % len(patients)]}/speed?resolution_s=60"),
+        ):
             t0 = time.perf_counter()
             try:
-                status = await asyncio.wait_for(request(host, port, conn, path, token, cfg["timeout_s"]), cfg["timeout_s"])
-            except (OSError, asyncio.IncompleteReadError, asyncio.TimeoutError, ValueError, IndexError) as exc:
+                status = await asyncio.wait_for(
+                    request(host, port, conn, path, token, cfg["timeout_s"]), cfg["timeout_s"]
+                )
+            except (TimeoutError, OSError, asyncio.IncompleteReadError, ValueError, IndexError) as exc:
                 status = f"{type(exc).__name__}"
                 if conn[1] is not None:
                     conn[1].close()

@@ -25,30 +25,32 @@ What stands in for what (a 2-core machine cannot run 500 ``sim-device`` and
 from __future__ import annotations
 
 import collections
-
 import json
 import os
 import socket
 import sys
 import time
 from dataclasses import dataclass, field
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import httpx
 import numpy as np
 from sqlalchemy import func, select, text
 
+from carewatch.calibration import repository as calibration_repo
+from carewatch.devices import repository as devices_repo
+from carewatch.devices.models import Device
+from carewatch.ingest import repository as ingest_repo
+from carewatch.patients import repository as patients_repo
 from carewatch.sim import simulate
-from carewatch.store import queries
 from carewatch.store.db import Database
-from carewatch.store.models import Device
 
 HERE = Path(__file__).resolve().parent
 PY = sys.executable
 PEPPER = "reliability-pepper"
 FS = 162.0
-FAR = (datetime(2000, 1, 1, tzinfo=timezone.utc), datetime(2100, 1, 1, tzinfo=timezone.utc))
+FAR = (datetime(2000, 1, 1, tzinfo=UTC), datetime(2100, 1, 1, tzinfo=UTC))
 BANK_SCENARIOS = ["mixed", "pacing", "lapping", "random", "direct", "sit", "fall", "mixed"]
 FALL_BANK = BANK_SCENARIOS.index("fall")
 RADIO_BASE = 0x00C0_0000
@@ -76,8 +78,12 @@ def percentiles(values) -> dict:
     ms = np.asarray(values, dtype=float) * 1000
     if not len(ms):
         return {"n": 0}
-    return {"n": len(ms), "p50_ms": round(float(np.percentile(ms, 50)), 1), "p99_ms": round(float(np.percentile(ms, 99)), 1),
-            "max_ms": round(float(ms.max()), 1)}
+    return {
+        "n": len(ms),
+        "p50_ms": round(float(np.percentile(ms, 50)), 1),
+        "p99_ms": round(float(np.percentile(ms, 99)), 1),
+        "max_ms": round(float(ms.max()), 1),
+    }
 
 
 @dataclass
@@ -101,24 +107,32 @@ class Site:
     # --- setup -----------------------------------------------------------------------------
 
     def env(self, **extra) -> dict:
-        return {"DATABASE_URL": self.url, "CAREWATCH_SECRET_KEY": PEPPER, "CAREWATCH_DATA_DIR": str(self.tmp / "data"),
-                "CAREWATCH_MIGRATE_ON_START": "false", "CAREWATCH_WEBHOOK_ALLOW_PRIVATE_TARGETS": "true", **extra}
+        return {
+            "DATABASE_URL": self.url,
+            "CAREWATCH_SECRET_KEY": PEPPER,
+            "CAREWATCH_DATA_DIR": str(self.tmp / "data"),
+            "CAREWATCH_MIGRATE_ON_START": "false",
+            "CAREWATCH_WEBHOOK_ALLOW_PRIVATE_TARGETS": "true",
+            **extra,
+        }
 
     def setup(self) -> None:
-        from carewatch.alerts.listen import Receiver
-        from carewatch.alerts.service import subscribe
-        from carewatch.alerts.settings import WebhookSettings
-        from carewatch.api.auth import service
-        from carewatch.api.auth.settings import AuthSettings
+        from carewatch.accounts import service
+        from carewatch.accounts.settings import AuthSettings
+        from carewatch.webhooks.listen import Receiver
+        from carewatch.webhooks.service import subscribe
+        from carewatch.webhooks.settings import WebhookSettings
 
         t0 = time.perf_counter()
         rng = np.random.default_rng(self.seed)
         sims = [simulate(sc, seed=self.seed + i, duration_s=120) for i, sc in enumerate(BANK_SCENARIOS)]
-        np.savez(self.tmp / "bank.npz", **{f"rec{i}": s.recording.samples.reshape(len(s.recording.samples), -1)
-                                          for i, s in enumerate(sims)})
+        np.savez(
+            self.tmp / "bank.npz",
+            **{f"rec{i}": s.recording.samples.reshape(len(s.recording.samples), -1) for i, s in enumerate(sims)},
+        )
         db = Database(self.url)
         self.board_specs = []
-        now = datetime.now(timezone.utc)
+        now = datetime.now(UTC)
         self.receivers = []
         hooks = WebhookSettings(allow_private_targets=True)
         with db.write() as s:
@@ -126,15 +140,31 @@ class Site:
                 k = b % len(sims)
                 rec = sims[k].recording
                 radio_id = RADIO_BASE + b
-                p = queries.create_patient(s, f"Load patient {b:03d}")
-                d = queries.register_device(s, serial_number=f"LOAD-{b:03d}", radio_id=radio_id, n_sensors=2,
-                                            separation_m=rec.separation_m, sampling_hz=rec.sampling_hz)
-                queries.assign_device(s, d.id, p.id, now - timedelta(hours=1))
-                queries.add_calibration(s, d.id, sims[k].calibration.to_json(), effective_from=now - timedelta(hours=1))
-                self.board_specs.append({"radio_id": radio_id, "bank": k, "offset": int(rng.integers(0, len(rec.samples))),
-                                         "seq0": int(rng.integers(0, 65536)), "seed": self.seed * 100003 + b,
-                                         "patient": p.id, "device": d.id})
-            _, self.gateway_key = queries.create_api_key(s, PEPPER.encode(), label="reliability gateways")
+                p = patients_repo.create_patient(s, f"Load patient {b:03d}")
+                d = devices_repo.register_device(
+                    s,
+                    serial_number=f"LOAD-{b:03d}",
+                    radio_id=radio_id,
+                    n_sensors=2,
+                    separation_m=rec.separation_m,
+                    sampling_hz=rec.sampling_hz,
+                )
+                devices_repo.assign_device(s, d.id, p.id, now - timedelta(hours=1))
+                calibration_repo.add_calibration(
+                    s, d.id, sims[k].calibration.to_json(), effective_from=now - timedelta(hours=1)
+                )
+                self.board_specs.append(
+                    {
+                        "radio_id": radio_id,
+                        "bank": k,
+                        "offset": int(rng.integers(0, len(rec.samples))),
+                        "seq0": int(rng.integers(0, 65536)),
+                        "seed": self.seed * 100003 + b,
+                        "patient": p.id,
+                        "device": d.id,
+                    }
+                )
+            _, self.gateway_key = ingest_repo.create_api_key(s, PEPPER.encode(), label="reliability gateways")
             self.password = "reliability harness passphrase"  # zxcvbn: not built from the username
             service.new_user(s, "reliability-nurse", self.password, "nurse", AuthSettings())
             fall_boards = [spec for spec in self.board_specs if spec["bank"] == FALL_BANK][: self.subscribed]
@@ -151,8 +181,24 @@ class Site:
 
     def start_api(self):
         self.api_port = self.api_port or free_port()
-        self.api = self.procs.start("api", [PY, "-m", "carewatch", "serve", "--host", "127.0.0.1", "--port", str(self.api_port),
-                                            "--workers", "2", "--log-level", "warning"], env=self.env())
+        self.api = self.procs.start(
+            "api",
+            [
+                PY,
+                "-m",
+                "carewatch",
+                "serve",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(self.api_port),
+                "--workers",
+                "2",
+                "--log-level",
+                "warning",
+            ],
+            env=self.env(),
+        )
         wait_for(self._healthy, 60, "the API")
         return self.api
 
@@ -167,15 +213,34 @@ class Site:
         headers = {"authorization": f"Bearer {self.token}"}
         with httpx.Client(base_url=f"http://127.0.0.1:{self.api_port}", headers=headers, timeout=30) as c:
             for i in range(8):
-                for path in ("/api/v1/patients", f"/api/v1/patients/{self.board_specs[i]['patient']}/speed?resolution_s=60"):
+                for path in (
+                    "/api/v1/patients",
+                    f"/api/v1/patients/{self.board_specs[i]['patient']}/speed?resolution_s=60",
+                ):
                     with httpx.Client(base_url=c.base_url, headers=headers, timeout=30) as fresh:  # new connection
                         assert fresh.get(path).status_code == 200
 
     def start_gateway(self, g: int):
-        gw = self.procs.start(f"gateway{g}", [PY, "-m", "carewatch", "gateway", "--serial", str(self.tmp / f"link{g}"),
-                                              "--server", f"http://127.0.0.1:{self.api_port}", "--device-key", self.gateway_key,
-                                              "--spool", str(self.tmp / f"spool{g}"), "--flush-interval", "0.2"],
-                              env=self.env())
+        gw = self.procs.start(
+            f"gateway{g}",
+            [
+                PY,
+                "-m",
+                "carewatch",
+                "gateway",
+                "--serial",
+                str(self.tmp / f"link{g}"),
+                "--server",
+                f"http://127.0.0.1:{self.api_port}",
+                "--device-key",
+                self.gateway_key,
+                "--spool",
+                str(self.tmp / f"spool{g}"),
+                "--flush-interval",
+                "0.2",
+            ],
+            env=self.env(),
+        )
         self.gw[g] = gw
         return gw
 
@@ -185,32 +250,57 @@ class Site:
 
     def start(self, *, worker: bool) -> None:
         self.start_api()
-        self.tokens = [httpx.post(f"http://127.0.0.1:{self.api_port}/api/v1/auth/token", timeout=30,
-                                  json={"username": "reliability-nurse", "password": self.password}
-                                  ).json()["access_token"] for _ in range(DASHBOARDS)]  # one session per screen
+        self.tokens = [
+            httpx.post(
+                f"http://127.0.0.1:{self.api_port}/api/v1/auth/token",
+                timeout=30,
+                json={"username": "reliability-nurse", "password": self.password},
+            ).json()["access_token"]
+            for _ in range(DASHBOARDS)
+        ]  # one session per screen
         self.token = self.tokens[0]
         self.warm_up()
-        links = [{"path": str(self.tmp / f"link{g}"), "boards": self.board_specs[g::self.gateways]} for g in range(self.gateways)]
+        links = [
+            {"path": str(self.tmp / f"link{g}"), "boards": self.board_specs[g :: self.gateways]}
+            for g in range(self.gateways)
+        ]
         self.loadgen_cfg = []
         for j in range(self.loadgens):
-            cfg = {"bank": str(self.tmp / "bank.npz"), "links": links[j::self.loadgens], "duration_s": self.duration_s,
-                   "loss_rate": self.loss_rate, "corrupt_rate": self.corrupt_rate, "report": str(self.tmp / f"sent{j}.npz"),
-                   "ready": str(self.tmp / f"ready{j}")}
+            cfg = {
+                "bank": str(self.tmp / "bank.npz"),
+                "links": links[j :: self.loadgens],
+                "duration_s": self.duration_s,
+                "loss_rate": self.loss_rate,
+                "corrupt_rate": self.corrupt_rate,
+                "report": str(self.tmp / f"sent{j}.npz"),
+                "ready": str(self.tmp / f"ready{j}"),
+            }
             (self.tmp / f"loadgen{j}.json").write_text(json.dumps(cfg))
             self.loadgen_cfg.append(cfg)
         self.gw = {}
         for g in range(self.gateways):  # gateways first: they wait for their link to appear (reconnect with backoff)
             self.start_gateway(g)
         self.worker = self.start_worker() if worker else None
-        self.lg = [self.procs.start(f"loadgen{j}", [PY, str(HERE / "loadgen.py"), str(self.tmp / f"loadgen{j}.json")])
-                   for j in range(self.loadgens)]
+        self.lg = [
+            self.procs.start(f"loadgen{j}", [PY, str(HERE / "loadgen.py"), str(self.tmp / f"loadgen{j}.json")])
+            for j in range(self.loadgens)
+        ]
         wait_for(lambda: all(Path(c["ready"]).exists() for c in self.loadgen_cfg), 60, "load generators ready")
         self.t_start = time.time()
-        dash = {"port": self.api_port, "tokens": self.tokens, "patients": [b["patient"] for b in self.board_specs[:20]],
-                "clients": DASHBOARDS, "interval_s": DASHBOARD_POLL_S, "timeout_s": 10.0, "duration_s": self.duration_s + 600,
-                "out": str(self.tmp / "dashboard.json")}
+        dash = {
+            "port": self.api_port,
+            "tokens": self.tokens,
+            "patients": [b["patient"] for b in self.board_specs[:20]],
+            "clients": DASHBOARDS,
+            "interval_s": DASHBOARD_POLL_S,
+            "timeout_s": 10.0,
+            "duration_s": self.duration_s + 600,
+            "out": str(self.tmp / "dashboard.json"),
+        }
         (self.tmp / "dashboard_cfg.json").write_text(json.dumps(dash))
-        self.dash = self.procs.start("dashboard", [PY, str(HERE / "dashboard.py"), str(self.tmp / "dashboard_cfg.json")])
+        self.dash = self.procs.start(
+            "dashboard", [PY, str(HERE / "dashboard.py"), str(self.tmp / "dashboard_cfg.json")]
+        )
 
     # --- measurements -----------------------------------------------------------------------
 
@@ -249,7 +339,9 @@ class Site:
         return intact, summaries
 
     def wait_reports(self, timeout_s: float) -> None:
-        wait_for(lambda: all(Path(c["report"]).exists() for c in self.loadgen_cfg), timeout_s, "load generator reports", 0.5)
+        wait_for(
+            lambda: all(Path(c["report"]).exists() for c in self.loadgen_cfg), timeout_s, "load generator reports", 0.5
+        )
 
     def stop_dashboard(self) -> list:
         self.procs.stop(self.dash, 20)
@@ -264,25 +356,35 @@ class Site:
         try:
             with db.session() as s:
                 for spec in self.board_specs:
-                    frames = queries.load_frames(s, spec["device"], *FAR)
+                    frames = ingest_repo.load_frames(s, spec["device"], *FAR)
                     want = intact[spec["radio_id"]]
                     seq = frames.seq
                     idx = seq - seq[0] + (int(seq[0]) - spec["seq0"]) % 65536 if len(seq) else seq
                     n_frames += len(seq)
                     if len(seq) and not np.all(np.diff(seq) > 0):
-                        problems.append(f"board {spec['radio_id']:#x}: sequence numbers not strictly increasing (duplicates)")
+                        problems.append(
+                            f"board {spec['radio_id']:#x}: sequence numbers not strictly increasing (duplicates)"
+                        )
                     elif not np.array_equal(idx, want):
                         missing, extra = np.setdiff1d(want, idx), np.setdiff1d(idx, want)
-                        problems.append(f"board {spec['radio_id']:#x}: stored {len(idx)}, intact {len(want)}, "
-                                        f"missing {len(missing)} {missing[:5]}, extra {len(extra)} {extra[:5]}")
+                        problems.append(
+                            f"board {spec['radio_id']:#x}: stored {len(idx)}, intact {len(want)}, "
+                            f"missing {len(missing)} {missing[:5]}, extra {len(extra)} {extra[:5]}"
+                        )
                     else:
                         rec = bank[spec["bank"]]
                         expect = rec[(spec["offset"] + want) % len(rec)]
                         if not np.array_equal(frames.counts.reshape(len(seq), -1), expect):
                             problems.append(f"board {spec['radio_id']:#x}: counts differ")
                 chunks = int(s.scalar(text("SELECT count(*) FROM frame_chunks")))
-                dup_chunks = int(s.scalar(text("SELECT count(*) FROM (SELECT device_id, start_seq FROM frame_chunks "
-                                               "GROUP BY 1, 2 HAVING count(*) > 1) d")))
+                dup_chunks = int(
+                    s.scalar(
+                        text(
+                            "SELECT count(*) FROM (SELECT device_id, start_seq FROM frame_chunks "
+                            "GROUP BY 1, 2 HAVING count(*) > 1) d"
+                        )
+                    )
+                )
         finally:
             db.dispose()
         return {"problems": problems, "frames": n_frames, "chunks": chunks, "duplicate_chunks": dup_chunks}
@@ -293,6 +395,10 @@ class Site:
             rows = [r for r in records if r[1] == kind and r[0] >= since]
             ok = [r[3] for r in rows if r[2] == 200]
             failed = collections.Counter(str(r[2]) for r in rows if r[2] != 200)
-            out[kind] = {**percentiles([r[3] for r in rows]), "errors": len(rows) - len(ok),
-                         "error_statuses": dict(failed), "over_1s": sum(1 for r in rows if r[3] > 1.0)}
+            out[kind] = {
+                **percentiles([r[3] for r in rows]),
+                "errors": len(rows) - len(ok),
+                "error_statuses": dict(failed),
+                "over_1s": sum(1 for r in rows if r[3] > 1.0),
+            }
         return out

@@ -161,12 +161,18 @@ def main(config_path: str) -> int:
     for link in links:
         for b, intact in zip(link.boards, link.intact()):
             arrays[f"r{b['radio_id']}"] = intact
-    summary = {"elapsed_s": elapsed, "frames_per_board": links[0].sent, "drained": drained, "tick_lag_max_s": lag_max, "drain_s": drain_s,
-               "max_backlog_bytes": max(link.max_backlog for link in links),
-               "bytes_written": sum(link.bytes_written for link in links),
-               "frames_generated": sum(link.sent * len(link.boards) for link in links),
-               "frames_lost": int(sum(link.lost[:, : link.sent].sum() for link in links)),
-               "frames_corrupted": int(sum(link.bad[:, : link.sent].sum() for link in links))}
+    summary = {
+        "elapsed_s": elapsed,
+        "frames_per_board": links[0].sent,
+        "drained": drained,
+        "tick_lag_max_s": lag_max,
+        "drain_s": drain_s,
+        "max_backlog_bytes": max(link.max_backlog for link in links),
+        "bytes_written": sum(link.bytes_written for link in links),
+        "frames_generated": sum(link.sent * len(link.boards) for link in links),
+        "frames_lost": int(sum(link.lost[:, : link.sent].sum() for link in links)),
+        "frames_corrupted": int(sum(link.bad[:, : link.sent].sum() for link in links)),
+    }
     tmp = Path(cfg["report"] + ".tmp.npz")
     np.savez(tmp, summary=np.array(json.dumps(summary)), **arrays)
     os.replace(tmp, cfg["report"])

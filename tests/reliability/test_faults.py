@@ -29,32 +29,43 @@ import subprocess
 import threading
 import time
 from collections import Counter
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import httpx
 import numpy as np
 import pytest
 from sqlalchemy import text
 
-from carewatch.alerts.listen import Receiver
+from carewatch.devices import repository as devices_repo
+from carewatch.ingest import repository as ingest_repo
 from carewatch.store.db import Database
-from harness import FAR, PY, Site, free_port, wait_for
+from carewatch.webhooks.listen import Receiver
+from tests.reliability.harness import FAR, PY, Site, free_port, wait_for
 
 pytestmark = [pytest.mark.reliability, pytest.mark.slow]
 FAULT_S = float(os.environ.get("CAREWATCH_RELIABILITY_FAULT_S", "45"))
 BOARDS = int(os.environ.get("CAREWATCH_RELIABILITY_BOARDS", "500"))
 WINDOW_S = 30
 SEED = int(os.environ.get("CAREWATCH_RELIABILITY_SEED", "7"))  # the fault schedule (kinds, order, moments)
-WORKER_ENV = {"CAREWATCH_WORKER_WINDOW_S": str(WINDOW_S), "CAREWATCH_WORKER_CONTEXT_S": "5",
-              "CAREWATCH_WORKER_READY_GRACE_S": "3", "CAREWATCH_WORKER_REOPEN_DELAY_S": "1",
-              "CAREWATCH_WORKER_LEASE_S": "10", "CAREWATCH_WORKER_POLL_S": "0.2", "CAREWATCH_WORKER_PLAN_S": "1",
-              "CAREWATCH_WORKER_OFFLINE_CHECK_S": "3600", "CAREWATCH_WORKER_HEARTBEAT_S": "1",
-              "CAREWATCH_WEBHOOK_POLL_S": "0.2"}
+WORKER_ENV = {
+    "CAREWATCH_WORKER_WINDOW_S": str(WINDOW_S),
+    "CAREWATCH_WORKER_CONTEXT_S": "5",
+    "CAREWATCH_WORKER_READY_GRACE_S": "3",
+    "CAREWATCH_WORKER_REOPEN_DELAY_S": "1",
+    "CAREWATCH_WORKER_LEASE_S": "10",
+    "CAREWATCH_WORKER_POLL_S": "0.2",
+    "CAREWATCH_WORKER_PLAN_S": "1",
+    "CAREWATCH_WORKER_OFFLINE_CHECK_S": "3600",
+    "CAREWATCH_WORKER_HEARTBEAT_S": "1",
+    "CAREWATCH_WEBHOOK_POLL_S": "0.2",
+}
 # Webhooks: a short client timeout (the stalling receiver outlasts it; the lease of a claimed delivery is
 # timeout + 30 s) and the production schedule's first two steps (at once, 5 s) with short later ones.
 WEBHOOK_TIMEOUT_S = 2.0
-WORKER_ENV |= {"CAREWATCH_WEBHOOK_TIMEOUT_S": str(WEBHOOK_TIMEOUT_S),
-               "CAREWATCH_WEBHOOK_RETRY_SCHEDULE_S": "[0, 5, 10, 20, 30, 60]"}
+WORKER_ENV |= {
+    "CAREWATCH_WEBHOOK_TIMEOUT_S": str(WEBHOOK_TIMEOUT_S),
+    "CAREWATCH_WEBHOOK_RETRY_SCHEDULE_S": "[0, 5, 10, 20, 30, 60]",
+}
 FLAKY_MODES = ("kill-worker", "500", "drop", "stall")
 
 
@@ -104,8 +115,15 @@ class FlakyReceiver(Receiver):
         mode = self.hooks.first_attempt_mode(headers.get("webhook-id"))
         if mode is None:
             return super()._handle(handler, body)
-        record = {"id": headers.get("webhook-id"), "timestamp": headers.get("webhook-timestamp"), "body": body,
-                  "at": time.time(), "verified": False, "payload": None, "failed": mode}
+        record = {
+            "id": headers.get("webhook-id"),
+            "timestamp": headers.get("webhook-timestamp"),
+            "body": body,
+            "at": time.time(),
+            "verified": False,
+            "payload": None,
+            "failed": mode,
+        }
         try:
             record["payload"] = Webhook(self.secret).verify(body, headers)
             record["verified"] = True
@@ -151,8 +169,12 @@ class WorkerLives:
 def restart_postgres() -> float:
     t0 = time.perf_counter()
     version = sorted(os.listdir("/etc/postgresql"))[-1]
-    subprocess.run(["pg_ctlcluster", "--skip-systemctl-redirect", version, "main", "restart"], check=True, timeout=120,
-                   capture_output=True)
+    subprocess.run(
+        ["pg_ctlcluster", "--skip-systemctl-redirect", version, "main", "restart"],
+        check=True,
+        timeout=120,
+        capture_output=True,
+    )
     return time.perf_counter() - t0
 
 
@@ -167,9 +189,9 @@ def q(url, sql):
 
 @pytest.fixture
 def pg(postgres_url):
-    from conftest import _truncate
+    from tests.support.fixtures import truncate_all
 
-    _truncate(postgres_url)
+    truncate_all(postgres_url)
     return postgres_url
 
 
@@ -218,16 +240,23 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
     t_stored = time.time()
     records = site.stop_dashboard()
     result = site.verify_frames(intact)
-    print(f"[faults] {BOARDS} boards, {FAULT_S:.0f} s: frames generated {sum(s['frames_generated'] for s in summaries)}, "
-          f"intact (acknowledged by the link) {expected}, stored {result['frames']} "
-          f"(all stored {t_stored - site.t_start - FAULT_S:.1f} s after the boards stopped)")
+    print(
+        f"[faults] {BOARDS} boards, {FAULT_S:.0f} s: frames generated {sum(s['frames_generated'] for s in summaries)}, "
+        f"intact (acknowledged by the link) {expected}, stored {result['frames']} "
+        f"(all stored {t_stored - site.t_start - FAULT_S:.1f} s after the boards stopped)"
+    )
     assert not result["problems"], result["problems"][:10]
     assert result["frames"] == expected and result["duplicate_chunks"] == 0
 
     # windows: wait until every window is analysed and nothing changes any more
-    def settled(state={"last": None, "since": 0.0}):
-        rows = q(pg, "SELECT count(*), count(*) FILTER (WHERE status <> 'done'), coalesce(sum(revision), 0), "
-                     "coalesce(sum(completed_runs), 0) FROM analysis_windows")[0]
+    state = {"last": None, "since": 0.0}
+
+    def settled():
+        rows = q(
+            pg,
+            "SELECT count(*), count(*) FILTER (WHERE status <> 'done'), coalesce(sum(revision), 0), "
+            "coalesce(sum(completed_runs), 0) FROM analysis_windows",
+        )[0]
         if rows[1] or rows[0] == 0:
             state["last"] = None
             return False
@@ -241,43 +270,81 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
     except AssertionError as exc:  # say where it is stuck: the worker's threads and what PostgreSQL waits on
         os.kill(site.worker.pid, signal.SIGUSR1)
         time.sleep(1.0)
-        busy = q(pg, "SELECT pid, state, wait_event_type, wait_event, now() - xact_start, left(query, 200) "
-                     "FROM pg_stat_activity WHERE datname = current_database() AND state <> 'idle' "
-                     "AND pid <> pg_backend_pid()")
-        stuck = q(pg, "SELECT id, status, revision, claimed_revision, attempts, completed_runs, lease_expires_at, error "
-                      "FROM analysis_windows WHERE status <> 'done' ORDER BY id LIMIT 10")
-        raise AssertionError(f"{exc}; windows not done {stuck}; busy connections {busy}; worker log:\n"
-                             f"{procs.tail(f'worker{lives.n}', 12000)}") from None
-    (n_win, n_dup_win, n_res, n_orphan, n_runs, n_multi, n_failed), = q(pg, """
+        busy = q(
+            pg,
+            "SELECT pid, state, wait_event_type, wait_event, now() - xact_start, left(query, 200) "
+            "FROM pg_stat_activity WHERE datname = current_database() AND state <> 'idle' "
+            "AND pid <> pg_backend_pid()",
+        )
+        stuck = q(
+            pg,
+            "SELECT id, status, revision, claimed_revision, attempts, completed_runs, lease_expires_at, error "
+            "FROM analysis_windows WHERE status <> 'done' ORDER BY id LIMIT 10",
+        )
+        raise AssertionError(
+            f"{exc}; windows not done {stuck}; busy connections {busy}; worker log:\n"
+            f"{procs.tail(f'worker{lives.n}', 12000)}"
+        ) from None
+    ((n_win, n_dup_win, n_res, n_orphan, n_runs, n_multi, n_failed),) = q(
+        pg,
+        """
         SELECT (SELECT count(*) FROM analysis_windows),
                (SELECT count(*) FROM (SELECT device_id, start_at FROM analysis_windows GROUP BY 1, 2 HAVING count(*) > 1) d),
                (SELECT count(*) FROM window_results r JOIN analysis_windows w ON w.id = r.window_id),
                (SELECT count(*) FROM analysis_windows w WHERE NOT EXISTS (SELECT 1 FROM window_results r WHERE r.window_id = w.id)),
                (SELECT sum(completed_runs) FROM analysis_windows),
                (SELECT count(*) FROM analysis_windows WHERE completed_runs > 1),
-               (SELECT count(*) FROM analysis_windows WHERE status = 'failed')""")
-    dup_bouts = q(pg, "SELECT count(*) FROM (SELECT window_id, start_at FROM bouts GROUP BY 1, 2 HAVING count(*) > 1) d")[0][0]
-    dup_events = q(pg, "SELECT count(*) FROM (SELECT patient_id, kind, at FROM detected_events GROUP BY 1, 2, 3 "
-                       "HAVING count(*) > 1) d")[0][0]
-    dup_alerts = q(pg, "SELECT count(*) FROM (SELECT patient_id, kind, start_at FROM alerts GROUP BY 1, 2, 3 "
-                       "HAVING count(*) > 1) d")[0][0]
-    print(f"[faults] windows {n_win} ({WINDOW_S} s), results {n_res}, without result {n_orphan}, duplicate windows "
-          f"{n_dup_win}, failed {n_failed}; analysis runs {n_runs} ({n_multi} windows re-analysed after a kill or a "
-          f"late chunk, results replaced); duplicate bouts {dup_bouts}, events {dup_events}, alerts {dup_alerts}")
+               (SELECT count(*) FROM analysis_windows WHERE status = 'failed')""",
+    )
+    dup_bouts = q(
+        pg, "SELECT count(*) FROM (SELECT window_id, start_at FROM bouts GROUP BY 1, 2 HAVING count(*) > 1) d"
+    )[0][0]
+    dup_events = q(
+        pg,
+        "SELECT count(*) FROM (SELECT patient_id, kind, at FROM detected_events GROUP BY 1, 2, 3 "
+        "HAVING count(*) > 1) d",
+    )[0][0]
+    dup_alerts = q(
+        pg,
+        "SELECT count(*) FROM (SELECT patient_id, kind, start_at FROM alerts GROUP BY 1, 2, 3 HAVING count(*) > 1) d",
+    )[0][0]
+    print(
+        f"[faults] windows {n_win} ({WINDOW_S} s), results {n_res}, without result {n_orphan}, duplicate windows "
+        f"{n_dup_win}, failed {n_failed}; analysis runs {n_runs} ({n_multi} windows re-analysed after a kill or a "
+        f"late chunk, results replaced); duplicate bouts {dup_bouts}, events {dup_events}, alerts {dup_alerts}"
+    )
     assert n_win > 0 and n_res == n_win and n_orphan == 0 and n_dup_win == 0 and n_failed == 0
     assert dup_bouts == 0 and dup_events == 0 and dup_alerts == 0
 
     # alerts of the subscribed patients: every one delivered at least once, deduplicated by webhook-id
     patients = ",".join(str(r.patient) for r in site.receivers)
-    wait_for(lambda: not q(pg, f"SELECT 1 FROM webhook_deliveries d JOIN webhook_subscriptions s ON s.id = d.subscription_id "
-                              f"WHERE s.patient_id IN ({patients}) AND d.status <> 'succeeded' LIMIT 1"), 120,
-             "every delivery done", 0.5)
-    alerts = q(pg, f"SELECT a.id, a.kind, a.patient_id, d.message_id FROM alerts a LEFT JOIN webhook_deliveries d "
-                   f"ON d.alert_id = a.id WHERE a.patient_id IN ({patients}) AND a.notify")
-    attempts = {m: (n, codes, errors) for m, n, codes, errors in q(pg, f"""
+    wait_for(
+        lambda: (
+            not q(
+                pg,
+                f"SELECT 1 FROM webhook_deliveries d JOIN webhook_subscriptions s ON s.id = d.subscription_id "
+                f"WHERE s.patient_id IN ({patients}) AND d.status <> 'succeeded' LIMIT 1",
+            )
+        ),
+        120,
+        "every delivery done",
+        0.5,
+    )
+    alerts = q(
+        pg,
+        f"SELECT a.id, a.kind, a.patient_id, d.message_id FROM alerts a LEFT JOIN webhook_deliveries d "
+        f"ON d.alert_id = a.id WHERE a.patient_id IN ({patients}) AND a.notify",
+    )
+    attempts = {
+        m: (n, codes, errors)
+        for m, n, codes, errors in q(
+            pg,
+            f"""
         SELECT d.message_id, count(t.id), array_agg(t.status_code ORDER BY t.attempt), array_agg(t.error ORDER BY t.attempt)
         FROM webhook_deliveries d JOIN webhook_subscriptions s ON s.id = d.subscription_id
-        LEFT JOIN webhook_attempts t ON t.delivery_id = d.id WHERE s.patient_id IN ({patients}) GROUP BY 1""")}
+        LEFT JOIN webhook_attempts t ON t.delivery_id = d.id WHERE s.patient_id IN ({patients}) GROUP BY 1""",
+        )
+    }
     for rec in site.receivers:
         rec.stop()
     received = [r for rec in site.receivers for r in rec.received]
@@ -293,17 +360,26 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
     want = Counter(f"alert_{a.id}" for a in alerts)
     unrecorded = {m: len(by_id.get(m, [])) - attempts[m][0] for m in attempts}  # requests the database never logged
     by_mode = {mode: [m for m, md in hooks.mode.items() if md == mode] for mode in FLAKY_MODES}
-    print(f"[faults] alerts to subscribed relatives {len(alerts)} ({dict(Counter(a.kind for a in alerts))}); "
-          f"webhook requests received {len(received)}, distinct webhook-ids {len(by_id)}, redelivered ids "
-          f"{len(redelivered)} (received {sorted(redelivered.values(), reverse=True)} times); undelivered {len(undelivered)}; "
-          f"after dedup by webhook-id {sum(kept.values())} messages for {len(want)} alerts")
-    print(f"[faults] first attempts failed on purpose: " + "; ".join(
-        f"{mode} {len(ids)}" for mode, ids in by_mode.items()) + f"; worker SIGKILLed mid-POST at t={lives.hook_kills} s; "
-        f"attempts logged (status, error) of those: " + "; ".join(
-        f"{hooks.mode[m]}: {list(zip(attempts[m][1], [e and e.split(':')[0] for e in attempts[m][2]]))}"
-        for m in hooks.mode if m in attempts) + f"; requests never logged as an attempt (sender killed) "
+    print(
+        f"[faults] alerts to subscribed relatives {len(alerts)} ({dict(Counter(a.kind for a in alerts))}); "
+        f"webhook requests received {len(received)}, distinct webhook-ids {len(by_id)}, redelivered ids "
+        f"{len(redelivered)} (received {sorted(redelivered.values(), reverse=True)} times); undelivered {len(undelivered)}; "
+        f"after dedup by webhook-id {sum(kept.values())} messages for {len(want)} alerts"
+    )
+    print(
+        "[faults] first attempts failed on purpose: "
+        + "; ".join(f"{mode} {len(ids)}" for mode, ids in by_mode.items())
+        + f"; worker SIGKILLed mid-POST at t={lives.hook_kills} s; "
+        f"attempts logged (status, error) of those: "
+        + "; ".join(
+            f"{hooks.mode[m]}: {list(zip(attempts[m][1], [e and e.split(':')[0] for e in attempts[m][2]]))}"
+            for m in hooks.mode
+            if m in attempts
+        )
+        + f"; requests never logged as an attempt (sender killed) "
         f"{sum(v for v in unrecorded.values() if v > 0)}; requests cut off mid-body (not deliveries) "
-        f"{sum(rec.incomplete for rec in site.receivers)}")
+        f"{sum(rec.incomplete for rec in site.receivers)}"
+    )
     dash = site.dashboard_figures(records)
     print(f"[faults] dashboards (errors while the API was killed or PostgreSQL restarting): {dash}")
     assert alerts, "no alert raised: the fall boards should have fallen"
@@ -314,8 +390,9 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
     assert kept == want and set(kept.values()) == {1}, (kept, want)
     assert len(by_id) == len({a.message_id for a in alerts}) == len(alerts)
     assert by_mode["kill-worker"] and lives.hook_kills and all(unrecorded[m] >= 1 for m in by_mode["kill-worker"])
-    with httpx.Client(base_url=f"http://127.0.0.1:{site.api_port}", timeout=10,
-                      headers={"authorization": f"Bearer {site.token}"}) as client:  # recovered: the API answers again
+    with httpx.Client(
+        base_url=f"http://127.0.0.1:{site.api_port}", timeout=10, headers={"authorization": f"Bearer {site.token}"}
+    ) as client:  # recovered: the API answers again
         for spec in site.board_specs[:5]:
             assert client.get("/api/v1/patients").status_code == 200
             assert client.get(f"/api/v1/patients/{spec['patient']}/speed?resolution_s=60").status_code == 200
@@ -331,7 +408,7 @@ def test_sqlite_sigkill_during_heavy_ingest_integrity_and_nothing_acknowledged_m
     (restarted in between, unacknowledged batches resent).  After each kill: ``PRAGMA integrity_check``
     is ``ok`` and every acknowledged batch is stored; at the end every frame exactly once."""
     from carewatch.ingest import batch
-    from carewatch.store import migrate, queries
+    from carewatch.store import migrate
 
     url = f"sqlite:///{tmp_path / 'carewatch.sqlite'}"
     migrate.upgrade(url)
@@ -339,23 +416,31 @@ def test_sqlite_sigkill_during_heavy_ingest_integrity_and_nothing_acknowledged_m
     n_boards, per_batch_s, fs = 50, 2.0, 162.0
     radios = [0x5100 + b for b in range(n_boards)]
     with db.write() as s:
-        ids = {r: queries.register_device(s, serial_number=f"SQ-{r:x}", radio_id=r, separation_m=0.1).id for r in radios}
-        _, key = queries.create_api_key(s, b"reliability-pepper", label="gw")
+        ids = {
+            r: devices_repo.register_device(s, serial_number=f"SQ-{r:x}", radio_id=r, separation_m=0.1).id
+            for r in radios
+        }
+        _, key = ingest_repo.create_api_key(s, b"reliability-pepper", label="gw")
     db.dispose()
-    t_base = datetime.now(timezone.utc).replace(microsecond=0) - timedelta(hours=3)
+    t_base = datetime.now(UTC).replace(microsecond=0) - timedelta(hours=3)
     n_per = int(per_batch_s * fs)
 
     def counts(r, k):  # deterministic samples of batch k of board r
         i = np.arange(k * n_per, (k + 1) * n_per)[:, None]
-        return ((512 + (i * (np.arange(6) + 1) * 7 + r * 13) % 301 - 150)).astype(np.int16)
+        return (512 + (i * (np.arange(6) + 1) * 7 + r * 13) % 301 - 150).astype(np.int16)
 
     def body(k):
-        return batch.encode_binary([batch.Block(r, k * n_per, t_base + timedelta(seconds=k * per_batch_s), counts(r, k))
-                                    for r in radios])
+        return batch.encode_binary(
+            [batch.Block(r, k * n_per, t_base + timedelta(seconds=k * per_batch_s), counts(r, k)) for r in radios]
+        )
 
     port = free_port()
-    env = {"DATABASE_URL": url, "CAREWATCH_SECRET_KEY": "reliability-pepper", "CAREWATCH_DATA_DIR": str(tmp_path / "data"),
-           "CAREWATCH_MIGRATE_ON_START": "false"}
+    env = {
+        "DATABASE_URL": url,
+        "CAREWATCH_SECRET_KEY": "reliability-pepper",
+        "CAREWATCH_DATA_DIR": str(tmp_path / "data"),
+        "CAREWATCH_MIGRATE_ON_START": "false",
+    }
     acked: set[int] = set()
     lock = threading.Lock()
     next_k = [0]
@@ -369,8 +454,11 @@ def test_sqlite_sigkill_during_heavy_ingest_integrity_and_nothing_acknowledged_m
                     k = next_k[0]
                     next_k[0] += 1
                 try:
-                    r = c.post(f"http://127.0.0.1:{port}/api/v1/ingest", content=body(k),
-                               headers={"content-type": batch.MEDIA_TYPE, "authorization": f"Bearer {key}"})
+                    r = c.post(
+                        f"http://127.0.0.1:{port}/api/v1/ingest",
+                        content=body(k),
+                        headers={"content-type": batch.MEDIA_TYPE, "authorization": f"Bearer {key}"},
+                    )
                 except httpx.HTTPError:
                     with lock:  # not acknowledged: resend in the next life
                         pending.append(k)
@@ -391,7 +479,9 @@ def test_sqlite_sigkill_during_heavy_ingest_integrity_and_nothing_acknowledged_m
         got = {}
         with db.session() as s:
             for r in radios:
-                f = queries.load_frames(s, ids[r], datetime(2000, 1, 1, tzinfo=timezone.utc), datetime(2100, 1, 1, tzinfo=timezone.utc))
+                f = ingest_repo.load_frames(
+                    s, ids[r], datetime(2000, 1, 1, tzinfo=UTC), datetime(2100, 1, 1, tzinfo=UTC)
+                )
                 got[r] = f
         db.dispose()
         return got
@@ -411,14 +501,24 @@ def test_sqlite_sigkill_during_heavy_ingest_integrity_and_nothing_acknowledged_m
 
     pending: list[int] = []
     for life in range(2):
-        api = procs.start(f"api{life}", [PY, "-m", "carewatch", "serve", "--port", str(port), "--workers", "2",
-                                         "--log-level", "warning"], env=env)
+        api = procs.start(
+            f"api{life}",
+            [PY, "-m", "carewatch", "serve", "--port", str(port), "--workers", "2", "--log-level", "warning"],
+            env=env,
+        )
         wait_for(lambda: _ok(port), 90, "the API on SQLite")
         with lock:  # resend what the previous life never acknowledged
             resend, pending[:] = sorted(set(pending) - acked), []
         for k in resend:
-            assert httpx.post(f"http://127.0.0.1:{port}/api/v1/ingest", content=body(k), timeout=30, headers={
-                "content-type": batch.MEDIA_TYPE, "authorization": f"Bearer {key}"}).status_code == 200
+            assert (
+                httpx.post(
+                    f"http://127.0.0.1:{port}/api/v1/ingest",
+                    content=body(k),
+                    timeout=30,
+                    headers={"content-type": batch.MEDIA_TYPE, "authorization": f"Bearer {key}"},
+                ).status_code
+                == 200
+            )
             acked.add(k)
         stop = threading.Event()
         threads = [threading.Thread(target=poster, args=(stop,), daemon=True) for _ in range(2)]
@@ -437,22 +537,36 @@ def test_sqlite_sigkill_during_heavy_ingest_integrity_and_nothing_acknowledged_m
             snapshot = set(acked)
         check(snapshot)
         frames = (len(snapshot) - before) * n_per * n_boards
-        figures.append(f"life {life}: killed after {dt:.1f} s, {len(snapshot) - before} batches acknowledged "
-                       f"({frames / dt:,.0f} frames/s), not acknowledged (resent next life) {len(set(pending) - snapshot)}, integrity_check {result}")
+        figures.append(
+            f"life {life}: killed after {dt:.1f} s, {len(snapshot) - before} batches acknowledged "
+            f"({frames / dt:,.0f} frames/s), not acknowledged (resent next life) {len(set(pending) - snapshot)}, integrity_check {result}"
+        )
         assert result == [("ok",)], result
-    api = procs.start("api-final", [PY, "-m", "carewatch", "serve", "--port", str(port), "--workers", "1",
-                                    "--log-level", "warning"], env=env)
+    api = procs.start(
+        "api-final",
+        [PY, "-m", "carewatch", "serve", "--port", str(port), "--workers", "1", "--log-level", "warning"],
+        env=env,
+    )
     wait_for(lambda: _ok(port), 90, "the API on SQLite")
     for k in sorted(set(pending) - acked):
-        assert httpx.post(f"http://127.0.0.1:{port}/api/v1/ingest", content=body(k), timeout=30, headers={
-            "content-type": batch.MEDIA_TYPE, "authorization": f"Bearer {key}"}).status_code == 200
+        assert (
+            httpx.post(
+                f"http://127.0.0.1:{port}/api/v1/ingest",
+                content=body(k),
+                timeout=30,
+                headers={"content-type": batch.MEDIA_TYPE, "authorization": f"Bearer {key}"},
+            ).status_code
+            == 200
+        )
         acked.add(k)
     procs.stop(api)
     got = check(acked)
     total = sum(len(f.seq) for f in got.values())
     print("\n[sqlite] " + "\n[sqlite] ".join(figures))
-    print(f"[sqlite] final: {len(acked)} batches x {n_boards} boards x {n_per} frames; stored {total} frames, "
-          f"each once; integrity_check {integrity()}")
+    print(
+        f"[sqlite] final: {len(acked)} batches x {n_boards} boards x {n_per} frames; stored {total} frames, "
+        f"each once; integrity_check {integrity()}"
+    )
     assert total == len(acked) * n_per * n_boards
     assert integrity() == [("ok",)]
 
@@ -486,7 +600,7 @@ def _journal_prefix(spool, checkpoint: dict) -> list[tuple[float, bytes]]:
         off = 0
         while off < end:
             t, n = RECORD.unpack_from(blob, off)
-            records.append((t, blob[off + RECORD.size: off + RECORD.size + n]))
+            records.append((t, blob[off + RECORD.size : off + RECORD.size + n]))
             off += RECORD.size + n
         assert off == end, "the checkpoint is a record boundary"
     return records
@@ -496,7 +610,7 @@ def _journal_prefix(spool, checkpoint: dict) -> list[tuple[float, bytes]]:
 def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missing(tmp_path, procs):
     """Real ``carewatch gateway --database sqlite:///…`` processes, one per board as in the demo, each fed by a
     real ``carewatch sim-device`` over its own pty (100x real time, seeded loss and corruption), all writing
-    into one SQLite file.  Gateways are SIGKILLed at seeded random moments while they ingest, then restarted
+    into one SQLite file.  Gateways are SIGKILLed at seeded random points of their stream while they ingest, then restarted
     on the same spool.
 
     *Acknowledged* (from ``ingest/gateway.py`` and ``journal.py``): the gateway saves its checkpoint — a
@@ -512,30 +626,52 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
     """
     from carewatch.ingest.radio import RadioParser
     from carewatch.sim import simulate
-    from carewatch.store import migrate, queries
+    from carewatch.store import migrate
 
     t_test = time.perf_counter()
     dbfile = tmp_path / "carewatch.sqlite"
     url = f"sqlite:///{dbfile}"
     migrate.upgrade(url)
     scenarios = ["mixed", "pacing", "fall", "random"]
-    boards = [{"radio": 0x6100 + b, "scenario": scenarios[b % len(scenarios)], "seed": 40 + b} for b in range(GW_BOARDS)]
+    boards = [
+        {"radio": 0x6100 + b, "scenario": scenarios[b % len(scenarios)], "seed": 40 + b} for b in range(GW_BOARDS)
+    ]
     db = Database(url)
     with db.write() as s:
         for b in boards:
             sim = simulate(b["scenario"], seed=b["seed"], duration_s=GW_RECORDING_S)
             b["samples"] = sim.recording.samples.reshape(len(sim.recording.samples), -1)
-            b["device"] = queries.register_device(s, serial_number=f"GW-{b['radio']:x}", radio_id=b["radio"], n_sensors=2,
-                                                  separation_m=sim.recording.separation_m,
-                                                  sampling_hz=sim.recording.sampling_hz).id
+            b["device"] = devices_repo.register_device(
+                s,
+                serial_number=f"GW-{b['radio']:x}",
+                radio_id=b["radio"],
+                n_sensors=2,
+                separation_m=sim.recording.separation_m,
+                sampling_hz=sim.recording.sampling_hz,
+            ).id
     db.dispose()
     env = {"CAREWATCH_SECRET_KEY": "reliability-pepper", "CAREWATCH_DATA_DIR": str(tmp_path / "data")}
 
     def start_gateway(g):
         b = boards[g]
-        b["gw"] = procs.start(f"gateway{g}", [PY, "-m", "carewatch", "gateway", "--serial", str(tmp_path / f"radio{g}"),
-                                              "--database", url, "--spool", str(tmp_path / f"spool{g}"),
-                                              "--flush-interval", "0.1"], env=env)
+        b["gw"] = procs.start(
+            f"gateway{g}",
+            [
+                PY,
+                "-m",
+                "carewatch",
+                "gateway",
+                "--serial",
+                str(tmp_path / f"radio{g}"),
+                "--database",
+                url,
+                "--spool",
+                str(tmp_path / f"spool{g}"),
+                "--flush-interval",
+                "0.1",
+            ],
+            env=env,
+        )
         b["life_base"] = stored_count(g)
 
     def stored_count(g):
@@ -556,7 +692,7 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
         db = Database(url)
         try:
             with db.session() as s:
-                return queries.load_frames(s, boards[g]["device"], *FAR)
+                return ingest_repo.load_frames(s, boards[g]["device"], *FAR)
         finally:
             db.dispose()
 
@@ -569,8 +705,12 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
         f = stored_frames(g)
         assert np.all(np.diff(f.seq) > 0), f"board {b['radio']:#x}: a frame stored twice"
         n = len(f.seq)
-        assert n >= n_min, f"board {b['radio']:#x}: {n_min - n} acknowledged frames missing (stored {n}, acknowledged {n_min})"
-        assert np.array_equal(sample_index(f.seq), b["intact"][:n]), f"board {b['radio']:#x}: stored frames are not the intact ones"
+        assert n >= n_min, (
+            f"board {b['radio']:#x}: {n_min - n} acknowledged frames missing (stored {n}, acknowledged {n_min})"
+        )
+        assert np.array_equal(sample_index(f.seq), b["intact"][:n]), (
+            f"board {b['radio']:#x}: stored frames are not the intact ones"
+        )
         assert np.array_equal(f.counts, b["samples"][b["intact"][:n]]), f"board {b['radio']:#x}: counts differ"
         return n
 
@@ -589,27 +729,59 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
         return n
 
     for g, b in enumerate(boards):
-        b["dev"] = procs.start(f"board{g}", [PY, "-m", "carewatch", "sim-device", "--serial", f"pty:{tmp_path / f'radio{g}'}",
-                                             "--scenario", b["scenario"], "--seed", str(b["seed"]), "--duration",
-                                             str(GW_RECORDING_S), "--radio-id", str(b["radio"]), "--speed", str(GW_SPEED),
-                                             "--loss-rate", "0.005", "--corrupt-rate", "0.005",
-                                             "--report", str(tmp_path / f"sent{g}.json"), "--linger", "600"], env=env)
+        b["dev"] = procs.start(
+            f"board{g}",
+            [
+                PY,
+                "-m",
+                "carewatch",
+                "sim-device",
+                "--serial",
+                f"pty:{tmp_path / f'radio{g}'}",
+                "--scenario",
+                b["scenario"],
+                "--seed",
+                str(b["seed"]),
+                "--duration",
+                str(GW_RECORDING_S),
+                "--radio-id",
+                str(b["radio"]),
+                "--speed",
+                str(GW_SPEED),
+                "--loss-rate",
+                "0.005",
+                "--corrupt-rate",
+                "0.005",
+                "--report",
+                str(tmp_path / f"sent{g}.json"),
+                "--linger",
+                "600",
+            ],
+            env=env,
+        )
     for g, b in enumerate(boards):  # the report (frames sent intact) is written before the first frame
         wait_for(lambda: (tmp_path / f"sent{g}.json").exists() and (tmp_path / f"radio{g}").exists(), 60, f"board {g}")
         b["intact"] = np.array(json.loads((tmp_path / f"sent{g}.json").read_text())["intact"])
         start_gateway(g)
     t0 = time.time()
     wait_for(lambda: all(stored_count(g) > 0 for g in range(GW_BOARDS)), 60, "every gateway storing")
-    stream_s = GW_RECORDING_S / GW_SPEED
     rng = np.random.default_rng(SEED)
-    moments = np.sort(rng.uniform(0.08, 0.7, GW_KILLS)) * stream_s
+    # Kills are placed by progress, not by wall time: on a loaded machine restarts take seconds, and a kill planned
+    # for second 15 could find its board done.  A board blocks while its gateway is down, so a board chosen below
+    # 80 % and killed on reaching its share (at most 70 %) is still streaming when it dies.
+    progress_at_kill = np.sort(rng.uniform(0.08, 0.7, GW_KILLS))
     figures, resent = [], 0
-    for at in moments:
-        g = int(rng.integers(0, GW_BOARDS))
+    for share in progress_at_kill:
+        streaming = [g for g, b in enumerate(boards) if stored_count(g) < 0.8 * len(b["intact"])]
+        assert streaming, f"every board passed 80 % before kill {len(figures) + 1} of {GW_KILLS}"
+        g = streaming[int(rng.integers(0, len(streaming)))]
         b = boards[g]
-        time.sleep(max(0.0, t0 + at - time.time()))
-        # this life is ingesting: it has committed frames since its start
-        wait_for(lambda: stored_count(g) > b["life_base"], 60, f"gateway {g} storing again")
+        # this life is ingesting (it has committed frames since its start) and has reached its share
+        wait_for(
+            lambda: stored_count(g) > max(b["life_base"], share * len(b["intact"]) - 1),
+            60,
+            f"gateway {g} storing {share:.0%} of its frames",
+        )
         time.sleep(rng.uniform(0.0, 0.25))  # anywhere in the 0.1 s commit cycle
         t_kill = time.time() - t0
         procs.kill_group(b["gw"])
@@ -618,15 +790,22 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
         stored = check_stored(g, acked)
         assert stored < len(b["intact"]), f"gateway {g} killed after its board finished"
         resent += stored - acked
-        figures.append(f"t={t_kill:.1f} s gateway{g}: {stored:,} of {len(b['intact']):,} frames stored, "
-                       f"{acked:,} acknowledged (checkpoint), {stored - acked:,} committed after it (resent), "
-                       f"integrity_check {result[0][0]}")
+        figures.append(
+            f"t={t_kill:.1f} s gateway{g}: {stored:,} of {len(b['intact']):,} frames stored, "
+            f"{acked:,} acknowledged (checkpoint), {stored - acked:,} committed after it (resent), "
+            f"integrity_check {result[0][0]}"
+        )
         assert result == [("ok",)], result
         time.sleep(rng.uniform(0.2, 1.0))
         start_gateway(g)
     t_kills = time.time() - t0
     total = sum(len(b["intact"]) for b in boards)
-    wait_for(lambda: all(stored_count(g) >= len(b["intact"]) for g, b in enumerate(boards)), 150, "every intact frame stored", 0.5)
+    wait_for(
+        lambda: all(stored_count(g) >= len(b["intact"]) for g, b in enumerate(boards)),
+        150,
+        "every intact frame stored",
+        0.5,
+    )
     t_done = time.time() - t0
     dup_final = 0
     for g, b in enumerate(boards):
@@ -636,15 +815,22 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
     for g, b in enumerate(boards):
         assert check_stored(g, len(b["intact"])) == len(b["intact"])
         assert stored_count(g) == len(b["intact"]), "frames_stored counted a frame twice"
-    dup_chunks = sqlite3.connect(dbfile).execute(
-        "SELECT count(*) FROM (SELECT device_id, start_seq FROM frame_chunks GROUP BY 1, 2 HAVING count(*) > 1)").fetchone()[0]
+    dup_chunks = (
+        sqlite3.connect(dbfile)
+        .execute(
+            "SELECT count(*) FROM (SELECT device_id, start_seq FROM frame_chunks GROUP BY 1, 2 HAVING count(*) > 1)"
+        )
+        .fetchone()[0]
+    )
     final = integrity()
     generated = sum(len(b["samples"]) for b in boards)
     print("\n[sqlite-gateway] " + "\n[sqlite-gateway] ".join(figures))
-    print(f"[sqlite-gateway] {GW_BOARDS} boards x {GW_SPEED:.0f} real time, {GW_KILLS} kills in {t_kills:.1f} s; frames "
-          f"generated {generated:,}, intact {total:,}, stored {total:,} each once ({total / t_done:,.0f} frames/s over "
-          f"{t_done:.1f} s incl. kills); committed but not acknowledged at a kill, resent and dropped as duplicates "
-          f"{resent:,} (duplicates dropped in the final lives {dup_final:,}); duplicate chunks {dup_chunks}; "
-          f"integrity_check {final[0][0]}; test {time.perf_counter() - t_test:.1f} s")
+    print(
+        f"[sqlite-gateway] {GW_BOARDS} boards x {GW_SPEED:.0f} real time, {GW_KILLS} kills in {t_kills:.1f} s; frames "
+        f"generated {generated:,}, intact {total:,}, stored {total:,} each once ({total / t_done:,.0f} frames/s over "
+        f"{t_done:.1f} s incl. kills); committed but not acknowledged at a kill, resent and dropped as duplicates "
+        f"{resent:,} (duplicates dropped in the final lives {dup_final:,}); duplicate chunks {dup_chunks}; "
+        f"integrity_check {final[0][0]}; test {time.perf_counter() - t_test:.1f} s"
+    )
     assert dup_chunks == 0 and final == [("ok",)]
     assert len(figures) == GW_KILLS

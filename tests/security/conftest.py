@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import httpx
 import pytest
 
-from carewatch.store import queries
+from carewatch.patients import repository as patients_repo
 from carewatch.store.db import Database
-from test_api_support import PASSWORD, staff_and_relatives
+from tests.support.api import PASSWORD, staff_and_relatives
 
 
 @dataclass
@@ -38,8 +38,8 @@ class Site:
 def site(env_database, request):
     db = Database(env_database)
     with db.write() as s:
-        p1 = queries.create_patient(s, "Ada Lovelace").id
-        p2 = queries.create_patient(s, "Alan Turing").id
+        p1 = patients_repo.create_patient(s, "Ada Lovelace").id
+        p2 = patients_repo.create_patient(s, "Alan Turing").id
     users, headers = staff_and_relatives(db, p1, p2)
     server = request.getfixturevalue("live_server")
     with httpx.Client(base_url=server.url, timeout=30) as http:

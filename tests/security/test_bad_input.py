@@ -14,15 +14,19 @@ from __future__ import annotations
 import json
 import time
 import types
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
 import pytest
 from sqlalchemy import func, select
 
+from carewatch.alerts import repository as alerts_repo
 from carewatch.behaviour import rules
+from carewatch.devices import repository as devices_repo
+from carewatch.devices.models import Device
 from carewatch.ingest import batch
-from carewatch.store.models import Device, FrameChunk, IngestGap
+from carewatch.ingest import repository as ingest_repo
+from carewatch.ingest.models import FrameChunk, IngestGap
 
 FS = 162.0
 BIN = {"content-type": batch.MEDIA_TYPE}
@@ -34,7 +38,7 @@ def walk(n, channels=6, seed=0):
 
 
 def now() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
 def ingest(site, key, blocks=None, *, body=None, headers=BIN):
@@ -51,8 +55,20 @@ def device(site, device_id):
 def snapshot(site) -> dict:
     """Everything ingest and the routes below could change: device rows, chunks, gaps."""
     with site.db.session() as s:
-        devices = [(d.id, d.last_seq, d.last_frame_at, d.frames_stored, d.frames_duplicate, d.frames_rejected,
-                    d.crc_errors, d.sampling_hz, d.separation_m) for d in s.scalars(select(Device).order_by(Device.id))]
+        devices = [
+            (
+                d.id,
+                d.last_seq,
+                d.last_frame_at,
+                d.frames_stored,
+                d.frames_duplicate,
+                d.frames_rejected,
+                d.crc_errors,
+                d.sampling_hz,
+                d.separation_m,
+            )
+            for d in s.scalars(select(Device).order_by(Device.id))
+        ]
         chunks = s.scalar(select(func.count(FrameChunk.id)))
         gaps = [(g.start_seq, g.end_seq) for g in s.scalars(select(IngestGap).order_by(IngestGap.start_seq))]
     return {"devices": devices, "chunks": chunks, "gaps": gaps}
@@ -85,20 +101,30 @@ def test_future_block_rejected_and_counted_rest_of_batch_stored(site, registered
     last = datetime.fromisoformat(dev["last_frame_at"])
     assert last <= now()  # not a day ahead: the board still goes offline when it falls silent
     th = rules.Thresholds()
-    assert rules.sensor_offline(1, "CW-1", last, last - timedelta(hours=1), last + timedelta(seconds=th.offline_after_s + 1),
-                                th) is not None
+    assert (
+        rules.sensor_offline(
+            1, "CW-1", last, last - timedelta(hours=1), last + timedelta(seconds=th.offline_after_s + 1), th
+        )
+        is not None
+    )
 
 
-@pytest.mark.parametrize("lead_s, accepted", [(60.0, True), (299.0 - 809 / FS, True), (298.0, False), (3600.0, False)])
+SKEW_BLOCK = 4860  # 30 s of frames
+
+
+@pytest.mark.parametrize(
+    "lead_s, accepted", [(60.0, True), (299.0 - (SKEW_BLOCK - 1) / FS, True), (290.0, False), (3600.0, False)]
+)
 def test_skew_is_judged_on_the_blocks_last_frame(site, registered, lead_s, accepted):
-    """Default CAREWATCH_INGEST_MAX_FUTURE_S = 300: five seconds of frames starting 298 s ahead end beyond it.
+    """Default CAREWATCH_INGEST_MAX_FUTURE_S = 300: 30 s of frames starting 290 s ahead end beyond it.
 
-    (The server's clock is read after the test's, which only makes a block less far ahead: the refused
-    case keeps 3 s of margin.)"""
-    r = ingest(site, registered["key1"], [batch.Block(0xB0A1, 0, now() + timedelta(seconds=lead_s), walk(810))])
+    (The server's clock is read after the test's, which only makes a block less far ahead: the accepted
+    case ends 299 s ahead, the refused one 320 s, so the machine may take 20 s between the two readings.)"""
+    block = batch.Block(0xB0A1, 0, now() + timedelta(seconds=lead_s), walk(SKEW_BLOCK))
+    r = ingest(site, registered["key1"], [block])
     assert r.status_code == 200, r.text
-    assert r.json()["stored"] == (810 if accepted else 0)
-    assert device(site, registered["device1"])["frames_rejected"] == (0 if accepted else 810)
+    assert r.json()["stored"] == (SKEW_BLOCK if accepted else 0)
+    assert device(site, registered["device1"])["frames_rejected"] == (0 if accepted else SKEW_BLOCK)
 
 
 def test_skew_is_configurable(monkeypatch, env_database, registered, request):
@@ -140,8 +166,10 @@ def test_absurd_sequence_jumps_are_resets_not_gaps(site, registered):
     assert datetime.fromisoformat(dev["last_frame_at"]) == t0 + timedelta(seconds=3 + 161 / FS)
     # frames really lost (their time passed too) are still a gap
     lost = jump + 162 + 100
-    assert ingest(site, key, [batch.Block(0xB0A1, lost, t0 + timedelta(seconds=2 + 100 / FS), walk(16))]
-                  ).json()["stored"] == 16
+    assert (
+        ingest(site, key, [batch.Block(0xB0A1, lost, t0 + timedelta(seconds=2 + 100 / FS), walk(16))]).json()["stored"]
+        == 16
+    )
     dev = device(site, registered["device1"])
     assert (dev["gaps"], dev["frames_missing"]) == (1, 100)
 
@@ -152,7 +180,7 @@ def test_gateway_with_a_clock_a_day_ahead_does_not_block_its_spool(registered, t
     from carewatch.ingest import gateway as gateway_module
     from carewatch.ingest.simdevice import PtyLink, frame_bytes
     from carewatch.ingest.sinks import HttpSink
-    from test_gateway import ThreadedGateway, wait_for
+    from tests.support.gateway import ThreadedGateway, wait_for
 
     site = request.getfixturevalue("site")
     skew = {"s": 86400.0}
@@ -171,7 +199,7 @@ def test_gateway_with_a_clock_a_day_ahead_does_not_block_its_spool(registered, t
             assert gw.stats.reasons == {"time_in_future": gw.stats.rejected}
             wait_for(lambda: gw.journal.backlog_bytes(gw.pos) == 0, what="spool drained")
             skew["s"] = 0.0  # the clock set right: the timeline drops to the earlier arrivals at once
-            link.write(data[len(data) // 2:])
+            link.write(data[len(data) // 2 :])
             wait_for(lambda: gw.stats.stored + gw.stats.rejected >= 600, what="later frames forwarded")
     finally:
         link.close()
@@ -191,14 +219,17 @@ LAST_MINUS_12 = "9999-12-31T23:59:59-12:00"  # year 10000 in UTC
 def world(site, registered):
     """A board worn by patient 1, an open alert of patient 1."""
     from carewatch.behaviour.rules import Candidate
-    from carewatch.store import alerts as alert_store
-    from carewatch.store import queries
 
     at = now() - timedelta(minutes=30)
     with site.db.write() as s:
-        queries.assign_device(s, registered["device1"], site.p1, now() - timedelta(days=1))
-        alert, _ = alert_store.raise_alert(s, site.p1, Candidate("wandering", "warning", at, at + timedelta(minutes=10),
-                                                                 "wandering for 10 min", {}, audience="relatives"))
+        devices_repo.assign_device(s, registered["device1"], site.p1, now() - timedelta(days=1))
+        alert, _ = alerts_repo.raise_alert(
+            s,
+            site.p1,
+            Candidate(
+                "wandering", "warning", at, at + timedelta(minutes=10), "wandering for 10 min", {}, audience="relatives"
+            ),
+        )
     return types.SimpleNamespace(site=site, device=registered["device1"], alert=alert.id, **registered)
 
 
@@ -246,17 +277,26 @@ def _fill(value, world):
     return value
 
 
-@pytest.mark.parametrize("method, path, body, field", _calendar_probes(),
-                         ids=[f"{m} {p} {json.dumps(b) if b else ''}" for m, p, b, _ in _calendar_probes()])
+@pytest.mark.parametrize(
+    "method, path, body, field",
+    _calendar_probes(),
+    ids=[f"{m} {p} {json.dumps(b) if b else ''}" for m, p, b, _ in _calendar_probes()],
+)
 def test_times_at_the_ends_of_the_calendar_are_a_422_naming_the_field(world, method, path, body, field):
     site = world.site
     before = snapshot(site)
     with site.db.session() as s:
-        from carewatch.store.analysis import thresholds_of
+        from carewatch.alerts.repository import thresholds_of
+
         thresholds = thresholds_of(s, site.p1)
-    r = site.http.request(method, site.api(_fill(path, world)), headers=site.h["admin"],
-                          json=None if body is None else json.loads(json.dumps(body).replace('"{p1}"', str(site.p1))
-                                                                    .replace('"{p2}"', str(site.p2))))
+    r = site.http.request(
+        method,
+        site.api(_fill(path, world)),
+        headers=site.h["admin"],
+        json=None
+        if body is None
+        else json.loads(json.dumps(body).replace('"{p1}"', str(site.p1)).replace('"{p2}"', str(site.p2))),
+    )
     problem(r, 422, field)
     assert snapshot(site) == before
     with site.db.session() as s:
@@ -281,18 +321,24 @@ JSON_PROBES = [
 @pytest.mark.parametrize("change, field", JSON_PROBES, ids=[f for _, f in JSON_PROBES])
 def test_json_ingest_fields_beyond_their_domain_are_a_400_naming_them(site, registered, change, field):
     before = snapshot(site)
-    block = {"radio_id": 0xB0A1, "start_seq": 0, "start_time": now().isoformat(), "counts": walk(2).tolist(),
-             **change}
-    r = ingest(site, registered["gateway_key"], body=json.dumps({"blocks": [block]}),
-               headers={"content-type": "application/json"})
+    block = {"radio_id": 0xB0A1, "start_seq": 0, "start_time": now().isoformat(), "counts": walk(2).tolist(), **change}
+    r = ingest(
+        site,
+        registered["gateway_key"],
+        body=json.dumps({"blocks": [block]}),
+        headers={"content-type": "application/json"},
+    )
     problem(r, 400, field)
     assert snapshot(site) == before
 
 
 def _binary(start_seq=0, us=None, n=2):
     us = round(now().timestamp() * 1e6) if us is None else us
-    return (batch.HEADER.pack(batch.MAGIC, batch.VERSION, 0, 1)
-            + batch.BLOCK.pack(0xB0A1, 6, start_seq, n, 0, us) + walk(n).astype("<i2").tobytes())
+    return (
+        batch.HEADER.pack(batch.MAGIC, batch.VERSION, 0, 1)
+        + batch.BLOCK.pack(0xB0A1, 6, start_seq, n, 0, us)
+        + walk(n).astype("<i2").tobytes()
+    )
 
 
 BINARY_PROBES = [
@@ -301,7 +347,7 @@ BINARY_PROBES = [
     (_binary(us=-(2**63)), "start_time_us"),
     (_binary(us=2**63 - 1), "start_time_us"),
     (_binary(us=0), "start_time_us"),  # 1970: a gateway whose clock was never set
-    (_binary(us=round(datetime(2100, 1, 1, 0, 0, 1, tzinfo=timezone.utc).timestamp() * 1e6)), "start_time_us"),
+    (_binary(us=round(datetime(2100, 1, 1, 0, 0, 1, tzinfo=UTC).timestamp() * 1e6)), "start_time_us"),
 ]
 
 
@@ -318,7 +364,7 @@ def test_binary_ingest_fields_beyond_their_domain_are_a_400_naming_them(site, re
         block = batch.decode_binary(_binary(), max_frames=10)[0]
         block.start_seq = I63 - 2 if field == "start_seq" else 0
         if field == "start_time_us":
-            block.start_at = datetime(1970, 1, 1, tzinfo=timezone.utc)
+            block.start_at = datetime(1970, 1, 1, tzinfo=UTC)
         report = sink.send([block])  # no SinkUnavailable: not retried
     finally:
         sink.close()
@@ -349,7 +395,9 @@ SETTINGS_PROBES = [
 @pytest.mark.parametrize("body, field", SETTINGS_PROBES, ids=[b for b, _ in SETTINGS_PROBES])
 def test_nonsense_thresholds_are_a_422_and_change_nothing(site, body, field):
     url = site.api(f"/patients/{site.p1}/settings")
-    ok = site.http.put(url, headers=site.h["admin"], json={"overrides": {"offline_after_s": 600, "night_hours": [21, 7]}})
+    ok = site.http.put(
+        url, headers=site.h["admin"], json={"overrides": {"offline_after_s": 600, "night_hours": [21, 7]}}
+    )
     assert ok.status_code == 200, ok.text
     before = site.http.get(url, headers=site.h["admin"]).json()
     r = site.http.put(url, headers={**site.h["admin"], "content-type": "application/json"}, content=body)
@@ -361,7 +409,7 @@ def test_stored_thresholds_are_the_validated_values_and_bad_stored_ones_fall_bac
     url = site.api(f"/patients/{site.p1}/settings")
     r = site.http.put(url, headers=site.h["admin"], json={"overrides": {"baseline_days": 10.0, "night_hours": [23, 5]}})
     assert r.json()["overrides"] == {"baseline_days": 10, "night_hours": [23, 5]}
-    from carewatch.store.analysis import set_thresholds
+    from carewatch.alerts.repository import set_thresholds
 
     with site.db.write() as s:  # stored before the ranges existed
         set_thresholds(s, site.p1, {"offline_after_s": 1, "night_hours": [True, False], "unusual_z": 5.0})
@@ -390,11 +438,13 @@ DEVICE_PROBES = [
 def test_nonsense_device_figures_are_a_422_and_store_nothing(site, registered, body, field):
     before = snapshot(site)
     if isinstance(body, dict):
-        r = site.http.post(site.api("/devices"), headers=site.h["admin"],
-                           json={"serial_number": "CW-X", "radio_id": 77, **body})
+        r = site.http.post(
+            site.api("/devices"), headers=site.h["admin"], json={"serial_number": "CW-X", "radio_id": 77, **body}
+        )
     else:
-        r = site.http.post(site.api("/devices"), headers={**site.h["admin"], "content-type": "application/json"},
-                           content=body)
+        r = site.http.post(
+            site.api("/devices"), headers={**site.h["admin"], "content-type": "application/json"}, content=body
+        )
     problem(r, 422, field)
     if field == "separation_m":
         r = site.http.patch(site.api(f"/devices/{registered['device1']}"), headers=site.h["admin"], json=body)
@@ -404,7 +454,6 @@ def test_nonsense_device_figures_are_a_422_and_store_nothing(site, registered, b
 
 def _lying_still(site, device_id, gravity_axis: int):
     """Six seconds of a still two-sensor board with gravity (+1 g) on ``gravity_axis`` of both sensors."""
-    from carewatch.store import queries
 
     counts = np.full((6 * 162, 6), 512, dtype=np.int16)
     counts[:, gravity_axis] = counts[:, 3 + gravity_axis] = 682  # 511.5 + 170.5
@@ -413,7 +462,7 @@ def _lying_still(site, device_id, gravity_axis: int):
     end = now() - timedelta(seconds=1)
     start = end - timedelta(seconds=(len(counts) - 1) / FS)
     with site.db.write() as s:
-        queries.ingest_runs(s, {device_id: [queries.FrameRun(10_000, start, counts)]})
+        ingest_repo.ingest_runs(s, {device_id: [ingest_repo.FrameRun(10_000, start, counts)]})
     return end
 
 
@@ -432,9 +481,14 @@ def test_still_capture_with_another_axis_up_is_refused_naming_the_axis(site, reg
     assert all(abs(z - 511.5) < 1 for z in zero)
 
 
-@pytest.mark.parametrize("body, field", [('{"seconds": NaN}', "seconds"), ('{"seconds": true}', "seconds"),
-                                         ('{"seconds": 1e400}', "seconds")])
+@pytest.mark.parametrize(
+    "body, field",
+    [('{"seconds": NaN}', "seconds"), ('{"seconds": true}', "seconds"), ('{"seconds": 1e400}', "seconds")],
+)
 def test_nonsense_capture_figures_are_a_422(site, registered, body, field):
-    r = site.http.post(site.api(f"/devices/{registered['device1']}/calibrations/still"),
-                       headers={**site.h["admin"], "content-type": "application/json"}, content=body)
+    r = site.http.post(
+        site.api(f"/devices/{registered['device1']}/calibrations/still"),
+        headers={**site.h["admin"], "content-type": "application/json"},
+        content=body,
+    )
     problem(r, 422, field)

@@ -8,6 +8,8 @@ import time
 
 import pytest
 
+from carewatch.patients import repository as patients_repo
+
 
 def _raw(site, request: bytes, *, chunks: list[bytes] = (), timeout_s: float = 10.0) -> bytes:
     """Send bytes on a plain socket and read the answer (httpx would not stream a lying body)."""
@@ -30,8 +32,11 @@ def _raw(site, request: bytes, *, chunks: list[bytes] = (), timeout_s: float = 1
 
 def test_oversized_login_is_refused_from_its_declared_length(site):
     t0 = time.perf_counter()
-    answer = _raw(site, b"POST /api/v1/auth/login HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Type: application/json\r\n"
-                        b"Content-Length: 209715200\r\n\r\n")  # 200 MB announced, none sent
+    answer = _raw(
+        site,
+        b"POST /api/v1/auth/login HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Type: application/json\r\n"
+        b"Content-Length: 209715200\r\n\r\n",
+    )  # 200 MB announced, none sent
     assert answer.startswith(b"HTTP/1.1 413"), answer[:200]
     assert b"application/problem+json" in answer
     assert time.perf_counter() - t0 < 20  # answered without the body: none is sent, so reading it would hang
@@ -39,8 +44,10 @@ def test_oversized_login_is_refused_from_its_declared_length(site):
 
 def test_streamed_body_is_cut_off_at_the_limit(site):
     """A chunked body has no length to check first: it is refused as soon as it passes the limit."""
-    head = (b"POST /api/v1/auth/token HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
-            b"Transfer-Encoding: chunked\r\nConnection: close\r\n\r\n")
+    head = (
+        b"POST /api/v1/auth/token HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+        b"Transfer-Encoding: chunked\r\nConnection: close\r\n\r\n"
+    )
     piece = b"a" * 16384
     chunks = [b"%x\r\n%s\r\n" % (len(piece), piece)] * 64 + [b"0\r\n\r\n"]  # 1 MiB in all
     answer = _raw(site, head, chunks=chunks)
@@ -48,8 +55,11 @@ def test_streamed_body_is_cut_off_at_the_limit(site):
 
 
 def test_ingest_reads_no_body_without_a_valid_key(site):
-    answer = _raw(site, b"POST /api/v1/ingest HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Type: application/json\r\n"
-                        b"Content-Length: 30000000\r\nAuthorization: Bearer cwk_not-a-key\r\n\r\n")
+    answer = _raw(
+        site,
+        b"POST /api/v1/ingest HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Type: application/json\r\n"
+        b"Content-Length: 30000000\r\nAuthorization: Bearer cwk_not-a-key\r\n\r\n",
+    )
     assert answer.startswith(b"HTTP/1.1 401"), answer[:300]  # the key is checked before 30 MB are read
 
 
@@ -63,8 +73,7 @@ def test_anonymous_requests_cannot_empty_the_cache(site):
     nurse = site.h["nurse"]
     assert site.http.get("/api/v1/patients", headers=nurse).status_code == 200
     with site.db.write() as s:
-        from carewatch.store import queries
-        queries.create_patient(s, "Grace Hopper")
+        patients_repo.create_patient(s, "Grace Hopper")
     for _ in range(3):
         site.http.options("/api/v1/patients")
         site.http.post("/api/v1/auth/logout")
@@ -81,8 +90,11 @@ def test_api_documentation_is_for_admins(site, path):
     assert r.status_code == 200
     if path != "/openapi.json":
         assert "cdn" not in r.text.lower() and "<script>" not in r.text  # local files, no inline script
-        for src in ("/docs/static/swagger-ui-bundle.js", "/docs/static/redoc.standalone.js",
-                    "/docs/static/swagger-init.js"):
+        for src in (
+            "/docs/static/swagger-ui-bundle.js",
+            "/docs/static/redoc.standalone.js",
+            "/docs/static/swagger-init.js",
+        ):
             if src in r.text:
                 assert site.http.get(src).status_code == 200
 
@@ -105,11 +117,14 @@ def test_readyz_tells_anonymous_callers_only_up_or_down(site):
     assert "checks" not in site.http.get("/readyz", headers=site.h["rel1"]).json()
 
 
-@pytest.mark.parametrize(("method", "path", "allow"), [
-    ("DELETE", "/api/v1/patients", {"GET", "HEAD", "OPTIONS", "POST"}),
-    ("PUT", "/healthz", {"GET", "HEAD", "OPTIONS"}),
-    ("POST", "/api/v1/alerts/1", {"GET", "HEAD", "OPTIONS"}),
-])
+@pytest.mark.parametrize(
+    ("method", "path", "allow"),
+    [
+        ("DELETE", "/api/v1/patients", {"GET", "HEAD", "OPTIONS", "POST"}),
+        ("PUT", "/healthz", {"GET", "HEAD", "OPTIONS"}),
+        ("POST", "/api/v1/alerts/1", {"GET", "HEAD", "OPTIONS"}),
+    ],
+)
 def test_405_names_every_allowed_method(site, method, path, allow):
     r = site.http.request(method, path, headers=site.h["admin"])
     assert r.status_code == 405 and r.headers["content-type"].startswith("application/problem+json")

@@ -10,24 +10,28 @@ from __future__ import annotations
 from datetime import timedelta
 
 from carewatch.alerts.service import raise_and_notify
-from carewatch.alerts.settings import WebhookSettings
 from carewatch.behaviour.rules import Candidate
 from carewatch.store.models import utcnow
+from carewatch.webhooks.settings import WebhookSettings
 
 
 def _raise(site, kind: str, severity: str, audience: str, minutes_ago: float) -> int:
     at = utcnow() - timedelta(minutes=minutes_ago)
     with site.db.write() as s:
-        alert, _ = raise_and_notify(s, site.p1, Candidate(kind, severity, at, at, f"{kind} test", {},
-                                                          audience=audience), WebhookSettings())
+        alert, _ = raise_and_notify(
+            s, site.p1, Candidate(kind, severity, at, at, f"{kind} test", {}, audience=audience), WebhookSettings()
+        )
         return alert.id
 
 
 def test_counts_and_profile_as_a_relative_sees_them(site):
     _raise(site, "fall", "critical", "relatives", 5)
     _raise(site, "calibration_drift", "warning", "admins", 10)
-    r = site.http.patch(f"/api/v1/patients/{site.p1}", headers=site.h["admin"],
-                        json={"notes": "Daughter disputes the care plan; see file."})
+    r = site.http.patch(
+        f"/api/v1/patients/{site.p1}",
+        headers=site.h["admin"],
+        json={"notes": "Daughter disputes the care plan; see file."},
+    )
     assert r.status_code == 200, r.text
     staff = site.http.get(f"/api/v1/patients/{site.p1}", headers=site.h["nurse"]).json()
     assert staff["status"]["open_alerts"] == {"critical": 1, "warning": 1}
@@ -42,12 +46,26 @@ def test_counts_and_profile_as_a_relative_sees_them(site):
 def test_alert_and_trail_as_a_relative_sees_them(site):
     alert_id = _raise(site, "fall", "critical", "relatives", 5)
     nurse, rel = site.h["nurse"], site.h["rel1"]
-    assert site.http.post(f"/api/v1/alerts/{alert_id}/acknowledge", headers=nurse,
-                          json={"note": "Mrs L. refuses the hip protector"}).status_code == 200
-    assert site.http.post(f"/api/v1/alerts/{alert_id}/notes", headers=nurse,
-                          json={"text": "staff only: GP to review meds"}).status_code == 201
-    assert site.http.post(f"/api/v1/alerts/{alert_id}/notes", headers=nurse,
-                          json={"text": "She is fine and resting.", "visibility": "relatives"}).status_code == 201
+    assert (
+        site.http.post(
+            f"/api/v1/alerts/{alert_id}/acknowledge", headers=nurse, json={"note": "Mrs L. refuses the hip protector"}
+        ).status_code
+        == 200
+    )
+    assert (
+        site.http.post(
+            f"/api/v1/alerts/{alert_id}/notes", headers=nurse, json={"text": "staff only: GP to review meds"}
+        ).status_code
+        == 201
+    )
+    assert (
+        site.http.post(
+            f"/api/v1/alerts/{alert_id}/notes",
+            headers=nurse,
+            json={"text": "She is fine and resting.", "visibility": "relatives"},
+        ).status_code
+        == 201
+    )
 
     staff_view = site.http.get(f"/api/v1/alerts/{alert_id}", headers=nurse).json()
     assert staff_view["acknowledged_by"] == "nurse" and staff_view["acknowledge_note"].startswith("Mrs L.")

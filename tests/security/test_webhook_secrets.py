@@ -6,9 +6,9 @@ from __future__ import annotations
 import pytest
 from standardwebhooks.webhooks import Webhook, WebhookVerificationError
 
-from carewatch.alerts.delivery import Dispatcher
-from carewatch.alerts.listen import Receiver
-from carewatch.alerts.settings import WebhookSettings
+from carewatch.webhooks.delivery import Dispatcher
+from carewatch.webhooks.listen import Receiver
+from carewatch.webhooks.settings import WebhookSettings
 
 PEPPER = b"test-pepper"
 HOOKS = WebhookSettings(allow_private_targets=True)
@@ -64,16 +64,24 @@ def test_rotation_signs_with_both_secrets_during_the_overlap(loopback_targets, s
 
 def test_rotation_without_overlap_retires_the_old_secret_at_once(loopback_targets, site, receiver):
     sub_id, old = _subscribe(site, receiver, who="admin")
-    new = site.http.post(f"/api/v1/webhooks/{sub_id}/secret", headers=site.h["admin"],
-                         json={"overlap_hours": 0}).json()["secret"]
+    new = site.http.post(
+        f"/api/v1/webhooks/{sub_id}/secret", headers=site.h["admin"], json={"overlap_hours": 0}
+    ).json()["secret"]
     _deliver_test(site, sub_id, who="admin")
     (record,) = receiver.received
     assert _verifies(new, record) and not _verifies(old, record)
 
 
-@pytest.mark.parametrize(("who", "body", "status"), [
-    ("nurse", {}, 403), ("rel2", {}, 404), ("rel1", {"overlap_hours": 1e9}, 422),
-    ("rel1", {"overlap_hours": "NaN"}, 422), ("rel1", {"overlap_hours": -1}, 422)])
+@pytest.mark.parametrize(
+    ("who", "body", "status"),
+    [
+        ("nurse", {}, 403),
+        ("rel2", {}, 404),
+        ("rel1", {"overlap_hours": 1e9}, 422),
+        ("rel1", {"overlap_hours": "NaN"}, 422),
+        ("rel1", {"overlap_hours": -1}, 422),
+    ],
+)
 def test_who_may_rotate_and_bad_overlaps(loopback_targets, site, receiver, who, body, status):
     sub_id, _ = _subscribe(site, receiver)
     r = site.http.post(f"/api/v1/webhooks/{sub_id}/secret", headers=site.h[who], json=body)

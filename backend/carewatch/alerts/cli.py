@@ -6,17 +6,21 @@ import argparse
 import json
 import threading
 
+from carewatch.alerts.enums import Severity
 from carewatch.errors import InputError
 
 
 def _listen(args: argparse.Namespace) -> int:
-    from carewatch.alerts.listen import Receiver
+    from carewatch.webhooks.listen import Receiver
 
     def show(record: dict) -> None:
         p = record["payload"]
         data = p.get("data", {})
-        print(f"[{record['id']}] {p.get('type')} {data.get('kind', '')} {data.get('severity', '')}: "
-              f"{data.get('summary', data.get('message', ''))}", flush=True)
+        print(
+            f"[{record['id']}] {p.get('type')} {data.get('kind', '')} {data.get('severity', '')}: "
+            f"{data.get('summary', data.get('message', ''))}",
+            flush=True,
+        )
         if args.json:
             print(json.dumps(p, indent=2), flush=True)
 
@@ -40,22 +44,29 @@ def _db(args):
 
 
 def _subscribe(args: argparse.Namespace) -> int:
-    from carewatch.alerts.service import subscribe
-    from carewatch.alerts.settings import WebhookSettings
+    from carewatch.webhooks.channels import is_channel_url
+    from carewatch.webhooks.service import Preferences, subscribe, subscribe_channel
+    from carewatch.webhooks.settings import WebhookSettings
 
     db, settings = _db(args)
+    preferences = Preferences(kinds=tuple(args.kinds), min_severity=args.min_severity)
+    target = (settings.pepper, WebhookSettings(), args.patient, args.url)
     try:
         with db.write() as s:
-            sub, secret = subscribe(s, settings.pepper, WebhookSettings(), args.patient, args.url,
-                                    kinds=args.kinds, min_severity=args.min_severity, created_by="cli")
+            if is_channel_url(args.url):  # an Apprise URL: mailto://, ntfys://, tgram://, …
+                sub = subscribe_channel(s, *target, preferences=preferences, created_by="cli")
+                shown = f"channel {sub.url} (stored encrypted)"
+            else:
+                sub, secret = subscribe(s, *target, preferences=preferences, created_by="cli")
+                shown = f"secret {secret} (shown once)"
     finally:
         db.dispose()
-    print(f"subscription {sub.id}: secret {secret} (shown once)")
+    print(f"subscription {sub.id}: {shown}")
     return 0
 
 
 def _test(args: argparse.Namespace) -> int:
-    from carewatch.alerts.service import send_test
+    from carewatch.webhooks.service import send_test
 
     db, _ = _db(args)
     try:
@@ -75,11 +86,15 @@ def register(subparsers) -> None:
     listen.add_argument("--json", action="store_true", help="also print each body")
     listen.set_defaults(func=_listen)
 
-    sub = subparsers.add_parser("webhook-subscribe", help="subscribe a URL to a patient's alerts")
+    sub = subparsers.add_parser(
+        "webhook-subscribe", help="subscribe a webhook URL or an Apprise channel URL to a patient's alerts"
+    )
     sub.add_argument("--patient", type=int, required=True)
-    sub.add_argument("--url", required=True)
+    sub.add_argument(
+        "--url", required=True, help="https://… (signed webhook) or an Apprise URL (mailto://, ntfys://, …)"
+    )
     sub.add_argument("--kinds", nargs="*", default=[])
-    sub.add_argument("--min-severity", default="info", choices=["info", "warning", "critical"])
+    sub.add_argument("--min-severity", default=Severity.INFO, choices=list(Severity))
     sub.add_argument("--database", metavar="URL")
     sub.set_defaults(func=_subscribe)
 

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import APIRouter, FastAPI
+from fastapi import FastAPI
 
 from carewatch.api import frontend, mount
 from carewatch.settings import Settings, get_settings
@@ -19,21 +20,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
 
     @asynccontextmanager
-    async def lifespan(app: FastAPI):
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if settings.migrate_on_start:
             migrate.upgrade(settings.database_url)
         app.state.db = Database(settings.database_url)
+        app.openapi()  # the routes and their schema (read for the allowed methods) before the first request
         try:
             yield
         finally:
             app.state.db.dispose()
 
     # /openapi.json, /docs and /redoc are served by carewatch.api.docs (access by setting, no CDN)
-    app = FastAPI(title="CareWatch", version="0.1.0", lifespan=lifespan, openapi_url=None, docs_url=None,
-                  redoc_url=None)
+    app = FastAPI(
+        title="CareWatch", version="0.1.0", lifespan=lifespan, openapi_url=None, docs_url=None, redoc_url=None
+    )
     app.state.settings = settings
-    api = APIRouter(prefix=API_PREFIX)
-    mount.install(app, api)
-    app.include_router(api)
-    frontend.mount(app)  # the dashboard at / and plotly.js, after the API routes
+    mount.install(app, API_PREFIX)
+    frontend.mount(app, settings.api)  # the dashboard at / and plotly.js, after the API routes
     return app

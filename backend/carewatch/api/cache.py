@@ -37,11 +37,17 @@ import re
 import threading
 import time
 from collections import OrderedDict
+from dataclasses import dataclass, field
 from http.cookies import SimpleCookie
 
 import anyio
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from carewatch.accounts import repository as accounts_repo
+from carewatch.accounts.enums import STAFF
+from carewatch.store.db import Database
 
 logger = logging.getLogger(__name__)
 CACHED = re.compile(r"^/api/v1/patients(/\d+(/(speed|bouts|events|daily))?)?/?$")
@@ -50,14 +56,30 @@ STATE_CHANGING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 MAX_ENTRIES = 4096
 MAX_PRINCIPALS = 16384
 MAX_BODY = 4 * 1024 * 1024
+clock = time.monotonic
+"""Seconds for the ages of entries (a module attribute so that tests can move time themselves)."""
 STALE_FACTOR = 3.0
 COOKIE = b"carewatch_session"
 
+CacheKey = tuple[str, str, bytes, bytes]  # audience, path, query string, Accept header
 
-def ttl_from_env() -> float:
-    from carewatch.api.settings import ApiSettings
 
-    return ApiSettings().cache_ttl_s
+@dataclass(frozen=True, slots=True)
+class _Entry:
+    """A kept 200 answer: when it was computed, its headers and its body."""
+
+    at: float
+    headers: list[tuple[bytes, bytes]]
+    body: bytes
+
+
+@dataclass(slots=True)
+class _Captured:
+    """An answer as the app sends it."""
+
+    status: int | None = None
+    headers: list[tuple[bytes, bytes]] = field(default_factory=list)
+    body: list[bytes] = field(default_factory=list)
 
 
 def credential_of(headers: dict[bytes, bytes]) -> str | None:
@@ -90,7 +112,7 @@ class Principals:
             self.items.clear()
 
     def cached(self, credential: str) -> str | None:
-        now = time.monotonic()
+        now = clock()
         with self.lock:
             hit = self.items.get(credential)
             if hit is None:
@@ -100,19 +122,18 @@ class Principals:
                 return None
             return hit[1]
 
-    def resolve(self, db, credential: str) -> str | None:
+    def resolve(self, db: Database, credential: str) -> str | None:
         """Look the credential up in the database (blocking); None if it is not a live session."""
-        from carewatch.api.auth.service import token_hash
-        from carewatch.store import accounts
+        from carewatch.accounts.service import token_hash
         from carewatch.store.models import utcnow
 
         now = utcnow()
         with db.session() as s:
-            found = accounts.live_session(s, token_hash(credential), now)
+            found = accounts_repo.live_session(s, token_hash(credential), now)
         if found is None:
             return None
-        audience = f"role:{found.role}" if found.role in ("admin", "nurse") else f"user:{found.user_id}"
-        until = time.monotonic() + min(self.ttl_s, (found.expires_at - now).total_seconds())
+        audience = f"role:{found.role}" if found.role in STAFF else f"user:{found.user_id}"
+        until = clock() + min(self.ttl_s, (found.expires_at - now).total_seconds())
         with self.lock:
             self.items[credential] = (until, audience)
             self.items.move_to_end(credential)
@@ -122,13 +143,13 @@ class Principals:
 
 
 class ResponseCache:
-    def __init__(self, app, ttl_s: float | None = None) -> None:
+    def __init__(self, app: ASGIApp, *, ttl_s: float) -> None:
         self.app = app
-        self.ttl_s = ttl_from_env() if ttl_s is None else ttl_s
+        self.ttl_s = ttl_s
         self.principals = Principals(self.ttl_s)
-        self.items: OrderedDict = OrderedDict()
-        self.inflight: dict = {}
-        self.tasks: set = set()
+        self.items: OrderedDict[CacheKey, _Entry] = OrderedDict()
+        self.inflight: dict[CacheKey, asyncio.Future[None]] = {}
+        self.tasks: set[asyncio.Task[None]] = set()
         self.lock = threading.Lock()
 
     def clear(self) -> None:
@@ -136,13 +157,13 @@ class ResponseCache:
         with self.lock:
             self.items.clear()
 
-    async def _audience(self, scope) -> str | None:
+    async def _audience(self, scope: Scope) -> str | None:
         credential = credential_of(dict(scope["headers"]))
         if credential is None:
             return None
         audience = self.principals.cached(credential)
         if audience is None:
-            db = getattr(scope["app"].state, "db", None)
+            db: Database | None = getattr(scope["app"].state, "db", None)
             if db is None:
                 return None
             try:
@@ -151,41 +172,45 @@ class ResponseCache:
                 return None
         return audience
 
-    async def _compute(self, scope, key, receive, send) -> None:
-        """Run the app; keep a 200 answer; pass the answer on to ``send`` (None: background refresh)."""
-        captured: dict = {"status": None, "headers": None, "body": []}
+    async def _compute(self, scope: Scope, key: CacheKey, receive: Receive | None, send: Send | None) -> None:
+        """Run the app; keep a 200 answer; pass the answer on to ``send`` (None, with ``receive``: background
+        refresh)."""
+        captured = _Captured()
 
-        async def _send(message):
+        async def _send(message: Message) -> None:
             if message["type"] == "http.response.start":
-                captured["status"], captured["headers"] = message["status"], list(message.get("headers", []))
+                captured.status, captured.headers = message["status"], list(message.get("headers", []))
             elif message["type"] == "http.response.body":
-                captured["body"].append(message.get("body", b""))
+                captured.body.append(message.get("body", b""))
             if send is not None:
                 await send(message)
 
-        async def _empty():
+        async def _empty() -> Message:
             return {"type": "http.request", "body": b"", "more_body": False}
 
         try:
-            await self.app(scope, receive if send is not None else _empty, _send)
+            await self.app(scope, receive if receive is not None else _empty, _send)
         finally:
-            body = b"".join(captured["body"])
+            body = b"".join(captured.body)
             with self.lock:
                 self.inflight.pop(key, None)
-                if captured["status"] == 200 and len(body) <= MAX_BODY:
-                    self.items[key] = (time.monotonic(), captured["headers"], body)
+                if captured.status == 200 and len(body) <= MAX_BODY:
+                    self.items[key] = _Entry(clock(), captured.headers, body)
                     self.items.move_to_end(key)
                     while len(self.items) > MAX_ENTRIES:
                         self.items.popitem(last=False)
                 else:
                     self.items.pop(key, None)
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or self.ttl_s <= 0:
             return await self.app(scope, receive, send)
         if scope["method"] != "GET":
-            if scope["method"] in STATE_CHANGING and not scope["path"].startswith(NO_INVALIDATION) \
-                    and credential_of(dict(scope["headers"])) is not None:
+            if (
+                scope["method"] in STATE_CHANGING
+                and not scope["path"].startswith(NO_INVALIDATION)
+                and credential_of(dict(scope["headers"])) is not None
+            ):
                 return await self.app(scope, receive, self._clearing_on_success(send))
             return await self.app(scope, receive, send)
         if not CACHED.match(scope["path"]):
@@ -194,17 +219,17 @@ class ResponseCache:
         if audience is None:
             return await self.app(scope, receive, send)
         headers = dict(scope["headers"])
-        key = (audience, scope["path"], scope.get("query_string", b""), headers.get(b"accept", b""))
-        now = time.monotonic()
+        key: CacheKey = (audience, scope["path"], scope.get("query_string", b""), headers.get(b"accept", b""))
+        now = clock()
         with self.lock:
             hit = self.items.get(key)
             running = self.inflight.get(key)
-            age = None if hit is None else now - hit[0]
-            refresh = hit is not None and age > self.ttl_s and running is None and age <= STALE_FACTOR * self.ttl_s
+            age = None if hit is None else now - hit.at
+            refresh = age is not None and age > self.ttl_s and running is None and age <= STALE_FACTOR * self.ttl_s
             if refresh:
                 self.inflight[key] = running = asyncio.get_running_loop().create_future()
-        if hit is not None and age <= STALE_FACTOR * self.ttl_s:
-            if refresh:
+        if hit is not None and age is not None and age <= STALE_FACTOR * self.ttl_s:
+            if refresh and running is not None:
                 task = asyncio.create_task(self._refresh(dict(scope), key, running))
                 self.tasks.add(task)
                 task.add_done_callback(self.tasks.discard)
@@ -224,14 +249,15 @@ class ResponseCache:
             if not running.done():
                 running.set_result(None)
 
-    def _clearing_on_success(self, send):
-        async def clearing_send(message) -> None:
+    def _clearing_on_success(self, send: Send) -> Send:
+        async def clearing_send(message: Message) -> None:
             if message["type"] == "http.response.start" and message["status"] < 400:
                 self.clear()  # the change is committed before its answer starts
             await send(message)
+
         return clearing_send
 
-    async def _refresh(self, scope, key, running) -> None:
+    async def _refresh(self, scope: Scope, key: CacheKey, running: asyncio.Future[None]) -> None:
         try:
             await self._compute(scope, key, None, None)
         except Exception:  # a background refresh has no caller: the stale answer stays, the next request retries
@@ -241,6 +267,6 @@ class ResponseCache:
                 running.set_result(None)
 
     @staticmethod
-    async def _replay(hit, send) -> None:
-        await send({"type": "http.response.start", "status": 200, "headers": hit[1]})
-        await send({"type": "http.response.body", "body": hit[2]})
+    async def _replay(hit: _Entry, send: Send) -> None:
+        await send({"type": "http.response.start", "status": 200, "headers": hit.headers})
+        await send({"type": "http.response.body", "body": hit.body})

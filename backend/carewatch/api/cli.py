@@ -12,6 +12,7 @@ import shutil
 import sys
 import tempfile
 
+from carewatch.accounts.enums import Role
 from carewatch.errors import InputError
 from carewatch.settings import get_settings
 from carewatch.store import migrate
@@ -22,8 +23,8 @@ def _url(args: argparse.Namespace) -> str:
 
 
 def _user_create(args: argparse.Namespace) -> int:
-    from carewatch.api.auth import service
-    from carewatch.api.auth.settings import AuthSettings
+    from carewatch.accounts import service
+    from carewatch.accounts.settings import AuthSettings
     from carewatch.store.db import Database
 
     generated = False
@@ -60,7 +61,7 @@ def _serve(args: argparse.Namespace) -> int:
     import uvicorn
     from pydantic import ValidationError
 
-    from carewatch.api.auth.settings import AuthSettings
+    from carewatch.accounts.settings import AuthSettings
 
     if args.workers < 1:
         raise InputError("--workers must be at least 1", field="workers")
@@ -76,8 +77,16 @@ def _serve(args: argparse.Namespace) -> int:
         metrics_dir = tempfile.mkdtemp(prefix="carewatch-metrics-")
         os.environ["PROMETHEUS_MULTIPROC_DIR"] = metrics_dir
     try:
-        uvicorn.run("carewatch.api.app:create_app", factory=True, host=args.host, port=args.port,
-                    workers=args.workers, log_level=args.log_level, server_header=False, **proxy_options(proxies))
+        uvicorn.run(
+            "carewatch.api.app:create_app",
+            factory=True,
+            host=args.host,
+            port=args.port,
+            workers=args.workers,
+            log_level=args.log_level,
+            server_header=False,
+            **proxy_options(proxies),
+        )
     finally:
         if metrics_dir is not None:
             shutil.rmtree(metrics_dir, ignore_errors=True)
@@ -94,8 +103,14 @@ def _metrics_token(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from carewatch.bench.api import run_api_bench
 
-    result = run_api_bench(patients=args.patients, days=args.days, clients=args.clients, seconds=args.seconds,
-                           workers=args.workers, database_url=args.database)
+    result = run_api_bench(
+        patients=args.patients,
+        days=args.days,
+        clients=args.clients,
+        seconds=args.seconds,
+        workers=args.workers,
+        database_url=args.database,
+    )
     print(json.dumps(result, indent=2))
     return 0
 
@@ -104,7 +119,7 @@ def register(subparsers) -> None:
     user = subparsers.add_parser("user", help="manage user accounts")
     parts = user.add_subparsers(dest="user_command", metavar="ACTION", required=True)
     create = parts.add_parser("create", help="create a user (e.g. the first admin)")
-    create.add_argument("--role", required=True, choices=("admin", "nurse", "relative"))
+    create.add_argument("--role", required=True, choices=list(Role))
     create.add_argument("--username", required=True)
     create.add_argument("--display-name", default="")
     create.add_argument("--password-stdin", action="store_true", help="read the password from the first stdin line")

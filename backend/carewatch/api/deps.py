@@ -8,10 +8,10 @@ from typing import Annotated
 from fastapi import Depends, Header, HTTPException, Request, status
 from sqlalchemy.orm import Session
 
+from carewatch.ingest import repository as ingest_repo
+from carewatch.ingest.models import ApiKey
 from carewatch.settings import Settings
-from carewatch.store import queries
 from carewatch.store.db import Database
-from carewatch.store.models import ApiKey
 
 
 def get_settings(request: Request) -> Settings:
@@ -55,7 +55,7 @@ def require_ingest_key(
     token = x_api_key
     if authorization and authorization.lower().startswith("bearer "):
         token = authorization[7:].strip()
-    key = queries.authenticate_api_key(session, settings.pepper, token) if token else None
+    key = ingest_repo.authenticate_api_key(session, settings.pepper, token) if token else None
     if key is None:
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED, "missing or invalid API key", headers={"WWW-Authenticate": "Bearer"}

@@ -17,15 +17,20 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 
-from carewatch.api.auth.dependencies import current_user
+from carewatch.accounts.dependencies import current_user
+from carewatch.accounts.enums import Role
 from carewatch.api.deps import SessionDep, SettingsDep
 from carewatch.api.enums import DocsAccess
 from carewatch.api.problems import responses
 
 router = APIRouter(include_in_schema=False)
 HERE = Path(__file__).resolve().parent / "docs_static"
-VENDOR = {"swagger-ui-bundle.js": "text/javascript", "swagger-ui.css": "text/css",
-          "redoc.standalone.js": "text/javascript", "favicon.png": "image/png"}
+VENDOR = {
+    "swagger-ui-bundle.js": "text/javascript",
+    "swagger-ui.css": "text/css",
+    "redoc.standalone.js": "text/javascript",
+    "favicon.png": "image/png",
+}
 OWN = {"swagger-init.js": "text/javascript"}
 
 SWAGGER_PAGE = """<!doctype html>
@@ -46,7 +51,7 @@ def docs_reader(request: Request, session: SessionDep, settings: SettingsDep) ->
     access = request.app.state.docs_access
     if access == DocsAccess.OFF:
         raise HTTPException(404, "Not Found")
-    if access == DocsAccess.ADMINS and current_user(request, session, settings).role != "admin":
+    if access == DocsAccess.ADMINS and current_user(request, session, settings).role != Role.ADMIN:
         raise HTTPException(403, "only admins may read the API documentation (CAREWATCH_API_DOCS)")
 
 

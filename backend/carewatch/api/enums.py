@@ -11,10 +11,3 @@ class DocsAccess(StrEnum):
     ADMINS = "admins"
     PUBLIC = "public"
     OFF = "off"
-
-
-class NoteVisibility(StrEnum):
-    """Who may read a note on an alert's trail."""
-
-    STAFF = "staff"
-    RELATIVES = "relatives"

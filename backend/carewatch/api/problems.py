@@ -1,6 +1,8 @@
 """RFC 9457 problem details for every error the API returns.
 
-``HTTPException``, request validation errors, :class:`carewatch.errors.InputError`,
+``HTTPException``, request validation errors, the domain errors of :mod:`carewatch.errors`
+(``InputError`` and ``RefusedError`` 422, ``UnauthorizedError`` 401, ``ForbiddenError`` 403,
+``NotFoundError`` 404, ``ConflictError`` 409, ``ThrottledError`` 429 with ``Retry-After``),
 the database being unreachable or busy (503 with ``Retry-After``: clients such
 as the gateway retry) and unexpected exceptions all become ``application/problem+json`` bodies with
 ``type``, ``title``, ``status``, ``detail`` and ``instance`` (plus ``errors``
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import logging
 from http import HTTPStatus
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
@@ -20,7 +23,15 @@ from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from carewatch.errors import InputError
+from carewatch.errors import (
+    ConflictError,
+    ForbiddenError,
+    InputError,
+    NotFoundError,
+    RefusedError,
+    ThrottledError,
+    UnauthorizedError,
+)
 
 MEDIA_TYPE = "application/problem+json"
 TYPE_BASE = "https://carewatch.example/problems/"
@@ -30,21 +41,31 @@ RETRY_AFTER_S = 2
 PROBLEM_SCHEMA = {
     "type": "object",
     "properties": {
-        "type": {"type": "string"}, "title": {"type": "string"}, "status": {"type": "integer"},
-        "detail": {"type": "string"}, "instance": {"type": "string"},
+        "type": {"type": "string"},
+        "title": {"type": "string"},
+        "status": {"type": "integer"},
+        "detail": {"type": "string"},
+        "instance": {"type": "string"},
         "errors": {"type": "array", "items": {"type": "object"}},
     },
     "required": ["type", "title", "status"],
 }
 
 
-def problem(status: int, detail: str | None = None, *, instance: str | None = None, type_: str | None = None,
-            headers: dict | None = None, **extra) -> JSONResponse:
+def problem(
+    status: int,
+    detail: str | None = None,
+    *,
+    instance: str | None = None,
+    type_: str | None = None,
+    headers: dict[str, str] | None = None,
+    **extra: Any,
+) -> JSONResponse:
     try:
         title = HTTPStatus(status).phrase
     except ValueError:
         title = "Error"
-    body = {"type": type_ or "about:blank", "title": title, "status": status}
+    body: dict[str, Any] = {"type": type_ or "about:blank", "title": title, "status": status}
     if detail:
         body["detail"] = detail
     if instance:
@@ -53,13 +74,14 @@ def problem(status: int, detail: str | None = None, *, instance: str | None = No
     return JSONResponse(jsonable_encoder(body), status_code=status, media_type=MEDIA_TYPE, headers=headers)
 
 
-def responses(*codes: int) -> dict:
+def responses(*codes: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` entries for the problem codes an endpoint can return."""
-    return {c: {"description": HTTPStatus(c).phrase, "content": {MEDIA_TYPE: {"schema": PROBLEM_SCHEMA}}}
-            for c in codes}
+    return {
+        c: {"description": HTTPStatus(c).phrase, "content": {MEDIA_TYPE: {"schema": PROBLEM_SCHEMA}}} for c in codes
+    }
 
 
-def document_problems(schema: dict, *, public_paths: frozenset[str]) -> dict:
+def document_problems(schema: dict[str, Any], *, public_paths: frozenset[str]) -> dict[str, Any]:
     """Make the OpenAPI document say what every operation can answer besides its own codes.
 
     Every error is ``application/problem+json``: FastAPI's default 422
@@ -89,38 +111,75 @@ def document_problems(schema: dict, *, public_paths: frozenset[str]) -> dict:
 
 def install(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
-    async def _http(request: Request, exc: StarletteHTTPException):
-        extra = dict(exc.detail) if isinstance(exc.detail, dict) else {}  # a dict: detail, type and extension members
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        # a dict: detail, type and extension members
+        extra: dict[str, Any] = dict(exc.detail) if isinstance(exc.detail, dict) else {}
         detail = exc.detail if isinstance(exc.detail, str) else extra.pop("detail", None)
         type_ = extra.pop("type", None)
         extra.pop("instance", None)
-        return problem(exc.status_code, detail, instance=request.url.path, type_=type_,
-                       headers=getattr(exc, "headers", None), **extra)
+        return problem(
+            exc.status_code,
+            detail,
+            instance=request.url.path,
+            type_=type_,
+            headers=getattr(exc, "headers", None),
+            **extra,
+        )
 
     @app.exception_handler(RequestValidationError)
-    async def _validation(request: Request, exc: RequestValidationError):
-        errors = [{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
-                  for e in exc.errors()]
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = [
+            {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")} for e in exc.errors()
+        ]
         first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
         detail = f"{'.'.join(str(p) for p in first['loc'])}: {first['msg']}"
         return problem(422, detail, instance=request.url.path, type_=TYPE_BASE + "validation", errors=errors)
 
     @app.exception_handler(InputError)
-    async def _input(request: Request, exc: InputError):
+    async def _input(request: Request, exc: InputError) -> JSONResponse:
         errors = [{"loc": [exc.field] if exc.field else [], "msg": exc.detail}]
         return problem(422, str(exc), instance=request.url.path, type_=TYPE_BASE + "validation", errors=errors)
 
+    @app.exception_handler(RefusedError)
+    async def _refused(request: Request, exc: RefusedError) -> JSONResponse:
+        return problem(422, exc.detail, instance=request.url.path, type_=TYPE_BASE + exc.problem_type, **exc.figures)
+
+    @app.exception_handler(UnauthorizedError)
+    async def _unauthorized(request: Request, exc: UnauthorizedError) -> JSONResponse:
+        return problem(401, exc.detail, instance=request.url.path)
+
+    @app.exception_handler(ForbiddenError)
+    async def _forbidden(request: Request, exc: ForbiddenError) -> JSONResponse:
+        return problem(403, exc.detail, instance=request.url.path)
+
+    @app.exception_handler(NotFoundError)
+    async def _not_found(request: Request, exc: NotFoundError) -> JSONResponse:
+        return problem(404, exc.detail, instance=request.url.path)
+
+    @app.exception_handler(ConflictError)
+    async def _conflict(request: Request, exc: ConflictError) -> JSONResponse:
+        return problem(409, exc.detail, instance=request.url.path)
+
+    @app.exception_handler(ThrottledError)
+    async def _throttled(request: Request, exc: ThrottledError) -> JSONResponse:
+        headers = {"Retry-After": str(exc.retry_after_s)}
+        return problem(429, exc.detail, instance=request.url.path, headers=headers)
+
     @app.exception_handler(DBAPIError)
     @app.exception_handler(PoolTimeout)
-    async def _database(request: Request, exc: Exception):
+    async def _database(request: Request, exc: Exception) -> JSONResponse:
         if not database_unavailable(exc):
             return await _unexpected(request, exc)
         log.warning("database unavailable on %s %s: %s", request.method, request.url.path, getattr(exc, "orig", exc))
-        return problem(503, "the database is unavailable or busy; retry shortly", instance=request.url.path,
-                       headers={"Retry-After": str(RETRY_AFTER_S)})
+        return problem(
+            503,
+            "the database is unavailable or busy; retry shortly",
+            instance=request.url.path,
+            headers={"Retry-After": str(RETRY_AFTER_S)},
+        )
 
     @app.exception_handler(Exception)
-    async def _unexpected(request: Request, exc: Exception):
+    async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
         return problem(500, "internal error; the server log has the details", instance=request.url.path)
 
@@ -143,6 +202,7 @@ def database_unavailable(exc: BaseException) -> bool:
     orig = exc.orig
     sqlstate = getattr(orig, "sqlstate", None)
     if type(orig).__module__.startswith("psycopg"):
-        return isinstance(exc, OperationalError) and (sqlstate is None
-                                                      or sqlstate.startswith(_TRANSIENT_SQLSTATE_PREFIXES))
+        return isinstance(exc, OperationalError) and (
+            sqlstate is None or sqlstate.startswith(_TRANSIENT_SQLSTATE_PREFIXES)
+        )
     return isinstance(exc, OperationalError) and str(orig).lower().startswith(_TRANSIENT_SQLITE)

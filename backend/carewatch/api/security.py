@@ -30,6 +30,7 @@ from collections.abc import Callable
 
 from starlette.exceptions import HTTPException
 from starlette.routing import compile_path
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from carewatch.api.problems import problem
 
@@ -51,16 +52,16 @@ HSTS = (b"strict-transport-security", b"max-age=31536000; includeSubDomains")
 class SecurityHeaders:
     """Pure ASGI middleware: adds :data:`HEADERS` (and HSTS over HTTPS) unless a response set them itself."""
 
-    def __init__(self, app) -> None:
+    def __init__(self, app: ASGIApp) -> None:
         self.app = app
 
-    async def __call__(self, scope, receive, send) -> None:
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         extra = HEADERS + ((HSTS,) if scope.get("scheme") == "https" else ())
 
-        async def with_headers(message) -> None:
+        async def with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
                 headers = list(message.get("headers", []))
                 present = {name.lower() for name, _ in headers}
@@ -81,25 +82,28 @@ class BodyTooLarge(HTTPException):
 class BodyLimit:
     """Pure ASGI middleware bounding request bodies: ``limit_bytes`` everywhere, ``limits_by_path`` overrides."""
 
-    def __init__(self, app, *, limit_bytes: int, limits_by_path: dict[str, int] | None = None) -> None:
+    def __init__(self, app: ASGIApp, *, limit_bytes: int, limits_by_path: dict[str, int] | None = None) -> None:
         self.app = app
         self.limit_bytes = limit_bytes
         self.limits_by_path = limits_by_path or {}
 
-    async def __call__(self, scope, receive, send) -> None:
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         limit = self.limits_by_path.get(scope["path"], self.limit_bytes)
         declared = dict(scope["headers"]).get(b"content-length")
         if declared is not None and (not declared.isdigit() or int(declared) > limit):
-            status, detail = (413, f"request body larger than {limit} bytes") if declared.isdigit() else (
-                400, "Content-Length is not a number")
+            status, detail = (
+                (413, f"request body larger than {limit} bytes")
+                if declared.isdigit()
+                else (400, "Content-Length is not a number")
+            )
             await problem(status, detail, instance=scope["path"], headers={"connection": "close"})(scope, receive, send)
             return
         received = 0
 
-        async def bounded():
+        async def bounded() -> Message:
             nonlocal received
             message = await receive()
             if message["type"] == "http.request":
@@ -118,10 +122,10 @@ class AllowedMethods:
     the first request (the routers are all included by then).
     """
 
-    def __init__(self, app, *, routes: Callable[[], list[tuple[str, set[str]]]]) -> None:
+    def __init__(self, app: ASGIApp, *, routes: Callable[[], list[tuple[str, set[str]]]]) -> None:
         self.app = app
         self.routes = routes
-        self._table: list[tuple[re.Pattern, frozenset[str]]] | None = None
+        self._table: list[tuple[re.Pattern[str], frozenset[str]]] | None = None
 
     def allowed(self, path: str) -> set[str] | None:
         """Methods the API serves ``path`` with (``HEAD`` and ``OPTIONS`` included); None if it serves none."""
@@ -135,7 +139,7 @@ class AllowedMethods:
             return None
         return methods | ({"HEAD"} if "GET" in methods else set()) | {"OPTIONS"}
 
-    async def __call__(self, scope, receive, send) -> None:
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
@@ -151,13 +155,15 @@ class AllowedMethods:
         elif method == "HEAD":
             await self.app({**scope, "method": "GET"}, receive, _without_body(send))
         else:
-            await problem(405, f"{method} is not allowed here", instance=scope["path"],
-                          headers={"allow": allow[1].decode()})(scope, receive, send)
+            await problem(
+                405, f"{method} is not allowed here", instance=scope["path"], headers={"allow": allow[1].decode()}
+            )(scope, receive, send)
 
 
-def _without_body(send):
-    async def head_send(message) -> None:
+def _without_body(send: Send) -> Send:
+    async def head_send(message: Message) -> None:
         if message["type"] == "http.response.body":
             message = {**message, "body": b""}
         await send(message)
+
     return head_send

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
-from pydantic import AliasChoices, Field
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import AliasChoices, Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from carewatch.api.enums import DocsAccess
 
@@ -13,9 +14,31 @@ from carewatch.api.enums import DocsAccess
 class ApiSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="CAREWATCH_API_", env_file=".env", extra="ignore")
 
-    cache_ttl_s: float = Field(default=1.0, ge=0, description="Polling GETs of /api/v1/patients… are served from a cache shared per audience (staff role, or the relative) this young; a logout reaches other worker processes within this time (0 turns it off).")
+    shift_starts: Annotated[list[str], NoDecode] = Field(
+        default_factory=lambda: ["07:00", "15:00", "23:00"],
+        description="Comma-separated local start times (HH:MM) of the site's shifts: the dashboard's \"shift\" range "
+        "shows the current one.",
+    )
+    alarm_repeat_s: float = Field(
+        default=30.0,
+        ge=5,
+        le=600,
+        description="A critical alert's alarm sound repeats this often on staff screens until acknowledged "
+        "(each browser may change it).",
+    )
+
+    chromium: str = Field(
+        default="chromium",
+        description="The Chromium that prints clinical reports to PDF (a name on PATH or a path).",
+    )
+    cache_ttl_s: float = Field(
+        default=1.0,
+        ge=0,
+        description="Polling GETs of /api/v1/patients… are served from a cache shared per audience (staff role, or the relative) this young; a logout reaches other worker processes within this time (0 turns it off).",
+    )
     max_body_bytes: int = Field(
-        default=64 * 1024, ge=1024,
+        default=64 * 1024,
+        ge=1024,
         description="Largest request body of every route but /api/v1/ingest (CAREWATCH_INGEST_MAX_BODY_BYTES); larger ones get 413 before they are read.",
     )
     docs: DocsAccess = Field(
@@ -23,18 +46,38 @@ class ApiSettings(BaseSettings):
         description="Who may read /openapi.json, /docs and /redoc: admins (signed in), public, or off (404).",
     )
     metrics_token_sha256: str | None = Field(
-        default=None, pattern=r"^[0-9a-f]{64}$",
+        default=None,
+        pattern=r"^[0-9a-f]{64}$",
         description="SHA-256 (hex) of a bearer token that may read /metrics (Prometheus); `carewatch metrics-token` makes one. Admins may always read it.",
     )
-    ready_heartbeat_max_age_s: float = Field(
-        default=60.0, gt=0, validation_alias=AliasChoices("CAREWATCH_READY_HEARTBEAT_MAX_AGE_S"),
+    ready_heartbeat_max_age_s: float = Field(  # type: ignore[pydantic-alias]  # has a default; config.py reads .choices
+        default=60.0,
+        gt=0,
+        validation_alias=AliasChoices("CAREWATCH_READY_HEARTBEAT_MAX_AGE_S"),
         description="/readyz fails when no worker beat this recently.",
     )
-    frontend_dir: Path | None = Field(
-        default=None, validation_alias=AliasChoices("CAREWATCH_FRONTEND_DIR"),
+    frontend_dir: Path | None = Field(  # type: ignore[pydantic-alias]  # has a default; config.py reads .choices
+        default=None,
+        validation_alias=AliasChoices("CAREWATCH_FRONTEND_DIR"),
         description="Dashboard files (default: the frontend shipped in the package, carewatch/frontend).",
     )
-    migrations_dir: Path | None = Field(
-        default=None, validation_alias=AliasChoices("CAREWATCH_MIGRATIONS_DIR"),
+
+    @field_validator("shift_starts", mode="before")
+    @classmethod
+    def _shifts(cls, value: str | list[str]) -> list[str]:
+        items = [v.strip() for v in (value.split(",") if isinstance(value, str) else value) if v.strip()]
+        for item in items:
+            hours, _, minutes = item.partition(":")
+            if not (
+                hours.isdigit() and minutes.isdigit() and int(hours) < 24 and int(minutes) < 60 and len(minutes) == 2
+            ):
+                raise ValueError(f"CAREWATCH_API_SHIFT_STARTS: {item!r} is not a time HH:MM")
+        if not items or len(set(items)) != len(items):
+            raise ValueError("CAREWATCH_API_SHIFT_STARTS: give one or more distinct times HH:MM")
+        return sorted(f"{int(i.split(':')[0]):02d}:{i.split(':')[1]}" for i in items)
+
+    migrations_dir: Path | None = Field(  # type: ignore[pydantic-alias]  # has a default; config.py reads .choices
+        default=None,
+        validation_alias=AliasChoices("CAREWATCH_MIGRATIONS_DIR"),
         description="Alembic scripts (default: the ones shipped in the package, carewatch/migrations).",
     )

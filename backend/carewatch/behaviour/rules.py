@@ -2,7 +2,7 @@
 
 Every rule takes plain data (dicts, datetimes, numbers) and a
 :class:`Thresholds`, and returns :class:`Candidate` objects; the worker
-turns candidates into alerts (``carewatch.store.alerts.raise_alert``), which
+turns candidates into alerts (``carewatch.alerts.repository.raise_alert``), which
 merges a candidate into an existing alert of the same episode.  Times are
 timezone-aware UTC datetimes; hours of the day are judged in the patient's
 time zone.
@@ -17,19 +17,18 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
+from typing import Any
 from zoneinfo import ZoneInfo
 
 import numpy as np
 
+from carewatch.alerts.enums import AlertKind, Audience, Severity
 from carewatch.errors import InputError
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
 log = logging.getLogger(__name__)
 WANDERING_PATTERNS = ("pacing", "lapping", "random")
-RELATIVE_KINDS = ("fall", "wandering", "inactivity", "night_activity", "unusual_activity", "sensor_offline")
-ADMIN_KINDS = ("calibration_drift", "webhook_disabled")
-KINDS = RELATIVE_KINDS + ADMIN_KINDS
 
 
 @dataclass(frozen=True)
@@ -62,6 +61,12 @@ class Thresholds:
         Days of baseline.
     offline_after_s : float
         An assigned board silent this long is offline, s.
+    no_signal_after_s : float
+        A board silent this long after a fall, an impact or during an open critical alert raises the
+        critical ``no_signal_after_fall``, s (the gateway forwards every second: this is many missed
+        forwards, yet well within the minute a fallen patient may wait).
+    no_signal_fall_window_s : float
+        Silence counts as "after a fall" this long after the fall's start, s.
     drift_gravity_pct : float
         Largest deviation of still |a| from 9.81 m/s², per cent.
     drift_disagree_pct : float
@@ -84,6 +89,8 @@ class Thresholds:
     unusual_min_baseline: int = 7
     baseline_days: int = 14
     offline_after_s: float = 900.0
+    no_signal_after_s: float = 30.0
+    no_signal_fall_window_s: float = 1800.0
     drift_gravity_pct: float = 4.0
     drift_disagree_pct: float = 3.0
     drift_min_still_s: float = 60.0
@@ -108,8 +115,11 @@ class Thresholds:
             lo, hi = THRESHOLD_RANGES[name]
             default = getattr(defaults, name)
             if isinstance(default, tuple):
-                if (not isinstance(value, (list, tuple)) or len(value) != 2
-                        or not all(type(v) is int and lo <= v <= hi for v in value)):
+                if (
+                    not isinstance(value, (list, tuple))
+                    or len(value) != 2
+                    or not all(type(v) is int and lo <= v <= hi for v in value)
+                ):
                     raise InputError(f"must be two whole hours {lo}..{hi} (first, end), e.g. [22, 6]", field=name)
                 if value[0] == value[1]:
                     raise InputError("first and end hour must differ", field=name)
@@ -129,13 +139,15 @@ class Thresholds:
         return clean
 
     @classmethod
-    def with_overrides(cls, overrides: dict | None) -> "Thresholds":
+    def with_overrides(cls, overrides: dict | None) -> Thresholds:
         """Defaults with ``overrides`` applied; unknown names or bad values raise InputError."""
         values = cls.validate_overrides(overrides)
-        return replace(cls(), **{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+        # validated values of fields of different types (float, int, hour pairs)
+        changes: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+        return replace(cls(), **changes)
 
     @classmethod
-    def effective(cls, stored: dict | None) -> "Thresholds":
+    def effective(cls, stored: dict | None) -> Thresholds:
         """Defaults with the *valid* stored overrides applied: a value stored before the ranges existed
         (``NaN``, ``true``, out of range) falls back to its default instead of stopping the worker."""
         good = {}
@@ -169,6 +181,9 @@ THRESHOLD_RANGES: dict[str, tuple[float, float]] = {
     # the gateway forwards about every second and the worker checks every few: below a minute a
     # healthy board flaps offline; above a week nobody is told
     "offline_after_s": (60.0, 7 * 86400.0),
+    # several missed forwards at least; at most ten minutes of a fallen patient's silence
+    "no_signal_after_s": (10.0, 600.0),
+    "no_signal_fall_window_s": (60.0, 86400.0),
     "drift_gravity_pct": (0.5, 50.0),  # per cent of g; below the noise of a 10-bit ±3 g part it always fires
     "drift_disagree_pct": (0.5, 50.0),
     "drift_min_still_s": (1.0, 86400.0),
@@ -186,7 +201,7 @@ class Candidate:
     end_at: datetime
     summary: str
     evidence: dict = field(default_factory=dict)
-    audience: str = "relatives"
+    audience: Audience = Audience.RELATIVES
     merge_gap_s: float = 0.0
 
 
@@ -201,7 +216,7 @@ def _local_hour(epoch_s: float, zone: ZoneInfo) -> int:
 
 
 def _utc(epoch_s: float) -> datetime:
-    return datetime.fromtimestamp(epoch_s, timezone.utc)
+    return datetime.fromtimestamp(epoch_s, UTC)
 
 
 def falls(events: list[dict]) -> list[Candidate]:
@@ -211,8 +226,8 @@ def falls(events: list[dict]) -> list[Candidate]:
         at = event["at"]
         out.append(
             Candidate(
-                "fall",
-                "critical",
+                AlertKind.FALL,
+                Severity.CRITICAL,
                 at,
                 at,
                 f"Possible fall (impact {event.get('peak_g', 0):.1f} g, {event.get('rule', 'rule')})",
@@ -255,11 +270,11 @@ def wandering(bouts: list[dict], th: Thresholds) -> list[Candidate]:
         by_pattern: dict[str, float] = {}
         for b in episode:
             by_pattern[b["pattern"]] = by_pattern.get(b["pattern"], 0.0) + (b["end_at"] - b["start_at"]).total_seconds()
-        dominant = max(by_pattern, key=by_pattern.get)
+        dominant = max(by_pattern, key=by_pattern.__getitem__)
         out.append(
             Candidate(
-                "wandering",
-                "warning",
+                AlertKind.WANDERING,
+                Severity.WARNING,
                 start,
                 end,
                 f"Wandering ({dominant}) for {duration_s / 60:.0f} min",
@@ -313,8 +328,8 @@ def inactivity(minutes: list[dict], tz: str, th: Thresholds) -> list[Candidate]:
         if duration_s >= th.inactivity_max_s:
             out.append(
                 Candidate(
-                    "inactivity",
-                    "warning",
+                    AlertKind.INACTIVITY,
+                    Severity.WARNING,
                     _utc(run[0]["t"]),
                     _utc(run[-1]["t"] + 60),
                     f"No activity for {duration_s / 3600:.1f} h during the day",
@@ -329,7 +344,11 @@ def night_activity(minutes: list[dict], tz: str, th: Thresholds) -> list[Candida
     """Night episodes (local ``night_hours``) with at least ``night_min_active_s`` of movement."""
     zone = ZoneInfo(tz)
     active = sorted(
-        (m for m in minutes if m["moving_s"] >= th.active_minute_moving_s and in_hours(_local_hour(m["t"], zone), th.night_hours)),
+        (
+            m
+            for m in minutes
+            if m["moving_s"] >= th.active_minute_moving_s and in_hours(_local_hour(m["t"], zone), th.night_hours)
+        ),
         key=lambda m: m["t"],
     )
     groups: list[list[dict]] = []
@@ -345,8 +364,8 @@ def night_activity(minutes: list[dict], tz: str, th: Thresholds) -> list[Candida
             continue
         out.append(
             Candidate(
-                "night_activity",
-                "warning",
+                AlertKind.NIGHT_ACTIVITY,
+                Severity.WARNING,
                 _utc(group[0]["t"]),
                 _utc(group[-1]["t"] + 60),
                 f"Active at night: {moving_s / 60:.0f} min of movement",
@@ -362,8 +381,9 @@ def night_activity(minutes: list[dict], tz: str, th: Thresholds) -> list[Candida
     return out
 
 
-def unusual_activity(hour_start: datetime, active_s: float, baseline_s: list[float], th: Thresholds,
-                     *, day_end: datetime | None = None) -> Candidate | None:
+def unusual_activity(
+    hour_start: datetime, active_s: float, baseline_s: list[float], th: Thresholds, *, day_end: datetime | None = None
+) -> Candidate | None:
     """This hour's (or day's) active seconds against the same period of earlier days (robust z-score).
 
     The spread is the MAD scaled to a standard deviation (×1.4826), with a
@@ -386,10 +406,10 @@ def unusual_activity(hour_start: datetime, active_s: float, baseline_s: list[flo
     direction = "more" if z > 0 else "less"
     unit = "day" if day else "hour"
     return Candidate(
-        "unusual_activity",
-        "info",
+        AlertKind.UNUSUAL_ACTIVITY,
+        Severity.INFO,
         hour_start,
-        day_end if day else hour_start + timedelta(hours=1),
+        day_end if day_end is not None else hour_start + timedelta(hours=1),
         f"Unusual {unit}: {active_s / 60:.0f} min active, usually {median / 60:.0f} min ({direction})",
         {
             "period": unit,
@@ -403,21 +423,53 @@ def unusual_activity(hour_start: datetime, active_s: float, baseline_s: list[flo
     )
 
 
-def sensor_offline(device_id: int, serial: str, last_frame_at: datetime | None, since: datetime, now: datetime,
-                   th: Thresholds) -> Candidate | None:
+def sensor_offline(
+    device_id: int, serial: str, last_frame_at: datetime | None, since: datetime, now: datetime, th: Thresholds
+) -> Candidate | None:
     """An assigned board that sent nothing for ``offline_after_s`` (since ``last_frame_at`` or ``since``)."""
     silent_from = max(last_frame_at, since) if last_frame_at else since
     silent_s = (now - silent_from).total_seconds()
     if silent_s < th.offline_after_s:
         return None
     return Candidate(
-        "sensor_offline",
-        "warning",
+        AlertKind.SENSOR_OFFLINE,
+        Severity.WARNING,
         silent_from,
         now,
         f"Board {serial} sent nothing for {silent_s / 60:.0f} min",
-        {"device_id": device_id, "serial_number": serial, "silent_s": round(silent_s, 1),
-         "last_frame_at": last_frame_at.isoformat() if last_frame_at else None, "threshold_s": th.offline_after_s},
+        {
+            "device_id": device_id,
+            "serial_number": serial,
+            "silent_s": round(silent_s, 1),
+            "last_frame_at": last_frame_at.isoformat() if last_frame_at else None,
+            "threshold_s": th.offline_after_s,
+        },
+        merge_gap_s=float("inf"),
+    )
+
+
+def no_signal_after_fall(
+    device_id: int, serial: str, last_frame_at: datetime, now: datetime, cause: str, th: Thresholds
+) -> Candidate | None:
+    """A board silent for ``no_signal_after_s`` when ``cause`` (a recent fall, an impact just before the
+    silence, an open critical alert) makes its silence an emergency: critical, until staff resolve it."""
+    silent_s = (now - last_frame_at).total_seconds()
+    if silent_s < th.no_signal_after_s:
+        return None
+    return Candidate(
+        AlertKind.NO_SIGNAL_AFTER_FALL,
+        Severity.CRITICAL,
+        last_frame_at,
+        now,
+        f"No signal from board {serial} since {last_frame_at:%H:%M:%S} UTC, {cause}",
+        {
+            "device_id": device_id,
+            "serial_number": serial,
+            "last_frame_at": last_frame_at.isoformat(),
+            "silent_s": round(silent_s, 1),
+            "cause": cause,
+            "threshold_s": th.no_signal_after_s,
+        },
         merge_gap_s=float("inf"),
     )
 
@@ -441,8 +493,8 @@ def calibration_drift(still_gravity: dict, start_at: datetime, end_at: datetime,
     if not reasons:
         return None
     return Candidate(
-        "calibration_drift",
-        "info",
+        AlertKind.CALIBRATION_DRIFT,
+        Severity.INFO,
         start_at,
         end_at,
         "Recalibrate: " + "; ".join(reasons),
@@ -453,6 +505,6 @@ def calibration_drift(still_gravity: dict, start_at: datetime, end_at: datetime,
             "threshold_pct": th.drift_gravity_pct,
             "disagree_threshold_pct": th.drift_disagree_pct,
         },
-        audience="admins",
+        audience=Audience.ADMINS,
         merge_gap_s=24 * 3600.0,
     )

@@ -14,8 +14,9 @@ from carewatch.bench.metrics import recording_metrics
 from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import METHODS, Pipeline
 
-CONFIGURATIONS = tuple((method, None) for method in METHODS) + (("anchored", "beta"),)
+CONFIGURATIONS = (*tuple((method, None) for method in METHODS), ("anchored", "beta"))
 """(method, heading) rows: the paper's methods, CareWatch's default, and the default with the paper's heading."""
+
 
 def _label(method: str, heading: str | None) -> str:
     return method if heading is None else f"{method}+{heading}"
@@ -79,8 +80,11 @@ def format_table(results: dict) -> str:
     for label, r in results.items():
         g = r["speed_rmse_by_gait"]
         # The foot model keeps both feet flat through a fall: these rows cannot say anything about falls.
-        falls = ("not modelled", "not modelled") if label in FOOT_CONFIGURATIONS else (
-            f"{100 * r['fall_sensitivity']:.0f} %", f"{100 * r['fall_specificity']:.0f} %")
+        falls = (
+            ("not modelled", "not modelled")
+            if label in FOOT_CONFIGURATIONS
+            else (f"{100 * r['fall_sensitivity']:.0f} %", f"{100 * r['fall_specificity']:.0f} %")
+        )
         lines.append(
             f"| {label} | {r['speed_rmse_mps']:.3f} | {g.get('steps', float('nan')):.3f} / {g.get('smooth', float('nan')):.3f} "
             f"| {100 * r['bout_speed_median_rel_error']:.1f} % | {r['bout_disparity_median']:.4f} "
@@ -91,7 +95,9 @@ def format_table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def run_accuracy_bench(seeds_per_case: int = 3, seed_base: int | None = None, sisfall_root: Path | None = None, progress=None) -> dict:
+def run_accuracy_bench(
+    seeds_per_case: int = 3, seed_base: int | None = None, sisfall_root: Path | None = None, progress=None
+) -> dict:
     """Run the whole accuracy benchmark and return its figures and markdown."""
     from carewatch.sim import simulate
 
@@ -108,16 +114,19 @@ def run_accuracy_bench(seeds_per_case: int = 3, seed_base: int | None = None, si
         results[label] = evaluate_configuration(items, simulations, method, heading)
         progress(f"evaluated {label} ({time.perf_counter() - started:.0f} s)")
     for label, gyro in FOOT_CONFIGURATIONS.items():
-        feet = {item: simulate(item.scenario, seed=item.seed, gait=item.gait, variant=item.variant, mount="foot",
-                               gyro=gyro) for item in items}
+        feet = {
+            item: simulate(item.scenario, seed=item.seed, gait=item.gait, variant=item.variant, mount="foot", gyro=gyro)
+            for item in items
+        }
         results[label] = evaluate_pipeline(items, feet, FootPipeline())
         progress(f"evaluated {label} ({time.perf_counter() - started:.0f} s)")
-    report = {"simulated": results, "markdown": [format_table(results)]}
+    markdown = [format_table(results)]
+    report: dict[str, object] = {"simulated": results, "markdown": markdown}
     if sisfall_root is not None:
         from carewatch.bench.sisfall import format_report, sisfall_report
 
         falls = sisfall_report(sisfall_root)
         report["sisfall_falls"] = falls
-        report["markdown"].append(format_report(falls))
+        markdown.append(format_report(falls))
         progress(f"SisFall done ({time.perf_counter() - started:.0f} s)")
     return report

@@ -21,14 +21,19 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from zoneinfo import ZoneInfo
 
 import numpy as np
 
-from carewatch.store import analysis, migrate, queries, results
+from carewatch.devices import repository as devices_repo
+from carewatch.patients import repository as patients_repo
+from carewatch.results import repository as results_repo
+from carewatch.store import migrate
 from carewatch.store.db import Database
+from carewatch.windows import repository as windows_repo
+from carewatch.windows.planner import floor_time
 
 WINDOW_S = 600
 TARGET_P99_MS = 50.0
@@ -40,79 +45,138 @@ def _window_data(rng: np.random.Generator, start: float, zone: ZoneInfo) -> tupl
     busy = 0.25 if 8 <= hour < 21 else 0.03
     speed = np.zeros(WINDOW_S)
     bouts = []
-    t = 0
-    while t < WINDOW_S:
-        if rng.random() < busy / 20:
-            n = int(rng.integers(20, 120))
-            v = float(rng.uniform(0.4, 1.1))
-            speed[t:t + n] = np.clip(v + rng.normal(0, 0.08, min(n, WINDOW_S - t)), 0, None)
-            k = np.linspace(0, 1, 16)
-            heading = rng.uniform(0, 2 * np.pi)
-            bouts.append({"start_at": start + t, "end_at": start + min(t + n, WINDOW_S), "mean_speed_mps": v,
-                          "distance_m": v * n, "pattern": str(rng.choice(["direct", "pacing", "lapping", "random"])),
-                          "confidence": float(rng.uniform(0.5, 0.95)),
-                          "path": {"t": [round(start + t + x * n, 3) for x in k],
-                                   "x": [round(float(v * n * x * np.cos(heading)), 3) for x in k],
-                                   "y": [round(float(v * n * x * np.sin(heading)), 3) for x in k]}})
-            t += n
-        t += 1
-    minutes = []
-    for m0 in range(0, WINDOW_S, 60):
-        part = speed[m0:m0 + 60]
-        mov = float((part > 0.15).sum())
-        minutes.append({"t": start + m0, "covered_s": 60.0, "moving_s": mov, "still_s": 60.0 - mov,
-                        "distance_m": round(float(part.sum()), 2), "mean_speed_mps": round(float(part.mean()), 3),
-                        "max_speed_mps": round(float(part.max()), 3)})
-    return [round(float(s), 3) for s in speed], minutes, bouts, float((speed > 0.15).sum()), float(speed.sum())
+    free_from = 0
+    for t in np.flatnonzero(rng.random(WINDOW_S) < busy / 20).tolist():  # a bout may start at these seconds
+        if t < free_from:
+            continue
+        n = int(rng.integers(20, 120))
+        v = float(rng.uniform(0.4, 1.1))
+        speed[t : t + n] = np.clip(v + rng.normal(0, 0.08, min(n, WINDOW_S - t)), 0, None)
+        k = np.linspace(0, 1, 16)
+        heading = rng.uniform(0, 2 * np.pi)
+        bouts.append(
+            {
+                "start_at": start + t,
+                "end_at": start + min(t + n, WINDOW_S),
+                "mean_speed_mps": v,
+                "distance_m": v * n,
+                "pattern": str(rng.choice(["direct", "pacing", "lapping", "random"])),
+                "confidence": float(rng.uniform(0.5, 0.95)),
+                "path": {
+                    "t": np.round(start + t + k * n, 3).tolist(),
+                    "x": np.round(v * n * k * np.cos(heading), 3).tolist(),
+                    "y": np.round(v * n * k * np.sin(heading), 3).tolist(),
+                },
+            }
+        )
+        free_from = t + n + 1  # a second of rest after each bout
+    per_minute = speed.reshape(-1, 60)
+    moving = (per_minute > 0.15).sum(axis=1).astype(float)
+    distance = np.round(per_minute.sum(axis=1), 2)
+    mean, peak = np.round(per_minute.mean(axis=1), 3), np.round(per_minute.max(axis=1), 3)
+    minutes = [
+        {
+            "t": start + 60 * m,
+            "covered_s": 60.0,
+            "moving_s": float(moving[m]),
+            "still_s": 60.0 - float(moving[m]),
+            "distance_m": float(distance[m]),
+            "mean_speed_mps": float(mean[m]),
+            "max_speed_mps": float(peak[m]),
+        }
+        for m in range(len(per_minute))
+    ]
+    return np.round(speed, 3).tolist(), minutes, bouts, float((speed > 0.15).sum()), float(speed.sum())
 
 
-def seed_week(db: Database, *, patients: int = 20, days: int = 7, end: datetime | None = None, seed: int = 1
-              ) -> list[int]:
+def seed_week(
+    db: Database, *, patients: int = 20, days: int = 7, end: datetime | None = None, seed: int = 1
+) -> list[int]:
     """Patients, boards and ``days`` of analysed windows up to ``end``; returns the patient ids."""
     rng = np.random.default_rng(seed)
-    end = end or datetime.now(timezone.utc)
-    first = analysis.floor_time(end - timedelta(days=days), WINDOW_S)
+    end = end or datetime.now(UTC)
+    first = floor_time(end - timedelta(days=days), WINDOW_S)
     n_windows = int((end - first).total_seconds() // WINDOW_S)
     ids = []
     with db.write() as s:
         base_radio = 0x5EED0000
         for i in range(patients):
-            p = queries.create_patient(s, f"Patient {i + 1:02d}", timezone="Europe/Berlin")
-            d = queries.register_device(s, serial_number=f"BENCH-{p.id}", radio_id=base_radio + p.id, separation_m=0.1)
-            queries.assign_device(s, d.id, p.id, first - timedelta(hours=1))
+            p = patients_repo.create_patient(s, f"Patient {i + 1:02d}", timezone="Europe/Berlin")
+            d = devices_repo.register_device(
+                s, serial_number=f"BENCH-{p.id}", radio_id=base_radio + p.id, separation_m=0.1
+            )
+            devices_repo.assign_device(s, d.id, p.id, first - timedelta(hours=1))
             d.last_frame_at = end
             ids.append((p.id, d.id))
     zone = ZoneInfo("Europe/Berlin")
     for pid, did in ids:
         with db.write() as s:
-            wid = results.next_window_id(s)
-            windows, rows, bouts = [], [], []
+            wid = results_repo.next_window_id(s)
+            windows: list[dict] = []  # column dicts of the analysis windows, their results and bouts
+            rows: list[dict] = []
+            bouts: list[dict] = []
             for k in range(n_windows):
                 w0 = first + timedelta(seconds=k * WINDOW_S)
                 speed, minutes, wb, active, dist = _window_data(rng, w0.timestamp(), zone)
                 local = w0.astimezone(zone)
-                windows.append({"id": wid, "device_id": did, "patient_id": pid, "start_at": w0,
-                                "end_at": w0 + timedelta(seconds=WINDOW_S), "status": "done", "ready_at": w0,
-                                "revision": 1, "latest_received_at": w0, "claimed_revision": 1, "attempts": 1,
-                                "completed_runs": 1, "analysed_at": w0 + timedelta(seconds=WINDOW_S)})
+                windows.append(
+                    {
+                        "id": wid,
+                        "device_id": did,
+                        "patient_id": pid,
+                        "start_at": w0,
+                        "end_at": w0 + timedelta(seconds=WINDOW_S),
+                        "status": "done",
+                        "ready_at": w0,
+                        "revision": 1,
+                        "latest_received_at": w0,
+                        "claimed_revision": 1,
+                        "attempts": 1,
+                        "completed_runs": 1,
+                        "analysed_at": w0 + timedelta(seconds=WINDOW_S),
+                    }
+                )
                 pattern_s: dict[str, float] = {}
                 for b in wb:
                     pattern_s[b["pattern"]] = pattern_s.get(b["pattern"], 0.0) + b["end_at"] - b["start_at"]
-                rows.append({"window_id": wid, "patient_id": pid, "start_at": w0, "local_day": local.date().isoformat(),
-                             "local_hour": local.hour, "frames": WINDOW_S * 162, "covered_s": float(WINDOW_S),
-                             "active_s": active, "still_s": WINDOW_S - active, "distance_m": dist,
-                             "n_bouts": len(wb), "night_active_s": active if not 8 <= local.hour < 21 else 0.0,
-                             "pattern_s": pattern_s, "speed_1hz_mps": speed, "minutes": minutes, "noise": {},
-                             "still_gravity": {}, "pattern": {"label": "none", "confidence": 0.0},
-                             "worker": "seed", "analysed_at": w0})
+                rows.append(
+                    {
+                        "window_id": wid,
+                        "patient_id": pid,
+                        "start_at": w0,
+                        "local_day": local.date().isoformat(),
+                        "local_hour": local.hour,
+                        "frames": WINDOW_S * 162,
+                        "covered_s": float(WINDOW_S),
+                        "active_s": active,
+                        "still_s": WINDOW_S - active,
+                        "distance_m": dist,
+                        "n_bouts": len(wb),
+                        "night_active_s": active if not 8 <= local.hour < 21 else 0.0,
+                        "pattern_s": pattern_s,
+                        "speed_1hz_mps": speed,
+                        "minutes": minutes,
+                        "noise": {},
+                        "still_gravity": {},
+                        "pattern": {"label": "none", "confidence": 0.0},
+                        "worker": "seed",
+                        "analysed_at": w0,
+                    }
+                )
                 for b in wb:
-                    bouts.append({**b, "window_id": wid, "patient_id": pid,
-                                  "start_at": datetime.fromtimestamp(b["start_at"], timezone.utc),
-                                  "end_at": datetime.fromtimestamp(b["end_at"], timezone.utc)})
+                    bouts.append(
+                        {
+                            **b,
+                            "window_id": wid,
+                            "patient_id": pid,
+                            "start_at": datetime.fromtimestamp(b["start_at"], UTC),
+                            "end_at": datetime.fromtimestamp(b["end_at"], UTC),
+                        }
+                    )
                 wid += 1
-            results.seed_analysed_windows(s, windows, rows, bouts)
+            results_repo.seed_analysed_windows(s, windows, rows, bouts)
             for day in sorted({r["local_day"] for r in rows}):
-                analysis.refresh_daily(s, pid, day)
+                windows_repo.refresh_daily(s, pid, day)
     return [pid for pid, _ in ids]
 
 
@@ -122,14 +186,16 @@ def seed_week(db: Database, *, patients: int = 20, days: int = 7, end: datetime 
 async def _client(host: str, port: int, paths: list[str], token: str, stop_at: float, lat: list, errors: list):
     """One keep-alive connection sending ``paths`` round-robin (from a random start) until ``stop_at``."""
     i = random.randrange(len(paths))
-    reader = writer = None
+    reader: asyncio.StreamReader | None = None
+    writer: asyncio.StreamWriter | None = None
     while time.perf_counter() < stop_at:
-        if writer is None:
+        if reader is None or writer is None:  # both set together: not yet connected, or dropped below
             reader, writer = await asyncio.open_connection(host, port)
         path = paths[i % len(paths)]
         i += 1
-        req = (f"GET {path} HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {token}\r\n"
-               f"Accept: application/json\r\n\r\n").encode()
+        req = (
+            f"GET {path} HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {token}\r\nAccept: application/json\r\n\r\n"
+        ).encode()
         t0 = time.perf_counter()
         try:
             writer.write(req)
@@ -160,17 +226,22 @@ def _load(host: str, port: int, paths: list[str], tokens: list[str], clients: in
 
     async def main():
         stop_at = time.perf_counter() + seconds
-        await asyncio.gather(*(_client(host, port, paths, tokens[i % len(tokens)], stop_at, lat, errors)
-                               for i in range(clients)))
+        await asyncio.gather(
+            *(_client(host, port, paths, tokens[i % len(tokens)], stop_at, lat, errors) for i in range(clients))
+        )
 
     t0 = time.perf_counter()
     asyncio.run(main())
     wall = time.perf_counter() - t0
     ms = np.array(lat) * 1000
-    return {"requests": len(lat), "errors": len(errors), "requests_per_s": round(len(lat) / wall, 1),
-            "p50_ms": round(float(np.percentile(ms, 50)), 2) if len(ms) else None,
-            "p99_ms": round(float(np.percentile(ms, 99)), 2) if len(ms) else None,
-            "meets_p99_target": bool(len(ms) and np.percentile(ms, 99) <= TARGET_P99_MS)}
+    return {
+        "requests": len(lat),
+        "errors": len(errors),
+        "requests_per_s": round(len(lat) / wall, 1),
+        "p50_ms": round(float(np.percentile(ms, 50)), 2) if len(ms) else None,
+        "p99_ms": round(float(np.percentile(ms, 99)), 2) if len(ms) else None,
+        "meets_p99_target": bool(len(ms) and np.percentile(ms, 99) <= TARGET_P99_MS),
+    }
 
 
 def _free_port() -> int:
@@ -193,14 +264,22 @@ def _wait_ready(port: int, timeout_s: float = 60) -> None:
     raise RuntimeError("the API did not start")
 
 
-def run_api_bench(*, patients: int = 20, days: int = 7, clients: int = 50, seconds: float = 10.0, workers: int = 2,
-                  database_url: str | None = None, warmup_s: float = 2.0,
-                  cache_ttl_s: tuple[float, ...] = (0.0, 1.0)) -> dict:
+def run_api_bench(
+    *,
+    patients: int = 20,
+    days: int = 7,
+    clients: int = 50,
+    seconds: float = 10.0,
+    workers: int = 2,
+    database_url: str | None = None,
+    warmup_s: float = 2.0,
+    cache_ttl_s: tuple[float, ...] = (0.0, 1.0),
+) -> dict:
     """Seed, serve with uvicorn, load; returns the figures per endpoint."""
     import httpx
 
-    from carewatch.api.auth import service
-    from carewatch.api.auth.settings import AuthSettings
+    from carewatch.accounts import service
+    from carewatch.accounts.settings import AuthSettings
 
     tmp = tempfile.TemporaryDirectory(prefix="carewatch-bench-api-")
     url = database_url or f"sqlite:///{Path(tmp.name) / 'bench.sqlite'}"
@@ -216,9 +295,17 @@ def run_api_bench(*, patients: int = 20, days: int = 7, clients: int = 50, secon
         for username in usernames:
             service.new_user(s, username, password, "nurse", AuthSettings())
     db.dispose()
-    out = {"patients": patients, "days": days, "clients": clients, "seconds": seconds, "workers": workers,
-           "database": url.split(":", 1)[0], "seed_s": round(seed_s, 1), "target_p99_ms": TARGET_P99_MS,
-           "load_average": [round(x, 2) for x in os.getloadavg()]}
+    out = {
+        "patients": patients,
+        "days": days,
+        "clients": clients,
+        "seconds": seconds,
+        "workers": workers,
+        "database": url.split(":", 1)[0],
+        "seed_s": round(seed_s, 1),
+        "target_p99_ms": TARGET_P99_MS,
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }
     endpoints = {
         "patient_list": ["/api/v1/patients"],
         "speed_24h": [f"/api/v1/patients/{pid}/speed?resolution_s=60" for pid in ids],
@@ -226,15 +313,36 @@ def run_api_bench(*, patients: int = 20, days: int = 7, clients: int = 50, secon
     try:
         for ttl in cache_ttl_s:
             port = _free_port()
-            env = {**os.environ, "DATABASE_URL": url, "CAREWATCH_DATA_DIR": tmp.name, "CAREWATCH_SECRET_KEY": "bench",
-                   "CAREWATCH_API_CACHE_TTL_S": str(ttl)}
-            proc = subprocess.Popen([sys.executable, "-m", "carewatch", "serve", "--port", str(port), "--workers",
-                                     str(workers), "--log-level", "warning"], env=env)
+            env = {
+                **os.environ,
+                "DATABASE_URL": url,
+                "CAREWATCH_DATA_DIR": tmp.name,
+                "CAREWATCH_SECRET_KEY": "bench",
+                "CAREWATCH_API_CACHE_TTL_S": str(ttl),
+            }
+            proc = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "carewatch",
+                    "serve",
+                    "--port",
+                    str(port),
+                    "--workers",
+                    str(workers),
+                    "--log-level",
+                    "warning",
+                ],
+                env=env,
+            )
             try:
                 _wait_ready(port)
-                tokens = [httpx.post(f"http://127.0.0.1:{port}/api/v1/auth/token",
-                                     json={"username": u, "password": password}).json()["access_token"]
-                          for u in usernames]
+                tokens = [
+                    httpx.post(
+                        f"http://127.0.0.1:{port}/api/v1/auth/token", json={"username": u, "password": password}
+                    ).json()["access_token"]
+                    for u in usernames
+                ]
                 run = {}
                 for name, paths in endpoints.items():
                     _load("127.0.0.1", port, paths, tokens, min(clients, 8), warmup_s)
@@ -251,5 +359,3 @@ def run_api_bench(*, patients: int = 20, days: int = 7, clients: int = 50, secon
         return out
     finally:
         tmp.cleanup()
-
-

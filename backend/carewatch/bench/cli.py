@@ -101,7 +101,10 @@ def bench_all(args: argparse.Namespace) -> int:
     figures = run_all(tuple(args.parts), postgres_url=args.postgres)
     markdown = summary_markdown(figures)
     if args.write_docs:
-        Path(args.write_docs).write_text(f"# Benchmarks\n\n`carewatch bench all` (see each part's own command for details).\n\n{markdown}\n", encoding="utf-8")
+        Path(args.write_docs).write_text(
+            f"# Benchmarks\n\n`carewatch bench all` (see each part's own command for details).\n\n{markdown}\n",
+            encoding="utf-8",
+        )
     _emit(markdown, figures, args)
     return 0
 
@@ -112,43 +115,62 @@ def register(subparsers) -> None:
 
     accuracy = parts.add_parser("accuracy", help="accuracy of every baseline method on simulated data and SisFall")
     accuracy.add_argument("--seeds", type=int, default=3, help="seeds per scenario and gait")
-    accuracy.add_argument("--seed-base", type=int, default=HELD_OUT_SEED_BASE, help="first seed (held-out seeds by default)")
+    accuracy.add_argument(
+        "--seed-base", type=int, default=HELD_OUT_SEED_BASE, help="first seed (held-out seeds by default)"
+    )
     accuracy.add_argument("--sisfall", help="SisFall folder (default: ../shared/data/sisfall beside the repository)")
     accuracy.add_argument("--no-sisfall", action="store_true")
     accuracy.add_argument("--foot", help="real foot recordings (default: ../shared/data/foot beside the repository)")
     accuracy.add_argument("--no-foot", action="store_true")
-    accuracy.add_argument("--gaitmap-python", metavar="PYTHON",
-                          help="a Python with gaitmap installed: also run the foot peer (benchmarks/gaitmap_peer.py)")
+    accuracy.add_argument(
+        "--gaitmap-python",
+        metavar="PYTHON",
+        help="a Python with gaitmap installed: also run the foot peer (benchmarks/gaitmap_peer.py)",
+    )
     accuracy.add_argument("--json", help="also write the figures as JSON")
     accuracy.set_defaults(func=bench_accuracy)
 
     foot = parts.add_parser("foot", help="foot mount on real foot recordings with motion-capture references")
     foot.add_argument("--data", help="foot recordings (default: ../shared/data/foot beside the repository)")
     foot.add_argument("--seed", type=int, default=1, help="seeds the emulated boards' offsets, gains and noise")
-    foot.add_argument("--gaitmap-python", metavar="PYTHON",
-                      help="a Python with gaitmap installed: also run the peer (benchmarks/gaitmap_peer.py)")
+    foot.add_argument(
+        "--gaitmap-python",
+        metavar="PYTHON",
+        help="a Python with gaitmap installed: also run the peer (benchmarks/gaitmap_peer.py)",
+    )
     foot.add_argument("--json", help="also write the figures as JSON")
     foot.set_defaults(func=bench_foot)
 
     speed = parts.add_parser("speed", help="pipeline × real time and peak memory for 1 h and 24 h")
     speed.add_argument("--hours", type=float, nargs="+", default=[1.0, 24.0])
-    speed.add_argument("--method", default="anchored",
-                       help="body pipeline baseline method, or zupt for the foot mount (a simulated slipper board)")
+    speed.add_argument(
+        "--method",
+        default="anchored",
+        help="body pipeline baseline method, or zupt for the foot mount (a simulated slipper board)",
+    )
     speed.add_argument("--json")
     speed.set_defaults(func=bench_speed)
 
-    for name, text in (("ingest", "ingest frames/s: HTTP into SQLite/PostgreSQL and the gateway (see bench-ingest)"),
-                       ("worker", "worker seconds per window, windows/s, fall-to-webhook (see bench-worker)"),
-                       ("api", "API p50/p99 with 50 clients (see bench-api)")):
+    for name, text in (
+        ("ingest", "ingest frames/s: HTTP into SQLite/PostgreSQL and the gateway (see bench-ingest)"),
+        ("worker", "worker seconds per window, windows/s, fall-to-webhook (see bench-worker)"),
+        ("api", "API p50/p99 with 50 clients (see bench-api)"),
+    ):
         part = parts.add_parser(name, help=text)
         part.add_argument("--postgres", default="postgresql://postgres@127.0.0.1:5432/postgres", metavar="URL")
         part.add_argument("--json")
         part.set_defaults(func=bench_part)
 
     every = parts.add_parser("all", help="every benchmark (pipeline, ingest, worker, API) in one markdown table")
-    every.add_argument("--parts", nargs="+", default=["pipeline", "ingest", "worker", "api"],
-                       choices=["pipeline", "ingest", "worker", "api"])
+    every.add_argument(
+        "--parts",
+        nargs="+",
+        default=["pipeline", "ingest", "worker", "api"],
+        choices=["pipeline", "ingest", "worker", "api"],
+    )
     every.add_argument("--postgres", default="postgresql://postgres@127.0.0.1:5432/postgres", metavar="URL")
-    every.add_argument("--write-docs", metavar="PATH", help="also write the table to this markdown file (docs/benchmarks.md)")
+    every.add_argument(
+        "--write-docs", metavar="PATH", help="also write the table to this markdown file (docs/benchmarks.md)"
+    )
     every.add_argument("--json")
     every.set_defaults(func=bench_all)

@@ -25,8 +25,8 @@ from scipy.signal import savgol_filter
 
 from carewatch.bench.footdata import FootRecording, board_axes, emulate_board, load_foot_recordings
 from carewatch.bench.metrics import procrustes_disparity
-from carewatch.signal.patterns import classify_path
 from carewatch.signal.foot import FootPipeline
+from carewatch.signal.patterns import classify_path
 from carewatch.signal.pipeline import Pipeline
 from carewatch.signal.types import Recording
 from carewatch.signal.windows import drop_short_runs, moving_mean, runs, window_samples
@@ -79,20 +79,29 @@ def _path_length(xy: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
 
 
+def _reference(foot: FootRecording) -> tuple[np.ndarray, np.ndarray]:
+    """The reference's clock and path, ``(ref_t, ref_xy_m)``; a recording without one raises ValueError."""
+    if foot.ref_t is None or foot.ref_xy_m is None:
+        raise ValueError(f"{foot.name}: no reference path")
+    return foot.ref_t, foot.ref_xy_m
+
+
 def reference_speed(foot: FootRecording) -> np.ndarray:
     """Horizontal foot speed of the reference, m/s, on the reference clock."""
-    fs = 1.0 / float(np.median(np.diff(foot.ref_t)))
-    smooth = savgol_filter(foot.ref_xy_m, window_samples(0.1, fs), 2, axis=0)
-    return np.linalg.norm(np.gradient(smooth, foot.ref_t, axis=0), axis=1)
+    ref_t, ref_xy_m = _reference(foot)
+    fs = 1.0 / float(np.median(np.diff(ref_t)))
+    smooth = savgol_filter(ref_xy_m, window_samples(0.1, fs), 2, axis=0)
+    return np.linalg.norm(np.gradient(smooth, ref_t, axis=0), axis=1)
 
 
 def reference_bouts(foot: FootRecording) -> np.ndarray:
     """Walking spans of the reference (start, end in s): moving over 1 s, rests under 1.5 s bridged."""
-    fs = 1.0 / float(np.median(np.diff(foot.ref_t)))
+    ref_t, _ = _reference(foot)
+    fs = 1.0 / float(np.median(np.diff(ref_t)))
     moving = moving_mean(reference_speed(foot), window_samples(1.0, fs)) > WALKING_SPEED_MPS
     moving = ~drop_short_runs(~moving, int(REST_BRIDGE_S * fs))
     spans = runs(drop_short_runs(moving, int(MIN_BOUT_S * fs)))
-    return foot.ref_t[np.minimum(spans, len(foot.ref_t) - 1)]
+    return ref_t[np.minimum(spans, len(ref_t) - 1)]
 
 
 def score(foot: FootRecording, estimate: Estimate) -> RecordingFigures:
@@ -102,22 +111,26 @@ def score(foot: FootRecording, estimate: Estimate) -> RecordingFigures:
     if foot.ref_t is None:
         grid = np.arange(estimate.t[0], estimate.t[-1], 1.0 / PATH_HZ)
         path = resample_columns(estimate.t, est_xy, grid)
-        length = _path_length(resample_columns(estimate.t, est_xy, np.arange(estimate.t[0], estimate.t[-1], 1 / DISTANCE_HZ)))
+        length = _path_length(
+            resample_columns(estimate.t, est_xy, np.arange(estimate.t[0], estimate.t[-1], 1 / DISTANCE_HZ))
+        )
         figures.closure_fraction = float(np.linalg.norm(path[-1] - path[0]) / max(length, 1e-9))
         figures.label, _ = classify_path(grid, path[:, 0], path[:, 1])
         return figures
-    lo, hi = max(foot.ref_t[0], estimate.t[0]), min(foot.ref_t[-1], estimate.t[-1])
+    ref_t, ref_xy_m = _reference(foot)
+    lo, hi = max(ref_t[0], estimate.t[0]), min(ref_t[-1], estimate.t[-1])
     grid = np.arange(lo, hi, 1.0 / DISTANCE_HZ)
     figures.distance_ratio = _path_length(resample_columns(estimate.t, est_xy, grid)) / _path_length(
-        resample_columns(foot.ref_t, foot.ref_xy_m, grid))
+        resample_columns(ref_t, ref_xy_m, grid)
+    )
     if estimate.stance is not None:
-        truth = np.interp(estimate.t, foot.ref_t, reference_speed(foot)) < STANCE_SPEED_MPS
+        truth = np.interp(estimate.t, ref_t, reference_speed(foot)) < STANCE_SPEED_MPS
         figures.stance_recall = float((estimate.stance & truth).sum() / max(1, truth.sum()))
     for start, end in reference_bouts(foot):
         grid = np.arange(max(start, lo), min(end, hi), 1.0 / PATH_HZ)
         if len(grid) < 8:
             continue
-        ref_path = resample_columns(foot.ref_t, foot.ref_xy_m, grid)
+        ref_path = resample_columns(ref_t, ref_xy_m, grid)
         est_path = resample_columns(estimate.t, est_xy, grid)
         true_speed = _path_length(ref_path) / (grid[-1] - grid[0])
         est_speed = _path_length(est_path) / (grid[-1] - grid[0])
@@ -135,8 +148,15 @@ def _board_with_gyro(foot: FootRecording, board) -> Recording:
     t = board.recording.t
     rate = resample_columns(foot.t, gyro, t)
     rec = board.recording
-    return Recording(t=t, samples=rec.samples, units=rec.units, sampling_hz=rec.sampling_hz, source=rec.source,
-                     separation_m=rec.separation_m, gyro_radps=rate)
+    return Recording(
+        t=t,
+        samples=rec.samples,
+        units=rec.units,
+        sampling_hz=rec.sampling_hz,
+        source=rec.source,
+        separation_m=rec.separation_m,
+        gyro_radps=rate,
+    )
 
 
 def estimate_input(foot: FootRecording, kind: str, *, seed: int) -> Estimate:
@@ -151,8 +171,9 @@ def estimate_input(foot: FootRecording, kind: str, *, seed: int) -> Estimate:
             result = FootPipeline().run(_board_with_gyro(foot, board), board.calibration)
         else:
             result = Pipeline().run(board.recording, board.calibration)
-    return Estimate(t=result.t, x=result.x.astype(float), y=result.y.astype(float), stance=result.stance,
-                    falls=len(result.events))
+    return Estimate(
+        t=result.t, x=result.x.astype(float), y=result.y.astype(float), stance=result.stance, falls=len(result.events)
+    )
 
 
 def gaitmap_estimates(python: str, root: Path, recordings: list[FootRecording]) -> dict[str, Estimate]:
@@ -189,8 +210,9 @@ def aggregate(rows: list[RecordingFigures]) -> dict:
     }
 
 
-def run_foot_bench(root: Path, *, seed: int = 1, inputs: tuple[str, ...] = INPUTS, gaitmap_python: str | None = None,
-                   progress=None) -> dict:
+def run_foot_bench(
+    root: Path, *, seed: int = 1, inputs: tuple[str, ...] = INPUTS, gaitmap_python: str | None = None, progress=None
+) -> dict:
     """Every input on every recording; figures per input and group, and the markdown table."""
     progress = progress or (lambda message: print(message, file=sys.stderr, flush=True))
     started = time.perf_counter()
@@ -208,16 +230,26 @@ def run_foot_bench(root: Path, *, seed: int = 1, inputs: tuple[str, ...] = INPUT
         peer = gaitmap_estimates(gaitmap_python, root, recordings)
         rows["gaitmap"] = [score(foot, peer[foot.name]) for foot in recordings]
         progress(f"gaitmap peer done ({time.perf_counter() - started:.0f} s)")
-    figures = {kind: {group: aggregate([r for r in kind_rows if r.group == group])
-                      for group in dict.fromkeys(r.group for r in kind_rows)}
-               for kind, kind_rows in rows.items()}
+    figures = {
+        kind: {
+            group: aggregate([r for r in kind_rows if r.group == group])
+            for group in dict.fromkeys(r.group for r in kind_rows)
+        }
+        for kind, kind_rows in rows.items()
+    }
     per_recording = {kind: [vars(r) for r in kind_rows] for kind, kind_rows in rows.items()}
     recorded_s = float(sum(foot.t[-1] - foot.t[0] for foot in recordings))
     real_time = {kind: recorded_s / seconds for kind, seconds in busy_s.items()}
-    speed = "\n".join(f"- {INPUT_TITLES[kind]}: {factor:,.0f} × real time ({recorded_s:.0f} s of recordings)"
-                      for kind, factor in real_time.items())
-    return {"foot": figures, "foot_recordings": per_recording, "real_time_factor": real_time,
-            "markdown": format_foot_table(figures) + "\n\nPipeline speed (emulation included for the boards):\n" + speed}
+    speed = "\n".join(
+        f"- {INPUT_TITLES[kind]}: {factor:,.0f} × real time ({recorded_s:.0f} s of recordings)"
+        for kind, factor in real_time.items()
+    )
+    return {
+        "foot": figures,
+        "foot_recordings": per_recording,
+        "real_time_factor": real_time,
+        "markdown": format_foot_table(figures) + "\n\nPipeline speed (emulation included for the boards):\n" + speed,
+    }
 
 
 def _pct(value: float | None, digits: int = 0) -> str:
@@ -229,8 +261,10 @@ def _num(value: float | None, fmt: str) -> str:
 
 
 def format_foot_table(figures: dict) -> str:
-    header = ("| input | group | n | distance ratio (median) | walks within ±20 % | bout speed error (median) "
-              "| bout shape disparity (median) | pattern agreement | stance recall | false falls |")
+    header = (
+        "| input | group | n | distance ratio (median) | walks within ±20 % | bout speed error (median) "
+        "| bout shape disparity (median) | pattern agreement | stance recall | false falls |"
+    )
     lines = [header, "|" + "---|" * 10]
     extras = []
     for kind, groups in figures.items():
@@ -246,6 +280,8 @@ def format_foot_table(figures: dict) -> str:
                 f"| {_num(g['bout_disparity_median'], '.4f')} | {_pct(g['pattern_agreement'])} "
                 f"| {_pct(g['stance_recall_median'])} | {g['false_falls']} |"
             )
-    note = ("No reference path: start to end is ~0 % of the path for the closed loop (xio), "
-            "~100 % for the straight line (ximu).")
-    return "\n".join(lines + ([""] + extras + ["", note] if extras else []))
+    note = (
+        "No reference path: start to end is ~0 % of the path for the closed loop (xio), "
+        "~100 % for the straight line (ximu)."
+    )
+    return "\n".join(lines + (["", *extras, "", note] if extras else []))

@@ -193,7 +193,9 @@ def emulate_board(foot: FootRecording, *, seed: int, spec: BoardSpec = BoardSpec
 
     nominal_gain = ADC_FULL_SCALE_COUNTS / (2 * NOMINAL_RANGE_G * STANDARD_GRAVITY_MPS2)
     gain = nominal_gain * (1.0 + rng.uniform(-spec.gain_spread, spec.gain_spread, 6))
-    zero = ADC_FULL_SCALE_COUNTS / 2 + rng.uniform(-1, 1, 6) * spec.offset_spread_g * STANDARD_GRAVITY_MPS2 * nominal_gain
+    zero = (
+        ADC_FULL_SCALE_COUNTS / 2 + rng.uniform(-1, 1, 6) * spec.offset_spread_g * STANDARD_GRAVITY_MPS2 * nominal_gain
+    )
     counts = np.clip(np.round(zero + gain * pair.reshape(n, 6)), 0, ADC_FULL_SCALE_COUNTS).astype(np.int16)
 
     calibration = Calibration(

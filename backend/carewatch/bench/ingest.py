@@ -18,16 +18,18 @@ import threading
 import time
 import uuid
 from concurrent.futures import ThreadPoolExecutor
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import httpx
 import numpy as np
 
+from carewatch.devices import repository as devices_repo
 from carewatch.ingest import batch
+from carewatch.ingest import repository as ingest_repo
 from carewatch.ingest.radio import encode_frames
 from carewatch.ingest.simdevice import PtyLink
-from carewatch.store import migrate, queries
+from carewatch.store import migrate
 from carewatch.store.db import Database, create_postgres_database, drop_postgres_database
 
 PATHS = ("http-sqlite", "http-postgres", "gateway-sqlite", "gateway-postgres", "gateway-http-sqlite")
@@ -72,14 +74,14 @@ class _Database:
         db = Database(self.url)
         with db.write() as s:
             for b in range(boards):
-                queries.register_device(s, serial_number=f"BENCH-{b}", radio_id=0x10000 + b, separation_m=0.1)
-            _, self.key = queries.create_api_key(s, PEPPER.encode(), label="bench")
+                devices_repo.register_device(s, serial_number=f"BENCH-{b}", radio_id=0x10000 + b, separation_m=0.1)
+            _, self.key = ingest_repo.create_api_key(s, PEPPER.encode(), label="bench")
         db.dispose()
 
     def stats(self) -> dict:
         db = Database(self.url)
         with db.session() as s:
-            out = queries.storage_stats(s)
+            out = ingest_repo.storage_stats(s)
         db.dispose()
         return out
 
@@ -102,8 +104,20 @@ class _Server:
     def __init__(self, db: _Database, workdir: Path) -> None:
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        cmd = [sys.executable, "-m", "uvicorn", "--factory", "carewatch.api.app:create_app", "--host", "127.0.0.1",
-               "--port", str(self.port), "--log-level", "warning", "--no-access-log"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "uvicorn",
+            "--factory",
+            "carewatch.api.app:create_app",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(self.port),
+            "--log-level",
+            "warning",
+            "--no-access-log",
+        ]
         self.proc = subprocess.Popen(cmd, env=_env(db, workdir))
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
@@ -138,7 +152,7 @@ def _http_bodies(counts: np.ndarray, t0: datetime) -> list[bytes]:
 
 def bench_http(db: _Database, workdir: Path, counts: np.ndarray) -> dict:
     """Frames/s of pre-encoded batches POSTed by :data:`CLIENT_THREADS` clients."""
-    t0 = datetime.now(timezone.utc) - timedelta(hours=2)
+    t0 = datetime.now(UTC) - timedelta(hours=2)
     bodies = _http_bodies(counts, t0)
     server = _Server(db, workdir)
     headers = {"authorization": f"Bearer {db.key}", "content-type": batch.MEDIA_TYPE}
@@ -167,7 +181,10 @@ def bench_http(db: _Database, workdir: Path, counts: np.ndarray) -> dict:
 def _radio_stream(counts: np.ndarray) -> bytes:
     """Frames of all boards interleaved in time order, as one base station hears them."""
     boards, n, _ = counts.shape
-    per_board = [np.frombuffer(encode_frames(0x10000 + d, 0, np.arange(n), counts[d]), np.uint8).reshape(n, -1) for d in range(boards)]
+    per_board = [
+        np.frombuffer(encode_frames(0x10000 + d, 0, np.arange(n), counts[d]), np.uint8).reshape(n, -1)
+        for d in range(boards)
+    ]
     return np.stack(per_board, axis=1).tobytes()
 
 
@@ -178,8 +195,17 @@ def bench_gateway(db: _Database, workdir: Path, counts: np.ndarray, *, via_http:
     link = PtyLink(workdir / f"radio-{uuid.uuid4().hex[:6]}")
     server = _Server(db, workdir) if via_http else None
     sink = ["--server", server.url, "--device-key", db.key] if server else ["--database", db.url]
-    cmd = [sys.executable, "-m", "carewatch", "gateway", "--serial", str(link.link), "--spool",
-           str(workdir / f"spool-{uuid.uuid4().hex[:6]}"), *sink]
+    cmd = [
+        sys.executable,
+        "-m",
+        "carewatch",
+        "gateway",
+        "--serial",
+        str(link.link),
+        "--spool",
+        str(workdir / f"spool-{uuid.uuid4().hex[:6]}"),
+        *sink,
+    ]
     gw = subprocess.Popen(cmd, env=_env(db, workdir), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(1.5)  # let the gateway open the port
@@ -189,7 +215,7 @@ def bench_gateway(db: _Database, workdir: Path, counts: np.ndarray, *, via_http:
         probe = Database(db.url)
         while True:
             with probe.session() as s:
-                if queries.storage_stats(s)["frames"] >= total:
+                if ingest_repo.storage_stats(s)["frames"] >= total:
                     break
             if gw.poll() is not None:
                 raise RuntimeError("gateway exited during the benchmark")
@@ -206,7 +232,13 @@ def bench_gateway(db: _Database, workdir: Path, counts: np.ndarray, *, via_http:
         link.close()
         if server:
             server.stop()
-    return {"frames": total, "stored": total, "link_bytes": len(data), "seconds": elapsed, "frames_per_s": total / elapsed}
+    return {
+        "frames": total,
+        "stored": total,
+        "link_bytes": len(data),
+        "seconds": elapsed,
+        "frames_per_s": total / elapsed,
+    }
 
 
 def run_ingest_bench(
@@ -223,8 +255,8 @@ def run_ingest_bench(
         raise ValueError(f"unknown paths {sorted(unknown)}; choose from {PATHS}")
     per_board = max(FRAMES_PER_BLOCK, frames // boards)
     counts = _counts(boards, per_board)
-    with tempfile.TemporaryDirectory(dir=workdir) as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory(dir=workdir) as tmp_name:
+        tmp = Path(tmp_name)
         results: dict = {"boards": boards, "frames_per_board": per_board, "cpus": os.cpu_count(), "paths": {}}
         for path in paths:
             kind = "postgres" if path.endswith("postgres") else "sqlite"

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
+from carewatch.signal.results import Bout
 
 MIN_WALK_M = 1.0
 """Bouts shorter than this (in truth) are postural changes, not walks."""
@@ -35,13 +38,13 @@ def overlap_s(a: tuple[float, float], b: tuple[float, float]) -> float:
     return max(0.0, min(a[1], b[1]) - max(a[0], b[0]))
 
 
-def match_bouts(truth_bouts: list[dict], estimated_bouts: list[dict]) -> list[dict | None]:
-    """For each truth bout, the estimated bout overlapping it most (or None)."""
-    matches = []
+def match_bouts(truth_bouts: list[dict], estimated_bouts: Sequence[Bout]) -> list[Bout | None]:
+    """For each truth bout (the simulator's dicts), the estimated bout overlapping it most (or None)."""
+    matches: list[Bout | None] = []
     for bout in truth_bouts:
         span = (bout["start"], bout["end"])
-        best = max(estimated_bouts, key=lambda e: overlap_s(span, (e["start"], e["end"])), default=None)
-        if best is not None and overlap_s(span, (best["start"], best["end"])) > 0.5 * (span[1] - span[0]):
+        best = max(estimated_bouts, key=lambda e: overlap_s(span, (e.start_s, e.end_s)), default=None)
+        if best is not None and overlap_s(span, (best.start_s, best.end_s)) > 0.5 * (span[1] - span[0]):
             matches.append(best)
         else:
             matches.append(None)
@@ -73,12 +76,12 @@ def recording_metrics(truth, result, fall_window_s: float = 3.0, path_hz: float 
             bout_patterns.append(False)
             continue
         true_speed = truth_bout["mean_speed"]
-        estimated_mean = float(
-            np.mean(result.speed[:n][(t >= truth_bout["start"]) & (t < truth_bout["end"])])
-        )
+        estimated_mean = float(np.mean(result.speed[:n][(t >= truth_bout["start"]) & (t < truth_bout["end"])]))
         bout_speed_errors.append(abs(estimated_mean - true_speed) / max(true_speed, 1e-6))
-        bout_disparities.append(procrustes_disparity(reference, path_between(t, ex, ey, truth_bout["start"], truth_bout["end"], step)))
-        bout_patterns.append(estimated.get("pattern") == truth_bout["pattern"])
+        bout_disparities.append(
+            procrustes_disparity(reference, path_between(t, ex, ey, truth_bout["start"], truth_bout["end"], step))
+        )
+        bout_patterns.append(estimated.pattern == truth_bout["pattern"])
 
     moving = ~np.asarray(truth.still[:n])
     whole = (
@@ -86,10 +89,8 @@ def recording_metrics(truth, result, fall_window_s: float = 3.0, path_hz: float 
         if float(np.sum(np.asarray(truth.speed[:n]))) / result.sampling_hz >= 1.0
         else None
     )
-    found = [any(abs(e["t"] - fall) <= fall_window_s for e in result.events) for fall in truth.falls]
-    false_events = [
-        e for e in result.events if not any(abs(e["t"] - fall) <= fall_window_s for fall in truth.falls)
-    ]
+    found = [any(abs(e.t_s - fall) <= fall_window_s for e in result.events) for fall in truth.falls]
+    false_events = [e for e in result.events if not any(abs(e.t_s - fall) <= fall_window_s for fall in truth.falls)]
     return {
         "speed_rmse_mps": float(np.sqrt(np.mean(speed_err**2))),
         "bout_speed_rel_errors": bout_speed_errors,
@@ -97,7 +98,7 @@ def recording_metrics(truth, result, fall_window_s: float = 3.0, path_hz: float 
         "bout_pattern_hits": bout_patterns,
         "whole_disparity": whole,
         "still_agreement": float(np.mean(result.still[:n] == ~moving)),
-        "pattern_hit": result.pattern["label"] == truth.pattern,
+        "pattern_hit": result.pattern.label == truth.pattern,
         "falls_total": len(truth.falls),
         "falls_found": int(sum(found)),
         "false_falls": len(false_events),

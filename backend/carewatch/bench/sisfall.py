@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from carewatch.signal.falls import FallDetector
 from carewatch.bench.corpus import default_sisfall_root
 from carewatch.readers import read_recording
+from carewatch.signal.falls import FallDetector
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
 SISFALL_UPRIGHT = (0.0, -1.0, 0.0)
@@ -123,15 +123,22 @@ def load_trials(root: Path, *, clip_g: float | None = 3.0) -> list[SisfallTrial]
     trials = []
     for path in find_trials(root):
         match = FILE_PATTERN.match(path.name)
+        assert match is not None  # find_trials keeps only names of this pattern
         recording = read_recording(path, format="sisfall")
         samples = recording.samples
         if clip_g is not None:
             limit = clip_g * STANDARD_GRAVITY_MPS2
             samples = np.clip(samples, -limit, limit)
-        trials.append(SisfallTrial(
-            name=path.name.split(".")[0], code=match["code"], subject=match["subject"],
-            trial=match["trial"], acc_mps2=samples.mean(axis=1),
-            sampling_hz=recording.sampling_hz))
+        trials.append(
+            SisfallTrial(
+                name=path.name.split(".")[0],
+                code=match["code"],
+                subject=match["subject"],
+                trial=match["trial"],
+                acc_mps2=samples.mean(axis=1),
+                sampling_hz=recording.sampling_hz,
+            )
+        )
     return trials
 
 
@@ -154,10 +161,17 @@ def score_trials(trials: list[SisfallTrial], detector: FallDetector) -> dict:
     """
     files = []
     for trial in trials:
-        events = detector.detect(trial.acc_mps2, trial.sampling_hz).events_
-        files.append({"name": trial.name, "code": trial.code, "subject": trial.subject,
-                      "is_fall": trial.is_fall, "predicted": bool(events),
-                      "events": events})
+        falls = detector.detect(trial.acc_mps2, trial.sampling_hz).falls_
+        files.append(
+            {
+                "name": trial.name,
+                "code": trial.code,
+                "subject": trial.subject,
+                "is_fall": trial.is_fall,
+                "predicted": bool(falls),
+                "events": [fall.as_dict() for fall in falls],
+            }
+        )
     return {"files": files, "overall": _overall(files), "by_code": _by_code(files)}
 
 
@@ -172,8 +186,14 @@ def _overall(files: list[dict]) -> dict:
     fn = sum(f["is_fall"] and not f["predicted"] for f in files)
     tn = sum(not f["is_fall"] and not f["predicted"] for f in files)
     fp = sum(not f["is_fall"] and f["predicted"] for f in files)
-    return {"sensitivity": _rate(tp, tp + fn), "specificity": _rate(tn, tn + fp),
-            "tp": tp, "fn": fn, "tn": tn, "fp": fp}
+    return {
+        "sensitivity": _rate(tp, tp + fn),
+        "specificity": _rate(tn, tn + fp),
+        "tp": tp,
+        "fn": fn,
+        "tn": tn,
+        "fp": fp,
+    }
 
 
 def _by_code(files: list[dict]) -> dict:
@@ -182,14 +202,18 @@ def _by_code(files: list[dict]) -> dict:
     for code in sorted({f["code"] for f in files}):
         group = [f for f in files if f["code"] == code]
         wrong = [f["name"] for f in group if f["predicted"] != f["is_fall"]]
-        table[code] = {"n": len(group), "correct": len(group) - len(wrong),
-                       "rate": _rate(len(group) - len(wrong), len(group)), "wrong": wrong}
+        table[code] = {
+            "n": len(group),
+            "correct": len(group) - len(wrong),
+            "rate": _rate(len(group) - len(wrong), len(group)),
+            "wrong": wrong,
+        }
     return table
 
 
-def evaluate_sisfall_falls(root: Path, *, clip_g: float | None = 3.0,
-                           detector: FallDetector | None = None,
-                           upright_direction=SISFALL_UPRIGHT) -> dict:
+def evaluate_sisfall_falls(
+    root: Path, *, clip_g: float | None = 3.0, detector: FallDetector | None = None, upright_direction=SISFALL_UPRIGHT
+) -> dict:
     """Per-file fall detection on SisFall with sensitivity and specificity.
 
     Parameters
@@ -260,13 +284,11 @@ def leave_one_subject_out(trials: list[SisfallTrial], *, grid: dict | None = Non
     for subject in sorted({t.subject for t in trials}):
         train = [t for t in trials if t.subject != subject]
         test = [t for t in trials if t.subject == subject]
-        scores = [_training_score(score_trials(train, sisfall_detector(**p))["overall"])
-                  for p in combos]
+        scores = [_training_score(score_trials(train, sisfall_detector(**p))["overall"]) for p in combos]
         best = combos[int(np.argmax(scores))]
         chosen[subject] = best
         held_out += score_trials(test, sisfall_detector(**best))["files"]
-    return {"chosen": chosen, "files": held_out, "overall": _overall(held_out),
-            "by_code": _by_code(held_out)}
+    return {"chosen": chosen, "files": held_out, "overall": _overall(held_out), "by_code": _by_code(held_out)}
 
 
 def sisfall_report(root: Path | None = None) -> dict:
@@ -300,8 +322,9 @@ def _root(root: Path | None) -> Path:
     """``root``, or the SisFall folder beside the repository; error if neither."""
     root = default_sisfall_root() if root is None else Path(root)
     if root is None or not Path(root).is_dir():
-        raise FileNotFoundError(f"SisFall folder not found: {root} (expected shared/data/sisfall "
-                                "beside the repository, or pass the folder)")
+        raise FileNotFoundError(
+            f"SisFall folder not found: {root} (expected shared/data/sisfall beside the repository, or pass the folder)"
+        )
     return Path(root)
 
 
@@ -312,13 +335,15 @@ def _percent(rate: float) -> str:
 def format_result(title: str, result: dict) -> str:
     """Markdown summary of one result: overall rates, per-code errors, LOSO choices."""
     o = result["overall"]
-    lines = [f"**{title}**: sensitivity {_percent(o['sensitivity'])} ({o['tp']}/{o['tp'] + o['fn']}), "
-             f"specificity {_percent(o['specificity'])} ({o['tn']}/{o['tn'] + o['fp']})", ""]
+    lines = [
+        f"**{title}**: sensitivity {_percent(o['sensitivity'])} ({o['tp']}/{o['tp'] + o['fn']}), "
+        f"specificity {_percent(o['specificity'])} ({o['tn']}/{o['tn'] + o['fp']})",
+        "",
+    ]
     wrong = {c: r for c, r in result["by_code"].items() if r["wrong"]}
     for code, row in wrong.items():
         kind = "false negatives" if code.startswith("F") else "false positives"
-        lines.append(f"- {code} {row['correct']}/{row['n']} correct; {kind}: "
-                     f"{', '.join(row['wrong'])}")
+        lines.append(f"- {code} {row['correct']}/{row['n']} correct; {kind}: {', '.join(row['wrong'])}")
     if not wrong:
         lines.append("- no errors")
     for subject, params in result.get("chosen", {}).items():
@@ -330,8 +355,10 @@ def format_code_table(report: dict) -> str:
     """Markdown per-code table (F: sensitivity, D: specificity) for each setting."""
     columns = [(label, kind) for label in report for kind in report[label]]
     codes = sorted({c for label in report for c in report[label]["default"]["by_code"]})
-    rows = ["| code | " + " | ".join(f"{label} {kind}" for label, kind in columns) + " |",
-            "|---|" + "---:|" * len(columns)]
+    rows = [
+        "| code | " + " | ".join(f"{label} {kind}" for label, kind in columns) + " |",
+        "|---|" + "---:|" * len(columns),
+    ]
     for code in codes:
         cells = []
         for label, kind in columns:
@@ -343,29 +370,36 @@ def format_code_table(report: dict) -> str:
 
 def format_overall_table(report: dict) -> str:
     """Markdown table of overall sensitivity and specificity per setting."""
-    rows = ["| clipping | parameters | sensitivity | specificity | missed falls | false alarms |",
-            "|---|---|---:|---:|---|---|"]
+    rows = [
+        "| clipping | parameters | sensitivity | specificity | missed falls | false alarms |",
+        "|---|---|---:|---:|---|---|",
+    ]
     for label, results in report.items():
         for kind, result in results.items():
             o = result["overall"]
             missed = [f["name"] for f in result["files"] if f["is_fall"] and not f["predicted"]]
             alarms = [f["name"] for f in result["files"] if not f["is_fall"] and f["predicted"]]
-            rows.append(f"| {label} | {kind} | {_percent(o['sensitivity'])} ({o['tp']}/{o['tp'] + o['fn']}) "
-                        f"| {_percent(o['specificity'])} ({o['tn']}/{o['tn'] + o['fp']}) "
-                        f"| {', '.join(missed) or '-'} | {', '.join(alarms) or '-'} |")
+            rows.append(
+                f"| {label} | {kind} | {_percent(o['sensitivity'])} ({o['tp']}/{o['tp'] + o['fn']}) "
+                f"| {_percent(o['specificity'])} ({o['tn']}/{o['tn'] + o['fp']}) "
+                f"| {', '.join(missed) or '-'} | {', '.join(alarms) or '-'} |"
+            )
     return "\n".join(rows)
 
 
 def format_report(report: dict) -> str:
     """Markdown summary of :func:`sisfall_report`: overall table, every result, code table."""
-    parts = ["SisFall falls, per file (default = physics parameters, the headline; tuned = "
-             f"{SISFALL_TUNED_PARAMS}, chosen on SisFall; loso = leave one subject out):",
-             "", format_overall_table(report), ""]
+    parts = [
+        "SisFall falls, per file (default = physics parameters, the headline; tuned = "
+        f"{SISFALL_TUNED_PARAMS}, chosen on SisFall; loso = leave one subject out):",
+        "",
+        format_overall_table(report),
+        "",
+    ]
     for label, results in report.items():
         for kind, result in results.items():
             parts += [format_result(f"[{label}] {kind}", result), ""]
-    parts += ["Per activity code (F: falls detected, D: activities without alarm):", "",
-              format_code_table(report)]
+    parts += ["Per activity code (F: falls detected, D: activities without alarm):", "", format_code_table(report)]
     return "\n".join(parts)
 
 

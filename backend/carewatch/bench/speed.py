@@ -53,13 +53,25 @@ def _child(path: str, sampling_hz: float, calibration_json: str, method: str) ->
         mount=cal["mount"],
     )
     n = len(samples)
-    recording = Recording(t=np.arange(min(n, 2)) / sampling_hz, samples=samples, units="counts", sampling_hz=sampling_hz)
+    recording = Recording(
+        t=np.arange(min(n, 2)) / sampling_hz, samples=samples, units="counts", sampling_hz=sampling_hz
+    )
     before = _peak_rss_mib()
     started = time.perf_counter()
     pipeline = FootPipeline() if method == FOOT_METHOD else Pipeline(method=method)
     result = pipeline.run(recording, calibration)
     seconds = time.perf_counter() - started
-    print(json.dumps({"seconds": seconds, "peak_rss_mib": _peak_rss_mib(), "rss_before_mib": before, "bouts": len(result.bouts), "samples": n}))
+    print(
+        json.dumps(
+            {
+                "seconds": seconds,
+                "peak_rss_mib": _peak_rss_mib(),
+                "rss_before_mib": before,
+                "bouts": len(result.bouts),
+                "samples": n,
+            }
+        )
+    )
 
 
 def _make_day(hours: float, seed: int, mount: str) -> tuple[np.ndarray, dict, float]:
@@ -102,7 +114,9 @@ def run_speed_bench(hours_list=(1.0, 24.0), method: str = "anchored", seed: int 
             row = json.loads(output.strip().splitlines()[-1])
             row.update(hours=hours, x_real_time=hours * 3600 / row["seconds"], method=method)
             rows.append(row)
-            progress(f"{hours:g} h: {row['seconds']:.2f} s, {row['x_real_time']:.0f}x real time, peak {row['peak_rss_mib']:.0f} MiB")
+            progress(
+                f"{hours:g} h: {row['seconds']:.2f} s, {row['x_real_time']:.0f}x real time, peak {row['peak_rss_mib']:.0f} MiB"
+            )
     return rows
 
 

@@ -21,20 +21,26 @@ import sys
 import tempfile
 import time
 import uuid
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
 
-from carewatch.alerts.listen import Receiver
-from carewatch.alerts.service import subscribe
-from carewatch.alerts.settings import WebhookSettings
+from carewatch.calibration import repository as calibration_repo
+from carewatch.devices import repository as devices_repo
+from carewatch.ingest import repository as ingest_repo
+from carewatch.patients import repository as patients_repo
 from carewatch.signal.falls import FallDetector
 from carewatch.sim import simulate
-from carewatch.store import migrate, queries
-from carewatch.store import analysis as store
+from carewatch.store import migrate
 from carewatch.store.db import Database, create_postgres_database, drop_postgres_database
 from carewatch.store.models import utcnow
+from carewatch.webhooks.listen import Receiver
+from carewatch.webhooks.service import subscribe
+from carewatch.webhooks.settings import WebhookSettings
+from carewatch.windows import repository as windows_repo
+from carewatch.windows.planner import floor_time
+from carewatch.worker import repository as worker_repo
 from carewatch.worker.fastfall import required_after_s
 from carewatch.worker.loop import Worker
 from carewatch.worker.settings import WorkerSettings
@@ -44,18 +50,33 @@ PEPPER = "bench-worker-pepper"
 WINDOW_S = 600.0
 TARGET_WINDOW_S = 0.050
 TARGET_FALL_S = 5.0
-FAR = datetime(2999, 1, 1, tzinfo=timezone.utc)
+FAR = datetime(2999, 1, 1, tzinfo=UTC)
 
 
 def _worker_settings() -> dict:
-    return {"window_s": WINDOW_S, "context_s": 30.0, "ready_grace_s": 0.0, "reopen_delay_s": 0.0, "poll_s": 0.05,
-            "plan_s": 1.0, "fall_scan_s": 0.2, "heartbeat_s": 0.5}
+    return {
+        "window_s": WINDOW_S,
+        "context_s": 30.0,
+        "ready_grace_s": 0.0,
+        "reopen_delay_s": 0.0,
+        "poll_s": 0.05,
+        "plan_s": 1.0,
+        "fall_scan_s": 0.2,
+        "heartbeat_s": 0.5,
+    }
 
 
 def _env(url: str) -> dict:
     env = dict(os.environ)
-    env.update({"DATABASE_URL": url, "CAREWATCH_SECRET_KEY": PEPPER, "CAREWATCH_MIGRATE_ON_START": "false",
-                "CAREWATCH_WEBHOOK_ALLOW_PRIVATE_TARGETS": "true", "CAREWATCH_WEBHOOK_POLL_S": "0.05"})
+    env.update(
+        {
+            "DATABASE_URL": url,
+            "CAREWATCH_SECRET_KEY": PEPPER,
+            "CAREWATCH_MIGRATE_ON_START": "false",
+            "CAREWATCH_WEBHOOK_ALLOW_PRIVATE_TARGETS": "true",
+            "CAREWATCH_WEBHOOK_POLL_S": "0.05",
+        }
+    )
     env.update({f"CAREWATCH_WORKER_{k.upper()}": str(v) for k, v in _worker_settings().items()})
     return env
 
@@ -63,24 +84,31 @@ def _env(url: str) -> dict:
 def _add_board(db: Database, sim, i: int, start_at: datetime) -> tuple[int, int]:
     rec = sim.recording
     with db.write() as s:
-        patient = queries.create_patient(s, f"Bench patient {i}")
-        device = queries.register_device(s, serial_number=f"BENCH-{i}", radio_id=0xBE0000 + i, n_sensors=2,
-                                         separation_m=rec.separation_m, sampling_hz=rec.sampling_hz)
-        queries.assign_device(s, device.id, patient.id, start_at - timedelta(days=1))
-        queries.add_calibration(s, device.id, sim.calibration.to_json(), effective_from=start_at - timedelta(days=1))
+        patient = patients_repo.create_patient(s, f"Bench patient {i}")
+        device = devices_repo.register_device(
+            s,
+            serial_number=f"BENCH-{i}",
+            radio_id=0xBE0000 + i,
+            n_sensors=2,
+            separation_m=rec.separation_m,
+            sampling_hz=rec.sampling_hz,
+        )
+        devices_repo.assign_device(s, device.id, patient.id, start_at - timedelta(days=1))
+        calibration_repo.add_calibration(
+            s, device.id, sim.calibration.to_json(), effective_from=start_at - timedelta(days=1)
+        )
         return patient.id, device.id
 
 
-def _ingest(db: Database, device_id: int, counts: np.ndarray, start_at: datetime, lo: int, hi: int,
-            fs: float) -> None:
-    run = queries.FrameRun(lo, start_at + timedelta(seconds=lo / fs), counts[lo:hi])
+def _ingest(db: Database, device_id: int, counts: np.ndarray, start_at: datetime, lo: int, hi: int, fs: float) -> None:
+    run = ingest_repo.FrameRun(lo, start_at + timedelta(seconds=lo / fs), counts[lo:hi])
     with db.write() as s:
-        queries.ingest_runs(s, {device_id: [run]})
+        ingest_repo.ingest_runs(s, {device_id: [run]})
 
 
 def _load(db: Database, patients: int, windows: int) -> int:
     """Patients with ``windows`` × 10 minutes of frames, ending well in the past; returns the window count."""
-    start = store.floor_time(utcnow(), WINDOW_S) - timedelta(seconds=WINDOW_S * (windows + 2))
+    start = floor_time(utcnow(), WINDOW_S) - timedelta(seconds=WINDOW_S * (windows + 2))
     for i in range(patients):
         sim = simulate("mixed", seed=100 + i, duration_s=windows * WINDOW_S)
         _, device = _add_board(db, sim, i, start)
@@ -118,9 +146,15 @@ def _per_window(db: Database) -> dict:
 
 
 def _start_workers(url: str, n: int, workdir: Path, tag: str) -> list[subprocess.Popen]:
-    return [subprocess.Popen([sys.executable, "-m", "carewatch", "worker", "--worker-id", f"{tag}-{i}"],
-                             env=_env(url), stdout=open(workdir / f"{tag}-{i}.log", "ab"), stderr=subprocess.STDOUT)
-            for i in range(n)]
+    return [
+        subprocess.Popen(
+            [sys.executable, "-m", "carewatch", "worker", "--worker-id", f"{tag}-{i}"],
+            env=_env(url),
+            stdout=open(workdir / f"{tag}-{i}.log", "ab"),
+            stderr=subprocess.STDOUT,
+        )
+        for i in range(n)
+    ]
 
 
 def _stop(procs: list[subprocess.Popen]) -> None:
@@ -147,21 +181,24 @@ def _wait(predicate, timeout_s: float, interval_s: float = 0.02):
 def _throughput(db: Database, url: str, n: int, workdir: Path) -> dict:
     """Windows/s of ``n`` worker processes over every window (all re-opened at once)."""
     with db.write() as s:
-        total = store.hold_all_windows(s, FAR)
+        total = windows_repo.hold_all_windows(s, FAR)
     tag = f"w{n}x{uuid.uuid4().hex[:4]}"
     procs = _start_workers(url, n, workdir, tag)
     try:
+
         def ready():
             with db.session() as s:
-                return store.heartbeats_like(s, f"{tag}-") == n
+                return worker_repo.heartbeats_like(s, f"{tag}-") == n
+
         _wait(ready, 120, 0.1)
         with db.write() as s:
-            store.release_all_windows(s, utcnow())
+            windows_repo.release_all_windows(s, utcnow())
         t0 = time.perf_counter()
 
         def done():
             with db.session() as s:
-                return store.windows_not_done(s) == 0
+                return windows_repo.windows_not_done(s) == 0
+
         _wait(done, 600, 0.01)
         seconds = time.perf_counter() - t0
     finally:
@@ -200,7 +237,7 @@ def _fall_latency(db: Database, url: str, falls: int, workdir: Path) -> dict:
                     _ingest(db, device, counts, board_t0, done, upto, fs)
                     commits.append((upto / fs, time.time()))
                     done = upto
-            got = _wait(lambda: receiver.verified()[n_before:], 30)[0]
+            got = _wait(lambda n_before=n_before: receiver.verified()[n_before:], 30)[0]
             detected = datetime.fromisoformat(got["payload"]["data"]["start_at"])
             need = (detected - board_t0).total_seconds() + required_after_s(detector)
             committed = next(at for board_s, at in commits if board_s >= need)
@@ -208,17 +245,23 @@ def _fall_latency(db: Database, url: str, falls: int, workdir: Path) -> dict:
     finally:
         _stop(procs)
         receiver.stop()
-    return {"falls": falls, "median_s": statistics.median(latencies), "max_s": max(latencies),
-            "all_s": latencies}
+    return {"falls": falls, "median_s": statistics.median(latencies), "max_s": max(latencies), "all_s": latencies}
 
 
 def _heartbeats(db: Database, worker_id: str) -> bool:
     with db.session() as s:
-        return store.heartbeats_like(s, worker_id) > 0
+        return worker_repo.heartbeats_like(s, worker_id) > 0
 
 
-def run_worker_bench(*, database_url: str | None = None, patients: int = 8, windows: int = 6,
-                     workers: tuple[int, ...] = (1, 4), falls: int = 3, workdir: str | None = None) -> dict:
+def run_worker_bench(
+    *,
+    database_url: str | None = None,
+    patients: int = 8,
+    windows: int = 6,
+    workers: tuple[int, ...] = (1, 4),
+    falls: int = 3,
+    workdir: str | None = None,
+) -> dict:
     """Run the three measurements on a scratch PostgreSQL database; returns the figures."""
     admin = database_url or ADMIN_URL
     name = f"carewatch_bench_worker_{uuid.uuid4().hex[:8]}"
@@ -234,9 +277,16 @@ def run_worker_bench(*, database_url: str | None = None, patients: int = 8, wind
             per_window = _per_window(db)
             throughput = [_throughput(db, url, n, Path(tmp)) for n in workers]
             fall = _fall_latency(db, url, falls, Path(tmp)) if falls else None
-        return {"patients": patients, "windows": n_windows, "cpus": os.cpu_count(), "load_s": load_s,
-                "per_window": per_window, "throughput": throughput, "fall_to_webhook": fall,
-                "targets": {"per_window_s": TARGET_WINDOW_S, "fall_to_webhook_s": TARGET_FALL_S}}
+        return {
+            "patients": patients,
+            "windows": n_windows,
+            "cpus": os.cpu_count(),
+            "load_s": load_s,
+            "per_window": per_window,
+            "throughput": throughput,
+            "fall_to_webhook": fall,
+            "targets": {"per_window_s": TARGET_WINDOW_S, "fall_to_webhook_s": TARGET_FALL_S},
+        }
     finally:
         if db is not None:
             db.dispose()
@@ -263,10 +313,14 @@ def format_worker_bench(r: dict) -> str:
         f"| machine load average during the run (1 min) | {w['load_average']:.1f} | |",
     ]
     for t in r["throughput"]:
-        lines.append(f"| windows/s with {t['workers']} worker process{'es' if t['workers'] > 1 else ''} "
-                     f"| {t['windows_per_s']:.1f} ({t['windows']} windows in {t['seconds']:.2f} s) | |")
+        lines.append(
+            f"| windows/s with {t['workers']} worker process{'es' if t['workers'] > 1 else ''} "
+            f"| {t['windows_per_s']:.1f} ({t['windows']} windows in {t['seconds']:.2f} s) | |"
+        )
     if r.get("fall_to_webhook"):
         f = r["fall_to_webhook"]
-        lines.append(f"| fall-to-webhook latency, median / worst of {f['falls']} | {f['median_s']:.2f} / "
-                     f"{f['max_s']:.2f} s | ≤ {TARGET_FALL_S:.0f} s |")
+        lines.append(
+            f"| fall-to-webhook latency, median / worst of {f['falls']} | {f['median_s']:.2f} / "
+            f"{f['max_s']:.2f} s | ≤ {TARGET_FALL_S:.0f} s |"
+        )
     return "\n".join(lines)

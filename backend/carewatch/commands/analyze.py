@@ -29,8 +29,11 @@ def analyze(args: argparse.Namespace) -> int:
     # A slipper board is a foot; SisFall's device is worn at the waist.
     mount = args.mount or (calibration.mount if calibration else "body" if args.format == "sisfall" else DEFAULT_MOUNT)
     if mount == "foot" and (args.method or args.heading):
-        raise InputError("--method and --heading choose the body pipeline; the foot mount has its own "
-                         "(give --mount body to use them)", field="--method" if args.method else "--heading")
+        raise InputError(
+            "--method and --heading choose the body pipeline; the foot mount has its own "
+            "(give --mount body to use them)",
+            field="--method" if args.method else "--heading",
+        )
     method = args.method or DEFAULT_METHOD
     if args.heading == "fused" and method != "anchored":
         raise InputError("--heading fused needs --method anchored (it uses the walking-direction speed)")
@@ -42,8 +45,9 @@ def analyze(args: argparse.Namespace) -> int:
         )
     # SisFall's waist device is worn with its y axis down; our board lies flat (z up).
     detector = sisfall_detector() if args.format == "sisfall" else None
+    pipeline: FootPipeline | Pipeline
     if mount == "foot":
-        pipeline = FootPipeline(keep_signals=bool(args.report), **({"fall_detector": detector} if detector else {}))
+        pipeline = FootPipeline(keep_signals=bool(args.report), fall_detector=detector)
     else:
         pipeline = Pipeline(method=method, heading=args.heading, keep_signals=bool(args.report), fall_detector=detector)
     result = pipeline.run(recording, calibration)
@@ -56,7 +60,7 @@ def analyze(args: argparse.Namespace) -> int:
         print(f"warning: {warning}")
     print(
         f"{Path(args.recording).name} ({mount} mount): {result.n_samples / result.sampling_hz:.0f} s, "
-        f"{len(result.bouts)} bouts, {len(result.events)} falls, pattern {result.pattern['label']}"
+        f"{len(result.bouts)} bouts, {len(result.events)} falls, pattern {result.pattern.label}"
         f" -> {args.out}"
     )
     return 0
@@ -75,7 +79,7 @@ def demo_analyze(args: argparse.Namespace) -> int:
         write_report(result, out / f"{scenario}-report.html", title=f"CareWatch demo: simulated {scenario}")
         truth = sim.truth
         print(
-            f"{scenario:>8}: truth pattern {truth.pattern:<8} estimated {result.pattern['label']:<8} "
+            f"{scenario:>8}: truth pattern {truth.pattern:<8} estimated {result.pattern.label:<8} "
             f"bouts {len(truth.bouts)}/{len(result.bouts)}  falls {len(truth.falls)}/{len(result.events)}  "
             f"report {out / f'{scenario}-report.html'}"
         )
@@ -84,17 +88,22 @@ def demo_analyze(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("analyze", help="analyse a recording: speed, trajectory, bouts, falls, pattern")
-    parser.add_argument("recording", help="CSV[.gz] (t,a1x..a2z, t,ax,ay,az, or the IMU board's t,ax,ay,az,gx,gy,gz) "
-                                          "or SisFall .txt[.gz]")
+    parser.add_argument(
+        "recording",
+        help="CSV[.gz] (t,a1x..a2z, t,ax,ay,az, or the IMU board's t,ax,ay,az,gx,gy,gz) or SisFall .txt[.gz]",
+    )
     parser.add_argument("--calibration", help="calibration JSON (default: nominal values)")
     parser.add_argument("--format", choices=("csv", "sisfall"), default="csv")
-    parser.add_argument("--units", choices=UNITS,
-                        help="accelerometer units (default: counts; mps2 for an IMU file)")
-    parser.add_argument("--mount", choices=MOUNTS,
-                        help="where the board is worn (default: the calibration's mount, else foot; body for SisFall)")
+    parser.add_argument("--units", choices=UNITS, help="accelerometer units (default: counts; mps2 for an IMU file)")
+    parser.add_argument(
+        "--mount",
+        choices=MOUNTS,
+        help="where the board is worn (default: the calibration's mount, else foot; body for SisFall)",
+    )
     parser.add_argument("--method", choices=METHODS, help="body mount: velocity baseline removal (default anchored)")
-    parser.add_argument("--heading", choices=HEADINGS,
-                        help="body mount: yaw estimator (default: fused for anchored, else beta)")
+    parser.add_argument(
+        "--heading", choices=HEADINGS, help="body mount: yaw estimator (default: fused for anchored, else beta)"
+    )
     parser.add_argument("--output-hz", type=float, help="resample the per-sample output to this rate")
     parser.add_argument("--out", required=True, help="RESULT.json")
     parser.add_argument("--report", help="write a self-contained HTML report here")
@@ -105,4 +114,3 @@ def register(subparsers) -> None:
     demo.add_argument("--seed", type=int, default=1)
     demo.add_argument("--scenarios", nargs="+", default=["pacing", "lapping", "direct", "fall"])
     demo.set_defaults(func=demo_analyze)
-

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Annotated
 
 import numpy as np
@@ -104,7 +104,7 @@ def decode_binary(body: bytes, *, max_frames: int) -> list[Block]:
             raise MalformedBatch(f"block {i}: truncated samples, {len(body) - offset} of {size} bytes")
         counts = np.frombuffer(body, dtype="<i2", count=n * channels, offset=offset).reshape(n, channels)
         offset += size
-        start_at = datetime.fromtimestamp(us / 1e6, timezone.utc)
+        start_at = datetime.fromtimestamp(us / 1e6, UTC)
         blocks.append(Block(radio_id, start_seq, start_at, counts, errors))
     if offset != len(body):
         raise MalformedBatch(f"{len(body) - offset} trailing bytes after {n_blocks} blocks")
@@ -150,5 +150,7 @@ def decode_json(body: bytes, *, max_frames: int) -> list[Block]:
         if len(widths) > 1 or (widths and widths.pop() not in (3, 6)):
             raise MalformedBatch(f"blocks.{i}.counts: every frame needs 3 or 6 counts")
         counts = np.array(b.counts, dtype=np.int64).reshape(len(b.counts), -1) if b.counts else np.zeros((0, 6))
-        blocks.append(Block(b.radio_id, b.start_seq, b.start_time.astimezone(timezone.utc), counts.astype(np.int16), b.link_errors))
+        blocks.append(
+            Block(b.radio_id, b.start_seq, b.start_time.astimezone(UTC), counts.astype(np.int16), b.link_errors)
+        )
     return blocks

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from carewatch.errors import InputError
 from carewatch.ingest.gateway import Gateway, GatewayConfig
-from carewatch.ingest.sinks import DatabaseSink, HttpSink
+from carewatch.ingest.sinks import DatabaseSink, HttpSink, Sink
 from carewatch.settings import get_settings
 from carewatch.store import migrate
 
@@ -26,14 +26,23 @@ def _gateway(args: argparse.Namespace) -> int:
         raise InputError("must be at least 8 (MB)", field="--spool-max-mb")
     settings = get_settings()
     spool = Path(args.spool) if args.spool else settings.data_dir / "spool"
+    sink: Sink
     if args.database:
         migrate.upgrade(args.database)
-        sink = DatabaseSink(args.database, chunk_frames=settings.chunk_frames,
-                            max_future_s=settings.ingest_max_future_s, max_age_s=settings.retention_days * 86400.0)
+        sink = DatabaseSink(
+            args.database,
+            chunk_frames=settings.chunk_frames,
+            max_future_s=settings.ingest_max_future_s,
+            max_age_s=settings.retention_days * 86400.0,
+        )
     else:
         sink = HttpSink(args.server, args.device_key)
     config = GatewayConfig(
-        port=args.serial, spool_dir=spool, baud=args.baud, batch_frames=args.batch_frames, flush_interval_s=args.flush_interval,
+        port=args.serial,
+        spool_dir=spool,
+        baud=args.baud,
+        batch_frames=args.batch_frames,
+        flush_interval_s=args.flush_interval,
         spool_max_bytes=(args.spool_max_mb or settings.gateway_spool_max_mb) * 1024 * 1024,
     )
     gateway = Gateway(config, sink)
@@ -69,7 +78,9 @@ def _sim_device(args: argparse.Namespace) -> int:
         report=Path(args.report) if args.report else None,
         linger_s=args.linger,
     )
-    print(f"sent {result.frames - result.lost} of {result.frames} frames ({result.corrupted} corrupted)", file=sys.stderr)
+    print(
+        f"sent {result.frames - result.lost} of {result.frames} frames ({result.corrupted} corrupted)", file=sys.stderr
+    )
     return 0
 
 
@@ -93,9 +104,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--server", metavar="URL", help="forward to this CareWatch server")
     p.add_argument("--device-key", metavar="KEY", help="API key for --server")
     p.add_argument("--spool", metavar="DIR", help="spool directory (default: DATA_DIR/spool)")
-    p.add_argument("--spool-max-mb", type=int, metavar="MB",
-                   help="spool size cap; the oldest unforwarded data is dropped beyond it "
-                        "(default: CAREWATCH_GATEWAY_SPOOL_MAX_MB)")
+    p.add_argument(
+        "--spool-max-mb",
+        type=int,
+        metavar="MB",
+        help="spool size cap; the oldest unforwarded data is dropped beyond it "
+        "(default: CAREWATCH_GATEWAY_SPOOL_MAX_MB)",
+    )
     p.add_argument("--batch-frames", type=int, default=262144, help="deliver at the latest after this many frames")
     p.add_argument("--flush-interval", type=float, default=1.0, metavar="S", help="deliver at least this often")
     p.set_defaults(func=_gateway)

@@ -17,7 +17,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -86,7 +86,11 @@ def _readable_waiter(port: serial.SerialBase, timeout_s: float) -> Callable[[], 
         fd = port.fileno()
     except (AttributeError, NotImplementedError, OSError):  # e.g. loop://: poll
         return lambda: time.sleep(timeout_s / 5)
-    return lambda: select.select([fd], [], [], timeout_s)
+
+    def wait() -> None:
+        select.select([fd], [], [], timeout_s)
+
+    return wait
 
 
 def _sum_by(keys: np.ndarray, values: np.ndarray) -> dict[int, int]:
@@ -169,7 +173,11 @@ class Gateway:
                     self._take(self.parser.feed_records(records))
                 self.pos = pos
                 due = time.monotonic() - last_flush >= self.config.flush_interval_s
-                if self._pending_frames >= self.config.batch_frames or (due and (records or self._pending_frames)) or stopping:
+                if (
+                    self._pending_frames >= self.config.batch_frames
+                    or (due and (records or self._pending_frames))
+                    or stopping
+                ):
                     if not self._flush(give_up=stopping):
                         break
                     last_flush = time.monotonic()
@@ -216,8 +224,10 @@ class Gateway:
         blocks = []
         for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist()):
             radio_id, start = int(rid[a]), int(seq[a])
-            at = datetime.fromtimestamp(self.tracker.time_of(radio_id, start), timezone.utc)
-            blocks.append(Block(radio_id, start, at, counts[a:b, : 3 * int(n_sensors[b - 1])], board_errors.pop(radio_id, 0)))
+            at = datetime.fromtimestamp(self.tracker.time_of(radio_id, start), UTC)
+            blocks.append(
+                Block(radio_id, start, at, counts[a:b, : 3 * int(n_sensors[b - 1])], board_errors.pop(radio_id, 0))
+            )
         return blocks
 
     def _flush(self, *, give_up: bool) -> bool:

@@ -50,8 +50,14 @@ def _segment_name(n: int) -> str:
 class Journal:
     """Segmented record log in ``directory`` (created if missing)."""
 
-    def __init__(self, directory: Path, *, segment_bytes: int = SEGMENT_BYTES, sync_interval_s: float = 1.0,
-                 max_bytes: int | None = None) -> None:
+    def __init__(
+        self,
+        directory: Path,
+        *,
+        segment_bytes: int = SEGMENT_BYTES,
+        sync_interval_s: float = 1.0,
+        max_bytes: int | None = None,
+    ) -> None:
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         if max_bytes is not None:  # segments small enough that the cap drops an eighth at a time
@@ -86,18 +92,23 @@ class Journal:
     def append(self, t: float, data: bytes) -> None:
         """Append one read; thread-safe with the reader."""
         with self._lock:
+            fd = self._fd
+            if fd is None:
+                raise RuntimeError("Journal.append before open_writer")
             if self._size >= self.segment_bytes:
-                os.fsync(self._fd)
-                os.close(self._fd)
+                os.fsync(fd)
+                os.close(fd)
                 self._segment += 1
-                self._fd = os.open(self.dir / _segment_name(self._segment), os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+                fd = self._fd = os.open(
+                    self.dir / _segment_name(self._segment), os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600
+                )
                 self._size = 0
                 self._enforce_cap()
-            os.write(self._fd, RECORD.pack(t, len(data)) + data)
+            os.write(fd, RECORD.pack(t, len(data)) + data)
             self._size += RECORD.size + len(data)
             now = time.monotonic()
             if now - self._last_sync > self.sync_interval_s:
-                os.fdatasync(self._fd)
+                os.fdatasync(fd)
                 self._last_sync = now
             self.appended.notify_all()
 
@@ -116,9 +127,14 @@ class Journal:
             unforwarded = 0 if n < ack.segment else sizes[n] - (ack.offset if n == ack.segment else 0)
             if unforwarded > 0:
                 self.dropped_bytes += unforwarded
-                log.error("spool over %d bytes (sink unreachable?): dropped the oldest segment %s with %d bytes of "
-                          "link data never forwarded (%d in all)", self.max_bytes, _segment_name(n), unforwarded,
-                          self.dropped_bytes)
+                log.error(
+                    "spool over %d bytes (sink unreachable?): dropped the oldest segment %s with %d bytes of "
+                    "link data never forwarded (%d in all)",
+                    self.max_bytes,
+                    _segment_name(n),
+                    unforwarded,
+                    self.dropped_bytes,
+                )
 
     def close_writer(self) -> None:
         with self._lock:

@@ -127,7 +127,7 @@ class RadioParser:
         }
 
     @classmethod
-    def from_state(cls, state: dict) -> "RadioParser":
+    def from_state(cls, state: dict) -> RadioParser:
         p = cls()
         p.tail = bytes.fromhex(state["tail"])
         p.tail_times = [(int(a), float(b)) for a, b in state["tail_times"]]
@@ -163,7 +163,9 @@ class RadioParser:
             if not len(sel):
                 continue
             rows = buf[pos[sel, None] + np.arange(flen)]
-            crc_ok = _crc16_rows(rows[:, 2 : flen - 2]) == (rows[:, -2].astype(np.uint16) | (rows[:, -1].astype(np.uint16) << 8))
+            crc_ok = _crc16_rows(rows[:, 2 : flen - 2]) == (
+                rows[:, -2].astype(np.uint16) | (rows[:, -1].astype(np.uint16) << 8)
+            )
             top = rows[:, flen - 3] >> (4 if n_sensors == 2 else 6)  # unused high bits must be 0
             good[sel] = crc_ok & (top == 0)
         hold = n

@@ -1,16 +1,23 @@
-"""Store decoded batch blocks: validation per block, one idempotent write per board."""
+"""Store decoded batch blocks (validation per block, one idempotent write per board); issue and revoke
+the keys that send them, inside the caller's transaction."""
 
 from __future__ import annotations
 
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
+from typing import TYPE_CHECKING
 
 import numpy as np
 from sqlalchemy.orm import Session
 
+from carewatch.devices import repository as devices_repo
+from carewatch.ingest import repository as ingest_repo
 from carewatch.ingest.batch import Block
-from carewatch.store import queries
+from carewatch.ingest.models import ApiKey
+
+if TYPE_CHECKING:
+    from carewatch.settings import Settings
 
 MAX_FUTURE_S = 300.0
 """Default ``CAREWATCH_INGEST_MAX_FUTURE_S``: how far ahead of the receiving clock a frame may be stamped."""
@@ -38,8 +45,9 @@ class IngestReport:
         }
 
 
-def _block_problem(block: Block, device, allowed_device_id: int | None, now: datetime, max_future_s: float,
-                   max_age_s: float) -> tuple[str, str] | None:
+def _block_problem(
+    block: Block, device, allowed_device_id: int | None, now: datetime, max_future_s: float, max_age_s: float
+) -> tuple[str, str] | None:
     """``(reason, detail)`` when the block cannot be stored, else None."""
     if device is None:
         return "unknown_device", f"radio_id {block.radio_id} is not a registered board"
@@ -52,18 +60,28 @@ def _block_problem(block: Block, device, allowed_device_id: int | None, now: dat
     last = block.start_at + timedelta(seconds=max(len(block.counts) - 1, 0) / device.sampling_hz)
     ahead = (last - now).total_seconds()
     if ahead > max_future_s:
-        return "time_in_future", (f"start_time {block.start_at.isoformat()}: the block's last frame is {ahead:.0f} s "
-                                  f"ahead of the server clock ({max_future_s:g} s allowed); check the gateway's clock")
+        return "time_in_future", (
+            f"start_time {block.start_at.isoformat()}: the block's last frame is {ahead:.0f} s "
+            f"ahead of the server clock ({max_future_s:g} s allowed); check the gateway's clock"
+        )
     age = (now - block.start_at).total_seconds()
     if age > max_age_s:
-        return "time_too_old", (f"start_time {block.start_at.isoformat()}: {age / 86400:.1f} days old, older than the "
-                                f"retention period ({max_age_s / 86400:g} days)")
+        return "time_too_old", (
+            f"start_time {block.start_at.isoformat()}: {age / 86400:.1f} days old, older than the "
+            f"retention period ({max_age_s / 86400:g} days)"
+        )
     return None
 
 
 def ingest_blocks(
-    session: Session, blocks: list[Block], *, allowed_device_id: int | None = None, chunk_frames: int = 1024,
-    max_future_s: float = MAX_FUTURE_S, max_age_s: float = MAX_AGE_S, now: datetime | None = None,
+    session: Session,
+    blocks: list[Block],
+    *,
+    allowed_device_id: int | None = None,
+    chunk_frames: int = 1024,
+    max_future_s: float = MAX_FUTURE_S,
+    max_age_s: float = MAX_AGE_S,
+    now: datetime | None = None,
 ) -> IngestReport:
     """Store ``blocks`` (within the caller's transaction) and report per block.
 
@@ -75,8 +93,8 @@ def ingest_blocks(
     batch are stored, and a gateway does not retry a block no retry can fix.
     """
     report = IngestReport()
-    devices = queries.devices_by_radio_id(session, (b.radio_id for b in blocks))
-    now = now or datetime.now(timezone.utc)
+    devices = devices_repo.devices_by_radio_id(session, (b.radio_id for b in blocks))
+    now = now or datetime.now(UTC)
     per_device: dict[int, list[tuple[int, Block]]] = defaultdict(list)
     results: list[dict] = [{} for _ in blocks]
     rejected: Counter = Counter()
@@ -86,19 +104,20 @@ def ingest_blocks(
         n = len(block.counts)
         results[i] = {"radio_id": block.radio_id, "start_seq": block.start_seq, "frames": n}
         if problem is not None:
-            problem, detail = problem
-            results[i].update(stored=0, duplicate=0, rejected=n, reason=problem, detail=detail)
+            reason, detail = problem
+            results[i].update(stored=0, duplicate=0, rejected=n, reason=reason, detail=detail)
             report.rejected += n
-            report.reasons[problem] += n
-            if device is not None and problem != "device_not_allowed":
+            report.reasons[reason] += n
+            if device is not None and reason != "device_not_allowed":
                 rejected[device.id] += n
             continue
+        assert device is not None  # _block_problem refuses the blocks of unregistered boards
         per_device[device.id].append((i, block))
     runs = {
-        device_id: [queries.FrameRun(b.start_seq, b.start_at, np.asarray(b.counts)) for _, b in items]
+        device_id: [ingest_repo.FrameRun(b.start_seq, b.start_at, np.asarray(b.counts)) for _, b in items]
         for device_id, items in per_device.items()
     }
-    outcomes = queries.ingest_runs(session, runs, chunk_frames=chunk_frames) if runs else {}
+    outcomes = ingest_repo.ingest_runs(session, runs, chunk_frames=chunk_frames) if runs else {}
     for device_id in sorted(set(per_device) | set(rejected)):
         crc_errors = 0
         for (i, block), out in zip(per_device.get(device_id, []), outcomes.get(device_id, [])):
@@ -107,6 +126,35 @@ def ingest_blocks(
             report.duplicate += out.duplicate
             if out.stored or not len(block.counts):  # a resent block does not count its errors again
                 crc_errors += block.link_errors
-        queries.add_ingest_errors(session, device_id, crc_errors=crc_errors, rejected=rejected[device_id])
+        ingest_repo.add_ingest_errors(session, device_id, crc_errors=crc_errors, rejected=rejected[device_id])
     report.blocks = results
     return report
+
+
+def receive_batch(
+    session: Session, *, blocks: list[Block], allowed_device_id: int | None, settings: Settings
+) -> IngestReport:
+    """Store a batch a gateway or a board sent (:func:`ingest_blocks` with the server's limits) and commit.
+
+    ``allowed_device_id`` is the board of a device key, None for a gateway key.
+    """
+    report = ingest_blocks(
+        session,
+        blocks,
+        allowed_device_id=allowed_device_id,
+        chunk_frames=settings.chunk_frames,
+        max_future_s=settings.ingest_max_future_s,
+        max_age_s=settings.retention_days * 86400.0,
+    )
+    session.commit()
+    return report
+
+
+def create_api_key(session: Session, *, pepper: bytes, label: str, device_id: int | None = None) -> tuple[ApiKey, str]:
+    """A new key of the board (a gateway key without ``device_id``) and its secret; only a hash of it is stored."""
+    return ingest_repo.create_api_key(session, pepper, device_id=device_id, label=label)
+
+
+def revoke_api_key(session: Session, *, key_id: str) -> bool:
+    """Revoke the live key ``key_id`` (it sends no more frames); False when there is none."""
+    return ingest_repo.revoke_api_key(session, key_id)

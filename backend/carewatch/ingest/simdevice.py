@@ -86,9 +86,13 @@ def frame_bytes(
     corrupt_rate: float = 0.0,
 ) -> tuple[bytes, SimDeviceResult]:
     """The byte stream for ``counts`` ``(n, channels)`` after seeded loss and corruption."""
+    n: int  # declared: from an untyped shape, ``rng.random(n)`` would be typed as a float, not an array
+    channels: int
     n, channels = counts.shape
     size = FRAME_BYTES[channels // 3]
-    raw = np.frombuffer(encode_frames(radio_id, boot, start_seq + np.arange(n), counts), np.uint8).reshape(n, size).copy()
+    raw = (
+        np.frombuffer(encode_frames(radio_id, boot, start_seq + np.arange(n), counts), np.uint8).reshape(n, size).copy()
+    )
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED]))
     lost = rng.random(n) < loss_rate
     bad = (rng.random(n) < corrupt_rate) & ~lost
@@ -133,7 +137,13 @@ def run_sim_device(
 ) -> SimDeviceResult:
     """Stream ``counts`` to ``port``; keep the link open ``linger_s`` afterwards so a reader drains it."""
     data, result = frame_bytes(
-        counts, radio_id=radio_id, seed=seed, start_seq=start_seq, boot=boot, loss_rate=loss_rate, corrupt_rate=corrupt_rate
+        counts,
+        radio_id=radio_id,
+        seed=seed,
+        start_seq=start_seq,
+        boot=boot,
+        loss_rate=loss_rate,
+        corrupt_rate=corrupt_rate,
     )
     if report is not None:
         report.write_text(json.dumps({"radio_id": radio_id, "start_seq": start_seq, **result.as_dict()}))

@@ -30,8 +30,9 @@ class Sink(Protocol):
 class DatabaseSink:
     """Writes blocks into the database at ``url`` (one transaction per batch)."""
 
-    def __init__(self, url: str, *, chunk_frames: int = 1024, max_future_s: float = MAX_FUTURE_S,
-                 max_age_s: float = MAX_AGE_S) -> None:
+    def __init__(
+        self, url: str, *, chunk_frames: int = 1024, max_future_s: float = MAX_FUTURE_S, max_age_s: float = MAX_AGE_S
+    ) -> None:
         self.db = Database(url)
         self.chunk_frames = chunk_frames
         self.max_future_s, self.max_age_s = max_future_s, max_age_s
@@ -39,8 +40,13 @@ class DatabaseSink:
     def send(self, blocks: list[Block]) -> IngestReport:
         try:
             with self.db.write() as session:
-                return ingest_blocks(session, blocks, chunk_frames=self.chunk_frames, max_future_s=self.max_future_s,
-                                     max_age_s=self.max_age_s)
+                return ingest_blocks(
+                    session,
+                    blocks,
+                    chunk_frames=self.chunk_frames,
+                    max_future_s=self.max_future_s,
+                    max_age_s=self.max_age_s,
+                )
         except Exception as exc:  # the database is down or busy: keep the frames
             raise SinkUnavailable(f"database: {exc}") from exc
 
@@ -67,7 +73,12 @@ class HttpSink:
             if r.status_code >= 500 or r.status_code in RETRY_STATUS:
                 raise SinkUnavailable(f"server answered {r.status_code}: {r.text[:200]}")
             if r.status_code >= 400:  # the server cannot use this batch at all; retrying would block the spool
-                log.error("server refused a batch of %d frames: %s %s", sum(len(b.counts) for b in part), r.status_code, r.text[:200])
+                log.error(
+                    "server refused a batch of %d frames: %s %s",
+                    sum(len(b.counts) for b in part),
+                    r.status_code,
+                    r.text[:200],
+                )
                 report.rejected += sum(len(b.counts) for b in part)
                 report.reasons[f"http_{r.status_code}"] += sum(len(b.counts) for b in part)
                 continue

@@ -17,6 +17,7 @@ was sampled): it drops at once when frames come early and rises at most
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,7 +53,9 @@ class SequenceTracker:
 
     def state(self) -> dict:
         """JSON-ready state: per board ``[boot, last16, last_seq, max_seq, offset, last_arrival]``."""
-        return {str(k): [c.boot, c.last16, c.last_seq, c.max_seq, c.offset, c.last_arrival] for k, c in self.clocks.items()}
+        return {
+            str(k): [c.boot, c.last16, c.last_seq, c.max_seq, c.offset, c.last_arrival] for k, c in self.clocks.items()
+        }
 
     def load_state(self, state: dict) -> None:
         self.clocks = {int(k): BoardClock(*v) for k, v in state.items()}
@@ -71,7 +74,9 @@ class SequenceTracker:
         ids = rid[starts].tolist()
         clocks = [self.clocks.get(int(r)) for r in ids]
         known = np.array([c is not None for c in clocks])
-        state = np.array([[c.boot, c.last16, c.last_seq, c.max_seq] if c else [0, 0, 0, 0] for c in clocks], dtype=np.int64).reshape(-1, 4)
+        state = np.array(
+            [[c.boot, c.last16, c.last_seq, c.max_seq] if c else [0, 0, 0, 0] for c in clocks], dtype=np.int64
+        ).reshape(-1, 4)
         times = np.array([[c.offset, c.last_arrival] if c else [0.0, 0.0] for c in clocks]).reshape(-1, 2)
         lengths = ends - starts
         same_boot = np.logical_and.reduceat(b.astype(np.int64) == np.repeat(state[:, 0], lengths), starts)
@@ -94,10 +99,10 @@ class SequenceTracker:
             rise = np.minimum(low - times[:, 0], self.slew * np.maximum(first_t - times[:, 1], 0.0))
             offset = np.where(low < times[:, 0], low, times[:, 0] + rise)
             top = np.maximum(np.maximum.reduceat(seq, starts), state[:, 3])
-            for g in np.flatnonzero(fast).tolist():
-                e = ends[g] - 1
-                self.clocks[int(ids[g])] = BoardClock(
-                    int(state[g, 0]), int(s[e]), int(seq[e]), int(top[g]), float(offset[g]), float(t[e])
+            for k in np.flatnonzero(fast).tolist():
+                last = ends[k] - 1
+                self.clocks[int(ids[k])] = BoardClock(
+                    int(state[k, 0]), int(s[last]), int(seq[last]), int(top[k]), float(offset[k]), float(t[last])
                 )
         result = np.empty_like(out)
         result[order] = out
@@ -108,7 +113,7 @@ class SequenceTracker:
         out = np.empty(len(seq16), dtype=np.int64)
         change = np.flatnonzero(np.diff(boot.astype(np.int64))) + 1
         bounds = [0, *change.tolist(), len(seq16)]
-        for a, b in zip(bounds[:-1], bounds[1:]):
+        for a, b in itertools.pairwise(bounds):
             out[a:b] = self._segment(radio_id, int(boot[a]), seq16[a:b], arrival[a:b])
         return out
 
@@ -129,9 +134,7 @@ class SequenceTracker:
         steps = _signed(np.diff(s))
         seq = first + np.concatenate([[0], np.cumsum(steps)])
         offsets = float(np.min(arrival - seq / self.fs))
-        if clock is None or clock.boot != boot:
-            offset = offsets
-        elif offsets < clock.offset:
+        if clock is None or clock.boot != boot or offsets < clock.offset:
             offset = offsets
         else:
             offset = clock.offset + min(offsets - clock.offset, self.slew * max(first_t - clock.last_arrival, 0.0))

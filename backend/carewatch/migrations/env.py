@@ -13,7 +13,7 @@ from sqlalchemy import text
 
 from carewatch.settings import get_settings
 from carewatch.store.db import make_engine
-from carewatch.store.models import Base
+from carewatch.store.tables import metadata
 
 MIGRATION_LOCK_KEY = 0x43415245  # "CARE"
 config = context.config
@@ -30,7 +30,7 @@ def _url() -> str:
 def _run(connection) -> None:
     context.configure(
         connection=connection,
-        target_metadata=Base.metadata,
+        target_metadata=metadata,
         render_as_batch=connection.dialect.name == "sqlite",
         compare_type=True,
     )
@@ -41,7 +41,7 @@ def _run(connection) -> None:
 
 
 def run_offline() -> None:
-    context.configure(url=_url(), target_metadata=Base.metadata, literal_binds=True, render_as_batch=True)
+    context.configure(url=_url(), target_metadata=metadata, literal_binds=True, render_as_batch=True)
     with context.begin_transaction():
         context.run_migrations()
 

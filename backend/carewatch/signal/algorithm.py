@@ -30,6 +30,8 @@ class Algorithm:
 
     def clone(self, **changes: Any) -> Self:
         """A new, unrun instance with the same parameters (nested algorithms cloned too), ``changes`` applied."""
-        params = {name: value.clone() if isinstance(value, Algorithm) else copy.deepcopy(value)
-                  for name, value in self.get_params().items()}
+        params = {
+            name: value.clone() if isinstance(value, Algorithm) else copy.deepcopy(value)
+            for name, value in self.get_params().items()
+        }
         return type(self)(**(params | changes))

@@ -15,11 +15,21 @@ baseline.  The removers here estimate that baseline; the caller subtracts it.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from scipy.ndimage import median_filter
 
 from carewatch.signal.algorithm import Algorithm
-from carewatch.signal.windows import drop_short_runs, lowpass, mask_from_runs, moving_std, runs, shrink_runs, window_samples
+from carewatch.signal.windows import (
+    drop_short_runs,
+    lowpass,
+    mask_from_runs,
+    moving_std,
+    runs,
+    shrink_runs,
+    window_samples,
+)
 
 
 def integrate(rate: np.ndarray, sampling_hz: float) -> np.ndarray:
@@ -57,7 +67,9 @@ def lowpass_baseline(values: np.ndarray, sampling_hz: float, cutoff_hz: float = 
     return lowpass(values, sampling_hz, cutoff_hz)
 
 
-def median_baseline(values: np.ndarray, sampling_hz: float, window_s: float = 10.0, work_hz: float = 10.0) -> np.ndarray:
+def median_baseline(
+    values: np.ndarray, sampling_hz: float, window_s: float = 10.0, work_hz: float = 10.0
+) -> np.ndarray:
     """Median filter of the velocity; computed at ``work_hz`` for speed."""
     step = max(1, int(round(sampling_hz / work_hz)))
     coarse = values[::step]
@@ -95,7 +107,7 @@ class HeuristicBaseline(Algorithm):
         self.max_std_mps = max_std_mps
         self.min_duration_s = min_duration_s
 
-    def estimate(self, velocity_mps: np.ndarray, sampling_hz: float) -> "HeuristicBaseline":
+    def estimate(self, velocity_mps: np.ndarray, sampling_hz: float) -> HeuristicBaseline:
         """Set ``zero_runs_`` and ``baseline_`` for velocity (n,) or (n, k)."""
         flat = velocity_mps.reshape(len(velocity_mps), -1)
         size = window_samples(self.window_s, sampling_hz)
@@ -228,7 +240,7 @@ class AnchoredBaseline(Algorithm):
         sampling_hz: float,
         breaks: np.ndarray | None = None,
         resting_posture: np.ndarray | None = None,
-    ) -> "AnchoredBaseline":
+    ) -> AnchoredBaseline:
         """Classify candidates, set ``rest_mask_``, ``rest_runs_``, ``cruise_runs_``, ``anchor_runs_``, ``baseline_``.
 
         Parameters
@@ -282,7 +294,7 @@ class AnchoredBaseline(Algorithm):
 
 def _step_at_breaks(baseline: np.ndarray, anchor_runs: np.ndarray, breaks: np.ndarray) -> None:
     """In gaps between anchors that contain breaks, hold each side's value up to the breaks."""
-    for (_, gap_start), (gap_stop, _) in zip(anchor_runs[:-1], anchor_runs[1:]):
+    for (_, gap_start), (gap_stop, _) in itertools.pairwise(anchor_runs):
         inside = np.flatnonzero(breaks[gap_start:gap_stop])
         if len(inside) == 0:
             continue

@@ -1,9 +1,11 @@
-"""Stage 7: bouts of movement."""
+"""Stage 7: bouts of movement (with the travel pattern of each, stage 8)."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from carewatch.signal.patterns import classify_path
+from carewatch.signal.results import Bout, BoutPath
 from carewatch.signal.windows import drop_short_runs, runs
 
 
@@ -27,11 +29,28 @@ def bout_summary(
     sampling_hz: float,
     t0_s: float = 0.0,
     path_hz: float = 4.0,
-) -> list[dict]:
-    """Start, end, mean speed, distance and a decimated path of each bout.
+) -> list[Bout]:
+    """Start, end, mean speed, distance, a decimated path and the travel pattern of each bout.
 
-    Times are seconds from the recording start plus ``t0_s``; the path is
-    sampled at ``path_hz`` (positions in m, world frame).
+    Parameters
+    ----------
+    bounds : numpy.ndarray
+        ``(k, 2)`` half-open sample runs of the bouts (:func:`moving_runs`).
+    speed_mps : numpy.ndarray
+        Horizontal speed per sample, m/s.
+    x_m, y_m : numpy.ndarray
+        Horizontal position per sample, m (world frame).
+    sampling_hz : float
+        Sampling rate of the series, Hz.
+    t0_s : float
+        Time of the first sample, s; bout times are ``t0_s`` plus the offset.
+    path_hz : float
+        Rate of the decimated path, Hz; its pattern is classified from it
+        (:func:`~carewatch.signal.patterns.classify_path`).
+
+    Returns
+    -------
+    list of Bout
     """
     step = max(1, int(round(sampling_hz / path_hz)))
     bouts = []
@@ -40,17 +59,21 @@ def bout_summary(
         duration_s = (stop - start) / sampling_hz
         distance_m = float(np.sum(speed_mps[segment], dtype=np.float64) / sampling_hz)
         picks = np.unique(np.append(np.arange(start, stop, step), stop - 1))
+        path = BoutPath(
+            t_s=tuple(float(round(t0_s + i / sampling_hz, 3)) for i in picks),
+            x_m=tuple(round(float(v), 4) for v in x_m[picks]),
+            y_m=tuple(round(float(v), 4) for v in y_m[picks]),
+        )
+        pattern, confidence = classify_path(np.array(path.t_s), np.array(path.x_m), np.array(path.y_m))
         bouts.append(
-            {
-                "start": t0_s + start / sampling_hz,
-                "end": t0_s + stop / sampling_hz,
-                "mean_speed": distance_m / duration_s,
-                "distance_m": distance_m,
-                "path": {
-                    "t": [round(t0_s + i / sampling_hz, 3) for i in picks],
-                    "x": [round(float(v), 4) for v in x_m[picks]],
-                    "y": [round(float(v), 4) for v in y_m[picks]],
-                },
-            }
+            Bout(
+                start_s=float(t0_s + start / sampling_hz),
+                end_s=float(t0_s + stop / sampling_hz),
+                mean_speed_mps=float(distance_m / duration_s),
+                distance_m=distance_m,
+                path=path,
+                pattern=pattern,
+                confidence=float(confidence),
+            )
         )
     return bouts

@@ -18,6 +18,7 @@ All work on raw counts of shape (n, n_sensors, 3), channel order a1x..a2z.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -146,8 +147,9 @@ def capture_still(
         reason = f"no samples for {longest_gap_s:.1f} s of {last} (a radio gap; at most {max_gap_s:g} s allowed)"
     elif coverage < min_coverage:
         verdict = "low_coverage"
-        reason = (f"only {100 * coverage:.0f} % of the samples of {last} arrived "
-                  f"(at least {100 * min_coverage:.0f} % needed)")
+        reason = (
+            f"only {100 * coverage:.0f} % of the samples of {last} arrived (at least {100 * min_coverage:.0f} % needed)"
+        )
     elif spread > max_spread_mps2:
         verdict, reason = "moved", f"the board moved: spread {spread:.3f} m/s² > {max_spread_mps2:g} m/s²"
     else:
@@ -228,21 +230,30 @@ def check_plausible(cal: Calibration) -> None:
     gain = np.asarray(cal.counts_per_mps2, dtype=float)
     if zero.shape != gain.shape or len(zero) not in (3, 6):
         raise InputError("needs 3 or 6 offsets and gains", field="calibration")
-    offsets = [(CHANNELS[i], z) for i, z in enumerate(zero)
-               if not np.isfinite(z) or abs(z - MID_SCALE_COUNTS) > MAX_OFFSET_COUNTS]
+    offsets = [
+        (CHANNELS[i], z)
+        for i, z in enumerate(zero)
+        if not np.isfinite(z) or abs(z - MID_SCALE_COUNTS) > MAX_OFFSET_COUNTS
+    ]
     if offsets:
-        listed = ", ".join(f"{name} {z:.1f} counts ({(z - MID_SCALE_COUNTS) / COUNTS_PER_G:+.2f} g)" for name, z in offsets)
+        listed = ", ".join(
+            f"{name} {z:.1f} counts ({(z - MID_SCALE_COUNTS) / COUNTS_PER_G:+.2f} g)" for name, z in offsets
+        )
         raise InputError(
             f"implausible offsets: {listed} from mid-scale {MID_SCALE_COUNTS} counts; a ±3 g 10-bit board stays "
             f"within ±{MAX_OFFSET_G} g ({MAX_OFFSET_COUNTS:.1f} counts): was another axis up than the capture says?",
-            field=f"zero_counts.{offsets[0][0]}")
-    gains = [(CHANNELS[i], g) for i, g in enumerate(gain)
-             if not np.isfinite(g) or abs(g / NOMINAL_GAIN - 1) > MAX_GAIN_ERROR]
+            field=f"zero_counts.{offsets[0][0]}",
+        )
+    gains = [
+        (CHANNELS[i], g) for i, g in enumerate(gain) if not np.isfinite(g) or abs(g / NOMINAL_GAIN - 1) > MAX_GAIN_ERROR
+    ]
     if gains:
         listed = ", ".join(f"{name} {g:.3f} ({100 * (g / NOMINAL_GAIN - 1):+.0f} %)" for name, g in gains)
         raise InputError(
             f"implausible gains (counts per m/s²): {listed} from nominal {NOMINAL_GAIN:.3f}; a ±3 g 10-bit board "
-            f"stays within ±{100 * MAX_GAIN_ERROR:.0f} %", field=f"counts_per_mps2.{gains[0][0]}")
+            f"stays within ±{100 * MAX_GAIN_ERROR:.0f} %",
+            field=f"counts_per_mps2.{gains[0][0]}",
+        )
     if not np.isfinite(cal.misalignment_rad) or abs(cal.misalignment_rad) > np.pi:
         raise InputError(f"misalignment {cal.misalignment_rad} rad outside ±π", field="misalignment_rad")
     if cal.separation_m is not None and not (np.isfinite(cal.separation_m) and 0.01 <= cal.separation_m <= 1.0):
@@ -320,11 +331,11 @@ def fit_six_position(
     worst = 0.0
     for orientation in ORIENTATIONS:
         a = acc(orientation)
-        axis = "xyz".index(orientation[1])
+        axis_index = "xyz".index(orientation[1])
         per_sensor = {}
         for s in range(n_sensors):
             magnitude_error = float(np.linalg.norm(a[s]) - STANDARD_GRAVITY_MPS2)
-            off_axis = float(np.linalg.norm(np.delete(a[s], axis)))
+            off_axis = float(np.linalg.norm(np.delete(a[s], axis_index)))
             per_sensor[f"sensor{s + 1}"] = {"magnitude_error_mps2": magnitude_error, "off_axis_mps2": off_axis}
             worst = max(worst, abs(magnitude_error))
         residuals[orientation] = per_sensor
@@ -375,14 +386,15 @@ def estimate_separation(
         return {"separation_m": None, "samples": 0, "r2": None}
     reference = np.median(diff[rest], axis=0)
     tangential, centripetal = (diff - reference)[:, 1], -(diff - reference)[:, 0]
-    x, y = [], []
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
     for start, stop in _gaps_between(runs(rest), len(diff)):
         w = np.cumsum(tangential[start:stop]) / sampling_hz
         w -= np.linspace(0.0, w[-1], len(w))  # the rate is zero at both rests
         fast = np.abs(w) > min_rate_radps * nominal_separation_m
-        x.append(w[fast] ** 2)
-        y.append(centripetal[start:stop][fast])
-    x, y = np.concatenate(x) if x else np.zeros(0), np.concatenate(y) if y else np.zeros(0)
+        xs.append(w[fast] ** 2)
+        ys.append(centripetal[start:stop][fast])
+    x, y = np.concatenate(xs) if xs else np.zeros(0), np.concatenate(ys) if ys else np.zeros(0)
     if len(x) < 0.2 * sampling_hz:
         return {"separation_m": None, "samples": int(len(x)), "r2": None}
     inverse = float(x @ y / (x @ x))
@@ -392,4 +404,4 @@ def estimate_separation(
 
 
 def _gaps_between(rest_runs: np.ndarray, n: int) -> list[tuple[int, int]]:
-    return [(int(a[1]), int(b[0])) for a, b in zip(rest_runs[:-1], rest_runs[1:]) if b[0] - a[1] > 1]
+    return [(int(a[1]), int(b[0])) for a, b in itertools.pairwise(rest_runs) if b[0] - a[1] > 1]

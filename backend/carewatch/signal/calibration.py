@@ -48,8 +48,8 @@ def clipped_samples(counts: np.ndarray) -> np.ndarray:
     if flat.dtype == np.int16:
         # One subtraction and compare: 0 wraps to 65535, 1023 becomes 1022.
         shifted = (flat - np.int16(1)).view(np.uint16)
-        return (shifted >= ADC_FULL_SCALE_COUNTS - 1).any(axis=1)
-    return ((flat <= 0) | (flat >= ADC_FULL_SCALE_COUNTS)).any(axis=1)
+        return np.asarray((shifted >= ADC_FULL_SCALE_COUNTS - 1).any(axis=1))  # 2-D: an array, not np.bool
+    return np.asarray(((flat <= 0) | (flat >= ADC_FULL_SCALE_COUNTS)).any(axis=1))
 
 
 def compensate_misalignment(acc2_mps2: np.ndarray, misalignment_rad: float) -> np.ndarray:
@@ -82,8 +82,9 @@ def _mount(doc: dict, version: int | None) -> str:
     return mount
 
 
-def calibration_from_document(doc: dict | None, n_sensors: int, sampling_hz: float, separation_m: float | None,
-                              version: int | None = None) -> Calibration:
+def calibration_from_document(
+    doc: dict | None, n_sensors: int, sampling_hz: float, separation_m: float | None, version: int | None = None
+) -> Calibration:
     """The signal calibration of a stored document, or the nominal one."""
     if not doc:
         return Calibration.nominal(n_sensors, sampling_hz, separation_m)

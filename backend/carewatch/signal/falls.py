@@ -94,19 +94,21 @@ Everything is vectorised over impacts with cumulative block sums
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import replace
+
 import numpy as np
 
-from collections.abc import Callable
-
 from carewatch.signal.algorithm import Algorithm
+from carewatch.signal.results import FallEvent
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
 RULES = ("impact+lying", "impact+still", "soft fall")
+"""Names of the rules a fall can be reported by (:attr:`FallEvent.rule`)."""
 FALL_PREFILTER_G = 1.2
 """An impact lifts the (group-averaged) magnitude above this: well below the detector's impact thresholds."""
 FALL_CONTEXT_S = 15.0
 """Seconds around each possible impact that the detector sees (its look-back and look-ahead, with margin)."""
-"""Names of the rules an event can be reported by (``event["rule"]``)."""
 
 
 class FallDetector(Algorithm):
@@ -161,13 +163,9 @@ class FallDetector(Algorithm):
 
     Attributes
     ----------
-    events_ : list of dict
-        After :meth:`detect`: one dict per fall with ``type`` ("fall"),
-        ``t`` (impact time, s from the first sample), ``peak_g`` (peak |a|,
-        g), ``rule`` (one of :data:`RULES`), ``orientation_change_deg`` (°),
-        ``tilt_before_deg`` and ``tilt_after_deg`` (° from upright),
-        ``lying_fraction``, ``still_after_s`` (s of stillness window
-        observed) and ``activity_after_g`` (g).
+    falls_ : list of FallEvent
+        After :meth:`detect`: one :class:`~carewatch.signal.results.FallEvent`
+        per fall, ``t_s`` in s from the first sample.
     n_candidates_ : int
         Number of impacts examined (peaks above the lower of the two impact
         thresholds).
@@ -219,7 +217,7 @@ class FallDetector(Algorithm):
         self.min_settle_s = min_settle_s
         self.min_before_s = min_before_s
 
-    def detect(self, acc_mps2: np.ndarray, sampling_hz: float) -> "FallDetector":
+    def detect(self, acc_mps2: np.ndarray, sampling_hz: float) -> FallDetector:
         """Find falls in ``acc_mps2``.
 
         Parameters
@@ -233,7 +231,7 @@ class FallDetector(Algorithm):
         Returns
         -------
         FallDetector
-            ``self``, with ``events_`` and ``n_candidates_`` set.
+            ``self``, with ``falls_`` and ``n_candidates_`` set.
         """
         acc = np.asarray(acc_mps2, dtype=np.float64)
         if acc.ndim != 2 or acc.shape[1] != 3:
@@ -244,7 +242,7 @@ class FallDetector(Algorithm):
         mag2 = np.einsum("ij,ij->i", acc, acc)
         peaks, peak_g = self._impacts(mag2, fs)
         self.n_candidates_ = len(peaks)
-        self.events_ = []
+        self.falls_: list[FallEvent] = []
         if len(peaks) == 0:
             return self
         stats = _BlockStats(acc, mag2, max(1, int(round(BLOCK_S * fs))))
@@ -254,8 +252,12 @@ class FallDetector(Algorithm):
         still = f["activity_g"] <= self.still_threshold_g
         turned = f["angle"] >= self.orientation_change_deg
         hard = upright & turned & (peak_g >= self.impact_threshold_g)
-        soft = (upright & lying & (peak_g >= self.soft_impact_threshold_g)
-                & (f["angle"] >= max(self.orientation_change_deg, self.soft_change_deg)))
+        soft = (
+            upright
+            & lying
+            & (peak_g >= self.soft_impact_threshold_g)
+            & (f["angle"] >= max(self.orientation_change_deg, self.soft_change_deg))
+        )
         rule = np.where(hard & lying, 0, np.where(hard & still, 1, np.where(soft, 2, -1)))
         aftermath = int(round((self.settle_s + max(self.still_after_s, self.lying_after_s)) * fs))
         qualifying = np.flatnonzero(rule >= 0)
@@ -269,18 +271,19 @@ class FallDetector(Algorithm):
             # report the strongest -- the landing.
             group = qualifying[(peaks[qualifying] >= peaks[first]) & (peaks[qualifying] <= busy_until)]
             k = group[np.argmax(peak_g[group])]
-            self.events_.append({
-                "type": "fall",
-                "t": peaks[k] / fs,
-                "peak_g": float(peak_g[k]),
-                "rule": RULES[rule[k]],
-                "orientation_change_deg": float(f["angle"][k]),
-                "tilt_before_deg": float(f["tilt_before"][k]),
-                "tilt_after_deg": float(f["tilt_after"][k]),
-                "lying_fraction": float(f["lying_fraction"][k]),
-                "still_after_s": float(f["after_s"][k]),
-                "activity_after_g": float(f["activity_g"][k]),
-            })
+            self.falls_.append(
+                FallEvent(
+                    t_s=float(peaks[k] / fs),
+                    peak_g=float(peak_g[k]),
+                    rule=RULES[rule[k]],
+                    orientation_change_deg=float(f["angle"][k]),
+                    tilt_before_deg=float(f["tilt_before"][k]),
+                    tilt_after_deg=float(f["tilt_after"][k]),
+                    lying_fraction=float(f["lying_fraction"][k]),
+                    still_after_s=float(f["after_s"][k]),
+                    activity_after_g=float(f["activity_g"][k]),
+                )
+            )
         return self
 
     def _impacts(self, mag2: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
@@ -311,8 +314,7 @@ class FallDetector(Algorithm):
         peaks = above[at_max[first]]
         return peaks, np.sqrt(mag2[peaks]) / STANDARD_GRAVITY_MPS2
 
-    def _after_window(self, n: int, fs: float, peaks: np.ndarray,
-                      length_s: float) -> tuple[np.ndarray, np.ndarray]:
+    def _after_window(self, n: int, fs: float, peaks: np.ndarray, length_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Sample range ``[start, stop)`` of an after-window of ``length_s``.
 
         The window starts ``settle_s`` after the impact; near the end of the
@@ -326,7 +328,7 @@ class FallDetector(Algorithm):
         start = np.where(short, np.maximum(peaks + _samples(self.min_settle_s, fs), n - need), start)
         return start, np.where(short, n, stop)
 
-    def _features(self, stats: "_BlockStats", fs: float, peaks: np.ndarray) -> dict:
+    def _features(self, stats: _BlockStats, fs: float, peaks: np.ndarray) -> dict:
         """Posture and post-impact activity of every impact (vectorised).
 
         Windows are snapped outwards to blocks of ``BLOCK_S`` seconds.  An
@@ -345,8 +347,11 @@ class FallDetector(Algorithm):
         p_start, p_stop = self._after_window(n, fs, peaks, self.lying_after_s)
         b_stop = peaks - _samples(self.gap_before_s, fs)
         b_start = np.maximum(0, b_stop - _samples(self.before_s, fs))
-        valid = ((s_stop - s_start >= need) & (p_stop - p_start >= need)
-                 & (b_stop - b_start >= _samples(self.min_before_s, fs)))
+        valid = (
+            (s_stop - s_start >= need)
+            & (p_stop - p_start >= need)
+            & (b_stop - b_start >= _samples(self.min_before_s, fs))
+        )
         ranges = []
         for start, stop in ((s_start, s_stop), (p_start, p_stop), (b_start, b_stop)):
             lo, hi = stats.block_range(start, stop)
@@ -444,8 +449,9 @@ class _BlockStats:
         norm = np.sqrt(np.einsum("ij,ij->i", d, d))
         return np.where(norm > 0, dot / np.where(norm > 0, norm, 1.0), 1.0)
 
-    def lying_fraction(self, cos: np.ndarray, sub: int, lo: np.ndarray, hi: np.ndarray,
-                       up: np.ndarray, lying_min_deg: float) -> np.ndarray:
+    def lying_fraction(
+        self, cos: np.ndarray, sub: int, lo: np.ndarray, hi: np.ndarray, up: np.ndarray, lying_min_deg: float
+    ) -> np.ndarray:
         """Share of the ``sub``-block sub-windows inside blocks ``[lo, hi)``
         tilted at least ``lying_min_deg`` (``cos`` from :meth:`sub_cos`).
 
@@ -458,8 +464,7 @@ class _BlockStats:
         mean, _, _ = self.window(lo, hi)
         return np.where(fits, fraction, (_angles_deg(mean, up[None, :]) >= lying_min_deg) * 1.0)
 
-    def most_upright(self, cos: np.ndarray, sub: int, lo: np.ndarray,
-                     hi: np.ndarray) -> np.ndarray:
+    def most_upright(self, cos: np.ndarray, sub: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Mean vector of the least tilted ``sub``-block sub-window inside blocks
         ``[lo, hi)`` (``cos`` from :meth:`sub_cos`; the whole window's mean
         when it is shorter), ``(k, 3)``."""
@@ -486,7 +491,7 @@ def _angles_deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.where(norm > 0, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), 0.0)
 
 
-def detect_falls(acc_mps2: np.ndarray, sampling_hz: float, **params) -> list[dict]:
+def detect_falls(acc_mps2: np.ndarray, sampling_hz: float, **params) -> list[FallEvent]:
     """Detect falls with a :class:`FallDetector` configured by ``params``.
 
     Parameters
@@ -500,15 +505,24 @@ def detect_falls(acc_mps2: np.ndarray, sampling_hz: float, **params) -> list[dic
 
     Returns
     -------
-    list of dict
-        The detector's ``events_``.
+    list of FallEvent
+        The detector's ``falls_``.
     """
-    return FallDetector(**params).detect(acc_mps2, sampling_hz).events_
+    return FallDetector(**params).detect(acc_mps2, sampling_hz).falls_
 
 
-def gated_fall_events(detector: FallDetector, work_fused_mps2: np.ndarray, factor: int, fs: float, *,
-                      n_samples: int, full_rate: Callable[[int, int], np.ndarray], t0_s: float,
-                      prefilter_g: float = FALL_PREFILTER_G, context_s: float = FALL_CONTEXT_S) -> list[dict]:
+def gated_fall_events(
+    detector: FallDetector,
+    work_fused_mps2: np.ndarray,
+    factor: int,
+    fs: float,
+    *,
+    n_samples: int,
+    full_rate: Callable[[int, int], np.ndarray],
+    t0_s: float,
+    prefilter_g: float = FALL_PREFILTER_G,
+    context_s: float = FALL_CONTEXT_S,
+) -> list[FallEvent]:
     """Falls of one stretch, the detector run at the full rate only around possible impacts.
 
     An impact lifts the work-rate magnitude (``work_fused_mps2``, groups of
@@ -533,6 +547,6 @@ def gated_fall_events(detector: FallDetector, work_fused_mps2: np.ndarray, facto
             merged.append([start, stop])
     events = []
     for start, stop in merged:
-        for event in detector.clone().detect(full_rate(start, stop), fs).events_:
-            events.append({**event, "t": t0_s + start / fs + event["t"]})
+        for event in detector.clone().detect(full_rate(start, stop), fs).falls_:
+            events.append(replace(event, t_s=float(t0_s + start / fs + event.t_s)))
     return events

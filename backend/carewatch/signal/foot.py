@@ -19,15 +19,17 @@ velocity at every stance.  Stages (see ``docs/pipeline.md``):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from carewatch.signal.algorithm import Algorithm
-from carewatch.signal.falls import FallDetector, gated_fall_events
 from carewatch.signal.calibration import clipped_samples
+from carewatch.signal.falls import FallDetector, gated_fall_events
 from carewatch.signal.noise import NoiseAccumulator
 from carewatch.signal.pipeline import AnalysisResult, physical_samples, summarise_movement
+from carewatch.signal.results import FallEvent
 from carewatch.signal.stance import StanceDetector
 from carewatch.signal.types import Calibration, Recording
 from carewatch.signal.windows import drop_short_runs, lowpass, runs
@@ -94,17 +96,30 @@ class PairRate(Algorithm):
         and in stretches longer than ``max_swing_s``).
     """
 
-    def __init__(self, *, lowpass_hz: float = 15.0, max_swing_s: float = 2.5, max_tilt_ratio: float = 2.0,
-                 max_rate_radps: float = 20.0, settle_s: float = 0.1) -> None:
+    def __init__(
+        self,
+        *,
+        lowpass_hz: float = 15.0,
+        max_swing_s: float = 2.5,
+        max_tilt_ratio: float = 2.0,
+        max_rate_radps: float = 20.0,
+        settle_s: float = 0.1,
+    ) -> None:
         self.lowpass_hz = lowpass_hz
         self.max_rate_radps = max_rate_radps
         self.max_swing_s = max_swing_s
         self.max_tilt_ratio = max_tilt_ratio
         self.settle_s = settle_s
 
-
-    def estimate(self, fused_mps2: np.ndarray, difference_mps2: np.ndarray, stance: np.ndarray,
-                 missing: np.ndarray, fs: float, separation_m: float) -> "PairRate":
+    def estimate(
+        self,
+        fused_mps2: np.ndarray,
+        difference_mps2: np.ndarray,
+        stance: np.ndarray,
+        missing: np.ndarray,
+        fs: float,
+        separation_m: float,
+    ) -> PairRate:
         """Rebuild the angular rate; the result is in ``rate_radps_`` (n, 3), board frame.
 
         Parameters
@@ -126,15 +141,17 @@ class PairRate(Algorithm):
         for start, stop in swing_runs(stance):
             if stop - start > self.max_swing_s * fs:
                 continue
-            before = level_rotation(fused_mps2[max(0, start - settle):start].mean(axis=0))
-            up_after = fused_mps2[stop:stop + settle].mean(axis=0)
-            rate[start:stop] = self._swing(angular_acc[start:stop], missing[start:stop], before,
-                                           up_after / np.linalg.norm(up_after), fs)
+            before = level_rotation(fused_mps2[max(0, start - settle) : start].mean(axis=0))
+            up_after = fused_mps2[stop : stop + settle].mean(axis=0)
+            rate[start:stop] = self._swing(
+                angular_acc[start:stop], missing[start:stop], before, up_after / np.linalg.norm(up_after), fs
+            )
         self.rate_radps_ = rate
         return self
 
-    def _integrate(self, angular_acc: np.ndarray, extra: np.ndarray, rotation: np.ndarray, fs: float
-                   ) -> tuple[np.ndarray, np.ndarray]:
+    def _integrate(
+        self, angular_acc: np.ndarray, extra: np.ndarray, rotation: np.ndarray, fs: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         dt = 1.0 / fs
         limit = self.max_tilt_ratio
         omega = np.zeros(3)
@@ -150,8 +167,9 @@ class PairRate(Algorithm):
             rotation = rotation @ rotation_vector_matrix(rates[i] * dt)
         return rates, rotation
 
-    def _swing(self, angular_acc: np.ndarray, missing: np.ndarray, before: np.ndarray, up_after: np.ndarray,
-               fs: float) -> np.ndarray:
+    def _swing(
+        self, angular_acc: np.ndarray, missing: np.ndarray, before: np.ndarray, up_after: np.ndarray, fs: float
+    ) -> np.ndarray:
         n = len(angular_acc)
         no_extra = np.zeros((n, 3))
         rates, _ = self._integrate(angular_acc, no_extra, before, fs)
@@ -233,20 +251,33 @@ class FootPipeline(Algorithm):
                 warnings.append("no calibration file: nominal offsets and gains (±3 g over 0..1023) used")
         separation_m = calibration.separation_m or recording.separation_m
         if recording.gyro_radps is None and not (recording.n_sensors == 2 and separation_m):
-            warnings.append("no angular rate (one accelerometer, or unknown separation): the foot's tilt in the "
-                            "swing is not tracked and distances are rough")
+            warnings.append(
+                "no angular rate (one accelerometer, or unknown separation): the foot's tilt in the "
+                "swing is not tracked and distances are rough"
+            )
         n = len(recording.samples)
         t0 = float(recording.t[0]) if len(recording.t) else 0.0
         noise = NoiseAccumulator(recording.n_sensors)
         blocks: list[FootBlock] = []
-        events: list[dict] = []
+        events: list[FallEvent] = []
         origin, heading = np.zeros(3), 0.0
         for lo, hi in self._block_bounds(recording, calibration):
             block = self._analyse_block(recording, calibration, lo, hi, separation_m, origin, heading)
             origin, heading = block.last_position_m, block.last_heading_rad
-            noise.add_runs(runs(block.still), int(self.noise_sample_s * fs), lambda a, b: block.acc_mps2[a:b])
-            events.extend(gated_fall_events(self.fall_detector, block.fused_mps2, 1, fs, n_samples=hi - lo,
-                                            full_rate=lambda a, b: block.fused_mps2[a:b], t0_s=t0 + lo / fs))
+            acc_mps2, fused_mps2 = block.acc_mps2, block.fused_mps2
+            assert acc_mps2 is not None and fused_mps2 is not None  # a block comes with both, dropped only below
+            noise.add_runs(runs(block.still), int(self.noise_sample_s * fs), _rows(acc_mps2))
+            events.extend(
+                gated_fall_events(
+                    self.fall_detector,
+                    fused_mps2,
+                    1,
+                    fs,
+                    n_samples=hi - lo,
+                    full_rate=_rows(fused_mps2),
+                    t0_s=t0 + lo / fs,
+                )
+            )
             if not self.keep_signals:
                 block.fused_mps2 = None
                 block.acc_mps2 = None
@@ -259,12 +290,16 @@ class FootPipeline(Algorithm):
         bouts, pattern = summarise_movement(still, speed, x, y, fs, t0)
         missing, unanchored = joined("missing", bool), joined("unanchored", bool)
         if unanchored.any():
-            warnings.append(f"{unanchored.sum() / fs:.0f} s without any stance for over "
-                            f"{self.kalman.max_free_s:g} s were not integrated (not a walking foot: a carried "
-                            "board, or a channel stuck or clipped)")
+            warnings.append(
+                f"{unanchored.sum() / fs:.0f} s without any stance for over "
+                f"{self.kalman.max_free_s:g} s were not integrated (not a walking foot: a carried "
+                "board, or a channel stuck or clipped)"
+            )
         if missing.mean() > MAX_MISSING_FRACTION:
-            warnings.append(f"{100 * missing.mean():.0f} % of the samples are clipped on an ADC rail: "
-                            "faster movement than the ±3 g board measures (running?) or a stuck channel")
+            warnings.append(
+                f"{100 * missing.mean():.0f} % of the samples are clipped on an ADC rail: "
+                "faster movement than the ±3 g board measures (running?) or a stuck channel"
+            )
         return AnalysisResult(
             sampling_hz=fs,
             n_samples=n,
@@ -312,8 +347,16 @@ class FootPipeline(Algorithm):
         bounds.append((start, n))
         return bounds
 
-    def _analyse_block(self, recording: Recording, calibration: Calibration, lo: int, hi: int,
-                       separation_m: float | None, origin: np.ndarray, heading_rad: float) -> "FootBlock":
+    def _analyse_block(
+        self,
+        recording: Recording,
+        calibration: Calibration,
+        lo: int,
+        hi: int,
+        separation_m: float | None,
+        origin: np.ndarray,
+        heading_rad: float,
+    ) -> FootBlock:
         fs = recording.sampling_hz
         acc = physical_samples(recording, calibration, lo, hi)
         counts = recording.samples[lo:hi]
@@ -321,12 +364,13 @@ class FootPipeline(Algorithm):
         fused = acc.mean(axis=1)
         filled = fill_missing(fused, missing)
         detector = self.stance.clone()
-        start = {"initial_position_m": origin, "initial_heading_rad": heading_rad}
         if recording.gyro_radps is not None:
             rate = np.asarray(recording.gyro_radps[lo:hi], dtype=float)
             stance = detector.detect(fused, fs, gyro_radps=rate, missing=missing).stance_
             rate = rate - self._gyro_bias(rate, stance, fs)
-            navigation = self.kalman.clone().estimate(filled, rate, stance, fs, **start)
+            navigation = self.kalman.clone().estimate(
+                filled, rate, stance, fs, initial_position_m=origin, initial_heading_rad=heading_rad
+            )
         elif recording.n_sensors == 2 and separation_m:
             difference = acc[:, 0] - acc[:, 1]
             first = detector.detect(fused, fs, missing=missing).stance_
@@ -334,10 +378,14 @@ class FootPipeline(Algorithm):
                 difference = difference - np.median(difference[first], axis=0)
             stance = detector.detect(fused, fs, difference_mps2=difference, missing=missing).stance_
             rate = self.pair_rate.clone().estimate(filled, difference, stance, missing, fs, separation_m).rate_radps_
-            navigation = self.pair_kalman.clone().estimate(filled, rate, stance, fs, **start)
+            navigation = self.pair_kalman.clone().estimate(
+                filled, rate, stance, fs, initial_position_m=origin, initial_heading_rad=heading_rad
+            )
         else:
             stance = detector.detect(fused, fs, missing=missing).stance_
-            navigation = self.pair_kalman.clone().estimate(filled, np.zeros((hi - lo, 3)), stance, fs, **start)
+            navigation = self.pair_kalman.clone().estimate(
+                filled, np.zeros((hi - lo, 3)), stance, fs, initial_position_m=origin, initial_heading_rad=heading_rad
+            )
         velocity = navigation.velocity_mps_
         return FootBlock(
             speed_mps=np.hypot(velocity[:, 0], velocity[:, 1]).astype(np.float32),
@@ -366,6 +414,11 @@ class FootPipeline(Algorithm):
             if stop - start >= self.bias_rest_s * fs and rate[start:stop].std(axis=0).max() < self.bias_spread_radps:
                 keep.append(rate[start:stop])
         return np.median(np.concatenate(keep), axis=0) if keep else np.zeros(3)
+
+
+def _rows(array: np.ndarray) -> Callable[[int, int], np.ndarray]:
+    """``rows(start, stop)``: the samples ``array[start:stop]``."""
+    return lambda start, stop: array[start:stop]
 
 
 @dataclass

@@ -75,7 +75,9 @@ def level_frame_components(linear_mps2: np.ndarray, gravity_mps2: np.ndarray) ->
 def run_means(values: np.ndarray, run_bounds: np.ndarray) -> np.ndarray:
     """Mean of ``values`` (n, k) over each half-open run."""
     cumulative = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values, axis=0)])
-    return (cumulative[run_bounds[:, 1]] - cumulative[run_bounds[:, 0]]) / (run_bounds[:, 1] - run_bounds[:, 0])[:, None]
+    return (cumulative[run_bounds[:, 1]] - cumulative[run_bounds[:, 0]]) / (run_bounds[:, 1] - run_bounds[:, 0])[
+        :, None
+    ]
 
 
 def track_gravity(
@@ -125,7 +127,10 @@ def track_gravity(
     means = run_means(acc_mps2, anchor_runs)
     unit = means / np.maximum(np.linalg.norm(means, axis=1, keepdims=True), 1e-9)
     changes = np.flatnonzero(np.einsum("ij,ij->i", unit[:-1], unit[1:]) < np.cos(np.deg2rad(posture_change_deg)))
-    gaps = [(anchor_runs[k, 1], anchor_runs[k + 1, 0], k, k + 1) for k in changes]
+    # (first sample, end sample, anchor run before, anchor run after): None at either end of the recording
+    gaps: list[tuple[int, int, int | None, int | None]] = [
+        (anchor_runs[k, 1], anchor_runs[k + 1, 0], int(k), int(k) + 1) for k in changes
+    ]
     gaps += [(0, anchor_runs[0, 0], None, 0), (anchor_runs[-1, 1], n, len(anchor_runs) - 1, None)]
     pad = int(sampling_hz)
     settle = max(1, int(round(settle_s * sampling_hz)))

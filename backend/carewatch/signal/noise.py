@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-AXES = ("x", "y", "z")
+from carewatch.signal.results import AxisValues, NoiseReport
 
 
 class NoiseAccumulator:
@@ -44,21 +44,24 @@ class NoiseAccumulator:
             budget -= stop - start
             self.add(samples(start, stop), np.array([[0, stop - start]]))
 
-    def report(self) -> dict:
-        """Per-sensor noise (m/s² rms), correlation and variance reduction per axis."""
+    def report(self) -> NoiseReport:
+        """Per-sensor noise (m/s² rms) and, for two sensors, correlation and variance reduction per axis."""
         if self.count == 0:
-            return {"rest_samples": 0}
+            return NoiseReport(rest_samples=0)
         variance = self.sum_sq / self.count
-        report: dict = {
-            "rest_samples": int(self.count),
-            "noise_rms_mps2": {
-                f"sensor{i + 1}": {axis: float(np.sqrt(variance[i, j])) for j, axis in enumerate(AXES)}
-                for i in range(self.n_sensors)
-            },
-        }
-        if self.n_sensors == 2:
-            correlation = self.cross / self.count / np.sqrt(variance[0] * variance[1])
-            reduction = (self.mean_sq / self.count) / variance.mean(axis=0)
-            report["cross_correlation"] = {axis: float(correlation[j]) for j, axis in enumerate(AXES)}
-            report["variance_ratio_average_vs_single"] = {axis: float(reduction[j]) for j, axis in enumerate(AXES)}
-        return report
+        rms = tuple(_axes(np.sqrt(variance[i])) for i in range(self.n_sensors))
+        if self.n_sensors != 2:
+            return NoiseReport(rest_samples=int(self.count), noise_rms_mps2=rms)
+        correlation = self.cross / self.count / np.sqrt(variance[0] * variance[1])
+        reduction = (self.mean_sq / self.count) / variance.mean(axis=0)
+        return NoiseReport(
+            rest_samples=int(self.count),
+            noise_rms_mps2=rms,
+            cross_correlation=_axes(correlation),
+            variance_ratio_average_vs_single=_axes(reduction),
+        )
+
+
+def _axes(values: np.ndarray) -> AxisValues:
+    """The three values of ``values`` (x, y, z) as floats."""
+    return AxisValues(x=float(values[0]), y=float(values[1]), z=float(values[2]))

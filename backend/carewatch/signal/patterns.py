@@ -21,7 +21,11 @@ length, and described by
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+
 import numpy as np
+
+from carewatch.signal.results import Bout, PatternSummary
 
 MIN_PATH_M = 1.0
 BIN_S = 0.1
@@ -47,7 +51,8 @@ def _smooth(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     index = np.floor((t - t[0]) / BIN_S).astype(np.int64)
     count = np.bincount(index)
     filled = count > 0
-    points = np.stack([np.bincount(index, x)[filled], np.bincount(index, y)[filled]], axis=1)
+    # weighted bincount sums are float64 (numpy's stub says intp for every bincount)
+    points: np.ndarray = np.stack([np.bincount(index, x)[filled], np.bincount(index, y)[filled]], axis=1)
     points /= count[filled][:, None]
     if len(points) <= SMOOTH_BINS:
         return points
@@ -73,8 +78,8 @@ def _angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _direction_change(path: np.ndarray, arm: int) -> np.ndarray:
     """Angle (rad) between the chords ``arm`` points before and after each point."""
-    before = path[arm:-arm] - path[:-2 * arm]
-    after = path[2 * arm:] - path[arm:-arm]
+    before = path[arm:-arm] - path[: -2 * arm]
+    after = path[2 * arm :] - path[arm:-arm]
     return np.abs(_angle_between(before, after))
 
 
@@ -104,8 +109,14 @@ def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> dict:
         return {"length_m": 0.0, "straightness": 1.0, "reversals": 0, "corners": 0, "laps": 0.0, "consistency": 0.0}
     path, length = _resample(points, STEP_M)
     net = float(np.hypot(*(path[-1] - path[0])))
-    features = {"length_m": length, "straightness": net / length if length > 0 else 1.0,
-                "reversals": 0, "corners": 0, "laps": 0.0, "consistency": 0.0}
+    features = {
+        "length_m": length,
+        "straightness": net / length if length > 0 else 1.0,
+        "reversals": 0,
+        "corners": 0,
+        "laps": 0.0,
+        "consistency": 0.0,
+    }
     arm = int(round(CORNER_ARM_M / STEP_M))
     if len(path) < 2 * arm + 1:
         return features
@@ -118,7 +129,7 @@ def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> dict:
     turning = np.angle(np.exp(1j * np.diff(heading)))
     kept = np.ones(len(turning), dtype=bool)
     for a, b in reversal_events:
-        kept[max(0, a - 1):b + 2 * arm] = False
+        kept[max(0, a - 1) : b + 2 * arm] = False
     total = np.sum(turning[kept])
     features["corners"] = len(corner_events)
     features["reversals"] = len(reversal_events)
@@ -158,8 +169,26 @@ def classify_path(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[str, flo
     return "random", float(np.clip(0.5 + 0.5 * (margin / 0.5 + f["corners"] / 6.0) / 2.0, 0.5, 1.0))
 
 
+def recording_pattern(bouts: Sequence[Bout]) -> PatternSummary:
+    """Travel pattern of a whole recording from its classified bouts.
+
+    Parameters
+    ----------
+    bouts : sequence of Bout
+
+    Returns
+    -------
+    PatternSummary
+        The travel label with the largest total bout duration (``none``
+        bouts count only when no travel bout exists; ``none`` without bouts)
+        and its confidence: duration share times the mean bout confidence.
+    """
+    label, confidence = _dominant_pattern((bout.duration_s, bout.pattern, bout.confidence) for bout in bouts)
+    return PatternSummary(label=label, confidence=confidence)
+
+
 def classify_recording(bouts: list[dict]) -> tuple[str, float]:
-    """Label of a whole recording from its classified bouts.
+    """:func:`recording_pattern` of bouts given as dicts (the simulator's ground truth).
 
     Parameters
     ----------
@@ -169,18 +198,24 @@ def classify_recording(bouts: list[dict]) -> tuple[str, float]:
     Returns
     -------
     tuple of (str, float)
-        The travel label with the largest total bout duration (``none``
-        bouts count only when no travel bout exists; ``none`` without bouts)
-        and its confidence: duration share times the mean bout confidence.
+        The label and its confidence.
     """
-    if not bouts:
-        return "none", 1.0
+    return _dominant_pattern(
+        (float(bout["end"]) - float(bout["start"]), bout.get("pattern", "none"), float(bout.get("confidence", 1.0)))
+        for bout in bouts
+    )
+
+
+def _dominant_pattern(bouts: Iterable[tuple[float, str, float]]) -> tuple[str, float]:
+    """Label and confidence of bouts given as ``(duration_s, pattern, confidence)``."""
     totals: dict[str, list[float]] = {}
-    for bout in bouts:
-        duration = max(float(bout["end"]) - float(bout["start"]), 0.0)
-        entry = totals.setdefault(bout.get("pattern", "none"), [0.0, 0.0])
+    for duration_s, pattern, confidence in bouts:
+        duration = max(duration_s, 0.0)
+        entry = totals.setdefault(pattern, [0.0, 0.0])
         entry[0] += duration
-        entry[1] += duration * float(bout.get("confidence", 1.0))
+        entry[1] += duration * confidence
+    if not totals:
+        return "none", 1.0
     travel = {k: v for k, v in totals.items() if k != "none" and v[0] > 0}
     pool = travel or {"none": totals.get("none", [0.0, 0.0])}
     best = max(pool, key=lambda k: pool[k][0])

@@ -24,8 +24,6 @@ import numpy as np
 from scipy.ndimage import binary_dilation
 
 from carewatch.signal.algorithm import Algorithm
-from carewatch.signal.falls import FALL_CONTEXT_S, FALL_PREFILTER_G, FallDetector, gated_fall_events
-from carewatch.signal.patterns import classify_path, classify_recording
 from carewatch.signal.baseline import (
     AnchoredBaseline,
     HeuristicBaseline,
@@ -35,8 +33,11 @@ from carewatch.signal.baseline import (
 )
 from carewatch.signal.bouts import bout_summary, moving_runs
 from carewatch.signal.calibration import clipped_samples, compensate_misalignment, counts_to_mps2
+from carewatch.signal.falls import FALL_CONTEXT_S, FALL_PREFILTER_G, FallDetector, gated_fall_events
 from carewatch.signal.gravity import level_frame_components, run_means, track_gravity
 from carewatch.signal.noise import NoiseAccumulator
+from carewatch.signal.patterns import recording_pattern
+from carewatch.signal.results import Bout, FallEvent, NoiseReport, PatternSummary
 from carewatch.signal.rotation import (
     FusedYawRate,
     angular_acceleration,
@@ -78,6 +79,10 @@ class AnalysisResult:
     Movement is analysed at the work rate (``sampling_hz / work_factor``);
     ``speed``, ``x``, ``y``, ``heading`` and ``still`` give it per input
     sample (interpolated, computed on first use), ``work_*`` as analysed.
+    The summaries are typed (:mod:`carewatch.signal.results`): ``bouts``
+    (times ``t0_s`` plus the offset, s), ``events`` (the falls, ``t_s`` the
+    same way), ``pattern`` (the recording's travel pattern) and ``noise``;
+    :meth:`to_json` turns them into the dicts of RESULT.json.
     """
 
     sampling_hz: float
@@ -93,10 +98,10 @@ class AnalysisResult:
     work_heading: np.ndarray
     work_still: np.ndarray
     clipped: np.ndarray
-    bouts: list[dict]
-    events: list[dict]
-    pattern: dict
-    noise: dict
+    bouts: list[Bout]
+    events: list[FallEvent]
+    pattern: PatternSummary
+    noise: NoiseReport
     warnings: list[str] = field(default_factory=list)
     work_fused_acc_mps2: np.ndarray | None = None
     mount: str = "body"
@@ -163,10 +168,10 @@ class AnalysisResult:
             "x": np.round(x.astype(np.float64), 4).tolist(),
             "y": np.round(y.astype(np.float64), 4).tolist(),
             "still": [bool(v) for v in still],
-            "bouts": self.bouts,
-            "events": self.events,
-            "pattern": self.pattern,
-            "noise": self.noise,
+            "bouts": [bout.as_dict() for bout in self.bouts],
+            "events": [event.as_dict() for event in self.events],
+            "pattern": self.pattern.as_dict(),
+            "noise": self.noise.as_dict(),
             "clipped_fraction": float(self.clipped.mean()) if len(self.clipped) else 0.0,
             "stance_fraction": None if self.stance is None else float(self.stance.mean()) if len(self.stance) else 0.0,
             "warnings": self.warnings,
@@ -326,7 +331,7 @@ class Pipeline(Algorithm):
         n = len(recording.samples)
         clipped = clipped_samples(recording.samples) if recording.units == "counts" else np.zeros(n, dtype=bool)
         noise = NoiseAccumulator(recording.n_sensors)
-        events: list[dict] = []
+        events: list[FallEvent] = []
         pieces: list[BlockResult] = []
         origin = np.zeros(2)
         heading0 = 0.0
@@ -342,6 +347,7 @@ class Pipeline(Algorithm):
             origin, heading0 = xy[-1].copy(), float(block.heading[-1])
             pieces.append(block)
             self._add_noise(noise, recording, calibration, lo, block.still_runs * factor)
+            assert block.fused is not None  # a block is analysed with its fused signal, dropped only below
             events.extend(self.fall_events(recording, calibration, lo, hi, block.fused, factor, t0))
             if not self.keep_signals:
                 block.fused = None
@@ -351,7 +357,7 @@ class Pipeline(Algorithm):
 
         work_speed, work_x, work_y, work_still = joined("speed"), joined("x"), joined("y"), joined("still", bool)
         bouts, pattern = summarise_movement(work_still, work_speed, work_x, work_y, work_fs, t0)
-        longest = max((b["end"] - b["start"] for b in bouts), default=0.0)
+        longest = max((bout.duration_s for bout in bouts), default=0.0)
         if longest > self.max_unanchored_s:
             warnings.append(
                 f"{longest:.0f} s of movement without a rest: speed is anchored only at rests and may drift there"
@@ -378,20 +384,34 @@ class Pipeline(Algorithm):
             work_fused_acc_mps2=joined("fused") if self.keep_signals else None,
         )
 
-    def fall_events(self, recording, calibration, lo: int, hi: int, work_fused: np.ndarray, factor: int, t0: float) -> list[dict]:
+    def fall_events(
+        self, recording, calibration, lo: int, hi: int, work_fused: np.ndarray, factor: int, t0: float
+    ) -> list[FallEvent]:
         """Falls of samples ``[lo, hi)``: the detector at the full rate, only around possible impacts."""
         return gated_fall_events(
-            self.fall_detector, work_fused, factor, recording.sampling_hz, n_samples=hi - lo,
+            self.fall_detector,
+            work_fused,
+            factor,
+            recording.sampling_hz,
+            n_samples=hi - lo,
             full_rate=lambda a, b: self._fused_full_rate(recording, calibration, lo + a, lo + b),
-            t0_s=t0 + lo / recording.sampling_hz, prefilter_g=self.fall_prefilter_g, context_s=self.fall_context_s)
+            t0_s=t0 + lo / recording.sampling_hz,
+            prefilter_g=self.fall_prefilter_g,
+            context_s=self.fall_context_s,
+        )
 
     def _add_noise(self, noise: NoiseAccumulator, recording, calibration, lo: int, still_runs: np.ndarray) -> None:
         """Noise statistics from up to ``noise_sample_s`` of this block's still runs, at the full rate."""
-        noise.add_runs(still_runs, int(self.noise_sample_s * recording.sampling_hz),
-                       lambda a, b: physical_samples(recording, calibration, lo + a, lo + b))
+        noise.add_runs(
+            still_runs,
+            int(self.noise_sample_s * recording.sampling_hz),
+            lambda a, b: physical_samples(recording, calibration, lo + a, lo + b),
+        )
 
     # -- stages 2..6 on one block --------------------------------------------------------------
-    def _analyse_block(self, acc: np.ndarray, fs: float, separation_m: float | None, clipped: np.ndarray) -> BlockResult:
+    def _analyse_block(
+        self, acc: np.ndarray, fs: float, separation_m: float | None, clipped: np.ndarray
+    ) -> BlockResult:
         fused = acc.mean(axis=1)
         diff = acc[:, 0] - acc[:, 1] if separation_m else None
         detector = self.stillness.clone().detect(fused, fs, diff)
@@ -400,7 +420,7 @@ class Pipeline(Algorithm):
         candidates = runs(detector.constant_velocity_)
         gravity, transition = track_gravity(fused, candidates, fs)
         horizontal, up = level_frame_components(fused - gravity, gravity)
-        beta = angular_acceleration(diff, up, separation_m) if diff is not None else None
+        beta = angular_acceleration(diff, up, separation_m) if diff is not None and separation_m else None
         if self.method == "anchored":
             # Velocity errors of impacts and posture changes are steps.
             return self._anchored_block(
@@ -408,8 +428,9 @@ class Pipeline(Algorithm):
             )
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
-    def _anchored_block(self, fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped,
-                        transition) -> BlockResult:
+    def _anchored_block(
+        self, fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped, transition
+    ) -> BlockResult:
         breaks = clipped | transition
         # Posture changes move the board along arbitrary axes: not walking.
         walking = ~detector.constant_velocity_ & ~binary_dilation(breaks, iterations=int(fs))
@@ -527,16 +548,12 @@ def physical_samples(recording: Recording, calibration: Calibration, lo: int, hi
     return acc
 
 
-def summarise_movement(work_still: np.ndarray, work_speed: np.ndarray, work_x: np.ndarray, work_y: np.ndarray,
-                       work_fs: float, t0: float) -> tuple[list[dict], dict]:
+def summarise_movement(
+    work_still: np.ndarray, work_speed: np.ndarray, work_x: np.ndarray, work_y: np.ndarray, work_fs: float, t0: float
+) -> tuple[list[Bout], PatternSummary]:
     """Bouts with their travel patterns, and the recording's pattern."""
     bouts = bout_summary(moving_runs(work_still, work_fs), work_speed, work_x, work_y, work_fs, t0_s=t0)
-    for bout in bouts:
-        path = bout["path"]
-        label, confidence = classify_path(np.array(path["t"]), np.array(path["x"]), np.array(path["y"]))
-        bout["pattern"], bout["confidence"] = label, float(confidence)
-    label, confidence = classify_recording(bouts)
-    return bouts, {"label": label, "confidence": float(confidence)}
+    return bouts, recording_pattern(bouts)
 
 
 def _group_any(mask: np.ndarray, factor: int) -> np.ndarray:
@@ -544,7 +561,7 @@ def _group_any(mask: np.ndarray, factor: int) -> np.ndarray:
     if factor == 1:
         return mask
     padded = np.concatenate([mask, np.zeros(-len(mask) % factor, dtype=bool)])
-    return padded.reshape(-1, factor).any(axis=1)
+    return np.asarray(padded.reshape(-1, factor).any(axis=1))  # 2-D: an array, not np.bool
 
 
 def _resting_reference(diff: np.ndarray, detector: StillnessDetector) -> np.ndarray:

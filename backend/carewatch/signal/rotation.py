@@ -16,6 +16,7 @@ Two estimators:
 from __future__ import annotations
 
 import numpy as np
+
 from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.baseline import baseline_from_zero_runs, integrate
 from carewatch.signal.windows import lowpass, moving_mean, runs, window_samples
@@ -113,7 +114,7 @@ class FusedYawRate(Algorithm):
         sampling_hz: float,
         beta_radps2: np.ndarray | None = None,
         omega_squared: np.ndarray | None = None,
-    ) -> "FusedYawRate":
+    ) -> FusedYawRate:
         """Set ``omega_radps_`` (n,) and ``walking_`` (bool mask where the walking constraint was used).
 
         Parameters
@@ -141,8 +142,10 @@ class FusedYawRate(Algorithm):
         if self.use_centripetal and omega_squared is not None:
             size = window_samples(self.centripetal_window_s, sampling_hz)
             magnitude_sq = moving_mean(omega_squared, size)
-            fast_turn = ~known & (magnitude_sq > self.min_centripetal_radps**2) & (
-                np.abs(omega) > 0.5 * self.min_centripetal_radps
+            fast_turn = (
+                ~known
+                & (magnitude_sq > self.min_centripetal_radps**2)
+                & (np.abs(omega) > 0.5 * self.min_centripetal_radps)
             )
             if fast_turn.any():
                 known = known | fast_turn

@@ -106,7 +106,6 @@ class StanceDetector(Algorithm):
         self.fill_half_width_s = fill_half_width_s
         self.max_gravity_error = max_gravity_error
 
-
     def detect(
         self,
         acc_mps2: np.ndarray,
@@ -115,7 +114,7 @@ class StanceDetector(Algorithm):
         gyro_radps: np.ndarray | None = None,
         difference_mps2: np.ndarray | None = None,
         missing: np.ndarray | None = None,
-    ) -> "StanceDetector":
+    ) -> StanceDetector:
         """Detect stance; the result is in ``stance_`` (bool per sample).
 
         Parameters
@@ -164,7 +163,9 @@ class StanceDetector(Algorithm):
     def _statistic(self, acc, magnitude, gravity, fs, window_s, gyro_radps, difference_mps2) -> np.ndarray:
         size = window_samples(window_s, fs)
         level = np.abs(moving_mean(magnitude, size) - gravity)
-        statistic = np.maximum(level / self.gravity_tolerance_mps2, moving_std(acc, size).max(axis=1) / self.spread_mps2)
+        statistic = np.maximum(
+            level / self.gravity_tolerance_mps2, moving_std(acc, size).max(axis=1) / self.spread_mps2
+        )
         if gyro_radps is not None:
             rate = np.linalg.norm(np.asarray(gyro_radps, dtype=float), axis=1)
             statistic = np.maximum(statistic, maximum_filter1d(rate, size, mode="nearest") / self.rate_radps)
@@ -181,5 +182,5 @@ class StanceDetector(Algorithm):
         instants = np.zeros(len(statistic), dtype=bool)
         half = int(round(self.fill_half_width_s * fs))
         for peak in peaks:
-            instants[max(0, peak - half): peak + half + 1] = True
+            instants[max(0, peak - half) : peak + half + 1] = True
         return instants

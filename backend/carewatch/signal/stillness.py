@@ -83,7 +83,7 @@ class StillnessDetector(Algorithm):
         acc_mps2: np.ndarray,
         sampling_hz: float,
         diff_mps2: np.ndarray | None = None,
-    ) -> "StillnessDetector":
+    ) -> StillnessDetector:
         """Classify every sample.
 
         Parameters

@@ -50,7 +50,7 @@ class Calibration:
         sampling_hz: float = NOMINAL_SAMPLING_HZ,
         separation_m: float | None = None,
         mount: str = DEFAULT_MOUNT,
-    ) -> "Calibration":
+    ) -> Calibration:
         """Datasheet values: ±3 g spread over the 10-bit range 0..1023."""
         gain = ADC_FULL_SCALE_COUNTS / (2 * NOMINAL_RANGE_G * STANDARD_GRAVITY_MPS2)
         n = 3 * n_sensors

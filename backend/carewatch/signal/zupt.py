@@ -101,9 +101,16 @@ class ZuptKalman(Algorithm):
         self.max_free_s = max_free_s
         self.smooth = smooth
 
-
-    def estimate(self, acc_mps2: np.ndarray, rate_radps: np.ndarray, stance: np.ndarray, fs: float, *,
-                 initial_position_m: np.ndarray | None = None, initial_heading_rad: float = 0.0) -> "ZuptKalman":
+    def estimate(
+        self,
+        acc_mps2: np.ndarray,
+        rate_radps: np.ndarray,
+        stance: np.ndarray,
+        fs: float,
+        *,
+        initial_position_m: np.ndarray | None = None,
+        initial_heading_rad: float = 0.0,
+    ) -> ZuptKalman:
         """Run the filter.
 
         Parameters
@@ -150,11 +157,21 @@ class ZuptKalman(Algorithm):
         # movement to shortly after it, so its cost follows the time spent moving.
         for start, stop in _movements(stance, int(round(self.rest_hold_s * fs)), settle):
             positions[held:start], headings[held:start] = p, heading
-            before = acc[max(0, start - settle):start] if start > 0 else acc[:settle]
+            before = acc[max(0, start - settle) : start] if start > 0 else acc[:settle]
             rotation = _yaw_matrix(heading) @ level_rotation(before.mean(axis=0))
-            p, heading = self._run(acc[start:stop], rate[start:stop], stance[start:stop], dt, rotation, p, heading,
-                                   positions[start:stop], velocities[start:stop], headings[start:stop],
-                                   unanchored[start:stop])
+            p, heading = self._run(
+                acc[start:stop],
+                rate[start:stop],
+                stance[start:stop],
+                dt,
+                rotation,
+                p,
+                heading,
+                positions[start:stop],
+                velocities[start:stop],
+                headings[start:stop],
+                unanchored[start:stop],
+            )
             held = stop
         positions[held:], headings[held:] = p, heading
         if self.smooth:
@@ -166,9 +183,9 @@ class ZuptKalman(Algorithm):
         self.heading_rad_ = np.unwrap(headings)
         return self
 
-
-    def _run(self, acc, rate, stance, dt, rotation, p, heading_in, positions, velocities, headings, unanchored
-             ) -> tuple[np.ndarray, float]:
+    def _run(
+        self, acc, rate, stance, dt, rotation, p, heading_in, positions, velocities, headings, unanchored
+    ) -> tuple[np.ndarray, float]:
         """The filter over one movement (written into the given output views); its last position and heading."""
         gravity = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
         v = np.zeros(3)

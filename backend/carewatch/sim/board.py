@@ -33,13 +33,13 @@ class BoardErrors:
     noise_mps2: float
 
     @classmethod
-    def ideal(cls, n_sensors: int) -> "BoardErrors":
+    def ideal(cls, n_sensors: int) -> BoardErrors:
         """Datasheet values, perfectly aligned, no noise."""
         nominal = Calibration.nominal(n_sensors)
         return cls(nominal.zero_counts, nominal.counts_per_mps2, 0.0, 0.0)
 
     @classmethod
-    def draw(cls, n_sensors: int, rng: np.random.Generator) -> "BoardErrors":
+    def draw(cls, n_sensors: int, rng: np.random.Generator) -> BoardErrors:
         """Random manufacturing errors around the datasheet values."""
         nominal = Calibration.nominal(n_sensors)
         n = 3 * n_sensors
@@ -63,8 +63,7 @@ class BoardErrors:
         np.clip(counts, 0, ADC_FULL_SCALE_COUNTS, out=counts)
         return counts.astype(np.int16).reshape(reading.shape)
 
-    def calibration(self, rng: np.random.Generator, separation_m: float | None,
-                    sampling_hz: float) -> Calibration:
+    def calibration(self, rng: np.random.Generator, separation_m: float | None, sampling_hz: float) -> Calibration:
         """What an admin's calibration measures: true values plus small errors."""
         n = len(self.zero_counts)
         phi = self.misalignment_rad

@@ -29,13 +29,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--gait", choices=("smooth", "steps"), default="steps")
     parser.add_argument("--sensors", type=int, choices=(1, 2), default=2)
     parser.add_argument("--separation-m", type=float, default=0.10)
-    parser.add_argument("--variant", choices=tuple(VARIANTS), default="classic",
-                        help="hard: turns on the spot before each leg, elliptic laps, posture changes straight "
-                             "after walking, any mounting yaw and tilt (the benchmark corpus)")
-    parser.add_argument("--mount", choices=MOUNTS, default="body",
-                        help="body: rigid board on the walker (clothing); foot: in a slipper (stance, heel strike, swing)")
-    parser.add_argument("--gyro", action="store_true",
-                        help="foot mount: an IMU board; recording.csv is then t,ax,ay,az,gx,gy,gz in m/s² and rad/s")
+    parser.add_argument(
+        "--variant",
+        choices=tuple(VARIANTS),
+        default="classic",
+        help="hard: turns on the spot before each leg, elliptic laps, posture changes straight "
+        "after walking, any mounting yaw and tilt (the benchmark corpus)",
+    )
+    parser.add_argument(
+        "--mount",
+        choices=MOUNTS,
+        default="body",
+        help="body: rigid board on the walker (clothing); foot: in a slipper (stance, heel strike, swing)",
+    )
+    parser.add_argument(
+        "--gyro",
+        action="store_true",
+        help="foot mount: an IMU board; recording.csv is then t,ax,ay,az,gx,gy,gz in m/s² and rad/s",
+    )
     parser.add_argument("--out-dir", required=True, type=Path)
     parser.set_defaults(func=run)
 
@@ -59,6 +70,8 @@ def write_csv(sim: Simulation, path: Path) -> None:
 def write_imu_csv(sim: Simulation, path: Path) -> None:
     """An IMU board's file: sensor 1 in m/s² (calibrated) and the gyroscope in rad/s."""
     rec = sim.recording
+    if rec.gyro_radps is None:
+        raise ValueError("not an IMU simulation: the recording has no gyroscope")
     acc = counts_to_mps2(rec.samples[:, :1], sim.calibration)[:, 0]
     with open(path, "w", encoding="ascii") as fh:
         fh.write(",".join(IMU_HEADER) + "\n")
@@ -67,18 +80,32 @@ def write_imu_csv(sim: Simulation, path: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Simulate and write the three files into ``--out-dir``; returns exit code 0."""
-    sim = simulate(args.scenario, seed=args.seed, duration_s=args.duration_s, gait=args.gait,
-                   n_sensors=args.sensors, separation_m=args.separation_m, mount=args.mount, gyro=args.gyro,
-                   variant=args.variant)
+    sim = simulate(
+        args.scenario,
+        seed=args.seed,
+        duration_s=args.duration_s,
+        gait=args.gait,
+        n_sensors=args.sensors,
+        separation_m=args.separation_m,
+        mount=args.mount,
+        gyro=args.gyro,
+        variant=args.variant,
+    )
     out = args.out_dir
     out.mkdir(parents=True, exist_ok=True)
     (write_imu_csv if args.gyro else write_csv)(sim, out / "recording.csv")
     calibration = sim.calibration
     if args.gyro:  # the IMU file holds sensor 1 in m/s²: a one-sensor board
-        calibration = replace(calibration, zero_counts=calibration.zero_counts[:3],
-                              counts_per_mps2=calibration.counts_per_mps2[:3], separation_m=None)
+        calibration = replace(
+            calibration,
+            zero_counts=calibration.zero_counts[:3],
+            counts_per_mps2=calibration.counts_per_mps2[:3],
+            separation_m=None,
+        )
     (out / "calibration.json").write_text(json.dumps(calibration.to_json(), indent=2) + "\n")
     (out / "truth.json").write_text(json.dumps(sim.truth.to_json()) + "\n")
-    print(f"wrote {out}/recording.csv, calibration.json, truth.json "
-          f"({len(sim.recording.t)} samples, pattern {sim.truth.pattern})")
+    print(
+        f"wrote {out}/recording.csv, calibration.json, truth.json "
+        f"({len(sim.recording.t)} samples, pattern {sim.truth.pattern})"
+    )
     return 0

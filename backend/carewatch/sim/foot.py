@@ -55,22 +55,33 @@ class FootGait:
     board_height_m: float = 0.03
 
     @classmethod
-    def draw(cls, rng: np.random.Generator, *, shuffling: bool = False) -> "FootGait":
+    def draw(cls, rng: np.random.Generator, *, shuffling: bool = False) -> FootGait:
         """An elderly walker; ``shuffling``: very short, flat, low strides."""
         if shuffling:
             return cls(
-                stride_hz=float(rng.uniform(0.6, 0.8)), flat_fraction=float(rng.uniform(0.45, 0.55)),
-                heel_off_fraction=0.12, swing_fraction=0.3, heel_off_rad=float(rng.uniform(0.15, 0.3)),
-                strike_rad=float(rng.uniform(0.05, 0.15)), clearance_m=float(rng.uniform(0.01, 0.02)),
-                roll_rad=float(rng.uniform(0.0, 0.04)), toe_out_rad=float(rng.uniform(0.05, 0.25)),
-                step_width_m=float(rng.uniform(0.1, 0.16)), impact_g=float(rng.uniform(1.5, 3.0)),
+                stride_hz=float(rng.uniform(0.6, 0.8)),
+                flat_fraction=float(rng.uniform(0.45, 0.55)),
+                heel_off_fraction=0.12,
+                swing_fraction=0.3,
+                heel_off_rad=float(rng.uniform(0.15, 0.3)),
+                strike_rad=float(rng.uniform(0.05, 0.15)),
+                clearance_m=float(rng.uniform(0.01, 0.02)),
+                roll_rad=float(rng.uniform(0.0, 0.04)),
+                toe_out_rad=float(rng.uniform(0.05, 0.25)),
+                step_width_m=float(rng.uniform(0.1, 0.16)),
+                impact_g=float(rng.uniform(1.5, 3.0)),
             )
         return cls(
-            stride_hz=float(rng.uniform(0.8, 1.0)), flat_fraction=float(rng.uniform(0.3, 0.4)),
-            heel_off_fraction=float(rng.uniform(0.15, 0.2)), swing_fraction=float(rng.uniform(0.35, 0.4)),
-            heel_off_rad=float(rng.uniform(0.6, 1.1)), strike_rad=float(rng.uniform(0.2, 0.4)),
-            clearance_m=float(rng.uniform(0.04, 0.08)), roll_rad=float(rng.uniform(0.1, 0.3)),
-            toe_out_rad=float(rng.uniform(0.05, 0.25)), step_width_m=float(rng.uniform(0.08, 0.14)),
+            stride_hz=float(rng.uniform(0.8, 1.0)),
+            flat_fraction=float(rng.uniform(0.3, 0.4)),
+            heel_off_fraction=float(rng.uniform(0.15, 0.2)),
+            swing_fraction=float(rng.uniform(0.35, 0.4)),
+            heel_off_rad=float(rng.uniform(0.6, 1.1)),
+            strike_rad=float(rng.uniform(0.2, 0.4)),
+            clearance_m=float(rng.uniform(0.04, 0.08)),
+            roll_rad=float(rng.uniform(0.1, 0.3)),
+            toe_out_rad=float(rng.uniform(0.05, 0.25)),
+            step_width_m=float(rng.uniform(0.08, 0.14)),
             impact_g=float(rng.uniform(5.0, 12.0)),
         )
 
@@ -101,8 +112,15 @@ def _rotation(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarra
     return r
 
 
-def _board_readings(centre: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray, separation_m: float,
-                    fine_hz: float, chunk: int = 1 << 16) -> tuple[np.ndarray, np.ndarray]:
+def _board_readings(
+    centre: np.ndarray,
+    yaw: np.ndarray,
+    pitch: np.ndarray,
+    roll: np.ndarray,
+    separation_m: float,
+    fine_hz: float,
+    chunk: int = 1 << 16,
+) -> tuple[np.ndarray, np.ndarray]:
     """Specific force at both sensors (n, 2, 3) and angular rate (n, 3), board axes, chunk by chunk.
 
     Accelerations and rates are central differences of the pose; each chunk
@@ -121,10 +139,10 @@ def _board_readings(centre: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, roll
         for k, sign in enumerate((1.0, -1.0)):
             point = centre[a:b] + sign * np.einsum("nij,j->ni", rotation, half)
             accel = np.gradient(np.gradient(point, dt, axis=0), dt, axis=0)
-            force[lo:lo + chunk, k] = np.einsum("nji,nj->ni", rotation, accel + gravity)[keep]
+            force[lo : lo + chunk, k] = np.einsum("nji,nj->ni", rotation, accel + gravity)[keep]
         # Angular rate in the foot frame: ω× = Rᵀ Ṙ.
         spin = np.einsum("nji,njk->nik", rotation, np.gradient(rotation, dt, axis=0))
-        rate[lo:lo + chunk] = np.column_stack([spin[:, 2, 1], spin[:, 0, 2], spin[:, 1, 0]])[keep]
+        rate[lo : lo + chunk] = np.column_stack([spin[:, 2, 1], spin[:, 0, 2], spin[:, 1, 0]])[keep]
     return force, rate
 
 
@@ -145,9 +163,18 @@ def _strides(t: np.ndarray, moving: np.ndarray, gait: FootGait) -> list[tuple[in
     return strides
 
 
-def foot_motion(t: np.ndarray, walker_x: np.ndarray, walker_y: np.ndarray, walker_yaw: np.ndarray,
-                walker_moving: np.ndarray, gait: FootGait, *, separation_m: float, sampling_hz: float,
-                rng: np.random.Generator) -> FootMotion:
+def foot_motion(
+    t: np.ndarray,
+    walker_x: np.ndarray,
+    walker_y: np.ndarray,
+    walker_yaw: np.ndarray,
+    walker_moving: np.ndarray,
+    gait: FootGait,
+    *,
+    separation_m: float,
+    sampling_hz: float,
+    rng: np.random.Generator,
+) -> FootMotion:
     """The board's readings for the foot of a walker on the given path.
 
     Parameters
@@ -174,6 +201,7 @@ def foot_motion(t: np.ndarray, walker_x: np.ndarray, walker_y: np.ndarray, walke
 
     # Footprints: the walker's position, a half step width to the side, toed out.
     side = gait.step_width_m / 2
+
     def footprint(i: int) -> tuple[float, float, float]:
         return (wx[i] - side * np.sin(wyaw[i]), wy[i] + side * np.cos(wyaw[i]), wyaw[i] + gait.toe_out_rad)
 

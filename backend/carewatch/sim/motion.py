@@ -42,7 +42,7 @@ class Gait:
     reference_speed_mps: float = 0.8
 
     @classmethod
-    def draw(cls, kind: str, rng: np.random.Generator) -> "Gait":
+    def draw(cls, kind: str, rng: np.random.Generator) -> Gait:
         """``smooth``: constant cruise; ``steps``: ±20–30 % speed at 1.6–2 Hz."""
         if kind == "smooth":
             return cls()
@@ -88,8 +88,9 @@ class Kinematics:
     moving: np.ndarray
 
 
-def _modulated(base: tuple[np.ndarray, ...], amplitude: float, wave_rad: np.ndarray,
-               omega: float) -> tuple[np.ndarray, ...]:
+def _modulated(
+    base: tuple[np.ndarray, ...], amplitude: float, wave_rad: np.ndarray, omega: float
+) -> tuple[np.ndarray, ...]:
     """``amplitude * base * sin(wave)`` and its two derivatives."""
     b, b1, b2 = base
     s, c = np.sin(wave_rad), np.cos(wave_rad)
@@ -121,9 +122,7 @@ def evaluate(plan: Plan, gait: Gait, t_s: np.ndarray) -> Kinematics:
     yaw, yaw_rate, yaw_accel = plan.yaw.evaluate(t_s)
     _, height_rate, height_accel = plan.height.evaluate(t_s)
     tilt = plan.tilt.evaluate(t_s)
-    moving = (np.abs(base[0]) > 1e-9) | (base[1] != 0) | (yaw_rate != 0) | (tilt[1] != 0) | (
-        height_rate != 0
-    )
+    moving = (np.abs(base[0]) > 1e-9) | (base[1] != 0) | (yaw_rate != 0) | (tilt[1] != 0) | (height_rate != 0)
     omega = 2.0 * np.pi * gait.step_hz
     wave = omega * t_s + gait.phase_rad
     ref = gait.reference_speed_mps
@@ -139,9 +138,17 @@ def evaluate(plan: Plan, gait: Gait, t_s: np.ndarray) -> Kinematics:
     if gait.bounce_m:
         height_accel = height_accel + _modulated(base, gait.bounce_m / ref, wave, omega)[2]
     return Kinematics(
-        speed=speed, speed_rate=speed_rate, yaw=yaw, yaw_rate=yaw_rate,
-        yaw_accel=yaw_accel, vertical_accel=height_accel, tilt=tilt[0], tilt_rate=tilt[1],
-        tilt_accel=tilt[2], axis=plan.axis_at(t_s), moving=moving,
+        speed=speed,
+        speed_rate=speed_rate,
+        yaw=yaw,
+        yaw_rate=yaw_rate,
+        yaw_accel=yaw_accel,
+        vertical_accel=height_accel,
+        tilt=tilt[0],
+        tilt_rate=tilt[1],
+        tilt_accel=tilt[2],
+        axis=plan.axis_at(t_s),
+        moving=moving,
     )
 
 
@@ -156,7 +163,9 @@ def mount_matrix(roll_rad: float, pitch_rad: float, yaw_rad: float = 0.0) -> np.
     return rz @ ry @ rx
 
 
-def _to_board(vectors: tuple[np.ndarray, ...], kin: Kinematics, mount: np.ndarray) -> list[np.ndarray]:
+def _to_board(
+    vectors: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...], kin: Kinematics, mount: np.ndarray
+) -> list[np.ndarray]:
     """Apply ``M^T Ru(theta)^T`` to heading-frame vectors given as (x, y, z) components.
 
     ``Ru(theta)^T`` rotates by ``-theta`` about ``u`` (Rodrigues' formula,
@@ -184,8 +193,7 @@ def _to_board(vectors: tuple[np.ndarray, ...], kin: Kinematics, mount: np.ndarra
     return out
 
 
-def specific_force(kin: Kinematics, mount: np.ndarray, separation_m: float,
-                   n_sensors: int = 2) -> np.ndarray:
+def specific_force(kin: Kinematics, mount: np.ndarray, separation_m: float, n_sensors: int = 2) -> np.ndarray:
     """Specific force in m/s² at each sensor, board axes, shape (n, n_sensors, 3).
 
     Sensor 1 sits at ``(+d/2, 0, 0)`` and sensor 2 at ``(-d/2, 0, 0)``
@@ -195,8 +203,7 @@ def specific_force(kin: Kinematics, mount: np.ndarray, separation_m: float,
     force_h = (kin.speed_rate, kin.speed * kin.yaw_rate, kin.vertical_accel + STANDARD_GRAVITY_MPS2)
     omega_h = (kin.tilt_rate * u_x, kin.tilt_rate * u_y, kin.yaw_rate)
     coupling = kin.tilt_rate * kin.yaw_rate
-    alpha_h = (kin.tilt_accel * u_x - coupling * u_y, kin.tilt_accel * u_y + coupling * u_x,
-               kin.yaw_accel)
+    alpha_h = (kin.tilt_accel * u_x - coupling * u_y, kin.tilt_accel * u_y + coupling * u_x, kin.yaw_accel)
     force, w, a = _to_board((force_h, omega_h, alpha_h), kin, mount)
     half = separation_m / 2.0
     lever = np.empty_like(force)
@@ -210,8 +217,9 @@ def specific_force(kin: Kinematics, mount: np.ndarray, separation_m: float,
     return out
 
 
-def integrate_path(kin: Kinematics, dt_s: float,
-                   carry: tuple[float, ...] | None = None) -> tuple[np.ndarray, np.ndarray, tuple]:
+def integrate_path(
+    kin: Kinematics, dt_s: float, carry: tuple[float, ...] | None = None
+) -> tuple[np.ndarray, np.ndarray, tuple]:
     """Horizontal position (m) by 4th-order (Hermite) integration of velocity.
 
     Parameters

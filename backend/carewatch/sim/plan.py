@@ -58,16 +58,21 @@ class Plan:
     # -- bookkeeping -------------------------------------------------------
     def _lists(self) -> tuple[list, ...]:
         return (
-            self.speed.primitives, self.yaw.primitives, self.height.primitives,
-            self.tilt.primitives, self.axis_changes, self.labels, self.activities, self.falls,
+            self.speed.primitives,
+            self.yaw.primitives,
+            self.height.primitives,
+            self.tilt.primitives,
+            self.axis_changes,
+            self.labels,
+            self.activities,
+            self.falls,
         )
 
     def checkpoint(self) -> Checkpoint:
         """Snapshot to :meth:`restore` later."""
         return Checkpoint(
             counts=tuple(len(items) for items in self._lists()),
-            state=(self.cursor_s, self.heading_rad, self.speed_mps, self.height_m,
-                   self.tilt_rad, self.x_m, self.y_m),
+            state=(self.cursor_s, self.heading_rad, self.speed_mps, self.height_m, self.tilt_rad, self.x_m, self.y_m),
         )
 
     def restore(self, checkpoint: Checkpoint) -> None:
@@ -77,8 +82,9 @@ class Plan:
             channel.truncate(count)
         for items, count in zip(self._lists()[4:], checkpoint.counts[4:]):
             del items[count:]
-        (self.cursor_s, self.heading_rad, self.speed_mps, self.height_m,
-         self.tilt_rad, self.x_m, self.y_m) = checkpoint.state
+        (self.cursor_s, self.heading_rad, self.speed_mps, self.height_m, self.tilt_rad, self.x_m, self.y_m) = (
+            checkpoint.state
+        )
 
     def axis_at(self, t_s: np.ndarray) -> np.ndarray:
         """Direction (rad, heading frame) of the posture rotation axis at ``t_s``."""
@@ -158,10 +164,7 @@ class Plan:
         cruise_s = distance_m / speed_mps - ramp_s * (1.0 if stop else 0.5)
         speed = [Primitive(start, ramp_s, speed_mps)]
         cruise_start = start + ramp_s
-        yaw = [
-            Primitive(cruise_start + frac * max(cruise_s - dur, 0.0), dur, angle)
-            for frac, angle, dur in bends
-        ]
+        yaw = [Primitive(cruise_start + frac * max(cruise_s - dur, 0.0), dur, angle) for frac, angle, dur in bends]
         end = cruise_start + cruise_s
         if stop:
             speed.append(Primitive(end, ramp_s, -speed_mps))
@@ -220,9 +223,7 @@ class Plan:
         self.cursor_s = end
         self.labels.append((start, end, label))
 
-    def _posture(
-        self, kind: str, tilt_rad: float, drop: Primitive, axis_rad: float | None = None
-    ) -> None:
+    def _posture(self, kind: str, tilt_rad: float, drop: Primitive, axis_rad: float | None = None) -> None:
         start = self.cursor_s
         if axis_rad is not None:
             self._set_axis(axis_rad, start)

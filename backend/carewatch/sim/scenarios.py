@@ -18,9 +18,9 @@ a board worn at any yaw and tilted up to 20°.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
-from typing import Callable
 
 import numpy as np
 
@@ -74,15 +74,29 @@ class Variant:
 
 VARIANTS = {
     "classic": Variant(
-        turn_before_legs=False, turn_s_per_pi=(1.0, 2.0), laps=(2.3, 4.0), max_axis_ratio=1.0,
-        posture_pause_s=(0.5, 1.5), sit_descent_s=(0.5, 0.9), sit_landing_s=(0.25, 0.45),
-        lie_down_s=(2.0, 4.0), mount_tilt_max_rad=float(np.deg2rad(10.0)), random_mount_yaw=False,
+        turn_before_legs=False,
+        turn_s_per_pi=(1.0, 2.0),
+        laps=(2.3, 4.0),
+        max_axis_ratio=1.0,
+        posture_pause_s=(0.5, 1.5),
+        sit_descent_s=(0.5, 0.9),
+        sit_landing_s=(0.25, 0.45),
+        lie_down_s=(2.0, 4.0),
+        mount_tilt_max_rad=float(np.deg2rad(10.0)),
+        random_mount_yaw=False,
     ),
     # Older adults: 180° turns in 1.5-3 s, sit-to-stand and stand-to-sit in 1-3 s.
     "hard": Variant(
-        turn_before_legs=True, turn_s_per_pi=(1.5, 3.0), laps=(1.0, 3.0), max_axis_ratio=1.3,
-        posture_pause_s=None, sit_descent_s=(0.7, 2.0), sit_landing_s=(0.3, 0.6),
-        lie_down_s=(1.0, 3.0), mount_tilt_max_rad=float(np.deg2rad(20.0)), random_mount_yaw=True,
+        turn_before_legs=True,
+        turn_s_per_pi=(1.5, 3.0),
+        laps=(1.0, 3.0),
+        max_axis_ratio=1.3,
+        posture_pause_s=None,
+        sit_descent_s=(0.7, 2.0),
+        sit_landing_s=(0.3, 0.6),
+        lie_down_s=(1.0, 3.0),
+        mount_tilt_max_rad=float(np.deg2rad(20.0)),
+        random_mount_yaw=True,
     ),
 }
 CLASSIC = VARIANTS["classic"]
@@ -107,9 +121,15 @@ def _wrap(angle_rad: float) -> float:
     return float((angle_rad + np.pi) % (2.0 * np.pi) - np.pi)
 
 
-def _target(plan: Plan, rng: np.random.Generator, centre: tuple[float, float],
-            half_m: tuple[float, float], dist_m: tuple[float, float],
-            turn_rad: tuple[float, float], sign: float = 0.0) -> tuple[float, float]:
+def _target(
+    plan: Plan,
+    rng: np.random.Generator,
+    centre: tuple[float, float],
+    half_m: tuple[float, float],
+    dist_m: tuple[float, float],
+    turn_rad: tuple[float, float],
+    sign: float = 0.0,
+) -> tuple[float, float]:
     """Turn angle (rad) and distance (m) to a random place in a box.
 
     ``turn_rad`` bounds the absolute turn; ``sign`` (±1) forces its direction.
@@ -120,15 +140,20 @@ def _target(plan: Plan, rng: np.random.Generator, centre: tuple[float, float],
         dx, dy = x - plan.x_m, y - plan.y_m
         dist = float(np.hypot(dx, dy))
         angle = _wrap(np.arctan2(dy, dx) - plan.heading_rad)
-        if (dist_m[0] <= dist <= dist_m[1] and turn_rad[0] <= abs(angle) <= turn_rad[1]
-                and sign * angle >= 0):
+        if dist_m[0] <= dist <= dist_m[1] and turn_rad[0] <= abs(angle) <= turn_rad[1] and sign * angle >= 0:
             return angle, dist
     sign = sign or (1.0 if rng.random() < 0.5 else -1.0)
     return sign * float(np.mean(turn_rad)), float(dist_m[0])
 
 
-def _trip(plan: Plan, typical_mps: float, rng: np.random.Generator, dist_m: tuple[float, float],
-          variant: Variant, stop: bool = True) -> None:
+def _trip(
+    plan: Plan,
+    typical_mps: float,
+    rng: np.random.Generator,
+    dist_m: tuple[float, float],
+    variant: Variant,
+    stop: bool = True,
+) -> None:
     """Direct trip: turn on the spot towards a place at home, walk there."""
     turn = (np.deg2rad(30.0), np.pi) if variant.turn_before_legs else (0.0, np.pi)
     angle, dist = _target(plan, rng, (0.0, 0.0), HOME_HALF_M, dist_m, turn)
@@ -138,12 +163,14 @@ def _trip(plan: Plan, typical_mps: float, rng: np.random.Generator, dist_m: tupl
         lead = OVERLAP_S
     n_bends = int(rng.integers(0, 3))
     bends = tuple(
-        ((k + 0.5) / n_bends, float(rng.choice([-1, 1]) * np.deg2rad(rng.uniform(10, 30))),
-         float(rng.uniform(1.5, 3.0)))
+        (
+            (k + 0.5) / n_bends,
+            float(rng.choice([-1, 1]) * np.deg2rad(rng.uniform(10, 30))),
+            float(rng.uniform(1.5, 3.0)),
+        )
         for k in range(n_bends)
     )
-    plan.walk(dist, _speed(typical_mps, rng), _ramp_s(rng), "direct", lead_s=lead,
-              bends=bends, stop=stop)
+    plan.walk(dist, _speed(typical_mps, rng), _ramp_s(rng), "direct", lead_s=lead, bends=bends, stop=stop)
 
 
 def _upright(plan: Plan, rng: np.random.Generator) -> None:
@@ -152,9 +179,14 @@ def _upright(plan: Plan, rng: np.random.Generator) -> None:
         plan.rest(float(rng.uniform(1.0, 3.0)))
 
 
-def _impact_params(rng: np.random.Generator, drop_m: tuple[float, float],
-                   t1_s: tuple[float, float], t2_s: tuple[float, float],
-                   peak_g: tuple[float, float], max_first_g: float) -> tuple[float, float, float]:
+def _impact_params(
+    rng: np.random.Generator,
+    drop_m: tuple[float, float],
+    t1_s: tuple[float, float],
+    t2_s: tuple[float, float],
+    peak_g: tuple[float, float],
+    max_first_g: float,
+) -> tuple[float, float, float]:
     """Drop (m) and bump durations (s) whose landing peak lies in ``peak_g``."""
     for _ in range(1000):
         h, t1, t2 = rng.uniform(*drop_m), rng.uniform(*t1_s), rng.uniform(*t2_s)
@@ -189,8 +221,13 @@ def pacing(plan: Plan, typical_mps: float, rng: np.random.Generator, variant: Va
     legs, leg_m, speed = int(rng.integers(4, 9)), rng.uniform(1.5, 4.0), _speed(typical_mps, rng)
     lead = _first_turn(plan, rng, variant, "pacing")
     for k in range(legs):
-        plan.walk(float(leg_m * rng.uniform(0.9, 1.1)), float(speed * rng.uniform(0.95, 1.05)),
-                  _ramp_s(rng), "pacing", lead_s=lead)
+        plan.walk(
+            float(leg_m * rng.uniform(0.9, 1.1)),
+            float(speed * rng.uniform(0.95, 1.05)),
+            _ramp_s(rng),
+            "pacing",
+            lead_s=lead,
+        )
         if k < legs - 1:
             angle = float(rng.choice([-1, 1]) * np.deg2rad(rng.uniform(165.0, 195.0)))
             plan.turn(angle, float(rng.uniform(*variant.turn_s_per_pi)), "pacing", lead_s=OVERLAP_S)
@@ -207,9 +244,17 @@ def lapping(plan: Plan, typical_mps: float, rng: np.random.Generator, variant: V
     radius, speed, ramp = float(rng.uniform(1.0, 2.0)), _speed(typical_mps, rng), _ramp_s(rng)
     if variant.max_axis_ratio > 1.0:
         # Steps of 1 s follow the curvature, which changes twice per lap.
-        plan.lap(radius, laps, speed, ramp, "lapping", lead_s=lead, step_s=1.0,
-                 axis_ratio=float(rng.uniform(1.0, variant.max_axis_ratio)),
-                 phase_rad=float(rng.uniform(0.0, np.pi)))
+        plan.lap(
+            radius,
+            laps,
+            speed,
+            ramp,
+            "lapping",
+            lead_s=lead,
+            step_s=1.0,
+            axis_ratio=float(rng.uniform(1.0, variant.max_axis_ratio)),
+            phase_rad=float(rng.uniform(0.0, np.pi)),
+        )
     else:
         plan.lap(radius, laps, speed, ramp, "lapping", lead_s=lead)
     plan.rest(float(rng.uniform(2.0, 5.0)))
@@ -223,8 +268,7 @@ def random_travel(plan: Plan, typical_mps: float, rng: np.random.Generator, vari
     lead, turned = 0.0, 0.0
     for _ in range(int(rng.integers(6, 11))):
         sign = -np.sign(turned) if abs(turned) > np.pi / 2 else 0.0  # haphazard, not circling
-        angle, dist = _target(plan, rng, centre, (3.0, 2.5), (1.2, 4.0),
-                              (np.deg2rad(40.0), np.deg2rad(140.0)), sign)
+        angle, dist = _target(plan, rng, centre, (3.0, 2.5), (1.2, 4.0), (np.deg2rad(40.0), np.deg2rad(140.0)), sign)
         turned += angle
         plan.turn(angle, _turn_s(angle, rng, variant), "random", lead_s=lead)
         plan.walk(dist, _speed(typical_mps, rng), _ramp_s(rng), "random", lead_s=OVERLAP_S)
@@ -268,8 +312,7 @@ def sit(plan: Plan, typical_mps: float, rng: np.random.Generator, variant: Varia
     plan.rest(float(rng.uniform(2.0, 4.0)))
     _trip(plan, typical_mps, rng, (2.0, 6.0), variant)
     _turn_to_sit(plan, rng, variant)
-    drop, t1, t2 = _impact_params(rng, (0.3, 0.45), variant.sit_descent_s, variant.sit_landing_s,
-                                  (1.2, 1.8), 0.6)
+    drop, t1, t2 = _impact_params(rng, (0.3, 0.45), variant.sit_descent_s, variant.sit_landing_s, (1.2, 1.8), 0.6)
     plan.sit_down(float(np.deg2rad(rng.uniform(10.0, 30.0))), drop, t1, t2)
     plan.rest(float(rng.uniform(15.0, 40.0)))
     plan.stand_up(float(rng.uniform(1.5, 2.5)))
@@ -285,19 +328,30 @@ def lie(plan: Plan, typical_mps: float, rng: np.random.Generator, variant: Varia
     _trip(plan, typical_mps, rng, (2.0, 5.0), variant)
     _turn_to_sit(plan, rng, variant)
     tilt = float(rng.choice([-1, 1]) * np.deg2rad(rng.uniform(85.0, 95.0)))
-    plan.lie_down(tilt, float(np.deg2rad(rng.uniform(-10.0, 10.0))),
-                  float(rng.uniform(0.3, 0.5)), float(rng.uniform(*variant.lie_down_s)))
+    plan.lie_down(
+        tilt,
+        float(np.deg2rad(rng.uniform(-10.0, 10.0))),
+        float(rng.uniform(0.3, 0.5)),
+        float(rng.uniform(*variant.lie_down_s)),
+    )
     plan.rest(float(rng.uniform(20.0, 60.0)))
 
 
 MIXED_WEIGHTS = {
-    "direct": 0.32, "sit": 0.15, "pacing": 0.1, "lapping": 0.1, "random": 0.1,
-    "lie": 0.06, "none": 0.15, "fall": 0.02,
+    "direct": 0.32,
+    "sit": 0.15,
+    "pacing": 0.1,
+    "lapping": 0.1,
+    "random": 0.1,
+    "lie": 0.06,
+    "none": 0.15,
+    "fall": 0.02,
 }
 
 
-def mixed(plan: Plan, typical_mps: float, rng: np.random.Generator, variant: Variant = CLASSIC, *,
-          mean_rest_s: float) -> None:
+def mixed(
+    plan: Plan, typical_mps: float, rng: np.random.Generator, variant: Variant = CLASSIC, *, mean_rest_s: float
+) -> None:
     """A day-like sequence: a random episode after an exponential rest."""
     names = list(MIXED_WEIGHTS)
     name = names[int(rng.choice(len(names), p=list(MIXED_WEIGHTS.values())))]
@@ -306,12 +360,25 @@ def mixed(plan: Plan, typical_mps: float, rng: np.random.Generator, variant: Var
 
 
 EPISODES: dict[str, Episode] = {
-    "direct": direct, "pacing": pacing, "lapping": lapping, "random": random_travel,
-    "none": resting, "fall": fall, "sit": sit, "lie": lie,
+    "direct": direct,
+    "pacing": pacing,
+    "lapping": lapping,
+    "random": random_travel,
+    "none": resting,
+    "fall": fall,
+    "sit": sit,
+    "lie": lie,
 }
 DEFAULT_DURATION_S = {
-    "direct": 60.0, "pacing": 120.0, "lapping": 150.0, "random": 150.0, "none": 60.0,
-    "fall": 60.0, "sit": 120.0, "lie": 90.0, "mixed": 300.0,
+    "direct": 60.0,
+    "pacing": 120.0,
+    "lapping": 150.0,
+    "random": 150.0,
+    "none": 60.0,
+    "fall": 60.0,
+    "sit": 120.0,
+    "lie": 90.0,
+    "mixed": 300.0,
 }
 SCENARIOS = tuple(DEFAULT_DURATION_S)
 
@@ -325,6 +392,8 @@ def build_plan(scenario: str, duration_s: float, rng: np.random.Generator, varia
     episode = EPISODES.get(scenario)
     if scenario == "mixed":
         episode = partial(mixed, mean_rest_s=5.0 if duration_s <= 600.0 else 240.0)
+    if episode is None:
+        raise ValueError(f"unknown scenario {scenario!r}; expected one of {', '.join(SCENARIOS)}")
     typical_mps = float(rng.uniform(0.55, 1.0))
     plan = Plan()
     first = True

@@ -6,8 +6,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from carewatch.signal.patterns import classify_recording
 from carewatch.errors import InputError
+from carewatch.signal.patterns import classify_recording
 from carewatch.signal.types import MOUNTS, Calibration, Recording
 from carewatch.sim.board import BoardErrors
 from carewatch.sim.foot import FootGait, foot_motion
@@ -29,29 +29,39 @@ class Simulation:
     truth: Truth
 
 
-def _check(scenario: str, seed: int, duration_s: float, gait: str, n_sensors: int,
-           sampling_hz: float, separation_m: float, mount: str = "body", gyro: bool = False,
-           variant: str = "classic") -> None:
+def _check(
+    scenario: str,
+    seed: int,
+    duration_s: float,
+    gait: str,
+    n_sensors: int,
+    sampling_hz: float,
+    separation_m: float,
+    mount: str = "body",
+    gyro: bool = False,
+    variant: str = "classic",
+) -> None:
     if mount not in MOUNTS:
         raise InputError(f"unknown mount {mount!r}; choose one of {', '.join(MOUNTS)}", field="mount")
     if gyro and mount != "foot":
         raise InputError("a gyroscope is simulated on the foot mount only", field="gyro")
     if mount == "foot" and duration_s > FOOT_MAX_DURATION_S:
-        raise InputError(f"the foot model simulates at most {FOOT_MAX_DURATION_S / 3600:g} h at once "
-                         "(it works on a 4x finer grid); simulate several pieces", field="duration_s")
+        raise InputError(
+            f"the foot model simulates at most {FOOT_MAX_DURATION_S / 3600:g} h at once "
+            "(it works on a 4x finer grid); simulate several pieces",
+            field="duration_s",
+        )
     if variant not in VARIANTS:
         raise InputError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}", field="variant")
     if scenario not in SCENARIOS:
-        raise InputError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}",
-                         field="scenario")
+        raise InputError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}", field="scenario")
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InputError("seed must be a non-negative integer", field="seed")
     if gait not in GAITS:
         raise InputError(f"unknown gait {gait!r}; choose smooth or steps", field="gait")
     if n_sensors not in (1, 2):
         raise InputError("n_sensors must be 1 or 2", field="n_sensors")
-    for name, value in (("duration_s", duration_s), ("sampling_hz", sampling_hz),
-                        ("separation_m", separation_m)):
+    for name, value in (("duration_s", duration_s), ("sampling_hz", sampling_hz), ("separation_m", separation_m)):
         if not np.isfinite(value) or value <= 0:
             raise InputError(f"{name} must be a positive number", field=name)
     if round(duration_s * sampling_hz) < 2:
@@ -77,8 +87,9 @@ class Setup:
     foot_rng: np.random.Generator
 
 
-def prepare(scenario: str, seed: int, duration_s: float, gait: str,
-            mount_yaw_rad: float | None = None, variant: str = "classic") -> Setup:
+def prepare(
+    scenario: str, seed: int, duration_s: float, gait: str, mount_yaw_rad: float | None = None, variant: str = "classic"
+) -> Setup:
     """Movement plan, gait and mounting rotation for a seed.
 
     ``rngs`` are the independent streams for the board errors, the sensor
@@ -95,8 +106,7 @@ def prepare(scenario: str, seed: int, duration_s: float, gait: str,
     roll, pitch = mount_rng.uniform(-style.mount_tilt_max_rad, style.mount_tilt_max_rad, 2)
     if mount_yaw_rad is None:
         mount_yaw_rad = float(mount_rng.uniform(-np.pi, np.pi)) if style.random_mount_yaw else 0.0
-    return Setup(plan, Gait.draw(gait, gait_rng), mount_matrix(roll, pitch, mount_yaw_rad),
-                 tuple(rngs), foot_rng)
+    return Setup(plan, Gait.draw(gait, gait_rng), mount_matrix(roll, pitch, mount_yaw_rad), tuple(rngs), foot_rng)
 
 
 def simulate(
@@ -192,8 +202,17 @@ def simulate(
     rate = None
     if mount == "foot":
         turning = np.abs(np.gradient(np.unwrap(heading), 1.0 / sampling_hz)) > FOOT_TURN_RADPS
-        foot = foot_motion(t, x, y, heading, ~still | turning, FootGait.draw(setup.foot_rng),
-                           separation_m=separation_m, sampling_hz=sampling_hz, rng=setup.foot_rng)
+        foot = foot_motion(
+            t,
+            x,
+            y,
+            heading,
+            ~still | turning,
+            FootGait.draw(setup.foot_rng),
+            separation_m=separation_m,
+            sampling_hz=sampling_hz,
+            rng=setup.foot_rng,
+        )
         samples[:] = errors.to_counts(foot.specific_force_mps2[:, :n_sensors], noise_rng)
         x, y, speed = foot.x, foot.y, foot.speed_mps
         if gyro:
@@ -202,24 +221,35 @@ def simulate(
     pair_m = separation_m if n_sensors == 2 else None
     bouts = find_bouts(speed, still, sampling_hz, plan.labels)
     truth = Truth(
-        t=t, speed=speed, x=x, y=y, heading_rad=heading, still=still, bouts=bouts,
+        t=t,
+        speed=speed,
+        x=x,
+        y=y,
+        heading_rad=heading,
+        still=still,
+        bouts=bouts,
         pattern=classify_recording(bouts)[0],
         falls=[float(f) for f in plan.falls if f < duration_s],
         activities=[
             {"type": a["type"], "start": float(a["start"]), "end": float(min(a["end"], duration_s))}
-            for a in plan.activities if a["start"] < duration_s
+            for a in plan.activities
+            if a["start"] < duration_s
         ],
     )
     recording = Recording(
-        t=t, samples=samples, units="counts", sampling_hz=sampling_hz, source="sim",
+        t=t,
+        samples=samples,
+        units="counts",
+        sampling_hz=sampling_hz,
+        source="sim",
         separation_m=pair_m,
-        meta={"scenario": scenario, "seed": seed, "gait": gait, "ideal": ideal, "mount": mount,
-              "variant": variant},
+        meta={"scenario": scenario, "seed": seed, "gait": gait, "ideal": ideal, "mount": mount, "variant": variant},
         gyro_radps=rate,
     )
     if ideal:
-        calibration = Calibration(errors.zero_counts, errors.counts_per_mps2, 0.0, pair_m,
-                                  sampling_hz, source="file", mount=mount)
+        calibration = Calibration(
+            errors.zero_counts, errors.counts_per_mps2, 0.0, pair_m, sampling_hz, source="file", mount=mount
+        )
     else:
         calibration = replace(errors.calibration(cal_rng, pair_m, sampling_hz), mount=mount)
     return Simulation(recording=recording, calibration=calibration, truth=truth)

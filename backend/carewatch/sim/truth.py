@@ -48,6 +48,7 @@ class Truth:
 
     def to_json(self) -> dict:
         """JSON-serialisable dict (arrays as lists, floats rounded to 6 decimals)."""
+
         def rounded(values: np.ndarray) -> list:
             return np.round(values, 6).tolist()
 
@@ -72,8 +73,9 @@ def _label(start_s: float, end_s: float, labels: np.ndarray, names: list[str]) -
     return names[best] if best >= 0 and overlap[best] > 0 else "none"
 
 
-def find_bouts(speed: np.ndarray, still: np.ndarray, sampling_hz: float,
-               labels: list[tuple[float, float, str]]) -> list[dict]:
+def find_bouts(
+    speed: np.ndarray, still: np.ndarray, sampling_hz: float, labels: list[tuple[float, float, str]]
+) -> list[dict]:
     """Maximal non-still runs with their distance, mean speed and pattern."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], (~still).astype(np.int8), [0]])))
     starts, ends = edges[::2], edges[1::2]
@@ -84,12 +86,13 @@ def find_bouts(speed: np.ndarray, still: np.ndarray, sampling_hz: float,
     for s, e in zip(starts, ends):
         start_s, end_s = s / sampling_hz, e / sampling_hz
         dist = float(distance[e] - distance[s])
-        bouts.append({
-            "start": float(start_s),
-            "end": float(end_s),
-            "mean_speed": float(dist / (end_s - start_s)),
-            "distance_m": dist,
-            "pattern": _label(start_s, end_s, table, names),
-        })
+        bouts.append(
+            {
+                "start": float(start_s),
+                "end": float(end_s),
+                "mean_speed": float(dist / (end_s - start_s)),
+                "distance_m": dist,
+                "pattern": _label(start_s, end_s, table, names),
+            }
+        )
     return bouts
-

@@ -8,11 +8,14 @@ from datetime import timedelta
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
+from carewatch.devices import repository as devices_repo
+from carewatch.devices.models import Device
 from carewatch.errors import InputError
+from carewatch.ingest import repository as ingest_repo
 from carewatch.settings import get_settings
-from carewatch.store import migrate, queries
+from carewatch.store import migrate
 from carewatch.store.db import Database
-from carewatch.store.models import Device, utcnow
+from carewatch.store.models import utcnow
 
 
 def _url(args: argparse.Namespace) -> str:
@@ -44,7 +47,7 @@ def _db_purge(args: argparse.Namespace) -> int:
     db = Database(_url(args))
     try:
         with db.write() as s:
-            n = queries.purge_analysed_frames(s, utcnow() - timedelta(days=days))
+            n = ingest_repo.purge_analysed_frames(s, utcnow() - timedelta(days=days))
     finally:
         db.dispose()
     print(f"purged {n} analysed chunks older than {days} days")
@@ -55,7 +58,7 @@ def _device_add(args: argparse.Namespace) -> int:
     db = Database(_url(args))
     try:
         with db.write() as s:
-            device = queries.register_device(
+            device = devices_repo.register_device(
                 s,
                 serial_number=args.serial,
                 radio_id=args.radio_id,
@@ -65,7 +68,7 @@ def _device_add(args: argparse.Namespace) -> int:
             )
             line = f"device {device.id} serial {device.serial_number} radio-id {device.radio_id}"
             if args.with_key:
-                _, token = queries.create_api_key(s, get_settings().pepper, device_id=device.id, label=args.serial)
+                _, token = ingest_repo.create_api_key(s, get_settings().pepper, device_id=device.id, label=args.serial)
                 line += f" api-key {token}"
     except IntegrityError as exc:
         raise InputError("serial number or radio id already registered", field="--serial/--radio-id") from exc
@@ -84,14 +87,14 @@ def _apikey_create(args: argparse.Namespace) -> int:
                 device_id = s.scalar(select(Device.id).where(Device.serial_number == args.device))
                 if device_id is None:
                     raise InputError(f"no device with serial number {args.device!r}", field="--device")
-            _, token = queries.create_api_key(s, get_settings().pepper, device_id=device_id, label=args.label)
+            _, token = ingest_repo.create_api_key(s, get_settings().pepper, device_id=device_id, label=args.label)
     finally:
         db.dispose()
     print(token)
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     db = subparsers.add_parser("db", help="database migrations and retention")
     sub = db.add_subparsers(dest="db_command", metavar="ACTION", required=True)
     p = sub.add_parser("upgrade", help="apply migrations")

@@ -20,6 +20,7 @@ from sqlalchemy import Engine
 from carewatch.errors import InputError
 from carewatch.store.db import make_engine, normalise_url
 
+
 def migrations_dir() -> Path:
     """Where the migration scripts are."""
     path = Path(os.environ.get("CAREWATCH_MIGRATIONS_DIR") or str(files("carewatch") / "migrations"))

@@ -12,26 +12,29 @@ sample, and segments shorter than ``min_segment_s`` are skipped.
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from zoneinfo import ZoneInfo
 
 import numpy as np
 
 from carewatch.behaviour.rules import Thresholds, in_hours
+from carewatch.ingest.repository import Frames
 from carewatch.signal.calibration import counts_to_mps2
 from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import Pipeline
+from carewatch.signal.results import NoiseReport, PatternSummary
 from carewatch.signal.types import Calibration, Recording
-from carewatch.store.queries import Frames
-from carewatch.store.window_rows import BoutRow, EventRow, MinuteStats, WindowSummary
+from carewatch.windows.rows import BoutRow, EventRow, MinuteStats, WindowSummary
 
 STILL_GRAVITY_STRIDE = 4
 
 
-def segments(frames: Frames, sampling_hz: float, min_s: float, bridge_s: float = 0.5
-             ) -> list[tuple[np.ndarray, np.ndarray]]:
+def segments(
+    frames: Frames, sampling_hz: float, min_s: float, bridge_s: float = 0.5
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Equidistant ``(t, counts)`` stretches of at least ``min_s`` seconds.
 
     Sequence gaps up to ``bridge_s`` (a few frames lost on the radio) are
@@ -45,7 +48,7 @@ def segments(frames: Frames, sampling_hz: float, min_s: float, bridge_s: float =
     cuts = np.flatnonzero((steps < 1) | (steps > 1 + bridge_s * sampling_hz)) + 1
     bounds = np.concatenate([[0], cuts, [len(frames.seq)]])
     out = []
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in itertools.pairwise(bounds):
         seq = frames.seq[a:b]
         span = int(seq[-1] - seq[0]) + 1
         if span < min_s * sampling_hz:
@@ -62,7 +65,7 @@ def segments(frames: Frames, sampling_hz: float, min_s: float, bridge_s: float =
 
 @dataclass(frozen=True)
 class WindowAnalysis:
-    """Rows for ``store.analysis.write_results`` and the inputs of the rules."""
+    """Rows for ``windows.repository.write_results`` and the inputs of the rules."""
 
     summary: WindowSummary
     bouts: tuple[BoutRow, ...] = ()
@@ -71,12 +74,24 @@ class WindowAnalysis:
 
 
 def _utc(epoch_s: float) -> datetime:
-    return datetime.fromtimestamp(epoch_s, timezone.utc)
+    return datetime.fromtimestamp(epoch_s, UTC)
 
 
-def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_sensors: int, sampling_hz: float,
-                   separation_m: float | None, calibration: Calibration, pipeline: Pipeline | FootPipeline, tz: str,
-                   thresholds: Thresholds, min_segment_s: float, worker: str) -> WindowAnalysis:
+def analyse_window(
+    frames: Frames,
+    *,
+    start_at: datetime,
+    end_at: datetime,
+    n_sensors: int,
+    sampling_hz: float,
+    separation_m: float | None,
+    calibration: Calibration,
+    pipeline: Pipeline | FootPipeline,
+    tz: str,
+    thresholds: Thresholds,
+    min_segment_s: float,
+    worker: str,
+) -> WindowAnalysis:
     """Analyse the frames of ``[start_at - context, end_at + context)`` for the window ``[start_at, end_at)``."""
     t0, t1 = start_at.timestamp(), end_at.timestamp()
     n_seconds = int(np.ceil(t1 - t0 - 1e-6))  # a window cut at a change of hands need not last whole seconds
@@ -86,16 +101,16 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
     speed_max = np.zeros(n_seconds)
     bouts: list[BoutRow] = []
     events: list[EventRow] = []
-    noise: dict = {}
+    noise: NoiseReport | None = None  # of the segment with the most rest
     still_norms: dict[str, list[np.ndarray]] = {f"sensor{i + 1}": [] for i in range(n_sensors)}
-    best_noise = -1
     pipeline_s = 0.0
-    pattern = {"label": "none", "confidence": 0.0}
+    pattern = PatternSummary(label="none", confidence=0.0)
     work_hz = sampling_hz  # of the analysis (set by the pipeline's result; nothing is counted without one)
     for seg_t, seg_counts in segments(frames, sampling_hz, min_segment_s):
         samples = seg_counts.reshape(-1, n_sensors, 3)
-        rec = Recording(t=seg_t, samples=samples, units="counts", sampling_hz=sampling_hz,
-                        source="db", separation_m=separation_m)
+        rec = Recording(
+            t=seg_t, samples=samples, units="counts", sampling_hz=sampling_hz, source="db", separation_m=separation_m
+        )
         t_pipeline = time.perf_counter()
         res = pipeline.run(rec, calibration)
         pipeline_s += time.perf_counter() - t_pipeline
@@ -110,22 +125,27 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
         moving += np.bincount(sec, weights=(~res.work_still[inside]).astype(float), minlength=n_seconds)[:n_seconds]
         speed_sum += np.bincount(sec, weights=sp, minlength=n_seconds)[:n_seconds]
         np.maximum.at(speed_max, sec, sp)
-        for b in res.bouts:
-            if t0 <= b["start"] < t1:
-                bouts.append(BoutRow(start_at=_utc(b["start"]), end_at=_utc(b["end"]),
-                                     mean_speed_mps=float(b["mean_speed"]), distance_m=float(b["distance_m"]),
-                                     pattern=b.get("pattern", "none"), confidence=float(b.get("confidence", 0.0)),
-                                     path=b["path"]))
-        for e in res.events:
-            if t0 <= e["t"] < t1:
-                events.append(EventRow(kind=e.get("type", "fall"), at=_utc(e["t"]),
-                                       details={k: v for k, v in e.items() if k not in ("t", "type")}))
-        rest = res.noise.get("rest_samples", 0)
-        if rest > best_noise:
-            noise, best_noise, pattern = res.noise, rest, res.pattern
-        still = res.still[:: STILL_GRAVITY_STRIDE]
+        for bout in res.bouts:
+            if t0 <= bout.start_s < t1:
+                bouts.append(
+                    BoutRow(
+                        start_at=_utc(bout.start_s),
+                        end_at=_utc(bout.end_s),
+                        mean_speed_mps=bout.mean_speed_mps,
+                        distance_m=bout.distance_m,
+                        pattern=bout.pattern,
+                        confidence=bout.confidence,
+                        path=bout.path.as_dict(),
+                    )
+                )
+        for event in res.events:
+            if t0 <= event.t_s < t1:
+                events.append(EventRow(kind=event.kind, at=_utc(event.t_s), details=event.evidence()))
+        if noise is None or res.noise.rest_samples > noise.rest_samples:
+            noise, pattern = res.noise, res.pattern
+        still = res.still[::STILL_GRAVITY_STRIDE]
         if still.any():
-            acc = counts_to_mps2(samples[:: STILL_GRAVITY_STRIDE][still], calibration)
+            acc = counts_to_mps2(samples[::STILL_GRAVITY_STRIDE][still], calibration)
             acc *= acc
             norms = np.sqrt(np.add.reduce(acc, axis=2))  # = np.linalg.norm(acc[:, i], axis=1) for every sensor
             for i in range(n_sensors):
@@ -142,27 +162,48 @@ def analyse_window(frames: Frames, *, start_at: datetime, end_at: datetime, n_se
             continue
         mov = float(moving_s_per_sec[part].sum())
         dist = float(speed_sum[part].sum() / work_hz)
-        minutes.append(MinuteStats(
-            t=t0 + m0, covered_s=round(covered, 2), moving_s=round(mov, 2), still_s=round(covered - mov, 2),
-            distance_m=round(dist, 2), mean_speed_mps=round(dist / covered, 3),
-            max_speed_mps=round(float(speed_max[part].max()), 3)))
-    night_s = sum(m.moving_s for m in minutes
-                  if in_hours(datetime.fromtimestamp(m.t, zone).hour, thresholds.night_hours))
+        minutes.append(
+            MinuteStats(
+                t=t0 + m0,
+                covered_s=round(covered, 2),
+                moving_s=round(mov, 2),
+                still_s=round(covered - mov, 2),
+                distance_m=round(dist, 2),
+                mean_speed_mps=round(dist / covered, 3),
+                max_speed_mps=round(float(speed_max[part].max()), 3),
+            )
+        )
+    night_s = sum(
+        m.moving_s for m in minutes if in_hours(datetime.fromtimestamp(m.t, zone).hour, thresholds.night_hours)
+    )
     pattern_s: dict[str, float] = {}
-    for b in bouts:
-        pattern_s[b.pattern] = pattern_s.get(b.pattern, 0.0) + b.duration_s
+    for row in bouts:
+        pattern_s[row.pattern] = pattern_s.get(row.pattern, 0.0) + row.duration_s
     still_gravity = {}
     for name, parts in still_norms.items():
         if parts:
             norms = np.concatenate(parts)
-            still_gravity[name] = {"mean_norm_mps2": round(float(norms.mean()), 4),
-                                   "still_s": round(len(norms) * STILL_GRAVITY_STRIDE / sampling_hz, 1)}
+            still_gravity[name] = {
+                "mean_norm_mps2": round(float(norms.mean()), 4),
+                "still_s": round(len(norms) * STILL_GRAVITY_STRIDE / sampling_hz, 1),
+            }
     local = start_at.astimezone(zone)
     summary = WindowSummary(
-        local_day=local.date().isoformat(), local_hour=local.hour, frames=int(len(frames.seq)),
-        covered_s=float(covered_s_per_sec.sum()), active_s=float(moving_s_per_sec.sum()),
+        local_day=local.date().isoformat(),
+        local_hour=local.hour,
+        frames=int(len(frames.seq)),
+        covered_s=float(covered_s_per_sec.sum()),
+        active_s=float(moving_s_per_sec.sum()),
         still_s=float(covered_s_per_sec.sum() - moving_s_per_sec.sum()),
-        distance_m=float(speed_sum.sum() / work_hz), n_bouts=len(bouts), night_active_s=float(night_s),
-        pattern_s={k: round(v, 1) for k, v in pattern_s.items()}, speed_1hz_mps=speed_1hz,
-        minutes=tuple(minutes), noise=noise, still_gravity=still_gravity, pattern=pattern, worker=worker)
+        distance_m=float(speed_sum.sum() / work_hz),
+        n_bouts=len(bouts),
+        night_active_s=float(night_s),
+        pattern_s={k: round(v, 1) for k, v in pattern_s.items()},
+        speed_1hz_mps=speed_1hz,
+        minutes=tuple(minutes),
+        noise={} if noise is None else noise.as_dict(),
+        still_gravity=still_gravity,
+        pattern=pattern.as_dict(),
+        worker=worker,
+    )
     return WindowAnalysis(summary=summary, bouts=tuple(bouts), events=tuple(events), pipeline_s=pipeline_s)

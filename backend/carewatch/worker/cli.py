@@ -28,7 +28,15 @@ def _worker(args: argparse.Namespace) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)  # `kill -USR1`: where is it stuck?
-    worker = Worker(db, settings.pepper, worker_id=args.worker_id, retention_days=settings.retention_days)
+    worker = Worker(
+        db,
+        settings.pepper,
+        settings.worker,
+        settings.webhooks,
+        worker_id=args.worker_id,
+        retention_days=settings.retention_days,
+        alert_settings=settings.alerts,
+    )
     logging.getLogger(__name__).info("worker %s on %s", worker.worker_id, db.engine.url.render_as_string())
     try:
         worker.run(stop, until_idle=args.until_idle)
@@ -40,15 +48,20 @@ def _worker(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from carewatch.bench.worker import format_worker_bench, run_worker_bench
 
-    figures = run_worker_bench(database_url=args.database, patients=args.patients, windows=args.windows,
-                               workers=tuple(args.workers), falls=args.falls)
+    figures = run_worker_bench(
+        database_url=args.database,
+        patients=args.patients,
+        windows=args.windows,
+        workers=tuple(args.workers),
+        falls=args.falls,
+    )
     print(format_worker_bench(figures))
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2, default=float), encoding="utf-8")
     return 0
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     worker = subparsers.add_parser("worker", help="analyse recording windows, raise alerts, send webhooks")
     worker.add_argument("--database", metavar="URL", help="database URL (default: DATABASE_URL or the SQLite file)")
     worker.add_argument("--worker-id", help="unique name (default host:pid:random)")

@@ -12,12 +12,14 @@ analysis later finds the same falls; they merge into the same alert.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
+from typing import Any
 
 import numpy as np
 
-from carewatch.signal.falls import FallDetector
+from carewatch.ingest.repository import Frames
 from carewatch.signal.calibration import compensate_misalignment, counts_to_mps2
+from carewatch.signal.falls import FallDetector
 from carewatch.signal.types import Calibration
 from carewatch.worker.analyse import segments
 
@@ -34,7 +36,7 @@ def before_s(detector: FallDetector) -> float:
 
 @dataclass
 class ScanResult:
-    falls: list[dict]
+    falls: list[dict[str, Any]]
     scanned_until: datetime
 
 
@@ -46,8 +48,15 @@ def board_average_mps2(counts: np.ndarray, n_sensors: int, calibration: Calibrat
     return acc.mean(axis=1)
 
 
-def scan(frames, *, cursor: datetime, n_sensors: int, sampling_hz: float, calibration: Calibration,
-         detector: FallDetector) -> ScanResult:
+def scan(
+    frames: Frames,
+    *,
+    cursor: datetime,
+    n_sensors: int,
+    sampling_hz: float,
+    calibration: Calibration,
+    detector: FallDetector,
+) -> ScanResult:
     """Falls with impacts in ``[cursor, newest - required_after_s]`` and the new cursor."""
     if len(frames.t) == 0:
         return ScanResult([], cursor)
@@ -60,13 +69,36 @@ def scan(frames, *, cursor: datetime, n_sensors: int, sampling_hz: float, calibr
     for seg_t, seg_counts in segments(frames, sampling_hz, min_s=2.0):
         acc = board_average_mps2(seg_counts, n_sensors, calibration)
         t_first = float(seg_t[0])
-        for event in detector.detect(acc, sampling_hz).events_:
-            at = t_first + event["t"]
+        for fall in detector.detect(acc, sampling_hz).falls_:
+            at = t_first + fall.t_s
             if c <= at <= horizon:
-                falls.append({**event, "t": at, "at": datetime.fromtimestamp(at, timezone.utc), "path": "fast"})
-    return ScanResult(falls, datetime.fromtimestamp(horizon, timezone.utc))
+                falls.append({**fall.as_dict(), "t": at, "at": datetime.fromtimestamp(at, UTC), "path": "fast"})
+    return ScanResult(falls, datetime.fromtimestamp(horizon, UTC))
 
 
 def scan_range(cursor: datetime, newest: datetime, detector: FallDetector) -> tuple[datetime, datetime]:
     """Frames to read for a scan from ``cursor``."""
     return cursor - timedelta(seconds=before_s(detector)), newest + timedelta(seconds=1)
+
+
+def impact_before_silence(
+    frames: Frames, *, n_sensors: int, sampling_hz: float, calibration: Calibration, detector: FallDetector
+) -> datetime | None:
+    """The impact of a fall in the last ``required_after_s`` of a board's frames, judged on whatever evidence
+    followed it, or None.
+
+    For a board that fell silent: the fast path judges only impacts with complete evidence behind them,
+    and one the silence cut short is never judged there.  The detector accepts evidence down to its
+    ``min_after_s``.
+    """
+    if len(frames.t) == 0:
+        return None
+    since = float(frames.t[-1]) - required_after_s(detector)
+    newest = None
+    for seg_t, seg_counts in segments(frames, sampling_hz, min_s=2.0):
+        acc = board_average_mps2(seg_counts, n_sensors, calibration)
+        for fall in detector.detect(acc, sampling_hz).falls_:
+            at = float(seg_t[0]) + fall.t_s
+            if at >= since and (newest is None or at > newest):
+                newest = at
+    return datetime.fromtimestamp(newest, UTC) if newest is not None else None

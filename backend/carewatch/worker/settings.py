@@ -24,13 +24,21 @@ class WorkerSettings(BaseSettings):
     fall_scan_s: float = Field(default=0.5, gt=0, description="How often the fast fall path looks at new frames.")
     fall_lookback_s: float = Field(default=300.0, ge=0, description="First fast scan of a board starts this far back.")
     offline_check_s: float = Field(default=60.0, gt=0, description="How often boards are checked for silence.")
+    alarm_check_s: float = Field(
+        default=5.0,
+        gt=0,
+        description="How often silent boards after a fall and unacknowledged alerts (escalation) are looked at.",
+    )
     heartbeat_s: float = Field(default=10.0, gt=0, description="Heartbeat period.")
     min_segment_s: float = Field(default=10.0, gt=0, description="Gap-free stretches shorter than this are skipped.")
     deliveries: bool = Field(default=True, description="Also send webhooks from this process.")
-    metadata_cache_s: float = Field(default=30.0, ge=0, description="Boards, patients, calibrations, thresholds cached.")
+    metadata_cache_s: float = Field(
+        default=30.0, ge=0, description="Boards, patients, calibrations, thresholds cached."
+    )
     max_attempts: int = Field(default=5, ge=1, description="A window failing this often is marked failed.")
     retry_delay_s: float = Field(default=60.0, ge=0, description="Wait before retrying a window that raised.")
-    purge_every_s: float = Field(default=86400.0, ge=0,
-                                 description="Retention purge period (one worker per period; 0 = never).")
+    purge_every_s: float = Field(
+        default=86400.0, ge=0, description="Retention purge period (one worker per period; 0 = never)."
+    )
     purge_batch: int = Field(default=5000, ge=1, description="Chunks deleted per purge transaction.")
     analysis_delay_s: float = Field(default=0.0, ge=0, description="Fault injection for tests: sleep mid-window.")

@@ -39,6 +39,9 @@ function csrf() {
   return null;
 }
 
+/** The readable CSRF cookie comes and goes with the session cookie: without it /auth/me can only answer 401. */
+export function mayHaveSession() { return csrf() !== null; }
+
 export function setCsrf(token) { if (token) csrfToken = token; }
 
 function query(params) {
@@ -75,7 +78,7 @@ export async function request(method, path, { params, body, raw = false, quiet40
   if (res.status === 401 && !quiet401) emit("unauthorized");
   if (!res.ok) {
     let problem = null;
-    try { problem = await res.json(); } catch (_) { /* not JSON */ }
+    try { problem = await res.json(); } catch { /* not JSON */ }
     if (problem && typeof problem.detail !== "string" && problem.detail) problem.detail = JSON.stringify(problem.detail);
     throw new ApiError(res.status, problem);
   }
@@ -115,6 +118,8 @@ export const api = {
   logout: () => post("/auth/logout"),
   changePassword: (current_password, new_password) => post("/auth/password", { current_password, new_password }),
 
+  site: () => get("/site"),
+
   // patients and results
   patients: params => get("/patients", params),
   patient: id => get(`/patients/${id}`),
@@ -125,6 +130,8 @@ export const api = {
   bouts: (id, params) => get(`/patients/${id}/bouts`, params),
   bout: (id, boutId) => get(`/patients/${id}/bouts/${boutId}`),
   events: (id, params) => get(`/patients/${id}/events`, params),
+  digest: id => get(`/patients/${id}/digest`),
+  report: (id, params) => `${BASE}/patients/${id}/report${query(params)}`,
   daily: (id, params) => get(`/patients/${id}/daily`, params),
   raw: (id, params) => get(`/patients/${id}/acceleration`, params),
   csv: (id, what, params) => `${BASE}/patients/${id}/${what}${query({ ...params, format: "csv" })}`,
@@ -137,7 +144,7 @@ export const api = {
   acknowledge: (id, note) => post(`/alerts/${id}/acknowledge`, { note: note || null }),
   resolve: (id, note) => post(`/alerts/${id}/resolve`, { note: note || null }),
   addNote: (id, text, visibility = "staff") => post(`/alerts/${id}/notes`, { text, visibility }),
-  snoozeAlert: (id, minutes, note) => post(`/alerts/${id}/snooze`, { minutes, note: note || null }),
+  snoozeAlert: (id, minutes, note, scope = "staff") => post(`/alerts/${id}/snooze`, { minutes, note: note || null, scope }),
   audit: id => get(`/alerts/${id}/audit`),
 
   // devices (admin)

@@ -1,9 +1,8 @@
 // The dashboard shell: session, role-aware navigation, hash routing, the
-// connection indicator and the global new-alert watcher (polling).
-import { api, on, items } from "./api.js";
-import { h, clear, chime, state, toast, put, add, fmtClock, promptDialog } from "./ui.js";
-
-const POLL_MS = Number(localStorage.getItem("carewatch.pollMs")) || 3000;
+// connection indicator; the annunciator (annunciator.js) polls the alerts.
+import { api, mayHaveSession, on } from "./api.js";
+import { h, clear, state, toast, put, add, fmtClock, promptDialog } from "./ui.js";
+import { startAnnunciator, stopAnnunciator } from "./annunciator.js";
 
 export const session = { user: null };
 
@@ -15,7 +14,7 @@ const ROUTES = [
   [/^\/admin\/devices$/, () => import("./views/devices.js"), ["admin"]],
   [/^\/admin\/devices\/(\d+)\/calibration$/, () => import("./views/calibration.js"), ["admin"]],
   [/^\/admin\/users$/, () => import("./views/users.js"), ["admin"]],
-  [/^\/webhooks$/, () => import("./views/webhooks.js"), ["admin", "relative"]],
+  [/^\/webhooks$/, () => import("./views/webhooks.js"), ["admin", "nurse", "relative"]],
 ];
 
 const NAV = [
@@ -23,7 +22,7 @@ const NAV = [
   ["#/alerts", "Alerts", ["admin", "nurse", "relative"]],
   ["#/admin/devices", "Devices", ["admin"]],
   ["#/admin/users", "Users", ["admin"]],
-  ["#/webhooks", "Webhooks", ["admin", "relative"]],
+  ["#/webhooks", "Notifications", ["admin", "nurse", "relative"]],
 ];
 
 let cleanup = null;
@@ -62,7 +61,7 @@ function renderNav() {
 async function route() {
   const seq = ++renderSeq;
   const p = path();
-  if (cleanup) { try { cleanup(); } catch (_) { /* view already gone */ } cleanup = null; }
+  if (cleanup) { try { cleanup(); } catch { /* view already gone */ } cleanup = null; }
   const main = document.getElementById("main");
   delete main.dataset.ready;
   delete main.dataset.renderMs;
@@ -128,70 +127,16 @@ on("reachable", () => {
 on("unauthorized", () => {
   if (!session.user) return;
   session.user = null;
-  stopWatcher();
+  stopAnnunciator();
   renderNav();
   sessionStorage.setItem("carewatch.after", location.hash || "#/");
   sessionStorage.setItem("carewatch.expired", "1");
   location.hash = "#/login";
 });
 
-// --- new-alert watcher ---------------------------------------------------------------------
-
-let known = null;
-let watcher = null;
-
-export function soundEnabled() { return localStorage.getItem("carewatch.sound") === "1"; }
-
-async function pollAlerts() {
-  try {
-    const list = items(await api.alerts({ status: "open", limit: 500 }));
-    const ids = new Set(list.map(a => a.id));
-    if (known) {
-      const fresh = list.filter(a => !known.has(a.id));
-      if (fresh.length) announce(fresh);
-    }
-    known = ids;
-    window.dispatchEvent(new CustomEvent("carewatch:alerts", { detail: list }));
-  } catch (_) { /* the connection indicator shows it */ }
-}
-
-const patientNames = new Map();
-
-/** Views that load the patient list share the names (the alert banner names the patient). */
-export function rememberPatients(list) {
-  for (const p of list) patientNames.set(p.id, p.display_name);
-}
-
-async function announce(fresh) {
-  const banner = document.getElementById("alert-banner");
-  const worst = fresh.slice().sort((a, b) => rank(b.severity) - rank(a.severity))[0];
-  if (!patientNames.has(worst.patient_id)) {
-    try { rememberPatients(items(await api.patients())); } catch (_) { /* the id will do */ }
-  }
-  const who = patientNames.get(worst.patient_id) || `patient ${worst.patient_id}`;
-  put(banner, 
-    h("span", {}, `New ${worst.severity} alert: ${worst.summary || worst.kind} — ${who}`, fresh.length > 1 ? ` (+${fresh.length - 1} more)` : ""),
-    h("a", { href: `#/patients/${worst.patient_id}`, class: "button small secondary" }, "Open patient"),
-    h("a", { href: "#/alerts", class: "button small secondary" }, "All alerts"),
-    h("button", { type: "button", class: "small", onclick: () => { banner.hidden = true; } }, "Dismiss"));
-  banner.hidden = false;
-  banner.dataset.alertId = worst.id;
-  if (soundEnabled()) chime();
-}
-
-function rank(s) { return { critical: 3, warning: 2, info: 1 }[s] || 0; }
-
-function startWatcher() {
-  stopWatcher();
-  known = null;
-  pollAlerts();
-  watcher = setInterval(pollAlerts, POLL_MS);
-}
-function stopWatcher() { if (watcher) clearInterval(watcher); watcher = null; }
-
 export async function loggedIn(user) {
   session.user = user;
-  startWatcher();
+  startAnnunciator(user);
   const after = sessionStorage.getItem("carewatch.after");
   sessionStorage.removeItem("carewatch.after");
   navigate(after && after !== "#/login" ? after : "#/");
@@ -204,17 +149,10 @@ let wired = false;
 function wire() {
   if (wired) return;
   wired = true;
-  const sound = document.getElementById("sound");
-  sound.checked = soundEnabled();
-  sound.addEventListener("change", () => {
-    localStorage.setItem("carewatch.sound", sound.checked ? "1" : "0");
-    if (sound.checked) chime();
-  });
   document.getElementById("logout").addEventListener("click", async () => {
-    try { await api.logout(); } catch (_) { /* logged out anyway */ }
+    try { await api.logout(); } catch { /* logged out anyway */ }
     session.user = null;
-    stopWatcher();
-    document.getElementById("alert-banner").hidden = true;
+    stopAnnunciator();
     renderNav();
     location.hash = "#/login";
   });
@@ -230,15 +168,21 @@ function wire() {
       toast(e.status === 403 ? "The current password is wrong" : `Could not change the password: ${e.message}`, "error", 8000);
     }
   });
+  const header = document.querySelector(".topbar");
+  const menu = document.getElementById("menu-button");
+  const setMenu = open => { header.classList.toggle("menu-open", open); menu.setAttribute("aria-expanded", String(open)); };
+  menu.addEventListener("click", () => setMenu(!header.classList.contains("menu-open")));
+  window.addEventListener("hashchange", () => setMenu(false));
   window.addEventListener("hashchange", route);
 }
 
 async function start() {
   wire();
+  if (!mayHaveSession()) { session.user = null; route(); return; }
   try {
     const me = await api.me();
     session.user = me.user || me;
-    startWatcher();
+    startAnnunciator(session.user);
   } catch (e) {
     session.user = null;
     if (e.status === 0) {

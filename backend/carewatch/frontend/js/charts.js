@@ -20,10 +20,11 @@ export function plotly() {
 
 export const PLOT_CONFIG = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"] };
 export const LAYOUT = {
-  margin: { l: 50, r: 20, t: 10, b: 80 },
+  margin: { l: 50, r: 20, t: 10, b: 95 },
   font: { family: "system-ui, sans-serif", size: 12, color: "#1a202c" },
   paper_bgcolor: "#fff", plot_bgcolor: "#fff",
-  legend: { orientation: "h", x: 0, y: -0.2, yanchor: "top" },
+  // Below the time axis' ticks and title (every time axis names the zone).
+  legend: { orientation: "h", x: 0, y: -0.32, yanchor: "top" },
 };
 
 /** Local hour of a time in a time zone (Intl, no library). */

@@ -6,12 +6,19 @@ export const STALE_AFTER_S = 10 * 60;
 
 export function patientName(p) { return p.display_name || p.name || `Patient ${p.id}`; }
 export function patientRoom(p) { return p.room || p.profile?.room || ""; }
+/** "Room 2" whether the room was entered as "2" or as "Room 2"; "" without a room. */
+export function roomLabel(p) { return roomWords(patientRoom(p)); }
+export function roomWords(room, word = "Room") {
+  if (!room) return "";
+  return /^room\b/i.test(room) ? room : `${word} ${room}`;
+}
 
 /**
- * {state: "still"|"walking"|"nodata"|"nodevice", label, lastFrame, stale}.
- * The API's state (moving/still/no_data/no_device/unknown) comes from the
- * newest analysed window; when that window or the last frame is old the
- * state is stale and shown as "no data since …", never as "still".
+ * {state: "still"|"walking"|"nosignal"|"nodata"|"nodevice", label, lastFrame, stale}.
+ * The API's state (moving/still/no_signal/no_data/no_device/unknown) comes
+ * from the newest analysed window; a board whose frames are overdue is
+ * "no signal since …" at once, and when the window or the last frame is old
+ * the state is "no data since …" — a silent board is never "still".
  */
 export function liveOf(p, now = Date.now()) {
   const st = p.status || {};
@@ -20,6 +27,7 @@ export function liveOf(p, now = Date.now()) {
   let s = st.state ?? "unknown";
   if (s === "moving") s = "walking";
   if (s === "no_device") return { state: "nodevice", label: "no device assigned", lastFrame: last, stale: true };
+  if (s === "no_signal") return { state: "nosignal", label: last ? `no signal since ${clock(last)}` : "no signal", lastFrame: last, stale: true };
   const frameOld = !last || (now - last.getTime()) / 1000 > STALE_AFTER_S;
   const stateOld = !at || (now - at.getTime()) / 1000 > ANALYSIS_STALE_S;
   if (s === "no_data" || s === "unknown" || frameOld || stateOld) {
@@ -37,10 +45,15 @@ function clock(d) {
   return d.toLocaleString(undefined, sameDay ? { hour: "2-digit", minute: "2-digit" } : { dateStyle: "short", timeStyle: "short" });
 }
 
-/** {critical, warning, info}: alerts not yet resolved. */
-export function openCounts(p) {
-  const o = (p.status && p.status.open_alerts) || {};
-  return { critical: o.critical || 0, warning: o.warning || 0, info: o.info || 0 };
+const bySeverity = o => ({ critical: (o && o.critical) || 0, warning: (o && o.warning) || 0, info: (o && o.info) || 0 });
+
+/**
+ * {open, acknowledged}, each {critical, warning, info}: unresolved alerts that
+ * nobody answered yet, and those somebody acknowledged.
+ */
+export function alertCounts(p) {
+  const st = p.status || {};
+  return { open: bySeverity(st.unacknowledged_alerts), acknowledged: bySeverity(st.acknowledged_alerts) };
 }
 
 export function todayActive(p) {

@@ -115,34 +115,66 @@ export function loading(what = "Loading…") {
   return h("div", { class: "state state-loading", role: "status", "aria-live": "polite" }, h("span", { class: "spinner", "aria-hidden": "true" }), what);
 }
 
-/** A severity badge: coloured and with the word, never colour alone. */
+export const SEVERITY_WORDS = { critical: "Critical", warning: "Warning", info: "Info" };
+
+// Three shapes as well as three colours, so severity never rests on colour alone.
+const SEVERITY_SHAPES = {
+  critical: "M5 1h6l4 4v6l-4 4H5l-4-4V5z",
+  warning: "M8 1l7.5 14h-15z",
+  info: "M8 1a7 7 0 1 0 0.01 0z",
+};
+const SEVERITY_MARKS = { critical: "!", warning: "!", info: "i" };
+
+/** The severity's icon (octagon, triangle, circle), decorative: the word always goes with it. */
+export function severityIcon(sev) {
+  const ns = "http://www.w3.org/2000/svg";
+  const svg = document.createElementNS(ns, "svg");
+  svg.setAttribute("viewBox", "0 0 16 16");
+  svg.setAttribute("class", `sev-icon sev-icon-${sev}`);
+  svg.setAttribute("aria-hidden", "true");
+  const shape = document.createElementNS(ns, "path");
+  shape.setAttribute("d", SEVERITY_SHAPES[sev] || SEVERITY_SHAPES.info);
+  const mark = document.createElementNS(ns, "text");
+  mark.setAttribute("x", "8");
+  mark.setAttribute("y", sev === "warning" ? "13.5" : "12");
+  mark.setAttribute("text-anchor", "middle");
+  mark.textContent = SEVERITY_MARKS[sev] || "i";
+  add(svg, shape, mark);
+  return svg;
+}
+
+/** A severity badge: colour, icon and the word, never colour alone. */
 export function severityBadge(sev, count) {
   const label = count === undefined ? sev : `${count} ${sev}`;
-  return h("span", { class: `badge sev-${sev}`, title: `${sev} alerts` }, label);
+  return h("span", { class: `badge sev-${sev}`, title: `${sev} alerts` }, severityIcon(sev), label);
 }
 
 export function statusBadge(status) {
   return h("span", { class: `badge status-${status}` }, status);
 }
 
-let audioCtx = null;
-/** A short two-tone chime (WebAudio; no sound file needed). */
-export function chime() {
-  try {
-    audioCtx = audioCtx || new (window.AudioContext || window.webkitAudioContext)();
-    const t0 = audioCtx.currentTime;
-    for (const [i, f] of [[0, 880], [1, 660]]) {
-      const o = audioCtx.createOscillator();
-      const g = audioCtx.createGain();
-      o.frequency.value = f;
-      g.gain.setValueAtTime(0.0001, t0 + i * 0.25);
-      g.gain.exponentialRampToValueAtTime(0.3, t0 + i * 0.25 + 0.02);
-      g.gain.exponentialRampToValueAtTime(0.0001, t0 + i * 0.25 + 0.22);
-      o.connect(g).connect(audioCtx.destination);
-      o.start(t0 + i * 0.25);
-      o.stop(t0 + i * 0.25 + 0.25);
-    }
-  } catch (_) { /* no audio device: the visible cue remains */ }
+/** A clock time in a given IANA zone with the zone named ("22:37 CET"); the date too unless it is today there. */
+export function fmtZoned(t, timeZone) {
+  const d = parseTime(t);
+  if (!d || isNaN(d)) return "—";
+  const zone = validZone(timeZone);
+  const day = x => x.toLocaleDateString("en-CA", { timeZone: zone });
+  const opts = { hour: "2-digit", minute: "2-digit", timeZoneName: "short", timeZone: zone };
+  if (day(d) !== day(new Date())) Object.assign(opts, { day: "numeric", month: "short" });
+  return new Intl.DateTimeFormat(undefined, opts).format(d);
+}
+
+function validZone(timeZone) {
+  if (!timeZone) return undefined;
+  try { new Intl.DateTimeFormat(undefined, { timeZone }); return timeZone; } catch { return undefined; }
+}
+
+/** A duration in words: "less than a minute", "4 min", "2 h 5 min". */
+export function fmtDuration(seconds) {
+  const m = Math.floor(Math.max(0, seconds) / 60);
+  if (m < 1) return "less than a minute";
+  if (m < 60) return `${m} min`;
+  return `${Math.floor(m / 60)} h${m % 60 ? ` ${m % 60} min` : ""}`;
 }
 
 /** Inline SVG sparkline of [t, v] points (fast: no plotly on the overview). */
@@ -178,20 +210,35 @@ export function sparkline(points, { width = 220, height = 40, max = null, label 
   path.setAttribute("d", d);
   path.setAttribute("vector-effect", "non-scaling-stroke");
   add(svg, path);
+  // A value with no neighbour draws no line: the first 15 minutes of a board would look like no data.
+  const missing = i => i < 0 || i >= points.length || points[i][1] === null || points[i][1] === undefined;
+  points.forEach(([t, v], i) => {
+    if (missing(i) || !missing(i - 1) || !missing(i + 1)) return;
+    const dot = document.createElementNS(ns, "circle");
+    dot.setAttribute("cx", (((t - t0) / span) * width).toFixed(1));
+    dot.setAttribute("cy", (height - 2 - (v / vmax) * (height - 4)).toFixed(1));
+    dot.setAttribute("r", "2");
+    dot.setAttribute("class", "sparkline-dot");
+    add(svg, dot);
+  });
   return svg;
 }
 
-/** A modal dialog with a form; resolves with the form's values or null. */
-export function promptDialog(title, fields, submitLabel = "Save") {
+/** A modal dialog with a form (an optional intro paragraph first); resolves with the form's values or null. */
+export function promptDialog(title, fields, submitLabel = "Save", intro = null) {
   return new Promise(resolve => {
     const form = h("form", { method: "dialog", class: "dialog-form" },
       h("h2", {}, title),
-      fields.map(f => h("label", {}, f.label,
-        f.type === "select"
-          ? h("select", { name: f.name }, f.options.map(o => h("option", { value: o.value, selected: o.value === f.value }, o.label)))
-          : f.type === "textarea"
-            ? h("textarea", { name: f.name, rows: 3 }, f.value || "")
-            : h("input", { name: f.name, type: f.type || "text", value: f.value ?? "", required: f.required }))),
+      intro ? h("p", { class: "dialog-intro" }, intro) : null,
+      fields.map(f => f.type === "radio"
+        ? h("fieldset", { class: "choices" }, h("legend", {}, f.label), f.options.map(o => h("label", {},
+          h("input", { type: "radio", name: f.name, value: o.value, checked: o.value === f.value }), o.label)))
+        : h("label", {}, f.label,
+          f.type === "select"
+            ? h("select", { name: f.name }, f.options.map(o => h("option", { value: o.value, selected: o.value === f.value }, o.label)))
+            : f.type === "textarea"
+              ? h("textarea", { name: f.name, rows: 3 }, f.value || "")
+              : h("input", { name: f.name, type: f.type || "text", value: f.value ?? "", required: f.required }))),
       h("div", { class: "dialog-actions" },
         h("button", { type: "button", class: "secondary", value: "cancel", onclick: () => { dlg.close(); } }, "Cancel"),
         h("button", { type: "submit", value: "ok" }, submitLabel)));

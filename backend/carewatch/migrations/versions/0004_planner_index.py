@@ -3,23 +3,33 @@
 Revision ID: 0004
 Revises: 0003
 """
-from typing import Sequence, Union
 
-from alembic import op
+from collections.abc import Sequence
+
 import sqlalchemy as sa
+from alembic import op
 
-
-revision: str = '0004'
-down_revision: Union[str, Sequence[str], None] = '0003'
-branch_labels: Union[str, Sequence[str], None] = None
-depends_on: Union[str, Sequence[str], None] = None
+revision: str = "0004"
+down_revision: str | Sequence[str] | None = "0003"
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
 
 
 def upgrade() -> None:
-    op.create_index('ix_frame_chunks_unanalysed_received', 'frame_chunks', ['received_at'], unique=False,
-                    postgresql_where=sa.text('analysed_at IS NULL'), sqlite_where=sa.text('analysed_at IS NULL'))
+    op.create_index(
+        "ix_frame_chunks_unanalysed_received",
+        "frame_chunks",
+        ["received_at"],
+        unique=False,
+        postgresql_where=sa.text("analysed_at IS NULL"),
+        sqlite_where=sa.text("analysed_at IS NULL"),
+    )
 
 
 def downgrade() -> None:
-    op.drop_index('ix_frame_chunks_unanalysed_received', table_name='frame_chunks',
-                  postgresql_where=sa.text('analysed_at IS NULL'), sqlite_where=sa.text('analysed_at IS NULL'))
+    op.drop_index(
+        "ix_frame_chunks_unanalysed_received",
+        table_name="frame_chunks",
+        postgresql_where=sa.text("analysed_at IS NULL"),
+        sqlite_where=sa.text("analysed_at IS NULL"),
+    )

@@ -8,33 +8,36 @@ documents stored before the field existed — all analysed by the body pipeline 
 Revision ID: 0008
 Revises: 0007
 """
-from typing import Sequence, Union
+
+from collections.abc import Sequence
 
 import sqlalchemy as sa
 from alembic import op
 
+revision: str = "0008"
+down_revision: str | Sequence[str] | None = "0007"
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
 
-revision: str = '0008'
-down_revision: Union[str, Sequence[str], None] = '0007'
-branch_labels: Union[str, Sequence[str], None] = None
-depends_on: Union[str, Sequence[str], None] = None
-
-calibrations = sa.table('calibrations', sa.column('id', sa.Integer), sa.column('document', sa.JSON))
+calibrations = sa.table("calibrations", sa.column("id", sa.Integer), sa.column("document", sa.JSON))
 
 
 def upgrade() -> None:
     bind = op.get_bind()
     rows = bind.execute(sa.select(calibrations.c.id, calibrations.c.document)).all()
     for row in rows:
-        if isinstance(row.document, dict) and 'mount' not in row.document:
-            bind.execute(calibrations.update().where(calibrations.c.id == row.id)
-                         .values(document={**row.document, 'mount': 'body'}))
+        if isinstance(row.document, dict) and "mount" not in row.document:
+            bind.execute(
+                calibrations.update()
+                .where(calibrations.c.id == row.id)
+                .values(document={**row.document, "mount": "body"})
+            )
 
 
 def downgrade() -> None:
     bind = op.get_bind()
     rows = bind.execute(sa.select(calibrations.c.id, calibrations.c.document)).all()
     for row in rows:
-        if isinstance(row.document, dict) and 'mount' in row.document:
-            document = {key: value for key, value in row.document.items() if key != 'mount'}
+        if isinstance(row.document, dict) and "mount" in row.document:
+            document = {key: value for key, value in row.document.items() if key != "mount"}
             bind.execute(calibrations.update().where(calibrations.c.id == row.id).values(document=document))

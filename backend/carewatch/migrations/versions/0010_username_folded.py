@@ -1,7 +1,7 @@
 """Usernames are unique without regard to case: ``users.username_folded``.
 
 The folded name is the NFKC form of the username, case-folded
-(``carewatch.store.account_models.fold_username``; repeated here so the
+(``carewatch.accounts.models.fold_username``; repeated here so the
 migration does not change when the code does), with a unique index; logins
 and user creation look accounts up by it.
 
@@ -16,18 +16,18 @@ name.  Nothing else changes (passwords, roles and sessions stay).
 Revision ID: 0010
 Revises: 0009
 """
+
 import logging
 import unicodedata
-from typing import Sequence, Union
+from collections.abc import Sequence
 
 import sqlalchemy as sa
 from alembic import op
 
-
-revision: str = '0010'
-down_revision: Union[str, Sequence[str], None] = '0009'
-branch_labels: Union[str, Sequence[str], None] = None
-depends_on: Union[str, Sequence[str], None] = None
+revision: str = "0010"
+down_revision: str | Sequence[str] | None = "0009"
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
 
 log = logging.getLogger("carewatch.migrations")
 USERNAME_LENGTH = 64
@@ -41,18 +41,19 @@ def _renamed(name: str, user_id: int, taken: set[str]) -> str:
     n = 1
     while True:
         suffix = f"-{user_id}" + (f"-{n}" if n > 1 else "")
-        candidate = name[:USERNAME_LENGTH - len(suffix)] + suffix
+        candidate = name[: USERNAME_LENGTH - len(suffix)] + suffix
         if fold(candidate) not in taken:
             return candidate
         n += 1
 
 
 def upgrade() -> None:
-    op.add_column('users', sa.Column('username_folded', sa.String(length=256), nullable=False, server_default=''))
+    op.add_column("users", sa.Column("username_folded", sa.String(length=256), nullable=False, server_default=""))
     conn = op.get_bind()
-    users = sa.table('users', sa.column('id', sa.Integer), sa.column('username', sa.String),
-                     sa.column('username_folded', sa.String))
-    subscriptions = sa.table('webhook_subscriptions', sa.column('created_by', sa.String))
+    users = sa.table(
+        "users", sa.column("id", sa.Integer), sa.column("username", sa.String), sa.column("username_folded", sa.String)
+    )
+    subscriptions = sa.table("webhook_subscriptions", sa.column("created_by", sa.String))
     rows = conn.execute(sa.select(users.c.id, users.c.username).order_by(users.c.id)).all()
     taken: set[str] = {fold(name) for _, name in rows}
     seen: set[str] = set()
@@ -60,18 +61,23 @@ def upgrade() -> None:
         folded = fold(name)
         if folded in seen:
             new = _renamed(name, user_id, taken | seen)
-            log.warning("username %r (user %d) collides with an older account once case is ignored; "
-                        "renamed to %r: tell its user", name, user_id, new)
+            log.warning(
+                "username %r (user %d) collides with an older account once case is ignored; "
+                "renamed to %r: tell its user",
+                name,
+                user_id,
+                new,
+            )
             conn.execute(sa.update(users).where(users.c.id == user_id).values(username=new))
             conn.execute(sa.update(subscriptions).where(subscriptions.c.created_by == name).values(created_by=new))
             name, folded = new, fold(new)
             taken.add(folded)
         seen.add(folded)
         conn.execute(sa.update(users).where(users.c.id == user_id).values(username_folded=folded))
-    op.create_index('uq_users_username_folded', 'users', ['username_folded'], unique=True)
+    op.create_index("uq_users_username_folded", "users", ["username_folded"], unique=True)
 
 
 def downgrade() -> None:
     # plain DROP COLUMN (SQLite ≥ 3.35): a batch rebuild of ``users`` would cascade-delete its sessions
-    op.drop_index('uq_users_username_folded', table_name='users')
-    op.drop_column('users', 'username_folded')
+    op.drop_index("uq_users_username_folded", table_name="users")
+    op.drop_column("users", "username_folded")

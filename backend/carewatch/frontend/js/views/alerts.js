@@ -1,9 +1,13 @@
 // All alerts across patients: filter, sort, bulk acknowledge, audit trail.
 import { api, items } from "../api.js";
-import { h, clear, fmtTime, state, loading, toast, severityBadge, statusBadge, promptDialog, SEVERITY_ORDER, put, add } from "../ui.js";
-import { alertButtons, auditTrail, canAct } from "../alert-actions.js";
-import { patientName } from "../live.js";
+import { h, clear, state, loading, toast, severityBadge, promptDialog, SEVERITY_ORDER, put, add } from "../ui.js";
+import { alertButtons, alertDetails, alertLook, alertOutcome, alertStatusBadge, canAct } from "../alert-actions.js";
+import { alertTime, kindLabel, openTimes } from "../alert-text.js";
+import { patientName, roomWords } from "../live.js";
 import { errorState } from "../app.js";
+import { alertsSignature } from "../annunciator.js";
+
+const STATUS_FILTERS = [["open", "open (unacknowledged)"], ["acknowledged", "acknowledged"], ["unresolved", "unresolved"], ["resolved", "resolved"], ["all", "all"]];
 
 export async function render(main, { session, query }) {
   add(main, h("h1", {}, "Alerts"), loading("Loading alerts…"));
@@ -15,7 +19,7 @@ export async function render(main, { session, query }) {
     return;
   }
   const f = {
-    status: h("select", { "aria-label": "Status", id: "f-status" }, ["open", "acknowledged", "unresolved", "resolved", "all"].map(v => h("option", { value: v, selected: v === (query.get("status") || "open") }, v))),
+    status: h("select", { "aria-label": "Status", id: "f-status" }, STATUS_FILTERS.map(([v, label]) => h("option", { value: v, selected: v === (query.get("status") || "open") }, label))),
     severity: h("select", { "aria-label": "Severity", id: "f-severity" }, h("option", { value: "" }, "any severity"), ["critical", "warning", "info"].map(v => h("option", { value: v }, v))),
     kind: h("select", { "aria-label": "Kind", id: "f-kind" }, h("option", { value: "" }, "any kind")),
     patient: h("select", { "aria-label": "Patient", id: "f-patient" }, h("option", { value: "" }, "all patients"), [...names].map(([id, n]) => h("option", { value: id }, n))),
@@ -52,7 +56,7 @@ export async function render(main, { session, query }) {
       all = list;
       const kinds = [...new Set(list.map(a => a.kind))].sort();
       const cur = f.kind.value;
-      put(f.kind, h("option", { value: "" }, "any kind"), kinds.map(k => h("option", { value: k, selected: k === cur }, k)));
+      put(f.kind, h("option", { value: "" }, "any kind"), kinds.map(k => h("option", { value: k, selected: k === cur }, kindLabel(k))));
       draw(fresh);
     } catch (e) {
       put(tbody, h("tr", {}, h("td", { colspan: 8 }, errorState(e, "The alert list"))));
@@ -75,21 +79,23 @@ export async function render(main, { session, query }) {
     for (const th of table.querySelectorAll("th[data-key]")) th.setAttribute("aria-sort", th.dataset.key === sort.key ? (sort.dir > 0 ? "ascending" : "descending") : "none");
     for (const id of [...selected]) if (!list.some(a => a.id === id && a.status === "open")) selected.delete(id);
     clear(tbody);
-    count.textContent = `${list.length} alert${list.length === 1 ? "" : "s"}`;
+    const unanswered = list.filter(a => a.status === "open").length;
+    const acked = list.filter(a => a.status === "acknowledged").length;
+    count.textContent = `${list.length} alert${list.length === 1 ? "" : "s"}` + (unanswered || acked ? `: ${unanswered} open · ${acked} acknowledged` : "");
     if (!list.length) {
       add(tbody, h("tr", {}, h("td", { colspan: 8 }, state("empty", "No alerts match", f.status.value === "open" ? "Nothing needs attention right now." : "Change the filters to see more."))));
     }
     for (const a of list) {
       const box = h("input", { type: "checkbox", "aria-label": `Select alert ${a.id}`, checked: selected.has(a.id), disabled: a.status !== "open",
         onchange: ev => { ev.target.checked ? selected.add(a.id) : selected.delete(a.id); bulk.disabled = !selected.size; } });
-      add(tbody, h("tr", { class: fresh.has(a.id) ? "is-new" : "", dataset: { alertId: a.id, status: a.status } },
+      add(tbody, h("tr", { class: `${alertLook(a)}${fresh.has(a.id) ? " is-new" : ""}`, dataset: { alertId: a.id, status: a.status } },
         canAct(session) ? h("td", {}, box) : null,
         h("td", {}, severityBadge(a.severity)),
-        h("td", {}, statusBadge(a.status)),
-        h("td", {}, h("a", { href: `#/patients/${a.patient_id}` }, names.get(a.patient_id) || `Patient ${a.patient_id}`)),
-        h("td", {}, a.kind),
-        h("td", {}, a.summary, a.acknowledged_by ? h("div", { class: "muted" }, `ack. ${a.acknowledged_by}${a.acknowledge_note ? `: “${a.acknowledge_note}”` : ""}`) : null, auditTrail(a)),
-        h("td", {}, fmtTime(a.start_at)),
+        h("td", {}, alertStatusBadge(a)),
+        h("td", {}, h("a", { href: `#/patients/${a.patient_id}` }, names.get(a.patient_id) || `Patient ${a.patient_id}`), a.patient_room ? h("div", { class: "muted" }, roomWords(a.patient_room, "room")) : null),
+        h("td", {}, kindLabel(a.kind)),
+        h("td", {}, h("div", { class: "alert-headline" }, a.headline), alertOutcome(a), alertDetails(a)),
+        h("td", {}, alertTime(a.start_at, a), h("div", { class: "muted" }, openTimes(a))),
         h("td", {}, alertButtons(a, session, load))));
     }
     bulk.disabled = !selected.size;
@@ -115,7 +121,7 @@ export async function render(main, { session, query }) {
   f.kind.addEventListener("change", () => draw());
   await load();
   let sig = null;
-  const onAlerts = ev => { const s = ev.detail.map(a => `${a.id}:${a.status}`).join(","); if (sig !== null && s !== sig) load(); sig = s; };
+  const onAlerts = ev => { const s = alertsSignature(ev.detail); if (sig !== null && s !== sig) load(); sig = s; };
   window.addEventListener("carewatch:alerts", onAlerts);
   return () => window.removeEventListener("carewatch:alerts", onAlerts);
 }

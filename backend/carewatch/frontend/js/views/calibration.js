@@ -10,8 +10,8 @@
 // Accept stores it as a new calibration version (the server fits again and
 // keeps its quality figures), Discard abandons the session.
 import { api, items } from "../api.js";
-import { h, clear, fmtTime, fmtNum, state, loading, toast, put, add } from "../ui.js";
-import { errorState, navigate, hashParams } from "../app.js";
+import { h, fmtTime, fmtNum, state, loading, toast, put, add } from "../ui.js";
+import { errorState, hashParams } from "../app.js";
 
 const ORIENTATIONS = ["+x", "-x", "+y", "-y", "+z", "-z"];
 const G = 9.80665;
@@ -130,7 +130,6 @@ export async function render(main, { params }) {
       sess = null;
       return startPanel();
     }
-    const remaining = sess.remaining || ORIENTATIONS.filter(o => !(sess.captures[o] && sess.captures[o].still));
     const steps = h("ol", { class: "steps", "aria-label": "Positions" }, ORIENTATIONS.map((o, i) => {
       const cap = sess.captures[o];
       const cls = cap && cap.still ? "done" : o === sess.next ? "current" : "";
@@ -226,7 +225,7 @@ export async function render(main, { params }) {
 
   const resume = hashParams().get("session");
   if (resume) {
-    try { sess = await api.calibrationSession(id, Number(resume)); } catch (_) { sess = null; }
+    try { sess = await api.calibrationSession(id, Number(resume)); } catch { sess = null; }
   }
   draw();
   await loadHistory();

@@ -1,6 +1,6 @@
 // Admin: boards, their counters and assignments; patients; links to the calibration wizard.
 import { api, items } from "../api.js";
-import { h, clear, fmtTime, fmtAgo, fmtNum, state, loading, toast, promptDialog, put, add } from "../ui.js";
+import { h, fmtTime, fmtAgo, fmtNum, state, loading, toast, promptDialog, put, add } from "../ui.js";
 import { patientName } from "../live.js";
 import { errorState } from "../app.js";
 

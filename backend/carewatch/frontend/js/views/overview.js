@@ -1,9 +1,10 @@
 // The overview: one tile per patient with live state, open alerts, today's
 // active minutes and a 24 h speed sparkline (inline SVG, no plotly: fast).
 import { api, items } from "../api.js";
-import { h, clear, fmtAgo, fmtNum, severityBadge, sparkline, state, loading, iso, nowOnMinuteGrid, put, add } from "../ui.js";
-import { liveOf, openCounts, patientName, patientRoom, todayActive, speedPoints } from "../live.js";
-import { errorState, rememberPatients } from "../app.js";
+import { h, fmtAgo, fmtNum, severityBadge, severityIcon, sparkline, state, loading, iso, nowOnMinuteGrid, put, add } from "../ui.js";
+import { alertCounts, liveOf, patientName, patientRoom, roomLabel, todayActive, speedPoints } from "../live.js";
+import { errorState } from "../app.js";
+import { alertsSignature } from "../annunciator.js";
 import { plotly } from "../charts.js";
 
 const REFRESH_MS = 10000;
@@ -23,38 +24,36 @@ export async function render(main, { session }) {
   let patients = [];
   const sparks = new Map();
 
-  const counts = p => openCounts(p);
-
   function tile(p) {
     const live = liveOf(p);
-    const c = counts(p);
+    const c = alertCounts(p);
+    const tone = toneOf(c, live);
+    const alarming = c.open.critical > 0;
     const liveText = live.label + (live.stale && live.lastFrame ? ` (${fmtAgo(live.lastFrame)})` : "");
-    const alertBadges = ["critical", "warning", "info"].filter(s => c[s]).map(s => severityBadge(s, c[s]));
+    const rows = SEVERITIES.filter(s => c.open[s] + c.acknowledged[s]).map(s => countRow(s, c));
     const active = todayActive(p);
     const spark = h("div", { class: "spark", dataset: { patient: p.id } }, sparks.get(p.id) || h("span", { class: "muted" }, "…"));
     return h("a", {
       href: `#/patients/${p.id}`,
-      class: `tile${c.critical ? " has-critical" : c.warning ? " has-warning" : ""}${live.stale ? " is-stale" : ""}`,
-      dataset: { patientId: p.id, state: live.state },
-      "aria-label": `${patientName(p)}${patientRoom(p) ? ", room " + patientRoom(p) : ""}: ${liveText}; ${alertBadges.length ? alertBadges.map(b => b.textContent).join(", ") + " open alerts" : "no open alerts"}`,
+      class: `tile tone-${tone}${alarming ? " is-alarming" : ""}`,
+      dataset: { patientId: p.id, state: live.state, tone },
+      "aria-label": `${patientName(p)}${roomLabel(p) ? ", " + roomLabel(p) : ""}: ${liveText}; ${rows.length ? rows.map(r => r.dataset.label).join("; ") : "no open alerts"}`,
     },
-      h("div", { class: "tile-head" }, h("span", { class: "tile-name" }, patientName(p)), h("span", { class: "tile-room" }, patientRoom(p) ? `Room ${patientRoom(p)}` : "")),
+      alarming ? h("div", { class: "tile-alarm" }, severityIcon("critical"), `Critical · ${c.open.critical} unacknowledged`) : null,
+      h("div", { class: "tile-head" }, h("span", { class: "tile-name" }, patientName(p)), h("span", { class: "tile-room" }, roomLabel(p))),
       h("div", { class: "tile-row" }, h("span", { class: `live live-${live.state}` }, liveText)),
-      h("div", { class: "tile-row" }, alertBadges.length ? alertBadges : h("span", { class: "muted" }, "No open alerts")),
+      rows.length ? rows : h("div", { class: "tile-row" }, h("span", { class: "muted" }, "No open alerts")),
       h("div", { class: "tile-row" }, h("span", {}, "Active today: ", h("strong", {}, active === null ? "—" : `${fmtNum(active)} min`))),
       spark);
   }
 
   function sorted() {
     const q = filter.value.trim().toLowerCase();
-    let list = patients.filter(p => !q || patientName(p).toLowerCase().includes(q) || patientRoom(p).toLowerCase().includes(q));
+    const list = patients.filter(p => !q || patientName(p).toLowerCase().includes(q) || patientRoom(p).toLowerCase().includes(q));
     const key = sortSel.value;
     if (key === "name") list.sort((a, b) => patientName(a).localeCompare(patientName(b)));
     else if (key === "room") list.sort((a, b) => patientRoom(a).localeCompare(patientRoom(b), undefined, { numeric: true }));
-    else list.sort((a, b) => {
-      const ca = counts(a), cb = counts(b);
-      return (cb.critical - ca.critical) || (cb.warning - ca.warning) || (Number(liveOf(b).stale) - Number(liveOf(a).stale)) || patientName(a).localeCompare(patientName(b));
-    });
+    else list.sort((a, b) => urgency(b) - urgency(a) || patientName(a).localeCompare(patientName(b)));
     return list;
   }
 
@@ -79,7 +78,7 @@ export async function render(main, { session }) {
       try {
         const r = await api.speed(p.id, { start: iso(start), end: iso(end), resolution_s: 900 });
         sparks.set(p.id, sparkline(fill(speedPoints(r, "max_speed_mps"), start, end, 900), { label: `${patientName(p)}: speed over the last 24 hours` }));
-      } catch (_) {
+      } catch {
         sparks.set(p.id, h("span", { class: "muted" }, "speed history unavailable"));
       }
       const slot = grid.querySelector(`.spark[data-patient="${p.id}"]`);
@@ -90,7 +89,6 @@ export async function render(main, { session }) {
   async function load(first) {
     try {
       patients = items(await api.patients());
-      rememberPatients(patients);
       draw();
       if (first) {
         await loadSparks();
@@ -106,10 +104,10 @@ export async function render(main, { session }) {
     }
   }
 
-  // The alert watcher polls every few seconds; a change reloads the tiles.
+  // The annunciator polls every few seconds; a change of the open alerts reloads the tiles.
   let seen = null;
   const onAlerts = ev => {
-    const sig = ev.detail.map(a => `${a.id}:${a.status}`).join(",");
+    const sig = alertsSignature(ev.detail);
     if (seen !== null && sig !== seen) load(false);
     seen = sig;
   };
@@ -121,6 +119,33 @@ export async function render(main, { session }) {
   // Relative times ("3 min ago") and staleness age without a reload.
   const tick = setInterval(() => { if (patients.length) draw(); }, 60000);
   return () => { clearInterval(timer); clearInterval(tick); window.removeEventListener("carewatch:alerts", onAlerts); };
+}
+
+const SEVERITIES = ["critical", "warning", "info"];
+
+/** The tile's look: an alert always wins over stale or missing data (a patient with an open fall stays red). */
+function toneOf(c, live) {
+  for (const s of ["critical", "warning"]) if (c.open[s] + c.acknowledged[s]) return s;
+  return live.stale ? "stale" : "calm";
+}
+
+/** Most urgent first: unacknowledged critical, any critical, unacknowledged warning, any warning, stale. */
+function urgency(p) {
+  const c = alertCounts(p);
+  const count = s => c.open[s] + c.acknowledged[s];
+  return [c.open.critical, count("critical"), c.open.warning, count("warning"), Number(liveOf(p).stale)]
+    .reduce((key, n) => key * 1000 + Math.min(n, 999), 0);
+}
+
+/** "2 critical: 1 open · 1 acknowledged" — open and acknowledged counted apart. */
+function countRow(s, c) {
+  const open = c.open[s], acked = c.acknowledged[s];
+  const parts = [open ? `${open} open` : null, acked ? `${acked} acknowledged` : null].filter(Boolean);
+  return h("div", { class: "tile-row alert-count", dataset: { severity: s, open, acknowledged: acked, label: `${open + acked} ${s}: ${parts.join(", ")}` } },
+    severityBadge(s, open + acked),
+    open ? h("span", { class: "count-open" }, `${open} open`) : null,
+    open && acked ? h("span", { class: "count-sep", "aria-hidden": "true" }, "·") : null,
+    acked ? h("span", { class: "count-acknowledged" }, `${acked} acknowledged`) : null);
 }
 
 /** Points on a regular grid with nulls where nothing was measured (gaps are gaps, not zero). */

@@ -1,41 +1,51 @@
 // The patient page: speed history, trajectory small multiples, alerts
 // timeline, daily summaries and the raw acceleration of a selected bout.
 import { api, items } from "../api.js";
-import { h, clear, fmtTime, fmtClock, fmtNum, fmtAgo, state, loading, iso, nowOnMinuteGrid, toast, PATTERNS, put, add } from "../ui.js";
-import { liveOf, patientName, patientRoom, speedPoints, toS } from "../live.js";
+import { h, clear, fmtTime, fmtClock, fmtNum, fmtZoned, state, loading, iso, nowOnMinuteGrid, toast, PATTERNS, put, add } from "../ui.js";
+import { liveOf, patientName, roomLabel, speedPoints, toS } from "../live.js";
+import { currentShift, instantOf, wallTime, zoneAxisTitle } from "../zone.js";
 import { plotly, PLOT_CONFIG, LAYOUT, nightSpans, trajectorySvg, patternColour } from "../charts.js";
-import { alertButtons, auditTrail, alertHeader, alertWho } from "../alert-actions.js";
-import { errorState, navigate } from "../app.js";
+import { alertButtons, alertDetails, alertHeader, alertLook, alertOutcome } from "../alert-actions.js";
+import { alertsSignature } from "../annunciator.js";
+import { errorState } from "../app.js";
+import { reportLinks } from "../report-links.js";
+import { renderRelative } from "./relative-patient.js";
 
 const DAY = 86400000;
 const SCALE_NOTE = "All shapes are drawn at the same scale (bar = 1 m) around their own centre, coloured by time from dark (start) to yellow (end); only shape and size are meaningful.";
 const MAX_MULTIPLES = 24;
+const HOUR = 3600000;
+const RANGE_LABELS = { hour: "Last 1 h", shift: "This shift", day: "Last 24 h", week: "Last 7 days", custom: "Custom…" };
+const FIRST_ANALYSIS = "No data yet — the first analysis arrives about 10 minutes after the board starts.";
 
 export async function render(main, { params, session, query }) {
   const t0 = performance.now();
   const id = Number(params[0]);
   add(main, loading("Loading patient…"));
   const Plotly = plotly();  // starts loading in parallel with the data
-  let patient, settings = {};
+  let patient, settings = {}, site;
   try {
-    [patient, settings] = await Promise.all([api.patient(id), api.patientSettings(id).catch(() => ({}))]);
+    [patient, settings, site] = await Promise.all([api.patient(id), api.patientSettings(id).catch(() => ({})), api.site().catch(() => ({}))]);
   } catch (e) {
     put(main, errorState(e, "This patient"));
     main.dataset.ready = "error";
     return;
   }
+  if (session.user.role === "relative") return renderRelative(main, patient);
   const tz = settings.timezone || patient.timezone || "UTC";
   const night = nightHours(settings, patient);
   const live = liveOf(patient);
 
-  const range = { kind: query.get("range") || "day", start: null, end: null };
-  const rangeBtns = ["day", "week", "custom"].map(k => h("button", {
+  const shiftStarts = site.shift_starts?.length ? site.shift_starts : ["07:00", "15:00", "23:00"];
+  const hasData = Boolean(live.lastFrame);
+  const range = { kind: RANGE_LABELS[query.get("range")] ? query.get("range") : "day" };
+  const rangeBtns = Object.keys(RANGE_LABELS).map(k => h("button", {
     type: "button", class: "small secondary", "aria-pressed": String(range.kind === k), dataset: { range: k },
     onclick: () => { range.kind = k; custom.hidden = k !== "custom"; rangeBtns.forEach(b => b.setAttribute("aria-pressed", String(b.dataset.range === k))); if (k !== "custom") loadRange(); },
-  }, { day: "Last 24 h", week: "Last 7 days", custom: "Custom…" }[k]));
+  }, RANGE_LABELS[k]));
   const fromIn = h("input", { type: "datetime-local", "aria-label": "From" });
   const toIn = h("input", { type: "datetime-local", "aria-label": "To" });
-  const custom = h("span", { class: "toolbar", hidden: range.kind !== "custom" }, h("label", {}, "From", fromIn), h("label", {}, "To", toIn),
+  const custom = h("span", { class: "toolbar", hidden: range.kind !== "custom" }, h("label", {}, `From (${tz})`, fromIn), h("label", {}, `To (${tz})`, toIn),
     h("button", { type: "button", class: "small", onclick: () => loadRange() }, "Show"));
   const exports = h("span", { class: "toolbar" });
 
@@ -50,41 +60,50 @@ export async function render(main, { params, session, query }) {
 
   put(main, 
     h("p", {}, h("a", { href: "#/" }, "← Overview")),
-    h("h1", {}, patientName(patient), patientRoom(patient) ? h("span", { class: "muted" }, ` · Room ${patientRoom(patient)}`) : ""),
+    h("h1", {}, patientName(patient), roomLabel(patient) ? h("span", { class: "muted" }, ` · ${roomLabel(patient)}`) : ""),
     h("div", { class: "tile-row" },
       h("span", { class: `live live-${live.state}`, id: "live-state" }, live.label),
       h("span", { class: "muted" }, `Time zone ${tz} · night ${pad(night[0])}:00–${pad(night[1])}:00`)),
-    h("section", { "aria-labelledby": "h-speed" }, h("h2", { id: "h-speed" }, "Speed"),
-      h("div", { class: "toolbar", role: "group", "aria-label": "Time range" }, rangeBtns, custom, exports), speedChart, speedNote),
-    h("section", { "aria-labelledby": "h-traj" }, h("h2", { id: "h-traj" }, "Trajectory shapes of the bouts"), trajNote, multiples),
-    h("section", { "aria-labelledby": "h-raw" }, h("h2", { id: "h-raw" }, "Raw acceleration of a bout"), rawBox),
+    reportLinks({ ...patient, timezone: tz }),
+    fold("h-speed", "Speed", h("div", { class: "toolbar", role: "group", "aria-label": "Time range" }, rangeBtns, custom, exports), speedChart, speedNote),
+    fold("h-traj", "Trajectory shapes of the bouts", trajNote, multiples),
+    fold("h-raw", "Raw acceleration of a bout", rawBox),
     h("div", { class: "two-col" },
-      h("section", { "aria-labelledby": "h-alerts" }, h("h2", { id: "h-alerts" }, "Alerts"), timeline),
-      h("section", { "aria-labelledby": "h-daily" }, h("h2", { id: "h-daily" }, "Daily summaries (last 4 weeks)"), dailyChart, patternChart)));
+      fold("h-alerts", "Alerts", timeline),
+      fold("h-daily", "Daily summaries (last 4 weeks)", dailyChart, patternChart)));
 
   let bouts = [];
 
+  /** [start, end] of the chart's x-axis and the instant data is asked up to (a shift's end is still to come). */
   function currentRange() {
-    const end = nowOnMinuteGrid();
-    if (range.kind === "week") return [new Date(end - 7 * DAY), end];
-    if (range.kind === "custom" && fromIn.value && toIn.value) return [new Date(fromIn.value), new Date(toIn.value)];
-    return [new Date(end - DAY), end];
+    const now = nowOnMinuteGrid();
+    if (range.kind === "hour") return [new Date(now - HOUR), now, now];
+    if (range.kind === "shift") {
+      const shift = currentShift(shiftStarts, tz, now.getTime());
+      return [new Date(shift.start), new Date(shift.end), now];
+    }
+    if (range.kind === "week") return [new Date(now - 7 * DAY), now, now];
+    if (range.kind === "custom" && fromIn.value && toIn.value) {
+      const end = new Date(instantOf(toIn.value, tz));
+      return [new Date(instantOf(fromIn.value, tz)), end, end];
+    }
+    return [new Date(now - DAY), now, now];
   }
 
   async function loadRange() {
-    const [start, end] = currentRange();
+    const [start, end, dataEnd] = currentRange();
     if (!(end > start)) { toast("The end of the range must be after its start", "error"); return; }
     const span = end - start;
-    const resolution_s = span <= 2 * DAY ? 60 : span <= 8 * DAY ? 300 : 3600;
-    const p = { start: iso(start), end: iso(end) };
+    const resolution_s = span <= 8 * HOUR ? 10 : span <= 2 * DAY ? 60 : span <= 8 * DAY ? 300 : 3600;
+    const p = { start: iso(start), end: iso(dataEnd) };
     put(exports, 
       h("a", { class: "button small secondary", href: api.csv(id, "speed", { ...p, resolution_s }), download: "" }, "Speed CSV"),
       h("a", { class: "button small secondary", href: api.csv(id, "bouts", p), download: "" }, "Bouts CSV"));
     speedChart.dataset.ready = ""; multiples.dataset.ready = "";
     put(multiples, loading("Loading bouts…"));
-    let speed, boutList;
+    let speed, boutList, marks;
     try {
-      [speed, boutList] = await Promise.all([api.speed(id, { ...p, resolution_s }), api.bouts(id, { ...p, limit: 5000, trajectories: false })]);
+      [speed, boutList, marks] = await Promise.all([api.speed(id, { ...p, resolution_s }), api.bouts(id, { ...p, limit: 5000, trajectories: false }), loadMarks(p)]);
     } catch (e) {
       put(speedChart, errorState(e, "The speed history"));
       clear(multiples);
@@ -98,7 +117,7 @@ export async function render(main, { params, session, query }) {
       ? api.bouts(id, { start: iso(newest[0].start), end: p.end, limit: MAX_MULTIPLES * 2, trajectories: true }).catch(() => null)
       : Promise.resolve(null);
     try {
-      await drawSpeed(await Plotly, speedPoints(speed), start, end);
+      await drawSpeed(await Plotly, speedPoints(speed), start, end, marks);
     } catch (e) {
       put(speedChart, state("error", "The chart cannot be drawn", e.message));
     }
@@ -111,44 +130,65 @@ export async function render(main, { params, session, query }) {
     drawMultiples();
   }
 
-  async function drawSpeed(P, pts, start, end) {
+  /** Falls (detected events) and alerts in the range, as {at, kind: "fall"|"alert", text}. */
+  async function loadMarks(p) {
+    const [events, alerts] = await Promise.all([api.events(id, p).catch(() => []), api.alerts({ patient_id: id, limit: 200 }).catch(() => [])]);
+    const from = new Date(p.start), to = new Date(p.end);
+    const falls = items(events).filter(e => e.kind === "fall").map(e => ({ at: new Date(e.at), kind: "fall", text: "Fall detected" }));
+    const raised = items(alerts).map(a => ({ at: new Date(a.start_at), kind: "alert", text: `${a.headline || a.summary || a.kind} (${a.status})` }));
+    return [...falls, ...raised].filter(m => m.at >= from && m.at <= to);
+  }
+
+  async function drawSpeed(P, pts, start, end, marks) {
     if (!pts.some(p => p[1] !== null && p[1] !== undefined)) {
       P.purge(speedChart);
-      put(speedChart, state("empty", "No data in this range", "No speed was measured in this time range yet (the board sent nothing, or the analysis is still pending)."));
+      put(speedChart, hasData
+        ? state("empty", "No data in this range", "No speed was measured in this time range (the board sent nothing, or the analysis is still pending).")
+        : state("empty", "No data in this range", FIRST_ANALYSIS));
       speedChart.dataset.ready = "empty";
       speedNote.textContent = "";
       return;
     }
     P.purge(speedChart);
     clear(speedChart);
-    const x = pts.map(p => new Date(p[0] * 1000));
+    const wall = t => wallTime(t, tz);
+    const x = pts.map(p => wall(p[0] * 1000));
     const y = pts.map(p => p[1]);
     const ymax = Math.max(0.5, ...y.filter(v => v !== null)) * 1.1;
     const shapes = nightSpans(start.getTime(), end.getTime(), tz, night).map(([a, b]) => ({
-      type: "rect", xref: "x", yref: "paper", x0: new Date(a), x1: new Date(b), y0: 0, y1: 1,
+      type: "rect", xref: "x", yref: "paper", x0: wall(a), x1: wall(b), y0: 0, y1: 1,
       fillcolor: "rgba(40,50,120,0.10)", line: { width: 0 }, layer: "below",
     }));
-    const traces = [{ x, y, type: "scatter", mode: "lines", name: "speed (m/s)", line: { color: "#1c4f8c", width: 1.2 }, connectgaps: false, hovertemplate: "%{x}<br>%{y:.2f} m/s<extra></extra>" }];
+    const traces = [{ x, y, type: "scatter", mode: "lines", name: "speed (m/s)", line: { color: "#1c4f8c", width: 1.2 }, connectgaps: false, hovertemplate: `%{x|%d %b %H:%M:%S} ${tz}<br>%{y:.2f} m/s<extra></extra>` }];
+    for (const [kind, colour, symbol] of [["fall", "#9b1c1c", "x"], ["alert", "#b7791f", "diamond"]]) {
+      const ms = marks.filter(m => m.kind === kind);
+      if (!ms.length) continue;
+      for (const m of ms) shapes.push({ type: "line", xref: "x", yref: "paper", x0: wall(m.at), x1: wall(m.at), y0: 0, y1: 1, line: { color: colour, width: 1.5, dash: "dot" } });
+      traces.push({
+        x: ms.map(m => wall(m.at)), y: ms.map(() => ymax * 0.9), type: "scatter", mode: "markers", name: kind === "fall" ? "falls" : "alerts",
+        marker: { symbol, size: 11, color: colour }, text: ms.map(m => m.text), hovertemplate: `%{x|%d %b %H:%M} ${tz}<br>%{text}<extra></extra>`,
+      });
+    }
     for (const pat of [...PATTERNS, "none"]) {
       const bs = bouts.filter(b => (b.pattern || "none") === pat);
       if (!bs.length) continue;
       traces.push({
-        x: bs.map(b => b.start), y: bs.map(() => ymax * 0.97), customdata: bs.map(b => b.idx), type: "scatter", mode: "markers",
+        x: bs.map(b => wall(b.start)), y: bs.map(() => ymax * 0.97), customdata: bs.map(b => b.idx), type: "scatter", mode: "markers",
         name: `bout: ${pat}`, marker: { symbol: "triangle-down", size: 9, color: patternColour(pat) },
-        text: bs.map(b => `${pat} · ${fmtNum(b.duration_s)} s · ${fmtNum(b.distance_m, 1)} m`), hovertemplate: "%{x}<br>%{text}<extra></extra>",
+        text: bs.map(b => `${pat} · ${fmtNum(b.duration_s)} s · ${fmtNum(b.distance_m, 1)} m`), hovertemplate: `%{x|%d %b %H:%M:%S} ${tz}<br>%{text}<extra></extra>`,
       });
     }
     if (bouts.length <= 300) {
-      for (const b of bouts) shapes.push({ type: "rect", xref: "x", yref: "paper", x0: b.start, x1: b.end, y0: 0, y1: 1, fillcolor: "rgba(47,133,90,0.12)", line: { width: 0 }, layer: "below" });
+      for (const b of bouts) shapes.push({ type: "rect", xref: "x", yref: "paper", x0: wall(b.start), x1: wall(b.end), y0: 0, y1: 1, fillcolor: "rgba(47,133,90,0.12)", line: { width: 0 }, layer: "below" });
     }
-    const layout = { ...LAYOUT, height: 340, shapes, xaxis: { type: "date", range: [start, end] }, yaxis: { title: { text: "m/s" }, range: [0, ymax], fixedrange: true }, hovermode: "closest" };
+    const layout = { ...LAYOUT, height: 340, shapes, showlegend: true, xaxis: { type: "date", range: [wall(start), wall(end)], title: { text: zoneAxisTitle(tz) } }, yaxis: { title: { text: "m/s" }, range: [0, ymax], fixedrange: true }, hovermode: "closest" };
     await P.newPlot(speedChart, traces, layout, PLOT_CONFIG);
     speedChart.on("plotly_click", ev => {
       const pt = ev.points && ev.points.find(q => q.customdata !== undefined);
       if (pt) selectBout(bouts[pt.customdata]);
     });
     speedChart.dataset.ready = "1";
-    speedNote.textContent = `Shaded: night hours (${pad(night[0])}:00–${pad(night[1])}:00, ${tz}) and bouts. Drag to zoom, double-click to reset. ${bouts.length} bouts in range.`;
+    speedNote.textContent = `Shaded: night hours (${pad(night[0])}:00–${pad(night[1])}:00, ${tz}) and bouts; dotted lines: falls and alerts. Drag to zoom, double-click to reset. ${plural(bouts.length, "bout")} in range.`;
   }
 
   function drawMultiples() {
@@ -168,10 +208,10 @@ export async function render(main, { params, session, query }) {
     }
     half *= 1.05;
     for (const b of shown) {
-      const label = `${b.pattern} bout at ${fmtTime(b.start)}, ${fmtNum(b.duration_s)} s, ${fmtNum(b.distance_m, 1)} m`;
+      const label = `${b.pattern} bout at ${fmtZoned(b.start, tz)}, ${fmtNum(b.duration_s)} s, ${fmtNum(b.distance_m, 1)} m`;
       const card = h("button", { type: "button", class: "multiple secondary", style: "text-align:left;color:inherit", dataset: { boutIdx: b.idx, pattern: b.pattern }, "aria-label": `Show raw acceleration: ${label}`, onclick: () => selectBout(b) },
         trajectorySvg(b.path, half, { label }),
-        h("div", { class: "multiple-caption" }, h("strong", { style: `color:${patternColour(b.pattern)}` }, b.pattern), h("span", {}, fmtClock(b.start))),
+        h("div", { class: "multiple-caption" }, h("strong", { style: `color:${patternColour(b.pattern)}` }, b.pattern), h("span", {}, fmtZoned(b.start, tz))),
         h("div", { class: "multiple-caption muted" }, h("span", {}, `${fmtNum(b.duration_s)} s · ${fmtNum(b.distance_m, 1)} m`), h("span", {}, b.confidence ? `conf. ${fmtNum(b.confidence * 100)} %` : "")));
       add(multiples, card);
     }
@@ -190,9 +230,9 @@ export async function render(main, { params, session, query }) {
       const chart = h("div", { class: "chart", id: "raw-chart" });
       put(rawBox, h("p", {}, `${b.pattern} bout ${fmtTime(b.start)}–${fmtClock(b.end)} (${fmtNum(b.duration_s)} s)`), chart,
         h("a", { class: "button small secondary", href: api.csv(id, "acceleration", { start: iso(b.start), end: iso(b.end) }), download: "" }, "Raw CSV"));
-      const x = series.t.map(t => new Date(t * 1000));
-      await P.newPlot(chart, series.channels.map(c => ({ x, y: c.values, name: c.name, type: "scatter", mode: "lines", line: { width: 1 } })),
-        { ...LAYOUT, height: 300, yaxis: { title: { text: series.unit } }, xaxis: { type: "date" } }, PLOT_CONFIG);
+      const x = series.t.map(t => wallTime(t * 1000, tz));
+      await P.newPlot(chart, series.channels.map(c => ({ x, y: c.values, name: c.name, type: "scatter", mode: "lines", line: { width: 1 }, hovertemplate: `%{x|%H:%M:%S.%L} ${tz}<br>%{y:.2f} ${series.unit}<extra>${c.name}</extra>` })),
+        { ...LAYOUT, height: 300, showlegend: true, yaxis: { title: { text: series.unit } }, xaxis: { type: "date", title: { text: zoneAxisTitle(tz) } } }, PLOT_CONFIG);
       chart.dataset.ready = "1";
     } catch (e) {
       put(rawBox, errorState(e, "The raw acceleration"));
@@ -205,8 +245,8 @@ export async function render(main, { params, session, query }) {
       clear(timeline);
       if (!list.length) { add(timeline, h("li", {}, state("empty", "No alerts", "Nothing was raised for this patient."))); return; }
       for (const a of list) {
-        add(timeline, h("li", { dataset: { alertId: a.id, status: a.status } }, alertHeader(a), alertWho(a),
-          alertButtons(a, session, loadAlerts), auditTrail(a)));
+        add(timeline, h("li", { class: alertLook(a), dataset: { alertId: a.id, status: a.status } }, alertHeader(a), alertOutcome(a),
+          alertButtons(a, session, loadAlerts), alertDetails(a)));
       }
     } catch (e) {
       put(timeline, h("li", {}, errorState(e, "The alerts")));
@@ -220,20 +260,25 @@ export async function render(main, { params, session, query }) {
       const days = items(await api.daily(id, { from: dayStr(first, tz), to: dayStr(last, tz) }));
       const P = await Plotly;
       if (!days.length) {
-        put(dailyChart, state("empty", "No daily summaries yet", "They appear after the first analysed day."));
+        put(dailyChart, hasData ? state("empty", "No daily summaries yet", "They appear after the first analysed day.") : state("empty", "No data yet", FIRST_ANALYSIS));
         clear(patternChart);
+        dailyChart.dataset.ready = "empty";
         return;
       }
       const x = days.map(d => d.day);
-      const dayAxis = { type: "date", tickformat: "%d %b", dtick: 7 * DAY, ticklabelmode: "period" };
+      const dayAxis = { type: "date", tickformat: "%d %b", dtick: days.length <= 10 ? DAY : 7 * DAY, range: dayRange(x), title: { text: zoneAxisTitle(tz, "day") } };
       await P.newPlot(dailyChart, [
         { x, y: days.map(d => d.active_min), type: "bar", name: "active min", marker: { color: "#1c4f8c" } },
         { x, y: days.map(d => d.night_active_min), type: "bar", name: "night active min", marker: { color: "#6b46c1" } },
         { x, y: days.map(d => d.n_bouts), type: "scatter", mode: "lines+markers", name: "bouts", yaxis: "y2", line: { color: "#c05621" } },
-      ], { ...LAYOUT, height: 300, barmode: "group", yaxis: { title: { text: "minutes" } }, yaxis2: { title: { text: "bouts" }, overlaying: "y", side: "right", rangemode: "tozero" }, xaxis: dayAxis, margin: { ...LAYOUT.margin, r: 50 } }, PLOT_CONFIG);
+      ], { ...LAYOUT, height: 300, barmode: "group", showlegend: true, yaxis: { title: { text: "minutes" }, rangemode: "tozero" }, yaxis2: { title: { text: "bouts" }, overlaying: "y", side: "right", ...countAxis(Math.max(...days.map(d => d.n_bouts))) }, xaxis: dayAxis, margin: { ...LAYOUT.margin, r: 50 } }, PLOT_CONFIG);
       const pats = [...new Set(days.flatMap(d => Object.keys(d.pattern_min || {})))];
-      await P.newPlot(patternChart, pats.map(p => ({ x, y: days.map(d => (d.pattern_min || {})[p] || 0), type: "bar", name: p, marker: { color: patternColour(p) } })),
-        { ...LAYOUT, height: 240, barmode: "stack", yaxis: { title: { text: "min per pattern" } }, xaxis: dayAxis }, PLOT_CONFIG);
+      if (pats.length) {
+        await P.newPlot(patternChart, pats.map(p => ({ x, y: days.map(d => (d.pattern_min || {})[p] || 0), type: "bar", name: p, marker: { color: patternColour(p) } })),
+          { ...LAYOUT, height: 240, barmode: "stack", showlegend: true, yaxis: { title: { text: "min per pattern" }, rangemode: "tozero" }, xaxis: dayAxis }, PLOT_CONFIG);
+      } else {
+        put(patternChart, state("empty", "No walking patterns yet", "Patterns appear once a bout was classified."));
+      }
       dailyChart.dataset.ready = "1";
     } catch (e) {
       put(dailyChart, errorState(e, "The daily summaries"));
@@ -245,7 +290,7 @@ export async function render(main, { params, session, query }) {
   main.dataset.renderMs = String(Math.round(performance.now() - t0));
   const onAlerts = () => loadAlerts();
   let lastIds = "";
-  const watch = ev => { const ids = ev.detail.filter(a => a.patient_id === id).map(a => `${a.id}:${a.status}`).join(","); if (ids !== lastIds) { if (lastIds) onAlerts(); lastIds = ids; } };
+  const watch = ev => { const ids = alertsSignature(ev.detail.filter(a => a.patient_id === id)); if (ids !== lastIds) { if (lastIds) onAlerts(); lastIds = ids; } };
   window.addEventListener("carewatch:alerts", watch);
   return () => window.removeEventListener("carewatch:alerts", watch);
 }
@@ -288,6 +333,22 @@ function rawSeries(r) {
 }
 
 function pad(n) { return String(n).padStart(2, "0"); }
+
+/** Whole-number ticks for a count axis whose largest value is `max`. */
+function countAxis(max) { return { rangemode: "tozero", tickformat: "d", dtick: Math.max(1, Math.ceil(max / 5)), range: [0, Math.max(1, max) * 1.1] }; }
+
+/** Half a day of margin either side so one day's bars are not stretched across the axis. */
+function dayRange(days) {
+  const first = Date.parse(days[0]), last = Date.parse(days[days.length - 1]);
+  return [new Date(first - DAY / 2).toISOString().slice(0, 13), new Date(last + DAY / 2).toISOString().slice(0, 13)].map(s => s.replace("T", " ") + ":00");
+}
+
+/** A section that folds away (the phone's patient page is long); open at first. */
+function fold(headingId, title, ...content) {
+  return h("details", { class: "fold", open: true, "aria-labelledby": headingId }, h("summary", {}, h("h2", { id: headingId }, title)), ...content);
+}
+
+function plural(n, word) { return `${n} ${word}${n === 1 ? "" : "s"}`; }
 
 function dayStr(d, tz) {
   return new Intl.DateTimeFormat("en-CA", { timeZone: tz, year: "numeric", month: "2-digit", day: "2-digit" }).format(d);

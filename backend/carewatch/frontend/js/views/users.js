@@ -1,6 +1,6 @@
 // Admin: users and roles, relatives linked to patients.
 import { api, items } from "../api.js";
-import { h, clear, fmtTime, state, loading, toast, promptDialog, put, add } from "../ui.js";
+import { h, fmtTime, state, loading, toast, promptDialog, put, add } from "../ui.js";
 import { patientName } from "../live.js";
 import { errorState } from "../app.js";
 
@@ -16,7 +16,7 @@ export async function render(main, { session }) {
     } catch (e) { put(body, errorState(e, "The user list")); return; }
     const links = new Map();
     await Promise.all(patients.map(async p => {
-      try { for (const r of items(await api.relatives(p.id))) { if (!links.has(r.user_id)) links.set(r.user_id, []); links.get(r.user_id).push(p); } } catch (_) { /* shown as none */ }
+      try { for (const r of items(await api.relatives(p.id))) { if (!links.has(r.user_id)) links.set(r.user_id, []); links.get(r.user_id).push(p); } } catch { /* shown as none */ }
     }));
     put(body, 
       h("div", { class: "toolbar" }, h("button", { type: "button", onclick: () => addUser() }, "Add a user")),
@@ -45,9 +45,9 @@ export async function render(main, { session }) {
       { name: "display_name", label: "Name", value: u.display_name }, { name: "role", label: "Role", type: "select", options: ROLES, value: u.role },
       { name: "password", label: "New password (leave empty to keep)", type: "password" }], "Save");
     if (!v) return;
-    const body = { display_name: v.display_name, role: v.role };
-    if (v.password) body.password = v.password;
-    await act(() => api.updateUser(u.id, body), "User saved");
+    const changes = { display_name: v.display_name, role: v.role };
+    if (v.password) changes.password = v.password;
+    await act(() => api.updateUser(u.id, changes), "User saved");
   }
   async function link(u, patients) {
     const v = await promptDialog(`Link ${u.username} to a patient`, [

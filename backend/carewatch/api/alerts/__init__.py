@@ -1,1 +1,0 @@
-"""Alerts: list and filter, acknowledge, resolve, snooze, notes, audit trail."""

@@ -1,1 +1,0 @@
-"""Accounts and sessions: login (cookie or bearer token), logout, password change, CSRF."""

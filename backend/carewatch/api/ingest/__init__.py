@@ -1,1 +1,0 @@
-"""Ingest over HTTP: frame batches from remote gateways."""

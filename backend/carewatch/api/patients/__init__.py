@@ -1,1 +1,0 @@
-"""Patients: list with live status, create/update/archive, relatives, per-patient settings."""

@@ -1,1 +1,0 @@
-"""Webhook subscriptions: create (secret shown once), list, delete, test-send, delivery log."""

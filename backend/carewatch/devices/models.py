@@ -1,0 +1,59 @@
+"""Tables of the devices domain: boards and who wore them when."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import (
+    BigInteger,
+    CheckConstraint,
+    Float,
+    ForeignKey,
+    Index,
+    SmallInteger,
+    String,
+)
+from sqlalchemy.orm import Mapped, mapped_column
+
+from carewatch.store.models import Base, utcnow
+
+
+class Device(Base):
+    """A board: its radio id, geometry and the ingest counters."""
+
+    __tablename__ = "devices"
+    __table_args__ = (
+        CheckConstraint("n_sensors IN (1, 2)", name="n_sensors"),
+        CheckConstraint("radio_id >= 0 AND radio_id < 4294967296", name="radio_id"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    serial_number: Mapped[str] = mapped_column(String(64), unique=True)
+    radio_id: Mapped[int] = mapped_column(BigInteger, unique=True)
+    n_sensors: Mapped[int] = mapped_column(SmallInteger, default=2)
+    separation_m: Mapped[float | None] = mapped_column(Float)
+    sampling_hz: Mapped[float] = mapped_column(Float, default=162.0)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    last_seq: Mapped[int | None] = mapped_column(BigInteger)
+    last_frame_at: Mapped[datetime | None]
+    frames_stored: Mapped[int] = mapped_column(BigInteger, default=0)
+    frames_duplicate: Mapped[int] = mapped_column(BigInteger, default=0)
+    frames_rejected: Mapped[int] = mapped_column(BigInteger, default=0)
+    crc_errors: Mapped[int] = mapped_column(BigInteger, default=0)
+
+    @property
+    def n_channels(self) -> int:
+        return 3 * self.n_sensors
+
+
+class DeviceAssignment(Base):
+    """A board worn by a patient over ``[start_at, end_at)`` (open-ended when null)."""
+
+    __tablename__ = "device_assignments"
+    __table_args__ = (Index("ix_device_assignments_device_start", "device_id", "start_at"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    device_id: Mapped[int] = mapped_column(ForeignKey("devices.id", ondelete="CASCADE"))
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patients.id", ondelete="CASCADE"), index=True)
+    start_at: Mapped[datetime]
+    end_at: Mapped[datetime | None]

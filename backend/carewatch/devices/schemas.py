@@ -1,0 +1,123 @@
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from carewatch.timebounds import BoundedDatetime
+
+# Physically plausible board figures (issue 12, item 9): JSON numbers only (``true`` is not 1), finite.
+SeparationM = Annotated[
+    float,
+    Field(
+        strict=True,
+        allow_inf_nan=False,
+        ge=0.01,
+        le=1.0,
+        description=(
+            "Distance between the two sensors, m: 1 cm (two parts side by side) … 1 m (the longest board a slipper "
+            "or a garment carries)."
+        ),
+    ),
+]
+
+
+class DeviceCreate(BaseModel):
+    serial_number: str = Field(min_length=1, max_length=64)
+    radio_id: int = Field(strict=True, ge=0, lt=2**32)
+    n_sensors: int = Field(default=2, strict=True, ge=1, le=2, description="1 or 2 accelerometers.")
+    separation_m: SeparationM | None = None
+    sampling_hz: float = Field(
+        default=162.0,
+        strict=True,
+        allow_inf_nan=False,
+        ge=1.0,
+        le=2000.0,
+        description=(
+            "Sample rate, Hz: 1 … 2000 (human movement needs ≥ 1 Hz to be seen at all; the 10-bit ADC of the "
+            "board and its radio carry at most a few hundred)."
+        ),
+    )
+
+
+class DeviceUpdate(BaseModel):
+    separation_m: SeparationM | None = None
+
+
+class AssignmentOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    device_id: int
+    patient_id: int
+    start_at: datetime
+    end_at: datetime | None
+
+
+class DeviceOut(BaseModel):
+    id: int
+    serial_number: str
+    radio_id: int
+    n_sensors: int
+    separation_m: float | None
+    sampling_hz: float
+    created_at: datetime
+    last_frame_at: datetime | None
+    frames_stored: int
+    frames_duplicate: int
+    frames_rejected: int
+    crc_errors: int
+    gaps: int
+    frames_missing: int
+    assignment: AssignmentOut | None
+
+
+class AssignmentCreate(BaseModel):
+    patient_id: int = Field(ge=1, le=2**31 - 1)
+    start_at: BoundedDatetime | None = Field(
+        default=None,
+        description=(
+            "Default: now.  A start in the past re-queues the board's windows from then on (their results go to "
+            "the patient who wore the board) and withdraws the alerts raised since for someone else."
+        ),
+    )
+
+
+class Unassign(BaseModel):
+    at: BoundedDatetime | None = Field(
+        default=None,
+        description=(
+            "Default: now.  A time in the past re-queues the board's windows from then on and withdraws the "
+            "alerts raised since."
+        ),
+    )
+
+
+class GapOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    start_seq: int
+    end_seq: int
+    start_at: datetime
+    end_at: datetime
+    n_missing: int
+    detected_at: datetime
+
+
+class KeyCreate(BaseModel):
+    label: str = Field(default="", max_length=200)
+
+
+class KeyOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    key_id: str
+    device_id: int | None
+    label: str
+    created_at: datetime
+    revoked_at: datetime | None
+
+
+class KeyCreated(KeyOut):
+    secret: str = Field(description="The key to configure in the gateway; shown only now.")

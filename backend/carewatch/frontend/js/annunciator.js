@@ -1,0 +1,223 @@
+// The annunciator.  Every open (unacknowledged) alert a staff member can see
+// is announced until someone acknowledges it — the ones already open at login
+// as well as new ones, in a foreground or a background tab: a banner on every
+// view, the count of criticals in the tab title, the alarm sound (repeating for
+// critical, once for a warning, none for info) and a desktop notification per
+// new alert.  It polls GET /alerts?status=open and tells the views
+// ("carewatch:alerts" with the open alerts) so they refresh; relatives get the
+// refresh and nothing else.
+import { api, get, items } from "./api.js";
+import { h, clear, put, severityBadge, SEVERITY_ORDER, SEVERITY_WORDS } from "./ui.js";
+import { acknowledgeButton } from "./alert-actions.js";
+import { alertWho, escalationText, openTimes, refreshElapsed, snoozeText, snoozedForStaff } from "./alert-text.js";
+import { mutedUntil, playTone, repeatSeconds, setSiteRepeatSeconds, unlockAudio } from "./alarm-sound.js";
+import { showAlarmControls, hideAlarmControls, refreshAlarmControls } from "./alarm-controls.js";
+
+const POLL_MS = Number(localStorage.getItem("carewatch.pollMs")) || 3000;
+// A phone shows fewer rows: the banner must not hide the page it sits on.
+const bannerRows = () => (window.matchMedia("(max-width: 700px)").matches ? 2 : 5);
+const TITLE = "CareWatch";
+
+let user = null;
+let stopTicker = null;
+let generation = 0;        // answers to polls of an earlier session are dropped
+let lastPollAt = 0;
+let inFlight = false;
+let open = [];             // the open alerts of the newest answer
+let known = null;          // their ids; null until the first answer of this session
+let lastCriticalSoundAt = 0;
+const warningsSounded = new Set();
+let bannerSignature = null;
+
+const isStaff = () => Boolean(user) && ["admin", "nurse"].includes(user.role);
+
+export function startAnnunciator(u) {
+  stopAnnunciator();
+  user = u;
+  if (isStaff()) {
+    unlockAudio();
+    showAlarmControls();
+    get("/site").then(site => setSiteRepeatSeconds(site.alarm_repeat_s)).catch(() => { /* keep the default */ });
+  }
+  stopTicker = startTicker(tick);
+  poll();
+}
+
+export function stopAnnunciator() {
+  if (stopTicker) stopTicker();
+  stopTicker = null;
+  user = null;
+  generation += 1;
+  open = [];
+  known = null;
+  lastCriticalSoundAt = 0;
+  warningsSounded.clear();
+  drawBanner();
+  drawTitle();
+  hideAlarmControls();
+}
+
+/** Fetch the open alerts now (after an acknowledgement, say) instead of at the next poll. */
+export async function poll() {
+  const gen = generation;
+  inFlight = true;
+  lastPollAt = Date.now();
+  try {
+    const list = items(await api.alerts({ status: "open", limit: 1000 }));
+    if (gen !== generation) return;
+    window.dispatchEvent(new CustomEvent("carewatch:alerts", { detail: list }));
+    if (isStaff()) annunciate(list);
+  } catch {
+    // The connection indicator says so; the banner keeps the alerts last known open.
+  } finally {
+    if (gen === generation) inFlight = false;
+  }
+}
+
+/** What the views compare to decide whether to reload: ids, statuses and snoozes of the open alerts. */
+export function alertsSignature(list) {
+  return list.map(a => `${a.id}:${a.status}:${a.snoozed_until || ""}`).join(",");
+}
+
+function startTicker(fn) {
+  let interval = null;
+  const fallback = () => { if (!interval) interval = setInterval(fn, 1000); };
+  let worker = null;
+  try {
+    worker = new Worker("/js/ticker.js");
+    worker.onmessage = fn;
+    worker.onerror = fallback;  // a missing worker file must not stop the alarms
+  } catch {
+    fallback();
+  }
+  return () => { if (worker) worker.terminate(); clearInterval(interval); };
+}
+
+function tick() {
+  const now = Date.now();
+  if (!inFlight && now - lastPollAt >= POLL_MS) poll();
+  if (!isStaff()) return;
+  sound(now);
+  refreshElapsed(document.getElementById("alert-banner"));
+  refreshAlarmControls();
+}
+
+function annunciate(list) {
+  const fresh = known ? list.filter(a => !known.has(a.id) && !snoozedForStaff(a)) : [];
+  known = new Set(list.map(a => a.id));
+  open = list;
+  for (const id of warningsSounded) if (!known.has(id)) warningsSounded.delete(id);
+  if (fresh.some(a => a.severity === "critical")) lastCriticalSoundAt = 0;  // a new critical sounds at once
+  for (const a of fresh) {
+    notifyDesktop(a);
+    say(`New ${a.severity} alert: ${a.headline}`);
+  }
+  drawBanner();
+  drawTitle();
+  sound(Date.now());
+}
+
+const loud = now => open.filter(a => !snoozedForStaff(a, now));
+
+function sound(now) {
+  if (mutedUntil()) return;
+  const alarming = loud(now);
+  if (alarming.some(a => a.severity === "critical")) {
+    if (now - lastCriticalSoundAt >= repeatSeconds() * 1000 && playTone("critical")) {
+      lastCriticalSoundAt = now;
+      for (const a of alarming) warningsSounded.add(a.id);  // the critical alarm was heard for them too
+    }
+    return;
+  }
+  // A warning sounds once; one muted or blocked by the browser sounds when it can.
+  const pending = alarming.filter(a => a.severity === "warning" && !warningsSounded.has(a.id));
+  if (pending.length && playTone("warning")) for (const a of pending) warningsSounded.add(a.id);
+}
+
+function drawTitle() {
+  const criticals = loud(Date.now()).filter(a => a.severity === "critical").length;
+  document.title = criticals ? `(${criticals}) ${TITLE}` : TITLE;
+}
+
+/** Most urgent first: sounding before snoozed, severity, escalation, then the one waiting longest. */
+function urgency(now) {
+  return (a, b) => (Number(snoozedForStaff(a, now)) - Number(snoozedForStaff(b, now)))
+    || (SEVERITY_ORDER[b.severity] || 0) - (SEVERITY_ORDER[a.severity] || 0)
+    || b.escalation_level - a.escalation_level
+    || new Date(a.created_at) - new Date(b.created_at);
+}
+
+function drawBanner() {
+  const banner = document.getElementById("alert-banner");
+  const now = Date.now();
+  const rows = open.slice().sort(urgency(now));
+  const limit = bannerRows();
+  const signature = limit + "/" + rows.map(a => `${a.id}:${a.severity}:${snoozedForStaff(a, now)}:${a.escalation_level}:${a.headline}`).join(",");
+  if (signature === bannerSignature) return;
+  bannerSignature = signature;
+  if (!rows.length) {
+    banner.hidden = true;
+    clear(banner);
+    delete banner.dataset.severity;
+    return;
+  }
+  const alarming = rows.filter(a => !snoozedForStaff(a, now));
+  const tone = alarming.length ? alarming[0].severity : "snoozed";
+  banner.className = `alert-banner banner-${tone}`;
+  banner.dataset.severity = tone;
+  put(banner,
+    h("div", { class: "banner-head" },
+      h("h2", { class: "banner-title" }, bannerTitle(alarming, rows.length - alarming.length)),
+      h("a", { href: "#/alerts", class: "button small secondary" }, "All alerts")),
+    h("ul", { class: "banner-list" }, rows.slice(0, limit).map(a => bannerRow(a, now))),
+    rows.length > limit ? h("p", { class: "banner-more" }, h("a", { href: "#/alerts" }, `and ${rows.length - limit} more unacknowledged`)) : null);
+  banner.hidden = false;
+}
+
+function bannerTitle(alarming, snoozed) {
+  const bySeverity = ["critical", "warning", "info"]
+    .map(s => [s, alarming.filter(a => a.severity === s).length]).filter(([, n]) => n)
+    .map(([s, n]) => `${n} ${s}`);
+  const parts = [bySeverity.length ? `Unacknowledged: ${bySeverity.join(", ")}` : "No alarm sounding"];
+  if (snoozed) parts.push(`${snoozed} snoozed`);
+  return parts.join(" · ");
+}
+
+function bannerRow(a, now) {
+  const snoozed = snoozedForStaff(a, now);
+  const escalation = escalationText(a);
+  return h("li", { class: `banner-alert ${snoozed ? "is-snoozed" : `is-${a.severity}`}`, dataset: { alertId: a.id, severity: a.severity } },
+    severityBadge(a.severity),
+    h("span", { class: "banner-text" },
+      h("span", { class: "banner-headline" }, a.headline),
+      h("span", { class: "banner-when" }, openTimes(a),
+        escalation ? ` · ${escalation}` : null,
+        snoozed ? ` · ${snoozeText(a, now)}` : null)),
+    h("span", { class: "banner-actions" },
+      acknowledgeButton(a, poll),
+      h("a", { href: `#/patients/${a.patient_id}`, class: "button small secondary" }, "Open patient")));
+}
+
+/** Read to screen readers once per new alert (the banner itself is redrawn and would repeat). */
+function say(text) {
+  const live = document.getElementById("alarm-live");
+  live.textContent = text;
+}
+
+function notifyDesktop(a) {
+  if (!("Notification" in window) || Notification.permission !== "granted") return;
+  try {
+    const n = new Notification(`${SEVERITY_WORDS[a.severity] || a.severity} alert: ${alertWho(a)}`, {
+      body: a.headline,
+      tag: `carewatch-alert-${a.id}`,  // several open tabs show it once
+      requireInteraction: a.severity === "critical",
+    });
+    n.addEventListener("click", () => {
+      window.focus();
+      location.hash = `#/patients/${a.patient_id}`;
+      n.close();
+    });
+  } catch {
+    // Some mobile browsers allow notifications only from a service worker: the banner and sound remain.
+  }
+}

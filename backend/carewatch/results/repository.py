@@ -1,0 +1,293 @@
+"""Read queries of the results API (speed, bouts, events, daily summaries).  Never commits."""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+from typing import Any
+
+from sqlalchemy import Row, func, select, text
+from sqlalchemy.orm import InstrumentedAttribute, Session
+
+from carewatch.alerts.models import Alert
+from carewatch.devices.models import Device, DeviceAssignment
+from carewatch.ingest.models import FrameChunk
+from carewatch.patients.models import Patient
+from carewatch.webhooks.models import WebhookDelivery, WebhookSubscription
+from carewatch.windows.models import AnalysisWindow, Bout, DailySummary, DetectedEvent, WindowResult
+
+
+def current_devices(session: Session, patient_ids: list[int]) -> dict[int, list[tuple[int, str, datetime | None]]]:
+    """Per patient: ``(device_id, serial, last_frame_at)`` of the boards they wear now."""
+    out: dict[int, list[tuple[int, str, datetime | None]]] = {}
+    rows = session.execute(
+        select(DeviceAssignment.patient_id, Device.id, Device.serial_number, Device.last_frame_at)
+        .join(Device, Device.id == DeviceAssignment.device_id)
+        .where(DeviceAssignment.end_at.is_(None), DeviceAssignment.patient_id.in_(patient_ids))
+    )
+    for pid, did, serial, last in rows:
+        out.setdefault(pid, []).append((did, serial, last))
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class DaySummary:
+    """The columns of a patient's daily summary the overview shows."""
+
+    day: str
+    active_min: float
+    still_min: float
+    covered_min: float
+    n_bouts: int
+    distance_m: float
+    night_active_min: float
+    pattern_min: dict[str, Any]
+
+
+def summaries_of_days(session: Session, days: dict[int, str]) -> dict[int, DaySummary]:
+    """The summary of ``days[patient_id]`` for each patient that has one."""
+    if not days:
+        return {}
+    rows = session.execute(
+        select(
+            DailySummary.patient_id,
+            DailySummary.day,
+            DailySummary.active_min,
+            DailySummary.still_min,
+            DailySummary.covered_min,
+            DailySummary.n_bouts,
+            DailySummary.distance_m,
+            DailySummary.night_active_min,
+            DailySummary.pattern_min,
+        ).where(DailySummary.patient_id.in_(list(days)), DailySummary.day.in_(set(days.values())))
+    )
+    return {
+        pid: DaySummary(day, active, still, covered, n_bouts, distance, night, patterns)
+        for pid, day, active, still, covered, n_bouts, distance, night, patterns in rows
+        if days.get(pid) == day
+    }
+
+
+class _Decoded:
+    """Decoded JSON columns of window results, keyed by ``(window_id, analysed_at)``.
+
+    A re-analysis replaces the row with a new ``analysed_at``, so a cached
+    value is never stale; the cache only saves JSON decoding (most of the
+    cost of a day of speed history).
+    """
+
+    def __init__(self, size: int = 50_000) -> None:
+        self.size = size
+        self.items: OrderedDict[tuple[str, int, datetime], list[Any]] = OrderedDict()
+        self.lock = threading.Lock()
+
+    def get_many(
+        self, session: Session, column: InstrumentedAttribute[list[Any]], keys: list[tuple[int, datetime]]
+    ) -> dict[int, list[Any]]:
+        out: dict[int, list[Any]] = {}
+        missing: list[int] = []
+        with self.lock:
+            for wid, at in keys:
+                v = self.items.get((column.key, wid, at))
+                if v is None:
+                    missing.append(wid)
+                else:
+                    out[wid] = v
+        if missing:
+            rows = session.execute(
+                select(WindowResult.window_id, WindowResult.analysed_at, column).where(
+                    WindowResult.window_id.in_(missing)
+                )
+            ).all()
+            with self.lock:
+                for wid, at, value in rows:
+                    out[wid] = value
+                    self.items[(column.key, wid, at)] = value
+                while len(self.items) > self.size:
+                    self.items.popitem(last=False)
+        return out
+
+
+_decoded = _Decoded()
+
+
+def latest_results(session: Session, patient_ids: list[int]) -> dict[int, tuple[datetime, list[Any] | None]]:
+    """Per patient: start and 1 Hz speed of the newest analysed window.
+
+    One statement of the same shape for any number of patients (so it is
+    compiled once), one index probe of ``(patient_id, start_at)`` each.
+    """
+    if not patient_ids:
+        return {}
+    newest = (
+        select(AnalysisWindow.id)
+        .where(AnalysisWindow.patient_id == Patient.id, AnalysisWindow.analysed_at.is_not(None))
+        .order_by(AnalysisWindow.start_at.desc())
+        .limit(1)
+        .correlate(Patient)
+        .scalar_subquery()
+    )
+    rows = session.execute(
+        select(WindowResult.window_id, WindowResult.patient_id, WindowResult.start_at, WindowResult.analysed_at).where(
+            WindowResult.window_id.in_(select(newest).where(Patient.id.in_(patient_ids)))
+        )
+    ).all()
+    speeds = _decoded.get_many(session, WindowResult.speed_1hz_mps, [(r[0], r[3]) for r in rows])
+    return {pid: (start, speeds.get(wid)) for wid, pid, start, _ in rows}
+
+
+MAX_WINDOW = timedelta(hours=1)
+
+
+"""Windows are shorter than this: a window starting earlier cannot overlap a range."""
+
+
+def _windows_in(
+    session: Session, patient_id: int, start_at: datetime, end_at: datetime
+) -> Sequence[Row[int, datetime, datetime]]:
+    """``(window_id, start_at, analysed_at)`` of the patient's window results overlapping the range."""
+    return session.execute(
+        select(WindowResult.window_id, WindowResult.start_at, WindowResult.analysed_at)
+        .where(
+            WindowResult.patient_id == patient_id,
+            WindowResult.start_at < end_at,
+            WindowResult.start_at > start_at - MAX_WINDOW,
+        )
+        .order_by(WindowResult.start_at)
+    ).all()
+
+
+def speed_seconds(
+    session: Session, patient_id: int, start_at: datetime, end_at: datetime
+) -> list[tuple[datetime, list[Any]]]:
+    """``(window start, 1 Hz speeds)`` of the patient's windows overlapping the range, in time order."""
+    rows = _windows_in(session, patient_id, start_at, end_at)
+    speeds = _decoded.get_many(session, WindowResult.speed_1hz_mps, [(r[0], r[2]) for r in rows])
+    return [(start, speeds[wid]) for wid, start, _ in rows if wid in speeds]
+
+
+def speed_minutes(session: Session, patient_id: int, start_at: datetime, end_at: datetime) -> list[dict[str, Any]]:
+    """Per-minute statistics (dicts with ``t`` epoch s) of the windows overlapping the range."""
+    rows = _windows_in(session, patient_id, start_at, end_at)
+    minutes = _decoded.get_many(session, WindowResult.minutes, [(r[0], r[2]) for r in rows])
+    out: list[dict[str, Any]] = []
+    for wid, _, _ in rows:
+        out.extend(minutes.get(wid, ()))
+    return out
+
+
+def bouts(session: Session, patient_id: int, start_at: datetime, end_at: datetime, *, limit: int) -> list[Bout]:
+    return list(
+        session.scalars(
+            select(Bout)
+            .where(Bout.patient_id == patient_id, Bout.start_at >= start_at, Bout.start_at < end_at)
+            .order_by(Bout.start_at)
+            .limit(limit)
+        )
+    )
+
+
+def events(
+    session: Session, patient_id: int, start_at: datetime, end_at: datetime, *, limit: int
+) -> list[DetectedEvent]:
+    return list(
+        session.scalars(
+            select(DetectedEvent)
+            .where(DetectedEvent.patient_id == patient_id, DetectedEvent.at >= start_at, DetectedEvent.at < end_at)
+            .order_by(DetectedEvent.at)
+            .limit(limit)
+        )
+    )
+
+
+def daily(session: Session, patient_id: int, first_day: str, last_day: str) -> list[DailySummary]:
+    return list(
+        session.scalars(
+            select(DailySummary)
+            .where(DailySummary.patient_id == patient_id, DailySummary.day >= first_day, DailySummary.day <= last_day)
+            .order_by(DailySummary.day)
+        )
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class AlertCount:
+    kind: str
+    severity: str
+    status: str
+    count: int
+
+
+@dataclass(frozen=True, slots=True)
+class MetricCounts:
+    """What ``/metrics`` reads from the database at a scrape."""
+
+    frames_recent: int  # frames ingested since the cut-off
+    windows: dict[str, int]  # by status
+    alerts: list[AlertCount]  # by kind, severity and status
+    deliveries: dict[str, int]  # webhook deliveries by status
+    subscriptions_disabled: int
+
+
+def metric_counts(session: Session, since: datetime) -> MetricCounts:
+    """Counters for ``/metrics``: frames ingested since ``since``, window backlog, alerts, webhook failures."""
+    frames = session.scalar(
+        select(func.coalesce(func.sum(FrameChunk.end_seq - FrameChunk.start_seq), 0)).where(
+            FrameChunk.received_at >= since
+        )
+    )
+    windows = dict(session.execute(select(AnalysisWindow.status, func.count()).group_by(AnalysisWindow.status)).all())
+    alerts = [
+        AlertCount(kind, severity, status, n)
+        for kind, severity, status, n in session.execute(
+            select(Alert.kind, Alert.severity, Alert.status, func.count()).group_by(
+                Alert.kind, Alert.severity, Alert.status
+            )
+        )
+    ]
+    deliveries = dict(
+        session.execute(select(WebhookDelivery.status, func.count()).group_by(WebhookDelivery.status)).all()
+    )
+    disabled = session.scalar(
+        select(func.count()).select_from(WebhookSubscription).where(WebhookSubscription.disabled_at.is_not(None))
+    )
+    return MetricCounts(
+        frames_recent=int(frames or 0),
+        windows={k: int(v) for k, v in windows.items()},
+        alerts=alerts,
+        deliveries={k: int(v) for k, v in deliveries.items()},
+        subscriptions_disabled=int(disabled or 0),
+    )
+
+
+def seed_analysed_windows(
+    session: Session,
+    windows: list[dict[str, Any]],
+    results_rows: list[dict[str, Any]],
+    bouts_rows: list[dict[str, Any]],
+) -> None:
+    """Insert finished windows with their results and bouts in bulk (no pipeline run).
+
+    ``windows`` are ``AnalysisWindow`` column dicts with an explicit ``id``;
+    results and bouts refer to them by ``window_id``.
+    """
+    from sqlalchemy import insert
+
+    session.execute(insert(AnalysisWindow), windows)
+    if session.get_bind().dialect.name == "postgresql":  # explicit ids: move the sequence past them
+        session.execute(
+            text(
+                "SELECT setval(pg_get_serial_sequence('analysis_windows', 'id'), "
+                "(SELECT max(id) FROM analysis_windows))"
+            )
+        )
+    session.execute(insert(WindowResult), results_rows)
+    if bouts_rows:
+        session.execute(insert(Bout), bouts_rows)
+
+
+def next_window_id(session: Session) -> int:
+    return int(session.scalar(select(func.coalesce(func.max(AnalysisWindow.id), 0))) or 0) + 1

@@ -1,0 +1,184 @@
+"""Subscriptions of a patient's alerts: signed webhooks and notification channels (Apprise URLs).
+
+Relatives manage the subscriptions they own (made by them, or by an admin
+for them); admins manage all; nurses read them.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Request, Response
+
+from carewatch.accounts.dependencies import CurrentUser, Principal, VisiblePatient
+from carewatch.accounts.enums import Role
+from carewatch.api.deps import SessionDep, SettingsDep, WriteSessionDep
+from carewatch.api.problems import responses
+from carewatch.webhooks import service as webhook_service
+from carewatch.webhooks.schemas import (
+    AttemptOut,
+    DeliveryOut,
+    SecretRotation,
+    SubscriptionCreate,
+    SubscriptionCreated,
+    SubscriptionOut,
+    SubscriptionUpdate,
+    TestSent,
+)
+
+router = APIRouter(tags=["webhooks"], responses=responses(401))
+SubId = Annotated[int, Path(ge=1, le=2**31 - 1)]
+
+
+def _created(new: webhook_service.NewSecret) -> SubscriptionCreated:
+    return SubscriptionCreated(**webhook_service.describe(new.subscription).model_dump(), secret=new.secret)
+
+
+@router.get(
+    "/webhooks",
+    response_model=list[SubscriptionOut],
+    summary="Subscriptions I may see (a relative: every one they own, also those an admin made for them)",
+)
+def list_all(user: CurrentUser, session: SessionDep) -> list[SubscriptionOut]:
+    return [webhook_service.describe(s) for s in webhook_service.visible_subscriptions(session, viewer=user)]
+
+
+@router.get(
+    "/patients/{patient_id}/webhooks",
+    response_model=list[SubscriptionOut],
+    responses=responses(404),
+    summary="The patient's subscriptions (a relative sees their own)",
+)
+def list_of_patient(patient: VisiblePatient, user: CurrentUser, session: SessionDep) -> list[SubscriptionOut]:
+    subs = webhook_service.subscriptions_of_patient(session, patient_id=patient.id, viewer=user)
+    return [webhook_service.describe(s) for s in subs]
+
+
+@router.post(
+    "/patients/{patient_id}/webhooks",
+    response_model=SubscriptionCreated,
+    status_code=201,
+    responses=responses(403, 404, 422),
+    summary="Subscribe a webhook endpoint or a notification channel to the patient's alerts (admins: for a relative)",
+)
+def create(
+    request: Request,
+    patient: VisiblePatient,
+    body: SubscriptionCreate,
+    user: CurrentUser,
+    session: WriteSessionDep,
+    settings: SettingsDep,
+) -> SubscriptionCreated:
+    new = webhook_service.create_subscription(
+        session,
+        pepper=settings.pepper,
+        settings=request.app.state.webhook_settings,
+        patient_id=patient.id,
+        url=body.url,
+        preferences=webhook_service.Preferences(
+            kinds=tuple(body.kinds),
+            min_severity=body.min_severity,
+            follow_ups=tuple(body.follow_ups),
+            quiet_hours=None if body.quiet_hours is None else (body.quiet_hours.start_hour, body.quiet_hours.end_hour),
+            timezone=body.timezone,
+            description=body.description,
+        ),
+        for_user_id=body.for_user_id,
+        viewer=user,
+    )
+    return _created(new)
+
+
+@router.get(
+    "/webhooks/{subscription_id}", response_model=SubscriptionOut, responses=responses(404), summary="One subscription"
+)
+def get_one(subscription_id: SubId, user: CurrentUser, session: SessionDep) -> SubscriptionOut:
+    sub = webhook_service.visible_subscription(session, subscription_id=subscription_id, viewer=user)
+    return webhook_service.describe(sub)
+
+
+@router.patch(
+    "/webhooks/{subscription_id}",
+    response_model=SubscriptionOut,
+    responses=responses(403, 404, 409, 422),
+    summary="Change, pause or resume, or re-enable a subscription",
+)
+def update(
+    subscription_id: SubId, body: SubscriptionUpdate, user: CurrentUser, session: WriteSessionDep
+) -> SubscriptionOut:
+    sub = webhook_service.update_subscription(session, subscription_id=subscription_id, changes=body, viewer=user)
+    return webhook_service.describe(sub)
+
+
+@router.delete(
+    "/webhooks/{subscription_id}",
+    status_code=204,
+    responses=responses(403, 404),
+    summary="Delete a subscription and its delivery log",
+)
+def delete(subscription_id: SubId, user: CurrentUser, session: WriteSessionDep) -> Response:
+    webhook_service.delete_subscription(session, subscription_id=subscription_id, viewer=user)
+    return Response(status_code=204)
+
+
+@router.post(
+    "/webhooks/{subscription_id}/secret",
+    response_model=SubscriptionCreated,
+    responses=responses(403, 404, 409, 422),
+    summary="Rotate a webhook's signing secret (the new one is shown once; the old one signs beside it for a while)",
+)
+def rotate_secret(
+    subscription_id: SubId, body: SecretRotation, user: CurrentUser, session: WriteSessionDep, settings: SettingsDep
+) -> SubscriptionCreated:
+    new = webhook_service.new_secret(
+        session,
+        pepper=settings.pepper,
+        subscription_id=subscription_id,
+        overlap_s=body.overlap_hours * 3600.0,
+        viewer=user,
+    )
+    return _created(new)
+
+
+@router.post(
+    "/webhooks/{subscription_id}/test",
+    response_model=TestSent,
+    status_code=202,
+    responses=responses(403, 404, 409),
+    summary="Queue a webhook.test message now (never held by quiet hours)",
+)
+def test_send(subscription_id: SubId, user: CurrentUser, session: WriteSessionDep) -> TestSent:
+    delivery_id = webhook_service.queue_test(session, subscription_id=subscription_id, viewer=user)
+    return TestSent(delivery_id=delivery_id)
+
+
+@router.get(
+    "/webhooks/{subscription_id}/deliveries",
+    response_model=list[DeliveryOut],
+    responses=responses(404),
+    summary="Newest deliveries with every attempt (status, latency, first bytes of the answer)",
+)
+def deliveries(subscription_id: SubId, user: CurrentUser, session: SessionDep, limit: int = 100) -> list[DeliveryOut]:
+    log = webhook_service.delivery_log(session, subscription_id=subscription_id, viewer=user, limit=limit)
+    return [
+        DeliveryOut(
+            id=entry.delivery.id,
+            alert_id=entry.delivery.alert_id,
+            event_type=entry.delivery.event_type,
+            message_id=entry.delivery.message_id,
+            status=entry.delivery.status,
+            attempts=entry.delivery.attempts,
+            next_attempt_at=entry.delivery.next_attempt_at,
+            last_status_code=entry.delivery.last_status_code,
+            created_at=entry.delivery.created_at,
+            completed_at=entry.delivery.completed_at,
+            log=[_attempt_seen_by(user, AttemptOut.model_validate(a)) for a in entry.attempts],
+        )
+        for entry in log
+    ]
+
+
+def _attempt_seen_by(user: Principal, attempt: AttemptOut) -> AttemptOut:
+    """Admins read the first bytes of the endpoint's answer; for anyone else a webhook must not be a way
+    to read what some server answers (status, latency and error say whether delivery works)."""
+    return attempt if user.role == Role.ADMIN else attempt.model_copy(update={"response_head": None})

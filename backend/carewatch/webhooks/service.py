@@ -1,0 +1,424 @@
+"""Subscriptions (webhooks and notification channels): create, change, pause, rotate the secret, send a
+test message, queue an alert's messages and follow-ups, revoke on lost access.
+
+:func:`subscribe`, :func:`subscribe_channel`, :func:`rotate_secret`, :func:`send_test`,
+:func:`notify_alert`, :func:`queue_follow_ups` and :func:`revoke_subscriptions` work inside their
+caller's transaction (the CLI, the demo, the benches and other domains' services call them too); the
+functions after them are what the endpoints call, and each commits its own.  A subscription has an
+owner, whose access to the patient governs delivery: relatives manage the ones they own (an admin may
+make one for them), admins manage all, nurses read them (a change by a nurse is a
+:class:`~carewatch.errors.ForbiddenError`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from datetime import datetime, timedelta
+from typing import Any
+
+from sqlalchemy.orm import Session
+
+from carewatch.accounts import repository as accounts_repo
+from carewatch.accounts.enums import Role
+from carewatch.accounts.service import Principal
+from carewatch.alerts.enums import AlertKind, Severity
+from carewatch.alerts.models import Alert
+from carewatch.errors import ConflictError, ForbiddenError, InputError, NotFoundError
+from carewatch.patients import repository as patients_repo
+from carewatch.store.models import utcnow
+from carewatch.webhooks import channels, message, payload, quiet, secrets
+from carewatch.webhooks import repository as webhooks_repo
+from carewatch.webhooks.enums import Channel, EventType, FollowUp
+from carewatch.webhooks.models import WebhookAttempt, WebhookDelivery, WebhookSubscription
+from carewatch.webhooks.schemas import QuietHours, SubscriptionOut, SubscriptionUpdate
+from carewatch.webhooks.settings import WebhookSettings
+from carewatch.webhooks.targets import check_target
+
+
+@dataclass(frozen=True)
+class Preferences:
+    """What a subscription wants beyond its URL: alert filters, follow-ups, quiet hours and its owner."""
+
+    kinds: tuple[str, ...] = ()
+    min_severity: str = Severity.INFO
+    follow_ups: tuple[str, ...] = tuple(FollowUp)
+    quiet_hours: tuple[int, int] | None = None
+    timezone: str | None = None
+    """Of the quiet hours; None: the patient's."""
+    owner_id: int | None = None
+    """None: the site's operator (CLI, demo)."""
+    description: str = ""
+
+
+def _checked_kinds(kinds: Sequence[str]) -> list[str]:
+    unknown = [k for k in kinds if k not in tuple(AlertKind)]
+    if unknown:
+        raise InputError(f"unknown alert kinds {unknown}; choose from {', '.join(AlertKind)}", field="kinds")
+    return list(kinds)
+
+
+def _checked_follow_ups(follow_ups: Sequence[str]) -> list[str]:
+    unknown = [f for f in follow_ups if f not in tuple(FollowUp)]
+    if unknown:
+        raise InputError(f"unknown follow-ups {unknown}; choose from {', '.join(FollowUp)}", field="follow_ups")
+    order = list(FollowUp)
+    return sorted(set(follow_ups), key=lambda f: order.index(FollowUp(f)))
+
+
+def _add(
+    session: Session,
+    patient_id: int,
+    url: str,
+    channel: Channel,
+    sealed: tuple[bytes, bytes],
+    preferences: Preferences,
+    created_by: str,
+) -> WebhookSubscription:
+    if preferences.quiet_hours is not None:
+        quiet.checked(*preferences.quiet_hours)
+    patient = patients_repo.get_patient(session, patient_id)
+    timezone = preferences.timezone or (patient.timezone if patient else "UTC")
+    quiet.zone(timezone)
+    return webhooks_repo.add_subscription(
+        session,
+        patient_id,
+        url,
+        channel=channel,
+        owner_id=preferences.owner_id,
+        kinds=_checked_kinds(preferences.kinds),
+        min_severity=preferences.min_severity,
+        follow_ups=_checked_follow_ups(preferences.follow_ups),
+        timezone=timezone,
+        quiet_hours=preferences.quiet_hours,
+        secret_nonce=sealed[0],
+        secret_ciphertext=sealed[1],
+        description=preferences.description,
+        created_by=created_by,
+    )
+
+
+def subscribe(
+    session: Session,
+    pepper: bytes,
+    settings: WebhookSettings,
+    patient_id: int,
+    url: str,
+    *,
+    kinds: list[str] | None = None,
+    min_severity: Severity = Severity.INFO,
+    description: str = "",
+    created_by: str = "",
+    preferences: Preferences | None = None,
+) -> tuple[WebhookSubscription, str]:
+    """A new webhook subscription and its ``whsec_…`` secret (returned here only); the URL is stored
+    normalised.  ``preferences`` (when given) replace ``kinds``, ``min_severity`` and ``description``."""
+    url = check_target(url, allow_private=settings.allow_private_targets)
+    prefs = preferences or Preferences(tuple(kinds or ()), min_severity, description=description)
+    secret = secrets.new_secret()
+    sub = _add(session, patient_id, url, Channel.WEBHOOK, secrets.encrypt(pepper, secret), prefs, created_by)
+    return sub, secret
+
+
+def subscribe_channel(
+    session: Session,
+    pepper: bytes,
+    settings: WebhookSettings,
+    patient_id: int,
+    url: str,
+    *,
+    preferences: Preferences,
+    created_by: str = "",
+) -> WebhookSubscription:
+    """A new notification channel (an Apprise URL, checked like a webhook's target): stored encrypted,
+    shown redacted."""
+    channel = channels.check(
+        url, allow_private=settings.allow_private_targets, allow_unchecked=settings.allow_unchecked_channels
+    )
+    sealed = secrets.encrypt(pepper, channel.url, secrets.CHANNEL_URL)
+    return _add(session, patient_id, channel.redacted, Channel.APPRISE, sealed, preferences, created_by)
+
+
+def rotate_secret(
+    session: Session, pepper: bytes, sub: WebhookSubscription, *, overlap_s: float, now: datetime | None = None
+) -> str:
+    """A new ``whsec_…`` secret for ``sub`` (returned here only); the current one keeps signing beside it
+    for ``overlap_s`` (0: at once replaced).  A rotation during an overlap ends the older overlap."""
+    now = now or utcnow()
+    secret = secrets.new_secret()
+    sub.previous_secret_nonce, sub.previous_secret_ciphertext = sub.secret_nonce, sub.secret_ciphertext
+    sub.previous_secret_expires_at = now + timedelta(seconds=overlap_s)
+    sub.secret_nonce, sub.secret_ciphertext = secrets.encrypt(pepper, secret)
+    sub.secret_rotated_at = now
+    if overlap_s <= 0:
+        sub.previous_secret_nonce = sub.previous_secret_ciphertext = sub.previous_secret_expires_at = None
+    return secret
+
+
+def send_test(session: Session, subscription_id: int) -> int:
+    """Queue a ``webhook.test`` message to the subscription now (never held by quiet hours); returns the
+    delivery id."""
+    sub = session.get(WebhookSubscription, subscription_id)
+    if sub is None:
+        raise InputError("no such subscription", field="subscription_id")
+    patient = message.patient_facts(session, sub.patient_id)
+    data = payload.test_data(sub.id, sub.patient_id, message.message_of_test(patient))
+    now = utcnow()
+    return webhooks_repo.add_delivery(
+        session, sub.id, None, EventType.TEST, payload.body(EventType.TEST, data, now), now
+    ).id
+
+
+def _queue(
+    session: Session, sub: WebhookSubscription, alert: Alert, event: EventType, data: dict[str, Any], now: datetime
+) -> WebhookDelivery:
+    """Queue ``event`` of ``alert`` to ``sub``: due now, or at the end of the subscription's quiet hours
+    unless the alert is critical.  The body is fixed here and sent byte for byte on every attempt."""
+    due = now
+    if alert.severity != Severity.CRITICAL and sub.quiet_start_hour is not None and sub.quiet_end_hour is not None:
+        due = (
+            quiet.release_at(now, start_hour=sub.quiet_start_hour, end_hour=sub.quiet_end_hour, timezone=sub.timezone)
+            or now
+        )
+    return webhooks_repo.add_delivery(session, sub.id, alert.id, event, payload.body(event, data, now), due)
+
+
+def notify_alert(session: Session, *, alert: Alert, dashboard_url: str, now: datetime) -> int:
+    """Queue ``alert.created`` to every subscription that wants the alert; returns how many.  The
+    caller decides whether the alert is one to notify (audience, snoozes)."""
+    subs = webhooks_repo.matching_subscriptions(session, alert)
+    if not subs:
+        return 0
+    patient = message.patient_facts(session, alert.patient_id)
+    link = payload.dashboard_link(dashboard_url, alert)
+    text = message.alert_message(alert, patient, EventType.ALERT_CREATED, at=now, by=None, link=link)
+    data = payload.alert_data(alert, patient, text, link=link)
+    for sub in subs:
+        _queue(session, sub, alert, EventType.ALERT_CREATED, data, now)
+    return len(subs)
+
+
+def queue_follow_ups(
+    session: Session, *, alert: Alert, event: EventType, now: datetime, actor: str, dashboard_url: str | None = None
+) -> int:
+    """Queue the follow-up ``event`` of ``alert`` (acknowledged, resolved, withdrawn, re-notified or
+    escalated; ``actor``: who did it, a username or ``system``) to the subscriptions it was sent to that
+    chose that follow-up; returns how many.  Without ``dashboard_url`` a follow-up links where the
+    subscription's first message of the alert linked: acknowledging and resolving have no site settings
+    at hand."""
+    subs = webhooks_repo.follow_up_subscriptions(session, alert.id, event)
+    if not subs:
+        return 0
+    patient = message.patient_facts(session, alert.patient_id)
+    by = message.actor_words(session, actor)
+    for sub in subs:
+        link = (
+            payload.dashboard_link(dashboard_url, alert)
+            if dashboard_url is not None
+            else payload.link_of(webhooks_repo.first_body(session, sub.id, alert.id))
+        )
+        text = message.alert_message(alert, patient, event, at=now, by=by, link=link)
+        _queue(session, sub, alert, event, payload.alert_data(alert, patient, text, link=link, by=by), now)
+    return len(subs)
+
+
+def revoke_subscriptions(session: Session, *, user_id: int, reason: str, patient_id: int | None = None) -> int:
+    """Disable the live subscriptions ``user_id`` owns (of one patient, or all) that they may no longer
+    receive, and cancel their pending deliveries: in the transaction that took the access away."""
+    return webhooks_repo.revoke_subscriptions(session, user_id, reason, patient_id=patient_id)
+
+
+# --- what the endpoints call --------------------------------------------------------------------
+
+MAX_DELIVERIES = 1000
+
+
+@dataclass(frozen=True)
+class NewSecret:
+    """A subscription and its new ``whsec_…`` signing secret (shown this once; None for a channel)."""
+
+    subscription: WebhookSubscription
+    secret: str | None
+
+
+@dataclass(frozen=True)
+class DeliveryLog:
+    """A delivery and every attempt at it, oldest attempt first."""
+
+    delivery: WebhookDelivery
+    attempts: list[WebhookAttempt]
+
+
+def describe(sub: WebhookSubscription) -> SubscriptionOut:
+    hours = (
+        None
+        if sub.quiet_start_hour is None or sub.quiet_end_hour is None
+        else QuietHours(start_hour=sub.quiet_start_hour, end_hour=sub.quiet_end_hour)
+    )
+    return SubscriptionOut.model_validate(sub).model_copy(update={"quiet_hours": hours})
+
+
+def _may_manage(viewer: Principal) -> None:
+    if viewer.role == Role.NURSE:
+        raise ForbiddenError("nurses can read subscriptions, not change them")
+
+
+def _may_use(session: Session, sub: WebhookSubscription, viewer: Principal) -> None:
+    """A change other than deleting needs the owner's access to the patient (a relative's own, now)."""
+    _may_manage(viewer)
+    if not viewer.is_staff and not patients_repo.is_linked(session, sub.patient_id, viewer.id):
+        raise ConflictError("you may no longer see this patient: delete the subscription, or ask to be linked again")
+
+
+def visible_subscription(session: Session, *, subscription_id: int, viewer: Principal) -> WebhookSubscription:
+    """The subscription if ``viewer`` may see it (staff: every one; a relative: those they own, also of a
+    patient they were unlinked from, so that they see why it stopped and can delete it);
+    :class:`NotFoundError` otherwise."""
+    sub = webhooks_repo.get_subscription(session, subscription_id)
+    if sub is None or (not viewer.is_staff and sub.owner_id != viewer.id):
+        raise NotFoundError("no such subscription")
+    return sub
+
+
+def visible_subscriptions(session: Session, *, viewer: Principal) -> list[WebhookSubscription]:
+    """Every subscription ``viewer`` may see: staff all, a relative those they own (whoever made them)."""
+    return webhooks_repo.subscriptions(session, None, None if viewer.is_staff else viewer.id)
+
+
+def subscriptions_of_patient(session: Session, *, patient_id: int, viewer: Principal) -> list[WebhookSubscription]:
+    """The subscriptions of a patient ``viewer`` may see (a relative: those they own)."""
+    return webhooks_repo.subscriptions(session, [patient_id], None if viewer.is_staff else viewer.id)
+
+
+def _owner(session: Session, *, patient_id: int, for_user_id: int | None, viewer: Principal) -> int:
+    """Who owns a subscription ``viewer`` makes: themselves, or (an admin's choice) a relative linked to the
+    patient or another admin."""
+    if for_user_id is None or for_user_id == viewer.id:
+        return viewer.id
+    if viewer.role != Role.ADMIN:
+        raise ForbiddenError("only admins make subscriptions for someone else")
+    user = accounts_repo.get_user(session, for_user_id)
+    if user is None or user.disabled_at is not None:
+        raise InputError("no such enabled user", field="for_user_id")
+    if not (
+        user.role == Role.ADMIN
+        or (user.role == Role.RELATIVE and patients_repo.is_linked(session, patient_id, user.id))
+    ):
+        raise InputError("the owner must be a relative linked to the patient, or an admin", field="for_user_id")
+    return user.id
+
+
+def create_subscription(
+    session: Session,
+    *,
+    pepper: bytes,
+    settings: WebhookSettings,
+    patient_id: int,
+    url: str,
+    preferences: Preferences,
+    for_user_id: int | None,
+    viewer: Principal,
+) -> NewSecret:
+    """Subscribe ``url`` (a webhook, or an Apprise URL: a channel) to the patient's alerts, made by
+    ``viewer`` (who may see the patient) for themselves or, an admin, for ``for_user_id``."""
+    _may_manage(viewer)
+    owner_id = _owner(session, patient_id=patient_id, for_user_id=for_user_id, viewer=viewer)
+    prefs = replace(preferences, owner_id=owner_id)
+    new: NewSecret
+    try:
+        if channels.is_channel_url(url):
+            sub = subscribe_channel(
+                session, pepper, settings, patient_id, url, preferences=prefs, created_by=viewer.username
+            )
+            new = NewSecret(sub, None)
+        else:
+            new = NewSecret(
+                *subscribe(session, pepper, settings, patient_id, url, preferences=prefs, created_by=viewer.username)
+            )
+    except ValueError as exc:  # urlsplit: bad port, bad IPv6 literal
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"not a valid URL: {exc}", field="url") from None
+    session.commit()
+    return new
+
+
+def update_subscription(
+    session: Session, *, subscription_id: int, changes: SubscriptionUpdate, viewer: Principal
+) -> WebhookSubscription:
+    """Apply ``changes`` to a subscription ``viewer`` may manage.  Pausing drops the messages not sent yet
+    (a paused subscription is sent nothing new; unpaused, it does not catch up).  Re-enabling one that
+    was disabled needs its owner's access to the patient: a relative linked again re-enables theirs."""
+    sub = visible_subscription(session, subscription_id=subscription_id, viewer=viewer)
+    _may_use(session, sub, viewer)
+    now = utcnow()
+    if changes.enabled and sub.disabled_at is not None:
+        if not webhooks_repo.owner_may_receive(session, sub):
+            raise ConflictError("its owner may not see the patient: it stays disabled")
+        sub.disabled_at = sub.disabled_reason = sub.failing_since = None
+    if changes.description is not None:
+        sub.description = changes.description
+    if changes.kinds is not None:
+        sub.kinds = _checked_kinds(changes.kinds)
+    if changes.min_severity is not None:
+        sub.min_severity = changes.min_severity
+    if changes.follow_ups is not None:
+        sub.follow_ups = _checked_follow_ups(changes.follow_ups)
+    if changes.timezone is not None:
+        quiet.zone(changes.timezone)
+        sub.timezone = changes.timezone
+    if "quiet_hours" in changes.model_fields_set:
+        hours = changes.quiet_hours
+        sub.quiet_start_hour, sub.quiet_end_hour = (
+            (None, None) if hours is None else quiet.checked(hours.start_hour, hours.end_hour)
+        )
+    if changes.paused is not None:
+        if changes.paused and not sub.paused:
+            webhooks_repo.cancel_in_flight(session, sub.id, now)
+        sub.paused = changes.paused
+    session.commit()
+    return sub
+
+
+def delete_subscription(session: Session, *, subscription_id: int, viewer: Principal) -> None:
+    """Delete a subscription and its delivery log (a relative: one they own, even after their access ended)."""
+    visible_subscription(session, subscription_id=subscription_id, viewer=viewer)
+    _may_manage(viewer)
+    webhooks_repo.delete_subscription(session, subscription_id)
+    session.commit()
+
+
+def new_secret(
+    session: Session, *, pepper: bytes, subscription_id: int, overlap_s: float, viewer: Principal
+) -> NewSecret:
+    """:func:`rotate_secret` of a webhook ``viewer`` may manage (a channel has no signing secret:
+    :class:`ConflictError`)."""
+    sub = visible_subscription(session, subscription_id=subscription_id, viewer=viewer)
+    _may_use(session, sub, viewer)
+    if sub.channel != Channel.WEBHOOK:
+        raise ConflictError("a notification channel has no signing secret")
+    secret = rotate_secret(session, pepper, sub, overlap_s=overlap_s)
+    session.commit()
+    return NewSecret(sub, secret)
+
+
+def queue_test(session: Session, *, subscription_id: int, viewer: Principal) -> int:
+    """:func:`send_test` to a subscription ``viewer`` may manage (paused or not); :class:`ConflictError`
+    when it is disabled. Returns the delivery id."""
+    sub = visible_subscription(session, subscription_id=subscription_id, viewer=viewer)
+    _may_use(session, sub, viewer)
+    if sub.disabled_at is not None:
+        raise ConflictError(f"the endpoint is disabled: {sub.disabled_reason}")
+    delivery_id = send_test(session, subscription_id)
+    session.commit()
+    return delivery_id
+
+
+def delivery_log(session: Session, *, subscription_id: int, viewer: Principal, limit: int) -> list[DeliveryLog]:
+    """The newest ``limit`` (1 … 1000) deliveries of a subscription ``viewer`` may see, with their attempts."""
+    visible_subscription(session, subscription_id=subscription_id, viewer=viewer)
+    limit = max(1, min(limit, MAX_DELIVERIES))
+    return [
+        DeliveryLog(delivery, attempts)
+        for delivery, attempts in webhooks_repo.recent_deliveries(session, subscription_id, limit)
+    ]

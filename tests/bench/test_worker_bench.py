@@ -1,0 +1,50 @@
+"""``carewatch bench-worker`` end to end on a small load (real PostgreSQL, real worker processes)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = [pytest.mark.postgres, pytest.mark.slow]
+
+
+def test_bench_worker_cli_reports_every_figure(postgres_url, tmp_path):
+    out = tmp_path / "bench.json"
+    admin = postgres_url.rsplit("/", 1)[0] + "/postgres"
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "carewatch",
+            "bench-worker",
+            "--database",
+            admin,
+            "--patients",
+            "2",
+            "--windows",
+            "1",
+            "--workers",
+            "2",
+            "--falls",
+            "1",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "seconds per 10-minute window" in run.stdout and "fall-to-webhook" in run.stdout
+    figures = json.loads(out.read_text())
+    print(run.stdout)
+    per = figures["per_window"]
+    assert per["windows"] == 2 and per["frames_per_window"] >= 600 * 162
+    assert 0 < per["read_s"] + per["analyse_s"] + per["write_s"] < 2.0 and 0 < per["pipeline_s"] < per["analyse_s"]
+    assert [t["workers"] for t in figures["throughput"]] == [2]
+    assert all(t["windows"] == 2 and t["windows_per_s"] > 0 for t in figures["throughput"])
+    # The 5 s target itself is asserted by the end-to-end test; here: a plausible figure even on a busy machine.
+    assert 0 < figures["fall_to_webhook"]["max_s"] < 15.0, run.stdout

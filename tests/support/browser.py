@@ -1,0 +1,40 @@
+"""Chromium through Playwright for the dashboard tests: launch arguments, logging in, screenshots."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from tests.support.dashboard import PASSWORD
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+SHOTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
+DOC_IMAGES = Path(__file__).resolve().parents[2] / "docs" / "img"
+
+
+def shot(page, name: str, full_page: bool = True) -> None:
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=full_page)
+
+
+def doc_shot(page, name: str) -> None:
+    """A screenshot of the viewport that docs/ embeds: into artifacts/, and into docs/img/ with CAREWATCH_DOCS_SCREENSHOTS=1."""
+    shot(page, name, full_page=False)
+    if os.environ.get("CAREWATCH_DOCS_SCREENSHOTS") == "1":
+        page.screenshot(path=str(DOC_IMAGES / f"{name}.png"), full_page=False)
+
+
+def login(page, base: str, username: str, password: str = PASSWORD) -> None:
+    page.goto(base + "/")
+    page.fill("#username", username)
+    page.fill("#password", password)
+    page.click("form button[type=submit]")
+    page.wait_for_selector("main[data-ready]", timeout=20000)
