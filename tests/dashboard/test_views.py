@@ -3,7 +3,9 @@
 Speed ranges (1 h, shift, 24 h, 7 d, custom) span what they say on an axis
 labelled in the patient's time zone; falls and alerts are marked; a patient
 without data reads "no data yet"; the phone layout fits 390 px; a relative
-sees the day in plain words; the clinical report opens from the patient page.
+sees the day in plain words; the clinical report opens from the patient page;
+axe-core finds no WCAG 2.2 AA violation on any page, light or dark, desktop or
+phone.
 One seeded SQLite database and one uvicorn for the module; tests wait for
 conditions, never for wall-clock bounds.
 """
@@ -20,7 +22,7 @@ from sqlalchemy import select
 
 from carewatch.store.db import Database
 from carewatch.windows.models import AnalysisWindow, DetectedEvent
-from tests.support.browser import CHROMIUM, login, shot
+from tests.support.browser import CHROMIUM, axe_violations, login, shot
 from tests.support.dashboard import PASSWORD, LiveBoards, Server, migrated_sqlite, seed
 
 pytestmark = pytest.mark.slow
@@ -239,3 +241,54 @@ def test_print_and_dark_mode(site, browser):
         expect(page.locator(hidden).first).to_be_hidden()
     expect(page.locator("#speed-chart .main-svg").first).to_be_visible()
     ctx.close()
+
+
+def scanned(page, where: str, ready: str = "main[data-ready='1']") -> list[str]:
+    page.wait_for_selector(ready)
+    page.wait_for_load_state("networkidle")
+    return [f"{where}: {v}" for v in axe_violations(page)]
+
+
+@pytest.mark.parametrize(
+    ("scheme", "width", "height"), [("light", 1366, 900), ("dark", 1366, 900), ("light", 390, 844), ("dark", 390, 844)]
+)
+def test_axe_finds_no_violation_on_any_page(site, browser, scheme, width, height):
+    ctx = browser.new_context(viewport={"width": width, "height": height}, locale="en-GB", color_scheme=scheme)
+    page = ctx.new_page()
+    seeded = site["seeded"]
+    pid = seeded.patient_ids[0]
+    found: list[str] = []
+    page.goto(site["base"] + "/#/login")
+    found += scanned(page, "login", "#username")
+    with LiveBoards(site["db"], seeded.device_ids):
+        login(page, site["base"], "nurse")
+        page.wait_for_selector(".tile")
+        found += scanned(page, "overview")
+        for where, hash_, ready in [
+            ("patient", f"#/patients/{pid}?range=week", "#speed-chart[data-ready='1']"),
+            ("patient, no data", f"#/patients/{site['empty']}", "main[data-ready='1']"),
+            ("alerts", "#/alerts", "#alerts-table tbody tr[data-alert-id]"),
+            ("notifications", "#/webhooks", "main[data-ready='1']"),
+        ]:
+            page.goto(f"{site['base']}/{hash_}")
+            found += scanned(page, where, ready)
+        page.goto(f"{site['base']}/api/v1/patients/{pid}/report")
+        found += scanned(page, "report", "body")
+    ctx.close()
+    ctx = browser.new_context(viewport={"width": width, "height": height}, locale="en-GB", color_scheme=scheme)
+    page = ctx.new_page()
+    login(page, site["base"], "relative")
+    page.goto(f"{site['base']}/#/patients/{seeded.relative_patient_id}")
+    found += scanned(page, "relative's patient", "#week-chart[data-ready='1']")
+    ctx.close()
+    ctx = browser.new_context(viewport={"width": width, "height": height}, locale="en-GB", color_scheme=scheme)
+    page = ctx.new_page()
+    login(page, site["base"], "admin")
+    for where, hash_, ready in [
+        ("devices", "#/admin/devices", "#devices-table"),
+        ("users", "#/admin/users", "#users-table"),
+    ]:
+        page.goto(f"{site['base']}/{hash_}")
+        found += scanned(page, where, ready)
+    ctx.close()
+    assert not found, "\n".join(found)

@@ -38,3 +38,22 @@ def login(page, base: str, username: str, password: str = PASSWORD) -> None:
     page.fill("#password", password)
     page.click("form button[type=submit]")
     page.wait_for_selector("main[data-ready]", timeout=20000)
+
+
+AXE = Path(__file__).resolve().parents[2] / "node_modules" / "axe-core" / "axe.min.js"
+AXE_TAGS = ["wcag2a", "wcag2aa", "wcag21a", "wcag21aa", "wcag22aa", "best-practice"]
+
+
+def axe_violations(page) -> list[str]:
+    """axe-core's WCAG 2.2 AA and best-practice violations on the page as it is, one line per rule."""
+    if not AXE.exists():  # a missing scanner is a failure, not a skip: the scan is the test
+        raise AssertionError(f"{AXE} is missing: ./scripts/setup.sh installs it (npm ci)")
+    page.evaluate(AXE.read_text())  # not a <script> tag: the dashboard's CSP rightly forbids inline scripts
+    found = page.evaluate(
+        "async tags => (await axe.run(document, { runOnly: { type: 'tag', values: tags } })).violations", AXE_TAGS
+    )
+    return [
+        f"{v['id']} ({v['impact']}, {len(v['nodes'])} elements, e.g. {[n['target'] for n in v['nodes'][:3]]}): "
+        f"{v['help']} — {v['nodes'][0]['failureSummary']}"
+        for v in found
+    ]

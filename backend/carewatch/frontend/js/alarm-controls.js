@@ -70,7 +70,7 @@ function drawControl(until) {
     state,
     h("span", { class: "mute-choices", role: "group", "aria-label": "Mute the alarm sound" }, "Mute for",
       MUTE_CHOICES_MIN.map(m => h("button", { type: "button", class: "small secondary", dataset: { muteMinutes: m },
-        "aria-label": `Mute the alarm sound for ${m} minutes`, onclick: () => muteFor(m) }, `${m} min`))),
+        title: `Mute the alarm sound for ${m} minutes`, onclick: () => muteFor(m) }, `${m} min`))),
     settings(settingsOpen));
   box.hidden = false;
   if (focused) (box.querySelector(focused) || box.querySelector("button")).focus();

@@ -1,6 +1,6 @@
 // plotly.js (served locally at /vendor/plotly.min.js, loaded on first use)
 // and SVG drawings that need no plotly (trajectory small multiples).
-import { PATTERN_COLOURS, add } from "./ui.js";
+import { add } from "./ui.js";
 
 let plotlyPromise = null;
 
@@ -19,13 +19,41 @@ export function plotly() {
 }
 
 export const PLOT_CONFIG = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"] };
-export const LAYOUT = {
-  margin: { l: 50, r: 20, t: 10, b: 95 },
-  font: { family: "system-ui, sans-serif", size: 12, color: "#1a202c" },
-  paper_bgcolor: "#fff", plot_bgcolor: "#fff",
-  // Below the time axis' ticks and title (every time axis names the zone).
-  legend: { orientation: "h", x: 0, y: -0.32, yanchor: "top" },
+
+// Chart colours per colour scheme, matching app.css's palettes; every text and
+// marker colour has at least 4.5:1 contrast on its chart's background.
+const LIGHT = {
+  fg: "#1a202c", muted: "#4a5568", bg: "#fff", grid: "#e2e8f0", axis: "#a0aec0",
+  speed: "#1c4f8c", fall: "#9b1c1c", alert: "#975a16", active: "#1c4f8c", night: "#6b46c1", bouts: "#c05621",
+  nightShade: "rgba(40,50,120,0.10)", boutShade: "rgba(47,133,90,0.12)",
+  patterns: { direct: "#2b6cb0", pacing: "#c05621", lapping: "#6b46c1", random: "#2f855a", unknown: "#4a5568" },
 };
+const DARK = {
+  fg: "#e6ebf1", muted: "#b4becb", bg: "#1c222b", grid: "#323b47", axis: "#6b7888",
+  speed: "#8cb8f0", fall: "#ff9b9b", alert: "#f5cf7a", active: "#8cb8f0", night: "#cbb8ff", bouts: "#f6ad55",
+  nightShade: "rgba(160,175,255,0.10)", boutShade: "rgba(104,211,145,0.12)",
+  patterns: { direct: "#90cdf4", pacing: "#f6ad55", lapping: "#d6bcfa", random: "#68d391", unknown: "#b4becb" },
+};
+
+/** The chart colours of the colour scheme the browser asks for (prefers-color-scheme). */
+export function colours() {
+  return window.matchMedia && window.matchMedia("(prefers-color-scheme: dark)").matches ? DARK : LIGHT;
+}
+
+/** The layout every plotly chart starts from, in the current colour scheme. */
+export function chartLayout() {
+  const c = colours();
+  const axis = { gridcolor: c.grid, linecolor: c.axis, zerolinecolor: c.axis };
+  return {
+    margin: { l: 50, r: 20, t: 10, b: 95 },
+    font: { family: "system-ui, sans-serif", size: 12, color: c.fg },
+    paper_bgcolor: c.bg, plot_bgcolor: c.bg,
+    modebar: { bgcolor: "rgba(0,0,0,0)", color: c.muted, activecolor: c.fg },
+    template: { layout: { xaxis: axis, yaxis: axis } },
+    // Below the time axis' ticks and title (every time axis names the zone).
+    legend: { orientation: "h", x: 0, y: -0.32, yanchor: "top" },
+  };
+}
 
 /** Local hour of a time in a time zone (Intl, no library). */
 export function localHour(date, tz) {
@@ -69,8 +97,7 @@ export function trajectorySvg(path, halfSpan, { size = 180, label = "" } = {}) {
   const svg = document.createElementNS(ns, "svg");
   svg.setAttribute("viewBox", `0 0 ${size} ${size}`);
   svg.setAttribute("class", "trajectory");
-  svg.setAttribute("role", "img");
-  svg.setAttribute("aria-label", label);
+  if (label) { svg.setAttribute("role", "img"); svg.setAttribute("aria-label", label); } else svg.setAttribute("aria-hidden", "true");
   const xs = path.x || [], ys = path.y || [];
   const cx = (Math.min(...xs) + Math.max(...xs)) / 2, cy = (Math.min(...ys) + Math.max(...ys)) / 2;
   const pad = 8, scale = (size / 2 - pad) / halfSpan;
@@ -105,4 +132,4 @@ export function trajectorySvg(path, halfSpan, { size = 180, label = "" } = {}) {
   return svg;
 }
 
-export function patternColour(p) { return PATTERN_COLOURS[p] || PATTERN_COLOURS.unknown; }
+export function patternColour(p) { const { patterns } = colours(); return patterns[p] || patterns.unknown; }

@@ -44,7 +44,6 @@ export function clear(el) {
 
 export const SEVERITY_ORDER = { critical: 3, warning: 2, info: 1 };
 export const PATTERNS = ["direct", "pacing", "lapping", "random"];
-export const PATTERN_COLOURS = { direct: "#2b6cb0", pacing: "#c05621", lapping: "#6b46c1", random: "#2f855a", unknown: "#718096" };
 
 export function parseTime(t) {
   if (t === null || t === undefined || t === "") return null;

@@ -33,7 +33,7 @@ export async function render(main) {
           d.assignment ? h("button", { type: "button", class: "small secondary", onclick: () => unassign(d) }, "Unassign") : null,
           h("button", { type: "button", class: "small secondary", onclick: () => newKey(d) }, "New API key")))))));
     const ptable = h("table", { id: "patients-table" },
-      h("thead", {}, h("tr", {}, ["Patient", "Room", "Time zone", "Devices", ""].map(c => h("th", { scope: "col" }, c)))),
+      h("thead", {}, h("tr", {}, ["Patient", "Room", "Time zone", "Devices"].map(c => h("th", { scope: "col" }, c)), h("th", { scope: "col" }, h("span", { class: "visually-hidden" }, "Actions")))),
       h("tbody", {}, patients.map(p => h("tr", {},
         h("td", {}, h("a", { href: `#/patients/${p.id}` }, patientName(p))), h("td", {}, p.room || "—"), h("td", {}, p.timezone),
         h("td", {}, (p.status && p.status.devices || []).join(", ") || h("span", { class: "muted" }, "none")),

@@ -37,7 +37,6 @@ export async function render(main, { session }) {
       href: `#/patients/${p.id}`,
       class: `tile tone-${tone}${alarming ? " is-alarming" : ""}`,
       dataset: { patientId: p.id, state: live.state, tone },
-      "aria-label": `${patientName(p)}${roomLabel(p) ? ", " + roomLabel(p) : ""}: ${liveText}; ${rows.length ? rows.map(r => r.dataset.label).join("; ") : "no open alerts"}`,
     },
       alarming ? h("div", { class: "tile-alarm" }, severityIcon("critical"), `Critical · ${c.open.critical} unacknowledged`) : null,
       h("div", { class: "tile-head" }, h("span", { class: "tile-name" }, patientName(p)), h("span", { class: "tile-room" }, roomLabel(p))),
@@ -141,7 +140,7 @@ function urgency(p) {
 function countRow(s, c) {
   const open = c.open[s], acked = c.acknowledged[s];
   const parts = [open ? `${open} open` : null, acked ? `${acked} acknowledged` : null].filter(Boolean);
-  return h("div", { class: "tile-row alert-count", dataset: { severity: s, open, acknowledged: acked, label: `${open + acked} ${s}: ${parts.join(", ")}` } },
+  return h("div", { class: "tile-row alert-count", dataset: { severity: s, open, acknowledged: acked } },
     severityBadge(s, open + acked),
     open ? h("span", { class: "count-open" }, `${open} open`) : null,
     open && acked ? h("span", { class: "count-sep", "aria-hidden": "true" }, "·") : null,

@@ -4,7 +4,7 @@ import { api, items } from "../api.js";
 import { h, clear, fmtTime, fmtClock, fmtNum, fmtZoned, state, loading, iso, nowOnMinuteGrid, toast, PATTERNS, put, add } from "../ui.js";
 import { liveOf, patientName, roomLabel, speedPoints, toS } from "../live.js";
 import { currentShift, instantOf, wallTime, zoneAxisTitle } from "../zone.js";
-import { plotly, PLOT_CONFIG, LAYOUT, nightSpans, trajectorySvg, patternColour } from "../charts.js";
+import { plotly, PLOT_CONFIG, chartLayout, colours, nightSpans, trajectorySvg, patternColour } from "../charts.js";
 import { alertButtons, alertDetails, alertHeader, alertLook, alertOutcome } from "../alert-actions.js";
 import { alertsSignature } from "../annunciator.js";
 import { errorState } from "../app.js";
@@ -49,13 +49,13 @@ export async function render(main, { params, session, query }) {
     h("button", { type: "button", class: "small", onclick: () => loadRange() }, "Show"));
   const exports = h("span", { class: "toolbar" });
 
-  const speedChart = h("div", { class: "chart", id: "speed-chart", role: "img", "aria-label": "Speed history chart" });
+  const speedChart = h("div", { class: "chart", id: "speed-chart", role: "figure", "aria-label": "Speed history chart" });
   const speedNote = h("p", { class: "muted", id: "speed-note" });
   const multiples = h("div", { class: "multiples", id: "trajectories" });
   const trajNote = h("p", { class: "note", id: "trajectory-note" }, `${SCALE_NOTE} Absolute position is approximate.`);
   const timeline = h("ul", { class: "timeline", id: "alert-timeline" });
-  const dailyChart = h("div", { class: "chart", id: "daily-chart" });
-  const patternChart = h("div", { class: "chart small", id: "pattern-chart" });
+  const dailyChart = h("div", { class: "chart", id: "daily-chart", role: "figure", "aria-label": "Active and night-time minutes and bouts per day" });
+  const patternChart = h("div", { class: "chart small", id: "pattern-chart", role: "figure", "aria-label": "Travel patterns per day" });
   const rawBox = h("div", { id: "raw" }, state("empty", "Select a bout", "Choose a trajectory above (or a bout marker in the speed chart) to see its raw acceleration."));
 
   put(main, 
@@ -152,15 +152,16 @@ export async function render(main, { params, session, query }) {
     P.purge(speedChart);
     clear(speedChart);
     const wall = t => wallTime(t, tz);
+    const c = colours();
     const x = pts.map(p => wall(p[0] * 1000));
     const y = pts.map(p => p[1]);
     const ymax = Math.max(0.5, ...y.filter(v => v !== null)) * 1.1;
     const shapes = nightSpans(start.getTime(), end.getTime(), tz, night).map(([a, b]) => ({
       type: "rect", xref: "x", yref: "paper", x0: wall(a), x1: wall(b), y0: 0, y1: 1,
-      fillcolor: "rgba(40,50,120,0.10)", line: { width: 0 }, layer: "below",
+      fillcolor: c.nightShade, line: { width: 0 }, layer: "below",
     }));
-    const traces = [{ x, y, type: "scatter", mode: "lines", name: "speed (m/s)", line: { color: "#1c4f8c", width: 1.2 }, connectgaps: false, hovertemplate: `%{x|%d %b %H:%M:%S} ${tz}<br>%{y:.2f} m/s<extra></extra>` }];
-    for (const [kind, colour, symbol] of [["fall", "#9b1c1c", "x"], ["alert", "#b7791f", "diamond"]]) {
+    const traces = [{ x, y, type: "scatter", mode: "lines", name: "speed (m/s)", line: { color: c.speed, width: 1.2 }, connectgaps: false, hovertemplate: `%{x|%d %b %H:%M:%S} ${tz}<br>%{y:.2f} m/s<extra></extra>` }];
+    for (const [kind, colour, symbol] of [["fall", c.fall, "x"], ["alert", c.alert, "diamond"]]) {
       const ms = marks.filter(m => m.kind === kind);
       if (!ms.length) continue;
       for (const m of ms) shapes.push({ type: "line", xref: "x", yref: "paper", x0: wall(m.at), x1: wall(m.at), y0: 0, y1: 1, line: { color: colour, width: 1.5, dash: "dot" } });
@@ -179,9 +180,9 @@ export async function render(main, { params, session, query }) {
       });
     }
     if (bouts.length <= 300) {
-      for (const b of bouts) shapes.push({ type: "rect", xref: "x", yref: "paper", x0: wall(b.start), x1: wall(b.end), y0: 0, y1: 1, fillcolor: "rgba(47,133,90,0.12)", line: { width: 0 }, layer: "below" });
+      for (const b of bouts) shapes.push({ type: "rect", xref: "x", yref: "paper", x0: wall(b.start), x1: wall(b.end), y0: 0, y1: 1, fillcolor: c.boutShade, line: { width: 0 }, layer: "below" });
     }
-    const layout = { ...LAYOUT, height: 340, shapes, showlegend: true, xaxis: { type: "date", range: [wall(start), wall(end)], title: { text: zoneAxisTitle(tz) } }, yaxis: { title: { text: "m/s" }, range: [0, ymax], fixedrange: true }, hovermode: "closest" };
+    const layout = { ...chartLayout(), height: 340, shapes, showlegend: true, xaxis: { type: "date", range: [wall(start), wall(end)], title: { text: zoneAxisTitle(tz) } }, yaxis: { title: { text: "m/s" }, range: [0, ymax], fixedrange: true }, hovermode: "closest" };
     await P.newPlot(speedChart, traces, layout, PLOT_CONFIG);
     speedChart.on("plotly_click", ev => {
       const pt = ev.points && ev.points.find(q => q.customdata !== undefined);
@@ -208,9 +209,9 @@ export async function render(main, { params, session, query }) {
     }
     half *= 1.05;
     for (const b of shown) {
-      const label = `${b.pattern} bout at ${fmtZoned(b.start, tz)}, ${fmtNum(b.duration_s)} s, ${fmtNum(b.distance_m, 1)} m`;
-      const card = h("button", { type: "button", class: "multiple secondary", style: "text-align:left;color:inherit", dataset: { boutIdx: b.idx, pattern: b.pattern }, "aria-label": `Show raw acceleration: ${label}`, onclick: () => selectBout(b) },
-        trajectorySvg(b.path, half, { label }),
+      const card = h("button", { type: "button", class: "multiple secondary", style: "text-align:left;color:inherit", dataset: { boutIdx: b.idx, pattern: b.pattern }, onclick: () => selectBout(b) },
+        h("span", { class: "visually-hidden" }, "Show raw acceleration: "),
+        trajectorySvg(b.path, half),
         h("div", { class: "multiple-caption" }, h("strong", { style: `color:${patternColour(b.pattern)}` }, b.pattern), h("span", {}, fmtZoned(b.start, tz))),
         h("div", { class: "multiple-caption muted" }, h("span", {}, `${fmtNum(b.duration_s)} s · ${fmtNum(b.distance_m, 1)} m`), h("span", {}, b.confidence ? `conf. ${fmtNum(b.confidence * 100)} %` : "")));
       add(multiples, card);
@@ -227,12 +228,12 @@ export async function render(main, { params, session, query }) {
       const series = rawSeries(r);
       if (!series.t.length) { put(rawBox, state("empty", "No raw data for this bout", "Raw frames are kept for a limited time (retention) and may have been purged.")); return; }
       const P = await Plotly;
-      const chart = h("div", { class: "chart", id: "raw-chart" });
+      const chart = h("div", { class: "chart", id: "raw-chart", role: "figure", "aria-label": "Raw acceleration of the selected bout" });
       put(rawBox, h("p", {}, `${b.pattern} bout ${fmtTime(b.start)}–${fmtClock(b.end)} (${fmtNum(b.duration_s)} s)`), chart,
         h("a", { class: "button small secondary", href: api.csv(id, "acceleration", { start: iso(b.start), end: iso(b.end) }), download: "" }, "Raw CSV"));
       const x = series.t.map(t => wallTime(t * 1000, tz));
       await P.newPlot(chart, series.channels.map(c => ({ x, y: c.values, name: c.name, type: "scatter", mode: "lines", line: { width: 1 }, hovertemplate: `%{x|%H:%M:%S.%L} ${tz}<br>%{y:.2f} ${series.unit}<extra>${c.name}</extra>` })),
-        { ...LAYOUT, height: 300, showlegend: true, yaxis: { title: { text: series.unit } }, xaxis: { type: "date", title: { text: zoneAxisTitle(tz) } } }, PLOT_CONFIG);
+        { ...chartLayout(), height: 300, showlegend: true, yaxis: { title: { text: series.unit } }, xaxis: { type: "date", title: { text: zoneAxisTitle(tz) } } }, PLOT_CONFIG);
       chart.dataset.ready = "1";
     } catch (e) {
       put(rawBox, errorState(e, "The raw acceleration"));
@@ -266,16 +267,17 @@ export async function render(main, { params, session, query }) {
         return;
       }
       const x = days.map(d => d.day);
+      const c = colours();
       const dayAxis = { type: "date", tickformat: "%d %b", dtick: days.length <= 10 ? DAY : 7 * DAY, range: dayRange(x), title: { text: zoneAxisTitle(tz, "day") } };
       await P.newPlot(dailyChart, [
-        { x, y: days.map(d => d.active_min), type: "bar", name: "active min", marker: { color: "#1c4f8c" } },
-        { x, y: days.map(d => d.night_active_min), type: "bar", name: "night active min", marker: { color: "#6b46c1" } },
-        { x, y: days.map(d => d.n_bouts), type: "scatter", mode: "lines+markers", name: "bouts", yaxis: "y2", line: { color: "#c05621" } },
-      ], { ...LAYOUT, height: 300, barmode: "group", showlegend: true, yaxis: { title: { text: "minutes" }, rangemode: "tozero" }, yaxis2: { title: { text: "bouts" }, overlaying: "y", side: "right", ...countAxis(Math.max(...days.map(d => d.n_bouts))) }, xaxis: dayAxis, margin: { ...LAYOUT.margin, r: 50 } }, PLOT_CONFIG);
+        { x, y: days.map(d => d.active_min), type: "bar", name: "active min", marker: { color: c.active } },
+        { x, y: days.map(d => d.night_active_min), type: "bar", name: "night active min", marker: { color: c.night } },
+        { x, y: days.map(d => d.n_bouts), type: "scatter", mode: "lines+markers", name: "bouts", yaxis: "y2", line: { color: c.bouts } },
+      ], { ...chartLayout(), height: 300, barmode: "group", showlegend: true, yaxis: { title: { text: "minutes" }, rangemode: "tozero" }, yaxis2: { title: { text: "bouts" }, overlaying: "y", side: "right", ...countAxis(Math.max(...days.map(d => d.n_bouts))) }, xaxis: dayAxis, margin: { ...LAYOUT.margin, r: 50 } }, PLOT_CONFIG);
       const pats = [...new Set(days.flatMap(d => Object.keys(d.pattern_min || {})))];
       if (pats.length) {
         await P.newPlot(patternChart, pats.map(p => ({ x, y: days.map(d => (d.pattern_min || {})[p] || 0), type: "bar", name: p, marker: { color: patternColour(p) } })),
-          { ...LAYOUT, height: 240, barmode: "stack", showlegend: true, yaxis: { title: { text: "min per pattern" }, rangemode: "tozero" }, xaxis: dayAxis }, PLOT_CONFIG);
+          { ...chartLayout(), height: 240, barmode: "stack", showlegend: true, yaxis: { title: { text: "min per pattern" }, rangemode: "tozero" }, xaxis: dayAxis }, PLOT_CONFIG);
       } else {
         put(patternChart, state("empty", "No walking patterns yet", "Patterns appear once a bout was classified."));
       }

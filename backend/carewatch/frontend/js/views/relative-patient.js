@@ -5,7 +5,7 @@ import { api, items } from "../api.js";
 import { h, state, loading, put } from "../ui.js";
 import { alertHeader, alertLook, alertOutcome } from "../alert-actions.js";
 import { patientName, roomLabel } from "../live.js";
-import { plotly, PLOT_CONFIG, LAYOUT } from "../charts.js";
+import { plotly, PLOT_CONFIG, chartLayout, colours } from "../charts.js";
 import { reportLinks } from "../report-links.js";
 import { zoneAxisTitle } from "../zone.js";
 import { errorState } from "../app.js";
@@ -14,7 +14,7 @@ export async function renderRelative(main, patient) {
   const t0 = performance.now();
   const tz = patient.timezone || "UTC";
   const today = h("section", { "aria-labelledby": "h-today", id: "digest" }, h("h2", { id: "h-today" }, "Today"), loading("Loading…"));
-  const weekChart = h("div", { class: "chart small", id: "week-chart", role: "img", "aria-label": "Active and night-time minutes of the last seven days" });
+  const weekChart = h("div", { class: "chart small", id: "week-chart", role: "figure", "aria-label": "Active and night-time minutes of the last seven days" });
   const timeline = h("ul", { class: "timeline", id: "alert-timeline" });
   put(main,
     h("p", {}, h("a", { href: "#/" }, "← My patients")),
@@ -38,9 +38,9 @@ export async function renderRelative(main, patient) {
     digest.alerts.map(a => h("li", { class: "digest-alert" }, h("strong", {}, a.headline), " ", a.what_was_done))));
   const days = digest.week.map(d => d.day);
   await (await Plotly).newPlot(weekChart, [
-    { x: days, y: digest.week.map(d => d.active_min), type: "bar", name: "minutes on the move", marker: { color: "#1c4f8c" }, hovertemplate: "%{x|%a %d %b}: %{y} min<extra></extra>" },
-    { x: days, y: digest.week.map(d => d.night_active_min), type: "bar", name: "of them at night", marker: { color: "#6b46c1" }, hovertemplate: "%{x|%a %d %b}: %{y} min at night<extra></extra>" },
-  ], { ...LAYOUT, height: 260, barmode: "group", showlegend: true, xaxis: { type: "date", tickformat: "%a %d", dtick: 86400000, title: { text: zoneAxisTitle(tz, "day") } }, yaxis: { title: { text: "minutes" }, rangemode: "tozero", tickformat: "d" } },
+    { x: days, y: digest.week.map(d => d.active_min), type: "bar", name: "minutes on the move", marker: { color: colours().active }, hovertemplate: "%{x|%a %d %b}: %{y} min<extra></extra>" },
+    { x: days, y: digest.week.map(d => d.night_active_min), type: "bar", name: "of them at night", marker: { color: colours().night }, hovertemplate: "%{x|%a %d %b}: %{y} min at night<extra></extra>" },
+  ], { ...chartLayout(), height: 260, barmode: "group", showlegend: true, xaxis: { type: "date", tickformat: "%a %d", dtick: 86400000, title: { text: zoneAxisTitle(tz, "day") } }, yaxis: { title: { text: "minutes" }, rangemode: "tozero", tickformat: "d" } },
   { ...PLOT_CONFIG, displayModeBar: false });
   weekChart.dataset.ready = "1";
   main.dataset.ready = "1";
