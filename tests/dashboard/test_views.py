@@ -243,8 +243,9 @@ def test_print_and_dark_mode(site, browser):
     ctx.close()
 
 
-def scanned(page, where: str, ready: str = "main[data-ready='1']") -> list[str]:
-    page.wait_for_selector(ready)
+def scanned(page, where: str, *ready: str) -> list[str]:
+    for selector in ready or ("main[data-ready='1']",):
+        page.wait_for_selector(selector)
     page.wait_for_load_state("networkidle")
     return [f"{where}: {v}" for v in axe_violations(page)]
 
@@ -253,8 +254,15 @@ def scanned(page, where: str, ready: str = "main[data-ready='1']") -> list[str]:
     ("scheme", "width", "height"), [("light", 1366, 900), ("dark", 1366, 900), ("light", 390, 844), ("dark", 390, 844)]
 )
 def test_axe_finds_no_violation_on_any_page(site, browser, scheme, width, height):
-    ctx = browser.new_context(viewport={"width": width, "height": height}, locale="en-GB", color_scheme=scheme)
-    page = ctx.new_page()
+    errors: list[str] = []
+
+    def new_page():
+        ctx = browser.new_context(viewport={"width": width, "height": height}, locale="en-GB", color_scheme=scheme)
+        pg = ctx.new_page()
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        return ctx, pg
+
+    ctx, page = new_page()
     seeded = site["seeded"]
     pid = seeded.patient_ids[0]
     found: list[str] = []
@@ -265,24 +273,22 @@ def test_axe_finds_no_violation_on_any_page(site, browser, scheme, width, height
         page.wait_for_selector(".tile")
         found += scanned(page, "overview")
         for where, hash_, ready in [
-            ("patient", f"#/patients/{pid}?range=week", "#speed-chart[data-ready='1']"),
-            ("patient, no data", f"#/patients/{site['empty']}", "main[data-ready='1']"),
-            ("alerts", "#/alerts", "#alerts-table tbody tr[data-alert-id]"),
-            ("notifications", "#/webhooks", "main[data-ready='1']"),
+            ("patient", f"#/patients/{pid}?range=week", ("#speed-chart[data-ready='1']", "#daily-chart .main-svg")),
+            ("patient, no data", f"#/patients/{site['empty']}", ()),
+            ("alerts", "#/alerts", ("#alerts-table tbody tr[data-alert-id]",)),
+            ("notifications", "#/webhooks", ()),
         ]:
             page.goto(f"{site['base']}/{hash_}")
-            found += scanned(page, where, ready)
+            found += scanned(page, where, *ready)
         page.goto(f"{site['base']}/api/v1/patients/{pid}/report")
         found += scanned(page, "report", "body")
     ctx.close()
-    ctx = browser.new_context(viewport={"width": width, "height": height}, locale="en-GB", color_scheme=scheme)
-    page = ctx.new_page()
+    ctx, page = new_page()
     login(page, site["base"], "relative")
     page.goto(f"{site['base']}/#/patients/{seeded.relative_patient_id}")
     found += scanned(page, "relative's patient", "#week-chart[data-ready='1']")
     ctx.close()
-    ctx = browser.new_context(viewport={"width": width, "height": height}, locale="en-GB", color_scheme=scheme)
-    page = ctx.new_page()
+    ctx, page = new_page()
     login(page, site["base"], "admin")
     for where, hash_, ready in [
         ("devices", "#/admin/devices", "#devices-table"),
@@ -292,3 +298,4 @@ def test_axe_finds_no_violation_on_any_page(site, browser, scheme, width, height
         found += scanned(page, where, ready)
     ctx.close()
     assert not found, "\n".join(found)
+    assert not errors, f"JavaScript errors: {errors}"

@@ -139,7 +139,6 @@ function urgency(p) {
 /** "2 critical: 1 open · 1 acknowledged" — open and acknowledged counted apart. */
 function countRow(s, c) {
   const open = c.open[s], acked = c.acknowledged[s];
-  const parts = [open ? `${open} open` : null, acked ? `${acked} acknowledged` : null].filter(Boolean);
   return h("div", { class: "tile-row alert-count", dataset: { severity: s, open, acknowledged: acked } },
     severityBadge(s, open + acked),
     open ? h("span", { class: "count-open" }, `${open} open`) : null,

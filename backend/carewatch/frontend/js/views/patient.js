@@ -273,7 +273,7 @@ export async function render(main, { params, session, query }) {
         { x, y: days.map(d => d.active_min), type: "bar", name: "active min", marker: { color: c.active } },
         { x, y: days.map(d => d.night_active_min), type: "bar", name: "night active min", marker: { color: c.night } },
         { x, y: days.map(d => d.n_bouts), type: "scatter", mode: "lines+markers", name: "bouts", yaxis: "y2", line: { color: c.bouts } },
-      ], { ...chartLayout(), height: 300, barmode: "group", showlegend: true, yaxis: { title: { text: "minutes" }, rangemode: "tozero" }, yaxis2: { title: { text: "bouts" }, overlaying: "y", side: "right", ...countAxis(Math.max(...days.map(d => d.n_bouts))) }, xaxis: dayAxis, margin: { ...LAYOUT.margin, r: 50 } }, PLOT_CONFIG);
+      ], { ...chartLayout(), height: 300, barmode: "group", showlegend: true, yaxis: { title: { text: "minutes" }, rangemode: "tozero" }, yaxis2: { title: { text: "bouts" }, overlaying: "y", side: "right", ...countAxis(Math.max(...days.map(d => d.n_bouts))) }, xaxis: dayAxis, margin: { ...chartLayout().margin, r: 50 } }, PLOT_CONFIG);
       const pats = [...new Set(days.flatMap(d => Object.keys(d.pattern_min || {})))];
       if (pats.length) {
         await P.newPlot(patternChart, pats.map(p => ({ x, y: days.map(d => (d.pattern_min || {})[p] || 0), type: "bar", name: p, marker: { color: patternColour(p) } })),
