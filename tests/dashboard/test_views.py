@@ -22,7 +22,7 @@ from sqlalchemy import select
 
 from carewatch.store.db import Database
 from carewatch.windows.models import AnalysisWindow, DetectedEvent
-from tests.support.browser import CHROMIUM, axe_violations, login, shot
+from tests.support.browser import CHROMIUM, axe_violations, doc_shot, login, shot
 from tests.support.dashboard import PASSWORD, LiveBoards, Server, migrated_sqlite, seed
 
 pytestmark = pytest.mark.slow
@@ -108,7 +108,7 @@ def test_speed_ranges_span_what_they_say_in_the_patients_zone(site, page):
     fall = page.evaluate("document.getElementById('speed-chart').data.find(t => t.name === 'falls')")
     assert fall["x"] == [site["fall_at"].astimezone(zone).strftime(WALL)]
     assert fall["text"] == ["Fall detected"]
-    shot(page, "views-speed-week-marks")
+    doc_shot(page, "views-speed-week-marks", top="#h-speed")
 
 
 def test_custom_range_and_one_bout(site, page):
@@ -179,7 +179,7 @@ def test_relatives_page_in_plain_words(site, page):
     text = page.inner_text("main")
     assert "acceleration" not in text.lower() and "conf." not in text
     assert page.locator("#raw, #speed-chart, #trajectories").count() == 0
-    shot(page, "views-relative")
+    doc_shot(page, "views-relative")
 
 
 def test_report_link_opens_the_patients_report(site, page):
@@ -193,6 +193,8 @@ def test_report_link_opens_the_patients_report(site, page):
     report = popup.value
     report.wait_for_load_state()
     assert name in report.inner_text("body")
+    report.set_viewport_size({"width": 1366, "height": 900})
+    doc_shot(report, "views-report")
     assert page.locator(".report-links a", has_text="PDF").get_attribute("href").endswith("format=pdf")
 
 
@@ -216,12 +218,12 @@ def test_phone_layout(site, browser):
         expect(ack).to_be_visible()
         box = ack.bounding_box()
         assert box["x"] >= 0 and box["x"] + box["width"] <= 390  # on the card, not behind a sideways scroll
-        shot(page, "views-phone-alerts")
+        doc_shot(page, "views-phone-alerts")
         page.goto(f"{site['base']}/#/patients/{seeded.patient_ids[0]}")
         page.wait_for_selector("main[data-ready='1']")
         assert page.evaluate("document.documentElement.scrollWidth") <= 390
         assert page.locator("main details").count() >= 3
-        shot(page, "views-phone-patient")
+        doc_shot(page, "views-phone-patient", top="h1")
     ctx.close()
 
 
@@ -235,7 +237,8 @@ def test_print_and_dark_mode(site, browser):
     assert page.evaluate("getComputedStyle(document.body).color") == "rgb(230, 235, 241)"
     page.goto(f"{site['base']}/#/patients/{site['seeded'].patient_ids[0]}")
     page.wait_for_selector("main[data-ready='1'] #speed-chart[data-ready='1']")
-    shot(page, "views-dark-patient", full_page=False)
+    assert page.evaluate("document.getElementById('speed-chart')._fullLayout.plot_bgcolor") == "#1c222b"
+    doc_shot(page, "views-dark-patient", top="#h-speed")
     page.emulate_media(media="print")
     for hidden in ["header.topbar", "#speed-chart .modebar-container", "button[data-range='day']", "#report-link"]:
         expect(page.locator(hidden).first).to_be_hidden()

@@ -25,8 +25,13 @@ def shot(page, name: str, full_page: bool = True) -> None:
     page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=full_page)
 
 
-def doc_shot(page, name: str) -> None:
-    """A screenshot of the viewport that docs/ embeds: into artifacts/, and into docs/img/ with CAREWATCH_DOCS_SCREENSHOTS=1."""
+def doc_shot(page, name: str, top: str | None = None) -> None:
+    """A screenshot of the viewport that docs/ embeds: into artifacts/, and into docs/img/ with CAREWATCH_DOCS_SCREENSHOTS=1.
+
+    ``top`` is a selector scrolled to the top of the viewport first (the banner would otherwise fill the picture).
+    """
+    if top is not None:
+        page.locator(top).first.evaluate("e => e.scrollIntoView({block: 'start'})")
     shot(page, name, full_page=False)
     if os.environ.get("CAREWATCH_DOCS_SCREENSHOTS") == "1":
         page.screenshot(path=str(DOC_IMAGES / f"{name}.png"), full_page=False)
