@@ -11,7 +11,8 @@ import httpx
 import pytest
 
 from carewatch.bench.api import run_api_bench
-from tests.support.api import free_port, wait_until_serving
+from carewatch.bench.net import free_port
+from tests.support.api import wait_until_serving
 
 PASSWORD = "a long enough passphrase"
 

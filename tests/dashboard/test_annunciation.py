@@ -20,10 +20,10 @@ import pytest
 from sqlalchemy import delete, update
 
 from carewatch.alerts.models import Alert, AlertAudit, AlertSnooze
+from carewatch.bench.dashboard_site import PASSWORD, LiveBoards, Server, migrated_sqlite, seed
 from carewatch.devices.models import Device
 from carewatch.store.db import Database
 from tests.support.browser import CHROMIUM, doc_shot, login, shot
-from tests.support.dashboard import PASSWORD, LiveBoards, Server, migrated_sqlite, seed
 
 pytestmark = pytest.mark.slow
 playwright = pytest.importorskip("playwright.sync_api")

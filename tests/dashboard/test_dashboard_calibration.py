@@ -25,12 +25,12 @@ import pytest
 from carewatch.accounts import repository as accounts_repo
 from carewatch.accounts.service import hash_password
 from carewatch.accounts.settings import AuthSettings
+from carewatch.bench.dashboard_site import PASSWORD, Server, migrated_sqlite
 from carewatch.devices import repository as devices_repo
 from carewatch.devices.models import Device
 from carewatch.signal.calibrate import ORIENTATIONS
 from carewatch.store.db import Database
 from tests.support.browser import ARGS, CHROMIUM, login, shot
-from tests.support.dashboard import PASSWORD, REPO, Server, migrated_sqlite
 from tests.support.posed_board import PosedBoard
 
 pytestmark = pytest.mark.slow
@@ -38,6 +38,7 @@ playwright = pytest.importorskip("playwright.sync_api")
 if not Path(CHROMIUM).exists():
     pytest.skip("Debian's chromium is not installed (.ci/run installs it)", allow_module_level=True)
 
+REPO = Path(__file__).resolve().parents[2]
 RADIO_ID = 0xCA11B
 
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import httpx
 import pytest
 
+from carewatch.bench.dashboard_site import PASSWORD, Server, migrated_sqlite, seed
 from tests.support.browser import CHROMIUM, login, shot
-from tests.support.dashboard import PASSWORD, Server, migrated_sqlite, seed
 
 pytestmark = pytest.mark.slow
 playwright = pytest.importorskip("playwright.sync_api")
@@ -196,6 +196,15 @@ def test_nurse_reads_without_actions(site, page):
 
 
 def test_narrow_screen_has_no_sideways_scroll(site, browser):
+    c = _api(site["base"], "relative")  # a subscription of its own: the test may run first or alone
+    try:
+        r = c.post(
+            f"/patients/{site['seeded'].relative_patient_id}/webhooks",
+            json={"url": "ntfy://127.0.0.1:9/a-rather-long-topic-name-on-a-narrow-screen"},
+        )
+        assert r.status_code == 201, r.text
+    finally:
+        c.close()
     context, pg, errors = _page(browser, 390, 844)
     try:
         login(pg, site["base"], "relative")

@@ -1,10 +1,10 @@
-"""The dashboard tests' seed (``tests.support.dashboard.seed``) fills the database it promises."""
+"""The dashboard tests' seed (``carewatch.bench.dashboard_site.seed``) fills the database it promises."""
 
 from __future__ import annotations
 
+from carewatch.bench.dashboard_site import migrated_sqlite, seed
 from carewatch.store.db import Database
 from carewatch.windows.models import Bout, WindowResult
-from tests.support.dashboard import migrated_sqlite, seed
 
 
 def test_seed_fills_twenty_patients(tmp_path):

@@ -20,10 +20,10 @@ import httpx
 import pytest
 from sqlalchemy import select
 
+from carewatch.bench.dashboard_site import PASSWORD, LiveBoards, Server, migrated_sqlite, seed
 from carewatch.store.db import Database
 from carewatch.windows.models import AnalysisWindow, DetectedEvent
 from tests.support.browser import CHROMIUM, axe_violations, doc_shot, login, shot
-from tests.support.dashboard import PASSWORD, LiveBoards, Server, migrated_sqlite, seed
 
 pytestmark = pytest.mark.slow
 playwright = pytest.importorskip("playwright.sync_api")

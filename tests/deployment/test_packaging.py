@@ -13,7 +13,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.support.api import free_port, wait_until_serving
+from carewatch.bench.net import free_port
+from tests.support.api import wait_until_serving
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 import collections
 import json
 import os
-import socket
 import sys
 import time
 from dataclasses import dataclass, field
@@ -38,6 +37,7 @@ import httpx
 import numpy as np
 from sqlalchemy import func, select, text
 
+from carewatch.bench.net import free_port
 from carewatch.calibration import repository as calibration_repo
 from carewatch.devices import repository as devices_repo
 from carewatch.devices.models import Device
@@ -56,12 +56,6 @@ FALL_BANK = BANK_SCENARIOS.index("fall")
 RADIO_BASE = 0x00C0_0000
 DASHBOARD_POLL_S = 3.0  # the dashboard's refresh (frontend/js/app.js POLL_MS)
 DASHBOARDS = 20  # polling screens, each with its own nurse session
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for(pred, timeout_s: float, what: str, interval_s: float = 0.2):

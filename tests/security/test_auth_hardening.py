@@ -27,9 +27,10 @@ from sqlalchemy import create_engine, text
 from sqlalchemy.exc import IntegrityError
 
 from carewatch.accounts import repository as accounts_repo
+from carewatch.bench.net import free_port
 from carewatch.store import migrate
 from carewatch.store.db import Database, create_postgres_database, drop_postgres_database
-from tests.support.api import PASSWORD, free_port, make_user, wait_until_serving
+from tests.support.api import PASSWORD, make_user, wait_until_serving
 
 PG_ADMIN_DSN = os.environ.get(
     "CAREWATCH_TEST_PG", "postgresql://postgres@127.0.0.1:5432/postgres"

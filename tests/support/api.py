@@ -8,7 +8,6 @@ engine), real Argon2 hashing.
 from __future__ import annotations
 
 import secrets
-import socket
 import time
 from datetime import UTC, datetime, timedelta
 
@@ -84,12 +83,6 @@ def ingest_counts(db: Database, device_id: int, counts: np.ndarray, start_at: da
 
 def recent(minutes: float) -> datetime:
     return datetime.now(UTC) - timedelta(minutes=minutes)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_until_serving(base: str, proc=None, timeout_s: float = 60.0) -> None:

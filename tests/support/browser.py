@@ -5,17 +5,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from tests.support.dashboard import PASSWORD
+from carewatch.bench.dashboard_site import CHROMIUM, PASSWORD
+from carewatch.bench.dashboard_site import CHROMIUM_ARGS as ARGS
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
+__all__ = ["ARGS", "CHROMIUM", "PASSWORD"]
 SHOTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
 DOC_IMAGES = Path(__file__).resolve().parents[2] / "docs" / "img"
 

@@ -24,11 +24,12 @@ from sqlalchemy import Engine, inspect
 from carewatch.accounts import service as auth_service
 from carewatch.api.app import create_app
 from carewatch.bench.api import seed_week
+from carewatch.bench.net import free_port
 from carewatch.devices import repository as devices_repo
 from carewatch.ingest import repository as ingest_repo
 from carewatch.store import migrate
 from carewatch.store.db import create_postgres_database, drop_postgres_database, make_engine
-from tests.support.api import free_port, staff_and_relatives
+from tests.support.api import staff_and_relatives
 
 REPO = Path(__file__).resolve().parents[2]
 PG_ADMIN_DSN = os.environ.get("CAREWATCH_TEST_PG", "postgresql://postgres@127.0.0.1:5432/postgres")

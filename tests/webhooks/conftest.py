@@ -11,7 +11,7 @@ import pytest
 from aiosmtpd.controller import Controller
 from aiosmtpd.smtp import AuthResult, LoginPassword
 
-from tests.support.api import free_port
+from carewatch.bench.net import free_port
 
 SMTP_USER, SMTP_PASSWORD = "carewatch", "smtp-pass-7Qx9"
 

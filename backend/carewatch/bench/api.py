@@ -16,7 +16,6 @@ import asyncio
 import os
 import random
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -27,6 +26,7 @@ from zoneinfo import ZoneInfo
 
 import numpy as np
 
+from carewatch.bench.net import free_port
 from carewatch.devices import repository as devices_repo
 from carewatch.patients import repository as patients_repo
 from carewatch.results import repository as results_repo
@@ -244,12 +244,6 @@ def _load(host: str, port: int, paths: list[str], tokens: list[str], clients: in
     }
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _wait_ready(port: int, timeout_s: float = 60) -> None:
     import httpx
 
@@ -312,7 +306,7 @@ def run_api_bench(
     }
     try:
         for ttl in cache_ttl_s:
-            port = _free_port()
+            port = free_port()
             env = {
                 **os.environ,
                 "DATABASE_URL": url,

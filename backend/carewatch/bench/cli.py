@@ -95,6 +95,14 @@ def bench_part(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_dashboard(args: argparse.Namespace) -> int:
+    from carewatch.bench.dashboard import run_dashboard_bench
+
+    result = run_dashboard_bench(runs=args.runs, chromium=args.chromium)
+    _emit(result.markdown(), result.figures(), args)
+    return 0
+
+
 def bench_all(args: argparse.Namespace) -> int:
     from carewatch.bench.all import run_all, summary_markdown
 
@@ -160,6 +168,14 @@ def register(subparsers) -> None:
         part.add_argument("--postgres", default="postgresql://postgres@127.0.0.1:5432/postgres", metavar="URL")
         part.add_argument("--json")
         part.set_defaults(func=bench_part)
+
+    dashboard = parts.add_parser(
+        "dashboard", help="dashboard render times in real Chromium: overview and a patient's week, warm and cold"
+    )
+    dashboard.add_argument("--runs", type=int, default=5, help="measurements of each figure")
+    dashboard.add_argument("--chromium", default="/usr/bin/chromium", help="the Chromium executable")
+    dashboard.add_argument("--json", help="also write the figures as JSON")
+    dashboard.set_defaults(func=bench_dashboard)
 
     every = parts.add_parser("all", help="every benchmark (pipeline, ingest, worker, API) in one markdown table")
     every.add_argument(

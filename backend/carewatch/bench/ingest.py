@@ -24,6 +24,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from carewatch.bench.net import free_port
 from carewatch.devices import repository as devices_repo
 from carewatch.ingest import batch
 from carewatch.ingest import repository as ingest_repo
@@ -49,14 +50,6 @@ def _counts(boards: int, n: int, seed: int = 7) -> np.ndarray:
     reps = -(-n // len(base))
     tiled = np.tile(base, (reps, 1))
     return np.stack([np.roll(tiled, 997 * b, axis=0)[:n] for b in range(boards)])
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class _Database:
@@ -102,7 +95,7 @@ def _env(db: _Database, workdir: Path) -> dict:
 
 class _Server:
     def __init__(self, db: _Database, workdir: Path) -> None:
-        self.port = _free_port()
+        self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         cmd = [
             sys.executable,

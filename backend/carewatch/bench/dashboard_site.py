@@ -1,4 +1,4 @@
-"""Seeded data and a real uvicorn for the dashboard browser tests (and the budget bench).
+"""Seeded data and a real uvicorn for the dashboard benchmark and the dashboard browser tests.
 
 ``seed(url, ...)`` fills a migrated database with users of each role,
 ``n_patients`` patients with a board each, synthetic analysis results
@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from typing import Any
 from zoneinfo import ZoneInfo
 
 import httpx
@@ -30,16 +31,24 @@ from sqlalchemy import insert, update
 from carewatch.accounts import repository as accounts_repo
 from carewatch.accounts.settings import AuthSettings
 from carewatch.alerts.models import Alert, AlertAudit
+from carewatch.bench.net import free_port
 from carewatch.devices.models import Device, DeviceAssignment
 from carewatch.patients import repository as patients_repo
 from carewatch.patients.models import Patient
 from carewatch.store import migrate
 from carewatch.store.db import Database
 from carewatch.windows.models import AnalysisWindow, Bout, DailySummary, WindowResult
-from tests.support.api import free_port
 
-REPO = Path(__file__).resolve().parents[2]
 WINDOW_S = 600
+CHROMIUM = "/usr/bin/chromium"  # Debian's
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 PASSWORD = "correct horse battery"
 PATTERNS = ("direct", "pacing", "lapping", "random")
 NAMES = [
@@ -129,7 +138,7 @@ def _windows(
         local = t.astimezone(zone)
         is_night = local.hour >= night[0] or local.hour < night[1]
         speed = [0.0] * WINDOW_S
-        wbouts = []
+        wbouts: list[dict[str, Any]] = []
         n_bouts = rng.choices([0, 1, 2], weights=[6, 3, 1] if is_night else [2, 4, 2])[0]
         for _ in range(n_bouts):
             dur = rng.randint(15, 120)
@@ -284,6 +293,7 @@ def seed(
             s.flush()
             out.spare_device_id, out.spare_radio_id = spare.id, spare.radio_id
             relative = accounts_repo.user_by_username(s, "relative")
+            assert relative is not None  # created above
             patients_repo.link_relative(s, out.patient_ids[1], relative.id, "daughter")
             out.relative_patient_id = out.patient_ids[1]
             s.commit()
@@ -305,29 +315,29 @@ def seed(
                     s.execute(insert(Bout), rows)
                 days: dict[str, dict] = {}
                 for r in results:
-                    d = days.setdefault(
+                    totals = days.setdefault(
                         r["local_day"],
                         {"active": 0.0, "still": 0.0, "cov": 0.0, "bouts": 0, "dist": 0.0, "night": 0.0, "pat": {}},
                     )
-                    d["active"] += r["active_s"]
-                    d["still"] += r["still_s"]
-                    d["cov"] += r["covered_s"]
-                    d["bouts"] += r["n_bouts"]
-                    d["dist"] += r["distance_m"]
-                    d["night"] += r["night_active_s"]
+                    totals["active"] += r["active_s"]
+                    totals["still"] += r["still_s"]
+                    totals["cov"] += r["covered_s"]
+                    totals["bouts"] += r["n_bouts"]
+                    totals["dist"] += r["distance_m"]
+                    totals["night"] += r["night_active_s"]
                     for k, v in r["pattern_s"].items():
-                        d["pat"][k] = d["pat"].get(k, 0.0) + v / 60
+                        totals["pat"][k] = totals["pat"].get(k, 0.0) + v / 60
                 today = now.astimezone(ZoneInfo(tz)).date()
                 for back in range(28):  # older days: plausible numbers, so the 4-week charts have a history
                     day = (today - timedelta(days=back)).isoformat()
                     if day not in days:
-                        a = rng.uniform(60, 160) * 60
+                        active_s = rng.uniform(60, 160) * 60
                         days[day] = {
-                            "active": a,
-                            "still": 86400 - a,
+                            "active": active_s,
+                            "still": 86400 - active_s,
                             "cov": 86400.0,
                             "bouts": rng.randint(40, 120),
-                            "dist": a * 0.6,
+                            "dist": active_s * 0.6,
                             "night": rng.uniform(0, 20) * 60,
                             "pat": {p: round(rng.uniform(2, 30), 1) for p in PATTERNS},
                         }
@@ -362,7 +372,7 @@ def seed(
                 if idx >= len(out.patient_ids):
                     continue
                 start = now - timedelta(minutes=ago_min)
-                a = Alert(
+                alert = Alert(
                     patient_id=out.patient_ids[idx],
                     kind=kind,
                     severity=sev,
@@ -376,10 +386,10 @@ def seed(
                     created_at=start,
                     updated_at=start,
                 )
-                s.add(a)
+                s.add(alert)
                 s.flush()
-                s.add(AlertAudit(alert_id=a.id, actor="system", action="created", details={"kind": kind}, at=start))
-                out.open_alert_ids.append(a.id)
+                s.add(AlertAudit(alert_id=alert.id, actor="system", action="created", details={"kind": kind}, at=start))
+                out.open_alert_ids.append(alert.id)
             s.commit()
     finally:
         db.dispose()
@@ -447,11 +457,11 @@ class Server:
             "CAREWATCH_WEBHOOK_ALLOW_PRIVATE_TARGETS": "true",
             **(env or {}),
         }
-        self.log = open(data_dir / "server.log", "w")
+        self.log = open(data_dir / "server.log", "w")  # noqa: SIM115 (closed by stop())
         self.proc = subprocess.Popen(
             [sys.executable, "-c", SERVER_SCRIPT, str(self.port)],
             env=full,
-            cwd=REPO,
+            cwd=data_dir,
             stdout=self.log,
             stderr=subprocess.STDOUT,
         )
