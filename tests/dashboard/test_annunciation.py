@@ -19,8 +19,8 @@ import httpx
 import pytest
 from sqlalchemy import delete, update
 
-from carewatch.alerts.models import Alert, AlertAudit, AlertSnooze
-from carewatch.bench.dashboard_site import PASSWORD, LiveBoards, Server, migrated_sqlite, seed
+from carewatch.alerts.models import Alert, AlertSnooze
+from carewatch.bench.dashboard_site import PASSWORD, LiveBoards, Server, migrated_sqlite, open_alert, seed
 from carewatch.devices.models import Device
 from carewatch.store.db import Database
 from tests.support.browser import CHROMIUM, doc_shot, login, shot
@@ -114,25 +114,18 @@ def raise_alert(site, patient: int, kind="fall", severity="critical", summary="P
     """An open alert for the seeded patient number ``patient``, written as the worker writes it."""
     start = datetime.now(UTC) - timedelta(minutes=minutes_ago)
     with site["db"].write_session() as s:
-        a = Alert(
+        alert = open_alert(
+            s,
             patient_id=site["seeded"].patient_ids[patient],
             kind=kind,
             severity=severity,
-            audience="relatives",
-            status="open",
+            summary=summary,
             start_at=start,
             end_at=start,
-            summary=summary,
             evidence={"peak_g": 3.1, "rule": "impact_then_lying"} if kind == "fall" else {},
-            notify=True,
-            created_at=start,
-            updated_at=start,
         )
-        s.add(a)
-        s.flush()
-        s.add(AlertAudit(alert_id=a.id, actor="system", action="created", details={"kind": kind}, at=start))
         s.commit()
-        return a.id
+        return alert.id
 
 
 def api_post(site, path: str, body: dict) -> dict:

@@ -27,6 +27,7 @@ from zoneinfo import ZoneInfo
 import numpy as np
 
 from carewatch.bench.net import free_port
+from carewatch.bench.seedrows import WINDOW_S, done_window, window_result
 from carewatch.devices import repository as devices_repo
 from carewatch.patients import repository as patients_repo
 from carewatch.results import repository as results_repo
@@ -35,7 +36,6 @@ from carewatch.store.db import Database
 from carewatch.windows import repository as windows_repo
 from carewatch.windows.planner import floor_time
 
-WINDOW_S = 600
 TARGET_P99_MS = 50.0
 
 
@@ -118,49 +118,26 @@ def seed_week(
             for k in range(n_windows):
                 w0 = first + timedelta(seconds=k * WINDOW_S)
                 speed, minutes, wb, active, dist = _window_data(rng, w0.timestamp(), zone)
-                local = w0.astimezone(zone)
-                windows.append(
-                    {
-                        "id": wid,
-                        "device_id": did,
-                        "patient_id": pid,
-                        "start_at": w0,
-                        "end_at": w0 + timedelta(seconds=WINDOW_S),
-                        "status": "done",
-                        "ready_at": w0,
-                        "revision": 1,
-                        "latest_received_at": w0,
-                        "claimed_revision": 1,
-                        "attempts": 1,
-                        "completed_runs": 1,
-                        "analysed_at": w0 + timedelta(seconds=WINDOW_S),
-                    }
-                )
+                windows.append({"id": wid, **done_window(device_id=did, patient_id=pid, start_at=w0)})
                 pattern_s: dict[str, float] = {}
                 for b in wb:
                     pattern_s[b["pattern"]] = pattern_s.get(b["pattern"], 0.0) + b["end_at"] - b["start_at"]
+                local_hour = w0.astimezone(zone).hour
                 rows.append(
                     {
                         "window_id": wid,
-                        "patient_id": pid,
-                        "start_at": w0,
-                        "local_day": local.date().isoformat(),
-                        "local_hour": local.hour,
-                        "frames": WINDOW_S * 162,
-                        "covered_s": float(WINDOW_S),
-                        "active_s": active,
-                        "still_s": WINDOW_S - active,
-                        "distance_m": dist,
-                        "n_bouts": len(wb),
-                        "night_active_s": active if not 8 <= local.hour < 21 else 0.0,
-                        "pattern_s": pattern_s,
-                        "speed_1hz_mps": speed,
-                        "minutes": minutes,
-                        "noise": {},
-                        "still_gravity": {},
-                        "pattern": {"label": "none", "confidence": 0.0},
-                        "worker": "seed",
-                        "analysed_at": w0,
+                        **window_result(
+                            patient_id=pid,
+                            start_at=w0,
+                            zone=zone,
+                            speed_1hz_mps=speed,
+                            minutes=minutes,
+                            active_s=active,
+                            distance_m=dist,
+                            n_bouts=len(wb),
+                            night_active_s=active if not 8 <= local_hour < 21 else 0.0,
+                            pattern_s=pattern_s,
+                        ),
                     }
                 )
                 for b in wb:

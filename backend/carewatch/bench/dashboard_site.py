@@ -27,11 +27,13 @@ from zoneinfo import ZoneInfo
 
 import httpx
 from sqlalchemy import insert, update
+from sqlalchemy.orm import Session
 
 from carewatch.accounts import repository as accounts_repo
 from carewatch.accounts.settings import AuthSettings
 from carewatch.alerts.models import Alert, AlertAudit
 from carewatch.bench.net import free_port
+from carewatch.bench.seedrows import WINDOW_S, done_window, window_result
 from carewatch.devices.models import Device, DeviceAssignment
 from carewatch.patients import repository as patients_repo
 from carewatch.patients.models import Patient
@@ -39,7 +41,6 @@ from carewatch.store import migrate
 from carewatch.store.db import Database
 from carewatch.windows.models import AnalysisWindow, Bout, DailySummary, WindowResult
 
-WINDOW_S = 600
 CHROMIUM = "/usr/bin/chromium"  # Debian's
 CHROMIUM_ARGS = [
     "--no-sandbox",
@@ -179,43 +180,20 @@ def _windows(
         pattern_s: dict[str, float] = {}
         for b in wbouts:
             pattern_s[b["pattern"]] = pattern_s.get(b["pattern"], 0.0) + (b["end_at"] - b["start_at"]).total_seconds()
-        windows.append(
-            {
-                "device_id": device_id,
-                "patient_id": patient_id,
-                "start_at": t,
-                "end_at": t + timedelta(seconds=WINDOW_S),
-                "status": "done",
-                "ready_at": t,
-                "latest_received_at": t,
-                "revision": 1,
-                "claimed_revision": 1,
-                "attempts": 1,
-                "completed_runs": 1,
-                "analysed_at": t + timedelta(seconds=WINDOW_S),
-            }
-        )
+        windows.append(done_window(device_id=device_id, patient_id=patient_id, start_at=t))
         results.append(
-            {
-                "patient_id": patient_id,
-                "start_at": t,
-                "local_day": local.date().isoformat(),
-                "local_hour": local.hour,
-                "frames": WINDOW_S * 162,
-                "covered_s": float(WINDOW_S),
-                "active_s": float(active),
-                "still_s": float(WINDOW_S - active),
-                "distance_m": sum(speed),
-                "n_bouts": len(wbouts),
-                "night_active_s": float(active if is_night else 0),
-                "pattern_s": pattern_s,
-                "speed_1hz_mps": speed,
-                "minutes": minutes,
-                "noise": {},
-                "still_gravity": {},
-                "pattern": {"label": "none", "confidence": 0.0},
-                "worker": "seed",
-            }
+            window_result(
+                patient_id=patient_id,
+                start_at=t,
+                zone=zone,
+                speed_1hz_mps=speed,
+                minutes=minutes,
+                active_s=active,
+                distance_m=sum(speed),
+                n_bouts=len(wbouts),
+                night_active_s=active if is_night else 0,
+                pattern_s=pattern_s,
+            )
         )
         bouts.append(wbouts)
         t += timedelta(seconds=WINDOW_S)
@@ -372,28 +350,53 @@ def seed(
                 if idx >= len(out.patient_ids):
                     continue
                 start = now - timedelta(minutes=ago_min)
-                alert = Alert(
+                alert = open_alert(
+                    s,
                     patient_id=out.patient_ids[idx],
                     kind=kind,
                     severity=sev,
-                    audience="relatives",
-                    status="open",
+                    summary=summary,
                     start_at=start,
                     end_at=start + timedelta(minutes=5),
-                    summary=summary,
                     evidence={"seed": True},
-                    notify=True,
-                    created_at=start,
-                    updated_at=start,
                 )
-                s.add(alert)
-                s.flush()
-                s.add(AlertAudit(alert_id=alert.id, actor="system", action="created", details={"kind": kind}, at=start))
                 out.open_alert_ids.append(alert.id)
             s.commit()
     finally:
         db.dispose()
     return out
+
+
+def open_alert(
+    s: Session,
+    *,
+    patient_id: int,
+    kind: str,
+    severity: str,
+    summary: str,
+    start_at: datetime,
+    end_at: datetime,
+    evidence: dict[str, Any],
+) -> Alert:
+    """An open alert raised at ``start_at`` with its "created" audit row, as the worker writes them."""
+    alert = Alert(
+        patient_id=patient_id,
+        kind=kind,
+        severity=severity,
+        audience="relatives",
+        status="open",
+        start_at=start_at,
+        end_at=end_at,
+        summary=summary,
+        evidence=evidence,
+        notify=True,
+        created_at=start_at,
+        updated_at=start_at,
+    )
+    s.add(alert)
+    s.flush()
+    s.add(AlertAudit(alert_id=alert.id, actor="system", action="created", details={"kind": kind}, at=start_at))
+    return alert
 
 
 def _bulk_ids(s, windows: list[dict]) -> list[int]:
