@@ -183,7 +183,11 @@ def test_nurse_reads_without_actions(site, page):
     base, seeded = site["base"], site["seeded"]
     c = _api(base, "admin")
     try:
-        r = c.post(f"/patients/{seeded.relative_patient_id}/webhooks", json={"url": "ntfy://127.0.0.1:9/nurse-view"})
+        (rita,) = c.get(f"/patients/{seeded.relative_patient_id}/relatives").json()
+        r = c.post(
+            f"/patients/{seeded.relative_patient_id}/webhooks",
+            json={"url": "ntfy://127.0.0.1:9/nurse-view", "for_user_id": rita["user_id"]},
+        )
         assert r.status_code == 201, r.text
     finally:
         c.close()
@@ -192,7 +196,9 @@ def test_nurse_reads_without_actions(site, page):
     _cards(page).first.wait_for()
     assert page.locator("main button:has-text('Add a subscription')").count() == 0
     assert page.locator("#webhook-list button").count() == 0
-    assert page.locator("#webhook-list .notif-card", has_text="nurse-view").count() == 1
+    card = page.locator("#webhook-list .notif-card", has_text="nurse-view")
+    assert card.count() == 1
+    assert "Owner\nRita Relative" in card.inner_text()  # by name, not "user #3"
 
 
 def test_narrow_screen_has_no_sideways_scroll(site, browser):

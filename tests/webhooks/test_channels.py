@@ -360,6 +360,9 @@ def test_the_relatives_list_has_the_admins_subscription_which_they_test_pause_an
     )
     sub = r.json()
     assert (sub["owner_id"], sub["created_by"]) == (ids["dora.d"], "admin")
+    assert sub["owner_name"] == "relative"  # Dora has no display name: her role, never her username
+    (seen,) = client.get(f"{V}/patients/{patient}/webhooks", headers=h["nurse"]).json()
+    assert seen["owner_name"] == "relative"
     assert [s["id"] for s in client.get(f"{V}/webhooks", headers=h["relative"]).json()] == [sub["id"]]
     assert [s["id"] for s in client.get(f"{V}/patients/{patient}/webhooks", headers=h["relative"]).json()] == [
         sub["id"]

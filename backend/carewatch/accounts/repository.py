@@ -41,6 +41,11 @@ def get_user(session: Session, user_id: int) -> User | None:
     return session.get(User, user_id)
 
 
+def users_by_id(session: Session, user_ids: Iterable[int]) -> dict[int, User]:
+    ids = set(user_ids)
+    return {user.id: user for user in session.scalars(select(User).where(User.id.in_(ids)))} if ids else {}
+
+
 def list_users(session: Session, role: str | None = None) -> list[User]:
     q = select(User).order_by(User.id)
     if role is not None:

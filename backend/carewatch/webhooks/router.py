@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Path, Request, Response
+from sqlalchemy.orm import Session
 
 from carewatch.accounts.dependencies import CurrentUser, Principal, VisiblePatient
 from carewatch.accounts.enums import Role
@@ -30,8 +31,8 @@ router = APIRouter(tags=["webhooks"], responses=responses(401))
 SubId = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
 
-def _created(new: webhook_service.NewSecret) -> SubscriptionCreated:
-    return SubscriptionCreated(**webhook_service.describe(new.subscription).model_dump(), secret=new.secret)
+def _created(session: Session, new: webhook_service.NewSecret) -> SubscriptionCreated:
+    return SubscriptionCreated(**webhook_service.describe(session, new.subscription).model_dump(), secret=new.secret)
 
 
 @router.get(
@@ -40,7 +41,7 @@ def _created(new: webhook_service.NewSecret) -> SubscriptionCreated:
     summary="Subscriptions I may see (a relative: every one they own, also those an admin made for them)",
 )
 def list_all(user: CurrentUser, session: SessionDep) -> list[SubscriptionOut]:
-    return [webhook_service.describe(s) for s in webhook_service.visible_subscriptions(session, viewer=user)]
+    return webhook_service.describe_all(session, webhook_service.visible_subscriptions(session, viewer=user))
 
 
 @router.get(
@@ -51,7 +52,7 @@ def list_all(user: CurrentUser, session: SessionDep) -> list[SubscriptionOut]:
 )
 def list_of_patient(patient: VisiblePatient, user: CurrentUser, session: SessionDep) -> list[SubscriptionOut]:
     subs = webhook_service.subscriptions_of_patient(session, patient_id=patient.id, viewer=user)
-    return [webhook_service.describe(s) for s in subs]
+    return webhook_service.describe_all(session, subs)
 
 
 @router.post(
@@ -86,7 +87,7 @@ def create(
         for_user_id=body.for_user_id,
         viewer=user,
     )
-    return _created(new)
+    return _created(session, new)
 
 
 @router.get(
@@ -94,7 +95,7 @@ def create(
 )
 def get_one(subscription_id: SubId, user: CurrentUser, session: SessionDep) -> SubscriptionOut:
     sub = webhook_service.visible_subscription(session, subscription_id=subscription_id, viewer=user)
-    return webhook_service.describe(sub)
+    return webhook_service.describe(session, sub)
 
 
 @router.patch(
@@ -107,7 +108,7 @@ def update(
     subscription_id: SubId, body: SubscriptionUpdate, user: CurrentUser, session: WriteSessionDep
 ) -> SubscriptionOut:
     sub = webhook_service.update_subscription(session, subscription_id=subscription_id, changes=body, viewer=user)
-    return webhook_service.describe(sub)
+    return webhook_service.describe(session, sub)
 
 
 @router.delete(
@@ -137,7 +138,7 @@ def rotate_secret(
         overlap_s=body.overlap_hours * 3600.0,
         viewer=user,
     )
-    return _created(new)
+    return _created(session, new)
 
 
 @router.post(

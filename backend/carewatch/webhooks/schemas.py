@@ -64,6 +64,9 @@ class SubscriptionOut(BaseModel):
     channel: Channel
     url: str = Field(description="A webhook's URL; a channel's Apprise URL redacted (credentials masked).")
     owner_id: int | None = Field(description="Whose access to the patient governs delivery (null: the operator's).")
+    owner_name: str | None = Field(
+        default=None, description="The owner's display name (their role if they have none); null: the operator's."
+    )
     kinds: list[str]
     min_severity: str
     follow_ups: list[str]

@@ -249,13 +249,24 @@ class DeliveryLog:
     attempts: list[WebhookAttempt]
 
 
-def describe(sub: WebhookSubscription) -> SubscriptionOut:
-    hours = (
-        None
-        if sub.quiet_start_hour is None or sub.quiet_end_hour is None
-        else QuietHours(start_hour=sub.quiet_start_hour, end_hour=sub.quiet_end_hour)
-    )
-    return SubscriptionOut.model_validate(sub).model_copy(update={"quiet_hours": hours})
+def describe_all(session: Session, subs: Sequence[WebhookSubscription]) -> list[SubscriptionOut]:
+    """Subscriptions as the API shows them: quiet hours as one object, the owner by name (never username)."""
+    owners = accounts_repo.users_by_id(session, (s.owner_id for s in subs if s.owner_id is not None))
+    out = []
+    for sub in subs:
+        hours = (
+            None
+            if sub.quiet_start_hour is None or sub.quiet_end_hour is None
+            else QuietHours(start_hour=sub.quiet_start_hour, end_hour=sub.quiet_end_hour)
+        )
+        owner = owners.get(sub.owner_id) if sub.owner_id is not None else None
+        name = None if owner is None else (owner.display_name or owner.role)
+        out.append(SubscriptionOut.model_validate(sub).model_copy(update={"quiet_hours": hours, "owner_name": name}))
+    return out
+
+
+def describe(session: Session, sub: WebhookSubscription) -> SubscriptionOut:
+    return describe_all(session, [sub])[0]
 
 
 def _may_manage(viewer: Principal) -> None:

@@ -75,13 +75,11 @@ export async function render(main, { session }) {
   add(main, h("h1", {}, title), loading());
   const body = h("div", { class: "notifications" });
   let patients = [];
-  let users = new Map();
   let filter = "";
   async function load() {
     let subs;
     try {
       [subs, patients] = await Promise.all([api.webhooks().then(items), api.patients().then(items)]);
-      if (isAdmin && !users.size) users = new Map(items(await api.users()).map(u => [u.id, u.display_name || u.username]));
     } catch (e) { put(body, errorState(e, "The subscriptions")); return; }
     const names = new Map(patients.map(p => [p.id, patientName(p)]));
     const shown = filter ? subs.filter(s => String(s.patient_id) === filter) : subs;
@@ -121,7 +119,7 @@ export async function render(main, { session }) {
     loadLog();
     const act = (label, fn, cls = "small secondary", attrs = {}) => h("button", { type: "button", class: cls, onclick: fn, ...attrs }, label);
     const run = async (fn, done) => { try { await fn(); if (done) toast(done, "ok"); await load(); } catch (e) { toast(e.message, "error", 8000); } };
-    const owner = s.owner_id === null || s.owner_id === undefined ? "the operator" : users.get(s.owner_id) || (s.owner_id === session.user.id ? "you" : `user #${s.owner_id}`);
+    const owner = s.owner_id === null || s.owner_id === undefined ? "the operator" : s.owner_id === session.user.id ? "you" : s.owner_name;
     const actions = canEdit ? h("div", { class: "toolbar notif-actions" },
       !disabled ? act("Send test", async () => { try { await api.testWebhook(s.id); toast("Test message queued", "ok"); loadLog(); } catch (e) { toast(e.message, "error"); } }, "small") : null,
       !disabled ? act(s.paused ? "Resume" : "Pause", () => run(() => patch(`/webhooks/${s.id}`, { paused: !s.paused }), s.paused ? "Resumed" : "Paused")) : null,
