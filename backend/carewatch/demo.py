@@ -22,14 +22,10 @@ from dataclasses import dataclass
 from datetime import timedelta
 from pathlib import Path
 
-from sqlalchemy import select
-
 from carewatch.accounts import repository as accounts_repo
 from carewatch.accounts.enums import Role
 from carewatch.accounts.settings import AuthSettings
-from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts.enums import Severity
-from carewatch.calibration import repository as calibration_repo
 from carewatch.devices import repository as devices_repo
 from carewatch.errors import InputError
 from carewatch.patients import repository as patients_repo
@@ -84,83 +80,97 @@ def _set_up(
     relative's e-mail channel (``mail_url``, an Apprise URL) is for the
     patient who falls.
     """
-    from carewatch.accounts.service import hash_password
-    from carewatch.devices.models import Device
-    from carewatch.patients.models import Patient
+    from carewatch.alerts import service as alerts_service
+    from carewatch.calibration import service as calibration_service
+    from carewatch.devices import service as devices_service
+    from carewatch.devices.schemas import DeviceCreate
+    from carewatch.patients import service as patients_service
+    from carewatch.patients.schemas import PatientCreate
     from carewatch.sim import simulate
     from carewatch.store import migrate
     from carewatch.store.db import Database
     from carewatch.store.models import utcnow
-    from carewatch.webhooks.models import WebhookSubscription
+    from carewatch.users import service as users_service
+    from carewatch.users.schemas import UserCreate, UserUpdate
+    from carewatch.webhooks import service as webhooks_service
     from carewatch.webhooks.service import Preferences, subscribe, subscribe_channel
     from carewatch.webhooks.settings import WebhookSettings
 
     migrate.upgrade(database_url)
     db = Database(database_url)
+    hook_settings = WebhookSettings(allow_private_targets=True)
     credentials = []
     boards = []
     try:
         with db.write() as s:
+            # Through the domains' services, as the API would: their rules and side effects apply
+            # (a new password ends the account's sessions, an assignment withdraws misattributed alerts).
             users = {}
             for username, role, display in ACCOUNTS:
                 password = secrets.token_urlsafe(12)
                 user = accounts_repo.user_by_username(s, username)
                 if user is None:
-                    user = accounts_repo.create_user(s, username, hash_password(password, auth), role, display)
+                    new_user = UserCreate(username=username, password=password, role=role, display_name=display)
+                    user_id = users_service.create_user(s, new=new_user, auth=auth).id
                 else:
-                    accounts_repo.set_password_hash(s, user, hash_password(password, auth))
-                users[username] = user
+                    user_id = users_service.update_user(
+                        s, user_id=user.id, actor_id=user.id, changes=UserUpdate(password=password), auth=auth
+                    ).id
+                users[username] = user_id
                 credentials.append((username, password))
             for patient in PATIENTS:
-                row = s.scalar(select(Patient).where(Patient.display_name == patient.name))
-                device = s.scalar(select(Device).where(Device.radio_id == patient.radio_id))
-                if row is None:
-                    row = patients_repo.create_patient(s, patient.name, timezone="Europe/Berlin")
-                    patients_repo.set_profile(s, row.id, room=patient.room)
-                if device is None:
+                existing = patients_repo.patient_by_name(s, patient.name)
+                patient_id = (
+                    existing.id
+                    if existing is not None
+                    else patients_service.create_patient(
+                        s, new=PatientCreate(display_name=patient.name, room=patient.room, timezone="Europe/Berlin")
+                    ).id
+                )
+                if devices_repo.device_by_serial_or_radio(s, f"DEMO-{patient.radio_id}", patient.radio_id) is None:
                     sim = simulate(patient.scenario, seed=patient.seed, duration_s=patient.duration_s)
-                    device = devices_repo.register_device(
-                        s, serial_number=f"DEMO-{patient.radio_id}", radio_id=patient.radio_id, separation_m=0.1
+                    device = devices_service.register_device(
+                        s,
+                        new=DeviceCreate(
+                            serial_number=f"DEMO-{patient.radio_id}", radio_id=patient.radio_id, separation_m=0.1
+                        ),
                     )
                     now = utcnow()
-                    calibration_repo.add_calibration(
+                    board = devices_repo.get_device(s, device.id)
+                    assert board is not None  # registered just now
+                    calibration_service.store_version(
                         s,
-                        device.id,
-                        sim.calibration.to_json(),
-                        effective_from=now - timedelta(days=1),
+                        board,
+                        sim.calibration,
                         quality={"source": "simulator"},
                         note="demo board",
+                        effective_from=now - timedelta(days=1),
+                        requeue=False,
                     )
-                    devices_repo.assign_device(s, device.id, row.id, now)
+                    devices_service.assign_device(
+                        s, device_id=device.id, patient_id=patient_id, start_at=now, webhooks=hook_settings
+                    )
                 if patient.thresholds:
-                    alerts_repo.set_thresholds(s, row.id, patient.thresholds)
-                boards.append((patient, row.id))
+                    alerts_service.set_thresholds(s, patient_id=patient_id, overrides=patient.thresholds)
+                boards.append((patient, patient_id))
+            # the listener ports and the mail sink's may differ from the last run's
+            webhooks_service.delete_subscriptions_created_by(s, created_by="demo")
             hooks = []
-            for old in s.scalars(select(WebhookSubscription).where(WebhookSubscription.created_by == "demo")):
-                s.delete(old)  # the listener ports and the mail sink's may differ from the last run's
             for k, (_, patient_id) in enumerate(boards[:RELATIVE_OF]):
-                if not patients_repo.is_linked(s, patient_id, users["relative"].id):
-                    patients_repo.link_relative(s, patient_id, users["relative"].id, relation="daughter")
+                patients_service.link_relative(s, patient_id=patient_id, user_id=users["relative"], relation="daughter")
                 url = listener_url(k)
                 _, secret = subscribe(
-                    s,
-                    pepper,
-                    WebhookSettings(allow_private_targets=True),
-                    patient_id,
-                    url,
-                    kinds=[],
-                    min_severity=Severity.INFO,
-                    created_by="demo",
+                    s, pepper, hook_settings, patient_id, url, kinds=[], min_severity=Severity.INFO, created_by="demo"
                 )
                 hooks.append((url, secret))
             faller = next(pid for patient, pid in boards if patient.scenario == "fall")
             subscribe_channel(
                 s,
                 pepper,
-                WebhookSettings(allow_private_targets=True),
+                hook_settings,
                 faller,
                 mail_url,
-                preferences=Preferences(owner_id=users["relative"].id, description="the relative's e-mail"),
+                preferences=Preferences(owner_id=users["relative"], description="the relative's e-mail"),
                 created_by="demo",
             )
     finally:

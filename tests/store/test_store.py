@@ -265,6 +265,9 @@ def test_cli_upgrade_register_key_purge(tmp_path, monkeypatch, capsys):
     assert main(["device", "add", "--serial", "CW-9", "--radio-id", "99", "--with-key"]) == 0
     token = capsys.readouterr().out.split("api-key ")[1].strip()
     assert main(["device", "add", "--serial", "CW-9", "--radio-id", "99"]) == 2
+    assert "already registered" in capsys.readouterr().err
+    assert main(["device", "add", "--serial", "CW-10", "--radio-id", str(2**32)]) == 2
+    assert "'--radio-id'" in capsys.readouterr().err  # the schema's rule, naming the option
     assert main(["apikey", "create", "--label", "gw-1"]) == 0
     gateway_token = capsys.readouterr().out.strip()
     assert main(["apikey", "create", "--device", "nope"]) == 2

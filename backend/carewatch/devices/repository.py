@@ -92,6 +92,10 @@ def get_device(session: Session, device_id: int) -> Device | None:
     return session.get(Device, device_id)
 
 
+def device_by_serial(session: Session, serial_number: str) -> Device | None:
+    return session.scalar(select(Device).where(Device.serial_number == serial_number))
+
+
 def device_by_serial_or_radio(session: Session, serial_number: str, radio_id: int) -> Device | None:
     return session.scalar(select(Device).where((Device.serial_number == serial_number) | (Device.radio_id == radio_id)))
 

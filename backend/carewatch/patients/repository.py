@@ -40,6 +40,10 @@ def list_patients_of_relative(session: Session, user_id: int, include_archived: 
     return list(session.scalars(q))
 
 
+def patient_by_name(session: Session, display_name: str) -> Patient | None:
+    return session.scalars(select(Patient).where(Patient.display_name == display_name).order_by(Patient.id)).first()
+
+
 def get_patient(session: Session, patient_id: int) -> Patient | None:
     return session.get(Patient, patient_id)
 

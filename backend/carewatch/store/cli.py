@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 from datetime import timedelta
 
-from sqlalchemy import select
-from sqlalchemy.exc import IntegrityError
+from pydantic import ValidationError
 
 from carewatch.devices import repository as devices_repo
-from carewatch.devices.models import Device
-from carewatch.errors import InputError
+from carewatch.devices import service as devices_service
+from carewatch.devices.schemas import DeviceCreate
+from carewatch.errors import ConflictError, InputError
 from carewatch.ingest import repository as ingest_repo
 from carewatch.settings import get_settings
 from carewatch.store import migrate
@@ -55,22 +55,26 @@ def _db_purge(args: argparse.Namespace) -> int:
 
 
 def _device_add(args: argparse.Namespace) -> int:
+    try:
+        new = DeviceCreate(
+            serial_number=args.serial,
+            radio_id=args.radio_id,
+            n_sensors=args.sensors,
+            separation_m=args.separation_m,
+            sampling_hz=args.sampling_hz,
+        )
+    except ValidationError as exc:
+        error = exc.errors()[0]
+        raise InputError(error["msg"], field="--" + str(error["loc"][0]).replace("_", "-")) from exc
     db = Database(_url(args))
     try:
         with db.write() as s:
-            device = devices_repo.register_device(
-                s,
-                serial_number=args.serial,
-                radio_id=args.radio_id,
-                n_sensors=args.sensors,
-                separation_m=args.separation_m,
-                sampling_hz=args.sampling_hz,
-            )
+            device = devices_service.register_device(s, new=new)
             line = f"device {device.id} serial {device.serial_number} radio-id {device.radio_id}"
             if args.with_key:
-                _, token = ingest_repo.create_api_key(s, get_settings().pepper, device_id=device.id, label=args.serial)
-                line += f" api-key {token}"
-    except IntegrityError as exc:
+                key = devices_service.new_key(s, pepper=get_settings().pepper, label=args.serial, device_id=device.id)
+                line += f" api-key {key.secret}"
+    except ConflictError as exc:
         raise InputError("serial number or radio id already registered", field="--serial/--radio-id") from exc
     finally:
         db.dispose()
@@ -84,13 +88,14 @@ def _apikey_create(args: argparse.Namespace) -> int:
         with db.write() as s:
             device_id = None
             if args.device:
-                device_id = s.scalar(select(Device.id).where(Device.serial_number == args.device))
-                if device_id is None:
+                device = devices_repo.device_by_serial(s, args.device)
+                if device is None:
                     raise InputError(f"no device with serial number {args.device!r}", field="--device")
-            _, token = ingest_repo.create_api_key(s, get_settings().pepper, device_id=device_id, label=args.label)
+                device_id = device.id
+            key = devices_service.new_key(s, pepper=get_settings().pepper, label=args.label, device_id=device_id)
     finally:
         db.dispose()
-    print(token)
+    print(key.secret)
     return 0
 
 

@@ -31,6 +31,10 @@ def subscriptions(
     return list(session.scalars(q))
 
 
+def subscriptions_created_by(session: Session, created_by: str) -> list[WebhookSubscription]:
+    return list(session.scalars(select(WebhookSubscription).where(WebhookSubscription.created_by == created_by)))
+
+
 def get_subscription(session: Session, subscription_id: int) -> WebhookSubscription | None:
     return session.get(WebhookSubscription, subscription_id)
 

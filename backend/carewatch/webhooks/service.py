@@ -399,6 +399,14 @@ def delete_subscription(session: Session, *, subscription_id: int, viewer: Princ
     session.commit()
 
 
+def delete_subscriptions_created_by(session: Session, *, created_by: str) -> int:
+    """Delete every subscription a tool made under its name (``created_by``), with their delivery logs."""
+    subs = webhooks_repo.subscriptions_created_by(session, created_by)
+    for sub in subs:
+        webhooks_repo.delete_subscription(session, sub.id)
+    return len(subs)
+
+
 def new_secret(
     session: Session, *, pepper: bytes, subscription_id: int, overlap_s: float, viewer: Principal
 ) -> NewSecret:
