@@ -12,7 +12,7 @@ from sqlalchemy import select
 from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts import service as alerts_service
 from carewatch.alerts import tasks
-from carewatch.alerts.enums import AlertKind, EscalationTier, Severity, SnoozeScope
+from carewatch.alerts.enums import AlertKind, EscalationTier, Severity, SilenceVerdict, SnoozeScope
 from carewatch.alerts.models import Alert
 from carewatch.alerts.service import raise_and_notify
 from carewatch.alerts.settings import AlertSettings
@@ -111,15 +111,13 @@ def _board(db, patient, last_frame_at):
     return WornBoard(patient, device, "CW-SILENT", last_frame_at, last_frame_at - timedelta(hours=1))
 
 
-def _watch(db, board, at, impact=None) -> bool:
-    asked = []
-
-    def impact_before():
-        asked.append(True)
-        return impact
-
+def _verdict(db, board, at, impact=None) -> SilenceVerdict:
     with db.write() as s:
-        return tasks.watch_silence(s, board=board, now=at, webhooks=hook_settings(), impact_before=impact_before)
+        return tasks.watch_silence(s, board=board, now=at, webhooks=hook_settings(), impact_before=lambda: impact)
+
+
+def _watch(db, board, at, impact=None) -> bool:
+    return _verdict(db, board, at, impact) == SilenceVerdict.RAISED
 
 
 def _silence_alerts(db, patient):
@@ -133,12 +131,12 @@ def test_a_board_silent_after_a_fall_raises_no_signal_once_per_silence(db, patie
     last = datetime.now(UTC).replace(microsecond=0)
     factories.alert(db, patient, start_at=last - timedelta(minutes=3))  # a fall 3 min before the silence
     board = _board(db, patient, last)
-    assert not _watch(db, board, last + timedelta(seconds=29))
+    assert _verdict(db, board, last + timedelta(seconds=29)) == SilenceVerdict.TOO_SOON
     assert _watch(db, board, last + timedelta(seconds=30))
     (alert,) = _silence_alerts(db, patient)
     assert alert.severity == Severity.CRITICAL and "after a possible fall" in alert.summary
     assert alert.evidence["last_frame_at"] == last.isoformat() and alert.evidence["silent_s"] == 30.0
-    assert not _watch(db, board, last + timedelta(seconds=35))  # once
+    assert _verdict(db, board, last + timedelta(seconds=35)) == SilenceVerdict.ANSWERED  # once
     with db.write() as s:
         alerts_service.resolve(s, alert_id=alert.id, actor="nina", note="found her well; battery flat")
     assert not _watch(db, board, last + timedelta(minutes=5))  # the same silence, already answered
@@ -154,7 +152,8 @@ def test_silence_without_a_cause_is_not_an_emergency_an_open_critical_or_an_impa
         (old,) = s.scalars(select(Alert).where(Alert.patient_id == patient))
         alerts_service.resolve_automatically(s, alert=old, reason="test")
     board = _board(db, patient, last)
-    assert not _watch(db, board, last + timedelta(minutes=2))  # a board switched off: sensor_offline's business
+    # a board switched off: sensor_offline's business
+    assert _verdict(db, board, last + timedelta(minutes=2)) == SilenceVerdict.NO_CAUSE
     assert _watch(db, board, last + timedelta(minutes=2), impact=last - timedelta(seconds=1))
     assert "right after an impact" in _silence_alerts(db, patient)[0].summary
     other = factories.patient(db, "Cora")
@@ -218,3 +217,33 @@ def test_real_foot_recordings_cut_anywhere_show_no_impact():
             assert found is None, (foot.name, fraction)
             cuts += 1
     assert cuts >= 100
+
+
+def test_a_judged_silence_is_looked_at_again_only_after_a_new_alert_or_new_thresholds(db, patient):
+    last = datetime.now(UTC).replace(microsecond=0)
+    board = _board(db, patient, last)
+    other = _board(db, factories.patient(db, "Cora"), last)
+    watch = tasks.SilenceWatch()
+    at = last + timedelta(minutes=2)
+
+    def look() -> list:
+        with db.session() as s:
+            due = watch.due(s, [board, other])
+        for b in due:
+            watch.record(b, _verdict(db, b, at))
+        return due
+
+    assert look() == [board, other]  # both judged: no cause
+    assert look() == []  # nothing changed: the same verdicts, nobody looks again
+    factories.alert(db, patient, AlertKind.INACTIVITY, severity=Severity.CRITICAL)  # raised late by the analysis
+    assert look() == [board]  # now there is a cause: raised …
+    (raised,) = _silence_alerts(db, patient)
+    assert raised.summary.endswith("is open")
+    assert look() == [board]  # … its own alert is new: judged once more (answered) …
+    assert look() == []  # … and then left alone
+    with db.write() as s:
+        alerts_service.set_thresholds(s, patient_id=other.patient_id, overrides={"no_signal_after_s": 60.0})
+    assert look() == [other]
+    frames_back = _board(db, patient, last + timedelta(minutes=1))  # the board sent again, then stopped
+    with db.session() as s:
+        assert watch.due(s, [frames_back, other]) == [frames_back]

@@ -42,9 +42,9 @@ def test_one_run_measures_every_figure(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     assert "run 1/1" in done.stderr  # progress
     rows = [line for line in done.stdout.splitlines() if line.startswith("| ")]
-    assert len(rows) == 6  # the header row and the five figures
+    assert len(rows) == 8  # the header row and the seven figures
 
     figures = json.loads(out.read_text())
-    assert len(figures["timings"]) == 5
+    assert len(figures["timings"]) == 7
     for timing in figures["timings"]:
         assert len(timing["runs_ms"]) == 1 and 0 < timing["runs_ms"][0] < 60_000

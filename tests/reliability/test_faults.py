@@ -58,6 +58,10 @@ WORKER_ENV = {
     "CAREWATCH_WORKER_OFFLINE_CHECK_S": "3600",
     "CAREWATCH_WORKER_HEARTBEAT_S": "1",
     "CAREWATCH_WEBHOOK_POLL_S": "0.2",
+    # Each alert is checked to reach its relative exactly once; on a slow machine a fall left unacknowledged
+    # for the default 5 min would also be re-notified (escalation, tested in tests/alerts and tests/worker).
+    "CAREWATCH_ALERTS_ESCALATE_CRITICAL_AFTER_S": "86400",
+    "CAREWATCH_ALERTS_ESCALATE_WARNING_AFTER_S": "86400",
 }
 # Webhooks: a short client timeout (the stalling receiver outlasts it; the lease of a claimed delivery is
 # timeout + 30 s) and the production schedule's first two steps (at once, 5 s) with short later ones.

@@ -82,6 +82,19 @@ class SnoozeScope(StrEnum):
         return self in (SnoozeScope.RELATIVES, SnoozeScope.BOTH)
 
 
+class SilenceVerdict(StrEnum):
+    """What a look at a silent board found."""
+
+    TOO_SOON = "too_soon"
+    """Not silent for the patient's ``no_signal_after_s`` yet."""
+    ANSWERED = "answered"
+    """This silence already has its ``no_signal_after_fall`` alert."""
+    NO_CAUSE = "no_cause"
+    """No fall, open critical alert or impact before it: the general offline rule's business."""
+    RAISED = "raised"
+    """A ``no_signal_after_fall`` alert was raised now."""
+
+
 class NoteVisibility(StrEnum):
     """Who may read a note on an alert's trail."""
 

@@ -214,6 +214,26 @@ def list_alerts(
     return list(session.scalars(q.order_by(Alert.start_at)))
 
 
+def newest_alert_ids(session: Session, patient_ids: set[int]) -> dict[int, int]:
+    """Per patient, the id of their newest alert (patients without any are left out)."""
+    if not patient_ids:
+        return {}
+    rows = session.execute(
+        select(Alert.patient_id, func.max(Alert.id)).where(Alert.patient_id.in_(patient_ids)).group_by(Alert.patient_id)
+    )
+    return dict(rows.tuples().all())
+
+
+def thresholds_of_patients(session: Session, patient_ids: set[int]) -> dict[int, dict]:
+    """Per patient, their threshold overrides (patients without any are left out)."""
+    if not patient_ids:
+        return {}
+    rows = session.execute(
+        select(PatientRules.patient_id, PatientRules.thresholds).where(PatientRules.patient_id.in_(patient_ids))
+    )
+    return {patient_id: thresholds or {} for patient_id, thresholds in rows}
+
+
 def thresholds_of(session: Session, patient_id: int) -> dict:
     return session.scalar(select(PatientRules.thresholds).where(PatientRules.patient_id == patient_id)) or {}
 

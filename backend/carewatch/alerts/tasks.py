@@ -3,6 +3,7 @@ alerts that nobody acknowledges.  Each function works in the caller's transactio
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from datetime import datetime, timedelta
 
@@ -10,7 +11,7 @@ from sqlalchemy.orm import Session
 
 from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts import service
-from carewatch.alerts.enums import EscalationTier, Severity, SnoozeScope
+from carewatch.alerts.enums import EscalationTier, Severity, SilenceVerdict, SnoozeScope
 from carewatch.alerts.settings import AlertSettings
 from carewatch.behaviour import rules
 from carewatch.webhooks.settings import WebhookSettings
@@ -52,23 +53,55 @@ def watch_silence(
     now: datetime,
     webhooks: WebhookSettings,
     impact_before: Callable[[], datetime | None],
-) -> bool:
+) -> SilenceVerdict:
     """Raise ``no_signal_after_fall`` for ``board`` when its silence has a cause (:func:`silence_cause`);
-    once per silence.  Returns whether an alert was raised."""
+    once per silence."""
     if board.last_frame_at is None:
-        return False
+        return SilenceVerdict.TOO_SOON
     th = rules.Thresholds.effective(alerts_repo.thresholds_of(session, board.patient_id))
     if (now - board.last_frame_at).total_seconds() < th.no_signal_after_s:
-        return False
+        return SilenceVerdict.TOO_SOON
     if alerts_repo.silence_alert(session, board.patient_id, board.last_frame_at) is not None:
-        return False
+        return SilenceVerdict.ANSWERED
     cause = silence_cause(
         session, patient_id=board.patient_id, silent_from=board.last_frame_at, th=th, impact_before=impact_before
     )
     if cause is None:
-        return False
+        return SilenceVerdict.NO_CAUSE
     candidate = rules.no_signal_after_fall(board.device_id, board.serial_number, board.last_frame_at, now, cause, th)
-    return candidate is not None and service.raise_and_notify(session, board.patient_id, candidate, webhooks)[1]
+    raised = candidate is not None and service.raise_and_notify(session, board.patient_id, candidate, webhooks)[1]
+    return SilenceVerdict.RAISED if raised else SilenceVerdict.ANSWERED
+
+
+class SilenceWatch:
+    """:func:`watch_silence` for every silent board, each silence judged again only when it can come out
+    otherwise.
+
+    A verdict of ``answered`` or ``no cause`` can only change with a new alert of the patient (a fall or a
+    critical alert the analysis raises late) or new thresholds: the impact before the silence is in frames
+    that do not change.  So when a gateway or the base station dies and hundreds of boards fall silent at
+    once, each is judged once (plus once per new alert of its patient), not every few seconds.
+    """
+
+    def __init__(self) -> None:
+        self.judged: dict[tuple[int, datetime | None], tuple[int, str]] = {}  # (board, last frame) -> what it saw
+        self.marks: dict[WornBoard, tuple[int, str]] = {}  # the newest alert and the thresholds, as of now
+
+    def due(self, session: Session, boards: list[WornBoard]) -> list[WornBoard]:
+        """The silent boards to look at now (one query for all of them)."""
+        newest = alerts_repo.newest_alert_ids(session, {b.patient_id for b in boards})
+        thresholds = alerts_repo.thresholds_of_patients(session, {b.patient_id for b in boards})
+        self.marks = {
+            b: (newest.get(b.patient_id, 0), json.dumps(thresholds.get(b.patient_id, {}), sort_keys=True))
+            for b in boards
+        }
+        live = {(b.device_id, b.last_frame_at) for b in boards}
+        self.judged = {k: v for k, v in self.judged.items() if k in live}  # silences that ended are forgotten
+        return [b for b in boards if self.judged.get((b.device_id, b.last_frame_at)) != self.marks[b]]
+
+    def record(self, board: WornBoard, verdict: SilenceVerdict) -> None:
+        if verdict in (SilenceVerdict.ANSWERED, SilenceVerdict.NO_CAUSE):
+            self.judged[(board.device_id, board.last_frame_at)] = self.marks[board]
 
 
 def escalate_due(session: Session, *, now: datetime, settings: AlertSettings, webhooks: WebhookSettings) -> int:

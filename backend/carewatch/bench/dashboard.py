@@ -8,7 +8,9 @@ best, median and worst are printed against the budget of docs/dashboard.md:
 - overview of 20 patients, from the login answer to every tile and sparkline
   drawn (the page's own ``carewatchTiming`` / ``data-ready-at`` marks);
 - a patient's week opened from the overview (plotly.js already loaded);
-- the same page opened cold in a new tab (plotly.js fetched and parsed first).
+- the same page in a new tab (plotly.js parsed again, from the warm HTTP cache);
+- the same page in a fresh browser profile, logged in by API request (nothing
+  cached: the app and plotly.js fetched over HTTP and parsed first).
 
 "Render" is the page's own measure (``main[data-render-ms]``: navigation to
 the last chart drawn); "wall" adds Playwright's polling.  The machine's load
@@ -167,41 +169,58 @@ def run_dashboard_bench(
             db.dispose()
 
 
+def _open_week(page, url: str) -> tuple[float, float]:
+    """Open a patient's week; its render time (the page's own measure) and wall clock time, ms."""
+    t0 = time.perf_counter()
+    page.goto(url)
+    page.wait_for_selector(CHART_READY, timeout=30000)
+    return _render_ms(page), (time.perf_counter() - t0) * 1000
+
+
 def _measure(browser, base: str, patient_id: int, runs: int, load, progress) -> DashboardBench:
     overview: list[float] = []
     login_ms: list[float] = []
-    warm: list[float] = []
-    cold: list[float] = []
-    warm_wall: list[float] = []
-    cold_wall: list[float] = []
+    warm: list[tuple[float, float]] = []
+    new_tab: list[tuple[float, float]] = []
+    fresh: list[tuple[float, float]] = []
     week = f"{base}/#/patients/{patient_id}?range=week"
     for run in range(1, runs + 1):
-        progress(f"run {run}/{runs}: overview after login, patient week warm and cold…")
+        progress(f"run {run}/{runs}: overview after login, patient week warm, in a new tab, in a fresh browser…")
         context = browser.new_context(viewport={"width": 1366, "height": 900}, locale="en-GB")
         page = context.new_page()
         timing = _login(page, base)
         overview.append(timing["ready"] - timing["login"]["loginResponse"])
         login_ms.append(timing["login"]["loginResponse"] - timing["login"]["loginSubmit"])
         _wait_for_plotly(page)
-        t0 = time.perf_counter()
-        page.goto(week)
-        page.wait_for_selector(CHART_READY, timeout=30000)
-        warm_wall.append((time.perf_counter() - t0) * 1000)
-        warm.append(_render_ms(page))
-        tab = context.new_page()  # a new tab has none of the page's scripts: plotly.js is fetched and parsed
-        t0 = time.perf_counter()
-        tab.goto(week)
-        tab.wait_for_selector(CHART_READY, timeout=30000)
-        cold_wall.append((time.perf_counter() - t0) * 1000)
-        cold.append(_render_ms(tab))
+        warm.append(_open_week(page, week))
+        new_tab.append(_open_week(context.new_page(), week))  # none of the first tab's scripts
         context.close()
+        context = browser.new_context(viewport={"width": 1366, "height": 900}, locale="en-GB")
+        answer = context.request.post(
+            f"{base}/api/v1/auth/login", data={"username": "nurse", "password": PASSWORD}, headers={"Origin": base}
+        )
+        if not answer.ok:
+            raise RuntimeError(f"login by API request failed: HTTP {answer.status} {answer.text()[:200]}")
+        fresh.append(_open_week(context.new_page(), week))
+        context.close()
+
+    def render(pairs):
+        return tuple(r for r, _ in pairs)
+
+    def wall(pairs):
+        return tuple(w for _, w in pairs)
+
     return DashboardBench(
         timings=(
             Timing("Overview of 20 patients, login answer → all tiles drawn", OVERVIEW_BUDGET_MS, tuple(overview)),
-            Timing("Patient week opened from the overview (render)", PATIENT_WEEK_BUDGET_MS, tuple(warm)),
-            Timing("Patient week opened cold in a new tab (render)", PATIENT_WEEK_BUDGET_MS, tuple(cold)),
-            Timing("Patient week from the overview, wall clock (with Playwright's polling)", None, tuple(warm_wall)),
-            Timing("Patient week cold, wall clock (page load, app and plotly.js included)", None, tuple(cold_wall)),
+            Timing("Patient week opened from the overview (render)", PATIENT_WEEK_BUDGET_MS, render(warm)),
+            Timing("Patient week in a new tab (render)", PATIENT_WEEK_BUDGET_MS, render(new_tab)),
+            Timing("Patient week in a fresh browser, nothing cached (render)", PATIENT_WEEK_BUDGET_MS, render(fresh)),
+            Timing("Patient week from the overview, wall clock (with Playwright's polling)", None, wall(warm)),
+            Timing(
+                "Patient week in a new tab, wall clock (page load, app and plotly.js included)", None, wall(new_tab)
+            ),
+            Timing("Patient week in a fresh browser, wall clock (everything fetched)", None, wall(fresh)),
         ),
         login_request_ms=tuple(login_ms),
         load_average=(load[0], load[1], load[2]),

@@ -32,7 +32,7 @@ from carewatch.accounts import repository as accounts_repo
 from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts import service as alerts_service
 from carewatch.alerts import tasks as alerts_tasks
-from carewatch.alerts.enums import AlertKind
+from carewatch.alerts.enums import AlertKind, SilenceVerdict
 from carewatch.alerts.service import raise_and_notify
 from carewatch.alerts.settings import AlertSettings
 from carewatch.behaviour import rules
@@ -250,6 +250,7 @@ class Worker:
         self._full_plan_at: float | None = None
         self._planned: dict[int, datetime] = {}  # chunks planned within the overlap: id -> received_at
         self._silences: dict[tuple[int, datetime], datetime | None] = {}  # (board, last frame) -> impact before
+        self._silence_watch = alerts_tasks.SilenceWatch()
 
     def _context(self, session: Session, device_id: int, patient_id: int) -> BoardContext:
         key = (device_id, patient_id)
@@ -610,16 +611,19 @@ class Worker:
                 for b in windows_repo.open_assignments(session)
                 if b.last_frame_at is not None and (now - b.last_frame_at).total_seconds() >= shortest_s
             ]
+            due = self._silence_watch.due(session, silent)
         raised = 0
-        for board in silent:  # one transaction per patient: one lock at a time
+        for board in due:  # one transaction per patient: one lock at a time
             with self.db.write() as session:
-                raised += alerts_tasks.watch_silence(
+                verdict = alerts_tasks.watch_silence(
                     session,
                     board=board,
                     now=now,
                     webhooks=self.webhooks,
                     impact_before=functools.partial(self._impact_before, session, board),
                 )
+            self._silence_watch.record(board, verdict)
+            raised += verdict == SilenceVerdict.RAISED
         with self.db.write() as session:
             alerts_tasks.escalate_due(session, now=now, settings=self.alerts, webhooks=self.webhooks)
         return raised
