@@ -221,7 +221,7 @@ def newest_alert_ids(session: Session, patient_ids: set[int]) -> dict[int, int]:
     rows = session.execute(
         select(Alert.patient_id, func.max(Alert.id)).where(Alert.patient_id.in_(patient_ids)).group_by(Alert.patient_id)
     )
-    return dict(rows.tuples().all())
+    return dict(rows.all())
 
 
 def thresholds_of_patients(session: Session, patient_ids: set[int]) -> dict[int, dict]:
