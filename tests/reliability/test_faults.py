@@ -4,7 +4,7 @@ into the database during heavy ingest from simulated boards over ptys.
 
 Criteria (issue 7): after recovery every acknowledged frame is stored exactly
 once, every window is analysed exactly once (one result per window, nothing
-duplicated), every alert is delivered at least once and deduplicated by its
+duplicated), every alert message (the alert and its follow-ups) is delivered at least once and deduplicated by its
 ``webhook-id`` at a real receiver; on SQLite ``PRAGMA integrity_check`` is
 ``ok`` and nothing acknowledged is missing.  Duration of the PostgreSQL run:
 ``CAREWATCH_RELIABILITY_FAULT_S`` (default 45 s).  See ``harness.py``.
@@ -39,6 +39,7 @@ from sqlalchemy import text
 from carewatch.devices import repository as devices_repo
 from carewatch.ingest import repository as ingest_repo
 from carewatch.store.db import Database
+from carewatch.webhooks.enums import EventType
 from carewatch.webhooks.listen import Receiver
 from tests.reliability.harness import FAR, PY, Site, free_port, wait_for
 
@@ -320,7 +321,9 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
     assert n_win > 0 and n_res == n_win and n_orphan == 0 and n_dup_win == 0 and n_failed == 0
     assert dup_bouts == 0 and dup_events == 0 and dup_alerts == 0
 
-    # alerts of the subscribed patients: every one delivered at least once, deduplicated by webhook-id
+    # messages about the alerts of the subscribed patients (the alert, then follow-ups such as a sensor_offline
+    # raised before a board's first frame and resolved when frames came): each delivered at least once, and
+    # after deduplicating by webhook-id each (event, alert) kept exactly once
     patients = ",".join(str(r.patient) for r in site.receivers)
     wait_for(
         lambda: (
@@ -336,7 +339,7 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
     )
     alerts = q(
         pg,
-        f"SELECT a.id, a.kind, a.patient_id, d.message_id FROM alerts a LEFT JOIN webhook_deliveries d "
+        f"SELECT a.id, a.kind, a.patient_id, d.message_id, d.event_type FROM alerts a LEFT JOIN webhook_deliveries d "
         f"ON d.alert_id = a.id WHERE a.patient_id IN ({patients}) AND a.notify",
     )
     attempts = {
@@ -359,16 +362,20 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
     verified = all(r["verified"] for rs in by_id.values() for r in rs)
     same_body = all(len({r["body"] for r in rs}) == 1 for rs in by_id.values())
     redelivered = {m: len(rs) for m, rs in by_id.items() if len(rs) > 1}
-    # what the relative keeps after deduplicating by webhook-id: one message per id; each alert exactly once
-    kept = Counter(json.loads(rs[0]["body"])["data"]["id"] for rs in by_id.values())
-    want = Counter(f"alert_{a.id}" for a in alerts)
+    # what the relative keeps after deduplicating by webhook-id: one message per id; each (event, alert) once
+    kept = Counter((body["type"], body["data"]["id"]) for body in (json.loads(rs[0]["body"]) for rs in by_id.values()))
+    want = Counter((a.event_type, f"alert_{a.id}") for a in alerts)
+    created = Counter(a.id for a in alerts if a.event_type == EventType.ALERT_CREATED)
+    follow_ups = Counter(event for event, _ in kept if event != EventType.ALERT_CREATED)
     unrecorded = {m: len(by_id.get(m, [])) - attempts[m][0] for m in attempts}  # requests the database never logged
     by_mode = {mode: [m for m, md in hooks.mode.items() if md == mode] for mode in FLAKY_MODES}
     print(
-        f"[faults] alerts to subscribed relatives {len(alerts)} ({dict(Counter(a.kind for a in alerts))}); "
+        f"[faults] alerts to subscribed relatives {len(created)} "
+        f"({dict(Counter(a.kind for a in alerts if a.event_type == EventType.ALERT_CREATED))}), follow-ups "
+        f"{dict(follow_ups)}; "
         f"webhook requests received {len(received)}, distinct webhook-ids {len(by_id)}, redelivered ids "
         f"{len(redelivered)} (received {sorted(redelivered.values(), reverse=True)} times); undelivered {len(undelivered)}; "
-        f"after dedup by webhook-id {sum(kept.values())} messages for {len(want)} alerts"
+        f"after dedup by webhook-id {sum(kept.values())} messages for {len(want)} (event, alert)"
     )
     print(
         "[faults] first attempts failed on purpose: "
@@ -392,6 +399,7 @@ def test_sigkill_api_worker_gateway_and_postgres_restart_during_load(pg, tmp_pat
     assert redelivered, "no webhook-id arrived twice: dedup untested"
     assert all(len(by_id[m]) >= 2 for m in hooks.mode), {m: len(by_id[m]) for m in hooks.mode}
     assert kept == want and set(kept.values()) == {1}, (kept, want)
+    assert set(created.values()) == {1} and len(created) == len({a.id for a in alerts}), created
     assert len(by_id) == len({a.message_id for a in alerts}) == len(alerts)
     assert by_mode["kill-worker"] and lives.hook_kills and all(unrecorded[m] >= 1 for m in by_mode["kill-worker"])
     with httpx.Client(
@@ -771,14 +779,17 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
     wait_for(lambda: all(stored_count(g) > 0 for g in range(GW_BOARDS)), 60, "every gateway storing")
     rng = np.random.default_rng(SEED)
     # Kills are placed by progress, not by wall time: on a loaded machine restarts take seconds, and a kill planned
-    # for second 15 could find its board done.  A board blocks while its gateway is down, so a board chosen below
-    # 80 % and killed on reaching its share (at most 70 %) is still streaming when it dies.
+    # for second 15 could find its board done.  A board blocks while its gateway is down and then catches up at
+    # full speed (it paces by the clock), so the board restarted last is chosen only when no other is below 80 %.
+    # A kill that still finds its board done (everything stored) is checked like any other but not counted.
     progress_at_kill = np.sort(rng.uniform(0.08, 0.7, GW_KILLS))
-    figures, resent = [], 0
-    for share in progress_at_kill:
+    figures, missed, resent, last = [], [], 0, None
+    while len(figures) < GW_KILLS:
+        share = progress_at_kill[len(figures)]
         streaming = [g for g, b in enumerate(boards) if stored_count(g) < 0.8 * len(b["intact"])]
         assert streaming, f"every board passed 80 % before kill {len(figures) + 1} of {GW_KILLS}"
-        g = streaming[int(rng.integers(0, len(streaming)))]
+        calm = [g for g in streaming if g != last] or streaming
+        g = calm[int(rng.integers(0, len(calm)))]
         b = boards[g]
         # this life is ingesting (it has committed frames since its start) and has reached its share
         wait_for(
@@ -792,16 +803,21 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
         result = integrity()
         acked = acknowledged(g)
         stored = check_stored(g, acked)
-        assert stored < len(b["intact"]), f"gateway {g} killed after its board finished"
-        resent += stored - acked
-        figures.append(
+        assert result == [("ok",)], result
+        outcome = (
             f"t={t_kill:.1f} s gateway{g}: {stored:,} of {len(b['intact']):,} frames stored, "
             f"{acked:,} acknowledged (checkpoint), {stored - acked:,} committed after it (resent), "
             f"integrity_check {result[0][0]}"
         )
-        assert result == [("ok",)], result
+        if stored < len(b["intact"]):
+            resent += stored - acked
+            figures.append(outcome)
+        else:
+            missed.append(f"{outcome} (board done before the kill: not counted)")
+            assert len(missed) <= GW_KILLS, "\n".join(missed)
         time.sleep(rng.uniform(0.2, 1.0))
         start_gateway(g)
+        last = g
     t_kills = time.time() - t0
     total = sum(len(b["intact"]) for b in boards)
     wait_for(
@@ -828,7 +844,7 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
     )
     final = integrity()
     generated = sum(len(b["samples"]) for b in boards)
-    print("\n[sqlite-gateway] " + "\n[sqlite-gateway] ".join(figures))
+    print("\n[sqlite-gateway] " + "\n[sqlite-gateway] ".join(figures + missed))
     print(
         f"[sqlite-gateway] {GW_BOARDS} boards x {GW_SPEED:.0f} real time, {GW_KILLS} kills in {t_kills:.1f} s; frames "
         f"generated {generated:,}, intact {total:,}, stored {total:,} each once ({total / t_done:,.0f} frames/s over "
