@@ -131,3 +131,27 @@ def test_purge_prunes_sessions_and_login_attempts_past_retention(db):
         assert [r.token_hash for r in s.scalars(select(UserSession))] == ["live"]
         assert [a.success for a in s.scalars(select(LoginAttempt))] == [True]  # the recent one stays
         assert s.get(WorkerTask, "purge").last_result["sessions_deleted"] == 1
+
+
+def test_db_purge_command_runs_the_workers_purge_and_yields_to_a_worker_holding_it(db, capsys):
+    from carewatch.accounts.models import UserSession
+    from carewatch.cli import main
+
+    now = utcnow()
+    _board_with_chunks(db, now)
+    with db.write() as s:
+        uid = accounts_repo.create_user(s, "old.timer", "x", "nurse").id
+        accounts_repo.create_session(s, uid, "expired-long-ago", "bearer", now - timedelta(days=40))
+        assert worker_repo.take_task(s, "purge", "busy-worker", every_s=86400, lease_s=300, now=now)
+    assert main(["db", "purge", "--database", db.url, "--days", "30"]) == 1
+    assert "a worker is purging now" in capsys.readouterr().err and _chunks(db) == 40
+    with db.write() as s:
+        worker_repo.release_task(s, "purge", "busy-worker")
+    assert main(["db", "purge", "--database", db.url, "--days", "30"]) == 0
+    assert "purged 25 analysed chunks and 1 login session older than 30 days" in capsys.readouterr().out
+    with db.session() as s:
+        assert _chunks(db) == 15 and not list(s.scalars(select(UserSession)))
+        task = s.get(WorkerTask, "purge")
+        assert task.last_result["deleted"] == 25 and task.lease_owner is None
+    worker = Worker(db, PEPPER, fast_settings(), hook_settings(), worker_id="w", retention_days=30)
+    assert worker.purge(now + timedelta(hours=1)) is None  # the command's run counts as the day's purge

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import os
+import socket
+import sys
 from datetime import timedelta
 
 from pydantic import ValidationError
@@ -11,11 +14,11 @@ from carewatch.devices import repository as devices_repo
 from carewatch.devices import service as devices_service
 from carewatch.devices.schemas import DeviceCreate
 from carewatch.errors import ConflictError, InputError
-from carewatch.ingest import repository as ingest_repo
 from carewatch.settings import get_settings
 from carewatch.store import migrate
 from carewatch.store.db import Database
 from carewatch.store.models import utcnow
+from carewatch.worker import retention
 
 
 def _url(args: argparse.Namespace) -> str:
@@ -42,15 +45,36 @@ def _db_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def _db_purge(args: argparse.Namespace) -> int:
-    days = args.days if args.days is not None else get_settings().retention_days
+    settings = get_settings()
+    days = args.days if args.days is not None else settings.retention_days
+    now = utcnow()
     db = Database(_url(args))
     try:
-        with db.write() as s:
-            n = ingest_repo.purge_analysed_frames(s, utcnow() - timedelta(days=days))
+        outcome = retention.purge(
+            db,
+            owner=f"cli@{socket.gethostname()}:{os.getpid()}",
+            older_than=now - timedelta(days=days),
+            every_s=0,
+            batch=settings.worker.purge_batch,
+            now=now,
+        )
     finally:
         db.dispose()
-    print(f"purged {n} analysed chunks older than {days} days")
+    if outcome is None:
+        print("error: a worker is purging now (it holds the purge task's lease); try again later", file=sys.stderr)
+        return 1
+    print(
+        f"purged {_count(outcome.chunks_deleted, 'analysed chunk')} and "
+        f"{_count(outcome.sessions_deleted, 'login session')} older than {_count(days, 'day')}"
+    )
+    if not outcome.complete:
+        print("error: the purge task's lease was lost; the worker that took it carries on", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -28,7 +28,6 @@ from zoneinfo import ZoneInfo
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
-from carewatch.accounts import repository as accounts_repo
 from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts import service as alerts_service
 from carewatch.alerts import tasks as alerts_tasks
@@ -39,7 +38,6 @@ from carewatch.behaviour import rules
 from carewatch.calibration import repository as calibration_repo
 from carewatch.devices import repository as devices_repo
 from carewatch.devices.models import Device
-from carewatch.ingest import repository as ingest_repo
 from carewatch.patients.models import Patient
 from carewatch.settings import DEFAULT_RETENTION_DAYS
 from carewatch.signal.calibration import calibration_from_document
@@ -53,7 +51,7 @@ from carewatch.webhooks.delivery import Dispatcher
 from carewatch.webhooks.settings import WebhookSettings
 from carewatch.windows import repository as windows_repo
 from carewatch.windows.enums import WindowStatus
-from carewatch.worker import fastfall
+from carewatch.worker import fastfall, retention
 from carewatch.worker import repository as worker_repo
 from carewatch.worker.analyse import WindowAnalysis, analyse_window
 from carewatch.worker.settings import WorkerSettings
@@ -653,11 +651,8 @@ class Worker:
         return self._silences[key]
 
     # -- retention ---------------------------------------------------------------------------
-    PURGE_TASK = "purge"
-    PURGE_LEASE_S = 300.0
-
     def purge(self, now: datetime | None = None) -> int | None:
-        """Delete analysed raw frames, and sessions and login attempts, older than the retention period, if due.
+        """:func:`carewatch.worker.retention.purge` of what is older than the retention period, if due.
 
         Due once every ``purge_every_s`` across all workers: the ``purge``
         row of ``worker_tasks`` is leased with one conditional update, so one
@@ -670,43 +665,15 @@ class Worker:
         if not s.purge_every_s:
             return None
         now = now or utcnow()
-        with self.db.write() as session:
-            if not worker_repo.take_task(
-                session, self.PURGE_TASK, self.worker_id, every_s=s.purge_every_s, lease_s=self.PURGE_LEASE_S, now=now
-            ):
-                return None
-        older_than = now - timedelta(days=self.retention_days)
-        deleted = 0
-        try:
-            while True:
-                with self.db.write() as session:
-                    n = ingest_repo.purge_analysed_frames(session, older_than, limit=s.purge_batch)
-                    deleted += n
-                    if n < s.purge_batch:
-                        sessions = accounts_repo.purge_sessions(session, older_than)  # and login attempts
-                        worker_repo.finish_task(
-                            session,
-                            self.PURGE_TASK,
-                            self.worker_id,
-                            now=utcnow(),
-                            result={
-                                "deleted": deleted,
-                                "sessions_deleted": sessions,
-                                "older_than": older_than.isoformat(),
-                            },
-                        )
-                        break
-                    if not worker_repo.renew_task(
-                        session, self.PURGE_TASK, self.worker_id, lease_s=self.PURGE_LEASE_S, now=utcnow()
-                    ):
-                        log.warning("purge lease lost after %d chunks", deleted)
-                        break
-        except Exception:
-            with self.db.write() as session:
-                worker_repo.release_task(session, self.PURGE_TASK, self.worker_id)
-            raise
-        log.info("purged %d analysed chunks older than %s", deleted, older_than.isoformat())
-        return deleted
+        outcome = retention.purge(
+            self.db,
+            owner=self.worker_id,
+            older_than=now - timedelta(days=self.retention_days),
+            every_s=s.purge_every_s,
+            batch=s.purge_batch,
+            now=now,
+        )
+        return None if outcome is None else outcome.chunks_deleted
 
     def beat(self) -> None:
         with self.db.write() as session:
