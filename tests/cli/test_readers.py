@@ -16,7 +16,8 @@ from carewatch.errors import InputError
 from carewatch.readers import read_calibration, read_recording
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2, Calibration
 
-SISFALL = default_sisfall_root() or Path("../shared/data/sisfall")
+SISFALL = default_sisfall_root()
+needs_sisfall = pytest.mark.skipif(SISFALL is None, reason="shared/data/sisfall not found")
 HEADER2 = "t,a1x,a1y,a1z,a2x,a2y,a2z"
 HEADER1 = "t,ax,ay,az"
 FS = 162.0
@@ -281,9 +282,11 @@ def test_truncated_gzip(tmp_path, good_lines):
 
 # ---------------------------------------------------------------- SisFall
 def _sisfall(name: str) -> Path:
+    assert SISFALL is not None
     return SISFALL / name.split("_")[1] / f"{name}.txt.gz"
 
 
+@needs_sisfall
 def test_sisfall_gz_still_reads_one_g():
     rec = read_recording(_sisfall("D07_SA01_R01"), format="sisfall")
     assert rec.units == "mps2" and rec.sampling_hz == 200.0 and rec.separation_m is None
@@ -296,6 +299,7 @@ def test_sisfall_gz_still_reads_one_g():
     assert np.abs(gyro[:200]).mean() < 0.2  # rad/s, nearly still
 
 
+@needs_sisfall
 def test_sisfall_plain_txt_matches_gz(tmp_path):
     source = _sisfall("F01_SA01_R01")
     plain = tmp_path / "F01_SA01_R01.txt"
@@ -316,6 +320,7 @@ def test_sisfall_first_line_conversion(tmp_path):
     np.testing.assert_allclose(rec.gyro_radps[0], np.deg2rad(np.array([-18, -504, -352]) * 4000 / 65536))
 
 
+@needs_sisfall
 def test_sisfall_trailing_blank_line_is_accepted():
     # This real file ends in an extra CRLF.
     rec = read_recording(_sisfall("F07_SA01_R01"), format="sisfall")
