@@ -251,6 +251,19 @@ def test_redaction_masks_every_credential_and_token():
     assert channels.parse("mailtos://dora:pw@gmail.com").server == channels.Server("smtp.gmail.com", 587)
 
 
+def test_an_email_channel_always_shows_its_recipients():
+    shown = {
+        "mailtos://dora:pw@gmail.com": "mailtos://dora:****@gmail.com/dora%40gmail.com",  # to herself
+        "mailto://rita:pw@mail.example.com?from=rita@example.com&to=rita@example.com": (
+            "mailto://rita:****@mail.example.com/rita%40example.com"
+        ),
+        "mailto://rita:pw@example.com?to=bob@example.org,ann@example.org": (
+            "mailto://rita:****@example.com/bob%40example.org/ann%40example.org"
+        ),
+    }
+    assert {url: channels.parse(url).redacted for url in shown} == shown
+
+
 LONDON = "Europe/London"
 
 

@@ -18,7 +18,7 @@ import logging
 import re
 from dataclasses import dataclass
 from typing import Any
-from urllib.parse import unquote, urlsplit
+from urllib.parse import quote, unquote, urlsplit
 
 from apprise import Apprise, AppriseAsset, NotifyFormat, NotifyType, PersistentStoreMode
 from apprise.plugins.base import NotifyBase
@@ -103,7 +103,11 @@ def parse(url: str) -> ChannelUrl:
     if isinstance(plugin, NotifyEmail) and (plugin.pgp_mode != PGPMode.NONE or plugin.use_wkd):
         # PGP reads key files and looks keys up on the recipient's domain: neither is for a relative to point at
         raise InputError("PGP options of e-mail channels are not supported", field="url")
-    return ChannelUrl(url, plugin.url(privacy=True).split("?", 1)[0], _server(plugin))
+    redacted = plugin.url(privacy=True).split("?", 1)[0]
+    if isinstance(plugin, NotifyEmail) and redacted.endswith("/"):
+        # Apprise leaves out a recipient who is also the sender; whoever reads the list must still see it
+        redacted += "/".join(quote(address, safe="") for _, address in plugin.targets)
+    return ChannelUrl(url, redacted, _server(plugin))
 
 
 def check(url: str, *, allow_private: bool, allow_unchecked: bool) -> ChannelUrl:
