@@ -3,6 +3,8 @@
 #   make                 firmware ELF, Intel hex (flash) and .eep (EEPROM), sizes against the budget
 #   make test            everything below, then the board on simavr through the real gateway
 #   make harness         build/cwboard-sim, the emulated board on a pty
+#   make hang            build/carewatch-board-hang.elf: a fault-injection build whose main loop hangs
+#                        at sample HANG_AT_SAMPLE of a power-up, for the watchdog test (never flash it)
 #   make run             the emulated board on a pty for `carewatch gateway --serial build/board.tty`
 #   make flash           program a board with avrdude (PROGRAMMER=..., PORT=...)
 #
@@ -35,6 +37,9 @@ HEX := $(BUILD)/carewatch-board.hex
 EEP := $(BUILD)/carewatch-board.eep
 HARNESS := $(BUILD)/cwboard-sim
 FRAME_TEST := $(BUILD)/frame-test
+HANG_AT_SAMPLE ?= 324
+HANG_OBJECTS := $(SOURCES:src/%.c=$(BUILD)/avr-hang/%.o)
+HANG_ELF := $(BUILD)/carewatch-board-hang.elf
 
 AVR_CFLAGS := -mmcu=$(MCU) -std=c99 -Os -g -Wall -Wextra -Wpedantic -Werror \
 	-ffunction-sections -fdata-sections -DRADIO_ID=$(RADIO_ID)UL
@@ -43,7 +48,7 @@ HOST_CFLAGS := -std=c99 -O2 -g -Wall -Wextra -Werror
 SIMAVR_CFLAGS = $(shell pkg-config --cflags simavr)
 SIMAVR_LIBS = $(shell pkg-config --libs simavr) -lelf
 
-.PHONY: all size harness test frame-test run fuses flash clean
+.PHONY: all size harness hang test frame-test run fuses flash clean
 .DELETE_ON_ERROR:
 
 all: $(ELF) $(HEX) $(EEP) size
@@ -54,6 +59,15 @@ $(BUILD)/avr/%.o: src/%.c $(HEADERS) Makefile
 
 $(ELF): $(OBJECTS)
 	$(AVR_CC) $(AVR_LDFLAGS) -o $@ $(OBJECTS)
+
+$(BUILD)/avr-hang/%.o: src/%.c $(HEADERS) Makefile
+	@mkdir -p $(@D)
+	$(AVR_CC) $(AVR_CFLAGS) -DTEST_HANG_AT_SAMPLE=$(HANG_AT_SAMPLE) -c $< -o $@
+
+$(HANG_ELF): $(HANG_OBJECTS)
+	$(AVR_CC) $(AVR_LDFLAGS) -o $@ $(HANG_OBJECTS)
+
+hang: $(HANG_ELF)
 
 $(HEX): $(ELF)
 	$(AVR_OBJCOPY) -O ihex -R .eeprom -R .fuse -R .lock -R .signature $< $@

@@ -20,6 +20,11 @@
  * depth. Frames sampled after the recording ended are not forwarded, so the pty carries
  * exactly the recording's samples (minus frames the board dropped).
  *
+ * A watchdog reset (the firmware hung) is followed through: the samples of the new boot are
+ * numbered from 0 again and map to the rows applied after the reset; the bytes of a frame the
+ * reset cut off are forwarded as bytes outside frames, as a receiver would see them, and the
+ * report lists each reset with the banner the board sent after it.
+ *
  * At the end the report is written (atomically), and the pty stays open until the reader
  * has drained it; with --hold, until SIGTERM or SIGINT, for a controller that first sees the
  * frames stored (closing a pty discards what its reader has not read yet).
@@ -55,6 +60,7 @@
 #include "../src/frame.h"
 
 #define MAX_STALLS 8
+#define MAX_RESETS 8
 #define MAX_GAPS_REPORTED 64
 #define DATA_SYMBOL_OFFSET 0x800000U
 #define EEPROM_SYMBOL_OFFSET 0x810000U
@@ -76,6 +82,17 @@ typedef struct options {
     bool realtime, hold;
     double max_seconds;
 } options_t;
+
+typedef struct reset {
+    avr_cycle_count_t cycle;
+    size_t rows_applied; /* the new boot's sample 0 is this row */
+    int64_t last_index;  /* the last sample forwarded before it */
+    int64_t first_index; /* the first sample forwarded after it */
+    uint8_t boot;        /* of the first frame after it */
+    uint64_t cut_bytes;  /* of a frame under way, forwarded as bytes outside frames */
+    char banner[160];
+    size_t banner_len;
+} reset_t;
 
 typedef struct recording {
     uint16_t (*counts)[N_CHANNELS];
@@ -112,8 +129,13 @@ typedef struct run {
     uint16_t last_seq16;
     int64_t gap_start[MAX_GAPS_REPORTED], gap_end[MAX_GAPS_REPORTED];
     uint32_t radio_id_seen;
-    uint8_t boot_seen;
+    uint8_t first_boot, boot_seen;
     bool stop;
+    reset_t resets[MAX_RESETS];
+    unsigned n_resets;
+    stall_t *stalls;
+    int n_stalls;
+    bool after_reset; /* no frame of the boot after the latest reset yet */
 
     /* the pty */
     int master, slave;
@@ -316,13 +338,20 @@ static void forward_bytes(const uint8_t *data, size_t length)
 
 /* --- the UART stream, decoded as the gateway does ---------------------------------------------- */
 
+static void keep_banner_byte(char *banner, size_t *length, size_t capacity, uint8_t c)
+{
+    if (*length + 1 < capacity && c >= 0x20 && c < 0x7F) {
+        banner[(*length)++] = (char)c;
+    }
+}
+
 static void stray_byte(void)
 {
-    if (!run.seen_frame && run.banner_len + 1 < sizeof run.banner) {
-        uint8_t c = run.scan[0];
-        if (c >= 0x20 && c < 0x7F) {
-            run.banner[run.banner_len++] = (char)c;
-        }
+    if (!run.seen_frame) {
+        keep_banner_byte(run.banner, &run.banner_len, sizeof run.banner, run.scan[0]);
+    } else if (run.after_reset) {
+        reset_t *r = &run.resets[run.n_resets - 1];
+        keep_banner_byte(r->banner, &r->banner_len, sizeof r->banner, run.scan[0]);
     }
     run.stray_bytes++;
     forward_bytes(run.scan, 1);
@@ -332,12 +361,19 @@ static void check_frame(const uint8_t *frame)
 {
     uint16_t seq16 = (uint16_t)(frame[8] | (frame[9] << 8));
     int64_t index;
-    if (!run.seen_frame) {
+    if (run.after_reset) {
+        reset_t *r = &run.resets[run.n_resets - 1];
+        index = (int64_t)r->rows_applied + seq16; /* numbered from 0 again, from the first row after it */
+        r->first_index = index;
+        r->boot = frame[6];
+        run.boot_seen = frame[6];
+        run.after_reset = false;
+    } else if (!run.seen_frame) {
         index = seq16; /* the board numbers its samples from 0 at every start-up */
         run.first_index = index;
         run.radio_id_seen = (uint32_t)frame[2] | ((uint32_t)frame[3] << 8) | ((uint32_t)frame[4] << 16) |
                             ((uint32_t)frame[5] << 24);
-        run.boot_seen = frame[6];
+        run.first_boot = run.boot_seen = frame[6];
         if (index > 0) {
             run.gap_frames += (uint64_t)index;
         }
@@ -427,6 +463,54 @@ static void uart_output(struct avr_irq_t *irq, uint32_t value, void *param)
     }
     run.scan[run.scan_len++] = (uint8_t)value;
     scan_stream();
+}
+
+/* --- resets ----------------------------------------------------------------------------------- */
+
+static avr_cycle_count_t stall_begin(avr_t *avr, avr_cycle_count_t when, void *param);
+static avr_cycle_count_t stall_end(avr_t *avr, avr_cycle_count_t when, void *param);
+
+/* The stalls' edges still ahead, as cycle timers (relative to now); a reset clears simavr's timers. */
+static void schedule_stalls(void)
+{
+    for (int s = 0; s < run.n_stalls; s++) {
+        stall_t *st = &run.stalls[s];
+        avr_cycle_count_t start = (avr_cycle_count_t)(st->start_s * BOARD_F_CPU_HZ);
+        avr_cycle_count_t end = (avr_cycle_count_t)((st->start_s + st->duration_s) * BOARD_F_CPU_HZ);
+        if (start >= run.avr->cycle) {
+            avr_cycle_timer_register(run.avr, start - run.avr->cycle, stall_begin, st);
+        }
+        if (end >= run.avr->cycle) {
+            avr_cycle_timer_register(run.avr, end - run.avr->cycle, stall_end, st);
+        }
+    }
+}
+
+static void (*core_reset)(avr_t *avr);
+
+/* simavr's reset (the watchdog's, here): the core's own, then what the harness must know of it. */
+static void board_reset(avr_t *avr)
+{
+    if (core_reset != NULL) {
+        core_reset(avr);
+    }
+    if (run.n_resets == MAX_RESETS) {
+        fail("more than %d resets", MAX_RESETS);
+    }
+    reset_t *r = &run.resets[run.n_resets];
+    memset(r, 0, sizeof *r);
+    r->cycle = avr->cycle;
+    r->rows_applied = run.rows_applied;
+    r->last_index = run.seen_frame ? run.last_index : -1;
+    r->first_index = -1;
+    r->cut_bytes = run.scan_len;
+    while (run.scan_len > 0) { /* the frame under way when the board reset: bytes outside frames */
+        stray_byte();
+        memmove(run.scan, run.scan + 1, --run.scan_len);
+    }
+    run.n_resets++;
+    run.after_reset = true;
+    schedule_stalls();
 }
 
 /* --- the link's CTS line and the emulator's clock --------------------------------------------- */
@@ -662,6 +746,13 @@ static clock_stats_t measure_clock(void)
     return s;
 }
 
+static void write_json_text(FILE *out, const char *text, size_t length)
+{
+    for (size_t i = 0; i < length; i++) {
+        fprintf(out, (text[i] == '"' || text[i] == '\\') ? "\\%c" : "%c", text[i]);
+    }
+}
+
 static void write_report(const char *path, const options_t *opt, const board_stats_t *stats, int exit_state)
 {
     char tmp[4096];
@@ -674,11 +765,8 @@ static void write_report(const char *path, const options_t *opt, const board_sta
     fprintf(out, "{\n");
     fprintf(out, "  \"mcu\": \"atmega128\", \"f_cpu_hz\": %lu, \"firmware_version\": \"%s\",\n", BOARD_F_CPU_HZ,
             FIRMWARE_VERSION);
-    fprintf(out, "  \"radio_id\": %u, \"boot\": %u, \"banner\": \"", run.radio_id_seen, run.boot_seen);
-    for (size_t i = 0; i < run.banner_len; i++) {
-        char ch = run.banner[i];
-        fprintf(out, (ch == '"' || ch == '\\') ? "\\%c" : "%c", ch);
-    }
+    fprintf(out, "  \"radio_id\": %u, \"boot\": %u, \"banner\": \"", run.radio_id_seen, run.first_boot);
+    write_json_text(out, run.banner, run.banner_len);
     fprintf(out, "\",\n");
     fprintf(out, "  \"recording_rows\": %zu, \"rows_applied\": %zu, \"samples_after_end\": %llu,\n",
             run.recording->rows, run.rows_applied, (unsigned long long)run.samples_after_end);
@@ -706,6 +794,16 @@ static void write_report(const char *path, const options_t *opt, const board_sta
         fprintf(out, "%s{\"start_s\": %.6f, \"duration_s\": %.6f, \"start_cycle\": %llu, \"end_cycle\": %llu}",
                 s ? ", " : "", st->start_s, st->duration_s, (unsigned long long)st->start_cycle,
                 (unsigned long long)st->end_cycle);
+    }
+    fprintf(out, "],\n  \"resets\": [");
+    for (unsigned i = 0; i < run.n_resets; i++) {
+        const reset_t *r = &run.resets[i];
+        fprintf(out, "%s{\"cycle\": %llu, \"rows_applied\": %zu, \"last_index\": %lld, \"first_index\": %lld, "
+                     "\"boot\": %u, \"cut_bytes\": %llu, \"banner\": \"",
+                i ? ", " : "", (unsigned long long)r->cycle, r->rows_applied, (long long)r->last_index,
+                (long long)r->first_index, r->boot, (unsigned long long)r->cut_bytes);
+        write_json_text(out, r->banner, r->banner_len);
+        fprintf(out, "\"}");
     }
     fprintf(out, "],\n");
     fprintf(out, "  \"board_stats\": {\"samples\": %u, \"frames_queued\": %u, \"frames_dropped\": %u, "
@@ -760,6 +858,8 @@ int main(int argc, char **argv)
     avr_init(run.avr);
     avr_load_firmware(run.avr, &fw);
     run.avr->sleep = emulated_sleep;
+    core_reset = run.avr->reset;
+    run.avr->reset = board_reset;
     if (opt.eeprom != NULL) {
         load_eeprom(opt.eeprom);
     }
@@ -775,13 +875,9 @@ int main(int argc, char **argv)
     avr_irq_register_notify(run.adc_irq + ADC_IRQ_OUT_TRIGGER, adc_trigger, NULL);
     run.cts_irq = avr_io_getirq(run.avr, AVR_IOCTL_IOPORT_GETIRQ(LINK_CTS_PORT_LETTER), LINK_CTS_BIT);
     avr_raise_irq(run.cts_irq, 0); /* the board's pull-down: clear to send */
-    for (int s = 0; s < opt.n_stalls; s++) {
-        stall_t *st = &opt.stalls[s];
-        avr_cycle_count_t start = (avr_cycle_count_t)(st->start_s * BOARD_F_CPU_HZ);
-        avr_cycle_count_t end = (avr_cycle_count_t)((st->start_s + st->duration_s) * BOARD_F_CPU_HZ);
-        avr_cycle_timer_register(run.avr, start, stall_begin, st);
-        avr_cycle_timer_register(run.avr, end, stall_end, st);
-    }
+    run.stalls = opt.stalls;
+    run.n_stalls = opt.n_stalls;
+    schedule_stalls();
 
     if (opt.capture != NULL && (run.capture = fopen(opt.capture, "wb")) == NULL) {
         fail("cannot write %s", opt.capture);

@@ -158,6 +158,14 @@ int main(void)
             board_stats.samples += 1U + overwritten;
             board_stats.overruns += overwritten;
             board_stats.late_starts = sample.late_starts;
+#ifdef TEST_HANG_AT_SAMPLE
+            /* Fault injection for the watchdog test (make watchdog-test), never in a board's build: the
+             * main loop of a start-up that was not a watchdog reset hangs here, as a firmware bug would. */
+            if (sample.seq == TEST_HANG_AT_SAMPLE && !(mcucsr & _BV(WDRF))) {
+                for (;;) {
+                }
+            }
+#endif
 
             uint8_t frame[FRAME_BYTES];
             frame_encode(frame, id.radio_id, id.boot, sample.seq, sample.counts);

@@ -4,7 +4,8 @@
 (firmware/tools/board_e2e.py): a minute of a simulated recording on the emulated board, a
 CTS stall, ``carewatch gateway`` into SQLite, every stored frame checked against the ADC
 codes the harness applied. These tests run it and read the database back once more with the
-store's own chunk codec, then power-cycle the emulated board twice through one gateway.
+store's own chunk codec, then power-cycle the emulated board twice through one gateway, and
+let a board whose main loop hangs be reset by its watchdog while the gateway reads it.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ APT_PACKAGES = "gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev pk
 CHANNELS = ("a1x", "a1y", "a1z", "a2x", "a2y", "a2z")
 RADIO_ID = 0xB0A1
 SAMPLE_HZ = 162.0
+F_CPU_HZ = 7_372_800
+HANG_AT_SAMPLE = 324  # the Makefile's default: 2 s into the power-up
 
 
 def missing_tools() -> list[str]:
@@ -109,7 +112,7 @@ def frames_stored(db_path: Path) -> int:
 def build(tmp_path_factory) -> Path:
     """The firmware and the harness, built once for the module into a private directory."""
     build_dir = tmp_path_factory.mktemp("firmware") / "build"
-    make("all", "harness", f"BUILD={build_dir}")
+    make("all", "harness", "hang", f"BUILD={build_dir}", f"HANG_AT_SAMPLE={HANG_AT_SAMPLE}")
     return build_dir
 
 
@@ -230,3 +233,71 @@ def test_power_cycles_continue_the_numbering(build, tmp_path, gateway_env):
     assert np.all(np.diff(first) == 1) and np.all(np.diff(second) == 1) and second[0] > first[-1]
     np.testing.assert_array_equal(counts, np.concatenate(applied))
     assert crc_errors == 2  # one banner per power-up
+
+
+def test_a_hung_board_is_reset_by_its_watchdog_and_streams_on(build, tmp_path, gateway_env):
+    """The fault-injection build (``make hang``) hangs in its main loop at sample 324 of its power-up,
+    as a firmware bug would. The watchdog (120 ms) resets it; the new boot's banner says so, its
+    frames carry the next boot number and sample 0 again, and the gateway stores both boots whole and
+    bit-exact, the second numbered after the first; lost are only the samples taken while it hung."""
+    carewatch(
+        "simulate", "--scenario", "direct", "--seed", "5", "--duration-s", "6", "--out-dir", str(tmp_path / "rec")
+    )
+    tty, report_path = tmp_path / "board.tty", tmp_path / "report.json"
+    db_path = Path(gateway_env["DATABASE_URL"].removeprefix("sqlite:///"))
+    gateway_cmd = [sys.executable, "-m", "carewatch", "gateway", "--serial", str(tty), "--database", gateway_env["DATABASE_URL"],
+                   "--spool", str(tmp_path / "spool"), "--flush-interval", "0.2"]  # fmt: skip
+    harness = subprocess.Popen(
+        [str(build / "cwboard-sim"), "--firmware", str(build / "carewatch-board-hang.elf"),
+         "--recording", str(tmp_path / "rec" / "recording.csv"), "--pty", str(tty), "--radio-id", str(RADIO_ID),
+         "--hold", "--report", str(report_path), "--applied", str(tmp_path / "applied.csv")],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    gateway = None
+    with (tmp_path / "gateway.log").open("w") as log:
+        try:
+            wait_for(lambda: tty.is_symlink() or harness.poll() is not None, "the harness's pty")
+            gateway = subprocess.Popen(gateway_cmd, env=gateway_env, stdout=log, stderr=subprocess.STDOUT)
+            wait_for(lambda: report_path.exists() or harness.poll() is not None, "the end of the emulated run")
+            assert report_path.exists(), harness.communicate()[1]
+            report = json.loads(report_path.read_text())
+            wait_for(
+                lambda: frames_stored(db_path) >= report["frames_forwarded"] or gateway.poll() is not None,
+                f"{report['frames_forwarded']} frames stored",
+            )
+            assert gateway.poll() is None, (tmp_path / "gateway.log").read_text()
+            harness.send_signal(signal.SIGTERM)
+            _, err = harness.communicate(timeout=60)
+            assert harness.returncode == 0, err  # every frame of both boots carried the codes applied for it
+            gateway.send_signal(signal.SIGTERM)
+            assert gateway.wait(timeout=120) == 0
+        finally:
+            for proc in (harness, gateway):
+                if proc is not None and proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+
+    (reset,) = report["resets"]
+    assert report["boot"] == 1 and "boot 1 reset power-on " in report["banner"]
+    assert reset["boot"] == 2 and "boot 2 reset watchdog " in reset["banner"]
+    applied = read_applied(tmp_path / "applied.csv")
+    cycles = np.array([int(row["cycle"]) for row in csv.DictReader((tmp_path / "applied.csv").open())])
+    # the watchdog's 120 ms (WDTO_120MS; its own oscillator, so not to the cycle) after the sample it hung on
+    hung_s = (reset["cycle"] - cycles[HANG_AT_SAMPLE]) / F_CPU_HZ
+    assert 0.1 <= hung_s <= 0.2, hung_s
+    # the new boot samples again at once: its sample 0 is the first conversion after the reset
+    restart_s = (cycles[reset["first_index"]] - reset["cycle"]) / F_CPU_HZ
+    assert reset["first_index"] == reset["rows_applied"] and restart_s < 0.05, (reset, restart_s)
+    assert reset["last_index"] == HANG_AT_SAMPLE - 1 and reset["cut_bytes"] == 0
+    lost = reset["first_index"] - HANG_AT_SAMPLE  # the sample it hung on and those taken while it hung
+    assert report["frames_forwarded"] == len(applied) - lost and report["gap_frames"] == 0
+
+    seq, counts, crc_errors = stored(db_path)
+    first, second = seq[:HANG_AT_SAMPLE], seq[HANG_AT_SAMPLE:]
+    assert np.all(np.diff(first) == 1) and np.all(np.diff(second) == 1) and second[0] > first[-1]
+    np.testing.assert_array_equal(counts, np.concatenate([applied[:HANG_AT_SAMPLE], applied[reset["first_index"] :]]))
+    assert crc_errors == 2  # one banner per start-up
+    print(
+        f"\n[watchdog] hung at sample {HANG_AT_SAMPLE}, reset {hung_s * 1000:.0f} ms later, sampling again "
+        f"{restart_s * 1000:.1f} ms after the reset; {lost} samples lost, {len(seq)} frames stored bit-exact"
+    )
