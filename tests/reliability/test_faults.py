@@ -726,6 +726,16 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
         assert np.array_equal(f.counts, b["samples"][b["intact"][:n]]), f"board {b['radio']:#x}: counts differ"
         return n
 
+    def journal_quiet(g, quiet_s: float = 0.05) -> None:
+        """Until the gateway's journal has not grown for ``quiet_s``: it has read what its pty held."""
+        journal = tmp_path / f"spool{g}" / "journal-00000001.log"
+        size, since = -1, time.monotonic()
+        while time.monotonic() - since < quiet_s:
+            now = journal.stat().st_size
+            if now != size:
+                size, since = now, time.monotonic()
+            time.sleep(0.005)
+
     def acknowledged(g) -> int:
         """Frames of the journal before the checkpoint, checked to be the board's first intact frames."""
         b, spool = boards[g], tmp_path / f"spool{g}"
@@ -782,6 +792,9 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
     # for second 15 could find its board done.  A board blocks while its gateway is down and then catches up at
     # full speed (it paces by the clock), so the board restarted last is chosen only when no other is below 80 %.
     # A kill that still finds its board done (everything stored) is checked like any other but not counted.
+    # The board is paused (SIGSTOP) until its gateway has journaled what the pty holds, and the gateway is killed
+    # then: a kill between the reader's read() and its journal write() loses that one read (docs/protocol.md),
+    # the window this test does not aim at; its forwarder is still anywhere in its commit cycle.
     progress_at_kill = np.sort(rng.uniform(0.08, 0.7, GW_KILLS))
     figures, missed, resent, last = [], [], 0, None
     while len(figures) < GW_KILLS:
@@ -798,6 +811,8 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
             f"gateway {g} storing {share:.0%} of its frames",
         )
         time.sleep(rng.uniform(0.0, 0.25))  # anywhere in the 0.1 s commit cycle
+        os.killpg(b["dev"].pid, signal.SIGSTOP)
+        journal_quiet(g)
         t_kill = time.time() - t0
         procs.kill_group(b["gw"])
         result = integrity()
@@ -817,6 +832,7 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
             assert len(missed) <= GW_KILLS, "\n".join(missed)
         time.sleep(rng.uniform(0.2, 1.0))
         start_gateway(g)
+        os.killpg(b["dev"].pid, signal.SIGCONT)
         last = g
     t_kills = time.time() - t0
     total = sum(len(b["intact"]) for b in boards)
