@@ -108,6 +108,18 @@ def frames_stored(db_path: Path) -> int:
         return 0
 
 
+def end_power_up(
+    harness: subprocess.Popen[str], gateway: subprocess.Popen[bytes], db_path: Path, frames: int, gateway_log: Path
+) -> None:
+    """Once the gateway has stored ``frames`` in all, end the harness (it holds the pty open until then:
+    closing a pty discards what its reader has not read) and check that it exits 0."""
+    wait_for(lambda: frames_stored(db_path) >= frames or gateway.poll() is not None, f"{frames} frames stored")
+    assert gateway.poll() is None, gateway_log.read_text()
+    harness.send_signal(signal.SIGTERM)
+    _, err = harness.communicate(timeout=60)
+    assert harness.returncode == 0, err
+
+
 @pytest.fixture(scope="module")
 def build(tmp_path_factory) -> Path:
     """The firmware and the harness, built once for the module into a private directory."""
@@ -206,15 +218,9 @@ def test_power_cycles_continue_the_numbering(build, tmp_path, gateway_env):
             assert gateway.poll() is None, (tmp_path / "gateway.log").read_text()
             assert report_path.exists(), harness.communicate()[1]
             reports.append(json.loads(report_path.read_text()))
-            # the harness holds the pty open until the frames are stored, then this power-up ends
-            expected = sum(r["frames_forwarded"] for r in reports)
-            wait_for(
-                lambda: frames_stored(db_path) >= expected or gateway.poll() is not None, f"{expected} frames stored"
+            end_power_up(
+                harness, gateway, db_path, sum(r["frames_forwarded"] for r in reports), tmp_path / "gateway.log"
             )
-            assert gateway.poll() is None, (tmp_path / "gateway.log").read_text()
-            harness.send_signal(signal.SIGTERM)
-            _, err = harness.communicate(timeout=60)
-            assert harness.returncode == 0, err
         gateway.send_signal(signal.SIGTERM)
         assert gateway.wait(timeout=120) == 0
     finally:
@@ -261,14 +267,8 @@ def test_a_hung_board_is_reset_by_its_watchdog_and_streams_on(build, tmp_path, g
             wait_for(lambda: report_path.exists() or harness.poll() is not None, "the end of the emulated run")
             assert report_path.exists(), harness.communicate()[1]
             report = json.loads(report_path.read_text())
-            wait_for(
-                lambda: frames_stored(db_path) >= report["frames_forwarded"] or gateway.poll() is not None,
-                f"{report['frames_forwarded']} frames stored",
-            )
-            assert gateway.poll() is None, (tmp_path / "gateway.log").read_text()
-            harness.send_signal(signal.SIGTERM)
-            _, err = harness.communicate(timeout=60)
-            assert harness.returncode == 0, err  # every frame of both boots carried the codes applied for it
+            # the harness exits 0: every frame of both boots carried the codes applied for it
+            end_power_up(harness, gateway, db_path, report["frames_forwarded"], tmp_path / "gateway.log")
             gateway.send_signal(signal.SIGTERM)
             assert gateway.wait(timeout=120) == 0
         finally:
