@@ -120,6 +120,13 @@ def end_power_up(
     assert harness.returncode == 0, err
 
 
+def kill_unfinished(*procs: subprocess.Popen | None) -> None:
+    for proc in procs:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 @pytest.fixture(scope="module")
 def build(tmp_path_factory) -> Path:
     """The firmware and the harness, built once for the module into a private directory."""
@@ -224,10 +231,7 @@ def test_power_cycles_continue_the_numbering(build, tmp_path, gateway_env):
         gateway.send_signal(signal.SIGTERM)
         assert gateway.wait(timeout=120) == 0
     finally:
-        for proc in (harness, gateway):
-            if proc is not None and proc.poll() is None:
-                proc.kill()
-                proc.wait()
+        kill_unfinished(harness, gateway)
         log.close()
 
     assert [r["boot"] for r in reports] == [1, 2]
@@ -272,10 +276,7 @@ def test_a_hung_board_is_reset_by_its_watchdog_and_streams_on(build, tmp_path, g
             gateway.send_signal(signal.SIGTERM)
             assert gateway.wait(timeout=120) == 0
         finally:
-            for proc in (harness, gateway):
-                if proc is not None and proc.poll() is None:
-                    proc.kill()
-                    proc.wait()
+            kill_unfinished(harness, gateway)
 
     (reset,) = report["resets"]
     assert report["boot"] == 1 and "boot 1 reset power-on " in report["banner"]
