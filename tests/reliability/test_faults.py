@@ -594,7 +594,7 @@ def _ok(port) -> bool:
 
 GW_BOARDS = 4
 GW_SPEED = 100.0  # each board streams 100x real time: 16,200 frames/s, 4 boards = 400 boards' worth
-GW_RECORDING_S = 2400.0  # 388,800 frames per board (the 16-bit sequence wraps five times), ~24 s of streaming
+GW_RECORDING_S = 3600.0  # 583,200 frames per board (the 16-bit sequence wraps eight times), ~36 s of streaming
 GW_KILLS = 6
 
 
@@ -726,7 +726,7 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
         assert np.array_equal(f.counts, b["samples"][b["intact"][:n]]), f"board {b['radio']:#x}: counts differ"
         return n
 
-    def journal_quiet(g, quiet_s: float = 0.05) -> None:
+    def journal_quiet(g, quiet_s: float = 0.1) -> None:
         """Until the gateway's journal has not grown for ``quiet_s``: it has read what its pty held."""
         journal = tmp_path / f"spool{g}" / "journal-00000001.log"
         size, since = -1, time.monotonic()
@@ -794,13 +794,16 @@ def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missin
     # A kill that still finds its board done (everything stored) is checked like any other but not counted.
     # The board is paused (SIGSTOP) until its gateway has journaled what the pty holds, and the gateway is killed
     # then: a kill between the reader's read() and its journal write() loses that one read (docs/protocol.md),
-    # the window this test does not aim at; its forwarder is still anywhere in its commit cycle.
+    # the window this test does not aim at; its forwarder is still anywhere in its commit cycle.  (Pausing the
+    # other boards too would not help: each would catch up at full speed when it goes on.)
     progress_at_kill = np.sort(rng.uniform(0.08, 0.7, GW_KILLS))
     figures, missed, resent, last = [], [], 0, None
     while len(figures) < GW_KILLS:
         share = progress_at_kill[len(figures)]
         streaming = [g for g, b in enumerate(boards) if stored_count(g) < 0.8 * len(b["intact"])]
-        assert streaming, f"every board passed 80 % before kill {len(figures) + 1} of {GW_KILLS}"
+        assert streaming, f"every board passed 80 % before kill {len(figures) + 1} of {GW_KILLS}: " + "; ".join(
+            figures + missed
+        )
         calm = [g for g in streaming if g != last] or streaming
         g = calm[int(rng.integers(0, len(calm)))]
         b = boards[g]
