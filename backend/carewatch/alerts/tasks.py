@@ -89,8 +89,9 @@ class SilenceWatch:
 
     def due(self, session: Session, boards: list[WornBoard]) -> list[WornBoard]:
         """The silent boards to look at now (one query for all of them)."""
-        newest = alerts_repo.newest_alert_ids(session, {b.patient_id for b in boards})
-        thresholds = alerts_repo.thresholds_of_patients(session, {b.patient_id for b in boards})
+        patients = {b.patient_id for b in boards}
+        newest = alerts_repo.newest_alert_ids(session, patients)
+        thresholds = alerts_repo.thresholds_of_patients(session, patients)
         self.marks = {
             b: (newest.get(b.patient_id, 0), json.dumps(thresholds.get(b.patient_id, {}), sort_keys=True))
             for b in boards

@@ -177,6 +177,11 @@ def _open_week(page, url: str) -> tuple[float, float]:
     return _render_ms(page), (time.perf_counter() - t0) * 1000
 
 
+def _desktop_context(browser):
+    """A fresh browser context (no cookies, no cache) at the nurse's desktop size."""
+    return browser.new_context(viewport={"width": 1366, "height": 900}, locale="en-GB")
+
+
 def _measure(browser, base: str, patient_id: int, runs: int, load, progress) -> DashboardBench:
     overview: list[float] = []
     login_ms: list[float] = []
@@ -186,7 +191,7 @@ def _measure(browser, base: str, patient_id: int, runs: int, load, progress) -> 
     week = f"{base}/#/patients/{patient_id}?range=week"
     for run in range(1, runs + 1):
         progress(f"run {run}/{runs}: overview after login, patient week warm, in a new tab, in a fresh browser…")
-        context = browser.new_context(viewport={"width": 1366, "height": 900}, locale="en-GB")
+        context = _desktop_context(browser)
         page = context.new_page()
         timing = _login(page, base)
         overview.append(timing["ready"] - timing["login"]["loginResponse"])
@@ -195,7 +200,7 @@ def _measure(browser, base: str, patient_id: int, runs: int, load, progress) -> 
         warm.append(_open_week(page, week))
         new_tab.append(_open_week(context.new_page(), week))  # none of the first tab's scripts
         context.close()
-        context = browser.new_context(viewport={"width": 1366, "height": 900}, locale="en-GB")
+        context = _desktop_context(browser)
         answer = context.request.post(
             f"{base}/api/v1/auth/login", data={"username": "nurse", "password": PASSWORD}, headers={"Origin": base}
         )
