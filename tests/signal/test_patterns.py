@@ -7,7 +7,14 @@ import itertools
 import numpy as np
 import pytest
 
-from carewatch.signal.patterns import classify_path, classify_recording, recording_pattern
+from carewatch.signal.patterns import (
+    RECORDING_CALIBRATION,
+    calibrated,
+    classify_path,
+    classify_recording,
+    recording_pattern,
+    recording_raw_pattern,
+)
 from carewatch.signal.results import Bout, BoutPath, PatternSummary
 from carewatch.sim import simulate
 
@@ -162,10 +169,15 @@ def test_recording_pattern_of_bouts_matches_the_dict_form():
     path = BoutPath(t_s=(0.0,), x_m=(0.0,), y_m=(0.0,))
     bouts = [Bout(float(a), float(b), 1.0, float(b - a), path, p, c) for a, b, p, c in spans]
     summary = recording_pattern(bouts)
-    assert summary == PatternSummary("pacing", pytest.approx(40 / 55 * 0.8))
     dicts = [{"start": a, "end": b, "pattern": p, "confidence": c} for a, b, p, c in spans]
-    assert (summary.label, summary.confidence) == classify_recording(dicts)
-    assert summary.as_dict() == {"label": "pacing", "confidence": summary.confidence}
+    label, raw = classify_recording(dicts)
+    assert (label, raw) == recording_raw_pattern(bouts) == ("pacing", pytest.approx(40 / 55 * 0.8))
+    # the confidence shown is the corpus accuracy of recording labels given with that raw score
+    assert summary == PatternSummary("pacing", calibrated("pacing", raw, RECORDING_CALIBRATION))
+    shown = {"label": "pacing", "confidence": summary.confidence}
+    if hasattr(summary, "heading_source"):  # where the heading came from (issue 21)
+        shown |= {"heading_source": "pair", "reason": None}
+    assert summary.as_dict() == shown
     assert recording_pattern([]) == PatternSummary("none", 1.0)
 
 

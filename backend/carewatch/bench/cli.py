@@ -65,6 +65,19 @@ def bench_foot(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_patterns(args: argparse.Namespace) -> int:
+    from carewatch.bench.patterns import default_uturn_root, run_patterns_bench
+
+    root = None
+    if not args.no_uturn:
+        root = Path(args.uturn) if args.uturn else default_uturn_root()
+        if root is None or not (root / "index.json").is_file():
+            raise InputError(f"uturn recordings not found: {root} (give --uturn DIR or --no-uturn)", field="--uturn")
+    report = run_patterns_bench(root, _foot_root(args), seeds=args.seeds, seed_base=args.seed_base, fit_tables=args.fit)
+    _emit(report.pop("markdown"), report, args)
+    return 0
+
+
 def bench_speed(args: argparse.Namespace) -> int:
     from carewatch.bench.speed import format_speed, run_speed_bench
 
@@ -148,6 +161,21 @@ def register(subparsers) -> None:
     )
     foot.add_argument("--json", help="also write the figures as JSON")
     foot.set_defaults(func=bench_foot)
+
+    patterns = parts.add_parser(
+        "patterns", help="travel labels on real out-and-back walks and simulation: confusion and confidence reliability"
+    )
+    patterns.add_argument("--uturn", help="out-and-back walks (default: ../shared/data/uturn beside the repository)")
+    patterns.add_argument("--no-uturn", action="store_true")
+    patterns.add_argument("--foot", help="real foot recordings (default: ../shared/data/foot beside the repository)")
+    patterns.add_argument("--no-foot", action="store_true")
+    patterns.add_argument("--seeds", type=int, default=3, help="seeds per travel scenario, gait and mount")
+    patterns.add_argument(
+        "--seed-base", type=int, default=HELD_OUT_SEED_BASE, help="first seed (held-out seeds by default)"
+    )
+    patterns.add_argument("--fit", action="store_true", help="also fit the confidence tables (on seeds from 1000)")
+    patterns.add_argument("--json", help="also write the figures as JSON")
+    patterns.set_defaults(func=bench_patterns)
 
     speed = parts.add_parser("speed", help="pipeline × real time and peak memory for 1 h and 24 h")
     speed.add_argument("--hours", type=float, nargs="+", default=[1.0, 24.0])

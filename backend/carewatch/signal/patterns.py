@@ -1,11 +1,23 @@
-"""Travel-pattern classification after Martino-Saltzman.
+"""Travel-pattern classification after Martino-Saltzman, with calibrated confidence.
 
-Labels: ``direct`` (one place to another without diversion), ``pacing``
-(back and forth within a limited area, ≥ 3 legs), ``lapping`` (circling:
-one way round at least ``MIN_LAPS`` = 0.8 times, so a single circle around a
-table counts; haphazard travel turns both ways and its net turning stays
-below one lap), ``random`` (haphazard travel to many places) and
-``none`` (no travel worth the name).
+Labels (:class:`TravelPattern`): ``direct`` (one place to another without
+diversion), ``pacing`` (back and forth within a limited area, ≥ 3 legs, i.e.
+≥ 2 reversals: Martino-Saltzman's pacing is *repetitive*), ``lapping``
+(circling: one way round at least ``MIN_LAPS`` = 0.8 times, so a single
+circle around a table counts; haphazard travel turns both ways and its net
+turning stays below one lap), ``random`` (haphazard travel to many places:
+at least ``RANDOM_MIN_CORNERS`` = 3 turns, ≥ 4 places, without the structure
+of the others), ``unknown`` and ``none`` (no travel worth the name: a path
+shorter than 1 m).
+
+``unknown`` is travel that none of the definitions fits: too little of it to
+tell.  The common case is a single out-and-back (two direct legs joined by
+one reversal, walking to the bathroom and back): it is back-and-forth travel,
+but one cycle is not the repetition that makes pacing, and it has neither the
+turns of random travel nor the single destination of direct travel.  The
+other case is a path with one or two turns that is not straight enough to be
+direct.  ``unknown`` raises no wandering alert (it is not in
+``behaviour.rules.WANDERING_PATTERNS``).
 
 The features are invariant to rotation and translation and insensitive to
 moderate scale errors, jitter and drift, so they work on paths reconstructed
@@ -13,20 +25,46 @@ by double integration: the path is smoothed in time, resampled by arc
 length, and described by
 
 * straightness = net displacement / path length,
-* reversals: places where the direction before and after differ ≥ 150°,
-* corners: places where they differ ≥ 35° (reversals included),
+* corners: places where the chords before and after differ ≥ 35°,
+* reversals: corners where they differ ≥ 150°, or whose heading changes by
+  ≥ 150° from just before to just after them within ``MAX_TURN_ARC_M`` = 3 m
+  of path (a walking U-turn up to 2 m wide, as people turn in a corridor; a
+  lap round a table of radius ≥ 1 m is one corner of ≥ 6 m and never one),
+* leg straightness: the least straightness of the legs between reversals,
 * laps = |signed turning outside reversals| / 2π, and its consistency =
   |signed turning| / total absolute turning (1 for circling one way).
+
+Confidence.  Each rule gives a raw score in 0.5..1 (its margin); the
+confidence reported is the rate at which labels given with that raw score
+were right on the benchmark corpus (:data:`BOUT_CALIBRATION`,
+:data:`RECORDING_CALIBRATION`, made by ``carewatch bench patterns --fit``;
+the method is in docs/benchmarks.md).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
+from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.results import Bout, PatternSummary
 
+
+class TravelPattern(StrEnum):
+    """The travel labels (see the module docstring)."""
+
+    DIRECT = "direct"
+    PACING = "pacing"
+    LAPPING = "lapping"
+    RANDOM = "random"
+    UNKNOWN = "unknown"
+    NONE = "none"
+
+
+PATTERNS = tuple(str(p) for p in TravelPattern)
 MIN_PATH_M = 1.0
 BIN_S = 0.1
 SMOOTH_BINS = 5
@@ -34,11 +72,113 @@ STEP_M = 0.2
 CORNER_ARM_M = 0.6
 CORNER_RAD = np.deg2rad(35.0)
 REVERSAL_RAD = np.deg2rad(150.0)
+MAX_TURN_ARC_M = 3.0
 MIN_LAPS = 0.8
 MIN_CONSISTENCY = 0.7
 DIRECT_STRAIGHTNESS = 0.7
 PACING_REVERSAL_SHARE = 0.6
-PATTERNS = ("direct", "pacing", "lapping", "random", "none")
+RANDOM_MIN_CORNERS = 3
+MAX_TURN_PAUSE_S = 3.0
+"""Two bouts separated by a rest this short are one trip: a stop to turn
+round (a standing 180° turn takes 1.3–2.4 s), not an arrival."""
+
+
+@dataclass(frozen=True)
+class PathFeatures:
+    """Scale-robust shape features of a path (see the module docstring).
+
+    Attributes
+    ----------
+    length_m : float
+        Path length after smoothing, m.
+    straightness : float
+        Net displacement over length, 0..1.
+    reversals, corners : int
+        Turns of ≥ 150° and of ≥ 35° (reversals included).
+    leg_straightness : float
+        Least straightness of the legs between reversals (1 without reversals).
+    laps : float
+        Net signed turning outside reversals, in turns.
+    consistency : float
+        Net over total absolute turning outside reversals, 0..1.
+    """
+
+    length_m: float = 0.0
+    straightness: float = 1.0
+    reversals: int = 0
+    corners: int = 0
+    leg_straightness: float = 1.0
+    laps: float = 0.0
+    consistency: float = 0.0
+
+
+@dataclass(frozen=True)
+class CalibrationBin:
+    """One row of a confidence table: labels ``label`` given with a raw score below ``raw_below``.
+
+    Attributes
+    ----------
+    label : str
+        One of :data:`PATTERNS`.
+    raw_below : float
+        Upper end of the raw-score bin (exclusive; the last bin of a label takes every score above).
+    confidence : float
+        Share of such labels that were right on the corpus, 0..1.
+    count : int
+        Labels of the corpus in the bin.
+    """
+
+    label: str
+    raw_below: float
+    confidence: float
+    count: int
+
+
+# Made by `carewatch bench patterns --fit --seeds 6` (method in docs/benchmarks.md, "Travel patterns and
+# confidence"): the uturn walks of subjects 1-8, the VICON foot walks and simulated seeds from 1000.
+BOUT_CALIBRATION: tuple[CalibrationBin, ...] = (
+    CalibrationBin("direct", float("inf"), 0.995, 197),
+    CalibrationBin("pacing", 0.9, 0.967, 28),
+    CalibrationBin("pacing", float("inf"), 0.979, 46),
+    CalibrationBin("lapping", float("inf"), 0.975, 120),
+    CalibrationBin("random", float("inf"), 0.988, 80),
+    CalibrationBin("unknown", float("inf"), 0.98, 97),
+    CalibrationBin("none", float("inf"), 0.5, 2),
+)
+RECORDING_CALIBRATION: tuple[CalibrationBin, ...] = (
+    CalibrationBin("direct", float("inf"), 0.919, 35),
+    CalibrationBin("pacing", float("inf"), 0.964, 26),
+    CalibrationBin("lapping", float("inf"), 0.921, 36),
+    CalibrationBin("random", float("inf"), 0.972, 34),
+    CalibrationBin("unknown", float("inf"), 0.98, 97),
+    CalibrationBin("none", float("inf"), 0.667, 1),
+)
+
+
+def calibrated(label: str, raw_score: float, table: Sequence[CalibrationBin]) -> float:
+    """Confidence of ``label`` given with ``raw_score``: the corpus accuracy of its bin in ``table``.
+
+    Parameters
+    ----------
+    label : str
+        One of :data:`PATTERNS`.
+    raw_score : float
+        The rule's raw score, 0.5..1.
+    table : sequence of CalibrationBin
+        Bins of each label in ascending ``raw_below``.
+
+    Returns
+    -------
+    float
+        0..1; the raw score where the table has no bin for the label (an empty table: before fitting).
+    """
+    rows = [row for row in table if row.label == label]
+    if not rows:
+        return float(raw_score)
+    for row in rows:
+        if raw_score < row.raw_below:
+            return row.confidence
+    return rows[-1].confidence
 
 
 def _smooth(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -88,8 +228,26 @@ def _events(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2]))
 
 
-def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> dict:
-    """Scale-robust shape features of a path (see module docstring).
+def _straightness(path: np.ndarray) -> float:
+    length = float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
+    return float(np.hypot(*(path[-1] - path[0]))) / length if length > 0 else 1.0
+
+
+def _is_reversal(path: np.ndarray, change: np.ndarray, event: tuple[int, int], arm: int) -> bool:
+    """A sharp turn of ≥ 150°, or a wider U-turn: heading before and after ≥ 150° apart within 3 m."""
+    a, b = event
+    if change[a:b].max() >= REVERSAL_RAD:
+        return True
+    if (b - a) * STEP_M > MAX_TURN_ARC_M:
+        return False
+    # change[i] belongs to point i + arm: the chords just outside the turn
+    before = path[a + arm] - path[a]
+    after = path[b - 1 + 2 * arm] - path[b - 1 + arm]
+    return bool(abs(_angle_between(before[None], after[None])[0]) >= REVERSAL_RAD)
+
+
+def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> PathFeatures:
+    """Scale-robust shape features of a path (see the module docstring).
 
     Parameters
     ----------
@@ -100,46 +258,94 @@ def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> dict:
 
     Returns
     -------
-    dict
-        ``length_m``, ``straightness``, ``reversals``, ``corners``, ``laps``,
-        ``consistency``.
+    PathFeatures
     """
     points = _smooth(np.asarray(t, float), np.asarray(x, float), np.asarray(y, float))
     if len(points) < 2:
-        return {"length_m": 0.0, "straightness": 1.0, "reversals": 0, "corners": 0, "laps": 0.0, "consistency": 0.0}
+        return PathFeatures()
     path, length = _resample(points, STEP_M)
-    net = float(np.hypot(*(path[-1] - path[0])))
-    features = {
-        "length_m": length,
-        "straightness": net / length if length > 0 else 1.0,
-        "reversals": 0,
-        "corners": 0,
-        "laps": 0.0,
-        "consistency": 0.0,
-    }
+    straightness = _straightness(path)
     arm = int(round(CORNER_ARM_M / STEP_M))
     if len(path) < 2 * arm + 1:
-        return features
+        return PathFeatures(length_m=length, straightness=straightness)
     change = _direction_change(path, arm)
     if len(path) >= 4 * arm + 1:  # longer arms see through a drifting hairpin
         change[arm:-arm] = np.maximum(change[arm:-arm], _direction_change(path, 2 * arm))
     corner_events = _events(change >= CORNER_RAD)
-    reversal_events = [(a, b) for a, b in corner_events if change[a:b].max() >= REVERSAL_RAD]
+    reversal_events = [event for event in corner_events if _is_reversal(path, change, event, arm)]
     heading = np.arctan2(*np.diff(path, axis=0)[:, ::-1].T)
     turning = np.angle(np.exp(1j * np.diff(heading)))
     kept = np.ones(len(turning), dtype=bool)
     for a, b in reversal_events:
         kept[max(0, a - 1) : b + 2 * arm] = False
     total = np.sum(turning[kept])
-    features["corners"] = len(corner_events)
-    features["reversals"] = len(reversal_events)
-    features["laps"] = float(abs(total) / (2.0 * np.pi))
-    features["consistency"] = float(abs(total) / max(np.sum(np.abs(turning[kept])), 1e-9))
-    return features
+    apexes = [a + arm + int(np.argmax(change[a:b])) for a, b in reversal_events]
+    legs = [path[i : j + 1] for i, j in zip([0, *apexes], [*apexes, len(path) - 1]) if j - i >= 2]
+    return PathFeatures(
+        length_m=length,
+        straightness=straightness,
+        reversals=len(reversal_events),
+        corners=len(corner_events),
+        leg_straightness=min((_straightness(leg) for leg in legs), default=1.0),
+        laps=float(abs(total) / (2.0 * np.pi)),
+        consistency=float(abs(total) / max(np.sum(np.abs(turning[kept])), 1e-9)),
+    )
+
+
+def _rule(f: PathFeatures) -> tuple[TravelPattern, float]:
+    """The label of the first definition the features meet, and its raw score (the margin) in 0.5..1."""
+    if f.length_m < MIN_PATH_M:
+        return TravelPattern.NONE, float(np.clip(1.0 - 0.5 * f.length_m / MIN_PATH_M, 0.5, 1.0))
+    if f.laps >= MIN_LAPS and f.consistency >= MIN_CONSISTENCY:
+        return TravelPattern.LAPPING, float(np.clip(0.5 + 0.5 * (f.laps - MIN_LAPS) / 0.5, 0.5, 1.0))
+    if f.reversals >= 2 and f.reversals >= PACING_REVERSAL_SHARE * f.corners:
+        share = f.reversals / max(f.corners, 1)
+        return TravelPattern.PACING, float(np.clip(0.5 + 0.5 * min(share, (f.reversals - 1) / 3.0), 0.5, 1.0))
+    if f.straightness >= DIRECT_STRAIGHTNESS:  # a short hook at one end is still direct
+        margin = (f.straightness - DIRECT_STRAIGHTNESS) / (1.0 - DIRECT_STRAIGHTNESS)
+        return TravelPattern.DIRECT, float(np.clip(0.5 + 0.5 * margin / 0.5, 0.5, 1.0))
+    if f.reversals == 1 and f.leg_straightness >= DIRECT_STRAIGHTNESS:  # one out-and-back: two direct legs
+        margin = (f.leg_straightness - DIRECT_STRAIGHTNESS) / (1.0 - DIRECT_STRAIGHTNESS)
+        return TravelPattern.UNKNOWN, float(np.clip(0.5 + 0.5 * margin, 0.5, 1.0))
+    if f.corners >= RANDOM_MIN_CORNERS:
+        margin = (DIRECT_STRAIGHTNESS - f.straightness) / DIRECT_STRAIGHTNESS
+        return TravelPattern.RANDOM, float(np.clip(0.5 + 0.5 * (margin / 0.5 + f.corners / 6.0) / 2.0, 0.5, 1.0))
+    return TravelPattern.UNKNOWN, 0.5
+
+
+class PathClassifier(Algorithm):
+    """Travel pattern of one path, with a calibrated confidence.
+
+    Parameters
+    ----------
+    calibration : tuple of CalibrationBin
+        Raw score to confidence (:data:`BOUT_CALIBRATION`).
+
+    Attributes
+    ----------
+    features_ : PathFeatures
+        The path's features.
+    label_ : TravelPattern
+        The travel pattern.
+    raw_score_ : float
+        The rule's margin, 0.5..1 (not a probability).
+    confidence_ : float
+        The corpus accuracy of labels given with that raw score, 0..1.
+    """
+
+    def __init__(self, *, calibration: tuple[CalibrationBin, ...] = BOUT_CALIBRATION) -> None:
+        self.calibration = calibration
+
+    def classify(self, t: np.ndarray, x: np.ndarray, y: np.ndarray) -> PathClassifier:
+        """Classify the path ``(t, x, y)`` (s, m; scale, rotation and translation do not matter)."""
+        self.features_ = path_features(t, x, y)
+        self.label_, self.raw_score_ = _rule(self.features_)
+        self.confidence_ = calibrated(self.label_, self.raw_score_, self.calibration)
+        return self
 
 
 def classify_path(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[str, float]:
-    """Travel pattern of one bout's path.
+    """Travel pattern of one bout's path (:class:`PathClassifier` with the shipped calibration).
 
     Parameters
     ----------
@@ -151,44 +357,88 @@ def classify_path(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[str, flo
     Returns
     -------
     tuple of (str, float)
-        Label (``direct``, ``pacing``, ``lapping``, ``random`` or ``none``)
-        and a confidence in 0..1.
+        One of :data:`PATTERNS` and its calibrated confidence in 0..1.
     """
-    f = path_features(t, x, y)
-    if f["length_m"] < MIN_PATH_M:
-        return "none", float(np.clip(1.0 - 0.5 * f["length_m"] / MIN_PATH_M, 0.5, 1.0))
-    if f["laps"] >= MIN_LAPS and f["consistency"] >= MIN_CONSISTENCY:
-        return "lapping", float(np.clip(0.5 + 0.5 * (f["laps"] - MIN_LAPS) / 0.5, 0.5, 1.0))
-    if f["reversals"] >= 2 and f["reversals"] >= PACING_REVERSAL_SHARE * f["corners"]:
-        share = f["reversals"] / max(f["corners"], 1)
-        return "pacing", float(np.clip(0.5 + 0.5 * min(share, (f["reversals"] - 1) / 3.0), 0.5, 1.0))
-    if f["straightness"] >= DIRECT_STRAIGHTNESS:  # a short hook at one end is still direct
-        margin = (f["straightness"] - DIRECT_STRAIGHTNESS) / (1.0 - DIRECT_STRAIGHTNESS)
-        return "direct", float(np.clip(0.5 + 0.5 * margin / 0.5, 0.5, 1.0))
-    margin = (DIRECT_STRAIGHTNESS - f["straightness"]) / DIRECT_STRAIGHTNESS
-    return "random", float(np.clip(0.5 + 0.5 * (margin / 0.5 + f["corners"] / 6.0) / 2.0, 0.5, 1.0))
+    classifier = PathClassifier().classify(t, x, y)
+    return str(classifier.label_), classifier.confidence_
 
 
-def recording_pattern(bouts: Sequence[Bout]) -> PatternSummary:
+@dataclass(frozen=True)
+class _Span:
+    duration_s: float
+    pattern: str
+    confidence: float
+
+
+def _trips(bouts: Sequence[Bout]) -> list[list[Bout]]:
+    """Bouts grouped into trips: consecutive bouts apart by at most ``MAX_TURN_PAUSE_S``."""
+    trips: list[list[Bout]] = []
+    for bout in sorted(bouts, key=lambda b: b.start_s):
+        if trips and bout.start_s - trips[-1][-1].end_s <= MAX_TURN_PAUSE_S:
+            trips[-1].append(bout)
+        else:
+            trips.append([bout])
+    return trips
+
+
+def _span(bout: Bout) -> list[_Span]:
+    """The bout's labelled time; none for a bout without a pattern (its board cannot see heading)."""
+    if bout.pattern is None or bout.confidence is None:
+        return []
+    return [_Span(bout.duration_s, bout.pattern, bout.confidence)]
+
+
+def _trip_spans(trip: list[Bout]) -> list[_Span]:
+    """A trip of legs with stops to turn round is classified as one path; other bouts stand alone."""
+    legs = [b for b in trip if b.pattern in (TravelPattern.DIRECT, TravelPattern.UNKNOWN) and b.path is not None]
+    travel = [b for b in trip if b.pattern is not None and b.pattern != TravelPattern.NONE]
+    if len(legs) >= 2 and len(legs) == len(travel):
+        t, x, y = (np.concatenate([getattr(b.path, k) for b in legs]) for k in ("t_s", "x_m", "y_m"))
+        joined = PathClassifier().classify(t, x, y)
+        if joined.label_ in (TravelPattern.PACING, TravelPattern.UNKNOWN) and joined.features_.reversals:
+            spans = [_Span(b.duration_s, str(joined.label_), joined.confidence_) for b in legs]
+            return spans + [span for b in trip if b not in legs for span in _span(b)]
+    return [span for b in trip for span in _span(b)]
+
+
+def recording_raw_pattern(bouts: Sequence[Bout]) -> tuple[str, float]:
+    """The recording's label and its raw score, before calibration (see :func:`recording_pattern`)."""
+    spans = [span for trip in _trips(bouts) for span in _trip_spans(trip)]
+    return _dominant_pattern(spans)
+
+
+def recording_pattern(
+    bouts: Sequence[Bout], *, calibration: tuple[CalibrationBin, ...] = RECORDING_CALIBRATION
+) -> PatternSummary:
     """Travel pattern of a whole recording from its classified bouts.
+
+    Bouts apart by a pause of at most ``MAX_TURN_PAUSE_S`` that are direct
+    legs (a stop to turn round) are classified as one path first, so an
+    out-and-back with a stop at the turn is one out-and-back, not direct.
 
     Parameters
     ----------
     bouts : sequence of Bout
+    calibration : tuple of CalibrationBin
+        Raw score to confidence (:data:`RECORDING_CALIBRATION`).
 
     Returns
     -------
     PatternSummary
         The travel label with the largest total bout duration (``none``
         bouts count only when no travel bout exists; ``none`` without bouts)
-        and its confidence: duration share times the mean bout confidence.
+        and its confidence: the corpus accuracy of recording labels given
+        with the same raw score (duration share times the mean bout
+        confidence).
     """
-    label, confidence = _dominant_pattern((bout.duration_s, bout.pattern, bout.confidence) for bout in bouts)
-    return PatternSummary(label=label, confidence=confidence)
+    if not bouts:  # nothing moved: nothing to be wrong about
+        return PatternSummary(label=str(TravelPattern.NONE), confidence=1.0)
+    label, raw = recording_raw_pattern(bouts)
+    return PatternSummary(label=label, confidence=calibrated(label, raw, calibration))
 
 
 def classify_recording(bouts: list[dict]) -> tuple[str, float]:
-    """:func:`recording_pattern` of bouts given as dicts (the simulator's ground truth).
+    """The duration-weighted label of bouts given as dicts (the simulator's ground truth).
 
     Parameters
     ----------
@@ -198,26 +448,32 @@ def classify_recording(bouts: list[dict]) -> tuple[str, float]:
     Returns
     -------
     tuple of (str, float)
-        The label and its confidence.
+        The label and its raw score (duration share times the mean confidence).
     """
     return _dominant_pattern(
-        (float(bout["end"]) - float(bout["start"]), bout.get("pattern", "none"), float(bout.get("confidence", 1.0)))
-        for bout in bouts
+        [
+            _Span(
+                float(bout["end"]) - float(bout["start"]),
+                bout.get("pattern", "none"),
+                float(bout.get("confidence", 1.0)),
+            )
+            for bout in bouts
+        ]
     )
 
 
-def _dominant_pattern(bouts: Iterable[tuple[float, str, float]]) -> tuple[str, float]:
-    """Label and confidence of bouts given as ``(duration_s, pattern, confidence)``."""
+def _dominant_pattern(spans: Sequence[_Span]) -> tuple[str, float]:
+    """Label with the largest total duration and its share times its mean confidence."""
     totals: dict[str, list[float]] = {}
-    for duration_s, pattern, confidence in bouts:
-        duration = max(duration_s, 0.0)
-        entry = totals.setdefault(pattern, [0.0, 0.0])
+    for span in spans:
+        duration = max(span.duration_s, 0.0)
+        entry = totals.setdefault(span.pattern, [0.0, 0.0])
         entry[0] += duration
-        entry[1] += duration * confidence
+        entry[1] += duration * span.confidence
     if not totals:
-        return "none", 1.0
-    travel = {k: v for k, v in totals.items() if k != "none" and v[0] > 0}
-    pool = travel or {"none": totals.get("none", [0.0, 0.0])}
+        return str(TravelPattern.NONE), 1.0
+    travel = {k: v for k, v in totals.items() if k != TravelPattern.NONE and v[0] > 0}
+    pool = travel or {str(TravelPattern.NONE): totals.get(TravelPattern.NONE, [0.0, 0.0])}
     best = max(pool, key=lambda k: pool[k][0])
     weight, weighted_conf = pool[best]
     if weight <= 0:
