@@ -29,6 +29,7 @@ from carewatch.alerts.enums import Severity
 from carewatch.devices import repository as devices_repo
 from carewatch.errors import InputError
 from carewatch.patients import repository as patients_repo
+from carewatch.signal.boards import BoardKind
 from carewatch.webhooks.mailsink import MailSink
 
 
@@ -41,13 +42,19 @@ class DemoPatient:
     duration_s: float
     radio_id: int
     thresholds: dict
+    board: BoardKind
+    mount: str
+    """Where the board is worn, simulated so and stated so in its calibration (``foot``: a slipper)."""
 
 
 PATIENTS = (
-    DemoPatient("Ada Lovelace", "1", "pacing", 11, 3600.0, 101, {"wandering_min_s": 60.0}),
-    DemoPatient("Bert Bloggs", "2", "fall", 12, 60.0, 102, {}),
-    DemoPatient("Clara Oswald", "3", "lapping", 13, 3600.0, 103, {"wandering_min_s": 60.0}),
-    DemoPatient("Dora Marquez", "4", "mixed", 14, 3600.0, 104, {}),
+    # IMU slipper boards: shapes from the gyroscope.
+    DemoPatient("Ada Lovelace", "1", "pacing", 11, 3600.0, 101, {"wandering_min_s": 60.0}, BoardKind.IMU, "foot"),
+    # The paper's pair in clothing: shapes from the trunk's rotation estimate (and falls at the trunk).
+    DemoPatient("Bert Bloggs", "2", "fall", 12, 60.0, 102, {}, BoardKind.PAIR, "body"),
+    DemoPatient("Clara Oswald", "3", "lapping", 13, 3600.0, 103, {"wandering_min_s": 60.0}, BoardKind.IMU, "foot"),
+    # The paper's pair in a slipper: speed and distance only, and the pages say why.
+    DemoPatient("Dora Marquez", "4", "mixed", 14, 3600.0, 104, {}, BoardKind.PAIR, "foot"),
 )
 RELATIVE_OF = 2
 """The demo relative is linked to (and subscribed for) the first two patients."""
@@ -127,12 +134,28 @@ def _set_up(
                         s, new=PatientCreate(display_name=patient.name, room=patient.room, timezone="Europe/Berlin")
                     ).id
                 )
-                if devices_repo.device_by_serial_or_radio(s, f"DEMO-{patient.radio_id}", patient.radio_id) is None:
-                    sim = simulate(patient.scenario, seed=patient.seed, duration_s=patient.duration_s)
+                known = devices_repo.device_by_serial_or_radio(s, f"DEMO-{patient.radio_id}", patient.radio_id)
+                if known is not None and known.kind != patient.board:
+                    raise InputError(
+                        f"this data directory was made by an earlier demo: board {known.serial_number} is a "
+                        f"{known.kind} board, the demo now gives {patient.name} a {patient.board} board; "
+                        "remove the demo's data directory (--data-dir, default demo-data) or choose another"
+                    )
+                if known is None:
+                    sim = simulate(
+                        patient.scenario,
+                        seed=patient.seed,
+                        duration_s=min(patient.duration_s, 60.0),  # the calibration is all it is for
+                        board=patient.board,
+                        mount=patient.mount,
+                    )
                     device = devices_service.register_device(
                         s,
                         new=DeviceCreate(
-                            serial_number=f"DEMO-{patient.radio_id}", radio_id=patient.radio_id, separation_m=0.1
+                            serial_number=f"DEMO-{patient.radio_id}",
+                            radio_id=patient.radio_id,
+                            kind=patient.board,
+                            separation_m=0.1 if patient.board == BoardKind.PAIR else None,
                         ),
                     )
                     now = utcnow()
@@ -146,6 +169,7 @@ def _set_up(
                         note="demo board",
                         effective_from=now - timedelta(days=1),
                         requeue=False,
+                        mount=patient.mount,
                     )
                     devices_service.assign_device(
                         s, device_id=device.id, patient_id=patient_id, start_at=now, webhooks=hook_settings
@@ -294,6 +318,10 @@ def run_demo(args: argparse.Namespace) -> int:
                     str(patient.seed),
                     "--duration",
                     str(patient.duration_s),
+                    "--board",
+                    patient.board,
+                    "--mount",
+                    patient.mount,
                     "--radio-id",
                     str(patient.radio_id),
                     "--boot",

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from carewatch.errors import InputError
+from carewatch.signal.boards import BoardKind, board_spec
 from carewatch.signal.types import (
     ADC_FULL_SCALE_COUNTS,
     DEFAULT_MOUNT,
@@ -586,7 +587,7 @@ def _read_sisfall(path: Path, units: str, sampling_hz: float | None) -> Recordin
 
 # --------------------------------------------------------------- calibration
 CALIBRATION_FIELDS = ("zero_counts", "counts_per_mps2", "misalignment_rad", "separation_m", "sampling_hz")
-OPTIONAL_CALIBRATION_FIELDS = ("mount",)
+OPTIONAL_CALIBRATION_FIELDS = ("mount", "kind", "gyro_zero_counts", "counts_per_radps")
 
 
 def read_calibration(path) -> Calibration:
@@ -599,7 +600,9 @@ def read_calibration(path) -> Calibration:
         (same length, > 0, counts per m/s²), ``misalignment_rad``
         (|φ| < 0.5 rad), ``separation_m`` (> 0 m or null) and
         ``sampling_hz`` (> 0 Hz), and optionally ``mount`` (``"foot"``, the
-        default for a slipper board, or ``"body"``) — the document
+        default for a slipper board, or ``"body"``), ``kind`` (``pair``,
+        ``single`` or ``imu``) and, for the IMU board, ``gyro_zero_counts``
+        and ``counts_per_radps`` (3 values each) — the document
         :meth:`Calibration.to_json` writes.
 
     Returns
@@ -646,6 +649,21 @@ def read_calibration(path) -> Calibration:
     fs = _number(doc, "sampling_hz", path)
     if fs <= 0:
         raise InputError("must be > 0", path=path, field="sampling_hz")
+    kind = doc.get("kind")
+    if kind is not None and kind not in [k.value for k in BoardKind]:
+        raise InputError(f"must be one of {', '.join(BoardKind)}, got {kind!r}", path=path, field="kind")
+    if kind is not None and len(zero) != 3 * board_spec(kind).accelerometers:
+        raise InputError(
+            f"a {kind} board has {3 * board_spec(kind).accelerometers} values", path=path, field="zero_counts"
+        )
+    gyro = {name: _number_list(doc, name, path) for name in ("gyro_zero_counts", "counts_per_radps") if name in doc}
+    for name, values in gyro.items():
+        if kind != BoardKind.IMU:
+            raise InputError('only an IMU board ("kind": "imu") has a gyroscope', path=path, field=name)
+        if len(values) != 3:
+            raise InputError(f"must have 3 values (x, y, z), got {len(values)}", path=path, field=name)
+    if "counts_per_radps" in gyro and np.any(gyro["counts_per_radps"] <= 0):
+        raise InputError("gains must be > 0", path=path, field="counts_per_radps")
     return Calibration(
         zero_counts=zero,
         counts_per_mps2=gain,
@@ -654,6 +672,9 @@ def read_calibration(path) -> Calibration:
         sampling_hz=fs,
         source="file",
         mount=mount,
+        kind=kind,
+        gyro_zero_counts=gyro.get("gyro_zero_counts"),
+        counts_per_radps=gyro.get("counts_per_radps"),
     )
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from carewatch.signal.boards import HeadingSource
 from carewatch.signal.pipeline import AnalysisResult
 
 MAX_POINTS = 20000
@@ -64,6 +65,8 @@ def _trajectory_figure(result: AnalysisResult) -> go.Figure:
     )
     for bout in result.bouts:
         path = bout.path
+        if path is None or bout.pattern is None:
+            continue
         middle = len(path.x_m) // 2
         fig.add_annotation(x=path.x_m[middle], y=path.y_m[middle], text=bout.pattern, showarrow=False)
     for event in result.events:
@@ -91,7 +94,7 @@ def _trajectory_figure(result: AnalysisResult) -> go.Figure:
 def _summary_table(result: AnalysisResult) -> str:
     rows = "".join(
         f"<tr><td>{b.start_s:.1f}</td><td>{b.end_s:.1f}</td><td>{b.mean_speed_mps:.2f}</td>"
-        f"<td>{b.distance_m:.1f}</td><td>{html.escape(b.pattern)}</td></tr>"
+        f"<td>{b.distance_m:.1f}</td><td>{html.escape(b.pattern or '—')}</td></tr>"
         for b in result.bouts
     )
     events = "".join(f"<li>{html.escape(e.kind)} at {e.t_s:.1f} s, peak {e.peak_g:.1f} g</li>" for e in result.events)
@@ -101,7 +104,7 @@ def _summary_table(result: AnalysisResult) -> str:
 <p>Method <b>{html.escape(result.method)}</b>, heading <b>{html.escape(result.heading_method)}</b>,
 calibration <b>{html.escape(result.calibration_source)}</b>. Duration {result.n_samples / result.sampling_hz:.1f} s,
 moving {active_s:.1f} s. Travel pattern: <b>{html.escape(result.pattern.label)}</b>
-(confidence {result.pattern.confidence:.2f}).</p>
+{_pattern_note(result)}.</p>
 {f'<ul class="warn">{warnings}</ul>' if warnings else ""}
 <h2>Events</h2>{f"<ul>{events}</ul>" if events else "<p>No falls detected.</p>"}
 <h2>Bouts</h2>
@@ -109,10 +112,21 @@ moving {active_s:.1f} s. Travel pattern: <b>{html.escape(result.pattern.label)}<
 """
 
 
+def _pattern_note(result: AnalysisResult) -> str:
+    if result.pattern.confidence is None:
+        return f"({html.escape(result.pattern.reason or 'no confidence')})"
+    return f"(confidence {result.pattern.confidence:.2f}, heading from {html.escape(result.heading_source)})"
+
+
 def write_report(result: AnalysisResult, path: str | Path, title: str = "CareWatch analysis") -> None:
-    """Write the HTML report; the page works offline."""
+    """Write the HTML report; the page works offline.  A board without heading gets no trajectory plot."""
     time_html = _time_figure(result).to_html(full_html=False, include_plotlyjs=True)
-    trajectory_html = _trajectory_figure(result).to_html(full_html=False, include_plotlyjs=False)
+    if result.heading_source == HeadingSource.NONE:
+        trajectory_html = (
+            f"<p>No trajectory: {html.escape(result.pattern.reason or 'this board cannot see heading')}.</p>"
+        )
+    else:
+        trajectory_html = _trajectory_figure(result).to_html(full_html=False, include_plotlyjs=False)
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>body{{font-family:system-ui,sans-serif;margin:2em;color:#222}} table{{border-collapse:collapse}}

@@ -18,6 +18,7 @@ from carewatch.alerts.service import raise_and_notify
 from carewatch.alerts.settings import AlertSettings
 from carewatch.bench.footdata import default_foot_root, emulate_board, load_foot_recordings
 from carewatch.ingest.repository import Frames
+from carewatch.signal.boards import PAIR
 from carewatch.signal.falls import FallDetector
 from carewatch.sim import simulate
 from carewatch.webhooks.enums import EventType
@@ -178,7 +179,7 @@ def test_a_fall_cut_short_by_the_silence_is_found_in_the_last_frames(after_impac
     n = int((impact_s + after_impact_s) * fs)
     frames = _frames(sim.recording.samples[:n], fs)
     found = impact_before_silence(
-        frames, n_sensors=2, sampling_hz=fs, calibration=sim.calibration, detector=FallDetector()
+        frames, spec=PAIR, sampling_hz=fs, calibration=sim.calibration, detector=FallDetector()
     )
     assert found is not None and abs(found.timestamp() - (frames.t[0] + impact_s)) < 0.3
 
@@ -191,7 +192,7 @@ def test_walking_or_sitting_down_then_silence_is_no_impact(scenario):
         n = int(cut_s * fs)
         frames = _frames(sim.recording.samples[:n], fs)
         found = impact_before_silence(
-            frames, n_sensors=2, sampling_hz=fs, calibration=sim.calibration, detector=FallDetector()
+            frames, spec=PAIR, sampling_hz=fs, calibration=sim.calibration, detector=FallDetector()
         )
         assert found is None, (scenario, cut_s)
 
@@ -209,7 +210,7 @@ def test_real_foot_recordings_cut_anywhere_show_no_impact():
             n = int(fraction * len(samples))
             found = impact_before_silence(
                 _frames(samples[:n], fs),
-                n_sensors=2,
+                spec=PAIR,
                 sampling_hz=fs,
                 calibration=board.calibration,
                 detector=FallDetector(),

@@ -11,6 +11,7 @@ import pytest
 from carewatch.behaviour import rules
 from carewatch.errors import InputError
 from carewatch.ingest.repository import Frames
+from carewatch.signal.boards import PAIR, SINGLE
 from carewatch.signal.pipeline import Pipeline
 from carewatch.sim import simulate
 from carewatch.windows.rows import row_of
@@ -39,9 +40,8 @@ def analyse(sim, tz="UTC", calibration=None, th=rules.Thresholds()):
         frames,
         start_at=T0,
         end_at=T0 + timedelta(seconds=round(rec.duration_s)),
-        n_sensors=rec.n_sensors,
+        spec=PAIR if rec.n_sensors == 2 else SINGLE,
         sampling_hz=rec.sampling_hz,
-        separation_m=rec.separation_m,
         calibration=calibration or sim.calibration,
         pipeline=PIPELINE,
         tz=tz,

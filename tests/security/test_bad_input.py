@@ -336,7 +336,7 @@ def _binary(start_seq=0, us=None, n=2):
     us = round(now().timestamp() * 1e6) if us is None else us
     return (
         batch.HEADER.pack(batch.MAGIC, batch.VERSION, 0, 1)
-        + batch.BLOCK.pack(0xB0A1, 6, start_seq, n, 0, us)
+        + batch.BLOCK.pack(0xB0A1, 6, 0, start_seq, n, 0, us)
         + walk(n).astype("<i2").tobytes()
     )
 

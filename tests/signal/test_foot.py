@@ -18,6 +18,7 @@ from carewatch.bench.footdata import default_foot_root, emulate_board, foot_long
 from carewatch.cli import main
 from carewatch.errors import InputError
 from carewatch.readers import read_calibration, read_recording
+from carewatch.signal.boards import PAIR
 from carewatch.signal.calibration import calibration_from_document
 from carewatch.signal.foot import FootPipeline, fill_missing
 from carewatch.signal.stance import StanceDetector
@@ -176,10 +177,10 @@ def test_calibration_mount_field(tmp_path):
     with pytest.raises(InputError) as error:
         read_calibration(path)
     assert error.value.field == "mount"
-    assert calibration_from_document({**document, "mount": "body"}, 2, 162.0, 0.1).mount == "body"
-    assert calibration_from_document(document, 2, 162.0, 0.1).mount == "foot"
-    assert calibration_from_document(None, 2, 162.0, 0.1).mount == "foot"
-    assert calibration_from_document({**document, "mount": None}, 2, 162.0, 0.1).mount == "foot"  # logged
+    assert calibration_from_document({**document, "mount": "body"}, PAIR, 162.0, 0.1).mount == "body"
+    assert calibration_from_document(document, PAIR, 162.0, 0.1).mount == "foot"
+    assert calibration_from_document(None, PAIR, 162.0, 0.1).mount == "foot"
+    assert calibration_from_document({**document, "mount": None}, PAIR, 162.0, 0.1).mount == "foot"  # logged
 
 
 @needs_foot

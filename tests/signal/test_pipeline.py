@@ -101,11 +101,19 @@ def test_result_json_holds_the_summaries_as_their_dicts(simulations):
         "path": {"t": list(bout.path.t_s), "x": list(bout.path.x_m), "y": list(bout.path.y_m)},
         "pattern": bout.pattern,
         "confidence": bout.confidence,
+        "heading_source": "pair",
     }
+    assert bout.path is not None
     assert bout.mean_speed_mps == pytest.approx(bout.distance_m / bout.duration_s)
     assert [e["t"] for e in doc["events"]] == [e.t_s for e in result.events]
     assert all(e["type"] == "fall" and e["rule"] == f.rule for e, f in zip(doc["events"], result.events))
-    assert doc["pattern"] == {"label": result.pattern.label, "confidence": result.pattern.confidence}
+    assert doc["pattern"] == {
+        "label": result.pattern.label,
+        "confidence": result.pattern.confidence,
+        "heading_source": "pair",
+        "reason": None,
+    }
+    assert doc["heading_source"] == "pair" and doc["mount_warning"] is None
     assert doc["noise"]["rest_samples"] == result.noise.rest_samples > 0
     assert result.noise.cross_correlation is not None
     assert doc["noise"]["cross_correlation"]["z"] == result.noise.cross_correlation.z

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import uuid
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
@@ -16,7 +17,8 @@ from carewatch.ingest.models import FrameChunk, IngestGap
 from carewatch.patients import repository as patients_repo
 from carewatch.store import migrate
 from carewatch.store.codec import decode_counts, encode_counts
-from carewatch.store.db import Database
+from carewatch.store.db import Database, create_postgres_database, drop_postgres_database
+from tests.support.fixtures import PG_ADMIN_DSN
 
 T0 = datetime(2026, 12, 1, 8, 0, tzinfo=UTC)
 FS = 162.0
@@ -70,11 +72,10 @@ def test_upgrade_marks_earlier_calibrations_as_body_mounted(tmp_path):
         "separation_m": 0.1,
         "sampling_hz": 162.0,
     }
-    with db.write() as s:
-        device = devices_repo.register_device(s, serial_number="CW-OLD", radio_id=7, separation_m=0.1)
-        calibration_repo.add_calibration(s, device.id, old, effective_from=T0)
-        calibration_repo.add_calibration(s, device.id, {**old, "mount": "foot"}, effective_from=T0 + timedelta(days=1))
-        device_id = device.id
+    with db.write() as s:  # the schema of 0007: a device row as it was then
+        device_id = _old_device(s, "CW-OLD", 7, 2)
+        calibration_repo.add_calibration(s, device_id, old, effective_from=T0)
+        calibration_repo.add_calibration(s, device_id, {**old, "mount": "foot"}, effective_from=T0 + timedelta(days=1))
     db.dispose()
     migrate.upgrade(url)
     db = Database(url)
@@ -83,6 +84,49 @@ def test_upgrade_marks_earlier_calibrations_as_body_mounted(tmp_path):
     assert [d["mount"] for d in documents] == ["body", "foot"]
     assert {k: v for k, v in documents[0].items() if k != "mount"} == old
     db.dispose()
+
+
+def _old_device(session, serial: str, radio_id: int, n_sensors: int) -> int:
+    """A devices row written as the schema before board kinds had it (the ORM knows the newest columns only)."""
+    session.execute(
+        text(
+            "INSERT INTO devices (serial_number, radio_id, n_sensors, separation_m, sampling_hz, created_at, "
+            "frames_stored, frames_duplicate, frames_rejected, crc_errors) "
+            "VALUES (:serial, :radio, :n, NULL, 162.0, :at, 0, 0, 0, 0)"
+        ),
+        {"serial": serial, "radio": radio_id, "n": n_sensors, "at": T0},
+    )
+    return int(session.execute(text("SELECT id FROM devices WHERE serial_number = :s"), {"s": serial}).scalar_one())
+
+
+@pytest.fixture
+def fresh_url(request, tmp_path, postgres_url):
+    """An empty database: a SQLite file, or a new PostgreSQL database dropped afterwards."""
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'fresh.sqlite'}"
+        return
+    name = f"carewatch_test_{uuid.uuid4().hex[:10]}"
+    yield create_postgres_database(PG_ADMIN_DSN, name)
+    drop_postgres_database(PG_ADMIN_DSN, name)
+
+
+@pytest.mark.parametrize("fresh_url", ["sqlite", "postgres"], indirect=True)
+def test_upgrade_gives_earlier_boards_their_kind(fresh_url):
+    """Boards stored before kinds existed are the paper's: pair with two accelerometers, single with one."""
+    url = fresh_url
+    migrate.upgrade(url, "0012")
+    db = Database(url)
+    with db.write() as s:
+        ids = [_old_device(s, "CW-TWO", 21, 2), _old_device(s, "CW-ONE", 22, 1)]
+    db.dispose()
+    migrate.upgrade(url)
+    db = Database(url)
+    with db.session() as s:
+        kinds = [devices_repo.get_device(s, i).kind for i in ids]
+    assert kinds == ["pair", "single"]
+    db.dispose()
+    migrate.downgrade(url, "0012")  # the way back keeps the boards
+    migrate.upgrade(url)
 
 
 def test_sqlite_pragmas(tmp_path):

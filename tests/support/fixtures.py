@@ -27,6 +27,7 @@ from carewatch.bench.api import seed_week
 from carewatch.bench.net import free_port
 from carewatch.devices import repository as devices_repo
 from carewatch.ingest import repository as ingest_repo
+from carewatch.signal.boards import IMU, BoardKind
 from carewatch.store import migrate
 from carewatch.store.db import create_postgres_database, drop_postgres_database, make_engine
 from tests.support.api import staff_and_relatives
@@ -162,7 +163,8 @@ def live_server(env_database):
 
 @pytest.fixture
 def registered(env_database):
-    """Two boards (radio ids 0xB0A1 two-sensor, 0xB0A2 one-sensor) with device keys and a gateway key."""
+    """Three boards (radio ids 0xB0A1 the pair, 0xB0A2 one accelerometer, 0xB0A3 the IMU board) with device keys
+    for the first two and a gateway key."""
     from carewatch.settings import get_settings
     from carewatch.store.db import Database
 
@@ -171,11 +173,22 @@ def registered(env_database):
     with db.write() as s:
         d1 = devices_repo.register_device(s, serial_number="CW-1", radio_id=0xB0A1, separation_m=0.1)
         d2 = devices_repo.register_device(s, serial_number="CW-2", radio_id=0xB0A2, n_sensors=1)
+        d3 = devices_repo.register_device(
+            s, serial_number="CW-3", radio_id=0xB0A3, kind=BoardKind.IMU, sampling_hz=IMU.sampling_hz
+        )
         _, k1 = ingest_repo.create_api_key(s, pepper, device_id=d1.id)
         _, k2 = ingest_repo.create_api_key(s, pepper, device_id=d2.id)
         _, kg = ingest_repo.create_api_key(s, pepper, label="gw")
     db.dispose()
-    return {"device1": d1.id, "device2": d2.id, "key1": k1, "key2": k2, "gateway_key": kg, "url": env_database}
+    return {
+        "device1": d1.id,
+        "device2": d2.id,
+        "device3": d3.id,
+        "key1": k1,
+        "key2": k2,
+        "gateway_key": kg,
+        "url": env_database,
+    }
 
 
 @pytest.fixture

@@ -59,7 +59,7 @@ def add_board(
             s,
             serial_number=serial,
             radio_id=radio_id,
-            n_sensors=rec.n_sensors,
+            kind=sim.board,
             separation_m=rec.separation_m,
             sampling_hz=rec.sampling_hz,
         )
@@ -86,7 +86,7 @@ def ingest_sim(
     """Store frames ``[lo_s, hi_s)`` of the simulation through ``ingest_repo.ingest_runs``; returns frames stored."""
     rec = sim.recording
     fs = rec.sampling_hz
-    counts = rec.samples.reshape(len(rec.samples), -1)
+    counts = sim.board_counts()
     lo, hi = int(round(lo_s * fs)), len(counts) if hi_s is None else int(round(hi_s * fs))
     stored = 0
     for a, b in zip(np.linspace(lo, hi, pieces + 1)[:-1].astype(int), np.linspace(lo, hi, pieces + 1)[1:].astype(int)):

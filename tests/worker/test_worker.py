@@ -11,6 +11,8 @@ import pytest
 from sqlalchemy import func, select
 
 from carewatch.alerts import repository as alerts_repo
+from carewatch.alerts.enums import AlertKind
+from carewatch.alerts.models import Alert
 from carewatch.devices import repository as devices_repo
 from carewatch.devices.models import Device
 from carewatch.ingest.models import FrameChunk
@@ -416,3 +418,47 @@ def test_slipper_board_is_analysed_as_a_foot(db):
         truth_m = sum(b["distance_m"] for b in sim.truth.bouts)
         assert distance_m == pytest.approx(truth_m, rel=0.15)
         assert s.scalar(select(func.count(Bout.id)).where(Bout.patient_id == patient)) >= 4
+        # A pair along a foot cannot see heading: no paths, no patterns, no travel-pattern alert.
+        bouts = list(s.scalars(select(Bout).where(Bout.patient_id == patient)))
+        assert all(b.path is None and b.pattern is None and b.heading_source == "none" for b in bouts)
+        assert all(r.pattern["label"] == "unknown" and "IMU slipper board" in r.pattern["reason"] for r in results)
+        assert count(db, Alert, Alert.patient_id == patient, Alert.kind == AlertKind.WANDERING) == 0
+
+
+def test_imu_slipper_board_gives_shapes_and_its_travel_alert(db):
+    """The IMU board's frames (six 16-bit channels) through the store and the worker: paths from the gyroscope."""
+    sim = simulate("pacing", seed=3, duration_s=240, mount="foot", board="imu")
+    patient, device = add_board(db, sim, serial="IMU", radio_id=32, thresholds={"wandering_min_s": 120})
+    with db.session() as s:
+        board = s.get(Device, device)
+        assert board is not None and board.kind == "imu" and board.sampling_hz == 104.0 and board.n_channels == 6
+    ingest_sim(db, device, sim, pieces=2)
+    run_until_idle(Worker(db, PEPPER, fast_settings(), hook_settings()))
+    with db.session() as s:
+        results = list(s.scalars(select(WindowResult).where(WindowResult.patient_id == patient)))
+        assert len(results) == 4 and all(r.mount_warning is None for r in results)
+        distance_m = sum(m["distance_m"] for r in results for m in r.minutes)
+        assert distance_m == pytest.approx(sum(b["distance_m"] for b in sim.truth.bouts), rel=0.1)
+        bouts = list(s.scalars(select(Bout).where(Bout.patient_id == patient)))
+        assert bouts and all(b.path is not None and b.heading_source == "gyro" for b in bouts)
+        assert {b.pattern for b in bouts} == {"pacing"}
+    assert count(db, Alert, Alert.patient_id == patient, Alert.kind == AlertKind.WANDERING) == 1
+
+
+def test_a_clothing_board_calibrated_as_a_slipper_warns(db):
+    """The demo's old mix-up: trunk motion analysed as a foot is flagged on every window with activity."""
+    sim = simulate("pacing", seed=4, duration_s=240)
+    patient, device = add_board(db, sim, serial="MIX", radio_id=33)
+    with db.write() as s:  # the stored calibration says slipper
+        from carewatch.calibration import repository as calibration_repo
+
+        calibration_repo.add_calibration(
+            s, device, {**sim.calibration.to_json(), "mount": "foot"}, effective_from=T0 - timedelta(minutes=30)
+        )
+    ingest_sim(db, device, sim)
+    run_until_idle(Worker(db, PEPPER, fast_settings(), hook_settings()))
+    with db.session() as s:
+        results = list(s.scalars(select(WindowResult).where(WindowResult.patient_id == patient)))
+        warned = [r for r in results if r.mount_warning]
+        assert warned and all("looks like a board worn in clothing" in r.mount_warning for r in warned)
+        assert windows_repo.latest_mount_warning(s, device, T0 - timedelta(hours=1)) == warned[-1].mount_warning

@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 from carewatch.calibration.enums import SessionStatus
 from carewatch.calibration.models import Calibration, CalibrationSession
 from carewatch.devices.models import Device
+from carewatch.signal.types import DEFAULT_MOUNT
 from carewatch.store.models import utcnow
 
 
@@ -94,3 +95,13 @@ def save_calibration_session(
         row.calibration_id = calibration_id
     row.updated_at = utcnow()
     session.flush()
+
+
+def mounts_at(session: Session, device_ids: list[int], at: datetime) -> dict[int, str]:
+    """Per board, the ``mount`` of its calibration in force at ``at`` (boards without one are left out)."""
+    rows = session.execute(
+        select(Calibration.device_id, Calibration.document)
+        .where(Calibration.device_id.in_(device_ids), Calibration.effective_from <= at)
+        .order_by(Calibration.device_id, Calibration.effective_from, Calibration.version)
+    )
+    return {device_id: str(document.get("mount", DEFAULT_MOUNT)) for device_id, document in rows}

@@ -48,7 +48,7 @@ def current_calibration(session: Session, device: Device, at: datetime | None = 
     row = calibration_repo.calibration_at(session, device.id, at or utcnow())
     cal = calibration_from_document(
         row.document if row else None,
-        device.n_sensors,
+        device.spec,
         device.sampling_hz,
         device.separation_m,
         row.version if row else None,

@@ -15,6 +15,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import Mapped, mapped_column
 
+from carewatch.signal.boards import BoardKind, BoardSpec, board_spec
 from carewatch.store.models import Base, utcnow
 
 
@@ -24,13 +25,16 @@ class Device(Base):
     __tablename__ = "devices"
     __table_args__ = (
         CheckConstraint("n_sensors IN (1, 2)", name="n_sensors"),
+        CheckConstraint("kind IN ('pair', 'single', 'imu')", name="kind"),
         CheckConstraint("radio_id >= 0 AND radio_id < 4294967296", name="radio_id"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     serial_number: Mapped[str] = mapped_column(String(64), unique=True)
     radio_id: Mapped[int] = mapped_column(BigInteger, unique=True)
+    kind: Mapped[str] = mapped_column(String(16), default=BoardKind.PAIR.value)
     n_sensors: Mapped[int] = mapped_column(SmallInteger, default=2)
+    """Accelerometers on the board (from ``kind``: the IMU board has one)."""
     separation_m: Mapped[float | None] = mapped_column(Float)
     sampling_hz: Mapped[float] = mapped_column(Float, default=162.0)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
@@ -42,8 +46,13 @@ class Device(Base):
     crc_errors: Mapped[int] = mapped_column(BigInteger, default=0)
 
     @property
+    def spec(self) -> BoardSpec:
+        """What this kind of board measures (:mod:`carewatch.signal.boards`)."""
+        return board_spec(self.kind)
+
+    @property
     def n_channels(self) -> int:
-        return 3 * self.n_sensors
+        return self.spec.n_channels
 
 
 class DeviceAssignment(Base):

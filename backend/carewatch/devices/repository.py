@@ -10,6 +10,7 @@ from sqlalchemy import CursorResult, func, select, update
 from sqlalchemy.orm import Session
 
 from carewatch.devices.models import Device, DeviceAssignment
+from carewatch.signal.boards import BoardKind, board_spec
 
 
 def register_device(
@@ -17,14 +18,18 @@ def register_device(
     *,
     serial_number: str,
     radio_id: int,
+    kind: BoardKind | None = None,
     n_sensors: int = 2,
     separation_m: float | None = None,
     sampling_hz: float = 162.0,
 ) -> Device:
+    """A new board of ``kind`` (default: the pair, or the single board when ``n_sensors`` is 1)."""
+    spec = board_spec(kind or (BoardKind.PAIR if n_sensors == 2 else BoardKind.SINGLE))
     device = Device(
         serial_number=serial_number,
         radio_id=radio_id,
-        n_sensors=n_sensors,
+        kind=spec.kind.value,
+        n_sensors=spec.accelerometers,
         separation_m=separation_m,
         sampling_hz=sampling_hz,
     )
@@ -34,12 +39,14 @@ def register_device(
 
 
 def devices_by_radio_id(session: Session, radio_ids: Iterable[int]) -> dict[int, Any]:
-    """``radio_id -> row(id, radio_id, n_sensors, sampling_hz)`` of the registered boards among ``radio_ids``."""
+    """``radio_id -> row(id, radio_id, kind, n_sensors, sampling_hz)`` of the registered boards among ``radio_ids``."""
     ids = sorted({int(r) for r in radio_ids})
     if not ids:
         return {}
     rows = session.execute(
-        select(Device.id, Device.radio_id, Device.n_sensors, Device.sampling_hz).where(Device.radio_id.in_(ids))
+        select(Device.id, Device.radio_id, Device.kind, Device.n_sensors, Device.sampling_hz).where(
+            Device.radio_id.in_(ids)
+        )
     )
     return {row.radio_id: row for row in rows}
 

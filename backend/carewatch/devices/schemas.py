@@ -3,8 +3,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from carewatch.signal.boards import BoardKind, BoardSpec, HeadingSource, board_spec
 from carewatch.timebounds import BoundedDatetime
 
 # Physically plausible board figures (issue 12, item 9): JSON numbers only (``true`` is not 1), finite.
@@ -26,19 +27,45 @@ SeparationM = Annotated[
 class DeviceCreate(BaseModel):
     serial_number: str = Field(min_length=1, max_length=64)
     radio_id: int = Field(strict=True, ge=0, lt=2**32)
-    n_sensors: int = Field(default=2, strict=True, ge=1, le=2, description="1 or 2 accelerometers.")
+    kind: BoardKind | None = Field(
+        default=None,
+        description=(
+            "pair (the paper's two ±3 g accelerometers), single (one of them) or imu (the IMU slipper board: "
+            "LSM6DSO accelerometer and gyroscope). Default: pair, or single when n_sensors is 1."
+        ),
+    )
+    n_sensors: int | None = Field(
+        default=None, strict=True, ge=1, le=2, description="Accelerometers (the paper's boards): 1 or 2."
+    )
     separation_m: SeparationM | None = None
-    sampling_hz: float = Field(
-        default=162.0,
+    sampling_hz: float | None = Field(
+        default=None,
         strict=True,
         allow_inf_nan=False,
         ge=1.0,
         le=2000.0,
         description=(
             "Sample rate, Hz: 1 … 2000 (human movement needs ≥ 1 Hz to be seen at all; the 10-bit ADC of the "
-            "board and its radio carry at most a few hundred)."
+            "board and its radio carry at most a few hundred). Default: the kind's (162 Hz; the IMU board 104 Hz)."
         ),
     )
+
+    @model_validator(mode="after")
+    def _kind_matches_sensors(self) -> DeviceCreate:
+        kind, n_sensors = self.kind, self.n_sensors
+        if (
+            kind is not None
+            and n_sensors is not None
+            and (board_spec(kind).accelerometers != n_sensors or kind is BoardKind.IMU)
+        ):
+            raise ValueError(f"n_sensors {self.n_sensors} does not fit kind {self.kind}: leave n_sensors out")
+        return self
+
+    @property
+    def spec(self) -> BoardSpec:
+        if self.kind is not None:
+            return board_spec(self.kind)
+        return board_spec(BoardKind.SINGLE if self.n_sensors == 1 else BoardKind.PAIR)
 
 
 class DeviceUpdate(BaseModel):
@@ -59,7 +86,14 @@ class DeviceOut(BaseModel):
     id: int
     serial_number: str
     radio_id: int
+    kind: BoardKind
     n_sensors: int
+    mount: str = Field(description="Where the current calibration says the board is worn: foot or body.")
+    heading_source: HeadingSource = Field(description="Where shapes come from on this board and mount.")
+    measures: str = Field(description="What the board measures where it is worn, in plain words.")
+    mount_warning: str | None = Field(
+        default=None, description="The newest analysed window's doubt about the calibration's mount (last 24 h)."
+    )
     separation_m: float | None
     sampling_hz: float
     created_at: datetime

@@ -6,11 +6,12 @@ another's); the others only read.
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import datetime, timedelta
 
 from sqlalchemy.orm import Session
 
 from carewatch.alerts.service import withdraw_misattributed
+from carewatch.calibration import repository as calibration_repo
 from carewatch.devices import repository as devices_repo
 from carewatch.devices.models import Device, DeviceAssignment
 from carewatch.devices.schemas import (
@@ -26,11 +27,13 @@ from carewatch.errors import ConflictError, InputError, NotFoundError
 from carewatch.ingest import repository as ingest_repo
 from carewatch.ingest import service as ingest_service
 from carewatch.patients import repository as patients_repo
+from carewatch.signal.calibration import calibration_from_document
 from carewatch.store.models import utcnow
 from carewatch.webhooks.settings import WebhookSettings
+from carewatch.windows import repository as windows_repo
 from carewatch.windows import service as windows_service
 
-ONE_SENSOR_NO_SEPARATION = "a one-sensor board has no separation"
+ONE_SENSOR_NO_SEPARATION = "a board with one accelerometer has no separation"
 
 
 def changed_hands(session: Session, device_id: int, since: datetime, webhooks: WebhookSettings) -> tuple[int, int]:
@@ -45,13 +48,23 @@ def changed_hands(session: Session, device_id: int, since: datetime, webhooks: W
     )
 
 
+MOUNT_WARNING_LOOKBACK = timedelta(hours=24)
+
+
 def _out(session: Session, device: Device, assignment: DeviceAssignment | None = None) -> DeviceOut:
     gaps, missing = ingest_repo.gap_totals(session, device.id)
+    row = calibration_repo.calibration_at(session, device.id, utcnow())
+    mount = calibration_from_document(row.document if row else None, device.spec, device.sampling_hz, None).mount
     return DeviceOut(
         id=device.id,
         serial_number=device.serial_number,
         radio_id=device.radio_id,
+        kind=device.spec.kind,
         n_sensors=device.n_sensors,
+        mount=mount,
+        heading_source=device.spec.heading_source(mount),
+        measures=device.spec.measures(mount),
+        mount_warning=windows_repo.latest_mount_warning(session, device.id, utcnow() - MOUNT_WARNING_LOOKBACK),
         separation_m=device.separation_m,
         sampling_hz=device.sampling_hz,
         created_at=device.created_at,
@@ -88,15 +101,16 @@ def register_device(session: Session, *, new: DeviceCreate) -> DeviceOut:
     """A new board; :class:`ConflictError` when its serial number or radio id is taken."""
     if devices_repo.device_by_serial_or_radio(session, new.serial_number, new.radio_id) is not None:
         raise ConflictError("a board with this serial number or radio id exists")
-    if new.n_sensors == 1 and new.separation_m is not None:
-        raise InputError(ONE_SENSOR_NO_SEPARATION)
+    spec = new.spec
+    if spec.accelerometers == 1 and new.separation_m is not None:
+        raise InputError(ONE_SENSOR_NO_SEPARATION, field="separation_m")
     device = devices_repo.register_device(
         session,
         serial_number=new.serial_number,
         radio_id=new.radio_id,
-        n_sensors=new.n_sensors,
+        kind=spec.kind,
         separation_m=new.separation_m,
-        sampling_hz=new.sampling_hz,
+        sampling_hz=spec.sampling_hz if new.sampling_hz is None else new.sampling_hz,
     )
     session.commit()
     return _out(session, device)
@@ -109,8 +123,8 @@ def describe_device(session: Session, *, device_id: int) -> DeviceOut:
 def update_device(session: Session, *, device_id: int, changes: DeviceUpdate) -> DeviceOut:
     """Set the sensor separation (None clears it)."""
     device = _device(session, device_id)
-    if changes.separation_m is not None and device.n_sensors == 1:
-        raise InputError(ONE_SENSOR_NO_SEPARATION)
+    if changes.separation_m is not None and device.spec.accelerometers == 1:
+        raise InputError(ONE_SENSOR_NO_SEPARATION, field="separation_m")
     device.separation_m = changes.separation_m
     session.commit()
     return _current_out(session, device)

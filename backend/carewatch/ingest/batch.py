@@ -3,7 +3,8 @@
 Binary, little-endian::
 
     header  8 bytes: magic "CWB1", version u8 = 1, flags u8 = 0, n_blocks u16
-    block  32 bytes: radio_id u32, n_channels u8 (3 or 6), 3 reserved bytes (0),
+    block  32 bytes: radio_id u32, n_channels u8 (3 or 6), board kind u8 (0: not stated, else the
+                     radio code of ``carewatch.signal.boards``: 1 single, 2 pair, 3 imu), 2 reserved bytes (0),
                      start_seq i64, n_frames u32, link_errors u32, start_time_us i64
            then n_frames * n_channels int16 counts, frame-major
 
@@ -13,7 +14,10 @@ was sampled at ``start_time_us / 1e6 + i / sampling_hz`` of that board.
 board (a block may carry zero frames to report only those).
 
 JSON: ``{"blocks": [{"radio_id", "start_seq", "start_time" (epoch s or
-RFC 3339), "counts": [[c, ...], ...], "link_errors": 0}]}``.
+RFC 3339), "counts": [[c, ...], ...], "link_errors": 0, "kind": "pair"|"single"|"imu" (optional)}]}``.
+
+A block that states its board kind is refused when the registered board is of another kind
+(``board_kind_mismatch``): an IMU board's six channels are not a pair's.
 """
 
 from __future__ import annotations
@@ -26,12 +30,13 @@ from typing import Annotated
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from carewatch.signal.boards import BOARDS, BY_RADIO_CODE, BoardKind
 from carewatch.timebounds import EARLIEST, LATEST, RANGE_TEXT, BoundedDatetime
 
 MAGIC = b"CWB1"
 VERSION = 1
 HEADER = struct.Struct("<4sBBH")
-BLOCK = struct.Struct("<IB3xqIIq")
+BLOCK = struct.Struct("<IBB2xqIIq")
 MEDIA_TYPE = "application/vnd.carewatch.frames"
 MAX_BLOCKS = 65535
 MAX_SEQ = 1 << 53
@@ -56,6 +61,7 @@ class Block:
     start_at: datetime
     counts: np.ndarray  # (n, channels) int16
     link_errors: int = 0
+    kind: BoardKind | None = None  # as the frames said; None: not stated (the registered board's)
 
 
 def encode_binary(blocks: list[Block]) -> bytes:
@@ -66,7 +72,8 @@ def encode_binary(blocks: list[Block]) -> bytes:
     for b in blocks:
         counts = np.ascontiguousarray(b.counts, dtype="<i2")
         us = round(b.start_at.timestamp() * 1e6)
-        parts.append(BLOCK.pack(b.radio_id, counts.shape[1], b.start_seq, len(counts), b.link_errors, us))
+        code = 0 if b.kind is None else BOARDS[b.kind].radio_code
+        parts.append(BLOCK.pack(b.radio_id, counts.shape[1], code, b.start_seq, len(counts), b.link_errors, us))
         parts.append(counts.tobytes())
     return b"".join(parts)
 
@@ -86,10 +93,14 @@ def decode_binary(body: bytes, *, max_frames: int) -> list[Block]:
     for i in range(n_blocks):
         if offset + BLOCK.size > len(body):
             raise MalformedBatch(f"truncated block header {i} at byte {offset}")
-        radio_id, channels, start_seq, n, errors, us = BLOCK.unpack_from(body, offset)
+        radio_id, channels, code, start_seq, n, errors, us = BLOCK.unpack_from(body, offset)
         offset += BLOCK.size
         if channels not in (3, 6):
             raise MalformedBatch(f"block {i}: n_channels {channels}, expected 3 or 6")
+        if code and code not in BY_RADIO_CODE:
+            raise MalformedBatch(
+                f"block {i}: board kind {code}, expected 0 (not stated) or one of {sorted(BY_RADIO_CODE)}"
+            )
         if start_seq < 0:
             raise MalformedBatch(f"block {i}: negative start_seq")
         if start_seq + n > MAX_SEQ:
@@ -105,7 +116,7 @@ def decode_binary(body: bytes, *, max_frames: int) -> list[Block]:
         counts = np.frombuffer(body, dtype="<i2", count=n * channels, offset=offset).reshape(n, channels)
         offset += size
         start_at = datetime.fromtimestamp(us / 1e6, UTC)
-        blocks.append(Block(radio_id, start_seq, start_at, counts, errors))
+        blocks.append(Block(radio_id, start_seq, start_at, counts, errors, BY_RADIO_CODE[code].kind if code else None))
     if offset != len(body):
         raise MalformedBatch(f"{len(body) - offset} trailing bytes after {n_blocks} blocks")
     return blocks
@@ -124,6 +135,7 @@ class JsonBlock(BaseModel):
     start_time: BoundedDatetime
     counts: list[list[Count]]
     link_errors: int = Field(default=0, strict=True, ge=0, lt=1 << 32)
+    kind: BoardKind | None = None
 
 
 class JsonBatch(BaseModel):
@@ -151,6 +163,6 @@ def decode_json(body: bytes, *, max_frames: int) -> list[Block]:
             raise MalformedBatch(f"blocks.{i}.counts: every frame needs 3 or 6 counts")
         counts = np.array(b.counts, dtype=np.int64).reshape(len(b.counts), -1) if b.counts else np.zeros((0, 6))
         blocks.append(
-            Block(b.radio_id, b.start_seq, b.start_time.astimezone(UTC), counts.astype(np.int16), b.link_errors)
+            Block(b.radio_id, b.start_seq, b.start_time.astimezone(UTC), counts.astype(np.int16), b.link_errors, b.kind)
         )
     return blocks

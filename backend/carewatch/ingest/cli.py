@@ -13,6 +13,8 @@ from carewatch.errors import InputError
 from carewatch.ingest.gateway import Gateway, GatewayConfig
 from carewatch.ingest.sinks import DatabaseSink, HttpSink, Sink
 from carewatch.settings import get_settings
+from carewatch.signal.boards import BoardKind
+from carewatch.signal.types import MOUNTS
 from carewatch.store import migrate
 
 
@@ -60,9 +62,10 @@ def _sim_device(args: argparse.Namespace) -> int:
     for name in ("loss_rate", "corrupt_rate"):
         if not 0.0 <= getattr(args, name) < 1.0:
             raise InputError("must be in [0, 1)", field="--" + name.replace("_", "-"))
-    sim = simulate(args.scenario, seed=args.seed, duration_s=args.duration, n_sensors=args.sensors)
-    samples = sim.recording.samples
-    counts = samples.reshape(len(samples), -1)
+    board = args.board or ("pair" if args.sensors == 2 else "single")
+    mount = args.mount or ("foot" if board == "imu" else "body")
+    sim = simulate(args.scenario, seed=args.seed, duration_s=args.duration, board=board, mount=mount)
+    counts = sim.board_counts()
     result = run_sim_device(
         args.serial,
         counts,
@@ -77,6 +80,7 @@ def _sim_device(args: argparse.Namespace) -> int:
         baud=args.baud,
         report=Path(args.report) if args.report else None,
         linger_s=args.linger,
+        kind=sim.board,
     )
     print(
         f"sent {result.frames - result.lost} of {result.frames} frames ({result.corrupted} corrupted)", file=sys.stderr
@@ -120,7 +124,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", "--pattern", dest="scenario", default="mixed")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--duration", type=float, metavar="S")
-    p.add_argument("--sensors", type=int, choices=(1, 2), default=2)
+    p.add_argument("--sensors", type=int, choices=(1, 2), default=2, help="the paper's boards: 1 or 2 accelerometers")
+    p.add_argument("--board", choices=[k.value for k in BoardKind], help="board kind (default: by --sensors)")
+    p.add_argument(
+        "--mount", choices=MOUNTS, help="where it is worn: body (clothing) or foot (slipper; default for --board imu)"
+    )
     p.add_argument("--radio-id", type=int, default=1)
     p.add_argument("--boot", type=int, default=0)
     p.add_argument("--start-seq", type=int, default=0)

@@ -25,9 +25,10 @@ import serial
 
 from carewatch.ingest.batch import Block
 from carewatch.ingest.journal import Journal, Position
-from carewatch.ingest.radio import RadioFrames, RadioParser
+from carewatch.ingest.radio import PACKED_CODES, RadioFrames, RadioParser
 from carewatch.ingest.sinks import Sink, SinkUnavailable
 from carewatch.ingest.timeline import SequenceTracker
+from carewatch.signal.boards import BOARDS, BY_RADIO_CODE
 
 log = logging.getLogger(__name__)
 
@@ -207,28 +208,39 @@ class Gateway:
         if not self._pending:
             return []
         parts = self._pending
-        rid, boot, seq16, arrival, errors, n_sensors = (
+        rid, boot, seq16, arrival, errors, code = (
             np.concatenate([getattr(f, name) for f in parts])
-            for name in ("radio_id", "boot", "seq16", "arrival", "errors", "n_sensors")
+            for name in ("radio_id", "boot", "seq16", "arrival", "errors", "kind_code")
         )
         counts = np.concatenate([f.counts for f in parts])
-        seq = self.tracker.assign_many(rid, boot, seq16, arrival)
+        seq = self.tracker.assign_many(rid, boot, seq16, arrival, fs_hz=self._rates_hz(code))
         order = np.lexsort((seq, rid))  # by board, then sequence number; stable
-        rid, seq, counts, n_sensors = rid[order], seq[order], counts[order], n_sensors[order]
+        rid, seq, counts, code = rid[order], seq[order], counts[order], code[order]
         repeat = np.concatenate([[False], (rid[1:] == rid[:-1]) & (seq[1:] == seq[:-1])])
         self.stats.duplicate += int(repeat.sum())  # repeats within the batch never leave the gateway
         keep = ~repeat
         board_errors = _sum_by(rid, errors[order])
-        rid, seq, counts, n_sensors = rid[keep], seq[keep], counts[keep], n_sensors[keep]
-        cuts = np.flatnonzero(np.concatenate([[True], (rid[1:] != rid[:-1]) | (seq[1:] != seq[:-1] + 1), [True]]))
+        rid, seq, counts, code = rid[keep], seq[keep], counts[keep], code[keep]
+        cut = (rid[1:] != rid[:-1]) | (seq[1:] != seq[:-1] + 1) | (code[1:] != code[:-1])
+        cuts = np.flatnonzero(np.concatenate([[True], cut, [True]]))
         blocks = []
         for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist()):
             radio_id, start = int(rid[a]), int(seq[a])
-            at = datetime.fromtimestamp(self.tracker.time_of(radio_id, start), UTC)
+            spec = BY_RADIO_CODE[int(code[a])]
+            # the stored timeline: strictly increasing in seq per board (docs/protocol.md section 2)
+            at = datetime.fromtimestamp(self.tracker.stamp(radio_id, start, b - a), UTC)
             blocks.append(
-                Block(radio_id, start, at, counts[a:b, : 3 * int(n_sensors[b - 1])], board_errors.pop(radio_id, 0))
+                Block(radio_id, start, at, counts[a:b, : spec.n_channels], board_errors.pop(radio_id, 0), spec.kind)
             )
         return blocks
+
+    def _rates_hz(self, code: np.ndarray) -> np.ndarray:
+        """Each frame's sample rate: the gateway's ``fs`` for the paper's boards, the kind's own for the others."""
+        rates = np.full(len(code), float(self.config.fs))
+        for spec in BOARDS.values():
+            if spec.radio_code not in PACKED_CODES:
+                rates[code == spec.radio_code] = spec.sampling_hz
+        return rates
 
     def _flush(self, *, give_up: bool) -> bool:
         """Deliver pending frames, then checkpoint; retries with backoff until stored or stopped."""

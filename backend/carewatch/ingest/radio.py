@@ -5,10 +5,17 @@ Frame, all integers little-endian::
     0  2  sync 0xA5 0x5A
     2  4  radio_id   uint32
     6  1  boot       uint8, incremented by the board at every power-up
-    7  1  n_sensors  1 or 2
+    7  1  kind       the board's radio code, which fixes the payload (``carewatch.signal.boards``):
+                     1 single / 2 pair (the paper's boards; the byte was their sensor count and still is),
+                     3 IMU board
     8  2  seq        uint16, +1 per sample instant, wraps 65535 -> 0
-    10 P  samples    3*n_sensors 10-bit counts packed LSB-first (P = 4 or 8)
+    10 P  samples    kinds 1, 2: 3 or 6 10-bit counts packed LSB-first (P = 4 or 8);
+                     kind 3: ax ay az gx gy gz as int16 little-endian (P = 12)
     10+P 2 crc       CRC-16/CCITT-FALSE of bytes 2 .. 10+P-1
+
+A parser meets the kinds it knows by their lengths and ignores others as
+garbage (a candidate of an unknown kind is never a frame), so adding a kind
+never changes how the existing frames parse.
 
 The parser is vectorised with numpy: it finds every sync candidate in the
 buffer, checks the CRCs of all candidates at once and accepts the
@@ -24,10 +31,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from carewatch.signal.boards import BOARDS, IMU, PAIR, SINGLE, BoardKind
+
 SYNC = b"\xa5\x5a"
 HEADER_BYTES = 10
-PAYLOAD_BYTES = {1: 4, 2: 8}
+PAYLOAD_BYTES = {SINGLE.radio_code: 4, PAIR.radio_code: 8, IMU.radio_code: 12}
 FRAME_BYTES = {n: HEADER_BYTES + p + 2 for n, p in PAYLOAD_BYTES.items()}
+PACKED_CODES = (SINGLE.radio_code, PAIR.radio_code)
+"""Kinds whose counts are 10-bit values packed LSB-first."""
 SEQ_MODULUS = 1 << 16
 
 
@@ -57,23 +68,37 @@ def _crc16_rows(rows: np.ndarray) -> np.ndarray:
     return crc
 
 
-def encode_frames(radio_id: int, boot: int, seq: np.ndarray, counts: np.ndarray) -> bytes:
-    """Radio frames for ``counts`` ``(n, 3 * n_sensors)`` with 16-bit sequence numbers ``seq`` (wrapped)."""
-    counts = np.asarray(counts, dtype=np.uint64)
-    n, channels = counts.shape
-    n_sensors = channels // 3
-    p = PAYLOAD_BYTES[n_sensors]
-    if np.any(counts > 1023):
-        raise ValueError("counts must be 10-bit (0..1023)")
-    packed = np.zeros(n, dtype=np.uint64)
-    for k in range(channels):
-        packed |= counts[:, k] << np.uint64(10 * k)
+def encode_frames(
+    radio_id: int, boot: int, seq: np.ndarray, counts: np.ndarray, *, kind: BoardKind | None = None
+) -> bytes:
+    """Radio frames of a board of ``kind`` for ``counts`` ``(n, channels)`` with 16-bit sequence numbers ``seq``.
+
+    Without ``kind``, 3 channels are the single board's and 6 the pair's (the paper's boards).
+    """
+    spec = BOARDS[kind] if kind is not None else (SINGLE if np.shape(counts)[1] == 3 else PAIR)
+    n, channels = np.shape(counts)
+    if channels != spec.n_channels:
+        raise ValueError(f"a {spec.kind} board sends {spec.n_channels} channels, got {channels}")
+    code = spec.radio_code
+    p = PAYLOAD_BYTES[code]
     body = np.zeros((n, HEADER_BYTES - 2 + p), dtype=np.uint8)
+    if code in PACKED_CODES:
+        wide = np.asarray(counts, dtype=np.int64)
+        if np.any((wide < 0) | (wide > 1023)):
+            raise ValueError("counts must be 10-bit (0..1023)")
+        packed = np.zeros(n, dtype=np.uint64)
+        for k in range(channels):
+            packed |= wide[:, k].astype(np.uint64) << np.uint64(10 * k)
+        body[:, 8:] = packed.astype("<u8").view(np.uint8).reshape(n, 8)[:, :p]
+    else:
+        wide = np.asarray(counts, dtype=np.int64)
+        if np.any((wide < spec.counts_min) | (wide > spec.counts_max)):
+            raise ValueError(f"counts must be {spec.bits}-bit ({spec.counts_min}..{spec.counts_max})")
+        body[:, 8:] = wide.astype("<i2").view(np.uint8).reshape(n, p)
     body[:, 0:4] = np.frombuffer(np.uint32(radio_id).tobytes(), np.uint8)
     body[:, 4] = boot & 0xFF
-    body[:, 5] = n_sensors
+    body[:, 5] = code
     body[:, 6:8] = (np.asarray(seq, dtype=np.int64) % SEQ_MODULUS).astype("<u2").view(np.uint8).reshape(n, 2)
-    body[:, 8:] = packed.astype("<u8").view(np.uint8).reshape(n, 8)[:, :p]
     crc = _crc16_rows(body).astype("<u2").view(np.uint8).reshape(n, 2)
     sync = np.broadcast_to(np.frombuffer(SYNC, np.uint8), (n, 2))
     return np.hstack([sync, body, crc]).tobytes()
@@ -87,7 +112,7 @@ class RadioFrames:
     boot: np.ndarray  # uint8
     seq16: np.ndarray  # int64 0..65535
     counts: np.ndarray  # (n, 6) int16; columns 3..5 are 0 for one-sensor boards
-    n_sensors: np.ndarray  # uint8
+    kind_code: np.ndarray  # uint8, the board's radio code (carewatch.signal.boards)
     arrival: np.ndarray  # gateway clock (s) when the frame's last byte was read
     errors: np.ndarray  # corrupted frames seen just before each frame
 
@@ -154,20 +179,24 @@ class RadioParser:
         ns = np.zeros(len(pos), dtype=np.int64)
         in_range = pos + 7 < n
         ns[in_range] = buf[pos[in_range] + 7]
-        length = np.where(ns == 1, FRAME_BYTES[1], np.where(ns == 2, FRAME_BYTES[2], 0))
+        length = np.zeros(len(pos), dtype=np.int64)
+        for code, flen in FRAME_BYTES.items():
+            length[ns == code] = flen
         # a candidate still missing bytes holds everything from it for the next read
         waiting = ~in_range | ((length > 0) & (pos + length > n))
         good = (length > 0) & ~waiting
-        for n_sensors, flen in FRAME_BYTES.items():
-            sel = np.flatnonzero(good & (ns == n_sensors))
+        for code, flen in FRAME_BYTES.items():
+            sel = np.flatnonzero(good & (ns == code))
             if not len(sel):
                 continue
             rows = buf[pos[sel, None] + np.arange(flen)]
             crc_ok = _crc16_rows(rows[:, 2 : flen - 2]) == (
                 rows[:, -2].astype(np.uint16) | (rows[:, -1].astype(np.uint16) << 8)
             )
-            top = rows[:, flen - 3] >> (4 if n_sensors == 2 else 6)  # unused high bits must be 0
-            good[sel] = crc_ok & (top == 0)
+            if code in PACKED_CODES:
+                top = rows[:, flen - 3] >> (4 if code == PAIR.radio_code else 6)  # unused high bits must be 0
+                crc_ok &= top == 0
+            good[sel] = crc_ok
         hold = n
         if not final:
             hold = n - 1 if n and buf[-1] == SYNC[0] else n  # a sync split across reads
@@ -216,20 +245,24 @@ class RadioParser:
         radio_id = buf[starts + 2].astype(np.uint32)
         for b in range(1, 4):
             radio_id |= buf[starts + 2 + b].astype(np.uint32) << np.uint32(8 * b)
-        n_sensors = buf[starts + 7]
+        code = buf[starts + 7]
         seq16 = buf[starts + 8].astype(np.int64) | (buf[starts + 9].astype(np.int64) << 8)
         packed = np.zeros(k, dtype=np.uint64)
         for b in range(8):
             byte = buf[np.minimum(starts + HEADER_BYTES + b, len(buf) - 1)].astype(np.uint64)
             if b >= 4:
-                byte = np.where(n_sensors == 2, byte, 0).astype(np.uint64)
+                byte = np.where(code == PAIR.radio_code, byte, 0).astype(np.uint64)
             packed |= byte << np.uint64(8 * b)
         counts = np.stack([(packed >> np.uint64(10 * c)) & np.uint64(0x3FF) for c in range(6)], axis=1).astype(np.int16)
-        counts[n_sensors == 1, 3:] = 0
+        counts[code == SINGLE.radio_code, 3:] = 0
+        imu = np.flatnonzero(code == IMU.radio_code)
+        if len(imu):
+            payload = buf[starts[imu, None] + HEADER_BYTES + np.arange(PAYLOAD_BYTES[IMU.radio_code])]
+            counts[imu] = np.ascontiguousarray(payload).view("<i2").reshape(len(imu), 6)
         ends_t = np.array([e for e, _ in times])
         vals_t = np.array([tt for _, tt in times])
         arrival = vals_t[np.minimum(np.searchsorted(ends_t, ends, side="left"), len(vals_t) - 1)]
-        return RadioFrames(radio_id, buf[starts + 6].copy(), seq16, counts, n_sensors.copy(), arrival, errors)
+        return RadioFrames(radio_id, buf[starts + 6].copy(), seq16, counts, code.copy(), arrival, errors)
 
 
 def _non_overlapping(pos: np.ndarray, length: np.ndarray) -> np.ndarray:

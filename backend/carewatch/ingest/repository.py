@@ -20,6 +20,7 @@ from sqlalchemy.orm import Session
 
 from carewatch.devices.models import Device
 from carewatch.ingest.models import ApiKey, FrameChunk, IngestGap
+from carewatch.signal.boards import BoardKind, board_spec
 from carewatch.store.codec import ENCODING, MAX_CHUNK_FRAMES, decode_counts, encode_counts
 from carewatch.store.models import utcnow
 
@@ -355,7 +356,8 @@ def load_frames(session: Session, device_id: int, start_at: datetime, end_at: da
     """Decoded frames of a board sampled in ``[start_at, end_at)``."""
     seqs, times, counts = [], [], []
     t0, t1 = start_at.timestamp(), end_at.timestamp()
-    n_channels = 3 * (session.scalar(select(Device.n_sensors).where(Device.id == device_id)) or 2)
+    kind = session.scalar(select(Device.kind).where(Device.id == device_id))
+    n_channels = board_spec(kind or BoardKind.PAIR).n_channels
     for chunk in chunks_between(session, device_id, start_at, end_at):
         n = chunk.n_frames
         t = chunk.start_at.timestamp() + np.arange(n) / chunk.sampling_hz

@@ -15,6 +15,7 @@ from carewatch.devices import repository as devices_repo
 from carewatch.ingest import repository as ingest_repo
 from carewatch.ingest.batch import Block
 from carewatch.ingest.models import ApiKey
+from carewatch.signal.boards import board_spec
 
 if TYPE_CHECKING:
     from carewatch.settings import Settings
@@ -53,10 +54,16 @@ def _block_problem(
         return "unknown_device", f"radio_id {block.radio_id} is not a registered board"
     if allowed_device_id is not None and device.id != allowed_device_id:
         return "device_not_allowed", f"this key may not send frames of radio_id {block.radio_id}"
-    if len(block.counts) and block.counts.shape[1] != 3 * device.n_sensors:
-        return "channel_count_mismatch", f"{block.counts.shape[1]} channels, the board has {3 * device.n_sensors}"
-    if len(block.counts) and (block.counts.min() < 0 or block.counts.max() > 1023):
-        return "counts_out_of_range", "counts outside 0..1023"
+    spec = board_spec(device.kind)
+    if block.kind is not None and block.kind != spec.kind:
+        return (
+            "board_kind_mismatch",
+            f"frames of a {block.kind} board, but radio_id {block.radio_id} is a {spec.kind} board",
+        )
+    if len(block.counts) and block.counts.shape[1] != spec.n_channels:
+        return "channel_count_mismatch", f"{block.counts.shape[1]} channels, the board has {spec.n_channels}"
+    if len(block.counts) and (block.counts.min() < spec.counts_min or block.counts.max() > spec.counts_max):
+        return "counts_out_of_range", f"counts outside {spec.counts_min}..{spec.counts_max}"
     last = block.start_at + timedelta(seconds=max(len(block.counts) - 1, 0) / device.sampling_hz)
     ahead = (last - now).total_seconds()
     if ahead > max_future_s:

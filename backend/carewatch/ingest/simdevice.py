@@ -22,6 +22,7 @@ import numpy as np
 import serial
 
 from carewatch.ingest.radio import FRAME_BYTES, encode_frames
+from carewatch.signal.boards import BOARDS, PAIR, SINGLE, BoardKind
 
 SEND_PERIOD_S = 0.02
 
@@ -84,15 +85,17 @@ def frame_bytes(
     boot: int = 0,
     loss_rate: float = 0.0,
     corrupt_rate: float = 0.0,
+    kind: BoardKind | None = None,
 ) -> tuple[bytes, SimDeviceResult]:
-    """The byte stream for ``counts`` ``(n, channels)`` after seeded loss and corruption."""
+    """The byte stream of a board of ``kind`` for ``counts`` ``(n, channels)`` after seeded loss and corruption.
+
+    Without ``kind``, 3 channels are the single board's and 6 the pair's.
+    """
     n: int  # declared: from an untyped shape, ``rng.random(n)`` would be typed as a float, not an array
-    channels: int
-    n, channels = counts.shape
-    size = FRAME_BYTES[channels // 3]
-    raw = (
-        np.frombuffer(encode_frames(radio_id, boot, start_seq + np.arange(n), counts), np.uint8).reshape(n, size).copy()
-    )
+    n = counts.shape[0]
+    size = frame_size(counts, kind)
+    frames = encode_frames(radio_id, boot, start_seq + np.arange(n), counts, kind=kind)
+    raw = np.frombuffer(frames, np.uint8).reshape(n, size).copy()
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED]))
     lost = rng.random(n) < loss_rate
     bad = (rng.random(n) < corrupt_rate) & ~lost
@@ -100,6 +103,12 @@ def frame_bytes(
     raw[rows, rng.integers(0, size, len(rows))] ^= (1 << rng.integers(0, 8, len(rows))).astype(np.uint8)
     intact = np.flatnonzero(~lost & ~bad)
     return raw[~lost].tobytes(), SimDeviceResult(n, intact, int(lost.sum()), int(bad.sum()))
+
+
+def frame_size(counts: np.ndarray, kind: BoardKind | None) -> int:
+    """Bytes per radio frame of a board of ``kind`` (default: by channel count, the paper's boards)."""
+    spec = BOARDS[kind] if kind is not None else (SINGLE if counts.shape[1] == 3 else PAIR)
+    return FRAME_BYTES[spec.radio_code]
 
 
 def stream(link, data: bytes, frame_size: int, *, fs: float, speed: float) -> None:
@@ -134,6 +143,7 @@ def run_sim_device(
     baud: int = 115200,
     report: Path | None = None,
     linger_s: float = 0.0,
+    kind: BoardKind | None = None,
 ) -> SimDeviceResult:
     """Stream ``counts`` to ``port``; keep the link open ``linger_s`` afterwards so a reader drains it."""
     data, result = frame_bytes(
@@ -144,12 +154,13 @@ def run_sim_device(
         boot=boot,
         loss_rate=loss_rate,
         corrupt_rate=corrupt_rate,
+        kind=kind,
     )
     if report is not None:
         report.write_text(json.dumps({"radio_id": radio_id, "start_seq": start_seq, **result.as_dict()}))
     link = open_link(port, baud)
     try:
-        stream(link, data, FRAME_BYTES[counts.shape[1] // 3], fs=fs, speed=speed)
+        stream(link, data, frame_size(counts, kind), fs=fs, speed=speed)
         time.sleep(linger_s)
     finally:
         link.close()

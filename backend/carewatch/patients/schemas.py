@@ -7,6 +7,7 @@ from zoneinfo import ZoneInfo, available_timezones
 from pydantic import BaseModel, Field, field_validator
 
 from carewatch.patients.enums import LiveState
+from carewatch.signal.boards import BoardKind, HeadingSource
 
 _ZONES = available_timezones() | {"UTC"}
 
@@ -30,11 +31,22 @@ class TodaySummary(BaseModel):
     pattern_min: dict[str, float]
 
 
+class BoardSummary(BaseModel):
+    """A board the patient wears and what it can measure where it is worn."""
+
+    serial_number: str
+    kind: BoardKind
+    mount: str = Field(description="foot (slipper) or body (clothing), from the board's calibration.")
+    heading_source: HeadingSource = Field(description="gyro, pair, or none: without heading no shapes are shown.")
+    measures: str = Field(description="What the board measures, in plain words.")
+
+
 class LiveStatus(BaseModel):
     state: LiveState
     state_at: datetime | None = Field(description="End of the analysed window the state comes from.")
     last_frame_at: datetime | None
     devices: list[str]
+    boards: list[BoardSummary] = Field(default_factory=list, description="The boards worn now and what each measures.")
     open_alerts: dict[str, int] = Field(description="Alerts not yet resolved, by severity.")
     unacknowledged_alerts: dict[str, int] = Field(description="Of those, the ones nobody acknowledged yet.")
     acknowledged_alerts: dict[str, int] = Field(description="Of those, the acknowledged ones.")

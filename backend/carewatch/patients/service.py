@@ -18,11 +18,13 @@ from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts import service as alerts_service
 from carewatch.alerts.enums import AlertStatus, Audience
 from carewatch.behaviour.rules import Thresholds
+from carewatch.calibration import repository as calibration_repo
 from carewatch.errors import InputError, NotFoundError
 from carewatch.patients import repository as patients_repo
 from carewatch.patients.enums import LiveState
 from carewatch.patients.models import Patient
 from carewatch.patients.schemas import (
+    BoardSummary,
     LiveStatus,
     PatientCreate,
     PatientOut,
@@ -33,6 +35,8 @@ from carewatch.patients.schemas import (
     TodaySummary,
 )
 from carewatch.results import repository as results_repo
+from carewatch.signal.boards import board_spec
+from carewatch.signal.types import DEFAULT_MOUNT
 from carewatch.store.models import utcnow
 from carewatch.webhooks import service as webhooks_service
 
@@ -56,6 +60,17 @@ def _state(speeds: list | None) -> LiveState:
     return LiveState.MOVING if recent[-1] > MOVING_MPS else LiveState.STILL
 
 
+def _board(board: results_repo.WornBoard, mount: str) -> BoardSummary:
+    spec = board_spec(board.kind)
+    return BoardSummary(
+        serial_number=board.serial_number,
+        kind=spec.kind,
+        mount=mount,
+        heading_source=spec.heading_source(mount),
+        measures=spec.measures(mount),
+    )
+
+
 def with_status(
     session: Session, patients: list[Patient], *, staff: bool, now: datetime | None = None
 ) -> list[PatientOut]:
@@ -69,6 +84,7 @@ def with_status(
     ids = [p.id for p in patients]
     profiles = patients_repo.profiles(session, ids)
     devices = results_repo.current_devices(session, ids)
+    mounts = calibration_repo.mounts_at(session, [b.device_id for worn in devices.values() for b in worn], now)
     counts = alerts_repo.unresolved_counts(session, ids, None if staff else Audience.RELATIVES)
     days = {p.id: now.astimezone(ZoneInfo(p.timezone)).date().isoformat() for p in patients}
     summaries = results_repo.summaries_of_days(session, days)
@@ -77,7 +93,7 @@ def with_status(
     out = []
     for p in patients:
         boards = devices.get(p.id, [])
-        last = max((b[2] for b in boards if b[2] is not None), default=None)
+        last = max((b.last_frame_at for b in boards if b.last_frame_at is not None), default=None)
         start, speeds = latest.get(p.id, (None, None))
         if not boards:
             state = LiveState.NO_DEVICE
@@ -110,7 +126,8 @@ def with_status(
             state=state,
             state_at=None if start is None else start + timedelta(seconds=len(speeds or [])),
             last_frame_at=last,
-            devices=[b[1] for b in boards],
+            devices=[b.serial_number for b in boards],
+            boards=[_board(b, mounts.get(b.device_id, DEFAULT_MOUNT)) for b in boards],
             open_alerts=dict(Counter(unacknowledged) + Counter(acknowledged)),
             unacknowledged_alerts=unacknowledged,
             acknowledged_alerts=acknowledged,

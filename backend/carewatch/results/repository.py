@@ -20,16 +20,26 @@ from carewatch.webhooks.models import WebhookDelivery, WebhookSubscription
 from carewatch.windows.models import AnalysisWindow, Bout, DailySummary, DetectedEvent, WindowResult
 
 
-def current_devices(session: Session, patient_ids: list[int]) -> dict[int, list[tuple[int, str, datetime | None]]]:
-    """Per patient: ``(device_id, serial, last_frame_at)`` of the boards they wear now."""
-    out: dict[int, list[tuple[int, str, datetime | None]]] = {}
+@dataclass(frozen=True, slots=True)
+class WornBoard:
+    """A board a patient wears now."""
+
+    device_id: int
+    serial_number: str
+    last_frame_at: datetime | None
+    kind: str
+
+
+def current_devices(session: Session, patient_ids: list[int]) -> dict[int, list[WornBoard]]:
+    """Per patient: the boards they wear now."""
+    out: dict[int, list[WornBoard]] = {}
     rows = session.execute(
-        select(DeviceAssignment.patient_id, Device.id, Device.serial_number, Device.last_frame_at)
+        select(DeviceAssignment.patient_id, Device.id, Device.serial_number, Device.last_frame_at, Device.kind)
         .join(Device, Device.id == DeviceAssignment.device_id)
         .where(DeviceAssignment.end_at.is_(None), DeviceAssignment.patient_id.in_(patient_ids))
     )
-    for pid, did, serial, last in rows:
-        out.setdefault(pid, []).append((did, serial, last))
+    for pid, did, serial, last, kind in rows:
+        out.setdefault(pid, []).append(WornBoard(did, serial, last, kind))
     return out
 
 

@@ -114,12 +114,13 @@ def acceleration(
         cal_row = calibration_repo.calibration_at(session, board.id, lo)
         cal = calibration_from_document(
             cal_row.document if cal_row else None,
-            board.n_sensors,
+            board.spec,
             board.sampling_hz,
             board.separation_m,
             cal_row.version if cal_row else None,
         )
-        acc = counts_to_mps2(frames.counts.reshape(-1, board.n_sensors, 3).astype(float), cal)
+        n_acc = 3 * board.spec.accelerometers
+        acc = counts_to_mps2(frames.counts[:, :n_acc].reshape(-1, board.spec.accelerometers, 3).astype(float), cal)
         acc = acc.reshape(len(acc), -1)
         factor = max(1, math.ceil(len(acc) / max_points))
         n = len(acc) // factor * factor
@@ -127,7 +128,7 @@ def acceleration(
             n, factor = len(acc), len(acc)
         t = frames.t[:n].reshape(-1, factor).mean(axis=1)
         acc = acc[:n].reshape(-1, factor, acc.shape[1]).mean(axis=1)
-        names = [f"a{s + 1}{ax}" for s in range(board.n_sensors) for ax in "xyz"]
+        names = list(board.spec.channel_names[:n_acc])
         out.append(
             {
                 "device_id": board.id,

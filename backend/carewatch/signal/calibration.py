@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 
 import numpy as np
 
+from carewatch.signal.boards import BoardSpec
 from carewatch.signal.types import ADC_FULL_SCALE_COUNTS, DEFAULT_MOUNT, MOUNTS, Calibration
 
 log = logging.getLogger(__name__)
@@ -33,18 +35,22 @@ def counts_to_mps2(counts: np.ndarray, calibration: Calibration) -> np.ndarray:
     return (counts.astype(np.float64) - zero) / gain
 
 
-def clipped_samples(counts: np.ndarray) -> np.ndarray:
-    """Samples where any channel sits on an ADC rail (0 or 1023).
+def clipped_samples(counts: np.ndarray, rails: tuple[int, int] = (0, ADC_FULL_SCALE_COUNTS)) -> np.ndarray:
+    """Samples where any channel sits on a rail of the board's range.
 
     Parameters
     ----------
     counts : ndarray, shape (n, n_sensors, 3)
+    rails : (int, int)
+        The lowest and highest count (default: the 10-bit ADC's 0 and 1023).
 
     Returns
     -------
     ndarray of bool, shape (n,)
     """
     flat = np.asarray(counts).reshape(len(counts), -1)
+    if rails != (0, ADC_FULL_SCALE_COUNTS):
+        return np.asarray(((flat <= rails[0]) | (flat >= rails[1])).any(axis=1))
     if flat.dtype == np.int16:
         # One subtraction and compare: 0 wraps to 65535, 1023 becomes 1022.
         shifted = (flat - np.int16(1)).view(np.uint16)
@@ -82,12 +88,17 @@ def _mount(doc: dict, version: int | None) -> str:
     return mount
 
 
+def _optional_array(doc: dict, name: str) -> np.ndarray | None:
+    value = doc.get(name)
+    return None if value is None else np.asarray(value, dtype=float)
+
+
 def calibration_from_document(
-    doc: dict | None, n_sensors: int, sampling_hz: float, separation_m: float | None, version: int | None = None
+    doc: dict | None, spec: BoardSpec, sampling_hz: float, separation_m: float | None, version: int | None = None
 ) -> Calibration:
-    """The signal calibration of a stored document, or the nominal one."""
+    """The signal calibration of a stored document of a board of kind ``spec``, or the kind's nominal one."""
     if not doc:
-        return Calibration.nominal(n_sensors, sampling_hz, separation_m)
+        return replace(spec.nominal_calibration(sampling_hz=sampling_hz), separation_m=separation_m)
     return Calibration(
         zero_counts=np.asarray(doc["zero_counts"], dtype=float),
         counts_per_mps2=np.asarray(doc["counts_per_mps2"], dtype=float),
@@ -96,4 +107,7 @@ def calibration_from_document(
         sampling_hz=float(doc.get("sampling_hz", sampling_hz)),
         source=f"db:v{version}" if version else "db",
         mount=_mount(doc, version),
+        kind=doc.get("kind") or spec.kind.value,
+        gyro_zero_counts=_optional_array(doc, "gyro_zero_counts"),
+        counts_per_radps=_optional_array(doc, "counts_per_radps"),
     )

@@ -25,8 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from carewatch.signal.algorithm import Algorithm
+from carewatch.signal.boards import HeadingSource, board_spec, kind_of_calibration
 from carewatch.signal.calibration import clipped_samples
 from carewatch.signal.falls import FallDetector, gated_fall_events
+from carewatch.signal.mount import MountCheck, MountEvidence
 from carewatch.signal.noise import NoiseAccumulator
 from carewatch.signal.pipeline import AnalysisResult, physical_samples, summarise_movement
 from carewatch.signal.results import FallEvent
@@ -200,6 +202,8 @@ class FootPipeline(Algorithm):
         The filter for two-accelerometer boards (noisier rate).
     pair_rate : PairRate, optional
     fall_detector : FallDetector, optional
+    mount_check : MountCheck, optional
+        Warns when the signal does not look like a foot (no stance while active).
     noise_sample_s : float
         Seconds of rest per block used for the noise report.
     block_s : float
@@ -223,6 +227,7 @@ class FootPipeline(Algorithm):
         pair_kalman: ZuptKalman | None = None,
         pair_rate: PairRate | None = None,
         fall_detector: FallDetector | None = None,
+        mount_check: MountCheck | None = None,
         noise_sample_s: float = 30.0,
         block_s: float = 600.0,
         bias_rest_s: float = 2.0,
@@ -238,6 +243,7 @@ class FootPipeline(Algorithm):
         self.pair_kalman = pair_kalman or ZuptKalman(rate_noise_radps=0.2)
         self.pair_rate = pair_rate or PairRate()
         self.fall_detector = fall_detector or FallDetector()
+        self.mount_check = mount_check or MountCheck()
         self.noise_sample_s = noise_sample_s
         self.keep_signals = keep_signals
 
@@ -260,12 +266,14 @@ class FootPipeline(Algorithm):
         noise = NoiseAccumulator(recording.n_sensors)
         blocks: list[FootBlock] = []
         events: list[FallEvent] = []
+        evidence = MountEvidence()
         origin, heading = np.zeros(3), 0.0
         for lo, hi in self._block_bounds(recording, calibration):
             block = self._analyse_block(recording, calibration, lo, hi, separation_m, origin, heading)
             origin, heading = block.last_position_m, block.last_heading_rad
             acc_mps2, fused_mps2 = block.acc_mps2, block.fused_mps2
             assert acc_mps2 is not None and fused_mps2 is not None  # a block comes with both, dropped only below
+            evidence = evidence.plus(self.mount_check.measure(fused_mps2, fs))
             noise.add_runs(runs(block.still), int(self.noise_sample_s * fs), _rows(acc_mps2))
             events.extend(
                 gated_fall_events(
@@ -287,7 +295,21 @@ class FootPipeline(Algorithm):
             return np.concatenate([getattr(block, name) for block in blocks]).astype(dtype)
 
         speed, x, y, still = joined("speed_mps"), joined("x_m"), joined("y_m"), joined("still", bool)
-        bouts, pattern = summarise_movement(still, speed, x, y, fs, t0)
+        # A pair along a foot cannot see the foot's roll: its heading is wrong by tens of degrees per stride.
+        heading_source = HeadingSource.GYRO if recording.gyro_radps is not None else HeadingSource.NONE
+        bouts, pattern = summarise_movement(
+            still,
+            speed,
+            x,
+            y,
+            fs,
+            t0,
+            heading_source=heading_source,
+            no_heading_reason=board_spec(kind_of_calibration(calibration)).no_heading_reason("foot"),
+        )
+        mount_warning = self.mount_check.warning(evidence, "foot")
+        if mount_warning:
+            warnings.append(mount_warning)
         missing, unanchored = joined("missing", bool), joined("unanchored", bool)
         if unanchored.any():
             warnings.append(
@@ -322,6 +344,8 @@ class FootPipeline(Algorithm):
             work_fused_acc_mps2=joined("fused_mps2") if self.keep_signals else None,
             mount="foot",
             stance=joined("stance", bool),
+            heading_source=heading_source.value,
+            mount_warning=mount_warning,
         )
 
     def _block_bounds(self, recording: Recording, calibration: Calibration) -> list[tuple[int, int]]:
@@ -360,7 +384,12 @@ class FootPipeline(Algorithm):
         fs = recording.sampling_hz
         acc = physical_samples(recording, calibration, lo, hi)
         counts = recording.samples[lo:hi]
-        missing = clipped_samples(counts) if recording.units == "counts" else np.zeros(hi - lo, dtype=bool)
+        spec = board_spec(kind_of_calibration(calibration))
+        missing = (
+            clipped_samples(counts, (spec.counts_min, spec.counts_max))
+            if recording.units == "counts"
+            else np.zeros(hi - lo, dtype=bool)
+        )
         fused = acc.mean(axis=1)
         filled = fill_missing(fused, missing)
         detector = self.stance.clone()

@@ -17,7 +17,7 @@ over exactly, so memory stays bounded and cost is linear in length.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -31,10 +31,12 @@ from carewatch.signal.baseline import (
     lowpass_baseline,
     median_baseline,
 )
+from carewatch.signal.boards import HeadingSource, board_spec, kind_of_calibration
 from carewatch.signal.bouts import bout_summary, moving_runs
 from carewatch.signal.calibration import clipped_samples, compensate_misalignment, counts_to_mps2
 from carewatch.signal.falls import FALL_CONTEXT_S, FALL_PREFILTER_G, FallDetector, gated_fall_events
 from carewatch.signal.gravity import level_frame_components, run_means, track_gravity
+from carewatch.signal.mount import MountCheck, MountEvidence
 from carewatch.signal.noise import NoiseAccumulator
 from carewatch.signal.patterns import recording_pattern
 from carewatch.signal.results import Bout, FallEvent, NoiseReport, PatternSummary
@@ -107,6 +109,14 @@ class AnalysisResult:
     mount: str = "body"
     stance: np.ndarray | None = None
     """Foot mount: the zero-velocity (stance) samples, per input sample."""
+    heading_source: str = HeadingSource.PAIR.value
+    """Where the heading came from (:class:`~carewatch.signal.boards.HeadingSource`); ``none``: no path, no pattern."""
+    mount_warning: str | None = None
+    """Why the signal does not look like the stated mount (also in ``warnings``); None when it does."""
+
+    @property
+    def mount_suspect(self) -> bool:
+        return self.mount_warning is not None
 
     @property
     def work_hz(self) -> float:
@@ -157,6 +167,7 @@ class AnalysisResult:
             still = np.add.reduceat(self.still.astype(np.float64), edges[:-1]) / np.diff(edges) >= 0.5
             mid = (edges[:-1] + edges[1:]) // 2
             t, x, y = self.t[mid], self.x[mid], self.y[mid]
+        blind = self.heading_source == HeadingSource.NONE
         return {
             "fs": float(self.sampling_hz if output_hz is None else min(output_hz, self.sampling_hz)),
             "mount": self.mount,
@@ -165,8 +176,10 @@ class AnalysisResult:
             "calibration": self.calibration_source,
             "t": np.round(t, 4).tolist(),
             "speed": np.round(speed.astype(np.float64), 4).tolist(),
-            "x": np.round(x.astype(np.float64), 4).tolist(),
-            "y": np.round(y.astype(np.float64), 4).tolist(),
+            "x": None if blind else np.round(x.astype(np.float64), 4).tolist(),
+            "y": None if blind else np.round(y.astype(np.float64), 4).tolist(),
+            "heading_source": self.heading_source,
+            "mount_warning": self.mount_warning,
             "still": [bool(v) for v in still],
             "bouts": [bout.as_dict() for bout in self.bouts],
             "events": [event.as_dict() for event in self.events],
@@ -218,10 +231,11 @@ class Pipeline(Algorithm):
         only at rests and may drift between them), s.
     keep_signals : bool
         Keep the fused acceleration (for the HTML report).
-    stillness, anchored, heuristic, yaw, fall_detector : algorithm, optional
+    stillness, anchored, heuristic, yaw, fall_detector, mount_check : algorithm, optional
         The stages (:class:`StillnessDetector`, :class:`AnchoredBaseline`,
         :class:`HeuristicBaseline`, :class:`FusedYawRate`,
-        :class:`~carewatch.signal.falls.FallDetector`); defaults when None.
+        :class:`~carewatch.signal.falls.FallDetector`,
+        :class:`~carewatch.signal.mount.MountCheck`); defaults when None.
     """
 
     def __init__(
@@ -244,6 +258,7 @@ class Pipeline(Algorithm):
         heuristic: HeuristicBaseline | None = None,
         yaw: FusedYawRate | None = None,
         fall_detector: FallDetector | None = None,
+        mount_check: MountCheck | None = None,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -265,6 +280,7 @@ class Pipeline(Algorithm):
         self.max_unanchored_s = max_unanchored_s
         self.keep_signals = keep_signals
         self.stillness = stillness or StillnessDetector()
+        self.mount_check = mount_check or MountCheck()
         self.anchored = anchored or AnchoredBaseline()
         self.heuristic = heuristic or HeuristicBaseline()
         self.yaw = yaw or FusedYawRate()
@@ -329,13 +345,16 @@ class Pipeline(Algorithm):
         if not use_rotation:
             warnings.append("rotation from the sensor difference unavailable (one sensor or unknown separation)")
         n = len(recording.samples)
-        clipped = clipped_samples(recording.samples) if recording.units == "counts" else np.zeros(n, dtype=bool)
+        spec = board_spec(kind_of_calibration(calibration))
+        rails = (spec.counts_min, spec.counts_max)
+        clipped = clipped_samples(recording.samples, rails) if recording.units == "counts" else np.zeros(n, dtype=bool)
         noise = NoiseAccumulator(recording.n_sensors)
         events: list[FallEvent] = []
         pieces: list[BlockResult] = []
         origin = np.zeros(2)
         heading0 = 0.0
         t0 = float(recording.t[0]) if len(recording.t) else 0.0
+        evidence = MountEvidence()
         for lo, hi in self._block_bounds(recording, calibration, factor):
             acc = physical_samples(recording, calibration, lo, hi, factor)
             block = self._analyse_block(
@@ -349,6 +368,7 @@ class Pipeline(Algorithm):
             self._add_noise(noise, recording, calibration, lo, block.still_runs * factor)
             assert block.fused is not None  # a block is analysed with its fused signal, dropped only below
             events.extend(self.fall_events(recording, calibration, lo, hi, block.fused, factor, t0))
+            evidence = evidence.plus(self.mount_check.measure(block.fused, work_fs))
             if not self.keep_signals:
                 block.fused = None
 
@@ -356,7 +376,20 @@ class Pipeline(Algorithm):
             return np.concatenate([getattr(piece, name) for piece in pieces]).astype(dtype)
 
         work_speed, work_x, work_y, work_still = joined("speed"), joined("x"), joined("y"), joined("still", bool)
-        bouts, pattern = summarise_movement(work_still, work_speed, work_x, work_y, work_fs, t0)
+        heading_source = HeadingSource.PAIR if use_rotation else HeadingSource.NONE
+        bouts, pattern = summarise_movement(
+            work_still,
+            work_speed,
+            work_x,
+            work_y,
+            work_fs,
+            t0,
+            heading_source=heading_source,
+            no_heading_reason=BODY_NO_HEADING_REASON,
+        )
+        mount_warning = self.mount_check.warning(evidence, "body")
+        if mount_warning:
+            warnings.append(mount_warning)
         longest = max((bout.duration_s for bout in bouts), default=0.0)
         if longest > self.max_unanchored_s:
             warnings.append(
@@ -382,6 +415,8 @@ class Pipeline(Algorithm):
             noise=noise.report(),
             warnings=warnings,
             work_fused_acc_mps2=joined("fused") if self.keep_signals else None,
+            heading_source=heading_source.value,
+            mount_warning=mount_warning,
         )
 
     def fall_events(
@@ -548,12 +583,42 @@ def physical_samples(recording: Recording, calibration: Calibration, lo: int, hi
     return acc
 
 
+BODY_NO_HEADING_REASON = (
+    "one accelerometer (or a pair of unknown separation) cannot see turns: shapes and travel patterns need the "
+    "pair of accelerometers or a gyroscope"
+)
+UNKNOWN_PATTERN = "unknown"
+"""The recording's label when its board cannot see heading: no travel pattern is claimed."""
+
+
 def summarise_movement(
-    work_still: np.ndarray, work_speed: np.ndarray, work_x: np.ndarray, work_y: np.ndarray, work_fs: float, t0: float
+    work_still: np.ndarray,
+    work_speed: np.ndarray,
+    work_x: np.ndarray,
+    work_y: np.ndarray,
+    work_fs: float,
+    t0: float,
+    *,
+    heading_source: HeadingSource,
+    no_heading_reason: str | None = None,
 ) -> tuple[list[Bout], PatternSummary]:
-    """Bouts with their travel patterns, and the recording's pattern."""
+    """Bouts with their travel patterns, and the recording's pattern.
+
+    Without a heading (``heading_source`` ``none``) the bouts keep their
+    times, speeds and distances but carry no path and no pattern, and the
+    recording's label is ``unknown`` with ``no_heading_reason``.
+    """
     bouts = bout_summary(moving_runs(work_still, work_fs), work_speed, work_x, work_y, work_fs, t0_s=t0)
-    return bouts, recording_pattern(bouts)
+    if heading_source is HeadingSource.NONE:
+        blind = [
+            replace(bout, path=None, pattern=None, confidence=None, heading_source=heading_source.value)
+            for bout in bouts
+        ]
+        return blind, PatternSummary(
+            label=UNKNOWN_PATTERN, confidence=None, heading_source=heading_source.value, reason=no_heading_reason
+        )
+    bouts = [replace(bout, heading_source=heading_source.value) for bout in bouts]
+    return bouts, replace(recording_pattern(bouts), heading_source=heading_source.value)
 
 
 def _group_any(mask: np.ndarray, factor: int) -> np.ndarray:

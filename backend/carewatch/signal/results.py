@@ -48,22 +48,27 @@ class Bout:
         ``distance_m`` over the bout's duration, m/s.
     distance_m : float
         Distance travelled (the integral of the horizontal speed), m.
-    path : BoutPath
-        The decimated trajectory.
-    pattern : str
+    path : BoutPath or None
+        The decimated trajectory; None where the board cannot see heading
+        (``heading_source`` ``none``): a path drawn from it would be noise.
+    pattern : str or None
         Travel pattern of the path, one of
-        :data:`carewatch.signal.patterns.PATTERNS`.
-    confidence : float
-        Confidence of ``pattern``, 0..1.
+        :data:`carewatch.signal.patterns.PATTERNS`; None without a path.
+    confidence : float or None
+        Confidence of ``pattern``, 0..1; None without a pattern.
+    heading_source : str
+        Where the path's heading came from, a
+        :class:`carewatch.signal.boards.HeadingSource`: ``gyro``, ``pair`` or ``none``.
     """
 
     start_s: float
     end_s: float
     mean_speed_mps: float
     distance_m: float
-    path: BoutPath
-    pattern: str
-    confidence: float
+    path: BoutPath | None
+    pattern: str | None
+    confidence: float | None
+    heading_source: str = "pair"
 
     @property
     def duration_s(self) -> float:
@@ -72,15 +77,16 @@ class Bout:
 
     def as_dict(self) -> dict[str, Any]:
         """The bout of RESULT.json: ``start``, ``end``, ``mean_speed``, ``distance_m``, ``path``, ``pattern``,
-        ``confidence``."""
+        ``confidence``, ``heading_source``."""
         return {
             "start": self.start_s,
             "end": self.end_s,
             "mean_speed": self.mean_speed_mps,
             "distance_m": self.distance_m,
-            "path": self.path.as_dict(),
+            "path": None if self.path is None else self.path.as_dict(),
             "pattern": self.pattern,
             "confidence": self.confidence,
+            "heading_source": self.heading_source,
         }
 
 
@@ -151,17 +157,28 @@ class PatternSummary:
     ----------
     label : str
         One of :data:`carewatch.signal.patterns.PATTERNS`.
-    confidence : float
+    confidence : float or None
         Share of the bout time with this label times the mean confidence of
-        those bouts, 0..1.
+        those bouts, 0..1; None for ``unknown``.
+    heading_source : str
+        Where the heading of the bouts came from (``gyro``, ``pair`` or ``none``).
+    reason : str or None
+        Why the label is ``unknown``, in plain words (e.g. the board cannot see heading).
     """
 
     label: str
-    confidence: float
+    confidence: float | None
+    heading_source: str = "pair"
+    reason: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """``{"label": ..., "confidence": ...}``."""
-        return {"label": self.label, "confidence": self.confidence}
+        """``{"label", "confidence", "heading_source", "reason"}``."""
+        return {
+            "label": self.label,
+            "confidence": self.confidence,
+            "heading_source": self.heading_source,
+            "reason": self.reason,
+        }
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,12 @@ class Calibration:
     sampling_hz: float = NOMINAL_SAMPLING_HZ
     source: str = "file"
     mount: str = DEFAULT_MOUNT
+    kind: str | None = None
+    """The board kind (:class:`carewatch.signal.boards.BoardKind`); None: the pair or single board by channel count."""
+    gyro_zero_counts: np.ndarray | None = None
+    """IMU board: the gyroscope's offset per axis, counts (the pipelines also track it in rests)."""
+    counts_per_radps: np.ndarray | None = None
+    """IMU board: the gyroscope's sensitivity per axis, counts per rad/s."""
 
     @property
     def n_sensors(self) -> int:
@@ -65,7 +71,7 @@ class Calibration:
         )
 
     def to_json(self) -> dict:
-        return {
+        doc = {
             "zero_counts": [float(v) for v in self.zero_counts],
             "counts_per_mps2": [float(v) for v in self.counts_per_mps2],
             "misalignment_rad": float(self.misalignment_rad),
@@ -73,6 +79,13 @@ class Calibration:
             "sampling_hz": float(self.sampling_hz),
             "mount": self.mount,
         }
+        if self.kind is not None:
+            doc["kind"] = self.kind
+        if self.gyro_zero_counts is not None:
+            doc["gyro_zero_counts"] = [float(v) for v in self.gyro_zero_counts]
+        if self.counts_per_radps is not None:
+            doc["counts_per_radps"] = [float(v) for v in self.counts_per_radps]
+        return doc
 
 
 @dataclass

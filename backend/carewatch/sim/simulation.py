@@ -7,9 +7,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from carewatch.errors import InputError
+from carewatch.signal.boards import IMU, BoardKind, board_spec
 from carewatch.signal.patterns import classify_recording
-from carewatch.signal.types import MOUNTS, Calibration, Recording
-from carewatch.sim.board import BoardErrors
+from carewatch.signal.types import MOUNTS, NOMINAL_SAMPLING_HZ, Calibration, Recording
+from carewatch.sim.board import CAL_GAIN_ERROR, BoardErrors
 from carewatch.sim.foot import FootGait, foot_motion
 from carewatch.sim.motion import Gait, evaluate, integrate_path, mount_matrix, specific_force
 from carewatch.sim.plan import Plan
@@ -27,6 +28,16 @@ class Simulation:
     recording: Recording
     calibration: Calibration
     truth: Truth
+    board: BoardKind = BoardKind.PAIR
+    counts: np.ndarray | None = None
+    """IMU board: the ``(n, 6)`` int16 counts its radio sends (accelerometer, then gyroscope)."""
+
+    def board_counts(self) -> np.ndarray:
+        """``(n, channels)`` counts as the board's radio frames carry them."""
+        if self.counts is not None:
+            return self.counts
+        samples = self.recording.samples
+        return samples.reshape(len(samples), -1)
 
 
 def _check(
@@ -116,13 +127,14 @@ def simulate(
     duration_s: float | None = None,
     gait: str = "steps",
     n_sensors: int = 2,
-    sampling_hz: float = 162.0,
+    sampling_hz: float | None = None,
     separation_m: float = 0.10,
     mount_yaw_rad: float | None = None,
     ideal: bool = False,
     mount: str = "body",
     gyro: bool = False,
     variant: str = "classic",
+    board: str | None = None,
 ) -> Simulation:
     """Simulate one board worn by a person following ``scenario``.
 
@@ -141,8 +153,8 @@ def simulate(
     n_sensors : {1, 2}
         Number of 3-axis accelerometers (sensor 1 at ``+d/2``); with one
         sensor the recording and calibration carry ``separation_m=None``.
-    sampling_hz : float
-        Sampling rate in Hz.
+    sampling_hz : float, optional
+        Sampling rate in Hz (default: the board kind's, 162 Hz for the paper's boards).
     separation_m : float
         Distance ``d`` between the sensors in m.
     mount_yaw_rad : float, optional
@@ -164,6 +176,15 @@ def simulate(
         ``hard`` turns on the spot before every leg, laps ellipses 1–3
         times, sits or lies down straight after walking and wears the board
         at any yaw, tilted up to 20°.
+    board : {"pair", "single", "imu"}, optional
+        The board kind (default: the pair, or the single board when
+        ``n_sensors`` is 1).  ``imu`` is the IMU slipper board
+        (:data:`carewatch.signal.boards.IMU`): the foot mount with the
+        gyroscope at the part's own rate (unless ``sampling_hz`` says
+        otherwise), ±16 g and ±2000 °/s quantised to 16 bits, with offsets of
+        up to 40 mg and 0.03 rad/s and ±1 % sensitivity errors;
+        ``recording.samples`` are its accelerometer counts and
+        ``counts`` all six channels.
 
     Returns
     -------
@@ -176,6 +197,16 @@ def simulate(
         Unknown scenario, gait or variant, or invalid numbers.
     """
     duration_s = DEFAULT_DURATION_S.get(scenario, 60.0) if duration_s is None else float(duration_s)
+    if board is not None and board not in BoardKind.__members__.values():
+        raise InputError(f"unknown board {board!r}; choose one of {', '.join(BoardKind)}", field="board")
+    if board == BoardKind.IMU:
+        if mount != "foot":
+            raise InputError("the IMU board is simulated on the foot mount (a slipper)", field="board")
+        n_sensors, gyro = 1, True
+        sampling_hz = IMU.sampling_hz if sampling_hz is None else sampling_hz
+    elif board is not None:
+        n_sensors = board_spec(board).accelerometers
+    sampling_hz = NOMINAL_SAMPLING_HZ if sampling_hz is None else sampling_hz
     _check(scenario, seed, duration_s, gait, n_sensors, sampling_hz, separation_m, mount, gyro, variant)
     setup = prepare(scenario, seed, duration_s, gait, mount_yaw_rad, variant)
     board_rng, noise_rng, cal_rng = setup.rngs
@@ -200,6 +231,7 @@ def simulate(
         still[lo:hi] = ~kin.moving
 
     rate = None
+    imu_counts = imu_part = None
     if mount == "foot":
         turning = np.abs(np.gradient(np.unwrap(heading), 1.0 / sampling_hz)) > FOOT_TURN_RADPS
         foot = foot_motion(
@@ -218,6 +250,13 @@ def simulate(
         if gyro:
             bias = setup.foot_rng.uniform(-FOOT_GYRO_BIAS_RADPS, FOOT_GYRO_BIAS_RADPS, 3)
             rate = foot.rate_radps + bias + noise_rng.normal(0.0, FOOT_GYRO_NOISE_RADPS, foot.rate_radps.shape)
+        if board == BoardKind.IMU:
+            assert rate is not None  # the IMU board has its gyroscope
+            acc = foot.specific_force_mps2[:, :1] + noise_rng.normal(0.0, IMU_NOISE_MPS2, (n, 1, 3))
+            imu_part = _imu_errors(board_rng)
+            imu_counts = IMU.counts_from_si(acc, rate, imu_part)
+            samples = imu_counts[:, :3].reshape(n, 1, 3)
+            rate = IMU.recording(t, imu_counts, IMU.nominal_calibration(mount="foot")).gyro_radps
     pair_m = separation_m if n_sensors == 2 else None
     bouts = find_bouts(speed, still, sampling_hz, plan.labels)
     truth = Truth(
@@ -246,10 +285,42 @@ def simulate(
         meta={"scenario": scenario, "seed": seed, "gait": gait, "ideal": ideal, "mount": mount, "variant": variant},
         gyro_radps=rate,
     )
+    if imu_counts is not None and imu_part is not None:
+        recording.meta["board"] = BoardKind.IMU.value
+        # The admin's accelerometer calibration is as good as the pair's (the wizard's six poses); the
+        # gyroscope's offset is left to the rests (the pipelines measure it there), its sensitivity is nominal.
+        calibration = replace(
+            IMU.nominal_calibration(mount=mount, sampling_hz=sampling_hz),
+            zero_counts=imu_part.zero_counts + cal_rng.normal(0.0, CAL_ZERO_ERROR_G * IMU.accel_counts_per_g, 3),
+            counts_per_mps2=imu_part.counts_per_mps2 * (1.0 + cal_rng.normal(0.0, CAL_GAIN_ERROR, 3)),
+            source="file",
+        )
+        return Simulation(recording, calibration, truth, BoardKind.IMU, imu_counts)
     if ideal:
         calibration = Calibration(
             errors.zero_counts, errors.counts_per_mps2, 0.0, pair_m, sampling_hz, source="file", mount=mount
         )
     else:
         calibration = replace(errors.calibration(cal_rng, pair_m, sampling_hz), mount=mount)
-    return Simulation(recording=recording, calibration=calibration, truth=truth)
+    kind = BoardKind.PAIR if n_sensors == 2 else BoardKind.SINGLE
+    return Simulation(recording=recording, calibration=calibration, truth=truth, board=kind)
+
+
+IMU_NOISE_MPS2 = 0.012
+"""LSM6DSO accelerometer noise density 70 µg/√Hz over a 104 Hz part's ~50 Hz bandwidth: ≈ 0.005 m/s², doubled."""
+IMU_ZERO_SPREAD_G = 0.02
+"""The part's zero-g offset: ±20 mg typical (datasheet), drawn as one sigma."""
+IMU_GAIN_SPREAD = 0.01
+"""The part's sensitivity tolerance: ±1 %."""
+CAL_ZERO_ERROR_G = 0.002
+"""What the wizard leaves of an IMU accelerometer's offset: 2 mg (the pair's 0.3 counts are 1.8 mg)."""
+
+
+def _imu_errors(rng: np.random.Generator) -> Calibration:
+    """The true offsets and sensitivities of one simulated IMU part (the gyroscope's offset is in the rate)."""
+    nominal = IMU.nominal_calibration()
+    zero = rng.normal(0.0, IMU_ZERO_SPREAD_G * IMU.accel_counts_per_g, 3)
+    gain = nominal.counts_per_mps2 * (1.0 + rng.normal(0.0, IMU_GAIN_SPREAD, 3))
+    assert nominal.counts_per_radps is not None
+    gyro_gain = nominal.counts_per_radps * (1.0 + rng.normal(0.0, IMU_GAIN_SPREAD, 3))
+    return replace(nominal, zero_counts=zero, counts_per_mps2=gain, counts_per_radps=gyro_gain)

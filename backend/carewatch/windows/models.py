@@ -13,6 +13,7 @@ from sqlalchemy import (
     Index,
     Integer,
     String,
+    Text,
     UniqueConstraint,
 )
 from sqlalchemy.orm import Mapped, mapped_column
@@ -92,6 +93,8 @@ class WindowResult(Base):
     noise: Mapped[dict[str, Any]]
     still_gravity: Mapped[dict[str, Any]]
     pattern: Mapped[dict[str, Any]]
+    mount_warning: Mapped[str | None] = mapped_column(Text)
+    """Why the window's signal does not look like the calibration's mount (null: it does, or too little activity)."""
     worker: Mapped[str] = mapped_column(String(64))
     analysed_at: Mapped[datetime] = mapped_column(default=utcnow)
 
@@ -109,9 +112,11 @@ class Bout(Base):
     end_at: Mapped[datetime]
     mean_speed_mps: Mapped[float] = mapped_column(Float)
     distance_m: Mapped[float] = mapped_column(Float)
-    pattern: Mapped[str] = mapped_column(String(16))
-    confidence: Mapped[float] = mapped_column(Float)
-    path: Mapped[dict[str, Any]]
+    pattern: Mapped[str | None] = mapped_column(String(16))
+    confidence: Mapped[float | None] = mapped_column(Float)
+    path: Mapped[dict[str, Any] | None]
+    heading_source: Mapped[str | None] = mapped_column(String(8))
+    """``gyro``, ``pair`` or ``none`` (no path, no pattern); null: analysed before heading sources were stated."""
 
 
 class DetectedEvent(Base):

@@ -1011,3 +1011,15 @@ def windows_not_done(session: Session) -> int:
     return session.execute(
         select(func.count(AnalysisWindow.id)).where(AnalysisWindow.status != WindowStatus.DONE)
     ).scalar_one()
+
+
+def latest_mount_warning(session: Session, device_id: int, since: datetime) -> str | None:
+    """The mount warning of the board's newest analysed window since ``since`` that had enough activity to judge."""
+    row = session.execute(
+        select(WindowResult.mount_warning)
+        .join(AnalysisWindow, AnalysisWindow.id == WindowResult.window_id)
+        .where(AnalysisWindow.device_id == device_id, WindowResult.start_at >= since, WindowResult.active_s >= 15.0)
+        .order_by(WindowResult.start_at.desc())
+        .limit(1)
+    ).first()
+    return None if row is None else row.mount_warning

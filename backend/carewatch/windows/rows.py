@@ -33,9 +33,10 @@ class BoutRow:
     end_at: datetime
     mean_speed_mps: float
     distance_m: float
-    pattern: str
-    confidence: float
-    path: dict[str, Any]  # {"t": [...], "x": [...], "y": [...]} of the trajectory shape
+    pattern: str | None  # None: the board cannot see heading
+    confidence: float | None
+    path: dict[str, Any] | None  # {"t": [...], "x": [...], "y": [...]} of the trajectory shape
+    heading_source: str = "pair"
 
     @property
     def duration_s(self) -> float:
@@ -71,6 +72,7 @@ class WindowSummary:
     still_gravity: dict[str, dict[str, float]]
     pattern: dict[str, Any]
     worker: str
+    mount_warning: str | None = None
 
     def row(self) -> dict[str, Any]:
         """Column values (the minutes as the JSON list the column holds)."""

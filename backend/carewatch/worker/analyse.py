@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from zoneinfo import ZoneInfo
 
@@ -22,11 +22,12 @@ import numpy as np
 
 from carewatch.behaviour.rules import Thresholds, in_hours
 from carewatch.ingest.repository import Frames
+from carewatch.signal.boards import BoardSpec
 from carewatch.signal.calibration import counts_to_mps2
 from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import Pipeline
 from carewatch.signal.results import NoiseReport, PatternSummary
-from carewatch.signal.types import Calibration, Recording
+from carewatch.signal.types import Calibration
 from carewatch.windows.rows import BoutRow, EventRow, MinuteStats, WindowSummary
 
 STILL_GRAVITY_STRIDE = 4
@@ -82,9 +83,8 @@ def analyse_window(
     *,
     start_at: datetime,
     end_at: datetime,
-    n_sensors: int,
+    spec: BoardSpec,
     sampling_hz: float,
-    separation_m: float | None,
     calibration: Calibration,
     pipeline: Pipeline | FootPipeline,
     tz: str,
@@ -102,15 +102,15 @@ def analyse_window(
     bouts: list[BoutRow] = []
     events: list[EventRow] = []
     noise: NoiseReport | None = None  # of the segment with the most rest
+    n_sensors = spec.accelerometers
     still_norms: dict[str, list[np.ndarray]] = {f"sensor{i + 1}": [] for i in range(n_sensors)}
     pipeline_s = 0.0
-    pattern = PatternSummary(label="none", confidence=0.0)
+    pattern = PatternSummary(label="none", confidence=0.0, heading_source=spec.heading_source(calibration.mount).value)
+    mount_warning: str | None = None
     work_hz = sampling_hz  # of the analysis (set by the pipeline's result; nothing is counted without one)
     for seg_t, seg_counts in segments(frames, sampling_hz, min_segment_s):
-        samples = seg_counts.reshape(-1, n_sensors, 3)
-        rec = Recording(
-            t=seg_t, samples=samples, units="counts", sampling_hz=sampling_hz, source="db", separation_m=separation_m
-        )
+        rec = replace(spec.recording(seg_t, seg_counts, calibration), sampling_hz=sampling_hz)
+        samples = rec.samples
         t_pipeline = time.perf_counter()
         res = pipeline.run(rec, calibration)
         pipeline_s += time.perf_counter() - t_pipeline
@@ -135,7 +135,8 @@ def analyse_window(
                         distance_m=bout.distance_m,
                         pattern=bout.pattern,
                         confidence=bout.confidence,
-                        path=bout.path.as_dict(),
+                        path=None if bout.path is None else bout.path.as_dict(),
+                        heading_source=bout.heading_source,
                     )
                 )
         for event in res.events:
@@ -143,6 +144,7 @@ def analyse_window(
                 events.append(EventRow(kind=event.kind, at=_utc(event.t_s), details=event.evidence()))
         if noise is None or res.noise.rest_samples > noise.rest_samples:
             noise, pattern = res.noise, res.pattern
+        mount_warning = mount_warning or res.mount_warning
         still = res.still[::STILL_GRAVITY_STRIDE]
         if still.any():
             acc = counts_to_mps2(samples[::STILL_GRAVITY_STRIDE][still], calibration)
@@ -178,7 +180,8 @@ def analyse_window(
     )
     pattern_s: dict[str, float] = {}
     for row in bouts:
-        pattern_s[row.pattern] = pattern_s.get(row.pattern, 0.0) + row.duration_s
+        if row.pattern is not None:
+            pattern_s[row.pattern] = pattern_s.get(row.pattern, 0.0) + row.duration_s
     still_gravity = {}
     for name, parts in still_norms.items():
         if parts:
@@ -205,5 +208,6 @@ def analyse_window(
         still_gravity=still_gravity,
         pattern=pattern.as_dict(),
         worker=worker,
+        mount_warning=mount_warning,
     )
     return WindowAnalysis(summary=summary, bouts=tuple(bouts), events=tuple(events), pipeline_s=pipeline_s)

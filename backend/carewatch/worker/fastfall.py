@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from carewatch.ingest.repository import Frames
+from carewatch.signal.boards import BoardSpec
 from carewatch.signal.calibration import compensate_misalignment, counts_to_mps2
 from carewatch.signal.falls import FallDetector
 from carewatch.signal.types import Calibration
@@ -40,9 +41,10 @@ class ScanResult:
     scanned_until: datetime
 
 
-def board_average_mps2(counts: np.ndarray, n_sensors: int, calibration: Calibration) -> np.ndarray:
-    """(n, 3) board-frame average of the sensors' specific force, m/s²."""
-    acc = counts_to_mps2(counts.reshape(-1, n_sensors, 3), calibration)
+def board_average_mps2(counts: np.ndarray, spec: BoardSpec, calibration: Calibration) -> np.ndarray:
+    """(n, 3) board-frame average of the accelerometers' specific force, m/s² (a gyroscope's channels are not read)."""
+    n_sensors = spec.accelerometers
+    acc = counts_to_mps2(counts[:, : 3 * n_sensors].reshape(-1, n_sensors, 3), calibration)
     if n_sensors == 2 and calibration.misalignment_rad:
         acc[:, 1] = compensate_misalignment(acc[:, 1], calibration.misalignment_rad)
     return acc.mean(axis=1)
@@ -52,7 +54,7 @@ def scan(
     frames: Frames,
     *,
     cursor: datetime,
-    n_sensors: int,
+    spec: BoardSpec,
     sampling_hz: float,
     calibration: Calibration,
     detector: FallDetector,
@@ -67,7 +69,7 @@ def scan(
         return ScanResult([], cursor)
     falls = []
     for seg_t, seg_counts in segments(frames, sampling_hz, min_s=2.0):
-        acc = board_average_mps2(seg_counts, n_sensors, calibration)
+        acc = board_average_mps2(seg_counts, spec, calibration)
         t_first = float(seg_t[0])
         for fall in detector.detect(acc, sampling_hz).falls_:
             at = t_first + fall.t_s
@@ -82,7 +84,7 @@ def scan_range(cursor: datetime, newest: datetime, detector: FallDetector) -> tu
 
 
 def impact_before_silence(
-    frames: Frames, *, n_sensors: int, sampling_hz: float, calibration: Calibration, detector: FallDetector
+    frames: Frames, *, spec: BoardSpec, sampling_hz: float, calibration: Calibration, detector: FallDetector
 ) -> datetime | None:
     """The impact of a fall in the last ``required_after_s`` of a board's frames, judged on whatever evidence
     followed it, or None.
@@ -96,7 +98,7 @@ def impact_before_silence(
     since = float(frames.t[-1]) - required_after_s(detector)
     newest = None
     for seg_t, seg_counts in segments(frames, sampling_hz, min_s=2.0):
-        acc = board_average_mps2(seg_counts, n_sensors, calibration)
+        acc = board_average_mps2(seg_counts, spec, calibration)
         for fall in detector.detect(acc, sampling_hz).falls_:
             at = float(seg_t[0]) + fall.t_s
             if at >= since and (newest is None or at > newest):

@@ -40,6 +40,7 @@ from carewatch.devices import repository as devices_repo
 from carewatch.devices.models import Device
 from carewatch.patients.models import Patient
 from carewatch.settings import DEFAULT_RETENTION_DAYS
+from carewatch.signal.boards import BoardSpec
 from carewatch.signal.calibration import calibration_from_document
 from carewatch.signal.falls import FallDetector
 from carewatch.signal.foot import FootPipeline
@@ -65,7 +66,7 @@ def _calibration(session: Session, device: Device, at: datetime) -> Calibration:
     cal = calibration_repo.calibration_at(session, device.id, at)
     return calibration_from_document(
         cal.document if cal else None,
-        device.n_sensors,
+        device.spec,
         device.sampling_hz,
         device.separation_m,
         cal.version if cal else None,
@@ -76,7 +77,7 @@ def _calibration(session: Session, device: Device, at: datetime) -> Calibration:
 class BoardContext:
     """What analysing a board's window needs besides its frames (cached for ``metadata_cache_s``)."""
 
-    n_sensors: int
+    spec: BoardSpec
     sampling_hz: float
     separation_m: float | None
     timezone: str
@@ -87,8 +88,8 @@ class BoardContext:
     def calibration_at(self, at: datetime) -> Calibration:
         for effective_from, version, document in self.calibrations:
             if effective_from <= at:
-                return calibration_from_document(document, self.n_sensors, self.sampling_hz, self.separation_m, version)
-        return calibration_from_document(None, self.n_sensors, self.sampling_hz, self.separation_m)
+                return calibration_from_document(document, self.spec, self.sampling_hz, self.separation_m, version)
+        return calibration_from_document(None, self.spec, self.sampling_hz, self.separation_m)
 
 
 @dataclass(frozen=True)
@@ -267,7 +268,7 @@ class Worker:
                 reverse=True,
             )
             ctx = BoardContext(
-                device.n_sensors,
+                device.spec,
                 device.sampling_hz,
                 device.separation_m,
                 patient.timezone,
@@ -368,9 +369,8 @@ class Worker:
             frames,
             start_at=claim.start_at,
             end_at=claim.end_at,
-            n_sensors=board.n_sensors,
+            spec=board.spec,
             sampling_hz=board.sampling_hz,
-            separation_m=board.separation_m,
             calibration=calibration,
             pipeline=self.pipelines[calibration.mount],
             tz=board.timezone,
@@ -560,7 +560,7 @@ class Worker:
                 result = fastfall.scan(
                     frames,
                     cursor=cursor.scanned_until,
-                    n_sensors=device.n_sensors,
+                    spec=device.spec,
                     sampling_hz=device.sampling_hz,
                     calibration=_calibration(session, device, cursor.scanned_until),
                     detector=self.detector,
@@ -639,7 +639,7 @@ class Worker:
             self._silences[key] = (
                 fastfall.impact_before_silence(
                     frames,
-                    n_sensors=device.n_sensors,
+                    spec=device.spec,
                     sampling_hz=device.sampling_hz,
                     calibration=_calibration(session, device, lo),
                     detector=self.detector,

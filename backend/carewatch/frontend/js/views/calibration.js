@@ -9,6 +9,7 @@
 // carewatch.signal.calibrate.fit_six_position, from the captured means);
 // Accept stores it as a new calibration version (the server fits again and
 // keeps its quality figures), Discard abandons the session.
+import { BOARD_KINDS } from "./devices.js";
 import { api, items } from "../api.js";
 import { h, fmtTime, fmtNum, state, loading, toast, put, add } from "../ui.js";
 import { errorState, hashParams } from "../app.js";
@@ -30,7 +31,9 @@ export async function render(main, { params }) {
   put(main, 
     h("p", {}, h("a", { href: "#/admin/devices" }, "← Devices")),
     h("h1", {}, `Calibration of board ${device.serial_number}`),
-    h("p", { class: "muted" }, `${device.n_sensors} sensor${device.n_sensors > 1 ? "s" : ""} · ${fmtNum(device.sampling_hz)} Hz · last frame ${device.last_frame_at ? fmtTime(device.last_frame_at) : "never"}`),
+    h("p", { class: "muted" }, `${BOARD_KINDS[device.kind] || device.kind} · ${fmtNum(device.sampling_hz)} Hz · last frame ${device.last_frame_at ? fmtTime(device.last_frame_at) : "never"}`),
+    h("p", { class: "board-measures" }, device.measures),
+    device.mount_warning ? h("p", { class: "warn mount-warning", role: "status" }, device.mount_warning) : null,
     h("h2", { id: "h-wizard" }, "Calibrate"), wizard,
     h("h2", { id: "h-history" }, "History"), history);
 

@@ -4,6 +4,13 @@ import { h, fmtTime, fmtAgo, fmtNum, state, loading, toast, promptDialog, put, a
 import { patientName } from "../live.js";
 import { errorState } from "../app.js";
 
+// The board kinds of carewatch.signal.boards, in carers' words.
+export const BOARD_KINDS = {
+  imu: "IMU slipper board (accelerometer + gyroscope)",
+  pair: "Two accelerometers (the paper's board)",
+  single: "One accelerometer",
+};
+
 export async function render(main) {
   add(main, h("h1", {}, "Devices and patients"), loading());
   const body = h("div");
@@ -17,11 +24,14 @@ export async function render(main) {
     }
     const names = new Map(patients.map(p => [p.id, patientName(p)]));
     const table = h("table", { id: "devices-table" },
-      h("thead", {}, h("tr", {}, ["Board", "Radio id", "Sensors", "Last frame", "Frames", "Missing / CRC errors", "Worn by", "Actions"].map(c => h("th", { scope: "col" }, c)))),
+      h("thead", {}, h("tr", {}, ["Board", "Radio id", "Kind and what it measures", "Last frame", "Frames", "Missing / CRC errors", "Worn by", "Actions"].map(c => h("th", { scope: "col" }, c)))),
       h("tbody", {}, devices.map(d => h("tr", { dataset: { deviceId: d.id } },
         h("td", {}, h("strong", {}, d.serial_number)),
         h("td", {}, d.radio_id),
-        h("td", {}, `${d.n_sensors}${d.separation_m ? ` · ${fmtNum(d.separation_m * 100, 1)} cm apart` : ""}`),
+        h("td", {}, h("strong", {}, BOARD_KINDS[d.kind] || d.kind),
+          d.separation_m ? ` · ${fmtNum(d.separation_m * 100, 1)} cm apart` : "",
+          h("div", { class: "muted board-measures" }, d.measures),
+          d.mount_warning ? h("div", { class: "warn mount-warning", role: "status" }, d.mount_warning) : null),
         h("td", {}, d.last_frame_at ? `${fmtTime(d.last_frame_at)} (${fmtAgo(d.last_frame_at)})` : "never"),
         h("td", {}, fmtNum(d.frames_stored)),
         h("td", {}, `${fmtNum(d.frames_missing)} in ${d.gaps} gaps / ${fmtNum(d.crc_errors)}`),
@@ -58,9 +68,9 @@ export async function render(main) {
   async function addDevice() {
     const v = await promptDialog("Register a board", [
       { name: "serial_number", label: "Serial number", required: true }, { name: "radio_id", label: "Radio id", type: "number", required: true },
-      { name: "n_sensors", label: "Sensors", type: "select", options: [{ value: "2", label: "2" }, { value: "1", label: "1" }], value: "2" },
-      { name: "separation_m", label: "Sensor separation (m, optional)", type: "number" }], "Register");
-    if (v) await act(() => api.createDevice({ serial_number: v.serial_number, radio_id: Number(v.radio_id), n_sensors: Number(v.n_sensors), separation_m: v.separation_m ? Number(v.separation_m) : null }), "Board registered");
+      { name: "kind", label: "Kind", type: "select", options: Object.entries(BOARD_KINDS).map(([value, label]) => ({ value, label })), value: "imu" },
+      { name: "separation_m", label: "Sensor separation (m, optional; the pair only)", type: "number" }], "Register");
+    if (v) await act(() => api.createDevice({ serial_number: v.serial_number, radio_id: Number(v.radio_id), kind: v.kind, separation_m: v.separation_m ? Number(v.separation_m) : null }), "Board registered");
   }
   async function addPatient() {
     const v = await promptDialog("Add a patient", [{ name: "display_name", label: "Name", required: true }, { name: "room", label: "Room" }, { name: "timezone", label: "Time zone", value: Intl.DateTimeFormat().resolvedOptions().timeZone || "UTC" }], "Add");

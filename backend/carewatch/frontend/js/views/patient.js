@@ -10,6 +10,7 @@ import { alertsSignature } from "../annunciator.js";
 import { errorState } from "../app.js";
 import { reportLinks } from "../report-links.js";
 import { renderRelative } from "./relative-patient.js";
+import { boardMeasures } from "../board-note.js";
 
 const DAY = 86400000;
 const SCALE_NOTE = "All shapes are drawn at the same scale (bar = 1 m) around their own centre, coloured by time from dark (start) to yellow (end); only shape and size are meaningful.";
@@ -52,7 +53,10 @@ export async function render(main, { params, session, query }) {
   const speedChart = h("div", { class: "chart", id: "speed-chart", role: "figure", "aria-label": "Speed history chart" });
   const speedNote = h("p", { class: "muted", id: "speed-note" });
   const multiples = h("div", { class: "multiples", id: "trajectories" });
-  const trajNote = h("p", { class: "note", id: "trajectory-note" }, `${SCALE_NOTE} Absolute position is approximate.`);
+  const boards = patient.status?.boards || [];
+  const blind = boards.length > 0 && boards.every(b => b.heading_source === "none");
+  const trajNote = h("p", { class: "note", id: "trajectory-note" }, blind ? "" : `${SCALE_NOTE} Absolute position is approximate.`);
+  const boardNote = boardMeasures(boards);
   const timeline = h("ul", { class: "timeline", id: "alert-timeline" });
   const dailyChart = h("div", { class: "chart", id: "daily-chart", role: "figure", "aria-label": "Active and night-time minutes and bouts per day" });
   const patternChart = h("div", { class: "chart small", id: "pattern-chart", role: "figure", "aria-label": "Travel patterns per day" });
@@ -65,6 +69,7 @@ export async function render(main, { params, session, query }) {
       h("span", { class: `live live-${live.state}`, id: "live-state" }, live.label),
       h("span", { class: "muted" }, `Time zone ${tz} · night ${pad(night[0])}:00–${pad(night[1])}:00`)),
     reportLinks({ ...patient, timezone: tz }),
+    boardNote,
     fold("h-speed", "Speed", h("div", { class: "toolbar", role: "group", "aria-label": "Time range" }, rangeBtns, custom, exports), speedChart, speedNote),
     fold("h-traj", "Trajectory shapes of the bouts", trajNote, multiples),
     fold("h-raw", "Raw acceleration of a bout", rawBox),
@@ -196,6 +201,11 @@ export async function render(main, { params, session, query }) {
     clear(multiples);
     const withPath = bouts.filter(b => b.path && b.path.x && b.path.x.length > 1);
     const total = bouts.length;
+    if (!withPath.length && blind) {
+      add(multiples, state("empty", "No walk shapes from this board", boards.map(b => b.measures).join(" ")));
+      multiples.dataset.ready = "empty";
+      return;
+    }
     if (!withPath.length) {
       add(multiples, state("empty", "No bouts in this range", "Trajectories appear once the patient walked and the analysis finished."));
       multiples.dataset.ready = "empty";
@@ -299,7 +309,7 @@ export async function render(main, { params, session, query }) {
 
 function normBout(b, idx) {
   const start = new Date(b.start_at ?? b.start * 1000), end = new Date(b.end_at ?? b.end * 1000);
-  return { ...b, idx, start, end, duration_s: (end - start) / 1000, pattern: b.pattern || "none", path: pathOf(b) };
+  return { ...b, idx, start, end, duration_s: (end - start) / 1000, pattern: b.pattern || (b.heading_source === "none" ? "no shape" : "none"), path: pathOf(b) };
 }
 
 function pathOf(b) {

@@ -7,6 +7,7 @@ import { alertHeader, alertLook, alertOutcome } from "../alert-actions.js";
 import { patientName, roomLabel } from "../live.js";
 import { plotly, PLOT_CONFIG, chartLayout, colours } from "../charts.js";
 import { reportLinks } from "../report-links.js";
+import { boardMeasures } from "../board-note.js";
 import { zoneAxisTitle } from "../zone.js";
 import { errorState } from "../app.js";
 
@@ -20,6 +21,7 @@ export async function renderRelative(main, patient) {
     h("p", {}, h("a", { href: "#/" }, "← My patients")),
     h("h1", {}, patientName(patient), roomLabel(patient) ? h("span", { class: "muted" }, ` · ${roomLabel(patient)}`) : ""),
     reportLinks(patient),
+    boardMeasures(patient.status?.boards || []),
     today,
     h("section", { "aria-labelledby": "h-week" }, h("h2", { id: "h-week" }, "The last seven days"), weekChart),
     h("section", { "aria-labelledby": "h-alerts" }, h("h2", { id: "h-alerts" }, "Alerts and what was done"), timeline));
