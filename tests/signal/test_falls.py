@@ -35,11 +35,12 @@ def _posture(direction: np.ndarray, seconds: float, noise_g: float, rng) -> np.n
     return G * (direction + rng.normal(0.0, noise_g, (n, 3)))
 
 
-def _turn(start: np.ndarray, end: np.ndarray, seconds: float) -> np.ndarray:
-    """Gravity direction rotating from ``start`` to ``end`` (unit vectors)."""
+def _turn(start: np.ndarray, end: np.ndarray, seconds: float, unsupported_g: float = 0.0) -> np.ndarray:
+    """Gravity direction rotating from ``start`` to ``end`` (unit vectors); with ``unsupported_g``, |a|
+    dips by up to that much in the middle (a body falling, not lowered)."""
     w = np.linspace(0.0, 1.0, int(round(seconds * FS)))[:, None]
     v = (1 - w) * start + w * end
-    return G * v / np.linalg.norm(v, axis=1, keepdims=True)
+    return G * (1.0 - unsupported_g * np.sin(np.pi * w)) * v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
 def _impact(direction: np.ndarray, peak_g: float = 4.0) -> np.ndarray:
@@ -63,14 +64,23 @@ def _fall(
     end=None,
     peak_g: float = 4.0,
     before_noise_g: float = 0.15,
+    unsupported_g: float = 0.5,
 ) -> tuple[np.ndarray, float]:
-    """``start`` posture (walking), 0.4 s turn, impact, then ``end`` posture
-    (default lying on the side, still); returns signal and impact time."""
+    """``start`` posture (walking), 0.4 s turn falling (|a| down to ``1 - unsupported_g`` g), impact,
+    then ``end`` posture (default lying on the side, still); returns signal and impact time."""
     end = (SIDE if turn else start) if end is None else end
-    parts = [_posture(start, before_s, before_noise_g, rng), _turn(start, end, 0.4)]
+    parts = [_posture(start, before_s, before_noise_g, rng), _turn(start, end, 0.4, unsupported_g)]
     impact_t = sum(len(p) for p in parts) / FS + 0.03
     parts += [_impact(end, peak_g), _posture(end, after_s, after_noise_g, rng)]
     return _clip(np.concatenate(parts)), impact_t
+
+
+def _walk(direction: np.ndarray, seconds: float, rng, cadence_hz: float = 1.8) -> np.ndarray:
+    """Walking: a 0.3 g bounce along ``direction`` at step rate, sway and noise, m/s²."""
+    t = np.arange(int(round(seconds * FS))) / FS
+    bounce = 0.3 * np.sin(2 * np.pi * cadence_hz * t)[:, None] * direction
+    sway = 0.1 * np.sin(np.pi * cadence_hz * t)[:, None] * np.cross(direction, [0.3, 0.9, 0.3])
+    return G * (direction + bounce + sway + rng.normal(0.0, 0.03, (len(t), 3)))
 
 
 def _soft_peak_g() -> float:
@@ -151,11 +161,22 @@ def test_impact_and_turn_then_getting_up_and_walking_is_not_a_fall(rng):
 
 def test_roll_while_already_lying_is_not_a_fall(rng):
     # D14-like: lying on the back, a 2.5 g bump and a 90° turn to the side.
+    # The board's calibration states z up: the posture before is lying.
     acc, _ = _fall(rng, start=BACK, end=SIDE, peak_g=2.5, before_noise_g=0.01)
-    detector = FallDetector().detect(acc, FS)
+    detector = FallDetector(upright_direction=UP).detect(acc, FS)
     assert detector.n_candidates_ == 1 and detector.falls_ == []
+    assert detector.upright_.source == "calibration"
     # The pre-impact posture gate is what rejects it.
-    assert len(detect_falls(acc, FS, upright_max_deg=120.0)) == 1
+    assert len(detect_falls(acc, FS, upright_direction=UP, upright_max_deg=120.0)) == 1
+
+
+def test_roll_in_bed_after_walking_is_not_a_fall(rng):
+    # Nothing stated: the walking earlier in the recording says which way is up.
+    lying, _ = _fall(rng, start=BACK, end=SIDE, peak_g=2.5, before_noise_g=0.01)
+    acc = np.concatenate([_walk(UP, 20.0, rng), _turn(UP, BACK, 3.0), lying])
+    detector = FallDetector().detect(acc, FS)
+    assert detector.upright_.source == "walking" and detector.falls_ == []
+    assert np.dot(detector.upright_.direction, UP) > np.cos(np.radians(5.0))
 
 
 def test_soft_fall_with_big_posture_change_is_a_fall(rng):
@@ -190,9 +211,12 @@ def test_upright_direction_is_the_wearing_frame(rng):
     acc, _ = _fall(rng)
     to_sisfall = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # z -> -y
     rotated = acc @ to_sisfall.T
-    assert detect_falls(rotated, FS) == []  # seen as "already lying"
+    assert len(detect_falls(rotated, FS)) == 1  # upright from the recording's first posture
     assert len(detect_falls(rotated, FS, upright_direction=SISFALL_UPRIGHT)) == 1
+    # A wrong statement is trusted when nothing in the recording contradicts it: "already lying".
+    assert detect_falls(rotated, FS, upright_direction=UP) == []
     assert FallDetector(upright_direction=(0, -2, 0)).upright_direction == (0.0, -1.0, 0.0)
+    assert FallDetector().upright_direction is None
     with pytest.raises(ValueError):
         FallDetector(upright_direction=(0, 0, 0))
     with pytest.raises(ValueError):
@@ -352,15 +376,16 @@ def test_sisfall_subset_detected_correctly(sisfall_subset, clip_g):
 
 
 def test_sisfall_evaluation_uses_the_sisfall_upright_direction(sisfall_subset):
-    # A detector given without it gets it; the default z-up would see the
-    # standing waist device as lying and report nothing.
+    # A detector given without it gets it, as a calibration would state it.
     given = FallDetector(soft_impact_threshold_g=2.0)
     result = evaluate_sisfall_falls(sisfall_subset, detector=given)
-    assert given.upright_direction == (0.0, 0.0, 1.0)  # not changed
+    assert given.upright_direction is None  # not changed
     missed = sorted(f["name"] for f in result["files"] if f["is_fall"] and not f["predicted"])
     assert missed == ["F10_SA01_R05", "F13_SA01_R02"]  # the soft falls
-    z_up = evaluate_sisfall_falls(sisfall_subset, upright_direction=None)
-    assert z_up["overall"]["tp"] == 0
+    # A calibration that wrongly states z up is overruled only where the wearer walks first.
+    z_up = evaluate_sisfall_falls(sisfall_subset, upright_direction=UP)
+    found = sorted(f["name"] for f in z_up["files"] if f["is_fall"] and f["predicted"])
+    assert found == ["F01_SA01_R01", "F03_SA01_R02", "F05_SA01_R01"]  # falls while walking or jogging
 
 
 def test_sisfall_tuned_preset_finds_the_slow_fall_forward(sisfall_subset, tmp_path):

@@ -21,11 +21,12 @@ Run ``python -m carewatch.bench.sisfall [ROOT]`` for the summary.
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import math
 import re
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -235,10 +236,11 @@ def evaluate_sisfall_falls(
     dict
         As :func:`score_trials`, plus ``clip_g``.
     """
-    params = {} if detector is None else dict(vars(detector))
+    detector = FallDetector() if detector is None else detector
     if upright_direction is not None:
-        params["upright_direction"] = upright_direction
-    detector = FallDetector(**params)
+        detector = detector.clone(upright_direction=upright_direction)
+    else:
+        detector = detector.clone()
     result = score_trials(load_trials(root, clip_g=clip_g), detector)
     result["clip_g"] = clip_g
     return result
@@ -246,7 +248,7 @@ def evaluate_sisfall_falls(
 
 def _grid(grid: dict) -> list[dict]:
     """All parameter combinations, the ones closest to the defaults first."""
-    defaults = vars(FallDetector())
+    defaults = FallDetector().get_params()
     # Only numeric parameters are searched; the distance is in log ratios.
 
     def distance(params: dict) -> float:
@@ -403,10 +405,229 @@ def format_report(report: dict) -> str:
     return "\n".join(parts)
 
 
+LYING_DOWN_CODES = ("D12", "D13")
+"""SisFall activities that lie down on a bed (from sitting, slowly and quickly) and sit up again."""
+
+
+@dataclass(frozen=True)
+class Orientation:
+    """One way of wearing the SisFall device, for :func:`orientation_scores`.
+
+    Attributes
+    ----------
+    label : str
+        Short name, e.g. ``"+x"`` (gravity reads along +x when standing).
+    upright : tuple of 3 float
+        Unit vector the recorded upright (:data:`SISFALL_UPRIGHT`) is turned to.
+    """
+
+    label: str
+    upright: tuple[float, float, float]
+
+
+def _tilted(degrees: float) -> tuple[float, float, float]:
+    """Board z tilted by ``degrees`` towards x and y alike (an upright along no board axis)."""
+    c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees)) / math.sqrt(2.0)
+    return (s, s, c)
+
+
+ORIENTATIONS = (
+    Orientation("as recorded (-y)", SISFALL_UPRIGHT),
+    Orientation("+x", (1.0, 0.0, 0.0)),
+    Orientation("-x", (-1.0, 0.0, 0.0)),
+    Orientation("+y", (0.0, 1.0, 0.0)),
+    Orientation("+z", (0.0, 0.0, 1.0)),
+    Orientation("-z", (0.0, 0.0, -1.0)),
+    Orientation("z tilted 35°", _tilted(35.0)),
+)
+"""Every axis gravity can lie along when standing, plus one upright along no axis."""
+MODES = ("estimated", "stated", "calibration says +z")
+"""How the detector learns the upright in :func:`orientation_scores`: from the recording alone (the
+default detector), from a calibration that states the true direction, or from one that wrongly states
+board z (the mounting-mismatch case)."""
+
+
+def rotation_between(source, target) -> np.ndarray:
+    """The proper rotation (3 × 3) of least angle that turns unit vector ``source`` into ``target``.
+
+    Antiparallel vectors are turned by 180° about an axis perpendicular to both.
+    """
+    a = np.asarray(source, dtype=np.float64) / np.linalg.norm(source)
+    b = np.asarray(target, dtype=np.float64) / np.linalg.norm(target)
+    axis = np.cross(a, b)
+    sin, cos = np.linalg.norm(axis), float(a @ b)
+    if sin < 1e-12:
+        if cos > 0:
+            return np.eye(3)
+        axis = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])
+        axis /= np.linalg.norm(axis)
+        return 2.0 * np.outer(axis, axis) - np.eye(3)
+    k = axis / sin
+    skew = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + sin * skew + (1.0 - cos) * skew @ skew
+
+
+def worn_as(trial: SisfallTrial, orientation: Orientation) -> SisfallTrial:
+    """``trial`` as a device worn so that gravity reads along ``orientation.upright`` when standing."""
+    rotation = rotation_between(SISFALL_UPRIGHT, orientation.upright)
+    return replace(trial, acc_mps2=trial.acc_mps2 @ rotation.T)
+
+
+@dataclass(frozen=True)
+class OrientationScore:
+    """Per-file fall detection of one orientation and mode.
+
+    Attributes
+    ----------
+    orientation : Orientation
+    mode : str
+        One of :data:`MODES`.
+    n_falls, falls_found : int
+        Fall files, and those with at least one fall reported.
+    n_adl, adl_alarms : int
+        Activity files (every D code), and those with a false fall.
+    n_lying, lying_alarms : int
+        Lying-down files (:data:`LYING_DOWN_CODES`, included in ``n_adl``), and those with a false fall.
+    missed, false_alarms : tuple of str
+        Names of the fall files missed and of the activity files with a false fall.
+    mount_warnings : int
+        Files whose detector warned that the mounting does not match the calibration.
+    """
+
+    orientation: Orientation
+    mode: str
+    n_falls: int
+    falls_found: int
+    n_adl: int
+    adl_alarms: int
+    n_lying: int
+    lying_alarms: int
+    missed: tuple[str, ...]
+    false_alarms: tuple[str, ...]
+    mount_warnings: int
+
+    @property
+    def sensitivity(self) -> float:
+        """Share of fall files found."""
+        return _rate(self.falls_found, self.n_falls)
+
+    @property
+    def specificity(self) -> float:
+        """Share of activity files without a false fall."""
+        return _rate(self.n_adl - self.adl_alarms, self.n_adl)
+
+    @property
+    def lying_without_alarm(self) -> float:
+        """Share of lying-down files without a false fall."""
+        return _rate(self.n_lying - self.lying_alarms, self.n_lying)
+
+
+def orientation_scores(
+    trials: list[SisfallTrial],
+    *,
+    orientations: tuple[Orientation, ...] = ORIENTATIONS,
+    modes: tuple[str, ...] = MODES,
+    detector: FallDetector | None = None,
+) -> list[OrientationScore]:
+    """Detect falls in every trial worn each way of ``orientations``, the upright learnt each way of ``modes``.
+
+    Parameters
+    ----------
+    trials : list of SisfallTrial
+        As recorded (upright :data:`SISFALL_UPRIGHT`).
+    orientations : tuple of Orientation
+        How the device is worn (default :data:`ORIENTATIONS`).
+    modes : tuple of str
+        Subset of :data:`MODES`.
+    detector : FallDetector, optional
+        Parameters to use (default: the defaults); its ``upright_direction`` is replaced per mode.
+
+    Returns
+    -------
+    list of OrientationScore
+        One per orientation and mode, orientations outermost.
+    """
+    base = FallDetector() if detector is None else detector
+    unknown = set(modes) - set(MODES)
+    if unknown:
+        raise ValueError(f"unknown modes {sorted(unknown)}; choose from {MODES}")
+    scores = []
+    for orientation in orientations:
+        worn = [worn_as(trial, orientation) for trial in trials]
+        for mode in modes:
+            stated = {"estimated": None, "stated": orientation.upright, "calibration says +z": (0.0, 0.0, 1.0)}[mode]
+            missed, alarms, lying_alarms, warnings = [], [], 0, 0
+            for trial in worn:
+                run = base.clone(upright_direction=stated).detect(trial.acc_mps2, trial.sampling_hz)
+                warnings += bool(run.warnings_)
+                if trial.is_fall and not run.falls_:
+                    missed.append(trial.name)
+                elif not trial.is_fall and run.falls_:
+                    alarms.append(trial.name)
+                    lying_alarms += trial.code in LYING_DOWN_CODES
+            n_falls = sum(t.is_fall for t in worn)
+            scores.append(
+                OrientationScore(
+                    orientation=orientation,
+                    mode=mode,
+                    n_falls=n_falls,
+                    falls_found=n_falls - len(missed),
+                    n_adl=len(worn) - n_falls,
+                    adl_alarms=len(alarms),
+                    n_lying=sum(t.code in LYING_DOWN_CODES for t in worn),
+                    lying_alarms=lying_alarms,
+                    missed=tuple(missed),
+                    false_alarms=tuple(alarms),
+                    mount_warnings=warnings,
+                )
+            )
+    return scores
+
+
+def format_orientation_table(scores: list[OrientationScore]) -> str:
+    """Markdown table of :func:`orientation_scores`: one row per orientation and mode."""
+    rows = [
+        "| worn (gravity along) | upright from | falls found | specificity | lying down without alarm "
+        "| mount warnings | missed falls | false alarms |",
+        "|---|---|---:|---:|---:|---:|---|---|",
+    ]
+    for s in scores:
+        rows.append(
+            f"| {s.orientation.label} | {s.mode} | {_percent(s.sensitivity)} ({s.falls_found}/{s.n_falls}) "
+            f"| {_percent(s.specificity)} ({s.n_adl - s.adl_alarms}/{s.n_adl}) "
+            f"| {_percent(s.lying_without_alarm)} ({s.n_lying - s.lying_alarms}/{s.n_lying}) "
+            f"| {s.mount_warnings} | {_names(s.missed)} | {_names(s.false_alarms)} |"
+        )
+    return "\n".join(rows)
+
+
+def _names(names: tuple[str, ...], most: int = 6) -> str:
+    """File names for a table cell: all of up to ``most``, else the count and the first few."""
+    if not names:
+        return "-"
+    if len(names) <= most:
+        return ", ".join(names)
+    return f"{len(names)} files ({', '.join(names[:3])}, …)"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Print the SisFall summary for ``argv[0]`` (default: beside the repository)."""
-    argv = sys.argv[1:] if argv is None else argv
-    print(format_report(sisfall_report(Path(argv[0]) if argv else None)))
+    """Print the SisFall summary, or with ``--orientations`` the table of every way of wearing the device.
+
+    ``python -m carewatch.bench.sisfall [ROOT] [--orientations] [--clip-g G | --unclipped]``
+    (ROOT default: beside the repository).
+    """
+    parser = argparse.ArgumentParser(prog="python -m carewatch.bench.sisfall", description=__doc__.splitlines()[0])
+    parser.add_argument("root", nargs="?", help="SisFall folder (default: ../shared/data/sisfall)")
+    parser.add_argument("--orientations", action="store_true", help="every way of wearing the device (axes turned)")
+    parser.add_argument("--clip-g", type=float, default=3.0, help="per-axis clipping for --orientations, g")
+    parser.add_argument("--unclipped", action="store_true", help="no clipping for --orientations")
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    root = Path(args.root) if args.root else None
+    if args.orientations:
+        trials = load_trials(_root(root), clip_g=None if args.unclipped else args.clip_g)
+        print(format_orientation_table(orientation_scores(trials)))
+    else:
+        print(format_report(sisfall_report(root)))
     return 0
 
 
