@@ -128,7 +128,8 @@ def recent_counts(session: Session, device: Device, seconds: float, end_at: date
         "frames": int(len(index)),
         "expected": span,
     }
-    return Samples(counts.reshape(len(index), device.n_sensors, 3), index, span, source)
+    n_acc = device.spec.accelerometers  # the accelerometers' channels; a gyroscope's follow them
+    return Samples(counts[:, : 3 * n_acc].reshape(len(index), n_acc, 3), index, span, source)
 
 
 def refuse_unless_judged(cap: StillCapture, samples: Samples) -> None:
@@ -145,7 +146,8 @@ def refuse_unless_judged(cap: StillCapture, samples: Samples) -> None:
 
 
 def uploaded_counts(data: bytes, filename: str, device: Device) -> Samples:
-    """Counts of an uploaded CSV recording (``t,a1x,…`` in raw counts, as ``carewatch.readers`` reads)."""
+    """Counts of an uploaded CSV recording (``t,a1x,…`` in raw counts, as ``carewatch.readers`` reads; the IMU
+    board's accelerometer as ``t,ax,ay,az`` in its counts)."""
     if len(data) > MAX_UPLOAD_BYTES:
         raise InputError(f"upload larger than {MAX_UPLOAD_BYTES} bytes", field="file")
     suffix = ".csv.gz" if filename.endswith(".gz") else ".csv"
@@ -161,8 +163,11 @@ def uploaded_counts(data: bytes, filename: str, device: Device) -> Samples:
             raise InputError(f"cannot read the recording: {exc}", field="file") from None
     finally:
         os.unlink(path)
-    if rec.samples.shape[1] != device.n_sensors:
-        raise InputError(f"recording has {rec.samples.shape[1]} sensors, the board {device.n_sensors}", field="file")
+    if rec.samples.shape[1] != device.spec.accelerometers:
+        raise InputError(
+            f"recording has {rec.samples.shape[1]} sensors, the board {device.spec.accelerometers} (accelerometers)",
+            field="file",
+        )
     if abs(rec.sampling_hz - device.sampling_hz) > 0.05 * device.sampling_hz:
         raise InputError(
             f"recording at {rec.sampling_hz:g} Hz, the board samples at {device.sampling_hz:g} Hz", field="file"
@@ -208,7 +213,15 @@ def store_version(
     The version's ``mount`` is ``mount`` when given, else the current version's: a recalibration
     never moves a board from the foot to the body pipeline by itself.
     """
-    cal = replace(cal, mount=mount or current_calibration(session, device)[0].mount)
+    current = current_calibration(session, device)[0]
+    # The kind is the board's; a fit of the accelerometers keeps the gyroscope's figures of the current version.
+    cal = replace(
+        cal,
+        mount=mount or current.mount,
+        kind=device.kind,
+        gyro_zero_counts=cal.gyro_zero_counts if cal.gyro_zero_counts is not None else current.gyro_zero_counts,
+        counts_per_radps=cal.counts_per_radps if cal.counts_per_radps is not None else current.counts_per_radps,
+    )
     check_plausible(cal)  # InputError (422 naming the channel and value): nothing stored
     effective = effective_from or utcnow()
     row = calibration_repo.add_calibration(
@@ -220,7 +233,17 @@ def store_version(
 
 # --- what the endpoints call: each checks, works and commits its own transaction ------------------
 
-DOCUMENT_KEYS = ("zero_counts", "counts_per_mps2", "misalignment_rad", "separation_m", "sampling_hz", "mount")
+DOCUMENT_KEYS = (
+    "zero_counts",
+    "counts_per_mps2",
+    "misalignment_rad",
+    "separation_m",
+    "sampling_hz",
+    "mount",
+    "kind",
+    "gyro_zero_counts",
+    "counts_per_radps",
+)
 """The fields of a stored calibration document that make a :class:`Calibration` (activate copies them)."""
 INSTRUCTIONS = {
     o: f"Lay the board flat and still with its {o[1]} axis pointing {'up' if o[0] == '+' else 'down'}"
@@ -569,7 +592,7 @@ def separation(
     """The separation of a two-sensor board's sensors from the turns recorded in ``start_at`` … ``end_at``
     (at most 10 minutes); with ``apply`` also a new version with it, and the board's separation set."""
     device = _device(session, device_id)
-    if device.n_sensors != 2:
+    if device.spec.accelerometers != 2:
         raise ConflictError("a one-sensor board has no separation")
     if not (0 < (end_at - start_at).total_seconds() <= MAX_SEPARATION_SPAN_S):
         raise InputError("the span must be positive and at most 10 minutes")

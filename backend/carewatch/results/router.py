@@ -129,6 +129,7 @@ def bouts(
             out = (
                 (b.id, b.pattern, t, x, y)
                 for b in rows
+                if b.path is not None
                 for t, x, y in zip(b.path.get("t", []), b.path.get("x", []), b.path.get("y", []))
             )
             return csv_response(["bout_id", "pattern", "t", "x_m", "y_m"], out, f"trajectories-{patient.id}.csv")

@@ -92,9 +92,15 @@ def bout_json(b: Bout, with_path: bool) -> dict[str, Any]:
         "distance_m": b.distance_m,
         "pattern": b.pattern,
         "confidence": b.confidence,
+        "heading_source": b.heading_source,
     }
     if with_path:
-        out["trajectory"] = {"t": b.path.get("t", []), "x_m": b.path.get("x", []), "y_m": b.path.get("y", [])}
+        # null where the board cannot see heading: a path drawn from it would be noise
+        out["trajectory"] = (
+            None
+            if b.path is None
+            else {"t": b.path.get("t", []), "x_m": b.path.get("x", []), "y_m": b.path.get("y", [])}
+        )
     return out
 
 

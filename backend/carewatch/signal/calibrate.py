@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from carewatch.errors import InputError
+from carewatch.signal.boards import BoardSpec, board_spec, kind_of_calibration
 from carewatch.signal.types import ADC_FULL_SCALE_COUNTS, NOMINAL_RANGE_G, STANDARD_GRAVITY_MPS2, Calibration
 from carewatch.signal.windows import moving_std, runs, window_samples
 
@@ -217,43 +218,44 @@ NOMINAL_GAIN = COUNTS_PER_G / STANDARD_GRAVITY_MPS2
 MAX_OFFSET_G = 0.5
 MAX_OFFSET_COUNTS = MAX_OFFSET_G * COUNTS_PER_G
 MAX_GAIN_ERROR = 0.20
-CHANNELS = ("a1x", "a1y", "a1z", "a2x", "a2y", "a2z")
 
 
 def check_plausible(cal: Calibration) -> None:
-    """Refuse a calibration a working ±3 g 10-bit board cannot have.
+    """Refuse a calibration a working board of its kind cannot have.
 
     InputError names the first implausible channel as its field (``zero_counts.a1z``,
-    ``counts_per_mps2.a2x``) and every implausible channel with its value in the message.
+    ``counts_per_mps2.a2x``, ``counts_per_radps.gz``) and every implausible channel with its value in the
+    message.  The bounds are those above, around the kind's own mid-scale and sensitivity
+    (:mod:`carewatch.signal.boards`): the IMU board's digital part reads 0 counts at 0 g and 2048 counts per g.
     """
+    spec = board_spec(kind_of_calibration(cal))
     zero = np.asarray(cal.zero_counts, dtype=float)
     gain = np.asarray(cal.counts_per_mps2, dtype=float)
-    if zero.shape != gain.shape or len(zero) not in (3, 6):
-        raise InputError("needs 3 or 6 offsets and gains", field="calibration")
-    offsets = [
-        (CHANNELS[i], z)
-        for i, z in enumerate(zero)
-        if not np.isfinite(z) or abs(z - MID_SCALE_COUNTS) > MAX_OFFSET_COUNTS
-    ]
-    if offsets:
-        listed = ", ".join(
-            f"{name} {z:.1f} counts ({(z - MID_SCALE_COUNTS) / COUNTS_PER_G:+.2f} g)" for name, z in offsets
-        )
+    if zero.shape != gain.shape or len(zero) != 3 * spec.accelerometers:
         raise InputError(
-            f"implausible offsets: {listed} from mid-scale {MID_SCALE_COUNTS} counts; a ±3 g 10-bit board stays "
-            f"within ±{MAX_OFFSET_G} g ({MAX_OFFSET_COUNTS:.1f} counts): was another axis up than the capture says?",
+            f"a {spec.kind} board needs {3 * spec.accelerometers} offsets and gains, got {len(zero)}",
+            field="calibration",
+        )
+    names = spec.channel_names
+    mid, per_g, nominal = spec.accel_zero_counts, spec.accel_counts_per_g, spec.accel_counts_per_mps2
+    max_offset = MAX_OFFSET_G * per_g
+    offsets = [(names[i], z) for i, z in enumerate(zero) if not np.isfinite(z) or abs(z - mid) > max_offset]
+    if offsets:
+        listed = ", ".join(f"{name} {z:.1f} counts ({(z - mid) / per_g:+.2f} g)" for name, z in offsets)
+        raise InputError(
+            f"implausible offsets: {listed} from zero g at {mid:g} counts; a working {spec.kind} board stays "
+            f"within ±{MAX_OFFSET_G} g ({max_offset:.1f} counts): was another axis up than the capture says?",
             field=f"zero_counts.{offsets[0][0]}",
         )
-    gains = [
-        (CHANNELS[i], g) for i, g in enumerate(gain) if not np.isfinite(g) or abs(g / NOMINAL_GAIN - 1) > MAX_GAIN_ERROR
-    ]
+    gains = [(names[i], g) for i, g in enumerate(gain) if not np.isfinite(g) or abs(g / nominal - 1) > MAX_GAIN_ERROR]
     if gains:
-        listed = ", ".join(f"{name} {g:.3f} ({100 * (g / NOMINAL_GAIN - 1):+.0f} %)" for name, g in gains)
+        listed = ", ".join(f"{name} {g:.3f} ({100 * (g / nominal - 1):+.0f} %)" for name, g in gains)
         raise InputError(
-            f"implausible gains (counts per m/s²): {listed} from nominal {NOMINAL_GAIN:.3f}; a ±3 g 10-bit board "
+            f"implausible gains (counts per m/s²): {listed} from nominal {nominal:.3f}; a working {spec.kind} board "
             f"stays within ±{100 * MAX_GAIN_ERROR:.0f} %",
             field=f"counts_per_mps2.{gains[0][0]}",
         )
+    _check_gyro(cal, spec)
     if not np.isfinite(cal.misalignment_rad) or abs(cal.misalignment_rad) > np.pi:
         raise InputError(f"misalignment {cal.misalignment_rad} rad outside ±π", field="misalignment_rad")
     if cal.separation_m is not None and not (np.isfinite(cal.separation_m) and 0.01 <= cal.separation_m <= 1.0):
@@ -276,6 +278,39 @@ class SixPositionFit:
             "residuals": self.residuals,
             "max_residual_mps2": self.max_residual_mps2,
         }
+
+
+MAX_GYRO_OFFSET_DPS = 10.0
+"""A MEMS gyroscope's zero-rate level: ±1 °/s typical for the LSM6DSO, a few °/s after soldering; 10 °/s is broken."""
+
+
+def _check_gyro(cal: Calibration, spec: BoardSpec) -> None:
+    if not spec.has_gyro:
+        if cal.gyro_zero_counts is not None or cal.counts_per_radps is not None:
+            raise InputError(f"a {spec.kind} board has no gyroscope", field="gyro_zero_counts")
+        return
+    names = spec.channel_names[3:]
+    nominal = spec.gyro_counts_per_radps
+    assert nominal is not None and spec.gyro_counts_per_dps is not None  # a spec with a gyroscope has both
+    if cal.counts_per_radps is not None:
+        gain = np.asarray(cal.counts_per_radps, dtype=float)
+        bad = [(names[i], g) for i, g in enumerate(gain) if not np.isfinite(g) or abs(g / nominal - 1) > MAX_GAIN_ERROR]
+        if len(gain) != 3 or bad:
+            raise InputError(
+                f"implausible gyroscope sensitivity: {gain.tolist()} counts per rad/s, nominal {nominal:.1f} "
+                f"(within ±{100 * MAX_GAIN_ERROR:.0f} %)",
+                field=f"counts_per_radps.{bad[0][0] if bad else 'gx'}",
+            )
+    if cal.gyro_zero_counts is not None:
+        zero = np.asarray(cal.gyro_zero_counts, dtype=float)
+        limit = MAX_GYRO_OFFSET_DPS * spec.gyro_counts_per_dps
+        bad = [(names[i], z) for i, z in enumerate(zero) if not np.isfinite(z) or abs(z) > limit]
+        if len(zero) != 3 or bad:
+            raise InputError(
+                f"implausible gyroscope offsets: {zero.tolist()} counts; a working part stays within "
+                f"±{MAX_GYRO_OFFSET_DPS:g} °/s ({limit:.0f} counts)",
+                field=f"gyro_zero_counts.{bad[0][0] if bad else 'gx'}",
+            )
 
 
 def fit_six_position(

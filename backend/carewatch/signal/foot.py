@@ -286,6 +286,7 @@ class FootPipeline(Algorithm):
                     t0_s=t0 + lo / fs,
                 )
             )
+            warnings.extend(w for w in self.fall_detector.warnings_ if w not in warnings)
             if not self.keep_signals:
                 block.fused_mps2 = None
                 block.acc_mps2 = None

@@ -368,6 +368,7 @@ class Pipeline(Algorithm):
             self._add_noise(noise, recording, calibration, lo, block.still_runs * factor)
             assert block.fused is not None  # a block is analysed with its fused signal, dropped only below
             events.extend(self.fall_events(recording, calibration, lo, hi, block.fused, factor, t0))
+            warnings.extend(w for w in self.fall_detector.warnings_ if w not in warnings)
             evidence = evidence.plus(self.mount_check.measure(block.fused, work_fs))
             if not self.keep_signals:
                 block.fused = None
