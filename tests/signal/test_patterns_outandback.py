@@ -157,8 +157,9 @@ def test_a_real_out_and_back_with_a_wide_u_turn():
 @pytest.mark.slow
 @needs_uturn
 def test_real_out_and_backs_are_never_random_direct_or_lapping():
+    """Every foot recording of the shared half: the target is ≤ 5 % wrong travel labels."""
     assert UTURN is not None
     names = [e["name"] for e in json.loads((UTURN / "index.json").read_text()) if e["sensor"] in ("rf", "lf")]
-    picks = names[:: max(1, len(names) // 6)][:6]
-    labels = {name: _analyse_uturn(name).pattern.label for name in picks}
-    assert not {n: label for n, label in labels.items() if label in WRONG_FOR_AN_OUT_AND_BACK}
+    labels = {name: _analyse_uturn(name).pattern.label for name in names}
+    wrong = {n: label for n, label in labels.items() if label in WRONG_FOR_AN_OUT_AND_BACK}
+    assert len(wrong) <= 0.05 * len(names), wrong
