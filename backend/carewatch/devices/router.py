@@ -102,6 +102,29 @@ def unassign(
 
 
 @router.get(
+    "/devices/{device_id}/recording",
+    response_class=Response,
+    responses={
+        **responses(404, 422),
+        200: {"content": {"application/zip": {}}, "description": "CSV files and their calibrations"},
+    },
+    summary="The board's raw recording over a time range, as carewatch analyze reads it (admin)",
+)
+def recording(
+    device_id: DeviceId,
+    admin: AdminUser,
+    session: SessionDep,
+    start: Annotated[BoundedDatetime, Query(alias="from")],
+    end: Annotated[BoundedDatetime, Query(alias="to")],
+) -> Response:
+    data = service.export_recording(session, device_id=device_id, start=start, end=end)
+    name = f"recording-{device_id}-{start:%Y%m%dT%H%M%S}.zip"
+    return Response(
+        data, media_type="application/zip", headers={"content-disposition": f'attachment; filename="{name}"'}
+    )
+
+
+@router.get(
     "/devices/{device_id}/gaps",
     response_model=list[GapOut],
     responses=responses(404, 422),

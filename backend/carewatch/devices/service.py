@@ -14,6 +14,7 @@ from carewatch.alerts.service import withdraw_misattributed
 from carewatch.calibration import repository as calibration_repo
 from carewatch.devices import repository as devices_repo
 from carewatch.devices.models import Device, DeviceAssignment
+from carewatch.devices.recording import recording_files, zip_files
 from carewatch.devices.schemas import (
     AssignmentOut,
     DeviceCreate,
@@ -128,6 +129,44 @@ def update_device(session: Session, *, device_id: int, changes: DeviceUpdate) ->
     device.separation_m = changes.separation_m
     session.commit()
     return _current_out(session, device)
+
+
+MAX_RECORDING = timedelta(hours=6)
+"""The longest span one export holds (6 h of the pair at 162 Hz: 3.5 M frames, about 60 MB of CSV)."""
+
+
+def export_recording(session: Session, *, device_id: int, start: datetime, end: datetime) -> bytes:
+    """The board's frames sampled in ``[start, end)`` as a ZIP of ``analyze`` inputs with their calibrations
+    (:mod:`carewatch.devices.recording`)."""
+    device = _device(session, device_id)
+    if end <= start:
+        raise InputError("to must be after from", field="to")
+    if end - start > MAX_RECORDING:
+        raise InputError(f"at most {MAX_RECORDING.total_seconds() / 3600:g} h per export", field="to")
+    frames = ingest_repo.load_frames(session, device.id, start, end)
+    if len(frames.t) == 0:
+        raise NotFoundError("no frames of this board in the range")
+
+    def calibration_at(at: datetime):
+        row = calibration_repo.calibration_at(session, device.id, at)
+        return calibration_from_document(
+            row.document if row else None,
+            device.spec,
+            device.sampling_hz,
+            device.separation_m,
+            row.version if row else None,
+        )
+
+    files = recording_files(
+        frames,
+        serial_number=device.serial_number,
+        spec=device.spec,
+        sampling_hz=device.sampling_hz,
+        calibration_at=calibration_at,
+    )
+    if not files:
+        raise NotFoundError("no stretch of at least a second without a long radio gap in the range")
+    return zip_files(files)
 
 
 def list_assignments(session: Session, *, device_id: int) -> list[AssignmentOut]:
