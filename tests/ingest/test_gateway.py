@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+import types
 from datetime import UTC, datetime
 
 import numpy as np
@@ -16,11 +17,14 @@ import pytest
 from sqlalchemy import select
 
 from carewatch.devices.models import Device
+from carewatch.ingest import gateway as gateway_module
 from carewatch.ingest import repository as ingest_repo
 from carewatch.ingest.gateway import Gateway, GatewayConfig
 from carewatch.ingest.radio import FRAME_BYTES
+from carewatch.ingest.service import IngestReport
 from carewatch.ingest.simdevice import PtyLink, frame_bytes, run_sim_device
 from carewatch.ingest.sinks import DatabaseSink, HttpSink
+from carewatch.ingest.timeline import DEFAULT_SPREAD
 from carewatch.store.db import Database
 from tests.support.gateway import ThreadedGateway, wait_for
 
@@ -28,6 +32,8 @@ RADIO = 0xB0A1
 # link handling does not depend on the database: these run on SQLite only (the rest on both)
 SQLITE_ONLY = pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
 FAR = (datetime(2000, 1, 1, tzinfo=UTC), datetime(2100, 1, 1, tzinfo=UTC))
+STORED_EPS = 1e-3  # of a sample interval: stored times resolve 1 µs
+T_LINK = time.time() - 600.0  # the link clock of tests that set arrival times (inside the ingest time window)
 
 
 def walk(n, seed=0):
@@ -65,19 +71,28 @@ def board(registered):
     return registered
 
 
-def test_corruption_loss_duplicates_wraparound(board, tmp_path):
+def test_corruption_loss_duplicates_wraparound(board, tmp_path, monkeypatch):
     x = walk(6000)
     start = 65536 - 2500  # wraps inside the stream
     data, result = frame_bytes(x, radio_id=RADIO, seed=4, start_seq=start, loss_rate=0.02, corrupt_rate=0.03)
     size = FRAME_BYTES[2]
     frames = [data[i : i + size] for i in range(0, len(data), size)]
     dup = frames[:100] + frames[50:150] + frames[100:] + frames[-20:]  # repeated frames, as a radio retry would
+    garbage = b"\x00\xa5\x5a\xff" * 10
+    stream_ = garbage + b"".join(dup[:3000]) + garbage + b"".join(dup[3000:])
+    # arrival times from the bytes written, not the wall clock: a second of link bytes per read, whatever the load
+    clock = types.SimpleNamespace(**{k: getattr(time, k) for k in dir(time) if not k.startswith("__")})
+    monkeypatch.setattr(gateway_module, "time", clock)
+    piece = 162 * size
     link = PtyLink(tmp_path / "tty")
     try:
         with ThreadedGateway(link.link, tmp_path / "spool", DatabaseSink(board["url"])) as gw:
             wait_for(gw.connected.is_set, what="gateway connected")
-            garbage = b"\x00\xa5\x5a\xff" * 10
-            link.write(garbage + b"".join(dup[:3000]) + garbage + b"".join(dup[3000:]))
+            for end in range(piece, len(stream_) + piece, piece):
+                written = min(end, len(stream_))
+                clock.time = lambda at=T_LINK + written / size / 162.0: at
+                link.write(stream_[end - piece : written])
+                wait_for(lambda n=written: gw.stats.bytes_read >= n, what="piece read")
             wait_for(lambda: gw.stats.stored >= len(result.intact), what="all intact frames stored")
     finally:
         link.close()
@@ -88,7 +103,90 @@ def test_corruption_loss_duplicates_wraparound(board, tmp_path):
         5999 - result.intact[-1]
     )
     assert result.corrupted <= dev.crc_errors <= result.corrupted + result.lost + 4
-    assert np.allclose(np.diff(frames_.t)[np.diff(frames_.seq) == 1], 1 / 162.0, atol=1e-5)
+    assert np.all(np.diff(frames_.t) > 0)  # stored time runs forwards, however the batches were cut
+    step = np.diff(frames_.t)[np.diff(frames_.seq) == 1] * 162.0
+    assert np.allclose(step, 1, atol=DEFAULT_SPREAD + STORED_EPS)
+
+
+class CollectSink:
+    """Stores nothing: keeps the blocks a gateway sends."""
+
+    def __init__(self):
+        self.blocks = []
+
+    def send(self, blocks):
+        self.blocks += blocks
+        return IngestReport(stored=sum(len(b.counts) for b in blocks))
+
+    def close(self):
+        pass
+
+
+def drive(gw, data, arrival_of_frame, *, size, batch_s=1.0, read_s=0.02):
+    """Feed ``data`` (whole frames) to the gateway's forwarder as reads every ``read_s`` of board time
+    (frame *i* read at ``arrival_of_frame(i)``), flushing every ``batch_s``: no port, no thread, no wall clock."""
+    per_read, per_batch = round(read_s * 162), round(batch_s / read_s)
+    n = len(data) // size
+    reads = [
+        (arrival_of_frame(min(i + per_read, n) - 1), data[i * size : (i + per_read) * size])
+        for i in range(0, n, per_read)
+    ]
+    for k in range(0, len(reads), per_batch):
+        gw._take(gw.parser.feed_records(reads[k : k + per_batch]))
+        assert gw._flush(give_up=False)
+
+
+@SQLITE_ONLY
+def test_stored_time_runs_forwards_when_the_offset_drops(board, tmp_path):
+    """The first 2 s of frames reach the gateway 0.4 s late (a stalled USB start), the rest within 2 ms:
+    the clock offset drops by 0.4 s.  Stored times keep rising (they stepped back by 0.4 s: the next
+    block was stamped with the lower offset), and a slice written as ``analyze`` CSV is read back."""
+    from carewatch.ingest.radio import encode_frames
+    from carewatch.readers import read_recording
+
+    n = 162 * 40
+    x = walk(n, seed=8)
+    data = encode_frames(RADIO, 0, np.arange(n), x)
+    t0 = time.time() - 120.0  # sample times of the recent past: inside the ingest's time window
+    gw = Gateway(GatewayConfig(port="unused", spool_dir=tmp_path / "spool"), DatabaseSink(board["url"]))
+    drive(gw, data, lambda i: t0 + i / 162.0 + (0.4 if i < 2 * 162 else 0.002), size=FRAME_BYTES[2])
+    frames, gaps, _ = assert_exactly_once(board["url"], x, np.arange(n))
+    step = np.diff(frames.t) * 162.0
+    assert (
+        gaps == [] and step.min() >= 1 - DEFAULT_SPREAD - STORED_EPS and step.max() <= 1 + DEFAULT_SPREAD + STORED_EPS
+    )
+    assert np.all(frames.t - (t0 + np.arange(n) / 162.0) <= 0.4 + 1e-6)
+    part = slice(162 * 5, 162 * 15)  # 10 s across nine batch boundaries
+    csv = tmp_path / "slice.csv"
+    rows = np.column_stack([frames.t[part], frames.counts[part]])
+    np.savetxt(csv, rows, fmt=["%.6f"] + ["%d"] * 6, delimiter=",", header="t,a1x,a1y,a1z,a2x,a2y,a2z", comments="")
+    assert abs(read_recording(csv).sampling_hz - 162.0) <= 0.1  # estimated: 0.03 % fast while a drop is spread
+    rec = read_recording(csv, sampling_hz=162.0)
+    assert np.array_equal(rec.samples.reshape(len(rec.t), -1), x[part])
+
+
+@SQLITE_ONLY
+def test_gateway_restart_continues_the_stored_timeline(board, tmp_path):
+    """A gateway restarted from its checkpoint (tracker state through JSON) stores later frames after the
+    earlier ones, though the offset dropped meanwhile; a checkpoint from before per-board rates loads too."""
+    n = 162 * 20
+    x = walk(n, seed=9)
+    from carewatch.ingest.radio import encode_frames
+
+    data = encode_frames(RADIO, 0, np.arange(n), x)
+    size, half = FRAME_BYTES[2], n // 2
+    t0 = time.time() - 120.0
+    late = lambda i: t0 + i / 162.0 + (0.3 if i < half else 0.001)
+    spool = tmp_path / "spool"
+    drive(Gateway(GatewayConfig(port="unused", spool_dir=spool), CollectSink()), data[: half * size], late, size=size)
+    gw = Gateway(GatewayConfig(port="unused", spool_dir=spool), DatabaseSink(board["url"]))
+    assert gw.tracker.clocks[RADIO].stamp_seq is not None  # the stored timeline came back from the checkpoint
+    before = gw.tracker.clocks[RADIO]
+    last_stored = before.stamp_offset + before.stamp_seq / before.fs
+    drive(gw, data[half * size :], lambda i: late(i + half), size=size)
+    frames, _, _ = stored(board["url"])
+    assert frames.t[0] - last_stored >= (1 - DEFAULT_SPREAD - STORED_EPS) / 162.0
+    assert np.all(np.diff(frames.t) > 0)
 
 
 @SQLITE_ONLY
