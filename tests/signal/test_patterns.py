@@ -174,10 +174,12 @@ def test_recording_pattern_of_bouts_matches_the_dict_form():
     assert (label, raw) == recording_raw_pattern(bouts) == ("pacing", pytest.approx(40 / 55 * 0.8))
     # the confidence shown is the corpus accuracy of recording labels given with that raw score
     assert summary == PatternSummary("pacing", calibrated("pacing", raw, RECORDING_CALIBRATION))
-    shown = {"label": "pacing", "confidence": summary.confidence}
-    if hasattr(summary, "heading_source"):  # where the heading came from (issue 21)
-        shown |= {"heading_source": "pair", "reason": None}
-    assert summary.as_dict() == shown
+    assert summary.as_dict() == {
+        "label": "pacing",
+        "confidence": summary.confidence,
+        "heading_source": "pair",
+        "reason": None,
+    }
     assert recording_pattern([]) == PatternSummary("none", 1.0)
 
 

@@ -25,7 +25,7 @@ from carewatch.patients.models import Patient
 from carewatch.results import repository as results_repo
 
 MAX_DAYS = 93
-PATTERNS = ("direct", "pacing", "lapping", "random")
+PATTERNS = ("direct", "pacing", "lapping", "random", "unknown")
 
 
 @dataclass(frozen=True)

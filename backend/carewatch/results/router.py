@@ -21,7 +21,7 @@ from carewatch.timebounds import BoundedDate, BoundedDatetime
 router = APIRouter(prefix="/patients/{patient_id}", tags=["results"], responses=responses(401, 404, 422))
 MAX_RANGE = timedelta(days=31)
 MAX_RAW_RANGE = timedelta(hours=1)
-PATTERNS = ("direct", "pacing", "lapping", "random", "none")
+PATTERNS = ("direct", "pacing", "lapping", "random", "unknown", "none")
 CSV_DOC: dict[str, Any] = {"content": {"text/csv": {}}}
 
 Start = Annotated[BoundedDatetime | None, Query(description="Default: a span before end (2000 … 2100).")]

@@ -85,6 +85,16 @@ def requeue_windows(session: Session, device_id: int, since: datetime, now: date
     return _rowcount(finished) + _rowcount(running)
 
 
+def reopen_windows(session: Session, window_ids: list[int], *, ready_at: datetime) -> None:
+    """Queue finished windows again at ``ready_at`` (a bout of theirs was still going: its end comes later)."""
+    if window_ids:
+        session.execute(
+            update(AnalysisWindow)
+            .where(AnalysisWindow.id.in_(window_ids), AnalysisWindow.status == WindowStatus.DONE)
+            .values(status=WindowStatus.PENDING, ready_at=ready_at, revision=AnalysisWindow.revision + 1)
+        )
+
+
 def _rowcount(result: Result[Any]) -> int:
     """Rows an UPDATE or DELETE matched (``Session.execute`` is typed as returning a plain ``Result``)."""
     return typing.cast(CursorResult[Any], result).rowcount

@@ -72,6 +72,8 @@ class WindowAnalysis:
     bouts: tuple[BoutRow, ...] = ()
     events: tuple[EventRow, ...] = ()
     pipeline_s: float = 0.0  # of which in ``Pipeline.run``
+    open_bout: bool = False
+    """A bout that starts in the window was still going at the end of the frames read: read further to finish it."""
 
 
 def _utc(epoch_s: float) -> datetime:
@@ -108,6 +110,7 @@ def analyse_window(
     pattern = PatternSummary(label="none", confidence=0.0, heading_source=spec.heading_source(calibration.mount).value)
     mount_warning: str | None = None
     work_hz = sampling_hz  # of the analysis (set by the pipeline's result; nothing is counted without one)
+    open_bout = False
     for seg_t, seg_counts in segments(frames, sampling_hz, min_segment_s):
         rec = replace(spec.recording(seg_t, seg_counts, calibration), sampling_hz=sampling_hz)
         samples = rec.samples
@@ -125,7 +128,10 @@ def analyse_window(
         moving += np.bincount(sec, weights=(~res.work_still[inside]).astype(float), minlength=n_seconds)[:n_seconds]
         speed_sum += np.bincount(sec, weights=sp, minlength=n_seconds)[:n_seconds]
         np.maximum.at(speed_max, sec, sp)
+        seg_end = float(seg_t[-1]) + 1.0 / sampling_hz
         for bout in res.bouts:
+            if t0 <= bout.start_s < t1 and bout.end_s >= seg_end - 0.5:
+                open_bout = True
             if t0 <= bout.start_s < t1:
                 bouts.append(
                     BoutRow(
@@ -210,4 +216,6 @@ def analyse_window(
         worker=worker,
         mount_warning=mount_warning,
     )
-    return WindowAnalysis(summary=summary, bouts=tuple(bouts), events=tuple(events), pipeline_s=pipeline_s)
+    return WindowAnalysis(
+        summary=summary, bouts=tuple(bouts), events=tuple(events), pipeline_s=pipeline_s, open_bout=open_bout
+    )

@@ -38,6 +38,7 @@ from carewatch.behaviour import rules
 from carewatch.calibration import repository as calibration_repo
 from carewatch.devices import repository as devices_repo
 from carewatch.devices.models import Device
+from carewatch.ingest.repository import Frames
 from carewatch.patients.models import Patient
 from carewatch.settings import DEFAULT_RETENTION_DAYS
 from carewatch.signal.boards import BoardSpec
@@ -101,6 +102,8 @@ class Prepared:
     analysis: WindowAnalysis
     chunk_ids: list[int]  # the chunks it marks as analysed
     timing: dict[str, float]  # read_s, analyse_s, pipeline_s, frames, chunks (+ _cpu_s)
+    bout_unfinished: bool = False
+    """A bout of the window was still going at the newest frame: analyse the window again when more came."""
 
 
 @dataclass
@@ -365,29 +368,53 @@ class Worker:
             )
         t_analyse, c_analyse = time.perf_counter(), time.process_time()
         calibration = board.calibration_at(claim.start_at)
-        analysis = analyse_window(
-            frames,
-            start_at=claim.start_at,
-            end_at=claim.end_at,
-            spec=board.spec,
-            sampling_hz=board.sampling_hz,
-            calibration=calibration,
-            pipeline=self.pipelines[calibration.mount],
-            tz=board.timezone,
-            thresholds=board.thresholds,
-            min_segment_s=self.settings.min_segment_s,
-            worker=self.worker_id,
-        )
+        chunks_seen = frames.chunks  # of the window's own range: what the planner compares with
+
+        def analyse(frames: Frames) -> WindowAnalysis:
+            return analyse_window(
+                frames,
+                start_at=claim.start_at,
+                end_at=claim.end_at,
+                spec=board.spec,
+                sampling_hz=board.sampling_hz,
+                calibration=calibration,
+                pipeline=self.pipelines[calibration.mount],
+                tz=board.timezone,
+                thresholds=board.thresholds,
+                min_segment_s=self.settings.min_segment_s,
+                worker=self.worker_id,
+            )
+
+        analysis = analyse(frames)
+        # A bout still going at the end of the context is followed until it ends (one bout, one path, one
+        # distance): the frames read grow by ``bout_step_s`` while there are more; the next window skips it.
+        read_until = claim.end_at + ctx
+        limit = claim.end_at + timedelta(seconds=self.settings.max_bout_s)
+        unfinished = False
+        while analysis.open_bout and read_until < limit:
+            more_until = min(read_until + timedelta(seconds=self.settings.bout_step_s), limit)
+            with self.db.session() as session:
+                longer, _ = windows_repo.load_window_frames(
+                    session, claim.device_id, claim.start_at - ctx, more_until, own=(claim.start_at, claim.end_at)
+                )
+            if len(longer.t) <= len(frames.t):
+                # nothing newer yet: look again later while the board is live and the bout could still go on
+                now = utcnow()
+                newest = float(frames.t[-1]) if len(frames.t) else 0.0
+                unfinished = now < limit and newest >= now.timestamp() - 2 * self.settings.bout_step_s
+                break
+            frames, read_until = longer, more_until
+            analysis = analyse(frames)
         timing = {
             "read_s": t_analyse - t_read,
             "analyse_s": time.perf_counter() - t_analyse,
             "pipeline_s": analysis.pipeline_s,
             "frames": int(len(frames.seq)),
-            "chunks": frames.chunks,
+            "chunks": chunks_seen,
             "read_cpu_s": c_analyse - c_read,
             "analyse_cpu_s": time.process_time() - c_analyse,
         }
-        return Prepared(claim.patient_id, board, analysis, chunk_ids, timing)
+        return Prepared(claim.patient_id, board, analysis, chunk_ids, timing, unfinished and analysis.open_bout)
 
     def _store(self, batch: list[tuple[windows_repo.Claim, Prepared | None]]) -> None:
         """Write the results of claimed windows in one transaction (only those whose lease holds).
@@ -440,6 +467,11 @@ class Worker:
                 ],
             )
             windows_repo.mark_chunk_ids_analysed(session, chunk_ids, now)
+            windows_repo.reopen_windows(
+                session,
+                [c.id for c, p in written if p.bout_unfinished],
+                ready_at=now + timedelta(seconds=self.settings.bout_step_s),
+            )
             reads = _RuleReads(session, written)
             for claim, p in written:
                 self._apply_rules(session, claim, p, reads)

@@ -31,6 +31,17 @@ class WorkerSettings(BaseSettings):
     )
     heartbeat_s: float = Field(default=10.0, gt=0, description="Heartbeat period.")
     min_segment_s: float = Field(default=10.0, gt=0, description="Gap-free stretches shorter than this are skipped.")
+    max_bout_s: float = Field(
+        default=1800.0,
+        ge=0,
+        description=(
+            "A bout still going at a window's end is followed this long past the window (one bout, one path); "
+            "0 cuts bouts at the window's context."
+        ),
+    )
+    bout_step_s: float = Field(
+        default=120.0, gt=0, description="Frames read at a time while following a bout past its window."
+    )
     deliveries: bool = Field(default=True, description="Also send webhooks from this process.")
     metadata_cache_s: float = Field(
         default=30.0, ge=0, description="Boards, patients, calibrations, thresholds cached."

@@ -43,7 +43,7 @@ export function clear(el) {
 }
 
 export const SEVERITY_ORDER = { critical: 3, warning: 2, info: 1 };
-export const PATTERNS = ["direct", "pacing", "lapping", "random"];
+export const PATTERNS = ["direct", "pacing", "lapping", "random", "unknown"];
 
 export function parseTime(t) {
   if (t === null || t === undefined || t === "") return null;
