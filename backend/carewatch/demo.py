@@ -54,7 +54,8 @@ PATIENTS = (
     DemoPatient("Bert Bloggs", "2", "fall", 12, 60.0, 102, {}, BoardKind.PAIR, "body"),
     DemoPatient("Clara Oswald", "3", "lapping", 13, 3600.0, 103, {"wandering_min_s": 60.0}, BoardKind.IMU, "foot"),
     # The paper's pair in a slipper: speed and distance only, and the pages say why.
-    DemoPatient("Dora Marquez", "4", "mixed", 14, 3600.0, 104, {}, BoardKind.PAIR, "foot"),
+    # She wanders at random: without a heading no shape, no pattern and no wandering alert can be claimed.
+    DemoPatient("Dora Marquez", "4", "random", 14, 3600.0, 104, {"wandering_min_s": 60.0}, BoardKind.PAIR, "foot"),
 )
 RELATIVE_OF = 2
 """The demo relative is linked to (and subscribed for) the first two patients."""

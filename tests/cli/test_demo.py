@@ -39,6 +39,50 @@ def run_demo(data_dir, port, hook_port, mail_port, seconds):
     )
 
 
+TRUE_PATTERN = {"Ada Lovelace": "pacing", "Clara Oswald": "lapping"}
+"""The residents in IMU slippers, and the travel pattern each is simulated with."""
+
+
+def assert_the_demo_tells_the_truth(port, token, patients, timeout_s=240.0):
+    """What reaches the nurse is what the boards measured: the IMU slippers' patterns at walking speeds, the pair in
+    clothing with shapes from the trunk, the pair in a slipper with bouts but no path and no pattern, and why."""
+    headers = {"Authorization": f"Bearer {token}"}
+    api = f"http://127.0.0.1:{port}/api/v1/patients"
+    deadline = time.monotonic() + timeout_s
+    while True:
+        bouts = {
+            name: httpx.get(f"{api}/{p['id']}/bouts", headers=headers, timeout=10).json()
+            for name, p in patients.items()
+        }
+        bouts = {name: b["bouts"] for name, b in bouts.items()}
+        if all(len(bouts[name]) >= 2 for name in ("Ada Lovelace", "Clara Oswald", "Dora Marquez")):
+            break
+        assert time.monotonic() < deadline, f"bouts so far: { {n: len(b) for n, b in bouts.items()} }"
+        time.sleep(5)
+    for name, pattern in TRUE_PATTERN.items():
+        shown = bouts[name]
+        assert all(b["heading_source"] == "gyro" and b["trajectory"] for b in shown), name
+        assert sum(b["pattern"] == pattern for b in shown) >= 0.75 * len(shown), (name, [b["pattern"] for b in shown])
+        speeds = sorted(b["mean_speed_mps"] for b in shown)
+        assert 0.35 <= speeds[len(speeds) // 2] <= 1.2, (name, speeds)
+    slipper_pair = bouts["Dora Marquez"]
+    assert all(b["trajectory"] is None and b["pattern"] is None for b in slipper_pair)
+    assert all(b["heading_source"] == "none" for b in slipper_pair)
+    assert 0.35 <= sorted(b["mean_speed_mps"] for b in slipper_pair)[len(slipper_pair) // 2] <= 1.2
+    boards = {name: p["status"]["boards"] for name, p in patients.items()}
+    assert boards["Dora Marquez"][0]["heading_source"] == "none"
+    assert "IMU slipper board" in boards["Dora Marquez"][0]["measures"]
+    assert boards["Bert Bloggs"][0] | {"measures": ""} == {
+        "serial_number": "DEMO-102",
+        "kind": "pair",
+        "mount": "body",
+        "heading_source": "pair",
+        "measures": "",
+    }
+    devices = httpx.get(f"http://127.0.0.1:{port}/api/v1/devices", headers=headers, timeout=10).json()
+    assert all(d["mount_warning"] is None for d in devices), [d["mount_warning"] for d in devices]
+
+
 def test_demo_streams_analyses_alerts_and_keeps_data(tmp_path):
     port, hook_port, mail_port = free_port(), free_port(), free_port()
     demo = run_demo(tmp_path, port, hook_port, mail_port, seconds=600)
@@ -69,8 +113,10 @@ def test_demo_streams_analyses_alerts_and_keeps_data(tmp_path):
         patients = httpx.get(
             f"http://127.0.0.1:{port}/api/v1/patients", headers={"Authorization": f"Bearer {token}"}, timeout=10
         ).json()
-        names = {p["display_name"] for p in (patients["items"] if isinstance(patients, dict) else patients)}
+        listed = patients["items"] if isinstance(patients, dict) else patients
+        names = {p["display_name"] for p in listed}
         assert {"Ada Lovelace", "Bert Bloggs", "Clara Oswald", "Dora Marquez"} <= names
+        assert_the_demo_tells_the_truth(port, token, {p["display_name"]: p for p in listed})
         dashboard = httpx.get(f"http://127.0.0.1:{port}/", timeout=10)
         assert dashboard.status_code == 200
     finally:

@@ -445,7 +445,7 @@ def test_imu_slipper_board_gives_shapes_and_its_travel_alert(db):
     assert count(db, Alert, Alert.patient_id == patient, Alert.kind == AlertKind.WANDERING) == 1
 
 
-def test_a_clothing_board_calibrated_as_a_slipper_warns(db):
+def test_a_clothing_board_calibrated_as_a_slipper_warns(db, caplog):
     """The demo's old mix-up: trunk motion analysed as a foot is flagged on every window with activity."""
     sim = simulate("pacing", seed=4, duration_s=240)
     patient, device = add_board(db, sim, serial="MIX", radio_id=33)
@@ -456,7 +456,9 @@ def test_a_clothing_board_calibrated_as_a_slipper_warns(db):
             s, device, {**sim.calibration.to_json(), "mount": "foot"}, effective_from=T0 - timedelta(minutes=30)
         )
     ingest_sim(db, device, sim)
-    run_until_idle(Worker(db, PEPPER, fast_settings(), hook_settings()))
+    with caplog.at_level("WARNING", logger="carewatch.worker.loop"):
+        run_until_idle(Worker(db, PEPPER, fast_settings(), hook_settings()))
+    assert any("mount looks wrong" in r.getMessage() and f"board {device}" in r.getMessage() for r in caplog.records)
     with db.session() as s:
         results = list(s.scalars(select(WindowResult).where(WindowResult.patient_id == patient)))
         warned = [r for r in results if r.mount_warning]

@@ -607,10 +607,11 @@ def summarise_movement(
 
     Without a heading (``heading_source`` ``none``) the bouts keep their
     times, speeds and distances but carry no path and no pattern, and the
-    recording's label is ``unknown`` with ``no_heading_reason``.
+    recording's label is ``unknown`` with ``no_heading_reason`` (``none``
+    when nobody moved: no travel is no claim about its shape).
     """
     bouts = bout_summary(moving_runs(work_still, work_fs), work_speed, work_x, work_y, work_fs, t0_s=t0)
-    if heading_source is HeadingSource.NONE:
+    if heading_source is HeadingSource.NONE and bouts:
         blind = [
             replace(bout, path=None, pattern=None, confidence=None, heading_source=heading_source.value)
             for bout in bouts

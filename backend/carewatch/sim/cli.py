@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from carewatch.readers import IMU_HEADER
+from carewatch.signal.boards import BoardKind
 from carewatch.signal.calibration import counts_to_mps2
 from carewatch.signal.types import MOUNTS
 from carewatch.sim.scenarios import SCENARIOS, VARIANTS
@@ -46,6 +47,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--gyro",
         action="store_true",
         help="foot mount: an IMU board; recording.csv is then t,ax,ay,az,gx,gy,gz in m/s² and rad/s",
+    )
+    parser.add_argument(
+        "--board",
+        choices=[k.value for k in BoardKind],
+        help="board kind (default: by --sensors and --gyro); imu: the IMU slipper board (foot mount, 104 Hz, "
+        "±16 g, ±2000 °/s), written as an IMU file with its calibration",
     )
     parser.add_argument("--out-dir", required=True, type=Path)
     parser.set_defaults(func=run)
@@ -87,15 +94,17 @@ def run(args: argparse.Namespace) -> int:
         gait=args.gait,
         n_sensors=args.sensors,
         separation_m=args.separation_m,
-        mount=args.mount,
+        mount="foot" if args.board == BoardKind.IMU else args.mount,
         gyro=args.gyro,
         variant=args.variant,
+        board=args.board,
     )
+    imu_file = args.gyro or sim.board == BoardKind.IMU
     out = args.out_dir
     out.mkdir(parents=True, exist_ok=True)
-    (write_imu_csv if args.gyro else write_csv)(sim, out / "recording.csv")
+    (write_imu_csv if imu_file else write_csv)(sim, out / "recording.csv")
     calibration = sim.calibration
-    if args.gyro:  # the IMU file holds sensor 1 in m/s²: a one-sensor board
+    if args.gyro and sim.board != BoardKind.IMU:  # the IMU file holds sensor 1 in m/s²: a one-sensor board
         calibration = replace(
             calibration,
             zero_counts=calibration.zero_counts[:3],

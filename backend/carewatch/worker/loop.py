@@ -477,7 +477,9 @@ class Worker:
                 self._apply_rules(session, claim, p, reads)
         write_s = (time.perf_counter() - t_write) / max(len(written), 1)
         write_cpu_s = (time.process_time() - c_write) / max(len(written), 1)
-        for _, p in written:
+        for claim, p in written:
+            if p.analysis.summary.mount_warning:
+                log.warning("board %s, window %s: %s", claim.device_id, claim.id, p.analysis.summary.mount_warning)
             self.counters["windows"] += 1
             self.timings.append({**p.timing, "write_s": write_s, "write_cpu_s": write_cpu_s})
 
