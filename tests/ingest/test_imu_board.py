@@ -139,3 +139,30 @@ def test_frames_of_another_kind_are_refused(registered, tmp_path):
         pair = s.scalar(select(Device).where(Device.radio_id == 0xB0A1))
         assert pair.kind == PAIR.kind and pair.frames_stored == 0 and pair.frames_rejected == 300
     db.dispose()
+
+
+def test_a_simulated_board_keeps_its_sample_clock_through_radio_losses(monkeypatch):
+    """Frames the radio lost still took their sample periods: the frames after them leave the board later.
+
+    On a fake clock (no real sleeping): each write goes out at the sample instant of its first frame."""
+    from carewatch.ingest import simdevice
+
+    now = [0.0]
+    monkeypatch.setattr(simdevice.time, "monotonic", lambda: now[0])
+    monkeypatch.setattr(simdevice.time, "sleep", lambda s: now.__setitem__(0, now[0] + s))
+    counts = np.full((2000, 6), 512, np.int16)
+    data, result = frame_bytes(counts, radio_id=1, seed=3, loss_rate=0.2)
+    writes = []
+
+    class Link:
+        def write(self, chunk):
+            writes.append((now[0], len(chunk) // 20))
+
+        def flush(self):
+            pass
+
+    simdevice.stream(Link(), data, 20, fs=162.0, speed=1.0, sample_index=result.sent)
+    first = np.cumsum([0] + [n for _, n in writes[:-1]])
+    due = result.sent[first] / 162.0
+    assert np.allclose([t for t, _ in writes], due, atol=1e-9)
+    assert writes[-1][0] == pytest.approx(result.sent[first[-1]] / 162.0) and result.sent[-1] > len(result.sent)

@@ -15,7 +15,7 @@ import json
 import os
 import time
 import tty
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,8 @@ class SimDeviceResult:
     intact: np.ndarray  # sample indices of the frames written intact
     lost: int
     corrupted: int
+    sent: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    """Sample indices of the frames written (intact or corrupted), in order."""
 
     def as_dict(self) -> dict:
         return {"frames": self.frames, "intact": self.intact.tolist(), "lost": self.lost, "corrupted": self.corrupted}
@@ -102,7 +104,7 @@ def frame_bytes(
     rows = np.flatnonzero(bad)
     raw[rows, rng.integers(0, size, len(rows))] ^= (1 << rng.integers(0, 8, len(rows))).astype(np.uint8)
     intact = np.flatnonzero(~lost & ~bad)
-    return raw[~lost].tobytes(), SimDeviceResult(n, intact, int(lost.sum()), int(bad.sum()))
+    return raw[~lost].tobytes(), SimDeviceResult(n, intact, int(lost.sum()), int(bad.sum()), np.flatnonzero(~lost))
 
 
 def frame_size(counts: np.ndarray, kind: BoardKind | None) -> int:
@@ -111,20 +113,29 @@ def frame_size(counts: np.ndarray, kind: BoardKind | None) -> int:
     return FRAME_BYTES[spec.radio_code]
 
 
-def stream(link, data: bytes, frame_size: int, *, fs: float, speed: float) -> None:
-    """Write ``data`` (whole frames) paced at ``fs * speed`` frames per second (``speed`` 0: at once)."""
+def stream(
+    link, data: bytes, frame_size: int, *, fs: float, speed: float, sample_index: np.ndarray | None = None
+) -> None:
+    """Write ``data`` (whole frames) paced at ``fs * speed`` samples per second (``speed`` 0: at once).
+
+    ``sample_index`` gives each frame's sample instant (default: consecutive): a frame the radio lost
+    still took its sample period on the board, so the frames after it are sent later, as a board sends
+    them — pacing by frames sent instead would run the board's clock ahead by the loss rate.
+    """
     if speed <= 0:
         link.write(data)
         link.flush()
         return
-    per_write = max(1, round(fs * speed * SEND_PERIOD_S)) * frame_size
+    n = len(data) // frame_size
+    index = np.arange(n) if sample_index is None else np.asarray(sample_index)
+    per_write = max(1, round(fs * speed * SEND_PERIOD_S))
     t0 = time.monotonic()
-    for i in range(0, len(data), per_write):
-        due = t0 + (i / frame_size) / (fs * speed)
+    for i in range(0, n, per_write):
+        due = t0 + float(index[i]) / (fs * speed)
         delay = due - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        link.write(data[i : i + per_write])
+        link.write(data[i * frame_size : (i + per_write) * frame_size])
     link.flush()
 
 
@@ -160,7 +171,7 @@ def run_sim_device(
         report.write_text(json.dumps({"radio_id": radio_id, "start_seq": start_seq, **result.as_dict()}))
     link = open_link(port, baud)
     try:
-        stream(link, data, frame_size(counts, kind), fs=fs, speed=speed)
+        stream(link, data, frame_size(counts, kind), fs=fs, speed=speed, sample_index=result.sent)
         time.sleep(linger_s)
     finally:
         link.close()
