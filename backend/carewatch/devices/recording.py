@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
@@ -42,14 +43,19 @@ def _stamp(at: datetime) -> str:
 
 
 def recording_files(
-    frames: Frames, *, serial_number: str, spec: BoardSpec, sampling_hz: float, calibration_at
+    frames: Frames,
+    *,
+    serial_number: str,
+    spec: BoardSpec,
+    sampling_hz: float,
+    calibration_at: Callable[[datetime], Calibration],
 ) -> list[RecordingFile]:
     """CSV and calibration files of the gap-free stretches of ``frames``; ``calibration_at(datetime)`` gives the
     calibration in force at an instant."""
     files: list[RecordingFile] = []
     for t, counts in segments(frames, sampling_hz, MIN_SEGMENT_S, bridge_s=BRIDGE_S):
         start = datetime.fromtimestamp(float(t[0]), UTC)
-        calibration: Calibration = calibration_at(start)
+        calibration = calibration_at(start)
         name = f"{serial_number}_{_stamp(start)}"
         files.append(RecordingFile(f"{name}.csv", _csv(t, counts, spec, calibration)))
         files.append(RecordingFile(f"{name}.cal.json", (json.dumps(calibration.to_json(), indent=2) + "\n").encode()))

@@ -11,7 +11,7 @@ from datetime import datetime, timedelta
 from sqlalchemy.orm import Session
 
 from carewatch.alerts.service import withdraw_misattributed
-from carewatch.calibration import repository as calibration_repo
+from carewatch.calibration import service as calibration_service
 from carewatch.devices import repository as devices_repo
 from carewatch.devices.models import Device, DeviceAssignment
 from carewatch.devices.recording import recording_files, zip_files
@@ -28,7 +28,6 @@ from carewatch.errors import ConflictError, InputError, NotFoundError
 from carewatch.ingest import repository as ingest_repo
 from carewatch.ingest import service as ingest_service
 from carewatch.patients import repository as patients_repo
-from carewatch.signal.calibration import calibration_from_document
 from carewatch.store.models import utcnow
 from carewatch.webhooks.settings import WebhookSettings
 from carewatch.windows import repository as windows_repo
@@ -54,8 +53,7 @@ MOUNT_WARNING_LOOKBACK = timedelta(hours=24)
 
 def _out(session: Session, device: Device, assignment: DeviceAssignment | None = None) -> DeviceOut:
     gaps, missing = ingest_repo.gap_totals(session, device.id)
-    row = calibration_repo.calibration_at(session, device.id, utcnow())
-    mount = calibration_from_document(row.document if row else None, device.spec, device.sampling_hz, None).mount
+    mount = calibration_service.current_calibration(session, device)[0].mount
     return DeviceOut(
         id=device.id,
         serial_number=device.serial_number,
@@ -147,22 +145,12 @@ def export_recording(session: Session, *, device_id: int, start: datetime, end: 
     if len(frames.t) == 0:
         raise NotFoundError("no frames of this board in the range")
 
-    def calibration_at(at: datetime):
-        row = calibration_repo.calibration_at(session, device.id, at)
-        return calibration_from_document(
-            row.document if row else None,
-            device.spec,
-            device.sampling_hz,
-            device.separation_m,
-            row.version if row else None,
-        )
-
     files = recording_files(
         frames,
         serial_number=device.serial_number,
         spec=device.spec,
         sampling_hz=device.sampling_hz,
-        calibration_at=calibration_at,
+        calibration_at=lambda at: calibration_service.current_calibration(session, device, at)[0],
     )
     if not files:
         raise NotFoundError("no stretch of at least a second without a long radio gap in the range")

@@ -27,7 +27,7 @@ error per stride, ``docs/pipeline.md``); one accelerometer sees none.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import numpy as np
@@ -276,19 +276,13 @@ PAIR = BoardSpec(
     sampling_hz=NOMINAL_SAMPLING_HZ,
     separation_m=0.10,
 )
-SINGLE = BoardSpec(
+SINGLE = replace(
+    PAIR,
     kind=BoardKind.SINGLE,
     radio_code=1,
     part="3-axis analog accelerometer (±3 g) on the ATmega128 10-bit ADC",
     accelerometers=1,
-    has_gyro=False,
-    accel_range_g=NOMINAL_RANGE_G,
-    gyro_range_dps=None,
-    accel_counts_per_g=ADC_FULL_SCALE_COUNTS / (2 * NOMINAL_RANGE_G),
-    gyro_counts_per_dps=None,
-    bits=10,
-    signed=False,
-    sampling_hz=NOMINAL_SAMPLING_HZ,
+    separation_m=None,
 )
 IMU = BoardSpec(
     kind=BoardKind.IMU,
