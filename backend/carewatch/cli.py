@@ -16,6 +16,7 @@ from carewatch.errors import InputError
 
 COMMAND_MODULES = [
     "carewatch.commands.analyze",
+    "carewatch.commands.replay",
     "carewatch.sim.cli",
     "carewatch.bench.cli",
     "carewatch.store.cli",

@@ -78,6 +78,32 @@ def bench_patterns(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_live(args: argparse.Namespace) -> int:
+    from carewatch.bench.live import LiveOptions, run_live_bench
+    from carewatch.signal.boards import BoardKind
+
+    for flag in ("loss_rate", "corrupt_rate"):
+        if not 0.0 <= getattr(args, flag) < 1.0:
+            raise InputError("must be in [0, 1)", field="--" + flag.replace("_", "-"))
+    options = LiveOptions(
+        board=BoardKind(args.board) if args.board else None,
+        mount=args.mount,
+        units=args.units,
+        loss_rate=args.loss_rate,
+        corrupt_rate=args.corrupt_rate,
+        seed=args.seed,
+        jobs=args.jobs,
+        timeout_s=args.timeout_s,
+        align=not args.no_align,
+        keep=args.keep,
+        window_s=args.window_s,
+        context_s=args.context_s,
+    )
+    report = run_live_bench([Path(p) for p in args.recordings], out_dir=Path(args.out_dir), options=options)
+    _emit(report.pop("markdown"), report, args)
+    return 1 if any(r["error"] for r in report["recordings"]) else 0
+
+
 def bench_speed(args: argparse.Namespace) -> int:
     from carewatch.bench.speed import format_speed, run_speed_bench
 
@@ -176,6 +202,37 @@ def register(subparsers) -> None:
     patterns.add_argument("--fit", action="store_true", help="also fit the confidence tables (on seeds from 1000)")
     patterns.add_argument("--json", help="also write the figures as JSON")
     patterns.set_defaults(func=bench_patterns)
+
+    live = parts.add_parser(
+        "live", help="recordings through the live path (replay, gateway, worker, API) beside carewatch analyze"
+    )
+    live.add_argument("recordings", nargs="+", metavar="REC", help="analyze inputs (NAME.cal.json beside: its board)")
+    live.add_argument(
+        "--out-dir", required=True, help="OUT/NAME.json (from the API), NAME.offline.json, bench-live.json"
+    )
+    live.add_argument("--board", choices=("pair", "single", "imu"), help="board kind (default: by the file)")
+    live.add_argument("--mount", choices=("foot", "body"), default="foot", help="where the board is worn")
+    live.add_argument("--units", choices=("counts", "mps2", "g"), help="units of the files (as analyze)")
+    live.add_argument("--loss-rate", type=float, default=0.0)
+    live.add_argument("--corrupt-rate", type=float, default=0.0)
+    live.add_argument("--seed", type=int, default=1, help="seeds the radio and an emulated pair")
+    live.add_argument("--jobs", type=int, default=4, help="recordings streaming at once")
+    live.add_argument(
+        "--timeout-s", type=float, default=300.0, help="give up this long after a window should have been analysed"
+    )
+    live.add_argument(
+        "--no-align", action="store_true", help="start at once, even where a recording crosses a window boundary"
+    )
+    live.add_argument("--keep", action="store_true", help="keep each recording's directory (database, logs)")
+    live.add_argument(
+        "--window-s",
+        type=float,
+        help="worker window override for quick runs (default: production's 600 s; the analysis is the same while "
+        "each recording lies inside one window)",
+    )
+    live.add_argument("--context-s", type=float, help="worker context override (default: production's 30 s)")
+    live.add_argument("--json", help="also write the figures as JSON")
+    live.set_defaults(func=bench_live)
 
     speed = parts.add_parser("speed", help="pipeline × real time and peak memory for 1 h and 24 h")
     speed.add_argument("--hours", type=float, nargs="+", default=[1.0, 24.0])
