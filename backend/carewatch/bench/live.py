@@ -23,7 +23,16 @@ recordings are replayed at real time (the gateway stamps frames with its own
 clock) and run concurrently, sharing the wait.  A recording is started only
 when it fits before the next grid boundary (else at the boundary), so that
 its frames lie in one window; a walk cut by a boundary is analysed as two
-windows, each keeping the bouts that *start* inside it.
+windows, each keeping the bouts that *start* inside it.  The gateway starts
+before the board and reads the frames as they are sent (a gateway that
+opened the link late would stamp the backlog with its read times).  Each
+recording's worker starts shortly before its window is ready (a few at a
+time): it plans every unanalysed chunk at start and claims the window at its
+``ready_at``, exactly as one running all along; dozens of idle workers
+polling their databases for ten minutes would only starve the machine.
+Live times are put back on the recording's clock from the board's stored
+``last_frame_at`` (``GET /devices/{id}``), so a constant stamping delay of
+the gateway does not shift them.
 """
 
 from __future__ import annotations
@@ -67,6 +76,9 @@ FIT_MARGIN_S = 2.0
 PATH_HZ = 4.0
 DISTANCE_HZ = 10.0
 FINISHED = ("done", "skipped")
+WORKER_LEAD_S = 20.0
+"""A recording's worker starts this long before its window is ready (s)."""
+WORKERS_AT_ONCE = 4
 
 
 def _default(name: str) -> float:
@@ -182,6 +194,19 @@ def _free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         return int(probe.getsockname()[1])
+
+
+def stop_child(processes: Processes, name: str, timeout_s: float = 30.0) -> None:
+    """SIGINT the children called ``name`` (they finish their step and exit); SIGKILL after ``timeout_s``."""
+    for child_name, child in processes.children:
+        if child_name != name or child.poll() is not None:
+            continue
+        child.send_signal(signal.SIGINT)
+        try:
+            child.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
 
 
 def _carewatch(*args: str) -> list[str]:
@@ -349,10 +374,13 @@ class ApiAnswers:
     speed: dict
     bouts: dict
     events: list
+    device: dict
 
 
-def query_api(base_url: str, *, password: str, patient_id: int, start_s: float, end_s: float) -> ApiAnswers:
-    """Log in as the nurse (``POST /auth/token``) and read the speed history (1 s), bouts and events."""
+def query_api(
+    base_url: str, *, password: str, patient_id: int, device_id: int, start_s: float, end_s: float
+) -> ApiAnswers:
+    """Log in as the nurse (``POST /auth/token``) and read the speed history (1 s), bouts, events and the board."""
     import httpx
 
     with httpx.Client(base_url=base_url + API, timeout=60) as client:
@@ -365,8 +393,21 @@ def query_api(base_url: str, *, password: str, patient_id: int, start_s: float, 
             r = client.get(f"/patients/{patient_id}/{path}", params={**span, **extra})
             r.raise_for_status()
             answers.append(r.json())
+        r = client.get(f"/devices/{device_id}")
+        r.raise_for_status()
+        device = r.json()
         client.post("/auth/logout")
-    return ApiAnswers(speed=answers[0], bouts=answers[1], events=answers[2])
+    return ApiAnswers(speed=answers[0], bouts=answers[1], events=answers[2], device=device)
+
+
+def stored_origin(answers: ApiAnswers, *, frames: int, sampling_hz: float) -> float | None:
+    """The stored time (UNIX s) of the board's first sample: the board's ``last_frame_at`` less the frames before it.
+
+    The store's times are the gateway's (``docs/protocol.md`` section 2), so this is where the live results
+    lie on the UNIX clock, whatever the gateway's delay; None before any frame.
+    """
+    last = answers.device.get("last_frame_at")
+    return None if last is None else _unix(last) - (frames - 1) / sampling_hz
 
 
 def _api_bouts(answers: ApiAnswers, to_rec: Callable[[float], float]) -> list[Bout]:
@@ -420,8 +461,8 @@ def laid_end_to_end(bouts: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarr
 def live_document(answers: ApiAnswers, *, origin_unix_s: float, t0_s: float, kind: BoardKind, mount: str) -> dict:
     """The RESULT.json of ``carewatch analyze``, built only from the API's answers.
 
-    Times are on the recording's clock: ``t_rec = t_unix − origin_unix_s + t0_s`` (``origin_unix_s``: when the
-    board sent its first sample).  ``t`` is the middle of each 1 s bin of the speed history (bins without frames
+    Times are on the recording's clock: ``t_rec = t_unix − origin_unix_s + t0_s`` (``origin_unix_s``: the stored
+    time of the board's first sample, :func:`stored_origin`).  ``t`` is the middle of each 1 s bin of the speed history (bins without frames
     are absent); ``x``/``y`` are the bouts' paths laid end to end, interpolated on ``t`` and held between bouts
     (null when no bout has a path).  ``pattern`` is derived from the bouts as the pipeline does
     (:func:`carewatch.signal.patterns.recording_pattern`): the API exposes no recording-level label.
@@ -591,6 +632,7 @@ class LiveBench:
         self.streaming = threading.Semaphore(options.jobs)
         self.serving = threading.Semaphore(2)
         """Processes started and analyses run outside the streaming phase, at most two at once (CPU)."""
+        self.working = threading.Semaphore(WORKERS_AT_ONCE)
         self.cancelled = threading.Event()
         self.stacks: list[Processes] = []
         self.lock = threading.Lock()
@@ -685,11 +727,16 @@ class LiveBench:
         board_file, board_cal, board_units = write_board_file(board, work, name)
         offline_log = work / "logs" / "analyze.log"
         with self.streaming:
-            start_at = self.start_at(name, board.duration_s)
-            self.say(name, f"{board.kind} board, {board.duration_s:.0f} s at {board.sampling_hz:g} Hz")
-            processes.start("worker", _carewatch("worker"))
             link = work / "board-link"
             report = work / "replay.json"
+            # The gateway first: it keeps trying to open the link (backoff at most 5 s), so it reads the frames
+            # as they are sent; a gateway that starts late would stamp a backlog with its arrival times.
+            gateway = processes.start(
+                "gateway", _carewatch("gateway", "--serial", str(link), "--database", site.database_url)
+            )
+            self._wait_for_log(name, work / "logs" / "gateway.log", ("cannot open", "reading"), processes)
+            start_at = self.start_at(name, board.duration_s)
+            self.say(name, f"{board.kind} board, {board.duration_s:.0f} s at {board.sampling_hz:g} Hz")
             replay_args = [
                 "replay", str(path), "--serial", f"pty:{link}", "--board", board.kind.value, "--mount", options.mount,
                 "--speed", "1", "--loss-rate", str(options.loss_rate), "--corrupt-rate", str(options.corrupt_rate),
@@ -702,10 +749,7 @@ class LiveBench:
                 replay_args += ["--calibration", str(cal_path)]
             replayer = processes.start("replay", _carewatch(*replay_args))
             _wait_for(link, timeout_s=180.0)
-            gateway = processes.start(
-                "gateway", _carewatch("gateway", "--serial", str(link), "--database", site.database_url)
-            )
-            stream_deadline = start_at + board.duration_s + LINGER_S + 120.0
+            stream_deadline = start_at + board.duration_s + LINGER_S + 300.0
             while replayer.poll() is None:
                 self.check(name)
                 if time.time() > stream_deadline:
@@ -750,20 +794,25 @@ class LiveBench:
             f"stored {state.frames} of {sent['frames']} frames ({sent['lost']} lost, {sent['corrupted']} corrupted); "
             "waiting for the worker",
         )
-        self._wait_for_analysis(name, site, sent, work)
+        self._wait_for_analysis(name, site, sent, work, processes)
         with self.serving:
             port = _free_port()
             processes.start("api", _carewatch("serve", "--port", str(port)))
             base = f"http://127.0.0.1:{port}"
-            _wait_for_http(base + "/healthz", processes)
+            _wait_for_http(base + "/healthz", processes, timeout_s=300.0)
             origin = float(sent["first_write_unix_s"])
             answers = query_api(
                 base,
                 password=site.password,
                 patient_id=site.patient_id,
-                start_s=origin - 120.0,
-                end_s=origin + board.duration_s + 120.0,
+                device_id=site.device_id,
+                start_s=origin - 300.0,
+                end_s=origin + board.duration_s + 300.0,
             )
+        stored = stored_origin(answers, frames=int(sent["frames"]), sampling_hz=board.sampling_hz)
+        if stored is not None:
+            sent["stamp_delay_s"] = round(stored - origin, 3)  # the gateway's stamp of sample 0 after its sending
+            origin = stored
         doc = live_document(answers, origin_unix_s=origin, t0_s=board.t0_s, kind=board.kind, mount=options.mount)
         doc["radio"] = sent
         (self.out_dir / f"{name}.json").write_text(json.dumps(doc, separators=(",", ":")), encoding="utf-8")
@@ -773,11 +822,37 @@ class LiveBench:
         row.board_offline = figures_of(board_doc, reference) if board_doc is not None else None
         self.say(name, "live " + describe(row.live) + " | offline " + describe(row.offline))
 
-    def _wait_for_analysis(self, name: str, site: Site, sent: dict, work: Path) -> None:
+    def _wait_for_log(self, name: str, log: Path, marks: tuple[str, ...], processes: Processes) -> None:
+        """Until ``log`` holds one of ``marks`` (the process is up); an error after 300 s or if a child stopped."""
+        deadline = time.monotonic() + 300.0
+        while not (log.is_file() and any(mark in log.read_text(errors="replace") for mark in marks)):
+            self.check(name)
+            if processes.failed():
+                raise InputError(f"{name}: {', '.join(processes.failed())} stopped; see {log.parent}")
+            if time.monotonic() > deadline:
+                raise InputError(f"{name}: {log.stem} did not start within 300 s; see {log}")
+            time.sleep(0.5)
+
+    def _wait_for_analysis(self, name: str, site: Site, sent: dict, work: Path, processes: Processes) -> None:
+        """Start the worker shortly before the recording's window is ready; wait until it has analysed every chunk.
+
+        The worker plans every unanalysed chunk when it starts (its full plan) and claims a window once its
+        ``ready_at`` has passed, so a worker started here analyses exactly what one running all along would;
+        idle workers of recordings waiting for their window would only load the machine.
+        """
         window = self.options.effective_window_s
         end_unix = float(sent["first_write_unix_s"]) + float(sent["duration_s"])
         expected = (end_unix // window + 1) * window + self.options.ready_after_s
-        deadline = expected + self.options.timeout_s
+        while time.time() < expected - WORKER_LEAD_S:
+            self.check(name)
+            time.sleep(1.0)
+        with self.working:
+            processes.start("worker", _carewatch("worker"))
+            self._wait_for_windows(name, site, work, max(expected, time.time()) + self.options.timeout_s)
+            stop_child(processes, "worker")
+
+    def _wait_for_windows(self, name: str, site: Site, work: Path, deadline: float) -> None:
+        expected = deadline - self.options.timeout_s
         said = 0.0
         while True:
             self.check(name)
