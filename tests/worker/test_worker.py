@@ -466,32 +466,41 @@ def test_a_clothing_board_calibrated_as_a_slipper_warns(db, caplog):
         assert windows_repo.latest_mount_warning(s, device, T0 - timedelta(hours=1)) == warned[-1].mount_warning
 
 
-@pytest.mark.parametrize("pieces", [1, 4], ids=["stored-at-once", "arriving-later"])
+@pytest.mark.parametrize("pieces", [1, 8], ids=["stored-at-once", "arriving-later"])
 def test_a_bout_across_a_window_boundary_stays_one_bout(db, pieces):
-    """Lapping from 42.5 s to 83.2 s crosses the 60 s boundary and the next window's 15 s context: one bout row,
-    its whole distance and path, whether the frames after the window were there at its analysis or came later."""
-    sim = simulate("lapping", seed=2, duration_s=120, mount="foot", board="imu")
-    truth = next(b for b in sim.truth.bouts if b["start"] < 60 < 75 < b["end"])
+    """Lapping from 42.5 s to 83.2 s and from 172.1 s to 220.8 s: each crosses a 60 s boundary and the next
+    window's 15 s context, and stays one bout row with its whole distance and path — also when the frames come
+    in 30 s pieces, the worker analysing what is ready in between (the second bout's end arrives after its
+    window's context: the next window's analysis sees it go on and re-opens the owner)."""
+    sim = simulate("lapping", seed=2, duration_s=240, mount="foot", board="imu")
+    truths = [b for b in sim.truth.bouts if int(b["start"] // 60) * 60 + 75 < b["end"]]
+    assert len(truths) == 2
     patient, device = add_board(db, sim, serial=f"LONG{pieces}", radio_id=40 + pieces)
     worker = Worker(db, PEPPER, fast_settings(bout_step_s=30.0), hook_settings())
-    step = 120 / pieces
-    for k in range(pieces):  # frames arrive in pieces, the worker analysing what is ready in between
+    step = 240 / pieces
+    for k in range(pieces):
         ingest_sim(db, device, sim, lo_s=k * step, hi_s=(k + 1) * step)
-        with db.write() as s:  # what the live path would have made of the reopened windows by now
+        with db.write() as s:  # the live path's clock: whatever is pending is ready by now
             s.execute(
                 AnalysisWindow.__table__.update()
-                .where(AnalysisWindow.device_id == device)
+                .where(AnalysisWindow.device_id == device, AnalysisWindow.status == "pending")
                 .values(ready_at=T0 - timedelta(hours=1))
             )
         run_until_idle(worker)
+    with db.write() as s:
+        s.execute(AnalysisWindow.__table__.update().values(ready_at=T0 - timedelta(hours=1)))
+    run_until_idle(worker)
     with db.session() as s:
-        rows = [
+        rows = list(s.scalars(select(Bout).where(Bout.patient_id == patient).order_by(Bout.start_at)))
+    for truth in truths:
+        crossing = [
             b
-            for b in s.scalars(select(Bout).where(Bout.patient_id == patient).order_by(Bout.start_at))
-            if (b.end_at - T0).total_seconds() > 60 and (b.start_at - T0).total_seconds() < 60
+            for b in rows
+            if (b.start_at - T0).total_seconds() < truth["start"] + 5
+            and (b.end_at - T0).total_seconds() > truth["start"] + 20
         ]
-    assert len(rows) == 1, "one bout across the boundary"
-    bout = rows[0]
-    assert (bout.end_at - T0).total_seconds() == pytest.approx(truth["end"], abs=2.0)
-    assert bout.distance_m == pytest.approx(truth["distance_m"], rel=0.1)
-    assert bout.path["t"][-1] - bout.path["t"][0] > 0.9 * (truth["end"] - truth["start"])
+        assert len(crossing) == 1, f"one bout across the boundary at {truth['start']:.0f} s"
+        bout = crossing[0]
+        assert (bout.end_at - T0).total_seconds() == pytest.approx(truth["end"], abs=2.0)
+        assert bout.distance_m == pytest.approx(truth["distance_m"], rel=0.1)
+        assert bout.path["t"][-1] - bout.path["t"][0] > 0.9 * (truth["end"] - truth["start"])

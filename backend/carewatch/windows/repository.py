@@ -85,13 +85,23 @@ def requeue_windows(session: Session, device_id: int, since: datetime, now: date
     return _rowcount(finished) + _rowcount(running)
 
 
-def reopen_windows(session: Session, window_ids: list[int], *, ready_at: datetime) -> None:
-    """Queue finished windows again at ``ready_at`` (a bout of theirs was still going: its end comes later)."""
-    if window_ids:
+def reopen_owner_of_bout(session: Session, *, patient_id: int, at: datetime, until: datetime, now: datetime) -> None:
+    """Queue again the finished window owning the patient's bout that crosses ``at`` but ends before ``until``.
+
+    A later window saw that bout go on to ``until``: the owner's analysis stopped at the frames it had
+    (a live board still walking), and with the newer frames it follows the bout to its end.
+    """
+    owner = session.execute(
+        select(Bout.window_id)
+        .where(Bout.patient_id == patient_id, Bout.start_at < at, Bout.end_at > at, Bout.end_at < until)
+        .order_by(Bout.start_at.desc())
+        .limit(1)
+    ).scalar_one_or_none()
+    if owner is not None:
         session.execute(
             update(AnalysisWindow)
-            .where(AnalysisWindow.id.in_(window_ids), AnalysisWindow.status == WindowStatus.DONE)
-            .values(status=WindowStatus.PENDING, ready_at=ready_at, revision=AnalysisWindow.revision + 1)
+            .where(AnalysisWindow.id == owner, AnalysisWindow.status == WindowStatus.DONE)
+            .values(status=WindowStatus.PENDING, ready_at=now, revision=AnalysisWindow.revision + 1)
         )
 
 

@@ -74,6 +74,8 @@ class WindowAnalysis:
     pipeline_s: float = 0.0  # of which in ``Pipeline.run``
     open_bout: bool = False
     """A bout that starts in the window was still going at the end of the frames read: read further to finish it."""
+    carried_until: datetime | None = None
+    """The end of a bout that began before the window and goes on into it (the previous window owns it)."""
 
 
 def _utc(epoch_s: float) -> datetime:
@@ -111,6 +113,7 @@ def analyse_window(
     mount_warning: str | None = None
     work_hz = sampling_hz  # of the analysis (set by the pipeline's result; nothing is counted without one)
     open_bout = False
+    carried_until: float | None = None
     for seg_t, seg_counts in segments(frames, sampling_hz, min_segment_s):
         rec = replace(spec.recording(seg_t, seg_counts, calibration), sampling_hz=sampling_hz)
         samples = rec.samples
@@ -132,6 +135,8 @@ def analyse_window(
         for bout in res.bouts:
             if t0 <= bout.start_s < t1 and bout.end_s >= seg_end - 0.5:
                 open_bout = True
+            if bout.start_s < t0 < bout.end_s:
+                carried_until = max(carried_until or bout.end_s, bout.end_s)
             if t0 <= bout.start_s < t1:
                 bouts.append(
                     BoutRow(
@@ -217,5 +222,10 @@ def analyse_window(
         mount_warning=mount_warning,
     )
     return WindowAnalysis(
-        summary=summary, bouts=tuple(bouts), events=tuple(events), pipeline_s=pipeline_s, open_bout=open_bout
+        summary=summary,
+        bouts=tuple(bouts),
+        events=tuple(events),
+        pipeline_s=pipeline_s,
+        open_bout=open_bout,
+        carried_until=None if carried_until is None else _utc(carried_until),
     )

@@ -60,7 +60,9 @@ from carewatch.worker.settings import WorkerSettings
 
 log = logging.getLogger(__name__)
 DB_RETRY_S = 1.0
-PURGE_CHECK_S = 60.0  # how often a worker asks whether the retention purge is due
+PURGE_CHECK_S = 60.0
+BOUT_END_SLACK_S = 1.0
+"""A stored bout ending this close to where a later window sees it end is complete (the windows' cuts differ)."""  # how often a worker asks whether the retention purge is due
 
 
 def _calibration(session: Session, device: Device, at: datetime) -> Calibration:
@@ -102,8 +104,6 @@ class Prepared:
     analysis: WindowAnalysis
     chunk_ids: list[int]  # the chunks it marks as analysed
     timing: dict[str, float]  # read_s, analyse_s, pipeline_s, frames, chunks (+ _cpu_s)
-    bout_unfinished: bool = False
-    """A bout of the window was still going at the newest frame: analyse the window again when more came."""
 
 
 @dataclass
@@ -387,21 +387,17 @@ class Worker:
 
         analysis = analyse(frames)
         # A bout still going at the end of the context is followed until it ends (one bout, one path, one
-        # distance): the frames read grow by ``bout_step_s`` while there are more; the next window skips it.
+        # distance): the frames read grow by ``bout_step_s`` while there are more; the next window skips it,
+        # and re-opens this one if it sees the bout go on past what was read here (a live board's bout).
         read_until = claim.end_at + ctx
         limit = claim.end_at + timedelta(seconds=self.settings.max_bout_s)
-        unfinished = False
         while analysis.open_bout and read_until < limit:
             more_until = min(read_until + timedelta(seconds=self.settings.bout_step_s), limit)
             with self.db.session() as session:
                 longer, _ = windows_repo.load_window_frames(
                     session, claim.device_id, claim.start_at - ctx, more_until, own=(claim.start_at, claim.end_at)
                 )
-            if len(longer.t) <= len(frames.t):
-                # nothing newer yet: look again later while the board is live and the bout could still go on
-                now = utcnow()
-                newest = float(frames.t[-1]) if len(frames.t) else 0.0
-                unfinished = now < limit and newest >= now.timestamp() - 2 * self.settings.bout_step_s
+            if len(longer.t) <= len(frames.t):  # nothing newer yet: the next window re-opens this one
                 break
             frames, read_until = longer, more_until
             analysis = analyse(frames)
@@ -414,7 +410,7 @@ class Worker:
             "read_cpu_s": c_analyse - c_read,
             "analyse_cpu_s": time.process_time() - c_analyse,
         }
-        return Prepared(claim.patient_id, board, analysis, chunk_ids, timing, unfinished and analysis.open_bout)
+        return Prepared(claim.patient_id, board, analysis, chunk_ids, timing)
 
     def _store(self, batch: list[tuple[windows_repo.Claim, Prepared | None]]) -> None:
         """Write the results of claimed windows in one transaction (only those whose lease holds).
@@ -467,11 +463,15 @@ class Worker:
                 ],
             )
             windows_repo.mark_chunk_ids_analysed(session, chunk_ids, now)
-            windows_repo.reopen_windows(
-                session,
-                [c.id for c, p in written if p.bout_unfinished],
-                ready_at=now + timedelta(seconds=self.settings.bout_step_s),
-            )
+            for claim, p in written:
+                if p.analysis.carried_until is not None:
+                    windows_repo.reopen_owner_of_bout(
+                        session,
+                        patient_id=p.patient_id,
+                        at=claim.start_at,
+                        until=p.analysis.carried_until - timedelta(seconds=BOUT_END_SLACK_S),
+                        now=now,
+                    )
             reads = _RuleReads(session, written)
             for claim, p in written:
                 self._apply_rules(session, claim, p, reads)
