@@ -201,7 +201,8 @@ def test_scattered_losses_are_bridged_long_gaps_cut():
     keep[2000:2100] = False  # one second lost: a cut
     frames = Frames(seq[keep], 1000.0 + seq[keep] / fs, np.repeat(seq[keep, None], 6, axis=1).astype(np.int16))
     (t1, c1), (t2, _c2) = segments(frames, fs, min_s=5.0)
-    assert len(t1) == 2000 and np.allclose(np.diff(t1), 1 / fs) and c1[11, 0] == 9  # held, not interpolated
+    assert len(t1) == 2000 and np.allclose(np.diff(t1), 1 / fs)
+    assert c1[10, 0] == 10 and c1[11, 0] == 11 and c1[500, 0] == 500, "interpolated across the losses, not held"
     assert len(t2) == 900 and t2[0] == 1000.0 + 21.0
     assert segments(frames, fs, min_s=25.0) == []
 

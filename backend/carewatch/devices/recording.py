@@ -1,8 +1,8 @@
 """A board's raw recording over a time range, as files ``carewatch analyze`` reads back.
 
 The stored frames are cut where the radio lost more than :data:`BRIDGE_S` at once, exactly as the worker
-cuts them (:func:`carewatch.worker.analyse.segments`: shorter losses are bridged by holding the last
-sample), and each gap-free stretch becomes one CSV with its sample times at the board's rate (epoch
+cuts them (:func:`carewatch.worker.analyse.segments`: shorter losses are bridged by linear
+interpolation), and each gap-free stretch becomes one CSV with its sample times at the board's rate (epoch
 seconds, so they match the API's times), next to the calibration in force at its start as
 ``NAME.cal.json``.  The paper's boards are written in raw counts (``t,a1x,…``); the IMU board in SI units
 (``t,ax,ay,az,gx,gy,gz``, m/s² and rad/s, converted with its calibration), the format of an IMU file.
