@@ -34,9 +34,11 @@ from carewatch.accounts.settings import AuthSettings
 from carewatch.alerts.models import Alert, AlertAudit
 from carewatch.bench.net import free_port
 from carewatch.bench.seedrows import WINDOW_S, done_window, window_result
+from carewatch.calibration import repository as calibration_repo
 from carewatch.devices.models import Device, DeviceAssignment
 from carewatch.patients import repository as patients_repo
 from carewatch.patients.models import Patient
+from carewatch.signal.boards import PAIR
 from carewatch.store import migrate
 from carewatch.store.db import Database
 from carewatch.windows.models import AnalysisWindow, Bout, DailySummary, WindowResult
@@ -157,6 +159,7 @@ def _windows(
                     "distance_m": v * dur,
                     "pattern": pattern,
                     "confidence": round(rng.uniform(0.55, 0.95), 2),
+                    "heading_source": "pair",
                     "path": _path(pattern, dur, v, rng),
                 }
             )
@@ -254,6 +257,10 @@ def seed(
                 s.add(d)
                 s.flush()
                 s.add(DeviceAssignment(device_id=d.id, patient_id=p.id, start_at=now - timedelta(days=9)))
+                # worn in clothing: the pair sees the trunk's heading, so the seeded bouts' shapes are what it measures
+                calibration_repo.add_calibration(
+                    s, d.id, PAIR.nominal_calibration(mount="body").to_json(), effective_from=now - timedelta(days=10)
+                )
                 out.patient_ids.append(p.id)
                 out.device_ids.append(d.id)
             spare = Device(
