@@ -593,8 +593,10 @@ def _ok(port) -> bool:
 # --- SQLite, gateways writing straight into the database ------------------------------------------
 
 GW_BOARDS = 4
-GW_SPEED = 100.0  # each board streams 100x real time: 16,200 frames/s, 4 boards = 400 boards' worth
-GW_RECORDING_S = 3600.0  # 583,200 frames per board (the 16-bit sequence wraps eight times), ~36 s of streaming
+GW_SPEED = 50.0  # each board streams 50x real time: 8,100 frames/s, 4 boards = 200 boards' worth
+GW_RECORDING_S = 3600.0  # 583,200 frames per board (the 16-bit sequence wraps eight times), ~72 s of streaming
+# (at 100x, 36 s, a machine at load 6-9 restarted gateways so slowly that every board passed 80 % before the
+# sixth kill: the kills need streaming time, not the machine's speed)
 GW_KILLS = 6
 
 
@@ -618,10 +620,10 @@ def _journal_prefix(spool, checkpoint: dict) -> list[tuple[float, bytes]]:
     return records
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(480)
 def test_sqlite_gateways_sigkill_during_heavy_ingest_nothing_acknowledged_missing(tmp_path, procs):
     """Real ``carewatch gateway --database sqlite:///…`` processes, one per board as in the demo, each fed by a
-    real ``carewatch sim-device`` over its own pty (100x real time, seeded loss and corruption), all writing
+    real ``carewatch sim-device`` over its own pty (50x real time, seeded loss and corruption), all writing
     into one SQLite file.  Gateways are SIGKILLed at seeded random points of their stream while they ingest, then restarted
     on the same spool.
 
