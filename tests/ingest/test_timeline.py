@@ -152,6 +152,9 @@ def board_stream(rng, *, fs, drift, n, loss, dup, start16, boots, stall):
     if dup:  # some frames repeated a little later
         again = np.flatnonzero(rng.random(len(tau)) < dup)
         at = np.minimum(again + rng.integers(1, 30, len(again)), len(tau) - 1)
+        # a repeat is a retry within one power-up: a board that rebooted has no earlier frames left to send
+        same_boot = boot[again] == boot[at]
+        again, at = again[same_boot], at[same_boot]
         order = np.argsort(np.concatenate([idx, at]), kind="stable")
         idx = np.concatenate([idx, again])[order]
         arrival = np.maximum.accumulate(np.concatenate([arrival, arrival[at]])[order])
