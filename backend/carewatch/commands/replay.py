@@ -48,7 +48,7 @@ import numpy as np
 from scipy.signal import resample_poly
 
 from carewatch.errors import InputError
-from carewatch.ingest.simdevice import SEND_PERIOD_S, frame_bytes, frame_size, open_link
+from carewatch.ingest.simdevice import frame_bytes, frame_size, open_link, stream
 from carewatch.readers import read_calibration, read_recording
 from carewatch.signal.boards import BoardKind, BoardSpec, board_spec
 from carewatch.signal.types import DEFAULT_MOUNT, STANDARD_GRAVITY_MPS2, UNITS, Calibration, Recording
@@ -351,30 +351,30 @@ def replay(
     )
     n = len(raw)
     fs = board.sampling_hz
-    per_write = n if speed_x <= 0 else max(1, round(fs * speed_x * SEND_PERIOD_S))
     report_every = max(1, int(PROGRESS_EVERY_S * fs))
+    next_report = [report_every]
+
+    def report_progress(done: int) -> None:
+        if progress is not None and (done >= next_report[0] or done == n):
+            next_report[0] = done + report_every
+            progress(
+                f"replay {name}: {done}/{n} frames ({done / fs:.0f} of {n / fs:.0f} s, {int(lost[:done].sum())} lost)"
+            )
+
     link = open_link(port)
     try:
         if start_at_unix_s is not None:
             time.sleep(max(0.0, start_at_unix_s - time.time()))
         first = time.time()
-        t0 = time.monotonic()
-        next_report = report_every
-        for i in range(0, n, per_write):
-            if speed_x > 0:
-                delay = t0 + i / (fs * speed_x) - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-            piece = raw[i : i + per_write]
-            link.write(piece[~lost[i : i + per_write]].tobytes())
-            done = min(n, i + per_write)
-            if progress is not None and (done >= next_report or done == n):
-                next_report = done + report_every
-                progress(
-                    f"replay {name}: {done}/{n} frames ({done / fs:.0f} of {n / fs:.0f} s, "
-                    f"{int(lost[:done].sum())} lost)"
-                )
-        link.flush()
+        stream(
+            link,
+            raw[~lost].tobytes(),
+            raw.shape[1],
+            fs=fs,
+            speed=speed_x,
+            sample_index=np.flatnonzero(~lost),
+            on_write=report_progress,
+        )
         time.sleep(linger_s)
     finally:
         link.close()

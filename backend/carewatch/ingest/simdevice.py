@@ -15,6 +15,7 @@ import json
 import os
 import time
 import tty
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -114,28 +115,34 @@ def frame_size(counts: np.ndarray, kind: BoardKind | None) -> int:
 
 
 def stream(
-    link, data: bytes, frame_size: int, *, fs: float, speed: float, sample_index: np.ndarray | None = None
+    link,
+    data: bytes,
+    frame_size: int,
+    *,
+    fs: float,
+    speed: float,
+    sample_index: np.ndarray | None = None,
+    on_write: Callable[[int], None] | None = None,
 ) -> None:
     """Write ``data`` (whole frames) paced at ``fs * speed`` samples per second (``speed`` 0: at once).
 
     ``sample_index`` gives each frame's sample instant (default: consecutive): a frame the radio lost
     still took its sample period on the board, so the frames after it are sent later, as a board sends
     them — pacing by frames sent instead would run the board's clock ahead by the loss rate.
+    ``on_write`` is told after each write how many sample instants have passed (for progress).
     """
-    if speed <= 0:
-        link.write(data)
-        link.flush()
-        return
     n = len(data) // frame_size
     index = np.arange(n) if sample_index is None else np.asarray(sample_index)
-    per_write = max(1, round(fs * speed * SEND_PERIOD_S))
+    per_write = n if speed <= 0 else max(1, round(fs * speed * SEND_PERIOD_S))
     t0 = time.monotonic()
-    for i in range(0, n, per_write):
-        due = t0 + float(index[i]) / (fs * speed)
-        delay = due - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
+    for i in range(0, n, max(per_write, 1)):
+        if speed > 0:
+            delay = t0 + float(index[i]) / (fs * speed) - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
         link.write(data[i * frame_size : (i + per_write) * frame_size])
+        if on_write is not None:
+            on_write(int(index[min(i + per_write, n) - 1]) + 1)
     link.flush()
 
 
