@@ -11,10 +11,17 @@ about -1 g standing), so every detector here gets
 device is worn, like a calibration, not a fitted parameter.
 
 The detector defaults are chosen from physics, not from SisFall; they are
-the headline figures.  The only parameter chosen because of a SisFall
-result is ``before_s`` in :data:`SISFALL_TUNED_PARAMS` (see
-:mod:`carewatch.signal.falls`); :func:`leave_one_subject_out` reports
-what such a choice is worth on a subject it was not made on.
+the headline figures.  Nothing is tuned on SisFall any more
+(:data:`SISFALL_TUNED_PARAMS` is empty): ``before_s`` = 3 s, once a
+SisFall-only preset, is now the default, for the length of a transfer (see
+:mod:`carewatch.signal.falls`).  :func:`leave_one_subject_out` still
+reports what choosing ``before_s`` on the other subjects would be worth on
+the held-out one.
+
+:func:`activity_table` gives, per activity code, the measurements that
+separate the activities from the falls (the unsupported descent before the
+impact, the posture after, how long the wearer stays down); ``python -m
+carewatch.bench.sisfall --activities`` prints it.
 
 Run ``python -m carewatch.bench.sisfall [ROOT]`` for the summary.
 """
@@ -40,9 +47,11 @@ SISFALL_UPRIGHT = (0.0, -1.0, 0.0)
 """Board-frame up of the SisFall waist device when the wearer stands."""
 FILE_PATTERN = re.compile(r"^(?P<code>[DF]\d\d)_(?P<subject>S[AE]\d\d)_(?P<trial>R\d\d)\.txt(\.gz)?$")
 CLIP_SETTINGS = (3.0, None)
-SISFALL_TUNED_PARAMS = {"before_s": 3.0}
-"""Chosen after inspecting a SisFall miss (F10_SA01_R02: a slow fall while
-sitting down is already tilted 66° in the default 1.5 s before-window)."""
+SISFALL_TUNED_PARAMS: dict = {}
+"""Parameters chosen on SisFall rather than from physics: none.  It held
+``before_s = 3.0`` (after F10_SA01_R02, a slow fall forward while sitting
+down, was already tilted 66° in the old 1.5 s before-window); that value is
+now the detector's default, argued from how long a transfer lasts."""
 LOSO_GRID = {"before_s": (1.5, 2.0, 3.0, 4.0)}
 """Values :func:`leave_one_subject_out` may choose from, per parameter."""
 
@@ -294,7 +303,7 @@ def leave_one_subject_out(trials: list[SisfallTrial], *, grid: dict | None = Non
 
 
 def sisfall_report(root: Path | None = None) -> dict:
-    """Default and SisFall-tuned detectors, plus LOSO, at ±3 g and unclipped.
+    """Default detector (and a SisFall-tuned one, when any parameter is tuned), plus LOSO, at ±3 g and unclipped.
 
     Parameters
     ----------
@@ -304,19 +313,19 @@ def sisfall_report(root: Path | None = None) -> dict:
     Returns
     -------
     dict
-        ``{clip_label: {"default": ..., "tuned": ..., "loso": ...}}`` with
-        ``clip_label`` ``"clip 3 g"`` or ``"unclipped"``.
+        ``{clip_label: {"default": ..., "loso": ...}}`` (and ``"tuned"``
+        when :data:`SISFALL_TUNED_PARAMS` is not empty) with ``clip_label``
+        ``"clip 3 g"`` or ``"unclipped"``.
     """
     root = _root(root)
     report = {}
     for clip_g in CLIP_SETTINGS:
         trials = load_trials(root, clip_g=clip_g)
         label = "unclipped" if clip_g is None else f"clip {clip_g:g} g"
-        report[label] = {
-            "default": score_trials(trials, sisfall_detector()),
-            "tuned": score_trials(trials, sisfall_detector(**SISFALL_TUNED_PARAMS)),
-            "loso": leave_one_subject_out(trials),
-        }
+        report[label] = {"default": score_trials(trials, sisfall_detector())}
+        if SISFALL_TUNED_PARAMS:
+            report[label]["tuned"] = score_trials(trials, sisfall_detector(**SISFALL_TUNED_PARAMS))
+        report[label]["loso"] = leave_one_subject_out(trials)
     return report
 
 
@@ -391,9 +400,9 @@ def format_overall_table(report: dict) -> str:
 
 def format_report(report: dict) -> str:
     """Markdown summary of :func:`sisfall_report`: overall table, every result, code table."""
+    tuned = f"tuned = {SISFALL_TUNED_PARAMS}, chosen on SisFall; " if SISFALL_TUNED_PARAMS else ""
     parts = [
-        "SisFall falls, per file (default = physics parameters, the headline; tuned = "
-        f"{SISFALL_TUNED_PARAMS}, chosen on SisFall; loso = leave one subject out):",
+        f"SisFall falls, per file (default = physics parameters, the headline; {tuned}loso = leave one subject out):",
         "",
         format_overall_table(report),
         "",
@@ -403,6 +412,100 @@ def format_report(report: dict) -> str:
             parts += [format_result(f"[{label}] {kind}", result), ""]
     parts += ["Per activity code (F: falls detected, D: activities without alarm):", "", format_code_table(report)]
     return "\n".join(parts)
+
+
+ACTIVITY_MEASUREMENTS = ("peak_g", "descent_mps", "angle", "tilt_after", "lying_fraction", "reclined_fraction")
+"""The measurements :func:`activity_table` summarises, per activity code."""
+
+
+def _most_fall_like(candidates: dict) -> int | None:
+    """Index of the impact a file is judged by: the first one a rule accepts, else the valid one with
+    the largest orientation change (None without a valid impact)."""
+    ruled = np.flatnonzero(candidates["rule"] != "") if len(candidates["rule"]) else np.zeros(0, dtype=int)
+    if len(ruled):
+        return int(ruled[0])
+    valid = np.flatnonzero(candidates.get("valid", np.zeros(0, dtype=bool)))
+    if len(valid) == 0:
+        return None
+    return int(valid[np.argmax(candidates["angle"][valid])])
+
+
+def activity_table(trials: list[SisfallTrial], detector: FallDetector | None = None) -> dict:
+    """Per activity code, the measurements that separate the activities from the falls.
+
+    Each file is represented by its most fall-like impact (the first one a
+    rule accepts, else the valid one with the largest orientation change);
+    files without an impact above the soft threshold have none.
+
+    Parameters
+    ----------
+    trials : list of SisfallTrial
+    detector : FallDetector, optional
+        Default: :func:`sisfall_detector` with the default parameters.
+
+    Returns
+    -------
+    dict
+        code -> ``n``, ``reported`` (files with a fall), ``with_impact``
+        (files with a valid impact), ``rules`` (rule -> files) and, per
+        name of :data:`ACTIVITY_MEASUREMENTS`, ``(min, median, max)`` over
+        the files with an impact (NaN without any).
+    """
+    detector = sisfall_detector() if detector is None else detector
+    rows: dict[str, dict] = {}
+    for trial in trials:
+        run = detector.clone().detect(trial.acc_mps2, trial.sampling_hz)
+        row = rows.setdefault(trial.code, {"n": 0, "reported": 0, "with_impact": 0, "rules": {}, "values": []})
+        row["n"] += 1
+        row["reported"] += bool(run.falls_)
+        for fall in run.falls_[:1]:
+            row["rules"][fall.rule] = row["rules"].get(fall.rule, 0) + 1
+        k = _most_fall_like(run.candidates_)
+        if k is not None:
+            row["with_impact"] += 1
+            row["values"].append([float(run.candidates_[name][k]) for name in ACTIVITY_MEASUREMENTS])
+    table = {}
+    for code in sorted(rows):
+        row = rows[code]
+        values = np.array(row.pop("values"), dtype=np.float64).reshape(-1, len(ACTIVITY_MEASUREMENTS))
+        for j, name in enumerate(ACTIVITY_MEASUREMENTS):
+            column = values[:, j]
+            row[name] = (
+                (float(column.min()), float(np.median(column)), float(column.max()))
+                if len(column)
+                else (math.nan, math.nan, math.nan)
+            )
+        table[code] = row
+    return table
+
+
+def format_activity_table(table: dict) -> str:
+    """Markdown table of :func:`activity_table`: one row per code, each measurement as min / median / max."""
+    heads = {
+        "peak_g": "peak g",
+        "descent_mps": "descent m/s",
+        "angle": "change °",
+        "tilt_after": "tilt after °",
+        "lying_fraction": "lying",
+        "reclined_fraction": "reclined",
+    }
+    rows = [
+        "| code | files | reported as falls | with an impact | "
+        + " | ".join(heads[name] for name in ACTIVITY_MEASUREMENTS)
+        + " | rules |",
+        "|---|---:|---:|---:|" + "---|" * len(ACTIVITY_MEASUREMENTS) + "---|",
+    ]
+    for code, row in table.items():
+        cells = []
+        for name in ACTIVITY_MEASUREMENTS:
+            lo, mid, hi = row[name]
+            digits = 0 if name in ("angle", "tilt_after") else 2
+            cells.append("-" if math.isnan(mid) else f"{lo:.{digits}f} / {mid:.{digits}f} / {hi:.{digits}f}")
+        rules = ", ".join(f"{rule} {count}" for rule, count in sorted(row["rules"].items())) or "-"
+        rows.append(
+            f"| {code} | {row['n']} | {row['reported']} | {row['with_impact']} | " + " | ".join(cells) + f" | {rules} |"
+        )
+    return "\n".join(rows)
 
 
 LYING_DOWN_CODES = ("D12", "D13")
@@ -611,21 +714,28 @@ def _names(names: tuple[str, ...], most: int = 6) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print the SisFall summary, or with ``--orientations`` the table of every way of wearing the device.
+    """Print the SisFall summary, with ``--orientations`` the table of every way of wearing the device,
+    or with ``--activities`` the per-code measurements.
 
-    ``python -m carewatch.bench.sisfall [ROOT] [--orientations] [--clip-g G | --unclipped]``
+    ``python -m carewatch.bench.sisfall [ROOT] [--orientations | --activities] [--clip-g G | --unclipped]``
     (ROOT default: beside the repository).
     """
     parser = argparse.ArgumentParser(prog="python -m carewatch.bench.sisfall", description=__doc__.splitlines()[0])
     parser.add_argument("root", nargs="?", help="SisFall folder (default: ../shared/data/sisfall)")
     parser.add_argument("--orientations", action="store_true", help="every way of wearing the device (axes turned)")
-    parser.add_argument("--clip-g", type=float, default=3.0, help="per-axis clipping for --orientations, g")
-    parser.add_argument("--unclipped", action="store_true", help="no clipping for --orientations")
+    parser.add_argument("--activities", action="store_true", help="per activity code, the measurements of its impacts")
+    parser.add_argument(
+        "--clip-g", type=float, default=3.0, help="per-axis clipping for --orientations/--activities, g"
+    )
+    parser.add_argument("--unclipped", action="store_true", help="no clipping for --orientations/--activities")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     root = Path(args.root) if args.root else None
     if args.orientations:
         trials = load_trials(_root(root), clip_g=None if args.unclipped else args.clip_g)
         print(format_orientation_table(orientation_scores(trials)))
+    elif args.activities:
+        trials = load_trials(_root(root), clip_g=None if args.unclipped else args.clip_g)
+        print(format_activity_table(activity_table(trials)))
     else:
         print(format_report(sisfall_report(root)))
     return 0

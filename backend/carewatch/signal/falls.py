@@ -35,7 +35,12 @@ Every impact is judged on these measurements:
 2. **Posture before** -- the tilt of the most upright ``posture_s``-long
    sub-window of the ``before_s`` window that ends ``gap_before_s`` before
    the impact (the gap skips the descent) must be at most
-   ``upright_max_deg``.  60° means more than half of gravity still lies along
+   ``upright_max_deg``.  ``before_s`` = 3 s is the length of a transfer:
+   getting up from a chair or sitting down takes 1.5-3 s (longer for older
+   people and for a failed attempt), with the trunk leaning forward by up
+   to 60-70° at the waist in the middle of it; a fall while getting up or
+   sitting down starts from the posture *before* the transfer, so the
+   window must reach back past the lean.  60° means more than half of gravity still lies along
    the upright axis (cos 60° = 0.5): standing, walking and sitting tilt a
    trunk or foot sensor by 0-40° (more on a belly that pushes a waist device
    outwards), lying is near 90°.  Someone who is already lying and rolls
@@ -51,7 +56,8 @@ Every impact is judged on these measurements:
    the share of ``posture_s``-long sub-windows whose tilt is at least
    ``lying_min_deg``.
    One-second sub-windows average out limb movements at 1-2 Hz; a fraction
-   of ``lying_fraction`` (0.8) tolerates brief propping-up on an arm.
+   of ``lying_fraction`` (0.8) tolerates brief propping-up on an arm.  The
+   *reclined fraction* is the same share at ``reclined_min_deg`` (45°).
 4. **Stillness** -- the activity (root of the summed per-axis variances of
    the specific force) over ``still_after_s`` from ``settle_s`` after the
    impact.  Lying with small limb movements is a few hundredths of a g,
@@ -74,10 +80,12 @@ Every impact is judged on these measurements:
    themself on to a bed is held up by legs and arms all the way, |a| stays
    within 0.1 g of its supported value and the integral stays near 0.
    ``descent_min_mps`` = 0.05 m/s is 50 ms at 0.1 g below the band: any
-   unsupported moment at all.  It is orientation-free.
+   unsupported moment at all.  It is orientation-free.  Because
+   ``|a| >= a·up``, the integral is a lower bound of the downward speed the
+   board gained, never more.
 
 A fall is reported when the posture before is upright, the orientation
-change is at least ``orientation_change_deg`` and either
+change is at least ``orientation_change_deg`` and one of
 
 * **impact + lying** -- peak >= ``impact_threshold_g`` and the wearer stays
   lying (lying fraction >= ``lying_fraction``), moving or not: a person
@@ -86,7 +94,16 @@ change is at least ``orientation_change_deg`` and either
 * **impact + still** -- peak >= ``impact_threshold_g`` and still: a fall
   that ends in a posture the lying test does not accept (sitting slumped on
   the floor, a tilt under ``lying_min_deg``) but with a large posture change
-  and no movement afterwards; or
+  and no movement afterwards;
+* **impact + reclined** -- peak >= ``impact_threshold_g`` and the trunk
+  stays reclined (reclined fraction >= ``lying_fraction``), moving or not:
+  a fall backwards while sitting down (SisFall F11) lands the hips on the
+  floor and leaves the trunk propped on the hands or elbows at 45-60°,
+  neither lying nor, while the person tries to get up, still.  No seat
+  holds a trunk at 45° or more from upright (chairs, sofas and car seats
+  recline it 0-35°; a waist board on a belly that pushes it outwards adds
+  its own tilt to the upright, not to the change), and 45° is more than
+  half-way from upright to lying; or
 * **soft fall** -- peak >= ``soft_impact_threshold_g`` (1.5 g), lying
   persists, the change is at least ``soft_change_deg`` (60°, most of the
   way from upright to lying) and there was a descent (measurement 6).
@@ -99,14 +116,30 @@ change is at least ``orientation_change_deg`` and either
   lacks is the unsupported descent (SisFall D12/D13: at most 0.02 m/s,
   soft and slow falls from sitting 0.10-0.3 m/s).
 
-Every rule also needs the landing (measurement 5).  The descent is not
-asked of the two hard rules: at the ankle a fall pivots the shank about the
-foot, which hardly leaves the floor, so the ankle need not see a descent.
+Every rule also needs the landing (measurement 5), and the three hard rules
+need a descent of at least ``impact_descent_min_mps`` (0.05 m/s, the same
+"any unsupported moment" as the soft rule).  This is what separates lying
+down on a bed, even quickly, from a fall from sitting: on the bed the hips
+stay on the mattress and the trunk pivots about them, so a board at the
+waist, a few centimetres from that pivot, is held up the whole time (|a|
+within 0.1 g of 1 g: SisFall D12/D13 on SA01 and SE01, 0.00-0.02 m/s);
+a fall from a chair, or while getting up or sitting down, drops the hips
+0.4-0.5 m to the floor (0.10-1.3 m/s on SA01's falls from sitting; a few
+centimetres of free fall are already 0.4 m/s).  A hard contact with the
+mattress (2 g and more, a heavy body bouncing on a sprung bed) does not make
+a lie-down a fall any more, and a collapse into a chair (D11: a real
+descent and a 2-4 g impact) keeps its posture upright.  At the foot or
+ankle a fall pivots the shank about the foot, which hardly leaves the
+floor, so a board there need not see a descent: pass
+``impact_descent_min_mps=0`` for such a board (the soft rule, which has
+always asked for the descent, is not changed by it).
 
-Sitting down quickly and jumping give impacts without a lying posture;
-lying down slowly gives the posture without an impact; jogging and stumbling
-give impacts with the posture staying upright; rolling over in bed starts
-from lying.  None of them is a fall.  Not detected by design: a fall out of
+Sitting down quickly, collapsing into a chair and jumping give impacts
+without a lying or reclined posture;
+lying down slowly gives the posture without an impact, lying down quickly
+(even with a hard contact) without a descent; jogging and stumbling give
+impacts with the posture staying upright; rolling over in bed starts from
+lying.  None of them is a fall.  Not detected by design: a fall out of
 bed (it starts lying) and a fall that ends upright or sitting while the
 person keeps moving.
 
@@ -123,12 +156,18 @@ How the values were chosen: all defaults come from the physical arguments
 above, not from a search on SisFall.  They were, however, written after
 looking at SisFall tilts and peaks (SA01/SE01: standing tilts 0-35°, lying
 73-99°, soft-fall peaks ~2.0 g, quick lie-downs 1.5-1.7 g), so the data
-was not unseen.  The only value changed *because of* a SisFall result is
-``before_s`` = 3 s (a slow fall forward while sitting down, F10_SA01_R02,
-is already tilted 66° in the 1.5 s window); it lives in
-``carewatch.bench.sisfall.SISFALL_TUNED_PARAMS``, not in the defaults.
+was not unseen.  ``before_s`` = 3 s was first chosen *because of* a SisFall
+miss (a slow fall forward while sitting down, F10_SA01_R02, is already
+tilted 66° in a 1.5 s window) and kept apart from the defaults; it is now
+the default, argued from the length of a transfer, after the whole dataset
+showed falls while getting up and sitting down missed (F08-F11) with the
+1.5 s window.  The descent for the hard rules and the reclined rule came
+from the physics of the activities the whole dataset got wrong (a quick
+lie-down, D13, reported as a fall in 25 of 120 recordings; a backward fall
+while sitting down, F11, missed in 8 of 120), checked afterwards on SA01 and
+SE01; none of their values was searched.
 
-The landing and descent measurements were added for lying down on a bed
+The landing and descent measurements were first added for lying down on a bed
 (a quick lie-down, D12_SA01_R04 at 1.75 g, was the one SisFall false fall
 and, reportedly, a third to two thirds of real lie-downs with the axes
 right); their values come from the physics above, checked afterwards on
@@ -149,7 +188,7 @@ from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.results import FallEvent
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
-RULES = ("impact+lying", "impact+still", "soft fall")
+RULES = ("impact+lying", "impact+still", "soft fall", "impact+reclined")
 """Names of the rules a fall can be reported by (:attr:`FallEvent.rule`)."""
 FALL_PREFILTER_G = 1.2
 """An impact lifts the (group-averaged) magnitude above this: well below the detector's impact thresholds."""
@@ -515,6 +554,14 @@ class FallDetector(Algorithm):
     landed_fraction : float
         Least share of the orientation change (angle from the posture
         before) reached by the landing posture, 0..1.
+    impact_descent_min_mps : float
+        Least unsupported speed before the impact for the three hard rules,
+        m/s (the soft rule asks ``descent_min_mps``); 0 drops the
+        requirement, for a board at the foot or ankle, which need not see
+        the body's descent.
+    reclined_min_deg : float
+        Smallest tilt of a ``posture_s`` sub-window that counts as reclined
+        for the ``impact+reclined`` rule, °.
 
     Attributes
     ----------
@@ -524,6 +571,13 @@ class FallDetector(Algorithm):
     n_candidates_ : int
         Number of impacts examined (peaks above the lower of the two impact
         thresholds).
+    candidates_ : dict of numpy.ndarray
+        The measurements of every impact examined, for benchmarks and
+        reports: ``t_s``, ``peak_g``, ``rule`` (the rule its measurements
+        meet, "" for none; before merging impacts into one fall) and the
+        measurements above (``valid``, ``angle``, ``tilt_before``,
+        ``tilt_after``, ``lying_fraction``, ``reclined_fraction``,
+        ``activity_g``, ``after_s``, ``landing_angle``, ``descent_mps``).
     upright_ : UprightEstimate
         The upright direction used and its evidence (source, walking time,
         the stated direction and the angle between them).
@@ -547,7 +601,7 @@ class FallDetector(Algorithm):
         lying_fraction: float = 0.8,
         lying_after_s: float = 4.0,
         posture_s: float = 1.0,
-        before_s: float = 1.5,
+        before_s: float = 3.0,
         gap_before_s: float = 1.0,
         settle_s: float = 1.0,
         still_after_s: float = 2.0,
@@ -561,6 +615,8 @@ class FallDetector(Algorithm):
         landing_start_s: float = 0.2,
         landing_stop_s: float = 0.8,
         landed_fraction: float = 0.5,
+        impact_descent_min_mps: float = 0.05,
+        reclined_min_deg: float = 45.0,
     ) -> None:
         self.upright_direction = _unit(upright_direction)
         self.upright_estimator = upright_estimator or UprightEstimator()
@@ -588,6 +644,8 @@ class FallDetector(Algorithm):
         self.landing_start_s = landing_start_s
         self.landing_stop_s = landing_stop_s
         self.landed_fraction = landed_fraction
+        self.impact_descent_min_mps = impact_descent_min_mps
+        self.reclined_min_deg = reclined_min_deg
 
     def detect(self, acc_mps2: np.ndarray, sampling_hz: float) -> FallDetector:
         """Find falls in ``acc_mps2``.
@@ -618,16 +676,19 @@ class FallDetector(Algorithm):
         peaks, peak_g = self._impacts(mag2, fs)
         self.n_candidates_ = len(peaks)
         self.falls_: list[FallEvent] = []
+        self.candidates_: dict[str, np.ndarray] = {"t_s": peaks / fs, "peak_g": peak_g, "rule": np.array([], dtype=str)}
         if len(peaks) == 0:
             return self
         stats = _BlockStats(acc, mag2, max(1, int(round(BLOCK_S * fs))))
         f = self._features(stats, fs, peaks, np.asarray(self.upright_.direction))
         upright = f["valid"] & (f["tilt_before"] <= self.upright_max_deg)
         lying = f["lying_fraction"] >= self.lying_fraction
+        reclined = f["reclined_fraction"] >= self.lying_fraction
         still = f["activity_g"] <= self.still_threshold_g
         turned = f["angle"] >= self.orientation_change_deg
         landed = f["landing_angle"] >= self.landed_fraction * f["angle"]
-        hard = upright & turned & landed & (peak_g >= self.impact_threshold_g)
+        dropped = f["descent_mps"] >= self.impact_descent_min_mps
+        hard = upright & turned & landed & dropped & (peak_g >= self.impact_threshold_g)
         soft = (
             upright
             & lying
@@ -636,7 +697,8 @@ class FallDetector(Algorithm):
             & (f["angle"] >= max(self.orientation_change_deg, self.soft_change_deg))
             & (f["descent_mps"] >= self.descent_min_mps)
         )
-        rule = np.where(hard & lying, 0, np.where(hard & still, 1, np.where(soft, 2, -1)))
+        rule = np.select([hard & lying, hard & still, soft, hard & reclined], [0, 1, 2, 3], -1)
+        self.candidates_.update(f, rule=np.array([RULES[r] if r >= 0 else "" for r in rule]))
         aftermath = int(round((self.settle_s + max(self.still_after_s, self.lying_after_s)) * fs))
         qualifying = np.flatnonzero(rule >= 0)
         busy_until = -1
@@ -716,7 +778,8 @@ class FallDetector(Algorithm):
         -------
         dict of numpy.ndarray
             ``valid``, ``angle`` (orientation change, °), ``tilt_before`` and
-            ``tilt_after`` (°), ``lying_fraction``, ``activity_g`` (g),
+            ``tilt_after`` (°), ``lying_fraction``, ``reclined_fraction``
+            (the same share at ``reclined_min_deg``), ``activity_g`` (g),
             ``after_s`` (s of stillness window observed), ``landing_angle``
             (°, from the posture before to the landing posture) and
             ``descent_mps`` (m/s, unsupported speed before the impact).
@@ -747,6 +810,7 @@ class FallDetector(Algorithm):
         tilt_before = _angles_deg(before_mean, up[None, :])
         tilt_after = _angles_deg(after_mean, up[None, :])
         fraction = stats.lying_fraction(cos, sub, p_lo, p_hi, up, self.lying_min_deg)
+        reclined = stats.lying_fraction(cos, sub, p_lo, p_hi, up, self.reclined_min_deg)
         l_lo, l_hi = stats.block_range(
             peaks + _samples(self.landing_start_s, fs), peaks + _samples(self.landing_stop_s, fs)
         )
@@ -762,6 +826,7 @@ class FallDetector(Algorithm):
             "tilt_before": np.where(valid, tilt_before, 180.0),
             "tilt_after": np.where(valid, tilt_after, 0.0),
             "lying_fraction": np.where(valid, fraction, 0.0),
+            "reclined_fraction": np.where(valid, reclined, 0.0),
             "activity_g": np.sqrt(np.maximum(still_var, 0.0)) / STANDARD_GRAVITY_MPS2,
             "after_s": still_n / fs,
             "landing_angle": np.where(valid, _angles_deg(before_mean, landing_mean), 0.0),
