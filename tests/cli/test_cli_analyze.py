@@ -142,7 +142,7 @@ def test_analyze_sisfall_fall(tmp_path):
     assert run.returncode == 0, run.stderr
     doc = json.loads((tmp_path / "f.json").read_text())
     assert doc["fs"] == 200.0 and len(doc["events"]) == 1 and doc["events"][0]["type"] == "fall"
-    assert "rotation" in " ".join(doc["warnings"])  # SisFall's sensor separation is unknown
+    assert doc["heading_source"] == "gyro"  # SisFall's device has a gyroscope: the body mount turns with it
 
 
 @pytest.mark.slow

@@ -37,7 +37,7 @@ def integrate(rate: np.ndarray, sampling_hz: float) -> np.ndarray:
     return np.cumsum(rate, axis=0) / sampling_hz
 
 
-def baseline_from_zero_runs(values: np.ndarray, zero_runs: np.ndarray) -> np.ndarray:
+def baseline_from_zero_runs(values: np.ndarray, zero_runs: np.ndarray, clock: np.ndarray | None = None) -> np.ndarray:
     """Baseline equal to ``values`` inside the zero runs, linear between them.
 
     Parameters
@@ -45,6 +45,9 @@ def baseline_from_zero_runs(values: np.ndarray, zero_runs: np.ndarray) -> np.nda
     values : ndarray, shape (n,) or (n, k)
     zero_runs : ndarray, shape (r, 2)
         Half-open runs whose true value is zero.
+    clock : ndarray, shape (n,), optional
+        Non-decreasing time in which the baseline is linear (default: the
+        sample index): it advances where the drift accrues.
 
     Returns
     -------
@@ -57,8 +60,8 @@ def baseline_from_zero_runs(values: np.ndarray, zero_runs: np.ndarray) -> np.nda
     if len(zero_runs) == 0:
         return np.zeros_like(values)
     knots = np.flatnonzero(mask_from_runs(zero_runs, n))
-    index = np.arange(n)
-    baseline = np.column_stack([np.interp(index, knots, flat[knots, j]) for j in range(flat.shape[1])])
+    index = np.arange(n, dtype=float) if clock is None else np.asarray(clock, dtype=float)
+    baseline = np.column_stack([np.interp(index, index[knots], flat[knots, j]) for j in range(flat.shape[1])])
     return baseline.reshape(values.shape)
 
 
@@ -240,6 +243,7 @@ class AnchoredBaseline(Algorithm):
         sampling_hz: float,
         breaks: np.ndarray | None = None,
         resting_posture: np.ndarray | None = None,
+        clock: np.ndarray | None = None,
     ) -> AnchoredBaseline:
         """Classify candidates, set ``rest_mask_``, ``rest_runs_``, ``cruise_runs_``, ``anchor_runs_``, ``baseline_``.
 
@@ -260,6 +264,8 @@ class AnchoredBaseline(Algorithm):
         resting_posture : ndarray of bool, shape (r,), optional
             Candidates in a posture nobody walks in (sitting, lying): rests
             whatever their velocity says, and references for the others.
+        clock : ndarray, shape (n,), optional
+            Where the velocity error accrues (see :func:`baseline_from_zero_runs`).
         """
         flat = velocity_mps.reshape(len(velocity_mps), -1)
         count = len(candidate_runs)
@@ -286,7 +292,7 @@ class AnchoredBaseline(Algorithm):
         margin = int(round(self.edge_margin_s * sampling_hz))
         # The recording's own ends are not blurred edges: keep them.
         self.anchor_runs_ = shrink_runs(self.rest_runs_, margin, keep_within=(0, len(flat)))
-        self.baseline_ = baseline_from_zero_runs(velocity_mps, self.anchor_runs_)
+        self.baseline_ = baseline_from_zero_runs(velocity_mps, self.anchor_runs_, clock)
         if breaks is not None and breaks.any() and len(self.anchor_runs_):
             _step_at_breaks(self.baseline_.reshape(len(flat), -1), self.anchor_runs_, breaks)
         return self

@@ -73,9 +73,6 @@ NO_HEADING_REASONS = {
     (BoardKind.SINGLE, "body"): (
         "one accelerometer cannot see turns: shapes and travel patterns need the pair of accelerometers or a gyroscope"
     ),
-    (BoardKind.IMU, "body"): (
-        "the clothing pipeline does not use a gyroscope yet: wear the IMU board in a slipper for shapes"
-    ),
 }
 
 
@@ -166,7 +163,7 @@ class BoardSpec:
 
     def heading_source(self, mount: str) -> HeadingSource:
         """Where heading comes from on this board worn at ``mount`` (``foot`` or ``body``)."""
-        if self.has_gyro and mount == "foot":
+        if self.has_gyro:
             return HeadingSource.GYRO
         if self.accelerometers == 2 and mount == "body":
             return HeadingSource.PAIR

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
-from carewatch.signal.windows import lowpass
+from carewatch.signal.windows import lowpass, mask_from_runs
 
 
 def interpolate_between_runs(values: np.ndarray, run_bounds: np.ndarray, n: int) -> np.ndarray:
@@ -165,3 +165,84 @@ def track_gravity(
             gravity[lo + start : lo + stop] = direction[start:stop] * magnitude
             transition[lo + start : lo + stop] = True
     return gravity, transition
+
+
+def gyro_gravity(
+    gravity_mps2: np.ndarray,
+    gyro_radps: np.ndarray,
+    anchor_runs: np.ndarray,
+    sampling_hz: float,
+    *,
+    keep: np.ndarray | None = None,
+    iterations: int = 6,
+) -> np.ndarray:
+    """Gravity in the board frame between anchors, carried by a gyroscope.
+
+    Between rests a walking trunk leans forward and pitches and rolls at
+    every step: gravity moves in the board frame by a few degrees, which
+    the interpolation between rests misses (1° is 0.17 m/s² read as
+    acceleration).  The board frame sees gravity turn as ``dg/dt = -w × g``;
+    only the rate about horizontal axes moves it.  From each anchor the
+    tilt rates are integrated forward (and from the next anchor backward)
+    and the two carried vectors are blended linearly in time, which spreads
+    the gyroscope's residual offset as the baseline spreads velocity drift.
+    The step is first order in the tilt since the anchor, so the vertical
+    used to split off the turning rate is refined ``iterations`` times (a
+    U-turn with a leaning trunk would otherwise leak yaw into tilt).
+
+    Parameters
+    ----------
+    gravity_mps2 : ndarray, shape (n, 3)
+        First estimate (e.g. :func:`track_gravity`), board frame, m/s².
+    gyro_radps : ndarray, shape (n, 3)
+        Angular rate, offset removed, board frame, rad/s.
+    anchor_runs : ndarray, shape (r, 2)
+        Rests, where the first estimate is the reading itself.
+    sampling_hz : float
+    keep : ndarray of bool, shape (n,), optional
+        Samples whose first estimate is kept (posture transitions, followed
+        by the reading: beyond a first-order step).
+    iterations : int
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+    """
+    n = len(gravity_mps2)
+    if len(anchor_runs) == 0 or n == 0:
+        return gravity_mps2
+    index = np.arange(n)
+    starts, stops = anchor_runs[:, 0], anchor_runs[:, 1]
+    before = np.searchsorted(stops, index, side="right") - 1  # the last anchor ending at or before t
+    after = np.searchsorted(starts, index, side="right")  # the first anchor starting after t
+    gap = ~mask_from_runs(anchor_runs, n)
+    if keep is not None:
+        gap &= ~keep
+    if not gap.any():
+        return gravity_mps2
+    a_end = np.where(before >= 0, stops[np.maximum(before, 0)] - 1, -1)
+    b_start = np.where(after < len(anchor_runs), starts[np.minimum(after, len(starts) - 1)], -1)
+    estimate = gravity_mps2.copy()
+    for _ in range(iterations):
+        up = estimate / np.maximum(np.linalg.norm(estimate, axis=1, keepdims=True), 1e-9)
+        tilt_rate = gyro_radps - np.einsum("ij,ij->i", gyro_radps, up)[:, None] * up
+        phi = np.vstack([np.zeros((1, 3)), np.cumsum(tilt_rate, axis=0)[:-1]]) / sampling_hz
+        refined = gravity_mps2.copy()
+        fwd = gap & (a_end >= 0)
+        bwd = gap & (b_start >= 0)
+        carried_fwd = np.zeros((n, 3))
+        carried_bwd = np.zeros((n, 3))
+        if fwd.any():
+            g_a = gravity_mps2[a_end[fwd]]
+            carried_fwd[fwd] = g_a - np.cross(phi[fwd] - phi[a_end[fwd]], g_a)
+        if bwd.any():
+            g_b = gravity_mps2[b_start[bwd]]
+            carried_bwd[bwd] = g_b - np.cross(phi[bwd] - phi[b_start[bwd]], g_b)
+        both = fwd & bwd
+        weight = np.zeros(n)
+        weight[both] = (index[both] - a_end[both]) / np.maximum(b_start[both] - a_end[both], 1)
+        refined[both] = (1 - weight[both, None]) * carried_fwd[both] + weight[both, None] * carried_bwd[both]
+        refined[fwd & ~bwd] = carried_fwd[fwd & ~bwd]
+        refined[bwd & ~fwd] = carried_bwd[bwd & ~fwd]
+        estimate = refined
+    return estimate

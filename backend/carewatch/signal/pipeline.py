@@ -35,7 +35,7 @@ from carewatch.signal.boards import HeadingSource, board_spec, kind_of_calibrati
 from carewatch.signal.bouts import bout_summary, moving_runs
 from carewatch.signal.calibration import clipped_samples, compensate_misalignment, counts_to_mps2
 from carewatch.signal.falls import FALL_CONTEXT_S, FALL_PREFILTER_G, FallDetector, gated_fall_events
-from carewatch.signal.gravity import level_frame_components, run_means, track_gravity
+from carewatch.signal.gravity import gyro_gravity, level_frame_components, run_means, track_gravity
 from carewatch.signal.mount import MountCheck, MountEvidence
 from carewatch.signal.noise import NoiseAccumulator
 from carewatch.signal.patterns import recording_pattern
@@ -48,6 +48,7 @@ from carewatch.signal.rotation import (
     yaw_rate_beta,
 )
 from carewatch.signal.stillness import StillnessDetector
+from carewatch.signal.trunk import SteadyWalkBias, lever_arm_force
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2, Calibration, Recording
 from carewatch.signal.windows import mask_from_runs, moving_mean, runs, window_samples
 
@@ -231,11 +232,12 @@ class Pipeline(Algorithm):
         only at rests and may drift between them), s.
     keep_signals : bool
         Keep the fused acceleration (for the HTML report).
-    stillness, anchored, heuristic, yaw, fall_detector, mount_check : algorithm, optional
+    stillness, anchored, heuristic, yaw, fall_detector, mount_check, steady_walk : algorithm, optional
         The stages (:class:`StillnessDetector`, :class:`AnchoredBaseline`,
         :class:`HeuristicBaseline`, :class:`FusedYawRate`,
         :class:`~carewatch.signal.falls.FallDetector`,
-        :class:`~carewatch.signal.mount.MountCheck`); defaults when None.
+        :class:`~carewatch.signal.mount.MountCheck`,
+        :class:`~carewatch.signal.trunk.SteadyWalkBias`); defaults when None.
     """
 
     def __init__(
@@ -259,6 +261,7 @@ class Pipeline(Algorithm):
         yaw: FusedYawRate | None = None,
         fall_detector: FallDetector | None = None,
         mount_check: MountCheck | None = None,
+        steady_walk: SteadyWalkBias | None = None,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -285,6 +288,7 @@ class Pipeline(Algorithm):
         self.heuristic = heuristic or HeuristicBaseline()
         self.yaw = yaw or FusedYawRate()
         self.fall_detector = fall_detector or FallDetector()
+        self.steady_walk = steady_walk or SteadyWalkBias()
 
     # -- stage 1 ---------------------------------------------------------------------------
     def _decimation(self, sampling_hz: float) -> int:
@@ -342,7 +346,8 @@ class Pipeline(Algorithm):
                 warnings.append("no calibration file: nominal offsets and gains (±3 g over 0..1023) used")
         separation_m = calibration.separation_m or recording.separation_m
         use_rotation = recording.n_sensors == 2 and bool(separation_m)
-        if not use_rotation:
+        gyro = recording.gyro_radps
+        if not use_rotation and gyro is None:
             warnings.append("rotation from the sensor difference unavailable (one sensor or unknown separation)")
         n = len(recording.samples)
         spec = board_spec(kind_of_calibration(calibration))
@@ -358,7 +363,11 @@ class Pipeline(Algorithm):
         for lo, hi in self._block_bounds(recording, calibration, factor):
             acc = physical_samples(recording, calibration, lo, hi, factor)
             block = self._analyse_block(
-                acc, work_fs, separation_m if use_rotation else None, _group_any(clipped[lo:hi], factor)
+                acc,
+                work_fs,
+                separation_m if use_rotation else None,
+                _group_any(clipped[lo:hi], factor),
+                None if gyro is None else _group_mean(np.asarray(gyro[lo:hi], dtype=float), factor),
             )
             xy = _rotate(np.column_stack([block.x, block.y]), heading0) + origin
             block.x, block.y = xy[:, 0], xy[:, 1]
@@ -377,7 +386,9 @@ class Pipeline(Algorithm):
             return np.concatenate([getattr(piece, name) for piece in pieces]).astype(dtype)
 
         work_speed, work_x, work_y, work_still = joined("speed"), joined("x"), joined("y"), joined("still", bool)
-        heading_source = HeadingSource.PAIR if use_rotation else HeadingSource.NONE
+        heading_source = (
+            HeadingSource.GYRO if gyro is not None else HeadingSource.PAIR if use_rotation else HeadingSource.NONE
+        )
         bouts, pattern = summarise_movement(
             work_still,
             work_speed,
@@ -401,7 +412,11 @@ class Pipeline(Algorithm):
             n_samples=n,
             work_factor=factor,
             method=self.method,
-            heading_method=self.heading if use_rotation or self.heading == "fused" else "none",
+            heading_method="gyro"
+            if gyro is not None
+            else self.heading
+            if use_rotation or self.heading == "fused"
+            else "none",
             calibration_source=calibration.source,
             t0_s=t0,
             work_speed=work_speed,
@@ -446,26 +461,35 @@ class Pipeline(Algorithm):
 
     # -- stages 2..6 on one block --------------------------------------------------------------
     def _analyse_block(
-        self, acc: np.ndarray, fs: float, separation_m: float | None, clipped: np.ndarray
+        self,
+        acc: np.ndarray,
+        fs: float,
+        separation_m: float | None,
+        clipped: np.ndarray,
+        gyro: np.ndarray | None = None,
     ) -> BlockResult:
         fused = acc.mean(axis=1)
         diff = acc[:, 0] - acc[:, 1] if separation_m else None
-        detector = self.stillness.clone().detect(fused, fs, diff)
+        detector = self.stillness.clone().detect(fused, fs, diff, gyro_radps=gyro)
         if diff is not None:
             diff = diff - _resting_reference(diff, detector)  # offsets of the difference removed once
         candidates = runs(detector.constant_velocity_)
         gravity, transition = track_gravity(fused, candidates, fs)
+        if gyro is not None:
+            gyro = gyro - _rest_rate(gyro, detector)
+            gravity = gyro_gravity(gravity, gyro, candidates, fs, keep=transition)
+            fused = fused - lever_arm_force(fused - gravity, gyro, fs)
         horizontal, up = level_frame_components(fused - gravity, gravity)
         beta = angular_acceleration(diff, up, separation_m) if diff is not None and separation_m else None
         if self.method == "anchored":
             # Velocity errors of impacts and posture changes are steps.
             return self._anchored_block(
-                fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped, transition
+                fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped, transition, gyro
             )
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
     def _anchored_block(
-        self, fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped, transition
+        self, fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped, transition, gyro
     ) -> BlockResult:
         breaks = clipped | transition
         # Posture changes move the board along arbitrary axes: not walking.
@@ -478,7 +502,9 @@ class Pipeline(Algorithm):
         if len(anchors.cruise_runs_):
             # Cruises have no linear acceleration but may carry the centripetal
             # term of a curved walk: re-estimate gravity from rests only.
-            gravity, _ = track_gravity(fused, anchors.rest_runs_, fs)
+            gravity, rest_transition = track_gravity(fused, anchors.rest_runs_, fs)
+            if gyro is not None:
+                gravity = gyro_gravity(gravity, gyro, anchors.rest_runs_, fs, keep=rest_transition)
             horizontal, up = level_frame_components(fused - gravity, gravity)
             along = _rotate(horizontal, -axis_rad)
             velocity = integrate(along[:, 0], fs)
@@ -486,9 +512,21 @@ class Pipeline(Algorithm):
                 beta = angular_acceleration(diff, up, separation_m)
             anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
         forward = velocity - anchors.baseline_
+        # With a gyroscope the tilt is carried through starts, stops and
+        # turns, so what steady walking still shows is a tilt residual.  On
+        # the pair the stops to turn round between short legs are not rests
+        # and would be read as steady walking (measured on the independent
+        # simulator: falls, sitting and laps lost speed), so it stays off there.
+        steady = self.steady_walk.clone().estimate(along[:, 0], candidates, fs)
+        if gyro is not None and steady.clock_ is not None:
+            velocity = integrate(steady.forward_mps2_, fs)
+            anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting, clock=steady.clock_)
+            forward = velocity - anchors.baseline_
         rest = mask_from_runs(anchors.rest_runs_, len(fused))
         still = rest & detector.no_rotation_
-        if self.heading == "fused":
+        if gyro is not None:
+            omega = np.einsum("ij,ij->i", gyro, up)
+        elif self.heading == "fused":
             omega_sq = None
             if diff is not None and self.yaw.use_centripetal:
                 omega_sq = centripetal_rate_squared(diff, up, separation_m)
@@ -621,6 +659,20 @@ def summarise_movement(
         )
     bouts = [replace(bout, heading_source=heading_source.value) for bout in bouts]
     return bouts, replace(recording_pattern(bouts), heading_source=heading_source.value)
+
+
+def _rest_rate(gyro_radps: np.ndarray, detector: StillnessDetector) -> np.ndarray:
+    """The gyroscope's offset, rad/s: its median where nothing moves or turns."""
+    rest = detector.constant_velocity_ & detector.no_rotation_
+    return np.median(gyro_radps[rest], axis=0) if rest.sum() >= 10 else np.zeros(3)
+
+
+def _group_mean(values: np.ndarray, factor: int) -> np.ndarray:
+    """Mean of each group of ``factor`` rows (the last group padded with its final row)."""
+    if factor == 1:
+        return values
+    padded = np.concatenate([values, np.repeat(values[-1:], -len(values) % factor, axis=0)])
+    return padded.reshape(-1, factor, *values.shape[1:]).mean(axis=1)
 
 
 def _group_any(mask: np.ndarray, factor: int) -> np.ndarray:

@@ -25,10 +25,16 @@ from carewatch.signal.windows import lowpass, moving_mean, runs, window_samples
 def angular_acceleration(diff_mps2: np.ndarray, up: np.ndarray, separation_m: float) -> np.ndarray:
     """Yaw acceleration about the vertical, rad/s².
 
-    ``beta = (a1y - a2y) / d``, divided by the vertical's z component in the
-    board frame to account for a tilted board.
+    A turn about the vertical ``u`` at ``beta`` moves the sensor at ``+d/2``
+    along ``u × x`` relative to the one at ``-d/2``, so ``beta`` is the
+    difference's component along ``u × x = (0, u_z, -u_y)`` over
+    ``d |u × x|²``: ``(a1y - a2y) / d`` on a flat board, and the same
+    formula on a board worn upright on a belt (``u`` near its y axis),
+    where a roll of the trunk moves the sensors along ``u`` instead and
+    drops out.
     """
-    return diff_mps2[:, 1] / (separation_m * np.clip(up[:, 2], 0.3, None))
+    tangential = up[:, 2] * diff_mps2[:, 1] - up[:, 1] * diff_mps2[:, 2]
+    return tangential / (separation_m * np.clip(1.0 - up[:, 0] ** 2, 0.3, None))
 
 
 def centripetal_rate_squared(diff_mps2: np.ndarray, up: np.ndarray, separation_m: float) -> np.ndarray:
@@ -45,6 +51,23 @@ def yaw_rate_beta(
     """The paper's yaw rate: filtered ``beta`` integrated, zero where not rotating."""
     omega_raw = integrate(lowpass(beta_radps2, sampling_hz, lowpass_hz), sampling_hz)
     return omega_raw - baseline_from_zero_runs(omega_raw, runs(no_rotation))
+
+
+def _smoothed_drift(omega_raw: np.ndarray, known: np.ndarray, known_rate: np.ndarray, size: int) -> np.ndarray:
+    """Drift of ``omega_raw`` against the known rates: their difference averaged over ``size`` known samples.
+
+    The walking constraint is right only in the mean over strides (a trunk
+    sways sideways once per stride, which reads as ``a_lat / s`` of about
+    1 rad/s); the integrated beta is right at every instant up to a slowly
+    varying offset.  Averaging their difference over a few strides keeps the
+    slow part of the one and the fast part of the other (a complementary
+    filter); between known samples the drift is interpolated linearly.
+    """
+    index = np.flatnonzero(known)
+    weight = known.astype(float)
+    difference = np.where(known, omega_raw - known_rate, 0.0)
+    mean = moving_mean(difference, size)[index] / np.maximum(moving_mean(weight, size)[index], 1e-12)
+    return np.interp(np.arange(len(omega_raw)), index, mean)
 
 
 def _bridge(omega_raw: np.ndarray, known: np.ndarray, known_rate: np.ndarray) -> np.ndarray:
@@ -80,6 +103,17 @@ class FusedYawRate(Algorithm):
     centripetal_window_s : float
         Averaging window of the centripetal term, s; short, because a turn
         on the spot lasts about a second.
+    drift_window_s : float or None
+        The drift of the integrated beta is the mean of its difference from
+        the known rates over this window (2-4 strides: the walking
+        constraint is right only in the mean over strides), and beta gives
+        the rate everywhere else, walking included.  None: the known rates
+        are used where known and beta only bridges the gaps, its drift
+        matched at their two ends (a single sample each side, which a
+        trunk's sideways sway makes wrong by up to 1 rad/s).  Default None:
+        3 s halves the whole-walk shape error on the independent simulator's
+        walks with sway but makes a random walk of the project's simulator
+        worse (0.04 to 0.28, docs/benchmarks.md), so it is not the default yet.
 
     Attributes
     ----------
@@ -98,7 +132,9 @@ class FusedYawRate(Algorithm):
         use_centripetal: bool = False,
         min_centripetal_radps: float = 1.5,
         centripetal_window_s: float = 0.1,
+        drift_window_s: float | None = None,
     ) -> None:
+        self.drift_window_s = drift_window_s
         self.min_speed_mps = min_speed_mps
         self.lateral_lowpass_hz = lateral_lowpass_hz
         self.beta_lowpass_hz = beta_lowpass_hz
@@ -138,7 +174,13 @@ class FusedYawRate(Algorithm):
             omega_raw = np.zeros(len(lateral))
         else:
             omega_raw = integrate(lowpass(beta_radps2, sampling_hz, self.beta_lowpass_hz), sampling_hz)
-        omega = _bridge(omega_raw, known, known_rate)
+        if self.drift_window_s and beta_radps2 is not None and known.any():
+            drift = _smoothed_drift(omega_raw, known, known_rate, window_samples(self.drift_window_s, sampling_hz))
+            omega = omega_raw - drift
+            resting = no_rotation & ~walking
+            omega[resting] = 0.0
+        else:
+            omega = _bridge(omega_raw, known, known_rate)
         if self.use_centripetal and omega_squared is not None:
             size = window_samples(self.centripetal_window_s, sampling_hz)
             magnitude_sq = moving_mean(omega_squared, size)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from carewatch.signal.algorithm import Algorithm
-from carewatch.signal.windows import drop_short_runs, moving_mean, moving_std, window_samples
+from carewatch.signal.windows import drop_short_runs, mask_from_runs, moving_mean, moving_std, runs, window_samples
 
 
 def _adaptive_threshold(statistic: np.ndarray, factor: float, floor: float, ceiling: float) -> float:
@@ -46,6 +46,11 @@ class StillnessDetector(Algorithm):
     centripetal_mps2 : float
         Largest sustained ``|a1x - a2x|`` (beyond its resting value) still
         counted as no rotation, m/s²; 0.05 m/s² is ω ≈ 0.7 rad/s at d = 0.1 m.
+    gyro_still_radps : float
+        With a gyroscope: the largest moving-average angular rate (beyond
+        its median, the offset) counted as no rotation, rad/s.  A standing
+        person sways at 0.01-0.05 rad/s; a walking trunk turns at 0.3-1
+        rad/s and a slow turn on the spot at more than 0.3 rad/s.
 
     Attributes
     ----------
@@ -68,6 +73,7 @@ class StillnessDetector(Algorithm):
         rot_std_min_mps2: float = 0.06,
         rot_std_max_mps2: float = 0.25,
         centripetal_mps2: float = 0.05,
+        gyro_still_radps: float = 0.1,
     ) -> None:
         self.window_s = window_s
         self.min_still_s = min_still_s
@@ -77,12 +83,14 @@ class StillnessDetector(Algorithm):
         self.rot_std_min_mps2 = rot_std_min_mps2
         self.rot_std_max_mps2 = rot_std_max_mps2
         self.centripetal_mps2 = centripetal_mps2
+        self.gyro_still_radps = gyro_still_radps
 
     def detect(
         self,
         acc_mps2: np.ndarray,
         sampling_hz: float,
         diff_mps2: np.ndarray | None = None,
+        gyro_radps: np.ndarray | None = None,
     ) -> StillnessDetector:
         """Classify every sample.
 
@@ -93,9 +101,12 @@ class StillnessDetector(Algorithm):
         sampling_hz : float
         diff_mps2 : ndarray, shape (n, 3), optional
             Sensor difference a1 - a2 (misalignment compensated), m/s².
+        gyro_radps : ndarray, shape (n, 3), optional
+            Angular rate (IMU board), rad/s; it, not the sensor difference,
+            then tells rotation.
 
         Sets ``constant_velocity_`` (bool, n), ``no_rotation_`` (bool, n; all
-        True without a second sensor), ``acc_threshold_mps2_``,
+        True with neither a second sensor nor a gyroscope), ``acc_threshold_mps2_``,
         ``rot_threshold_mps2_``.
         """
         size = window_samples(self.window_s, sampling_hz)
@@ -105,8 +116,16 @@ class StillnessDetector(Algorithm):
         )
         candidate = acc_spread < self.acc_threshold_mps2_
         min_samples = int(round(self.min_still_s * sampling_hz))
-        self.constant_velocity_ = drop_short_runs(candidate, min_samples)
+        # A rest that the recording's first or last sample cuts short is
+        # still a rest: its edge is not blurred by the window.
+        self.constant_velocity_ = drop_short_runs(candidate, min_samples) | _end_runs(candidate, size)
 
+        if gyro_radps is not None:
+            self.rot_threshold_mps2_ = float("nan")
+            quiet = gyro_radps[self.constant_velocity_] if self.constant_velocity_.sum() > size else gyro_radps
+            rate = moving_mean(gyro_radps - np.median(quiet, axis=0), size)
+            self.no_rotation_ = drop_short_runs(np.linalg.norm(rate, axis=1) < self.gyro_still_radps, min_samples)
+            return self
         if diff_mps2 is None:
             self.no_rotation_ = np.ones(len(acc_mps2), dtype=bool)
             self.rot_threshold_mps2_ = float("nan")
@@ -122,3 +141,10 @@ class StillnessDetector(Algorithm):
         no_rotation = (rot_spread < self.rot_threshold_mps2_) & (centripetal < self.centripetal_mps2)
         self.no_rotation_ = drop_short_runs(no_rotation, min_samples)
         return self
+
+
+def _end_runs(mask: np.ndarray, min_samples: int) -> np.ndarray:
+    """The True runs of ``mask`` touching its first or last sample that are at least ``min_samples`` long."""
+    bounds = runs(mask)
+    ends = bounds[((bounds[:, 0] == 0) | (bounds[:, 1] == len(mask))) & (bounds[:, 1] - bounds[:, 0] >= min_samples)]
+    return mask_from_runs(ends, len(mask))

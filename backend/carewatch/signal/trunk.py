@@ -1,0 +1,123 @@
+"""Walking-trunk corrections of the body mount (a board in clothing or on a belt).
+
+A trunk is not the rigid, level board of the paper: it leans and sways at
+every step, and a belt board sits behind the axis the body turns about.
+Two corrections follow from the physics of walking:
+
+* :class:`SteadyWalkBias`: in steady walking the speed repeats stride after
+  stride, so the forward acceleration averages to zero over strides; what
+  its mean shows there is a tilt error (1° reads 0.17 m/s²), not speed.
+  Speed itself is known only from the starts and stops next to rests, so
+  the velocity error the rests reveal is put there, not spread over the walk.
+* :func:`lever_arm_force`: with a gyroscope, the reading of a board that
+  turns about an axis it is not on (``alpha × r + w × (w × r)``: 0.6 m/s²
+  for 15 cm at a U-turn's 2 rad/s) is removed before integration.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import binary_dilation
+
+from carewatch.signal.algorithm import Algorithm
+from carewatch.signal.windows import mask_from_runs, moving_mean, window_samples
+
+
+class SteadyWalkBias(Algorithm):
+    """Remove the forward-acceleration mean of steady walking; say where velocity error accrues.
+
+    Parameters
+    ----------
+    settle_s : float
+        Walking this long after a rest ends (or before the next begins) is
+        a start or a stop, not steady: gait initiation and termination take
+        2-3 steps (1.5 s at 1.8 steps/s) after a weight shift of up to 1.5 s.
+    window_s : float
+        Averaging window of the steady mean: about four strides.
+    steady_clock : float
+        The rate at which velocity error accrues in steady walking relative
+        to starts and stops (the clock of the rest-to-rest baseline).
+
+    Attributes
+    ----------
+    forward_mps2_ : ndarray, shape (n,)
+        The forward acceleration less the tilt error, m/s².
+    clock_ : ndarray, shape (n,) or None
+        Non-decreasing time in which the velocity baseline is linear (None:
+        no steady walking, the sample index).
+    steady_ : ndarray of bool, shape (n,)
+    """
+
+    def __init__(self, *, settle_s: float = 3.5, window_s: float = 4.0, steady_clock: float = 0.02) -> None:
+        self.settle_s = settle_s
+        self.window_s = window_s
+        self.steady_clock = steady_clock
+
+    def estimate(self, forward_mps2: np.ndarray, rest_candidates: np.ndarray, sampling_hz: float) -> SteadyWalkBias:
+        """Set ``forward_mps2_``, ``clock_`` and ``steady_``.
+
+        Parameters
+        ----------
+        forward_mps2 : ndarray, shape (n,)
+            Horizontal acceleration along the walking direction, m/s².
+        rest_candidates : ndarray, shape (r, 2)
+            Constant-velocity runs (rests and cruises), sample indices.
+        sampling_hz : float
+        """
+        n = len(forward_mps2)
+        candidate = mask_from_runs(rest_candidates, n)
+        self.steady_ = ~binary_dilation(candidate, iterations=max(1, int(self.settle_s * sampling_hz)))
+        if not self.steady_.any() or not candidate.any():
+            self.forward_mps2_, self.clock_ = forward_mps2, None
+            return self
+        size = window_samples(self.window_s, sampling_hz)
+        share = moving_mean(self.steady_.astype(float), size)
+        mean = moving_mean(np.where(self.steady_, forward_mps2, 0.0), size) / np.maximum(share, 1e-9)
+        knots = np.flatnonzero(self.steady_ | candidate)
+        bias = np.interp(np.arange(n), knots, np.where(self.steady_, mean, 0.0)[knots])
+        self.forward_mps2_ = forward_mps2 - bias
+        self.clock_ = np.cumsum(np.where(self.steady_, self.steady_clock, 1.0))
+        return self
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (n, 3, 3) of vectors (n, 3)."""
+    z = np.zeros(len(v))
+    rows = [
+        np.stack([z, -v[:, 2], v[:, 1]], axis=-1),
+        np.stack([v[:, 2], z, -v[:, 0]], axis=-1),
+        np.stack([-v[:, 1], v[:, 0], z], axis=-1),
+    ]
+    return np.stack(rows, axis=1)
+
+
+def lever_arm_force(
+    linear_mps2: np.ndarray, gyro_radps: np.ndarray, sampling_hz: float, *, min_rate_radps: float = 1.0
+) -> np.ndarray:
+    """The reading of turning about an axis the board is not on, ``alpha × r + w × (w × r)``, m/s².
+
+    The lever ``r`` (board frame, m) is the least-squares fit over fast
+    turns (``|w|`` above ``min_rate_radps``), where the lever terms dominate
+    the body's own acceleration; on a belt it comes out at 5-20 cm.
+
+    Parameters
+    ----------
+    linear_mps2 : ndarray, shape (n, 3)
+        Specific force less gravity, board frame, m/s².
+    gyro_radps : ndarray, shape (n, 3)
+        Angular rate, offset removed, board frame, rad/s.
+    sampling_hz : float
+    min_rate_radps : float
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        Zero when there are too few fast turns to fit ``r``.
+    """
+    fast = np.linalg.norm(gyro_radps, axis=1) > min_rate_radps
+    if fast.sum() < 10:
+        return np.zeros_like(linear_mps2)
+    rate = _skew(gyro_radps)
+    design = _skew(np.gradient(gyro_radps, 1.0 / sampling_hz, axis=0)) + rate @ rate
+    lever, *_ = np.linalg.lstsq(design[fast].reshape(-1, 3), linear_mps2[fast].reshape(-1), rcond=None)
+    return design @ lever
