@@ -114,7 +114,7 @@ def test_heading_follows_path_tangent_while_walking():
 
 
 def test_steps_gait_modulates_speed():
-    truth = simulate("direct", seed=6, gait="steps").truth
+    truth = simulate("direct", seed=6, gait="steps", trunk=False).truth
     bout = max(truth.bouts, key=lambda b: b["end"] - b["start"])
     inside = (truth.t > bout["start"]) & (truth.t < bout["end"])
     m = inside & (truth.speed > 0.0)

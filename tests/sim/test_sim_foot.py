@@ -83,10 +83,11 @@ def test_simulate_checks_mount_and_gyro():
         simulate("direct", seed=1, mount="hat")
     assert error.value.field == "mount"
     with pytest.raises(InputError) as error:
-        simulate("direct", seed=1, gyro=True)
-    assert error.value.field == "gyro"
+        simulate("direct", seed=1, mount="foot", wear="belt")
+    assert error.value.field == "wear"
     body = simulate("direct", seed=1)
     assert body.calibration.mount == "body" and body.recording.gyro_radps is None
+    assert simulate("direct", seed=1, gyro=True).recording.gyro_radps is not None  # a gyroscope in clothing
 
 
 @pytest.mark.parametrize("scenario", ["direct", "lapping"])

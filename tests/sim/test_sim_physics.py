@@ -95,7 +95,11 @@ def test_sensor_forces_match_numerical_second_derivative():
 
 
 def _orientation(kin, mount):
-    return _rot_z(kin.yaw) @ _rot_axis(kin.axis, kin.tilt) @ mount
+    if kin.trunk is None:
+        return _rot_z(kin.yaw) @ _rot_axis(kin.axis, kin.tilt) @ mount
+    roll, pitch = kin.trunk.roll[0], kin.trunk.pitch[0]  # a real trunk's gait: G = Rx(roll) Ry(pitch)
+    gait = _rot_axis(np.zeros_like(roll), roll) @ _rot_axis(np.full_like(pitch, np.pi / 2), pitch)
+    return _rot_z(kin.yaw) @ gait @ _rot_axis(kin.axis, kin.tilt) @ mount
 
 
 @pytest.mark.parametrize("scenario", ["pacing", "lapping", "fall"])

@@ -14,16 +14,63 @@ and sensor ``i`` at ``r_i`` (board frame) reads
 ``f_i = R^T(p'' - g) + A x r_i + W x (W x r_i)`` with ``W = R^T w``,
 ``A = R^T alpha`` in board axes (the misalignment of sensor 2 is applied by
 the ADC model).  All derivatives are analytic.
+
+The *trunk* gait (:attr:`Gait.trunk`, measured on real lower backs, see
+:data:`TRUNK_GAIT`) separates the trunk from its path: the person walks along
+the planned direction φ while the trunk yaws ``ψ = φ + δ`` with a sway δ once
+per stride, the position sways sideways by ``l`` once per stride
+(``p = p_path + l n(φ)``, ``n = (-sin φ, cos φ)``), and the trunk pitches once
+per step and rolls once per stride, ``R = Rz(ψ) @ G @ Ru(θ) @ M`` with
+``G = Rx(ρ) @ Ry(β)`` in the heading frame.  Then, with
+``A_e = v' - 2 l' φ' - l φ''`` and ``A_n = v φ' + l'' - l φ'^2`` (the path
+and sway acceleration along and across the path)::
+
+    F_h = (A_e cos δ + A_n sin δ, -A_e sin δ + A_n cos δ, d2z/dt2 + g)
+    w_h = dpsi/dt z + w_G + G dtheta/dt u
+    a_h = d2psi/dt2 z + a_G + G d2theta/dt2 u + w_G x (G dtheta/dt u) + dpsi/dt z x (w_h - dpsi/dt z)
+
+where ``w_G = (ρ', β' cos ρ, β' sin ρ)`` and ``a_G`` its derivative.  The
+gyroscope of an IMU board reads ``W = R^T w`` (:func:`angular_rate`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import os
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 from carewatch.sim.plan import Plan
+
+TRUNK_GAIT = os.environ.get("CAREWATCH_SIM_TRUNK", "0") == "1"
+"""Default of :meth:`Gait.draw`'s ``trunk``: the trunk sways relative to its path (see :class:`Gait`).
+
+Off (the classic gait) unless ``CAREWATCH_SIM_TRUNK=1``: with it on, pipeline tests of the quick suite fail
+(pipeline bugs a real trunk shows; ``CAREWATCH_SIM_TRUNK=1 ./scripts/test.sh --fast`` lists them).  Flip it
+to on when the pipeline handles a real trunk.
+"""
+
+# Measured on the lower-back IMU of the real uturn walks (92 straight legs of 8 subjects, strapdown
+# integration, amplitudes of the fundamental; p10-p90 [median]): trunk yaw at stride rate 1.0-5.4° [3.3°],
+# lateral position at stride rate 1.0-2.7 cm [1.7], vertical at step rate 1.0-2.3 cm [1.6] (2-4.6 cm peak
+# to peak), forward surge 0.7-1.5 cm [1.1], pitch at step rate 0.3-1.7° [0.9], roll at stride rate
+# 1.0-3.3° [2.3]; walking 0.83-1.21 m/s at 1.57-2.07 steps/s.  Phases (mean, resultant length): yaw lags the
+# lateral position by 116° (0.65), roll follows it by -11° (0.78), the forward surge leads the vertical
+# position by 112° (0.85), pitch (forward) lags it by 46° (0.57).
+TRUNK_REFERENCE_SPEED_MPS = 1.0
+"""The trunk amplitudes below are at this speed (the measured legs' median); they scale with the speed."""
+TRUNK_SURGE_M = (0.007, 0.015)
+TRUNK_YAW_RAD = (float(np.deg2rad(2.0)), float(np.deg2rad(5.0)))
+TRUNK_LATERAL_M = (0.01, 0.027)
+TRUNK_BOUNCE_M = (0.01, 0.023)
+TRUNK_PITCH_RAD = (float(np.deg2rad(0.3)), float(np.deg2rad(1.7)))
+TRUNK_ROLL_RAD = (float(np.deg2rad(1.0)), float(np.deg2rad(3.3)))
+TRUNK_PHASE_JITTER_RAD = float(np.deg2rad(30.0))
+YAW_LAGS_LATERAL_RAD = float(np.deg2rad(116.0))
+ROLL_LAGS_LATERAL_RAD = float(np.deg2rad(11.0))
+VERTICAL_LAGS_SURGE_RAD = float(np.deg2rad(112.0))
+PITCH_LAGS_VERTICAL_RAD = float(np.deg2rad(46.0))
 
 
 @dataclass(frozen=True)
@@ -31,7 +78,18 @@ class Gait:
     """Walking style on top of the planned speed and heading.
 
     Amplitudes scale with the planned speed relative to
-    ``reference_speed_mps`` so they vanish when the person stops.
+    ``reference_speed_mps`` so they vanish when the person stops.  Waves:
+    the speed ``v (1 + speed_modulation sin w)`` with ``w = 2 pi step_hz t +
+    phase_rad`` (a forward surge once per step), the bounce
+    ``bounce_m sin(w + bounce_phase_rad)``; without ``trunk`` the yaw ψ
+    that the path follows sways by ``sway_rad sin(w / 2)``.
+
+    With ``trunk`` (a real trunk) the path keeps the planned direction φ and
+    the trunk sways relative to it: yaw ``ψ = φ + sway_rad sin(w / 2 +
+    sway_phase_rad)``, position ``lateral_m sin(w / 2 + lateral_phase_rad)``
+    across the path, roll ``roll_rad sin(w / 2 + roll_phase_rad)`` about the
+    trunk's forward axis and pitch ``pitch_rad sin(w + pitch_phase_rad)``
+    about its lateral axis.
     """
 
     step_hz: float = 1.8
@@ -40,19 +98,83 @@ class Gait:
     sway_rad: float = 0.0
     phase_rad: float = 0.0
     reference_speed_mps: float = 0.8
+    trunk: bool = False
+    lateral_m: float = 0.0
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+    bounce_phase_rad: float = 0.0
+    sway_phase_rad: float = 0.0
+    lateral_phase_rad: float = 0.0
+    pitch_phase_rad: float = 0.0
+    roll_phase_rad: float = 0.0
 
     @classmethod
-    def draw(cls, kind: str, rng: np.random.Generator) -> Gait:
-        """``smooth``: constant cruise; ``steps``: ±20–30 % speed at 1.6–2 Hz."""
+    def draw(cls, kind: str, rng: np.random.Generator, *, trunk: bool | None = None) -> Gait:
+        """``smooth``: constant cruise; ``steps``: ±20–30 % speed at 1.6–2 Hz.
+
+        ``trunk`` (default :data:`TRUNK_GAIT`): the ``steps`` gait of a real
+        trunk, drawn from the ranges measured on real lower backs (the
+        ``TRUNK_*`` constants, amplitudes at 1 m/s: a surge of 0.7–1.5 cm,
+        i.e. ±7–17 % speed) after the classic draws, so the step rate and
+        phase of a seed are those of its classic gait.
+        """
         if kind == "smooth":
             return cls()
-        return cls(
+        gait = cls(
             step_hz=float(rng.uniform(1.6, 2.0)),
             speed_modulation=float(rng.uniform(0.2, 0.3)),
             bounce_m=float(rng.uniform(0.015, 0.025)),
             sway_rad=float(rng.uniform(0.03, 0.06)),
             phase_rad=float(rng.uniform(0.0, 2.0 * np.pi)),
         )
+        if not (TRUNK_GAIT if trunk is None else trunk):
+            return gait
+        lateral_phase = float(rng.uniform(0.0, 2.0 * np.pi))
+        # The surge -(v m / omega) cos(w) has phase -pi/2; the vertical lags it.
+        bounce_phase = -np.pi / 2.0 - VERTICAL_LAGS_SURGE_RAD
+
+        def jitter() -> float:
+            return float(rng.uniform(-TRUNK_PHASE_JITTER_RAD, TRUNK_PHASE_JITTER_RAD))
+
+        omega = 2.0 * np.pi * gait.step_hz
+        return replace(
+            gait,
+            trunk=True,
+            reference_speed_mps=TRUNK_REFERENCE_SPEED_MPS,
+            speed_modulation=float(rng.uniform(*TRUNK_SURGE_M) * omega / TRUNK_REFERENCE_SPEED_MPS),
+            sway_rad=float(rng.uniform(*TRUNK_YAW_RAD)),
+            lateral_m=float(rng.uniform(*TRUNK_LATERAL_M)),
+            bounce_m=float(rng.uniform(*TRUNK_BOUNCE_M)),
+            pitch_rad=float(rng.uniform(*TRUNK_PITCH_RAD)),
+            roll_rad=float(rng.uniform(*TRUNK_ROLL_RAD)),
+            lateral_phase_rad=lateral_phase,
+            sway_phase_rad=lateral_phase - YAW_LAGS_LATERAL_RAD + jitter(),
+            roll_phase_rad=lateral_phase - ROLL_LAGS_LATERAL_RAD + jitter(),
+            bounce_phase_rad=float(bounce_phase + jitter()),
+            pitch_phase_rad=float(bounce_phase - PITCH_LAGS_VERTICAL_RAD + jitter()),
+        )
+
+
+@dataclass
+class Trunk:
+    """What a real trunk adds (:attr:`Gait.trunk`): path direction, lateral sway, gait pitch and roll.
+
+    Each is a ``(value, rate, acceleration)`` triple of arrays.
+
+    Attributes
+    ----------
+    path : tuple of numpy.ndarray
+        Direction φ of the walking path in rad (the trunk yaw is ``Kinematics.yaw``).
+    lateral : tuple of numpy.ndarray
+        Sideways position of the board centre relative to the path, m (left positive).
+    roll, pitch : tuple of numpy.ndarray
+        Trunk roll ρ about its forward axis and pitch β about its lateral axis, rad.
+    """
+
+    path: tuple[np.ndarray, np.ndarray, np.ndarray]
+    lateral: tuple[np.ndarray, np.ndarray, np.ndarray]
+    roll: tuple[np.ndarray, np.ndarray, np.ndarray]
+    pitch: tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 @dataclass
@@ -73,6 +195,8 @@ class Kinematics:
         Direction of the posture axis in the heading frame (rad).
     moving : numpy.ndarray
         True where the board translates or rotates.
+    trunk : Trunk or None
+        A real trunk's sway relative to its path (None: the trunk follows the path).
     """
 
     speed: np.ndarray
@@ -86,11 +210,19 @@ class Kinematics:
     tilt_accel: np.ndarray
     axis: np.ndarray
     moving: np.ndarray
+    trunk: Trunk | None = None
+
+    def ground_speed(self) -> np.ndarray:
+        """Horizontal speed of the board centre, m/s (with a trunk's lateral sway: ``|p'|``)."""
+        if self.trunk is None:
+            return self.speed
+        (_, path_rate, _), (lat, lat_rate, _) = self.trunk.path, self.trunk.lateral
+        return np.hypot(self.speed - lat * path_rate, lat_rate)
 
 
 def _modulated(
     base: tuple[np.ndarray, ...], amplitude: float, wave_rad: np.ndarray, omega: float
-) -> tuple[np.ndarray, ...]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``amplitude * base * sin(wave)`` and its two derivatives."""
     b, b1, b2 = base
     s, c = np.sin(wave_rad), np.cos(wave_rad)
@@ -132,11 +264,22 @@ def evaluate(plan: Plan, gait: Gait, t_s: np.ndarray) -> Kinematics:
             base[0] * gait.speed_modulation * omega * np.cos(wave)
         )
         speed = base[0] * (1.0 + gait.speed_modulation * np.sin(wave))
-    if gait.sway_rad:
+    trunk = None
+    if gait.trunk:
+        path = (yaw, yaw_rate, yaw_accel)
+        sway = _modulated(base, gait.sway_rad / ref, wave / 2.0 + gait.sway_phase_rad, omega / 2.0)
+        yaw, yaw_rate, yaw_accel = yaw + sway[0], yaw_rate + sway[1], yaw_accel + sway[2]
+        trunk = Trunk(
+            path=path,
+            lateral=_modulated(base, gait.lateral_m / ref, wave / 2.0 + gait.lateral_phase_rad, omega / 2.0),
+            roll=_modulated(base, gait.roll_rad / ref, wave / 2.0 + gait.roll_phase_rad, omega / 2.0),
+            pitch=_modulated(base, gait.pitch_rad / ref, wave + gait.pitch_phase_rad, omega),
+        )
+    elif gait.sway_rad:
         sway = _modulated(base, gait.sway_rad / ref, wave / 2.0, omega / 2.0)
         yaw, yaw_rate, yaw_accel = yaw + sway[0], yaw_rate + sway[1], yaw_accel + sway[2]
     if gait.bounce_m:
-        height_accel = height_accel + _modulated(base, gait.bounce_m / ref, wave, omega)[2]
+        height_accel = height_accel + _modulated(base, gait.bounce_m / ref, wave + gait.bounce_phase_rad, omega)[2]
     return Kinematics(
         speed=speed,
         speed_rate=speed_rate,
@@ -149,6 +292,7 @@ def evaluate(plan: Plan, gait: Gait, t_s: np.ndarray) -> Kinematics:
         tilt_accel=tilt[2],
         axis=plan.axis_at(t_s),
         moving=moving,
+        trunk=trunk,
     )
 
 
@@ -193,18 +337,71 @@ def _to_board(
     return out
 
 
+Vectors = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _heading_vectors(kin: Kinematics) -> tuple[Vectors, Vectors, Vectors]:
+    """Specific force, angular velocity and acceleration of the board centre in the heading frame."""
+    u_x, u_y = np.cos(kin.axis), np.sin(kin.axis)
+    if kin.trunk is None:
+        force_h = (kin.speed_rate, kin.speed * kin.yaw_rate, kin.vertical_accel + STANDARD_GRAVITY_MPS2)
+        omega_h = (kin.tilt_rate * u_x, kin.tilt_rate * u_y, kin.yaw_rate)
+        coupling = kin.tilt_rate * kin.yaw_rate
+        alpha_h = (kin.tilt_accel * u_x - coupling * u_y, kin.tilt_accel * u_y + coupling * u_x, kin.yaw_accel)
+        return force_h, omega_h, alpha_h
+    (phi, phi1, phi2), (lat, lat1, lat2) = kin.trunk.path, kin.trunk.lateral
+    (rho, rho1, rho2), (beta, beta1, beta2) = kin.trunk.roll, kin.trunk.pitch
+    along = kin.speed_rate - 2.0 * lat1 * phi1 - lat * phi2
+    across = kin.speed * phi1 + lat2 - lat * phi1**2
+    c, s = np.cos(kin.yaw - phi), np.sin(kin.yaw - phi)
+    force_h = (along * c + across * s, -along * s + across * c, kin.vertical_accel + STANDARD_GRAVITY_MPS2)
+    cr, sr, cb, sb = np.cos(rho), np.sin(rho), np.cos(beta), np.sin(beta)
+    omega_g = (rho1, beta1 * cr, beta1 * sr)
+    alpha_g = (rho2, beta2 * cr - rho1 * beta1 * sr, beta2 * sr + rho1 * beta1 * cr)
+    g_u = (cb * u_x, cr * u_y + sr * sb * u_x, sr * u_y - cr * sb * u_x)  # G u = Rx(rho) Ry(beta) u
+    w_u = tuple(kin.tilt_rate * g for g in g_u)
+    cross = (
+        omega_g[1] * w_u[2] - omega_g[2] * w_u[1],
+        omega_g[2] * w_u[0] - omega_g[0] * w_u[2],
+        omega_g[0] * w_u[1] - omega_g[1] * w_u[0],
+    )
+    w_q = tuple(omega_g[j] + w_u[j] for j in range(3))
+    a_q = tuple(alpha_g[j] + kin.tilt_accel * g_u[j] + cross[j] for j in range(3))
+    omega_h = (w_q[0], w_q[1], w_q[2] + kin.yaw_rate)
+    alpha_h = (a_q[0] - kin.yaw_rate * w_q[1], a_q[1] + kin.yaw_rate * w_q[0], a_q[2] + kin.yaw_accel)
+    return force_h, omega_h, alpha_h
+
+
+def _undo_gait(vectors: tuple[Vectors, ...], trunk: Trunk | None) -> tuple[Vectors, ...]:
+    """Apply ``G^T = Ry(beta)^T Rx(rho)^T`` (a trunk's gait pitch and roll) to heading-frame vectors."""
+    if trunk is None:
+        return vectors
+    cr, sr = np.cos(trunk.roll[0]), np.sin(trunk.roll[0])
+    cb, sb = np.cos(trunk.pitch[0]), np.sin(trunk.pitch[0])
+    out = []
+    for v_x, v_y, v_z in vectors:
+        w_y, w_z = cr * v_y + sr * v_z, -sr * v_y + cr * v_z
+        out.append((cb * v_x - sb * w_z, w_y, sb * v_x + cb * w_z))
+    return tuple(out)
+
+
+def _board_vectors(kin: Kinematics, mount: np.ndarray) -> list[np.ndarray]:
+    """Specific force, angular velocity ``W = R^T w`` and acceleration ``A = R^T alpha`` in board axes."""
+    return _to_board(_undo_gait(_heading_vectors(kin), kin.trunk), kin, mount)
+
+
+def angular_rate(kin: Kinematics, mount: np.ndarray) -> np.ndarray:
+    """What a gyroscope on the board reads, ``W = R^T w`` in rad/s, board axes, shape (n, 3)."""
+    return _board_vectors(kin, mount)[1]
+
+
 def specific_force(kin: Kinematics, mount: np.ndarray, separation_m: float, n_sensors: int = 2) -> np.ndarray:
     """Specific force in m/s² at each sensor, board axes, shape (n, n_sensors, 3).
 
     Sensor 1 sits at ``(+d/2, 0, 0)`` and sensor 2 at ``(-d/2, 0, 0)``
     (``d = separation_m``); both are given in board axes (no misalignment).
     """
-    u_x, u_y = np.cos(kin.axis), np.sin(kin.axis)
-    force_h = (kin.speed_rate, kin.speed * kin.yaw_rate, kin.vertical_accel + STANDARD_GRAVITY_MPS2)
-    omega_h = (kin.tilt_rate * u_x, kin.tilt_rate * u_y, kin.yaw_rate)
-    coupling = kin.tilt_rate * kin.yaw_rate
-    alpha_h = (kin.tilt_accel * u_x - coupling * u_y, kin.tilt_accel * u_y + coupling * u_x, kin.yaw_accel)
-    force, w, a = _to_board((force_h, omega_h, alpha_h), kin, mount)
+    force, w, a = _board_vectors(kin, mount)
     half = separation_m / 2.0
     lever = np.empty_like(force)
     lever[:, 0] = -(w[:, 1] ** 2 + w[:, 2] ** 2) * half
@@ -222,6 +419,9 @@ def integrate_path(
 ) -> tuple[np.ndarray, np.ndarray, tuple]:
     """Horizontal position (m) by 4th-order (Hermite) integration of velocity.
 
+    With a trunk (:class:`Trunk`) the path's velocity is integrated and the
+    lateral sway added to it.
+
     Parameters
     ----------
     kin : Kinematics
@@ -237,10 +437,11 @@ def integrate_path(
     tuple
         ``x_m``, ``y_m`` and the carry for the next chunk.
     """
-    cos, sin = np.cos(kin.yaw), np.sin(kin.yaw)
+    direction, turn_rate = (kin.yaw, kin.yaw_rate) if kin.trunk is None else kin.trunk.path[:2]
+    cos, sin = np.cos(direction), np.sin(direction)
     vx, vy = kin.speed * cos, kin.speed * sin
-    ax = kin.speed_rate * cos - kin.speed * kin.yaw_rate * sin
-    ay = kin.speed_rate * sin + kin.speed * kin.yaw_rate * cos
+    ax = kin.speed_rate * cos - kin.speed * turn_rate * sin
+    ay = kin.speed_rate * sin + kin.speed * turn_rate * cos
     if carry is None:
         carry = (0.0, 0.0, vx[0], vy[0], ax[0], ay[0])
     x0, y0, pvx, pvy, pax, pay = carry
@@ -250,4 +451,8 @@ def integrate_path(
         a_prev = np.concatenate([[pa], a[:-1]])
         inc = dt_s / 2.0 * (v_prev + v) + dt_s**2 / 12.0 * (a_prev - a)
         out.append(p0 + np.cumsum(inc))
-    return out[0], out[1], (out[0][-1], out[1][-1], vx[-1], vy[-1], ax[-1], ay[-1])
+    carry = (out[0][-1], out[1][-1], vx[-1], vy[-1], ax[-1], ay[-1])
+    if kin.trunk is None:
+        return out[0], out[1], carry
+    lateral = kin.trunk.lateral[0]  # the sideways sway, exact, on top of the path
+    return out[0] - lateral * sin, out[1] + lateral * cos, carry

@@ -12,13 +12,21 @@ from carewatch.signal.patterns import classify_recording
 from carewatch.signal.types import MOUNTS, NOMINAL_SAMPLING_HZ, Calibration, Recording
 from carewatch.sim.board import CAL_GAIN_ERROR, BoardErrors
 from carewatch.sim.foot import FootGait, foot_motion
-from carewatch.sim.motion import Gait, evaluate, integrate_path, mount_matrix, specific_force
+from carewatch.sim.motion import Gait, angular_rate, evaluate, integrate_path, mount_matrix, specific_force
 from carewatch.sim.plan import Plan
 from carewatch.sim.scenarios import DEFAULT_DURATION_S, SCENARIOS, VARIANTS, build_plan
 from carewatch.sim.truth import Truth, find_bouts
 
 CHUNK_SAMPLES = 1 << 18
 GAITS = ("smooth", "steps")
+WEARS = ("flat", "belt")
+"""How a body-mount board is worn: ``flat`` (its normal vertical, as in a breast pocket lying flat: the
+project's classic mount) or ``belt`` (upright on a belt, its normal horizontal, sensors across the back)."""
+BELT = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+"""Board -> body rotation of a board upright on the back: x to the right, y up, the normal backwards."""
+BELT_LEAN_MAX_RAD = float(np.deg2rad(30.0))
+"""Largest lean of a belt board (real lower-back IMUs: 2.5-30° from vertical, p10-p90, median 15°)."""
+BELT_SIDE_MAX_RAD = float(np.deg2rad(5.0))
 
 
 @dataclass
@@ -51,11 +59,14 @@ def _check(
     mount: str = "body",
     gyro: bool = False,
     variant: str = "classic",
+    wear: str = "flat",
 ) -> None:
+    if wear not in WEARS:
+        raise InputError(f"unknown wear {wear!r}; choose one of {', '.join(WEARS)}", field="wear")
+    if wear != "flat" and mount != "body":
+        raise InputError("a belt is a body mount (clothing)", field="wear")
     if mount not in MOUNTS:
         raise InputError(f"unknown mount {mount!r}; choose one of {', '.join(MOUNTS)}", field="mount")
-    if gyro and mount != "foot":
-        raise InputError("a gyroscope is simulated on the foot mount only", field="gyro")
     if mount == "foot" and duration_s > FOOT_MAX_DURATION_S:
         raise InputError(
             f"the foot model simulates at most {FOOT_MAX_DURATION_S / 3600:g} h at once "
@@ -99,7 +110,15 @@ class Setup:
 
 
 def prepare(
-    scenario: str, seed: int, duration_s: float, gait: str, mount_yaw_rad: float | None = None, variant: str = "classic"
+    scenario: str,
+    seed: int,
+    duration_s: float,
+    gait: str,
+    mount_yaw_rad: float | None = None,
+    variant: str = "classic",
+    *,
+    trunk: bool | None = None,
+    wear: str = "flat",
 ) -> Setup:
     """Movement plan, gait and mounting rotation for a seed.
 
@@ -107,7 +126,10 @@ def prepare(
     noise and the calibration error, in that order; ``foot_rng`` draws the
     foot model (a seventh stream, so body-mount simulations stay as they were).
     ``mount_yaw_rad`` None: drawn uniformly when the variant wears the board
-    at any yaw, else 0.
+    at any yaw, else 0.  ``trunk``: the gait of a real trunk
+    (:meth:`carewatch.sim.motion.Gait.draw`; None: its default).  ``wear``
+    ``belt``: the board upright on the back (:data:`BELT`), leaning by up to
+    30° and tilted sideways by up to 5°, at ``mount_yaw_rad`` around the waist.
     """
     plan_rng, gait_rng, mount_rng, *rngs, foot_rng = (
         np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(7)
@@ -117,7 +139,12 @@ def prepare(
     roll, pitch = mount_rng.uniform(-style.mount_tilt_max_rad, style.mount_tilt_max_rad, 2)
     if mount_yaw_rad is None:
         mount_yaw_rad = float(mount_rng.uniform(-np.pi, np.pi)) if style.random_mount_yaw else 0.0
-    return Setup(plan, Gait.draw(gait, gait_rng), mount_matrix(roll, pitch, mount_yaw_rad), tuple(rngs), foot_rng)
+    board_mount = mount_matrix(roll, pitch, mount_yaw_rad)
+    if wear == "belt":
+        side = mount_rng.uniform(-BELT_SIDE_MAX_RAD, BELT_SIDE_MAX_RAD)
+        lean = mount_rng.uniform(-BELT_LEAN_MAX_RAD, BELT_LEAN_MAX_RAD)
+        board_mount = mount_matrix(side, lean, mount_yaw_rad) @ BELT
+    return Setup(plan, Gait.draw(gait, gait_rng, trunk=trunk), board_mount, tuple(rngs), foot_rng)
 
 
 def simulate(
@@ -135,6 +162,8 @@ def simulate(
     gyro: bool = False,
     variant: str = "classic",
     board: str | None = None,
+    trunk: bool | None = None,
+    wear: str = "flat",
 ) -> Simulation:
     """Simulate one board worn by a person following ``scenario``.
 
@@ -150,6 +179,19 @@ def simulate(
     gait : {"steps", "smooth"}
         ``smooth`` walks at constant cruise speed; ``steps`` adds ±20–30 %
         speed modulation at 1.6–2 Hz, ~2 cm vertical bounce and yaw sway.
+    trunk : bool, optional
+        ``steps`` as a real trunk walks (default
+        :data:`carewatch.sim.motion.TRUNK_GAIT`): the trunk's yaw sways
+        2–5° once per stride relative to a path that does not sway with it,
+        the position sways 1–2.8 cm sideways once per stride, the trunk
+        pitches 0.3–1.7° per step and rolls 1–3.3° per stride, the bounce is
+        1–2.3 cm (amplitudes measured on real lower backs,
+        :mod:`carewatch.sim.motion`).  The truth's speed is then the board
+        centre's ``|p'|``, its heading the trunk's yaw.
+    wear : {"flat", "belt"}
+        Body mount: ``flat`` lies with its normal vertical; ``belt`` stands
+        upright on a belt (normal horizontal, sensors across the back), leaning
+        up to 30° (:func:`prepare`).
     n_sensors : {1, 2}
         Number of 3-axis accelerometers (sensor 1 at ``+d/2``); with one
         sensor the recording and calibration carry ``separation_m=None``.
@@ -169,8 +211,9 @@ def simulate(
         heel strike, pitch and roll of the swing, toe-out), and the truth is
         the foot's path and speed.
     gyro : bool
-        Foot mount: also record the board's gyroscope (an IMU board), with
-        0.01 rad/s of noise and an offset of up to 0.03 rad/s per axis.
+        Also record the board's gyroscope (an IMU board), with 0.01 rad/s of
+        noise and an offset of up to 0.03 rad/s per axis; on the body it reads
+        ``W = R^T w`` of the trunk (:func:`carewatch.sim.motion.angular_rate`).
     variant : {"classic", "hard"}
         Scenario variant (:data:`carewatch.sim.scenarios.VARIANTS`):
         ``hard`` turns on the spot before every leg, laps ellipses 1–3
@@ -179,8 +222,9 @@ def simulate(
     board : {"pair", "single", "imu"}, optional
         The board kind (default: the pair, or the single board when
         ``n_sensors`` is 1).  ``imu`` is the IMU slipper board
-        (:data:`carewatch.signal.boards.IMU`): the foot mount with the
-        gyroscope at the part's own rate (unless ``sampling_hz`` says
+        (:data:`carewatch.signal.boards.IMU`): on the foot (or in clothing with
+        ``mount="body"``, its accelerometer at the board centre), with the
+        gyroscope, at the part's own rate (unless ``sampling_hz`` says
         otherwise), ±16 g and ±2000 °/s quantised to 16 bits, with offsets of
         up to 40 mg and 0.03 rad/s and ±1 % sensitivity errors;
         ``recording.samples`` are its accelerometer counts and
@@ -200,15 +244,15 @@ def simulate(
     if board is not None and board not in BoardKind.__members__.values():
         raise InputError(f"unknown board {board!r}; choose one of {', '.join(BoardKind)}", field="board")
     if board == BoardKind.IMU:
-        if mount != "foot":
-            raise InputError("the IMU board is simulated on the foot mount (a slipper)", field="board")
         n_sensors, gyro = 1, True
         sampling_hz = IMU.sampling_hz if sampling_hz is None else sampling_hz
     elif board is not None:
         n_sensors = board_spec(board).accelerometers
     sampling_hz = NOMINAL_SAMPLING_HZ if sampling_hz is None else sampling_hz
-    _check(scenario, seed, duration_s, gait, n_sensors, sampling_hz, separation_m, mount, gyro, variant)
-    setup = prepare(scenario, seed, duration_s, gait, mount_yaw_rad, variant)
+    _check(scenario, seed, duration_s, gait, n_sensors, sampling_hz, separation_m, mount, gyro, variant, wear)
+    if mount == "foot":
+        trunk = False  # the foot model walks its own steps along the body's path (sim.foot)
+    setup = prepare(scenario, seed, duration_s, gait, mount_yaw_rad, variant, trunk=trunk, wear=wear)
     board_rng, noise_rng, cal_rng = setup.rngs
     errors = BoardErrors.ideal(n_sensors) if ideal else BoardErrors.draw(n_sensors, board_rng)
     plan, walk, board_mount = setup.plan, setup.gait, setup.mount
@@ -218,20 +262,36 @@ def simulate(
     samples = np.empty((n, n_sensors, 3), dtype=np.int16)
     speed, x, y, heading = (np.empty(n) for _ in range(4))
     still = np.empty(n, dtype=bool)
+    imu = board == BoardKind.IMU
+    body_gyro = np.empty((n, 3)) if gyro and mount == "body" else None
+    imu_force = np.empty((n, 1, 3)) if imu and mount == "body" else None
     carry = None
     for lo in range(0, n, CHUNK_SAMPLES):
         hi = min(n, lo + CHUNK_SAMPLES)
         kin = evaluate(plan, walk, t[lo:hi])
-        if mount == "body":
+        if imu_force is not None:  # the IMU's accelerometer sits at the board centre
+            imu_force[lo:hi] = specific_force(kin, board_mount, 0.0, 1)
+        elif mount == "body":
             force = specific_force(kin, board_mount, separation_m, n_sensors)
             samples[lo:hi] = errors.to_counts(force, noise_rng)
+        if body_gyro is not None:
+            body_gyro[lo:hi] = angular_rate(kin, board_mount)
         x[lo:hi], y[lo:hi], carry = integrate_path(kin, 1.0 / sampling_hz, carry)
-        speed[lo:hi] = kin.speed
+        speed[lo:hi] = kin.ground_speed()
         heading[lo:hi] = (kin.yaw + np.pi) % (2.0 * np.pi) - np.pi
         still[lo:hi] = ~kin.moving
 
     rate = None
     imu_counts = imu_part = None
+    if body_gyro is not None:
+        bias = setup.foot_rng.uniform(-FOOT_GYRO_BIAS_RADPS, FOOT_GYRO_BIAS_RADPS, 3)
+        rate = body_gyro + bias + noise_rng.normal(0.0, FOOT_GYRO_NOISE_RADPS, body_gyro.shape)
+        if imu_force is not None:
+            acc = imu_force + noise_rng.normal(0.0, IMU_NOISE_MPS2, (n, 1, 3))
+            imu_part = _imu_errors(board_rng)
+            imu_counts = IMU.counts_from_si(acc, rate, imu_part)
+            samples = imu_counts[:, :3].reshape(n, 1, 3)
+            rate = IMU.recording(t, imu_counts, IMU.nominal_calibration(mount="body")).gyro_radps
     if mount == "foot":
         turning = np.abs(np.gradient(np.unwrap(heading), 1.0 / sampling_hz)) > FOOT_TURN_RADPS
         foot = foot_motion(
@@ -285,6 +345,10 @@ def simulate(
         meta={"scenario": scenario, "seed": seed, "gait": gait, "ideal": ideal, "mount": mount, "variant": variant},
         gyro_radps=rate,
     )
+    if walk.trunk:
+        recording.meta["trunk"] = True
+    if wear != "flat":
+        recording.meta["wear"] = wear
     if imu_counts is not None and imu_part is not None:
         recording.meta["board"] = BoardKind.IMU.value
         # The admin's accelerometer calibration is as good as the pair's (the wizard's six poses); the
