@@ -56,3 +56,20 @@ def test_cli_one_sensor_options(tmp_path):
 def test_cli_unknown_scenario_exits_2(tmp_path, capsys):
     assert main(["simulate", "--scenario", "jog", "--out-dir", str(tmp_path)]) == 2
     assert "unknown scenario" in capsys.readouterr().err
+
+
+def test_cli_imu_board_on_a_belt_with_a_real_trunk(tmp_path):
+    out = tmp_path / "belt"
+    args = ["simulate", "--scenario", "pacing", "--seed", "2", "--duration-s", "20", "--board", "imu"]
+    assert main([*args, "--mount", "body", "--wear", "belt", "--trunk", "--out-dir", str(out)]) == 0
+    lines = (out / "recording.csv").read_text().splitlines()
+    assert lines[0] == "t,ax,ay,az,gx,gy,gz"
+    cal = json.loads((out / "calibration.json").read_text())
+    assert cal["mount"] == "body" and cal["sampling_hz"] == 104.0
+    data = np.loadtxt(out / "recording.csv", delimiter=",", skiprows=1)
+    sim = simulate("pacing", seed=2, duration_s=20, board="imu", mount="body", wear="belt", trunk=True)
+    np.testing.assert_allclose(data[:, 4:], sim.recording.gyro_radps, atol=1e-6)
+    assert abs(data[:50, 2].mean()) > 0.85 * 9.81  # upright: gravity along the board's y
+    slipper = tmp_path / "slipper"  # --board imu alone is still the slipper board
+    assert main([*args, "--out-dir", str(slipper)]) == 0
+    assert json.loads((slipper / "calibration.json").read_text())["mount"] == "foot"

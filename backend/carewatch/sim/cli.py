@@ -14,7 +14,7 @@ from carewatch.signal.boards import BoardKind
 from carewatch.signal.calibration import counts_to_mps2
 from carewatch.signal.types import MOUNTS
 from carewatch.sim.scenarios import SCENARIOS, VARIANTS
-from carewatch.sim.simulation import Simulation, simulate
+from carewatch.sim.simulation import WEARS, Simulation, simulate
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -40,19 +40,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--mount",
         choices=MOUNTS,
-        default="body",
-        help="body: rigid board on the walker (clothing); foot: in a slipper (stance, heel strike, swing)",
+        default=None,
+        help="body: rigid board on the walker (clothing); foot: in a slipper (stance, heel strike, swing); "
+        "default body, or foot for --board imu",
+    )
+    parser.add_argument(
+        "--wear",
+        choices=WEARS,
+        default="flat",
+        help="body mount: flat (normal vertical) or belt (upright on the back, normal horizontal, leaning up to 30°)",
+    )
+    parser.add_argument(
+        "--trunk",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="steps as a real trunk walks: yaw sway relative to the path, lateral sway, pitch and roll "
+        "(default: CAREWATCH_SIM_TRUNK=1 turns it on)",
     )
     parser.add_argument(
         "--gyro",
         action="store_true",
-        help="foot mount: an IMU board; recording.csv is then t,ax,ay,az,gx,gy,gz in m/s² and rad/s",
+        help="add a gyroscope (an IMU board); recording.csv is then t,ax,ay,az,gx,gy,gz in m/s² and rad/s",
     )
     parser.add_argument(
         "--board",
         choices=[k.value for k in BoardKind],
-        help="board kind (default: by --sensors and --gyro); imu: the IMU slipper board (foot mount, 104 Hz, "
-        "±16 g, ±2000 °/s), written as an IMU file with its calibration",
+        help="board kind (default: by --sensors and --gyro); imu: the IMU board (104 Hz, ±16 g, ±2000 °/s; in a "
+        "slipper unless --mount body), written as an IMU file with its calibration",
     )
     parser.add_argument("--out-dir", required=True, type=Path)
     parser.set_defaults(func=run)
@@ -94,10 +108,12 @@ def run(args: argparse.Namespace) -> int:
         gait=args.gait,
         n_sensors=args.sensors,
         separation_m=args.separation_m,
-        mount="foot" if args.board == BoardKind.IMU else args.mount,
+        mount=args.mount or ("foot" if args.board == BoardKind.IMU else "body"),
         gyro=args.gyro,
         variant=args.variant,
         board=args.board,
+        trunk=args.trunk,
+        wear=args.wear,
     )
     imu_file = args.gyro or sim.board == BoardKind.IMU
     out = args.out_dir
