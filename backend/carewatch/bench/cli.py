@@ -65,6 +65,17 @@ def bench_foot(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_trunk(args: argparse.Namespace) -> int:
+    from carewatch.bench.trunk import default_uturn_root, run_trunk_bench
+
+    root = Path(args.data) if args.data else default_uturn_root()
+    if root is None or not (root / "index.json").is_file():
+        raise InputError(f"uturn recordings not found: {root} (give --data DIR)", field="--data")
+    report = run_trunk_bench(root, seed=args.seed)
+    _emit(report.pop("markdown"), report, args)
+    return 0
+
+
 def bench_patterns(args: argparse.Namespace) -> int:
     from carewatch.bench.patterns import default_uturn_root, run_patterns_bench
 
@@ -187,6 +198,12 @@ def register(subparsers) -> None:
     )
     foot.add_argument("--json", help="also write the figures as JSON")
     foot.set_defaults(func=bench_foot)
+
+    trunk = parts.add_parser("trunk", help="body mount on real lower-back walks: the IMU board and the emulated pair")
+    trunk.add_argument("--data", help="out-and-back walks (default: ../shared/data/uturn beside the repository)")
+    trunk.add_argument("--seed", type=int, default=1, help="seeds the emulated pair's offsets, gains and noise")
+    trunk.add_argument("--json", help="also write the figures as JSON")
+    trunk.set_defaults(func=bench_trunk)
 
     patterns = parts.add_parser(
         "patterns", help="travel labels on real out-and-back walks and simulation: confusion and confidence reliability"

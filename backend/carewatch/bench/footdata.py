@@ -155,15 +155,28 @@ def _lowpass(x: np.ndarray, fs: float, cutoff_hz: float) -> np.ndarray:
     return sosfiltfilt(sos, x, axis=0)
 
 
-def emulate_board(foot: FootRecording, *, seed: int, spec: BoardSpec = BoardSpec()) -> EmulatedBoard:
+def emulate_board(
+    foot: FootRecording,
+    *,
+    seed: int,
+    spec: BoardSpec = BoardSpec(),
+    axes: np.ndarray | None = None,
+    mount: str = "foot",
+) -> EmulatedBoard:
     """The two-accelerometer board's counts for the real motion of ``foot``.
 
     Parameters
     ----------
     foot : FootRecording
+        The real motion (any IMU: a foot, a lower back).
     seed : int
         Seeds the board's offsets, gains, misalignment and noise.
     spec : BoardSpec
+    axes : ndarray, shape (3, 3), optional
+        Rows: the board's x (the pair's direction), y and z in sensor
+        coordinates; default: along the foot (:func:`board_axes`).
+    mount : str
+        The calibration document's mount.
 
     Returns
     -------
@@ -172,8 +185,8 @@ def emulate_board(foot: FootRecording, *, seed: int, spec: BoardSpec = BoardSpec
     """
     rng = np.random.default_rng(seed)
     fs = foot.sampling_hz
-    long_axis = foot_long_axis(foot.gyro_radps)
-    axes = board_axes(long_axis)
+    long_axis = foot_long_axis(foot.gyro_radps) if axes is None else np.asarray(axes[0], dtype=float)
+    axes = board_axes(long_axis) if axes is None else np.asarray(axes, dtype=float)
     force = _lowpass(foot.acc_mps2 @ axes.T, fs, spec.bandwidth_hz)
     rate = _lowpass(foot.gyro_radps @ axes.T, fs, spec.bandwidth_hz)
     angular_acc = np.gradient(rate, 1.0 / fs, axis=0)
@@ -205,7 +218,7 @@ def emulate_board(foot: FootRecording, *, seed: int, spec: BoardSpec = BoardSpec
         separation_m=spec.separation_m,
         sampling_hz=spec.sampling_hz,
         source="emulated",
-        mount="foot",
+        mount=mount,
     )
     t = foot.t[0] + np.arange(n) / spec.sampling_hz
     recording = Recording(

@@ -9,6 +9,7 @@ acceleration) removes both; the direction of that vector is the board's tilt.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 from carewatch.signal.windows import lowpass, mask_from_runs
@@ -167,6 +168,36 @@ def track_gravity(
     return gravity, transition
 
 
+def relative_attitudes(gyro_radps: np.ndarray, sampling_hz: float) -> Rotation:
+    """Board attitude at every sample relative to the first one, from its angular rate.
+
+    ``C[k] = R_0 R_1 … R_{k-1}`` with ``R_i`` the rotation over sample ``i``
+    (``exp(w_i / fs)``, board frame); a vector fixed in the world reads
+    ``C[t]ᵀ C[a] v_a`` at ``t`` if it read ``v_a`` at ``a``.  The product is a
+    parallel prefix scan (log2 n vectorised compositions), exact where the
+    first-order sum of rates is not: a leaning trunk that turns 180° about the
+    vertical keeps its lean in the board frame, a summed rate would not.
+
+    Parameters
+    ----------
+    gyro_radps : ndarray, shape (n, 3)
+        Angular rate, offset removed, board frame, rad/s.
+    sampling_hz : float
+
+    Returns
+    -------
+    scipy.spatial.transform.Rotation, n rotations
+    """
+    n = len(gyro_radps)
+    steps = Rotation.from_rotvec(np.vstack([np.zeros((1, 3)), gyro_radps[:-1] / sampling_hz])).as_quat()
+    shift = 1
+    while shift < n:
+        combined = (Rotation.from_quat(steps[:-shift]) * Rotation.from_quat(steps[shift:])).as_quat()
+        steps = np.vstack([steps[:shift], combined])
+        shift *= 2
+    return Rotation.from_quat(steps)
+
+
 def gyro_gravity(
     gravity_mps2: np.ndarray,
     gyro_radps: np.ndarray,
@@ -174,21 +205,16 @@ def gyro_gravity(
     sampling_hz: float,
     *,
     keep: np.ndarray | None = None,
-    iterations: int = 6,
 ) -> np.ndarray:
     """Gravity in the board frame between anchors, carried by a gyroscope.
 
     Between rests a walking trunk leans forward and pitches and rolls at
     every step: gravity moves in the board frame by a few degrees, which
     the interpolation between rests misses (1° is 0.17 m/s² read as
-    acceleration).  The board frame sees gravity turn as ``dg/dt = -w × g``;
-    only the rate about horizontal axes moves it.  From each anchor the
-    tilt rates are integrated forward (and from the next anchor backward)
-    and the two carried vectors are blended linearly in time, which spreads
-    the gyroscope's residual offset as the baseline spreads velocity drift.
-    The step is first order in the tilt since the anchor, so the vertical
-    used to split off the turning rate is refined ``iterations`` times (a
-    U-turn with a leaning trunk would otherwise leak yaw into tilt).
+    acceleration).  From each anchor the board's attitude is carried forward
+    (and from the next anchor backward) by :func:`relative_attitudes`, and
+    the two carried vectors are blended linearly in time, which spreads the
+    gyroscope's residual offset as the baseline spreads velocity drift.
 
     Parameters
     ----------
@@ -201,8 +227,7 @@ def gyro_gravity(
     sampling_hz : float
     keep : ndarray of bool, shape (n,), optional
         Samples whose first estimate is kept (posture transitions, followed
-        by the reading: beyond a first-order step).
-    iterations : int
+        by the reading).
 
     Returns
     -------
@@ -222,27 +247,21 @@ def gyro_gravity(
         return gravity_mps2
     a_end = np.where(before >= 0, stops[np.maximum(before, 0)] - 1, -1)
     b_start = np.where(after < len(anchor_runs), starts[np.minimum(after, len(starts) - 1)], -1)
+    attitude = relative_attitudes(gyro_radps, sampling_hz)
+    fwd = gap & (a_end >= 0)
+    bwd = gap & (b_start >= 0)
+    carried_fwd = np.zeros((n, 3))
+    carried_bwd = np.zeros((n, 3))
+    if fwd.any():
+        world = attitude[a_end[fwd]].apply(gravity_mps2[a_end[fwd]])
+        carried_fwd[fwd] = attitude[index[fwd]].apply(world, inverse=True)
+    if bwd.any():
+        world = attitude[b_start[bwd]].apply(gravity_mps2[b_start[bwd]])
+        carried_bwd[bwd] = attitude[index[bwd]].apply(world, inverse=True)
     estimate = gravity_mps2.copy()
-    for _ in range(iterations):
-        up = estimate / np.maximum(np.linalg.norm(estimate, axis=1, keepdims=True), 1e-9)
-        tilt_rate = gyro_radps - np.einsum("ij,ij->i", gyro_radps, up)[:, None] * up
-        phi = np.vstack([np.zeros((1, 3)), np.cumsum(tilt_rate, axis=0)[:-1]]) / sampling_hz
-        refined = gravity_mps2.copy()
-        fwd = gap & (a_end >= 0)
-        bwd = gap & (b_start >= 0)
-        carried_fwd = np.zeros((n, 3))
-        carried_bwd = np.zeros((n, 3))
-        if fwd.any():
-            g_a = gravity_mps2[a_end[fwd]]
-            carried_fwd[fwd] = g_a - np.cross(phi[fwd] - phi[a_end[fwd]], g_a)
-        if bwd.any():
-            g_b = gravity_mps2[b_start[bwd]]
-            carried_bwd[bwd] = g_b - np.cross(phi[bwd] - phi[b_start[bwd]], g_b)
-        both = fwd & bwd
-        weight = np.zeros(n)
-        weight[both] = (index[both] - a_end[both]) / np.maximum(b_start[both] - a_end[both], 1)
-        refined[both] = (1 - weight[both, None]) * carried_fwd[both] + weight[both, None] * carried_bwd[both]
-        refined[fwd & ~bwd] = carried_fwd[fwd & ~bwd]
-        refined[bwd & ~fwd] = carried_bwd[bwd & ~fwd]
-        estimate = refined
+    both = fwd & bwd
+    weight = (index[both] - a_end[both]) / np.maximum(b_start[both] - a_end[both], 1)
+    estimate[both] = (1 - weight[:, None]) * carried_fwd[both] + weight[:, None] * carried_bwd[both]
+    estimate[fwd & ~bwd] = carried_fwd[fwd & ~bwd]
+    estimate[bwd & ~fwd] = carried_bwd[bwd & ~fwd]
     return estimate

@@ -1,0 +1,114 @@
+"""The body mount's trunk corrections: the gyroscope on a clothing board, tilt carried between rests,
+the lever arm at turns, the steady-walk tilt residual and the upright belt board's beta."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from carewatch.signal.gravity import gyro_gravity
+from carewatch.signal.rotation import angular_acceleration
+from carewatch.signal.stillness import StillnessDetector
+from carewatch.signal.trunk import SteadyWalkBias, lever_arm_force
+from carewatch.signal.types import STANDARD_GRAVITY_MPS2
+
+FS = 20.0
+
+
+def _turning_board(n: int, rate_radps: np.ndarray) -> Rotation:
+    """World-from-board attitudes of a board turning at ``rate_radps`` (n, 3) in its own frame."""
+    steps = Rotation.from_rotvec(rate_radps / FS)
+    attitude = [Rotation.identity()]
+    for k in range(n - 1):
+        attitude.append(attitude[-1] * steps[k])
+    return Rotation.concatenate(attitude)
+
+
+def test_gyro_gravity_follows_a_lean_through_a_u_turn():
+    """A trunk leans 5° forward, turns 180° about the vertical and straightens: the carried gravity follows."""
+    n = int(20 * FS)
+    t = np.arange(n) / FS
+    pitch_rate = np.where((t > 3) & (t < 4), np.deg2rad(5.0), 0.0) - np.where((t > 16) & (t < 17), np.deg2rad(5.0), 0.0)
+    world_rate = np.zeros((n, 3))
+    world_rate[:, 2] = np.where((t > 9) & (t < 11), np.pi / 2, 0.0)
+    # Build the attitude from a body-frame pitch and a world-frame yaw.
+    attitude = [Rotation.identity()]
+    for k in range(n - 1):
+        yaw = Rotation.from_rotvec(world_rate[k] / FS)
+        pitch = Rotation.from_rotvec([0.0, pitch_rate[k] / FS, 0.0])
+        attitude.append(yaw * attitude[-1] * pitch)
+    attitude = Rotation.concatenate(attitude)
+    true_gravity = attitude.inv().apply([0.0, 0.0, STANDARD_GRAVITY_MPS2])
+    rate = np.vstack([(attitude[k].inv() * attitude[k + 1]).as_rotvec() * FS for k in range(n - 1)] + [np.zeros(3)])
+    rests = np.array([[0, int(2 * FS)], [int(18 * FS), n]])
+    first = np.broadcast_to(true_gravity[0], (n, 3)).copy()
+    carried = gyro_gravity(first, rate, rests, FS)
+    error_deg = np.degrees(
+        np.arccos(np.clip(np.einsum("ij,ij->i", carried, true_gravity) / STANDARD_GRAVITY_MPS2**2, -1, 1))
+    )
+    assert error_deg.max() < 0.5, error_deg.max()
+    assert np.degrees(np.arccos(first[int(12 * FS)] @ true_gravity[int(12 * FS)] / STANDARD_GRAVITY_MPS2**2)) > 4.5
+
+
+def test_lever_arm_of_a_belt_board_is_found_and_removed():
+    rng = np.random.default_rng(3)
+    n = int(10 * FS)
+    t = np.arange(n) / FS
+    rate = np.zeros((n, 3))
+    rate[:, 2] = 2.0 * np.exp(-(((t - 5.0) / 0.6) ** 2))  # a U-turn about the vertical
+    rate[:, :2] = 0.2 * rng.standard_normal((n, 2))
+    lever = np.array([0.0, -0.15, 0.02])
+    alpha = np.gradient(rate, 1.0 / FS, axis=0)
+    reading = np.cross(alpha, lever) + np.cross(rate, np.cross(rate, lever))
+    body = 0.05 * rng.standard_normal((n, 3))
+    removed = lever_arm_force(reading + body, rate, FS)
+    assert np.abs(reading + body - removed).max() < 0.2
+    assert np.abs(reading).max() > 0.5
+
+
+def test_steady_walk_bias_keeps_the_start_and_removes_a_tilt_ramp():
+    """A walk at 1 m/s read with a 1° tilt error for 11 s of steady walking: speed stays 1 m/s, not 1 + 0.17 t."""
+    n = int(30 * FS)
+    t = np.arange(n) / FS
+    true_acc = np.where((t > 2) & (t < 3), 1.0, 0.0) - np.where((t > 26) & (t < 27), 1.0, 0.0)
+    tilt = np.where((t > 9) & (t < 20), np.deg2rad(1.0) * STANDARD_GRAVITY_MPS2, 0.0)
+    rests = np.array([[0, int(2 * FS)], [int(27.5 * FS), n]])
+    steady = SteadyWalkBias().estimate(true_acc + tilt, rests, FS)
+    speed = np.cumsum(steady.forward_mps2_) / FS
+    walking = (t > 8) & (t < 22)
+    # A step in tilt lags by the averaging window; uncorrected, the error would reach 1.9 m/s.
+    assert np.abs(speed[walking] - 1.0).max() < 0.15
+    assert steady.clock_ is not None and steady.steady_[walking].all()
+    nothing = SteadyWalkBias().estimate(true_acc, np.zeros((0, 2), dtype=int), FS)
+    assert nothing.clock_ is None
+
+
+def test_a_rest_cut_short_by_the_recordings_end_is_a_rest():
+    """0.8 s of stillness at the end is a rest; the same 0.8 s between two walks is blurred on both sides."""
+    n, still = int(12 * FS), int(0.8 * FS)
+    acc = np.tile([0.0, 0.0, STANDARD_GRAVITY_MPS2], (n, 1))
+    acc[: n - still, 0] += np.sin(np.arange(n - still) * 2.0)
+    assert StillnessDetector().detect(acc, FS).constant_velocity_[-still // 2 :].all()
+    between = np.vstack([acc, acc[: n - still]])
+    assert not StillnessDetector().detect(between, FS).constant_velocity_[n - still : n].any()
+
+
+def test_gyro_tells_rotation_for_the_stillness_detector():
+    n = int(10 * FS)
+    acc = np.tile([0.0, 0.0, STANDARD_GRAVITY_MPS2], (n, 1))
+    gyro = np.tile([0.01, -0.02, 0.005], (n, 1))  # the offset
+    gyro[int(4 * FS) : int(6 * FS), 2] += 1.5  # a turn on the spot
+    detector = StillnessDetector().detect(acc, FS, gyro_radps=gyro)
+    assert detector.constant_velocity_.all()
+    assert not detector.no_rotation_[int(4.5 * FS) : int(5.5 * FS)].any()
+    assert detector.no_rotation_[: int(3 * FS)].all()
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 30.0, 80.0])
+def test_beta_on_a_board_tilted_about_its_pair(tilt_deg):
+    """A turn about the vertical moves the sensors apart along ``u × x``, flat or upright on a belt; roll does not."""
+    d, beta = 0.1, 2.0
+    tilt = np.deg2rad(tilt_deg)
+    up = np.array([[0.0, np.sin(tilt), np.cos(tilt)]])
+    tangential = beta * d * np.cross(up[0], [1.0, 0.0, 0.0])
+    roll = 3.0 * d * up[0]  # a roll of the trunk about its forward axis moves them along the vertical
+    assert angular_acceleration((tangential + roll)[None], up, d)[0] == pytest.approx(beta, rel=1e-9)
