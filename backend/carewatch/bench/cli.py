@@ -76,6 +76,23 @@ def bench_trunk(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_independent(args: argparse.Namespace) -> int:
+    from carewatch.bench.independent import default_independent_root, find_recordings, run_independent_bench
+
+    root = Path(args.data) if args.data else default_independent_root()
+    if args.own_seeds < 0:
+        raise InputError("must be 0 or more", field="--own-seeds")
+    if root is None or not find_recordings(root):
+        raise InputError(
+            f"no recordings (NAME.csv.gz, NAME.cal.json, NAME.truth.json.gz) in "
+            f"{root or '../shared/data/sim-independent (not found)'} (give --data DIR)",
+            field="--data",
+        )
+    report = run_independent_bench(root, own_seeds=args.own_seeds)
+    _emit(report.pop("markdown"), report, args)
+    return 0
+
+
 def bench_patterns(args: argparse.Namespace) -> int:
     from carewatch.bench.patterns import default_uturn_root, run_patterns_bench
 
@@ -204,6 +221,21 @@ def register(subparsers) -> None:
     trunk.add_argument("--seed", type=int, default=1, help="seeds the emulated pair's offsets, gains and noise")
     trunk.add_argument("--json", help="also write the figures as JSON")
     trunk.set_defaults(func=bench_trunk)
+
+    independent = parts.add_parser(
+        "independent", help="body mount on an independent simulator's recordings, beside the own simulator's"
+    )
+    independent.add_argument(
+        "--data", help="NAME.csv.gz + .cal.json + .truth.json.gz (default: ../shared/data/sim-independent)"
+    )
+    independent.add_argument(
+        "--own-seeds",
+        type=int,
+        default=3,
+        help="the own simulator's seeds per scenario kind beside them (the accuracy corpus; 0: none)",
+    )
+    independent.add_argument("--json", help="also write the figures as JSON")
+    independent.set_defaults(func=bench_independent)
 
     patterns = parts.add_parser(
         "patterns", help="travel labels on real out-and-back walks and simulation: confusion and confidence reliability"
