@@ -18,8 +18,11 @@ pace (``reference_path``); the recording's travel label is ``unknown`` (one
 out-and-back is not the repetition of pacing, see
 :mod:`carewatch.signal.patterns`).
 
-Figures: distance ratio (the pipeline's speed integrated over the whole
-recording / 20 m), heading change between the legs (the directions of the
+Figures: distance ratio (the pipeline's speed integrated over the protocol's
+walk, first toe-off to last heel strike with ``WALK_MARGIN_S`` either side
+for the trunk's first push and last sway, / 20 m; many subjects turn round
+again or step about after the walk, which the 20 m does not cover; the ratio
+over the whole recording is kept too), heading change between the legs (the directions of the
 estimated displacement over each leg), Procrustes disparity of the walk
 against the reference path, and the share of wrong travel labels.
 """
@@ -53,6 +56,7 @@ BOARD_TITLES = {
 NOMINAL_DISTANCE_M = 20.0
 LEG_M = 10.0
 PATH_HZ = 4.0
+WALK_MARGIN_S = 1.0
 TRUE_LABEL = str(TravelPattern.UNKNOWN)
 
 
@@ -75,6 +79,7 @@ class TrialFigures:
     name: str
     board: str
     distance_ratio: float
+    recording_distance_ratio: float
     heading_change_deg: float
     disparity: float
     label: str
@@ -169,8 +174,10 @@ def reference_path(trial: TrunkTrial, grid_s: np.ndarray) -> np.ndarray:
 def score(trial: TrunkTrial, board: str, result: AnalysisResult) -> TrialFigures:
     t = result.t
     x, y = result.x.astype(float), result.y.astype(float)
-    distance = float(np.sum(result.speed, dtype=np.float64) / result.sampling_hz)
     (w0, w1), (u0, u1) = trial.walk_s, trial.uturn_s
+    walk = (t >= w0 - WALK_MARGIN_S) & (t <= w1 + WALK_MARGIN_S)
+    distance = float(np.sum(result.speed[walk], dtype=np.float64) / result.sampling_hz)
+    recording_distance = float(np.sum(result.speed, dtype=np.float64) / result.sampling_hz)
 
     def at(s: float) -> np.ndarray:
         return np.array([np.interp(s, t, x), np.interp(s, t, y)])
@@ -183,6 +190,7 @@ def score(trial: TrunkTrial, board: str, result: AnalysisResult) -> TrialFigures
         name=trial.name,
         board=board,
         distance_ratio=distance / NOMINAL_DISTANCE_M,
+        recording_distance_ratio=recording_distance / NOMINAL_DISTANCE_M,
         heading_change_deg=float(np.degrees(abs(turn))),
         disparity=procrustes_disparity(reference_path(trial, grid), estimate),
         label=result.pattern.label,
@@ -197,6 +205,7 @@ def aggregate(rows: list[TrialFigures]) -> dict:
         "distance_ratio_median": float(np.median(ratios)),
         "distance_ratio_iqr": [float(np.percentile(ratios, 25)), float(np.percentile(ratios, 75))],
         "within_20_percent": float(np.mean(np.abs(ratios - 1.0) <= 0.2)),
+        "recording_distance_ratio_median": float(np.median([r.recording_distance_ratio for r in rows])),
         "heading_change_median_deg": float(np.median(turns)),
         "heading_within_30_deg": float(np.mean(np.abs(turns - 180.0) <= 30.0)),
         "disparity_median": float(np.median([r.disparity for r in rows])),
@@ -228,15 +237,16 @@ def run_trunk_bench(
 
 def format_trunk_table(figures: dict) -> str:
     lines = [
-        "| board | trials | distance ratio median (IQR) | within ±20 % | heading change median | "
-        "within 180 ± 30° | disparity median | wrong labels |",
-        "|---|---|---|---|---|---|---|---|",
+        "| board | trials | distance ratio, walk: median (IQR) | within ±20 % | whole recording | "
+        "heading change median | within 180 ± 30° | disparity median | wrong labels |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for board, f in figures.items():
         lo, hi = f["distance_ratio_iqr"]
         lines.append(
             f"| {BOARD_TITLES[board]} | {f['trials']} | {f['distance_ratio_median']:.2f} ({lo:.2f}–{hi:.2f}) | "
-            f"{100 * f['within_20_percent']:.0f} % | {f['heading_change_median_deg']:.0f}° | "
+            f"{100 * f['within_20_percent']:.0f} % | {f['recording_distance_ratio_median']:.2f} | "
+            f"{f['heading_change_median_deg']:.0f}° | "
             f"{100 * f['heading_within_30_deg']:.0f} % | {f['disparity_median']:.3f} | "
             f"{100 * f['wrong_labels']:.0f} % |"
         )

@@ -43,11 +43,16 @@ def interpolate_between_runs(values: np.ndarray, run_bounds: np.ndarray, n: int)
     return np.column_stack([np.interp(index, knots_x, knots_y[:, j]) for j in range(k)])
 
 
-def level_frame_components(linear_mps2: np.ndarray, gravity_mps2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def level_frame_components(
+    linear_mps2: np.ndarray, gravity_mps2: np.ndarray, *, reference_axis: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """Split board-frame acceleration into horizontal and vertical parts.
 
-    The horizontal axes are the board's x axis projected onto the horizontal
-    plane (``e1``) and ``up × e1`` (``e2``); they yaw with the board.
+    The horizontal axes are the board's ``reference_axis`` projected onto
+    the horizontal plane (``e1``) and ``up × e1`` (``e2``); they yaw with the
+    board.  The reference must be far from vertical: the projection of a
+    near-vertical axis swings in azimuth with every degree of tilt
+    (:func:`horizontal_reference_axis`).
 
     Parameters
     ----------
@@ -55,6 +60,8 @@ def level_frame_components(linear_mps2: np.ndarray, gravity_mps2: np.ndarray) ->
         Acceleration with gravity removed, board frame, m/s².
     gravity_mps2 : ndarray, shape (n, 3)
         Gravity reaction (the reading at rest), board frame, m/s².
+    reference_axis : int
+        The board axis (0, 1, 2 for x, y, z) that defines ``e1``.
 
     Returns
     -------
@@ -65,12 +72,33 @@ def level_frame_components(linear_mps2: np.ndarray, gravity_mps2: np.ndarray) ->
     norm = np.linalg.norm(gravity_mps2, axis=1, keepdims=True)
     up = gravity_mps2 / np.where(norm > 0.1 * STANDARD_GRAVITY_MPS2, norm, np.inf)
     up[~np.isfinite(up).all(axis=1)] = (0.0, 0.0, 1.0)
-    e1 = -up[:, 0:1] * up
-    e1[:, 0] += 1.0
+    e1 = -up[:, reference_axis : reference_axis + 1] * up
+    e1[:, reference_axis] += 1.0
     e1 /= np.maximum(np.linalg.norm(e1, axis=1, keepdims=True), 1e-9)
     e2 = np.cross(up, e1)
     horizontal = np.column_stack([(linear_mps2 * e1).sum(axis=1), (linear_mps2 * e2).sum(axis=1)])
     return horizontal, up
+
+
+def horizontal_reference_axis(gravity_mps2: np.ndarray) -> int:
+    """The board axis closest to horizontal on average: x on a flat board, y or z on an upright belt clip.
+
+    Parameters
+    ----------
+    gravity_mps2 : ndarray, shape (n, 3)
+        Gravity reaction, board frame, m/s².
+
+    Returns
+    -------
+    int
+        0, 1 or 2; x when ``gravity_mps2`` is empty or x is within 45° of horizontal.
+    """
+    if len(gravity_mps2) == 0:
+        return 0
+    up = gravity_mps2 / np.maximum(np.linalg.norm(gravity_mps2, axis=1, keepdims=True), 1e-9)
+    verticality = np.abs(up).mean(axis=0)
+    # The board's x stays the reference unless it is the steep one: a flat or tilted board keeps its frame.
+    return 0 if verticality[0] < np.sqrt(0.5) else int(np.argmin(verticality))
 
 
 def run_means(values: np.ndarray, run_bounds: np.ndarray) -> np.ndarray:

@@ -35,7 +35,13 @@ from carewatch.signal.boards import HeadingSource, board_spec, kind_of_calibrati
 from carewatch.signal.bouts import bout_summary, moving_runs
 from carewatch.signal.calibration import clipped_samples, compensate_misalignment, counts_to_mps2
 from carewatch.signal.falls import FALL_CONTEXT_S, FALL_PREFILTER_G, FallDetector, gated_fall_events
-from carewatch.signal.gravity import gyro_gravity, level_frame_components, run_means, track_gravity
+from carewatch.signal.gravity import (
+    gyro_gravity,
+    horizontal_reference_axis,
+    level_frame_components,
+    run_means,
+    track_gravity,
+)
 from carewatch.signal.mount import MountCheck, MountEvidence
 from carewatch.signal.noise import NoiseAccumulator
 from carewatch.signal.patterns import recording_pattern
@@ -48,7 +54,12 @@ from carewatch.signal.rotation import (
     yaw_rate_beta,
 )
 from carewatch.signal.stillness import StillnessDetector
-from carewatch.signal.trunk import SteadyWalkBias, lever_arm_force
+from carewatch.signal.trunk import (
+    SteadyWalkBias,
+    lever_arm_force,
+    stepping,
+    stops_after_steps,
+)
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2, Calibration, Recording
 from carewatch.signal.windows import mask_from_runs, moving_mean, runs, window_samples
 
@@ -479,17 +490,45 @@ class Pipeline(Algorithm):
             gyro = gyro - _rest_rate(gyro, detector)
             gravity = gyro_gravity(gravity, gyro, candidates, fs, keep=transition)
             fused = fused - lever_arm_force(fused - gravity, gyro, fs)
-        horizontal, up = level_frame_components(fused - gravity, gravity)
+        # The walking posture decides: lying turns every axis of a belt board.
+        reference_axis = horizontal_reference_axis(gravity[~detector.constant_velocity_])
+        horizontal, up = level_frame_components(fused - gravity, gravity, reference_axis=reference_axis)
         beta = angular_acceleration(diff, up, separation_m) if diff is not None and separation_m else None
         if self.method == "anchored":
             # Velocity errors of impacts and posture changes are steps.
             return self._anchored_block(
-                fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped, transition, gyro
+                fused,
+                diff,
+                horizontal,
+                up,
+                beta,
+                detector,
+                candidates,
+                fs,
+                separation_m,
+                clipped,
+                transition,
+                gyro,
+                reference_axis=reference_axis,
             )
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
     def _anchored_block(
-        self, fused, diff, horizontal, up, beta, detector, candidates, fs, separation_m, clipped, transition, gyro
+        self,
+        fused,
+        diff,
+        horizontal,
+        up,
+        beta,
+        detector,
+        candidates,
+        fs,
+        separation_m,
+        clipped,
+        transition,
+        gyro,
+        *,
+        reference_axis: int,
     ) -> BlockResult:
         breaks = clipped | transition
         # Posture changes move the board along arbitrary axes: not walking.
@@ -497,20 +536,22 @@ class Pipeline(Algorithm):
         axis_rad = walking_axis_rad(horizontal, walking, fs)
         along = _rotate(horizontal, -axis_rad)
         velocity = integrate(along[:, 0], fs)
-        resting = ~self._cruise_plausible(fused, candidates, walking, axis_rad, fs)
-        anchors = self.anchored.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
+        resting = ~self._cruise_plausible(fused, candidates, walking, axis_rad, fs, reference_axis=reference_axis)
+        # A stop next to steps is a rest in any posture (it may hold a turn on the spot: not ``seated``).
+        stopped = resting | stops_after_steps(candidates, stepping(horizontal, fs), fs)
+        anchors = self.anchored.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=stopped)
         if len(anchors.cruise_runs_):
             # Cruises have no linear acceleration but may carry the centripetal
             # term of a curved walk: re-estimate gravity from rests only.
             gravity, rest_transition = track_gravity(fused, anchors.rest_runs_, fs)
             if gyro is not None:
                 gravity = gyro_gravity(gravity, gyro, anchors.rest_runs_, fs, keep=rest_transition)
-            horizontal, up = level_frame_components(fused - gravity, gravity)
+            horizontal, up = level_frame_components(fused - gravity, gravity, reference_axis=reference_axis)
             along = _rotate(horizontal, -axis_rad)
             velocity = integrate(along[:, 0], fs)
             if beta is not None:
                 beta = angular_acceleration(diff, up, separation_m)
-            anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting)
+            anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=stopped)
         forward = velocity - anchors.baseline_
         # With a gyroscope the tilt is carried through starts, stops and
         # turns, so what steady walking still shows is a tilt residual.  On
@@ -520,7 +561,7 @@ class Pipeline(Algorithm):
         steady = self.steady_walk.clone().estimate(along[:, 0], candidates, fs)
         if gyro is not None and steady.clock_ is not None:
             velocity = integrate(steady.forward_mps2_, fs)
-            anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=resting, clock=steady.clock_)
+            anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=stopped, clock=steady.clock_)
             forward = velocity - anchors.baseline_
         rest = mask_from_runs(anchors.rest_runs_, len(fused))
         still = rest & detector.no_rotation_
@@ -549,7 +590,9 @@ class Pipeline(Algorithm):
         y = integrate(forward * np.sin(psi), fs)
         return BlockResult(np.abs(forward), x, y, psi, still, runs(still), fused)
 
-    def _cruise_plausible(self, fused, candidates, moving, axis_rad: float, fs: float) -> np.ndarray:
+    def _cruise_plausible(
+        self, fused, candidates, moving, axis_rad: float, fs: float, *, reference_axis: int
+    ) -> np.ndarray:
         """Whether each candidate's reading could be a steady walk.
 
         A steady walk reads the walking posture's gravity (the median reading
@@ -562,7 +605,7 @@ class Pipeline(Algorithm):
             return np.ones(len(candidates), dtype=bool)  # too little walking for its posture
         walking = np.broadcast_to(np.median(fused[moving], axis=0), (len(candidates), 3))
         deviation = run_means(fused, candidates) - walking
-        horizontal, up = level_frame_components(deviation, walking)
+        horizontal, up = level_frame_components(deviation, walking, reference_axis=reference_axis)
         forward, lateral = _rotate(horizontal, -axis_rad).T
         vertical = np.einsum("ij,ij->i", deviation, up)
         return (

@@ -9,6 +9,11 @@ Two corrections follow from the physics of walking:
   its mean shows there is a tilt error (1° reads 0.17 m/s²), not speed.
   Speed itself is known only from the starts and stops next to rests, so
   the velocity error the rests reveal is put there, not spread over the walk.
+* :func:`stepping` and :func:`stops_after_steps`: nobody glides.  A walker's
+  speed is kept up step by step (the trunk surges forward at every step,
+  1.5-2.2 steps/s), so a constant-velocity part right next to steps is a
+  stop, not a cruise: a cruise without steps exists only where no steps are
+  seen at all (a wheelchair, a simulated walk without gait).
 * :func:`lever_arm_force`: with a gyroscope, the reading of a board that
   turns about an axis it is not on (``alpha × r + w × (w × r)``: 0.6 m/s²
   for 15 cm at a U-turn's 2 rad/s) is removed before integration.
@@ -20,7 +25,7 @@ import numpy as np
 from scipy.ndimage import binary_dilation
 
 from carewatch.signal.algorithm import Algorithm
-from carewatch.signal.windows import mask_from_runs, moving_mean, window_samples
+from carewatch.signal.windows import drop_short_runs, mask_from_runs, moving_mean, window_samples
 
 
 class SteadyWalkBias(Algorithm):
@@ -78,6 +83,74 @@ class SteadyWalkBias(Algorithm):
         self.forward_mps2_ = forward_mps2 - bias
         self.clock_ = np.cumsum(np.where(self.steady_, self.steady_clock, 1.0))
         return self
+
+
+def stepping(
+    linear_mps2: np.ndarray,
+    sampling_hz: float,
+    *,
+    threshold_mps2: float = 0.3,
+    step_period_s: float = 0.5,
+    window_s: float = 1.0,
+    min_series_s: float = 2.5,
+) -> np.ndarray:
+    """Where the trunk shows steps: acceleration at step rate above ``threshold_mps2``, in series.
+
+    The high-pass (less a moving mean over ``step_period_s``) keeps the
+    surge of each step (1.5-2.2 Hz; a 1 cm surge at 1.8 Hz is 1.3 m/s²) and
+    drops the smooth acceleration of starts, stops and curves (a 1 s ramp
+    keeps a tenth of its amplitude); the RMS over ``window_s`` of what is
+    left exceeds standing sway (0.05-0.1 m/s²) and sensor noise severalfold.
+    Steps come in series: a single jolt (an abrupt start or stop, a bump)
+    is not gait, so only runs of at least ``min_series_s`` (four steps) count.
+
+    Parameters
+    ----------
+    linear_mps2 : ndarray, shape (n, k)
+        Acceleration less gravity (all of it, or its horizontal part: the
+        surge is horizontal), m/s².
+    sampling_hz : float
+    threshold_mps2 : float
+    step_period_s : float
+    window_s : float
+    min_series_s : float
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
+    fast = linear_mps2 - moving_mean(linear_mps2, window_samples(step_period_s, sampling_hz))
+    power = moving_mean((fast**2).sum(axis=1), window_samples(window_s, sampling_hz))
+    return drop_short_runs(np.sqrt(np.maximum(power, 0.0)) > threshold_mps2, int(round(min_series_s * sampling_hz)))
+
+
+def stops_after_steps(
+    candidate_runs: np.ndarray, steps: np.ndarray, sampling_hz: float, *, gap_s: float = 1.0
+) -> np.ndarray:
+    """Per candidate run: whether steps come within ``gap_s`` before its start or after its end.
+
+    Parameters
+    ----------
+    candidate_runs : ndarray, shape (r, 2)
+        Constant-velocity runs, sample indices.
+    steps : ndarray of bool, shape (n,)
+        :func:`stepping`.
+    sampling_hz : float
+    gap_s : float
+        The blur of the constant-velocity window's edge and of the last step, s.
+
+    Returns
+    -------
+    ndarray of bool, shape (r,)
+    """
+    if len(candidate_runs) == 0:
+        return np.zeros(0, dtype=bool)
+    gap = max(1, int(round(gap_s * sampling_hz)))
+    count = np.concatenate(([0], np.cumsum(steps)))
+    n = len(steps)
+    before = count[candidate_runs[:, 0]] - count[np.maximum(candidate_runs[:, 0] - gap, 0)]
+    after = count[np.minimum(candidate_runs[:, 1] + gap, n)] - count[candidate_runs[:, 1]]
+    return (before > 0) | (after > 0)
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
