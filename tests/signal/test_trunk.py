@@ -112,3 +112,36 @@ def test_beta_on_a_board_tilted_about_its_pair(tilt_deg):
     tangential = beta * d * np.cross(up[0], [1.0, 0.0, 0.0])
     roll = 3.0 * d * up[0]  # a roll of the trunk about its forward axis moves them along the vertical
     assert angular_acceleration((tangential + roll)[None], up, d)[0] == pytest.approx(beta, rel=1e-9)
+
+
+def test_the_level_frame_of_an_upright_belt_board_uses_a_horizontal_axis():
+    """A board clipped upright (x near vertical) keeps a level frame that does not swing with the trunk's sway."""
+    from carewatch.signal.gravity import horizontal_reference_axis, level_frame_components
+
+    rng = np.random.default_rng(5)
+    n = 400
+    sway = np.deg2rad(3.0) * rng.standard_normal((n, 2))
+    up = np.column_stack([np.ones(n), sway[:, 0], sway[:, 1]])
+    gravity = STANDARD_GRAVITY_MPS2 * up / np.linalg.norm(up, axis=1, keepdims=True)
+    assert horizontal_reference_axis(gravity) in (1, 2)
+    assert horizontal_reference_axis(np.tile([0.0, 0.0, STANDARD_GRAVITY_MPS2], (n, 1))) == 0
+    forward = np.tile([0.0, 0.0, 1.0], (n, 1))  # 1 m/s² along the board's z, horizontal
+    swinging, _ = level_frame_components(forward, gravity)
+    steady, _ = level_frame_components(forward, gravity, reference_axis=horizontal_reference_axis(gravity))
+    assert np.std(np.arctan2(swinging[:, 1], swinging[:, 0])) > 0.5
+    assert np.std(np.arctan2(steady[:, 1], steady[:, 0])) < 0.1
+
+
+def test_steps_are_a_series_and_a_stop_next_to_them_is_a_rest():
+    from carewatch.signal.trunk import stepping, stops_after_steps
+
+    t = np.arange(int(30 * FS)) / FS
+    walking = (t > 5) & (t < 15)
+    surge = np.where(walking, 1.2 * np.sin(2 * np.pi * 1.8 * t), 0.0)
+    jolt = np.where((t > 20) & (t < 20.8), 1.5, 0.0)  # one abrupt start, no gait
+    horizontal = np.column_stack([surge + jolt, np.zeros_like(t)])
+    steps = stepping(horizontal, FS)
+    assert steps[(t > 6) & (t < 14)].all()
+    assert not steps[(t > 18) & (t < 23)].any()
+    candidates = np.array([[0, int(4.8 * FS)], [int(15.3 * FS), int(19 * FS)], [int(22 * FS), len(t)]])
+    assert stops_after_steps(candidates, steps, FS).tolist() == [True, True, False]
