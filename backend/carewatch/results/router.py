@@ -12,6 +12,7 @@ from pydantic import BaseModel
 from carewatch.accounts.dependencies import VisiblePatient
 from carewatch.api.deps import SessionDep
 from carewatch.api.problems import responses
+from carewatch.patients.models import Patient
 from carewatch.results import repository as results_repo
 from carewatch.results import service
 from carewatch.results.export import Format, csv_response, json_response, wants_csv
@@ -30,15 +31,12 @@ FormatQ = Annotated[Format | None, Query(description="json (default) or csv; or 
 
 
 def _range(
-    start: datetime | None, end: datetime | None, default: timedelta, limit: timedelta
+    patient: Patient, start: datetime | None, end: datetime | None, default: timedelta, limit: timedelta, why: str = ""
 ) -> tuple[datetime, datetime]:
-    end = end or utcnow()
-    start = start or end - default
-    if start >= end:
-        raise HTTPException(422, "start must be before end")
-    if end - start > limit:
-        raise HTTPException(422, f"range longer than {limit}")
-    return start, end
+    span = service.time_range(
+        start=start, end=end, default=default, limit=limit, why=why, timezone=patient.timezone, now=utcnow()
+    )
+    return span.start, span.end
 
 
 class SpeedHistory(BaseModel):
@@ -65,7 +63,9 @@ def speed(
 ) -> Response:
     if resolution_s not in service.RESOLUTIONS_S:
         raise HTTPException(422, f"resolution_s must be one of {', '.join(map(str, service.RESOLUTIONS_S))}")
-    start, end = _range(start, end, timedelta(days=1), MAX_RANGE if resolution_s >= 60 else timedelta(days=1))
+    fine = resolution_s < 60
+    why = "at a resolution under a minute" if fine else ""
+    start, end = _range(patient, start, end, timedelta(days=1), timedelta(days=1) if fine else MAX_RANGE, why)
     body = service.speed_history(session, patient.id, start, end, resolution_s)
     if wants_csv(request, format):
         cols = ["t", "mean_speed_mps", "max_speed_mps", "covered_s", "moving_s"]
@@ -122,7 +122,7 @@ def bouts(
     limit: Annotated[int, Query(ge=1, le=5000)] = 1000,
     format: FormatQ = None,
 ) -> Response:
-    start, end = _range(start, end, timedelta(days=1), MAX_RANGE)
+    start, end = _range(patient, start, end, timedelta(days=1), MAX_RANGE)
     rows = results_repo.bouts(session, patient.id, start, end, limit=limit)
     if wants_csv(request, format):
         if trajectories:
@@ -173,7 +173,7 @@ def events(
     limit: Annotated[int, Query(ge=1, le=5000)] = 1000,
     format: FormatQ = None,
 ) -> Response:
-    start, end = _range(start, end, timedelta(days=7), MAX_RANGE)
+    start, end = _range(patient, start, end, timedelta(days=7), MAX_RANGE)
     rows = results_repo.events(session, patient.id, start, end, limit=limit)
     if wants_csv(request, format):
         return csv_response(
@@ -214,11 +214,8 @@ def daily(
     last_day: Annotated[BoundedDate | None, Query(alias="to", description="Default: today (UTC).")] = None,
     format: FormatQ = None,
 ) -> Response:
-    last_day = last_day or utcnow().date()
-    first_day = first_day or last_day - timedelta(days=27)
-    if first_day > last_day or (last_day - first_day).days > 400:
-        raise HTTPException(422, "from must be on or before to, at most 400 days apart")
-    rows = results_repo.daily(session, patient.id, first_day.isoformat(), last_day.isoformat())
+    days = service.day_range(first=first_day, last=last_day, today=utcnow().date(), max_days=400)
+    rows = results_repo.daily(session, patient.id, days.first.isoformat(), days.last.isoformat())
     if wants_csv(request, format):
         cols = ["day", "active_min", "still_min", "covered_min", "n_bouts", "distance_m", "night_active_min"]
         out = ([getattr(r, c) for c in cols] + [round(r.pattern_min.get(p, 0.0), 2) for p in PATTERNS] for r in rows)
@@ -265,7 +262,7 @@ def acceleration(
     max_points: Annotated[int, Query(ge=10, le=50000)] = 2000,
     format: FormatQ = None,
 ) -> Response:
-    start, end = _range(start, end, timedelta(minutes=5), MAX_RAW_RANGE)
+    start, end = _range(patient, start, end, timedelta(minutes=5), MAX_RAW_RANGE)
     segments = service.acceleration(session, patient.id, start, end, max_points)
     if wants_csv(request, format):
         names = ["a1x", "a1y", "a1z", "a2x", "a2y", "a2z"]

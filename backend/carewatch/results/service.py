@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import math
-from datetime import UTC, datetime, timedelta
+from dataclasses import dataclass
+from datetime import UTC, date, datetime, timedelta
 from typing import Any
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
 from sqlalchemy.orm import Session
 
 from carewatch.calibration import repository as calibration_repo
 from carewatch.devices import repository as devices_repo
+from carewatch.errors import InputError
 from carewatch.ingest import repository as ingest_repo
 from carewatch.results import repository as results_repo
 from carewatch.signal.calibration import calibration_from_document, counts_to_mps2
@@ -18,6 +21,86 @@ from carewatch.windows.models import Bout
 
 RESOLUTIONS_S = (1, 2, 5, 10, 15, 30, 60, 120, 300, 600, 900, 1800, 3600)
 EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
+
+
+@dataclass(frozen=True)
+class TimeRange:
+    """The span a results route reads, ``start`` before ``end``."""
+
+    start: datetime
+    end: datetime
+
+
+def time_range(
+    *,
+    start: datetime | None,
+    end: datetime | None,
+    default: timedelta,
+    limit: timedelta,
+    timezone: str,
+    now: datetime,
+    why: str = "",
+) -> TimeRange:
+    """``end`` (default ``now``) and ``start`` (default ``default`` before it); the start must come before the end
+    and the span be at most ``limit`` (``why``: the reason for that limit, if not the route's), else an :class:`InputError` in plain words naming the field, with the
+    times in the patient's ``timezone`` (the dashboard's custom range is typed in it)."""
+    end = end or now
+    start = start or end - default
+    if start >= end:
+        raise InputError(
+            f"The start ({_wall(start, timezone)}) must be before the end ({_wall(end, timezone)}): "
+            "choose an end after the start.",
+            field="end",
+        )
+    if end - start > limit:
+        raise InputError(
+            f"The range from {_wall(start, timezone)} to {_wall(end, timezone)} is {duration_words(end - start)} "
+            f"long; at most {duration_words(limit)} can be shown at once{' ' + why if why else ''}: choose a shorter range.",
+            field="end",
+        )
+    return TimeRange(start, end)
+
+
+@dataclass(frozen=True)
+class DayRange:
+    """Calendar days ``first`` … ``last``, both included."""
+
+    first: date
+    last: date
+
+
+def day_range(*, first: date | None, last: date | None, today: date, max_days: int) -> DayRange:
+    """``first`` … ``last`` (default: the 28 days up to ``today``), in order and at most ``max_days`` apart."""
+    last = last or today
+    first = first or last - timedelta(days=27)
+    if first > last:
+        raise InputError(f"The first day ({first:%d %b %Y}) must not be after the last ({last:%d %b %Y}).", field="to")
+    if (last - first).days > max_days:
+        raise InputError(
+            f"{first:%d %b %Y} to {last:%d %b %Y} is {(last - first).days} days apart; at most {max_days} "
+            "days can be asked at once.",
+            field="to",
+        )
+    return DayRange(first, last)
+
+
+def duration_words(span: timedelta) -> str:
+    """ "31 days", "1 day 6 hours", "1 hour", "5 minutes": the two largest whole units, rounded down."""
+    minutes = int(span.total_seconds() // 60)
+    days, rest = divmod(minutes, 1440)
+    hours, mins = divmod(rest, 60)
+    parts = [
+        f"{n} {unit}{'' if n == 1 else 's'}" for n, unit in ((days, "day"), (hours, "hour"), (mins, "minute")) if n
+    ]
+    return " ".join(parts[:2]) or "less than a minute"
+
+
+def _wall(t: datetime, timezone: str) -> str:
+    try:
+        zone = ZoneInfo(timezone)
+    except (ZoneInfoNotFoundError, ValueError):
+        zone, timezone = ZoneInfo("UTC"), "UTC"
+    return f"{t.astimezone(zone):%d %b %Y %H:%M} {timezone}"
 
 
 def _iso(epoch_s: float) -> str:
