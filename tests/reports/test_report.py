@@ -122,4 +122,7 @@ def test_the_digest_tells_a_relative_the_day_in_plain_words(client, world, db, m
     assert_problem(client.get(f"{V}/patients/{world['p2']}/digest", headers=world["h"]["rel1"]), 404)
     empty = factories.patient(db, "Cora Quiet")
     body = client.get(f"{V}/patients/{empty}/digest", headers=world["h"]["nurse"]).json()
-    assert body["sentences"] == ["Nothing has been recorded for Cora today yet.", "No alerts today."]
+    first, night, last = body["sentences"]
+    assert (first, last) == ("Nothing has been recorded for Cora today yet.", "No alerts today.")
+    assert night in ("No data for last night (22:00–06:00).", "No data for tonight yet (since 22:00).")
+    assert body["night"]["coverage"] == "none" and body["night"]["up_min"] is None

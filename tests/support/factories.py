@@ -8,14 +8,19 @@ states only what matters to it: ``patient(db, timezone="Europe/London")``.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
+from zoneinfo import ZoneInfo
 
 from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts.enums import AlertKind, Severity
-from carewatch.behaviour.rules import Candidate
+from carewatch.behaviour.rules import Candidate, in_hours
+from carewatch.bench.seedrows import WINDOW_S, done_window, window_result
 from carewatch.devices import repository as devices_repo
 from carewatch.patients import repository as patients_repo
+from carewatch.results import repository as results_repo
 from carewatch.store.db import Database
+from carewatch.windows import repository as windows_repo
 
 T0 = datetime(2026, 12, 1, 10, 0, tzinfo=UTC)
 _serials = itertools.count(1)
@@ -81,3 +86,57 @@ def alert(db: Database, patient_id: int, kind: AlertKind = AlertKind.FALL, **fie
     with db.write() as s:
         row, _ = alerts_repo.raise_alert(s, patient_id, candidate(kind, **fields))
         return row.id
+
+
+def analysed(
+    db: Database,
+    patient_id: int,
+    *,
+    device_id: int,
+    start_at: datetime,
+    end_at: datetime,
+    moving_s: Callable[[datetime], float] | float = 0.0,
+    timezone: str = "UTC",
+    night_hours: tuple[int, int] = (22, 6),
+) -> None:
+    """Analysed windows of ``device_id`` worn by ``patient_id``: every whole minute of ``[start_at, end_at)``
+    observed, ``moving_s`` seconds of it moving (a number, or a function of the minute's start), and the
+    daily summaries of the days touched (the seeders' rows, as ``carewatch.bench.api.seed_week`` writes);
+    the moving seconds of minutes in ``night_hours`` count as night activity, as the worker counts them."""
+    zone = ZoneInfo(timezone)
+    by_window: dict[datetime, list[dict]] = {}
+    t = start_at
+    while t < end_at:
+        grid = datetime.fromtimestamp(t.timestamp() // WINDOW_S * WINDOW_S, UTC)
+        moving = float(moving_s(t) if callable(moving_s) else moving_s)
+        by_window.setdefault(grid, []).append(
+            {"t": t.timestamp(), "covered_s": 60.0, "moving_s": moving, "still_s": 60.0 - moving, "distance_m": 0.0}
+        )
+        t += timedelta(minutes=1)
+    with db.write() as s:
+        wid = results_repo.next_window_id(s)
+        windows, rows = [], []
+        for k, (w0, minutes) in enumerate(sorted(by_window.items())):
+            windows.append({"id": wid + k, **done_window(device_id=device_id, patient_id=patient_id, start_at=w0)})
+            active = sum(m["moving_s"] for m in minutes)
+            row = window_result(
+                patient_id=patient_id,
+                start_at=w0,
+                zone=zone,
+                speed_1hz_mps=[],
+                minutes=minutes,
+                active_s=active,
+                distance_m=0.0,
+                n_bouts=0,
+                night_active_s=sum(
+                    m["moving_s"] for m in minutes if in_hours(datetime.fromtimestamp(m["t"], zone).hour, night_hours)
+                ),
+                pattern_s={},
+            )
+            # analysed now: the results cache keys on (window id, analysed_at), and ids repeat across tests
+            rows.append(
+                {"window_id": wid + k, **row, "covered_s": 60.0 * len(minutes), "analysed_at": datetime.now(UTC)}
+            )
+        results_repo.seed_analysed_windows(s, windows, rows, [])
+        for day in sorted({r["local_day"] for r in rows}):
+            windows_repo.refresh_daily(s, patient_id, day)

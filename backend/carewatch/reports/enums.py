@@ -1,4 +1,4 @@
-"""Formats of the reports domain."""
+"""Formats and coverages of the reports domain."""
 
 from __future__ import annotations
 
@@ -8,3 +8,11 @@ from enum import StrEnum
 class ReportFormat(StrEnum):
     HTML = "html"
     PDF = "pdf"
+
+
+class NightCoverage(StrEnum):
+    """How much of a night (so far) the patient's boards observed."""
+
+    FULL = "full"
+    PARTIAL = "partial"
+    NONE = "none"
