@@ -70,12 +70,48 @@ def _smoothed_drift(omega_raw: np.ndarray, known: np.ndarray, known_rate: np.nda
     return np.interp(np.arange(len(omega_raw)), index, mean)
 
 
-def _bridge(omega_raw: np.ndarray, known: np.ndarray, known_rate: np.ndarray) -> np.ndarray:
-    """Known rates where known; elsewhere ``omega_raw`` with its drift matched at both ends."""
-    index = np.flatnonzero(known)
-    if len(index) == 0:
+def _bridge(
+    omega_raw: np.ndarray, known: np.ndarray, known_rate: np.ndarray, edge: int = 1, exact: np.ndarray | None = None
+) -> np.ndarray:
+    """Known rates where known; elsewhere ``omega_raw`` with its drift matched at both ends.
+
+    The drift at an end comes from the ``edge`` known samples next to the
+    gap: from the ``exact`` ones among them if any (a rest's zero rate), else
+    all of them.  A walking trunk's sideways sway makes the walking
+    constraint wrong by up to 1 rad/s at any one sample, right only over a
+    stride, and a turn on the spot between two legs would carry that error
+    times its duration.  Each mean stands at the mean time of its samples,
+    so a drift that grows linearly (a beta offset) is still matched exactly.
+    """
+    bounds = runs(known)
+    if len(bounds) == 0:
         return omega_raw - omega_raw.mean()
-    drift = np.interp(np.arange(len(omega_raw)), index, omega_raw[index] - known_rate[index])
+    exact = np.zeros(len(known), dtype=bool) if exact is None else exact & known
+    difference = np.where(known, omega_raw - known_rate, 0.0)
+    index = np.arange(len(omega_raw), dtype=float)
+
+    def cumulative(values: np.ndarray) -> np.ndarray:
+        return np.concatenate(([0.0], np.cumsum(values)))
+
+    sums = {
+        name: (cumulative(mask), cumulative(np.where(mask, difference, 0.0)), cumulative(np.where(mask, index, 0.0)))
+        for name, mask in (("known", known), ("exact", exact))
+    }
+
+    def end_anchor(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        means, times = [], []
+        for count, total, when in sums.values():
+            n = np.maximum(count[hi] - count[lo], 1)
+            means.append((total[hi] - total[lo]) / n)
+            times.append((when[hi] - when[lo]) / n)
+        use_exact = sums["exact"][0][hi] - sums["exact"][0][lo] > 0
+        return np.where(use_exact, times[1], times[0]), np.where(use_exact, means[1], means[0])
+
+    starts, stops = bounds[:, 0], bounds[:, 1]
+    first_t, first = end_anchor(starts, np.minimum(starts + edge, stops))
+    last_t, last = end_anchor(np.maximum(stops - edge, starts), stops)
+    where = np.column_stack([first_t, last_t]).ravel()
+    drift = np.interp(index, where, np.column_stack([first, last]).ravel())
     return np.where(known, known_rate, omega_raw - drift)
 
 
@@ -87,8 +123,12 @@ class FusedYawRate(Algorithm):
     min_speed_mps : float
         Walking speed above which ``omega = a_lateral / speed`` is trusted, m/s.
     lateral_lowpass_hz : float
-        Low-pass of lateral acceleration and speed before the division; keeps
-        turns (< 0.5 Hz) and removes step sway, Hz.
+        Low-pass of lateral acceleration and speed before the division, Hz.
+        Below the stride rate (0.75-1.1 Hz), at which a trunk sways sideways
+        by 1-3 cm (0.3-1 m/s², i.e. up to 1 rad/s read as a turn); the
+        zero-phase filter keeps a turn's whole heading change and only
+        spreads it in time.  Measured on the project's simulator with the
+        real trunk's sway: whole-walk shape 0.10 at 3 Hz, 0.05 at 0.5 Hz.
     beta_lowpass_hz : float
         Low-pass of the angular acceleration, Hz.  Turns on the spot last
         about a second; the bridge removes the drift, so the filter need only
@@ -105,15 +145,19 @@ class FusedYawRate(Algorithm):
         on the spot lasts about a second.
     drift_window_s : float or None
         The drift of the integrated beta is the mean of its difference from
-        the known rates over this window (2-4 strides: the walking
+        the known rates over this window (two strides: the walking
         constraint is right only in the mean over strides), and beta gives
-        the rate everywhere else, walking included.  None: the known rates
-        are used where known and beta only bridges the gaps, its drift
-        matched at their two ends (a single sample each side, which a
-        trunk's sideways sway makes wrong by up to 1 rad/s).  Default None:
-        3 s halves the whole-walk shape error on the independent simulator's
-        walks with sway but makes a random walk of the project's simulator
-        worse (0.04 to 0.28, docs/benchmarks.md), so it is not the default yet.
+        the rate everywhere else, walking included: a complementary filter,
+        beta for what changes within a stride, the walking constraint for
+        the slow part.  None: the known rates are used where known and beta
+        only bridges the gaps (:func:`_bridge`).  Measured with the real
+        trunk's sway (the project's simulator with ``trunk``, the
+        independent simulator): whole-walk shape 0.05 and 0.03 against 0.07
+        and 0.03 with None; on the classic simulator 0.02 against 0.03.
+    bridge_edge_s : float
+        Where beta bridges a gap between known rates, its drift is matched
+        to the known rates' mean over this long at each end: one stride
+        (0.9-1.3 s), over which the sideways sway averages out.
 
     Attributes
     ----------
@@ -127,14 +171,16 @@ class FusedYawRate(Algorithm):
         self,
         *,
         min_speed_mps: float = 0.3,
-        lateral_lowpass_hz: float = 3.0,
+        lateral_lowpass_hz: float = 0.5,
         beta_lowpass_hz: float = 4.0,
         use_centripetal: bool = False,
         min_centripetal_radps: float = 1.5,
         centripetal_window_s: float = 0.1,
-        drift_window_s: float | None = None,
+        drift_window_s: float | None = 2.0,
+        bridge_edge_s: float = 1.2,
     ) -> None:
         self.drift_window_s = drift_window_s
+        self.bridge_edge_s = bridge_edge_s
         self.min_speed_mps = min_speed_mps
         self.lateral_lowpass_hz = lateral_lowpass_hz
         self.beta_lowpass_hz = beta_lowpass_hz
@@ -174,13 +220,14 @@ class FusedYawRate(Algorithm):
             omega_raw = np.zeros(len(lateral))
         else:
             omega_raw = integrate(lowpass(beta_radps2, sampling_hz, self.beta_lowpass_hz), sampling_hz)
+        edge = window_samples(self.bridge_edge_s, sampling_hz)
         if self.drift_window_s and beta_radps2 is not None and known.any():
             drift = _smoothed_drift(omega_raw, known, known_rate, window_samples(self.drift_window_s, sampling_hz))
             omega = omega_raw - drift
             resting = no_rotation & ~walking
             omega[resting] = 0.0
         else:
-            omega = _bridge(omega_raw, known, known_rate)
+            omega = _bridge(omega_raw, known, known_rate, edge, no_rotation & ~walking)
         if self.use_centripetal and omega_squared is not None:
             size = window_samples(self.centripetal_window_s, sampling_hz)
             magnitude_sq = moving_mean(omega_squared, size)
@@ -192,7 +239,7 @@ class FusedYawRate(Algorithm):
             if fast_turn.any():
                 known = known | fast_turn
                 known_rate = np.where(fast_turn, np.sign(omega) * np.sqrt(np.maximum(magnitude_sq, 0.0)), known_rate)
-                omega = _bridge(omega_raw, known, known_rate)
+                omega = _bridge(omega_raw, known, known_rate, edge, no_rotation & ~walking)
         self.omega_radps_ = omega
         self.walking_ = walking
         return self
