@@ -145,3 +145,28 @@ def test_steps_are_a_series_and_a_stop_next_to_them_is_a_rest():
     assert not steps[(t > 18) & (t < 23)].any()
     candidates = np.array([[0, int(4.8 * FS)], [int(15.3 * FS), int(19 * FS)], [int(22 * FS), len(t)]])
     assert stops_after_steps(candidates, steps, FS).tolist() == [True, True, False]
+
+
+def test_a_swaying_walk_turned_on_the_spot_keeps_its_heading():
+    """Walk, stop, turn 180° on the spot, walk back, with the trunk swaying sideways 2 cm once per stride.
+
+    The walking constraint ``a_lat / v`` reads the sway as up to 1 rad/s of turning at any one
+    sample; only its mean over strides is right.
+    """
+    from carewatch.signal.rotation import FusedYawRate
+
+    rng = np.random.default_rng(11)
+    t = np.arange(int(30 * FS)) / FS
+    leg1, leg2 = (t > 2) & (t < 12), (t > 16) & (t < 26)
+    speed = 0.8 * (np.clip((t - 2) / 1.0, 0, 1) * np.clip((12 - t) / 1.0, 0, 1) * leg1)
+    speed += 0.8 * (np.clip((t - 16) / 1.0, 0, 1) * np.clip((26 - t) / 1.0, 0, 1) * leg2)
+    sway_mps2 = (2 * np.pi * 0.9) ** 2 * 0.02 * np.sin(2 * np.pi * 0.9 * t) * (speed > 0.05)
+    turn = (t > 13) & (t < 15)
+    omega = np.where(turn, np.pi / 2.0 * (1 - np.cos(np.pi * (t - 13))), 0.0)  # 180° in 2 s
+    beta = np.gradient(omega, 1.0 / FS) + 0.3 * rng.standard_normal(len(t))
+    resting = (speed < 0.05) & ~turn
+    estimate = FusedYawRate().estimate(sway_mps2 + omega * speed, speed, resting, FS, beta)
+    heading_deg = np.degrees(np.cumsum(estimate.omega_radps_) / FS)
+    swing = np.degrees(np.cumsum(omega) / FS)
+    assert abs((heading_deg[-1] - heading_deg[0]) - (swing[-1] - swing[0])) < 10.0
+    assert np.abs(heading_deg - swing)[leg1 | leg2].max() < 15.0
