@@ -563,6 +563,8 @@ class Pipeline(Algorithm):
             velocity = integrate(steady.forward_mps2_, fs)
             anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=stopped, clock=steady.clock_)
             forward = velocity - anchors.baseline_
+        # Inside a posture change gravity is unknown and the body does not travel: no speed.
+        forward = np.where(transition, 0.0, forward)
         rest = mask_from_runs(anchors.rest_runs_, len(fused))
         still = rest & detector.no_rotation_
         if gyro is not None:
