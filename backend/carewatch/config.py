@@ -14,7 +14,7 @@ from carewatch.accounts.settings import AuthSettings
 from carewatch.alerts.settings import AlertSettings
 from carewatch.api.settings import ApiSettings
 from carewatch.settings import Settings
-from carewatch.webhooks.settings import WebhookSettings
+from carewatch.webhooks.settings import MailSettings, WebhookSettings
 from carewatch.worker.settings import WorkerSettings
 
 SETTINGS_CLASSES: tuple[type[BaseSettings], ...] = (
@@ -22,6 +22,7 @@ SETTINGS_CLASSES: tuple[type[BaseSettings], ...] = (
     WorkerSettings,
     AuthSettings,
     WebhookSettings,
+    MailSettings,
     ApiSettings,
     AlertSettings,
 )

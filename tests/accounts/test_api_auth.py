@@ -9,7 +9,15 @@ from fastapi.testclient import TestClient
 from carewatch.api.app import create_app
 from tests.support.api import PASSWORD, assert_problem, make_user, token_for
 
-PUBLIC = {"/healthz", "/readyz", "/api/v1/auth/login", "/api/v1/auth/token", "/api/v1/ingest"}
+PUBLIC = {
+    "/healthz",
+    "/readyz",
+    "/api/v1/auth/login",
+    "/api/v1/auth/token",
+    "/api/v1/ingest",
+    "/api/v1/email/confirm",  # the signed token of an e-mail's link is the credential
+    "/api/v1/email/unsubscribe",
+}
 
 
 def test_cookie_login_needs_csrf_for_changes_and_logout_ends_it(client, db):

@@ -28,7 +28,16 @@ from carewatch.store import migrate
 from carewatch.users.router import router as users_router
 from carewatch.webhooks.router import router as webhooks_router
 
-PUBLIC_PATHS = frozenset({"/healthz", "/readyz", "/api/v1/auth/login", "/api/v1/auth/token"})  # no credential
+PUBLIC_PATHS = frozenset(  # no credential (the e-mail links carry a signed token instead)
+    {
+        "/healthz",
+        "/readyz",
+        "/api/v1/auth/login",
+        "/api/v1/auth/token",
+        "/api/v1/email/confirm",
+        "/api/v1/email/unsubscribe",
+    }
+)
 ROUTERS: list[APIRouter] = [
     ingest_router,
     auth_router,

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import random
+import smtplib
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -31,8 +32,9 @@ from carewatch.behaviour.rules import Candidate
 from carewatch.errors import InputError
 from carewatch.store.db import Database
 from carewatch.store.models import utcnow
-from carewatch.webhooks import channels, secrets
+from carewatch.webhooks import channels, relay, secrets
 from carewatch.webhooks import repository as webhooks_repo
+from carewatch.webhooks import service as webhooks_service
 from carewatch.webhooks.enums import Channel, DeliveryStatus
 from carewatch.webhooks.models import WebhookDelivery, WebhookSubscription
 from carewatch.webhooks.payload import notice
@@ -41,6 +43,7 @@ from carewatch.webhooks.targets import check_target
 
 log = logging.getLogger(__name__)
 USER_AGENT = "CareWatch-Webhooks/0.1"
+CHANNEL_WORDS = {Channel.WEBHOOK: "Webhook", Channel.APPRISE: "Notification channel", Channel.EMAIL: "E-mail"}
 
 
 def signed_headers(secrets_: str | list[str], message_id: str, at: datetime, body: str) -> dict[str, str]:
@@ -91,11 +94,18 @@ class ChannelTarget:
 
 
 @dataclass(frozen=True)
+class EmailTarget:
+    subscription_id: int
+    address: str
+    unsubscribe_url: str
+
+
+@dataclass(frozen=True)
 class Job:
     delivery_id: int
     message_id: str
     body: str
-    target: WebhookTarget | ChannelTarget
+    target: WebhookTarget | ChannelTarget | EmailTarget
 
 
 @dataclass(frozen=True)
@@ -165,7 +175,10 @@ class Dispatcher:
             future.result()
         return len(jobs)
 
-    def _target(self, sub: WebhookSubscription) -> WebhookTarget | ChannelTarget:
+    def _target(self, sub: WebhookSubscription) -> WebhookTarget | ChannelTarget | EmailTarget:
+        if sub.channel == Channel.EMAIL:
+            assert sub.email is not None  # an e-mail subscription's
+            return EmailTarget(sub.id, sub.email, webhooks_service.unsubscribe_link(self.pepper, self.settings, sub))
         if sub.channel == Channel.APPRISE:
             return ChannelTarget(
                 secrets.decrypt(self.pepper, sub.secret_nonce, sub.secret_ciphertext, secrets.CHANNEL_URL)
@@ -178,6 +191,8 @@ class Dispatcher:
         try:
             if isinstance(job.target, ChannelTarget):
                 outcome = self._notify(job.target, job.body)
+            elif isinstance(job.target, EmailTarget):
+                outcome = self._mail(job.target, job.message_id, job.body)
             else:
                 outcome = self._post(job.target, job.message_id, job.body, started)
         except InputError as exc:
@@ -214,6 +229,20 @@ class Dispatcher:
         if report.delivered:
             return Outcome(True, head=report.text[: self.settings.response_head_bytes])
         return Outcome(False, error=report.text)
+
+    def _mail(self, target: EmailTarget, message_id: str, body: str) -> Outcome:
+        mail = relay.mail_of(
+            body,
+            to=target.address,
+            subscription_id=target.subscription_id,
+            delivery_id=message_id,
+            unsubscribe_url=target.unsubscribe_url,
+        )
+        try:
+            said = relay.send(mail, self.settings.mail)
+        except (OSError, smtplib.SMTPException) as exc:
+            return Outcome(False, error=f"mail relay: {type(exc).__name__}: {exc}")
+        return Outcome(True, head=said)
 
     def _record(self, delivery_id: int, started: datetime, latency_ms: float, outcome: Outcome) -> None:
         from carewatch.alerts.service import raise_and_notify
@@ -258,7 +287,7 @@ class Dispatcher:
                         Severity.WARNING,
                         now,
                         now,
-                        f"{'Notification channel' if sub.channel == Channel.APPRISE else 'Webhook'} {sub.url} disabled: {reason}",
+                        f"{CHANNEL_WORDS[Channel(sub.channel)]} {sub.url} disabled: {reason}",
                         {
                             "subscription_id": sub.id,
                             "url": sub.url,

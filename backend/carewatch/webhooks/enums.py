@@ -25,6 +25,8 @@ class Channel(StrEnum):
     """A signed Standard Webhooks POST of the JSON body (integrators, care-home systems)."""
     APPRISE = "apprise"
     """A title and a text through an Apprise URL (e-mail, ntfy, Telegram, Pushover, …) for a person to read."""
+    EMAIL = "email"
+    """An e-mail to a confirmed address through the site's mail relay (``CAREWATCH_MAIL_*``)."""
 
 
 class EventType(StrEnum):
@@ -39,7 +41,11 @@ class EventType(StrEnum):
     """Nobody acknowledged the alert in time: sent again as it reaches all staff on duty."""
     ALERT_ESCALATED = "alert.escalated"
     """Still unacknowledged: escalated to the admins (the last step)."""
+    INCIDENT_UPDATED = "incident.updated"
+    """Another alert of an incident the subscription was told of (no signal after the fall): what changed."""
     TEST = "webhook.test"
+    EMAIL_CONFIRMATION = "email.confirmation"
+    """The e-mail asking the owner of an address to confirm it (no alert goes to it before)."""
 
 
 class FollowUp(StrEnum):
@@ -68,3 +74,32 @@ class Urgency(StrEnum):
     URGENT = "urgent"
     HIGH = "high"
     NORMAL = "normal"
+
+
+class MailSecurity(StrEnum):
+    """How the connection to the mail relay is protected."""
+
+    STARTTLS = "starttls"
+    """Plain SMTP upgraded with STARTTLS before the login (port 587, the usual submission port)."""
+    TLS = "tls"
+    """TLS from the first byte (SMTPS, port 465)."""
+    NONE = "none"
+    """No encryption: a relay on this machine or a local test sink only."""
+
+
+class TokenPurpose(StrEnum):
+    """What the signed token of a link in an e-mail may do (:mod:`carewatch.webhooks.tokens`)."""
+
+    CONFIRM = "confirm"
+    UNSUBSCRIBE = "unsubscribe"
+
+
+class LinkOutcome(StrEnum):
+    """What following the link of an e-mail did."""
+
+    DONE = "done"
+    ALREADY = "already"
+    """Confirmed, or unsubscribed, before."""
+    EXPIRED = "expired"
+    INVALID = "invalid"
+    """Altered, of a subscription deleted since, or superseded by a newer confirmation e-mail."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime
+from zoneinfo import ZoneInfo
 
 from sqlalchemy.orm import Session
 
@@ -122,4 +123,16 @@ def message_of_test(patient: PatientFacts) -> Message:
     return Message(
         "CareWatch test message",
         f"This is a test from CareWatch. Alerts about {patient.who} will reach you like this.",
+    )
+
+
+def message_of_confirmation(patient: PatientFacts, *, address: str, link: str, expires_at: datetime) -> Message:
+    """The e-mail asking the owner of ``address`` to confirm it before any alert goes to it."""
+    day = expires_at.astimezone(ZoneInfo(patient.timezone))  # a patient's zone is checked when it is set
+    until = f"{day:%d %B %Y}, {wording.local_time(expires_at, patient.timezone)}"
+    return Message(
+        f"Please confirm: CareWatch alerts about {patient.name}",
+        f"CareWatch was asked to send the alerts about {patient.who} to {address}.\n"
+        f"To start them, confirm that this is your address: {link}\n"
+        f"The link works until {until}. If you did not ask for this, ignore this e-mail: nothing will be sent.",
     )

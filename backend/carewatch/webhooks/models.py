@@ -28,10 +28,12 @@ from carewatch.webhooks.enums import Channel, DeliveryStatus, FollowUp
 class WebhookSubscription(Base):
     """Where one patient's alerts of ``kinds`` at ``min_severity`` or above go, for its owner.
 
-    ``channel`` says how: a signed webhook to ``url``, or an Apprise URL, whose
+    ``channel`` says how: a signed webhook to ``url``, an Apprise URL, whose
     credentials make it a secret: ``url`` then holds its redacted form and the
     whole URL is encrypted in ``secret_*`` (for a webhook they hold the signing
-    secret).  ``owner_id`` is the account whose access to the patient governs
+    secret), or an e-mail to ``email`` through the site's relay (``url`` is
+    ``mailto:`` and the address; ``secret_*`` hold the key of its links' tokens),
+    sent alerts only once ``confirmed_at`` is set.  ``owner_id`` is the account whose access to the patient governs
     delivery (None: the site's operator, CLI or demo); ``created_by`` who made it,
     e.g. an admin on a relative's behalf.
     """
@@ -63,6 +65,12 @@ class WebhookSubscription(Base):
     failing_since: Mapped[datetime | None]
     disabled_at: Mapped[datetime | None]
     disabled_reason: Mapped[str | None] = mapped_column(String(200))
+    email: Mapped[str | None] = mapped_column(String(254))
+    """The address of an e-mail subscription."""
+    confirmed_at: Mapped[datetime | None]
+    """When the owner of ``email`` followed the link of the confirmation e-mail (None: not yet)."""
+    confirmation_sent_at: Mapped[datetime | None]
+    """When the newest confirmation e-mail was queued; its link is void once this changes."""
 
 
 class WebhookDelivery(Base):

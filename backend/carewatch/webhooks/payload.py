@@ -58,6 +58,19 @@ def test_data(subscription_id: int, patient_id: int, message: Message) -> dict[s
     }
 
 
+def confirmation_data(
+    subscription_id: int, patient_id: int, message: Message, *, link: str, expires_at: datetime
+) -> dict[str, Any]:
+    return {
+        "subscription_id": subscription_id,
+        "patient_id": patient_id,
+        "title": message.title,
+        "text": message.text,
+        "confirm_url": link,
+        "expires_at": expires_at.isoformat(),
+    }
+
+
 def body(event_type: str, data: dict[str, Any], at: datetime) -> str:
     """Compact JSON, signed and sent byte for byte on every attempt."""
     return json.dumps(
@@ -66,6 +79,12 @@ def body(event_type: str, data: dict[str, Any], at: datetime) -> str:
         sort_keys=True,
         default=str,
     )
+
+
+def data_of(body_: str) -> dict[str, Any]:
+    """The ``data`` of a queued body."""
+    data: dict[str, Any] = json.loads(body_)["data"]
+    return data
 
 
 def link_of(body_: str) -> str:

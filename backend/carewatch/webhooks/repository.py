@@ -112,7 +112,12 @@ def add_subscription(
 
 
 def _live() -> ColumnElement[bool]:
-    return WebhookSubscription.disabled_at.is_(None) & WebhookSubscription.paused.is_(False)
+    """Enabled, not paused, and (an e-mail subscription) its address confirmed."""
+    return (
+        WebhookSubscription.disabled_at.is_(None)
+        & WebhookSubscription.paused.is_(False)
+        & ((WebhookSubscription.channel != Channel.EMAIL) | WebhookSubscription.confirmed_at.is_not(None))
+    )
 
 
 def matching_subscriptions(session: Session, alert: Alert) -> list[WebhookSubscription]:

@@ -6,19 +6,23 @@ for them); admins manage all; nurses read them.
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Request, Response
+from fastapi import APIRouter, Path, Query, Request, Response
+from fastapi.responses import HTMLResponse
 from sqlalchemy.orm import Session
 
 from carewatch.accounts.dependencies import CurrentUser, Principal, VisiblePatient
 from carewatch.accounts.enums import Role
 from carewatch.api.deps import SessionDep, SettingsDep, WriteSessionDep
 from carewatch.api.problems import responses
+from carewatch.webhooks import pages
 from carewatch.webhooks import service as webhook_service
+from carewatch.webhooks.enums import TokenPurpose
 from carewatch.webhooks.schemas import (
     AttemptOut,
     DeliveryOut,
+    MailRelayOut,
     SecretRotation,
     SubscriptionCreate,
     SubscriptionCreated,
@@ -76,6 +80,7 @@ def create(
         settings=request.app.state.webhook_settings,
         patient_id=patient.id,
         url=body.url,
+        email=body.email,
         preferences=webhook_service.Preferences(
             kinds=tuple(body.kinds),
             min_severity=body.min_severity,
@@ -105,9 +110,21 @@ def get_one(subscription_id: SubId, user: CurrentUser, session: SessionDep) -> S
     summary="Change, pause or resume, or re-enable a subscription",
 )
 def update(
-    subscription_id: SubId, body: SubscriptionUpdate, user: CurrentUser, session: WriteSessionDep
+    request: Request,
+    subscription_id: SubId,
+    body: SubscriptionUpdate,
+    user: CurrentUser,
+    session: WriteSessionDep,
+    settings: SettingsDep,
 ) -> SubscriptionOut:
-    sub = webhook_service.update_subscription(session, subscription_id=subscription_id, changes=body, viewer=user)
+    sub = webhook_service.update_subscription(
+        session,
+        pepper=settings.pepper,
+        settings=request.app.state.webhook_settings,
+        subscription_id=subscription_id,
+        changes=body,
+        viewer=user,
+    )
     return webhook_service.describe(session, sub)
 
 
@@ -151,6 +168,90 @@ def rotate_secret(
 def test_send(subscription_id: SubId, user: CurrentUser, session: WriteSessionDep) -> TestSent:
     delivery_id = webhook_service.queue_test(session, subscription_id=subscription_id, viewer=user)
     return TestSent(delivery_id=delivery_id)
+
+
+@router.post(
+    "/webhooks/{subscription_id}/confirmation",
+    response_model=TestSent,
+    status_code=202,
+    responses=responses(403, 404, 409, 429),
+    summary="Send an e-mail subscription's confirmation e-mail again (at most once a minute)",
+)
+def resend_confirmation(
+    request: Request, subscription_id: SubId, user: CurrentUser, session: WriteSessionDep, settings: SettingsDep
+) -> TestSent:
+    delivery_id = webhook_service.resend_confirmation(
+        session,
+        pepper=settings.pepper,
+        settings=request.app.state.webhook_settings,
+        subscription_id=subscription_id,
+        viewer=user,
+    )
+    return TestSent(delivery_id=delivery_id)
+
+
+@router.get(
+    "/email/relay",
+    response_model=MailRelayOut,
+    summary="Whether the site sends e-mail (its mail relay is the operator's setting)",
+)
+def mail_relay(request: Request, user: CurrentUser) -> MailRelayOut:
+    mail = request.app.state.webhook_settings.mail
+    return MailRelayOut(configured=mail.configured, confirm_ttl_s=mail.confirm_ttl_s)
+
+
+Token = Annotated[str, Query(max_length=200, description="The signed token of the e-mail's link.")]
+LINK_PAGE: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"text/html": {}}, "description": "A page saying what the link did or will do"}
+}
+
+
+def _link(request: Request, session: Session, purpose: TokenPurpose, token: str, *, act: bool) -> HTMLResponse:
+    result = webhook_service.follow_link(
+        session, pepper=request.app.state.settings.pepper, purpose=purpose, token=token, act=act
+    )
+    html = pages.link_page(purpose, result, action=f"{request.url.path}?{request.url.query}", done=act)
+    return HTMLResponse(html, status_code=pages.status_of(result), headers={"Cache-Control": "no-store"})
+
+
+@router.get(
+    "/email/confirm",
+    response_class=HTMLResponse,
+    responses=LINK_PAGE,
+    summary="The page of a confirmation e-mail's link (no login): names the address, one button confirms it",
+)
+def confirm_page(request: Request, session: SessionDep, token: Token = "") -> HTMLResponse:
+    return _link(request, session, TokenPurpose.CONFIRM, token, act=False)
+
+
+@router.post(
+    "/email/confirm",
+    response_class=HTMLResponse,
+    responses=LINK_PAGE,
+    summary="Confirm an e-mail subscription's address (no login: the signed, expiring token is the proof)",
+)
+def confirm(request: Request, session: WriteSessionDep, token: Token = "") -> HTMLResponse:
+    return _link(request, session, TokenPurpose.CONFIRM, token, act=True)
+
+
+@router.get(
+    "/email/unsubscribe",
+    response_class=HTMLResponse,
+    responses=LINK_PAGE,
+    summary="The page of an e-mail's unsubscribe link (no login): one button stops the e-mails",
+)
+def unsubscribe_page(request: Request, session: SessionDep, token: Token = "") -> HTMLResponse:
+    return _link(request, session, TokenPurpose.UNSUBSCRIBE, token, act=False)
+
+
+@router.post(
+    "/email/unsubscribe",
+    response_class=HTMLResponse,
+    responses=LINK_PAGE,
+    summary="Stop an e-mail subscription (no login; RFC 8058 one-click: mail programs post here directly)",
+)
+def unsubscribe(request: Request, session: WriteSessionDep, token: Token = "") -> HTMLResponse:
+    return _link(request, session, TokenPurpose.UNSUBSCRIBE, token, act=True)
 
 
 @router.get(

@@ -15,12 +15,19 @@ class QuietHours(BaseModel):
 
 
 class SubscriptionCreate(BaseModel):
-    url: str = Field(
+    email: str | None = Field(
+        default=None,
+        max_length=254,
+        description="An e-mail address, sent through the site's mail relay once its owner has confirmed it"
+        " (a confirmation e-mail is sent now). Give this or url.",
+    )
+    url: str | None = Field(
+        default=None,
         min_length=8,
         max_length=2000,
         pattern=r"^[A-Za-z][A-Za-z0-9+.-]*://",
         description="A webhook endpoint (http:// or https://: signed Standard Webhooks) or an Apprise URL"
-        " (mailtos://, ntfys://, tgram://, pover://, …: a message to read).",
+        " (mailtos://, ntfys://, tgram://, pover://, …: a message to read). Give this or email.",
     )
     kinds: list[AlertKind] = Field(default_factory=list, max_length=16, description="Empty: every kind.")
     min_severity: Severity = Severity.INFO
@@ -62,7 +69,17 @@ class SubscriptionOut(BaseModel):
     id: int
     patient_id: int
     channel: Channel
-    url: str = Field(description="A webhook's URL; a channel's Apprise URL redacted (credentials masked).")
+    url: str = Field(
+        description="A webhook's URL; a channel's Apprise URL redacted (credentials masked); mailto: and the"
+        " address of an e-mail subscription."
+    )
+    email: str | None = Field(default=None, description="The address of an e-mail subscription.")
+    confirmed_at: datetime | None = Field(
+        default=None, description="When its owner confirmed the address (null: not yet; nothing is sent before)."
+    )
+    confirmation_sent_at: datetime | None = Field(
+        default=None, description="When the newest confirmation e-mail was sent (its link works for a while)."
+    )
     owner_id: int | None = Field(description="Whose access to the patient governs delivery (null: the operator's).")
     owner_name: str | None = Field(
         default=None, description="The owner's display name (their role if they have none); null: the operator's."
@@ -128,3 +145,10 @@ class DeliveryOut(BaseModel):
 
 class TestSent(BaseModel):
     delivery_id: int
+
+
+class MailRelayOut(BaseModel):
+    """Whether the site can send e-mail (the relay's address and login are the operator's, never shown)."""
+
+    configured: bool
+    confirm_ttl_s: float = Field(description="How long the link of a confirmation e-mail works.")

@@ -1,5 +1,6 @@
 """Subscription secrets, stored encrypted with AES-256-GCM: a webhook's signing secret (generated as
-``whsec_`` + base64 of 24 random bytes, shown once) and a channel's whole Apprise URL (its credentials).
+``whsec_`` + base64 of 24 random bytes, shown once), a channel's whole Apprise URL (its credentials) and
+the key of an e-mail subscription's link tokens (:mod:`carewatch.webhooks.tokens`).
 
 The secret must be available in plaintext to sign every delivery, so a
 hash (as for API keys) cannot work.  The encryption key is derived from the
@@ -24,6 +25,7 @@ _LABEL = b"carewatch webhook secrets v1"
 SIGNING_SECRET = b"webhook-subscription-secret"
 """Associated data of a signing secret: a ciphertext decrypts only as what it was encrypted as."""
 CHANNEL_URL = b"notification-channel-url"
+EMAIL_LINK_KEY = b"email-subscription-link-key"
 
 
 def new_secret() -> str:

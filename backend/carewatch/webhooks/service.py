@@ -24,12 +24,12 @@ from carewatch.accounts.enums import Role
 from carewatch.accounts.service import Principal
 from carewatch.alerts.enums import AlertKind, Severity
 from carewatch.alerts.models import Alert
-from carewatch.errors import ConflictError, ForbiddenError, InputError, NotFoundError
+from carewatch.errors import ConflictError, ForbiddenError, InputError, NotFoundError, ThrottledError
 from carewatch.patients import repository as patients_repo
 from carewatch.store.models import utcnow
-from carewatch.webhooks import channels, message, payload, quiet, secrets
+from carewatch.webhooks import channels, message, payload, quiet, relay, secrets, tokens
 from carewatch.webhooks import repository as webhooks_repo
-from carewatch.webhooks.enums import Channel, EventType, FollowUp
+from carewatch.webhooks.enums import Channel, EventType, FollowUp, LinkOutcome, TokenPurpose
 from carewatch.webhooks.models import WebhookAttempt, WebhookDelivery, WebhookSubscription
 from carewatch.webhooks.schemas import QuietHours, SubscriptionOut, SubscriptionUpdate
 from carewatch.webhooks.settings import WebhookSettings
@@ -137,6 +137,95 @@ def subscribe_channel(
     )
     sealed = secrets.encrypt(pepper, channel.url, secrets.CHANNEL_URL)
     return _add(session, patient_id, channel.redacted, Channel.APPRISE, sealed, preferences, created_by)
+
+
+def subscribe_email(
+    session: Session,
+    *,
+    pepper: bytes,
+    settings: WebhookSettings,
+    patient_id: int,
+    address: str,
+    preferences: Preferences,
+    created_by: str = "",
+    confirmed: bool = False,
+) -> WebhookSubscription:
+    """A new e-mail subscription to ``address`` through the site's mail relay, and the confirmation e-mail
+    to it (no alert goes to the address before its owner follows that e-mail's link); ``confirmed``: the
+    operator vouches for the address (the demo's sink), so no confirmation is asked.  :class:`ConflictError`
+    when the site has no relay."""
+    _mail_relay_set(settings)
+    address = relay.checked_address(address)
+    sealed = secrets.encrypt(pepper, tokens.new_key(), secrets.EMAIL_LINK_KEY)
+    sub = _add(session, patient_id, f"mailto:{address}", Channel.EMAIL, sealed, preferences, created_by)
+    sub.email = address
+    if confirmed:
+        sub.confirmed_at = utcnow()
+    else:
+        request_confirmation(session, pepper=pepper, settings=settings, sub=sub)
+    return sub
+
+
+def _mail_relay_set(settings: WebhookSettings) -> None:
+    if not settings.mail.configured:
+        raise ConflictError(
+            "e-mail is not set up at this care home: the administrator sets the mail relay (CAREWATCH_MAIL_HOST)"
+        )
+
+
+def _link_key(pepper: bytes, sub: WebhookSubscription) -> str:
+    return secrets.decrypt(pepper, sub.secret_nonce, sub.secret_ciphertext, secrets.EMAIL_LINK_KEY)
+
+
+def email_link(settings: WebhookSettings, purpose: TokenPurpose, token: str) -> str:
+    """The link of an e-mail that confirms or unsubscribes: a page of the API, no login needed."""
+    return f"{settings.dashboard_url.rstrip('/')}/api/v1/email/{purpose}?token={token}"
+
+
+def unsubscribe_link(pepper: bytes, settings: WebhookSettings, sub: WebhookSubscription) -> str:
+    """The one-click unsubscribe link of every e-mail of ``sub`` (it does not expire)."""
+    assert sub.email is not None  # an e-mail subscription's
+    token = tokens.make(_link_key(pepper, sub), TokenPurpose.UNSUBSCRIBE, subscription_id=sub.id, address=sub.email)
+    return email_link(settings, TokenPurpose.UNSUBSCRIBE, token)
+
+
+def request_confirmation(
+    session: Session, *, pepper: bytes, settings: WebhookSettings, sub: WebhookSubscription, now: datetime | None = None
+) -> int:
+    """Queue the confirmation e-mail of ``sub`` now, with a link that works for ``mail.confirm_ttl_s``;
+    the links of earlier confirmation e-mails stop working.  Returns the delivery id."""
+    assert sub.email is not None  # an e-mail subscription's
+    now = now or utcnow()
+    sub.confirmed_at, sub.confirmation_sent_at = None, now
+    expires_at = now + timedelta(seconds=settings.mail.confirm_ttl_s)
+    token = tokens.make(
+        _link_key(pepper, sub),
+        TokenPurpose.CONFIRM,
+        subscription_id=sub.id,
+        address=sub.email,
+        expires_at=expires_at,
+        sent_at=now,
+    )
+    link = email_link(settings, TokenPurpose.CONFIRM, token)
+    patient = message.patient_facts(session, sub.patient_id)
+    words = message.message_of_confirmation(patient, address=sub.email, link=link, expires_at=expires_at)
+    data = payload.confirmation_data(sub.id, sub.patient_id, words, link=link, expires_at=expires_at)
+    body = payload.body(EventType.EMAIL_CONFIRMATION, data, now)
+    return webhooks_repo.add_delivery(session, sub.id, None, EventType.EMAIL_CONFIRMATION, body, now).id
+
+
+def _from_link(session: Session, pepper: bytes, text: str, purpose: TokenPurpose) -> WebhookSubscription | None:
+    """The e-mail subscription whose link ``text`` is (its MAC checked, not its expiry), or None."""
+    token = tokens.parse(text)
+    if token is None or token.purpose != purpose:
+        return None
+    sub = webhooks_repo.get_subscription(session, token.subscription_id)
+    if sub is None or sub.channel != Channel.EMAIL or sub.email is None:
+        return None
+    sent_at = sub.confirmation_sent_at if purpose == TokenPurpose.CONFIRM else None
+    if purpose == TokenPurpose.CONFIRM and sent_at is None:
+        return None
+    return sub if tokens.valid(_link_key(pepper, sub), token, address=sub.email, sent_at=sent_at) else None
 
 
 def rotate_secret(
@@ -325,19 +414,36 @@ def create_subscription(
     pepper: bytes,
     settings: WebhookSettings,
     patient_id: int,
-    url: str,
+    url: str | None,
+    email: str | None = None,
     preferences: Preferences,
     for_user_id: int | None,
     viewer: Principal,
 ) -> NewSecret:
-    """Subscribe ``url`` (a webhook, or an Apprise URL: a channel) to the patient's alerts, made by
-    ``viewer`` (who may see the patient) for themselves or, an admin, for ``for_user_id``."""
+    """Subscribe ``url`` (a webhook, or an Apprise URL: a channel) or the address ``email`` (through the
+    site's mail relay, once confirmed) to the patient's alerts, made by ``viewer`` (who may see the
+    patient) for themselves or, an admin, for ``for_user_id``."""
     _may_manage(viewer)
     owner_id = _owner(session, patient_id=patient_id, for_user_id=for_user_id, viewer=viewer)
     prefs = replace(preferences, owner_id=owner_id)
     new: NewSecret
     try:
-        if channels.is_channel_url(url):
+        if url is None:
+            if email is None:
+                raise InputError("enter the e-mail address to send the alerts to", field="email")
+            sub = subscribe_email(
+                session,
+                pepper=pepper,
+                settings=settings,
+                patient_id=patient_id,
+                address=email,
+                preferences=prefs,
+                created_by=viewer.username,
+            )
+            new = NewSecret(sub, None)
+        elif email is not None:
+            raise InputError("give an e-mail address or a URL, not both", field="email")
+        elif channels.is_channel_url(url):
             sub = subscribe_channel(
                 session, pepper, settings, patient_id, url, preferences=prefs, created_by=viewer.username
             )
@@ -355,11 +461,18 @@ def create_subscription(
 
 
 def update_subscription(
-    session: Session, *, subscription_id: int, changes: SubscriptionUpdate, viewer: Principal
+    session: Session,
+    *,
+    pepper: bytes,
+    settings: WebhookSettings,
+    subscription_id: int,
+    changes: SubscriptionUpdate,
+    viewer: Principal,
 ) -> WebhookSubscription:
     """Apply ``changes`` to a subscription ``viewer`` may manage.  Pausing drops the messages not sent yet
     (a paused subscription is sent nothing new; unpaused, it does not catch up).  Re-enabling one that
-    was disabled needs its owner's access to the patient: a relative linked again re-enables theirs."""
+    was disabled needs its owner's access to the patient: a relative linked again re-enables theirs; an
+    address that was unsubscribed gets a new confirmation e-mail, and nothing else until it is confirmed."""
     sub = visible_subscription(session, subscription_id=subscription_id, viewer=viewer)
     _may_use(session, sub, viewer)
     now = utcnow()
@@ -367,6 +480,9 @@ def update_subscription(
         if not webhooks_repo.owner_may_receive(session, sub):
             raise ConflictError("its owner may not see the patient: it stays disabled")
         sub.disabled_at = sub.disabled_reason = sub.failing_since = None
+        if sub.channel == Channel.EMAIL and sub.confirmed_at is None:
+            _mail_relay_set(settings)
+            request_confirmation(session, pepper=pepper, settings=settings, sub=sub, now=now)
     if changes.description is not None:
         sub.description = changes.description
     if changes.kinds is not None:
@@ -428,7 +544,86 @@ def queue_test(session: Session, *, subscription_id: int, viewer: Principal) -> 
     _may_use(session, sub, viewer)
     if sub.disabled_at is not None:
         raise ConflictError(f"the endpoint is disabled: {sub.disabled_reason}")
+    if sub.channel == Channel.EMAIL and sub.confirmed_at is None:
+        raise ConflictError(f"{sub.email} is not confirmed yet: its owner follows the link in the confirmation e-mail")
     delivery_id = send_test(session, subscription_id)
+    session.commit()
+    return delivery_id
+
+
+@dataclass(frozen=True)
+class LinkResult:
+    """What following the link of an e-mail did (or would do), to which address and patient (for the page)."""
+
+    outcome: LinkOutcome
+    address: str | None = None
+    patient_name: str | None = None
+
+
+UNSUBSCRIBED = "unsubscribed: the recipient used the link in an e-mail"
+
+
+def follow_link(session: Session, *, pepper: bytes, purpose: TokenPurpose, token: str, act: bool) -> LinkResult:
+    """Follow the link of an e-mail, no login needed (the signed token is the recipient's proof), or with
+    ``act`` false only say what it would do (opening a link changes nothing: mail scanners open them all).
+
+    A confirmation link confirms the address of its subscription, and alerts go to it from then on (not
+    once it has expired, or a newer confirmation e-mail was sent).  An unsubscribe link disables the
+    subscription and drops its messages not sent yet; sending to the address again needs a new confirmation.
+    """
+    token = token.strip()
+    sub = _from_link(session, pepper, token, purpose)
+    if sub is None:
+        return LinkResult(LinkOutcome.INVALID)
+    found = LinkResult(LinkOutcome.DONE, sub.email, message.patient_facts(session, sub.patient_id).name)
+    now = utcnow()
+    if purpose == TokenPurpose.CONFIRM:
+        parsed = tokens.parse(token)
+        if sub.confirmed_at is not None:
+            return replace(found, outcome=LinkOutcome.ALREADY)
+        if parsed is None or parsed.expires_at is None or parsed.expires_at <= now:
+            return replace(found, outcome=LinkOutcome.EXPIRED)
+        if act:
+            sub.confirmed_at = now
+    else:
+        if sub.disabled_at is not None and sub.disabled_reason == UNSUBSCRIBED:
+            return replace(found, outcome=LinkOutcome.ALREADY)
+        if act:
+            sub.disabled_at, sub.disabled_reason = now, UNSUBSCRIBED
+            sub.confirmed_at = sub.confirmation_sent_at = None
+            webhooks_repo.cancel_in_flight(session, sub.id, now)
+    if act:
+        session.commit()
+    return found
+
+
+RESEND_AFTER_S = 60.0
+"""A new confirmation e-mail at most once a minute: the form must not become a way to flood an inbox."""
+
+
+def resend_confirmation(
+    session: Session, *, pepper: bytes, settings: WebhookSettings, subscription_id: int, viewer: Principal
+) -> int:
+    """:func:`request_confirmation` again for an e-mail subscription ``viewer`` may manage that is not
+    confirmed; returns the delivery id."""
+    sub = visible_subscription(session, subscription_id=subscription_id, viewer=viewer)
+    _may_use(session, sub, viewer)
+    if sub.channel != Channel.EMAIL:
+        raise ConflictError("only an e-mail subscription is confirmed")
+    if sub.confirmed_at is not None:
+        raise ConflictError(f"{sub.email} is confirmed already")
+    if sub.disabled_at is not None:
+        raise ConflictError("it is switched off: re-enable it, which sends a new confirmation e-mail")
+    _mail_relay_set(settings)
+    now = utcnow()
+    if sub.confirmation_sent_at is not None:
+        wait_s = RESEND_AFTER_S - (now - sub.confirmation_sent_at).total_seconds()
+        if wait_s > 0:
+            raise ThrottledError(
+                f"a confirmation e-mail was sent a moment ago; you can send another in {wait_s:.0f} s",
+                retry_after_s=max(1, round(wait_s)),
+            )
+    delivery_id = request_confirmation(session, pepper=pepper, settings=settings, sub=sub, now=now)
     session.commit()
     return delivery_id
 
