@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "carewatch.worker.cli",
     "carewatch.alerts.cli",
     "carewatch.api.cli",
+    "carewatch.reports.cli",
     "carewatch.config",
     "carewatch.demo",
 ]

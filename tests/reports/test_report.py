@@ -41,16 +41,19 @@ def test_report_figures_are_those_of_the_stored_bouts_and_days(client, world, db
     page = r.text
     assert "Patient 01" in page and "Gait speed by day" in page and "possible fall" in page
     with db.session() as s:
-        speeds = [b.mean_speed_mps for b in s.scalars(select(Bout).where(Bout.patient_id == world["p1"]))]
+        bouts = list(s.scalars(select(Bout).where(Bout.patient_id == world["p1"])))
+        long_enough = [b for b in bouts if (b.end_at - b.start_at).total_seconds() >= service.MIN_BOUT_S]
         patient = s.get(Patient, world["p1"])
         report = service.clinical_report(
             s, patient=patient, first_day=first, last_day=last, staff=True, now=world["end"]
         )
-    by_day = sum(d.gait.bouts for d in report.days if d.gait)
-    assert by_day == len(speeds)  # every bout of the seed lies in these two days
-    busiest = max((d for d in report.days if d.gait), key=lambda d: d.gait.bouts)
-    assert f"{busiest.gait.median_mps:.2f}" in page
-    assert 0.4 <= report.period_gait.median_mps <= 1.2  # the seed walks at 0.4-1.1 m/s
+    assert sum(d.gait.bouts for d in report.days) == len(long_enough)  # every bout of the seed is in these days
+    assert sum(d.gait.shorter for d in report.days) == len(bouts) - len(long_enough)
+    assert report.period_gait.bouts == len(long_enough)
+    busiest = max(report.days, key=lambda d: d.gait.bouts)
+    assert busiest.gait.speed and f"{busiest.gait.speed.median_mps:.2f}" in page
+    assert report.period_gait.speed and 0.4 <= report.period_gait.speed.median_mps <= 1.2  # the seed: 0.4-1.1 m/s
+    assert f"from {len(long_enough)} walking bouts of 10 s or longer" in page
     assert np.isclose(sum(d.observed_h for d in report.days), report.observed_h, atol=0.1)
     assert report.falls == 1 and report.alerts[0].acknowledged_after_min is not None
     assert re.search(r"<td>\d+ min</td>", page)  # how long the fall waited for a nurse
@@ -78,7 +81,8 @@ def test_an_empty_period_says_so(client, world):
         params={"from": "2025-01-01", "to": "2025-01-07"},
     )
     assert r.status_code == 200
-    assert "No walking bouts in this period." in r.text and "No alerts in this period." in r.text
+    assert "No day with enough walking for a figure" in r.text and "No alerts in this period." in r.text
+    assert "not given: 0 walking bouts" in r.text and "no board was worn in this period" in r.text
 
 
 @pytest.mark.slow

@@ -8,7 +8,7 @@ states only what matters to it: ``patient(db, timezone="Europe/London")``.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from datetime import UTC, datetime, timedelta
 from zoneinfo import ZoneInfo
 
@@ -98,11 +98,13 @@ def analysed(
     moving_s: Callable[[datetime], float] | float = 0.0,
     timezone: str = "UTC",
     night_hours: tuple[int, int] = (22, 6),
+    bouts: Sequence[tuple[datetime, float, float]] = (),
 ) -> None:
     """Analysed windows of ``device_id`` worn by ``patient_id``: every whole minute of ``[start_at, end_at)``
     observed, ``moving_s`` seconds of it moving (a number, or a function of the minute's start), and the
     daily summaries of the days touched (the seeders' rows, as ``carewatch.bench.api.seed_week`` writes);
-    the moving seconds of minutes in ``night_hours`` count as night activity, as the worker counts them."""
+    the moving seconds of minutes in ``night_hours`` count as night activity, as the worker counts them.
+    ``bouts`` are ``(start, duration s, mean speed m/s)``, each in the window holding its start."""
     zone = ZoneInfo(timezone)
     by_window: dict[datetime, list[dict]] = {}
     t = start_at
@@ -137,6 +139,22 @@ def analysed(
             rows.append(
                 {"window_id": wid + k, **row, "covered_s": 60.0 * len(minutes), "analysed_at": datetime.now(UTC)}
             )
-        results_repo.seed_analysed_windows(s, windows, rows, [])
+        ids = {w["start_at"]: w["id"] for w in windows}
+        bout_rows = [
+            {
+                "window_id": ids[datetime.fromtimestamp(b0.timestamp() // WINDOW_S * WINDOW_S, UTC)],
+                "patient_id": patient_id,
+                "start_at": b0,
+                "end_at": b0 + timedelta(seconds=duration_s),
+                "mean_speed_mps": speed,
+                "distance_m": speed * duration_s,
+                "pattern": "direct",
+                "confidence": 0.57,
+                "path": None,
+                "heading_source": "pair",
+            }
+            for b0, duration_s, speed in bouts
+        ]
+        results_repo.seed_analysed_windows(s, windows, rows, bout_rows)
         for day in sorted({r["local_day"] for r in rows}):
             windows_repo.refresh_daily(s, patient_id, day)

@@ -3,9 +3,7 @@ day in plain words (staff and the patient's relatives)."""
 
 from __future__ import annotations
 
-from datetime import date, timedelta
 from typing import Annotated
-from zoneinfo import ZoneInfo
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 
@@ -35,18 +33,19 @@ def report(
     patient: VisiblePatient,
     user: CurrentUser,
     session: SessionDep,
-    first_day: Annotated[BoundedDate | None, Query(alias="from", description="Default: 6 days before to.")] = None,
-    last_day: Annotated[BoundedDate | None, Query(alias="to", description="Default: the patient's today.")] = None,
+    first_day: Annotated[
+        BoundedDate | None, Query(alias="from", description="Default: 6 days before to; not after the patient's today.")
+    ] = None,
+    last_day: Annotated[
+        BoundedDate | None, Query(alias="to", description="Default and latest: the patient's today.")
+    ] = None,
     format: ReportFormat = ReportFormat.HTML,
 ) -> Response:
-    now = utcnow()
-    last: date = last_day or now.astimezone(ZoneInfo(patient.timezone)).date()
-    first: date = first_day or last - timedelta(days=6)
     body = service.clinical_report(
-        session, patient=patient, first_day=first, last_day=last, staff=user.is_staff, now=now
+        session, patient=patient, first_day=first_day, last_day=last_day, staff=user.is_staff, now=utcnow()
     )
-    pdf_href = f"{request.url.path}?from={first}&to={last}&format=pdf"
-    page = render.html(body, pdf_href=pdf_href)
+    first, last = body.first_day, body.last_day
+    page = render.html(body, pdf_href=f"{request.url.path}?from={first}&to={last}&format=pdf")
     if format == ReportFormat.HTML:
         return Response(page, media_type="text/html; charset=utf-8")
     try:
@@ -63,7 +62,7 @@ def report(
     "/digest",
     response_model=DigestOut,
     responses=responses(404),
-    summary="Today, last night, the week and today's alerts in plain words (a relative's view)",
+    summary="Today, the night (going on or the last), the week and today's alerts in plain words (a relative's view)",
 )
 def day_digest(patient: VisiblePatient, session: SessionDep) -> DigestOut:
     return digest.digest(session, patient=patient, now=utcnow())

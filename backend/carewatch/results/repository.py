@@ -213,6 +213,18 @@ def events(
     )
 
 
+def first_windows(session: Session, device_ids: list[int]) -> dict[int, datetime]:
+    """Per board: the start of its first analysis window."""
+    if not device_ids:
+        return {}
+    rows = session.execute(
+        select(AnalysisWindow.device_id, func.min(AnalysisWindow.start_at))
+        .where(AnalysisWindow.device_id.in_(device_ids))
+        .group_by(AnalysisWindow.device_id)
+    ).tuples()
+    return dict(rows.all())
+
+
 def daily(session: Session, patient_id: int, first_day: str, last_day: str) -> list[DailySummary]:
     return list(
         session.scalars(
