@@ -78,15 +78,14 @@ def _carewatch(*args: str) -> list[str]:
     return [sys.executable, "-m", "carewatch", *args]
 
 
-def _set_up(
-    database_url: str, pepper: bytes, auth: AuthSettings, listener_url, mail_url: str
-) -> tuple[list, list, list]:
-    """Accounts (new passwords), patients, boards, calibrations, the relative's webhooks and e-mail channel.
+def _set_up(database_url: str, pepper: bytes, auth: AuthSettings, listener_url) -> tuple[list, list, list]:
+    """Accounts (new passwords), patients, boards, calibrations, the relative's webhooks and e-mail.
 
     Returns the (username, password) pairs, the (url, secret) of each
     webhook subscription and the (DemoPatient, patient id) pairs.  The
-    relative's e-mail channel (``mail_url``, an Apprise URL) is for the
-    patient who falls.
+    relative's e-mail subscription (:data:`RELATIVE_EMAIL`, through the
+    mail relay of the settings: the demo's sink) is for the patient who
+    falls; the demo vouches for the address, so it is confirmed at once.
     """
     from carewatch.alerts import service as alerts_service
     from carewatch.calibration import service as calibration_service
@@ -101,7 +100,7 @@ def _set_up(
     from carewatch.users import service as users_service
     from carewatch.users.schemas import UserCreate, UserUpdate
     from carewatch.webhooks import service as webhooks_service
-    from carewatch.webhooks.service import Preferences, subscribe, subscribe_channel
+    from carewatch.webhooks.service import Preferences, subscribe, subscribe_email
     from carewatch.webhooks.settings import WebhookSettings
 
     migrate.upgrade(database_url)
@@ -189,14 +188,15 @@ def _set_up(
                 )
                 hooks.append((url, secret))
             faller = next(pid for patient, pid in boards if patient.scenario == "fall")
-            subscribe_channel(
+            subscribe_email(
                 s,
-                pepper,
-                hook_settings,
-                faller,
-                mail_url,
+                pepper=pepper,
+                settings=hook_settings,
+                patient_id=faller,
+                address=RELATIVE_EMAIL,
                 preferences=Preferences(owner_id=users["relative"], description="the relative's e-mail"),
                 created_by="demo",
+                confirmed=True,  # a real address is confirmed by its owner, through the link of an e-mail
             )
     finally:
         db.dispose()
@@ -274,6 +274,11 @@ def run_demo(args: argparse.Namespace) -> int:
         **DEMO_ENVIRONMENT,
         "CAREWATCH_DATA_DIR": str(data_dir),
         "CAREWATCH_WEBHOOK_DASHBOARD_URL": f"http://{args.host}:{args.port}",
+        # the site's mail relay: the demo's sink, which prints every e-mail (plain SMTP on loopback)
+        "CAREWATCH_MAIL_HOST": "127.0.0.1",
+        "CAREWATCH_MAIL_PORT": str(args.mail_port),
+        "CAREWATCH_MAIL_SECURITY": "none",
+        "CAREWATCH_MAIL_FROM_ADDRESS": "carewatch@example.org",
     }
     os.environ.update({k: v for k, v in environment.items() if k.startswith("CAREWATCH_")})
     from carewatch.settings import Settings
@@ -285,9 +290,7 @@ def run_demo(args: argparse.Namespace) -> int:
         return f"http://127.0.0.1:{args.webhook_port + k}/hook"
 
     mail = MailSink(port=args.mail_port).start()
-    credentials, hooks, boards = _set_up(
-        database_url, settings.pepper, settings.auth, listener_url, mail.channel_url(RELATIVE_EMAIL)
-    )
+    credentials, hooks, boards = _set_up(database_url, settings.pepper, settings.auth, listener_url)
     runs_file = data_dir / "demo-runs"
     run_number = int(runs_file.read_text()) + 1 if runs_file.exists() else 1
     runs_file.write_text(str(run_number))
@@ -359,8 +362,9 @@ def run_demo(args: argparse.Namespace) -> int:
             f" data in {data_dir}; logs in {data_dir / 'logs'}"
         )
         print(
-            f"  signed webhooks for the relative and the e-mails to {RELATIVE_EMAIL} (a local SMTP sink on port "
-            f"{args.mail_port}) appear below. Ctrl-C stops everything.\n",
+            f"  signed webhooks for the relative and the e-mails to {RELATIVE_EMAIL} (the mail relay is a local SMTP"
+            f" sink on port {args.mail_port}; the demo confirmed the address, a relative would follow the link of a"
+            " confirmation e-mail) appear below. Ctrl-C stops everything.\n",
             flush=True,
         )
         deadline = time.monotonic() + args.seconds if args.seconds else None

@@ -87,9 +87,9 @@ def test_demo_streams_analyses_alerts_and_keeps_data(tmp_path):
     port, hook_port, mail_port = free_port(), free_port(), free_port()
     demo = run_demo(tmp_path, port, hook_port, mail_port, seconds=600)
     lines, deadline = [], time.monotonic() + 240
-    password, fall_seen, mail_seen, token = None, False, False, None
+    password, fall_seen, mail_seen, stop_link_seen, token = None, False, False, False, None
     try:
-        while time.monotonic() < deadline and not (fall_seen and mail_seen and token):
+        while time.monotonic() < deadline and not (fall_seen and mail_seen and stop_link_seen and token):
             line = demo.stdout.readline()
             if not line:
                 break
@@ -97,10 +97,11 @@ def test_demo_streams_analyses_alerts_and_keeps_data(tmp_path):
             if m := re.match(r"\s+nurse\s+password (\S+)", line):
                 password = m.group(1)
             fall_seen |= "alert.created fall critical" in line
-            # the relative's e-mail, through Apprise to the demo's SMTP sink, in words
+            # the relative's e-mail, through the mail relay of the settings (the demo's SMTP sink), in words
             mail_seen |= (
                 "[e-mail to daughter@example.org]" in line and "possible fall" in line and "Bert Bloggs, room 2" in line
             )
+            stop_link_seen |= "Stop them: http://" in line and "/api/v1/email/unsubscribe?token=" in line
             if password and token is None and "Ctrl-C" in line:
                 reply = httpx.post(
                     f"http://127.0.0.1:{port}/api/v1/auth/token",
@@ -109,7 +110,7 @@ def test_demo_streams_analyses_alerts_and_keeps_data(tmp_path):
                 )
                 assert reply.status_code == 200, reply.text
                 token = reply.json()["access_token"]
-        assert fall_seen and mail_seen, "".join(lines)
+        assert fall_seen and mail_seen and stop_link_seen, "".join(lines)
         patients = httpx.get(
             f"http://127.0.0.1:{port}/api/v1/patients", headers={"Authorization": f"Bearer {token}"}, timeout=10
         ).json()

@@ -1,5 +1,5 @@
-"""A local SMTP server that prints every mail it receives: the demo relative's inbox, so a new user reads
-exactly what a relative would (the e-mail channel goes through Apprise and the worker like any other)."""
+"""A local SMTP server that prints every mail it receives: the demo's mail relay and its relative's inbox,
+so a new user reads exactly what a relative would (e-mails go through the worker like any other message)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ class _Printer:
         mail = email.message_from_bytes(envelope.content, policy=email.policy.default)
         body = mail.get_body(preferencelist=("plain",))
         text = body.get_content().strip() if body is not None else ""
-        print(f"\n[e-mail to {mail['To']}] {mail['Subject']}\n{text}\n", file=self.out, flush=True)
+        thread = f" (in reply to {mail['In-Reply-To']})" if mail["In-Reply-To"] else ""
+        print(f"\n[e-mail to {mail['To']}] {mail['Subject']}{thread}\n{text}\n", file=self.out, flush=True)
         return "250 OK"
 
 
@@ -36,7 +37,3 @@ class MailSink:
 
     def stop(self) -> None:
         self._controller.stop()
-
-    def channel_url(self, to: str) -> str:
-        """The Apprise URL of an e-mail channel to ``to`` through this server (plain SMTP on its port)."""
-        return f"mailto://{self.host}:{self.port}?to={to}&from=carewatch@example.org"
