@@ -212,3 +212,33 @@ def test_truth_paths_of_the_hard_variant():
                 results.append((bout["pattern"], classify_path(truth.t[m], truth.x[m], truth.y[m])[0]))
     for label in ("direct", "pacing", "lapping", "random"):
         assert np.mean([a == b for a, b in results if a == label]) >= 0.95, label
+
+
+def _bouts_of(legs, pause_s):
+    """Each leg (a list of corners) one bout, with ``pause_s`` between bouts (a stop to turn on the spot)."""
+    bouts, t0 = [], 0.0
+    for corners in legs:
+        t, x, y = _polyline(corners, pause_s=0.0)
+        label, confidence = classify_path(t, x, y)
+        path = BoutPath(tuple(t + t0), tuple(x), tuple(y))
+        bouts.append(Bout(t0, t0 + float(t[-1]), 0.8, float(t[-1]), path, label, confidence))
+        t0 += float(t[-1]) + pause_s
+    return bouts
+
+
+def test_a_random_walk_with_stops_is_random_as_a_whole():
+    """Straight legs to many places with a 4 s stop to turn at each: every bout is direct, the episode is not."""
+    corners = [(0, 0), (5, 0), (6, 4), (1, 6), (-2, 2), (2, -3)]
+    bouts = _bouts_of([[a, b] for a, b in itertools.pairwise(corners)], pause_s=4.0)
+    assert {b.pattern for b in bouts} == {"direct"}
+    assert recording_pattern(bouts).label == "random"
+    # with long pauses the legs are separate trips: each one a direct trip
+    assert (
+        recording_pattern(_bouts_of([[a, b] for a, b in itertools.pairwise(corners)], pause_s=30.0)).label == "direct"
+    )
+
+
+def test_turning_round_on_the_spot_between_bouts_is_not_circling():
+    """Out and back, a turn on the spot, a few steps on: the turns add up to a lap but nobody circled."""
+    bouts = _bouts_of([[(0, 0), (10, 0), (10, 0.6), (0, 0.6)], [(0, 0.6), (-0.3, -0.9)]], pause_s=2.0)
+    assert recording_pattern(bouts).label != "lapping"

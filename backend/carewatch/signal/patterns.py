@@ -43,6 +43,7 @@ the method is in docs/benchmarks.md).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -78,9 +79,10 @@ MIN_CONSISTENCY = 0.7
 DIRECT_STRAIGHTNESS = 0.7
 PACING_REVERSAL_SHARE = 0.6
 RANDOM_MIN_CORNERS = 3
-MAX_TURN_PAUSE_S = 3.0
-"""Two bouts separated by a rest this short are one trip: a stop to turn
-round (a standing 180° turn takes 1.3–2.4 s), not an arrival."""
+MAX_TURN_PAUSE_S = 5.0
+"""Two bouts separated by a pause this short are one trip: a stop to turn
+round or to look about, not an arrival (a standing 180° turn takes
+1.3–2.4 s for healthy adults and up to 4–5 s for frail elderly people)."""
 
 
 @dataclass(frozen=True)
@@ -181,34 +183,40 @@ def calibrated(label: str, raw_score: float, table: Sequence[CalibrationBin]) ->
     return rows[-1].confidence
 
 
-def _smooth(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Average into 0.1 s bins, then a 0.5 s moving average; points (m, 2)."""
+def _smooth(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Average into 0.1 s bins, then a 0.5 s moving average; points (m, 2) and their times (m,), s."""
     ok = np.isfinite(t) & np.isfinite(x) & np.isfinite(y)
     order = np.argsort(t[ok], kind="stable")
     t, x, y = t[ok][order], x[ok][order], y[ok][order]
     if len(t) < 2:
-        return np.stack([x, y], axis=1)
+        return np.stack([x, y], axis=1), t
     index = np.floor((t - t[0]) / BIN_S).astype(np.int64)
     count = np.bincount(index)
     filled = count > 0
     # weighted bincount sums are float64 (numpy's stub says intp for every bincount)
     points: np.ndarray = np.stack([np.bincount(index, x)[filled], np.bincount(index, y)[filled]], axis=1)
     points /= count[filled][:, None]
+    times = np.bincount(index, t)[filled] / count[filled]
     if len(points) <= SMOOTH_BINS:
-        return points
+        return points, times
     kernel = np.ones(SMOOTH_BINS) / SMOOTH_BINS
     inner = [np.convolve(points[:, k], kernel, mode="valid") for k in range(2)]
-    return np.concatenate([points[:1], np.stack(inner, axis=1), points[-1:]])
+    inner_t = np.convolve(times, kernel, mode="valid")
+    return (
+        np.concatenate([points[:1], np.stack(inner, axis=1), points[-1:]]),
+        np.concatenate([times[:1], inner_t, times[-1:]]),
+    )
 
 
-def _resample(points: np.ndarray, step_m: float) -> tuple[np.ndarray, float]:
-    """Points equally spaced by arc length, and the path length in m."""
+def _resample(points: np.ndarray, step_m: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """Points equally spaced by arc length, the path length in m, and each input point's arc length, m."""
     seg = np.hypot(*np.diff(points, axis=0).T)
     arc = np.concatenate([[0.0], np.cumsum(seg)])
     length = float(arc[-1])
     n = max(2, int(length / step_m) + 1)
     s = np.linspace(0.0, length, n)
-    return np.stack([np.interp(s, arc, points[:, 0]), np.interp(s, arc, points[:, 1])], axis=1), length
+    resampled = np.stack([np.interp(s, arc, points[:, 0]), np.interp(s, arc, points[:, 1])], axis=1)
+    return resampled, length, arc
 
 
 def _angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -246,7 +254,7 @@ def _is_reversal(path: np.ndarray, change: np.ndarray, event: tuple[int, int], a
     return bool(abs(_angle_between(before[None], after[None])[0]) >= REVERSAL_RAD)
 
 
-def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> PathFeatures:
+def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray, *, joints_s: Sequence[float] = ()) -> PathFeatures:
     """Scale-robust shape features of a path (see the module docstring).
 
     Parameters
@@ -255,15 +263,19 @@ def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> PathFeatures:
         Times in s (ascending).
     x, y : numpy.ndarray
         Horizontal position in m (any frame).
+    joints_s : sequence of float
+        Times where bouts of one trip join (a stop in between): the turning
+        there counts for corners and reversals, not for laps, since circling
+        is turning while walking and a turn on the spot is none.
 
     Returns
     -------
     PathFeatures
     """
-    points = _smooth(np.asarray(t, float), np.asarray(x, float), np.asarray(y, float))
+    points, times = _smooth(np.asarray(t, float), np.asarray(x, float), np.asarray(y, float))
     if len(points) < 2:
         return PathFeatures()
-    path, length = _resample(points, STEP_M)
+    path, length, point_arc = _resample(points, STEP_M)
     straightness = _straightness(path)
     arm = int(round(CORNER_ARM_M / STEP_M))
     if len(path) < 2 * arm + 1:
@@ -278,6 +290,8 @@ def path_features(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> PathFeatures:
     kept = np.ones(len(turning), dtype=bool)
     for a, b in reversal_events:
         kept[max(0, a - 1) : b + 2 * arm] = False
+    for joint in np.interp(np.asarray(joints_s, float), times, point_arc) / STEP_M if len(joints_s) else ():
+        kept[max(0, int(joint) - arm) : int(joint) + arm + 1] = False
     total = np.sum(turning[kept])
     apexes = [a + arm + int(np.argmax(change[a:b])) for a, b in reversal_events]
     legs = [path[i : j + 1] for i, j in zip([0, *apexes], [*apexes, len(path) - 1]) if j - i >= 2]
@@ -336,9 +350,14 @@ class PathClassifier(Algorithm):
     def __init__(self, *, calibration: tuple[CalibrationBin, ...] = BOUT_CALIBRATION) -> None:
         self.calibration = calibration
 
-    def classify(self, t: np.ndarray, x: np.ndarray, y: np.ndarray) -> PathClassifier:
-        """Classify the path ``(t, x, y)`` (s, m; scale, rotation and translation do not matter)."""
-        self.features_ = path_features(t, x, y)
+    def classify(
+        self, t: np.ndarray, x: np.ndarray, y: np.ndarray, *, joints_s: Sequence[float] = ()
+    ) -> PathClassifier:
+        """Classify the path ``(t, x, y)`` (s, m; scale, rotation and translation do not matter).
+
+        ``joints_s``: where the bouts of a trip join (see :func:`path_features`).
+        """
+        self.features_ = path_features(t, x, y, joints_s=joints_s)
         self.label_, self.raw_score_ = _rule(self.features_)
         self.confidence_ = calibrated(self.label_, self.raw_score_, self.calibration)
         return self
@@ -389,15 +408,19 @@ def _span(bout: Bout) -> list[_Span]:
 
 
 def _trip_spans(trip: list[Bout]) -> list[_Span]:
-    """A trip of legs with stops to turn round is classified as one path; other bouts stand alone."""
-    legs = [b for b in trip if b.pattern in (TravelPattern.DIRECT, TravelPattern.UNKNOWN) and b.path is not None]
+    """A trip is classified as one path, the whole episode: legs with stops to turn round between them.
+
+    Its bouts are labelled one by one only where the joined path says
+    nothing (too short) or some bout has no path to join.
+    """
     travel = [b for b in trip if b.pattern is not None and b.pattern != TravelPattern.NONE]
-    if len(legs) >= 2 and len(legs) == len(travel):
-        t, x, y = (np.concatenate([getattr(b.path, k) for b in legs]) for k in ("t_s", "x_m", "y_m"))
-        joined = PathClassifier().classify(t, x, y)
-        if joined.label_ in (TravelPattern.PACING, TravelPattern.UNKNOWN) and joined.features_.reversals:
-            spans = [_Span(b.duration_s, str(joined.label_), joined.confidence_) for b in legs]
-            return spans + [span for b in trip if b not in legs for span in _span(b)]
+    if len(travel) >= 2 and all(b.path is not None for b in travel):
+        t, x, y = (np.concatenate([getattr(b.path, k) for b in travel]) for k in ("t_s", "x_m", "y_m"))
+        joints = [0.5 * (a.end_s + b.start_s) for a, b in itertools.pairwise(travel)]
+        joined = PathClassifier().classify(t, x, y, joints_s=joints)
+        if joined.label_ != TravelPattern.NONE:
+            spans = [_Span(b.duration_s, str(joined.label_), joined.confidence_) for b in travel]
+            return spans + [span for b in trip if b not in travel for span in _span(b)]
     return [span for b in trip for span in _span(b)]
 
 
