@@ -227,9 +227,9 @@ def _bouts_of(legs, pause_s):
 
 
 def test_a_random_walk_with_stops_is_random_as_a_whole():
-    """Straight legs to many places with a 4 s stop to turn at each: every bout is direct, the episode is not."""
+    """Straight legs to many places with a 2 s stop to turn at each: every bout is direct, the episode is not."""
     corners = [(0, 0), (5, 0), (6, 4), (1, 6), (-2, 2), (2, -3)]
-    bouts = _bouts_of([[a, b] for a, b in itertools.pairwise(corners)], pause_s=4.0)
+    bouts = _bouts_of([[a, b] for a, b in itertools.pairwise(corners)], pause_s=2.0)
     assert {b.pattern for b in bouts} == {"direct"}
     assert recording_pattern(bouts).label == "random"
     # with long pauses the legs are separate trips: each one a direct trip

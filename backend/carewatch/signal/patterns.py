@@ -79,10 +79,9 @@ MIN_CONSISTENCY = 0.7
 DIRECT_STRAIGHTNESS = 0.7
 PACING_REVERSAL_SHARE = 0.6
 RANDOM_MIN_CORNERS = 3
-MAX_TURN_PAUSE_S = 5.0
-"""Two bouts separated by a pause this short are one trip: a stop to turn
-round or to look about, not an arrival (a standing 180° turn takes
-1.3–2.4 s for healthy adults and up to 4–5 s for frail elderly people)."""
+MAX_TURN_PAUSE_S = 3.0
+"""Two bouts separated by a rest this short are one trip: a stop to turn
+round (a standing 180° turn takes 1.3–2.4 s), not an arrival."""
 
 
 @dataclass(frozen=True)
@@ -139,19 +138,19 @@ class CalibrationBin:
 # Made by `carewatch bench patterns --fit --seeds 6` (method in docs/benchmarks.md, "Travel patterns and
 # confidence"): the uturn walks of subjects 1-8, the VICON foot walks and simulated seeds from 1000.
 BOUT_CALIBRATION: tuple[CalibrationBin, ...] = (
-    CalibrationBin("direct", float("inf"), 0.995, 197),
+    CalibrationBin("direct", float("inf"), 0.995, 193),
     CalibrationBin("pacing", 0.9, 0.967, 28),
     CalibrationBin("pacing", float("inf"), 0.979, 46),
-    CalibrationBin("lapping", float("inf"), 0.975, 120),
-    CalibrationBin("random", float("inf"), 0.988, 80),
+    CalibrationBin("lapping", float("inf"), 0.975, 119),
+    CalibrationBin("random", float("inf"), 0.987, 76),
     CalibrationBin("unknown", float("inf"), 0.98, 97),
     CalibrationBin("none", float("inf"), 0.5, 2),
 )
 RECORDING_CALIBRATION: tuple[CalibrationBin, ...] = (
-    CalibrationBin("direct", float("inf"), 0.919, 35),
+    CalibrationBin("direct", float("inf"), 0.895, 36),
     CalibrationBin("pacing", float("inf"), 0.964, 26),
     CalibrationBin("lapping", float("inf"), 0.921, 36),
-    CalibrationBin("random", float("inf"), 0.972, 34),
+    CalibrationBin("random", float("inf"), 0.971, 33),
     CalibrationBin("unknown", float("inf"), 0.98, 97),
     CalibrationBin("none", float("inf"), 0.667, 1),
 )
