@@ -464,7 +464,8 @@ def test_migration_gives_existing_subscriptions_their_owner(tmp_path):
             assert (rows["dora"].owner_id, rows["cli"].owner_id, rows["gone"].owner_id) == (user, None, None)
             assert rows["gone"].disabled_reason == "access revoked: its owner's account no longer exists"
             assert rows["dora"].disabled_at is None and rows["cli"].disabled_at is None
-            assert rows["dora"].follow_ups == ["withdrawn", "escalated"] and rows["dora"].channel == "webhook"
+            assert rows["dora"].follow_ups == ["withdrawn", "escalated", "updated"]  # 0015: updates of an incident
+            assert rows["dora"].channel == "webhook"
     finally:
         db.dispose()
 

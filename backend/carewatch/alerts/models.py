@@ -19,6 +19,8 @@ class Alert(Base):
     false when the kind was snoozed for the relatives when the alert was raised
     (it is recorded, but not delivered).  ``escalation_level`` is the
     :class:`~carewatch.alerts.enums.EscalationTier` an unacknowledged alert has reached.
+    ``incident_id`` is the id of the first alert of the incident this one belongs to
+    (its own id for the first): a board silent after a fall is the fall's incident.
     """
 
     __tablename__ = "alerts"
@@ -49,6 +51,7 @@ class Alert(Base):
     resolve_note: Mapped[str | None] = mapped_column(String(2000))
     escalation_level: Mapped[int] = mapped_column(default=EscalationTier.STAFF_ON_SCREEN, server_default="0")
     escalated_at: Mapped[datetime | None]
+    incident_id: Mapped[int | None] = mapped_column(BigInteger().with_variant(Integer, "sqlite"), index=True)
 
 
 class AlertAudit(Base):

@@ -57,6 +57,7 @@ def raise_alert(
     window_id: int | None = None,
     actor: str = SYSTEM,
     now: datetime | None = None,
+    incident_id: int | None = None,
 ) -> tuple[Alert, bool]:
     """Create an alert for ``c``, or merge it into the alert of the same episode.
 
@@ -64,6 +65,8 @@ def raise_alert(
     when an alert of the kind and patient lies within ``c.merge_gap_s`` of
     the candidate's span (any status: a re-analysed window never re-raises
     a resolved fall), or, for an infinite gap, when one is not resolved.
+    A new alert joins the incident ``incident_id`` (the id of its first
+    alert), or starts one of its own.
     """
     now = now or utcnow()
     session.scalars(select(Patient.id).where(Patient.id == patient_id).with_for_update()).one()
@@ -100,6 +103,7 @@ def raise_alert(
     )
     session.add(alert)
     session.flush()
+    alert.incident_id = incident_id or alert.id
     audit(
         session,
         alert.id,
@@ -108,8 +112,38 @@ def raise_alert(
         kind=c.kind,
         severity=c.severity,
         snoozed_until=snooze.until.isoformat() if snooze else None,
+        **({"incident_id": incident_id} if incident_id else {}),
     )
     return alert, True
+
+
+def incident_alerts(session: Session, alert: Alert, *, statuses: tuple[str, ...]) -> list[Alert]:
+    """The other alerts of ``alert``'s incident in one of ``statuses``, oldest first, locked."""
+    if alert.incident_id is None:
+        return []
+    return list(
+        session.scalars(
+            select(Alert)
+            .where(Alert.incident_id == alert.incident_id, Alert.id != alert.id, Alert.status.in_(statuses))
+            .order_by(Alert.id)
+            .with_for_update()
+        )
+    )
+
+
+def silence_answered(session: Session, patient_id: int, device_id: int, silent_from: datetime) -> Alert | None:
+    """The ``no_signal_after_fall`` alert (any status) of the board's silence that began at ``silent_from``:
+    that silence's alert, so it gets no ``sensor_offline`` beside it."""
+    for alert in session.scalars(
+        select(Alert).where(
+            Alert.patient_id == patient_id,
+            Alert.kind == AlertKind.NO_SIGNAL_AFTER_FALL,
+            Alert.start_at >= silent_from,
+        )
+    ):
+        if alert.evidence.get("device_id") == device_id:
+            return alert
+    return None
 
 
 def lock_alert(session: Session, alert_id: int) -> Alert | None:

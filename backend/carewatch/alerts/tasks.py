@@ -5,17 +5,27 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 from sqlalchemy.orm import Session
 
 from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts import service
-from carewatch.alerts.enums import EscalationTier, Severity, SilenceVerdict, SnoozeScope
+from carewatch.alerts.enums import AlertStatus, EscalationTier, Severity, SilenceVerdict, SnoozeScope
 from carewatch.alerts.settings import AlertSettings
 from carewatch.behaviour import rules
 from carewatch.webhooks.settings import WebhookSettings
 from carewatch.windows.repository import WornBoard
+
+
+@dataclass(frozen=True)
+class SilenceCause:
+    """Why a silence is an emergency: in words, and the incident it belongs to (that of the fall or the
+    critical alert it follows; None after an impact no alert was raised for)."""
+
+    words: str
+    incident_id: int | None
 
 
 def silence_cause(
@@ -25,8 +35,8 @@ def silence_cause(
     silent_from: datetime,
     th: rules.Thresholds,
     impact_before: Callable[[], datetime | None],
-) -> str | None:
-    """Why the silence from ``silent_from`` on is an emergency, in words, or None when it is not.
+) -> SilenceCause | None:
+    """Why the silence from ``silent_from`` on is an emergency, or None when it is not.
 
     A fall that started at most ``no_signal_fall_window_s`` before it, a critical alert still open, or
     an impact in the board's last frames (``impact_before``: the fall detector on whatever evidence
@@ -36,13 +46,15 @@ def silence_cause(
         session, patient_id, silent_from - timedelta(seconds=th.no_signal_fall_window_s), silent_from
     )
     if fall is not None:
-        return f"after a possible fall at {fall.start_at:%H:%M} UTC"
+        return SilenceCause(f"after a possible fall at {fall.start_at:%H:%M} UTC", fall.incident_id or fall.id)
     critical = alerts_repo.unresolved_critical(session, patient_id)
     if critical is not None:
-        return f"while a critical alert ({critical.kind.replace('_', ' ')}) is open"
+        return SilenceCause(
+            f"while a critical alert ({critical.kind.replace('_', ' ')}) is open", critical.incident_id or critical.id
+        )
     impact_at = impact_before()
     if impact_at is not None:
-        return f"right after an impact at {impact_at:%H:%M:%S} UTC"
+        return SilenceCause(f"right after an impact at {impact_at:%H:%M:%S} UTC", None)
     return None
 
 
@@ -54,8 +66,8 @@ def watch_silence(
     webhooks: WebhookSettings,
     impact_before: Callable[[], datetime | None],
 ) -> SilenceVerdict:
-    """Raise ``no_signal_after_fall`` for ``board`` when its silence has a cause (:func:`silence_cause`);
-    once per silence."""
+    """Raise ``no_signal_after_fall`` for ``board`` when its silence has a cause (:func:`silence_cause`),
+    in the incident of that cause; once per silence."""
     if board.last_frame_at is None:
         return SilenceVerdict.TOO_SOON
     th = rules.Thresholds.effective(alerts_repo.thresholds_of(session, board.patient_id))
@@ -68,8 +80,16 @@ def watch_silence(
     )
     if cause is None:
         return SilenceVerdict.NO_CAUSE
-    candidate = rules.no_signal_after_fall(board.device_id, board.serial_number, board.last_frame_at, now, cause, th)
-    raised = candidate is not None and service.raise_and_notify(session, board.patient_id, candidate, webhooks)[1]
+    candidate = rules.no_signal_after_fall(
+        board.device_id, board.serial_number, board.last_frame_at, now, cause.words, th
+    )
+    if candidate is None:
+        return SilenceVerdict.ANSWERED
+    alert, raised = alerts_repo.raise_alert(
+        session, board.patient_id, candidate, now=now, incident_id=cause.incident_id
+    )
+    if raised:
+        service.notify(session, alert, webhooks, now)
     return SilenceVerdict.RAISED if raised else SilenceVerdict.ANSWERED
 
 
@@ -108,7 +128,8 @@ class SilenceWatch:
 def escalate_due(session: Session, *, now: datetime, settings: AlertSettings, webhooks: WebhookSettings) -> int:
     """Take the next escalation step of every open alert whose delay has passed since its last step
     (critical: ``escalate_critical_after_s``, warning: ``escalate_warning_after_s``), unless a snooze of
-    its kind silences the staff; returns the steps taken."""
+    its kind silences the staff; returns the steps taken.  An incident escalates once: its oldest open
+    alert takes the step, and its other open alerts come along (on their trails; the message is the step's)."""
     after_s: dict[str, float] = {
         Severity.CRITICAL: settings.escalate_critical_after_s,
         Severity.WARNING: settings.escalate_warning_after_s,
@@ -117,6 +138,14 @@ def escalate_due(session: Session, *, now: datetime, settings: AlertSettings, we
     for alert in alerts_repo.escalation_due(session, now=now, after_s=after_s, last_level=EscalationTier.ADMINS):
         if alerts_repo.active_snooze(session, alert.patient_id, alert.kind, now, silencing=SnoozeScope.STAFF):
             continue
+        if alert.escalation_level >= EscalationTier.ADMINS:  # taken along by its incident's step meanwhile
+            continue
+        if any(a.id < alert.id for a in alerts_repo.incident_alerts(session, alert, statuses=(AlertStatus.OPEN,))):
+            continue  # an older open alert of its incident carries the incident's escalation
         service.escalate(session, alert=alert, now=now, settings=webhooks)
+        for other in alerts_repo.incident_alerts(session, alert, statuses=(AlertStatus.OPEN,)):
+            if other.escalation_level < alert.escalation_level:  # the incident's step: on the trail, no message
+                tier = EscalationTier(alert.escalation_level)
+                alerts_repo.mark_escalated(session, other, tier, now, tier=tier.label, with_alert=alert.id)
         steps += 1
     return steps

@@ -49,23 +49,30 @@ class EventType(StrEnum):
 
 
 class FollowUp(StrEnum):
-    """What a subscription may hear about an alert after its ``alert.created`` (``follow_ups``)."""
+    """What a subscription may hear about an incident after its first message (``follow_ups``)."""
 
+    UPDATED = "updated"
+    """``incident.updated``: another alert of the incident (the board silent after the fall)."""
     ACKNOWLEDGED = "acknowledged"
     RESOLVED = "resolved"
     WITHDRAWN = "withdrawn"
     ESCALATED = "escalated"
-    """``alert.renotified`` and ``alert.escalated``."""
+    """``alert.renotified`` and ``alert.escalated``: staff's reminders while nobody has acknowledged."""
 
     @classmethod
     def of(cls, event: EventType) -> FollowUp:
         return {
+            EventType.INCIDENT_UPDATED: cls.UPDATED,
             EventType.ALERT_ACKNOWLEDGED: cls.ACKNOWLEDGED,
             EventType.ALERT_RESOLVED: cls.RESOLVED,
             EventType.ALERT_WITHDRAWN: cls.WITHDRAWN,
             EventType.ALERT_RENOTIFIED: cls.ESCALATED,
             EventType.ALERT_ESCALATED: cls.ESCALATED,
         }[event]
+
+
+STAFF_ONLY = (FollowUp.ESCALATED,)
+"""Follow-ups a relative's subscription leaves out unless chosen: the staff's escalation steps."""
 
 
 class Urgency(StrEnum):

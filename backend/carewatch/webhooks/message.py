@@ -59,6 +59,7 @@ def actor_words(session: Session, actor: str) -> str | None:
 
 TITLE_PREFIX: dict[EventType, str] = {
     EventType.ALERT_CREATED: "",
+    EventType.INCIDENT_UPDATED: "Update: ",
     EventType.ALERT_RENOTIFIED: "Still not acknowledged: ",
     EventType.ALERT_ESCALATED: "Escalated: ",
     EventType.ALERT_ACKNOWLEDGED: "Acknowledged: ",
@@ -72,6 +73,7 @@ def urgency(event: EventType, severity: str | None) -> Urgency:
     as loud as its severity; follow-ups that say it is in hand, and tests, at normal priority."""
     if severity is None or event not in (
         EventType.ALERT_CREATED,
+        EventType.INCIDENT_UPDATED,
         EventType.ALERT_RENOTIFIED,
         EventType.ALERT_ESCALATED,
     ):
@@ -79,12 +81,17 @@ def urgency(event: EventType, severity: str | None) -> Urgency:
     return {Severity.CRITICAL: Urgency.URGENT, Severity.WARNING: Urgency.HIGH}.get(Severity(severity), Urgency.NORMAL)
 
 
-def _next_step(alert: Alert, patient: PatientFacts, event: EventType, at: datetime, by: str | None) -> str:
+def _next_step(alert: Alert, patient: PatientFacts, event: EventType, at: datetime, by: str | None, root: Alert) -> str:
     when = wording.local_time(at, patient.timezone)
     waited = wording.minutes((at - alert.created_at).total_seconds())
     match event:
         case EventType.ALERT_CREATED:
             return "The nurse on duty has been alerted."
+        case EventType.INCIDENT_UPDATED:
+            return (
+                f"This follows the {wording.event_words(root.kind)} at {wording.local_time(root.start_at, patient.timezone)}."
+                " The nurse on duty has been alerted."
+            )
         case EventType.ALERT_RENOTIFIED:
             return f"Nobody has acknowledged it after {waited}, so all staff on duty have now been alerted."
         case EventType.ALERT_ESCALATED:
@@ -101,9 +108,17 @@ def _next_step(alert: Alert, patient: PatientFacts, event: EventType, at: dateti
 
 
 def alert_message(
-    alert: Alert, patient: PatientFacts, event: EventType, *, at: datetime, by: str | None, link: str
+    alert: Alert,
+    patient: PatientFacts,
+    event: EventType,
+    *,
+    at: datetime,
+    by: str | None,
+    link: str,
+    root: Alert | None = None,
 ) -> Message:
-    """The message of ``event`` about ``alert`` at ``at``; ``by``: who acted, in :func:`actor_words`."""
+    """The message of ``event`` about ``alert`` at ``at``; ``by``: who acted, in :func:`actor_words`;
+    ``root``: the first alert of its incident (an update says what it follows)."""
     prefix = TITLE_PREFIX[event]
     if urgency(event, alert.severity) == Urgency.URGENT:
         prefix = f"Urgent, {prefix[:1].lower()}{prefix[1:]}" if prefix else "Urgent: "
@@ -115,7 +130,7 @@ def alert_message(
         room=patient.room,
         timezone=patient.timezone,
     )
-    text = f"{headline}.\n{_next_step(alert, patient, event, at, by)}\nOpen CareWatch: {link}"
+    text = f"{headline}.\n{_next_step(alert, patient, event, at, by, root or alert)}\nOpen CareWatch: {link}"
     return Message(wording.capitalised(title), text)
 
 

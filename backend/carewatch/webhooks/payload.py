@@ -23,11 +23,22 @@ def dashboard_link(dashboard_url: str, alert: Alert) -> str:
 
 
 def alert_data(
-    alert: Alert, patient: PatientFacts, message: Message, *, link: str, by: str | None = None
+    alert: Alert,
+    patient: PatientFacts,
+    message: Message,
+    *,
+    link: str,
+    by: str | None = None,
+    incident_title: str | None = None,
 ) -> dict[str, Any]:
+    """``incident_id``: the first alert of the incident (the thread); ``incident_title``: its first message's
+    title (the subject an e-mail thread keeps)."""
+    incident_id = alert.incident_id or alert.id
     return {
         "id": f"alert_{alert.id}",
         "alert_id": alert.id,
+        "incident_id": incident_id,
+        "incident_title": incident_title or message.title,
         "patient_id": alert.patient_id,
         "patient_name": patient.name,
         "patient_room": patient.room,

@@ -138,12 +138,31 @@ def matching_subscriptions(session: Session, alert: Alert) -> list[WebhookSubscr
     ]
 
 
+NEWS = (EventType.ALERT_CREATED, EventType.INCIDENT_UPDATED)
+"""The events that tell a subscription of an alert (its follow-ups come after one of them)."""
+
+
+def told_of_incident(session: Session, incident_id: int) -> set[int]:
+    """The subscriptions told of an alert of the incident (news of it queued or sent, not cancelled)."""
+    incident = select(Alert.id).where(Alert.incident_id == incident_id)
+    return set(
+        session.scalars(
+            select(WebhookDelivery.subscription_id).where(
+                WebhookDelivery.alert_id.in_(incident),
+                WebhookDelivery.event_type.in_(NEWS),
+                WebhookDelivery.status != DeliveryStatus.CANCELLED,
+            )
+        )
+    )
+
+
 def follow_up_subscriptions(session: Session, alert_id: int, event: EventType) -> list[WebhookSubscription]:
-    """The live, unpaused subscriptions that want ``event`` as a follow-up of the alert: those it was sent
-    to (its ``alert.created`` not cancelled) and not yet sent ``event``, of owners who still may."""
+    """The live, unpaused subscriptions that want ``event`` as a follow-up of the alert: those told of it
+    (its ``alert.created`` or ``incident.updated`` not cancelled) and not yet sent ``event``, of owners who
+    still may."""
     sent = select(WebhookDelivery.subscription_id).where(
         WebhookDelivery.alert_id == alert_id,
-        WebhookDelivery.event_type == EventType.ALERT_CREATED,
+        WebhookDelivery.event_type.in_(NEWS),
         WebhookDelivery.status != DeliveryStatus.CANCELLED,
     )
     done = select(WebhookDelivery.subscription_id).where(
@@ -159,12 +178,12 @@ def follow_up_subscriptions(session: Session, alert_id: int, event: EventType) -
 
 
 def first_body(session: Session, subscription_id: int, alert_id: int) -> str:
-    """The body of the alert's ``alert.created`` to the subscription (a follow-up exists only after one)."""
+    """The body of the alert's news to the subscription (a follow-up exists only after it)."""
     return session.scalars(
         select(WebhookDelivery.body).where(
             WebhookDelivery.subscription_id == subscription_id,
             WebhookDelivery.alert_id == alert_id,
-            WebhookDelivery.event_type == EventType.ALERT_CREATED,
+            WebhookDelivery.event_type.in_(NEWS),
         )
     ).one()
 

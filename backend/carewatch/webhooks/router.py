@@ -84,7 +84,7 @@ def create(
         preferences=webhook_service.Preferences(
             kinds=tuple(body.kinds),
             min_severity=body.min_severity,
-            follow_ups=tuple(body.follow_ups),
+            follow_ups=None if body.follow_ups is None else tuple(body.follow_ups),
             quiet_hours=None if body.quiet_hours is None else (body.quiet_hours.start_hour, body.quiet_hours.end_hour),
             timezone=body.timezone,
             description=body.description,

@@ -31,8 +31,11 @@ class SubscriptionCreate(BaseModel):
     )
     kinds: list[AlertKind] = Field(default_factory=list, max_length=16, description="Empty: every kind.")
     min_severity: Severity = Severity.INFO
-    follow_ups: list[FollowUp] = Field(
-        default_factory=lambda: list(FollowUp), max_length=4, description="What is sent after alert.created."
+    follow_ups: list[FollowUp] | None = Field(
+        default=None,
+        max_length=len(FollowUp),
+        description="What is sent after an incident's first message (null: what matters to the owner: a"
+        " relative everything but the staff's escalation steps, an admin everything).",
     )
     quiet_hours: QuietHours | None = Field(
         default=None, description="Everything but criticals waits for their end (null: none)."
@@ -53,7 +56,7 @@ class SubscriptionUpdate(BaseModel):
     description: str | None = Field(default=None, max_length=200)
     kinds: list[AlertKind] | None = Field(default=None, max_length=16)
     min_severity: Severity | None = None
-    follow_ups: list[FollowUp] | None = Field(default=None, max_length=4)
+    follow_ups: list[FollowUp] | None = Field(default=None, max_length=len(FollowUp))
     quiet_hours: QuietHours | None = Field(default=None, description="null (given): no quiet hours.")
     timezone: str | None = Field(default=None, max_length=64)
     paused: bool | None = Field(default=None, description="true: nothing new is sent, pending messages are dropped.")

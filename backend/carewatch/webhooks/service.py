@@ -22,6 +22,7 @@ from sqlalchemy.orm import Session
 from carewatch.accounts import repository as accounts_repo
 from carewatch.accounts.enums import Role
 from carewatch.accounts.service import Principal
+from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts.enums import AlertKind, Severity
 from carewatch.alerts.models import Alert
 from carewatch.errors import ConflictError, ForbiddenError, InputError, NotFoundError, ThrottledError
@@ -29,7 +30,7 @@ from carewatch.patients import repository as patients_repo
 from carewatch.store.models import utcnow
 from carewatch.webhooks import channels, message, payload, quiet, relay, secrets, tokens
 from carewatch.webhooks import repository as webhooks_repo
-from carewatch.webhooks.enums import Channel, EventType, FollowUp, LinkOutcome, TokenPurpose
+from carewatch.webhooks.enums import STAFF_ONLY, Channel, EventType, FollowUp, LinkOutcome, TokenPurpose
 from carewatch.webhooks.models import WebhookAttempt, WebhookDelivery, WebhookSubscription
 from carewatch.webhooks.schemas import QuietHours, SubscriptionOut, SubscriptionUpdate
 from carewatch.webhooks.settings import WebhookSettings
@@ -42,7 +43,8 @@ class Preferences:
 
     kinds: tuple[str, ...] = ()
     min_severity: str = Severity.INFO
-    follow_ups: tuple[str, ...] = tuple(FollowUp)
+    follow_ups: tuple[str, ...] | None = None
+    """None: what matters to the owner (:func:`follow_ups_for`)."""
     quiet_hours: tuple[int, int] | None = None
     timezone: str | None = None
     """Of the quiet hours; None: the patient's."""
@@ -56,6 +58,15 @@ def _checked_kinds(kinds: Sequence[str]) -> list[str]:
     if unknown:
         raise InputError(f"unknown alert kinds {unknown}; choose from {', '.join(AlertKind)}", field="kinds")
     return list(kinds)
+
+
+def follow_ups_for(session: Session, owner_id: int | None) -> list[str]:
+    """The follow-ups a subscription of ``owner_id`` gets unless it chooses: a relative everything but the
+    staff's escalation steps (reminders while nobody has acknowledged, managers alerted), an admin or the
+    operator everything."""
+    owner = None if owner_id is None else accounts_repo.get_user(session, owner_id)
+    relative = owner is not None and owner.role == Role.RELATIVE
+    return [f for f in FollowUp if not (relative and f in STAFF_ONLY)]
 
 
 def _checked_follow_ups(follow_ups: Sequence[str]) -> list[str]:
@@ -88,7 +99,11 @@ def _add(
         owner_id=preferences.owner_id,
         kinds=_checked_kinds(preferences.kinds),
         min_severity=preferences.min_severity,
-        follow_ups=_checked_follow_ups(preferences.follow_ups),
+        follow_ups=(
+            follow_ups_for(session, preferences.owner_id)
+            if preferences.follow_ups is None
+            else _checked_follow_ups(preferences.follow_ups)
+        ),
         timezone=timezone,
         quiet_hours=preferences.quiet_hours,
         secret_nonce=sealed[0],
@@ -272,43 +287,87 @@ def _queue(
     return webhooks_repo.add_delivery(session, sub.id, alert.id, event, payload.body(event, data, now), due)
 
 
+def _root(session: Session, alert: Alert) -> Alert:
+    """The first alert of ``alert``'s incident (``alert`` itself for the first)."""
+    if alert.incident_id is None or alert.incident_id == alert.id:
+        return alert
+    return alerts_repo.get_alert(session, alert.incident_id) or alert
+
+
+def _incident_title(root: Alert, patient: message.PatientFacts) -> str:
+    """The title of an incident's first message: the subject its e-mail thread keeps."""
+    return message.alert_message(root, patient, EventType.ALERT_CREATED, at=root.created_at, by=None, link="").title
+
+
 def notify_alert(session: Session, *, alert: Alert, dashboard_url: str, now: datetime) -> int:
-    """Queue ``alert.created`` to every subscription that wants the alert; returns how many.  The
-    caller decides whether the alert is one to notify (audience, snoozes)."""
+    """Queue the news of a new alert to every subscription that wants it; returns how many.  The caller
+    decides whether the alert is one to notify (audience, snoozes).
+
+    The first alert of an incident is ``alert.created``.  A later alert of it (no signal after the fall)
+    is ``incident.updated`` to a person (an e-mail or a channel) already told of the incident, one message in
+    the same thread, if they want updates; a webhook (a system that keeps every alert) and anyone not told
+    of the incident yet get it as ``alert.created``, with its ``incident_id``."""
     subs = webhooks_repo.matching_subscriptions(session, alert)
     if not subs:
         return 0
     patient = message.patient_facts(session, alert.patient_id)
     link = payload.dashboard_link(dashboard_url, alert)
-    text = message.alert_message(alert, patient, EventType.ALERT_CREATED, at=now, by=None, link=link)
-    data = payload.alert_data(alert, patient, text, link=link)
+    root = _root(session, alert)
+    told = set() if root is alert else webhooks_repo.told_of_incident(session, root.id)
+    title = _incident_title(root, patient)
+    queued = 0
     for sub in subs:
-        _queue(session, sub, alert, EventType.ALERT_CREATED, data, now)
-    return len(subs)
+        event = EventType.ALERT_CREATED
+        if sub.id in told and sub.channel != Channel.WEBHOOK:
+            if FollowUp.UPDATED not in sub.follow_ups:
+                continue
+            event = EventType.INCIDENT_UPDATED
+        text = message.alert_message(alert, patient, event, at=now, by=None, link=link, root=root)
+        _queue(
+            session, sub, alert, event, payload.alert_data(alert, patient, text, link=link, incident_title=title), now
+        )
+        queued += 1
+    return queued
 
 
 def queue_follow_ups(
-    session: Session, *, alert: Alert, event: EventType, now: datetime, actor: str, dashboard_url: str | None = None
+    session: Session,
+    *,
+    alert: Alert,
+    event: EventType,
+    now: datetime,
+    actor: str,
+    dashboard_url: str | None = None,
+    also: Sequence[Alert] = (),
 ) -> int:
     """Queue the follow-up ``event`` of ``alert`` (acknowledged, resolved, withdrawn, re-notified or
     escalated; ``actor``: who did it, a username or ``system``) to the subscriptions it was sent to that
-    chose that follow-up; returns how many.  Without ``dashboard_url`` a follow-up links where the
-    subscription's first message of the alert linked: acknowledging and resolving have no site settings
-    at hand."""
-    subs = webhooks_repo.follow_up_subscriptions(session, alert.id, event)
-    if not subs:
-        return 0
+    chose that follow-up; returns how many.  ``also``: the other alerts of its incident the same step was
+    taken for (acknowledged with it): a webhook hears of each, a person once per incident (of the first of
+    them they were told of).  Without ``dashboard_url`` a follow-up links where the subscription's first
+    message of the alert linked: acknowledging and resolving have no site settings at hand."""
     patient = message.patient_facts(session, alert.patient_id)
     by = message.actor_words(session, actor)
-    for sub in subs:
-        link = (
-            payload.dashboard_link(dashboard_url, alert)
-            if dashboard_url is not None
-            else payload.link_of(webhooks_repo.first_body(session, sub.id, alert.id))
-        )
-        text = message.alert_message(alert, patient, event, at=now, by=by, link=link)
-        _queue(session, sub, alert, event, payload.alert_data(alert, patient, text, link=link, by=by), now)
-    return len(subs)
+    root = _root(session, alert)
+    title = _incident_title(root, patient)
+    done: set[int] = set()  # the people told of this step already
+    queued = 0
+    for each in (alert, *also):
+        for sub in webhooks_repo.follow_up_subscriptions(session, each.id, event):
+            if sub.id in done:
+                continue
+            if sub.channel != Channel.WEBHOOK:
+                done.add(sub.id)
+            link = (
+                payload.dashboard_link(dashboard_url, each)
+                if dashboard_url is not None
+                else payload.link_of(webhooks_repo.first_body(session, sub.id, each.id))
+            )
+            text = message.alert_message(each, patient, event, at=now, by=by, link=link, root=root)
+            data = payload.alert_data(each, patient, text, link=link, by=by, incident_title=title)
+            _queue(session, sub, each, event, data, now)
+            queued += 1
+    return queued
 
 
 def revoke_subscriptions(session: Session, *, user_id: int, reason: str, patient_id: int | None = None) -> int:

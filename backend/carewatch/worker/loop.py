@@ -613,7 +613,8 @@ class Worker:
 
     # -- offline boards, heartbeat ---------------------------------------------------------
     def check_offline(self) -> int:
-        """Raise ``sensor_offline`` for silent boards, resolve it when frames resume."""
+        """Raise ``sensor_offline`` for silent boards (not for a silence that has its ``no_signal_after_fall``
+        alert), resolve it when frames resume."""
         now = utcnow()
         raised = 0
         with self.db.session() as session:
@@ -624,7 +625,11 @@ class Worker:
                 th = rules.Thresholds.effective(alerts_repo.thresholds_of(session, pid))
                 c = rules.sensor_offline(device_id, b.serial_number, b.last_frame_at, b.assigned_since, now, th)
                 if c is not None:
-                    raised += raise_and_notify(session, pid, c, self.webhooks)[1]
+                    # a silence with its no-signal-after-fall alarm gets no second alert
+                    if b.last_frame_at is None or not alerts_repo.silence_answered(
+                        session, pid, device_id, b.last_frame_at
+                    ):
+                        raised += raise_and_notify(session, pid, c, self.webhooks)[1]
                     continue
                 for alert in alerts_repo.list_alerts(session, pid, kind=AlertKind.SENSOR_OFFLINE):
                     if alert.evidence.get("device_id") == device_id:
