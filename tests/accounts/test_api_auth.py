@@ -171,3 +171,22 @@ def test_login_renews_a_hash_of_another_cost_without_ending_sessions(client, db)
     assert_problem(client.post("/api/v1/auth/token", json={"username": "eve", "password": "wrong one"}), 401)
     with db.session() as s:
         assert accounts_repo.get_user(s, uid).password_hash == renewed
+
+
+def test_a_throttled_login_says_the_real_wait(api_env, db, monkeypatch, login_clock):
+    """Issue 23 item 10: the wait is in the Retry-After header, in the problem (``retry_after_s``) and in words."""
+    monkeypatch.setenv("CAREWATCH_AUTH_THROTTLE_FREE_FAILURES", "1")
+    monkeypatch.setenv("CAREWATCH_AUTH_THROTTLE_BASE_DELAY_S", "3")
+    make_user(db, "kay", "nurse")
+    with TestClient(create_app()) as c:
+        assert c.post("/api/v1/auth/login", json={"username": "kay", "password": "wrong"}).status_code == 401
+        r = c.post("/api/v1/auth/login", json={"username": "kay", "password": PASSWORD})
+        body = assert_problem(r, 429)
+        assert (r.headers["retry-after"], body["retry_after_s"]) == ("3", 3)
+        assert body["detail"] == "too many failed logins: try again in 3 seconds"
+        login_clock.advance(2)
+        r = c.post("/api/v1/auth/login", json={"username": "kay", "password": PASSWORD})
+        assert (r.headers["retry-after"], assert_problem(r, 429)["retry_after_s"]) == ("1", 1)
+        assert r.json()["detail"] == "too many failed logins: try again in 1 second"
+        login_clock.advance(1)
+        assert c.post("/api/v1/auth/login", json={"username": "kay", "password": PASSWORD}).status_code == 200

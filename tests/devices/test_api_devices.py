@@ -47,6 +47,22 @@ def test_register_assign_and_list_devices(client, world, db):
     assert_problem(client.get(f"{V}/devices/9999", headers=n), 404)
 
 
+def test_serial_numbers_are_stripped_and_never_blank(client, world):
+    a = world["h"]["admin"]
+    body = assert_problem(client.post(f"{V}/devices", headers=a, json={"serial_number": "  ", "radio_id": 901}), 422)
+    assert [(e["loc"][-1], e["type"]) for e in body["errors"]] == [("serial_number", "blank")]
+    assert body["errors"][0]["msg"] == "enter the board's serial number: it cannot be blank or only spaces"
+    r = client.post(f"{V}/devices", headers=a, json={"serial_number": " CW-901 ", "radio_id": 901})
+    assert r.json()["serial_number"] == "CW-901"
+    key = client.post(f"{V}/devices/{r.json()['id']}/api-keys", headers=a, json={"label": "  gateway 1 "}).json()
+    assert key["label"] == "gateway 1"
+    # a limit comes with its figure, for a client to say it in words ("Radio ID must be 0 or more")
+    body = assert_problem(client.post(f"{V}/devices", headers=a, json={"serial_number": "x", "radio_id": -1}), 422)
+    assert [(e["loc"][-1], e["type"], e["ctx"]) for e in body["errors"]] == [
+        ("radio_id", "greater_than_equal", {"ge": 0})
+    ]
+
+
 def test_backdated_assignment_requeues_windows_and_withdraws_alerts_from_its_start(client, world, db):
     from sqlalchemy import select
 

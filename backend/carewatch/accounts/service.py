@@ -143,7 +143,8 @@ class Throttled(ThrottledError):
     """A password check refused for now: too many failures lately; retry after ``retry_after_s``."""
 
     def __init__(self, retry_after_s: int, what: str = "failed logins") -> None:
-        super().__init__(f"too many {what}; try again in {retry_after_s} s", retry_after_s=retry_after_s)
+        wait = f"{retry_after_s} second{'' if retry_after_s == 1 else 's'}"
+        super().__init__(f"too many {what}: try again in {wait}", retry_after_s=retry_after_s)
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,8 @@
 the database being unreachable or busy (503 with ``Retry-After``: clients such
 as the gateway retry) and unexpected exceptions all become ``application/problem+json`` bodies with
 ``type``, ``title``, ``status``, ``detail`` and ``instance`` (plus ``errors``
-for validation failures).
+for validation failures: each with ``loc``, ``msg``, ``type`` and, where the rule has limits, ``ctx``
+such as ``{"ge": 0}``; and ``retry_after_s`` beside the ``Retry-After`` of a 429).
 """
 
 from __future__ import annotations
@@ -129,7 +130,8 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
         errors = [
-            {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")} for e in exc.errors()
+            {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", ""), **_context(e)}
+            for e in exc.errors()
         ]
         first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
         detail = f"{'.'.join(str(p) for p in first['loc'])}: {first['msg']}"
@@ -163,7 +165,7 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(ThrottledError)
     async def _throttled(request: Request, exc: ThrottledError) -> JSONResponse:
         headers = {"Retry-After": str(exc.retry_after_s)}
-        return problem(429, exc.detail, instance=request.url.path, headers=headers)
+        return problem(429, exc.detail, instance=request.url.path, headers=headers, retry_after_s=exc.retry_after_s)
 
     @app.exception_handler(DBAPIError)
     @app.exception_handler(PoolTimeout)
@@ -182,6 +184,13 @@ def install(app: FastAPI) -> None:
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
         return problem(500, "internal error; the server log has the details", instance=request.url.path)
+
+
+def _context(error: Any) -> dict[str, Any]:
+    """The limits of a validation error (``{"ctx": {"ge": 0}}``) for a client to word its own message; numbers and
+    text only (a ``value_error``'s context holds the exception itself)."""
+    ctx = {k: v for k, v in (error.get("ctx") or {}).items() if isinstance(v, int | float | str)}
+    return {"ctx": ctx} if ctx else {}
 
 
 # SQLSTATEs of a database that is away or busy, not of a bad statement: connection exceptions (08…),

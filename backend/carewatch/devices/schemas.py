@@ -5,6 +5,7 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from carewatch import names
 from carewatch.signal.boards import BoardKind, BoardSpec, HeadingSource, board_spec
 from carewatch.timebounds import BoundedDatetime
 
@@ -24,8 +25,13 @@ SeparationM = Annotated[
 ]
 
 
+# The serial number printed on the board: stripped, never blank (carewatch.names).
+SerialNumber = Annotated[str, Field(max_length=64), names.required("the board's serial number")]
+KeyLabel = Annotated[str, Field(max_length=200), names.optional("the label")]
+
+
 class DeviceCreate(BaseModel):
-    serial_number: str = Field(min_length=1, max_length=64)
+    serial_number: SerialNumber
     radio_id: int = Field(strict=True, ge=0, lt=2**32)
     kind: BoardKind | None = Field(
         default=None,
@@ -140,7 +146,7 @@ class GapOut(BaseModel):
 
 
 class KeyCreate(BaseModel):
-    label: str = Field(default="", max_length=200)
+    label: KeyLabel = ""
 
 
 class KeyOut(BaseModel):

@@ -1,23 +1,33 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
+from typing import Annotated, Any
 from zoneinfo import ZoneInfo, available_timezones
 
 from pydantic import BaseModel, Field, field_validator
+from pydantic_core import PydanticCustomError
 
+from carewatch import names
 from carewatch.patients.enums import LiveState
 from carewatch.signal.boards import BoardKind, HeadingSource
 
 _ZONES = available_timezones() | {"UTC"}
+# Stripped; a blank name is refused (a tile would show only the room), carewatch.names.
+PatientName = Annotated[str, Field(max_length=200), names.required("the patient's name")]
+Room = Annotated[str, Field(max_length=64), names.optional("the room")]
+Relation = Annotated[str, Field(max_length=64), names.optional("the relation")]
 
 
 def _zone(v: str | None) -> str | None:
-    if v is not None and v not in _ZONES:
-        raise ValueError("unknown IANA time zone")
-    if v is not None:
-        ZoneInfo(v)
-    return v
+    if v is None:
+        return None
+    zone = v.strip()
+    if zone not in _ZONES:
+        raise PydanticCustomError(
+            "time_zone", "{zone} is not a time zone: choose one from the list, e.g. Europe/Berlin", {"zone": repr(zone)}
+        )
+    ZoneInfo(zone)
+    return zone
 
 
 class TodaySummary(BaseModel):
@@ -65,18 +75,18 @@ class PatientOut(BaseModel):
 
 
 class PatientCreate(BaseModel):
-    display_name: str = Field(min_length=1, max_length=200)
+    display_name: PatientName
     timezone: str = Field(default="UTC", max_length=64)
-    room: str = Field(default="", max_length=64)
+    room: Room = ""
     notes: str = Field(default="", max_length=2000)
 
     _tz = field_validator("timezone")(_zone)
 
 
 class PatientUpdate(BaseModel):
-    display_name: str | None = Field(default=None, min_length=1, max_length=200)
+    display_name: PatientName | None = None
     timezone: str | None = Field(default=None, max_length=64)
-    room: str | None = Field(default=None, max_length=64)
+    room: Room | None = None
     notes: str | None = Field(default=None, max_length=2000)
 
     _tz = field_validator("timezone")(_zone)
@@ -98,7 +108,7 @@ class PatientSettingsUpdate(BaseModel):
 
 
 class RelativeLink(BaseModel):
-    relation: str = Field(default="", max_length=64)
+    relation: Relation = ""
 
 
 class RelativeOut(BaseModel):
