@@ -1,30 +1,51 @@
 """The Notifications page (#/webhooks) in a real browser (Debian's chromium through Playwright).
 
-A small seeded site (three patients, users of each role, the relative linked to one patient) and one
-real uvicorn for the module.  A relative adds an e-mail and an ntfy channel through the form (the
-credentials never reach the page again), pauses, resumes, tests and deletes; an admin's subscription
-made for the relative shows in the relative's list; a nurse reads without actions; at 390 px nothing is
-wider than the screen.  Every step waits for its condition, never for a time.
+A small seeded site (three patients, users of each role, the relative linked to one patient), one real
+uvicorn for the module and a real SMTP server (aiosmtpd) as the site's mail relay.  A relative gives only
+an e-mail address, follows the link of the confirmation e-mail in the browser, gets a test e-mail and
+stops the e-mails with its unsubscribe link; adds an ntfy channel through the form (the credential never
+reaches the page again), pauses, resumes, tests and deletes; every card and log says in words where it
+sends, how serious, which follow-ups and what each message was; an admin's subscription made for the
+relative shows in the relative's list; a nurse reads without actions; at 390 px nothing is wider than the
+screen.  Every step waits for its condition, never for a time.
 """
 
 from __future__ import annotations
 
+import email
+import email.policy
 from pathlib import Path
 
 import httpx
 import pytest
+from aiosmtpd.controller import Controller
 
 from carewatch.bench.dashboard_site import PASSWORD, Server, migrated_sqlite, seed
+from carewatch.bench.net import free_port
+from carewatch.store.db import Database
+from carewatch.webhooks.delivery import Dispatcher
+from carewatch.webhooks.settings import MailSettings, WebhookSettings
 from tests.support.browser import CHROMIUM, login, shot
+from tests.support.worker import wait_for
 
 pytestmark = pytest.mark.slow
 playwright = pytest.importorskip("playwright.sync_api")
 
-SMTP_PASSWORD = "pa55-Wt7q-mailsecret"
 NTFY_TOKEN = "tk_z9y8x7w6v5u4secret"
 
 if not Path(CHROMIUM).exists():
     pytest.skip("Debian's chromium is not installed (.ci/run installs it)", allow_module_level=True)
+
+
+class Inbox:
+    """The mail relay: an SMTP server on loopback that keeps every mail."""
+
+    def __init__(self) -> None:
+        self.mails: list = []
+
+    async def handle_DATA(self, server, session, envelope) -> str:
+        self.mails.append(email.message_from_bytes(envelope.content, policy=email.policy.default))
+        return "250 OK"
 
 
 @pytest.fixture(scope="module")
@@ -32,9 +53,31 @@ def site(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("notifications")
     url = migrated_sqlite(tmp)
     seeded = seed(url, n_patients=3, week_patients=0, day_hours=2)
-    server = Server(tmp, url)
-    yield {"base": server.base, "seeded": seeded}
+    inbox, port = Inbox(), free_port()
+    smtp = Controller(inbox, hostname="127.0.0.1", port=port)
+    smtp.start()
+    relay = {"CAREWATCH_MAIL_HOST": "127.0.0.1", "CAREWATCH_MAIL_PORT": str(port), "CAREWATCH_MAIL_SECURITY": "none"}
+    server = Server(tmp, url, env=relay)
+    db = Database(url)
+    # the worker's part: what the site queued goes out through the relay (links to this server)
+    settings = WebhookSettings(
+        allow_private_targets=True,
+        dashboard_url=server.base,
+        mail=MailSettings(host="127.0.0.1", port=port, security="none"),
+    )
+    dispatcher = Dispatcher(db, b"dashboard-test-secret", settings)
+    yield {"base": server.base, "seeded": seeded, "inbox": inbox, "send": dispatcher.run_once}
+    dispatcher.close()
+    db.dispose()
     server.stop()
+    smtp.stop()
+
+
+def _link(mail, path: str, base: str) -> str:
+    """The link of a mail to ``/api/v1/email/<path>``, on this server (the site's dashboard URL is not
+    set here: the server chose its port)."""
+    url = next(w for w in mail.get_content().split() if f"/api/v1/email/{path}?token=" in w)
+    return base + url[url.index("/api/v1/") :]
 
 
 def _page(browser, width=1280, height=900):
@@ -67,6 +110,23 @@ def _open(page, base: str) -> None:
     page.wait_for_selector("main[data-ready='1'] h1:has-text('Notifications')")
 
 
+def _follow(page, link: str, button: str, heading: str) -> None:
+    """Open an e-mail's link in a browser without the session (as from a mail program) and press its button."""
+    other = page.context.browser.new_context()
+    try:
+        mailbox = other.new_page()
+        mailbox.goto(link)
+        mailbox.click(f"button:has-text('{button}')")
+        mailbox.wait_for_selector(f"h1:has-text('{heading}')")
+    finally:
+        other.close()
+
+
+def _reload(page) -> None:
+    page.reload()
+    page.wait_for_selector("main[data-ready='1'] h1:has-text('Notifications')")
+
+
 def _cards(page):
     return page.locator("#webhook-list [data-subscription-id]")
 
@@ -87,16 +147,19 @@ def test_relative_adds_email_and_ntfy_then_pauses_tests_and_deletes(site, page):
     page.click("dialog button:has-text('Cancel')")
     page.wait_for_selector("dialog", state="detached")
 
-    # e-mail: address and an SMTP account become the mailto URL
+    # e-mail: only an address (the care home's relay sends); a wrong one is named beside its field
     page.click("text=Add a subscription")
     page.wait_for_selector("dialog input[name='to']")
+    assert page.locator("dialog input[name^='smtp']").count() == 0  # no mail server, no password to ask for
+    page.fill("dialog input[name='to']", "daughter@localhost")
+    page.click("dialog button[type='submit']")
+    page.wait_for_selector("dialog .field-error[data-field='email']:has-text('mail domain')")
+    assert page.input_value("dialog input[name='to']") == "daughter@localhost"  # kept, to be corrected
     page.fill("dialog input[name='to']", "daughter@example.org")
-    page.fill("dialog input[name='smtp_host']", "127.0.0.1")
-    page.fill("dialog input[name='smtp_port']", "2525")
-    page.fill("dialog input[name='smtp_user']", "carewatch")
-    page.fill("dialog input[name='smtp_password']", SMTP_PASSWORD)
-    page.uncheck("dialog input[name='smtp_tls']")
-    assert page.locator("dialog input[name='follow_ups']:checked").count() == 4  # all on by default
+    follow_ups = page.locator("dialog input[name='follow_ups']")
+    assert follow_ups.count() == 5
+    assert page.locator("dialog input[name='follow_ups']:checked").count() == 4  # not the staff's reminders
+    assert not page.is_checked("dialog input[name='follow_ups'][value='escalated']")
     page.check("dialog input[name='kinds'][value='fall']")
     page.check("dialog input[name='quiet']")
     page.click("dialog button[type='submit']")
@@ -104,7 +167,17 @@ def test_relative_adds_email_and_ntfy_then_pauses_tests_and_deletes(site, page):
     email = page.locator("#webhook-list .notif-card", has_text="E-mail")
     email.first.wait_for()
     text = email.first.inner_text()
-    assert "mailto://" in text and "E-mail to daughter@example.org" in text and "Falls" in text and "22:00" in text
+    assert "E-mail to daughter@example.org" in text and "waiting for confirmation" in text
+    assert "Falls" in text and "22:00" in text and "mailto" not in text
+    assert "How serious\nWarnings and above" in text  # the form's default, in words
+    assert "Also tells\nWhat changed, when a nurse takes it on, when it is resolved, when it is withdrawn" in text
+
+    # the confirmation e-mail's link, opened in the browser: a page with one button (no login needed)
+    wait_for(lambda: site["send"]() >= 0 and any(m["To"] == "daughter@example.org" for m in site["inbox"].mails), 20)
+    (confirmation,) = [m for m in site["inbox"].mails if m["To"] == "daughter@example.org"]
+    _follow(page, _link(confirmation, "confirm", base), "Yes, send them to me", "Address confirmed")
+    _reload(page)
+    page.wait_for_selector("#webhook-list .notif-card:has-text('E-mail') .notif-status:text-is('active')")
 
     # ntfy: topic, server and token become the ntfy URL
     page.click("text=Add a subscription")
@@ -120,7 +193,7 @@ def test_relative_adds_email_and_ntfy_then_pauses_tests_and_deletes(site, page):
     assert "bert-alerts" in ntfy.first.inner_text() and "withdrawn" not in ntfy.first.inner_text()
     assert _cards(page).count() == before + 2
     html = page.content()
-    assert SMTP_PASSWORD not in html and NTFY_TOKEN not in html  # stored encrypted, shown redacted
+    assert NTFY_TOKEN not in html  # stored encrypted, shown redacted
 
     # pause and resume
     ntfy.first.locator("button:has-text('Pause')").click()
@@ -128,18 +201,58 @@ def test_relative_adds_email_and_ntfy_then_pauses_tests_and_deletes(site, page):
     page.locator("#webhook-list .notif-card", has_text="ntfy push").first.locator("button:has-text('Resume')").click()
     page.wait_for_selector("#webhook-list .notif-card:has-text('ntfy push') .notif-status:text-is('active')")
 
-    # a test message: a delivery appears on the card
+    # a test message: an e-mail with its unsubscribe link, and the delivery on the card in words
+    email = page.locator("#webhook-list .notif-card", has_text="E-mail")
     email.first.locator("button:has-text('Send test')").click()
     page.wait_for_selector(".toast:has-text('Test message queued')")
-    page.wait_for_selector("#webhook-list .notif-card:has-text('E-mail') .notif-last:has-text('webhook.test')")
+    page.wait_for_selector("#webhook-list .notif-card:has-text('E-mail') .notif-last:has-text('Test message')")
+    wait_for(lambda: site["send"]() >= 0 and len(site["inbox"].mails) >= 2, 20)
+    test_mail = site["inbox"].mails[-1]
+    assert test_mail["Subject"] == "CareWatch test message" and test_mail["List-Unsubscribe"]
+    _reload(page)
+    page.wait_for_selector("#webhook-list .notif-card:has-text('E-mail') .notif-last:has-text('sent')")
+    assert "webhook.test" not in page.locator("#webhook-list").inner_text()
     shot(page, "notifications-relative")
+
+    # the e-mail's unsubscribe link: one button, no login; the card then says so in words
+    _follow(page, _link(test_mail, "unsubscribe", base), "Stop the e-mails", "E-mails stopped")
+    _reload(page)
+    page.wait_for_selector("#webhook-list .notif-card:has-text('E-mail') .notif-status:text-is('unsubscribed')")
+    assert "used the unsubscribe link" in page.locator("#webhook-list .notif-card", has_text="E-mail").inner_text()
 
     # delete (after confirming)
     page.once("dialog", lambda d: d.accept())
     page.locator("#webhook-list .notif-card", has_text="ntfy push").first.locator("button:has-text('Delete')").click()
     playwright.expect(_cards(page)).to_have_count(before + 1, timeout=15000)
     assert page.locator("#webhook-list .notif-card", has_text="ntfy push").count() == 0
-    assert SMTP_PASSWORD not in page.content()
+    assert NTFY_TOKEN not in page.content()
+
+
+def test_messages_severities_and_follow_ups_read_as_words(site, page):
+    """What the relative saw as `alert.renotified` and "Minimum severity info"."""
+    login(page, site["base"], "relative")
+    _open(page, site["base"])
+    words = page.evaluate(
+        """() => import('/js/views/notification-words.js').then(m => [
+            m.eventWords('alert.renotified'), m.eventWords('alert.escalated'), m.eventWords('incident.updated'),
+            m.severityWords('info'), m.severityWords('warning'), m.severityWords('critical'),
+            m.followUpWords(['escalated']),
+            m.targetWords({channel: 'apprise', url: 'mailto://127.0.0.1:8025/daughter%40example.org'}),
+            m.targetWords({channel: 'apprise', url: 'ntfys://****@ntfy.example.org/bert-alerts'}),
+            m.targetWords({channel: 'email', url: 'mailto:daughter@example.org', email: 'daughter@example.org'})])"""
+    )
+    assert words == [
+        "Reminder: still not acknowledged",
+        "Reminder: managers alerted",
+        "Update: what changed",
+        "All alerts",
+        "Warnings and above",
+        "Only emergencies",
+        "Reminders while nobody has acknowledged",
+        "E-mail to daughter@example.org through 127.0.0.1",
+        "ntfy push to the topic bert-alerts (ntfy.example.org)",
+        "E-mail to daughter@example.org",
+    ]
 
 
 def test_admin_subscribes_the_relative_who_then_sees_it(site, page, browser):

@@ -1,20 +1,18 @@
-// Notifications: the alert subscriptions of a patient — notification channels (Apprise URLs: e-mail,
-// ntfy, Telegram, …) and signed webhooks for integrators. A relative sees every one they own (also
-// those an admin made for them); an admin sees all, filters by patient and may make one for a
-// relative; a nurse reads them (no actions: the API refuses changes with 403).
-import { api, items, get, patch } from "../api.js";
-import { h, fmtTime, fmtNum, state, loading, toast, promptDialog, statusBadge, put, add } from "../ui.js";
+// Notifications: the alert subscriptions of a patient — e-mail to an address (through the care home's
+// mail relay, once the address is confirmed), notification channels (Apprise URLs: ntfy, Telegram, …)
+// and signed webhooks for integrators. A relative sees every one they own (also those an admin made for
+// them); an admin sees all, filters by patient and may make one for a relative; a nurse reads them (no
+// actions: the API refuses changes with 403). Everything is shown in words (notification-words.js).
+import { api, items, get, patch, post } from "../api.js";
+import { h, fmtTime, fmtNum, state, loading, toast, promptDialog, put, add } from "../ui.js";
 import { patientName } from "../live.js";
 import { errorState } from "../app.js";
 import { showSecret } from "./devices.js";
+import { SEVERITIES, FOLLOW_UPS, STAFF_ONLY, eventWords, deliveryWords, severityWords, followUpWords, targetWords, reasonText } from "./notification-words.js";
 
 const KINDS = [
   ["fall", "Falls"], ["wandering", "Wandering"], ["inactivity", "Inactivity"], ["night_activity", "Night activity"],
   ["unusual_activity", "Unusual activity"], ["sensor_offline", "Sensor offline"]];
-const FOLLOW_UPS = [
-  ["acknowledged", "A nurse has taken it on"], ["resolved", "Resolved"], ["withdrawn", "Withdrawn (false alarm)"],
-  ["escalated", "Escalated (nobody acknowledged in time)"]];
-const SEVERITIES = [["info", "Everything (information and up)"], ["warning", "Warnings and criticals"], ["critical", "Criticals only"]];
 const TYPES = [
   ["email", "E-mail"], ["ntfy", "ntfy push (phone app)"], ["telegram", "Telegram"],
   ["apprise", "Other Apprise URL (Pushover, Signal, Matrix, …)"], ["webhook", "Webhook for integrators (signed)"]];
@@ -23,17 +21,9 @@ const HOURS = Array.from({ length: 24 }, (_, i) => ({ value: String(i), label: `
 const enc = encodeURIComponent;
 const browserZone = () => { try { return Intl.DateTimeFormat().resolvedOptions().timeZone || "UTC"; } catch { return "UTC"; } };
 
-/** The Apprise URL (or webhook URL) of the per-type fields; "" while incomplete. */
+/** The Apprise URL (or webhook URL) of the per-type fields; "" while incomplete (e-mail has no URL). */
 export function buildUrl(type, f) {
   const v = k => (f[k] || "").trim();
-  if (type === "email") {
-    if (!v("to") || !v("smtp_host")) return "";
-    const user = v("smtp_user") || v("to");
-    const cred = `${enc(user)}${v("smtp_password") ? ":" + enc(v("smtp_password")) : ""}@`;
-    const port = v("smtp_port") ? `:${v("smtp_port")}` : "";
-    const from = user.includes("@") ? user : v("to");
-    return `${f.smtp_tls === false ? "mailto" : "mailtos"}://${cred}${v("smtp_host")}${port}?to=${enc(v("to"))}&from=${enc(from)}`;
-  }
   if (type === "ntfy") {
     if (!v("topic")) return "";
     let server = v("ntfy_server").replace(/\/+$/, "");
@@ -47,17 +37,10 @@ export function buildUrl(type, f) {
   return v("url");
 }
 
-/** A disabled reason in plain words. */
-export function reasonText(reason) {
-  const r = reason || "";
-  if (/access revoked/i.test(r)) return `Stopped because the owner's access to this patient ended (${r.replace(/^access revoked:\s*/i, "")}). Once access is restored it can be re-enabled.`;
-  if (/fail/i.test(r)) return `Stopped after deliveries kept failing (${r}). Check the channel, then re-enable it.`;
-  return r ? `Stopped: ${r}` : "Stopped";
-}
-
 function channelLabel(s) {
   const scheme = (s.url.split("://")[0] || "").toLowerCase();
   if (s.channel === "webhook") return "Webhook";
+  if (s.channel === "email") return "E-mail";
   if (scheme.startsWith("mailto")) return "E-mail";
   if (scheme.startsWith("ntfy")) return "ntfy push";
   if (scheme === "tgram") return "Telegram";
@@ -76,10 +59,11 @@ export async function render(main, { session }) {
   const body = h("div", { class: "notifications" });
   let patients = [];
   let filter = "";
+  let relay = { configured: false, confirm_ttl_s: 0 };
   async function load() {
     let subs;
     try {
-      [subs, patients] = await Promise.all([api.webhooks().then(items), api.patients().then(items)]);
+      [subs, patients, relay] = await Promise.all([api.webhooks().then(items), api.patients().then(items), get("/email/relay")]);
     } catch (e) { put(body, errorState(e, "The subscriptions")); return; }
     const names = new Map(patients.map(p => [p.id, patientName(p)]));
     const shown = filter ? subs.filter(s => String(s.patient_id) === filter) : subs;
@@ -98,7 +82,9 @@ export async function render(main, { session }) {
 
   function card(s, names) {
     const disabled = !!s.disabled_at;
-    const status = disabled ? h("span", { class: "notif-status notif-disabled" }, "disabled")
+    const unconfirmed = s.channel === "email" && !s.confirmed_at && !disabled;
+    const status = disabled ? h("span", { class: "notif-status notif-disabled" }, /^unsubscribed/i.test(s.disabled_reason || "") ? "unsubscribed" : "disabled")
+      : unconfirmed ? h("span", { class: "notif-status notif-waiting" }, "waiting for confirmation")
       : s.paused ? h("span", { class: "notif-status notif-paused" }, "paused")
         : s.failing_since ? h("span", { class: "notif-status notif-failing" }, "failing")
           : h("span", { class: "notif-status notif-active" }, "active");
@@ -108,10 +94,11 @@ export async function render(main, { session }) {
     async function loadLog() {
       try {
         const ds = items(await get(`/webhooks/${s.id}/deliveries`, { limit: 10 }));
-        put(last, ds.length ? ds.slice(0, 3).map(d => h("div", { class: "notif-delivery" }, statusBadge(d.status), " ", d.event_type, " · ", fmtTime(d.created_at))) : "none yet");
-        put(log, ds.length ? h("table", {}, h("thead", {}, h("tr", {}, ["Created", "Event", "Status", "Attempts"].map(c => h("th", {}, c)))),
-          h("tbody", {}, ds.map(d => h("tr", {}, h("td", {}, fmtTime(d.created_at)), h("td", {}, d.event_type),
-            h("td", {}, statusBadge(d.status), d.last_status_code ? ` (${d.last_status_code})` : ""),
+        const badge = d => h("span", { class: `badge status-${d.status}` }, deliveryWords(d.status));
+        put(last, ds.length ? ds.slice(0, 3).map(d => h("div", { class: "notif-delivery", dataset: { event: d.event_type } }, badge(d), " ", eventWords(d.event_type), " · ", fmtTime(d.created_at))) : "none yet");
+        put(log, ds.length ? h("table", {}, h("thead", {}, h("tr", {}, ["Created", "Message", "Status", "Attempts"].map(c => h("th", {}, c)))),
+          h("tbody", {}, ds.map(d => h("tr", {}, h("td", {}, fmtTime(d.created_at)), h("td", {}, eventWords(d.event_type)),
+            h("td", {}, badge(d), d.last_status_code ? ` (${d.last_status_code})` : ""),
             h("td", {}, d.attempts, h("ol", { class: "audit" }, (d.log || []).map(a => h("li", {}, `${fmtTime(a.started_at)}: ${a.status_code ?? a.error ?? "?"} in ${fmtNum(a.latency_ms)} ms${a.response_head ? ` — ${a.response_head.slice(0, 80)}` : ""}`))))))))
           : state("empty", "No deliveries yet", canEdit ? "Use “Send test” to try it." : null));
       } catch (e) { put(last, "—"); put(log, errorState(e, "The delivery log")); }
@@ -121,22 +108,25 @@ export async function render(main, { session }) {
     const run = async (fn, done) => { try { await fn(); if (done) toast(done, "ok"); await load(); } catch (e) { toast(e.message, "error", 8000); } };
     const owner = s.owner_id === null || s.owner_id === undefined ? "the operator" : s.owner_id === session.user.id ? "you" : s.owner_name;
     const actions = canEdit ? h("div", { class: "toolbar notif-actions" },
-      !disabled ? act("Send test", async () => { try { await api.testWebhook(s.id); toast("Test message queued", "ok"); loadLog(); } catch (e) { toast(e.message, "error"); } }, "small") : null,
+      unconfirmed ? act("Send the confirmation again", () => run(() => post(`/webhooks/${s.id}/confirmation`), `Confirmation e-mail sent to ${s.email}`), "small") : null,
+      !disabled && !unconfirmed ? act("Send test", async () => { try { await api.testWebhook(s.id); toast("Test message queued", "ok"); loadLog(); } catch (e) { toast(e.message, "error"); } }, "small") : null,
       !disabled ? act(s.paused ? "Resume" : "Pause", () => run(() => patch(`/webhooks/${s.id}`, { paused: !s.paused }), s.paused ? "Resumed" : "Paused")) : null,
       disabled ? act("Re-enable", () => run(() => patch(`/webhooks/${s.id}`, { enabled: true }), "Re-enabled"), "small") : null,
       s.channel === "webhook" && !disabled ? act("Rotate secret", () => rotate(s)) : null,
-      act("Delete", async () => { if (!confirm(`Delete the ${channelLabel(s).toLowerCase()} subscription to ${s.url}?`)) return; await run(() => api.deleteWebhook(s.id), "Deleted"); }, "small danger")) : null;
+      act("Delete", async () => { if (!confirm(`Delete this subscription (${targetWords(s)})?`)) return; await run(() => api.deleteWebhook(s.id), "Deleted"); }, "small danger")) : null;
     return h("article", { class: `card notif-card${disabled ? " is-disabled" : s.paused ? " is-paused" : ""}`, dataset: { subscriptionId: s.id, channel: s.channel } },
       h("div", { class: "notif-head" }, h("h3", {}, channelLabel(s)), status),
-      h("p", { class: "notif-target" }, h("code", {}, s.url)),
+      h("p", { class: "notif-target" }, targetWords(s)),
+      unconfirmed ? h("p", { class: "notif-note" }, `A confirmation e-mail went to ${s.email}${s.confirmation_sent_at ? ` at ${fmtTime(s.confirmation_sent_at)}` : ""}. Alerts go there once its link is followed${relay.confirm_ttl_s ? ` (it works for ${Math.round(relay.confirm_ttl_s / 86400) >= 1 ? `${Math.round(relay.confirm_ttl_s / 86400)} days` : `${Math.round(relay.confirm_ttl_s / 3600)} hours`})` : ""}.`) : null,
       disabled ? h("p", { class: "notif-reason" }, reasonText(s.disabled_reason), ` (since ${fmtTime(s.disabled_at)})`) : null,
       !disabled && s.failing_since ? h("p", { class: "notif-reason" }, `Deliveries failing since ${fmtTime(s.failing_since)}; it is retried and disabled if it keeps failing.`) : null,
       h("dl", { class: "kv" },
         h("dt", {}, "Patient"), h("dd", {}, names.get(s.patient_id) || `patient ${s.patient_id}`),
         isAdmin || role === "nurse" ? [h("dt", {}, "Owner"), h("dd", {}, owner)] : null,
-        h("dt", {}, "Sends"), h("dd", {}, s.kinds.length ? s.kinds.map(k => (KINDS.find(x => x[0] === k) || [k, k])[1]).join(", ") : "all kinds of alert"),
-        h("dt", {}, "Minimum severity"), h("dd", {}, s.min_severity),
-        h("dt", {}, "Follow-ups"), h("dd", {}, s.follow_ups.length ? s.follow_ups.join(", ") : "none"),
+        h("dt", {}, "Kinds of alert"), h("dd", {}, s.kinds.length ? s.kinds.map(k => (KINDS.find(x => x[0] === k) || [k, k])[1]).join(", ") : "All kinds"),
+        h("dt", {}, "How serious"), h("dd", {}, severityWords(s.min_severity)),
+        h("dt", {}, "Also tells"), h("dd", {}, followUpWords(s.follow_ups)),
+        isAdmin && s.channel === "apprise" ? [h("dt", {}, "Apprise URL"), h("dd", {}, h("code", { class: "notif-url" }, s.url))] : null,
         h("dt", {}, "Quiet hours"), h("dd", {}, s.quiet_hours ? `${hourText(s.quiet_hours.start_hour)}–${hourText(s.quiet_hours.end_hour)} ${s.timezone} (criticals still come through)` : "none"),
         s.description ? [h("dt", {}, "Description"), h("dd", {}, s.description)] : null,
         h("dt", {}, "Made by"), h("dd", {}, `${s.created_by}, ${fmtTime(s.created_at)}`),
@@ -162,13 +152,10 @@ export async function render(main, { session }) {
     const input = (name, label, attrs = {}) => h("label", { dataset: { for: name } }, label, h("input", { name, ...attrs }));
     const groups = {
       email: h("div", { class: "notif-fields", dataset: { type: "email" } },
-        input("to", "E-mail address to send to", { type: "email", placeholder: "daughter@example.org" }),
-        h("p", { class: "muted" }, "Sent through an e-mail account you have (its SMTP server):"),
-        input("smtp_host", "SMTP server", { placeholder: "smtp.example.org" }),
-        input("smtp_port", "Port (empty: the usual one)", { inputmode: "numeric" }),
-        input("smtp_user", "Account user name (empty: the address above)", { autocomplete: "off" }),
-        input("smtp_password", "Account password", { type: "password", autocomplete: "new-password" }),
-        h("label", { class: "notif-check" }, h("input", { type: "checkbox", name: "smtp_tls", checked: true }), "Secure connection (TLS)")),
+        relay.configured ? [
+          h("label", { dataset: { for: "email" } }, "E-mail address", h("input", { name: "to", type: "email", autocomplete: "email", placeholder: "daughter@example.org" })),
+          h("p", { class: "muted notif-help" }, "The care home sends the alerts. First a confirmation e-mail goes to this address: alerts follow once its link is clicked. Every e-mail has a link to stop them.")]
+          : h("p", { class: "notif-note", dataset: { for: "email" } }, "E-mail is not set up at this care home yet: the administrator sets the mail server (CAREWATCH_MAIL_HOST). Choose another way, or ask the care home.")),
       ntfy: h("div", { class: "notif-fields", dataset: { type: "ntfy" } },
         input("topic", "Topic (as in the ntfy app)", { placeholder: "bert-alerts" }),
         input("ntfy_server", "Server (empty: ntfy.sh)", { placeholder: "https://ntfy.example.org" }),
@@ -183,6 +170,9 @@ export async function render(main, { session }) {
     const typeSel = h("select", { name: "channel_type" }, TYPES.map(([value, label]) => h("option", { value }, label)));
     const patientSel = h("select", { name: "patient_id" }, patients.map(p => h("option", { value: String(p.id), selected: String(p.id) === filter }, patientName(p))));
     const ownerSel = h("select", { name: "for_user_id" }, h("option", { value: "" }, "Myself"));
+    // a relative's subscription leaves out the staff's reminders unless they are ticked
+    const forRelative = () => role === "relative" || (isAdmin && ownerSel.value !== "");
+    let followUpsTouched = false;
     async function loadRelatives() {
       if (!isAdmin) return;
       put(ownerSel, h("option", { value: "" }, "Myself"));
@@ -205,10 +195,10 @@ export async function render(main, { session }) {
       Object.values(groups), urlField,
       h("fieldset", { class: "choices", dataset: { for: "kinds" } }, h("legend", {}, "Which alerts (none ticked: all)"),
         KINDS.map(([value, label]) => h("label", {}, h("input", { type: "checkbox", name: "kinds", value }), label))),
-      h("label", { dataset: { for: "min_severity" } }, "Minimum severity",
+      h("label", { dataset: { for: "min_severity" } }, "How serious",
         h("select", { name: "min_severity" }, SEVERITIES.map(([value, label]) => h("option", { value, selected: value === "warning" }, label)))),
-      h("fieldset", { class: "choices", dataset: { for: "follow_ups" } }, h("legend", {}, "Also tell me when an alert is…"),
-        FOLLOW_UPS.map(([value, label]) => h("label", {}, h("input", { type: "checkbox", name: "follow_ups", value, checked: true }), label))),
+      h("fieldset", { class: "choices", dataset: { for: "follow_ups" } }, h("legend", {}, "After the first message of an alert, also tell…"),
+        FOLLOW_UPS.map(([value, label]) => h("label", {}, h("input", { type: "checkbox", name: "follow_ups", value, checked: !(forRelative() && STAFF_ONLY.includes(value)) }), label))),
       h("fieldset", { class: "choices notif-quiet", dataset: { for: "quiet_hours" } }, h("legend", {}, "Quiet hours (criticals always come through)"),
         h("label", { class: "notif-check" }, quiet, "Hold other messages during quiet hours"),
         h("div", { class: "notif-quiet-row" }, h("label", {}, "From", qFrom), h("label", {}, "To", qTo)),
@@ -234,6 +224,11 @@ export async function render(main, { session }) {
     typeSel.addEventListener("change", () => { manual = false; url.value = ""; showType(); });
     url.addEventListener("input", () => { manual = url.value.trim() !== ""; });
     patientSel.addEventListener("change", loadRelatives);
+    form.addEventListener("change", ev => { if (ev.target.name === "follow_ups") followUpsTouched = true; });
+    ownerSel.addEventListener("change", () => {
+      if (followUpsTouched) return;
+      for (const box of form.querySelectorAll("input[name='follow_ups']")) box.checked = !(forRelative() && STAFF_ONLY.includes(box.value));
+    });
     function clearErrors() { general.hidden = true; form.querySelectorAll(".field-error[data-field]").forEach(e => e.remove()); }
     function fieldError(name, msg) {
       const at = form.querySelector(`[data-for="${name}"]`) || (["url"].includes(name) ? urlField : null);
@@ -245,23 +240,28 @@ export async function render(main, { session }) {
       ev.preventDefault();
       clearErrors();
       const t = typeSel.value;
-      const u = manual || !(t in groups) ? url.value.trim() : buildUrl(t, fields());
-      if (!u) { fieldError("url", t in groups ? "Fill in the fields above." : "Enter the URL."); return; }
+      const byEmail = t === "email" && !manual;
+      if (byEmail && !relay.configured) { fieldError("email", "E-mail is not set up at this care home: choose another way."); return; }
+      const address = byEmail ? fields().to.trim() : "";
+      if (byEmail && !address) { fieldError("email", "Enter the e-mail address to send the alerts to."); return; }
+      const u = byEmail ? "" : manual || !(t in groups) ? url.value.trim() : buildUrl(t, fields());
+      if (!byEmail && !u) { fieldError("url", t in groups ? "Fill in the fields above." : "Enter the URL."); return; }
       const fd = new FormData(form);
       const payload = {
-        url: u,
+        ...(byEmail ? { email: address } : { url: u }),
         kinds: fd.getAll("kinds"),
         min_severity: fd.get("min_severity"),
         follow_ups: fd.getAll("follow_ups"),
         quiet_hours: quiet.checked ? { start_hour: Number(qFrom.value), end_hour: Number(qTo.value) } : null,
         timezone: zone.value.trim() || null,
-        description: fd.get("description") || (t === "email" && !manual ? `E-mail to ${fields().to.trim()}` : ""),
+        description: fd.get("description") || "",
       };
       if (isAdmin && ownerSel.value) payload.for_user_id = Number(ownerSel.value);
       try {
         const r = await api.createWebhook(Number(patientSel.value), payload);
         dlg.close();
         if (r.secret) showSecret("Subscription created", "The signing secret is shown only now. Keep it with the receiver.", r.secret);
+        else if (r.channel === "email") toast(`A confirmation e-mail went to ${r.email}: alerts follow once its link is clicked`, "ok", 8000);
         else toast("Subscription created; use “Send test” to try it", "ok");
         await load();
       } catch (e) {
