@@ -11,6 +11,12 @@ x-carewatch: &carewatch
     DATABASE_URL: postgresql://carewatch:${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD in .env}@db:5432/carewatch
     CAREWATCH_SECRET_KEY: ${CAREWATCH_SECRET_KEY:?set CAREWATCH_SECRET_KEY in .env}
     CAREWATCH_WEBHOOK_DASHBOARD_URL: ${CAREWATCH_WEBHOOK_DASHBOARD_URL:-http://localhost:8000}
+    # the one mail relay of relatives' e-mail (unset host: no e-mail); the password stays in .env
+    CAREWATCH_MAIL_HOST: ${CAREWATCH_MAIL_HOST:-}
+    CAREWATCH_MAIL_SECURITY: ${CAREWATCH_MAIL_SECURITY:-starttls}
+    CAREWATCH_MAIL_USERNAME: ${CAREWATCH_MAIL_USERNAME:-}
+    CAREWATCH_MAIL_PASSWORD: ${CAREWATCH_MAIL_PASSWORD:-}
+    CAREWATCH_MAIL_FROM_ADDRESS: ${CAREWATCH_MAIL_FROM_ADDRESS:-carewatch@localhost}
   depends_on:
     db:
       condition: service_healthy
