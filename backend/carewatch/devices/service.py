@@ -97,9 +97,14 @@ def list_devices(session: Session) -> list[DeviceOut]:
 
 
 def register_device(session: Session, *, new: DeviceCreate) -> DeviceOut:
-    """A new board; :class:`ConflictError` when its serial number or radio id is taken."""
-    if devices_repo.device_by_serial_or_radio(session, new.serial_number, new.radio_id) is not None:
-        raise ConflictError("a board with this serial number or radio id exists")
+    """A new board; :class:`ConflictError` naming the board that has its serial number or radio id already."""
+    known = devices_repo.device_by_serial_or_radio(session, new.serial_number, new.radio_id)
+    if known is not None:
+        raise ConflictError(
+            f"serial number {known.serial_number} is registered already"
+            if known.serial_number == new.serial_number
+            else f"radio ID {new.radio_id} is taken by board {known.serial_number}"
+        )
     spec = new.spec
     if spec.accelerometers == 1 and new.separation_m is not None:
         raise InputError(ONE_SENSOR_NO_SEPARATION, field="separation_m")

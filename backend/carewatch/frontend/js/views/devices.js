@@ -1,6 +1,7 @@
 // Admin: boards, their counters and assignments; patients; links to the calibration wizard.
 import { api, items } from "../api.js";
-import { h, fmtTime, fmtAgo, fmtNum, state, loading, toast, promptDialog, put, add } from "../ui.js";
+import { h, fmtTime, fmtAgo, fmtNum, state, loading, toast, put, add } from "../ui.js";
+import { browserZone, formDialog } from "../form-dialog.js";
 import { patientName } from "../live.js";
 import { errorState } from "../app.js";
 
@@ -10,6 +11,22 @@ export const BOARD_KINDS = {
   pair: "Two accelerometers (the paper's board)",
   single: "One accelerometer",
 };
+
+// The API's limits (devices/schemas.py): a radio ID is 32 bits; the pair's sensors lie 1 cm … 1 m apart.
+const RADIO_ID_MAX = 2 ** 32 - 1;
+const SEPARATION = {
+  name: "separation_m", label: "Sensor separation, m (optional)", words: "The sensor separation", type: "number",
+  min: 0.01, max: 1, step: 0.001, hint: "How far apart the two accelerometers are, 0.01–1 m: 0.1 is 10 cm.",
+};
+
+/** The patient form's fields, filled from `p`: the time zone is picked from the IANA list (type a city). */
+function patientFields(p) {
+  return [
+    { name: "display_name", label: "Name", words: "The name", value: p.display_name, required: true, requiredText: "Enter the patient's name." },
+    { name: "room", label: "Room (optional)", value: p.room },
+    { name: "timezone", label: "Time zone", words: "The time zone", type: "zone", value: p.timezone, required: true, requiredText: "Choose the patient's time zone (type a city, e.g. Berlin).", hint: "Type a city or a region and pick the zone from the list." },
+  ];
+}
 
 export async function render(main) {
   add(main, h("h1", {}, "Devices and patients"), loading());
@@ -29,7 +46,7 @@ export async function render(main) {
         h("td", {}, h("strong", {}, d.serial_number)),
         h("td", {}, d.radio_id),
         h("td", {}, h("strong", {}, BOARD_KINDS[d.kind] || d.kind),
-          d.separation_m ? ` · ${fmtNum(d.separation_m * 100, 1)} cm apart` : "",
+          d.separation_m ? ` · ${Number((d.separation_m * 100).toFixed(1)).toLocaleString()} cm apart` : "",
           h("div", { class: "muted board-measures" }, d.measures),
           d.mount_warning ? h("div", { class: "warn mount-warning", role: "status" }, d.mount_warning) : null),
         h("td", {}, d.last_frame_at ? `${fmtTime(d.last_frame_at)} (${fmtAgo(d.last_frame_at)})` : "never"),
@@ -54,31 +71,47 @@ export async function render(main) {
       h("h2", {}, "Patients"), patients.length ? h("div", { class: "table-wrap" }, ptable) : state("empty", "No patients yet"));
   }
   const act = async (fn, ok) => { try { const r = await fn(); if (ok) toast(ok, "ok"); await load(); return r; } catch (e) { toast(e.message, "error", 8000); return null; } };
+  // A form stays open until the server accepts it; then the lists are reloaded and a toast says what was done.
+  async function saved(form, ok) {
+    const r = await formDialog(form);
+    if (r === null) return null;
+    toast(ok, "ok");
+    await load();
+    return r;
+  }
   async function assign(d, patients) {
-    const v = await promptDialog(`Assign ${d.serial_number}`, [{ name: "patient_id", label: "Patient", type: "select", options: patients.map(p => ({ value: String(p.id), label: patientName(p) })) }], "Assign");
-    if (v) await act(() => api.assign(d.id, { patient_id: Number(v.patient_id) }), "Board assigned");
+    await saved({
+      title: `Assign ${d.serial_number}`, submitLabel: "Assign",
+      fields: [{ name: "patient_id", label: "Patient", type: "select", options: patients.map(p => ({ value: String(p.id), label: patientName(p) })) }],
+      submit: v => api.assign(d.id, { patient_id: Number(v.patient_id) }),
+    }, "Board assigned");
   }
   async function unassign(d) { await act(() => api.unassign(d.id), "Assignment ended"); }
   async function newKey(d) {
-    const v = await promptDialog(`New API key for ${d.serial_number}`, [{ name: "label", label: "Label" }], "Create");
-    if (!v) return;
-    const r = await act(() => api.createDeviceKey(d.id, v.label), null);
+    const r = await saved({
+      title: `New API key for ${d.serial_number}`, submitLabel: "Create",
+      fields: [{ name: "label", label: "Label (optional, e.g. the gateway it goes to)" }],
+      submit: v => api.createDeviceKey(d.id, v.label),
+    }, "API key created");
     if (r) showSecret("API key created", "Configure it in the gateway; it is shown only now.", r.secret);
   }
   async function addDevice() {
-    const v = await promptDialog("Register a board", [
-      { name: "serial_number", label: "Serial number", required: true }, { name: "radio_id", label: "Radio id", type: "number", required: true },
-      { name: "kind", label: "Kind", type: "select", options: Object.entries(BOARD_KINDS).map(([value, label]) => ({ value, label })), value: "imu" },
-      { name: "separation_m", label: "Sensor separation (m, optional; the pair only)", type: "number" }], "Register");
-    if (v) await act(() => api.createDevice({ serial_number: v.serial_number, radio_id: Number(v.radio_id), kind: v.kind, separation_m: v.separation_m ? Number(v.separation_m) : null }), "Board registered");
+    await saved({
+      title: "Register a board", submitLabel: "Register",
+      fields: [
+        { name: "serial_number", label: "Serial number", words: "The serial number", required: true, requiredText: "Enter the serial number printed on the board." },
+        { name: "radio_id", label: "Radio ID", type: "number", integer: true, min: 0, max: RADIO_ID_MAX, required: true, requiredText: "Enter the board's radio ID (0 or more).", hint: "The number the board sends in every radio frame." },
+        { name: "kind", label: "Kind", type: "select", options: Object.entries(BOARD_KINDS).map(([value, label]) => ({ value, label })), value: "imu" },
+        { ...SEPARATION, shownWhen: v => v.kind === "pair" },
+      ],
+      submit: v => api.createDevice({ serial_number: v.serial_number, radio_id: v.radio_id, kind: v.kind, separation_m: v.separation_m ?? null }),
+    }, "Board registered");
   }
   async function addPatient() {
-    const v = await promptDialog("Add a patient", [{ name: "display_name", label: "Name", required: true }, { name: "room", label: "Room" }, { name: "timezone", label: "Time zone", value: Intl.DateTimeFormat().resolvedOptions().timeZone || "UTC" }], "Add");
-    if (v) await act(() => api.createPatient(v), "Patient added");
+    await saved({ title: "Add a patient", submitLabel: "Add", fields: patientFields({ timezone: browserZone() }), submit: v => api.createPatient(v) }, "Patient added");
   }
   async function editPatient(p) {
-    const v = await promptDialog(`Edit ${patientName(p)}`, [{ name: "display_name", label: "Name", value: p.display_name }, { name: "room", label: "Room", value: p.room }, { name: "timezone", label: "Time zone", value: p.timezone }], "Save");
-    if (v) await act(() => api.updatePatient(p.id, v), "Patient saved");
+    await saved({ title: `Edit ${patientName(p)}`, submitLabel: "Save", fields: patientFields(p), submit: v => api.updatePatient(p.id, v) }, "Patient saved");
   }
   await load();
   put(main, h("h1", {}, "Devices and patients"), body);

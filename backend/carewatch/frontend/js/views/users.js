@@ -1,6 +1,7 @@
 // Admin: users and roles, relatives linked to patients.
 import { api, items } from "../api.js";
-import { h, fmtTime, state, loading, toast, promptDialog, put, add } from "../ui.js";
+import { h, fmtTime, state, loading, toast, put, add } from "../ui.js";
+import { formDialog } from "../form-dialog.js";
 import { patientName } from "../live.js";
 import { errorState } from "../app.js";
 
@@ -33,27 +34,45 @@ export async function render(main, { session }) {
         : state("empty", "No users"));
   }
   const act = async (fn, ok) => { try { await fn(); toast(ok, "ok"); await load(); } catch (e) { toast(e.message, "error", 8000); } };
+  // A form stays open until the server accepts it (each problem beside its field); then the list is reloaded.
+  async function saved(form, ok) {
+    if (await formDialog(form) === null) return;
+    toast(ok, "ok");
+    await load();
+  }
+  const displayName = value => ({ name: "display_name", label: "Name (optional, shown instead of the user name)", words: "The name", value });
   async function addUser() {
-    const v = await promptDialog("Add a user", [
-      { name: "username", label: "User name", required: true }, { name: "display_name", label: "Name" },
-      { name: "role", label: "Role", type: "select", options: ROLES, value: "nurse" },
-      { name: "password", label: "Initial password (12+ characters, hard to guess)", type: "password", required: true }], "Add");
-    if (v) await act(() => api.createUser(v), "User added");
+    await saved({
+      title: "Add a user", submitLabel: "Add",
+      fields: [
+        { name: "username", label: "User name", words: "The user name", required: true, autocomplete: "off", hint: "Letters A–Z, digits and . _ @ - (no spaces)." },
+        displayName(""),
+        { name: "role", label: "Role", type: "select", options: ROLES, value: "nurse" },
+        { name: "password", label: "Initial password", words: "The password", type: "password", required: true, requiredText: "Enter an initial password.", hint: "12 characters or more, hard to guess; the user changes it after logging in." },
+      ],
+      submit: v => api.createUser(v),
+    }, "User added");
   }
   async function edit(u) {
-    const v = await promptDialog(`Edit ${u.username}`, [
-      { name: "display_name", label: "Name", value: u.display_name }, { name: "role", label: "Role", type: "select", options: ROLES, value: u.role },
-      { name: "password", label: "New password (leave empty to keep)", type: "password" }], "Save");
-    if (!v) return;
-    const changes = { display_name: v.display_name, role: v.role };
-    if (v.password) changes.password = v.password;
-    await act(() => api.updateUser(u.id, changes), "User saved");
+    await saved({
+      title: `Edit ${u.username}`, submitLabel: "Save",
+      fields: [
+        displayName(u.display_name),
+        { name: "role", label: "Role", type: "select", options: ROLES, value: u.role },
+        { name: "password", label: "New password (leave empty to keep)", words: "The new password", type: "password" },
+      ],
+      submit: v => api.updateUser(u.id, { display_name: v.display_name, role: v.role, ...(v.password ? { password: v.password } : {}) }),
+    }, "User saved");
   }
   async function link(u, patients) {
-    const v = await promptDialog(`Link ${u.username} to a patient`, [
-      { name: "patient_id", label: "Patient", type: "select", options: patients.map(p => ({ value: String(p.id), label: patientName(p) })) },
-      { name: "relation", label: "Relation (e.g. daughter)" }], "Link");
-    if (v) await act(() => api.linkRelative(Number(v.patient_id), u.id, v.relation), "Linked");
+    await saved({
+      title: `Link ${u.username} to a patient`, submitLabel: "Link",
+      fields: [
+        { name: "patient_id", label: "Patient", type: "select", options: patients.map(p => ({ value: String(p.id), label: patientName(p) })) },
+        { name: "relation", label: "Relation (optional, e.g. daughter)", words: "The relation" },
+      ],
+      submit: v => api.linkRelative(Number(v.patient_id), u.id, v.relation),
+    }, "Linked");
   }
   await load();
   put(main, h("h1", {}, "Users and roles"), body);
