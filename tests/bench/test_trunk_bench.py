@@ -31,8 +31,8 @@ def test_the_imu_board_at_the_belt_sees_the_u_turn_and_the_shape(trials):
     figures = _figures(trials, "imu")
     assert figures["trials"] >= 10
     assert figures["heading_within_30_deg"] >= 0.9
-    assert figures["disparity_median"] <= 0.06
-    assert 0.85 <= figures["distance_ratio_median"] <= 1.25
+    assert figures["disparity_median"] <= 0.05
+    assert 0.9 <= figures["distance_ratio_median"] <= 1.15 and figures["within_20_percent"] >= 0.8
 
 
 def test_the_emulated_pair_lies_across_the_back(trials):

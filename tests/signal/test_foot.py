@@ -114,7 +114,8 @@ def test_two_accelerometer_board_beats_the_body_pipeline_on_walks(recordings):
     body_rows = [score(foot, estimate_input(foot, "body-on-board", seed=1)) for foot in walks]
     foot_ratio = aggregate(foot_rows)["distance_ratio_median"]
     body_ratio = aggregate(body_rows)["distance_ratio_median"]
-    assert abs(foot_ratio - 1) < 0.5 < abs(body_ratio - 1)
+    # The body pipeline reads a swinging foot as a trunk: its steps' rise and fall as the trunk's vault.
+    assert abs(foot_ratio - 1) < 0.15 and abs(body_ratio - 1) > 2 * abs(foot_ratio - 1), (foot_ratio, body_ratio)
     assert aggregate(foot_rows)["false_falls"] == 0
 
 

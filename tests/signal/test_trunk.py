@@ -170,3 +170,23 @@ def test_a_swaying_walk_turned_on_the_spot_keeps_its_heading():
     swing = np.degrees(np.cumsum(omega) / FS)
     assert abs((heading_deg[-1] - heading_deg[0]) - (swing[-1] - swing[0])) < 10.0
     assert np.abs(heading_deg - swing)[leg1 | leg2].max() < 15.0
+
+
+def test_the_step_speed_inverts_the_inverted_pendulum():
+    """A trunk that rises and falls as a pendulum over a 0.9 m leg at each step: the speed back, the first and last steps left out."""
+    from carewatch.signal.trunk import StepSpeed
+
+    t = np.arange(int(20 * FS)) / FS
+    walking = (t > 2) & (t < 18)
+    step_hz, leg_m = 1.8, 0.9
+    for speed_mps in (0.5, 1.0):
+        half = speed_mps / (2 * 1.25 * step_hz)
+        rise = leg_m - np.sqrt(leg_m**2 - half**2)
+        height = np.where(walking, 0.5 * rise * np.sin(2 * np.pi * step_hz * t), 0.0)
+        vertical = -((2 * np.pi * step_hz) ** 2) * height
+        steps = StepSpeed(leg_length_m=leg_m).estimate(vertical, walking, FS)
+        assert np.median(steps.speed_mps_[steps.valid_]) == pytest.approx(speed_mps, rel=0.03)
+        assert steps.step_s_ == pytest.approx(1 / step_hz, rel=0.05)
+        assert not steps.valid_[t < 2.6].any() and not steps.valid_[t > 17.4].any()
+    quiet = StepSpeed().estimate(0.02 * np.random.default_rng(1).standard_normal(len(t)), walking, FS)
+    assert quiet.steps_ == 0  # sensor noise and sway are not steps

@@ -195,8 +195,11 @@ def test_trunk_amplitudes_measured_by_a_board_on_the_belt():
     assert _amplitude(pitch, 162.0, step_hz) == pytest.approx(gait.pitch_rad, rel=0.05)
     force = specific_force(kin, mount, 0.0, 1)[cruise, 0]
     vertical = _amplitude(force[:, 1], 162.0, step_hz) / (2 * np.pi * step_hz) ** 2
-    assert vertical == pytest.approx(gait.bounce_m, rel=0.1)
-    assert 0.01 <= gait.bounce_m <= 0.023
+    # The inverted pendulum's rise at the reference speed (1 m/s), half of it each way.
+    half_step = gait.reference_speed_mps / (2 * gait.step_correction * gait.step_hz)
+    rise = gait.leg_length_m - np.sqrt(gait.leg_length_m**2 - half_step**2)
+    assert vertical == pytest.approx(rise / 2, rel=0.1)
+    assert motion.TRUNK_BOUNCE_M[0] <= rise / 2 <= motion.TRUNK_BOUNCE_M[1]  # measured on real lower backs
 
 
 def test_draw_keeps_the_classic_gait_of_a_seed_and_follows_the_default(monkeypatch):

@@ -56,6 +56,7 @@ from carewatch.signal.rotation import (
 from carewatch.signal.stillness import StillnessDetector
 from carewatch.signal.trunk import (
     SteadyWalkBias,
+    StepSpeed,
     lever_arm_force,
     stepping,
     stops_after_steps,
@@ -243,12 +244,14 @@ class Pipeline(Algorithm):
         only at rests and may drift between them), s.
     keep_signals : bool
         Keep the fused acceleration (for the HTML report).
-    stillness, anchored, heuristic, yaw, fall_detector, mount_check, steady_walk : algorithm, optional
+    stillness, anchored, heuristic, yaw, fall_detector, mount_check, steady_walk, step_speed : algorithm, optional
         The stages (:class:`StillnessDetector`, :class:`AnchoredBaseline`,
         :class:`HeuristicBaseline`, :class:`FusedYawRate`,
         :class:`~carewatch.signal.falls.FallDetector`,
         :class:`~carewatch.signal.mount.MountCheck`,
-        :class:`~carewatch.signal.trunk.SteadyWalkBias`); defaults when None.
+        :class:`~carewatch.signal.trunk.SteadyWalkBias`,
+        :class:`~carewatch.signal.trunk.StepSpeed`, whose ``leg_length_m``
+        is the wearer's); defaults when None.
     """
 
     def __init__(
@@ -273,6 +276,7 @@ class Pipeline(Algorithm):
         fall_detector: FallDetector | None = None,
         mount_check: MountCheck | None = None,
         steady_walk: SteadyWalkBias | None = None,
+        step_speed: StepSpeed | None = None,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -300,6 +304,7 @@ class Pipeline(Algorithm):
         self.yaw = yaw or FusedYawRate()
         self.fall_detector = fall_detector or FallDetector()
         self.steady_walk = steady_walk or SteadyWalkBias()
+        self.step_speed = step_speed or StepSpeed()
 
     # -- stage 1 ---------------------------------------------------------------------------
     def _decimation(self, sampling_hz: float) -> int:
@@ -493,6 +498,7 @@ class Pipeline(Algorithm):
         # The walking posture decides: lying turns every axis of a belt board.
         reference_axis = horizontal_reference_axis(gravity[~detector.constant_velocity_])
         horizontal, up = level_frame_components(fused - gravity, gravity, reference_axis=reference_axis)
+        vertical = np.einsum("ij,ij->i", fused - gravity, up)
         beta = angular_acceleration(diff, up, separation_m) if diff is not None and separation_m else None
         if self.method == "anchored":
             # Velocity errors of impacts and posture changes are steps.
@@ -510,6 +516,7 @@ class Pipeline(Algorithm):
                 transition,
                 gyro,
                 reference_axis=reference_axis,
+                vertical=vertical,
             )
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
@@ -529,6 +536,7 @@ class Pipeline(Algorithm):
         gyro,
         *,
         reference_axis: int,
+        vertical: np.ndarray,
     ) -> BlockResult:
         breaks = clipped | transition
         # Posture changes move the board along arbitrary axes: not walking.
@@ -538,7 +546,8 @@ class Pipeline(Algorithm):
         velocity = integrate(along[:, 0], fs)
         resting = ~self._cruise_plausible(fused, candidates, walking, axis_rad, fs, reference_axis=reference_axis)
         # A stop next to steps is a rest in any posture (it may hold a turn on the spot: not ``seated``).
-        stopped = resting | stops_after_steps(candidates, stepping(horizontal, fs), fs)
+        steps = stepping(horizontal, fs)
+        stopped = resting | stops_after_steps(candidates, steps, fs)
         anchors = self.anchored.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=stopped)
         if len(anchors.cruise_runs_):
             # Cruises have no linear acceleration but may carry the centripetal
@@ -563,9 +572,18 @@ class Pipeline(Algorithm):
             velocity = integrate(steady.forward_mps2_, fs)
             anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=stopped, clock=steady.clock_)
             forward = velocity - anchors.baseline_
+        rest = mask_from_runs(anchors.rest_runs_, len(fused))
+        # Where the trunk steps, its rise and fall give the walking speed without drift: it sets
+        # the integrated speed's level (as a rest does), the integration keeps what changes
+        # within a step and the starts and stops, between the steps and the rests.
+        step_speed = self.step_speed.clone().estimate(vertical, steps & ~breaks, fs)
+        # The yaw below keeps the integrated speed: a step speed that a walk's vertical motion
+        # gets wrong (a trunk that is no pendulum) then scales the path but does not bend it.
+        integrated = forward
+        if step_speed.steps_:
+            forward = forward + _level_correction(forward, step_speed, rest, fs)
         # Inside a posture change gravity is unknown and the body does not travel: no speed.
         forward = np.where(transition, 0.0, forward)
-        rest = mask_from_runs(anchors.rest_runs_, len(fused))
         still = rest & detector.no_rotation_
         if gyro is not None:
             omega = np.einsum("ij,ij->i", gyro, up)
@@ -581,7 +599,7 @@ class Pipeline(Algorithm):
             # posture nobody walks in, so it returns with the upright posture.
             seated = mask_from_runs(candidates[resting & anchors.rest_mask_], len(fused))
             omega = self.yaw.estimate(
-                along[:, 1], forward, still | transition | seated, fs, beta, omega_sq
+                along[:, 1], integrated, still | transition | seated, fs, beta, omega_sq
             ).omega_radps_
         elif beta is not None:
             omega = yaw_rate_beta(beta, still, fs)
@@ -704,6 +722,46 @@ def summarise_movement(
         )
     bouts = [replace(bout, heading_source=heading_source.value) for bout in bouts]
     return bouts, replace(recording_pattern(bouts), heading_source=heading_source.value)
+
+
+MAX_STEP_DISAGREEMENT = 1.6
+"""Largest ratio between the step speed and the integrated speed of a walk for the steps to set its level.
+
+On real trunks the integrated speed of a whole walk is off by up to ±60 %
+(a start or stop integrated wrong; 46 real walks), while the step speed is
+within 5 %; a larger disagreement says the vertical motion is not a
+walker's vault over the stance leg (a board bouncing in a pocket, a
+simulation whose trunk bounces twice as much as a pendulum), and the
+integrated speed stays.
+"""
+
+
+def _level_correction(forward: np.ndarray, steps: StepSpeed, rest: np.ndarray, fs: float) -> np.ndarray:
+    """What to add to the integrated forward speed so that its mean over each step is the step's speed.
+
+    Per walk between rests, only where the two agree within
+    :data:`MAX_STEP_DISAGREEMENT`.  Zero at rests (the integration is
+    anchored there); in between, linear from the last step or rest to the
+    next; smoothed over one step.
+    """
+    level = moving_mean(forward, window_samples(steps.step_s_, fs))
+    valid = steps.valid_ & ~rest
+    target = np.zeros_like(forward)
+    walk = np.cumsum(rest)  # the walks between rests: constant between two rest samples
+    for label in np.unique(walk[valid]):
+        inside = valid & (walk == label)
+        mean_level = float(np.mean(level[inside]))
+        ratio = np.mean(steps.speed_mps_[inside]) / max(abs(mean_level), 1e-6)
+        if 1.0 / MAX_STEP_DISAGREEMENT <= ratio <= MAX_STEP_DISAGREEMENT:
+            target[inside] = np.sign(mean_level) * steps.speed_mps_[inside]  # the walk's own direction
+        else:
+            valid &= ~inside
+    knots = np.flatnonzero(valid | rest)
+    if len(knots) == 0 or not valid.any():
+        return np.zeros_like(forward)
+    values = np.where(valid, target - level, 0.0)[knots]
+    correction = np.interp(np.arange(len(forward)), knots, values)
+    return moving_mean(correction, window_samples(steps.step_s_, fs))
 
 
 def _rest_rate(gyro_radps: np.ndarray, detector: StillnessDetector) -> np.ndarray:

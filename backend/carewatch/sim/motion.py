@@ -58,6 +58,10 @@ to on when the pipeline handles a real trunk.
 # 1.0-3.3° [2.3]; walking 0.83-1.21 m/s at 1.57-2.07 steps/s.  Phases (mean, resultant length): yaw lags the
 # lateral position by 116° (0.65), roll follows it by -11° (0.78), the forward surge leads the vertical
 # position by 112° (0.85), pitch (forward) lags it by 46° (0.57).
+WALKER_HEIGHT_M = (1.60, 1.80)
+"""Body heights of the simulated walkers, m."""
+LEG_PER_HEIGHT = 0.53
+"""Leg (hip-joint height) over body height (anthropometry)."""
 TRUNK_REFERENCE_SPEED_MPS = 1.0
 """The trunk amplitudes below are at this speed (the measured legs' median); they scale with the speed."""
 TRUNK_SURGE_M = (0.007, 0.015)
@@ -84,6 +88,14 @@ class Gait:
     ``bounce_m sin(w + bounce_phase_rad)``; without ``trunk`` the yaw ψ
     that the path follows sways by ``sway_rad sin(w / 2)``.
 
+    With ``leg_length_m`` the bounce is the inverted pendulum's instead (the
+    walker vaults over the stance leg at every step): it rises and falls by
+    ``h = L - sqrt(L² - (s / 2c)²)`` for a step ``s = v / step_hz`` and
+    Zijlstra & Hof's correction ``c`` = ``step_correction``, so the bounce
+    grows with the square of the speed as a real trunk's does (1.4 cm at
+    1 m/s and 1.8 steps/s for a 1.70 m adult, inside the 1.0-2.3 cm
+    measured on the uturn lower backs).
+
     With ``trunk`` (a real trunk) the path keeps the planned direction φ and
     the trunk sways relative to it: yaw ``ψ = φ + sway_rad sin(w / 2 +
     sway_phase_rad)``, position ``lateral_m sin(w / 2 + lateral_phase_rad)``
@@ -107,6 +119,8 @@ class Gait:
     lateral_phase_rad: float = 0.0
     pitch_phase_rad: float = 0.0
     roll_phase_rad: float = 0.0
+    leg_length_m: float = 0.0
+    step_correction: float = 1.25
 
     @classmethod
     def draw(cls, kind: str, rng: np.random.Generator, *, trunk: bool | None = None) -> Gait:
@@ -123,7 +137,7 @@ class Gait:
         gait = cls(
             step_hz=float(rng.uniform(1.6, 2.0)),
             speed_modulation=float(rng.uniform(0.2, 0.3)),
-            bounce_m=float(rng.uniform(0.015, 0.025)),
+            leg_length_m=LEG_PER_HEIGHT * float(rng.uniform(*WALKER_HEIGHT_M)),
             sway_rad=float(rng.uniform(0.03, 0.06)),
             phase_rad=float(rng.uniform(0.0, 2.0 * np.pi)),
         )
@@ -144,7 +158,6 @@ class Gait:
             speed_modulation=float(rng.uniform(*TRUNK_SURGE_M) * omega / TRUNK_REFERENCE_SPEED_MPS),
             sway_rad=float(rng.uniform(*TRUNK_YAW_RAD)),
             lateral_m=float(rng.uniform(*TRUNK_LATERAL_M)),
-            bounce_m=float(rng.uniform(*TRUNK_BOUNCE_M)),
             pitch_rad=float(rng.uniform(*TRUNK_PITCH_RAD)),
             roll_rad=float(rng.uniform(*TRUNK_ROLL_RAD)),
             lateral_phase_rad=lateral_phase,
@@ -233,6 +246,24 @@ def _modulated(
     )
 
 
+def _pendulum_rise(
+    speed: tuple[np.ndarray, ...], leg_length_m: float, correction_step_hz: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The inverted pendulum's rise per step ``h = L - sqrt(L² - u²)``, ``u = v / (2 c f)``, and its two derivatives.
+
+    ``correction_step_hz`` is ``c f`` (the correction times the step rate), so
+    ``2 u`` is the pendulum's step at speed ``v``.
+    """
+    v, v1, v2 = speed
+    scale = 1.0 / (2.0 * correction_step_hz)
+    u = np.minimum(np.abs(v) * scale, 0.99 * leg_length_m)
+    u1, u2 = np.sign(v) * v1 * scale, np.sign(v) * v2 * scale
+    root = np.sqrt(leg_length_m**2 - u**2)
+    h_u = u / root
+    h_uu = leg_length_m**2 / root**3
+    return leg_length_m - root, h_u * u1, h_uu * u1**2 + h_u * u2
+
+
 def evaluate(plan: Plan, gait: Gait, t_s: np.ndarray) -> Kinematics:
     """Evaluate a plan with a gait.
 
@@ -278,7 +309,10 @@ def evaluate(plan: Plan, gait: Gait, t_s: np.ndarray) -> Kinematics:
     elif gait.sway_rad:
         sway = _modulated(base, gait.sway_rad / ref, wave / 2.0, omega / 2.0)
         yaw, yaw_rate, yaw_accel = yaw + sway[0], yaw_rate + sway[1], yaw_accel + sway[2]
-    if gait.bounce_m:
+    if gait.leg_length_m:
+        rise = _pendulum_rise(base, gait.leg_length_m, gait.step_correction * gait.step_hz)
+        height_accel = height_accel + _modulated(rise, 0.5, wave + gait.bounce_phase_rad, omega)[2]
+    elif gait.bounce_m:
         height_accel = height_accel + _modulated(base, gait.bounce_m / ref, wave + gait.bounce_phase_rad, omega)[2]
     return Kinematics(
         speed=speed,
