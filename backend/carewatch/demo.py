@@ -6,20 +6,25 @@ gateway per board reads it and stores frames in the SQLite database, the
 worker analyses windows and raises alerts, the API serves the dashboard, and a
 webhook listener prints the signed alerts a relative would receive.  Data is
 kept in ``--data-dir`` between runs; the demo accounts get new passwords at
-every start (printed).
+every start (printed).  One demo runs per data directory (``demo.lock`` there
+is held while it runs): a second start says that one is running and changes
+nothing, and a port that is taken is named with the option that moves it.
 """
 
 from __future__ import annotations
 
 import argparse
+import fcntl
+import json
 import os
 import secrets
 import signal
+import socket
 import subprocess
 import sys
 import time
 from dataclasses import dataclass
-from datetime import timedelta
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 from carewatch.accounts import repository as accounts_repo
@@ -72,6 +77,98 @@ DEMO_ENVIRONMENT = {
     "CAREWATCH_WORKER_READY_GRACE_S": "5",
     "CAREWATCH_WEBHOOK_ALLOW_PRIVATE_TARGETS": "true",
 }
+
+
+@dataclass(frozen=True)
+class DemoPort:
+    """A TCP port the demo listens on, what for, and the option that moves it."""
+
+    number: int
+    host: str
+    option: str
+    what: str
+
+
+def demo_ports(args: argparse.Namespace) -> list[DemoPort]:
+    listeners = [
+        DemoPort(args.webhook_port + k, "127.0.0.1", "--webhook-port", f"webhook listener {k + 1} of {RELATIVE_OF}")
+        for k in range(RELATIVE_OF)
+    ]
+    return [
+        DemoPort(args.port, args.host, "--port", "the dashboard and API"),
+        DemoPort(args.mail_port, "127.0.0.1", "--mail-port", "the mail sink"),
+        *listeners,
+    ]
+
+
+def _port_taken(port: DemoPort) -> InputError:
+    first = " (the listeners take it and the next port)" if port.option == "--webhook-port" else ""
+    return InputError(
+        f"port {port.number} ({port.what}) is in use by another program: stop that program or give the demo another "
+        f"port with {port.option} N{first}; ./scripts/demo.sh passes {port.option} on"
+    )
+
+
+def check_ports(ports: list[DemoPort]) -> None:
+    """:class:`InputError` naming the first port that two of the demo's servers share or another program holds.
+
+    Checked before anything is changed: a demo that cannot start must not give the accounts new passwords.
+    """
+    seen: dict[int, DemoPort] = {}
+    for port in ports:
+        if port.number in seen:
+            other = seen[port.number]
+            raise InputError(
+                f"{other.what} ({other.option}) and {port.what} ({port.option}) would both use port {port.number}: "
+                "give each its own port"
+            )
+        seen[port.number] = port
+        with socket.socket() as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn and the mail sink bind
+            try:
+                probe.bind((port.host, port.number))
+            except OSError:
+                raise _port_taken(port) from None
+
+
+class DemoLock:
+    """``demo.lock`` in the data directory, held (``flock``) while a demo runs there; the system releases it
+    when the demo's process ends, however it ends, so a lock is never stale.  It says which demo holds it."""
+
+    def __init__(self, data_dir: Path) -> None:
+        self.path = data_dir / "demo.lock"
+        self._fd: int | None = None
+
+    def acquire(self, *, dashboard: str) -> None:
+        """Hold the lock; :class:`InputError` saying which demo runs here when another holds it."""
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise InputError(self._held_by()) from None
+        os.ftruncate(fd, 0)
+        started = datetime.now(UTC).astimezone().strftime("%Y-%m-%d %H:%M")
+        os.write(fd, json.dumps({"pid": os.getpid(), "dashboard": dashboard, "started": started}).encode())
+        self._fd = fd
+
+    def _held_by(self) -> str:
+        try:
+            holder = json.loads(self.path.read_text())
+            who = f"pid {holder['pid']}, dashboard {holder['dashboard']}, started {holder['started']}"
+        except (OSError, ValueError, KeyError, TypeError):
+            who = "starting up"
+        return (
+            f"a demo is already running with the data directory {self.path.parent} ({who}): log in with the "
+            "passwords it printed when it started, or stop it (Ctrl-C in its terminal) and start the demo again; "
+            "nothing was changed. A second demo beside it needs its own --data-dir, --port, --mail-port and "
+            "--webhook-port"
+        )
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the lock
+            self._fd = None
 
 
 def _carewatch(*args: str) -> list[str]:
@@ -268,6 +365,18 @@ def run_demo(args: argparse.Namespace) -> int:
         signal.signal(sig, _interrupt)
     data_dir = Path(args.data_dir).resolve()
     data_dir.mkdir(parents=True, exist_ok=True)
+    # Before anything changes: one demo per data directory, and every port free.
+    lock = DemoLock(data_dir)
+    lock.acquire(dashboard=f"http://{args.host}:{args.port}/")
+    try:
+        ports = demo_ports(args)
+        check_ports(ports)
+        return _run(args, data_dir, ports)
+    finally:
+        lock.release()
+
+
+def _run(args: argparse.Namespace, data_dir: Path, ports: list[DemoPort]) -> int:
     (data_dir / "logs").mkdir(exist_ok=True)
     environment = {
         **os.environ,
@@ -289,7 +398,10 @@ def run_demo(args: argparse.Namespace) -> int:
     def listener_url(k: int) -> str:
         return f"http://127.0.0.1:{args.webhook_port + k}/hook"
 
-    mail = MailSink(port=args.mail_port).start()
+    try:
+        mail = MailSink(port=args.mail_port).start()
+    except OSError:  # taken since check_ports
+        raise _port_taken(next(p for p in ports if p.option == "--mail-port")) from None
     credentials, hooks, boards = _set_up(database_url, settings.pepper, settings.auth, listener_url)
     runs_file = data_dir / "demo-runs"
     run_number = int(runs_file.read_text()) + 1 if runs_file.exists() else 1

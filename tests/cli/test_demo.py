@@ -1,11 +1,15 @@
 """The README's main job, ``carewatch demo``, really started: boards → ptys → gateways → worker → API → webhooks."""
 
+import os
 import re
 import signal
+import socket
 import sqlite3
 import subprocess
 import sys
 import time
+import tomllib
+from pathlib import Path
 
 import httpx
 import pytest
@@ -111,6 +115,16 @@ def test_demo_streams_analyses_alerts_and_keeps_data(tmp_path):
                 assert reply.status_code == 200, reply.text
                 token = reply.json()["access_token"]
         assert fall_seen and mail_seen and stop_link_seen, "".join(lines)
+        # a second start on the same data directory says that a demo runs there, and changes nothing
+        second = run_demo(tmp_path, free_port(), free_port(), free_port(), seconds=5)
+        out, _ = second.communicate(timeout=120)
+        assert second.returncode == 2, out
+        assert "a demo is already running with the data directory" in out and f":{port}/" in out, out
+        assert "password " not in out and "Traceback" not in out, out
+        reply = httpx.post(
+            f"http://127.0.0.1:{port}/api/v1/auth/token", json={"username": "nurse", "password": password}, timeout=10
+        )
+        assert reply.status_code == 200, "the running demo's password must still be the one it printed"
         patients = httpx.get(
             f"http://127.0.0.1:{port}/api/v1/patients", headers={"Authorization": f"Bearer {token}"}, timeout=10
         ).json()
@@ -140,3 +154,67 @@ def test_demo_streams_analyses_alerts_and_keeps_data(tmp_path):
     assert db.execute("select sum(end_seq - start_seq) from frame_chunks").fetchone()[0] >= frames_before
     assert db.execute("select count(*) from alerts where kind = 'fall'").fetchone()[0] >= alerts_before
     assert db.execute("pragma integrity_check").fetchone()[0] == "ok"
+
+
+@pytest.mark.parametrize(
+    ("option", "what"),
+    [("--port", "the dashboard and API"), ("--mail-port", "the mail sink"), ("--webhook-port", "webhook listener 1")],
+)
+def test_a_taken_port_is_named_with_the_option_that_moves_it(tmp_path, option, what):
+    ports = {"--port": free_port(), "--mail-port": free_port(), "--webhook-port": free_port()}
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", ports[option]))
+        taken.listen()
+        demo = run_demo(tmp_path, ports["--port"], ports["--webhook-port"], ports["--mail-port"], seconds=5)
+        out, _ = demo.communicate(timeout=120)
+    assert demo.returncode == 2, out
+    [line] = out.strip().splitlines()  # one line, no traceback
+    assert line.startswith(f"carewatch demo: error: port {ports[option]} ({what}") and "in use" in line, line
+    assert f"another port with {option} N" in line and f"./scripts/demo.sh passes {option} on" in line, line
+    assert not (tmp_path / "carewatch.sqlite").exists()  # nothing was set up: no new passwords
+
+
+ROOT = Path(__file__).resolve().parents[2]
+FAKE_PYTHON = """#!/usr/bin/env bash
+# Stands in for python3 in a copy of the repository: makes the venv, records pip, runs anything else for real.
+if [ "$1 $2" = "-m venv" ]; then mkdir -p "$3/bin"; cp "$0" "$3/bin/python"; exit 0; fi
+if [ "$1 $2" = "-m pip" ]; then
+    echo "pip $*" >> pip.log
+    printf '#!/usr/bin/env bash\necho "carewatch $*"\n' > .venv/bin/carewatch; chmod +x .venv/bin/carewatch
+    exit 0
+fi
+exec {python} "$@"
+"""
+
+
+def test_demo_sh_says_what_the_first_run_installs_and_passes_the_options_on(tmp_path):
+    """scripts/demo.sh and setup.sh themselves, in a copy of the repository whose python records the install."""
+    (tmp_path / "scripts").mkdir()
+    for script in ("demo.sh", "setup.sh"):
+        (tmp_path / "scripts" / script).write_text((ROOT / "scripts" / script).read_text())
+    (tmp_path / "scripts" / "node-tools.sh").write_text("#!/usr/bin/env bash\n")
+    (tmp_path / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text())
+    fake = tmp_path / "python3"
+    fake.write_text(FAKE_PYTHON.format(python=sys.executable))
+    for script in [fake, *(tmp_path / "scripts").iterdir()]:
+        script.chmod(0o755)
+    env = {**os.environ, "PYTHON": str(fake)}
+    first = subprocess.run(
+        [str(tmp_path / "scripts" / "demo.sh"), "--port", "8100", "--mail-port", "8125", "--webhook-port", "8865"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert first.returncode == 0, first.stderr
+    said = first.stdout.splitlines()
+    assert "first run" in said[0] and "about 1–2 minutes" in said[0], said
+    pinned = len(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"])
+    assert "numpy" in said[0] and "fastapi" in said[0] and f"with its {pinned} pinned packages" in said[0], said
+    assert said[-1] == "carewatch demo --data-dir demo-data --port 8100 --mail-port 8125 --webhook-port 8865", said
+    assert (tmp_path / "pip.log").read_text().count("install") == 1
+    again = subprocess.run(
+        [str(tmp_path / "scripts" / "demo.sh")], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120
+    )
+    assert "first run" not in again.stdout and again.stdout.splitlines()[-1] == "carewatch demo --data-dir demo-data"
