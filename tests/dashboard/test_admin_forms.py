@@ -20,7 +20,7 @@ from carewatch.accounts.models import User
 from carewatch.devices.models import Device
 from carewatch.patients.models import Patient
 from tests.support.api import PASSWORD, make_user
-from tests.support.browser import CHROMIUM, axe_violations, login
+from tests.support.browser import CHROMIUM, axe_violations, login, shot
 
 pytestmark = pytest.mark.slow
 playwright = pytest.importorskip("playwright.sync_api")
@@ -108,6 +108,7 @@ def test_a_refused_board_keeps_what_was_typed_and_says_what_to_change(admin_page
     expect(problem_of(page, "serial_number")).to_have_text("Enter the serial number printed on the board.")
     expect(problem_of(page, "radio_id")).to_have_text("Radio ID must be 0 or more.")
     expect(dialog.locator("input[name='serial_number']")).to_be_focused()
+    shot(page, "admin-board-form-problems", full_page=False)
     # the server's refusals too: beside the field (too long), or above the buttons (taken), never in a toast
     dialog.locator("input[name='serial_number']").fill("X" * 65)
     expect(problem_of(page, "serial_number")).to_be_hidden()  # corrected: the mark goes
@@ -148,6 +149,7 @@ def test_a_patient_needs_a_name_and_a_time_zone_from_the_list(admin_page, live_s
     zone.fill("Berl")
     page.click("dialog button[type='submit']")
     expect(problem_of(page, "timezone")).to_contain_text("did you mean Europe/Berlin?")
+    shot(page, "admin-patient-form-problems", full_page=False)
     assert rows(db, Patient) == []
     dialog.locator("input[name='display_name']").fill("  Ada Lovelace ")
     zone.fill("berlin")  # a city names its zone

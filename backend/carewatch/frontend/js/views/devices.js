@@ -82,7 +82,7 @@ export async function render(main) {
   async function assign(d, patients) {
     await saved({
       title: `Assign ${d.serial_number}`, submitLabel: "Assign",
-      fields: [{ name: "patient_id", label: "Patient", type: "select", options: patients.map(p => ({ value: String(p.id), label: patientName(p) })) }],
+      fields: [{ name: "patient_id", label: "Patient", type: "select", required: true, requiredText: "Add a patient first: there is nobody to give the board to.", options: patients.map(p => ({ value: String(p.id), label: patientName(p) })) }],
       submit: v => api.assign(d.id, { patient_id: Number(v.patient_id) }),
     }, "Board assigned");
   }

@@ -68,7 +68,7 @@ export async function render(main, { session }) {
     await saved({
       title: `Link ${u.username} to a patient`, submitLabel: "Link",
       fields: [
-        { name: "patient_id", label: "Patient", type: "select", options: patients.map(p => ({ value: String(p.id), label: patientName(p) })) },
+        { name: "patient_id", label: "Patient", type: "select", required: true, requiredText: "Add a patient first (under Devices).", options: patients.map(p => ({ value: String(p.id), label: patientName(p) })) },
         { name: "relation", label: "Relation (optional, e.g. daughter)", words: "The relation" },
       ],
       submit: v => api.linkRelative(Number(v.patient_id), u.id, v.relation),
