@@ -76,6 +76,26 @@ def _rotate(vectors: np.ndarray, angle_rad: np.ndarray | float) -> np.ndarray:
     return np.column_stack([c * vectors[:, 0] - s * vectors[:, 1], s * vectors[:, 0] + c * vectors[:, 1]])
 
 
+@dataclass(frozen=True)
+class BlockSignals:
+    """One block's signals at the work rate, board frame (m/s², rad/s), as the anchored method reads them."""
+
+    fused: np.ndarray
+    diff: np.ndarray | None
+    horizontal: np.ndarray
+    up: np.ndarray
+    vertical: np.ndarray
+    beta: np.ndarray | None
+    detector: StillnessDetector
+    candidates: np.ndarray
+    sampling_hz: float
+    separation_m: float | None
+    clipped: np.ndarray
+    transition: np.ndarray
+    gyro: np.ndarray | None
+    reference_axis: int
+
+
 @dataclass
 class BlockResult:
     speed: np.ndarray
@@ -503,42 +523,30 @@ class Pipeline(Algorithm):
         if self.method == "anchored":
             # Velocity errors of impacts and posture changes are steps.
             return self._anchored_block(
-                fused,
-                diff,
-                horizontal,
-                up,
-                beta,
-                detector,
-                candidates,
-                fs,
-                separation_m,
-                clipped,
-                transition,
-                gyro,
-                reference_axis=reference_axis,
-                vertical=vertical,
+                BlockSignals(
+                    fused=fused,
+                    diff=diff,
+                    horizontal=horizontal,
+                    up=up,
+                    vertical=vertical,
+                    beta=beta,
+                    detector=detector,
+                    candidates=candidates,
+                    sampling_hz=fs,
+                    separation_m=separation_m,
+                    clipped=clipped,
+                    transition=transition,
+                    gyro=gyro,
+                    reference_axis=reference_axis,
+                )
             )
         return self._paper_block(fused, horizontal, beta, detector, candidates, fs)
 
-    def _anchored_block(
-        self,
-        fused,
-        diff,
-        horizontal,
-        up,
-        beta,
-        detector,
-        candidates,
-        fs,
-        separation_m,
-        clipped,
-        transition,
-        gyro,
-        *,
-        reference_axis: int,
-        vertical: np.ndarray,
-    ) -> BlockResult:
-        breaks = clipped | transition
+    def _anchored_block(self, block: BlockSignals) -> BlockResult:
+        fused, diff, horizontal, up, beta = block.fused, block.diff, block.horizontal, block.up, block.beta
+        detector, candidates, fs, gyro = block.detector, block.candidates, block.sampling_hz, block.gyro
+        transition, reference_axis = block.transition, block.reference_axis
+        breaks = block.clipped | transition
         # Posture changes move the board along arbitrary axes: not walking.
         walking = ~detector.constant_velocity_ & ~binary_dilation(breaks, iterations=int(fs))
         axis_rad = walking_axis_rad(horizontal, walking, fs)
@@ -558,8 +566,8 @@ class Pipeline(Algorithm):
             horizontal, up = level_frame_components(fused - gravity, gravity, reference_axis=reference_axis)
             along = _rotate(horizontal, -axis_rad)
             velocity = integrate(along[:, 0], fs)
-            if beta is not None:
-                beta = angular_acceleration(diff, up, separation_m)
+            if beta is not None and diff is not None and block.separation_m:
+                beta = angular_acceleration(diff, up, block.separation_m)
             anchors.estimate(velocity, candidates, fs, breaks=breaks, resting_posture=stopped)
         forward = velocity - anchors.baseline_
         # With a gyroscope the tilt is carried through starts, stops and
@@ -576,7 +584,7 @@ class Pipeline(Algorithm):
         # Where the trunk steps, its rise and fall give the walking speed without drift: it sets
         # the integrated speed's level (as a rest does), the integration keeps what changes
         # within a step and the starts and stops, between the steps and the rests.
-        step_speed = self.step_speed.clone().estimate(vertical, steps & ~breaks, fs)
+        step_speed = self.step_speed.clone().estimate(block.vertical, steps & ~breaks, fs)
         # The yaw below keeps the integrated speed: a step speed that a walk's vertical motion
         # gets wrong (a trunk that is no pendulum) then scales the path but does not bend it.
         integrated = forward
@@ -589,8 +597,8 @@ class Pipeline(Algorithm):
             omega = np.einsum("ij,ij->i", gyro, up)
         elif self.heading == "fused":
             omega_sq = None
-            if diff is not None and self.yaw.use_centripetal:
-                omega_sq = centripetal_rate_squared(diff, up, separation_m)
+            if diff is not None and block.separation_m and self.yaw.use_centripetal:
+                omega_sq = centripetal_rate_squared(diff, up, block.separation_m)
             # Sitting down, lying down and getting up tilt the board: its
             # level frame (the projected x axis) swings in azimuth although
             # the body does not turn, and beta is blurred by the tilt (and
