@@ -219,6 +219,8 @@ def test_warning_sounds_once_and_info_not_at_all(site, context, page):
     context.add_init_script("localStorage.setItem('carewatch.alarm.repeatS', '1');")
     raise_alert(site, 1, kind="inactivity", severity="info", summary="No movement for 3 hours", minutes_ago=60)
     login(page, site["base"], "nurse")
+    expect(page.locator("#banner-toggle")).to_contain_text("1 info alert unacknowledged")  # folded: no critical
+    page.click("#banner-toggle")
     expect(page.locator("#alert-banner li[data-severity='info']")).to_be_visible()
     wait_for_polls(page, 4)
     assert plays(page) == 0  # info: banner, no sound
@@ -370,10 +372,10 @@ def test_screenshots_of_the_annunciating_overview(site, browser, width, height):
         try:
             page = ctx.new_page()
             login(page, site["base"], "nurse")
-            phone = width <= 700  # a phone lists two rows and links to the rest
-            expect(page.locator("#alert-banner li[data-alert-id]")).to_have_count(2 if phone else 3)
-            if phone:
-                expect(page.locator("#alert-banner .banner-more")).to_contain_text("1 more")
+            # the critical in red, a row of its own; the two warnings folded into one line of counts
+            expect(page.locator("#banner-critical li[data-alert-id]")).to_have_count(1)
+            expect(page.locator("#banner-toggle")).to_contain_text("2 warnings unacknowledged")
+            expect(page.locator("#banner-others-list")).to_be_hidden()
             page.wait_for_selector(".tile .sparkline")
             expect(page.locator(".tile[data-state='nosignal']")).to_have_count(0)
             not_now = page.locator("#alarm-prompt button:has-text('Not now')")

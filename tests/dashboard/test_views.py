@@ -93,7 +93,8 @@ def test_speed_ranges_span_what_they_say_in_the_patients_zone(site, page):
     for kind, seconds in [("hour", 3600), ("shift", 8 * 3600), ("day", 86400), ("week", 7 * 86400)]:
         page.goto(f"{site['base']}/#/patients/{pid}?range={kind}")
         layout = speed_layout(page)
-        assert layout["title"] == "time (Europe/Berlin)"
+        assert layout["title"] == "time"  # the zone is named once per screen, by the zone note
+        expect(page.locator("#zone-note")).to_contain_text("Times in Europe/Berlin (")
         assert span_s(layout["range"]) == seconds, (kind, layout["range"])
         end = datetime.strptime(layout["range"][1][:19], WALL).replace(tzinfo=zone)
         if kind == "shift":  # the current shift: it began at a site shift start and is still running
@@ -137,7 +138,7 @@ def test_custom_range_and_one_bout(site, page):
     page.click("button[data-range='custom']")
     page.fill("input[aria-label='From']", a.strftime("%Y-%m-%dT%H:%M"))
     page.fill("input[aria-label='To']", z.strftime("%Y-%m-%dT%H:%M"))
-    page.click("text=Show")
+    page.click("#range-show")
     expect(page.locator("#speed-note")).to_contain_text("1 bout in range")
     layout = speed_layout(page)
     assert layout["range"][0][:16] == a.strftime("%Y-%m-%d %H:%M") and layout["range"][1][:16] == z.strftime(

@@ -1,14 +1,18 @@
 // The staff's alarm controls: in the top bar the sound state with "Mute for
 // 5 / 15 / 30 min" (a mute is itself shown: "Sound muted until 22:45 —
 // Unmute") and the alarm settings; below the banner, the one-click prompt that
-// lets the browser play the alarm (and asks for desktop notifications).
+// lets the browser play the alarm, and a one-line question about desktop
+// notifications: asked once per browser (an answer or "Not now" is remembered;
+// Alarm settings can still turn them on).
 import { h, clear, fmtClock, put } from "./ui.js";
 import {
   audioState, muteFor, mutedUntil, onSoundChange, playTone, repeatSeconds, setRepeatSeconds, unlockAudio, unmute,
   MUTE_CHOICES_MIN, REPEAT_CHOICES_S,
 } from "./alarm-sound.js";
 
-const NOTIFY_ASKED_KEY = "carewatch.alarm.notifyAsked";
+const NOTIFY_ASKED_KEY = "carewatch.alarm.notifyAsked";  // localStorage: remembered across sessions
+const notifyAsked = () => localStorage.getItem(NOTIFY_ASKED_KEY) === "1";
+const rememberAsked = () => localStorage.setItem(NOTIFY_ASKED_KEY, "1");
 let shown = false;
 let signature = null;
 
@@ -40,7 +44,7 @@ const notifications = () => ("Notification" in window ? Notification.permission 
 export function refreshAlarmControls() {
   if (!shown) return;
   const until = mutedUntil();
-  const next = [until && until.getTime(), audioState(), repeatSeconds(), notifications(), sessionStorage.getItem(NOTIFY_ASKED_KEY)].join("|");
+  const next = [until && until.getTime(), audioState(), repeatSeconds(), notifications(), notifyAsked()].join("|");
   if (next === signature) return;
   signature = next;
   drawControl(until);
@@ -100,7 +104,7 @@ function notificationSetting() {
 
 function askButton() {
   return h("button", { type: "button", class: "small", dataset: { action: "allow-notifications" }, onclick: async () => {
-    sessionStorage.setItem(NOTIFY_ASKED_KEY, "1");
+    rememberAsked();
     try { await Notification.requestPermission(); } catch { /* the answer is read below */ }
     refreshAlarmControls();
   } }, "Allow desktop notifications");
@@ -109,16 +113,17 @@ function askButton() {
 function drawPrompt() {
   const box = document.getElementById("alarm-prompt");
   const blocked = audioState() !== "running";
-  const askNotify = notifications() === "default" && !sessionStorage.getItem(NOTIFY_ASKED_KEY);
+  const askNotify = notifications() === "default" && !notifyAsked();
   if (!blocked && !askNotify) { clear(box); box.hidden = true; return; }
+  // One short line each: the prompt must not push the residents' tiles off the screen.
   put(box,
     blocked ? h("div", { class: "prompt-row" },
-      h("p", {}, h("strong", {}, "Alarm sound is off until you click. "),
-        "Browsers let a page play sound only after a click on it. One click lets CareWatch sound alarms for critical and warning alerts."),
-      h("button", { type: "button", id: "enable-sound", onclick: () => unlockAudio() }, "Enable alarm sound")) : null,
-    askNotify ? h("div", { class: "prompt-row" },
-      h("p", {}, "Desktop notifications reach you while this tab is in the background or minimised."),
+      h("p", {}, h("strong", {}, "Alarm sound is off until you click. "), "Browsers let a page play sound only after a click on it."),
+      h("button", { type: "button", id: "enable-sound", class: "small", onclick: () => unlockAudio() }, "Enable alarm sound")) : null,
+    askNotify ? h("div", { class: "prompt-row", id: "notify-prompt" },
+      h("p", {}, "Desktop notifications reach you while this tab is in the background."),
       askButton(),
-      h("button", { type: "button", class: "secondary small", onclick: () => { sessionStorage.setItem(NOTIFY_ASKED_KEY, "1"); refreshAlarmControls(); } }, "Not now")) : null);
+      h("button", { type: "button", class: "secondary small", id: "notify-dismiss", title: "Don't ask again in this browser (Alarm settings can turn them on)",
+        onclick: () => { rememberAsked(); refreshAlarmControls(); } }, "Not now")) : null);
   box.hidden = false;
 }

@@ -1,8 +1,8 @@
 // Acknowledge / resolve / snooze / note for one alert, how it is shown
 // (header, outcome line, status badge) and its details with the audit trail.
 import { api, items } from "./api.js";
-import { h, fmtNum, promptDialog, toast, severityBadge, put, add } from "./ui.js";
-import { alertTime, alertWho, escalationText, kindLabel, openTimes, snoozeText, snoozedForStaff, SCOPE_LABELS } from "./alert-text.js";
+import { h, promptDialog, toast, severityBadge, put, add } from "./ui.js";
+import { alertHeadline, alertTime, alertWho, escalationText, evidenceRows, kindLabel, openTimes, snoozeText, snoozedForStaff, SCOPE_LABELS } from "./alert-text.js";
 
 export const SNOOZE_CHOICES = [
   { value: "60", label: "1 hour" }, { value: "240", label: "4 hours" },
@@ -15,6 +15,11 @@ const SCOPE_CHOICES = [
   { value: "both", label: "Both: staff alarms and relatives' notifications" },
 ];
 
+const AUDIT_WORDS = {
+  created: "raised", updated: "updated", acknowledged: "acknowledged", resolved: "resolved", withdrawn: "withdrawn",
+  snoozed: "snoozed", escalated: "escalated", note: "added a note",
+};
+
 export function canAct(session) { return ["admin", "nurse"].includes(session.user.role); }
 
 async function run(fn, ok, done) {
@@ -24,7 +29,7 @@ async function run(fn, ok, done) {
 /** The Acknowledge button of an open alert (a note is optional); `done` runs after success. */
 export function acknowledgeButton(alert, done) {
   return h("button", { type: "button", class: "small", dataset: { action: "acknowledge" }, onclick: async () => {
-    const v = await promptDialog(`Acknowledge: ${alert.headline}`, [{ name: "note", label: "Note (optional)", type: "textarea" }], "Acknowledge");
+    const v = await promptDialog(`Acknowledge: ${alertHeadline(alert)}`, [{ name: "note", label: "Note (optional)", type: "textarea" }], "Acknowledge");
     if (v) await run(() => api.acknowledge(alert.id, v.note), "Alert acknowledged", done);
   } }, "Acknowledge");
 }
@@ -36,17 +41,18 @@ export function alertButtons(alert, session, done) {
   if (alert.status === "open") add(box, acknowledgeButton(alert, done));
   if (alert.status !== "resolved") {
     add(box, h("button", { type: "button", class: "small secondary", dataset: { action: "resolve" }, onclick: async () => {
-      const v = await promptDialog(`Resolve: ${alert.headline}`, [{ name: "note", label: "Note (optional)", type: "textarea" }], "Resolve");
+      const v = await promptDialog(`Resolve: ${alertHeadline(alert)}`, [{ name: "note", label: "Note (optional)", type: "textarea" }], "Resolve");
       if (v) await run(() => api.resolve(alert.id, v.note), "Alert resolved", done);
     } }, "Resolve"));
     add(box, h("button", { type: "button", class: "small secondary", dataset: { action: "snooze" }, onclick: () => snoozeDialog(alert, done) }, "Snooze"));
   }
   add(box, h("button", { type: "button", class: "small secondary", dataset: { action: "note" }, onclick: async () => {
     const v = await promptDialog("Add a note", [
-      { name: "note", label: "Note", type: "textarea", required: true },
+      { name: "note", label: "Note", type: "textarea", required: true,
+        requiredText: "Type the note first: what you saw or did, e.g. “Helped her back to bed, no injury”." },
       { name: "visibility", label: "Who may read it", type: "select", value: "staff",
         options: [{ value: "staff", label: "Staff only" }, { value: "relatives", label: "Staff and the patient's relatives" }] }], "Add note");
-    if (v && v.note) await run(() => api.addNote(alert.id, v.note, v.visibility), "Note added", done);
+    if (v) await run(() => api.addNote(alert.id, v.note.trim(), v.visibility), "Note added", done);
   } }, "Add note"));
   return box;
 }
@@ -77,7 +83,7 @@ export function alertLook(a) {
 
 export function alertHeader(a) {
   return h("div", { class: "tile-row" }, severityBadge(a.severity), alertStatusBadge(a),
-    h("strong", {}, a.headline), h("span", { class: "muted" }, alertTime(a.start_at, a), " · ", openTimes(a)));
+    h("strong", {}, alertHeadline(a)), h("span", { class: "muted" }, openTimes(a)));
 }
 
 /** Who answered it and when, the snooze and any escalation, in one line (or null). */
@@ -95,13 +101,12 @@ export function alertOutcome(a) {
 /** A <details> with the rule's summary and numbers, and the audit trail (loaded when opened). */
 export function alertDetails(a) {
   const list = h("ol", { class: "audit" });
-  const evidence = Object.entries(a.evidence || {});
   const details = h("details", { class: "alert-details" }, h("summary", {}, "Details and audit trail"),
     h("p", {}, a.summary),
     h("dl", { class: "kv" },
-      h("dt", {}, "kind"), h("dd", {}, kindLabel(a.kind)),
-      h("dt", {}, "started"), h("dd", {}, alertTime(a.start_at, a)),
-      evidence.map(([k, v]) => [h("dt", {}, kindLabel(k)), h("dd", {}, evidenceValue(v))])),
+      h("dt", {}, "Kind"), h("dd", {}, kindLabel(a.kind)),
+      h("dt", {}, "Started"), h("dd", {}, alertTime(a.start_at, a)),
+      evidenceRows(a).map(([label, value]) => [h("dt", {}, label), h("dd", {}, value)])),
     h("h3", {}, "Audit trail"), list);
   details.addEventListener("toggle", async () => {
     if (!details.open) return;
@@ -109,7 +114,7 @@ export function alertDetails(a) {
     try {
       const rows = items(await api.audit(a.id));
       put(list, rows.length ? rows.map(r => h("li", {},
-        `${alertTime(r.at, a)} — ${r.actor_name}: ${r.action}`,
+        `${alertTime(r.at, a)} — ${r.actor_name}: ${AUDIT_WORDS[r.action] || kindLabel(r.action)}`,
         auditDetail(r.details, a))) : h("li", {}, "No changes recorded."));
     } catch (e) {
       put(list, h("li", { class: "error-text" }, `Audit trail unavailable: ${e.message}`));
@@ -118,16 +123,33 @@ export function alertDetails(a) {
   return details;
 }
 
-function evidenceValue(v) {
-  if (typeof v === "number") return fmtNum(v, Number.isInteger(v) ? 0 : 2);
-  if (v && typeof v === "object") return JSON.stringify(v);
-  return String(v);
-}
-
 function auditDetail(d, a) {
   if (!d) return "";
   const text = d.text || d.note;
   if (text) return ` — “${text}”`;
   if (d.until) return ` until ${alertTime(d.until, a)}${SCOPE_LABELS[d.scope] ? ` (${SCOPE_LABELS[d.scope]})` : ""}`;
   return "";
+}
+
+/**
+ * Bring the alert a link named into view (an e-mail's or notification's #/patients/2?alert=7, on a phone
+ * far down the page): its section unfolded, the item marked, scrolled to the top and focused.  False when it
+ * is not in the list (not this patient's, or no longer visible to the user).
+ */
+export function revealAlert(list, alertId) {
+  const item = list.querySelector(`li[data-alert-id="${Number(alertId)}"]`);
+  if (!item) {
+    toast("The alert in the link is not among this patient's alerts (or you cannot see it)", "error", 8000);
+    return false;
+  }
+  const fold = item.closest("details.fold");
+  if (fold) fold.open = true;
+  item.classList.add("is-target");
+  item.setAttribute("tabindex", "-1");
+  item.setAttribute("aria-current", "true");
+  const show = () => item.scrollIntoView({ block: "start" });
+  show();
+  item.focus({ preventScroll: true });
+  requestAnimationFrame(show);  // again once the charts above have taken their final height
+  return true;
 }

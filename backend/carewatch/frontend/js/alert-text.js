@@ -21,6 +21,14 @@ export function alertWho(a) {
 
 export function alertTime(t, a) { return fmtZoned(t, a.patient_timezone); }
 
+/**
+ * "Bert Bloggs, room 2: possible fall at 22:37": who, where, what and when, the time in the screen's zone
+ * like every other (the server's headline names the zone, for messages read away from a screen).
+ */
+export function alertHeadline(a) {
+  return a.event ? `${alertWho(a)}: ${a.event} at ${alertTime(a.start_at, a)}` : a.headline;
+}
+
 /** Snoozed for staff: it stays in the lists but does not sound, notify or count in the title. */
 export function snoozedForStaff(a, now = Date.now()) {
   const until = parseTime(a.snoozed_until ?? null);
@@ -63,9 +71,76 @@ function writeElapsed(el) {
     : fmtAgo(since);
 }
 
-/** The times of an open alert: when it happened and how long it has waited for an answer. */
+/**
+ * The times of an open alert: when it happened and how long it has waited for an answer — counted from
+ * when it was raised.  When the alert came a minute or more after what it is about (a window analysed
+ * later, a silence noticed), it says so, so "4 min ago" and "unacknowledged for less than a minute" never
+ * stand side by side unexplained.
+ */
 export function openTimes(a) {
+  const late = (parseTime(a.created_at) - parseTime(a.start_at)) / 1000 >= 60;
+  if (a.status !== "open") return h("span", { class: "alert-times" }, elapsed(a.start_at, "ago"));
   return h("span", { class: "alert-times" },
-    elapsed(a.start_at, "ago"),
-    a.status === "open" ? [" · ", elapsed(a.created_at, "unacknowledged")] : null);
+    elapsed(a.start_at, "ago"), " · ",
+    late ? ["alert raised ", elapsed(a.created_at, "ago"), ", "] : null,
+    elapsed(a.created_at, "unacknowledged"));
+}
+
+// --- the rule's evidence in words ----------------------------------------------------------------
+
+// What each figure of an alert's evidence is, in words; keys not listed are worded from their name and unit.
+const EVIDENCE_LABELS = {
+  peak_g: "Impact", rule: "Judged by", orientation_change_deg: "Change of posture", tilt_before_deg: "Tilt before",
+  tilt_after_deg: "Tilt after", lying_fraction: "Lying afterwards", still_after_s: "Still afterwards",
+  activity_after_g: "Movement afterwards", duration_s: "Duration", bouts: "Bouts of walking", distance_m: "Distance",
+  pattern_s: "Time per pattern", pattern: "Pattern", threshold_s: "Alert after", day_hours: "Day hours",
+  night_hours: "Night hours", moving_s: "Time on the move", period: "Compared per", active_s: "Active",
+  baseline_median_s: "Usually active", baseline_spread_s: "Usual spread", baseline_hours: "Hours compared",
+  baseline_days: "Days compared", z: "Difference from usual", threshold_z: "Alert from", serial_number: "Board",
+  silent_s: "Silent for", last_frame_at: "Last data from the board", cause: "Cause", error_pct: "Gravity error",
+  disagreement_pct: "Sensors disagree by", still_s: "Still time per sensor", threshold_pct: "Alert from",
+  disagree_threshold_pct: "Disagreement alert from",
+};
+// Internal references, not for people: the windows analysed and the board's database id (its serial is shown).
+const EVIDENCE_HIDDEN = new Set(["windows", "device_id"]);
+const UNITS = [["_deg", "°"], ["_pct", " %"], ["_mps", " m/s"], ["_min", " min"], ["_g", " g"], ["_m", " m"]];
+
+/** A number of seconds in words: "35 s", "4 min 10 s", "2 h 5 min". */
+export function fmtSeconds(seconds) {
+  const s = Math.round(Math.max(0, seconds));
+  if (s < 60) return `${s} s`;
+  if (s < 3600) return `${Math.floor(s / 60)} min${s % 60 ? ` ${s % 60} s` : ""}`;
+  const m = Math.round(s / 60);
+  return `${Math.floor(m / 60)} h${m % 60 ? ` ${m % 60} min` : ""}`;
+}
+
+const ISO_TIME = /^\d{4}-\d\d-\d\dT\d\d:\d\d/;
+const words = text => String(text).replaceAll("_", " ");
+const number = x => new Intl.NumberFormat(undefined, { maximumFractionDigits: Math.abs(x) >= 10 || Number.isInteger(x) ? 0 : Math.abs(x) >= 1 ? 1 : 2 }).format(x);
+const hours = ([a, b]) => `${String(a).padStart(2, "0")}:00–${String(b).padStart(2, "0")}:00`;
+
+/** One figure as people read it: local times, durations in words, units after numbers. */
+function evidenceValue(key, v, a) {
+  if (v === null || v === undefined || v === "") return "—";
+  if (typeof v === "string") return key.endsWith("_at") || ISO_TIME.test(v) ? alertTime(v, a) : words(v);
+  if (typeof v === "boolean") return v ? "yes" : "no";
+  if (Array.isArray(v)) return key.endsWith("_hours") && v.length === 2 ? hours(v) : v.map(x => evidenceValue(key, x, a)).join(", ");
+  if (typeof v === "object") return Object.entries(v).map(([k, x]) => `${words(k)} ${evidenceValue(key, x, a)}`).join(", ");
+  if (key.endsWith("_s")) return fmtSeconds(v);
+  if (key === "lying_fraction") return `${Math.round(v * 100)} %`;
+  if (key === "z" || key === "threshold_z") return `${number(v)} × the usual spread`;
+  const unit = UNITS.find(([suffix]) => key.endsWith(suffix));
+  return `${number(v)}${unit ? unit[1] : ""}`;
+}
+
+function evidenceLabel(key) {
+  if (EVIDENCE_LABELS[key]) return EVIDENCE_LABELS[key];
+  const bare = key.replace(/_(s|at|deg|pct|mps|min|g|m)$/, "");
+  const text = words(bare);
+  return text.charAt(0).toUpperCase() + text.slice(1);
+}
+
+/** [label, value] pairs of an alert's evidence, in words and local times (no field names, no ISO strings). */
+export function evidenceRows(a) {
+  return Object.entries(a.evidence || {}).filter(([k]) => !EVIDENCE_HIDDEN.has(k)).map(([k, v]) => [evidenceLabel(k), evidenceValue(k, v, a)]);
 }

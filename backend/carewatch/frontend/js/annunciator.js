@@ -9,13 +9,19 @@
 import { api, get, items } from "./api.js";
 import { h, clear, put, severityBadge, SEVERITY_ORDER, SEVERITY_WORDS } from "./ui.js";
 import { acknowledgeButton } from "./alert-actions.js";
-import { alertWho, escalationText, openTimes, refreshElapsed, snoozeText, snoozedForStaff } from "./alert-text.js";
+import { alertHeadline, alertWho, escalationText, openTimes, refreshElapsed, snoozeText, snoozedForStaff } from "./alert-text.js";
 import { mutedUntil, playTone, repeatSeconds, setSiteRepeatSeconds, unlockAudio } from "./alarm-sound.js";
 import { showAlarmControls, hideAlarmControls, refreshAlarmControls } from "./alarm-controls.js";
+import { currentZone } from "./zone.js";
 
 const POLL_MS = Number(localStorage.getItem("carewatch.pollMs")) || 3000;
-// A phone shows fewer rows: the banner must not hide the page it sits on.
-const bannerRows = () => (window.matchMedia("(max-width: 700px)").matches ? 2 : 5);
+// The banner must not bury the page it sits on (at 1366 × 768 the overview's first tiles stay in view with
+// any number of alerts): sounding criticals get rows of their own, at most three (one on a phone); warnings,
+// info and snoozed alerts fold into one line of counts that opens on a click, to at most five rows (three).
+const phone = () => window.matchMedia("(max-width: 700px)").matches;
+const criticalRows = () => (phone() ? 1 : 3);
+const otherRows = () => (phone() ? 3 : 5);
+const EXPANDED_KEY = "carewatch.banner.expanded";
 const TITLE = "CareWatch";
 
 let user = null;
@@ -79,6 +85,9 @@ export function alertsSignature(list) {
   return list.map(a => `${a.id}:${a.status}:${a.snoozed_until || ""}`).join(",");
 }
 
+// The screen's zone changed (another page, the site's zone learnt): the banner's times are written anew.
+window.addEventListener("carewatch:zone", () => { if (open.length) drawBanner(); });
+
 function startTicker(fn) {
   let interval = null;
   const fallback = () => { if (!interval) interval = setInterval(fn, 1000); };
@@ -110,7 +119,7 @@ function annunciate(list) {
   if (fresh.some(a => a.severity === "critical")) lastCriticalSoundAt = 0;  // a new critical sounds at once
   for (const a of fresh) {
     notifyDesktop(a);
-    say(`New ${a.severity} alert: ${a.headline}`);
+    say(`New ${a.severity} alert: ${alertHeadline(a)}`);
   }
   drawBanner();
   drawTitle();
@@ -151,8 +160,7 @@ function drawBanner() {
   const banner = document.getElementById("alert-banner");
   const now = Date.now();
   const rows = open.slice().sort(urgency(now));
-  const limit = bannerRows();
-  const signature = limit + "/" + rows.map(a => `${a.id}:${a.severity}:${snoozedForStaff(a, now)}:${a.escalation_level}:${a.headline}`).join(",");
+  const signature = `${currentZone()}/${criticalRows()}/${otherRows()}/` + rows.map(a => `${a.id}:${a.severity}:${snoozedForStaff(a, now)}:${a.escalation_level}:${a.headline}`).join(",");
   if (signature === bannerSignature) return;
   bannerSignature = signature;
   if (!rows.length) {
@@ -161,26 +169,63 @@ function drawBanner() {
     delete banner.dataset.severity;
     return;
   }
+  const refocus = banner.contains(document.activeElement) && document.activeElement.id === "banner-toggle";
   const alarming = rows.filter(a => !snoozedForStaff(a, now));
   const tone = alarming.length ? alarming[0].severity : "snoozed";
-  banner.className = `alert-banner banner-${tone}`;
+  const critical = alarming.filter(a => a.severity === "critical");
+  const others = rows.filter(a => !critical.includes(a));
+  banner.className = `alert-banner tone-${tone}`;
   banner.dataset.severity = tone;
+  const allAlerts = () => h("a", { href: "#/alerts", class: "button small secondary" }, "All alerts");
   put(banner,
-    h("div", { class: "banner-head" },
-      h("h2", { class: "banner-title" }, bannerTitle(alarming, rows.length - alarming.length)),
-      h("a", { href: "#/alerts", class: "button small secondary" }, "All alerts")),
-    h("ul", { class: "banner-list" }, rows.slice(0, limit).map(a => bannerRow(a, now))),
-    rows.length > limit ? h("p", { class: "banner-more" }, h("a", { href: "#/alerts" }, `and ${rows.length - limit} more unacknowledged`)) : null);
+    critical.length ? h("div", { class: "banner-critical", id: "banner-critical" },
+      h("div", { class: "banner-head" },
+        h("h2", { class: "banner-title" }, `Unacknowledged: ${critical.length} critical`),
+        allAlerts()),
+      h("ul", { class: "banner-list" }, critical.slice(0, criticalRows()).map(a => bannerRow(a, now))),
+      critical.length > criticalRows()
+        ? h("p", { class: "banner-more" }, h("a", { href: "#/alerts" }, `and ${critical.length - criticalRows()} more critical`)) : null) : null,
+    others.length ? othersBlock(others, now, critical.length ? null : allAlerts()) : null);
   banner.hidden = false;
+  if (refocus) document.getElementById("banner-toggle").focus();
 }
 
-function bannerTitle(alarming, snoozed) {
-  const bySeverity = ["critical", "warning", "info"]
-    .map(s => [s, alarming.filter(a => a.severity === s).length]).filter(([, n]) => n)
-    .map(([s, n]) => `${n} ${s}`);
-  const parts = [bySeverity.length ? `Unacknowledged: ${bySeverity.join(", ")}` : "No alarm sounding"];
-  if (snoozed) parts.push(`${snoozed} snoozed`);
-  return parts.join(" · ");
+/** Warnings, info and snoozed alerts as one line of counts; a click opens (and closes) their rows. */
+function othersBlock(others, now, allAlerts) {
+  const expanded = sessionStorage.getItem(EXPANDED_KEY) === "1";
+  const shown = others.slice(0, otherRows());
+  const more = others.length > shown.length
+    ? h("p", { class: "banner-more" }, h("a", { href: "#/alerts" }, `and ${others.length - shown.length} more`)) : null;
+  const list = h("ul", { class: "banner-list", id: "banner-others-list", hidden: !expanded }, shown.map(a => bannerRow(a, now)));
+  if (more) more.hidden = !expanded;
+  const mark = h("span", { class: "toggle-mark", "aria-hidden": "true" }, expanded ? "▾" : "▸");
+  const verb = h("span", { class: "toggle-verb" }, expanded ? "Hide" : "Show");
+  const toggle = h("button", {
+    type: "button", id: "banner-toggle", class: "banner-toggle", "aria-expanded": String(expanded), "aria-controls": "banner-others-list",
+    onclick: () => {
+      const opening = list.hidden;
+      list.hidden = !opening;
+      if (more) more.hidden = !opening;
+      toggle.setAttribute("aria-expanded", String(opening));
+      mark.textContent = opening ? "▾" : "▸";
+      verb.textContent = opening ? "Hide" : "Show";
+      sessionStorage.setItem(EXPANDED_KEY, opening ? "1" : "0");
+    },
+  }, mark, h("span", { class: "toggle-counts" }, othersTitle(others, now)), verb);
+  const look = others.some(a => a.severity === "warning" && !snoozedForStaff(a, now)) ? "warning"
+    : others.some(a => !snoozedForStaff(a, now)) ? "info" : "snoozed";
+  return h("div", { class: `banner-others others-${look}`, id: "banner-others" },
+    h("div", { class: "banner-head" }, toggle, allAlerts), list, more);
+}
+
+/** "5 warnings, 1 info alert unacknowledged · 2 snoozed". */
+function othersTitle(others, now) {
+  const sounding = others.filter(a => !snoozedForStaff(a, now));
+  const words = [["warning", "warning", "warnings"], ["info", "info alert", "info alerts"]]
+    .map(([sev, one, many]) => [sounding.filter(a => a.severity === sev).length, one, many])
+    .filter(([n]) => n).map(([n, one, many]) => `${n} ${n === 1 ? one : many}`);
+  const snoozed = others.length - sounding.length;
+  return [words.length ? `${words.join(", ")} unacknowledged` : null, snoozed ? `${snoozed} snoozed` : null].filter(Boolean).join(" · ");
 }
 
 function bannerRow(a, now) {
@@ -189,14 +234,17 @@ function bannerRow(a, now) {
   return h("li", { class: `banner-alert ${snoozed ? "is-snoozed" : `is-${a.severity}`}`, dataset: { alertId: a.id, severity: a.severity } },
     severityBadge(a.severity),
     h("span", { class: "banner-text" },
-      h("span", { class: "banner-headline" }, a.headline),
+      h("span", { class: "banner-headline" }, alertHeadline(a)),
       h("span", { class: "banner-when" }, openTimes(a),
         escalation ? ` · ${escalation}` : null,
         snoozed ? ` · ${snoozeText(a, now)}` : null)),
     h("span", { class: "banner-actions" },
       acknowledgeButton(a, poll),
-      h("a", { href: `#/patients/${a.patient_id}`, class: "button small secondary" }, "Open patient")));
+      h("a", { href: alertLink(a), class: "button small secondary" }, "Open patient")));
 }
+
+/** The patient page opened at the alert (as the e-mails link to it). */
+function alertLink(a) { return `#/patients/${a.patient_id}?alert=${a.id}`; }
 
 /** Read to screen readers once per new alert (the banner itself is redrawn and would repeat). */
 function say(text) {
@@ -214,7 +262,7 @@ function notifyDesktop(a) {
     });
     n.addEventListener("click", () => {
       window.focus();
-      location.hash = `#/patients/${a.patient_id}`;
+      location.hash = alertLink(a);
       n.close();
     });
   } catch {

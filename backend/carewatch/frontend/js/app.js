@@ -1,8 +1,9 @@
 // The dashboard shell: session, role-aware navigation, hash routing, the
 // connection indicator; the annunciator (annunciator.js) polls the alerts.
-import { api, mayHaveSession, on } from "./api.js";
+import { api, items, mayHaveSession, on } from "./api.js";
 import { h, clear, state, toast, put, add, fmtClock, promptDialog } from "./ui.js";
 import { startAnnunciator, stopAnnunciator } from "./annunciator.js";
+import { commonZone, hideZoneNote, setScreenZone, setSiteZone, showZoneNote } from "./zone.js";
 
 export const session = { user: null };
 
@@ -72,6 +73,8 @@ async function route() {
     return;
   }
   renderNav();
+  setScreenZone(null);  // the site's zone until the view names its own (a patient page: the patient's)
+  if (session.user) showZoneNote(); else hideZoneNote();
   for (const [re, load, roles] of ROUTES) {
     const m = p.match(re);
     if (!m) continue;
@@ -79,7 +82,7 @@ async function route() {
       put(main, state("error", "Not available", "Your account cannot open this page.", h("a", { href: "#/" }, "Back to the overview")));
       return;
     }
-    const mod = await load();
+    const [mod] = await Promise.all([load(), session.user ? learnSiteZone() : null]);
     if (seq !== renderSeq) return;
     clear(main);
     main.focus({ preventScroll: true });
@@ -92,6 +95,23 @@ async function route() {
     return;
   }
   put(main, state("empty", "Page not found", null, h("a", { href: "#/" }, "Back to the overview")));
+}
+
+let siteZoneKnown = null;
+
+/** The zone most of the user's patients are in, once per session (in parallel with the first view's code). */
+function learnSiteZone() {
+  if (!siteZoneKnown) {
+    siteZoneKnown = api.patients().then(r => { setSiteZone(commonZone(items(r))); setScreenZone(null); })
+      .catch(() => { siteZoneKnown = null; });
+  }
+  return siteZoneKnown;
+}
+
+function forgetSiteZone() {
+  siteZoneKnown = null;
+  setSiteZone(null);
+  hideZoneNote();
 }
 
 /** An error as a clear state: unreachable / expired / not found / other. */
@@ -128,6 +148,7 @@ on("unauthorized", () => {
   if (!session.user) return;
   session.user = null;
   stopAnnunciator();
+  forgetSiteZone();
   renderNav();
   sessionStorage.setItem("carewatch.after", location.hash || "#/");
   sessionStorage.setItem("carewatch.expired", "1");
@@ -153,6 +174,7 @@ function wire() {
     try { await api.logout(); } catch { /* logged out anyway */ }
     session.user = null;
     stopAnnunciator();
+    forgetSiteZone();
     renderNav();
     location.hash = "#/login";
   });

@@ -55,6 +55,14 @@ export function chartLayout() {
   };
 }
 
+/**
+ * A y-axis for counts or whole minutes whose largest value is `max`: ticks on whole numbers, at least 1
+ * apart, so a small week reads 0, 1 (never 0, 1, 1 from halves rounded by the tick format).
+ */
+export function countAxis(max) {
+  return { rangemode: "tozero", tickformat: "d", dtick: Math.max(1, Math.ceil(max / 5)), range: [0, Math.max(1, max) * 1.1] };
+}
+
 /** Local hour of a time in a time zone (Intl, no library). */
 export function localHour(date, tz) {
   const f = new Intl.DateTimeFormat("en-GB", { timeZone: tz || "UTC", hour: "numeric", hourCycle: "h23" });

@@ -1,6 +1,6 @@
 // Normalising what the API says about a patient's live status (tolerant of
 // the field names of the patient list) and deciding "stale".
-import { parseTime } from "./ui.js";
+import { fmtZoned, parseTime } from "./ui.js";
 
 export const STALE_AFTER_S = 10 * 60;
 
@@ -22,6 +22,7 @@ export function roomWords(room, word = "Room") {
  */
 export function liveOf(p, now = Date.now()) {
   const st = p.status || {};
+  const clock = d => fmtZoned(d, p.timezone);
   const last = parseTime(st.last_frame_at ?? null);
   const at = parseTime(st.state_at ?? null);
   let s = st.state ?? "unknown";
@@ -39,11 +40,6 @@ export function liveOf(p, now = Date.now()) {
 
 /** Analysis runs on 10-minute windows: a state older than this is not "live". */
 export const ANALYSIS_STALE_S = 30 * 60;
-
-function clock(d) {
-  const sameDay = new Date().toDateString() === d.toDateString();
-  return d.toLocaleString(undefined, sameDay ? { hour: "2-digit", minute: "2-digit" } : { dateStyle: "short", timeStyle: "short" });
-}
 
 const bySeverity = o => ({ critical: (o && o.critical) || 0, warning: (o && o.warning) || 0, info: (o && o.info) || 0 });
 

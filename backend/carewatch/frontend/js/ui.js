@@ -1,4 +1,7 @@
-// Small DOM and formatting helpers shared by the views.
+// Small DOM and formatting helpers shared by the views.  Every time is
+// written in the screen's zone (zone.js: the patient's on a patient page, else
+// the site's), which the zone note names once; fmtZoned names any other zone.
+import { currentZone, knownZone, zoneLabel } from "./zone.js";
 
 /** Create an element: h("button", {class: "x", onclick: f}, "text", child, ...). */
 export function h(tag, attrs = {}, ...children) {
@@ -52,26 +55,28 @@ export function parseTime(t) {
   return new Date(t);
 }
 
+/** Date and time in the screen's zone ("24/12/2026, 22:07" by the browser's locale). */
 export function fmtTime(t, opts = {}) {
   const d = parseTime(t);
   if (!d || isNaN(d)) return "—";
-  return d.toLocaleString(undefined, { dateStyle: opts.date === false ? undefined : "short", timeStyle: "short", ...opts.intl });
+  return d.toLocaleString(undefined, { dateStyle: opts.date === false ? undefined : "short", timeStyle: "short", timeZone: currentZone(), ...opts.intl });
 }
 
+/** Clock time in the screen's zone ("22:07"). */
 export function fmtClock(t) {
   const d = parseTime(t);
   if (!d || isNaN(d)) return "—";
-  return d.toLocaleTimeString(undefined, { hour: "2-digit", minute: "2-digit" });
+  return d.toLocaleTimeString(undefined, { hour: "2-digit", minute: "2-digit", timeZone: currentZone() });
 }
 
-/** "3 min ago", "2 h ago", "yesterday 14:02". */
+/** "3 min ago", "2 h 5 min ago", then the date and time. */
 export function fmtAgo(t, now = Date.now()) {
   const d = parseTime(t);
   if (!d || isNaN(d)) return "never";
+  // In fmtDuration's words, so "1 h 30 min ago" and "unacknowledged for 1 h 30 min" agree.
   const s = Math.max(0, (now - d.getTime()) / 1000);
   if (s < 60) return "just now";
-  if (s < 3600) return `${Math.round(s / 60)} min ago`;
-  if (s < 86400) return `${Math.round(s / 3600)} h ago`;
+  if (s < 86400) return `${fmtDuration(s)} ago`;
   return fmtTime(d);
 }
 
@@ -152,20 +157,19 @@ export function statusBadge(status) {
   return h("span", { class: `badge status-${status}` }, status);
 }
 
-/** A clock time in a given IANA zone with the zone named ("22:37 CET"); the date too unless it is today there. */
+/**
+ * A clock time in a patient's zone ("22:37"; "24 Dec, 22:37" unless it is today there); a zone other than
+ * the screen's is named in its one form ("22:37 in UTC"), the screen's zone is named once by the zone note.
+ */
 export function fmtZoned(t, timeZone) {
   const d = parseTime(t);
   if (!d || isNaN(d)) return "—";
-  const zone = validZone(timeZone);
+  const zone = knownZone(timeZone || currentZone());
   const day = x => x.toLocaleDateString("en-CA", { timeZone: zone });
-  const opts = { hour: "2-digit", minute: "2-digit", timeZoneName: "short", timeZone: zone };
+  const opts = { hour: "2-digit", minute: "2-digit", timeZone: zone };
   if (day(d) !== day(new Date())) Object.assign(opts, { day: "numeric", month: "short" });
-  return new Intl.DateTimeFormat(undefined, opts).format(d);
-}
-
-function validZone(timeZone) {
-  if (!timeZone) return undefined;
-  try { new Intl.DateTimeFormat(undefined, { timeZone }); return timeZone; } catch { return undefined; }
+  const text = new Intl.DateTimeFormat(undefined, opts).format(d);
+  return zone === currentZone() ? text : `${text} in ${zoneLabel(zone, d)}`;
 }
 
 /** A duration in words: "less than a minute", "4 min", "2 h 5 min". */
@@ -223,21 +227,26 @@ export function sparkline(points, { width = 220, height = 40, max = null, label 
   return svg;
 }
 
-/** A modal dialog with a form (an optional intro paragraph first); resolves with the form's values or null. */
+/**
+ * A modal dialog with a form (an optional intro paragraph first); resolves with the form's values or null.
+ * A field with `required` must not be left blank (spaces count as blank): the dialog stays open and says
+ * under the field what to enter (`requiredText`, or "Enter …" from its label), keeping what was typed.
+ */
 export function promptDialog(title, fields, submitLabel = "Save", intro = null) {
   return new Promise(resolve => {
-    const form = h("form", { method: "dialog", class: "dialog-form" },
+    const errors = new Map(fields.filter(f => f.required).map(f => [f.name, h("p", { class: "field-error", id: `error-${f.name}`, role: "alert", hidden: true })]));
+    const control = f => f.type === "select"
+      ? h("select", { name: f.name }, f.options.map(o => h("option", { value: o.value, selected: o.value === f.value }, o.label)))
+      : f.type === "textarea"
+        ? h("textarea", { name: f.name, rows: 3, "aria-required": f.required ? "true" : null, "aria-describedby": f.required ? `error-${f.name}` : null }, f.value || "")
+        : h("input", { name: f.name, type: f.type || "text", value: f.value ?? "", "aria-required": f.required ? "true" : null, "aria-describedby": f.required ? `error-${f.name}` : null });
+    const form = h("form", { method: "dialog", class: "dialog-form", novalidate: true },
       h("h2", {}, title),
       intro ? h("p", { class: "dialog-intro" }, intro) : null,
       fields.map(f => f.type === "radio"
         ? h("fieldset", { class: "choices" }, h("legend", {}, f.label), f.options.map(o => h("label", {},
           h("input", { type: "radio", name: f.name, value: o.value, checked: o.value === f.value }), o.label)))
-        : h("label", {}, f.label,
-          f.type === "select"
-            ? h("select", { name: f.name }, f.options.map(o => h("option", { value: o.value, selected: o.value === f.value }, o.label)))
-            : f.type === "textarea"
-              ? h("textarea", { name: f.name, rows: 3 }, f.value || "")
-              : h("input", { name: f.name, type: f.type || "text", value: f.value ?? "", required: f.required }))),
+        : [h("label", {}, f.label, control(f)), errors.get(f.name) || null]),
       h("div", { class: "dialog-actions" },
         h("button", { type: "button", class: "secondary", value: "cancel", onclick: () => { dlg.close(); } }, "Cancel"),
         h("button", { type: "submit", value: "ok" }, submitLabel)));
@@ -245,7 +254,19 @@ export function promptDialog(title, fields, submitLabel = "Save", intro = null) 
     let result = null;
     form.addEventListener("submit", ev => {
       ev.preventDefault();
-      result = Object.fromEntries(new FormData(form).entries());
+      const values = Object.fromEntries(new FormData(form).entries());
+      let first = null;
+      for (const f of fields.filter(x => x.required)) {
+        const blank = !String(values[f.name] ?? "").trim();
+        const el = form.elements[f.name];
+        const msg = errors.get(f.name);
+        msg.hidden = !blank;
+        msg.textContent = blank ? (f.requiredText || `Enter ${String(f.label).replace(/\s*\(.*\)$/, "").toLowerCase()}.`) : "";
+        if (blank) el.setAttribute("aria-invalid", "true"); else el.removeAttribute("aria-invalid");
+        if (blank && !first) first = el;
+      }
+      if (first) { first.focus(); return; }
+      result = values;
       dlg.close();
     });
     dlg.addEventListener("close", () => { dlg.remove(); resolve(result); });

@@ -1,4 +1,9 @@
-// Wall-clock times in the patient's time zone for charts and ranges.
+// Wall-clock times in the patient's time zone for charts and ranges, and the
+// one time-zone rule of the dashboard: every time on a screen reads in that
+// screen's zone — the patient's on a patient page, otherwise the zone most of
+// the patients are in (the site's) — named once, in one form, by the zone note
+// under the top bar ("Times in Europe/Berlin (CET)"); a time in any other zone
+// says so ("22:07 in UTC").  Never the browser's zone unlabelled.
 //
 // plotly.js draws date axes in the browser's zone and knows no other, so the
 // charts are given naive "YYYY-MM-DD HH:MM:SS" strings of the patient's wall
@@ -56,5 +61,74 @@ export function currentShift(shiftStarts, tz, now = Date.now()) {
   return { start: starts[i], end: starts[i + 1] };
 }
 
-/** Axis title naming the zone, e.g. "time (Europe/Berlin)". */
-export function zoneAxisTitle(tz, what = "time") { return `${what} (${tz})`; }
+const BROWSER_ZONE = new Intl.DateTimeFormat().resolvedOptions().timeZone || "UTC";
+let siteZone = null;
+let screenZone = null;
+
+/** An IANA zone the browser knows, else UTC (a zone the browser lacks must not throw in every formatter). */
+export function knownZone(tz) {
+  if (!tz) return "UTC";
+  try { new Intl.DateTimeFormat("en-GB", { timeZone: tz }); return tz; } catch { return "UTC"; }
+}
+
+/** The zone's one written form: "Europe/Berlin (CET)", "UTC" (its abbreviation at `at`, in one locale for everyone). */
+export function zoneLabel(tz, at = Date.now()) {
+  const zone = knownZone(tz);
+  const abbr = new Intl.DateTimeFormat("en-GB", { timeZone: zone, timeZoneName: "short" })
+    .formatToParts(new Date(at)).find(p => p.type === "timeZoneName")?.value;
+  return !abbr || abbr === zone ? zone : `${zone} (${abbr})`;
+}
+
+/** The zone most of these patients are in (the first listed on a tie); null for none. */
+export function commonZone(patients) {
+  const n = new Map();
+  for (const p of patients) { const z = knownZone(p.timezone); n.set(z, (n.get(z) || 0) + 1); }
+  let best = null;
+  for (const [z, k] of n) if (best === null || k > n.get(best)) best = z;
+  return best;
+}
+
+/** The site's zone: most of the patients the user can see are in it (until known: the browser's). */
+export function setSiteZone(tz) {
+  const before = currentZone();
+  siteZone = tz ? knownZone(tz) : null;
+  if (currentZone() !== before) zoneChanged();
+}
+
+/** The zone the current screen's times read in: set by the view (a patient page: the patient's), else the site's. */
+export function setScreenZone(tz) {
+  const before = currentZone();
+  screenZone = tz ? knownZone(tz) : null;
+  drawZoneNote();
+  if (currentZone() !== before) zoneChanged();
+}
+
+/** Tell what is drawn outside the views (the banner) that its times now read in another zone. */
+function zoneChanged() { window.dispatchEvent(new CustomEvent("carewatch:zone", { detail: currentZone() })); }
+
+export function currentZone() { return screenZone || siteZone || BROWSER_ZONE; }
+
+/** The one line that names the screen's zone, just above the page (drawn again when the screen's zone changes). */
+export function drawZoneNote() {
+  let note = document.getElementById("zone-note");
+  const main = document.getElementById("main");
+  if (!note && main) {
+    note = document.createElement("aside");  // a landmark of its own, beside the page's main
+    note.id = "zone-note";
+    note.className = "zone-note";
+    note.setAttribute("aria-label", "Time zone");
+    main.before(note);
+  }
+  if (note) note.textContent = `Times in ${zoneLabel(currentZone())}`;
+  return note;
+}
+
+export function hideZoneNote() {
+  const note = document.getElementById("zone-note");
+  if (note) note.hidden = true;
+}
+
+export function showZoneNote() {
+  const note = drawZoneNote();
+  if (note) note.hidden = false;
+}

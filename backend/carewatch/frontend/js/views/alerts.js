@@ -2,7 +2,7 @@
 import { api, items } from "../api.js";
 import { h, clear, state, loading, toast, severityBadge, promptDialog, SEVERITY_ORDER, put, add } from "../ui.js";
 import { alertButtons, alertDetails, alertLook, alertOutcome, alertStatusBadge, canAct } from "../alert-actions.js";
-import { alertTime, kindLabel, openTimes } from "../alert-text.js";
+import { alertHeadline, alertTime, kindLabel, openTimes } from "../alert-text.js";
 import { patientName, roomWords } from "../live.js";
 import { errorState } from "../app.js";
 import { alertsSignature } from "../annunciator.js";
@@ -94,7 +94,7 @@ export async function render(main, { session, query }) {
         h("td", {}, alertStatusBadge(a)),
         h("td", {}, h("a", { href: `#/patients/${a.patient_id}` }, names.get(a.patient_id) || `Patient ${a.patient_id}`), a.patient_room ? h("div", { class: "muted" }, roomWords(a.patient_room, "room")) : null),
         h("td", {}, kindLabel(a.kind)),
-        h("td", {}, h("div", { class: "alert-headline" }, a.headline), alertOutcome(a), alertDetails(a)),
+        h("td", {}, h("div", { class: "alert-headline" }, alertHeadline(a)), alertOutcome(a), alertDetails(a)),
         h("td", {}, alertTime(a.start_at, a), h("div", { class: "muted" }, openTimes(a))),
         h("td", {}, alertButtons(a, session, load))));
     }

@@ -153,7 +153,17 @@ export async function render(main, { params }) {
         indicator, gravity,
         h("div", { class: "toolbar" }, capture, discard)));
       capture.addEventListener("click", () => doCapture(sess.next, capture));
+      // While the board is silent the stillness check can only refuse (a 422 in the console every second):
+      // watch the board's newest frame instead (GET /devices/{id}) and ask again once a new one arrived.
+      let silentAt;  // the board's last_frame_at when it was found silent (null: never sent); undefined: sending
+      const instant = t => (t ? Date.parse(t) : null);
       const poll = async () => {
+        if (silentAt !== undefined) {
+          try {
+            if (instant((await api.device(id)).last_frame_at) === silentAt) return;
+          } catch { return; }  // unreachable: the connection indicator says so
+          silentAt = undefined;
+        }
         try {
           const s = await api.stillness(id, { seconds: CAPTURE_S });
           indicator.className = `still-indicator ${s.still ? "still" : "moving"}`;
@@ -180,6 +190,7 @@ export async function render(main, { params }) {
           gravity.textContent = "";
           capture.disabled = busy || silent;  // the capture itself says why if it is refused too
           capture.classList.add("secondary");
+          if (silent) silentAt = instant(e.problem.last_frame_at);
         }
       };
       poll();

@@ -19,7 +19,7 @@ export async function render(main, { session }) {
     h("option", { value: "room" }, "Room"));
   const grid = h("section", { class: "tiles", id: "tiles", "aria-label": "Patients", "aria-busy": "true" });
   const body = h("div", {}, loading("Loading patients…"));
-  add(main, heading, h("div", { class: "toolbar" }, filter, sortSel), body);
+  add(main, h("div", { class: "page-head" }, heading, h("div", { class: "toolbar" }, filter, sortSel)), body);
 
   let patients = [];
   const sparks = new Map();

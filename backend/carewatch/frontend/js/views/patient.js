@@ -1,12 +1,13 @@
 // The patient page: speed history, trajectory small multiples, alerts
 // timeline, daily summaries and the raw acceleration of a selected bout.
 import { api, items } from "../api.js";
-import { h, clear, fmtTime, fmtClock, fmtNum, fmtZoned, state, loading, iso, nowOnMinuteGrid, toast, PATTERNS, put, add } from "../ui.js";
+import { h, clear, fmtTime, fmtClock, fmtNum, fmtZoned, state, loading, iso, nowOnMinuteGrid, PATTERNS, put, add } from "../ui.js";
 import { liveOf, patientName, roomLabel, speedPoints, toS } from "../live.js";
-import { currentShift, instantOf, wallTime, zoneAxisTitle } from "../zone.js";
-import { plotly, PLOT_CONFIG, chartLayout, colours, nightSpans, trajectorySvg, patternColour } from "../charts.js";
-import { alertButtons, alertDetails, alertHeader, alertLook, alertOutcome } from "../alert-actions.js";
+import { currentShift, instantOf, setScreenZone, wallTime } from "../zone.js";
+import { plotly, PLOT_CONFIG, chartLayout, colours, countAxis, nightSpans, trajectorySvg, patternColour } from "../charts.js";
+import { alertButtons, alertDetails, alertHeader, alertLook, alertOutcome, revealAlert } from "../alert-actions.js";
 import { alertsSignature } from "../annunciator.js";
+import { alertHeadline } from "../alert-text.js";
 import { errorState } from "../app.js";
 import { reportLinks } from "../report-links.js";
 import { renderRelative } from "./relative-patient.js";
@@ -17,6 +18,7 @@ const SCALE_NOTE = "All shapes are drawn at the same scale (bar = 1 m) around th
 const MAX_MULTIPLES = 24;
 const HOUR = 3600000;
 const RANGE_LABELS = { hour: "Last 1 h", shift: "This shift", day: "Last 24 h", week: "Last 7 days", custom: "Custom…" };
+const MAX_RANGE_DAYS = 31;  // the API's longest range for speed and bouts
 const FIRST_ANALYSIS = "No data yet — the first analysis arrives about 10 minutes after the board starts.";
 
 export async function render(main, { params, session, query }) {
@@ -32,8 +34,9 @@ export async function render(main, { params, session, query }) {
     main.dataset.ready = "error";
     return;
   }
-  if (session.user.role === "relative") return renderRelative(main, patient);
+  if (session.user.role === "relative") return renderRelative(main, patient, query);
   const tz = settings.timezone || patient.timezone || "UTC";
+  setScreenZone(tz);  // every time on this page is the patient's wall clock, named once by the zone note
   const night = nightHours(settings, patient);
   const live = liveOf(patient);
 
@@ -42,12 +45,22 @@ export async function render(main, { params, session, query }) {
   const range = { kind: RANGE_LABELS[query.get("range")] ? query.get("range") : "day" };
   const rangeBtns = Object.keys(RANGE_LABELS).map(k => h("button", {
     type: "button", class: "small secondary", "aria-pressed": String(range.kind === k), dataset: { range: k },
-    onclick: () => { range.kind = k; custom.hidden = k !== "custom"; rangeBtns.forEach(b => b.setAttribute("aria-pressed", String(b.dataset.range === k))); if (k !== "custom") loadRange(); },
+    onclick: () => {
+      range.kind = k;
+      custom.hidden = k !== "custom";
+      rangeBtns.forEach(b => b.setAttribute("aria-pressed", String(b.dataset.range === k)));
+      if (k !== "custom") { showRangeError(null); loadRange(); return; }
+      (fromIn.value ? toIn : fromIn).focus();
+      if (fromIn.value && toIn.value) loadRange();
+    },
   }, RANGE_LABELS[k]));
-  const fromIn = h("input", { type: "datetime-local", "aria-label": "From" });
-  const toIn = h("input", { type: "datetime-local", "aria-label": "To" });
-  const custom = h("span", { class: "toolbar", hidden: range.kind !== "custom" }, h("label", {}, `From (${tz})`, fromIn), h("label", {}, `To (${tz})`, toIn),
-    h("button", { type: "button", class: "small", onclick: () => loadRange() }, "Show"));
+  // The custom range: wall-clock times in the patient's zone (the zone note names it); ?from=&to= prefill it.
+  const wallParam = name => (/^\d{4}-\d\d-\d\dT\d\d:\d\d$/.test(query.get(name) || "") ? query.get(name) : "");
+  const fromIn = h("input", { type: "datetime-local", "aria-label": "From", id: "range-from", value: wallParam("from"), "aria-describedby": "range-error" });
+  const toIn = h("input", { type: "datetime-local", "aria-label": "To", id: "range-to", value: wallParam("to"), "aria-describedby": "range-error" });
+  const rangeError = h("p", { class: "field-error", id: "range-error", role: "alert", hidden: true });
+  const custom = h("span", { class: "toolbar custom-range", hidden: range.kind !== "custom" }, h("label", {}, "From", fromIn), h("label", {}, "To", toIn),
+    h("button", { type: "button", class: "small", id: "range-show", onclick: () => loadRange() }, "Show"), rangeError);
   const exports = h("span", { class: "toolbar" });
 
   const speedChart = h("div", { class: "chart", id: "speed-chart", role: "figure", "aria-label": "Speed history chart" });
@@ -67,7 +80,7 @@ export async function render(main, { params, session, query }) {
     h("h1", {}, patientName(patient), roomLabel(patient) ? h("span", { class: "muted" }, ` · ${roomLabel(patient)}`) : ""),
     h("div", { class: "tile-row" },
       h("span", { class: `live live-${live.state}`, id: "live-state" }, live.label),
-      h("span", { class: "muted" }, `Time zone ${tz} · night ${pad(night[0])}:00–${pad(night[1])}:00`)),
+      h("span", { class: "muted" }, `Night ${pad(night[0])}:00–${pad(night[1])}:00`)),
     reportLinks({ ...patient, timezone: tz }),
     boardNote,
     fold("h-speed", "Speed", h("div", { class: "toolbar", role: "group", "aria-label": "Time range" }, rangeBtns, custom, exports), speedChart, speedNote),
@@ -88,16 +101,58 @@ export async function render(main, { params, session, query }) {
       return [new Date(shift.start), new Date(shift.end), now];
     }
     if (range.kind === "week") return [new Date(now - 7 * DAY), now, now];
-    if (range.kind === "custom" && fromIn.value && toIn.value) {
-      const end = new Date(instantOf(toIn.value, tz));
-      return [new Date(instantOf(fromIn.value, tz)), end, end];
+    if (range.kind === "custom") {
+      const [start, end] = [instantOf(fromIn.value, tz), instantOf(toIn.value, tz)].map(ms => new Date(ms));
+      return [start, end, end];
     }
     return [new Date(now - DAY), now, now];
   }
 
+  /** What is wrong with the custom range, in words, and the input to change; null when it can be shown. */
+  function customProblem() {
+    const missing = [fromIn, toIn].filter(el => !el.value);
+    if (missing.length) {
+      return { input: missing[0], text: missing.length === 2
+        ? "Enter the start and the end of the range (a date and a time each), then choose Show."
+        : `Enter the ${missing[0] === fromIn ? "start" : "end"} of the range too (a date and a time), then choose Show.` };
+    }
+    const [start, end] = currentRange();
+    for (const [el, t, what] of [[fromIn, start, "start"], [toIn, end, "end"]]) {
+      if (!(t.getFullYear() >= 2000 && t.getFullYear() < 2100)) return { input: el, text: `The ${what} must lie between the years 2000 and 2099.` };
+    }
+    if (!(end > start)) return { input: toIn, text: `The end must be after the start: choose an end later than ${fmtZoned(start, tz)}.` };
+    if (end - start > MAX_RANGE_DAYS * DAY) {
+      return { input: toIn, text: `This range is ${Math.ceil((end - start) / DAY)} days long; at most ${MAX_RANGE_DAYS} days can be shown at once: choose a shorter range.` };
+    }
+    return null;
+  }
+
+  /** The custom range's message under its inputs (null clears it); the inputs keep what was typed. */
+  function showRangeError(problem) {
+    for (const el of [fromIn, toIn]) el.removeAttribute("aria-invalid");
+    rangeError.hidden = !problem;
+    rangeError.textContent = problem ? problem.text : "";
+    if (problem && problem.input) { problem.input.setAttribute("aria-invalid", "true"); problem.input.focus(); }
+  }
+
+  let rangeSeq = 0;
+
   async function loadRange() {
+    if (range.kind === "custom") {
+      const problem = customProblem();
+      showRangeError(problem);
+      if (problem) {
+        if (!speedChart.dataset.ready) {  // nothing drawn yet (the page opened on ?range=custom): ask, show nothing else
+          put(speedChart, state("empty", "Choose a range", "Enter the start and the end of the custom range above, then choose Show."));
+          speedChart.dataset.ready = "empty";
+          speedNote.textContent = "";
+          clear(multiples);
+        }
+        return;
+      }
+    }
+    const seq = ++rangeSeq;  // a slower answer for an earlier range must not overwrite this one
     const [start, end, dataEnd] = currentRange();
-    if (!(end > start)) { toast("The end of the range must be after its start", "error"); return; }
     const span = end - start;
     const resolution_s = span <= 8 * HOUR ? 10 : span <= 2 * DAY ? 60 : span <= 8 * DAY ? 300 : 3600;
     const p = { start: iso(start), end: iso(dataEnd) };
@@ -105,15 +160,22 @@ export async function render(main, { params, session, query }) {
       h("a", { class: "button small secondary", href: api.csv(id, "speed", { ...p, resolution_s }), download: "" }, "Speed CSV"),
       h("a", { class: "button small secondary", href: api.csv(id, "bouts", p), download: "" }, "Bouts CSV"));
     speedChart.dataset.ready = ""; multiples.dataset.ready = "";
+    speedNote.textContent = "Loading…";
     put(multiples, loading("Loading bouts…"));
     let speed, boutList, marks;
     try {
       [speed, boutList, marks] = await Promise.all([api.speed(id, { ...p, resolution_s }), api.bouts(id, { ...p, limit: 5000, trajectories: false }), loadMarks(p)]);
     } catch (e) {
+      if (seq !== rangeSeq) return;
+      const words = e.problem && e.problem.errors && e.problem.errors[0] && e.problem.errors[0].msg;
+      if (range.kind === "custom" && e.status === 422 && words) showRangeError({ input: toIn, text: words });
       put(speedChart, errorState(e, "The speed history"));
+      speedChart.dataset.ready = "error";
+      speedNote.textContent = "";
       clear(multiples);
       return;
     }
+    if (seq !== rangeSeq) return;
     bouts = items(boutList).map(normBout);
     window.carewatchBouts = bouts;  // for the curious (and the browser tests): the bouts in range
     // Trajectories only of the bouts shown as small multiples (the newest ones), in parallel with the chart.
@@ -121,12 +183,18 @@ export async function render(main, { params, session, query }) {
     const paths = newest.length
       ? api.bouts(id, { start: iso(newest[0].start), end: p.end, limit: MAX_MULTIPLES * 2, trajectories: true }).catch(() => null)
       : Promise.resolve(null);
+    let drawn = false;
     try {
-      await drawSpeed(await Plotly, speedPoints(speed), start, end, marks);
+      drawn = await drawSpeed(await Plotly, speedPoints(speed), start, end, marks);
     } catch (e) {
       put(speedChart, state("error", "The chart cannot be drawn", e.message));
     }
+    if (seq !== rangeSeq) return;
+    // The note is about the range on screen: its bouts, counted afresh for every range.
+    const shaded = `Shaded: night hours (${pad(night[0])}:00–${pad(night[1])}:00) and bouts; dotted lines: falls and alerts. Drag to zoom, double-click to reset.`;
+    speedNote.textContent = `${drawn ? `${shaded} ` : ""}${plural(bouts.length, "bout")} in range (${fmtZoned(start, tz)} – ${fmtZoned(end, tz)}).`;
     const withPaths = await paths;
+    if (seq !== rangeSeq) return;
     if (withPaths) {
       if (withPaths.note) trajNote.textContent = `${SCALE_NOTE} ${withPaths.note}`;
       const byId = new Map(items(withPaths).map(b => [b.id, pathOf(b)]));
@@ -140,7 +208,7 @@ export async function render(main, { params, session, query }) {
     const [events, alerts] = await Promise.all([api.events(id, p).catch(() => []), api.alerts({ patient_id: id, limit: 200 }).catch(() => [])]);
     const from = new Date(p.start), to = new Date(p.end);
     const falls = items(events).filter(e => e.kind === "fall").map(e => ({ at: new Date(e.at), kind: "fall", text: "Fall detected" }));
-    const raised = items(alerts).map(a => ({ at: new Date(a.start_at), kind: "alert", text: `${a.headline || a.summary || a.kind} (${a.status})` }));
+    const raised = items(alerts).map(a => ({ at: new Date(a.start_at), kind: "alert", text: `${alertHeadline(a)} (${a.status})` }));
     return [...falls, ...raised].filter(m => m.at >= from && m.at <= to);
   }
 
@@ -151,8 +219,7 @@ export async function render(main, { params, session, query }) {
         ? state("empty", "No data in this range", "No speed was measured in this time range (the board sent nothing, or the analysis is still pending).")
         : state("empty", "No data in this range", FIRST_ANALYSIS));
       speedChart.dataset.ready = "empty";
-      speedNote.textContent = "";
-      return;
+      return false;
     }
     P.purge(speedChart);
     clear(speedChart);
@@ -165,14 +232,16 @@ export async function render(main, { params, session, query }) {
       type: "rect", xref: "x", yref: "paper", x0: wall(a), x1: wall(b), y0: 0, y1: 1,
       fillcolor: c.nightShade, line: { width: 0 }, layer: "below",
     }));
-    const traces = [{ x, y, type: "scatter", mode: "lines", name: "speed (m/s)", line: { color: c.speed, width: 1.2 }, connectgaps: false, hovertemplate: `%{x|%d %b %H:%M:%S} ${tz}<br>%{y:.2f} m/s<extra></extra>` }];
-    for (const [kind, colour, symbol] of [["fall", c.fall, "x"], ["alert", c.alert, "diamond"]]) {
+    const traces = [{ x, y, type: "scatter", mode: "lines", name: "speed (m/s)", line: { color: c.speed, width: 1.2 }, connectgaps: false, hovertemplate: "%{x|%d %b %H:%M:%S}<br>%{y:.2f} m/s<extra></extra>" }];
+    // A fall raises an alert at the same instant: the alert's diamond sits lower and the fall's cross is drawn
+    // last, on top, so neither hides the other.
+    for (const [kind, colour, symbol, height] of [["alert", c.alert, "diamond", 0.76], ["fall", c.fall, "x", 0.9]]) {
       const ms = marks.filter(m => m.kind === kind);
       if (!ms.length) continue;
       for (const m of ms) shapes.push({ type: "line", xref: "x", yref: "paper", x0: wall(m.at), x1: wall(m.at), y0: 0, y1: 1, line: { color: colour, width: 1.5, dash: "dot" } });
       traces.push({
-        x: ms.map(m => wall(m.at)), y: ms.map(() => ymax * 0.9), type: "scatter", mode: "markers", name: kind === "fall" ? "falls" : "alerts",
-        marker: { symbol, size: 11, color: colour }, text: ms.map(m => m.text), hovertemplate: `%{x|%d %b %H:%M} ${tz}<br>%{text}<extra></extra>`,
+        x: ms.map(m => wall(m.at)), y: ms.map(() => ymax * height), type: "scatter", mode: "markers", name: kind === "fall" ? "falls" : "alerts",
+        marker: { symbol, size: 11, color: colour }, text: ms.map(m => m.text), hovertemplate: "%{x|%d %b %H:%M}<br>%{text}<extra></extra>",
       });
     }
     for (const pat of [...PATTERNS, "none"]) {
@@ -181,20 +250,20 @@ export async function render(main, { params, session, query }) {
       traces.push({
         x: bs.map(b => wall(b.start)), y: bs.map(() => ymax * 0.97), customdata: bs.map(b => b.idx), type: "scatter", mode: "markers",
         name: `bout: ${pat}`, marker: { symbol: "triangle-down", size: 9, color: patternColour(pat) },
-        text: bs.map(b => `${pat} · ${fmtNum(b.duration_s)} s · ${fmtNum(b.distance_m, 1)} m`), hovertemplate: `%{x|%d %b %H:%M:%S} ${tz}<br>%{text}<extra></extra>`,
+        text: bs.map(b => `${pat} · ${fmtNum(b.duration_s)} s · ${fmtNum(b.distance_m, 1)} m`), hovertemplate: "%{x|%d %b %H:%M:%S}<br>%{text}<extra></extra>",
       });
     }
     if (bouts.length <= 300) {
       for (const b of bouts) shapes.push({ type: "rect", xref: "x", yref: "paper", x0: wall(b.start), x1: wall(b.end), y0: 0, y1: 1, fillcolor: c.boutShade, line: { width: 0 }, layer: "below" });
     }
-    const layout = { ...chartLayout(), height: 340, shapes, showlegend: true, xaxis: { type: "date", range: [wall(start), wall(end)], title: { text: zoneAxisTitle(tz) } }, yaxis: { title: { text: "m/s" }, range: [0, ymax], fixedrange: true }, hovermode: "closest" };
+    const layout = { ...chartLayout(), height: 340, shapes, showlegend: true, xaxis: { type: "date", range: [wall(start), wall(end)], title: { text: "time" } }, yaxis: { title: { text: "m/s" }, range: [0, ymax], fixedrange: true }, hovermode: "closest" };
     await P.newPlot(speedChart, traces, layout, PLOT_CONFIG);
     speedChart.on("plotly_click", ev => {
       const pt = ev.points && ev.points.find(q => q.customdata !== undefined);
       if (pt) selectBout(bouts[pt.customdata]);
     });
     speedChart.dataset.ready = "1";
-    speedNote.textContent = `Shaded: night hours (${pad(night[0])}:00–${pad(night[1])}:00, ${tz}) and bouts; dotted lines: falls and alerts. Drag to zoom, double-click to reset. ${plural(bouts.length, "bout")} in range.`;
+    return true;
   }
 
   function drawMultiples() {
@@ -242,22 +311,31 @@ export async function render(main, { params, session, query }) {
       put(rawBox, h("p", {}, `${b.pattern} bout ${fmtTime(b.start)}–${fmtClock(b.end)} (${fmtNum(b.duration_s)} s)`), chart,
         h("a", { class: "button small secondary", href: api.csv(id, "acceleration", { start: iso(b.start), end: iso(b.end) }), download: "" }, "Raw CSV"));
       const x = series.t.map(t => wallTime(t * 1000, tz));
-      await P.newPlot(chart, series.channels.map(c => ({ x, y: c.values, name: c.name, type: "scatter", mode: "lines", line: { width: 1 }, hovertemplate: `%{x|%H:%M:%S.%L} ${tz}<br>%{y:.2f} ${series.unit}<extra>${c.name}</extra>` })),
-        { ...chartLayout(), height: 300, showlegend: true, yaxis: { title: { text: series.unit } }, xaxis: { type: "date", title: { text: zoneAxisTitle(tz) } } }, PLOT_CONFIG);
+      await P.newPlot(chart, series.channels.map(c => ({ x, y: c.values, name: c.name, type: "scatter", mode: "lines", line: { width: 1 }, hovertemplate: `%{x|%H:%M:%S.%L}<br>%{y:.2f} ${series.unit}<extra>${c.name}</extra>` })),
+        { ...chartLayout(), height: 300, showlegend: true, yaxis: { title: { text: series.unit } }, xaxis: { type: "date", title: { text: "time" } } }, PLOT_CONFIG);
       chart.dataset.ready = "1";
     } catch (e) {
       put(rawBox, errorState(e, "The raw acceleration"));
     }
   }
 
+  // An alert named in the link (an e-mail's or notification's #/patients/2?alert=7): opened and scrolled to.
+  const target = Number(query.get("alert")) || null;
+
   async function loadAlerts() {
     try {
       const list = items(await api.alerts({ patient_id: id, limit: 100 })).sort((a, b) => new Date(b.start_at) - new Date(a.start_at));
+      if (target && !list.some(a => a.id === target)) {
+        const older = await api.alert(target).catch(() => null);  // older than the 100 listed
+        if (older && older.patient_id === id) list.push(older);
+      }
       clear(timeline);
       if (!list.length) { add(timeline, h("li", {}, state("empty", "No alerts", "Nothing was raised for this patient."))); return; }
       for (const a of list) {
-        add(timeline, h("li", { class: alertLook(a), dataset: { alertId: a.id, status: a.status } }, alertHeader(a), alertOutcome(a),
-          alertButtons(a, session, loadAlerts), alertDetails(a)));
+        const details = alertDetails(a);
+        if (a.id === target) details.open = true;
+        add(timeline, h("li", { class: `${alertLook(a)}${a.id === target ? " is-target" : ""}`, dataset: { alertId: a.id, status: a.status } },
+          alertHeader(a), alertOutcome(a), alertButtons(a, session, loadAlerts), details));
       }
     } catch (e) {
       put(timeline, h("li", {}, errorState(e, "The alerts")));
@@ -278,7 +356,7 @@ export async function render(main, { params, session, query }) {
       }
       const x = days.map(d => d.day);
       const c = colours();
-      const dayAxis = { type: "date", tickformat: "%d %b", dtick: days.length <= 10 ? DAY : 7 * DAY, range: dayRange(x), title: { text: zoneAxisTitle(tz, "day") } };
+      const dayAxis = { type: "date", tickformat: "%d %b", dtick: days.length <= 10 ? DAY : 7 * DAY, range: dayRange(x), title: { text: "day" } };
       await P.newPlot(dailyChart, [
         { x, y: days.map(d => d.active_min), type: "bar", name: "active min", marker: { color: c.active } },
         { x, y: days.map(d => d.night_active_min), type: "bar", name: "night active min", marker: { color: c.night } },
@@ -300,6 +378,7 @@ export async function render(main, { params, session, query }) {
   await Promise.all([loadRange(), loadAlerts(), loadDaily()]);
   main.dataset.ready = "1";
   main.dataset.renderMs = String(Math.round(performance.now() - t0));
+  if (target) revealAlert(timeline, target);
   const onAlerts = () => loadAlerts();
   let lastIds = "";
   const watch = ev => { const ids = alertsSignature(ev.detail.filter(a => a.patient_id === id)); if (ids !== lastIds) { if (lastIds) onAlerts(); lastIds = ids; } };
@@ -345,9 +424,6 @@ function rawSeries(r) {
 }
 
 function pad(n) { return String(n).padStart(2, "0"); }
-
-/** Whole-number ticks for a count axis whose largest value is `max`. */
-function countAxis(max) { return { rangemode: "tozero", tickformat: "d", dtick: Math.max(1, Math.ceil(max / 5)), range: [0, Math.max(1, max) * 1.1] }; }
 
 /** Half a day of margin either side so one day's bars are not stretched across the axis. */
 function dayRange(days) {
