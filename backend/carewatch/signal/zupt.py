@@ -19,6 +19,7 @@ import numpy as np
 from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 from carewatch.signal.windows import runs
+from carewatch.signal.zupt_kernel import zupt_movement
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -159,7 +160,7 @@ class ZuptKalman(Algorithm):
             positions[held:start], headings[held:start] = p, heading
             before = acc[max(0, start - settle) : start] if start > 0 else acc[:settle]
             rotation = _yaw_matrix(heading) @ level_rotation(before.mean(axis=0))
-            p, heading = self._run(
+            p, heading = self._run_compiled(
                 acc[start:stop],
                 rate[start:stop],
                 stance[start:stop],
@@ -183,10 +184,39 @@ class ZuptKalman(Algorithm):
         self.heading_rad_ = np.unwrap(headings)
         return self
 
-    def _run(
+    def _run_compiled(
         self, acc, rate, stance, dt, rotation, p, heading_in, positions, velocities, headings, unanchored
     ) -> tuple[np.ndarray, float]:
-        """The filter over one movement (written into the given output views); its last position and heading."""
+        """:meth:`_run_reference`, with the sample loop compiled (:mod:`carewatch.signal.zupt_kernel`)."""
+        p = zupt_movement(
+            np.ascontiguousarray(acc, dtype=float),
+            rotation_vector_matrices(rate * dt),
+            np.ascontiguousarray(stance, dtype=np.bool_),
+            dt,
+            np.ascontiguousarray(rotation, dtype=float),
+            np.asarray(p, dtype=float),
+            STANDARD_GRAVITY_MPS2,
+            self.acc_noise_mps2,
+            self.rate_noise_radps,
+            self.zupt_noise_mps,
+            self.initial_tilt_rad,
+            int(round(self.max_free_s / dt)),
+            positions,
+            velocities,
+            headings,
+            unanchored,
+        )
+        if len(headings):
+            headings[:] = np.unwrap(np.concatenate([[heading_in], headings]))[1:]
+        return p, float(headings[-1]) if len(headings) else heading_in
+
+    def _run_reference(
+        self, acc, rate, stance, dt, rotation, p, heading_in, positions, velocities, headings, unanchored
+    ) -> tuple[np.ndarray, float]:
+        """The filter over one movement (written into the given output views); its last position and heading.
+
+        The reference, in Python: the pipeline runs :meth:`_run_compiled`, which must agree with it.
+        """
         gravity = np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
         v = np.zeros(3)
         cov = np.diag([0.0] * 6 + [self.initial_tilt_rad**2] * 2 + [1e-6])
