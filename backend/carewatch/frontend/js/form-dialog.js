@@ -131,7 +131,7 @@ export function formDialog({ title, fields, submitLabel = "Save", intro = null, 
       rows.set(f.name, { field: f, row, control, problem });
     }
     const form = h("form", { class: "dialog-form admin-form", novalidate: true, "aria-describedby": `${id}-problem` },
-      h("h2", {}, title),
+      h("h2", { id: `${id}-title` }, title),
       intro ? h("p", { class: "dialog-intro" }, intro) : null,
       [...rows.values()].map(r => r.row),
       summary,
@@ -139,7 +139,6 @@ export function formDialog({ title, fields, submitLabel = "Save", intro = null, 
         h("button", { type: "button", class: "secondary", onclick: () => dlg.close() }, "Cancel"),
         submitButton));
     const dlg = h("dialog", { class: "dialog", "aria-labelledby": `${id}-title` }, form);
-    form.querySelector("h2").id = `${id}-title`;
 
     let done = false;
     const raw = () => Object.fromEntries([...rows].map(([name, r]) => [name, r.control.value]));
