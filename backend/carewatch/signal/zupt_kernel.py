@@ -34,6 +34,74 @@ def _rotation_vector_matrix(phi: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def _propagate(cov: np.ndarray, work: np.ndarray, coupling: np.ndarray, dt: float) -> None:
+    """``P ← Φ P Φᵀ`` in place, for ``Φ = I + A`` whose only blocks are ``dt I`` (position from
+    velocity) and ``coupling`` (velocity from attitude): block sums, no 9 × 9 products."""
+    for c in range(9):
+        for r in range(3):
+            work[r, c] = cov[r, c] + dt * cov[r + 3, c]
+        for r in range(3):
+            acc = cov[r + 3, c]
+            for k in range(3):
+                acc += coupling[r, k] * cov[6 + k, c]
+            work[r + 3, c] = acc
+        for r in range(6, 9):
+            work[r, c] = cov[r, c]
+    for r in range(9):
+        for j in range(3):
+            cov[r, j] = work[r, j] + dt * work[r, j + 3]
+        for j in range(3):
+            acc = work[r, j + 3]
+            for k in range(3):
+                acc += work[r, 6 + k] * coupling[j, k]
+            cov[r, j + 3] = acc
+        for j in range(6, 9):
+            cov[r, j] = work[r, j]
+
+
+@njit(cache=True)
+def _inverse3(m: np.ndarray, out: np.ndarray) -> None:
+    """The inverse of a 3 × 3 matrix (adjugate over determinant) into ``out``."""
+    a, b, c = m[0, 0], m[0, 1], m[0, 2]
+    d, e, f = m[1, 0], m[1, 1], m[1, 2]
+    g, h, i = m[2, 0], m[2, 1], m[2, 2]
+    co0, co1, co2 = e * i - f * h, f * g - d * i, d * h - e * g
+    inv_det = 1.0 / (a * co0 + b * co1 + c * co2)
+    out[0, 0], out[0, 1], out[0, 2] = co0 * inv_det, (c * h - b * i) * inv_det, (b * f - c * e) * inv_det
+    out[1, 0], out[1, 1], out[1, 2] = co1 * inv_det, (a * i - c * g) * inv_det, (c * d - a * f) * inv_det
+    out[2, 0], out[2, 1], out[2, 2] = co2 * inv_det, (b * g - a * h) * inv_det, (a * e - b * d) * inv_det
+
+
+@njit(cache=True)
+def _zero_velocity_update(
+    cov: np.ndarray, gain: np.ndarray, inverse: np.ndarray, noise_var: float, error: np.ndarray, v: np.ndarray
+) -> None:
+    """The Kalman update for a measured zero velocity (``H = [0 I 0]``): ``error`` and ``cov`` in place."""
+    innovation = np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            innovation[r, c] = cov[3 + r, 3 + c] + (noise_var if r == c else 0.0)
+    _inverse3(innovation, inverse)
+    for r in range(9):
+        for c in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += cov[r, 3 + k] * inverse[k, c]
+            gain[r, c] = acc
+    for r in range(9):
+        error[r] = -(gain[r, 0] * v[0] + gain[r, 1] * v[1] + gain[r, 2] * v[2])
+    for c in range(9):
+        row0, row1, row2 = cov[3, c], cov[4, c], cov[5, c]
+        for r in range(9):
+            cov[r, c] -= gain[r, 0] * row0 + gain[r, 1] * row1 + gain[r, 2] * row2
+    for r in range(9):
+        for c in range(r + 1, 9):
+            mean = 0.5 * (cov[r, c] + cov[c, r])
+            cov[r, c] = mean
+            cov[c, r] = mean
+
+
+@njit(cache=True)
 def zupt_movement(
     acc: np.ndarray,
     steps: np.ndarray,
@@ -71,10 +139,11 @@ def zupt_movement(
         q[k, k] = acc_noise_mps2**2 * dt
     for k in range(6, 9):
         q[k, k] = rate_noise_radps**2 * dt
-    meas = np.eye(3) * zupt_noise_mps**2
-    phi = np.eye(9)
-    for k in range(3):
-        phi[k, 3 + k] = dt
+    noise_var = zupt_noise_mps**2
+    work = np.empty((9, 9))
+    gain = np.empty((9, 3))
+    inverse = np.empty((3, 3))
+    error = np.empty(9)
     since_stance = 0
     for i in range(acc.shape[0]):
         since_stance = 0 if stance[i] else since_stance + 1
@@ -91,16 +160,14 @@ def zupt_movement(
         v_new = v + (world - gravity) * dt
         p = p + (v + v_new) * (0.5 * dt)
         v = v_new
-        phi[3:6, 6:9] = -_skew(world) * dt
-        cov = phi @ cov @ np.ascontiguousarray(phi.T) + q
+        _propagate(cov, work, -_skew(world) * dt, dt)
+        for k in range(3, 9):
+            cov[k, k] += q[k, k]
         if stance[i]:
-            gain = np.ascontiguousarray(cov[:, 3:6]) @ np.linalg.inv(cov[3:6, 3:6] + meas)
-            error = gain @ -v
+            _zero_velocity_update(cov, gain, inverse, noise_var, error, v)
             p = p + error[0:3]
             v = v + error[3:6]
             rotation = _rotation_vector_matrix(error[6:9].copy()) @ rotation
-            cov = cov - gain @ np.ascontiguousarray(cov[3:6, :])
-            cov = 0.5 * (cov + cov.T)
         positions[i] = p
         velocities[i] = v
         headings[i] = np.arctan2(rotation[1, 0], rotation[0, 0])
