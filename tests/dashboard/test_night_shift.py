@@ -394,6 +394,9 @@ def test_a_relatives_link_opens_the_alert_on_their_phone(site, browser, browser_
         expect(item).to_have_class(re.compile(r"\bis-target\b"))
         page.wait_for_function(IN_VIEW, arg=target)
         assert page.evaluate("window.scrollY") > 600
+        # the day's alerts in the digest read in the zone the page names once
+        expect(page.locator("#digest .digest-alert").first).to_be_visible()
+        assert page.inner_text("body").count("Europe/Berlin") == 1
     finally:
         ctx.close()
     assert not browser_errors

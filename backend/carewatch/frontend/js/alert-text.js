@@ -3,6 +3,7 @@
 // it; whether it is snoozed or escalated.  The rule's numbers stay in the details.
 import { h, fmtAgo, fmtDuration, fmtZoned, parseTime } from "./ui.js";
 import { roomWords } from "./live.js";
+import { currentZone, knownZone } from "./zone.js";
 
 export const SCOPE_LABELS = {
   staff: "staff alarms",
@@ -22,12 +23,23 @@ export function alertWho(a) {
 export function alertTime(t, a) { return fmtZoned(t, a.patient_timezone); }
 
 /**
- * "Bert Bloggs, room 2: possible fall at 22:37": who, where, what and when, the time in the screen's zone
- * like every other (the server's headline names the zone, for messages read away from a screen).
+ * A sentence of the server's ending in a local time with its zone ("… possible fall at 22:37 Europe/Berlin",
+ * alerts/wording.py: named for messages read away from a screen) with that time written as every other on
+ * the screen: "… at 22:37" in the screen's zone (the zone note names it), "… at 21:37 in UTC" in another.
+ * Given the instant, it is written anew (with the date when not today there); without, the zone is only
+ * dropped when it is the screen's.  Any other sentence is returned as it is.
  */
-export function alertHeadline(a) {
-  return a.event ? `${alertWho(a)}: ${a.event} at ${alertTime(a.start_at, a)}` : a.headline;
+export function zonedSentence(text, timeZone, at = null) {
+  const zone = timeZone || "UTC";
+  const m = typeof text === "string" ? text.match(new RegExp(` at (\\d\\d:\\d\\d) ${zone.replace(/[.*+?^${}()|[\]\\]/g, "\\$&")}$`)) : null;
+  if (!m) return text;
+  const head = text.slice(0, m.index);
+  if (at) return `${head} at ${fmtZoned(at, zone)}`;
+  return knownZone(zone) === currentZone() ? `${head} at ${m[1]}` : text;
 }
+
+/** "Bert Bloggs, room 2: possible fall at 22:37": who, where, what, and when in the screen's zone. */
+export function alertHeadline(a) { return zonedSentence(a.headline, a.patient_timezone, a.start_at); }
 
 /** Snoozed for staff: it stays in the lists but does not sound, notify or count in the title. */
 export function snoozedForStaff(a, now = Date.now()) {

@@ -4,6 +4,7 @@
 import { api, items } from "../api.js";
 import { h, state, loading, put } from "../ui.js";
 import { alertHeader, alertLook, alertOutcome, revealAlert } from "../alert-actions.js";
+import { zonedSentence } from "../alert-text.js";
 import { patientName, roomLabel } from "../live.js";
 import { plotly, PLOT_CONFIG, chartLayout, colours, countAxis } from "../charts.js";
 import { reportLinks } from "../report-links.js";
@@ -40,7 +41,7 @@ export async function renderRelative(main, patient, query) {
   }
   put(today, h("h2", { id: "h-today" }, "Today"), h("ul", { class: "digest" },
     digest.sentences.map(s => h("li", {}, s)),
-    digest.alerts.map(a => h("li", { class: "digest-alert" }, h("strong", {}, a.headline), " ", a.what_was_done))));
+    digest.alerts.map(a => h("li", { class: "digest-alert" }, h("strong", {}, zonedSentence(a.headline, patient.timezone)), " ", a.what_was_done))));
   const days = digest.week.map(d => d.day);
   await (await Plotly).newPlot(weekChart, [
     { x: days, y: digest.week.map(d => d.active_min), type: "bar", name: "minutes on the move", marker: { color: colours().active }, hovertemplate: "%{x|%a %d %b}: %{y} min<extra></extra>" },
