@@ -1,10 +1,11 @@
-"""The compiled ZUPT filter agrees with its Python reference (to 1e-6 m), on real foot walks and a synthetic one."""
+"""The compiled loops (the ZUPT filter, the pair's roll model) agree with their Python references
+(to 1e-6 m), on real foot walks, the pair emulated from them, and a synthetic walk."""
 
 import numpy as np
 import pytest
 
-from carewatch.bench.footdata import default_foot_root, load_foot_recordings
-from carewatch.signal.foot import FootPipeline
+from carewatch.bench.footdata import default_foot_root, emulate_board, load_foot_recordings
+from carewatch.signal.foot import FootPipeline, PairRate
 from carewatch.signal.zupt import ZuptKalman
 
 FOOT = default_foot_root()
@@ -13,6 +14,7 @@ FOOT = default_foot_root()
 def _both(monkeypatch, run):
     compiled = run()
     monkeypatch.setattr(ZuptKalman, "_run_compiled", ZuptKalman._run_reference)
+    monkeypatch.setattr(PairRate, "_integrate", PairRate._integrate_reference)
     reference = run()
     monkeypatch.undo()
     return compiled, reference
@@ -48,3 +50,16 @@ def test_real_foot_walks_give_the_same_paths(monkeypatch):
         compiled, reference = _both(monkeypatch, run)
         assert np.abs(compiled.x - reference.x).max() < 1e-6 and np.abs(compiled.y - reference.y).max() < 1e-6
         assert np.abs(compiled.speed - reference.speed).max() < 1e-6
+
+
+@pytest.mark.skipif(FOOT is None or not (FOOT / "index.json").is_file(), reason="no ../shared/data/foot")
+def test_the_pair_in_a_slipper_gives_the_same_paths(monkeypatch):
+    foot = next(foot for foot in load_foot_recordings(FOOT) if foot.group == "walk")
+    board = emulate_board(foot, seed=1)
+
+    def run():
+        return FootPipeline().run(board.recording, board.calibration)
+
+    compiled, reference = _both(monkeypatch, run)
+    assert np.abs(compiled.speed - reference.speed).max() < 1e-6
+    assert compiled.bouts and np.sum(reference.speed) > 0

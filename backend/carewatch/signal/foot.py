@@ -36,6 +36,7 @@ from carewatch.signal.stance import StanceDetector
 from carewatch.signal.types import Calibration, Recording
 from carewatch.signal.windows import drop_short_runs, lowpass, runs
 from carewatch.signal.zupt import ZuptKalman, level_rotation, rotation_vector_matrix, swing_runs
+from carewatch.signal.zupt_kernel import pair_rate_swing
 
 FOOT_METHOD = "zupt"
 MAX_MISSING_FRACTION = 0.1
@@ -154,6 +155,23 @@ class PairRate(Algorithm):
     def _integrate(
         self, angular_acc: np.ndarray, extra: np.ndarray, rotation: np.ndarray, fs: float
     ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_integrate_reference`, compiled (:func:`carewatch.signal.zupt_kernel.pair_rate_swing`)."""
+        rates = np.empty((len(angular_acc), 3))
+        after = pair_rate_swing(
+            np.ascontiguousarray(angular_acc, dtype=float),
+            np.ascontiguousarray(extra, dtype=float),
+            np.ascontiguousarray(rotation, dtype=float),
+            1.0 / fs,
+            self.max_tilt_ratio,
+            self.max_rate_radps,
+            rates,
+        )
+        return rates, after
+
+    def _integrate_reference(
+        self, angular_acc: np.ndarray, extra: np.ndarray, rotation: np.ndarray, fs: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The roll model integrated through one swing, in Python: the reference of :meth:`_integrate`."""
         dt = 1.0 / fs
         limit = self.max_tilt_ratio
         omega = np.zeros(3)

@@ -172,3 +172,30 @@ def zupt_movement(
         velocities[i] = v
         headings[i] = np.arctan2(rotation[1, 0], rotation[0, 0])
     return p
+
+
+@njit(cache=True)
+def pair_rate_swing(
+    angular_acc: np.ndarray,
+    extra: np.ndarray,
+    rotation_in: np.ndarray,
+    dt: float,
+    max_tilt_ratio: float,
+    max_rate_radps: float,
+    rates: np.ndarray,
+) -> np.ndarray:
+    """:meth:`carewatch.signal.foot.PairRate._integrate_reference` compiled: the rates into ``rates``,
+    the last attitude returned."""
+    rotation = rotation_in.copy()
+    omega = np.zeros(3)
+    for i in range(angular_acc.shape[0]):
+        ratio = rotation[2, 0] / max(rotation[2, 2], 1e-3)
+        omega[0] = omega[2] * min(max_tilt_ratio, max(-max_tilt_ratio, ratio))
+        pitch = omega[1] + (angular_acc[i, 1] + omega[0] * omega[2]) * dt
+        omega[2] += (angular_acc[i, 2] - omega[0] * omega[1]) * dt
+        omega[1] = pitch
+        for k in range(3):
+            omega[k] = min(max_rate_radps, max(-max_rate_radps, omega[k]))
+            rates[i, k] = omega[k] + extra[i, k]
+        rotation = rotation @ _rotation_vector_matrix(rates[i] * dt)
+    return rotation
