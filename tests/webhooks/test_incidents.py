@@ -15,9 +15,10 @@ from datetime import timedelta
 import pytest
 from sqlalchemy import select, update
 
+from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts import service as alerts_service
 from carewatch.alerts import tasks
-from carewatch.alerts.enums import AlertKind, EscalationTier, SilenceVerdict
+from carewatch.alerts.enums import AlertKind, AlertStatus, EscalationTier, SilenceVerdict
 from carewatch.alerts.models import Alert
 from carewatch.alerts.settings import AlertSettings
 from carewatch.devices.models import Device
@@ -97,8 +98,16 @@ def test_a_fall_and_its_silence_are_one_incident_one_thread_one_escalation(db, s
         (AlertKind.NO_SIGNAL_AFTER_FALL, fall_id),
     ]
     assert {a.escalation_level for a in alerts} == {EscalationTier.ADMINS}  # the silence came along
-    with db.write() as s:  # the nurse acknowledges the fall
+    with db.session() as s:  # the API shows staff which incident each alert is of
+        assert [a.incident_id for a in alerts_service.describe(s, alerts)] == [fall_id, fall_id]
+    with db.write() as s:  # the nurse acknowledges the fall: the incident, in one go
         alerts_service.acknowledge(s, alert_id=fall_id, actor="nina", note="on my way")
+    with db.session() as s:
+        assert {s.get(Alert, a.id).status for a in alerts} == {AlertStatus.ACKNOWLEDGED}
+        (trail_note,) = [
+            e.details["note"] for e in alerts_repo.audit_trail(s, alerts[1].id) if e.action == "acknowledged"
+        ]
+        assert trail_note == f"with alert {fall_id} of the same incident: on my way"
 
     with db.write() as s:  # the escalation steps were queued at the times given: send everything now
         s.execute(update(WebhookDelivery).values(next_attempt_at=utcnow()))
@@ -144,6 +153,7 @@ def test_a_fall_and_its_silence_are_one_incident_one_thread_one_escalation(db, s
             (EventType.ALERT_RENOTIFIED, fall_id),
             (EventType.ALERT_ESCALATED, fall_id),
             (EventType.ALERT_ACKNOWLEDGED, fall_id),
+            (EventType.ALERT_ACKNOWLEDGED, silence_id),
         ]
     )
     assert {r["payload"]["data"]["incident_id"] for r in hook.verified()} == {fall_id}

@@ -34,6 +34,9 @@ class AlertOut(BaseModel):
     resolve_note: str | None
     escalation_level: int = Field(description="Escalation steps taken: 0 none, 1 all staff on duty, 2 admins.")
     escalated_at: datetime | None
+    incident_id: int | None = Field(
+        default=None, description="The first alert of its incident (its own id for the first): one event, one thread."
+    )
     patient_name: str = ""
     patient_room: str = ""
     patient_timezone: str = "UTC"

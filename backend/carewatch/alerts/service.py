@@ -204,16 +204,27 @@ def _locked(session: Session, alert_id: int) -> Alert:
 
 
 def acknowledge(session: Session, *, alert_id: int, actor: str, note: str | None) -> Alert:
-    """open → acknowledged (who, when, note), and the follow-up to the relatives who were told of it;
-    :class:`ConflictError` from any other status."""
+    """open → acknowledged (who, when, note), with the other open alerts of its incident (one event, one
+    acknowledgement), and the follow-up to those who were told of it; :class:`ConflictError` from any
+    other status."""
     alert = _locked(session, alert_id)
     if alert.status != AlertStatus.OPEN:
         raise ConflictError(f"alert is {alert.status}, only open alerts can be acknowledged")
     now = utcnow()
     alerts_repo.mark_acknowledged(session, alert, actor, note, now)
-    webhooks_service.queue_follow_ups(session, alert=alert, event=EventType.ALERT_ACKNOWLEDGED, now=now, actor=actor)
+    also = alerts_repo.incident_alerts(session, alert, statuses=(AlertStatus.OPEN,))
+    for other in also:
+        alerts_repo.mark_acknowledged(session, other, actor, _with_incident(alert, note), now)
+    webhooks_service.queue_follow_ups(
+        session, alert=alert, event=EventType.ALERT_ACKNOWLEDGED, now=now, actor=actor, also=also
+    )
     session.commit()
     return alert
+
+
+def _with_incident(alert: Alert, note: str | None) -> str:
+    """The note of an alert acknowledged or resolved with the one ``alert`` of its incident."""
+    return f"with alert {alert.id} of the same incident" + (f": {note}" if note else "")
 
 
 def resolve(session: Session, *, alert_id: int, actor: str, note: str | None) -> Alert:
@@ -234,9 +245,15 @@ def resolve_automatically(session: Session, *, alert: Alert, reason: str) -> Non
 
 
 def _resolved(session: Session, alert: Alert, actor: str, note: str | None) -> None:
+    """Resolve ``alert`` with the other unresolved alerts of its incident, and tell who was told of them."""
     now = utcnow()
     alerts_repo.mark_resolved(session, alert, actor, note, now)
-    webhooks_service.queue_follow_ups(session, alert=alert, event=EventType.ALERT_RESOLVED, now=now, actor=actor)
+    also = alerts_repo.incident_alerts(session, alert, statuses=(AlertStatus.OPEN, AlertStatus.ACKNOWLEDGED))
+    for other in also:
+        alerts_repo.mark_resolved(session, other, actor, _with_incident(alert, note), now)
+    webhooks_service.queue_follow_ups(
+        session, alert=alert, event=EventType.ALERT_RESOLVED, now=now, actor=actor, also=also
+    )
 
 
 def escalate(session: Session, *, alert: Alert, now: datetime, settings: WebhookSettings) -> None:
