@@ -278,8 +278,9 @@ def test_stillness_and_captures_use_the_frames_that_arrived(client, world, db, b
     doc = r.json()["calibration"]["document"]
     np.testing.assert_allclose(doc["zero_counts"], board.zero_counts, atol=0.8)
     np.testing.assert_allclose(doc["counts_per_mps2"], board.counts_per_mps2, rtol=0.005)
+    # the board is assigned to a patient and was turned over seconds ago: a quick offset waits for 30 s of rest
     r = client.post(f"{dev}/calibrations/still", headers=a, json={"up": "-z", "seconds": 3})
-    assert r.status_code == 201, r.text
+    assert "wait 30 s" in _refusal(r, "worn")["detail"]
 
 
 def _refusal(r, code):
@@ -340,3 +341,69 @@ def test_refusals_name_the_real_reason(client, world, db, board, device_id, cloc
     _stream(db, device_id, [(still()[:130], 0.0, ())], now=clock.now, start_seq=20_000)
     body = _refusal(client.get(f"{dev}/stillness", headers=a), "long_gap")
     assert "no samples for 1.2 s of the last 2 s" in body["detail"]
+
+
+# --- the capture must show the axis it claims; a worn or tilted board is refused (issue 23, item 5) ---------
+
+
+def _tilted(board, o, rng, deg, seconds=4.0):
+    up = _axis(o)
+    other = np.roll(up, 1)
+    t = np.radians(deg)
+    force = np.tile(STANDARD_GRAVITY_MPS2 * (np.cos(t) * up + np.sin(t) * other), (int(seconds * FS), 2, 1))
+    return board.to_counts(force, rng)
+
+
+def test_a_capture_must_show_the_axis_it_claims(client, world, board, device_id):
+    a = world["h"]["admin"]
+    rng = np.random.default_rng(11)
+    sess = client.post(f"{V}/devices/{device_id}/calibration-sessions", headers=a).json()
+    base = f"{V}/devices/{device_id}/calibration-sessions/{sess['id']}"
+    flat = _csv(_at_rest(board, "+z", rng))  # lying flat, z up, but labelled +x
+    body = _refusal(client.post(f"{base}/captures/+x/upload", headers=a, files={"file": ("x.csv", flat)}), "wrong_axis")
+    assert body["field"] == "orientation" and body["shows"] == "+z"
+    assert "this capture has z up, not +x: turn the board so that its x axis points up" in body["detail"]
+    upside_down = _csv(_at_rest(board, "+x", rng))
+    body = _refusal(
+        client.post(f"{base}/captures/-x/upload", headers=a, files={"file": ("x.csv", upside_down)}), "wrong_axis"
+    )
+    assert "has x up, not -x: turn the board so that its x axis points down" in body["detail"]
+    assert client.get(base, headers=a).json()["captures"] == {}  # nothing recorded
+    r = client.post(
+        f"{base}/captures/+x/upload", headers=a, files={"file": ("x.csv", _csv(_at_rest(board, "+x", rng)))}
+    )
+    assert r.status_code == 200 and r.json()["captures"]["+x"]["still"], r.text
+    # the quick offset is checked the same way
+    body = _refusal(
+        client.post(
+            f"{V}/devices/{device_id}/calibrations/still/upload",
+            headers=a,
+            data={"up": "+x"},
+            files={"file": ("z.csv", flat)},
+        ),
+        "wrong_axis",
+    )
+    assert body["field"] == "up"
+
+
+def test_quick_offsets_refuse_a_worn_tilted_board(client, world, db, board, device_id, clock):
+    a = world["h"]["admin"]
+    rng = np.random.default_rng(12)
+    url = f"{V}/devices/{device_id}/calibrations"
+    # the patient walked until 5 s ago, then sat still with the board tilted 5°
+    walk = _at_rest(board, "+z", rng, seconds=20, shake=True)
+    sit = _tilted(board, "+z", rng, 5.0, seconds=5)
+    _stream(db, device_id, [(walk, 0.0, ()), (sit, 0.0, ())], now=clock.now)
+    body = _refusal(client.post(f"{url}/still", headers=a, json={"up": "+z", "seconds": 4}), "tilted")
+    assert "tilted 5° from z up" in body["detail"] and body["field"] == "up"
+    # level, but the board is assigned to the patient and moved in the 30 s before: being worn
+    clock.advance(5)
+    _stream(db, device_id, [(_at_rest(board, "+z", rng, seconds=5), 0.0, ())], now=clock.now, start_seq=10_000)
+    body = _refusal(client.post(f"{url}/still", headers=a, json={"up": "+z", "seconds": 4}), "worn")
+    assert "assigned to a patient and moved" in body["detail"] and "take it off the patient" in body["detail"]
+    assert client.get(url, headers=a).json() == []  # no version stored
+    # off the patient and at rest on a table for 40 s: accepted
+    clock.advance(40)
+    _stream(db, device_id, [(_at_rest(board, "+z", rng, seconds=40), 0.0, ())], now=clock.now, start_seq=20_000)
+    r = client.post(f"{url}/still", headers=a, json={"up": "+z", "seconds": 4})
+    assert r.status_code == 201, r.text

@@ -120,12 +120,23 @@ def test_six_position_wizard_on_a_lossy_live_board(live_site, page):
     assert "of the samples of the last 3 s arrived" in text and "No frames" not in text, text
     page.click("#capture")
     page.wait_for_selector(".toast:has-text('Capture refused: only')", timeout=10000)
+    assert "+x not captured. Refused: only" in page.inner_text("#capture-refusal")  # stays until the next try
     shot(page, "calibration-poor-reception", full_page=False)
     # the demo's radio (2 % lost): the board is in the admin's hands, so it is "moving"
     board.loss_rate = 0.02
     assert "moving" in _indicator(page, "0", 20000)
     for orientation in ORIENTATIONS:
         assert orientation in page.inner_text("#instruction")
+        if orientation == ORIENTATIONS[0]:
+            # laid flat with z up, though the wizard asks for x up: refused, and the page says which way to turn it
+            board.pose("+z")
+            _indicator(page, "1")
+            page.click("#capture")
+            refusal = page.wait_for_selector("#capture-refusal:has-text('z up')", timeout=15000).inner_text()
+            assert "this capture has z up, not +x: turn the board so that its x axis points up" in refusal, refusal
+            assert page.locator(f"li.step.done[data-orientation='{orientation}']").count() == 0
+            board.handle()
+            _indicator(page, "0")
         board.pose(orientation)
         text = _indicator(page, "1")
         assert "still" in text and "No frames" not in text

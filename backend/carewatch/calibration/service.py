@@ -132,6 +132,101 @@ def recent_counts(session: Session, device: Device, seconds: float, end_at: date
     return Samples(counts[:, : 3 * n_acc].reshape(len(index), n_acc, 3), index, span, source)
 
 
+AXIS_SHARE = 0.9
+"""Least share of |g| the claimed up axis must carry, with its sign, under the board's nominal gains."""
+MAX_TILT_DEG = 3.0
+"""Largest tilt from the claimed up axis a quick offset capture may have (under the current calibration), °."""
+WORN_LOOKBACK_S = 30.0
+"""How far before a quick offset capture the frames of a board assigned to a patient must show no movement, s
+(not in the six-position procedure, whose board is turned between positions)."""
+
+
+def _axis_words(o: str) -> str:
+    return f"{o[1]} {'up' if o[0] == '+' else 'down'}"
+
+
+def _gravity(cap: StillCapture, cal: Calibration) -> np.ndarray:
+    """The mean gravity vector of the capture over the board's sensors, m/s², under ``cal``."""
+    n = len(cap.mean_counts) // 3
+    return counts_to_mps2(cap.mean_counts.reshape(1, n, 3), cal).reshape(n, 3).mean(axis=0)
+
+
+def refuse_wrong_axis(cap: StillCapture, device: Device, claimed: str, *, field: str) -> None:
+    """A capture whose gravity does not lie mostly along the claimed axis (nominal gains) is refused."""
+    nominal = device.spec.nominal_calibration(sampling_hz=device.sampling_hz)
+    g = _gravity(cap, nominal)
+    norm = float(np.linalg.norm(g))
+    if not np.isfinite(norm) or norm == 0:
+        return
+    k = "xyz".index(claimed[1])
+    share = (1.0 if claimed[0] == "+" else -1.0) * float(g[k]) / norm
+    if share >= AXIS_SHARE:
+        return
+    j = int(np.argmax(np.abs(g)))
+    shown = f"{'+' if g[j] > 0 else '-'}{'xyz'[j]}"
+    if shown == claimed:  # dominant, yet short of the share: tilted far from the axis
+        seen = f"its {claimed[1]} axis tilted {np.degrees(np.arccos(np.clip(share, -1, 1))):.0f}° from up"
+    else:
+        seen = f"{shown[1]} {'up' if shown[0] == '+' else 'down'}"
+    raise CaptureRefused(
+        "wrong_axis",
+        f"this capture has {seen}, not {claimed}: turn the board so that its {claimed[1]} axis points "
+        f"{'up' if claimed[0] == '+' else 'down'}, lay it flat and still, and capture again",
+        field=field,
+        claimed=claimed,
+        shows=shown,
+        axis_share=round(share, 3),
+    )
+
+
+def refuse_tilted(cap: StillCapture, prior: Calibration, claimed: str, *, field: str) -> None:
+    """A quick offset capture more than :data:`MAX_TILT_DEG` from the claimed axis is refused."""
+    g = _gravity(cap, prior)
+    norm = float(np.linalg.norm(g))
+    if not np.isfinite(norm) or norm == 0:
+        return
+    k = "xyz".index(claimed[1])
+    cos = (1.0 if claimed[0] == "+" else -1.0) * float(g[k]) / norm
+    tilt = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    if tilt > MAX_TILT_DEG:
+        raise CaptureRefused(
+            "tilted",
+            f"the board is tilted {tilt:.0f}° from {_axis_words(claimed)} (at most {MAX_TILT_DEG:g}° allowed): "
+            "take it off the patient, lay it flat on a level table and capture again; if it is level, "
+            "its offsets have drifted too far for a quick offset, so run the six-position calibration",
+            field=field,
+            tilt_deg=round(tilt, 1),
+        )
+
+
+def refuse_if_worn(session: Session, device: Device, samples: Samples, prior: Calibration) -> None:
+    """A board assigned to a patient whose frames of the minute before the capture show movement is refused."""
+    if samples.source.get("source") != "frames":
+        return
+    assignment = devices_repo.current_assignments(session, [device.id]).get(device.id)
+    if assignment is None:
+        return
+    start = datetime.fromisoformat(samples.source["start_at"])
+    frames = ingest_repo.load_frames(session, device.id, start - timedelta(seconds=WORN_LOOKBACK_S), start)
+    if len(frames.t) < 2:
+        return
+    n_acc = device.spec.accelerometers
+    counts = frames.counts[:, : 3 * n_acc].reshape(len(frames.t), n_acc, 3)
+    before = capture_still(
+        counts, device.sampling_hz, prior=prior, min_duration_s=0.0, min_coverage=0.0, max_gap_s=float("inf")
+    )
+    if before.verdict == "moved":
+        raise CaptureRefused(
+            "worn",
+            f"the board is assigned to a patient and moved in the 30 s before this capture (spread "
+            f"{before.max_spread_mps2:.2f} m/s²): it is probably being worn; take it off the patient, lay it "
+            "flat and still on a table, wait 30 s and capture again",
+            field="device_id",
+            patient_id=assignment.patient_id,
+            max_spread_mps2=round(before.max_spread_mps2, 4),
+        )
+
+
 def refuse_unless_judged(cap: StillCapture, samples: Samples) -> None:
     """A capture whose samples cannot say whether the board was still is refused (nothing recorded)."""
     if cap.verdict in DATA_VERDICTS:
@@ -321,8 +416,14 @@ def _still_version(
     refuse_unless_judged(cap, samples)
     if not cap.still:
         raise CaptureRefused(
-            cap.verdict, cap.reason, max_spread_mps2=round(cap.max_spread_mps2, 4), coverage=round(cap.coverage, 3)
+            cap.verdict,
+            f"{cap.reason}; hold nothing and let the board lie still, then capture again",
+            max_spread_mps2=round(cap.max_spread_mps2, 4),
+            coverage=round(cap.coverage, 3),
         )
+    refuse_wrong_axis(cap, device, up, field="up")
+    refuse_tilted(cap, prior, up, field="up")
+    refuse_if_worn(session, device, samples, prior)
     cal = fit_offsets_from_still(cap, up, prior)
     quality = {
         "method": "still",
@@ -471,6 +572,8 @@ def _record(
     prior, _ = current_calibration(session, device)
     cap = capture(samples, device, prior)
     refuse_unless_judged(cap, samples)  # too few samples: refused, an earlier capture is kept
+    if cap.still:  # a moving capture is kept as "not still"; a still one must show the axis it claims
+        refuse_wrong_axis(cap, device, orientation, field="orientation")
     doc = cap.to_json()
     if doc["max_spread_mps2"] != doc["max_spread_mps2"]:  # NaN is not JSON
         doc["max_spread_mps2"] = None

@@ -88,6 +88,11 @@ export async function render(main, { params }) {
     } catch (e) { toast(e.message, "error", 8000); }
   }
 
+  // A refused capture says why in words, next to the button, until the next try (a toast alone is gone in 8 s).
+  let refusedCapture = null;  // { orientation, text } of the six-position capture last refused
+  const stillRefusal = h("p", { class: "error", id: "still-refusal", role: "alert", hidden: true });
+  const refusalText = e => (e.problem && e.problem.refusal ? `Refused: ${e.message}` : `Failed: ${e.message}`);
+
   function stopStill() { if (stillTimer) clearInterval(stillTimer); stillTimer = null; }
 
   function startPanel() {
@@ -103,17 +108,24 @@ export async function render(main, { params }) {
       h("p", { class: "muted" }, "Lay the board still with a known axis up; the offsets are fitted from its last 3 s of frames and the gains of the current calibration are kept."),
       h("div", { class: "toolbar" },
         h("label", {}, "Axis up", upSel),
-        h("button", { type: "button", class: "secondary", id: "still-offsets", onclick: stillOffsets }, "Fit offsets from a still recording")));
+        h("button", { type: "button", class: "secondary", id: "still-offsets", onclick: stillOffsets }, "Fit offsets from a still recording")),
+      stillRefusal);
   }
 
   const upSel = h("select", { id: "still-up" }, ORIENTATIONS.map(o => h("option", { value: o, selected: o === "+z" }, o)));
 
   async function stillOffsets() {
+    stillRefusal.hidden = true;
+    stillRefusal.textContent = "";
     try {
       const r = await api.stillOffsets(id, { up: upSel.value, seconds: CAPTURE_S, note: `offsets, ${upSel.value} up`, mount: wornSel.value });
       toast(`Stored as version ${r.calibration.version}`, "ok");
       await loadHistory();
-    } catch (e) { toast(`Could not fit offsets: ${e.message}`, "error", 8000); }
+    } catch (e) {
+      stillRefusal.textContent = `No new version stored. ${refusalText(e)}`;
+      stillRefusal.hidden = false;
+      toast(`Could not fit offsets: ${e.message}`, "error", 8000);
+    }
   }
 
   async function start() {
@@ -151,6 +163,8 @@ export async function render(main, { params }) {
         h("h3", { id: "instruction" }, `Step ${ORIENTATIONS.indexOf(sess.next) + 1} of 6 (${sess.next}): ${sess.instruction || sess.next}`),
         h("p", {}, "Keep your hands off the board while it is captured."),
         indicator, gravity,
+        refusedCapture && refusedCapture.orientation === sess.next
+          ? h("p", { class: "error", id: "capture-refusal", role: "alert" }, refusedCapture.text) : null,
         h("div", { class: "toolbar" }, capture, discard)));
       capture.addEventListener("click", () => doCapture(sess.next, capture));
       // While the board is silent the stillness check can only refuse (a 422 in the console every second):
@@ -206,12 +220,16 @@ export async function render(main, { params }) {
 
   async function doCapture(orientation, btn) {
     busy = true; btn.disabled = true; btn.textContent = "Capturing…";
+    refusedCapture = null;
     try {
       sess = await api.capture(id, sess.id, orientation, { seconds: CAPTURE_S });
       const cap = sess.captures[orientation];
       if (cap && !cap.still) toast(`${orientation} was not still (${cap.reason}); capture it again`, "error", 8000);
       else toast(`${orientation} captured`, "ok");
-    } catch (e) { toast(e.problem && e.problem.refusal ? `Capture refused: ${e.message}` : `Capture failed: ${e.message}`, "error", 8000); }
+    } catch (e) {
+      refusedCapture = { orientation, text: `${orientation} not captured. ${refusalText(e)}` };
+      toast(e.problem && e.problem.refusal ? `Capture refused: ${e.message}` : `Capture failed: ${e.message}`, "error", 8000);
+    }
     busy = false;
     draw();
   }
