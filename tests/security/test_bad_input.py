@@ -467,13 +467,15 @@ def _lying_still(site, device_id, gravity_axis: int):
 
 
 def test_still_capture_with_another_axis_up_is_refused_naming_the_axis(site, registered):
-    """The board lies on its side (gravity on x) while the capture says +z up: z would get an offset of
-    341.5 counts (−1 g); refused, nothing stored.  The same frames with the right axis are accepted."""
+    """The board lies on its side (gravity on x) while the capture says +z up (z would get an offset of
+    341.5 counts, −1 g): refused naming the axis it shows, nothing stored.  The same frames with the right
+    axis are accepted."""
     end = _lying_still(site, registered["device1"], gravity_axis=0)
     url = site.api(f"/devices/{registered['device1']}/calibrations")
     r = site.http.post(f"{url}/still", headers=site.h["admin"], json={"up": "+z", "end_at": end.isoformat()})
-    body = problem(r, 422, "zero_counts.a1x")  # x reads +1 g where the capture expects 0
-    assert "a1z 341.5 counts (-1.00 g)" in body["detail"] and "a2z 341.5 counts" in body["detail"]
+    body = problem(r, 422, "up")  # x reads +1 g where the capture expects z: refused before any fit
+    assert body["refusal"] == "wrong_axis" and body["errors"][0]["loc"] == ["up"]
+    assert "this capture has x up, not +z: turn the board so that its z axis points up" in body["detail"]
     assert site.http.get(url, headers=site.h["admin"]).json() == []
     r = site.http.post(f"{url}/still", headers=site.h["admin"], json={"up": "+x", "end_at": end.isoformat()})
     assert r.status_code == 201, r.text

@@ -66,10 +66,13 @@ class CaptureRefused(RefusedError):
 
     ``refusal`` is a code (``no_frames``, ``stale``, ``too_short``, ``long_gap``,
     ``low_coverage``, ``moved``); ``detail`` says the same in words; figures
-    such as ``coverage``, ``longest_gap_s``, ``silent_s`` are extension members.
+    such as ``coverage``, ``longest_gap_s``, ``silent_s`` are extension members.  A refusal about one
+    field of the request (``wrong_axis``, ``tilted``, ``worn``) names it in ``field`` and in ``errors``.
     """
 
     def __init__(self, refusal: str, detail: str, **figures: object) -> None:
+        if isinstance(field := figures.get("field"), str):  # named like a validation error's field, too
+            figures["errors"] = [{"loc": [field], "msg": detail}]
         super().__init__(detail, problem_type=PROBLEM_TYPE, refusal=refusal, **figures)
         self.refusal = refusal
 
