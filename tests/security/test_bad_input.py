@@ -260,7 +260,7 @@ def _calendar_probes():
         # an end before its start, a range too long
         ("GET", "/patients/{p1}/speed?start=2026-01-02T00:00:00Z&end=2026-01-01T00:00:00Z", None, "start"),
         ("GET", "/patients/{p1}/acceleration?start=2026-01-01T00:00:00Z&end=2026-01-01T02:00:00Z", None, "range"),
-        ("GET", "/patients/{p1}/daily?from=2026-01-02&to=2026-01-01", None, "from"),
+        ("GET", "/patients/{p1}/daily?from=2026-01-02&to=2026-01-01", None, "to"),  # the last day is the one to change
         ("GET", "/devices/{device}/gaps?start=2026-01-02T00:00:00Z&end=2026-01-01T00:00:00Z", None, "start"),
     ]
     return probes
