@@ -202,7 +202,9 @@ def mail_relay(request: Request, user: CurrentUser) -> MailRelayOut:
 
 Token = Annotated[str, Query(max_length=200, description="The signed token of the e-mail's link.")]
 LINK_PAGE: dict[int | str, dict[str, Any]] = {
-    200: {"content": {"text/html": {}}, "description": "A page saying what the link did or will do"}
+    200: {"content": {"text/html": {}}, "description": "A page saying what the link did or will do"},
+    404: {"content": {"text/html": {}}, "description": "A page saying the link is not valid (mistyped or cut short)"},
+    410: {"content": {"text/html": {}}, "description": "A page saying the link has expired and how to get a new one"},
 }
 
 
