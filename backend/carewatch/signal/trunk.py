@@ -32,6 +32,7 @@ from scipy.signal import butter, find_peaks, sosfiltfilt
 
 from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.windows import drop_short_runs, mask_from_runs, moving_mean, window_samples
+from carewatch.signal.zupt import skew_matrices
 
 
 class SteadyWalkBias(Algorithm):
@@ -263,17 +264,6 @@ class StepSpeed(Algorithm):
         return self
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrices (n, 3, 3) of vectors (n, 3)."""
-    z = np.zeros(len(v))
-    rows = [
-        np.stack([z, -v[:, 2], v[:, 1]], axis=-1),
-        np.stack([v[:, 2], z, -v[:, 0]], axis=-1),
-        np.stack([-v[:, 1], v[:, 0], z], axis=-1),
-    ]
-    return np.stack(rows, axis=1)
-
-
 def lever_arm_force(
     linear_mps2: np.ndarray, gyro_radps: np.ndarray, sampling_hz: float, *, min_rate_radps: float = 1.0
 ) -> np.ndarray:
@@ -300,7 +290,7 @@ def lever_arm_force(
     fast = np.linalg.norm(gyro_radps, axis=1) > min_rate_radps
     if fast.sum() < 10:
         return np.zeros_like(linear_mps2)
-    rate = _skew(gyro_radps)
-    design = _skew(np.gradient(gyro_radps, 1.0 / sampling_hz, axis=0)) + rate @ rate
+    rate = skew_matrices(gyro_radps)
+    design = skew_matrices(np.gradient(gyro_radps, 1.0 / sampling_hz, axis=0)) + rate @ rate
     lever, *_ = np.linalg.lstsq(design[fast].reshape(-1, 3), linear_mps2[fast].reshape(-1), rcond=None)
     return design @ lever

@@ -282,14 +282,20 @@ def _yaw_matrix(heading_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def skew_matrices(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices ``[v×]`` (n, 3, 3) of vectors (n, 3)."""
+    k = np.zeros((len(v), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return k
+
+
 def rotation_vector_matrices(phi: np.ndarray) -> np.ndarray:
     """Rotation matrices (n, 3, 3) of rotation vectors (n, 3), rad: Rodrigues' formula, vectorised."""
     angle = np.linalg.norm(phi, axis=1)
     small = angle < 1e-9
     safe = np.where(small, 1.0, angle)
-    k = np.zeros((len(phi), 3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -phi[:, 2], phi[:, 1], -phi[:, 0]
-    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = phi[:, 2], -phi[:, 1], phi[:, 0]
+    k = skew_matrices(phi)
     a = np.where(small, 1.0, np.sin(safe) / safe)[:, None, None]
     b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)[:, None, None]
     return np.eye(3) + a * k + b * (k @ k)
