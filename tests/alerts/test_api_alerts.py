@@ -126,8 +126,9 @@ def test_snoozes(client, world, alerts, db):
         f"{V}/patients/{world['p1']}/snoozes", headers=h["nurse"], json={"kind": "fall", "minutes": 5, "scope": "both"}
     )
     assert r.status_code == 201 and r.json()["scope"] == "both"
-    kinds = [s["kind"] for s in client.get(f"{V}/patients/{world['p1']}/snoozes", headers=h["rel1"]).json()]
+    kinds = [s["kind"] for s in client.get(f"{V}/patients/{world['p1']}/snoozes", headers=h["nurse"]).json()]
     assert kinds == ["fall", "wandering"]
+    assert_problem(client.get(f"{V}/patients/{world['p1']}/snoozes", headers=h["rel1"]), 403)  # staff only
     # a new fall alert for p1 is recorded but not notified while the relatives' notifications are snoozed
     new = _raise(db, world["p1"], kind="fall", severity="critical", minutes_ago=200)
     assert client.get(f"{V}/alerts/{new}", headers=h["nurse"]).json()["notify"] is False
@@ -167,7 +168,8 @@ def test_webhook_subscriptions_end_to_end(client, world, db, receiver):
     )
     assert r.status_code == 201
     sub = r.json()
-    assert sub["secret"].startswith("whsec_") and sub["created_by"] == "rel1"
+    assert sub["secret"].startswith("whsec_") and sub["created_by"] == sub["owner_name"]  # no login name
+    assert client.get(f"{V}/webhooks/{sub['id']}", headers=h["admin"]).json()["created_by"] == "rel1"
     listed = client.get(f"{V}/patients/{p1}/webhooks", headers=h["rel1"]).json()
     assert [s["id"] for s in listed] == [sub["id"]] and "secret" not in listed[0]
     assert [s["id"] for s in client.get(f"{V}/webhooks", headers=h["admin"]).json()] == [sub["id"]]

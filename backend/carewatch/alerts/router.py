@@ -139,10 +139,10 @@ def snooze_alert(alert_id: AlertId, body: SnoozeIn, staff: StaffUser, session: W
 @router.get(
     "/patients/{patient_id}/snoozes",
     response_model=list[SnoozeOut],
-    responses=responses(404),
-    summary="Snoozes in force for the patient",
+    responses=responses(403, 404),
+    summary="Snoozes in force for the patient (staff; a relative's own patient answers 403)",
 )
-def list_snoozes(patient: VisiblePatient, session: SessionDep) -> list[SnoozeOut]:
+def list_snoozes(patient: VisiblePatient, staff: StaffUser, session: SessionDep) -> list[SnoozeOut]:
     return [service.describe_snooze(session, s) for s in service.snoozes_in_force(session, patient_id=patient.id)]
 
 

@@ -35,8 +35,9 @@ router = APIRouter(tags=["webhooks"], responses=responses(401))
 SubId = Annotated[int, Path(ge=1, le=2**31 - 1)]
 
 
-def _created(session: Session, new: webhook_service.NewSecret) -> SubscriptionCreated:
-    return SubscriptionCreated(**webhook_service.describe(session, new.subscription).model_dump(), secret=new.secret)
+def _created(session: Session, new: webhook_service.NewSecret, viewer: Principal) -> SubscriptionCreated:
+    shown = webhook_service.describe(session, new.subscription, viewer=viewer)
+    return SubscriptionCreated(**shown.model_dump(), secret=new.secret)
 
 
 @router.get(
@@ -45,7 +46,9 @@ def _created(session: Session, new: webhook_service.NewSecret) -> SubscriptionCr
     summary="Subscriptions I may see (a relative: every one they own, also those an admin made for them)",
 )
 def list_all(user: CurrentUser, session: SessionDep) -> list[SubscriptionOut]:
-    return webhook_service.describe_all(session, webhook_service.visible_subscriptions(session, viewer=user))
+    return webhook_service.describe_all(
+        session, webhook_service.visible_subscriptions(session, viewer=user), viewer=user
+    )
 
 
 @router.get(
@@ -56,7 +59,7 @@ def list_all(user: CurrentUser, session: SessionDep) -> list[SubscriptionOut]:
 )
 def list_of_patient(patient: VisiblePatient, user: CurrentUser, session: SessionDep) -> list[SubscriptionOut]:
     subs = webhook_service.subscriptions_of_patient(session, patient_id=patient.id, viewer=user)
-    return webhook_service.describe_all(session, subs)
+    return webhook_service.describe_all(session, subs, viewer=user)
 
 
 @router.post(
@@ -92,7 +95,7 @@ def create(
         for_user_id=body.for_user_id,
         viewer=user,
     )
-    return _created(session, new)
+    return _created(session, new, user)
 
 
 @router.get(
@@ -100,7 +103,7 @@ def create(
 )
 def get_one(subscription_id: SubId, user: CurrentUser, session: SessionDep) -> SubscriptionOut:
     sub = webhook_service.visible_subscription(session, subscription_id=subscription_id, viewer=user)
-    return webhook_service.describe(session, sub)
+    return webhook_service.describe(session, sub, viewer=user)
 
 
 @router.patch(
@@ -125,7 +128,7 @@ def update(
         changes=body,
         viewer=user,
     )
-    return webhook_service.describe(session, sub)
+    return webhook_service.describe(session, sub, viewer=user)
 
 
 @router.delete(
@@ -155,7 +158,7 @@ def rotate_secret(
         overlap_s=body.overlap_hours * 3600.0,
         viewer=user,
     )
-    return _created(session, new)
+    return _created(session, new, user)
 
 
 @router.post(

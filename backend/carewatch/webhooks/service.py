@@ -25,6 +25,7 @@ from carewatch.accounts.service import Principal
 from carewatch.alerts import repository as alerts_repo
 from carewatch.alerts.enums import AlertKind, Severity
 from carewatch.alerts.models import Alert
+from carewatch.alerts.visibility import STAFF
 from carewatch.errors import ConflictError, ForbiddenError, InputError, NotFoundError, ThrottledError
 from carewatch.patients import repository as patients_repo
 from carewatch.store.models import utcnow
@@ -397,8 +398,10 @@ class DeliveryLog:
     attempts: list[WebhookAttempt]
 
 
-def describe_all(session: Session, subs: Sequence[WebhookSubscription]) -> list[SubscriptionOut]:
-    """Subscriptions as the API shows them: quiet hours as one object, the owner by name (never username)."""
+def describe_all(session: Session, subs: Sequence[WebhookSubscription], *, viewer: Principal) -> list[SubscriptionOut]:
+    """Subscriptions as ``viewer`` sees them: quiet hours as one object, the owner by name (never username);
+    staff read who made each by login name, a relative reads their own name or ``care staff``, since a
+    login name shown to a relative tells a password guesser which account to try."""
     owners = accounts_repo.users_by_id(session, (s.owner_id for s in subs if s.owner_id is not None))
     out = []
     for sub in subs:
@@ -409,12 +412,19 @@ def describe_all(session: Session, subs: Sequence[WebhookSubscription]) -> list[
         )
         owner = owners.get(sub.owner_id) if sub.owner_id is not None else None
         name = None if owner is None else (owner.display_name or owner.role)
-        out.append(SubscriptionOut.model_validate(sub).model_copy(update={"quiet_hours": hours, "owner_name": name}))
+        made_by = sub.created_by
+        if not viewer.is_staff:
+            made_by = (name or STAFF) if sub.created_by == viewer.username else STAFF
+        out.append(
+            SubscriptionOut.model_validate(sub).model_copy(
+                update={"quiet_hours": hours, "owner_name": name, "created_by": made_by}
+            )
+        )
     return out
 
 
-def describe(session: Session, sub: WebhookSubscription) -> SubscriptionOut:
-    return describe_all(session, [sub])[0]
+def describe(session: Session, sub: WebhookSubscription, *, viewer: Principal) -> SubscriptionOut:
+    return describe_all(session, [sub], viewer=viewer)[0]
 
 
 def _may_manage(viewer: Principal) -> None:
