@@ -7,8 +7,13 @@ then IDNA for the host: ``http://９３.１８４.２１６.３４/`` is
 ``http://93.184.216.34/``), and every address its host resolves to must be
 globally routable (:attr:`ipaddress.IPv4Address.is_global`), also after
 unwrapping the IPv6 forms that carry an IPv4 address (IPv4-mapped, 6to4,
-NAT64, Teredo).  The check runs at subscription time and again before each
-attempt; its messages never reveal what a name resolved to.
+well-known NAT64, Teredo).  The IPv6 ranges that only ever carry an IPv4
+address inside a site — IPv4-compatible ``::/96``, IPv4-translated
+``::ffff:0:0:0/96``, local-use NAT64 ``64:ff9b:1::/48`` (whose prefix
+length, and so where the IPv4 address sits, is the site's choice) — are
+refused whatever they carry: Python's ``is_global`` calls them global.  The
+check runs at subscription time and again before each attempt; its messages
+never reveal what a name resolved to.
 """
 
 from __future__ import annotations
@@ -22,6 +27,11 @@ from carewatch.errors import InputError
 
 SIX_TO_FOUR = ipaddress.ip_network("2002::/16")
 NAT64 = ipaddress.ip_network("64:ff9b::/96")
+SITE_ONLY = (
+    ipaddress.ip_network("::/96"),  # IPv4-compatible (deprecated, RFC 4291)
+    ipaddress.ip_network("::ffff:0:0:0/96"),  # IPv4-translated (RFC 2765)
+    ipaddress.ip_network("64:ff9b:1::/48"),  # local-use NAT64 (RFC 8215)
+)
 
 
 def _embedded_ipv4(ip: ipaddress.IPv6Address) -> list[ipaddress.IPv4Address]:
@@ -41,6 +51,8 @@ def _embedded_ipv4(ip: ipaddress.IPv6Address) -> list[ipaddress.IPv4Address]:
 def is_global_address(address: str) -> bool:
     """Whether ``address`` (and every IPv4 address it embeds) is globally routable."""
     ip = ipaddress.ip_address(address.split("%", 1)[0])
+    if isinstance(ip, ipaddress.IPv6Address) and any(ip in net for net in SITE_ONLY):
+        return False
     candidates = [ip] + (_embedded_ipv4(ip) if isinstance(ip, ipaddress.IPv6Address) else [])
     return all(candidate.is_global and not candidate.is_multicast for candidate in candidates)
 
@@ -86,6 +98,7 @@ def check_host(host: str, port: int, *, allow_private: bool) -> None:
     targets are allowed): the check of a webhook's host and of a notification channel's server."""
     if allow_private:
         return
+    host = host.removeprefix("[").removesuffix("]")  # an IPv6 literal as some Apprise plugins name it
     try:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except (socket.gaierror, UnicodeError):
