@@ -32,7 +32,7 @@ from carewatch.behaviour.rules import Candidate
 from carewatch.errors import InputError
 from carewatch.store.db import Database
 from carewatch.store.models import utcnow
-from carewatch.webhooks import channels, relay, secrets
+from carewatch.webhooks import channels, egress, relay, secrets
 from carewatch.webhooks import repository as webhooks_repo
 from carewatch.webhooks import service as webhooks_service
 from carewatch.webhooks.enums import Channel, DeliveryStatus
@@ -139,6 +139,7 @@ class Dispatcher:
         self.client = httpx.Client(
             timeout=self.settings.timeout_s,
             follow_redirects=False,
+            trust_env=False,  # no HTTP(S)_PROXY: the connection goes to the address checked, not a proxy's
             limits=httpx.Limits(max_connections=self.settings.concurrency),
         )
         self.pool = ThreadPoolExecutor(self.settings.concurrency, thread_name_prefix="webhook")
@@ -188,18 +189,23 @@ class Dispatcher:
     def _attempt(self, job: Job) -> None:
         started = utcnow()
         t0 = time.perf_counter()
-        try:
-            if isinstance(job.target, ChannelTarget):
-                outcome = self._notify(job.target, job.body)
-            elif isinstance(job.target, EmailTarget):
-                outcome = self._mail(job.target, job.message_id, job.body)
-            else:
-                outcome = self._post(job.target, job.message_id, job.body, started)
-        except InputError as exc:
-            outcome = Outcome(False, error=f"refused target: {exc}")
-        except Exception as exc:
-            log.exception("delivery %s: unexpected error", job.delivery_id)
-            outcome = Outcome(False, error=f"{type(exc).__name__}: {exc}")
+        # the site's mail relay is the operator's, not held to the private-target rule
+        checked = not self.settings.allow_private_targets and not isinstance(job.target, EmailTarget)
+        with egress.checked_connections(enabled=checked) as connections:
+            try:
+                if isinstance(job.target, ChannelTarget):
+                    outcome = self._notify(job.target, job.body)
+                elif isinstance(job.target, EmailTarget):
+                    outcome = self._mail(job.target, job.message_id, job.body)
+                else:
+                    outcome = self._post(job.target, job.message_id, job.body, started)
+            except InputError as exc:
+                outcome = Outcome(False, error=f"refused target: {exc}")
+            except Exception as exc:
+                log.exception("delivery %s: unexpected error", job.delivery_id)
+                outcome = Outcome(False, error=f"{type(exc).__name__}: {exc}")
+        if connections.refused is not None:  # whatever the library made of it, the connection was refused
+            outcome = Outcome(False, error=f"refused target: {connections.refused} is not a public internet address")
         latency_ms = (time.perf_counter() - t0) * 1000.0
         self._record(job.delivery_id, started, latency_ms, outcome)
 
@@ -241,7 +247,10 @@ class Dispatcher:
         try:
             said = relay.send(mail, self.settings.mail)
         except (OSError, smtplib.SMTPException) as exc:
-            return Outcome(False, error=f"mail relay: {type(exc).__name__}: {exc}")
+            # what the relay said may name its host: the admins' to read (head), not the relative's
+            return Outcome(
+                False, error=f"mail relay: {type(exc).__name__}", head=str(exc)[: self.settings.response_head_bytes]
+            )
         return Outcome(True, head=said)
 
     def _record(self, delivery_id: int, started: datetime, latency_ms: float, outcome: Outcome) -> None:

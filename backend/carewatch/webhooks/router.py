@@ -13,14 +13,12 @@ from fastapi.responses import HTMLResponse
 from sqlalchemy.orm import Session
 
 from carewatch.accounts.dependencies import CurrentUser, Principal, VisiblePatient
-from carewatch.accounts.enums import Role
 from carewatch.api.deps import SessionDep, SettingsDep, WriteSessionDep
 from carewatch.api.problems import responses
 from carewatch.webhooks import pages
 from carewatch.webhooks import service as webhook_service
 from carewatch.webhooks.enums import TokenPurpose
 from carewatch.webhooks.schemas import (
-    AttemptOut,
     DeliveryOut,
     MailRelayOut,
     SecretRotation,
@@ -279,13 +277,7 @@ def deliveries(subscription_id: SubId, user: CurrentUser, session: SessionDep, l
             last_status_code=entry.delivery.last_status_code,
             created_at=entry.delivery.created_at,
             completed_at=entry.delivery.completed_at,
-            log=[_attempt_seen_by(user, AttemptOut.model_validate(a)) for a in entry.attempts],
+            log=entry.attempts,
         )
         for entry in log
     ]
-
-
-def _attempt_seen_by(user: Principal, attempt: AttemptOut) -> AttemptOut:
-    """Admins read the first bytes of the endpoint's answer; for anyone else a webhook must not be a way
-    to read what some server answers (status, latency and error say whether delivery works)."""
-    return attempt if user.role == Role.ADMIN else attempt.model_copy(update={"response_head": None})

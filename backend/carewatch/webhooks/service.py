@@ -29,11 +29,11 @@ from carewatch.alerts.visibility import STAFF
 from carewatch.errors import ConflictError, ForbiddenError, InputError, NotFoundError, ThrottledError
 from carewatch.patients import repository as patients_repo
 from carewatch.store.models import utcnow
-from carewatch.webhooks import channels, message, payload, quiet, relay, secrets, tokens
+from carewatch.webhooks import channels, message, payload, quiet, relay, secrets, tokens, visibility
 from carewatch.webhooks import repository as webhooks_repo
 from carewatch.webhooks.enums import STAFF_ONLY, Channel, EventType, FollowUp, LinkOutcome, TokenPurpose
-from carewatch.webhooks.models import WebhookAttempt, WebhookDelivery, WebhookSubscription
-from carewatch.webhooks.schemas import QuietHours, SubscriptionOut, SubscriptionUpdate
+from carewatch.webhooks.models import WebhookDelivery, WebhookSubscription
+from carewatch.webhooks.schemas import AttemptOut, QuietHours, SubscriptionOut, SubscriptionUpdate
 from carewatch.webhooks.settings import WebhookSettings
 from carewatch.webhooks.targets import check_target
 
@@ -392,10 +392,11 @@ class NewSecret:
 
 @dataclass(frozen=True)
 class DeliveryLog:
-    """A delivery and every attempt at it, oldest attempt first."""
+    """A delivery and every attempt at it, oldest attempt first, as the viewer may read them
+    (:mod:`carewatch.webhooks.visibility`)."""
 
     delivery: WebhookDelivery
-    attempts: list[WebhookAttempt]
+    attempts: list[AttemptOut]
 
 
 def describe_all(session: Session, subs: Sequence[WebhookSubscription], *, viewer: Principal) -> list[SubscriptionOut]:
@@ -699,9 +700,12 @@ def resend_confirmation(
 
 def delivery_log(session: Session, *, subscription_id: int, viewer: Principal, limit: int) -> list[DeliveryLog]:
     """The newest ``limit`` (1 … 1000) deliveries of a subscription ``viewer`` may see, with their attempts."""
-    visible_subscription(session, subscription_id=subscription_id, viewer=viewer)
+    sub = visible_subscription(session, subscription_id=subscription_id, viewer=viewer)
     limit = max(1, min(limit, MAX_DELIVERIES))
     return [
-        DeliveryLog(delivery, attempts)
+        DeliveryLog(
+            delivery,
+            [visibility.attempt_seen_by(viewer, AttemptOut.model_validate(a), url=sub.url) for a in attempts],
+        )
         for delivery, attempts in webhooks_repo.recent_deliveries(session, subscription_id, limit)
     ]

@@ -12,7 +12,8 @@ address inside a site — IPv4-compatible ``::/96``, IPv4-translated
 ``::ffff:0:0:0/96``, local-use NAT64 ``64:ff9b:1::/48`` (whose prefix
 length, and so where the IPv4 address sits, is the site's choice) — are
 refused whatever they carry: Python's ``is_global`` calls them global.  The
-check runs at subscription time and again before each attempt; its messages
+check runs at subscription time, again before each attempt and at every
+connection of an attempt (:mod:`carewatch.webhooks.egress`); its messages
 never reveal what a name resolved to.
 """
 
