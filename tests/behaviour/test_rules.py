@@ -18,7 +18,8 @@ from carewatch.windows.rows import row_of
 from carewatch.worker.analyse import analyse_window
 from tests.support.worker import T0
 
-PIPELINE = Pipeline()
+PIPELINE = Pipeline(heading="fused")
+"""The rules read the labels; the classic simulator's rigid trunk lets the pair see its circles (a real trunk does not)."""
 AUCKLAND = "Pacific/Auckland"  # UTC+13 in December: T0 (10:00 UTC) is 23:00 there
 
 

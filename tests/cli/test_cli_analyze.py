@@ -147,7 +147,7 @@ def test_analyze_sisfall_fall(tmp_path):
 
 @pytest.mark.slow
 def test_demo_analyze(tmp_path):
-    run = carewatch("demo-analyze", "--out-dir", str(tmp_path), "--scenarios", "fall", "lapping")
+    run = carewatch("demo-analyze", "--out-dir", str(tmp_path), "--scenarios", "fall", "lapping", "--board", "imu")
     assert run.returncode == 0, run.stderr
     assert (tmp_path / "fall-report.html").exists() and (tmp_path / "lapping-result.json").exists()
     assert "truth pattern lapping  estimated lapping" in run.stdout

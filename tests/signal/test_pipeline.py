@@ -24,21 +24,37 @@ def simulations():
 @pytest.mark.parametrize("gait", ["steps", "smooth"])
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_default_method_meets_the_accuracy_targets(simulations, scenario, gait):
+    """Speed, falls and stillness; travel labels from the turns the pair sees (no circle is claimed)."""
     sim = simulations[(scenario, gait)]
     result = Pipeline().run(sim.recording, sim.calibration)
     m = recording_metrics(sim.truth, result)
     assert m["speed_rmse_mps"] <= 0.06
     if m["bout_speed_rel_errors"]:
+        assert np.median(m["bout_speed_rel_errors"]) <= 0.08
+    if sim.truth.pattern == "lapping":
+        assert result.pattern.label != "lapping"  # a slow curve reads as straight: never a made-up circle
+    else:
+        assert m["pattern_hit"], (sim.truth.pattern, result.pattern)
+    assert m["falls_found"] == m["falls_total"]
+    assert m["false_falls"] == 0
+    assert m["still_agreement"] > 0.95
+
+
+@pytest.mark.parametrize("gait", ["steps", "smooth"])
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_fused_heading_draws_the_shapes_of_a_rigid_trunk(simulations, scenario, gait):
+    """The classic simulator's trunk is rigid and upright: there the walking constraint holds the heading
+    between turns and sees slow curves (on a real trunk it does not: ``test_pipeline_trunk.py``)."""
+    sim = simulations[(scenario, gait)]
+    result = Pipeline(heading="fused").run(sim.recording, sim.calibration)
+    m = recording_metrics(sim.truth, result)
+    if m["bout_speed_rel_errors"]:
         # The targets hold for corpus medians (carewatch bench accuracy);
         # single recordings get twice the shape margin.
-        assert np.median(m["bout_speed_rel_errors"]) <= 0.08
         assert np.median(m["bout_disparities"]) <= 0.02
     if m["whole_disparity"] is not None:
         assert m["whole_disparity"] <= 0.10
     assert m["pattern_hit"], (sim.truth.pattern, result.pattern)
-    assert m["falls_found"] == m["falls_total"]
-    assert m["false_falls"] == 0
-    assert m["still_agreement"] > 0.95
 
 
 def test_the_papers_heuristic_filter_loses_a_steady_walk(simulations):
@@ -171,11 +187,11 @@ HARD = [("sit", 602), ("sit", 1601), ("mixed", 803), ("lapping", 203), ("lie", 7
 
 
 @pytest.mark.parametrize("scenario,seed", HARD)
-def test_default_method_on_the_hard_variant(scenario, seed):
+def test_fused_heading_on_the_hard_variant(scenario, seed):
     """Turns before every leg, elliptic and single laps, posture changes straight
-    after walking, a board at any yaw and tilt (development seeds)."""
+    after walking, a board at any yaw and tilt (development seeds; a rigid trunk)."""
     sim = simulate(scenario, seed=seed, variant="hard")
-    result = Pipeline().run(sim.recording, sim.calibration)
+    result = Pipeline(heading="fused").run(sim.recording, sim.calibration)
     m = recording_metrics(sim.truth, result)
     assert m["speed_rmse_mps"] <= 0.06
     assert np.median(m["bout_speed_rel_errors"]) <= 0.08
@@ -185,7 +201,7 @@ def test_default_method_on_the_hard_variant(scenario, seed):
 
 
 def test_whole_walk_shapes_on_the_hard_variant():
-    """The heading is held through sitting, lying and getting up, turns on the spot and any board yaw.
+    """On a rigid trunk the fused heading is held through sitting, lying and getting up, turns on the spot and any board yaw.
 
     The target holds for the corpus median, as in ``carewatch bench accuracy``: over a
     two-minute random walk the walking constraint's heading error accrues (a lateral
@@ -196,7 +212,9 @@ def test_whole_walk_shapes_on_the_hard_variant():
     for scenario, seed in HARD:
         sim = simulate(scenario, seed=seed, variant="hard")
         disparities.append(
-            recording_metrics(sim.truth, Pipeline().run(sim.recording, sim.calibration))["whole_disparity"]
+            recording_metrics(sim.truth, Pipeline(heading="fused").run(sim.recording, sim.calibration))[
+                "whole_disparity"
+            ]
         )
     assert np.median(disparities) <= 0.05, disparities
     assert max(disparities) <= 0.25, disparities

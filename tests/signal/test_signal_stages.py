@@ -14,7 +14,13 @@ from carewatch.signal.baseline import (
 from carewatch.signal.calibration import clipped_samples, compensate_misalignment, counts_to_mps2
 from carewatch.signal.gravity import interpolate_between_runs, level_frame_components, track_gravity
 from carewatch.signal.noise import NoiseAccumulator
-from carewatch.signal.rotation import FusedYawRate, angular_acceleration, walking_axis_rad, yaw_rate_beta
+from carewatch.signal.rotation import (
+    FusedYawRate,
+    TurnYawRate,
+    angular_acceleration,
+    walking_axis_rad,
+    yaw_rate_beta,
+)
 from carewatch.signal.stillness import StillnessDetector
 from carewatch.signal.types import Calibration
 from carewatch.signal.windows import drop_short_runs, mask_from_runs, runs
@@ -208,6 +214,28 @@ def test_fused_yaw_rate_uses_the_walking_direction_on_a_circle():
     assert abs(heading[-1] - true_heading[-1]) < 0.15
     beta_only = integrate(yaw_rate_beta(beta, no_rotation, FS), FS)
     assert abs(beta_only[-1] - true_heading[-1]) > abs(heading[-1] - true_heading[-1])
+
+
+def test_turn_yaw_rate_keeps_the_turns_and_walks_straight_between_them():
+    """A 40 s walk with a U-turn at 15 s and a corner at 30 s; beta with the 10-bit pair's noise (one
+    count of the difference is 0.57 rad/s² at 0.1 m: 0.23 rad/s² of quantisation) and an offset, and the
+    trunk's yaw sway at stride rate: the turns keep their angles, the legs between them hold their heading."""
+    t = np.arange(int(40 * FS)) / FS
+    psi = yaw_profile(t, 15.0, 2.5, np.pi) + yaw_profile(t, 30.0, 1.5, -np.pi / 2)
+    sway = np.deg2rad(4.0) * np.sin(2 * np.pi * 0.9 * t) * smooth_step(t, 2.0, 1.0)
+    omega_true = np.gradient(psi + sway, 1 / FS)
+    beta = np.gradient(omega_true, 1 / FS) + RNG.normal(0, 0.3, len(t)) + 0.05
+    resting = t < 2.0
+    estimate = TurnYawRate().estimate(beta, resting, FS)
+    heading = integrate(estimate.omega_radps_, FS)
+    for when_s, angle in ((12.0, 0.0), (20.0, np.pi), (27.0, np.pi), (38.0, np.pi / 2)):
+        k = int(when_s * FS)
+        assert abs(heading[k] - angle) < np.deg2rad(12), (when_s, np.degrees(heading[k]))
+    assert estimate.turning_[int(16 * FS)] and estimate.turning_[int(30.7 * FS)]
+    assert not estimate.turning_[int(10 * FS) : int(13 * FS)].any()  # the sway is no turn
+    # beta alone, anchored only at the rest, drifts away over the walk
+    beta_only = integrate(yaw_rate_beta(beta, resting, FS), FS)
+    assert abs(beta_only[int(38 * FS)] - np.pi / 2) > 3 * abs(heading[int(38 * FS)] - np.pi / 2)
 
 
 def test_walking_axis_finds_the_mounting_yaw():

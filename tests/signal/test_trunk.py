@@ -8,7 +8,8 @@ from scipy.spatial.transform import Rotation
 from carewatch.signal.gravity import gyro_gravity
 from carewatch.signal.rotation import angular_acceleration
 from carewatch.signal.stillness import StillnessDetector
-from carewatch.signal.trunk import SteadyWalkBias, lever_arm_force
+from carewatch.signal.pipeline import _level_correction
+from carewatch.signal.trunk import StepSpeed, SteadyWalkBias, lever_arm_force
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
 FS = 20.0
@@ -190,3 +191,28 @@ def test_the_step_speed_inverts_the_inverted_pendulum():
         assert not steps.valid_[t < 2.6].any() and not steps.valid_[t > 17.4].any()
     quiet = StepSpeed().estimate(0.02 * np.random.default_rng(1).standard_normal(len(t)), walking, FS)
     assert quiet.steps_ == 0  # sensor noise and sway are not steps
+
+
+def _steps_at(speed_mps: np.ndarray, valid: np.ndarray, step_s: float = 0.55) -> StepSpeed:
+    steps = StepSpeed()
+    steps.speed_mps_, steps.valid_, steps.steps_, steps.step_s_ = speed_mps, valid, int(valid.sum()), step_s
+    return steps
+
+
+@pytest.mark.parametrize("integrated_scale", [0.5, 2.0])
+def test_the_steps_set_the_level_of_a_drifting_walk_and_leave_a_steady_one(integrated_scale):
+    """Step speed 1 m/s over a 20 s walk between rests.  An integration that drifts (a tilt the pair cannot
+    see: from 0.2 to 2 m/s) takes the steps' level however far off it is; one that stays a steady
+    ``integrated_scale`` times the steps (a trunk bouncing unlike a pendulum) keeps its own."""
+    fs = 20.0
+    t = np.arange(int(30 * fs)) / fs
+    walking = (t > 5) & (t < 25)
+    rest = ~walking
+    steps = _steps_at(np.where(walking, 1.0, 0.0), walking)
+    drifting = np.where(walking, 0.2 + 1.8 * (t - 5) / 20, 0.0) * integrated_scale
+    corrected = drifting + _level_correction(drifting, steps, rest, fs)
+    middle = (t > 7) & (t < 23)
+    assert np.allclose(corrected[middle], 1.0, atol=0.1)
+    steady = np.where(walking, integrated_scale, 0.0)
+    kept = steady + _level_correction(steady, steps, rest, fs)
+    assert np.allclose(kept[middle], integrated_scale, atol=0.05)

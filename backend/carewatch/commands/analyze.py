@@ -9,6 +9,7 @@ from pathlib import Path
 from carewatch.bench.sisfall import sisfall_detector
 from carewatch.errors import InputError
 from carewatch.readers import read_calibration, read_recording
+from carewatch.signal.boards import BoardKind
 from carewatch.signal.foot import FootPipeline
 from carewatch.signal.pipeline import DEFAULT_METHOD, HEADINGS, METHODS, Pipeline
 from carewatch.signal.types import DEFAULT_MOUNT, MOUNTS, UNITS
@@ -73,7 +74,7 @@ def demo_analyze(args: argparse.Namespace) -> int:
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for scenario in args.scenarios:
-        sim = simulate(scenario, seed=args.seed)
+        sim = simulate(scenario, seed=args.seed, board=args.board)
         result = Pipeline(keep_signals=True).run(sim.recording, sim.calibration)
         _write_json(result.to_json(output_hz=10.0), out / f"{scenario}-result.json")
         write_report(result, out / f"{scenario}-report.html", title=f"CareWatch demo: simulated {scenario}")
@@ -102,7 +103,9 @@ def register(subparsers) -> None:
     )
     parser.add_argument("--method", choices=METHODS, help="body mount: velocity baseline removal (default anchored)")
     parser.add_argument(
-        "--heading", choices=HEADINGS, help="body mount: yaw estimator (default: fused for anchored, else beta)"
+        "--heading",
+        choices=HEADINGS,
+        help="body mount, no gyroscope: yaw estimator (default: turns for anchored, else beta)",
     )
     parser.add_argument("--output-hz", type=float, help="resample the per-sample output to this rate")
     parser.add_argument("--out", required=True, help="RESULT.json")
@@ -113,4 +116,10 @@ def register(subparsers) -> None:
     demo.add_argument("--out-dir", default="demo-output")
     demo.add_argument("--seed", type=int, default=1)
     demo.add_argument("--scenarios", nargs="+", default=["pacing", "lapping", "direct", "fall"])
+    demo.add_argument(
+        "--board",
+        choices=[BoardKind.PAIR.value, BoardKind.IMU.value],
+        default=BoardKind.PAIR.value,
+        help="the simulated board in clothing (the pair sees turns but not circles; the IMU board sees both)",
+    )
     demo.set_defaults(func=demo_analyze)

@@ -19,7 +19,8 @@ The radio frame's byte 7 is the board's ``radio_code`` (``docs/protocol.md``):
 the paper's boards keep sending 1 or 2 (their sensor count, as before); 3 is
 the IMU frame.  Heading is a property of the board *and* where it is worn
 (:meth:`BoardSpec.heading_source`): a gyroscope sees turns anywhere; the pair
-sees yaw on a rigid trunk (the paper's rotation estimate) but not on a foot,
+sees the turns of a trunk (the paper's rotation estimate; slow curves hide in
+the trunk's unseen lean and roll, :data:`SHAPE_LIMITS`) but not on a foot,
 whose roll about the pair's own axis is invisible to it (≥ 39° of heading
 error per stride, ``docs/pipeline.md``); one accelerometer sees none.
 """
@@ -74,6 +75,15 @@ NO_HEADING_REASONS = {
         "one accelerometer cannot see turns: shapes and travel patterns need the pair of accelerometers or a gyroscope"
     ),
 }
+
+SHAPE_LIMITS = {
+    (BoardKind.PAIR, "body"): (
+        "on a real trunk the pair sees turns but not slow curves (the trunk's lean and roll, which it cannot "
+        "see, bend a straight walk as much as a walk round a table bends), so a walk is drawn as straight legs "
+        "between turns and circling (lapping) is not found: for that, the IMU board"
+    ),
+}
+"""What a board that sees heading still cannot see of a walk's shape, in plain words."""
 
 
 @dataclass(frozen=True)
@@ -180,6 +190,9 @@ class BoardSpec:
         reason = self.no_heading_reason(mount)
         worn = "in a slipper" if mount == "foot" else "in clothing"
         if reason is None:
+            limit = SHAPE_LIMITS.get((self.kind, mount))
+            if limit is not None:
+                return f"Worn {worn}: speed, distance, activity, falls, and the turns of walks (pacing, random travel); {limit}."
             return f"Worn {worn}: speed, distance, activity, falls, and the shape of walks (travel patterns)."
         return f"Worn {worn}: speed, distance, activity and falls. No walk shapes or travel patterns: {reason}."
 

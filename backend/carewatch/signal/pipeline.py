@@ -48,6 +48,7 @@ from carewatch.signal.patterns import recording_pattern
 from carewatch.signal.results import Bout, FallEvent, NoiseReport, PatternSummary
 from carewatch.signal.rotation import (
     FusedYawRate,
+    TurnYawRate,
     angular_acceleration,
     centripetal_rate_squared,
     walking_axis_rad,
@@ -65,7 +66,7 @@ from carewatch.signal.types import STANDARD_GRAVITY_MPS2, Calibration, Recording
 from carewatch.signal.windows import mask_from_runs, moving_mean, runs, window_samples
 
 METHODS = ("none", "mean", "lowpass", "median", "heuristic", "anchored")
-HEADINGS = ("beta", "fused")
+HEADINGS = ("beta", "fused", "turns")
 DEFAULT_METHOD = "anchored"
 STILL_SPEED_MPS = 0.05
 
@@ -235,8 +236,11 @@ class Pipeline(Algorithm):
         rest anchors that do not mistake a steady walk for stillness; the
         others follow the paper (world-frame integration).
     heading : str, optional
-        ``fused`` (default for ``anchored``) or ``beta`` (the paper's, and
-        the only one for the other methods).
+        How the pair's heading is found (a gyroscope's is used when the board
+        has one): ``turns`` (default for ``anchored``: the turns beta sees,
+        straight legs between; :class:`~carewatch.signal.rotation.TurnYawRate`),
+        ``fused`` (beta with the walking constraint, right on a rigid trunk
+        only) or ``beta`` (the paper's, and the only one for the other methods).
     block_s : float
         Target length of processing blocks, s.
     work_hz : float or None
@@ -264,9 +268,9 @@ class Pipeline(Algorithm):
         only at rests and may drift between them), s.
     keep_signals : bool
         Keep the fused acceleration (for the HTML report).
-    stillness, anchored, heuristic, yaw, fall_detector, mount_check, steady_walk, step_speed : algorithm, optional
+    stillness, anchored, heuristic, yaw, turns, fall_detector, mount_check, steady_walk, step_speed : algorithm, optional
         The stages (:class:`StillnessDetector`, :class:`AnchoredBaseline`,
-        :class:`HeuristicBaseline`, :class:`FusedYawRate`,
+        :class:`HeuristicBaseline`, :class:`FusedYawRate`, :class:`TurnYawRate`,
         :class:`~carewatch.signal.falls.FallDetector`,
         :class:`~carewatch.signal.mount.MountCheck`,
         :class:`~carewatch.signal.trunk.SteadyWalkBias`,
@@ -293,6 +297,7 @@ class Pipeline(Algorithm):
         anchored: AnchoredBaseline | None = None,
         heuristic: HeuristicBaseline | None = None,
         yaw: FusedYawRate | None = None,
+        turns: TurnYawRate | None = None,
         fall_detector: FallDetector | None = None,
         mount_check: MountCheck | None = None,
         steady_walk: SteadyWalkBias | None = None,
@@ -300,11 +305,11 @@ class Pipeline(Algorithm):
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-        heading = heading or ("fused" if method == "anchored" else "beta")
+        heading = heading or ("turns" if method == "anchored" else "beta")
         if heading not in HEADINGS:
             raise ValueError(f"unknown heading {heading!r}; choose one of {', '.join(HEADINGS)}")
-        if heading == "fused" and method != "anchored":
-            raise ValueError("heading 'fused' needs the walking-direction speed of method 'anchored'")
+        if heading != "beta" and method != "anchored":
+            raise ValueError(f"heading {heading!r} needs the walking-direction speed of method 'anchored'")
         self.method = method
         self.heading = heading
         self.block_s = block_s
@@ -322,6 +327,7 @@ class Pipeline(Algorithm):
         self.anchored = anchored or AnchoredBaseline()
         self.heuristic = heuristic or HeuristicBaseline()
         self.yaw = yaw or FusedYawRate()
+        self.turns = turns or TurnYawRate()
         self.fall_detector = fall_detector or FallDetector()
         self.steady_walk = steady_walk or SteadyWalkBias()
         self.step_speed = step_speed or StepSpeed()
@@ -595,28 +601,42 @@ class Pipeline(Algorithm):
         still = rest & detector.no_rotation_
         if gyro is not None:
             omega = np.einsum("ij,ij->i", gyro, up)
-        elif self.heading == "fused":
-            omega_sq = None
-            if diff is not None and block.separation_m and self.yaw.use_centripetal:
-                omega_sq = centripetal_rate_squared(diff, up, block.separation_m)
+        else:
             # Sitting down, lying down and getting up tilt the board: its
             # level frame (the projected x axis) swings in azimuth although
             # the body does not turn, and beta is blurred by the tilt (and
             # by the misalignment's share of gravity while lying).  The
             # heading is held through posture transitions and rests in a
             # posture nobody walks in, so it returns with the upright posture.
-            seated = mask_from_runs(candidates[resting & anchors.rest_mask_], len(fused))
-            omega = self.yaw.estimate(
-                along[:, 1], integrated, still | transition | seated, fs, beta, omega_sq
-            ).omega_radps_
-        elif beta is not None:
-            omega = yaw_rate_beta(beta, still, fs)
-        else:
-            omega = np.zeros(len(fused))
+            held = still | transition | mask_from_runs(candidates[resting & anchors.rest_mask_], len(fused))
+            omega = self._pair_yaw_rate(along[:, 1], integrated, held, fs, beta, diff, up, block.separation_m)
         psi = integrate(omega, fs)
         x = integrate(forward * np.cos(psi), fs)
         y = integrate(forward * np.sin(psi), fs)
         return BlockResult(np.abs(forward), x, y, psi, still, runs(still), fused)
+
+    def _pair_yaw_rate(
+        self,
+        lateral: np.ndarray,
+        forward: np.ndarray,
+        held: np.ndarray,
+        fs: float,
+        beta: np.ndarray | None,
+        diff: np.ndarray | None,
+        up: np.ndarray,
+        separation_m: float | None,
+    ) -> np.ndarray:
+        """Yaw rate without a gyroscope, rad/s: the configured ``heading`` (zero where ``held``)."""
+        if self.heading == "fused":
+            omega_sq = None
+            if diff is not None and separation_m and self.yaw.use_centripetal:
+                omega_sq = centripetal_rate_squared(diff, up, separation_m)
+            return self.yaw.estimate(lateral, forward, held, fs, beta, omega_sq).omega_radps_
+        if beta is None:
+            return np.zeros(len(lateral))
+        if self.heading == "turns":
+            return self.turns.estimate(beta, held, fs).omega_radps_
+        return yaw_rate_beta(beta, held, fs)
 
     def _cruise_plausible(
         self, fused, candidates, moving, axis_rad: float, fs: float, *, reference_axis: int
@@ -737,20 +757,54 @@ MAX_STEP_DISAGREEMENT = 1.6
 
 On real trunks the integrated speed of a whole walk is off by up to ±60 %
 (a start or stop integrated wrong; 46 real walks), while the step speed is
-within 5 %; a larger disagreement says the vertical motion is not a
+within 5 %; a larger steady disagreement says the vertical motion is not a
 walker's vault over the stance leg (a board bouncing in a pocket, a
 simulation whose trunk bounces twice as much as a pendulum), and the
-integrated speed stays.
+integrated speed stays, unless it drifts (:data:`MAX_RATIO_WANDER`).
 """
+
+MAX_RATIO_WANDER = 0.2
+"""Largest wander of the step-to-integrated speed ratio within a walk that leaves the integration trusted.
+
+Robust spread (1.4826 × median absolute deviation) of the log ratio over
+:data:`WANDER_SEGMENT_S` pieces of one walk.  Two witnesses of one steady
+walk keep their ratio (a person's steps vary by a few per cent of their
+length): where both are right (the IMU at the belt, 46 real walks) the
+spread is 0.08 at the median and 0.13 at the 90th percentile, and a trunk
+that bounces more than a pendulum keeps a steady ratio too (0.01–0.13,
+independent simulator).  An integration that drifts does not: the pair's on
+real trunks (its tilt blind to the trunk's lean) wanders by 0.55 at the
+median, 0.22 at the 10th percentile.  There the steps, which cannot drift,
+set the level whatever the ratio.
+"""
+WANDER_SEGMENT_S = 2.0
+"""Length of the pieces of a walk whose ratios are compared, s (three to four steps)."""
+
+
+def _ratio_wander(step_mps: np.ndarray, level_mps: np.ndarray, inside: np.ndarray, fs: float) -> float:
+    """Robust spread of the log of step speed over integrated speed across the pieces of one walk (0 if < 2)."""
+    size = window_samples(WANDER_SEGMENT_S, fs)
+    index = np.flatnonzero(inside)
+    logs = []
+    for start in range(int(index[0]), int(index[-1]) - size + 2, size):
+        piece = inside[start : start + size]
+        if piece.sum() >= size // 2:
+            level = abs(float(np.mean(level_mps[start : start + size][piece])))
+            logs.append(np.log(max(float(np.mean(step_mps[start : start + size][piece])), 1e-3) / max(level, 1e-3)))
+    if len(logs) < 2:
+        return 0.0  # too short to tell
+    values = np.asarray(logs)
+    return float(1.4826 * np.median(np.abs(values - np.median(values))))
 
 
 def _level_correction(forward: np.ndarray, steps: StepSpeed, rest: np.ndarray, fs: float) -> np.ndarray:
     """What to add to the integrated forward speed so that its mean over each step is the step's speed.
 
-    Per walk between rests, only where the two agree within
-    :data:`MAX_STEP_DISAGREEMENT`.  Zero at rests (the integration is
-    anchored there); in between, linear from the last step or rest to the
-    next; smoothed over one step.
+    Per walk between rests, where the two agree within
+    :data:`MAX_STEP_DISAGREEMENT` or the integration drifts
+    (:data:`MAX_RATIO_WANDER`).  Zero at rests (the integration is anchored
+    there); in between, linear from the last step or rest to the next;
+    smoothed over one step.
     """
     level = moving_mean(forward, window_samples(steps.step_s_, fs))
     valid = steps.valid_ & ~rest
@@ -760,8 +814,9 @@ def _level_correction(forward: np.ndarray, steps: StepSpeed, rest: np.ndarray, f
         inside = valid & (walk == label)
         mean_level = float(np.mean(level[inside]))
         ratio = np.mean(steps.speed_mps_[inside]) / max(abs(mean_level), 1e-6)
-        if 1.0 / MAX_STEP_DISAGREEMENT <= ratio <= MAX_STEP_DISAGREEMENT:
-            target[inside] = np.sign(mean_level) * steps.speed_mps_[inside]  # the walk's own direction
+        agrees = 1.0 / MAX_STEP_DISAGREEMENT <= ratio <= MAX_STEP_DISAGREEMENT
+        if agrees or _ratio_wander(steps.speed_mps_, level, inside, fs) > MAX_RATIO_WANDER:
+            target[inside] = (-1.0 if mean_level < 0 else 1.0) * steps.speed_mps_[inside]  # the walk's own direction
         else:
             valid &= ~inside
     knots = np.flatnonzero(valid | rest)

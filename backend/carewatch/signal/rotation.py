@@ -11,11 +11,17 @@ Two estimators:
   spot is bridged by the integrated ``beta`` (drift matched to the known
   rates at both ends) and, where the turn is fast, by the centripetal term
   ``a1x - a2x = -omega**2 * d``.
+* ``turns`` (CareWatch, the default on a real trunk): the turns that ``beta``
+  sees above its noise, and straight legs between them.  A real trunk leans
+  and rolls in ways the pair cannot see, which bias the walking constraint
+  by as much as a walk round a table turns (``docs/benchmarks.md``), so the
+  pair claims no slow curve.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d, median_filter
 
 from carewatch.signal.algorithm import Algorithm
 from carewatch.signal.baseline import baseline_from_zero_runs, integrate
@@ -242,6 +248,92 @@ class FusedYawRate(Algorithm):
                 omega = _bridge(omega_raw, known, known_rate, edge, no_rotation & ~walking)
         self.omega_radps_ = omega
         self.walking_ = walking
+        return self
+
+
+class TurnYawRate(Algorithm):
+    """Yaw rate of the turns the pair sees, zero along the legs between them.
+
+    ``beta`` integrated is right within seconds (its 10-bit noise grows to
+    about 7° in 2 s, to tens of degrees over a 20 s walk); the walking
+    constraint ``a_lat / v``, which would hold the heading between turns,
+    is biased on a real trunk by the lean and roll the pair cannot see:
+    0.09 rad/s at the median over straight legs, 0.54 at the 90th
+    percentile (46 real walks), as much as a walk round a table turns
+    (0.2-0.6 rad/s).  So only what ``beta`` shows as a turn counts: where
+    its slow rate departs from its running median by more than
+    ``turn_rate_radps``, the rate is ``beta`` integrated with its drift
+    matched over one stride at both ends (:func:`_bridge`); elsewhere the
+    walker goes straight.  A slow curve is read as straight.
+
+    Parameters
+    ----------
+    turn_rate_radps : float
+        A turn is faster than this, rad/s: 20°/s, a third of a corner taken
+        while walking (90° in 1.5 s) and twice the residual of the trunk's
+        yaw sway after ``turn_lowpass_hz``.
+    turn_lowpass_hz : float
+        Low-pass of the integrated ``beta`` before the turn test, Hz: below
+        the stride rate (0.75-1.1 Hz) at which the trunk sways 2-5° in yaw.
+    reference_window_s : float
+        Running median the slow rate is compared with (``beta``'s drift), s:
+        longer than a U-turn's 2-3 s, short against the drift.
+    turn_margin_s : float
+        A turn's edges, where its rate is below the test, s (half each side): the
+        width of the 0.5 Hz low-pass's response, which spreads a turn by about 1 s.
+    beta_lowpass_hz : float
+        Low-pass of the angular acceleration, Hz.
+    bridge_edge_s : float
+        The drift at each end of a turn is matched over this long, s (one stride).
+
+    Attributes
+    ----------
+    omega_radps_ : ndarray, shape (n,)
+        Yaw rate, rad/s.
+    turning_ : ndarray of bool, shape (n,)
+        Samples inside a turn.
+    """
+
+    def __init__(
+        self,
+        *,
+        turn_rate_radps: float = 0.35,
+        turn_lowpass_hz: float = 0.5,
+        reference_window_s: float = 6.0,
+        turn_margin_s: float = 2.0,
+        beta_lowpass_hz: float = 4.0,
+        bridge_edge_s: float = 1.2,
+    ) -> None:
+        self.turn_rate_radps = turn_rate_radps
+        self.turn_lowpass_hz = turn_lowpass_hz
+        self.reference_window_s = reference_window_s
+        self.turn_margin_s = turn_margin_s
+        self.beta_lowpass_hz = beta_lowpass_hz
+        self.bridge_edge_s = bridge_edge_s
+
+    def estimate(self, beta_radps2: np.ndarray, resting: np.ndarray, sampling_hz: float) -> TurnYawRate:
+        """Set ``omega_radps_`` and ``turning_``.
+
+        Parameters
+        ----------
+        beta_radps2 : ndarray, shape (n,)
+            Angular acceleration about the vertical, rad/s².
+        resting : ndarray of bool, shape (n,)
+            Where the body does not turn (rests, posture changes): rate exactly 0.
+        sampling_hz : float
+        """
+        # A posture change tilts the board, and beta reads the tilt: none of it may spread into a turn.
+        beta = np.where(resting, 0.0, lowpass(beta_radps2, sampling_hz, self.beta_lowpass_hz))
+        omega_raw = integrate(beta, sampling_hz)
+        slow = lowpass(omega_raw, sampling_hz, self.turn_lowpass_hz)
+        reference = median_filter(slow, size=window_samples(self.reference_window_s, sampling_hz), mode="nearest")
+        fast = (np.abs(slow - reference) > self.turn_rate_radps).astype(np.uint8)
+        turning = maximum_filter1d(fast, size=window_samples(self.turn_margin_s, sampling_hz)).astype(bool)
+        known = ~turning | resting
+        edge = window_samples(self.bridge_edge_s, sampling_hz)
+        omega = _bridge(omega_raw, known, np.zeros(len(omega_raw)), edge, resting)
+        self.omega_radps_ = np.where(resting, 0.0, omega)
+        self.turning_ = turning
         return self
 
 

@@ -71,6 +71,10 @@ TRUNK_BOUNCE_M = (0.01, 0.023)
 TRUNK_PITCH_RAD = (float(np.deg2rad(0.3)), float(np.deg2rad(1.7)))
 TRUNK_ROLL_RAD = (float(np.deg2rad(1.0)), float(np.deg2rad(3.3)))
 TRUNK_PHASE_JITTER_RAD = float(np.deg2rad(30.0))
+# The walking posture differs from the standing one (the same lower backs, gyroscope-carried attitude over
+# the first leg against the rest before it; |change| median [p90]): roll 0.86° [2.4°], a normal draw with a
+# spread of 1.3°.  (Pitch changes too, 1.9° [4.2°]; not modelled yet, see docs/benchmarks.md.)
+TRUNK_WALK_ROLL_SD_RAD = float(np.deg2rad(1.3))
 YAW_LAGS_LATERAL_RAD = float(np.deg2rad(116.0))
 ROLL_LAGS_LATERAL_RAD = float(np.deg2rad(11.0))
 VERTICAL_LAGS_SURGE_RAD = float(np.deg2rad(112.0))
@@ -101,7 +105,11 @@ class Gait:
     sway_phase_rad)``, position ``lateral_m sin(w / 2 + lateral_phase_rad)``
     across the path, roll ``roll_rad sin(w / 2 + roll_phase_rad)`` about the
     trunk's forward axis and pitch ``pitch_rad sin(w + pitch_phase_rad)``
-    about its lateral axis.
+    about its lateral axis.  While walking the trunk also holds a roll of
+    its own, ``walk_roll_rad`` away from the standing posture, in
+    proportion to the speed: a one-degree roll puts
+    0.17 m/s² of gravity across the path, which an accelerometer pair cannot
+    tell from a turn.
     """
 
     step_hz: float = 1.8
@@ -121,6 +129,7 @@ class Gait:
     roll_phase_rad: float = 0.0
     leg_length_m: float = 0.0
     step_correction: float = 1.25
+    walk_roll_rad: float = 0.0
 
     @classmethod
     def draw(cls, kind: str, rng: np.random.Generator, *, trunk: bool | None = None) -> Gait:
@@ -165,6 +174,7 @@ class Gait:
             roll_phase_rad=lateral_phase - ROLL_LAGS_LATERAL_RAD + jitter(),
             bounce_phase_rad=float(bounce_phase + jitter()),
             pitch_phase_rad=float(bounce_phase - PITCH_LAGS_VERTICAL_RAD + jitter()),
+            walk_roll_rad=float(rng.normal(0.0, TRUNK_WALK_ROLL_SD_RAD)),
         )
 
 
@@ -246,6 +256,13 @@ def _modulated(
     )
 
 
+def _plus(
+    wave: tuple[np.ndarray, ...], base: tuple[np.ndarray, ...], scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``wave + scale * base``, value and both derivatives (a posture held in proportion to the speed)."""
+    return wave[0] + scale * base[0], wave[1] + scale * base[1], wave[2] + scale * base[2]
+
+
 def _pendulum_rise(
     speed: tuple[np.ndarray, ...], leg_length_m: float, correction_step_hz: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -300,10 +317,11 @@ def evaluate(plan: Plan, gait: Gait, t_s: np.ndarray) -> Kinematics:
         path = (yaw, yaw_rate, yaw_accel)
         sway = _modulated(base, gait.sway_rad / ref, wave / 2.0 + gait.sway_phase_rad, omega / 2.0)
         yaw, yaw_rate, yaw_accel = yaw + sway[0], yaw_rate + sway[1], yaw_accel + sway[2]
+        roll = _modulated(base, gait.roll_rad / ref, wave / 2.0 + gait.roll_phase_rad, omega / 2.0)
         trunk = Trunk(
             path=path,
             lateral=_modulated(base, gait.lateral_m / ref, wave / 2.0 + gait.lateral_phase_rad, omega / 2.0),
-            roll=_modulated(base, gait.roll_rad / ref, wave / 2.0 + gait.roll_phase_rad, omega / 2.0),
+            roll=_plus(roll, base, gait.walk_roll_rad / ref),
             pitch=_modulated(base, gait.pitch_rad / ref, wave + gait.pitch_phase_rad, omega),
         )
     elif gait.sway_rad:
