@@ -6,10 +6,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from carewatch.signal.gravity import gyro_gravity
+from carewatch.signal.pipeline import _level_correction
 from carewatch.signal.rotation import angular_acceleration
 from carewatch.signal.stillness import StillnessDetector
-from carewatch.signal.pipeline import _level_correction
-from carewatch.signal.trunk import StepSpeed, SteadyWalkBias, lever_arm_force
+from carewatch.signal.trunk import SteadyWalkBias, StepSpeed, lever_arm_force
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
 
 FS = 20.0
