@@ -70,9 +70,10 @@ def test_relative_sees_only_linked_patients(client, world):
     r = client.get(f"{V}/patients", headers=h["rel1"])
     assert [p["id"] for p in r.json()] == [p1]
     assert client.get(f"{V}/patients/{p1}", headers=h["rel1"]).status_code == 200
-    for path in ("", "/speed", "/bouts", "/events", "/daily", "/acceleration", "/settings", "/snoozes", "/webhooks"):
+    for path in ("", "/speed", "/bouts", "/events", "/daily", "/acceleration", "/settings", "/webhooks"):
         body = assert_problem(client.get(f"{V}/patients/{p2}{path}", headers=h["rel1"]), 404)
         assert "Patient" not in str(body)
+    assert_problem(client.get(f"{V}/patients/{p2}/snoozes", headers=h["rel1"]), 403)  # staff only, any patient
     assert_problem(client.get(f"{V}/alerts", headers=h["rel1"], params={"patient_id": p2}), 404)
     # a patient that does not exist looks the same
     assert assert_problem(client.get(f"{V}/patients/999", headers=h["rel1"]), 404)["detail"] == "no such patient"

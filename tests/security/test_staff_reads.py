@@ -1,8 +1,8 @@
 """Second probe, findings 1 and 2, against a real uvicorn: a relative reads neither the staff's snoozes
 nor the login names of the staff who made their subscriptions.
 
-A relative's own patient's snoozes are staff-only (403, as every staff-only read such as the patient's
-relatives answers); another patient's are 404 as everything of a patient they may not see.  A
+A patient's snoozes are staff-only: a relative gets 403 whatever the patient, as from every staff-only
+route (the patient's relatives, acknowledging an alert), so the answer says nothing of the patient.  A
 subscription an admin made for a relative names its maker ``care staff`` to the relative; staff read
 the login name.
 """
@@ -35,9 +35,10 @@ def test_a_relative_gets_no_snoozes_of_their_patient(snoozed):
     r = site.http.get(f"/api/v1/patients/{site.p1}/snoozes", headers=site.h["rel1"])
     assert_problem(r, 403)
     assert NOTE not in r.text and "created_by" not in r.text
-    # the patient they may not see stays a 404, as every route of another patient answers
-    assert_problem(site.http.get(f"/api/v1/patients/{site.p2}/snoozes", headers=site.h["rel1"]), 404)
-    assert_problem(site.http.get("/api/v1/patients/99999/snoozes", headers=site.h["rel1"]), 404)
+    # whatever the patient, as every staff-only route (the patient's relatives, the alerts' actions) answers
+    assert_problem(site.http.get(f"/api/v1/patients/{site.p2}/snoozes", headers=site.h["rel1"]), 403)
+    assert_problem(site.http.get("/api/v1/patients/99999/snoozes", headers=site.h["rel1"]), 403)
+    assert_problem(site.http.get("/api/v1/patients/99999/snoozes", headers=site.h["nurse"]), 404)
 
 
 def test_a_relative_reads_no_snooze_through_the_alert_either(snoozed):

@@ -140,9 +140,10 @@ def snooze_alert(alert_id: AlertId, body: SnoozeIn, staff: StaffUser, session: W
     "/patients/{patient_id}/snoozes",
     response_model=list[SnoozeOut],
     responses=responses(403, 404),
-    summary="Snoozes in force for the patient (staff; a relative's own patient answers 403)",
+    summary="Snoozes in force for the patient (staff)",
 )
-def list_snoozes(patient: VisiblePatient, staff: StaffUser, session: SessionDep) -> list[SnoozeOut]:
+def list_snoozes(staff: StaffUser, patient: VisiblePatient, session: SessionDep) -> list[SnoozeOut]:
+    # the role first: a relative gets 403 whatever the patient, as from every staff-only route
     return [service.describe_snooze(session, s) for s in service.snoozes_in_force(session, patient_id=patient.id)]
 
 
@@ -154,7 +155,7 @@ def list_snoozes(patient: VisiblePatient, staff: StaffUser, session: SessionDep)
     summary="Snooze one kind of alert for the patient (staff)",
 )
 def snooze_kind(
-    patient: VisiblePatient, body: PatientSnoozeIn, staff: StaffUser, session: WriteSessionDep
+    staff: StaffUser, patient: VisiblePatient, body: PatientSnoozeIn, session: WriteSessionDep
 ) -> SnoozeOut:
     snooze = service.snooze_kind(
         session,
