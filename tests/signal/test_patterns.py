@@ -172,8 +172,11 @@ def test_recording_pattern_of_bouts_matches_the_dict_form():
     dicts = [{"start": a, "end": b, "pattern": p, "confidence": c} for a, b, p, c in spans]
     label, raw = classify_recording(dicts)
     assert (label, raw) == recording_raw_pattern(bouts) == ("pacing", pytest.approx(40 / 55 * 0.8))
-    # the confidence shown is the corpus accuracy of recording labels given with that raw score
-    assert summary == PatternSummary("pacing", calibrated("pacing", raw, RECORDING_CALIBRATION))
+    # the confidence shown is the corpus accuracy of recording labels given with that raw score, by boards
+    # whose heading comes from the same source (a Bout's default: the pair)
+    pair = calibrated("pacing", raw, RECORDING_CALIBRATION, heading_source="pair")
+    assert summary == PatternSummary("pacing", pair, heading_source="pair")
+    assert pair != calibrated("pacing", raw, RECORDING_CALIBRATION, heading_source="gyro")
     assert summary.as_dict() == {
         "label": "pacing",
         "confidence": summary.confidence,

@@ -101,17 +101,24 @@ def test_an_out_and_back_with_a_stop_at_the_turn(pause_s, expected):
 
 def test_shipped_tables_cover_every_travel_label():
     for table in (BOUT_CALIBRATION, RECORDING_CALIBRATION):
-        labels = {row.label for row in table}
-        assert {"direct", "pacing", "lapping", "random", "unknown"} <= labels
-        assert labels <= set(PATTERNS)
+        gyro = {row.label for row in table if row.heading_source == "gyro"}
+        assert {"direct", "pacing", "lapping", "random", "unknown"} <= gyro
+        # the pair at the belt sees no circles: it says no lapping, so no lapping row is fitted for it
+        assert {"direct", "pacing", "random", "unknown"} <= {row.label for row in table if row.heading_source == "pair"}
+        assert {row.label for row in table} <= set(PATTERNS)
         for row in table:
             assert 0.0 < row.confidence < 1.0 and row.count > 0
-        for label in labels:  # isotonic: never less sure with a larger margin
-            confidences = [row.confidence for row in table if row.label == label]
-            assert confidences == sorted(confidences)
+        for source in ("gyro", "pair"):
+            for label in PATTERNS:  # isotonic: never less sure with a larger margin
+                rows = [r.confidence for r in table if r.label == label and r.heading_source == source]
+                assert rows == sorted(rows)
     assert (
         calibrated("direct", 0.99, BOUT_CALIBRATION)
-        == [r for r in BOUT_CALIBRATION if r.label == "direct"][-1].confidence
+        == [r for r in BOUT_CALIBRATION if r.label == "direct" and r.heading_source == "gyro"][-1].confidence
+    )
+    # a straight path from the pair may be a walk round a table: its "direct" is said with less certainty
+    assert calibrated("direct", 0.99, BOUT_CALIBRATION, heading_source="pair") < calibrated(
+        "direct", 0.99, BOUT_CALIBRATION
     )
 
 

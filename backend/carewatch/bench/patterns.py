@@ -1,7 +1,9 @@
 """``carewatch bench patterns``: travel labels and the reliability of their confidence.
 
 Corpus: the real out-and-back walks of ``../shared/data/uturn`` (foot IMUs
-through the foot pipeline, as ``carewatch analyze --mount foot``) and the
+through the foot pipeline, as ``carewatch analyze --mount foot``; the lower
+back's IMU as the IMU board at the belt and as the pair emulated across the
+back, through the body pipeline) and the
 simulator's travel scenarios in its ``hard`` variant (body mount with the
 default pipeline, foot mount with an IMU board), both gaits.
 
@@ -18,7 +20,7 @@ that overlaps each truth walk most), recordings the simulator's label.
 
 ``--fit`` makes :data:`~carewatch.signal.patterns.BOUT_CALIBRATION` and
 :data:`~carewatch.signal.patterns.RECORDING_CALIBRATION` from the corpus:
-per label, raw scores binned at 0.6, 0.7, 0.8, 0.9; a bin of fewer than
+per heading source (``gyro``, ``pair``) and label, raw scores binned at 0.6, 0.7, 0.8, 0.9; a bin of fewer than
 ``MIN_BIN_COUNT`` labels joins its neighbour; adjacent bins whose accuracy
 falls with the raw score are pooled (isotonic); each bin states
 ``(right + 1) / (n + 2)`` (the rule of succession: a finite corpus never
@@ -39,6 +41,7 @@ import numpy as np
 from carewatch.bench.corpus import GAITS, VARIANT, shared_data_root
 from carewatch.bench.metrics import MIN_WALK_M, match_bouts
 from carewatch.signal.patterns import (
+    DEFAULT_HEADING_SOURCE,
     PATTERNS,
     CalibrationBin,
     PathClassifier,
@@ -90,6 +93,7 @@ class Judgement:
     label: str
     raw_score: float
     confidence: float
+    heading_source: str = DEFAULT_HEADING_SOURCE
 
     @property
     def right(self) -> bool:
@@ -125,16 +129,38 @@ def uturn_recordings(root: Path, progress: Callable[[str], None]) -> list[Labell
     out = []
     for k, entry in enumerate(entries, 1):
         result = FootPipeline().run(read_recording(root / f"{entry['name']}.imu.csv.gz", units=None))
-        turn_start, turn_end = entry["uturn"]
-        walk_start, walk_end = entry["walk"]
-
-        def truth_of(bout: Bout, a: float = turn_start, b: float = turn_end, w0=walk_start, w1=walk_end) -> str | None:
-            if bout.distance_m < MIN_WALK_M or bout.end_s <= w0 or bout.start_s >= w1:
-                return None
-            return "unknown" if bout.start_s < b and bout.end_s > a else "direct"
-
+        truth_of = _uturn_truth(tuple(entry["walk"]), tuple(entry["uturn"]))
         out.append(LabelledRecording("uturn", entry["name"], "unknown", _labelled_bouts(result.bouts, truth_of)))
         progress(f"uturn {k}/{len(entries)} {entry['name']}")
+    return out
+
+
+def _uturn_truth(walk_s: tuple[float, float], uturn_s: tuple[float, float]) -> Callable[[Bout], str | None]:
+    """A uturn bout's truth: ``unknown`` across the U-turn, ``direct`` within a leg, None outside the walk."""
+
+    def truth_of(bout: Bout) -> str | None:
+        if bout.distance_m < MIN_WALK_M or bout.end_s <= walk_s[0] or bout.start_s >= walk_s[1]:
+            return None
+        return "unknown" if bout.start_s < uturn_s[1] and bout.end_s > uturn_s[0] else "direct"
+
+    return truth_of
+
+
+def belt_recordings(root: Path, progress: Callable[[str], None]) -> list[LabelledRecording]:
+    """The lower-back files of the uturn set: the IMU board at the belt and the pair emulated across the back
+    (:mod:`carewatch.bench.trunk`), through the body pipeline."""
+    from carewatch.bench.trunk import BOARDS, board_input, load_trunk_trials
+    from carewatch.signal.pipeline import Pipeline
+
+    out = []
+    trials = load_trunk_trials(root)
+    for k, trial in enumerate(trials, 1):
+        for board in BOARDS:
+            recording, calibration = board_input(trial, board, seed=k)
+            result = Pipeline().run(recording, calibration)  # type: ignore[arg-type]
+            bouts = _labelled_bouts(result.bouts, _uturn_truth(trial.walk_s, trial.uturn_s))
+            out.append(LabelledRecording(f"belt-{board}", trial.name, "unknown", bouts))
+        progress(f"belt {k}/{len(trials)} {trial.name}")
     return out
 
 
@@ -196,7 +222,13 @@ def simulated_recordings(
 
 
 def _recalibrated(recording: LabelledRecording, table: Sequence[CalibrationBin]) -> list[Bout]:
-    return [replace(b.bout, confidence=calibrated(b.bout.pattern or "", b.raw_score, table)) for b in recording.bouts]
+    return [
+        replace(
+            b.bout,
+            confidence=calibrated(b.bout.pattern or "", b.raw_score, table, heading_source=b.bout.heading_source),
+        )
+        for b in recording.bouts
+    ]
 
 
 def judgements(
@@ -209,20 +241,22 @@ def judgements(
     for recording in recordings:
         for b in recording.bouts:
             if b.truth is not None and b.bout.pattern is not None:
-                label = b.bout.pattern
-                conf = calibrated(label, b.raw_score, bout_table)
-                out.append(Judgement(recording.corpus, "bout", b.truth, label, b.raw_score, conf))
+                label, source = b.bout.pattern, b.bout.heading_source
+                conf = calibrated(label, b.raw_score, bout_table, heading_source=source)
+                out.append(Judgement(recording.corpus, "bout", b.truth, label, b.raw_score, conf, source))
+        source = recording.bouts[0].bout.heading_source if recording.bouts else DEFAULT_HEADING_SOURCE
         label, raw = recording_raw_pattern(_recalibrated(recording, bout_table))
-        conf = calibrated(label, raw, recording_table)
-        out.append(Judgement(recording.corpus, "recording", recording.truth, label, raw, conf))
+        conf = calibrated(label, raw, recording_table, heading_source=source)
+        out.append(Judgement(recording.corpus, "recording", recording.truth, label, raw, conf, source))
     return out
 
 
 def fit_table(judged: Sequence[Judgement]) -> tuple[CalibrationBin, ...]:
-    """Confidence bins per label (see the module docstring)."""
+    """Confidence bins per heading source and label (see the module docstring)."""
     table = []
-    for label in PATTERNS:
-        mine = [j for j in judged if j.label == label]
+    sources = sorted({j.heading_source for j in judged})
+    for source, label in itertools.product(sources, PATTERNS):
+        mine = [j for j in judged if j.label == label and j.heading_source == source]
         if not mine:
             continue
         index = np.searchsorted(RAW_EDGES, [j.raw_score for j in mine], side="right")
@@ -246,7 +280,7 @@ def fit_table(judged: Sequence[Judgement]) -> tuple[CalibrationBin, ...]:
         edges[-1] = float(np.inf)
         for upper, inside in zip(edges, rights, strict=True):
             confidence = (sum(inside) + 1) / (len(inside) + 2)
-            table.append(CalibrationBin(label, upper, round(confidence, 3), len(inside)))
+            table.append(CalibrationBin(label, upper, round(confidence, 3), len(inside), source))
     return tuple(table)
 
 
@@ -280,7 +314,9 @@ def _table_code(name: str, table: Sequence[CalibrationBin]) -> str:
     lines = [f"{name}: tuple[CalibrationBin, ...] = ("]
     for row in table:
         edge = 'float("inf")' if np.isinf(row.raw_below) else f"{row.raw_below}"
-        lines.append(f'    CalibrationBin("{row.label}", {edge}, {row.confidence}, {row.count}),')
+        lines.append(
+            f'    CalibrationBin("{row.label}", {edge}, {row.confidence}, {row.count}, "{row.heading_source}"),'
+        )
     return "\n".join([*lines, ")"])
 
 
@@ -342,7 +378,7 @@ def run_patterns_bench(
     from carewatch.signal.patterns import BOUT_CALIBRATION, RECORDING_CALIBRATION
 
     say = progress or (lambda message: print(message, file=sys.stderr, flush=True))
-    real = uturn_recordings(uturn_root, say) if uturn_root is not None else []
+    real = [*uturn_recordings(uturn_root, say), *belt_recordings(uturn_root, say)] if uturn_root is not None else []
     real += foot_recordings(foot_root, say) if foot_root is not None else []
     held_out = simulated_recordings(seeds, seed_base, say)
     figures: dict = {}

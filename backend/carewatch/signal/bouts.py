@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from carewatch.signal.patterns import classify_path
+from carewatch.signal.patterns import DEFAULT_HEADING_SOURCE, classify_path
 from carewatch.signal.results import Bout, BoutPath
 from carewatch.signal.windows import drop_short_runs, runs
 
@@ -29,6 +29,7 @@ def bout_summary(
     sampling_hz: float,
     t0_s: float = 0.0,
     path_hz: float = 4.0,
+    heading_source: str = DEFAULT_HEADING_SOURCE,
 ) -> list[Bout]:
     """Start, end, mean speed, distance, a decimated path and the travel pattern of each bout.
 
@@ -47,6 +48,8 @@ def bout_summary(
     path_hz : float
         Rate of the decimated path, Hz; its pattern is classified from it
         (:func:`~carewatch.signal.patterns.classify_path`).
+    heading_source : str
+        Where the path's heading came from (its confidence is that source's).
 
     Returns
     -------
@@ -64,7 +67,9 @@ def bout_summary(
             x_m=tuple(round(float(v), 4) for v in x_m[picks]),
             y_m=tuple(round(float(v), 4) for v in y_m[picks]),
         )
-        pattern, confidence = classify_path(np.array(path.t_s), np.array(path.x_m), np.array(path.y_m))
+        pattern, confidence = classify_path(
+            np.array(path.t_s), np.array(path.x_m), np.array(path.y_m), heading_source=heading_source
+        )
         bouts.append(
             Bout(
                 start_s=float(t0_s + start / sampling_hz),
@@ -74,6 +79,7 @@ def bout_summary(
                 path=path,
                 pattern=pattern,
                 confidence=float(confidence),
+                heading_source=heading_source,
             )
         )
     return bouts

@@ -51,6 +51,7 @@ from enum import StrEnum
 import numpy as np
 
 from carewatch.signal.algorithm import Algorithm
+from carewatch.signal.boards import HeadingSource
 from carewatch.signal.results import Bout, PatternSummary
 
 
@@ -66,6 +67,8 @@ class TravelPattern(StrEnum):
 
 
 PATTERNS = tuple(str(p) for p in TravelPattern)
+DEFAULT_HEADING_SOURCE = HeadingSource.GYRO.value
+"""A path's heading source when none is named: a heading that sees every turn (a gyroscope, a reference)."""
 MIN_PATH_M = 1.0
 BIN_S = 0.1
 SMOOTH_BINS = 5
@@ -127,37 +130,54 @@ class CalibrationBin:
         Share of such labels that were right on the corpus, 0..1.
     count : int
         Labels of the corpus in the bin.
+    heading_source : str
+        Whose labels the bin holds (:class:`~carewatch.signal.boards.HeadingSource` ``gyro`` or ``pair``):
+        the pair at the belt sees turns but not slow curves, so its ``direct`` is a circle as often as the
+        corpus circles, the gyroscope's is not.
     """
 
     label: str
     raw_below: float
     confidence: float
     count: int
+    heading_source: str = DEFAULT_HEADING_SOURCE
 
 
 # Made by `carewatch bench patterns --fit --seeds 6` (method in docs/benchmarks.md, "Travel patterns and
-# confidence"): the uturn walks of subjects 1-8, the VICON foot walks and simulated seeds from 1000.
+# confidence"): the uturn walks of subjects 1-8 (feet, and the lower back as both belt boards), the VICON
+# foot walks and simulated seeds from 1000.
 BOUT_CALIBRATION: tuple[CalibrationBin, ...] = (
-    CalibrationBin("direct", float("inf"), 0.995, 193),
-    CalibrationBin("pacing", 0.9, 0.967, 28),
-    CalibrationBin("pacing", float("inf"), 0.979, 46),
-    CalibrationBin("lapping", float("inf"), 0.975, 119),
-    CalibrationBin("random", float("inf"), 0.987, 76),
-    CalibrationBin("unknown", float("inf"), 0.98, 97),
-    CalibrationBin("none", float("inf"), 0.5, 2),
+    CalibrationBin("direct", float("inf"), 0.99, 99, "gyro"),
+    CalibrationBin("pacing", float("inf"), 0.907, 41, "gyro"),
+    CalibrationBin("lapping", float("inf"), 0.955, 64, "gyro"),
+    CalibrationBin("random", float("inf"), 0.976, 40, "gyro"),
+    CalibrationBin("unknown", float("inf"), 0.986, 140, "gyro"),
+    CalibrationBin("none", float("inf"), 0.5, 2, "gyro"),
+    CalibrationBin("direct", float("inf"), 0.631, 147, "pair"),
+    CalibrationBin("pacing", 0.9, 0.696, 21, "pair"),
+    CalibrationBin("pacing", float("inf"), 0.957, 21, "pair"),
+    CalibrationBin("random", float("inf"), 0.973, 35, "pair"),
+    CalibrationBin("unknown", float("inf"), 0.911, 43, "pair"),
 )
 RECORDING_CALIBRATION: tuple[CalibrationBin, ...] = (
-    CalibrationBin("direct", float("inf"), 0.895, 36),
-    CalibrationBin("pacing", float("inf"), 0.964, 26),
-    CalibrationBin("lapping", float("inf"), 0.921, 36),
-    CalibrationBin("random", float("inf"), 0.971, 33),
-    CalibrationBin("unknown", float("inf"), 0.98, 97),
-    CalibrationBin("none", float("inf"), 0.667, 1),
+    CalibrationBin("direct", float("inf"), 0.857, 19, "gyro"),
+    CalibrationBin("pacing", float("inf"), 0.789, 17, "gyro"),
+    CalibrationBin("lapping", float("inf"), 0.875, 22, "gyro"),
+    CalibrationBin("random", float("inf"), 0.944, 16, "gyro"),
+    CalibrationBin("unknown", float("inf"), 0.986, 140, "gyro"),
+    CalibrationBin("none", float("inf"), 0.667, 1, "gyro"),
+    CalibrationBin("direct", float("inf"), 0.515, 31, "pair"),
+    CalibrationBin("pacing", float("inf"), 0.619, 19, "pair"),
+    CalibrationBin("random", float("inf"), 0.944, 16, "pair"),
+    CalibrationBin("unknown", float("inf"), 0.952, 40, "pair"),
 )
 
 
-def calibrated(label: str, raw_score: float, table: Sequence[CalibrationBin]) -> float:
-    """Confidence of ``label`` given with ``raw_score``: the corpus accuracy of its bin in ``table``.
+def calibrated(
+    label: str, raw_score: float, table: Sequence[CalibrationBin], *, heading_source: str = DEFAULT_HEADING_SOURCE
+) -> float:
+    """Confidence of ``label`` given with ``raw_score`` from a path of ``heading_source``: the corpus accuracy
+    of its bin in ``table``.
 
     Parameters
     ----------
@@ -166,14 +186,17 @@ def calibrated(label: str, raw_score: float, table: Sequence[CalibrationBin]) ->
     raw_score : float
         The rule's raw score, 0.5..1.
     table : sequence of CalibrationBin
-        Bins of each label in ascending ``raw_below``.
+        Bins of each label and heading source in ascending ``raw_below``.
+    heading_source : str
+        Where the path's heading came from (``gyro`` or ``pair``).
 
     Returns
     -------
     float
-        0..1; the raw score where the table has no bin for the label (an empty table: before fitting).
+        0..1; the raw score where the table has no bin for the label and source (an empty table: before
+        fitting).
     """
-    rows = [row for row in table if row.label == label]
+    rows = [row for row in table if row.label == label and row.heading_source == heading_source]
     if not rows:
         return float(raw_score)
     for row in rows:
@@ -333,6 +356,8 @@ class PathClassifier(Algorithm):
     ----------
     calibration : tuple of CalibrationBin
         Raw score to confidence (:data:`BOUT_CALIBRATION`).
+    heading_source : str
+        Where the path's heading came from (its confidence is that source's).
 
     Attributes
     ----------
@@ -346,8 +371,14 @@ class PathClassifier(Algorithm):
         The corpus accuracy of labels given with that raw score, 0..1.
     """
 
-    def __init__(self, *, calibration: tuple[CalibrationBin, ...] = BOUT_CALIBRATION) -> None:
+    def __init__(
+        self,
+        *,
+        calibration: tuple[CalibrationBin, ...] = BOUT_CALIBRATION,
+        heading_source: str = DEFAULT_HEADING_SOURCE,
+    ) -> None:
         self.calibration = calibration
+        self.heading_source = heading_source
 
     def classify(
         self, t: np.ndarray, x: np.ndarray, y: np.ndarray, *, joints_s: Sequence[float] = ()
@@ -358,11 +389,15 @@ class PathClassifier(Algorithm):
         """
         self.features_ = path_features(t, x, y, joints_s=joints_s)
         self.label_, self.raw_score_ = _rule(self.features_)
-        self.confidence_ = calibrated(self.label_, self.raw_score_, self.calibration)
+        self.confidence_ = calibrated(
+            self.label_, self.raw_score_, self.calibration, heading_source=self.heading_source
+        )
         return self
 
 
-def classify_path(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[str, float]:
+def classify_path(
+    t: np.ndarray, x: np.ndarray, y: np.ndarray, *, heading_source: str = DEFAULT_HEADING_SOURCE
+) -> tuple[str, float]:
     """Travel pattern of one bout's path (:class:`PathClassifier` with the shipped calibration).
 
     Parameters
@@ -371,13 +406,15 @@ def classify_path(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[str, flo
         Times in s.
     x, y : numpy.ndarray
         Horizontal position in m; scale, rotation and translation do not matter.
+    heading_source : str
+        Where the path's heading came from (``gyro`` or ``pair``).
 
     Returns
     -------
     tuple of (str, float)
         One of :data:`PATTERNS` and its calibrated confidence in 0..1.
     """
-    classifier = PathClassifier().classify(t, x, y)
+    classifier = PathClassifier(heading_source=heading_source).classify(t, x, y)
     return str(classifier.label_), classifier.confidence_
 
 
@@ -416,7 +453,7 @@ def _trip_spans(trip: list[Bout]) -> list[_Span]:
     if len(travel) >= 2 and all(b.path is not None for b in travel):
         t, x, y = (np.concatenate([getattr(b.path, k) for b in travel]) for k in ("t_s", "x_m", "y_m"))
         joints = [0.5 * (a.end_s + b.start_s) for a, b in itertools.pairwise(travel)]
-        joined = PathClassifier().classify(t, x, y, joints_s=joints)
+        joined = PathClassifier(heading_source=travel[0].heading_source).classify(t, x, y, joints_s=joints)
         if joined.label_ != TravelPattern.NONE:
             spans = [_Span(b.duration_s, str(joined.label_), joined.confidence_) for b in travel]
             return spans + [span for b in trip if b not in travel for span in _span(b)]
@@ -456,7 +493,9 @@ def recording_pattern(
     if not bouts:  # nothing moved: nothing to be wrong about
         return PatternSummary(label=str(TravelPattern.NONE), confidence=1.0)
     label, raw = recording_raw_pattern(bouts)
-    return PatternSummary(label=label, confidence=calibrated(label, raw, calibration))
+    source = bouts[0].heading_source
+    confidence = calibrated(label, raw, calibration, heading_source=source)
+    return PatternSummary(label=label, confidence=confidence, heading_source=source)
 
 
 def classify_recording(bouts: list[dict]) -> tuple[str, float]:

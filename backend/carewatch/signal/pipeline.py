@@ -739,7 +739,15 @@ def summarise_movement(
     recording's label is ``unknown`` with ``no_heading_reason`` (``none``
     when nobody moved: no travel is no claim about its shape).
     """
-    bouts = bout_summary(moving_runs(work_still, work_fs), work_speed, work_x, work_y, work_fs, t0_s=t0)
+    bouts = bout_summary(
+        moving_runs(work_still, work_fs),
+        work_speed,
+        work_x,
+        work_y,
+        work_fs,
+        t0_s=t0,
+        heading_source=heading_source.value,
+    )
     if heading_source is HeadingSource.NONE and bouts:
         blind = [
             replace(bout, path=None, pattern=None, confidence=None, heading_source=heading_source.value)
@@ -748,8 +756,9 @@ def summarise_movement(
         return blind, PatternSummary(
             label=UNKNOWN_PATTERN, confidence=None, heading_source=heading_source.value, reason=no_heading_reason
         )
-    bouts = [replace(bout, heading_source=heading_source.value) for bout in bouts]
-    return bouts, replace(recording_pattern(bouts), heading_source=heading_source.value)
+    if not bouts:
+        return bouts, replace(recording_pattern(bouts), heading_source=heading_source.value)
+    return bouts, recording_pattern(bouts)
 
 
 MAX_STEP_DISAGREEMENT = 1.6
