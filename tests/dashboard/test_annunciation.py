@@ -291,7 +291,7 @@ def test_new_alert_notifies_the_desktop_once(site, context, page):
     fall = raise_alert(site, 6, summary="Possible fall just now", minutes_ago=0)
     page.wait_for_function("() => window.__notifications.length >= 1")
     note = page.evaluate("window.__notifications[0]")
-    assert note["tag"] == f"carewatch-alert-{fall}" and note["requireInteraction"] is True
+    assert note["tag"] == f"carewatch-incident-{fall}" and note["requireInteraction"] is True  # one per incident
     assert note["title"].startswith("Critical alert")
     wait_for_polls(page, 4)
     assert page.evaluate("window.__notifications.length") == 1

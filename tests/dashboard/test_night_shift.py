@@ -115,8 +115,11 @@ def raise_alert(
     minutes_ago=5.0,
     raised_minutes_ago=None,
     evidence=None,
+    incident_id=None,
+    escalation_level=0,
 ) -> int:
-    """An open alert for the seeded patient number ``patient``, written as the worker writes it."""
+    """An open alert for the seeded patient number ``patient``, written as the worker writes it (in the incident
+    ``incident_id``, else one of its own)."""
     start = datetime.now(UTC) - timedelta(minutes=minutes_ago)
     with site["db"].write_session() as s:
         alert = open_alert(
@@ -128,7 +131,9 @@ def raise_alert(
             start_at=start,
             end_at=start,
             evidence=evidence if evidence is not None else {"peak_g": 3.1, "rule": "impact_then_lying"},
+            incident_id=incident_id,
         )
+        alert.escalation_level = escalation_level
         if raised_minutes_ago is not None:
             alert.created_at = datetime.now(UTC) - timedelta(minutes=raised_minutes_ago)
         s.commit()
@@ -187,6 +192,66 @@ def test_the_residents_stay_above_the_fold_at_1366_by_768(site, browser, browser
         expect(page.locator("#banner-others-list")).to_be_hidden()
     finally:
         ctx.close()
+    assert not browser_errors
+
+
+def test_one_incident_is_one_row_acknowledged_once(site, browser, browser_errors):
+    """A fall, the silence after it and the board's silence are one incident: one critical row saying what
+    followed, one count in the title, one acknowledgement for all three; another event keeps its own row."""
+    fall = raise_alert(site, 0, minutes_ago=9, summary="Possible fall")
+    silent = raise_alert(
+        site, 0, kind="no_signal_after_fall", summary="No signal after the fall", minutes_ago=6, incident_id=fall
+    )
+    offline = raise_alert(
+        site,
+        0,
+        kind="sensor_offline",
+        severity="warning",
+        summary="Board sent nothing",
+        minutes_ago=5,
+        incident_id=fall,
+        escalation_level=2,
+    )
+    pacing = raise_alert(site, 3, kind="wandering", severity="warning", summary="Wandering (pacing)", minutes_ago=20)
+    ctx, page = new_page(browser, browser_errors)
+    try:
+        login(page, site["base"], "nurse")
+        rows = page.locator("#banner-critical li[data-alert-id]")
+        expect(rows).to_have_count(1)
+        row = rows.first
+        assert row.get_attribute("data-alert-id") == str(fall)  # the event that began it: its link, its button
+        assert row.get_attribute("data-incident-id") == str(fall) and row.get_attribute("data-alerts") == "3"
+        expect(row).to_contain_text("then no signal after fall at")
+        expect(row).to_contain_text("sensor offline at")
+        expect(row).to_contain_text("escalated to the administrators")
+        expect(page.locator("#banner-critical .banner-title")).to_have_text("Unacknowledged: 1 critical")
+        expect(page).to_have_title("(1) CareWatch")
+        # the incident's warning is part of its row; the other event is the one warning folded into the count
+        expect(page.locator("#banner-toggle")).to_contain_text("1 warning unacknowledged")
+        page.locator("#banner-toggle").click()
+        expect(page.locator(f"#banner-others-list li[data-alert-id='{pacing}']")).to_be_visible()
+        assert (
+            page.locator(
+                f"#alert-banner li[data-alert-id='{silent}'], #alert-banner li[data-alert-id='{offline}']"
+            ).count()
+            == 0
+        )
+        assert first_tile_bottom(page) <= 768
+        shot(page, "banner-one-incident", full_page=False)
+        # one acknowledgement answers the incident: the server acknowledges its other alerts with it
+        row.locator("button[data-action='acknowledge']").click()
+        page.fill("dialog textarea[name='note']", "With him now")
+        page.click("dialog button[type='submit']")
+        expect(page.locator("#banner-critical")).to_have_count(0)
+        expect(page).to_have_title("CareWatch")
+        expect(page.locator(f"#alert-banner li[data-alert-id='{pacing}']")).to_have_count(1)
+    finally:
+        ctx.close()
+    with site["db"].session() as s:
+        statuses = dict(
+            s.execute(select(Alert.id, Alert.status).where(Alert.id.in_([fall, silent, offline, pacing]))).all()
+        )
+    assert statuses == {fall: "acknowledged", silent: "acknowledged", offline: "acknowledged", pacing: "open"}
     assert not browser_errors
 
 

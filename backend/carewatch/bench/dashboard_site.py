@@ -384,8 +384,10 @@ def open_alert(
     start_at: datetime,
     end_at: datetime,
     evidence: dict[str, Any],
+    incident_id: int | None = None,
 ) -> Alert:
-    """An open alert raised at ``start_at`` with its "created" audit row, as the worker writes them."""
+    """An open alert raised at ``start_at`` with its "created" audit row, as the worker writes them: in the
+    incident ``incident_id`` (the id of its first alert), else the first of an incident of its own."""
     alert = Alert(
         patient_id=patient_id,
         kind=kind,
@@ -402,6 +404,7 @@ def open_alert(
     )
     s.add(alert)
     s.flush()
+    alert.incident_id = incident_id or alert.id
     s.add(AlertAudit(alert_id=alert.id, actor="system", action="created", details={"kind": kind}, at=start_at))
     return alert
 

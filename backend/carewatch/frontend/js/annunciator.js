@@ -9,15 +9,17 @@
 import { api, get, items } from "./api.js";
 import { h, clear, put, severityBadge, SEVERITY_ORDER, SEVERITY_WORDS } from "./ui.js";
 import { acknowledgeButton } from "./alert-actions.js";
-import { alertHeadline, alertWho, escalationText, openTimes, refreshElapsed, snoozeText, snoozedForStaff } from "./alert-text.js";
+import { alertHeadline, alertTime, alertWho, escalationText, kindLabel, openTimes, refreshElapsed, snoozeText, snoozedForStaff } from "./alert-text.js";
 import { mutedUntil, playTone, repeatSeconds, setSiteRepeatSeconds, unlockAudio } from "./alarm-sound.js";
 import { showAlarmControls, hideAlarmControls, refreshAlarmControls } from "./alarm-controls.js";
 import { currentZone } from "./zone.js";
 
 const POLL_MS = Number(localStorage.getItem("carewatch.pollMs")) || 3000;
 // The banner must not bury the page it sits on (at 1366 × 768 the overview's first tiles stay in view with
-// any number of alerts): sounding criticals get rows of their own, at most three (one on a phone); warnings,
-// info and snoozed alerts fold into one line of counts that opens on a click, to at most five rows (three).
+// any number of alerts): it has a row per incident, not per alert (a fall, the silence after it and their
+// escalation are one event: one row, one acknowledgement, which the server gives every alert of the incident);
+// sounding critical incidents get rows of their own, at most three (one on a phone); warnings, info and
+// snoozed incidents fold into one line of counts that opens on a click, to at most five rows (three).
 const phone = () => window.matchMedia("(max-width: 700px)").matches;
 const criticalRows = () => (phone() ? 1 : 3);
 const otherRows = () => (phone() ? 3 : 5);
@@ -144,7 +146,7 @@ function sound(now) {
 }
 
 function drawTitle() {
-  const criticals = loud(Date.now()).filter(a => a.severity === "critical").length;
+  const criticals = incidents(loud(Date.now()), Date.now()).filter(i => i.lead.severity === "critical").length;
   document.title = criticals ? `(${criticals}) ${TITLE}` : TITLE;
 }
 
@@ -156,11 +158,31 @@ function urgency(now) {
     || new Date(a.created_at) - new Date(b.created_at);
 }
 
+/**
+ * The open alerts as incidents, most urgent first: one per `incident_id` (an alert without one is an incident
+ * of its own), with `alerts` most urgent first, `lead` the most urgent (it sets the row's severity: sounding
+ * before snoozed) and `first` the alert that began it (its headline names the event; the others follow it).
+ */
+export function incidents(list, now = Date.now()) {
+  const by = new Map();
+  for (const a of list) {
+    const key = a.incident_id ?? a.id;
+    if (!by.has(key)) by.set(key, []);
+    by.get(key).push(a);
+  }
+  const order = urgency(now);
+  return [...by].map(([id, alerts]) => {
+    alerts.sort(order);
+    const first = alerts.reduce((f, a) => (new Date(a.start_at) - new Date(f.start_at) || a.id - f.id) < 0 ? a : f);
+    return { id, alerts, lead: alerts[0], first };
+  }).sort((x, y) => order(x.lead, y.lead));
+}
+
 function drawBanner() {
   const banner = document.getElementById("alert-banner");
   const now = Date.now();
-  const rows = open.slice().sort(urgency(now));
-  const signature = `${currentZone()}/${criticalRows()}/${otherRows()}/` + rows.map(a => `${a.id}:${a.severity}:${snoozedForStaff(a, now)}:${a.escalation_level}:${a.headline}`).join(",");
+  const rows = incidents(open, now);
+  const signature = `${currentZone()}/${criticalRows()}/${otherRows()}/` + rows.map(i => i.alerts.map(a => `${a.id}:${a.severity}:${snoozedForStaff(a, now)}:${a.escalation_level}:${a.headline}`).join("+")).join(",");
   if (signature === bannerSignature) return;
   bannerSignature = signature;
   if (!rows.length) {
@@ -170,10 +192,10 @@ function drawBanner() {
     return;
   }
   const refocus = banner.contains(document.activeElement) && document.activeElement.id === "banner-toggle";
-  const alarming = rows.filter(a => !snoozedForStaff(a, now));
-  const tone = alarming.length ? alarming[0].severity : "snoozed";
-  const critical = alarming.filter(a => a.severity === "critical");
-  const others = rows.filter(a => !critical.includes(a));
+  const alarming = rows.filter(i => !snoozedForStaff(i.lead, now));
+  const tone = alarming.length ? alarming[0].lead.severity : "snoozed";
+  const critical = alarming.filter(i => i.lead.severity === "critical");
+  const others = rows.filter(i => !critical.includes(i));
   banner.className = `alert-banner tone-${tone}`;
   banner.dataset.severity = tone;
   const allAlerts = () => h("a", { href: "#/alerts", class: "button small secondary" }, "All alerts");
@@ -182,7 +204,7 @@ function drawBanner() {
       h("div", { class: "banner-head" },
         h("h2", { class: "banner-title" }, `Unacknowledged: ${critical.length} critical`),
         allAlerts()),
-      h("ul", { class: "banner-list" }, critical.slice(0, criticalRows()).map(a => bannerRow(a, now))),
+      h("ul", { class: "banner-list" }, critical.slice(0, criticalRows()).map(i => bannerRow(i, now))),
       critical.length > criticalRows()
         ? h("p", { class: "banner-more" }, h("a", { href: "#/alerts" }, `and ${critical.length - criticalRows()} more critical`)) : null) : null,
     others.length ? othersBlock(others, now, critical.length ? null : allAlerts()) : null);
@@ -190,13 +212,13 @@ function drawBanner() {
   if (refocus) document.getElementById("banner-toggle").focus();
 }
 
-/** Warnings, info and snoozed alerts as one line of counts; a click opens (and closes) their rows. */
+/** Warning, info and snoozed incidents as one line of counts; a click opens (and closes) their rows. */
 function othersBlock(others, now, allAlerts) {
   const expanded = sessionStorage.getItem(EXPANDED_KEY) === "1";
   const shown = others.slice(0, otherRows());
   const more = others.length > shown.length
     ? h("p", { class: "banner-more" }, h("a", { href: "#/alerts" }, `and ${others.length - shown.length} more`)) : null;
-  const list = h("ul", { class: "banner-list", id: "banner-others-list", hidden: !expanded }, shown.map(a => bannerRow(a, now)));
+  const list = h("ul", { class: "banner-list", id: "banner-others-list", hidden: !expanded }, shown.map(i => bannerRow(i, now)));
   if (more) more.hidden = !expanded;
   const mark = h("span", { class: "toggle-mark", "aria-hidden": "true" }, expanded ? "▾" : "▸");
   const verb = h("span", { class: "toggle-verb" }, expanded ? "Hide" : "Show");
@@ -212,35 +234,47 @@ function othersBlock(others, now, allAlerts) {
       sessionStorage.setItem(EXPANDED_KEY, opening ? "1" : "0");
     },
   }, mark, h("span", { class: "toggle-counts" }, othersTitle(others, now)), verb);
-  const look = others.some(a => a.severity === "warning" && !snoozedForStaff(a, now)) ? "warning"
-    : others.some(a => !snoozedForStaff(a, now)) ? "info" : "snoozed";
+  const look = others.some(i => i.lead.severity === "warning" && !snoozedForStaff(i.lead, now)) ? "warning"
+    : others.some(i => !snoozedForStaff(i.lead, now)) ? "info" : "snoozed";
   return h("div", { class: `banner-others others-${look}`, id: "banner-others" },
     h("div", { class: "banner-head" }, toggle, allAlerts), list, more);
 }
 
-/** "5 warnings, 1 info alert unacknowledged · 2 snoozed". */
+/** "5 warnings, 1 info alert unacknowledged · 2 snoozed" (incidents: a warning and its follow-up count once). */
 function othersTitle(others, now) {
-  const sounding = others.filter(a => !snoozedForStaff(a, now));
+  const sounding = others.filter(i => !snoozedForStaff(i.lead, now));
   const words = [["warning", "warning", "warnings"], ["info", "info alert", "info alerts"]]
-    .map(([sev, one, many]) => [sounding.filter(a => a.severity === sev).length, one, many])
+    .map(([sev, one, many]) => [sounding.filter(i => i.lead.severity === sev).length, one, many])
     .filter(([n]) => n).map(([n, one, many]) => `${n} ${n === 1 ? one : many}`);
   const snoozed = others.length - sounding.length;
   return [words.length ? `${words.join(", ")} unacknowledged` : null, snoozed ? `${snoozed} snoozed` : null].filter(Boolean).join(" · ");
 }
 
-function bannerRow(a, now) {
-  const snoozed = snoozedForStaff(a, now);
-  const escalation = escalationText(a);
-  return h("li", { class: `banner-alert ${snoozed ? "is-snoozed" : `is-${a.severity}`}`, dataset: { alertId: a.id, severity: a.severity } },
-    severityBadge(a.severity),
+/**
+ * One incident's row: the event that began it (its headline, how long it waits), what followed ("then no signal
+ * after fall at 22:41"), its highest escalation; one Acknowledge for all of it, and the link to the first alert.
+ */
+function bannerRow(incident, now) {
+  const { lead, first } = incident;
+  const snoozed = snoozedForStaff(lead, now);
+  const escalated = incident.alerts.reduce((top, a) => (a.escalation_level > top.escalation_level ? a : top));
+  const escalation = escalationText(escalated);
+  const after = incident.alerts.filter(a => a !== first).sort((a, b) => new Date(a.start_at) - new Date(b.start_at));
+  return h("li", {
+    class: `banner-alert ${snoozed ? "is-snoozed" : `is-${lead.severity}`}`,
+    dataset: { alertId: first.id, incidentId: incident.id, alerts: incident.alerts.length, severity: lead.severity },
+  },
+    severityBadge(lead.severity),
     h("span", { class: "banner-text" },
-      h("span", { class: "banner-headline" }, alertHeadline(a)),
-      h("span", { class: "banner-when" }, openTimes(a),
+      h("span", { class: "banner-headline" }, alertHeadline(first)),
+      h("span", { class: "banner-when" },
+        after.length ? h("span", { class: "banner-followups" }, `then ${after.map(a => `${kindLabel(a.kind)} at ${alertTime(a.start_at, a)}`).join(", ")} · `) : null,
+        openTimes(first),
         escalation ? ` · ${escalation}` : null,
-        snoozed ? ` · ${snoozeText(a, now)}` : null)),
+        snoozed ? ` · ${snoozeText(lead, now)}` : null)),
     h("span", { class: "banner-actions" },
-      acknowledgeButton(a, poll),
-      h("a", { href: alertLink(a), class: "button small secondary" }, "Open patient")));
+      acknowledgeButton(first, poll),
+      h("a", { href: alertLink(first), class: "button small secondary" }, "Open patient")));
 }
 
 /** The patient page opened at the alert (as the e-mails link to it). */
@@ -257,7 +291,8 @@ function notifyDesktop(a) {
   try {
     const n = new Notification(`${SEVERITY_WORDS[a.severity] || a.severity} alert: ${alertWho(a)}`, {
       body: a.headline,
-      tag: `carewatch-alert-${a.id}`,  // several open tabs show it once
+      tag: `carewatch-incident-${a.incident_id ?? a.id}`,  // several open tabs show it once; a follow-up replaces it
+      renotify: true,
       requireInteraction: a.severity === "critical",
     });
     n.addEventListener("click", () => {
