@@ -71,7 +71,16 @@ def bench_trunk(args: argparse.Namespace) -> int:
     root = Path(args.data) if args.data else default_uturn_root()
     if root is None or not (root / "index.json").is_file():
         raise InputError(f"uturn recordings not found: {root} (give --data DIR)", field="--data")
-    report = run_trunk_bench(root, seed=args.seed)
+    if args.live:
+        from carewatch.bench.trunk import run_trunk_live
+
+        if args.trials_per_subject < 1:
+            raise InputError("must be 1 or more", field="--trials-per-subject")
+        report = run_trunk_live(
+            root, Path(args.live), trials_per_subject=args.trials_per_subject, seed=args.seed, jobs=args.jobs
+        )
+    else:
+        report = run_trunk_bench(root, seed=args.seed)
     _emit(report.pop("markdown"), report, args)
     return 0
 
@@ -220,6 +229,14 @@ def register(subparsers) -> None:
     trunk.add_argument("--data", help="out-and-back walks (default: ../shared/data/uturn beside the repository)")
     trunk.add_argument("--seed", type=int, default=1, help="seeds the emulated pair's offsets, gains and noise")
     trunk.add_argument("--json", help="also write the figures as JSON")
+    trunk.add_argument(
+        "--live",
+        metavar="OUT_DIR",
+        help="through the live path instead (bench live: board, radio, gateway, store, worker, API); OUT_DIR keeps "
+        "each board's API documents",
+    )
+    trunk.add_argument("--trials-per-subject", type=int, default=1, help="with --live: trials of each subject")
+    trunk.add_argument("--jobs", type=int, default=4, help="with --live: recordings streaming at once")
     trunk.set_defaults(func=bench_trunk)
 
     independent = parts.add_parser(

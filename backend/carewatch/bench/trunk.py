@@ -72,6 +72,8 @@ class TrunkTrial:
     gyro_radps: np.ndarray
     walk_s: tuple[float, float]
     uturn_s: tuple[float, float]
+    source: Path
+    """The file (the IMU as it was strapped on)."""
 
 
 @dataclass(frozen=True)
@@ -96,7 +98,8 @@ def load_trunk_trials(root: Path) -> list[TrunkTrial]:
     for entry in json.loads((root / "index.json").read_text(encoding="utf-8")):
         if entry["sensor"] != "lb":
             continue
-        with gzip.open(root / f"{entry['name']}.imu.csv.gz", "rt", encoding="ascii") as stream:
+        source = root / f"{entry['name']}.imu.csv.gz"
+        with gzip.open(source, "rt", encoding="ascii") as stream:
             data = np.loadtxt(stream, delimiter=",", skiprows=1, ndmin=2)
         trials.append(
             TrunkTrial(
@@ -108,6 +111,7 @@ def load_trunk_trials(root: Path) -> list[TrunkTrial]:
                 gyro_radps=data[:, 4:7],
                 walk_s=(float(entry["walk"][0]), float(entry["walk"][1])),
                 uturn_s=(float(entry["uturn"][0]), float(entry["uturn"][1])),
+                source=source,
             )
         )
     return trials
@@ -172,20 +176,60 @@ def reference_path(trial: TrunkTrial, grid_s: np.ndarray) -> np.ndarray:
 
 
 def score(trial: TrunkTrial, board: str, result: AnalysisResult) -> TrialFigures:
-    t = result.t
-    x, y = result.x.astype(float), result.y.astype(float)
+    """The figures of ``carewatch analyze``'s result for ``trial``."""
+    return score_series(
+        trial,
+        board,
+        t=result.t,
+        speed_mps=result.speed,
+        x_m=result.x.astype(float),
+        y_m=result.y.astype(float),
+        label=result.pattern.label,
+    )
+
+
+def score_document(trial: TrunkTrial, board: str, doc: dict) -> TrialFigures:
+    """The figures of a RESULT.json document (``carewatch analyze``'s, or the live path's from the API)."""
+    t = np.asarray(doc["t"], dtype=float)
+    blind = np.zeros_like(t)
+    return score_series(
+        trial,
+        board,
+        t=t,
+        speed_mps=np.asarray(doc["speed"], dtype=float),
+        x_m=blind if doc["x"] is None else np.asarray(doc["x"], dtype=float),
+        y_m=blind if doc["y"] is None else np.asarray(doc["y"], dtype=float),
+        label=doc["pattern"]["label"],
+    )
+
+
+def score_series(
+    trial: TrunkTrial,
+    board: str,
+    *,
+    t: np.ndarray,
+    speed_mps: np.ndarray,
+    x_m: np.ndarray,
+    y_m: np.ndarray,
+    label: str,
+) -> TrialFigures:
+    """Distance over the walk and the recording, heading change between the legs, shape, label.
+
+    ``t`` ascending, s (the samples' times; the speed of each holds until the next).
+    """
+    dt = np.diff(t, append=t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.0))
     (w0, w1), (u0, u1) = trial.walk_s, trial.uturn_s
     walk = (t >= w0 - WALK_MARGIN_S) & (t <= w1 + WALK_MARGIN_S)
-    distance = float(np.sum(result.speed[walk], dtype=np.float64) / result.sampling_hz)
-    recording_distance = float(np.sum(result.speed, dtype=np.float64) / result.sampling_hz)
+    distance = float(np.sum(speed_mps[walk] * dt[walk], dtype=np.float64))
+    recording_distance = float(np.sum(speed_mps * dt, dtype=np.float64))
 
     def at(s: float) -> np.ndarray:
-        return np.array([np.interp(s, t, x), np.interp(s, t, y)])
+        return np.array([np.interp(s, t, x_m), np.interp(s, t, y_m)])
 
     out, back = at(u0) - at(w0), at(w1) - at(u1)
     turn = np.angle(np.exp(1j * (np.arctan2(back[1], back[0]) - np.arctan2(out[1], out[0]))))
     grid = np.arange(w0, w1, 1.0 / PATH_HZ)
-    estimate = np.column_stack([np.interp(grid, t, x), np.interp(grid, t, y)])
+    estimate = np.column_stack([np.interp(grid, t, x_m), np.interp(grid, t, y_m)])
     return TrialFigures(
         name=trial.name,
         board=board,
@@ -193,7 +237,7 @@ def score(trial: TrunkTrial, board: str, result: AnalysisResult) -> TrialFigures
         recording_distance_ratio=recording_distance / NOMINAL_DISTANCE_M,
         heading_change_deg=float(np.degrees(abs(turn))),
         disparity=procrustes_disparity(reference_path(trial, grid), estimate),
-        label=result.pattern.label,
+        label=label,
     )
 
 
@@ -235,16 +279,80 @@ def run_trunk_bench(
     }
 
 
+def write_live_inputs(trial: TrunkTrial, board: str, directory: Path, *, seed: int) -> Path:
+    """What ``bench live`` replays for ``board`` worn at the belt in ``trial``: the IMU file as it is, or the
+    emulated pair's counts (``t,a1x..a2z``) with its measured calibration beside (``NAME.cal.json``)."""
+    if board == "imu":
+        return trial.source
+    recording, calibration = board_input(trial, board, seed=seed)
+    path = directory / f"{trial.name}.csv"
+    table = np.column_stack([recording.t, np.asarray(recording.samples).reshape(len(recording.t), -1)])
+    header = "t,a1x,a1y,a1z,a2x,a2y,a2z"
+    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt=["%.6f"] + ["%d"] * 6)
+    (directory / f"{trial.name}.cal.json").write_text(json.dumps(calibration.to_json()), encoding="utf-8")  # type: ignore[union-attr]
+    return path
+
+
+def run_trunk_live(
+    root: Path,
+    out_dir: Path,
+    *,
+    trials_per_subject: int = 1,
+    seed: int = 1,
+    jobs: int = 4,
+    boards: tuple[str, ...] = BOARDS,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """The belt boards through the live path (``bench live``: board, radio, gateway, store, worker, API),
+    scored from the API's answers as :func:`run_trunk_bench` scores ``analyze``; the offline figures of the
+    same trials beside them."""
+    from carewatch.bench.live import LiveOptions, run_live_bench
+    from carewatch.signal.boards import BoardKind
+
+    say = progress or (lambda message: print(message, file=sys.stderr, flush=True))
+    trials = load_trunk_trials(root)
+    chosen: list[tuple[int, TrunkTrial]] = []
+    taken: Counter = Counter()
+    for k, trial in enumerate(trials, 1):
+        if taken[trial.subject] < trials_per_subject:
+            taken[trial.subject] += 1
+            chosen.append((k, trial))
+    live: dict[str, list[TrialFigures]] = {}
+    offline: dict[str, list[TrialFigures]] = {}
+    for board in boards:
+        board_dir = out_dir / board
+        inputs = board_dir / "inputs"
+        inputs.mkdir(parents=True, exist_ok=True)
+        paths = [write_live_inputs(trial, board, inputs, seed=seed + k) for k, trial in chosen]
+        options = LiveOptions(board=BoardKind(board), mount="body", jobs=jobs, seed=seed)
+        run_live_bench(paths, out_dir=board_dir, options=options, progress=say)
+        live[board], offline[board] = [], []
+        for k, trial in chosen:
+            document = board_dir / f"{trial.name}.json"
+            if document.is_file():
+                live[board].append(score_document(trial, board, json.loads(document.read_text(encoding="utf-8"))))
+            recording, calibration = board_input(trial, board, seed=seed + k)
+            offline[board].append(score(trial, board, Pipeline().run(recording, calibration)))  # type: ignore[arg-type]
+    figures = {f"{board} live": aggregate(rows) for board, rows in live.items() if rows}
+    figures |= {f"{board} offline": aggregate(rows) for board, rows in offline.items() if rows}
+    return {
+        "trunk_live": figures,
+        "trunk_live_trials": {board: [asdict(r) for r in rows] for board, rows in live.items()},
+        "markdown": format_trunk_table(figures),
+    }
+
+
 def format_trunk_table(figures: dict) -> str:
     lines = [
         "| board | trials | distance ratio, walk: median (IQR) | within ±20 % | whole recording | "
         "heading change median | within 180 ± 30° | disparity median | wrong labels |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for board, f in figures.items():
+    for key, f in figures.items():
+        board, _, path = key.partition(" ")
         lo, hi = f["distance_ratio_iqr"]
         lines.append(
-            f"| {BOARD_TITLES[board]} | {f['trials']} | {f['distance_ratio_median']:.2f} ({lo:.2f}–{hi:.2f}) | "
+            f"| {BOARD_TITLES[board]}{f', {path}' if path else ''} | {f['trials']} | {f['distance_ratio_median']:.2f} ({lo:.2f}–{hi:.2f}) | "
             f"{100 * f['within_20_percent']:.0f} % | {f['recording_distance_ratio_median']:.2f} | "
             f"{f['heading_change_median_deg']:.0f}° | "
             f"{100 * f['heading_within_30_deg']:.0f} % | {f['disparity_median']:.3f} | "
