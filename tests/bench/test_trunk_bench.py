@@ -6,7 +6,17 @@ import sys
 import numpy as np
 import pytest
 
-from carewatch.bench.trunk import aggregate, back_axes, board_input, default_uturn_root, load_trunk_trials, score
+from carewatch.bench.trunk import (
+    aggregate,
+    back_axes,
+    board_input,
+    default_uturn_root,
+    load_trunk_trials,
+    score,
+    score_document,
+    write_live_inputs,
+)
+from carewatch.readers import read_calibration, read_recording
 from carewatch.signal.pipeline import Pipeline
 
 UTURN = default_uturn_root()
@@ -44,6 +54,32 @@ def test_the_emulated_pair_lies_across_the_back(trials):
     recording, calibration = board_input(trial, "pair", seed=1)
     assert recording.samples.shape[1] == 2 and recording.gyro_radps is None
     assert calibration.mount == "body"
+
+
+def test_the_pair_at_the_belt_sees_the_u_turn(trials):
+    """Its heading is the turns beta sees (docs/benchmarks.md); the walking constraint's would bend the legs."""
+    figures = _figures(trials, "pair")
+    assert figures["heading_within_30_deg"] >= 0.8 and figures["disparity_median"] <= 0.1
+    assert 0.9 <= figures["distance_ratio_median"] <= 1.15
+
+
+def test_a_result_document_scores_as_the_result_and_the_live_inputs_read_back(trials, tmp_path):
+    """What ``--live`` scores (RESULT.json documents, here analyze's at 1 Hz as the API's speed history is)
+    gives the figures of the result itself; the emulated pair's file and calibration are the board's."""
+    trial = trials[0]
+    recording, calibration = board_input(trial, "pair", seed=3)
+    result = Pipeline().run(recording, calibration)
+    direct, documented = score(trial, "pair", result), score_document(trial, "pair", result.to_json(output_hz=1.0))
+    assert documented.label == direct.label
+    assert abs(documented.distance_ratio - direct.distance_ratio) < 0.05
+    assert abs(documented.heading_change_deg - direct.heading_change_deg) < 10.0
+    path = write_live_inputs(trial, "pair", tmp_path, seed=3)
+    assert write_live_inputs(trial, "imu", tmp_path, seed=3) == trial.source
+    again = read_recording(path, units=None)
+    np.testing.assert_array_equal(
+        again.samples.reshape(len(again.t), -1), recording.samples.reshape(len(recording.t), -1)
+    )
+    assert read_calibration(path.with_name(f"{trial.name}.cal.json")).mount == "body"
 
 
 def test_the_cli_names_missing_data(tmp_path):
