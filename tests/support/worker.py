@@ -49,12 +49,26 @@ def hook_settings(**overrides) -> WebhookSettings:
 
 
 def add_board(
-    db, sim, *, serial: str, radio_id: int, start_at: datetime = T0, tz: str = "UTC", thresholds: dict | None = None
+    db,
+    sim,
+    *,
+    serial: str,
+    radio_id: int,
+    start_at: datetime = T0,
+    tz: str = "UTC",
+    thresholds: dict | None = None,
+    patient_id: int | None = None,
+    calibration=None,
 ) -> tuple[int, int]:
-    """A patient wearing a new board from an hour before ``start_at``, with the simulation's calibration."""
+    """A patient (a new one, or ``patient_id``) wearing a new board from an hour before ``start_at``, with the
+    simulation's calibration (or ``calibration``: one the board no longer matches, for a drift)."""
     rec = sim.recording
     with db.write() as s:
-        patient = patients_repo.create_patient(s, f"Patient {serial}", timezone=tz)
+        patient = (
+            patients_repo.create_patient(s, f"Patient {serial}", timezone=tz)
+            if patient_id is None
+            else patients_repo.get_patient(s, patient_id)
+        )
         device = devices_repo.register_device(
             s,
             serial_number=serial,
@@ -65,7 +79,7 @@ def add_board(
         )
         devices_repo.assign_device(s, device.id, patient.id, start_at - timedelta(hours=1))
         calibration_repo.add_calibration(
-            s, device.id, sim.calibration.to_json(), effective_from=start_at - timedelta(hours=1)
+            s, device.id, (calibration or sim.calibration).to_json(), effective_from=start_at - timedelta(hours=1)
         )
         if thresholds:
             alerts_repo.set_thresholds(s, patient.id, thresholds)

@@ -8,8 +8,11 @@ not who on the staff did it nor what the staff wrote:
   name) read ``care staff`` (or ``system``), the acknowledge and resolve notes
   and the staff's snoozes are left out;
 * the trail: the entries of what happened (created, updated, acknowledged,
-  resolved, snoozed, withdrawn) without notes, with the same actor names; a
+  resolved, escalated, withdrawn) without notes, with the same actor names; a
   note is staff-only unless it was added with ``visibility: relatives``.
+  Snoozes are the staff's, as on the alert: their entries are left out, and
+  so is the snooze a new alert was raised under (``snoozed_until``), which
+  would tell when the staff silenced whom.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from carewatch.alerts.repository import SYSTEM
 from carewatch.alerts.schemas import AlertOut, AuditOut
 
 STAFF = "care staff"
-PRIVATE_DETAILS = ("note", "text")
+PRIVATE_DETAILS = ("note", "text", "snoozed_until")
 
 
 def _actor(name: str | None) -> str | None:
@@ -48,7 +51,7 @@ def trail_for_relative(entries: list[AuditOut]) -> list[AuditOut]:
     shown = []
     for entry in entries:
         shared = entry.action == AuditAction.NOTE and entry.details.get("visibility") == NoteVisibility.RELATIVES
-        if entry.action == AuditAction.NOTE and not shared:
+        if (entry.action == AuditAction.NOTE and not shared) or entry.action == AuditAction.SNOOZED:
             continue
         details = entry.details if shared else {k: v for k, v in entry.details.items() if k not in PRIVATE_DETAILS}
         actor = _actor(entry.actor)
