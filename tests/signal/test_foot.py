@@ -9,6 +9,7 @@ from __future__ import annotations
 import gzip
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -23,6 +24,8 @@ from carewatch.signal.calibration import calibration_from_document
 from carewatch.signal.foot import FootPipeline, fill_missing
 from carewatch.signal.stance import StanceDetector
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
+from carewatch.signal.windows import release_mapped_rows
+from carewatch.sim import simulate
 
 FOOT = default_foot_root()
 needs_foot = pytest.mark.skipif(FOOT is None, reason="shared/data/foot not found")
@@ -219,3 +222,33 @@ def test_bench_foot_cli(tmp_path, capsys):
     assert "start to end" in table
     figures = json.loads((tmp_path / "foot.json").read_text())
     assert 0.9 < figures["foot"]["imu"]["walk"]["distance_ratio_median"] < 1.1
+
+
+def test_the_day_keeps_20_hz_outputs_and_the_full_rate_on_request():
+    """Speed, position, heading and rest leave each block at 20 Hz (distances stay the full-rate integral);
+    stance stays per sample; ``output_hz=None`` keeps every sample, to score against motion capture."""
+    sim = simulate("pacing", seed=3, mount="foot", board="imu", duration_s=120)
+    full = FootPipeline(output_hz=None).run(sim.recording, sim.calibration)
+    day = FootPipeline().run(sim.recording, sim.calibration)
+    assert full.work_factor == 1 and day.work_factor == round(sim.recording.sampling_hz / 20.0)
+    assert len(day.work_speed) == -(-day.n_samples // day.work_factor)
+    assert day.stance is not None and full.stance is not None and len(day.stance) == day.n_samples
+    np.testing.assert_array_equal(day.stance, full.stance)
+    assert [b.pattern for b in day.bouts] == [b.pattern for b in full.bouts]
+    np.testing.assert_allclose([b.distance_m for b in day.bouts], [b.distance_m for b in full.bouts], rtol=0.01)
+    np.testing.assert_allclose(day.x[:: day.work_factor], full.x[:: day.work_factor], atol=0.05)
+
+
+def test_a_mapped_recording_reads_the_same_after_its_pages_are_handed_back(tmp_path):
+    sim = simulate("direct", seed=2, mount="foot", duration_s=60)
+    path = tmp_path / "day.npy"
+    np.save(path, sim.recording.samples)
+    mapped = np.load(path, mmap_mode="r")
+    before = np.array(mapped[1000:5000])
+    release_mapped_rows(mapped, 0, len(mapped))
+    np.testing.assert_array_equal(mapped[1000:5000], before)
+    release_mapped_rows(np.array(mapped), 0, 10)  # not mapped: left alone
+    recording = replace(sim.recording, samples=mapped)
+    mapped_result = FootPipeline().run(recording, sim.calibration)
+    in_memory = FootPipeline().run(sim.recording, sim.calibration)
+    assert [b.distance_m for b in mapped_result.bouts] == [b.distance_m for b in in_memory.bouts]

@@ -125,9 +125,10 @@ def test_blocks_give_the_same_analysis(scenario, block_s):
     sim = simulate(scenario, seed=5, mount="foot", gyro=True, duration_s=300)
     whole = FootPipeline(block_s=10_000).run(sim.recording, sim.calibration)
     pieces = FootPipeline(block_s=block_s).run(sim.recording, sim.calibration)
-    bounds = FootPipeline(block_s=block_s)._block_bounds(sim.recording, sim.calibration)
+    factor = pieces.work_factor
+    bounds = list(FootPipeline(block_s=block_s)._block_bounds(sim.recording, sim.calibration, factor))
     assert len(bounds) >= 3
-    assert all(pieces.stance[cut] for _, cut in bounds[:-1])  # never mid-swing
+    assert all(pieces.stance[cut] and cut % factor == 0 for _, cut in bounds[:-1])  # never mid-swing or mid-group
     assert len(pieces.bouts) == len(whole.bouts)
     np.testing.assert_allclose([b.distance_m for b in pieces.bouts], [b.distance_m for b in whole.bouts], rtol=0.02)
     assert pieces.stance.mean() == pytest.approx(whole.stance.mean(), abs=0.01)

@@ -162,13 +162,13 @@ def _board_with_gyro(foot: FootRecording, board) -> Recording:
 def estimate_input(foot: FootRecording, kind: str, *, seed: int) -> Estimate:
     """Run the pipeline of ``kind`` (one of :data:`INPUTS`) on ``foot``."""
     if kind == "imu":
-        result = FootPipeline().run(foot.imu_recording())
+        result = FootPipeline(output_hz=None).run(foot.imu_recording())
     else:
         board = emulate_board(foot, seed=seed)
         if kind == "board":
-            result = FootPipeline().run(board.recording, board.calibration)
+            result = FootPipeline(output_hz=None).run(board.recording, board.calibration)
         elif kind == "board+gyro":
-            result = FootPipeline().run(_board_with_gyro(foot, board), board.calibration)
+            result = FootPipeline(output_hz=None).run(_board_with_gyro(foot, board), board.calibration)
         else:
             result = Pipeline().run(board.recording, board.calibration)
     return Estimate(

@@ -19,7 +19,7 @@ velocity at every stance.  Stages (see ``docs/pipeline.md``):
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,11 +34,22 @@ from carewatch.signal.pipeline import AnalysisResult, physical_samples, summaris
 from carewatch.signal.results import FallEvent
 from carewatch.signal.stance import StanceDetector
 from carewatch.signal.types import Calibration, Recording
-from carewatch.signal.windows import drop_short_runs, lowpass, runs
+from carewatch.signal.windows import drop_short_runs, group_any, group_mean, lowpass, release_mapped_rows, runs
 from carewatch.signal.zupt import ZuptKalman, level_rotation, rotation_vector_matrix, swing_runs
 from carewatch.signal.zupt_kernel import pair_rate_swing
 
 FOOT_METHOD = "zupt"
+WORK_HZ = 20.0
+"""Default rate of the per-sample outputs kept for a whole recording (speed, position, heading, rest), Hz.
+
+The filter runs at the full rate inside a block; what leaves the block is
+decimated: a day at 162 Hz would otherwise keep 14 million samples of each
+series.  Walking speed and position change slowly against 20 Hz (a stride
+lasts about a second), each kept speed is its group's mean (so distances
+are the full-rate integral), each position and heading its group's last.
+The stance, clipping and unanchored masks stay at the full rate (a byte a
+sample).
+"""
 MAX_MISSING_FRACTION = 0.1
 """Walking clips 0–7 % of a ±3 g foot board's samples (heel strikes); more is worth a warning."""
 
@@ -231,6 +242,10 @@ class FootPipeline(Algorithm):
         varies less than this (rad/s).
     keep_signals : bool
         Keep the fused acceleration (for the HTML report).
+    output_hz : float or None
+        Rate of the speed, position, heading and rest kept for the whole
+        recording (:data:`WORK_HZ`), Hz; None keeps the input rate (to score
+        a path against motion capture sample by sample).
     """
 
     method = FOOT_METHOD
@@ -251,8 +266,10 @@ class FootPipeline(Algorithm):
         bias_rest_s: float = 2.0,
         bias_spread_radps: float = 0.02,
         keep_signals: bool = False,
+        output_hz: float | None = WORK_HZ,
     ) -> None:
         self.rest_min_s = rest_min_s
+        self.output_hz = output_hz
         self.block_s = block_s
         self.bias_rest_s = bias_rest_s
         self.bias_spread_radps = bias_spread_radps
@@ -281,16 +298,18 @@ class FootPipeline(Algorithm):
             )
         n = len(recording.samples)
         t0 = float(recording.t[0]) if len(recording.t) else 0.0
+        factor = 1 if self.output_hz is None else max(1, int(round(fs / self.output_hz)))
         noise = NoiseAccumulator(recording.n_sensors)
-        blocks: list[FootBlock] = []
+        blocks: list[WorkSeries] = []
+        stance, missing, unanchored = (np.zeros(n, dtype=bool) for _ in range(3))
+        signals: list[np.ndarray] = []
         events: list[FallEvent] = []
         evidence = MountEvidence()
         origin, heading = np.zeros(3), 0.0
-        for lo, hi in self._block_bounds(recording, calibration):
+        for lo, hi in self._block_bounds(recording, calibration, factor):
             block = self._analyse_block(recording, calibration, lo, hi, separation_m, origin, heading)
             origin, heading = block.last_position_m, block.last_heading_rad
             acc_mps2, fused_mps2 = block.acc_mps2, block.fused_mps2
-            assert acc_mps2 is not None and fused_mps2 is not None  # a block comes with both, dropped only below
             evidence = evidence.plus(self.mount_check.measure(fused_mps2, fs))
             noise.add_runs(runs(block.still), int(self.noise_sample_s * fs), _rows(acc_mps2))
             events.extend(
@@ -305,13 +324,16 @@ class FootPipeline(Algorithm):
                 )
             )
             warnings.extend(w for w in self.fall_detector.warnings_ if w not in warnings)
-            if not self.keep_signals:
-                block.fused_mps2 = None
-                block.acc_mps2 = None
-            blocks.append(block)
+            stance[lo:hi], missing[lo:hi], unanchored[lo:hi] = block.stance, block.missing, block.unanchored
+            if self.keep_signals:
+                signals.append(group_mean(fused_mps2, factor))
+            blocks.append(block.at_work_rate(factor))
+            release_mapped_rows(recording.samples, lo, hi)
+            if recording.gyro_radps is not None:
+                release_mapped_rows(recording.gyro_radps, lo, hi)
 
         def joined(name: str, dtype=np.float32) -> np.ndarray:
-            return np.concatenate([getattr(block, name) for block in blocks]).astype(dtype)
+            return np.concatenate([getattr(block, name) for block in blocks], dtype=dtype)
 
         speed, x, y, still = joined("speed_mps"), joined("x_m"), joined("y_m"), joined("still", bool)
         # A pair along a foot cannot see the foot's roll: its heading is wrong by tens of degrees per stride.
@@ -321,7 +343,7 @@ class FootPipeline(Algorithm):
             speed,
             x,
             y,
-            fs,
+            fs / factor,
             t0,
             heading_source=heading_source,
             no_heading_reason=board_spec(kind_of_calibration(calibration)).no_heading_reason("foot"),
@@ -329,7 +351,6 @@ class FootPipeline(Algorithm):
         mount_warning = self.mount_check.warning(evidence, "foot")
         if mount_warning:
             warnings.append(mount_warning)
-        missing, unanchored = joined("missing", bool), joined("unanchored", bool)
         if unanchored.any():
             warnings.append(
                 f"{unanchored.sum() / fs:.0f} s without any stance for over "
@@ -344,7 +365,7 @@ class FootPipeline(Algorithm):
         return AnalysisResult(
             sampling_hz=fs,
             n_samples=n,
-            work_factor=1,
+            work_factor=factor,
             method=self.method,
             heading_method=self.heading,
             calibration_source=calibration.source,
@@ -360,35 +381,37 @@ class FootPipeline(Algorithm):
             pattern=pattern,
             noise=noise.report(),
             warnings=warnings,
-            work_fused_acc_mps2=joined("fused_mps2") if self.keep_signals else None,
+            work_fused_acc_mps2=np.concatenate(signals, dtype=np.float32) if self.keep_signals else None,
             mount="foot",
-            stance=joined("stance", bool),
+            stance=stance,
             heading_source=heading_source.value,
             mount_warning=mount_warning,
         )
 
-    def _block_bounds(self, recording: Recording, calibration: Calibration) -> list[tuple[int, int]]:
-        """Blocks of about ``block_s``, each cut in the middle of the longest rest near its end."""
+    def _block_bounds(self, recording: Recording, calibration: Calibration, factor: int) -> Iterator[tuple[int, int]]:
+        """Blocks of about ``block_s``, each cut in the middle of the longest rest near its end, on a
+        multiple of ``factor`` samples (a work-rate group never straddles two blocks); found as the
+        blocks are analysed, so only one block's samples are read at a time."""
         fs = recording.sampling_hz
         n = len(recording.samples)
         target, search = int(self.block_s * fs), int(self.block_s * fs) // 2
-        bounds, start = [], 0
+        start = 0
         while n - start > target + search:
             lo, hi = start + target, start + target + search
-            fused = physical_samples(recording, calibration, lo, hi).mean(axis=1)
-            rests = runs(drop_short_runs(self.stance.clone().detect(fused, fs).stance_, int(self.rest_min_s * fs)))
+            fused = _sensor_mean(physical_samples(recording, calibration, lo, hi))
+            stance = self.stance.clone().detect(fused, fs).stance_
+            rests = runs(drop_short_runs(stance, int(self.rest_min_s * fs)))
             if not len(rests):
                 # A walk without a rest: cut in the longest stance of a stride, where the foot is still too.
-                rests = runs(self.stance.clone().detect(fused, fs).stance_)
+                rests = runs(stance)
             if len(rests):
                 longest = rests[int(np.argmax(rests[:, 1] - rests[:, 0]))]
-                cut = lo + int(longest.sum() // 2)
+                cut = (lo + int(longest.sum() // 2)) // factor * factor
             else:
-                cut = hi  # no stance at all for minutes: nothing a cut could spoil
-            bounds.append((start, cut))
+                cut = hi // factor * factor  # no stance at all for minutes: nothing a cut could spoil
+            yield start, cut
             start = cut
-        bounds.append((start, n))
-        return bounds
+        yield start, n
 
     def _analyse_block(
         self,
@@ -409,7 +432,7 @@ class FootPipeline(Algorithm):
             if recording.units == "counts"
             else np.zeros(hi - lo, dtype=bool)
         )
-        fused = acc.mean(axis=1)
+        fused = _sensor_mean(acc)
         filled = fill_missing(fused, missing)
         detector = self.stance.clone()
         if recording.gyro_radps is not None:
@@ -464,6 +487,14 @@ class FootPipeline(Algorithm):
         return np.median(np.concatenate(keep), axis=0) if keep else np.zeros(3)
 
 
+def _sensor_mean(acc_mps2: np.ndarray) -> np.ndarray:
+    """The sensors' mean (n, 3) of (n, n_sensors, 3), as a sum of slices (a reduction over 2 is slower)."""
+    total = acc_mps2[:, 0].copy()
+    for sensor in range(1, acc_mps2.shape[1]):
+        total += acc_mps2[:, sensor]
+    return total / acc_mps2.shape[1] if acc_mps2.shape[1] > 1 else total
+
+
 def _rows(array: np.ndarray) -> Callable[[int, int], np.ndarray]:
     """``rows(start, stop)``: the samples ``array[start:stop]``."""
     return lambda start, stop: array[start:stop]
@@ -481,7 +512,35 @@ class FootBlock:
     still: np.ndarray
     missing: np.ndarray
     unanchored: np.ndarray
-    fused_mps2: np.ndarray | None
-    acc_mps2: np.ndarray | None
+    fused_mps2: np.ndarray
+    acc_mps2: np.ndarray
     last_position_m: np.ndarray
     last_heading_rad: float
+
+    def at_work_rate(self, factor: int) -> WorkSeries:
+        """Speed, position, heading and rest decimated by ``factor`` (:data:`WORK_HZ`).
+
+        Speed: each group's mean (distances stay the full-rate integral); position and heading: each
+        group's last sample; rest: every sample of the group at rest.
+        """
+        if factor == 1:
+            return WorkSeries(self.speed_mps, self.x_m, self.y_m, self.heading_rad, self.still)
+        last = np.minimum(np.arange(factor - 1, len(self.x_m) + factor - 1, factor), len(self.x_m) - 1)
+        return WorkSeries(
+            speed_mps=group_mean(self.speed_mps, factor),
+            x_m=self.x_m[last],
+            y_m=self.y_m[last],
+            heading_rad=self.heading_rad[last],
+            still=~group_any(~self.still, factor),
+        )
+
+
+@dataclass(frozen=True)
+class WorkSeries:
+    """A block's outputs kept for the whole recording, at the output rate."""
+
+    speed_mps: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray
+    still: np.ndarray

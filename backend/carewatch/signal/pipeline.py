@@ -63,7 +63,7 @@ from carewatch.signal.trunk import (
     stops_after_steps,
 )
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2, Calibration, Recording
-from carewatch.signal.windows import mask_from_runs, moving_mean, runs, window_samples
+from carewatch.signal.windows import group_any, group_mean, mask_from_runs, moving_mean, runs, window_samples
 
 METHODS = ("none", "mean", "lowpass", "median", "heuristic", "anchored")
 HEADINGS = ("beta", "fused", "turns")
@@ -408,8 +408,8 @@ class Pipeline(Algorithm):
                 acc,
                 work_fs,
                 separation_m if use_rotation else None,
-                _group_any(clipped[lo:hi], factor),
-                None if gyro is None else _group_mean(np.asarray(gyro[lo:hi], dtype=float), factor),
+                group_any(clipped[lo:hi], factor),
+                None if gyro is None else group_mean(np.asarray(gyro[lo:hi], dtype=float), factor),
             )
             xy = _rotate(np.column_stack([block.x, block.y]), heading0) + origin
             block.x, block.y = xy[:, 0], xy[:, 1]
@@ -840,22 +840,6 @@ def _rest_rate(gyro_radps: np.ndarray, detector: StillnessDetector) -> np.ndarra
     """The gyroscope's offset, rad/s: its median where nothing moves or turns."""
     rest = detector.constant_velocity_ & detector.no_rotation_
     return np.median(gyro_radps[rest], axis=0) if rest.sum() >= 10 else np.zeros(3)
-
-
-def _group_mean(values: np.ndarray, factor: int) -> np.ndarray:
-    """Mean of each group of ``factor`` rows (the last group padded with its final row)."""
-    if factor == 1:
-        return values
-    padded = np.concatenate([values, np.repeat(values[-1:], -len(values) % factor, axis=0)])
-    return padded.reshape(-1, factor, *values.shape[1:]).mean(axis=1)
-
-
-def _group_any(mask: np.ndarray, factor: int) -> np.ndarray:
-    """True for each group of ``factor`` samples containing a True."""
-    if factor == 1:
-        return mask
-    padded = np.concatenate([mask, np.zeros(-len(mask) % factor, dtype=bool)])
-    return np.asarray(padded.reshape(-1, factor).any(axis=1))  # 2-D: an array, not np.bool
 
 
 def _resting_reference(diff: np.ndarray, detector: StillnessDetector) -> np.ndarray:

@@ -135,9 +135,10 @@ class StanceDetector(Algorithm):
         if invalid.any():
             margin = max(1, int(round(self.missing_margin_s * fs)))
             invalid = binary_dilation(invalid, iterations=margin + window_samples(self.window_s, fs) // 2)
-        magnitude = np.linalg.norm(acc, axis=1)
-        gravity = self._resting_gravity(acc, magnitude, fs, invalid)
-        statistic = self._statistic(acc, magnitude, gravity, fs, self.window_s, gyro_radps, difference_mps2)
+        magnitude = np.sqrt(np.einsum("ij,ij->i", acc, acc))
+        spread = _largest_column(moving_std(acc, window_samples(self.window_s, fs)))
+        gravity = self._resting_gravity(spread, magnitude, fs, invalid)
+        statistic = self._statistic(acc, magnitude, gravity, fs, self.window_s, gyro_radps, difference_mps2, spread)
         stance = drop_short_runs((statistic < 1.0) & ~invalid, max(1, int(round(self.min_stance_s * fs))))
         quick = self._statistic(acc, magnitude, gravity, fs, self.fill_window_s, gyro_radps, difference_mps2)
         stance |= self._contact_instants(quick, stance | invalid, fs)
@@ -146,31 +147,34 @@ class StanceDetector(Algorithm):
         self.stance_ = stance
         return self
 
-    def _resting_gravity(self, acc: np.ndarray, magnitude: np.ndarray, fs: float, invalid: np.ndarray) -> float:
+    def _resting_gravity(self, spread: np.ndarray, magnitude: np.ndarray, fs: float, invalid: np.ndarray) -> float:
         """|a| of this board at rest: g, as a calibrated board reads it, or what an uncalibrated one does.
 
         A board on nominal offsets and gains reads gravity 0.5–1 m/s² off; the median magnitude over
         quiet windows (no spread: nothing accelerates for 0.1 s but gravity stays) is its own g.
         """
         size = window_samples(self.window_s, fs)
-        quiet = (moving_std(acc, size).max(axis=1) < self.spread_mps2) & ~invalid
+        quiet = (spread < self.spread_mps2) & ~invalid
         if quiet.sum() < size:
             return STANDARD_GRAVITY_MPS2
         level = float(np.median(magnitude[quiet]))
         bound = self.max_gravity_error * STANDARD_GRAVITY_MPS2
         return level if abs(level - STANDARD_GRAVITY_MPS2) < bound else STANDARD_GRAVITY_MPS2
 
-    def _statistic(self, acc, magnitude, gravity, fs, window_s, gyro_radps, difference_mps2) -> np.ndarray:
+    def _statistic(self, acc, magnitude, gravity, fs, window_s, gyro_radps, difference_mps2, spread=None) -> np.ndarray:
+        """The rest statistic over ``window_s`` (below 1: at rest); ``spread``: the acceleration's largest
+        moving standard deviation over that window when already known."""
         size = window_samples(window_s, fs)
         level = np.abs(moving_mean(magnitude, size) - gravity)
-        statistic = np.maximum(
-            level / self.gravity_tolerance_mps2, moving_std(acc, size).max(axis=1) / self.spread_mps2
-        )
+        if spread is None:
+            spread = _largest_column(moving_std(acc, size))
+        statistic = np.maximum(level / self.gravity_tolerance_mps2, spread / self.spread_mps2)
         if gyro_radps is not None:
-            rate = np.linalg.norm(np.asarray(gyro_radps, dtype=float), axis=1)
+            gyro = np.asarray(gyro_radps, dtype=float)
+            rate = np.sqrt(np.einsum("ij,ij->i", gyro, gyro))
             statistic = np.maximum(statistic, maximum_filter1d(rate, size, mode="nearest") / self.rate_radps)
         if difference_mps2 is not None:
-            difference = np.abs(np.asarray(difference_mps2, dtype=float)).max(axis=1)
+            difference = _largest_column(np.abs(np.asarray(difference_mps2, dtype=float)))
             statistic = np.maximum(statistic, moving_mean(difference, size) / self.difference_mps2)
         return statistic
 
@@ -184,3 +188,8 @@ class StanceDetector(Algorithm):
         for peak in peaks:
             instants[max(0, peak - half) : peak + half + 1] = True
         return instants
+
+
+def _largest_column(values: np.ndarray) -> np.ndarray:
+    """Row-wise maximum of an (n, 3) array (three elementwise maxima: faster than a reduction over 3)."""
+    return np.maximum(np.maximum(values[:, 0], values[:, 1]), values[:, 2])

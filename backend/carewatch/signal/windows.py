@@ -81,3 +81,41 @@ def lowpass(x: np.ndarray, sampling_hz: float, cutoff_hz: float) -> np.ndarray:
     if len(x) <= 15:
         return x.copy()
     return sosfiltfilt(_butter_lowpass(float(cutoff_hz), float(sampling_hz)), x, axis=0)
+
+
+def group_mean(values: np.ndarray, factor: int) -> np.ndarray:
+    """Mean of each group of ``factor`` rows (the last group padded with its final row)."""
+    if factor == 1:
+        return values
+    padded = np.concatenate([values, np.repeat(values[-1:], -len(values) % factor, axis=0)])
+    return padded.reshape(-1, factor, *values.shape[1:]).mean(axis=1)
+
+
+def group_any(mask: np.ndarray, factor: int) -> np.ndarray:
+    """True for each group of ``factor`` samples containing a True."""
+    if factor == 1:
+        return mask
+    padded = np.concatenate([mask, np.zeros(-len(mask) % factor, dtype=bool)])
+    return np.asarray(padded.reshape(-1, factor).any(axis=1))  # 2-D: an array, not np.bool
+
+
+def release_mapped_rows(array: np.ndarray, lo: int, hi: int) -> None:
+    """Tell the kernel that rows ``lo..hi`` of a read-only memory-mapped ``array`` are done with.
+
+    A day streamed block by block through a mapped file would otherwise keep
+    every page it read resident (and counted in the process's memory) until
+    the end; dropped pages are read from the file again if ever touched.
+    Anything but a read-only :class:`numpy.memmap` is left alone.
+    """
+    if not isinstance(array, np.memmap) or array.mode != "r" or hi <= lo or not array.flags.c_contiguous:
+        return
+    import ctypes
+    import mmap
+
+    row = array.strides[0]
+    start = array.ctypes.data + lo * row
+    first = -(-start // mmap.PAGESIZE) * mmap.PAGESIZE  # whole pages inside the rows only
+    last = (array.ctypes.data + hi * row) // mmap.PAGESIZE * mmap.PAGESIZE
+    if last > first:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.madvise(ctypes.c_void_p(first), ctypes.c_size_t(last - first), mmap.MADV_DONTNEED)
