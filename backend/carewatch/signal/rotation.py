@@ -1,6 +1,6 @@
 """Stage 5: yaw rate and heading.
 
-Two estimators:
+Three estimators:
 
 * ``beta`` (the paper, section 5): angular acceleration from the sensor
   difference, ``beta = (a1y - a2y) / d``, low-pass filtered and integrated,
