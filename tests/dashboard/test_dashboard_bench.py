@@ -1,4 +1,5 @@
-"""``carewatch bench dashboard``: it measures what it says in real Chromium and refuses bad input."""
+"""``carewatch bench dashboard``: it measures what it says in real Chromium, puts the load it is asked for on
+the machine, and refuses bad input."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from carewatch.bench.dashboard import DashboardBench, Timing, run_dashboard_bench
+from carewatch.bench.dashboard import DashboardBench, Part, Timing, _endpoint, run_dashboard_bench
+from carewatch.bench.dashboard_load import CpuLoad
 from carewatch.bench.dashboard_site import CHROMIUM
 from carewatch.errors import InputError
 
@@ -22,7 +24,51 @@ def test_the_budget_verdict_is_the_median_of_the_runs():
     assert "| Overview | ≤ 1000 ms | 1200 ms | 1200 ms | 1200 ms | **no** |" in text
 
 
-@pytest.mark.parametrize(("kwargs", "field"), [({"runs": 0}, "--runs"), ({"chromium": "/nonexistent"}, "--chromium")])
+def test_the_profile_table_and_the_load_are_printed():
+    bench = DashboardBench(
+        (Timing("Switch", 500.0, (300.0, 700.0, 400.0)),),
+        (900.0,),
+        (0.5, 0.4, 0.3),
+        argon2_verify_ms=(120.0,),
+        argon2_parameters="m = 64 MiB, t = 3, p = 4",
+        parts=(Part("range switch", "GET /patients/{id}/speed (300 s bins)", (100.0, 300.0, 200.0)),),
+        busy_processes=2,
+        load_during=(2.5, 3.1),
+    )
+    text = bench.markdown()
+    assert "| range switch | GET /patients/{id}/speed (300 s bins) | 200 ms | 300 ms | 3 |" in text
+    assert "Argon2id verification alone (m = 64 MiB, t = 3, p = 4), in this process: 120 ms" in text
+    assert "2 busy processes on" in text and "start: 2.5, 3.1." in text
+    assert bench.figures()["parts"][0]["runs_ms"] == [100.0, 300.0, 200.0]
+
+
+def test_requests_are_named_by_endpoint_with_ids_folded():
+    base = "http://127.0.0.1:8000/api/v1"
+    assert _endpoint(f"{base}/patients/17/speed?start=x&resolution_s=300") == "GET /patients/{id}/speed (300 s bins)"
+    assert _endpoint(f"{base}/patients/17/bouts?trajectories=true&newest=true") == "GET /patients/{id}/bouts (shapes)"
+    assert _endpoint(f"{base}/patients/17/bouts?trajectories=false") == "GET /patients/{id}/bouts (markers)"
+    assert _endpoint(f"{base}/alerts?status=open&limit=1000") == "GET /alerts (the banner's poll)"
+    assert _endpoint(f"{base}/patients/3") == "GET /patients/{id}"
+
+
+def test_the_load_is_n_busy_processes_stopped_at_the_end():
+    with CpuLoad(2) as load:
+        procs = list(load.procs)
+        assert load.running == 2
+    assert all(p.poll() is not None for p in procs)  # ended, not left spinning
+    with CpuLoad(0) as none:
+        assert none.running == 0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"runs": 0}, "--runs"),
+        ({"load": -1}, "--load"),
+        ({"load": 65}, "--load"),
+        ({"chromium": "/nonexistent"}, "--chromium"),
+    ],
+)
 def test_bad_options_are_named(kwargs, field):
     with pytest.raises(InputError) as caught:
         run_dashboard_bench(**kwargs)
@@ -41,10 +87,18 @@ def test_one_run_measures_every_figure(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-3000:]
     assert "run 1/1" in done.stderr  # progress
-    rows = [line for line in done.stdout.splitlines() if line.startswith("| ")]
-    assert len(rows) == 8  # the header row and the seven figures
+    first_table = done.stdout.split("\n\n")[0].splitlines()
+    assert len(first_table) == 2 + 15  # the header rows and the fifteen figures
 
     figures = json.loads(out.read_text())
-    assert len(figures["timings"]) == 7
+    assert len(figures["timings"]) == 15
     for timing in figures["timings"]:
-        assert len(timing["runs_ms"]) == 1 and 0 < timing["runs_ms"][0] < 60_000
+        per_run = 3 if timing["what"].startswith("Range switches") else 1  # that row holds all three switches
+        assert len(timing["runs_ms"]) == per_run and all(0 < ms < 60_000 for ms in timing["runs_ms"])
+    assert len(figures["argon2_verify_ms"]) == 5 and figures["argon2_parameters"].startswith("m = ")
+    # where the time goes: the page's requests by endpoint, and each range switch's steps
+    steps = {(p["of"], p["what"]) for p in figures["parts"]}
+    assert ("24 h page from the overview", "GET /patients/{id}/speed (60 s bins)") in steps
+    assert ("range switch 24 h → 7 days", "step: the speed chart drawn (plotly.js)") in steps
+    assert ("range switch 24 h → 7 days", "GET /patients/{id}/speed (300 s bins)") in steps
+    assert "Where the time goes" in done.stdout

@@ -116,6 +116,22 @@ def test_bouts_with_trajectories_and_patterns(client, world, db):
     assert r.text.startswith("id,start_at,end_at")
 
 
+def test_bout_markers_are_the_bouts_without_paths_and_newest_takes_the_last(client, world):
+    p1, h = world["p1"], world["h"]["rel1"]
+    full = client.get(f"{V}/patients/{p1}/bouts", headers=h).json()["bouts"]
+    assert len(full) >= 4
+    markers = client.get(f"{V}/patients/{p1}/bouts", headers=h, params={"trajectories": False}).json()["bouts"]
+    # the path-free query answers every field of the full one but the trajectory, bout for bout
+    assert markers == [{k: v for k, v in b.items() if k != "trajectory"} for b in full]
+    for trajectories in (True, False):
+        params = {"trajectories": trajectories, "limit": 3}
+        first = client.get(f"{V}/patients/{p1}/bouts", headers=h, params=params).json()["bouts"]
+        last = client.get(f"{V}/patients/{p1}/bouts", headers=h, params={**params, "newest": True}).json()["bouts"]
+        assert [b["id"] for b in first] == [b["id"] for b in full[:3]]
+        assert [b["id"] for b in last] == [b["id"] for b in full[-3:]]  # the newest three, still in time order
+        assert ("trajectory" in last[0]) is trajectories
+
+
 def test_events(client, world, db):
     w, _ = _a_window(db, world["p1"])
     at = w.start_at + timedelta(minutes=3)

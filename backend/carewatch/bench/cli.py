@@ -174,7 +174,7 @@ def bench_part(args: argparse.Namespace) -> int:
 def bench_dashboard(args: argparse.Namespace) -> int:
     from carewatch.bench.dashboard import run_dashboard_bench
 
-    result = run_dashboard_bench(runs=args.runs, chromium=args.chromium)
+    result = run_dashboard_bench(runs=args.runs, chromium=args.chromium, load=args.load)
     _emit(result.markdown(), result.figures(), args)
     return 0
 
@@ -321,10 +321,14 @@ def register(subparsers) -> None:
         part.set_defaults(func=bench_part)
 
     dashboard = parts.add_parser(
-        "dashboard", help="dashboard render times in real Chromium: overview and a patient's week, warm and cold"
+        "dashboard",
+        help="dashboard times in real Chromium: overview, a patient's 24 h and week, range switches, login; --load N",
     )
     dashboard.add_argument("--runs", type=int, default=5, help="measurements of each figure")
     dashboard.add_argument("--chromium", default="/usr/bin/chromium", help="the Chromium executable")
+    dashboard.add_argument(
+        "--load", type=int, default=0, metavar="N", help="N busy processes on the machine while it measures (default 0)"
+    )
     dashboard.add_argument("--json", help="also write the figures as JSON")
     dashboard.set_defaults(func=bench_dashboard)
 

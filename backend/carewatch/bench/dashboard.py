@@ -2,24 +2,33 @@
 
 A seeded site (20 patients, two with a week of analysis results; see
 ``dashboard_site``) behind a real uvicorn, its boards kept live, and Debian's
-chromium through Playwright.  Each figure is measured ``runs`` times and the
-best, median and worst are printed against the budget of docs/dashboard.md:
+chromium through Playwright, optionally with ``--load N`` busy processes on
+the machine (``dashboard_load``).  Each figure is measured ``runs`` times and
+the best, median and worst are printed against the budget of docs/dashboard.md:
 
 - overview of 20 patients, from the login answer to every tile and sparkline
   drawn (the page's own ``carewatchTiming`` / ``data-ready-at`` marks);
-- a patient's week opened from the overview (plotly.js already loaded);
-- the same page in a new tab (plotly.js parsed again, from the warm HTTP cache);
-- the same page in a fresh browser profile, logged in by API request (nothing
-  cached: the app and plotly.js fetched over HTTP and parsed first).
+- a patient's last 24 h (the page's default) opened from the overview, from
+  the route change to the last chart drawn, and in a fresh browser from the
+  navigation's start;
+- range switches on that page (24 h → 7 days → 24 h → 1 h), from the click to
+  the speed chart and the trajectory shapes drawn (the page's
+  ``#speed-chart[data-range-ms]``);
+- a patient's week opened from the overview, in a new tab and in a fresh
+  browser (the view's own ``main[data-render-ms]``), and their wall clocks;
+- the login request (Argon2id verification and the session) and Argon2id's
+  verification alone, in this process, with the configured parameters.
 
-"Render" is the page's own measure (``main[data-render-ms]``: navigation to
-the last chart drawn); "wall" adds Playwright's polling.  The machine's load
-average is printed with them, since other work on the cores moves the figures.
+Then where the time goes: each API request of the 24 h page and of a range
+switch (the browser's resource timing: from the request's start to its last
+byte), and the range switch's parts — the API answers, the speed chart
+(plotly.js), the wait for the trajectories, the small multiples.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import statistics
 import sys
 import tempfile
@@ -28,14 +37,23 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from carewatch.bench.dashboard_load import CpuLoad, LoadAverage
 from carewatch.bench.dashboard_site import CHROMIUM, CHROMIUM_ARGS, PASSWORD, LiveBoards, Server, migrated_sqlite, seed
 from carewatch.errors import InputError
 from carewatch.store.db import Database
 
 OVERVIEW_BUDGET_MS = 1000.0
 PATIENT_WEEK_BUDGET_MS = 2000.0
+PATIENT_DAY_BUDGET_MS = 2000.0
+RANGE_SWITCH_BUDGET_MS = 500.0
 READY = "main[data-ready='1']"
 CHART_READY = "main[data-ready='1'] #speed-chart[data-ready='1']"
+SWITCHES = (("week", "24 h → 7 days"), ("day", "7 days → 24 h"), ("hour", "24 h → 1 h"))
+# Playwright's page.evaluate runs functions over CDP, which the page's CSP does not govern.
+API_REQUESTS_SINCE = """since => performance.getEntriesByType("resource")
+  .filter(e => e.startTime >= since && e.name.includes("/api/v1/"))
+  .map(e => ({ url: e.name, ms: e.responseEnd - e.startTime }))"""
+BIG_TIMING_BUFFER = "performance.setResourceTimingBufferSize(100000);"
 
 
 @dataclass(frozen=True)
@@ -65,10 +83,24 @@ class Timing:
 
 
 @dataclass(frozen=True)
+class Part:
+    """Where a figure's time goes: one request or step, every occurrence's milliseconds."""
+
+    of: str
+    what: str
+    runs_ms: tuple[float, ...]
+
+
+@dataclass(frozen=True)
 class DashboardBench:
     timings: tuple[Timing, ...]
     login_request_ms: tuple[float, ...]
-    load_average: tuple[float, float, float]
+    load_average: tuple[float, float, float]  # before the busy processes started
+    argon2_verify_ms: tuple[float, ...] = ()
+    argon2_parameters: str = ""
+    parts: tuple[Part, ...] = ()
+    busy_processes: int = 0
+    load_during: tuple[float, ...] = ()  # the 1-minute load average at each run's start
 
     def markdown(self) -> str:
         rows = [
@@ -84,11 +116,31 @@ class DashboardBench:
         login = ", ".join(f"{ms:.0f}" for ms in self.login_request_ms)
         load = " / ".join(f"{x:.1f}" for x in self.load_average)
         runs = len(self.timings[0].runs_ms)
-        return (
+        text = (
             "\n".join(rows)
             + f"\n\n{runs} runs each; the login request itself (Argon2id): {login} ms; "
             + f"load average at the start (1 / 5 / 15 min): {load}."
         )
+        if self.argon2_verify_ms:
+            text += (
+                f" Argon2id verification alone ({self.argon2_parameters}), in this process: "
+                + ", ".join(f"{ms:.0f}" for ms in self.argon2_verify_ms)
+                + " ms."
+            )
+        if self.load_during:
+            text += (
+                f" {self.busy_processes} busy processes on {_cores()} cores; 1-minute load average at each run's "
+                f"start: {', '.join(f'{x:.1f}' for x in self.load_during)}."
+            )
+        if self.parts:
+            text += "\n\nWhere the time goes (median and worst of every occurrence):\n\n"
+            text += "| Of | Step or request | Median | Worst | n |\n|---|---|---|---|---|\n"
+            text += "\n".join(
+                f"| {p.of} | {p.what} | {statistics.median(p.runs_ms):.0f} ms | {max(p.runs_ms):.0f} ms "
+                f"| {len(p.runs_ms)} |"
+                for p in self.parts
+            )
+        return text
 
     def figures(self) -> dict:
         return {
@@ -102,8 +154,17 @@ class DashboardBench:
                 for t in self.timings
             ],
             "login_request_ms": [round(ms, 1) for ms in self.login_request_ms],
+            "argon2_verify_ms": [round(ms, 1) for ms in self.argon2_verify_ms],
+            "argon2_parameters": self.argon2_parameters,
             "load_average": list(self.load_average),
+            "busy_processes": self.busy_processes,
+            "load_during": list(self.load_during),
+            "parts": [{"of": p.of, "what": p.what, "runs_ms": [round(ms, 1) for ms in p.runs_ms]} for p in self.parts],
         }
+
+
+def _cores() -> int:
+    return os.cpu_count() or 1
 
 
 def _log(message: str) -> None:
@@ -135,12 +196,33 @@ def _render_ms(page) -> float:
     return float(page.get_attribute("main", "data-render-ms"))
 
 
+def argon2_verify_ms(repeats: int = 5) -> tuple[tuple[float, ...], str]:
+    """Argon2id's verification of one password with the configured parameters, ``repeats`` times, in ms."""
+    from carewatch.accounts.service import hash_password, verify_password
+    from carewatch.accounts.settings import AuthSettings
+
+    settings = AuthSettings()
+    stored = hash_password(PASSWORD, settings)
+    params = re.search(r"m=(\d+),t=(\d+),p=(\d+)", stored)
+    assert params is not None  # an Argon2 hash names its parameters
+    m, t, p = (int(x) for x in params.groups())
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        if not verify_password(PASSWORD, stored, settings):
+            raise RuntimeError("Argon2id did not verify its own hash")
+        out.append((time.perf_counter() - t0) * 1000)
+    return tuple(out), f"m = {m // 1024} MiB, t = {t}, p = {p}"
+
+
 def run_dashboard_bench(
-    *, runs: int = 3, chromium: str = CHROMIUM, progress: Callable[[str], None] = _log
+    *, runs: int = 3, chromium: str = CHROMIUM, load: int = 0, progress: Callable[[str], None] = _log
 ) -> DashboardBench:
-    """Seed a site, serve it, and time the overview and a patient's week ``runs`` times each."""
+    """Seed a site, serve it, put ``load`` busy processes on the machine, and time the figures ``runs`` times each."""
     if runs < 1:
         raise InputError("runs must be at least 1", field="--runs")
+    if not 0 <= load <= 64:
+        raise InputError("load must be 0 to 64 busy processes", field="--load")
     if not Path(chromium).exists():
         raise InputError(f"{chromium} not found: install Chromium or give --chromium PATH", field="--chromium")
     try:
@@ -149,8 +231,10 @@ def run_dashboard_bench(
         raise InputError(
             "Playwright is not installed: pip install -e '.[test]' (./scripts/setup.sh does)", field="playwright"
         ) from exc
-    load = os.getloadavg()
-    with tempfile.TemporaryDirectory(prefix="carewatch-bench-dashboard-") as tmp:
+    before = LoadAverage.now()
+    with CpuLoad(load), tempfile.TemporaryDirectory(prefix="carewatch-bench-dashboard-") as tmp:
+        if load:
+            progress(f"{load} busy processes started (load average before: {before.words()})")
         progress("seeding 20 patients (two with a week of results)…")
         url = migrated_sqlite(Path(tmp))
         seeded = seed(url)
@@ -158,15 +242,27 @@ def run_dashboard_bench(
         progress("starting the API under uvicorn…")
         server = Server(Path(tmp), url)
         try:
+            progress("timing Argon2id's verification…")
+            argon2_ms, argon2_params = argon2_verify_ms()
             with LiveBoards(db, seeded.device_ids), sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=chromium, headless=True, args=CHROMIUM_ARGS)
                 try:
-                    return _measure(browser, server.base, seeded.patient_ids[0], runs, load, progress)
+                    result = _measure(browser, server.base, seeded.patient_ids[0], runs, progress)
                 finally:
                     browser.close()
         finally:
             server.stop()
             db.dispose()
+    return DashboardBench(
+        timings=result.timings,
+        login_request_ms=result.login_request_ms,
+        load_average=(before.one, before.five, before.fifteen),
+        argon2_verify_ms=argon2_ms,
+        argon2_parameters=argon2_params,
+        parts=result.parts,
+        busy_processes=load,
+        load_during=result.load_during,
+    )
 
 
 def _open_week(page, url: str) -> tuple[float, float]:
@@ -179,54 +275,192 @@ def _open_week(page, url: str) -> tuple[float, float]:
 
 def _desktop_context(browser):
     """A fresh browser context (no cookies, no cache) at the nurse's desktop size."""
-    return browser.new_context(viewport={"width": 1366, "height": 900}, locale="en-GB")
+    context = browser.new_context(viewport={"width": 1366, "height": 900}, locale="en-GB")
+    context.add_init_script(BIG_TIMING_BUFFER)
+    return context
 
 
-def _measure(browser, base: str, patient_id: int, runs: int, load, progress) -> DashboardBench:
+def _endpoint(url: str) -> str:
+    """``GET /patients/{id}/bouts (shapes)`` from a request's URL: ids folded, the query's gist kept."""
+    path, _, query = url.partition("/api/v1")[2].partition("?")
+    name = re.sub(r"/\d+", "/{id}", path)
+    if name.endswith("/bouts"):
+        name += " (shapes)" if "trajectories=true" in query else " (markers)"
+    elif name.endswith("/speed"):
+        found = re.search(r"resolution_s=(\d+)", query)
+        name += f" ({found.group(1)} s bins)" if found else ""
+    elif name == "/alerts" and "status=open" in query:
+        name += " (the banner's poll)"
+    return f"GET {name}"
+
+
+def _requests(page, since: float) -> list[tuple[str, float]]:
+    return [(_endpoint(r["url"]), r["ms"]) for r in page.evaluate(API_REQUESTS_SINCE, since)]
+
+
+DAY_MARKS = """() => ({
+  route: window.carewatchRouteAt,
+  view: Number(document.getElementById("speed-chart").dataset.rangeAt),
+  ready: Number(document.querySelector("main").dataset.readyAt),
+})"""
+
+
+def _open_day(page, url: str, *, new_page: bool) -> tuple[float, float]:
+    """Open a patient's last 24 h; (→ the 24 h view drawn, → the whole page drawn), ms from the navigation's
+    start (``new_page``) or from the route change (a page already open: the overview's)."""
+    page.goto(url)
+    page.wait_for_selector(CHART_READY, timeout=30000)
+    marks = page.evaluate(DAY_MARKS)
+    origin = 0.0 if new_page else marks["route"]
+    return marks["view"] - origin, marks["ready"] - origin
+
+
+def _switch(page, kind: str) -> tuple[float, float, dict]:
+    """Click a range button; (the page's measure, wall clock, the page's parts), ms."""
+    done = int(page.get_attribute("#speed-chart", "data-range-done") or "0")
+    t0 = time.perf_counter()
+    page.click(f"button[data-range='{kind}']")
+    page.wait_for_selector(f"#speed-chart[data-range-done='{done + 1}']", timeout=30000)
+    wall = (time.perf_counter() - t0) * 1000
+    parts = page.evaluate("window.carewatchRanges[window.carewatchRanges.length - 1]")
+    return float(page.get_attribute("#speed-chart", "data-range-ms")), wall, parts
+
+
+@dataclass(frozen=True)
+class _Measured:
+    timings: tuple[Timing, ...]
+    login_request_ms: tuple[float, ...]
+    parts: tuple[Part, ...]
+    load_during: tuple[float, ...]
+
+
+class _Parts:
+    """Occurrences of each step, in the order first seen."""
+
+    def __init__(self) -> None:
+        self.seen: dict[tuple[str, str], list[float]] = {}
+
+    def add(self, of: str, what: str, ms: float) -> None:
+        self.seen.setdefault((of, what), []).append(ms)
+
+    def done(self) -> tuple[Part, ...]:
+        return tuple(Part(of, what, tuple(ms)) for (of, what), ms in self.seen.items())
+
+
+def _measure(browser, base: str, patient_id: int, runs: int, progress) -> _Measured:
     overview: list[float] = []
     login_ms: list[float] = []
+    day_route: list[tuple[float, float]] = []
+    day_fresh: list[tuple[float, float]] = []
+    switches: dict[str, list[tuple[float, float]]] = {kind: [] for kind, _ in SWITCHES}
     warm: list[tuple[float, float]] = []
     new_tab: list[tuple[float, float]] = []
     fresh: list[tuple[float, float]] = []
-    week = f"{base}/#/patients/{patient_id}?range=week"
+    load_during: list[float] = []
+    parts = _Parts()
+    day = f"{base}/#/patients/{patient_id}"
+    week = f"{day}?range=week"
     for run in range(1, runs + 1):
-        progress(f"run {run}/{runs}: overview after login, patient week warm, in a new tab, in a fresh browser…")
+        load_during.append(LoadAverage.now().one)
+        progress(
+            f"run {run}/{runs}: overview after login, patient 24 h and range switches, week warm, "
+            "in a new tab, in a fresh browser…"
+        )
         context = _desktop_context(browser)
         page = context.new_page()
         timing = _login(page, base)
         overview.append(timing["ready"] - timing["login"]["loginResponse"])
         login_ms.append(timing["login"]["loginResponse"] - timing["login"]["loginSubmit"])
         _wait_for_plotly(page)
+        since = page.evaluate("performance.now()")
+        day_route.append(_open_day(page, day, new_page=False))
+        for what, ms in _requests(page, since):
+            parts.add("24 h page from the overview", what, ms)
+        for kind, label in SWITCHES:
+            since = page.evaluate("performance.now()")
+            page_ms, wall_ms, steps = _switch(page, kind)
+            switches[kind].append((page_ms, wall_ms))
+            of = f"range switch {label}"
+            for step in ("fetch_ms", "chart_ms", "paths_wait_ms", "multiples_ms"):
+                parts.add(of, _STEP_WORDS[step], steps[step])
+            for what, ms in _requests(page, since):
+                parts.add(of, what, ms)
         warm.append(_open_week(page, week))
         new_tab.append(_open_week(context.new_page(), week))  # none of the first tab's scripts
         context.close()
-        context = _desktop_context(browser)
-        answer = context.request.post(
-            f"{base}/api/v1/auth/login", data={"username": "nurse", "password": PASSWORD}, headers={"Origin": base}
-        )
-        if not answer.ok:
-            raise RuntimeError(f"login by API request failed: HTTP {answer.status} {answer.text()[:200]}")
+        context = _api_logged_in(browser, base)
         fresh.append(_open_week(context.new_page(), week))
         context.close()
+        context = _api_logged_in(browser, base)
+        day_fresh.append(_open_day(context.new_page(), day, new_page=True))
+        context.close()
 
-    def render(pairs):
-        return tuple(r for r, _ in pairs)
+    def first(pairs):
+        return tuple(a for a, _ in pairs)
 
-    def wall(pairs):
-        return tuple(w for _, w in pairs)
+    def second(pairs):
+        return tuple(b for _, b in pairs)
 
-    return DashboardBench(
+    switch_rows = [
+        Timing(f"Range switch {label}, click → chart and shapes drawn", RANGE_SWITCH_BUDGET_MS, first(switches[kind]))
+        for kind, label in SWITCHES
+    ]
+    return _Measured(
         timings=(
             Timing("Overview of 20 patients, login answer → all tiles drawn", OVERVIEW_BUDGET_MS, tuple(overview)),
-            Timing("Patient week opened from the overview (render)", PATIENT_WEEK_BUDGET_MS, render(warm)),
-            Timing("Patient week in a new tab (render)", PATIENT_WEEK_BUDGET_MS, render(new_tab)),
-            Timing("Patient week in a fresh browser, nothing cached (render)", PATIENT_WEEK_BUDGET_MS, render(fresh)),
-            Timing("Patient week from the overview, wall clock (with Playwright's polling)", None, wall(warm)),
             Timing(
-                "Patient week in a new tab, wall clock (page load, app and plotly.js included)", None, wall(new_tab)
+                "Patient 24 h from the overview, route change → 24 h view drawn (speed chart, shapes)",
+                PATIENT_DAY_BUDGET_MS,
+                first(day_route),
             ),
-            Timing("Patient week in a fresh browser, wall clock (everything fetched)", None, wall(fresh)),
+            Timing(
+                "Patient 24 h from the overview, route change → whole page drawn (alerts, 4-week charts)",
+                PATIENT_DAY_BUDGET_MS,
+                second(day_route),
+            ),
+            Timing(
+                "Patient 24 h in a fresh browser, navigation → 24 h view drawn", PATIENT_DAY_BUDGET_MS, first(day_fresh)
+            ),
+            Timing(
+                "Patient 24 h in a fresh browser, navigation → whole page drawn",
+                PATIENT_DAY_BUDGET_MS,
+                second(day_fresh),
+            ),
+            *switch_rows,
+            Timing("Patient week opened from the overview (render)", PATIENT_WEEK_BUDGET_MS, first(warm)),
+            Timing("Patient week in a new tab (render)", PATIENT_WEEK_BUDGET_MS, first(new_tab)),
+            Timing("Patient week in a fresh browser, nothing cached (render)", PATIENT_WEEK_BUDGET_MS, first(fresh)),
+            Timing(
+                "Range switches, wall clock (with Playwright's polling)",
+                None,
+                sum((second(v) for v in switches.values()), ()),
+            ),
+            Timing("Patient week from the overview, wall clock (with Playwright's polling)", None, second(warm)),
+            Timing(
+                "Patient week in a new tab, wall clock (page load, app and plotly.js included)", None, second(new_tab)
+            ),
+            Timing("Patient week in a fresh browser, wall clock (everything fetched)", None, second(fresh)),
         ),
         login_request_ms=tuple(login_ms),
-        load_average=(load[0], load[1], load[2]),
+        parts=parts.done(),
+        load_during=tuple(load_during),
     )
+
+
+_STEP_WORDS = {
+    "fetch_ms": "step: the API answers (speed, bout markers, falls and alerts, in parallel)",
+    "chart_ms": "step: the speed chart drawn (plotly.js)",
+    "paths_wait_ms": "step: waiting for the trajectories after the chart",
+    "multiples_ms": "step: the small multiples drawn (SVG)",
+}
+
+
+def _api_logged_in(browser, base: str):
+    """A fresh browser context logged in by API request (nothing cached)."""
+    context = _desktop_context(browser)
+    answer = context.request.post(
+        f"{base}/api/v1/auth/login", data={"username": "nurse", "password": PASSWORD}, headers={"Origin": base}
+    )
+    if not answer.ok:
+        raise RuntimeError(f"login by API request failed: HTTP {answer.status} {answer.text()[:200]}")
+    return context

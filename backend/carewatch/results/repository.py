@@ -189,15 +189,57 @@ def speed_minutes(session: Session, patient_id: int, start_at: datetime, end_at:
     return out
 
 
-def bouts(session: Session, patient_id: int, start_at: datetime, end_at: datetime, *, limit: int) -> list[Bout]:
-    return list(
-        session.scalars(
-            select(Bout)
-            .where(Bout.patient_id == patient_id, Bout.start_at >= start_at, Bout.start_at < end_at)
-            .order_by(Bout.start_at)
-            .limit(limit)
+def bouts(
+    session: Session, patient_id: int, start_at: datetime, end_at: datetime, *, limit: int, newest: bool = False
+) -> list[Bout]:
+    """The patient's bouts starting in the range, in time order: the first ``limit`` (``newest``: the last)."""
+    in_range = (Bout.patient_id == patient_id, Bout.start_at >= start_at, Bout.start_at < end_at)
+    if newest:
+        last = list(session.scalars(select(Bout).where(*in_range).order_by(Bout.start_at.desc()).limit(limit)))
+        return last[::-1]
+    return list(session.scalars(select(Bout).where(*in_range).order_by(Bout.start_at).limit(limit)))
+
+
+@dataclass(frozen=True, slots=True)
+class BoutMarker:
+    """A bout without its path: what a chart's marker and a bouts table show."""
+
+    id: int
+    window_id: int
+    start_at: datetime
+    end_at: datetime
+    mean_speed_mps: float
+    distance_m: float
+    pattern: str | None
+    confidence: float | None
+    heading_source: str | None
+    path: None = None
+
+
+def bout_markers(
+    session: Session, patient_id: int, start_at: datetime, end_at: datetime, *, limit: int, newest: bool = False
+) -> list[BoutMarker]:
+    """:func:`bouts` without their paths: neither the path's JSON nor an ORM object is built (a week's bouts
+    for the chart's markers cost most of their time in decoding paths nobody draws)."""
+    order = Bout.start_at.desc() if newest else Bout.start_at
+    rows = session.execute(
+        select(
+            Bout.id,
+            Bout.window_id,
+            Bout.start_at,
+            Bout.end_at,
+            Bout.mean_speed_mps,
+            Bout.distance_m,
+            Bout.pattern,
+            Bout.confidence,
+            Bout.heading_source,
         )
+        .where(Bout.patient_id == patient_id, Bout.start_at >= start_at, Bout.start_at < end_at)
+        .order_by(order)
+        .limit(limit)
     )
+    markers = [BoutMarker(*row) for row in rows]
+    return markers[::-1] if newest else markers
 
 
 def events(

@@ -120,10 +120,14 @@ def bouts(
     end: End = None,
     trajectories: bool = True,
     limit: Annotated[int, Query(ge=1, le=5000)] = 1000,
+    newest: Annotated[
+        bool, Query(description="The newest `limit` bouts of the range (still in time order) instead of the first.")
+    ] = False,
     format: FormatQ = None,
 ) -> Response:
     start, end = _range(patient, start, end, timedelta(days=1), MAX_RANGE)
-    rows = results_repo.bouts(session, patient.id, start, end, limit=limit)
+    fetch = results_repo.bouts if trajectories else results_repo.bout_markers
+    rows = fetch(session, patient.id, start, end, limit=limit, newest=newest)
     if wants_csv(request, format):
         if trajectories:
             out = (

@@ -164,7 +164,7 @@ def speed_history(
     }
 
 
-def bout_json(b: Bout, with_path: bool) -> dict[str, Any]:
+def bout_json(b: Bout | results_repo.BoutMarker, with_path: bool) -> dict[str, Any]:
     out: dict[str, Any] = {
         "id": b.id,
         "window_id": b.window_id,

@@ -61,6 +61,7 @@ function renderNav() {
 
 async function route() {
   const seq = ++renderSeq;
+  window.carewatchRouteAt = performance.now();  // where `carewatch bench dashboard` measures a view from
   const p = path();
   if (cleanup) { try { cleanup(); } catch { /* view already gone */ } cleanup = null; }
   const main = document.getElementById("main");
@@ -201,6 +202,11 @@ function wire() {
 async function start() {
   wire();
   if (!mayHaveSession()) { session.user = null; route(); return; }
+  // A page opened at a view (a bookmark, an e-mail's link) fetches the view's modules while /auth/me answers,
+  // not after it.  (Not plotly.js: its evaluation would hold the main thread before the view has asked for
+  // its data; the view loads it once its requests are on their way.)
+  const view = ROUTES.find(([re]) => re.test(path()));
+  if (view && view[2]) view[1]().catch(() => { /* route() says what failed */ });
   try {
     const me = await api.me();
     session.user = me.user || me;

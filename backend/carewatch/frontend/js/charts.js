@@ -63,10 +63,13 @@ export function countAxis(max) {
   return { rangemode: "tozero", tickformat: "d", dtick: Math.max(1, Math.ceil(max / 5)), range: [0, Math.max(1, max) * 1.1] };
 }
 
+const hourFormats = new Map();  // zone → formatter of its hour
+
 /** Local hour of a time in a time zone (Intl, no library). */
 export function localHour(date, tz) {
-  const f = new Intl.DateTimeFormat("en-GB", { timeZone: tz || "UTC", hour: "numeric", hourCycle: "h23" });
-  return Number(f.format(date));
+  const zone = tz || "UTC";
+  if (!hourFormats.has(zone)) hourFormats.set(zone, new Intl.DateTimeFormat("en-GB", { timeZone: zone, hour: "numeric", hourCycle: "h23" }));
+  return Number(hourFormats.get(zone).format(date));
 }
 
 export function inNight(hour, [start, end]) {
@@ -96,6 +99,8 @@ export function ramp(u) {
   return `rgb(${c[0]},${c[1]},${c[2]})`;
 }
 
+const TIME_BANDS = 32;
+
 /**
  * One trajectory as SVG, drawn at `halfSpan` metres around its own centre so
  * every multiple has the same scale; segments coloured by time.
@@ -123,13 +128,19 @@ export function trajectorySvg(path, halfSpan, { size = 180, label = "" } = {}) {
   bl.textContent = "1 m";
   add(svg, bl);
   const n = xs.length;
-  for (let i = 1; i < n; i++) {
-    const seg = document.createElementNS(ns, "line");
-    seg.setAttribute("x1", X(xs[i - 1]).toFixed(1)); seg.setAttribute("y1", Y(ys[i - 1]).toFixed(1));
-    seg.setAttribute("x2", X(xs[i]).toFixed(1)); seg.setAttribute("y2", Y(ys[i]).toFixed(1));
-    seg.setAttribute("stroke", ramp(i / (n - 1)));
-    seg.setAttribute("stroke-width", "2.5"); seg.setAttribute("stroke-linecap", "round");
-    add(svg, seg);
+  // A few dozen runs of one colour each, not an element per segment: 24 shapes of two minutes at 4 Hz were
+  // 11,000 elements, the page's largest cost after plotly.js; at 180 px the steps of the ramp do not show.
+  const runs = Math.min(n - 1, TIME_BANDS);
+  for (let k = 0; k < runs; k++) {
+    const i0 = Math.floor((k * (n - 1)) / runs), i1 = Math.floor(((k + 1) * (n - 1)) / runs);
+    const points = [];
+    for (let i = i0; i <= i1; i++) points.push(`${X(xs[i]).toFixed(1)},${Y(ys[i]).toFixed(1)}`);
+    const run = document.createElementNS(ns, "polyline");
+    run.setAttribute("points", points.join(" "));
+    run.setAttribute("fill", "none");
+    run.setAttribute("stroke", ramp((i0 + i1) / 2 / (n - 1)));
+    run.setAttribute("stroke-width", "2.5"); run.setAttribute("stroke-linecap", "round"); run.setAttribute("stroke-linejoin", "round");
+    add(svg, run);
   }
   if (n) {
     const start = document.createElementNS(ns, "circle");

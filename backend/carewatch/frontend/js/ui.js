@@ -80,9 +80,14 @@ export function fmtAgo(t, now = Date.now()) {
   return fmtTime(d);
 }
 
+const numberFormats = new Map();  // digits → formatter: a week's bout labels would build one per number
+
 export function fmtNum(x, digits = 0) {
   if (x === null || x === undefined || Number.isNaN(x)) return "—";
-  return Number(x).toLocaleString(undefined, { maximumFractionDigits: digits, minimumFractionDigits: digits });
+  if (!numberFormats.has(digits)) {
+    numberFormats.set(digits, new Intl.NumberFormat(undefined, { maximumFractionDigits: digits, minimumFractionDigits: digits }));
+  }
+  return numberFormats.get(digits).format(Number(x));
 }
 
 export function iso(d) {
@@ -165,11 +170,25 @@ export function fmtZoned(t, timeZone) {
   const d = parseTime(t);
   if (!d || isNaN(d)) return "—";
   const zone = knownZone(timeZone || currentZone());
-  const day = x => x.toLocaleDateString("en-CA", { timeZone: zone });
-  const opts = { hour: "2-digit", minute: "2-digit", timeZone: zone };
-  if (day(d) !== day(new Date())) Object.assign(opts, { day: "numeric", month: "short" });
-  const text = new Intl.DateTimeFormat(undefined, opts).format(d);
+  const day = x => zonedFormat(zone, "day").format(x);
+  const text = zonedFormat(zone, day(d) === day(new Date()) ? "clock" : "dated").format(d);
   return zone === currentZone() ? text : `${text} in ${zoneLabel(zone, d)}`;
+}
+
+const ZONED_OPTIONS = {
+  day: ["en-CA", {}],
+  clock: [undefined, { hour: "2-digit", minute: "2-digit" }],
+  dated: [undefined, { hour: "2-digit", minute: "2-digit", day: "numeric", month: "short" }],
+};
+const zonedFormats = new Map();  // a page writes hundreds of times: one formatter per zone and form, not per time
+
+function zonedFormat(zone, form) {
+  const key = `${zone}/${form}`;
+  if (!zonedFormats.has(key)) {
+    const [locale, opts] = ZONED_OPTIONS[form];
+    zonedFormats.set(key, new Intl.DateTimeFormat(locale, { ...opts, timeZone: zone }));
+  }
+  return zonedFormats.get(key);
 }
 
 /** A duration in words: "less than a minute", "4 min", "2 h 5 min". */

@@ -27,10 +27,32 @@ function wallParts(ms, tz) {
   return p;
 }
 
-/** The patient's wall clock at an instant, as plotly's naive date string. */
+// A zone's offset from UTC changes only at instants on the 15-minute grid (every offset in the tz database since
+// 1970 is a whole number of quarter hours, and so are its changes), so one formatToParts per quarter hour gives the
+// offset of every instant in it: a chart's thousands of points cost a few dozen Intl calls, not thousands.
+const QUARTER = 900000;
+const offsets = new Map();
+
+function quarterOffset(ms, tz) {
+  const key = `${tz}/${Math.floor(ms / QUARTER)}`;
+  let offset = offsets.get(key);
+  if (offset === undefined) {
+    if (offsets.size > 20000) offsets.clear();
+    offset = zoneOffsetMs(Math.floor(ms / QUARTER) * QUARTER, tz);
+    offsets.set(key, offset);
+  }
+  return offset;
+}
+
+/** The patient's wall clock at an instant, as plotly's naive date string ("YYYY-MM-DD HH:MM:SS"). */
 export function wallTime(ms, tz) {
-  const p = wallParts(ms instanceof Date ? ms.getTime() : ms, tz);
-  return `${p.year}-${p.month}-${p.day} ${p.hour}:${p.minute}:${p.second}`;
+  const t = ms instanceof Date ? ms.getTime() : ms;
+  const wall = new Date(Math.floor(t / 1000) * 1000 + quarterOffset(t, tz));
+  if (!(wall.getUTCFullYear() >= 1000 && wall.getUTCFullYear() <= 9999)) {  // toISOString's years: formatted by Intl
+    const p = wallParts(t, tz);
+    return `${p.year}-${p.month}-${p.day} ${p.hour}:${p.minute}:${p.second}`;
+  }
+  return wall.toISOString().slice(0, 19).replace("T", " ");
 }
 
 /** How far the zone's wall clock is ahead of UTC at an instant (ms). */
@@ -65,10 +87,17 @@ const BROWSER_ZONE = new Intl.DateTimeFormat().resolvedOptions().timeZone || "UT
 let siteZone = null;
 let screenZone = null;
 
+const known = new Map();  // zone name → itself, or UTC when the browser does not know it
+
 /** An IANA zone the browser knows, else UTC (a zone the browser lacks must not throw in every formatter). */
 export function knownZone(tz) {
   if (!tz) return "UTC";
-  try { new Intl.DateTimeFormat("en-GB", { timeZone: tz }); return tz; } catch { return "UTC"; }
+  if (!known.has(tz)) {
+    let zone = "UTC";
+    try { new Intl.DateTimeFormat("en-GB", { timeZone: tz }); zone = tz; } catch { /* not a zone this browser knows */ }
+    known.set(tz, zone);
+  }
+  return known.get(tz);
 }
 
 /** The zone's one written form: "Europe/Berlin (CET)", "UTC" (its abbreviation at `at`, in one locale for everyone). */

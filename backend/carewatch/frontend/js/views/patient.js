@@ -20,12 +20,22 @@ const HOUR = 3600000;
 const RANGE_LABELS = { hour: "Last 1 h", shift: "This shift", day: "Last 24 h", week: "Last 7 days", custom: "Custom…" };
 const MAX_RANGE_DAYS = 31;  // the API's longest range for speed and bouts
 const FIRST_ANALYSIS = "No data yet — the first analysis arrives about 10 minutes after the board starts.";
+const ALERTS_LISTED = 200;  // asked for once per change: the chart marks those in its range
+const ALERTS_SHOWN = 100;   // the timeline lists the newest of them
+const MAX_SHADED_BOUTS = 300;  // beyond, a range's bouts are markers only (a week's shading would be one band)
 
 export async function render(main, { params, session, query }) {
   const t0 = performance.now();
   const id = Number(params[0]);
   add(main, loading("Loading patient…"));
-  const Plotly = plotly();  // starts loading in parallel with the data
+  const firstKind = RANGE_LABELS[query.get("range")] ? query.get("range") : "day";
+  const staff = session.user.role !== "relative";
+  // The first range's answers and the alerts are asked for together with the patient's record, not after it
+  // (one round trip less); a shift or a custom range needs the patient's zone and the site's shifts first.
+  const early = staff && fixedRange(firstKind) ? rangeRequests(id, fixedRange(firstKind), { shapes: true }) : null;
+  let alertsNow = staff ? api.alerts({ patient_id: id, limit: ALERTS_LISTED }) : null;
+  if (alertsNow) alertsNow.catch(() => { /* said where it is used */ });
+  const Plotly = plotly();  // loaded (and evaluated) while the server answers
   let patient, settings = {}, site;
   try {
     [patient, settings, site] = await Promise.all([api.patient(id), api.patientSettings(id).catch(() => ({})), api.site().catch(() => ({}))]);
@@ -34,7 +44,7 @@ export async function render(main, { params, session, query }) {
     main.dataset.ready = "error";
     return;
   }
-  if (session.user.role === "relative") return renderRelative(main, patient, query);
+  if (!staff) return renderRelative(main, patient, query);
   const tz = settings.timezone || patient.timezone || "UTC";
   setScreenZone(tz);  // every time on this page is the patient's wall clock, named once by the zone note
   const night = nightHours(settings, patient);
@@ -42,7 +52,7 @@ export async function render(main, { params, session, query }) {
 
   const shiftStarts = site.shift_starts?.length ? site.shift_starts : ["07:00", "15:00", "23:00"];
   const hasData = Boolean(live.lastFrame);
-  const range = { kind: RANGE_LABELS[query.get("range")] ? query.get("range") : "day" };
+  const range = { kind: firstKind };
   const rangeBtns = Object.keys(RANGE_LABELS).map(k => h("button", {
     type: "button", class: "small secondary", "aria-pressed": String(range.kind === k), dataset: { range: k },
     onclick: () => {
@@ -95,12 +105,11 @@ export async function render(main, { params, session, query }) {
   /** [start, end] of the chart's x-axis and the instant data is asked up to (a shift's end is still to come). */
   function currentRange() {
     const now = nowOnMinuteGrid();
-    if (range.kind === "hour") return [new Date(now - HOUR), now, now];
+    if (fixedRange(range.kind, now)) return fixedRange(range.kind, now);
     if (range.kind === "shift") {
       const shift = currentShift(shiftStarts, tz, now.getTime());
       return [new Date(shift.start), new Date(shift.end), now];
     }
-    if (range.kind === "week") return [new Date(now - 7 * DAY), now, now];
     if (range.kind === "custom") {
       const [start, end] = [instantOf(fromIn.value, tz), instantOf(toIn.value, tz)].map(ms => new Date(ms));
       return [start, end, end];
@@ -136,6 +145,9 @@ export async function render(main, { params, session, query }) {
   }
 
   let rangeSeq = 0;
+  let firstRequests = early;  // used once, by the first range drawn, if it is still the range asked for
+  const pathCache = new Map();  // bout id → its path: ranges share their newest bouts, whose paths never change
+  let plotted = false;  // the speed chart holds a plot: the next range is drawn into it (Plotly.react), not anew
 
   async function loadRange() {
     if (range.kind === "custom") {
@@ -152,10 +164,12 @@ export async function render(main, { params, session, query }) {
       }
     }
     const seq = ++rangeSeq;  // a slower answer for an earlier range must not overwrite this one
+    const marks0 = performance.now();
     const [start, end, dataEnd] = currentRange();
-    const span = end - start;
-    const resolution_s = span <= 8 * HOUR ? 10 : span <= 2 * DAY ? 60 : span <= 8 * DAY ? 300 : 3600;
-    const p = { start: iso(start), end: iso(dataEnd) };
+    let req = firstRequests;
+    firstRequests = null;
+    if (!req || req.key !== rangeKey([start, end, dataEnd])) req = rangeRequests(id, [start, end, dataEnd], { shapes: pathCache.size === 0 });
+    const { p, resolution_s } = req;
     put(exports, 
       h("a", { class: "button small secondary", href: api.csv(id, "speed", { ...p, resolution_s }), download: "" }, "Speed CSV"),
       h("a", { class: "button small secondary", href: api.csv(id, "bouts", p), download: "" }, "Bouts CSV"));
@@ -164,11 +178,13 @@ export async function render(main, { params, session, query }) {
     put(multiples, loading("Loading bouts…"));
     let speed, boutList, marks;
     try {
-      [speed, boutList, marks] = await Promise.all([api.speed(id, { ...p, resolution_s }), api.bouts(id, { ...p, limit: 5000, trajectories: false }), loadMarks(p)]);
+      [speed, boutList, marks] = await Promise.all([req.speed, req.bouts, loadMarks(p, req.events)]);
     } catch (e) {
       if (seq !== rangeSeq) return;
       const words = e.problem && e.problem.errors && e.problem.errors[0] && e.problem.errors[0].msg;
       if (range.kind === "custom" && e.status === 422 && words) showRangeError({ input: toIn, text: words });
+      if (plotted) (await Plotly).purge(speedChart);
+      plotted = false;
       put(speedChart, errorState(e, "The speed history"));
       speedChart.dataset.ready = "error";
       speedNote.textContent = "";
@@ -176,20 +192,23 @@ export async function render(main, { params, session, query }) {
       return;
     }
     if (seq !== rangeSeq) return;
+    const fetched = performance.now();
     bouts = items(boutList).map(normBout);
     window.carewatchBouts = bouts;  // for the curious (and the browser tests): the bouts in range
-    // Trajectories only of the bouts shown as small multiples (the newest ones), in parallel with the chart.
+    // Trajectories only of the bouts shown as small multiples (the newest ones), in parallel with the chart;
+    // none asked for when every one of them is known from an earlier range.
     const newest = bouts.slice(-MAX_MULTIPLES);
-    const paths = newest.length
-      ? api.bouts(id, { start: iso(newest[0].start), end: p.end, limit: MAX_MULTIPLES * 2, trajectories: true }).catch(() => null)
-      : Promise.resolve(null);
+    const paths = !newest.length || newest.every(b => pathCache.has(b.id)) ? Promise.resolve(null)
+      : (req.shapes || api.bouts(id, { ...p, limit: MAX_MULTIPLES, trajectories: true, newest: true })).catch(() => null);
     let drawn = false;
     try {
       drawn = await drawSpeed(await Plotly, speedPoints(speed), start, end, marks);
     } catch (e) {
+      plotted = false;
       put(speedChart, state("error", "The chart cannot be drawn", e.message));
     }
     if (seq !== rangeSeq) return;
+    const charted = performance.now();
     // The note is about the range on screen: its bouts, counted afresh for every range.
     const shaded = `Shaded: night hours (${pad(night[0])}:00–${pad(night[1])}:00) and bouts; dotted lines: falls and alerts. Drag to zoom, double-click to reset.`;
     speedNote.textContent = `${drawn ? `${shaded} ` : ""}${plural(bouts.length, "bout")} in range (${fmtZoned(start, tz)} – ${fmtZoned(end, tz)}).`;
@@ -197,15 +216,27 @@ export async function render(main, { params, session, query }) {
     if (seq !== rangeSeq) return;
     if (withPaths) {
       if (withPaths.note) trajNote.textContent = `${SCALE_NOTE} ${withPaths.note}`;
-      const byId = new Map(items(withPaths).map(b => [b.id, pathOf(b)]));
-      for (const b of bouts) if (byId.has(b.id)) b.path = byId.get(b.id);
+      if (pathCache.size > 2000) pathCache.clear();
+      for (const b of items(withPaths)) pathCache.set(b.id, pathOf(b));
     }
+    for (const b of bouts) if (pathCache.has(b.id)) b.path = pathCache.get(b.id);
+    const pathsIn = performance.now();
     drawMultiples();
+    rangeDone(seq, { fetch_ms: fetched - marks0, chart_ms: charted - fetched, paths_wait_ms: pathsIn - charted, multiples_ms: performance.now() - pathsIn, total_ms: performance.now() - marks0 });
   }
 
-  /** Falls (detected events) and alerts in the range, as {at, kind: "fall"|"alert", text}. */
-  async function loadMarks(p) {
-    const [events, alerts] = await Promise.all([api.events(id, p).catch(() => []), api.alerts({ patient_id: id, limit: 200 }).catch(() => [])]);
+  /** The page's own measure of a range drawn (read by `carewatch bench dashboard`): its parts, in ms. */
+  function rangeDone(seq, parts) {
+    (window.carewatchRanges = window.carewatchRanges || []).push({ range: range.kind, ...parts });
+    speedChart.dataset.rangeMs = String(Math.round(parts.total_ms));
+    speedChart.dataset.rangeAt = String(performance.now());
+    speedChart.dataset.rangeDone = String(seq);
+  }
+
+  /** Falls (detected events) and alerts in the range, as {at, kind: "fall"|"alert", text}; the alerts are the
+   * timeline's (kept current by it), not asked for again at every range. */
+  async function loadMarks(p, eventsAnswer) {
+    const [events, alerts] = await Promise.all([eventsAnswer.catch(() => []), alertsNow.catch(() => [])]);
     const from = new Date(p.start), to = new Date(p.end);
     const falls = items(events).filter(e => e.kind === "fall").map(e => ({ at: new Date(e.at), kind: "fall", text: "Fall detected" }));
     const raised = items(alerts).map(a => ({ at: new Date(a.start_at), kind: "alert", text: `${alertHeadline(a)} (${a.status})` }));
@@ -214,15 +245,15 @@ export async function render(main, { params, session, query }) {
 
   async function drawSpeed(P, pts, start, end, marks) {
     if (!pts.some(p => p[1] !== null && p[1] !== undefined)) {
-      P.purge(speedChart);
+      if (plotted) P.purge(speedChart);
+      plotted = false;
       put(speedChart, hasData
         ? state("empty", "No data in this range", "No speed was measured in this time range (the board sent nothing, or the analysis is still pending).")
         : state("empty", "No data in this range", FIRST_ANALYSIS));
       speedChart.dataset.ready = "empty";
       return false;
     }
-    P.purge(speedChart);
-    clear(speedChart);
+    if (!plotted) clear(speedChart);
     const wall = t => wallTime(t, tz);
     const c = colours();
     const x = pts.map(p => wall(p[0] * 1000));
@@ -244,24 +275,37 @@ export async function render(main, { params, session, query }) {
         marker: { symbol, size: 11, color: colour }, text: ms.map(m => m.text), hovertemplate: "%{x|%d %b %H:%M}<br>%{text}<extra></extra>",
       });
     }
+    // Beyond two days a marker stands for an hour's bouts of a pattern (a click opens the longest): a week's
+    // 800 triangles lay 1.5 px apart, one smear, and were most of the week's redraw.
+    const hourly = end - start > 2 * DAY;
     for (const pat of [...PATTERNS, "none"]) {
       const bs = bouts.filter(b => (b.pattern || "none") === pat);
       if (!bs.length) continue;
+      const groups = hourly ? byHour(bs) : bs.map(b => [b]);
       traces.push({
-        x: bs.map(b => wall(b.start)), y: bs.map(() => ymax * 0.97), customdata: bs.map(b => b.idx), type: "scatter", mode: "markers",
+        x: groups.map(g => wall(g[0].start)), y: groups.map(() => ymax * 0.97), customdata: groups.map(g => longest(g).idx), type: "scatter", mode: "markers",
         name: `bout: ${pat}`, marker: { symbol: "triangle-down", size: 9, color: patternColour(pat) },
-        text: bs.map(b => `${pat} · ${fmtNum(b.duration_s)} s · ${fmtNum(b.distance_m, 1)} m`), hovertemplate: "%{x|%d %b %H:%M:%S}<br>%{text}<extra></extra>",
+        text: groups.map(g => boutText(g, pat)), hovertemplate: "%{x|%d %b %H:%M:%S}<br>%{text}<extra></extra>",
       });
     }
-    if (bouts.length <= 300) {
-      for (const b of bouts) shapes.push({ type: "rect", xref: "x", yref: "paper", x0: wall(b.start), x1: wall(b.end), y0: 0, y1: 1, fillcolor: c.boutShade, line: { width: 0 }, layer: "below" });
+    if (bouts.length && bouts.length <= MAX_SHADED_BOUTS) {
+      // One filled trace behind the rest, a rectangle per bout between gaps: a layout shape per bout made every
+      // redraw (and every zoom) re-lay hundreds of shapes.
+      const bx = [], by = [];
+      for (const b of bouts) { const [a, z] = [wall(b.start), wall(b.end)]; bx.push(a, a, z, z, null); by.push(0, ymax, ymax, 0, null); }
+      traces.unshift({ x: bx, y: by, type: "scatter", mode: "none", fill: "toself", fillcolor: c.boutShade, name: "bouts (shaded)", showlegend: false, hoverinfo: "skip" });
     }
     const layout = { ...chartLayout(), height: 340, shapes, showlegend: true, xaxis: { type: "date", range: [wall(start), wall(end)], title: { text: "time" } }, yaxis: { title: { text: "m/s" }, range: [0, ymax], fixedrange: true }, hovermode: "closest" };
-    await P.newPlot(speedChart, traces, layout, PLOT_CONFIG);
-    speedChart.on("plotly_click", ev => {
-      const pt = ev.points && ev.points.find(q => q.customdata !== undefined);
-      if (pt) selectBout(bouts[pt.customdata]);
-    });
+    if (plotted) {
+      await P.react(speedChart, traces, layout, PLOT_CONFIG);
+    } else {
+      await P.newPlot(speedChart, traces, layout, PLOT_CONFIG);
+      speedChart.on("plotly_click", ev => {  // once per plot: `bouts` is always the range on screen
+        const pt = ev.points && ev.points.find(q => q.customdata !== undefined);
+        if (pt) selectBout(bouts[pt.customdata]);
+      });
+      plotted = true;
+    }
     speedChart.dataset.ready = "1";
     return true;
   }
@@ -322,9 +366,10 @@ export async function render(main, { params, session, query }) {
   // An alert named in the link (an e-mail's or notification's #/patients/2?alert=7): opened and scrolled to.
   const target = Number(query.get("alert")) || null;
 
-  async function loadAlerts() {
+  async function loadAlerts({ first = false } = {}) {
+    if (!first) alertsNow = api.alerts({ patient_id: id, limit: ALERTS_LISTED });
     try {
-      const list = items(await api.alerts({ patient_id: id, limit: 100 })).sort((a, b) => new Date(b.start_at) - new Date(a.start_at));
+      const list = items(await alertsNow).slice(0, ALERTS_SHOWN).sort((a, b) => new Date(b.start_at) - new Date(a.start_at));
       if (target && !list.some(a => a.id === target)) {
         const older = await api.alert(target).catch(() => null);  // older than the 100 listed
         if (older && older.patient_id === id) list.push(older);
@@ -342,12 +387,13 @@ export async function render(main, { params, session, query }) {
     }
   }
 
-  async function loadDaily() {
+  async function loadDaily(speedFirst) {
     const last = new Date();
     const first = new Date(last - 27 * DAY);
     try {
       const days = items(await api.daily(id, { from: dayStr(first, tz), to: dayStr(last, tz) }));
       const P = await Plotly;
+      await speedFirst;  // the 4-week charts lie below the fold: the speed chart is drawn before them
       if (!days.length) {
         put(dailyChart, hasData ? state("empty", "No daily summaries yet", "They appear after the first analysed day.") : state("empty", "No data yet", FIRST_ANALYSIS));
         clear(patternChart);
@@ -375,15 +421,61 @@ export async function render(main, { params, session, query }) {
     }
   }
 
-  await Promise.all([loadRange(), loadAlerts(), loadDaily()]);
+  const firstRange = loadRange();
+  await Promise.all([firstRange, loadAlerts({ first: true }), loadDaily(firstRange.catch(() => {}))]);
   main.dataset.ready = "1";
   main.dataset.renderMs = String(Math.round(performance.now() - t0));
+  main.dataset.readyAt = String(performance.now());
   if (target) revealAlert(timeline, target);
   const onAlerts = () => loadAlerts();
   let lastIds = "";
   const watch = ev => { const ids = alertsSignature(ev.detail.filter(a => a.patient_id === id)); if (ids !== lastIds) { if (lastIds) onAlerts(); lastIds = ids; } };
   window.addEventListener("carewatch:alerts", watch);
   return () => window.removeEventListener("carewatch:alerts", watch);
+}
+
+/** [start, end, data end] of a range that needs neither the patient's zone nor the site's shifts; else null. */
+function fixedRange(kind, now = nowOnMinuteGrid()) {
+  const back = { hour: HOUR, day: DAY, week: 7 * DAY }[kind];
+  return back ? [new Date(now - back), now, now] : null;
+}
+
+function rangeKey(range) { return range.map(d => d.getTime()).join("/"); }
+
+/** The requests of a range, started at once (the trajectories of its newest bouts too, with `shapes`). */
+function rangeRequests(id, [start, end, dataEnd], { shapes }) {
+  const span = end - start;
+  const resolution_s = span <= 8 * HOUR ? 10 : span <= 2 * DAY ? 60 : span <= 8 * DAY ? 300 : 3600;
+  const p = { start: iso(start), end: iso(dataEnd) };
+  const req = {
+    key: rangeKey([start, end, dataEnd]), p, resolution_s,
+    speed: api.speed(id, { ...p, resolution_s }),
+    bouts: api.bouts(id, { ...p, limit: 5000, trajectories: false }),
+    events: api.events(id, p),
+    shapes: shapes ? api.bouts(id, { ...p, limit: MAX_MULTIPLES, trajectories: true, newest: true }) : null,
+  };
+  // A range replaced before its answers are read must not leave an unhandled rejection behind.
+  for (const answer of [req.speed, req.bouts, req.events, req.shapes]) if (answer) answer.catch(() => {});
+  return req;
+}
+
+/** Bouts (in time order) in runs that start in the same hour. */
+function byHour(bouts) {
+  const groups = [];
+  for (const b of bouts) {
+    const last = groups[groups.length - 1];
+    if (last && Math.floor(last[0].start / HOUR) === Math.floor(b.start / HOUR)) last.push(b); else groups.push([b]);
+  }
+  return groups;
+}
+
+function longest(bouts) { return bouts.reduce((a, b) => (b.duration_s > a.duration_s ? b : a)); }
+
+/** "pacing · 45 s · 20.5 m"; for an hour's bouts "3 pacing bouts from this hour · 135 s · 60.2 m in all (click: the longest)". */
+function boutText(group, pat) {
+  const [s, m] = [group.reduce((t, b) => t + b.duration_s, 0), group.reduce((t, b) => t + b.distance_m, 0)];
+  if (group.length === 1) return `${pat} · ${fmtNum(s)} s · ${fmtNum(m, 1)} m`;
+  return `${group.length} ${pat} bouts from this hour · ${fmtNum(s)} s · ${fmtNum(m, 1)} m in all (click: the longest)`;
 }
 
 function normBout(b, idx) {
