@@ -48,3 +48,11 @@ def test_bench_worker_cli_reports_every_figure(postgres_url, tmp_path):
     assert all(t["windows"] == 2 and t["windows_per_s"] > 0 for t in figures["throughput"])
     # The 5 s target itself is asserted by the end-to-end test; here: a plausible figure even on a busy machine.
     assert 0 < figures["fall_to_webhook"]["max_s"] < 15.0, run.stdout
+    # The slipper rows (numbers printed, not judged): every window of both walking levels analysed as a foot.
+    assert "| slipper, IMU board, 5% walking |" in run.stdout and "| slipper, IMU board, 30% walking |" in run.stdout
+    levels = figures["slipper"]
+    assert [level["walking_target"] for level in levels] == [0.05, 0.30]
+    for level in levels:
+        assert level["windows"] == 2 and level["frames_per_window"] >= 600 * 104
+        assert abs(level["walking"]["mean"] - level["walking_target"]) < 0.01
+        assert level["pipeline_s"] > 0 and level["cpu_median_s"] > 0

@@ -71,6 +71,8 @@ def summary_markdown(figures: dict) -> str:
         )
     worker = figures.get("worker")
     if worker:
+        from carewatch.bench.worker import residents_per_core
+
         w = worker["per_window"]
         rows.append(
             ("worker, 10-minute window (read + analyse + write), median", f"{w['median_s'] * 1000:.1f} ms", "≤ 50 ms")
@@ -80,6 +82,15 @@ def summary_markdown(figures: dict) -> str:
                 (
                     f"worker windows/s, {t['workers']} process{'es' if t['workers'] > 1 else ''} on PostgreSQL",
                     f"{t['windows_per_s']:.1f}",
+                    "",
+                )
+            )
+        for level in worker.get("slipper", []):
+            rows.append(
+                (
+                    f"worker, slipper board (IMU) walking {level['walking']['mean']:.0%}, 10-minute window, median",
+                    f"{level['median_s'] * 1000:.1f} ms, {level['cpu_median_s'] * 1000:.1f} ms worker CPU: "
+                    f"{residents_per_core(level):,.0f} residents per worker core",
                     "",
                 )
             )

@@ -4,7 +4,10 @@ write), windows per second with N worker processes, and fall-to-webhook latency.
 A scratch database is created (and dropped) on the server of
 ``database_url``.  Each patient wears a two-sensor board recording the
 ``mixed`` scenario for ``windows`` × 10 minutes; frames go in through the
-store's idempotent ingest.  Per-window time is measured in process over all
+store's idempotent ingest.  The per-window cost is measured again for residents
+wearing the IMU slipper board on the foot, walking a set fraction of every
+window (:mod:`carewatch.bench.slipper`; each level on its own scratch database,
+after one warm-up window that loads the compiled filters).  Per-window time is measured in process over all
 windows; windows/s with real ``carewatch worker`` processes started first
 and released together (their start-up is not counted); the fall latency
 streams a simulated fall in real time and takes the time from the commit of
@@ -21,16 +24,21 @@ import sys
 import tempfile
 import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
 
+from carewatch.bench.slipper import SlipperResident, slipper_resident
 from carewatch.calibration import repository as calibration_repo
 from carewatch.devices import repository as devices_repo
 from carewatch.ingest import repository as ingest_repo
 from carewatch.patients import repository as patients_repo
+from carewatch.signal.boards import BoardKind
 from carewatch.signal.falls import FallDetector
+from carewatch.signal.types import Calibration
 from carewatch.sim import simulate
 from carewatch.store import migrate
 from carewatch.store.db import Database, create_postgres_database, drop_postgres_database
@@ -50,6 +58,8 @@ PEPPER = "bench-worker-pepper"
 WINDOW_S = 600.0
 TARGET_WINDOW_S = 0.050
 TARGET_FALL_S = 5.0
+SLIPPER_WALKING = (0.05, 0.30)
+"""Fractions of each 10-minute window the slipper residents walk."""
 FAR = datetime(2999, 1, 1, tzinfo=UTC)
 
 
@@ -83,19 +93,32 @@ def _env(url: str) -> dict:
 
 def _add_board(db: Database, sim, i: int, start_at: datetime) -> tuple[int, int]:
     rec = sim.recording
+    return _register(db, i, start_at, sim.board, rec.separation_m, rec.sampling_hz, sim.calibration)
+
+
+def _register(
+    db: Database,
+    i: int,
+    start_at: datetime,
+    kind: BoardKind,
+    separation_m: float | None,
+    sampling_hz: float,
+    calibration: Calibration,
+) -> tuple[int, int]:
+    """A patient wearing a new board of ``kind`` with ``calibration`` since a day before ``start_at``."""
     with db.write() as s:
         patient = patients_repo.create_patient(s, f"Bench patient {i}")
         device = devices_repo.register_device(
             s,
             serial_number=f"BENCH-{i}",
             radio_id=0xBE0000 + i,
-            n_sensors=2,
-            separation_m=rec.separation_m,
-            sampling_hz=rec.sampling_hz,
+            kind=kind,
+            separation_m=separation_m,
+            sampling_hz=sampling_hz,
         )
         devices_repo.assign_device(s, device.id, patient.id, start_at - timedelta(days=1))
         calibration_repo.add_calibration(
-            s, device.id, sim.calibration.to_json(), effective_from=start_at - timedelta(days=1)
+            s, device.id, calibration.to_json(), effective_from=start_at - timedelta(days=1)
         )
         return patient.id, device.id
 
@@ -106,26 +129,50 @@ def _ingest(db: Database, device_id: int, counts: np.ndarray, start_at: datetime
         ingest_repo.ingest_runs(s, {device_id: [run]})
 
 
-def _load(db: Database, patients: int, windows: int) -> int:
-    """Patients with ``windows`` × 10 minutes of frames, ending well in the past; returns the window count."""
-    start = floor_time(utcnow(), WINDOW_S) - timedelta(seconds=WINDOW_S * (windows + 2))
+def _ingest_all(db: Database, device: int, counts: np.ndarray, start: datetime, fs: float) -> None:
+    step = int(60 * fs)
+    for lo in range(0, len(counts), step):
+        _ingest(db, device, counts, start, lo, min(lo + step, len(counts)), fs)
+
+
+def _start(windows: int) -> datetime:
+    """The first window's start: ``windows`` × 10 minutes then end well in the past."""
+    return floor_time(utcnow(), WINDOW_S) - timedelta(seconds=WINDOW_S * (windows + 2))
+
+
+def _load(db: Database, patients: int, windows: int) -> tuple[int, list[float]]:
+    """Patients with ``windows`` × 10 minutes of frames, ending well in the past; returns the window count and
+    each window's walking fraction (the simulation's truth: not still)."""
+    start = _start(windows)
+    walking = []
     for i in range(patients):
         sim = simulate("mixed", seed=100 + i, duration_s=windows * WINDOW_S)
         _, device = _add_board(db, sim, i, start)
-        counts = sim.recording.samples.reshape(len(sim.recording.samples), -1)
-        step = int(60 * sim.recording.sampling_hz)
-        for lo in range(0, len(counts), step):
-            _ingest(db, device, counts, start, lo, min(lo + step, len(counts)), sim.recording.sampling_hz)
-    return patients * windows
+        per = int(round(WINDOW_S * sim.recording.sampling_hz))
+        walking += [float((~sim.truth.still[w * per : (w + 1) * per]).mean()) for w in range(windows)]
+        _ingest_all(db, device, sim.board_counts(), start, sim.recording.sampling_hz)
+    return patients * windows, walking
 
 
-def _per_window(db: Database) -> dict:
+def _load_slipper(db: Database, residents: list[SlipperResident], first: int) -> None:
+    start = _start(len(residents[0].walking))
+    for i, r in enumerate(residents, start=first):
+        _, device = _register(db, i, start, r.board, None, r.sampling_hz, r.calibration)
+        _ingest_all(db, device, r.counts, start, r.sampling_hz)
+
+
+def _run_windows(db: Database) -> list[dict]:
+    """Every ready window analysed by one in-process worker; its timings per window."""
     settings = WebhookSettings(allow_private_targets=True)
     worker = Worker(db, PEPPER.encode(), WorkerSettings(**_worker_settings()), settings, worker_id="bench-inproc")
     worker.plan()
     while worker.run_one():
         pass
-    rows = list(worker.timings)
+    return list(worker.timings)
+
+
+def _per_window(db: Database) -> dict:
+    rows = _run_windows(db)
     total = sorted(r["read_s"] + r["analyse_s"] + r["write_s"] for r in rows)
     return {
         "windows": len(rows),
@@ -136,6 +183,9 @@ def _per_window(db: Database) -> dict:
         "analyse_s": statistics.median(r["analyse_s"] for r in rows),
         "write_s": statistics.median(r["write_s"] for r in rows),
         "pipeline_s": statistics.median(r["pipeline_s"] for r in rows),
+        "pipeline_share": statistics.median(
+            r["pipeline_s"] / max(r["read_s"] + r["analyse_s"] + r["write_s"], 1e-9) for r in rows
+        ),
         # CPU time of the worker process (not the database server's): steadier than wall-clock on a busy machine.
         "cpu_median_s": statistics.median(r["read_cpu_s"] + r["analyse_cpu_s"] + r["write_cpu_s"] for r in rows),
         "read_cpu_s": statistics.median(r["read_cpu_s"] for r in rows),
@@ -143,6 +193,44 @@ def _per_window(db: Database) -> dict:
         "write_cpu_s": statistics.median(r["write_cpu_s"] for r in rows),
         "load_average": os.getloadavg()[0],
     }
+
+
+def _walking(fractions: list[float]) -> dict:
+    return {"mean": statistics.fmean(fractions), "min": min(fractions), "max": max(fractions)}
+
+
+def _slipper_level(admin: str, walking: float, patients: int, windows: int) -> dict:
+    """Per-window cost of ``patients`` slipper residents walking ``walking`` of every window, on a fresh database."""
+    seed = 20_000 + round(walking * 1000)
+    warm_up = slipper_resident(walking=walking, windows=1, seed=seed)
+    residents = [slipper_resident(walking=walking, windows=windows, seed=seed + 1 + i) for i in range(patients)]
+    with _scratch(admin, "slipper") as (_, db):
+        _load_slipper(db, [warm_up], 0)
+        _run_windows(db)  # the first foot window of a process loads the compiled filters
+        _load_slipper(db, residents, 1)
+        per = _per_window(db)
+    return {
+        "walking_target": walking,
+        "walking": _walking([f for r in residents for f in r.walking]),
+        "patients": patients,
+        **per,
+    }
+
+
+@contextmanager
+def _scratch(admin: str, tag: str = "") -> Iterator[tuple[str, Database]]:
+    """A migrated scratch database on the server of ``admin``, dropped afterwards."""
+    name = f"carewatch_bench_worker_{tag}{uuid.uuid4().hex[:8]}"
+    url = create_postgres_database(admin, name)
+    db = None
+    try:
+        migrate.upgrade(url)
+        db = Database(url)
+        yield url, db
+    finally:
+        if db is not None:
+            db.dispose()
+        drop_postgres_database(admin, name)
 
 
 def _start_workers(url: str, n: int, workdir: Path, tag: str) -> list[subprocess.Popen]:
@@ -261,36 +349,35 @@ def run_worker_bench(
     workers: tuple[int, ...] = (1, 4),
     falls: int = 3,
     workdir: str | None = None,
+    slipper: bool = True,
+    slipper_walking: tuple[float, ...] = SLIPPER_WALKING,
 ) -> dict:
-    """Run the three measurements on a scratch PostgreSQL database; returns the figures."""
+    """Run the measurements on scratch PostgreSQL databases; returns the figures.
+
+    ``slipper``: also the per-window cost of residents wearing the IMU slipper
+    board, one row per fraction of ``slipper_walking`` (each ``patients`` ×
+    ``windows``), after the clothing board's figures.
+    """
     admin = database_url or ADMIN_URL
-    name = f"carewatch_bench_worker_{uuid.uuid4().hex[:8]}"
-    url = create_postgres_database(admin, name)
-    db = None
-    try:
-        migrate.upgrade(url)
-        db = Database(url)
-        with tempfile.TemporaryDirectory(dir=workdir) as tmp:
-            t0 = time.perf_counter()
-            n_windows = _load(db, patients, windows)
-            load_s = time.perf_counter() - t0
-            per_window = _per_window(db)
-            throughput = [_throughput(db, url, n, Path(tmp)) for n in workers]
-            fall = _fall_latency(db, url, falls, Path(tmp)) if falls else None
-        return {
-            "patients": patients,
-            "windows": n_windows,
-            "cpus": os.cpu_count(),
-            "load_s": load_s,
-            "per_window": per_window,
-            "throughput": throughput,
-            "fall_to_webhook": fall,
-            "targets": {"per_window_s": TARGET_WINDOW_S, "fall_to_webhook_s": TARGET_FALL_S},
-        }
-    finally:
-        if db is not None:
-            db.dispose()
-        drop_postgres_database(admin, name)
+    with _scratch(admin) as (url, db), tempfile.TemporaryDirectory(dir=workdir) as tmp:
+        t0 = time.perf_counter()
+        n_windows, walking = _load(db, patients, windows)
+        load_s = time.perf_counter() - t0
+        per_window = {**_per_window(db), "walking": _walking(walking)}
+        throughput = [_throughput(db, url, n, Path(tmp)) for n in workers]
+        fall = _fall_latency(db, url, falls, Path(tmp)) if falls else None
+    levels = [_slipper_level(admin, w, patients, windows) for w in slipper_walking] if slipper else []
+    return {
+        "patients": patients,
+        "windows": n_windows,
+        "cpus": os.cpu_count(),
+        "load_s": load_s,
+        "per_window": per_window,
+        "throughput": throughput,
+        "fall_to_webhook": fall,
+        "slipper": levels,
+        "targets": {"per_window_s": TARGET_WINDOW_S, "fall_to_webhook_s": TARGET_FALL_S},
+    }
 
 
 def format_worker_bench(r: dict) -> str:
@@ -323,4 +410,37 @@ def format_worker_bench(r: dict) -> str:
             f"| fall-to-webhook latency, median / worst of {f['falls']} | {f['median_s']:.2f} / "
             f"{f['max_s']:.2f} s | ≤ {TARGET_FALL_S:.0f} s |"
         )
+    if r.get("slipper"):
+        lines += ["", *_cost_table(r)]
     return "\n".join(lines)
+
+
+def _cost_row(name: str, w: dict) -> str:
+    walk = w["walking"]
+    return (
+        f"| {name} | {walk['mean']:.1%} ({walk['min']:.1%}–{walk['max']:.1%}) | {w['windows']} "
+        f"| {w['median_s'] * 1000:.1f} ms | {w['p95_s'] * 1000:.1f} ms "
+        f"| {w['read_s'] * 1000:.1f} / {w['analyse_s'] * 1000:.1f} / {w['write_s'] * 1000:.1f} ms "
+        f"| {w['pipeline_s'] * 1000:.1f} ms ({w['pipeline_share']:.0%}) | {w['cpu_median_s'] * 1000:.1f} ms "
+        f"| {residents_per_core(w):,.0f} | {w['load_average']:.1f} |"
+    )
+
+
+def residents_per_core(w: dict) -> float:
+    """Residents one worker core keeps up with: 10 minutes over the worker CPU time of a window."""
+    return WINDOW_S / max(w["cpu_median_s"], 1e-9)
+
+
+def _cost_table(r: dict) -> list[str]:
+    lines = [
+        "Per 10-minute window, by board (medians unless p95; walking from the simulation's truth, mean and range "
+        "over the windows; CPU of the worker process, not the database server's):",
+        "",
+        "| board | walking | windows | median | p95 | read / analyse / write | of which the pipeline (share) "
+        "| worker CPU | residents per worker core | load average |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        _cost_row("clothing, two accelerometers (`mixed`)", r["per_window"]),
+    ]
+    for w in r["slipper"]:
+        lines.append(_cost_row(f"slipper, IMU board, {w['walking_target']:.0%} walking", w))
+    return lines

@@ -45,6 +45,16 @@ def _worker(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < value <= 0.4:
+        raise argparse.ArgumentTypeError(f"walking fraction {text} must be above 0 and at most 0.4")
+    return value
+
+
 def _bench(args: argparse.Namespace) -> int:
     from carewatch.bench.worker import format_worker_bench, run_worker_bench
 
@@ -54,6 +64,8 @@ def _bench(args: argparse.Namespace) -> int:
         windows=args.windows,
         workers=tuple(args.workers),
         falls=args.falls,
+        slipper=args.slipper,
+        slipper_walking=tuple(args.walking),
     )
     print(format_worker_bench(figures))
     if args.json:
@@ -74,5 +86,19 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     bench.add_argument("--windows", type=int, default=6, help="10-minute windows per patient")
     bench.add_argument("--workers", type=int, nargs="+", default=[1, 4])
     bench.add_argument("--falls", type=int, default=3, help="simulated falls streamed for the latency figure")
+    bench.add_argument(
+        "--slipper",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also the per-window cost of IMU slipper boards on the foot (default: on)",
+    )
+    bench.add_argument(
+        "--walking",
+        type=_fraction,
+        nargs="+",
+        default=[0.05, 0.30],
+        metavar="F",
+        help="fractions of each window the slipper residents walk (default 0.05 0.30)",
+    )
     bench.add_argument("--json")
     bench.set_defaults(func=_bench)
