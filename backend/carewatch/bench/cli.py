@@ -161,13 +161,18 @@ def bench_part(args: argparse.Namespace) -> int:
         from carewatch.bench.ingest import format_ingest_bench
 
         text = format_ingest_bench(part)
-    elif args.part == "worker":
-        from carewatch.bench.worker import format_worker_bench
-
-        text = format_worker_bench(part)
     else:
         text = json_module.dumps(part, indent=2)
     _emit(text, figures, args)
+    return 0
+
+
+def bench_worker(args: argparse.Namespace) -> int:
+    """``bench worker``: the worker's figures with their defaults, the slipper rows unless ``--no-slipper``."""
+    from carewatch.bench.worker import format_worker_bench, run_worker_bench
+
+    figures = run_worker_bench(database_url=args.postgres, slipper=args.slipper)
+    _emit(format_worker_bench(figures), {"worker": figures}, args)
     return 0
 
 
@@ -312,13 +317,24 @@ def register(subparsers) -> None:
 
     for name, text in (
         ("ingest", "ingest frames/s: HTTP into SQLite/PostgreSQL and the gateway (see bench-ingest)"),
-        ("worker", "worker seconds per window, windows/s, fall-to-webhook (see bench-worker)"),
+        (
+            "worker",
+            "worker seconds per window (clothing and slipper boards), windows/s, fall-to-webhook (see bench-worker)",
+        ),
         ("api", "API p50/p99 with 50 clients (see bench-api)"),
     ):
         part = parts.add_parser(name, help=text)
         part.add_argument("--postgres", default="postgresql://postgres@127.0.0.1:5432/postgres", metavar="URL")
         part.add_argument("--json")
         part.set_defaults(func=bench_part)
+        if name == "worker":
+            part.add_argument(
+                "--slipper",
+                action=argparse.BooleanOptionalAction,
+                default=True,
+                help="also the per-window cost of IMU slipper boards, 5 %% and 30 %% walking (default: on)",
+            )
+            part.set_defaults(func=bench_worker)
 
     dashboard = parts.add_parser(
         "dashboard",
