@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from unittest import mock
+
 import numpy as np
 import pytest
 
@@ -171,3 +173,26 @@ def test_a_stuck_channel_is_not_a_walk():
     assert sum(b.distance_m for b in result.bouts) < 1.0
     assert any("not integrated" in w for w in result.warnings)
     assert any("clipped" in w for w in result.warnings)
+
+
+def test_a_long_foot_recording_is_made_in_chunks_cut_in_rests():
+    """No cap on the length: the foot model runs a chunk at a time, cut in rests, and the pieces join as the
+    whole would have been made (the foot flat and still at every cut)."""
+    from carewatch.sim.foot import FootGait, foot_motion, foot_motion_in_chunks
+
+    sim = simulate("pacing", seed=4, mount="foot", duration_s=300)
+    truth, fs = sim.truth, sim.recording.sampling_hz
+    args = (truth.t, truth.x, truth.y, truth.heading_rad, ~truth.still, FootGait.draw(np.random.default_rng(1)))
+    whole = foot_motion(*args, separation_m=0.1, sampling_hz=fs, rng=np.random.default_rng(2))
+    with mock.patch("carewatch.sim.foot.foot_motion", wraps=foot_motion) as made:
+        pieces = foot_motion_in_chunks(
+            *args, separation_m=0.1, sampling_hz=fs, rng=np.random.default_rng(2), chunk_s=40
+        )
+    assert made.call_count >= 3  # 300 s in chunks of at least 40 s, each cut in a rest
+    np.testing.assert_array_equal(pieces.flat, whole.flat)
+    np.testing.assert_allclose(pieces.rate_radps, whole.rate_radps, atol=1e-6)
+    # a chunk's first step leaves from the walker's place at the cut, the whole's from its last footprint:
+    # millimetres apart, so that step's readings differ a little, and no other
+    difference = np.abs(pieces.specific_force_mps2 - whole.specific_force_mps2).max(axis=(1, 2))
+    assert difference.max() < 0.5 and np.mean(difference > 0.01) < 0.01, (difference.max(), np.mean(difference > 0.01))
+    assert np.abs(pieces.x - whole.x).max() < 0.2 and np.abs(pieces.y - whole.y).max() < 0.2

@@ -26,11 +26,13 @@ body-frame angular rate.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import itertools
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from carewatch.signal.types import STANDARD_GRAVITY_MPS2
+from carewatch.signal.windows import runs
 
 OVERSAMPLE = 4
 
@@ -161,6 +163,65 @@ def _strides(t: np.ndarray, moving: np.ndarray, gait: FootGait) -> list[tuple[in
         else:
             i += 1
     return strides
+
+
+FOOT_CHUNK_S = 1800.0
+"""The foot model works on a 4x finer grid; a long recording is made this long at a time (s), cut in rests."""
+CUT_REST_S = 2.0
+"""A chunk is cut in the middle of a rest at least this long, s (the foot flat and still on both sides)."""
+
+
+def foot_motion_in_chunks(
+    t: np.ndarray,
+    walker_x: np.ndarray,
+    walker_y: np.ndarray,
+    walker_yaw: np.ndarray,
+    walker_moving: np.ndarray,
+    gait: FootGait,
+    *,
+    separation_m: float,
+    sampling_hz: float,
+    rng: np.random.Generator,
+    chunk_s: float = FOOT_CHUNK_S,
+) -> FootMotion:
+    """:func:`foot_motion` of a recording of any length, in bounded memory.
+
+    The recording is made ``chunk_s`` at a time, each chunk ending in the
+    middle of the first rest of at least :data:`CUT_REST_S` after its
+    nominal end (a walk is never cut; without a rest the chunk grows), and
+    the pieces are joined: at a rest the foot is flat and still on both
+    sides, so its readings join as they would have been made at once.
+    """
+    n = len(t)
+    target = max(1, int(chunk_s * sampling_hz))
+    rests = runs(~np.asarray(walker_moving, dtype=bool))
+    rests = rests[rests[:, 1] - rests[:, 0] >= int(CUT_REST_S * sampling_hz)]
+    cuts = [0]
+    while n - cuts[-1] > target:
+        after = rests[(rests[:, 0] + rests[:, 1]) // 2 > cuts[-1] + target]
+        if not len(after):
+            break
+        cuts.append(int(after[0].sum() // 2))
+    cuts.append(n)
+    pieces = [
+        foot_motion(
+            t[lo:hi],
+            walker_x[lo:hi],
+            walker_y[lo:hi],
+            walker_yaw[lo:hi],
+            walker_moving[lo:hi],
+            gait,
+            separation_m=separation_m,
+            sampling_hz=sampling_hz,
+            rng=rng,
+        )
+        for lo, hi in itertools.pairwise(cuts)
+    ]
+    if len(pieces) == 1:
+        return pieces[0]
+    return FootMotion(
+        **{f.name: np.concatenate([getattr(piece, f.name) for piece in pieces]) for f in fields(FootMotion)}
+    )
 
 
 def foot_motion(

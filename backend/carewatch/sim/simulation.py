@@ -11,7 +11,7 @@ from carewatch.signal.boards import IMU, BoardKind, board_spec
 from carewatch.signal.patterns import classify_recording
 from carewatch.signal.types import MOUNTS, NOMINAL_SAMPLING_HZ, Calibration, Recording
 from carewatch.sim.board import CAL_GAIN_ERROR, BoardErrors
-from carewatch.sim.foot import FootGait, foot_motion
+from carewatch.sim.foot import FootGait, foot_motion_in_chunks
 from carewatch.sim.motion import Gait, angular_rate, evaluate, integrate_path, mount_matrix, specific_force
 from carewatch.sim.plan import Plan
 from carewatch.sim.scenarios import DEFAULT_DURATION_S, SCENARIOS, VARIANTS, build_plan
@@ -67,12 +67,6 @@ def _check(
         raise InputError("a belt is a body mount (clothing)", field="wear")
     if mount not in MOUNTS:
         raise InputError(f"unknown mount {mount!r}; choose one of {', '.join(MOUNTS)}", field="mount")
-    if mount == "foot" and duration_s > FOOT_MAX_DURATION_S:
-        raise InputError(
-            f"the foot model simulates at most {FOOT_MAX_DURATION_S / 3600:g} h at once "
-            "(it works on a 4x finer grid); simulate several pieces",
-            field="duration_s",
-        )
     if variant not in VARIANTS:
         raise InputError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}", field="variant")
     if scenario not in SCENARIOS:
@@ -95,7 +89,6 @@ FOOT_TURN_RADPS = 0.3
 FOOT_GYRO_NOISE_RADPS = 0.01
 FOOT_GYRO_BIAS_RADPS = 0.03
 """Largest offset of each gyroscope axis (an uncalibrated MEMS part: up to ~2 °/s)."""
-FOOT_MAX_DURATION_S = 6 * 3600.0
 
 
 @dataclass
@@ -294,7 +287,7 @@ def simulate(
             rate = IMU.recording(t, imu_counts, IMU.nominal_calibration(mount="body")).gyro_radps
     if mount == "foot":
         turning = np.abs(np.gradient(np.unwrap(heading), 1.0 / sampling_hz)) > FOOT_TURN_RADPS
-        foot = foot_motion(
+        foot = foot_motion_in_chunks(
             t,
             x,
             y,
