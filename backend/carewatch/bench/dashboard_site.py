@@ -478,7 +478,7 @@ class Server:
             stdout=self.log,
             stderr=subprocess.STDOUT,
         )
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90  # importing the app takes 15 s on two cores at a load average of 8
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"server exited: {(data_dir / 'server.log').read_text()[-3000:]}")
