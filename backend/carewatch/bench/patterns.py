@@ -157,7 +157,7 @@ def belt_recordings(root: Path, progress: Callable[[str], None]) -> list[Labelle
     for k, trial in enumerate(trials, 1):
         for board in BOARDS:
             recording, calibration = board_input(trial, board, seed=k)
-            result = Pipeline().run(recording, calibration)  # type: ignore[arg-type]
+            result = Pipeline().run(recording, calibration)
             bouts = _labelled_bouts(result.bouts, _uturn_truth(trial.walk_s, trial.uturn_s))
             out.append(LabelledRecording(f"belt-{board}", trial.name, "unknown", bouts))
         progress(f"belt {k}/{len(trials)} {trial.name}")

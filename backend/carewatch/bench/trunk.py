@@ -45,7 +45,7 @@ from carewatch.bench.footdata import FootRecording, emulate_board
 from carewatch.bench.metrics import procrustes_disparity
 from carewatch.signal.patterns import TravelPattern
 from carewatch.signal.pipeline import AnalysisResult, Pipeline
-from carewatch.signal.types import Recording
+from carewatch.signal.types import Calibration, Recording
 from carewatch.signal.windows import moving_mean, window_samples
 
 BOARDS = ("imu", "pair")
@@ -140,7 +140,7 @@ def back_axes(trial: TrunkTrial) -> np.ndarray:
     return np.vstack([lateral, spine, np.cross(lateral, spine)])
 
 
-def board_input(trial: TrunkTrial, board: str, *, seed: int) -> tuple[Recording, object]:
+def board_input(trial: TrunkTrial, board: str, *, seed: int) -> tuple[Recording, Calibration | None]:
     """The recording (and calibration) that ``board`` worn at the belt gives for ``trial``."""
     if board == "imu":
         recording = Recording(
@@ -269,7 +269,7 @@ def run_trunk_bench(
     for k, trial in enumerate(trials, 1):
         for board in boards:
             recording, calibration = board_input(trial, board, seed=seed + k)
-            rows[board].append(score(trial, board, Pipeline().run(recording, calibration)))  # type: ignore[arg-type]
+            rows[board].append(score(trial, board, Pipeline().run(recording, calibration)))
         say(f"trunk {k}/{len(trials)} {trial.name} ({time.perf_counter() - started:.0f} s)")
     figures = {board: aggregate(board_rows) for board, board_rows in rows.items() if board_rows}
     return {
@@ -289,7 +289,8 @@ def write_live_inputs(trial: TrunkTrial, board: str, directory: Path, *, seed: i
     table = np.column_stack([recording.t, np.asarray(recording.samples).reshape(len(recording.t), -1)])
     header = "t,a1x,a1y,a1z,a2x,a2y,a2z"
     np.savetxt(path, table, delimiter=",", header=header, comments="", fmt=["%.6f"] + ["%d"] * 6)
-    (directory / f"{trial.name}.cal.json").write_text(json.dumps(calibration.to_json()), encoding="utf-8")  # type: ignore[union-attr]
+    assert calibration is not None  # the emulated pair comes with its measured calibration
+    (directory / f"{trial.name}.cal.json").write_text(json.dumps(calibration.to_json()), encoding="utf-8")
     return path
 
 
@@ -332,7 +333,7 @@ def run_trunk_live(
             if document.is_file():
                 live[board].append(score_document(trial, board, json.loads(document.read_text(encoding="utf-8"))))
             recording, calibration = board_input(trial, board, seed=seed + k)
-            offline[board].append(score(trial, board, Pipeline().run(recording, calibration)))  # type: ignore[arg-type]
+            offline[board].append(score(trial, board, Pipeline().run(recording, calibration)))
     figures = {f"{board} live": aggregate(rows) for board, rows in live.items() if rows}
     figures |= {f"{board} offline": aggregate(rows) for board, rows in offline.items() if rows}
     return {
