@@ -40,6 +40,11 @@ services:
   api:
     <<: *carewatch
     command: ["carewatch", "serve", "--host", "0.0.0.0", "--port", "8000", "--workers", "4"]
+    environment:
+      <<: *environment
+      # Docker's default seccomp profile refuses the user namespaces of Chromium's sandbox: true needs a
+      # profile that allows them (security_opt: [seccomp=...], docs/deployment.md "Report PDFs")
+      CAREWATCH_API_CHROMIUM_SANDBOX: ${CAREWATCH_API_CHROMIUM_SANDBOX:-false}
     ports:
       - "8000:8000"
     healthcheck:

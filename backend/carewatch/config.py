@@ -13,6 +13,7 @@ from pydantic_settings import BaseSettings
 from carewatch.accounts.settings import AuthSettings
 from carewatch.alerts.settings import AlertSettings
 from carewatch.api.settings import ApiSettings
+from carewatch.limits.settings import LimitSettings
 from carewatch.settings import Settings
 from carewatch.webhooks.settings import MailSettings, WebhookSettings
 from carewatch.worker.settings import WorkerSettings
@@ -25,6 +26,7 @@ SETTINGS_CLASSES: tuple[type[BaseSettings], ...] = (
     MailSettings,
     ApiSettings,
     AlertSettings,
+    LimitSettings,
 )
 
 

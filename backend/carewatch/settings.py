@@ -19,6 +19,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 from carewatch.accounts.settings import AuthSettings
 from carewatch.alerts.settings import AlertSettings
 from carewatch.api.settings import ApiSettings
+from carewatch.limits.settings import LimitSettings
 from carewatch.webhooks.settings import WebhookSettings
 from carewatch.worker.settings import WorkerSettings
 
@@ -30,7 +31,7 @@ class Settings(BaseSettings):
 
     The one settings object of a process: entry points (the CLI, ``create_app``) build it
     once and hand it, or the part a component needs (``auth``, ``api``, ``webhooks``,
-    ``worker``, ``alerts``, each read from its own ``CAREWATCH_<PART>_*`` variables), to what they start.
+    ``worker``, ``alerts``, ``limits``, each read from its own ``CAREWATCH_<PART>_*`` variables), to what they start.
     """
 
     model_config = SettingsConfigDict(env_prefix="CAREWATCH_", env_file=".env", extra="ignore")
@@ -70,6 +71,10 @@ class Settings(BaseSettings):
     webhooks: WebhookSettings = Field(default_factory=WebhookSettings, description="CAREWATCH_WEBHOOK_*: delivery.")
     worker: WorkerSettings = Field(default_factory=WorkerSettings, description="CAREWATCH_WORKER_*: analysis.")
     alerts: AlertSettings = Field(default_factory=AlertSettings, description="CAREWATCH_ALERTS_*: alarm management.")
+    limits: LimitSettings = Field(
+        default_factory=LimitSettings,
+        description="CAREWATCH_LIMITS_*: PDF reports and test deliveries per user and patient.",
+    )
 
     @property
     def database_url(self) -> str:

@@ -8,6 +8,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from carewatch.api import frontend, mount
+from carewatch.reports.pool import RenderPool
 from carewatch.settings import Settings, get_settings
 from carewatch.store import migrate
 from carewatch.store.db import Database
@@ -24,6 +25,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if settings.migrate_on_start:
             migrate.upgrade(settings.database_url)
         app.state.db = Database(settings.database_url)
+        # made here, on the loop that serves requests (its waiters are that loop's futures)
+        app.state.render_pool = RenderPool(concurrency=settings.api.render_concurrency, queue=settings.api.render_queue)
         app.openapi()  # the routes and their schema (read for the allowed methods) before the first request
         try:
             yield

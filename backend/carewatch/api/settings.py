@@ -31,6 +31,33 @@ class ApiSettings(BaseSettings):
         default="chromium",
         description="The Chromium that prints clinical reports to PDF (a name on PATH or a path).",
     )
+    chromium_sandbox: bool = Field(
+        default=True,
+        description="Chromium prints inside its own sandbox (namespaces and seccomp-bpf; needs unprivileged user "
+        "namespaces or Chromium's setuid helper). false adds --no-sandbox: only where the sandbox cannot start.",
+    )
+    chromium_user: str = Field(
+        default="nobody",
+        min_length=1,
+        description="The account Chromium runs as when the API runs as root (Chromium will not sandbox itself as "
+        "root); ignored otherwise.",
+    )
+    render_timeout_s: float = Field(
+        default=60.0, gt=0, le=600, description="A PDF that takes longer is abandoned (Chromium is killed): 503."
+    )
+    render_concurrency: int = Field(
+        default=1,
+        ge=1,
+        le=16,
+        description="PDF reports printed at once by one API process; more wait in line (CAREWATCH_API_RENDER_QUEUE).",
+    )
+    render_queue: int = Field(
+        default=4,
+        ge=0,
+        le=100,
+        description="PDF reports that may wait for a free printer in one API process (without holding a thread); "
+        "beyond, 503 with Retry-After. One account has at most one PDF printing or waiting.",
+    )
     cache_ttl_s: float = Field(
         default=1.0,
         ge=0,

@@ -48,8 +48,8 @@ def _report(args: argparse.Namespace) -> int:
         out.write_text(page, encoding="utf-8")
     else:
         try:
-            out.write_bytes(render.pdf(page, chromium=settings.api.chromium))
-        except render.RendererMissing as exc:
+            out.write_bytes(render.pdf(page, renderer=render.Renderer.of(settings.api)))
+        except (render.RendererMissing, render.RenderFailed) as exc:
             raise InputError(str(exc), field="--format") from None
     print(f"{patient.display_name}, {report.first_day} to {report.last_day}: {out}")
     return 0

@@ -4,12 +4,23 @@ Jinja2 renders the page (autoescaped: names are typed by people).  The PDF is
 headless Chromium's own print-to-PDF of that page: the same engine the staff's
 browsers use, so the PDF is what they would print, and no second layout engine
 (WeasyPrint would need Pango and its own CSS subset).
+
+Chromium is isolated as docs/deployment.md says: its own sandbox (namespaces
+and seccomp-bpf) unless ``chromium_sandbox`` is off, an unprivileged account
+when the API runs as root, an environment of its own (none of the service's
+secrets), a fresh profile in a private directory, no network for the page, a
+process group killed with its children when a render overruns.
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
+import os
+import pwd
 import shutil
+import signal
 import subprocess
 import tempfile
 from collections.abc import Sequence
@@ -19,17 +30,36 @@ from typing import TypeVar
 
 from jinja2 import Environment, PackageLoader, select_autoescape
 
+from carewatch.api.settings import ApiSettings
 from carewatch.reports import service
 from carewatch.reports.service import ClinicalReport
 
 _ENV = Environment(loader=PackageLoader("carewatch.reports"), autoescape=select_autoescape(["html"]))
-PDF_TIMEOUT_S = 60.0
+log = logging.getLogger("carewatch.reports")
 KEEP_ROWS = 3
 """Rows of a table kept together at its start and at its end when it breaks across pages."""
 
 
 class RendererMissing(RuntimeError):
     """No Chromium to print the PDF with."""
+
+
+class RenderFailed(RuntimeError):
+    """Chromium did not print the PDF (it failed, or took longer than the timeout); the log has its output."""
+
+
+@dataclass(frozen=True)
+class Renderer:
+    """How Chromium prints: which binary, in its sandbox or not, as whom when the API runs as root, how long."""
+
+    chromium: str = "chromium"
+    sandbox: bool = True
+    user: str = "nobody"
+    timeout_s: float = 60.0
+
+    @classmethod
+    def of(cls, api: ApiSettings) -> Renderer:
+        return cls(api.chromium, api.chromium_sandbox, api.chromium_user, api.render_timeout_s)
 
 
 @dataclass(frozen=True)
@@ -151,27 +181,79 @@ def html(report: ClinicalReport, *, pdf_href: str | None) -> str:
     )
 
 
-def pdf(page: str, *, chromium: str) -> bytes:
-    """``page`` printed to PDF (A4, the page's own margins, no browser header or footer) by headless Chromium."""
-    binary = shutil.which(chromium)
+def _account(renderer: Renderer) -> pwd.struct_passwd | None:
+    """The account Chromium runs as: ``renderer.user`` when this process is root (Chromium will not sandbox
+    itself as root, and root need not print a page), else this process's own (None)."""
+    if os.geteuid() != 0:
+        return None
+    try:
+        return pwd.getpwnam(renderer.user)
+    except KeyError:
+        raise RendererMissing(
+            f"no account {renderer.user!r} to run Chromium as: set CAREWATCH_API_CHROMIUM_USER"
+        ) from None
+
+
+def command(binary: str, tmp: Path, *, sandbox: bool) -> list[str]:
+    """Chromium's arguments: print ``tmp/report.html`` to ``tmp/report.pdf`` with a profile in ``tmp``."""
+    return [
+        binary,
+        "--headless",
+        *([] if sandbox else ["--no-sandbox"]),
+        "--disable-gpu",
+        f"--user-data-dir={tmp}/profile",
+        "--no-pdf-header-footer",
+        "--no-first-run",
+        "--disable-extensions",
+        "--disable-background-networking",
+        "--disable-sync",
+        "--proxy-server=127.0.0.1:9",  # the page is our own HTML: nothing to fetch, and nowhere to fetch it from
+        "--host-resolver-rules=MAP * ~NOTFOUND",
+        f"--print-to-pdf={tmp}/report.pdf",
+        (tmp / "report.html").as_uri(),
+    ]
+
+
+def _kill_group(pgid: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, signal.SIGKILL)
+
+
+def pdf(page: str, *, renderer: Renderer) -> bytes:
+    """``page`` printed to PDF (A4, the page's own margins, no browser header or footer) by headless Chromium;
+    :class:`RendererMissing` without one, :class:`RenderFailed` when it fails or overruns ``timeout_s``."""
+    binary = shutil.which(renderer.chromium)
     if binary is None:
-        raise RendererMissing(f"{chromium} not found: install Chromium or set CAREWATCH_API_CHROMIUM")
-    with tempfile.TemporaryDirectory(prefix="carewatch-report-") as tmp:
-        source, out = Path(tmp) / "report.html", Path(tmp) / "report.pdf"
-        source.write_text(page, encoding="utf-8")
-        subprocess.run(
-            [
-                binary,
-                "--headless",
-                "--no-sandbox",  # a service account without user namespaces; the page is our own HTML
-                "--disable-gpu",
-                f"--user-data-dir={tmp}/profile",
-                "--no-pdf-header-footer",
-                f"--print-to-pdf={out}",
-                source.as_uri(),
-            ],
-            check=True,
-            capture_output=True,
-            timeout=PDF_TIMEOUT_S,
+        raise RendererMissing(f"{renderer.chromium} not found: install Chromium or set CAREWATCH_API_CHROMIUM")
+    account = _account(renderer)
+    with tempfile.TemporaryDirectory(prefix="carewatch-report-") as name:
+        tmp = Path(name)
+        (tmp / "report.html").write_text(page, encoding="utf-8")
+        if account is not None:
+            os.chown(tmp, account.pw_uid, account.pw_gid)
+        env = {"HOME": str(tmp), "TMPDIR": str(tmp), "PATH": os.environ.get("PATH", "/usr/bin:/bin"), "LANG": "C.UTF-8"}
+        proc = subprocess.Popen(
+            command(binary, tmp, sandbox=renderer.sandbox),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            env=env,
+            cwd=tmp,
+            start_new_session=True,  # its own process group: a render that overruns is killed with its children
+            user=account.pw_uid if account else None,
+            group=account.pw_gid if account else None,
+            extra_groups=[] if account else None,
         )
+        try:
+            output, _ = proc.communicate(timeout=renderer.timeout_s)
+        except subprocess.TimeoutExpired:
+            _kill_group(proc.pid)
+            proc.communicate()
+            raise RenderFailed(f"the PDF took longer than {renderer.timeout_s:g} s and was abandoned") from None
+        finally:
+            _kill_group(proc.pid)  # helpers that outlive the browser
+        out = tmp / "report.pdf"
+        if proc.returncode != 0 or not out.exists():
+            log.warning("chromium exited %s: %s", proc.returncode, output.decode(errors="replace")[-2000:])
+            raise RenderFailed(f"Chromium could not print the report (exit code {proc.returncode}); see the server log")
         return out.read_bytes()

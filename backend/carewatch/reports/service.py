@@ -25,6 +25,9 @@ from carewatch.alerts import wording
 from carewatch.alerts.enums import AlertKind, Audience
 from carewatch.devices import repository as devices_repo
 from carewatch.errors import InputError
+from carewatch.limits import service as limits_service
+from carewatch.limits.enums import LimitKind
+from carewatch.limits.settings import LimitSettings
 from carewatch.patients import repository as patients_repo
 from carewatch.patients.models import Patient
 from carewatch.results import repository as results_repo
@@ -234,3 +237,11 @@ def clinical_report(
         worn_h=round(worn_h, 1),
         offline_h=round(max(0.0, worn_h - observed_h), 1),
     )
+
+
+def admit_pdf(session: Session, *, limits: LimitSettings, user_id: int, patient_id: int, now: datetime) -> None:
+    """Count a PDF of ``patient_id``'s report for ``user_id`` against their limits and the patient's, or refuse
+    it (:class:`carewatch.errors.ThrottledError`); commits.  An HTML report is not counted: it costs a query."""
+    rules = limits_service.rules_for(limits, LimitKind.REPORT_PDF, user_id=user_id, patient_id=patient_id)
+    limits_service.take(session, rules=rules, now=now)
+    session.commit()

@@ -11,6 +11,7 @@ from carewatch.alerts import models as alerts_models
 from carewatch.calibration import models as calibration_models
 from carewatch.devices import models as devices_models
 from carewatch.ingest import models as ingest_models
+from carewatch.limits import models as limits_models
 from carewatch.patients import models as patients_models
 from carewatch.store.models import Base
 from carewatch.webhooks import models as webhooks_models
@@ -23,6 +24,7 @@ DOMAINS = (
     calibration_models,
     devices_models,
     ingest_models,
+    limits_models,
     patients_models,
     webhooks_models,
     windows_models,

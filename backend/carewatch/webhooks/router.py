@@ -163,11 +163,13 @@ def rotate_secret(
     "/webhooks/{subscription_id}/test",
     response_model=TestSent,
     status_code=202,
-    responses=responses(403, 404, 409),
-    summary="Queue a webhook.test message now (never held by quiet hours)",
+    responses=responses(403, 404, 409, 429),
+    summary="Queue a webhook.test message now (never held by quiet hours; a few a minute per account and patient)",
 )
-def test_send(subscription_id: SubId, user: CurrentUser, session: WriteSessionDep) -> TestSent:
-    delivery_id = webhook_service.queue_test(session, subscription_id=subscription_id, viewer=user)
+def test_send(subscription_id: SubId, user: CurrentUser, session: WriteSessionDep, settings: SettingsDep) -> TestSent:
+    delivery_id = webhook_service.queue_test(
+        session, subscription_id=subscription_id, viewer=user, limits=settings.limits
+    )
     return TestSent(delivery_id=delivery_id)
 
 

@@ -27,6 +27,9 @@ from carewatch.alerts.enums import AlertKind, Severity
 from carewatch.alerts.models import Alert
 from carewatch.alerts.visibility import STAFF
 from carewatch.errors import ConflictError, ForbiddenError, InputError, NotFoundError, ThrottledError
+from carewatch.limits import service as limits_service
+from carewatch.limits.enums import LimitKind
+from carewatch.limits.settings import LimitSettings
 from carewatch.patients import repository as patients_repo
 from carewatch.store.models import utcnow
 from carewatch.webhooks import channels, message, payload, quiet, relay, secrets, tokens, visibility
@@ -607,15 +610,18 @@ def new_secret(
     return NewSecret(sub, secret)
 
 
-def queue_test(session: Session, *, subscription_id: int, viewer: Principal) -> int:
+def queue_test(session: Session, *, subscription_id: int, viewer: Principal, limits: LimitSettings) -> int:
     """:func:`send_test` to a subscription ``viewer`` may manage (paused or not); :class:`ConflictError`
-    when it is disabled. Returns the delivery id."""
+    when it is disabled, :class:`ThrottledError` beyond the test messages ``limits`` allow the viewer and
+    the patient. Returns the delivery id."""
     sub = visible_subscription(session, subscription_id=subscription_id, viewer=viewer)
     _may_use(session, sub, viewer)
     if sub.disabled_at is not None:
         raise ConflictError(f"the endpoint is disabled: {sub.disabled_reason}")
     if sub.channel == Channel.EMAIL and sub.confirmed_at is None:
         raise ConflictError(f"{sub.email} is not confirmed yet: its owner follows the link in the confirmation e-mail")
+    rules = limits_service.rules_for(limits, LimitKind.WEBHOOK_TEST, user_id=viewer.id, patient_id=sub.patient_id)
+    limits_service.take(session, rules=rules, now=utcnow())
     delivery_id = send_test(session, subscription_id)
     session.commit()
     return delivery_id

@@ -1,4 +1,5 @@
-"""Prometheus metrics: request latency (middleware) and database gauges read at scrape time.
+"""Prometheus metrics: request latency (middleware), database gauges read at scrape time, and the PDF
+reports the answering process prints and keeps waiting.
 
 With several uvicorn worker processes (``carewatch serve --workers N`` sets
 ``PROMETHEUS_MULTIPROC_DIR``), every process writes its latency histogram to
@@ -18,6 +19,7 @@ from prometheus_client import CollectorRegistry, Histogram, multiprocess
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from carewatch.reports.pool import RenderPool
 from carewatch.results import repository as results_repo
 from carewatch.store.db import Database
 from carewatch.store.models import utcnow
@@ -73,6 +75,30 @@ class DatabaseCollector:
         yield disabled
 
 
+class RenderCollector:
+    """The PDF reports this process prints and keeps waiting now, and the most it printed at once."""
+
+    def __init__(self, pool_of: Callable[[], RenderPool | None]) -> None:
+        self._pool_of = pool_of  # the app's RenderPool (created at startup)
+
+    def collect(self) -> Iterator[Metric]:
+        pool = self._pool_of()
+        if pool is None:
+            return
+        state = pool.state()
+        renders = GaugeMetricFamily(
+            "carewatch_report_renders", "PDF reports of the answering API process by state", labels=["state"]
+        )
+        renders.add_metric(["running"], state.running)
+        renders.add_metric(["waiting"], state.waiting)
+        yield renders
+        peak = GaugeMetricFamily(
+            "carewatch_report_renders_peak", "Most PDF reports the answering API process printed at once"
+        )
+        peak.add_metric([], state.peak_running)
+        yield peak
+
+
 def make_registry(app: FastAPI) -> tuple[CollectorRegistry, Histogram]:
     registry = CollectorRegistry()
     shared = bool(os.environ.get("PROMETHEUS_MULTIPROC_DIR"))
@@ -86,6 +112,7 @@ def make_registry(app: FastAPI) -> tuple[CollectorRegistry, Histogram]:
     if shared:
         multiprocess.MultiProcessCollector(registry)
     registry.register(DatabaseCollector(lambda: getattr(app.state, "db", None)))
+    registry.register(RenderCollector(lambda: getattr(app.state, "render_pool", None)))
     return registry, latency
 
 
