@@ -144,7 +144,7 @@ def bench_live(args: argparse.Namespace) -> int:
 def bench_speed(args: argparse.Namespace) -> int:
     from carewatch.bench.speed import format_speed, run_speed_bench
 
-    rows = run_speed_bench(tuple(args.hours), method=args.method)
+    rows = [row for method in args.method for row in run_speed_bench(tuple(args.hours), method=method)]
     _emit(format_speed(rows), {"speed": rows}, args)
     return 0
 
@@ -173,6 +173,22 @@ def bench_worker(args: argparse.Namespace) -> int:
 
     figures = run_worker_bench(database_url=args.postgres, slipper=args.slipper)
     _emit(format_worker_bench(figures), {"worker": figures}, args)
+    return 0
+
+
+def bench_report_load(args: argparse.Namespace) -> int:
+    from carewatch.bench.report_load import markdown, run_report_load_bench
+
+    figures = run_report_load_bench(
+        patients=args.patients,
+        clients=args.clients,
+        think_s=args.think,
+        seconds=args.seconds,
+        workers=args.workers,
+        chromium=args.chromium,
+        unbounded=args.unbounded,
+    )
+    _emit(markdown(figures), figures, args)
     return 0
 
 
@@ -309,8 +325,10 @@ def register(subparsers) -> None:
     speed.add_argument("--hours", type=float, nargs="+", default=[1.0, 24.0])
     speed.add_argument(
         "--method",
-        default="anchored",
-        help="body pipeline baseline method, or zupt for the foot mount (a simulated slipper board)",
+        nargs="+",
+        default=["anchored"],
+        help="body pipeline baseline method(s), and/or zupt for the foot mount (a simulated slipper board); "
+        "with both, the slipper's time over the body's",
     )
     speed.add_argument("--json")
     speed.set_defaults(func=bench_speed)
@@ -347,6 +365,25 @@ def register(subparsers) -> None:
     )
     dashboard.add_argument("--json", help="also write the figures as JSON")
     dashboard.set_defaults(func=bench_dashboard)
+
+    reports = parts.add_parser(
+        "report-load",
+        help="the dashboards' API p50/p99 alone and while one account asks for PDF reports as fast as allowed",
+    )
+    reports.add_argument("--patients", type=int, default=20)
+    reports.add_argument("--clients", type=int, default=20, help="dashboards polling the API")
+    reports.add_argument("--think", type=float, default=0.5, metavar="S", help="each dashboard's wait between requests")
+    reports.add_argument("--seconds", type=float, default=60.0, help="length of each phase (a limit's window: 60)")
+    reports.add_argument("--workers", type=int, default=2, help="uvicorn worker processes")
+    reports.add_argument("--chromium", default="/usr/bin/chromium", help="the Chromium executable")
+    reports.add_argument(
+        "--no-unbounded",
+        dest="unbounded",
+        action="store_false",
+        help="leave out the phase with the limits and the printer bound lifted",
+    )
+    reports.add_argument("--json", help="also write the figures as JSON")
+    reports.set_defaults(func=bench_report_load)
 
     every = parts.add_parser("all", help="every benchmark (pipeline, ingest, worker, API) in one markdown table")
     every.add_argument(
