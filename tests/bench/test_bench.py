@@ -3,7 +3,7 @@
 import pytest
 
 from carewatch.bench.accuracy import CONFIGURATIONS, run_accuracy_bench
-from carewatch.bench.speed import format_speed, run_speed_bench
+from carewatch.bench.speed import foot_over_body, format_speed, run_speed_bench
 from carewatch.cli import main
 
 
@@ -63,3 +63,13 @@ def test_bench_all_summary_of_a_pipeline_run():
     rows = run_speed_bench(hours_list=(0.05,), progress=lambda _: None)
     table = summary_markdown({"machine": "test", "date": "today", "pipeline": rows})
     assert "| pipeline, 0.05 h of 162 Hz two-sensor data |" in table and "× real time" in table
+
+
+def test_the_speed_bench_states_the_slippers_time_over_the_bodys():
+    rows = [
+        {"hours": 24.0, "method": "anchored", "seconds": 5.0, "cpu_seconds": 4.0},
+        {"hours": 24.0, "method": "zupt", "seconds": 20.0, "cpu_seconds": 18.0},
+        {"hours": 1.0, "method": "zupt", "seconds": 1.0, "cpu_seconds": 1.0},
+    ]
+    (line,) = foot_over_body(rows)  # only the length timed with both
+    assert "24 h" in line and "4.0 × wall" in line and "4.5 × CPU" in line and "target ≤ 4 ×" in line

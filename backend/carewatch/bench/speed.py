@@ -57,14 +57,15 @@ def _child(path: str, sampling_hz: float, calibration_json: str, method: str) ->
         t=np.arange(min(n, 2)) / sampling_hz, samples=samples, units="counts", sampling_hz=sampling_hz
     )
     before = _peak_rss_mib()
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     pipeline = FootPipeline() if method == FOOT_METHOD else Pipeline(method=method)
     result = pipeline.run(recording, calibration)
-    seconds = time.perf_counter() - started
+    seconds, cpu_seconds = time.perf_counter() - started, time.process_time() - cpu_started
     print(
         json.dumps(
             {
                 "seconds": seconds,
+                "cpu_seconds": cpu_seconds,
                 "peak_rss_mib": _peak_rss_mib(),
                 "rss_before_mib": before,
                 "bouts": len(result.bouts),
@@ -120,13 +121,37 @@ def run_speed_bench(hours_list=(1.0, 24.0), method: str = "anchored", seed: int 
     return rows
 
 
+FOOT_TIME_TARGET = 4.0
+"""The slipper pipeline's time for a day over the body pipeline's (issue 25)."""
+
+
 def format_speed(rows: list[dict]) -> str:
     lines = [
-        "| recording | method | samples | seconds | × real time | seconds per hour of data | peak memory (MiB) |",
-        "|---|---|---|---|---|---|---|",
+        "| recording | method | samples | seconds | CPU seconds | × real time | seconds per hour of data | peak memory (MiB) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['hours']:g} h | {r['method']} | {r['samples']:,} | {r['seconds']:.2f} | {r['x_real_time']:,.0f} | {r['seconds'] / r['hours']:.3f} | {r['peak_rss_mib']:.0f} |"
+            f"| {r['hours']:g} h | {r['method']} | {r['samples']:,} | {r['seconds']:.2f} | {r['cpu_seconds']:.2f} | "
+            f"{r['x_real_time']:,.0f} | {r['seconds'] / r['hours']:.3f} | {r['peak_rss_mib']:.0f} |"
         )
+    lines.extend(foot_over_body(rows))
     return "\n".join(lines)
+
+
+def foot_over_body(rows: list[dict]) -> list[str]:
+    """For each length timed with both the slipper (``zupt``) and a body method: the ratio of their times."""
+    from carewatch.signal.foot import FOOT_METHOD
+
+    out = []
+    for hours in sorted({r["hours"] for r in rows}):
+        foot = [r for r in rows if r["hours"] == hours and r["method"] == FOOT_METHOD]
+        body = [r for r in rows if r["hours"] == hours and r["method"] != FOOT_METHOD]
+        if foot and body:
+            f, b = foot[0], body[0]
+            out.append(
+                f"\n{hours:g} h, slipper over body ({b['method']}): {f['seconds'] / b['seconds']:.1f} × wall, "
+                f"{f['cpu_seconds'] / b['cpu_seconds']:.1f} × CPU (target ≤ {FOOT_TIME_TARGET:g} ×; CPU time is "
+                f"what the analysis itself costs, wall time also what else runs on the machine)"
+            )
+    return out
