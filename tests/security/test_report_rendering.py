@@ -33,7 +33,7 @@ from tests.support.worker import wait_for
 CHROMIUM = "/usr/bin/chromium"
 PROBE = """#!/bin/sh
 dir=$(dirname "$0")
-echo "start $$ uid=$(id -u)" >> "$dir/log"
+echo "start $$ uid=$(id -u) nice=$(awk '{{print $19}}' /proc/$$/stat)" >> "$dir/log"
 echo "$@" > "$dir/args.$$"
 env > "$dir/env.$$"
 i=0
@@ -161,7 +161,11 @@ def test_one_printer_at_a_time_a_short_line_and_one_pdf_per_account(printing_sit
     nurses = [session_for(site.db, make_user(site.db, f"printer-nurse-{i}", "nurse")) for i in range(5)]
     threads, answers = _in_threads([lambda h=h: _pdf(site, h, site.p1) for h in nurses[:4]])
     # the first render is held at the gate; the other three wait for the printer, not for Chromium
-    wait_for(lambda: _renders(site).get("waiting") == 3 and _renders(site).get("running") == 1, 120, 0.1)
+    def held() -> bool:
+        state = _renders(site)
+        return state.get("waiting") == 3 and state.get("running") == 1 and probe.started() >= 1
+
+    wait_for(held, 120, 0.1)
     assert probe.started() == 1
     assert_problem(_pdf(site, nurses[4], site.p1), 503)  # the line is full
     busy = _pdf(site, nurses[4], site.p2)
@@ -239,7 +243,7 @@ def test_a_render_that_overruns_is_killed_with_its_process_group(impatient_site,
     assert _renders(site)["running"] == 0.0
 
 
-def test_chromium_prints_sandboxed_unprivileged_and_without_the_services_secrets(printing_site, printing):
+def test_chromium_prints_sandboxed_unprivileged_niced_and_without_the_services_secrets(printing_site, printing):
     site, probe = printing_site, printing
     probe.open_gate()
     r = _pdf(site, site.h["rel1"], site.p1)
@@ -249,6 +253,7 @@ def test_chromium_prints_sandboxed_unprivileged_and_without_the_services_secrets
     (env,) = probe.files("env")
     assert "--no-sandbox" not in args.split()
     if os.geteuid() == 0:  # Chromium never runs as root (it would refuse its sandbox)
-        assert not start.endswith(" uid=0")
+        assert " uid=0 " not in start
+    assert start.endswith(" nice=10")  # below the API's priority: the dashboards' requests come first
     names = {line.split("=", 1)[0] for line in env.splitlines() if "=" in line}
     assert not {"CAREWATCH_SECRET_KEY", "DATABASE_URL", "CAREWATCH_DATA_DIR"} & names, names

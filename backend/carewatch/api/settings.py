@@ -45,6 +45,13 @@ class ApiSettings(BaseSettings):
     render_timeout_s: float = Field(
         default=60.0, gt=0, le=600, description="A PDF that takes longer is abandoned (Chromium is killed): 503."
     )
+    render_nice: int = Field(
+        default=10,
+        ge=0,
+        le=19,
+        description="Chromium prints at this niceness (0: the API's own priority): a PDF takes the CPU the "
+        "dashboards' requests leave.",
+    )
     render_concurrency: int = Field(
         default=1,
         ge=1,

@@ -9,6 +9,8 @@ on its own), for ``seconds`` per phase:
 * ``alone``: the dashboards only;
 * ``one account at its limit``: and one relative asks for their patient's PDF report as fast as the
   API allows: again as soon as a PDF arrives, after ``Retry-After`` when refused;
+* the same with Chromium at the API's own priority (``CAREWATCH_API_RENDER_NICE=0``), what the
+  niceness is worth;
 * ``limits off, 4 accounts`` (``unbounded``): the server restarted with the rate limits and the
   printer bound lifted, and four relatives asking at once — what the service did before the limits.
 
@@ -249,9 +251,16 @@ def run_report_load_bench(
         "load_average": [round(x, 2) for x in os.getloadavg()],
         "phases": {},
     }
-    configs: list[tuple[str, dict[str, str]]] = [("default", {})] + ([("lifted", LIFTED)] if unbounded else [])
+    one, other, many = relatives[:1], relatives[1:2], relatives  # other: one whose minute's uses are not spent
+    # (server settings, [(phase, accounts asking for PDFs)]); each server a fresh start on the same data
+    servers: list[tuple[dict[str, str], list[tuple[str, list[str]]]]] = [
+        ({}, [("alone", []), ("one account at its limit", one)]),
+        ({"CAREWATCH_API_RENDER_NICE": "0"}, [("one account at its limit, Chromium not niced", other)]),
+    ]
+    if unbounded:
+        servers.append((LIFTED, [(f"limits off, {UNBOUNDED_ACCOUNTS} accounts", many)]))
     try:
-        for config, extra in configs:
+        for extra, phases in servers:
             proc, port = _serve(url, tmp.name, workers, chromium, extra)
             try:
                 tokens = {
@@ -262,15 +271,9 @@ def run_report_load_bench(
                 }
                 screens = [tokens[u] for u in nurses]
                 _dashboards(port, paths, screens, think_s, time.perf_counter() + 3)  # warm up
-                if config == "default":
-                    out["phases"]["alone"] = _phase(port, paths, screens, [], args)
-                    one = [(tokens[relatives[0]], report_of[0])]
-                    out["phases"]["one account at its limit"] = _phase(port, paths, screens, one, args)
-                else:
-                    many = [(tokens[r], p) for r, p in zip(relatives, report_of, strict=True)]
-                    out["phases"][f"limits off, {UNBOUNDED_ACCOUNTS} accounts"] = _phase(
-                        port, paths, screens, many, args
-                    )
+                for name, accounts in phases:
+                    reporters = [(tokens[r], report_of[relatives.index(r)]) for r in accounts]
+                    out["phases"][name] = _phase(port, paths, screens, reporters, args)
             finally:
                 _stop(proc)
         out["load_average_after"] = [round(x, 2) for x in os.getloadavg()]

@@ -8,8 +8,9 @@ browsers use, so the PDF is what they would print, and no second layout engine
 Chromium is isolated as docs/deployment.md says: its own sandbox (namespaces
 and seccomp-bpf) unless ``chromium_sandbox`` is off, an unprivileged account
 when the API runs as root, an environment of its own (none of the service's
-secrets), a fresh profile in a private directory, no network for the page, a
-process group killed with its children when a render overruns.
+secrets), a fresh profile in a private directory, no network for the page, a lower
+CPU priority than the API's, a process group killed with its children when
+a render overruns.
 """
 
 from __future__ import annotations
@@ -56,10 +57,11 @@ class Renderer:
     sandbox: bool = True
     user: str = "nobody"
     timeout_s: float = 60.0
+    nice: int = 10
 
     @classmethod
     def of(cls, api: ApiSettings) -> Renderer:
-        return cls(api.chromium, api.chromium_sandbox, api.chromium_user, api.render_timeout_s)
+        return cls(api.chromium, api.chromium_sandbox, api.chromium_user, api.render_timeout_s, api.render_nice)
 
 
 @dataclass(frozen=True)
@@ -232,8 +234,9 @@ def pdf(page: str, *, renderer: Renderer) -> bytes:
         if account is not None:
             os.chown(tmp, account.pw_uid, account.pw_gid)
         env = {"HOME": str(tmp), "TMPDIR": str(tmp), "PATH": os.environ.get("PATH", "/usr/bin:/bin"), "LANG": "C.UTF-8"}
+        niced = [nice, "-n", str(renderer.nice)] if renderer.nice and (nice := shutil.which("nice")) else []
         proc = subprocess.Popen(
-            command(binary, tmp, sandbox=renderer.sandbox),
+            [*niced, *command(binary, tmp, sandbox=renderer.sandbox)],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
