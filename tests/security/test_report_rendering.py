@@ -160,6 +160,7 @@ def test_one_printer_at_a_time_a_short_line_and_one_pdf_per_account(printing_sit
     site, probe = printing_site, printing
     nurses = [session_for(site.db, make_user(site.db, f"printer-nurse-{i}", "nurse")) for i in range(5)]
     threads, answers = _in_threads([lambda h=h: _pdf(site, h, site.p1) for h in nurses[:4]])
+
     # the first render is held at the gate; the other three wait for the printer, not for Chromium
     def held() -> bool:
         state = _renders(site)
