@@ -43,6 +43,7 @@ import numpy as np
 from carewatch.bench.corpus import shared_data_root
 from carewatch.bench.footdata import FootRecording, emulate_board
 from carewatch.bench.metrics import procrustes_disparity
+from carewatch.signal.boards import PAIR
 from carewatch.signal.patterns import TravelPattern
 from carewatch.signal.pipeline import AnalysisResult, Pipeline
 from carewatch.signal.types import Calibration, Recording
@@ -287,8 +288,8 @@ def write_live_inputs(trial: TrunkTrial, board: str, directory: Path, *, seed: i
     recording, calibration = board_input(trial, board, seed=seed)
     path = directory / f"{trial.name}.csv"
     table = np.column_stack([recording.t, np.asarray(recording.samples).reshape(len(recording.t), -1)])
-    header = "t,a1x,a1y,a1z,a2x,a2y,a2z"
-    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt=["%.6f"] + ["%d"] * 6)
+    header = ",".join(("t", *PAIR.channel_names))
+    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt=["%.6f"] + ["%d"] * PAIR.n_channels)
     assert calibration is not None  # the emulated pair comes with its measured calibration
     (directory / f"{trial.name}.cal.json").write_text(json.dumps(calibration.to_json()), encoding="utf-8")
     return path

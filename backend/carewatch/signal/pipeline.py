@@ -756,9 +756,7 @@ def summarise_movement(
         return blind, PatternSummary(
             label=UNKNOWN_PATTERN, confidence=None, heading_source=heading_source.value, reason=no_heading_reason
         )
-    if not bouts:
-        return bouts, replace(recording_pattern(bouts), heading_source=heading_source.value)
-    return bouts, recording_pattern(bouts)
+    return bouts, replace(recording_pattern(bouts), heading_source=heading_source.value)
 
 
 MAX_STEP_DISAGREEMENT = 1.6
@@ -796,10 +794,11 @@ def _ratio_wander(step_mps: np.ndarray, level_mps: np.ndarray, inside: np.ndarra
     index = np.flatnonzero(inside)
     logs = []
     for start in range(int(index[0]), int(index[-1]) - size + 2, size):
-        piece = inside[start : start + size]
+        window = slice(start, start + size)
+        piece = inside[window]
         if piece.sum() >= size // 2:
-            level = abs(float(np.mean(level_mps[start : start + size][piece])))
-            logs.append(np.log(max(float(np.mean(step_mps[start : start + size][piece])), 1e-3) / max(level, 1e-3)))
+            step = max(float(np.mean(step_mps[window][piece])), 1e-3)
+            logs.append(np.log(step / max(abs(float(np.mean(level_mps[window][piece]))), 1e-3)))
     if len(logs) < 2:
         return 0.0  # too short to tell
     values = np.asarray(logs)
