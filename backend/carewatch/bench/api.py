@@ -221,6 +221,38 @@ def _load(host: str, port: int, paths: list[str], tokens: list[str], clients: in
     }
 
 
+def start_server(
+    url: str, data_dir: str, workers: int, extra_env: dict[str, str], *, ready_timeout_s: float = 60
+) -> tuple[subprocess.Popen, int]:
+    """A real ``carewatch serve`` on a free port over ``url``, once it answers ``/healthz``; the process and port."""
+    port = free_port()
+    env = {
+        **os.environ,
+        "DATABASE_URL": url,
+        "CAREWATCH_DATA_DIR": data_dir,
+        "CAREWATCH_SECRET_KEY": "bench",
+        **extra_env,
+    }
+    command = [sys.executable, "-m", "carewatch", "serve", "--port", str(port), "--workers", str(workers)]
+    proc = subprocess.Popen([*command, "--log-level", "warning"], env=env)
+    try:
+        _wait_ready(port, timeout_s=ready_timeout_s)
+    except BaseException:
+        stop_server(proc)
+        raise
+    return proc, port
+
+
+def stop_server(proc: subprocess.Popen, timeout_s: float = 15) -> None:
+    """Stop a server of :func:`start_server` as Ctrl-C would, killing it past ``timeout_s``."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 def _wait_ready(port: int, timeout_s: float = 60) -> None:
     import httpx
 
@@ -283,31 +315,8 @@ def run_api_bench(
     }
     try:
         for ttl in cache_ttl_s:
-            port = free_port()
-            env = {
-                **os.environ,
-                "DATABASE_URL": url,
-                "CAREWATCH_DATA_DIR": tmp.name,
-                "CAREWATCH_SECRET_KEY": "bench",
-                "CAREWATCH_API_CACHE_TTL_S": str(ttl),
-            }
-            proc = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "carewatch",
-                    "serve",
-                    "--port",
-                    str(port),
-                    "--workers",
-                    str(workers),
-                    "--log-level",
-                    "warning",
-                ],
-                env=env,
-            )
+            proc, port = start_server(url, tmp.name, workers, {"CAREWATCH_API_CACHE_TTL_S": str(ttl)})
             try:
-                _wait_ready(port)
                 tokens = [
                     httpx.post(
                         f"http://127.0.0.1:{port}/api/v1/auth/token", json={"username": u, "password": password}
@@ -320,12 +329,7 @@ def run_api_bench(
                     run[name] = _load("127.0.0.1", port, paths, tokens, clients, seconds)
                 out["uncached" if ttl == 0 else f"cache_ttl_{ttl:g}s"] = run
             finally:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(15)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+                stop_server(proc)
         out["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
         return out
     finally:

@@ -23,9 +23,6 @@ from __future__ import annotations
 import asyncio
 import os
 import random
-import signal
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -34,8 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from carewatch.bench.api import _wait_ready, seed_week
-from carewatch.bench.net import free_port
+from carewatch.bench.api import seed_week, start_server, stop_server
 from carewatch.store import migrate
 from carewatch.store.db import Database
 
@@ -168,44 +164,6 @@ def _phase(port: int, paths: list[str], nurses: list[str], reporters: list[tuple
     }
 
 
-def _serve(url: str, data_dir: str, workers: int, chromium: str, extra: dict[str, str]) -> tuple[subprocess.Popen, int]:
-    port = free_port()
-    env = {
-        **os.environ,
-        "DATABASE_URL": url,
-        "CAREWATCH_DATA_DIR": data_dir,
-        "CAREWATCH_SECRET_KEY": "bench",
-        "CAREWATCH_API_CHROMIUM": chromium,
-        **extra,
-    }
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "carewatch",
-            "serve",
-            "--port",
-            str(port),
-            "--workers",
-            str(workers),
-            "--log-level",
-            "warning",
-        ],
-        env=env,
-    )
-    _wait_ready(port, timeout_s=120)
-    return proc, port
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
 def run_report_load_bench(
     *,
     patients: int = 20,
@@ -261,7 +219,9 @@ def run_report_load_bench(
         servers.append((LIFTED, [(f"limits off, {UNBOUNDED_ACCOUNTS} accounts", many)]))
     try:
         for extra, phases in servers:
-            proc, port = _serve(url, tmp.name, workers, chromium, extra)
+            proc, port = start_server(
+                url, tmp.name, workers, {"CAREWATCH_API_CHROMIUM": chromium, **extra}, ready_timeout_s=120
+            )
             try:
                 tokens = {
                     u: httpx.post(
@@ -275,7 +235,7 @@ def run_report_load_bench(
                     reporters = [(tokens[r], report_of[relatives.index(r)]) for r in accounts]
                     out["phases"][name] = _phase(port, paths, screens, reporters, args)
             finally:
-                _stop(proc)
+                stop_server(proc, timeout_s=30)
         out["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
         return out
     finally:
